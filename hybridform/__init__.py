@@ -1,0 +1,51 @@
+"""hybridform — modelling and verification of autonomously switching robot formations.
+
+Pipeline (one module per stage, dependencies point one way)::
+
+    model file (modelfile) → spec → symbolic → automaton/simulate → certify → report
+
+Stable names (DESIGN.md §5): :func:`load`, :func:`simulate`, :class:`ModelError`.
+"""
+
+from .errors import CertificationError, HybridformError, ModelError, Problem, SimulationError
+from .modelfile import load, loads, validate
+from .spec import (
+    Avoidance,
+    CertifyOptions,
+    Dynamics,
+    Formation,
+    Goal,
+    InputLaw,
+    Model,
+    Obstacle,
+    Sensing,
+    Simulation,
+    Switching,
+    Team,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "__version__",
+    "load",
+    "loads",
+    "validate",
+    "HybridformError",
+    "ModelError",
+    "Problem",
+    "SimulationError",
+    "CertificationError",
+    "Model",
+    "Team",
+    "Formation",
+    "Goal",
+    "Avoidance",
+    "Obstacle",
+    "Sensing",
+    "Switching",
+    "Simulation",
+    "CertifyOptions",
+    "Dynamics",
+    "InputLaw",
+]

@@ -1,0 +1,5 @@
+"""``python -m hybridform`` — the same as the ``hybridform`` console script."""
+
+from .cli import main
+
+raise SystemExit(main())
