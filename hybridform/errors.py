@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["HybridformError", "Problem", "ModelError", "SimulationError", "CertificationError"]
+__all__ = ["HybridformError", "Problem", "ModelError", "SimulationError", "CertificationError", "ReportError"]
 
 
 class HybridformError(Exception):
@@ -71,3 +71,7 @@ class SimulationError(HybridformError):
 
 class CertificationError(HybridformError):
     """A certification request is invalid (not: a verdict of 'not certified')."""
+
+
+class ReportError(HybridformError):
+    """A report cannot be written where asked (not a bug in a result: those are reported)."""

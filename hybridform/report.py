@@ -1,0 +1,312 @@
+"""Reports of a run: ``index.html``, ``report.md``, ``events.json`` and figures, written atomically.
+
+Contract: :func:`write_report` takes a :class:`~hybridform.spec.Model`, the
+:class:`~hybridform.trajectory.Trajectory` of a run (whoever produced it) and optionally a
+certificate (a JSON-like ``dict``), and writes a directory::
+
+    DIR/index.html      self-contained page (inline CSS/JS, figures as data: URIs, animation)
+    DIR/report.md       the same content for a repository or a lab notebook
+    DIR/events.json     every switching event, the run statistics and the provenance
+    DIR/figures/        shapes, trajectory, costs, timeline — each as .svg and .png
+    DIR/certificate.json   when a certificate was given
+    DIR/manifest.json   SHA-256 of every file above; marks the directory as a report
+
+Reports read results and never recompute them: statistics are reductions over the
+stored samples (:mod:`hybridform.runstats`), figures draw the stored arrays
+(:mod:`hybridform.plots`). Nothing here prints; progress goes to an optional callback.
+
+Atomicity: everything is built in a fresh temporary directory next to ``DIR`` and
+swapped in only when complete (rename ``DIR`` aside, rename the new one in, delete the
+old one). If building fails at any point — an exception, a failing figure, a progress
+callback raising ``KeyboardInterrupt`` — the temporary directory is removed and an
+existing ``DIR`` is left exactly as it was. The swap itself is two renames on one file
+system; between them ``DIR`` is briefly absent, never half-written. An existing ``DIR``
+is only replaced when it is empty or was written by this function (has our
+``manifest.json``), so ``--out ~`` cannot wipe a home directory.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import html
+import json
+import math
+import os
+import shutil
+import tempfile
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ReportError
+from .spec import Model
+from .trajectory import Trajectory
+
+__all__ = ["write_report", "report_events", "GENERATOR", "ProgressFn"]
+
+#: ``manifest.json["generator"]`` of every report; its presence allows overwriting DIR.
+GENERATOR = "hybridform report"
+
+ProgressFn = Callable[[float, str], None]
+"""``progress(fraction, message)``: fraction in [0, 1] done, then what starts next."""
+
+_FIGURES = (
+    ("shapes", "Target shape of each formation (centred); edge labels are the desired distances Δ [m]."),
+    ("trajectory", "Output points of the robots; obstacles grey (O1, O2, …), goal ★ with its stop radius; "
+                   "numbered markers: the team at each switch, with the edges of the formation it switches to."),
+    ("costs", "Formation errors V_j and switching costs G_j of every formation (log scale); background: the "
+              "active formation; dotted lines: the switches, numbered as in the event table."),
+    ("timeline", "Active formation over time; dotted lines: switches."),
+)
+
+
+def _finite(obj):
+    """JSON-safe copy: non-finite floats become None (events.json is strict JSON)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def report_events(model: Model, traj: Trajectory, stats, prov) -> dict:
+    """The content of ``events.json`` (events numbered 1.. as in the tables, with flags)."""
+    from . import __version__
+
+    out = traj.to_dict(samples=False)
+    for k, (ev, flags) in enumerate(zip(out["events"], stats.event_flags)):
+        ev["number"] = k + 1
+        ev["flags"] = list(flags.words())
+    head = {"generator": GENERATOR, "hybridform": __version__, "model": model.name,
+            "model_sha256": prov.model_sha256, "formations": list(model.formation_names),
+            "robots": [model.team.robot_name(i) for i in range(model.team.robots)]}
+    return _finite({**head, **out, "statistics": stats.to_dict(), "provenance": prov.to_dict()})
+
+
+# -- Markdown ------------------------------------------------------------------------
+_MD_SPECIAL = str.maketrans({c: "\\" + c for c in "\\`*_[]|#"})
+
+
+def _md(s) -> str:
+    """A user string safe inside Markdown text and tables (HTML escaped, markup inert)."""
+    return html.escape(str(s).replace("\n", " "), quote=False).translate(_MD_SPECIAL)
+
+
+def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return out + [""]
+
+
+def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificate) -> str:
+    from .report_html import LAW_TEXT, event_rows, fmt, stat_rows
+
+    t = model.team
+    lines = [f"# {_md(model.name)} — hybridform report", "",
+             f"{t.robots} robots, {len(model.formations)} formations, {stats.switches} switches; "
+             f"termination: **{_md(stats.termination)}**. Generated {prov.generated_utc} by hybridform "
+             f"{prov.hybridform} (commit `{prov.git_commit}`).", "",
+             "## Scenario", ""]
+    law = LAW_TEXT[t.law] if t.dynamics.value == "unicycle" else "single integrator"
+    lines += _md_table(["item", "value"], [
+        ["robots", f"{t.robots} × {t.dynamics.value}, radius {fmt(t.radius)} m, offset l = {fmt(t.offset)} m"],
+        ["input law", _md(law)],
+        ["speed v0", "unsaturated" if t.speed is None else f"{fmt(t.speed)} m/s"],
+        ["goal", "none" if model.goal is None else
+         f"({fmt(model.goal.position[0])}, {fmt(model.goal.position[1])}), C_AT = {fmt(model.goal.gain)}, "
+         f"stop radius {fmt(model.goal.stop_radius)} m"],
+        ["obstacles", "; ".join(f"O{k + 1}: ({fmt(o.center[0])}, {fmt(o.center[1])}) r {fmt(o.radius)}"
+                                for k, o in enumerate(model.obstacles)) or "none"],
+        ["sensing", "full information" if model.sensing is None else f"range δ = {fmt(model.sensing.range)} m"],
+        ["switching", f"hysteresis {fmt(model.switching.hysteresis)}, min dwell {fmt(model.switching.min_dwell)} s"],
+    ])
+    lines += ["### Formations", "", "![target shapes](figures/shapes.png)", ""]
+    lines += _md_table(["formation", "pairs Δ [m]", "γ", "target"], [
+        [_md(f.name), ", ".join(f"{i}–{k}: {fmt(d)}" for i, k, d, _ in fs.pairs), fmt(f.gain),
+         _md(fs.rigidity.explain()) + "".join(f"<br>warning: {_md(w)}" for w in fs.warnings)]
+        for f, fs in zip(model.formations, summary.formations)])
+    for stem, caption in _FIGURES[1:]:
+        lines += [f"## {stem.capitalize()}", "", f"![{stem}](figures/{stem}.png)", "", caption, ""]
+    lines += ["## Switching events", ""]
+    rows = event_rows(model, traj, stats)
+    if rows:
+        lines += _md_table(
+            ["#", "t [s]", "from → to"] + [f"G[{_md(f.name)}]" for f in model.formations]
+            + ["dh/dt", "positions", "cause", "flags"],
+            [[str(r["number"]), r["t"], f"{_md(r['source'])} → {_md(r['target'])}", *r["costs"], r["rate"],
+              "<br>".join(_md(p) for p in r["positions"]), _md(r["cause"]), r["flags"]] for r in rows])
+    else:
+        lines += [f"No switches: the run stayed in {_md(stats.final_mode)}.", ""]
+    lines += ["## Statistics", "", f"From the {stats.samples} stored samples (nothing re-simulated).", ""]
+    lines += _md_table(["statistic", "value"], [[_md(a), _md(b)] for a, b in stat_rows(model, stats)])
+    lines += _md_table(["mode", "from [s]", "to [s]", "dwell [s]"],
+                       [[_md(d.mode), fmt(d.start), fmt(d.end), fmt(d.duration) + (" (run ended)" if d.censored else "")]
+                        for d in stats.dwells])
+    if certificate is not None:
+        text = json.dumps(_finite(certificate), indent=2, ensure_ascii=False, default=str)
+        lines += ["## Certificate", "", "```json", text.replace("```", "` ` `"), "```", ""]
+    lines += ["## Provenance", ""]
+    lines += _md_table(["item", "value"], [
+        ["hybridform", prov.hybridform], ["git commit", f"`{prov.git_commit}`"],
+        ["python", _md(f"{prov.python} on {prov.platform}")],
+        *[[name, ver] for name, ver in prov.packages],
+        ["model file", _md(prov.model_file)], ["model file SHA-256", f"`{prov.model_sha256}`"],
+        ["parameter digest", f"`{prov.model_digest}`"], ["generated (UTC)", prov.generated_utc]])
+    lines += ["### Parameters", ""]
+    lines += _md_table(["parameter", "value"], [[_md(k), _md(v)] for k, v in prov.parameters])
+    return "\n".join(lines)
+
+
+# -- the directory ---------------------------------------------------------------------
+def _is_report_dir(path: Path) -> bool:
+    try:
+        with open(path / "manifest.json", encoding="utf-8") as fh:
+            return json.load(fh).get("generator") == GENERATOR
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _check_target(out: Path) -> None:
+    if out.exists() or out.is_symlink():
+        if not out.is_dir() or out.is_symlink():
+            raise ReportError(f"{out}: exists and is not a directory; choose another --out or remove it")
+        if any(out.iterdir()) and not _is_report_dir(out):
+            raise ReportError(f"{out}: exists, is not empty and is not a hybridform report (no manifest.json "
+                              f"of ours); refusing to replace it — choose a new or empty --out directory")
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _swap(tmp: Path, out: Path) -> None:
+    if not out.exists():
+        os.rename(tmp, out)
+        return
+    old = out.with_name(f".{out.name}.old-{uuid.uuid4().hex[:8]}")
+    os.rename(out, old)
+    try:
+        os.rename(tmp, out)
+    except BaseException:
+        os.rename(old, out)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _build(tmp: Path, model: Model, traj: Trajectory, certificate: dict | None, step: Callable[[str], None]) -> None:
+    from . import plots
+    from .checks import summarise
+    from .provenance import collect
+    from .report_html import FigureFile, render_html
+    from .runstats import run_stats
+
+    step("statistics from the samples")
+    stats = run_stats(model, traj)
+    summary = summarise(model)
+    prov = collect(model)
+    model_text = None
+    if model.source:
+        try:
+            model_text = Path(model.source).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError):
+            model_text = None
+
+    makers = {
+        "shapes": lambda: plots.formation_shapes(model, [fs.target for fs in summary.formations]),
+        "trajectory": lambda: plots.trajectory_plot(model, traj),
+        "costs": lambda: plots.cost_plot(model, traj),
+        "timeline": lambda: plots.mode_timeline(model, traj),
+    }
+    (tmp / "figures").mkdir()
+    figures = {}
+    for stem, caption in _FIGURES:
+        step(f"figure: {stem}")
+        fig = makers[stem]()
+        svg, png = plots.render(fig, "svg"), plots.render(fig, "png")
+        (tmp / "figures" / f"{stem}.svg").write_bytes(svg)
+        (tmp / "figures" / f"{stem}.png").write_bytes(png)
+        figures[stem] = FigureFile(stem, caption, svg, png)
+
+    step("events.json")
+    events = report_events(model, traj, stats, prov)
+    (tmp / "events.json").write_text(json.dumps(events, indent=1, allow_nan=False, ensure_ascii=False) + "\n",
+                                     encoding="utf-8")
+    if certificate is not None:
+        (tmp / "certificate.json").write_text(
+            json.dumps(_finite(certificate), indent=1, allow_nan=False, ensure_ascii=False, default=str) + "\n",
+            encoding="utf-8")
+
+    step("report.md")
+    (tmp / "report.md").write_text(_markdown(model, traj, stats, summary, prov, certificate) + "\n", encoding="utf-8")
+
+    step("index.html")
+    page = render_html(model, traj, stats=stats, summary=summary, prov=prov, figures=figures,
+                       certificate=certificate, model_text=model_text)
+    (tmp / "index.html").write_text(page, encoding="utf-8")
+
+    step("manifest.json")
+    files = sorted(p for p in tmp.rglob("*") if p.is_file())
+    manifest = {"generator": GENERATOR, "hybridform": prov.hybridform, "model": model.name,
+                "files": {p.relative_to(tmp).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}}
+    (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+
+
+def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLike, *,
+                 certificate: dict | None = None, progress: ProgressFn | None = None) -> Path:
+    """Write the report of one run to ``out_dir``, atomically; returns the path of ``index.html``.
+
+    Parameters
+    ----------
+    model : Model
+        The scenario the run simulated (for drawing, names and parameters).
+    trajectory : Trajectory
+        The run, from :func:`hybridform.simulate` or anything honouring its contract.
+    out_dir : path
+        The report directory. Created (with parents) if missing; an existing one is
+        replaced only if empty or a previous report (see the module docstring).
+    certificate : dict, optional
+        A JSON-like certificate (e.g. ``Certificate.to_dict()``); adds a section and
+        ``certificate.json``. A boolean ``certified`` (or a ``verdict`` string) is shown
+        as a badge; everything else is rendered as nested tables.
+    progress : callable, optional
+        ``progress(fraction, message)`` before each stage and ``progress(1.0, "done")``.
+        It may raise (e.g. ``KeyboardInterrupt``) to abandon the report; ``out_dir``
+        is then untouched.
+
+    Raises
+    ------
+    ReportError
+        ``out_dir`` exists but is a file, or a non-empty directory that is not a report.
+    ValueError
+        The trajectory is empty or its arrays disagree in length.
+    """
+    out = Path(os.path.abspath(os.fspath(out_dir)))
+    _check_target(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stages = 1 + len(_FIGURES) + 4
+    done = [0]
+
+    def step(message: str) -> None:
+        if progress is not None:
+            progress(done[0] / stages, message)
+        done[0] += 1
+
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())
+        _build(tmp, model, trajectory, certificate, step)
+        _swap(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if progress is not None:
+        progress(1.0, "done")
+    return out / "index.html"
