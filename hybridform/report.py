@@ -7,7 +7,7 @@ certificate (a JSON-like ``dict``), and writes a directory::
     DIR/index.html      self-contained page (inline CSS/JS, figures as data: URIs, animation)
     DIR/report.md       the same content for a repository or a lab notebook
     DIR/events.json     every switching event, the run statistics and the provenance
-    DIR/figures/        shapes, trajectory, costs, timeline — each as .svg and .png
+    DIR/figures/        shapes, trajectory, costs, timeline — each as .svg (and .png by default)
     DIR/certificate.json   when a certificate was given
     DIR/manifest.json   SHA-256 of every file above; marks the directory as a report
 
@@ -104,7 +104,7 @@ def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
     return out + [""]
 
 
-def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificate) -> str:
+def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificate, ext: str) -> str:
     from .report_html import LAW_TEXT, event_rows, fmt, stat_rows
 
     t = model.team
@@ -126,13 +126,13 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificate)
         ["sensing", "full information" if model.sensing is None else f"range δ = {fmt(model.sensing.range)} m"],
         ["switching", f"hysteresis {fmt(model.switching.hysteresis)}, min dwell {fmt(model.switching.min_dwell)} s"],
     ])
-    lines += ["### Formations", "", "![target shapes](figures/shapes.png)", ""]
+    lines += ["### Formations", "", f"![target shapes](figures/shapes.{ext})", ""]
     lines += _md_table(["formation", "pairs Δ [m]", "γ", "target"], [
         [_md(f.name), ", ".join(f"{i}–{k}: {fmt(d)}" for i, k, d, _ in fs.pairs), fmt(f.gain),
          _md(fs.rigidity.explain()) + "".join(f"<br>warning: {_md(w)}" for w in fs.warnings)]
         for f, fs in zip(model.formations, summary.formations)])
     for stem, caption in _FIGURES[1:]:
-        lines += [f"## {stem.capitalize()}", "", f"![{stem}](figures/{stem}.png)", "", caption, ""]
+        lines += [f"## {stem.capitalize()}", "", f"![{stem}](figures/{stem}.{ext})", "", caption, ""]
     lines += ["## Switching events", ""]
     rows = event_rows(model, traj, stats)
     if rows:
@@ -201,7 +201,8 @@ def _swap(tmp: Path, out: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _build(tmp: Path, model: Model, traj: Trajectory, certificate: dict | None, step: Callable[[str], None]) -> None:
+def _build(tmp: Path, model: Model, traj: Trajectory, certificate: dict | None, formats: tuple[str, ...],
+           step: Callable[[str], None]) -> None:
     from . import plots
     from .checks import summarise
     from .provenance import collect
@@ -230,10 +231,11 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate: dict | None, 
     for stem, caption in _FIGURES:
         step(f"figure: {stem}")
         fig = makers[stem]()
-        svg, png = plots.render(fig, "svg"), plots.render(fig, "png")
+        svg = plots.render(fig, "svg")  # always: the page embeds it
         (tmp / "figures" / f"{stem}.svg").write_bytes(svg)
-        (tmp / "figures" / f"{stem}.png").write_bytes(png)
-        figures[stem] = FigureFile(stem, caption, svg, png)
+        if "png" in formats:
+            (tmp / "figures" / f"{stem}.png").write_bytes(plots.render(fig, "png"))
+        figures[stem] = FigureFile(stem, caption, svg)
 
     step("events.json")
     events = report_events(model, traj, stats, prov)
@@ -245,7 +247,8 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate: dict | None, 
             encoding="utf-8")
 
     step("report.md")
-    (tmp / "report.md").write_text(_markdown(model, traj, stats, summary, prov, certificate) + "\n", encoding="utf-8")
+    md = _markdown(model, traj, stats, summary, prov, certificate, "png" if "png" in formats else "svg")
+    (tmp / "report.md").write_text(md + "\n", encoding="utf-8")
 
     step("index.html")
     page = render_html(model, traj, stats=stats, summary=summary, prov=prov, figures=figures,
@@ -260,7 +263,8 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate: dict | None, 
 
 
 def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLike, *,
-                 certificate: dict | None = None, progress: ProgressFn | None = None) -> Path:
+                 certificate: dict | None = None, progress: ProgressFn | None = None,
+                 figure_formats: tuple[str, ...] = ("svg", "png")) -> Path:
     """Write the report of one run to ``out_dir``, atomically; returns the path of ``index.html``.
 
     Parameters
@@ -276,6 +280,10 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
         A JSON-like certificate (e.g. ``Certificate.to_dict()``); adds a section and
         ``certificate.json``. A boolean ``certified`` (or a ``verdict`` string) is shown
         as a badge; everything else is rendered as nested tables.
+    figure_formats : tuple of str
+        Files written to ``figures/``: ``"svg"`` always (the page embeds it), ``"png"``
+        too by default (for slides and Markdown viewers without SVG; it doubles the
+        rendering time, which tests avoid).
     progress : callable, optional
         ``progress(fraction, message)`` before each stage and ``progress(1.0, "done")``.
         It may raise (e.g. ``KeyboardInterrupt``) to abandon the report; ``out_dir``
@@ -288,6 +296,9 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
     ValueError
         The trajectory is empty or its arrays disagree in length.
     """
+    bad = set(figure_formats) - {"svg", "png"}
+    if bad or "svg" not in figure_formats:
+        raise ValueError(f"figure_formats must contain 'svg' and may add 'png', got {tuple(figure_formats)!r}")
     out = Path(os.path.abspath(os.fspath(out_dir)))
     _check_target(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -302,7 +313,7 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
     try:
         os.chmod(tmp, 0o777 & ~_umask())
-        _build(tmp, model, trajectory, certificate, step)
+        _build(tmp, model, trajectory, certificate, tuple(figure_formats), step)
         _swap(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -36,6 +36,10 @@ __all__ = ["FigureFile", "render_html", "animation_data", "fmt", "LAW_TEXT", "MA
 #: ≈0.5 MB of JSON, a size a browser parses in milliseconds.
 MAX_FRAMES = 2000
 
+#: Decimals of times [s] and coordinates [m] in the animation data (and of the event rows'
+#: ``data-t``, so that clicking a row lands exactly on the switch's frames).
+ANIM_DECIMALS = 5
+
 LAW_TEXT = {
     InputLaw.PAPER: "paper (Sec. 3): u1 = min(v0, 1/‖B‖), u2 = C·wrap(φ_B − θ)",
     InputLaw.OFFSET: "offset point (Sec. 2): ẋ_i = sat_v0(B), u = R(θ, l)⁻¹ ẋ_i",
@@ -44,12 +48,11 @@ LAW_TEXT = {
 
 @dataclass(frozen=True)
 class FigureFile:
-    """One figure of the report: its file stem, caption and rendered bytes."""
+    """One figure of the report: its file stem, caption and SVG bytes."""
 
     stem: str
     caption: str
     svg: bytes
-    png: bytes
 
     @property
     def uri(self) -> str:
@@ -92,7 +95,7 @@ def animation_data(model: Model, traj: Trajectory, *, max_frames: int = MAX_FRAM
         base = np.unique(np.linspace(0, n_t - 1, max_frames).round().astype(int))
         keep = np.unique(np.concatenate([base, np.array(sorted(ev_idx), dtype=int)]))
     states = np.asarray(traj.states, dtype=float)[keep]
-    r5 = lambda a: np.round(np.asarray(a, dtype=float), 5).tolist()
+    r5 = lambda a: np.round(np.asarray(a, dtype=float), ANIM_DECIMALS).tolist()
     unicycle = states.shape[-1] == 3
     data = {
         "t": r5(t[keep]),
@@ -130,7 +133,7 @@ def event_rows(model: Model, traj: Trajectory, stats: RunStats) -> list[dict]:
     for k, ev in enumerate(traj.events):
         pos = [f"{model.team.robot_name(i)}: ({p[0]:.3f}, {p[1]:.3f})" for i, p in enumerate(ev.positions)]
         costs = [fmt(c) for c in ev.costs] or ["n/a"] * len(model.formations)
-        rows.append({"number": k + 1, "t": f"{ev.t:.6f}", "t_raw": repr(float(ev.t)), "source": ev.source,
+        rows.append({"number": k + 1, "t": f"{ev.t:.6f}", "t_raw": repr(float(np.round(ev.t, ANIM_DECIMALS))), "source": ev.source,
                      "target": ev.target, "costs": costs, "rate": fmt(ev.guard_rate), "positions": pos,
                      "cause": ev.cause or "—", "flags": ", ".join(stats.event_flags[k].words()) or "—"})
     return rows

@@ -1,0 +1,120 @@
+"""``hybridform report MODEL --out DIR``: simulate a model and write its report.
+
+Registered by :mod:`hybridform.cli` (pluggable verbs). Only this module and ``cli`` print.
+Progress goes to stderr, one line per stage; the last line on stdout is the path of
+``index.html``, so scripts can open it.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from .errors import HybridformError, ReportError
+
+__all__ = ["add_parser", "progress_printer"]
+
+
+def progress_printer(stream=None):
+    """A ``progress(fraction, message)`` callback printing ``[ 40%] message`` lines."""
+    stream = stream if stream is not None else sys.stderr
+
+    def show(fraction: float, message: str) -> None:
+        print(f"[{100 * fraction:3.0f}%] {message}", file=stream, flush=True)
+
+    return show
+
+
+def _simulate():
+    try:
+        from . import simulate
+    except ImportError:
+        simulate = None
+    if simulate is None or not callable(simulate):
+        raise HybridformError("this hybridform has no simulator (hybridform.simulate is missing); "
+                              "install a build that includes it, or call hybridform.report.write_report("
+                              "model, trajectory, out_dir) with a trajectory from elsewhere")
+    return simulate
+
+
+def _read_certificate(path: str) -> dict:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            cert = json.load(fh)
+    except FileNotFoundError:
+        raise ReportError(f"{path}: no such certificate file; pass the JSON written by `hybridform certify "
+                          f"--json`") from None
+    except (OSError, ValueError) as exc:
+        raise ReportError(f"{path}: not a readable JSON certificate ({exc}); pass the JSON written by "
+                          f"`hybridform certify --json`") from None
+    if not isinstance(cert, dict):
+        raise ReportError(f"{path}: a certificate must be a JSON object, got {type(cert).__name__}")
+    return cert
+
+
+def _certify(model) -> dict:
+    try:
+        from . import certify
+    except ImportError:
+        certify = None
+    if certify is None or not callable(certify):
+        raise HybridformError("this hybridform has no certifier (hybridform.certify is missing); drop --certify "
+                              "or pass an existing certificate with --certificate JSON")
+    cert = certify(model)
+    if hasattr(cert, "to_dict"):
+        return cert.to_dict()
+    import dataclasses
+
+    if dataclasses.is_dataclass(cert):
+        return dataclasses.asdict(cert)
+    if isinstance(cert, dict):
+        return cert
+    raise HybridformError(f"hybridform.certify returned a {type(cert).__name__}, which the report cannot read")
+
+
+def _cmd_report(args) -> int:
+    from .cli import EXIT_INPUT, EXIT_OK, _load
+    from .report import write_report
+
+    if args.t_final is not None and not args.t_final > 0:
+        print(f"error: --t-final: must be > 0 s, got {args.t_final:g}; pass a positive horizon", file=sys.stderr)
+        return EXIT_INPUT
+    model = _load(args.model)
+    if args.certificate and args.certify:
+        print("error: --certify and --certificate: give one of them", file=sys.stderr)
+        return EXIT_INPUT
+    certificate = _read_certificate(args.certificate) if args.certificate else None
+    simulate = _simulate()
+    if args.certify:
+        if not args.quiet:
+            print(f"certifying {model.name} ...", file=sys.stderr, flush=True)
+        certificate = _certify(model)
+    quiet = args.quiet
+    if not quiet:
+        print(f"simulating {model.name} ...", file=sys.stderr, flush=True)
+    traj = simulate(model, t_final=args.t_final)
+    if not quiet:
+        print(f"{len(traj.events)} switches; {traj.termination.value} at t = {float(traj.t[-1]):.4g} s",
+              file=sys.stderr, flush=True)
+    index = write_report(model, traj, args.out, certificate=certificate,
+                         progress=None if quiet else progress_printer(),
+                         figure_formats=("svg",) if args.no_png else ("svg", "png"))
+    print(index)
+    return EXIT_OK
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("report", help="simulate a model and write an HTML/Markdown/JSON report",
+                       description="Simulate MODEL and write DIR/index.html (self-contained), DIR/report.md, "
+                                   "DIR/events.json and DIR/figures/. DIR is replaced atomically, and only if it "
+                                   "is empty or an earlier report.")
+    p.add_argument("model", help="model file (TOML)")
+    p.add_argument("--out", required=True, metavar="DIR", help="report directory")
+    p.add_argument("--t-final", type=float, default=None, metavar="T",
+                   help="simulation horizon [s] (default: the model's simulation.t_final)")
+    p.add_argument("--certificate", metavar="JSON", default=None,
+                   help="include this certificate (JSON from `hybridform certify --json`)")
+    p.add_argument("--certify", action="store_true", help="run `hybridform certify` and include its certificate")
+    p.add_argument("--no-png", action="store_true", help="write figures as SVG only (faster)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_report)

@@ -1,0 +1,319 @@
+"""Content tests of ``hybridform report`` on a synthetic run (tests/synthetic.py).
+
+No simulator is involved: the trajectory is built in the test helper, so these tests pin
+the report's contract — it reads a Trajectory and never recomputes dynamics.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+import synthetic
+
+from hybridform import plots
+from hybridform.errors import ReportError
+from hybridform.report import GENERATOR, write_report
+from hybridform.report_html import animation_data
+from hybridform.runstats import run_stats
+from hybridform.spec import Team
+from hybridform.trajectory import Event, Trajectory
+
+HOSTILE = "<script>alert(1)</script>"
+SVG = ("svg",)  # PNG rendering doubles the time and is covered once, by the `report` fixture
+
+
+@pytest.fixture(scope="module")
+def run():
+    return synthetic.run()
+
+
+@pytest.fixture(scope="module")
+def report(run, tmp_path_factory):
+    model, traj = run
+    out = tmp_path_factory.mktemp("rep") / "report"
+    index = write_report(model, traj, out)  # default formats: SVG and PNG
+    return out, index
+
+
+@pytest.fixture(scope="module")
+def hostile(tmp_path_factory):
+    import dataclasses
+
+    model = synthetic.model(triangle_name=HOSTILE, line_name="li|ne & *co_l*", name='<img src=x onerror="alert(2)">')
+    team = dataclasses.replace(model.team, names=("<b>r1</b>", "r2'\"", "</script><script>alert(3)</script>"))
+    model = dataclasses.replace(model, team=team)
+    model, traj = synthetic.run(model)
+    out = tmp_path_factory.mktemp("hostile") / "report"
+    cert = {"certified": False, "reason": HOSTILE, "margins": [1e-3, float("nan")]}
+    write_report(model, traj, out, certificate=cert, figure_formats=SVG)
+    return model, traj, out
+
+
+class _Rows(HTMLParser):
+    """Counts <tr> inside the <tbody> of the table with id="events"; collects src/href values."""
+
+    def __init__(self):
+        super().__init__()
+        self.in_events = self.in_body = False
+        self.rows = 0
+        self.refs: list[tuple[str, str, str]] = []
+        self.scripts = 0
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "table" and a.get("id") == "events":
+            self.in_events = True
+        if self.in_events and tag == "tbody":
+            self.in_body = True
+        if self.in_body and tag == "tr":
+            self.rows += 1
+        if tag == "script":
+            self.scripts += 1
+        for k, v in attrs:
+            if k in ("src", "href", "action", "poster", "data") and v is not None:
+                self.refs.append((tag, k, v))
+
+    def handle_endtag(self, tag):
+        if tag == "tbody":
+            self.in_body = False
+        if tag == "table":
+            self.in_events = False
+
+
+def _parse(index: Path) -> _Rows:
+    p = _Rows()
+    p.feed(index.read_text(encoding="utf-8"))
+    return p
+
+
+def test_files_and_manifest(report):
+    out, index = report
+    assert index == out / "index.html"
+    for name in ("index.html", "report.md", "events.json", "manifest.json"):
+        assert (out / name).is_file()
+    for stem in ("shapes", "trajectory", "costs", "timeline"):
+        assert (out / "figures" / f"{stem}.svg").stat().st_size > 1000
+        assert (out / "figures" / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["generator"] == GENERATOR
+    for rel, digest in manifest["files"].items():
+        assert hashlib.sha256((out / rel).read_bytes()).hexdigest() == digest
+    assert not list(out.parent.glob(".report.*")), "temporary directories left behind"
+
+
+def test_events_json_matches_trajectory(run, report):
+    _, traj = run
+    data = json.loads((report[0] / "events.json").read_text())
+    assert len(traj.events) == 2
+    assert [(e["t"], e["from"], e["to"]) for e in data["events"]] == [(ev.t, ev.source, ev.target) for ev in traj.events]
+    assert [e["number"] for e in data["events"]] == [1, 2]
+    assert data["termination"] == traj.termination.key
+    assert data["statistics"]["switches"] == 2
+    assert data["provenance"]["packages"]["numpy"] == np.__version__
+
+
+def test_one_table_row_per_event(report):
+    out, index = report
+    events = json.loads((out / "events.json").read_text())["events"]
+    assert _parse(index).rows == len(events)
+    md = (out / "report.md").read_text()
+    sec = md.split("## Switching events")[1].split("## ")[0]
+    assert len([ln for ln in sec.splitlines() if re.match(r"^\| \d+ \|", ln)]) == len(events)
+
+
+def test_self_contained(report):
+    _, index = report
+    text = index.read_text(encoding="utf-8")
+    assert "http://" not in text and "https://" not in text
+    assert not re.search(r"""(src|href)\s*=\s*["']?//""", text)
+    assert not re.search(r"@import|url\(\s*['\"]?(?!data:)", text)
+    for tag, attr, value in _parse(index).refs:
+        assert value.startswith(("data:", "#")), f"<{tag} {attr}={value[:40]!r}> points outside the page"
+    assert "default-src 'none'" in text  # the CSP makes any leftover reference fail in the browser
+
+
+def test_escaping(hostile):
+    model, traj, out = hostile
+    text = (out / "index.html").read_text(encoding="utf-8")
+    assert HOSTILE not in text
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in text
+    assert "alert(3)</script>" not in text and 'onerror="alert(2)"' not in text and "<b>r1</b>" not in text
+    p = _parse(out / "index.html")
+    assert p.scripts == 2  # the JSON island and our animation script, nothing injected
+    island = text.split('id="hf-data">')[1].split("</script>")[0]
+    assert "<" not in island and json.loads(island)["modes"][0]["name"] == HOSTILE
+    assert p.rows == len(traj.events)
+    md = (out / "report.md").read_text()
+    md = re.sub(r"```json.*?```", "", md, flags=re.S)  # the certificate as a code block is inert
+    assert "<script>" not in md and "<b>r1</b>" not in md and "li\\|ne" in md
+    assert json.loads((out / "events.json").read_text())["formations"][0] == HOSTILE
+    cert = json.loads((out / "certificate.json").read_text())
+    assert cert["margins"] == [1e-3, None]  # strict JSON: NaN becomes null
+    assert 'id="cert-verdict">not certified' in text
+
+
+def test_stats_against_independent_reduction(run):
+    """Reference: plain-Python loops over the same samples. Tolerance 1e-12: the same floats
+    reduced in a different order (norms, subtractions) agree to a few ulps."""
+    model, traj = run
+    s = run_stats(model, traj)
+    bodies = traj.states[..., :2]
+    best = math.inf
+    for k in range(len(traj.t)):
+        for i in range(3):
+            for o in model.obstacles:
+                d = math.hypot(bodies[k, i, 0] - o.center[0], bodies[k, i, 1] - o.center[1]) - o.radius - model.team.radius
+                best = min(best, d)
+    assert s.clearance.value == pytest.approx(best, abs=1e-12)
+    sep = min(math.dist(bodies[k, i], bodies[k, j]) for k in range(len(traj.t)) for i in range(3) for j in range(i + 1, 3))
+    assert s.separation.value == pytest.approx(sep, abs=1e-12)
+    assert s.body_gap == pytest.approx(sep - 2 * model.team.radius, abs=1e-12)
+    g = model.goal
+    first = next(traj.t[k] for k in range(len(traj.t))
+                 if all(math.dist(traj.points[k, i], g.position) <= g.stop_radius for i in range(3)))
+    assert s.time_to_goal == first
+    e1, e2 = (e.t for e in traj.events)
+    assert [d.mode for d in s.dwells] == ["triangle", "line", "triangle"]
+    assert [d.duration for d in s.dwells] == pytest.approx([e1 - traj.t[0], e2 - e1, traj.t[-1] - e2], abs=1e-12)
+    assert s.min_dwell == pytest.approx(min(e1, e2 - e1), abs=1e-12)
+    assert s.switches == 2 and not s.chattering
+    length = [sum(math.dist(traj.points[k, i], traj.points[k + 1, i]) for k in range(len(traj.t) - 1)) for i in range(3)]
+    assert s.path_lengths == pytest.approx(length, rel=1e-12)
+
+
+def _with_events(traj: Trajectory, times: list[float], rates=None, names=("triangle", "line")) -> Trajectory:
+    """The synthetic samples with a made-up event list (flags only look at events)."""
+    evs, cur = [], 0
+    for k, t in enumerate(times):
+        evs.append(Event(t=t, source=names[cur], target=names[1 - cur], source_index=cur, target_index=1 - cur,
+                         costs=(1.0, 1.0), guard_rate=-1.0 if rates is None else rates[k]))
+        cur = 1 - cur
+    import dataclasses
+
+    return dataclasses.replace(traj, events=tuple(evs))
+
+
+def test_chattering_flags(run):
+    model, traj = run  # chatter_window 0.1 s, chatter_count 6
+    s = run_stats(model, _with_events(traj, [1.0, 1.05, 3.0]))
+    assert [f.words() for f in s.event_flags] == [(), ("rapid", "reversal"), ()]
+    assert s.chattering
+    s = run_stats(model, _with_events(traj, [2.0 + 0.01 * k for k in range(6)], rates=[-1.0] * 5 + [1e-9]))
+    assert all(f.burst for f in s.event_flags)
+    assert [f.grazing for f in s.event_flags] == [False] * 5 + [True]
+    assert not run_stats(model, _with_events(traj, [1.0, 3.0])).chattering
+
+
+def _tree(path: Path) -> dict[str, bytes]:
+    return {p.relative_to(path).as_posix(): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def test_failure_leaves_previous_report_intact(run, tmp_path, monkeypatch):
+    model, traj = run
+    out = tmp_path / "rep"
+    write_report(model, traj, out, figure_formats=SVG)
+    before = _tree(out)
+
+    def interrupt(fraction, message):
+        if message == "index.html":
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_report(model, traj, out, progress=interrupt, figure_formats=SVG)
+    assert _tree(out) == before
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("figure exploded")
+
+    monkeypatch.setattr(plots, "cost_plot", broken)
+    with pytest.raises(RuntimeError, match="figure exploded"):
+        write_report(model, traj, out, figure_formats=SVG)
+    assert _tree(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"], "temporary directories left behind"
+
+
+def test_replaces_previous_report_but_not_foreign_directories(run, tmp_path):
+    model, traj = run
+    out = tmp_path / "rep"
+    write_report(model, traj, out, figure_formats=SVG)
+    (out / "stale.txt").write_text("from an older report")
+    write_report(model, traj, out, figure_formats=SVG)
+    assert not (out / "stale.txt").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+
+    foreign = tmp_path / "home"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("precious")
+    with pytest.raises(ReportError, match="not a hybridform report"):
+        write_report(model, traj, foreign, figure_formats=SVG)
+    assert (foreign / "thesis.tex").read_text() == "precious"
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    with pytest.raises(ReportError, match="not a directory"):
+        write_report(model, traj, afile, figure_formats=SVG)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert write_report(model, traj, empty, figure_formats=SVG).is_file()
+
+
+def test_progress_is_monotone_and_finishes(run, tmp_path):
+    model, traj = run
+    seen = []
+    write_report(model, traj, tmp_path / "r", progress=lambda f, m: seen.append((f, m)), figure_formats=SVG)
+    fr = [f for f, _ in seen]
+    assert fr == sorted(fr) and fr[0] == 0.0 and seen[-1] == (1.0, "done") and len(seen) >= 8
+
+
+def test_run_without_switches(run, tmp_path):
+    import dataclasses
+
+    model, traj = run
+    k = int(np.searchsorted(traj.t, 0.9))
+    short = dataclasses.replace(traj, t=traj.t[:k], states=traj.states[:k], points=traj.points[:k],
+                                modes=traj.modes[:k], costs=traj.costs[:k], events=())
+    out = tmp_path / "r"
+    write_report(model, short, out, figure_formats=SVG)
+    text = (out / "index.html").read_text()
+    assert 'id="no-events"' in text and _parse(out / "index.html").rows == 0
+    assert json.loads((out / "events.json").read_text())["events"] == []
+
+
+def test_single_integrator_and_single_robot_team(tmp_path):
+    import dataclasses
+
+    from hybridform.spec import Dynamics
+
+    model, traj = synthetic.run()
+    si = dataclasses.replace(model, team=dataclasses.replace(model.team, dynamics=Dynamics.SINGLE_INTEGRATOR,
+                                                             speed=None))
+    si_traj = dataclasses.replace(traj, states=traj.points.copy())
+    write_report(si, si_traj, tmp_path / "si", figure_formats=SVG)
+    assert json.loads((tmp_path / "si" / "events.json").read_text())["statistics"]["min_robot_separation"]
+
+
+def test_animation_decimation_keeps_every_switch(run):
+    model, traj = run
+    data, decimated = animation_data(model, traj, max_frames=50)
+    assert decimated and 50 <= len(data["t"]) <= 54
+    for ev in traj.events:  # both samples of each switch: mode before and after
+        at = [m for t, m in zip(data["t"], data["mode"]) if abs(t - round(ev.t, 5)) < 1e-9]
+        assert at == [ev.source_index, ev.target_index]
+    assert data["t"] == sorted(data["t"])
+
+
+def test_team_names_reach_the_page(run, tmp_path):
+    import dataclasses
+
+    model, traj = run
+    named = dataclasses.replace(model, team=dataclasses.replace(model.team, names=("alpha", "beta", "gamma")))
+    assert isinstance(named.team, Team)
+    write_report(named, traj, tmp_path / "r", figure_formats=SVG)
+    text = (tmp_path / "r" / "index.html").read_text()
+    assert "robots alpha and beta" in text or "alpha" in text

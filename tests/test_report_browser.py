@@ -1,0 +1,130 @@
+"""The report page in a real headless Chromium (Debian's ``chromium`` package).
+
+Driven by playwright with ``executable_path`` pointing at the system browser —
+playwright's own browser download is never used. The browser is looked up as
+``$HYBRIDFORM_CHROMIUM``, then ``chromium`` / ``chromium-browser`` on PATH, then
+``/usr/bin/chromium``; the tests skip (with that reason) only when none exists.
+A missing playwright package is a failure, not a skip: it is a test dependency
+(``pip install -e .[test]``).
+
+Set ``HYBRIDFORM_SCREENSHOT=path.png`` to keep a full-page screenshot of the report.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+import synthetic
+
+from hybridform.report import write_report
+
+pytestmark = pytest.mark.browser
+
+FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync"]
+
+
+def _chromium() -> str | None:
+    env = os.environ.get("HYBRIDFORM_CHROMIUM")
+    if env:
+        return env if os.access(env, os.X_OK) else None
+    for name in ("chromium", "chromium-browser"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return "/usr/bin/chromium" if os.access("/usr/bin/chromium", os.X_OK) else None
+
+
+@pytest.fixture(scope="module")
+def browser_context(tmp_path_factory):
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("no Chromium found ($HYBRIDFORM_CHROMIUM, chromium on PATH, /usr/bin/chromium); "
+                    "install it with: apt-get update && apt-get install -y chromium")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as exc:  # a test dependency, not an environment limitation: fail loudly
+        pytest.fail(f"playwright is not installed ({exc}); pip install -e '.[test]'")
+    with sync_playwright() as pw:
+        ctx = pw.chromium.launch_persistent_context(str(tmp_path_factory.mktemp("chromium-profile")),
+                                                    executable_path=exe, headless=True, args=FLAGS,
+                                                    viewport={"width": 1280, "height": 900})
+        try:
+            yield ctx
+        finally:
+            ctx.close()
+
+
+class _Page:
+    """A loaded page plus everything it logged or requested."""
+
+    def __init__(self, ctx, index: Path):
+        self.errors: list[str] = []
+        self.requests: list[str] = []
+        self.dialogs: list[str] = []
+        self.page = ctx.new_page()
+        self.page.on("console", lambda m: self.errors.append(f"console.{m.type}: {m.text}")
+                     if m.type in ("error", "warning") else None)
+        self.page.on("pageerror", lambda e: self.errors.append(f"pageerror: {e}"))
+        self.page.on("request", lambda r: self.requests.append(r.url))
+        self.page.on("dialog", lambda d: (self.dialogs.append(d.message), d.dismiss()))
+        self.page.goto(index.as_uri(), wait_until="load")
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    model, traj = synthetic.run()
+    out = tmp_path_factory.mktemp("browser") / "report"
+    return model, traj, write_report(model, traj, out, figure_formats=("svg",))
+
+
+def test_page_loads_clean_and_animation_plays(browser_context, report):
+    model, traj, index = report
+    p = _Page(browser_context, index)
+    page = p.page
+    events = json.loads((index.parent / "events.json").read_text())["events"]
+    assert page.locator("#events tbody tr").count() == len(events) == 2
+    assert page.locator("#anim-mode").text_content() == model.formations[0].name
+
+    t_before = float(page.get_attribute("#anim-time", "data-t"))
+    page.click("#anim-play")
+    # a function, not a string: the page's CSP forbids eval, and a string predicate is eval'd
+    page.wait_for_function("t0 => parseFloat(document.getElementById('anim-time').dataset.t) > t0 + 0.05",
+                           arg=t_before, timeout=10_000)
+    assert page.get_attribute("#anim-play", "aria-pressed") == "true"
+    page.click("#anim-play")  # pause: time stops advancing
+    t_paused = float(page.get_attribute("#anim-time", "data-t"))
+    page.wait_for_timeout(300)
+    assert float(page.get_attribute("#anim-time", "data-t")) == t_paused > t_before
+
+    # the slider's last frame shows the final mode; clicking event 1 jumps to its time and new mode
+    page.eval_on_selector("#anim-slider", "el => { el.value = el.max; el.dispatchEvent(new Event('input')); }")
+    assert float(page.get_attribute("#anim-time", "data-t")) == pytest.approx(traj.t[-1], abs=1e-5)
+    page.click("#events tbody tr:nth-child(1)")
+    assert float(page.get_attribute("#anim-time", "data-t")) == pytest.approx(traj.events[0].t, abs=1e-5)
+    assert page.locator("#anim-mode").text_content() == traj.events[0].target
+
+    shot = os.environ.get("HYBRIDFORM_SCREENSHOT")
+    if shot:
+        page.screenshot(path=shot, full_page=True)
+    assert p.errors == []
+    assert [u for u in p.requests if not u.startswith(("file:", "data:"))] == []
+    page.close()
+
+
+def test_hostile_names_stay_text(browser_context, tmp_path):
+    hostile = "<script>alert(1)</script>"
+    model, traj = synthetic.run(synthetic.model(triangle_name=hostile, name='<img src=x onerror="alert(2)">'))
+    index = write_report(model, traj, tmp_path / "r", figure_formats=("svg",),
+                         certificate={"certified": True, "note": "<script>alert(4)</script>"})
+    p = _Page(browser_context, index)
+    body = p.page.inner_text("body")
+    assert hostile in body and '<img src=x onerror="alert(2)">' in body
+    assert p.page.locator("#anim-mode").text_content() == hostile
+    assert p.page.locator("#cert-verdict").text_content() == "certified"
+    assert p.dialogs == [] and p.errors == []
+    p.page.close()
