@@ -4,11 +4,13 @@ Pipeline (one module per stage, dependencies point one way)::
 
     model file (modelfile) → spec → symbolic → automaton/simulate → certify → report
 
-Stable names (DESIGN.md §5): :func:`load`, :func:`simulate`, :class:`ModelError`.
+Stable names (DESIGN.md §5): :func:`load`, :func:`simulate`, :class:`ModelError`;
+:func:`write_report` writes the report of a run (``hybridform report``).
 """
 
-from .errors import CertificationError, HybridformError, ModelError, Problem, SimulationError
+from .errors import CertificationError, HybridformError, ModelError, Problem, ReportError, SimulationError
 from .modelfile import load, loads, validate
+from .report import write_report
 from .spec import (
     Avoidance,
     CertifyOptions,
@@ -31,11 +33,13 @@ __all__ = [
     "load",
     "loads",
     "validate",
+    "write_report",
     "HybridformError",
     "ModelError",
     "Problem",
     "SimulationError",
     "CertificationError",
+    "ReportError",
     "Model",
     "Team",
     "Formation",

@@ -70,11 +70,11 @@ def formation_shapes(model: Model, targets: list[np.ndarray]) -> Figure:
     m = len(model.formations)
     fig = Figure(figsize=(2.6 * m + 0.4, 2.9), layout="constrained")
     axes = fig.subplots(1, m, squeeze=False)[0]
-    for j, (f, ax) in enumerate(zip(model.formations, axes)):
+    for j, (f, ax) in enumerate(zip(model.formations, axes, strict=True)):
         pts = np.asarray(targets[j], dtype=float)
         pts = pts - pts.mean(axis=0)
         col = mode_colour(j)
-        for (i, k), d in zip(f.pairs, f.distances):
+        for (i, k), d in zip(f.pairs, f.distances, strict=True):
             ax.plot(pts[[i, k], 0], pts[[i, k], 1], "-", color=col, lw=1.6, zorder=1)
             mid = 0.5 * (pts[i] + pts[k])
             ax.text(mid[0], mid[1], f"{d:.3g}", fontsize=7, color=col, ha="center", va="center",
@@ -141,7 +141,7 @@ def _shade_modes(ax, traj: Trajectory, alpha: float = 0.08) -> None:
     starts = [float(t[0])] + [float(e.t) for e in traj.events]
     ends = [float(e.t) for e in traj.events] + [float(t[-1])]
     modes = [int(traj.modes[0])] + [_event_mode_index(traj, e, "target") for e in traj.events]
-    for a, b, j in zip(starts, ends, modes):
+    for a, b, j in zip(starts, ends, modes, strict=True):
         ax.axvspan(a, b, color=mode_colour(j), alpha=alpha, lw=0)
 
 
@@ -188,7 +188,7 @@ def mode_timeline(model: Model, traj: Trajectory) -> Figure:
     starts = [float(t[0])] + [float(e.t) for e in traj.events]
     ends = [float(e.t) for e in traj.events] + [float(t[-1])]
     modes = [int(traj.modes[0])] + [_event_mode_index(traj, e, "target") for e in traj.events]
-    for a, b, j in zip(starts, ends, modes):
+    for a, b, j in zip(starts, ends, modes, strict=True):
         ax.broken_barh([(a, max(b - a, 1e-9))], (j - 0.35, 0.7), color=mode_colour(j))
     _mark_events(ax, traj, numbers=True)
     ax.set_yticks(range(m), [f.name for f in model.formations])

@@ -80,7 +80,7 @@ def report_events(model: Model, traj: Trajectory, stats, prov) -> dict:
     from . import __version__
 
     out = traj.to_dict(samples=False)
-    for k, (ev, flags) in enumerate(zip(out["events"], stats.event_flags)):
+    for k, (ev, flags) in enumerate(zip(out["events"], stats.event_flags, strict=True)):
         ev["number"] = k + 1
         ev["flags"] = list(flags.words())
     head = {"generator": GENERATOR, "hybridform": __version__, "model": model.name,
@@ -130,7 +130,7 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificate,
     lines += _md_table(["formation", "pairs Δ [m]", "γ", "target"], [
         [_md(f.name), ", ".join(f"{i}–{k}: {fmt(d)}" for i, k, d, _ in fs.pairs), fmt(f.gain),
          _md(fs.rigidity.explain()) + "".join(f"<br>warning: {_md(w)}" for w in fs.warnings)]
-        for f, fs in zip(model.formations, summary.formations)])
+        for f, fs in zip(model.formations, summary.formations, strict=True)])
     for stem, caption in _FIGURES[1:]:
         lines += [f"## {stem.capitalize()}", "", f"![{stem}](figures/{stem}.{ext})", "", caption, ""]
     lines += ["## Switching events", ""]
@@ -146,7 +146,8 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificate,
     lines += ["## Statistics", "", f"From the {stats.samples} stored samples (nothing re-simulated).", ""]
     lines += _md_table(["statistic", "value"], [[_md(a), _md(b)] for a, b in stat_rows(model, stats)])
     lines += _md_table(["mode", "from [s]", "to [s]", "dwell [s]"],
-                       [[_md(d.mode), fmt(d.start), fmt(d.end), fmt(d.duration) + (" (run ended)" if d.censored else "")]
+                       [[_md(d.mode), fmt(d.start), fmt(d.end),
+                         fmt(d.duration) + (" (run ended)" if d.censored else "")]
                         for d in stats.dwells])
     if certificate is not None:
         text = json.dumps(_finite(certificate), indent=2, ensure_ascii=False, default=str)

@@ -117,7 +117,7 @@ def animation_data(model: Model, traj: Trajectory, *, max_frames: int = MAX_FRAM
 
 def _formation_rows(model: Model, summary: ModelSummary) -> list[dict]:
     rows = []
-    for j, (f, fs) in enumerate(zip(model.formations, summary.formations)):
+    for j, (f, fs) in enumerate(zip(model.formations, summary.formations, strict=True)):
         pairs = ", ".join(f"{i}–{k}: {fmt(d)}" + (f" ({fmt(w)})" if w != 1.0 else "") for i, k, d, w in fs.pairs)
         cost = f"{fmt(f.cost_scale)}·V" + (f" + {fmt(f.cost_offset)}" if f.cost_offset else "")
         real = ("realisable" if fs.realisable else "NOT realisable") + f" ({fs.realisation_method})"
@@ -133,7 +133,8 @@ def event_rows(model: Model, traj: Trajectory, stats: RunStats) -> list[dict]:
     for k, ev in enumerate(traj.events):
         pos = [f"{model.team.robot_name(i)}: ({p[0]:.3f}, {p[1]:.3f})" for i, p in enumerate(ev.positions)]
         costs = [fmt(c) for c in ev.costs] or ["n/a"] * len(model.formations)
-        rows.append({"number": k + 1, "t": f"{ev.t:.6f}", "t_raw": repr(float(np.round(ev.t, ANIM_DECIMALS))), "source": ev.source,
+        rows.append({"number": k + 1, "t": f"{ev.t:.6f}", "t_raw": repr(float(np.round(ev.t, ANIM_DECIMALS))),
+                     "source": ev.source,
                      "target": ev.target, "costs": costs, "rate": fmt(ev.guard_rate), "positions": pos,
                      "cause": ev.cause or "—", "flags": ", ".join(stats.event_flags[k].words()) or "—"})
     return rows
@@ -156,7 +157,8 @@ def stat_rows(model: Model, stats: RunStats) -> list[tuple[str, str]]:
             ("shortest completed dwell", "—" if stats.min_dwell is None else f"{fmt(stats.min_dwell)} s"),
             ("time per formation", ", ".join(f"{m}: {fmt(v)} s" for m, v in stats.dwell_totals().items())),
             ("chattering", _chatter_text(model, stats)),
-            ("grazing switches", ", ".join(f"#{k + 1}" for k, f in enumerate(stats.event_flags) if f.grazing) or "none")]
+            ("grazing switches",
+             ", ".join(f"#{k + 1}" for k, f in enumerate(stats.event_flags) if f.grazing) or "none")]
     c = stats.clearance
     rows.append(("minimum obstacle clearance (body surface to obstacle surface, at samples)",
                  "no obstacles" if c is None else
@@ -170,9 +172,10 @@ def stat_rows(model: Model, stats: RunStats) -> list[tuple[str, str]]:
     rows.append(("time to goal (every output point within the stop radius)",
                  "no goal" if model.goal is None else
                  ("not reached" if stats.time_to_goal is None else f"{fmt(stats.time_to_goal)} s")))
-    rows.append(("path length per robot", ", ".join(f"{name(i)}: {fmt(v)} m" for i, v in enumerate(stats.path_lengths))))
+    rows.append(("path length per robot",
+                 ", ".join(f"{name(i)}: {fmt(v)} m" for i, v in enumerate(stats.path_lengths))))
     rows.append(("final formation and costs", f"{stats.final_mode}; " + ", ".join(
-        f"G[{f.name}] = {fmt(c)}" for f, c in zip(model.formations, stats.final_costs))))
+        f"G[{f.name}] = {fmt(c)}" for f, c in zip(model.formations, stats.final_costs, strict=True))))
     return rows
 
 

@@ -32,7 +32,7 @@ def model(triangle_name: str = "triangle", line_name: str = "line", name: str = 
 
 def _grad(x, f: Formation):
     g = np.zeros_like(x)
-    for (i, k), d, w in zip(f.pairs, f.distances, f.weights):
+    for (i, k), d, w in zip(f.pairs, f.distances, f.weights, strict=True):
         e = x[i] - x[k]
         s = 8.0 * w * (e @ e - d * d) * e
         g[i] += s
@@ -44,7 +44,7 @@ def _costs(x, m: Model):
     out = []
     for f in m.formations:
         v = sum(2.0 * w * (np.sum((x[i] - x[k]) ** 2) - d * d) ** 2
-                for (i, k), d, w in zip(f.pairs, f.distances, f.weights))
+                for (i, k), d, w in zip(f.pairs, f.distances, f.weights, strict=True))
         out.append(f.cost(v))
     return np.array(out)
 

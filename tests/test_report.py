@@ -112,7 +112,8 @@ def test_events_json_matches_trajectory(run, report):
     _, traj = run
     data = json.loads((report[0] / "events.json").read_text())
     assert len(traj.events) == 2
-    assert [(e["t"], e["from"], e["to"]) for e in data["events"]] == [(ev.t, ev.source, ev.target) for ev in traj.events]
+    got = [(e["t"], e["from"], e["to"]) for e in data["events"]]
+    assert got == [(ev.t, ev.source, ev.target) for ev in traj.events]
     assert [e["number"] for e in data["events"]] == [1, 2]
     assert data["termination"] == traj.termination.key
     assert data["statistics"]["switches"] == 2
@@ -169,10 +170,11 @@ def test_stats_against_independent_reduction(run):
     for k in range(len(traj.t)):
         for i in range(3):
             for o in model.obstacles:
-                d = math.hypot(bodies[k, i, 0] - o.center[0], bodies[k, i, 1] - o.center[1]) - o.radius - model.team.radius
+                d = math.dist(bodies[k, i], o.center) - o.radius - model.team.radius
                 best = min(best, d)
     assert s.clearance.value == pytest.approx(best, abs=1e-12)
-    sep = min(math.dist(bodies[k, i], bodies[k, j]) for k in range(len(traj.t)) for i in range(3) for j in range(i + 1, 3))
+    sep = min(math.dist(bodies[k, i], bodies[k, j])
+              for k in range(len(traj.t)) for i in range(3) for j in range(i + 1, 3))
     assert s.separation.value == pytest.approx(sep, abs=1e-12)
     assert s.body_gap == pytest.approx(sep - 2 * model.team.radius, abs=1e-12)
     g = model.goal
@@ -184,7 +186,8 @@ def test_stats_against_independent_reduction(run):
     assert [d.duration for d in s.dwells] == pytest.approx([e1 - traj.t[0], e2 - e1, traj.t[-1] - e2], abs=1e-12)
     assert s.min_dwell == pytest.approx(min(e1, e2 - e1), abs=1e-12)
     assert s.switches == 2 and not s.chattering
-    length = [sum(math.dist(traj.points[k, i], traj.points[k + 1, i]) for k in range(len(traj.t) - 1)) for i in range(3)]
+    length = [sum(math.dist(traj.points[k, i], traj.points[k + 1, i]) for k in range(len(traj.t) - 1))
+              for i in range(3)]
     assert s.path_lengths == pytest.approx(length, rel=1e-12)
 
 
@@ -303,7 +306,7 @@ def test_animation_decimation_keeps_every_switch(run):
     data, decimated = animation_data(model, traj, max_frames=50)
     assert decimated and 50 <= len(data["t"]) <= 54
     for ev in traj.events:  # both samples of each switch: mode before and after
-        at = [m for t, m in zip(data["t"], data["mode"]) if abs(t - round(ev.t, 5)) < 1e-9]
+        at = [m for t, m in zip(data["t"], data["mode"], strict=True) if abs(t - round(ev.t, 5)) < 1e-9]
         assert at == [ev.source_index, ev.target_index]
     assert data["t"] == sorted(data["t"])
 
