@@ -640,7 +640,7 @@ def validate(model: Model) -> Model:
                 gap = float(np.linalg.norm(pos[i] - np.asarray(ob.center))) - ob.radius - rad
                 if gap < 0:
                     r.add(f"team.initial[{i + 1}]",
-                          f"robot {i + 1} at {tuple(pos[i])} overlaps obstacle {m + 1} (center {ob.center}, radius {ob.radius}) by {-gap:.3g} m",
+                          f"robot {i + 1} at {tuple(team.initial[i][:2])} overlaps obstacle {m + 1} (center {ob.center}, radius {ob.radius}) by {-gap:.3g} m",
                           "move the robot or the obstacle")
         for i in range(n):
             for k in range(i + 1, n):
