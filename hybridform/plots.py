@@ -68,9 +68,13 @@ def formation_shapes(model: Model, targets: list[np.ndarray]) -> Figure:
         A realisation of each formation's target (``checks.summarise(model).formations[j].target``).
     """
     m = len(model.formations)
-    fig = Figure(figsize=(2.6 * m + 0.4, 2.9), layout="constrained")
-    axes = fig.subplots(1, m, squeeze=False)[0]
-    for j, (f, ax) in enumerate(zip(model.formations, axes, strict=True)):
+    cols = min(m, 4)
+    rows = -(-m // cols)
+    fig = Figure(figsize=(2.6 * cols + 0.4, 2.9 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    for ax in axes[m:]:
+        ax.set_visible(False)
+    for j, (f, ax) in enumerate(zip(model.formations, axes[:m], strict=True)):
         pts = np.asarray(targets[j], dtype=float)
         pts = pts - pts.mean(axis=0)
         col = mode_colour(j)

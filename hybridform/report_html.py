@@ -81,7 +81,8 @@ def animation_data(model: Model, traj: Trajectory, *, max_frames: int = MAX_FRAM
     """The JSON island the animation script reads, and whether frames were decimated.
 
     Times and coordinates are rounded to 1e-5 (s, m): far below a pixel at any zoom the
-    canvas offers, and it keeps the page small.
+    canvas offers, and it keeps the page small. The frame list can be empty (no finite
+    sample); the script then shows a note instead of a canvas.
     """
     t = np.asarray(traj.t, dtype=float)
     n_t = len(t)
@@ -94,6 +95,12 @@ def animation_data(model: Model, traj: Trajectory, *, max_frames: int = MAX_FRAM
             ev_idx.update(int(h) for h in hit)
         base = np.unique(np.linspace(0, n_t - 1, max_frames).round().astype(int))
         keep = np.unique(np.concatenate([base, np.array(sorted(ev_idx), dtype=int)]))
+    # JSON has no NaN: frames with a non-finite coordinate (a failed run's last row) are
+    # left out of the animation; the figures and statistics still show what happened.
+    finite = np.isfinite(np.asarray(traj.points, dtype=float)[keep]).all(axis=(1, 2)) & \
+        np.isfinite(np.asarray(traj.states, dtype=float)[keep]).all(axis=(1, 2)) & np.isfinite(t[keep])
+    decimated = decimated or not finite.all()
+    keep = keep[finite]
     states = np.asarray(traj.states, dtype=float)[keep]
     r5 = lambda a: np.round(np.asarray(a, dtype=float), ANIM_DECIMALS).tolist()
     unicycle = states.shape[-1] == 3
@@ -234,4 +241,4 @@ def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: Mod
         formations=_formation_rows(model, summary), model_warnings=summary.warnings, initial=initial,
         law=law, events=event_rows(model, traj, stats), stat_rows=stat_rows(model, stats),
         run_counters=counters, term_bad=term_bad, anim=anim, frames=len(anim["t"]), decimated=decimated,
-        t0=anim["t"][0], css=css, js=markupsafe.Markup(js_src))
+        t0=anim["t"][0] if anim["t"] else 0.0, css=css, js=markupsafe.Markup(js_src))

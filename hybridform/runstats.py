@@ -99,7 +99,8 @@ class RunStats:
     chattering : bool
         Any event flagged rapid, reversal or burst, or the run stopped for chattering.
     clearance : Extremum or None
-        Minimum body-to-obstacle gap [m]; None without obstacles.
+        Minimum body-to-obstacle gap [m]; None without obstacles. Non-finite samples
+        (the last row of a failed run) are ignored here and in ``separation``.
     separation : Extremum or None
         Minimum centre-to-centre robot distance [m]; None for a single robot.
     body_gap : float or None
@@ -212,6 +213,12 @@ def _bodies(traj: Trajectory) -> np.ndarray:
     return np.asarray(traj.states, dtype=float)[..., :2]
 
 
+def _argmin(a: np.ndarray) -> int:
+    """Flat index of the smallest finite entry: a failed run can end on a non-finite row,
+    which must not win the minimum (np.argmin returns the first NaN)."""
+    return int(np.argmin(np.where(np.isfinite(a), a, np.inf)))
+
+
 def _clearance(model: Model, traj: Trajectory) -> Extremum | None:
     if not model.obstacles:
         return None
@@ -219,7 +226,9 @@ def _clearance(model: Model, traj: Trajectory) -> Extremum | None:
     c = np.array([o.center for o in model.obstacles], dtype=float)  # (O, 2)
     r = np.array([o.radius for o in model.obstacles], dtype=float)
     gap = np.linalg.norm(p[:, :, None, :] - c[None, None], axis=-1) - r - model.team.radius  # (T, N, O)
-    ti, i, o = np.unravel_index(int(np.argmin(gap)), gap.shape)
+    if not np.isfinite(gap).any():
+        return None
+    ti, i, o = np.unravel_index(_argmin(gap), gap.shape)
     return Extremum(float(gap[ti, i, o]), float(traj.t[ti]), int(i), int(o))
 
 
@@ -230,7 +239,9 @@ def _separation(traj: Trajectory) -> Extremum | None:
         return None
     iu, ku = np.triu_indices(n, 1)
     d = np.linalg.norm(p[:, iu] - p[:, ku], axis=-1)  # (T, P)
-    ti, j = np.unravel_index(int(np.argmin(d)), d.shape)
+    if not np.isfinite(d).any():
+        return None
+    ti, j = np.unravel_index(_argmin(d), d.shape)
     return Extremum(float(d[ti, j]), float(traj.t[ti]), int(iu[j]), int(ku[j]))
 
 
@@ -263,6 +274,7 @@ def run_stats(model: Model, traj: Trajectory) -> RunStats:
     chattering = traj.termination.key == "chattering" or any(f.rapid or f.reversal or f.burst for f in flags)
     sep = _separation(traj)
     seg = np.linalg.norm(np.diff(np.asarray(traj.points, dtype=float), axis=0), axis=-1)  # (T-1, N)
+    seg = np.where(np.isfinite(seg), seg, 0.0)
     term = traj.termination.value + (f" ({traj.detail})" if traj.detail else "")
     last = int(traj.modes[-1])
     return RunStats(

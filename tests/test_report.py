@@ -320,3 +320,35 @@ def test_team_names_reach_the_page(run, tmp_path):
     write_report(named, traj, tmp_path / "r", figure_formats=SVG)
     text = (tmp_path / "r" / "index.html").read_text()
     assert "robots alpha and beta" in text or "alpha" in text
+
+
+def test_degenerate_runs(run, tmp_path):
+    """A run stopped at its first sample, and a failed run whose last row is NaN."""
+    import dataclasses
+
+    from hybridform.trajectory import Termination
+
+    model, traj = run
+    one = dataclasses.replace(traj, t=traj.t[:1], states=traj.states[:1], points=traj.points[:1],
+                              modes=traj.modes[:1], costs=traj.costs[:1], events=(),
+                              termination=Termination.COLLISION, detail="bodies overlap at t = 0")
+    write_report(model, one, tmp_path / "one", figure_formats=SVG)
+    assert "collision" in (tmp_path / "one" / "index.html").read_text()
+    states, points, costs = traj.states.copy(), traj.points.copy(), traj.costs.copy()
+    states[-1] = points[-1] = np.nan
+    costs[-1] = np.nan
+    failed = dataclasses.replace(traj, states=states, points=points, costs=costs,
+                                 termination=Termination.INTEGRATION_FAILURE, detail="step size underflow")
+    s = run_stats(model, failed)
+    assert np.isfinite(s.clearance.value) and s.clearance.value == run_stats(model, traj).clearance.value
+    write_report(model, failed, tmp_path / "failed", figure_formats=SVG)
+    data = json.loads((tmp_path / "failed" / "events.json").read_text())
+    assert data["statistics"]["final_costs"] == [None, None]
+    text = (tmp_path / "failed" / "index.html").read_text()
+    island = text.split('id="hf-data">')[1].split("</script>")[0]
+
+    def no_nan(c):
+        raise AssertionError(f"{c} in the animation JSON: JSON.parse would fail")
+
+    anim = json.loads(island, parse_constant=no_nan)
+    assert len(anim["t"]) == len(traj.t) - 1

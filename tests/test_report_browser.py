@@ -128,3 +128,23 @@ def test_hostile_names_stay_text(browser_context, tmp_path):
     assert p.page.locator("#cert-verdict").text_content() == "certified"
     assert p.dialogs == [] and p.errors == []
     p.page.close()
+
+
+def test_failed_run_page_has_no_script_errors(browser_context, tmp_path):
+    """A run that failed with a non-finite last row: the page must still load cleanly."""
+    import dataclasses
+
+    import numpy as np
+
+    from hybridform.trajectory import Termination
+
+    model, traj = synthetic.run(t_final=2.0)
+    states, points = traj.states.copy(), traj.points.copy()
+    states[-1] = points[-1] = np.nan
+    failed = dataclasses.replace(traj, states=states, points=points, termination=Termination.INTEGRATION_FAILURE)
+    p = _Page(browser_context, write_report(model, failed, tmp_path / "r", figure_formats=("svg",)))
+    assert p.page.locator("#termination").text_content() == Termination.INTEGRATION_FAILURE.value
+    p.page.click("#anim-play")
+    p.page.wait_for_function("() => document.getElementById('anim-play').textContent === 'Play'", timeout=10_000)
+    assert p.errors == []
+    p.page.close()

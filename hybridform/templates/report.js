@@ -15,6 +15,11 @@
   var timeOut = document.getElementById("anim-time");
   var modeOut = document.getElementById("anim-mode");
   var T = D.t.length, N = D.robots.length;
+  if (T === 0) {
+    document.getElementById("anim-time").textContent = "no finite samples to animate";
+    document.getElementById("anim-play").disabled = true;
+    return;
+  }
   var frame = 0, playing = false, simTime = D.t[0], lastWall = null;
 
   // world bounds: every point, obstacle and the goal, with a margin
