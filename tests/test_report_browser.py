@@ -144,7 +144,9 @@ def test_failed_run_page_has_no_script_errors(browser_context, tmp_path):
     failed = dataclasses.replace(traj, states=states, points=points, termination=Termination.INTEGRATION_FAILURE)
     p = _Page(browser_context, write_report(model, failed, tmp_path / "r", figure_formats=("svg",)))
     assert p.page.locator("#termination").text_content() == Termination.INTEGRATION_FAILURE.value
+    p.page.select_option("#anim-speed", "4")  # play to the end in 0.5 s of wall time
     p.page.click("#anim-play")
     p.page.wait_for_function("() => document.getElementById('anim-play').textContent === 'Play'", timeout=10_000)
+    assert float(p.page.get_attribute("#anim-time", "data-t")) == pytest.approx(traj.t[-2], abs=1e-5)
     assert p.errors == []
     p.page.close()
