@@ -7,8 +7,10 @@ Progress goes to stderr, one line per stage; the last line on stdout is the path
 
 from __future__ import annotations
 
+import inspect
 import json
 import sys
+import time
 
 from .errors import HybridformError, ReportError
 
@@ -23,6 +25,21 @@ def progress_printer(stream=None):
         print(f"[{100 * fraction:3.0f}%] {message}", file=stream, flush=True)
 
     return show
+
+
+class _SimProgress:
+    """``progress(t, t_final)`` for the simulator: a line on stderr at most once per second
+    of wall time, and only once a run has taken more than a second."""
+
+    def __init__(self):
+        self.t0 = self.last = time.perf_counter()
+
+    def __call__(self, t: float, t_final: float) -> None:
+        now = time.perf_counter()
+        if now - self.t0 >= 1.0 and now - self.last >= 1.0:
+            self.last = now
+            print(f"simulating: t = {t:.2f} / {t_final:g} s ({now - self.t0:.0f} s elapsed)", file=sys.stderr,
+                  flush=True)
 
 
 def _simulate():
@@ -92,7 +109,10 @@ def _cmd_report(args) -> int:
     quiet = args.quiet
     if not quiet:
         print(f"simulating {model.name} ...", file=sys.stderr, flush=True)
-    traj = simulate(model, t_final=args.t_final)
+    kwargs = {}
+    if not quiet and "progress" in inspect.signature(simulate).parameters:
+        kwargs["progress"] = _SimProgress()
+    traj = simulate(model, t_final=args.t_final, **kwargs)
     if not quiet:
         print(f"{len(traj.events)} switches; {traj.termination.value} at t = {float(traj.t[-1]):.4g} s",
               file=sys.stderr, flush=True)

@@ -174,8 +174,11 @@ def _is_report_dir(path: Path) -> bool:
 
 
 def _check_target(out: Path) -> None:
-    if out.exists() or out.is_symlink():
-        if not out.is_dir() or out.is_symlink():
+    if out.is_symlink():
+        raise ReportError(f"{out}: is a symbolic link; pass the directory it points to ({os.path.realpath(out)}) "
+                          f"or another --out (a link would be replaced, not followed)")
+    if out.exists():
+        if not out.is_dir():
             raise ReportError(f"{out}: exists and is not a directory; choose another --out or remove it")
         if any(out.iterdir()) and not _is_report_dir(out):
             raise ReportError(f"{out}: exists, is not empty and is not a hybridform report (no manifest.json "
