@@ -32,6 +32,7 @@ import html
 import json
 import math
 import os
+import re
 import shutil
 import tempfile
 import uuid
@@ -95,7 +96,7 @@ _MD_SPECIAL = str.maketrans({c: "\\" + c for c in "\\`*_[]|#"})
 
 def _md(s) -> str:
     """A user string safe inside Markdown text and tables (HTML escaped, markup inert)."""
-    return html.escape(str(s).replace("\n", " "), quote=False).translate(_MD_SPECIAL)
+    return html.escape(re.sub(r"[\r\n]+", " ", str(s)), quote=False).translate(_MD_SPECIAL)
 
 
 def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import synthetic
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hybridform import plots
 from hybridform.errors import ReportError
@@ -352,3 +354,14 @@ def test_degenerate_runs(run, tmp_path):
 
     anim = json.loads(island, parse_constant=no_nan)
     assert len(anim["t"]) == len(traj.t) - 1
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.text())
+def test_markdown_cells_are_inert(s):
+    """Any user string becomes one Markdown table cell: no raw '|', '<', newline or markup."""
+    from hybridform.report import _md
+
+    out = _md(s)
+    assert "\n" not in out and "\r" not in out and "<" not in out and ">" not in out
+    assert not re.search(r"(?<!\\)[|*_`\[\]]", out.replace("\\\\", ""))
