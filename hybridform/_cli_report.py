@@ -54,7 +54,7 @@ def _simulate():
     return simulate
 
 
-def _read_certificate(path: str) -> dict:
+def _read_certificate(path: str) -> dict | list:
     try:
         with open(path, encoding="utf-8") as fh:
             cert = json.load(fh)
@@ -64,12 +64,14 @@ def _read_certificate(path: str) -> dict:
     except (OSError, ValueError) as exc:
         raise ReportError(f"{path}: not a readable JSON certificate ({exc}); pass the JSON written by "
                           f"`hybridform certify --json`") from None
-    if not isinstance(cert, dict):
-        raise ReportError(f"{path}: a certificate must be a JSON object, got {type(cert).__name__}")
+    if not (isinstance(cert, dict) or (isinstance(cert, list) and all(isinstance(c, dict) for c in cert))):
+        raise ReportError(f"{path}: a certificate must be a JSON object or a list of objects, got "
+                          f"{type(cert).__name__}; pass the JSON written by `hybridform certify --json`")
     return cert
 
 
-def _certify(model) -> dict:
+def _certify(model, levels: list[str]) -> list:
+    """One certificate per formation and level, from :func:`hybridform.certify`."""
     try:
         from . import certify
     except ImportError:
@@ -77,16 +79,10 @@ def _certify(model) -> dict:
     if certify is None or not callable(certify):
         raise HybridformError("this hybridform has no certifier (hybridform.certify is missing); drop --certify "
                               "or pass an existing certificate with --certificate JSON")
-    cert = certify(model)
-    if hasattr(cert, "to_dict"):
-        return cert.to_dict()
-    import dataclasses
-
-    if dataclasses.is_dataclass(cert):
-        return dataclasses.asdict(cert)
-    if isinstance(cert, dict):
-        return cert
-    raise HybridformError(f"hybridform.certify returned a {type(cert).__name__}, which the report cannot read")
+    if model.sensing is None:
+        raise HybridformError(f"--certify: model {model.name!r} has no [sensing] section, and certificates are "
+                              f"about limited sensing (range δ); add [sensing] range = ... or drop --certify")
+    return [certify(model, formation=f.name, level=level) for f in model.formations for level in levels]
 
 
 def _cmd_report(args) -> int:
@@ -105,7 +101,7 @@ def _cmd_report(args) -> int:
     if args.certify:
         if not args.quiet:
             print(f"certifying {model.name} ...", file=sys.stderr, flush=True)
-        certificate = _certify(model)
+        certificate = _certify(model, [x.strip() for x in args.certify.split(",") if x.strip()])
     quiet = args.quiet
     if not quiet:
         print(f"simulating {model.name} ...", file=sys.stderr, flush=True)
@@ -133,8 +129,10 @@ def add_parser(sub) -> None:
     p.add_argument("--t-final", type=float, default=None, metavar="T",
                    help="simulation horizon [s] (default: the model's simulation.t_final)")
     p.add_argument("--certificate", metavar="JSON", default=None,
-                   help="include this certificate (JSON from `hybridform certify --json`)")
-    p.add_argument("--certify", action="store_true", help="run `hybridform certify` and include its certificate")
+                   help="include this certificate, or list of certificates (JSON from `hybridform certify --json`)")
+    p.add_argument("--certify", nargs="?", const="band", default=None, metavar="LEVELS",
+                   help="certify every formation at these levels (comma-separated, default: band) and include "
+                        "the certificates")
     p.add_argument("--no-png", action="store_true", help="write figures as SVG only (faster)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=_cmd_report)

@@ -105,7 +105,7 @@ def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
     return out + [""]
 
 
-def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificate, ext: str) -> str:
+def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates, ext: str) -> str:
     from .report_html import LAW_TEXT, event_rows, fmt, stat_rows
 
     t = model.team
@@ -150,9 +150,15 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificate,
                        [[_md(d.mode), fmt(d.start), fmt(d.end),
                          fmt(d.duration) + (" (run ended)" if d.censored else "")]
                         for d in stats.dwells])
-    if certificate is not None:
-        text = json.dumps(_finite(certificate), indent=2, ensure_ascii=False, default=str)
-        lines += ["## Certificate", "", "```json", text.replace("```", "` ` `"), "```", ""]
+    if certificates:
+        from .report_html import _verdict, cert_title
+
+        lines += ["## Certificates" if len(certificates) > 1 else "## Certificate", ""]
+        for k, cert in enumerate(certificates):
+            verdict = {True: "**certified**", False: "**not certified**", None: "no verdict stated"}[_verdict(cert)]
+            text = json.dumps(_finite(cert), indent=2, ensure_ascii=False, default=str)
+            lines += [f"### {_md(cert_title(cert, k))}", "", f"Verdict: {verdict}.", "",
+                      "```json", text.replace("```", "` ` `"), "```", ""]
     lines += ["## Provenance", ""]
     lines += _md_table(["item", "value"], [
         ["hybridform", prov.hybridform], ["git commit", f"`{prov.git_commit}`"],
@@ -206,7 +212,26 @@ def _swap(tmp: Path, out: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _build(tmp: Path, model: Model, traj: Trajectory, certificate: dict | None, formats: tuple[str, ...],
+def _as_dict(cert) -> dict:
+    for method in ("to_json", "to_dict"):
+        if callable(getattr(cert, method, None)):
+            cert = getattr(cert, method)()
+            break
+    if not isinstance(cert, dict):
+        raise TypeError(f"a certificate must be a dict or have to_json()/to_dict(), got {type(cert).__name__}")
+    return cert
+
+
+def _certificates(certificate) -> list[dict] | None:
+    """Normalise ``write_report(certificate=...)`` to a list of dicts (None: no section)."""
+    if certificate is None:
+        return None
+    if isinstance(certificate, list | tuple):
+        return [_as_dict(c) for c in certificate]
+    return [_as_dict(certificate)]
+
+
+def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tuple[str, ...],
            step: Callable[[str], None]) -> None:
     from . import plots
     from .checks import summarise
@@ -246,18 +271,19 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate: dict | None, 
     events = report_events(model, traj, stats, prov)
     (tmp / "events.json").write_text(json.dumps(events, indent=1, allow_nan=False, ensure_ascii=False) + "\n",
                                      encoding="utf-8")
-    if certificate is not None:
+    certificates = _certificates(certificate)
+    if certificates is not None:
         (tmp / "certificate.json").write_text(
-            json.dumps(_finite(certificate), indent=1, allow_nan=False, ensure_ascii=False, default=str) + "\n",
-            encoding="utf-8")
+            json.dumps(_finite(certificates if isinstance(certificate, list | tuple) else certificates[0]), indent=1,
+                       allow_nan=False, ensure_ascii=False, default=str) + "\n", encoding="utf-8")
 
     step("report.md")
-    md = _markdown(model, traj, stats, summary, prov, certificate, "png" if "png" in formats else "svg")
+    md = _markdown(model, traj, stats, summary, prov, certificates, "png" if "png" in formats else "svg")
     (tmp / "report.md").write_text(md + "\n", encoding="utf-8")
 
     step("index.html")
     page = render_html(model, traj, stats=stats, summary=summary, prov=prov, figures=figures,
-                       certificate=certificate, model_text=model_text)
+                       certificates=certificates, model_text=model_text)
     (tmp / "index.html").write_text(page, encoding="utf-8")
 
     step("manifest.json")
@@ -268,7 +294,7 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate: dict | None, 
 
 
 def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLike, *,
-                 certificate: dict | None = None, progress: ProgressFn | None = None,
+                 certificate=None, progress: ProgressFn | None = None,
                  figure_formats: tuple[str, ...] = ("svg", "png")) -> Path:
     """Write the report of one run to ``out_dir``, atomically; returns the path of ``index.html``.
 
@@ -281,10 +307,11 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
     out_dir : path
         The report directory. Created (with parents) if missing; an existing one is
         replaced only if empty or a previous report (see the module docstring).
-    certificate : dict, optional
-        A JSON-like certificate (e.g. ``Certificate.to_dict()``); adds a section and
-        ``certificate.json``. A boolean ``certified`` (or a ``verdict`` string) is shown
-        as a badge; everything else is rendered as nested tables.
+    certificate : dict, list of dict, or objects with ``to_json()``/``to_dict()``, optional
+        One certificate or several (e.g. one per formation and level); adds a section and
+        ``certificate.json`` (the same shape as given). A boolean ``certified`` (or a
+        ``verdict`` string) is shown as a badge, ``formation``/``level`` as the title;
+        everything else is rendered as nested tables.
     figure_formats : tuple of str
         Files written to ``figures/``: ``"svg"`` always (the page embeds it), ``"png"``
         too by default (for slides and Markdown viewers without SVG; it doubles the
@@ -300,10 +327,13 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
         ``out_dir`` exists but is a file, or a non-empty directory that is not a report.
     ValueError
         The trajectory is empty or its arrays disagree in length.
+    TypeError
+        A certificate is neither a dict nor has ``to_json()``/``to_dict()``.
     """
     bad = set(figure_formats) - {"svg", "png"}
     if bad or "svg" not in figure_formats:
         raise ValueError(f"figure_formats must contain 'svg' and may add 'png', got {tuple(figure_formats)!r}")
+    _certificates(certificate)  # a malformed certificate fails before anything is written
     out = Path(os.path.abspath(os.fspath(out_dir)))
     _check_target(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -186,6 +186,12 @@ def stat_rows(model: Model, stats: RunStats) -> list[tuple[str, str]]:
     return rows
 
 
+def cert_title(cert: dict, k: int) -> str:
+    """"formation — level" when the certificate names them, else "certificate k+1"."""
+    parts = [str(cert[key]) for key in ("formation", "level") if isinstance(cert.get(key), str | int | float)]
+    return " — ".join(parts) if parts else f"certificate {k + 1}"
+
+
 def _verdict(cert: dict):
     for key in ("certified", "verdict"):
         v = cert.get(key)
@@ -215,7 +221,7 @@ def _asset(name: str) -> str:
 
 
 def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: ModelSummary, prov: Provenance,
-                figures: dict[str, FigureFile], certificate: dict | None = None,
+                figures: dict[str, FigureFile], certificates: list[dict] | None = None,
                 model_text: str | None = None) -> str:
     """The whole page as a string (see the module docstring for the guarantees)."""
     import markupsafe
@@ -236,8 +242,9 @@ def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: Mod
     if "</script" in js_src.lower():
         raise ValueError("report.js must not contain '</script'")
     return _template().render(
-        model=model, traj=traj, stats=stats, prov=prov, figures=figures, certificate=certificate,
-        cert_verdict=None if certificate is None else _verdict(certificate), model_text=model_text,
+        model=model, traj=traj, stats=stats, prov=prov, figures=figures,
+        certificates=[{"title": cert_title(c, k), "verdict": _verdict(c), "data": c}
+                      for k, c in enumerate(certificates or [])], model_text=model_text,
         formations=_formation_rows(model, summary), model_warnings=summary.warnings, initial=initial,
         law=law, events=event_rows(model, traj, stats), stat_rows=stat_rows(model, stats),
         run_counters=counters, term_bad=term_bad, anim=anim, frames=len(anim["t"]), decimated=decimated,

@@ -159,7 +159,7 @@ def test_escaping(hostile):
     assert json.loads((out / "events.json").read_text())["formations"][0] == HOSTILE
     cert = json.loads((out / "certificate.json").read_text())
     assert cert["margins"] == [1e-3, None]  # strict JSON: NaN becomes null
-    assert 'id="cert-verdict">not certified' in text
+    assert 'id="cert-verdict-1">not certified' in text
 
 
 def test_stats_against_independent_reduction(run):
@@ -365,3 +365,29 @@ def test_markdown_cells_are_inert(s):
     out = _md(s)
     assert "\n" not in out and "\r" not in out and "<" not in out and ">" not in out
     assert not re.search(r"(?<!\\)[|*_`\[\]]", out.replace("\\\\", ""))
+
+
+def test_several_certificates_and_certificate_objects(run, tmp_path):
+    """A list of certificates (one per formation and level), one given as an object with
+    ``to_json()`` like hybridform.certify's Certificate; gains render as a table."""
+    model, traj = run
+
+    class Cert:
+        def to_json(self):
+            return {"formation": "line", "level": "band", "certified": False, "margin": None,
+                    "reason": "edge 1-2 grows at the band", "gains": []}
+
+    first = {"formation": "triangle", "level": "global", "certified": True, "margin": 0.02,
+             "gains": [{"robot": 1, "neighbor": 2, "gamma": 0.1}, {"robot": 2, "neighbor": 1, "gamma": 0.3}]}
+    write_report(model, traj, tmp_path / "r", certificate=[first, Cert()], figure_formats=SVG)
+    text = (tmp_path / "r" / "index.html").read_text()
+    assert "<h3>triangle — global</h3>" in text and "<h3>line — band</h3>" in text
+    assert 'id="cert-verdict-1">certified' in text and 'id="cert-verdict-2">not certified' in text
+    assert "<th>robot</th><th>neighbor</th><th>gamma</th>" in text
+    saved = json.loads((tmp_path / "r" / "certificate.json").read_text())
+    assert [c["level"] for c in saved] == ["global", "band"]
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "### triangle — global" in md and "Verdict: **not certified**." in md
+    with pytest.raises(TypeError, match="to_json"):
+        write_report(model, traj, tmp_path / "bad", certificate=[object()], figure_formats=SVG)
+    assert not (tmp_path / "bad").exists()

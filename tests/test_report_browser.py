@@ -125,7 +125,7 @@ def test_hostile_names_stay_text(browser_context, tmp_path):
     body = p.page.inner_text("body")
     assert hostile in body and '<img src=x onerror="alert(2)">' in body
     assert p.page.locator("#anim-mode").text_content() == hostile
-    assert p.page.locator("#cert-verdict").text_content() == "certified"
+    assert p.page.locator("#cert-verdict-1").text_content() == "certified"
     assert p.dialogs == [] and p.errors == []
     p.page.close()
 

@@ -51,7 +51,7 @@ def test_report_verb_with_certificate_file(fake_simulate, tmp_path, capsys):
     rc = main(["report", str(MODEL), "--out", str(tmp_path / "r"), "--certificate", str(cert), "--quiet", "--no-png"])
     captured = capsys.readouterr()
     assert rc == 0 and captured.err == ""
-    assert 'id="cert-verdict">certified' in (tmp_path / "r" / "index.html").read_text()
+    assert 'id="cert-verdict-1">certified' in (tmp_path / "r" / "index.html").read_text()
 
 
 @pytest.mark.parametrize("args, message", [
@@ -79,3 +79,18 @@ def test_report_verb_without_simulator(monkeypatch, tmp_path, capsys):
     rc = main(["report", str(MODEL), "--out", str(tmp_path / "r")])
     assert rc == 2
     assert "no simulator" in capsys.readouterr().err
+
+
+def test_report_verb_certify(fake_simulate, monkeypatch, tmp_path, capsys):
+    asked = []
+
+    def certify(model, *, formation, level):
+        asked.append((formation, level))
+        return {"formation": formation, "level": level, "certified": level == "band"}
+
+    monkeypatch.setattr(hybridform, "certify", certify, raising=False)
+    rc = main(["report", str(MODEL), "--out", str(tmp_path / "r"), "--no-png", "--quiet", "--certify", "band,global"])
+    assert rc == 0, capsys.readouterr().err
+    assert asked == [("triangle", "band"), ("triangle", "global"), ("line", "band"), ("line", "global")]
+    saved = json.loads((tmp_path / "r" / "certificate.json").read_text())
+    assert [c["certified"] for c in saved] == [True, False, True, False]
