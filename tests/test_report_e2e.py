@@ -1,0 +1,61 @@
+"""End to end: the bundled Fig. 5 model through the real simulator into a report.
+
+Checks the report against the Trajectory it was given (events, counts, termination) and
+the statistics against their definitions; the simulator's own accuracy is tested in
+tests/test_simulate.py, not here.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hybridform
+from hybridform.cli import main
+
+MODEL = Path(__file__).resolve().parent.parent / "models" / "fig5_line_triangle.toml"
+
+if not callable(getattr(hybridform, "simulate", None)):  # until the simulator branch is merged
+    pytest.skip("hybridform.simulate is not in this build yet", allow_module_level=True)
+
+
+@pytest.fixture(scope="module")
+def fig5(tmp_path_factory):
+    model = hybridform.load(MODEL)
+    traj = hybridform.simulate(model)
+    out = tmp_path_factory.mktemp("fig5") / "report"
+    hybridform.write_report(model, traj, out, figure_formats=("svg",))
+    return model, traj, out
+
+
+def test_fig5_report_matches_the_trajectory(fig5):
+    model, traj, out = fig5
+    data = json.loads((out / "events.json").read_text())
+    assert [(e["t"], e["from"], e["to"]) for e in data["events"]] == [(e.t, e.source, e.target) for e in traj.events]
+    assert data["termination"] == traj.termination.key
+    html = (out / "index.html").read_text()
+    assert html.count('<tr class="event-row"') == len(traj.events)
+    for ev in traj.events:
+        if ev.cause:
+            assert ev.cause.split(" (")[0] in html
+    stats = data["statistics"]
+    assert stats["switches"] == len(traj.events)
+    assert stats["t_end"] == pytest.approx(float(traj.t[-1]), abs=0)
+    if traj.termination is not hybridform.trajectory.Termination.COLLISION:
+        assert stats["min_obstacle_clearance"]["value"] > 0
+    if traj.termination is hybridform.trajectory.Termination.GOAL_REACHED:
+        # the goal is located as an event and the run ends there, on a stored sample
+        assert stats["time_to_goal"] == pytest.approx(float(traj.t[-1]), abs=1e-9)
+    dwell = sum(d["duration"] for d in stats["dwells"])
+    assert dwell == pytest.approx(float(traj.t[-1] - traj.t[0]), rel=1e-12)
+    assert np.isfinite(traj.costs).all()
+
+
+def test_fig5_cli(tmp_path, capsys):
+    rc = main(["report", str(MODEL), "--out", str(tmp_path / "r"), "--no-png"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    assert Path(captured.out.strip().splitlines()[-1]) == tmp_path / "r" / "index.html"
