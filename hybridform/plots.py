@@ -41,6 +41,11 @@ MODE_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"
 #: Darker, distinct hues for robots (paths, bodies).
 ROBOT_COLOURS = ("#333333", "#b8860b", "#008b8b", "#8b008b", "#556b2f", "#a0522d", "#483d8b", "#2f4f4f")
 
+#: Switches drawn with their number (and, on the trajectory, the team's snapshot) at most;
+#: later ones get a plain mark, so a chattering run with hundreds of switches stays legible
+#: (the event table lists them all).
+MAX_LABELLED_EVENTS = 30
+
 #: Lower clip of log-scale cost plots: a cost of exactly 0 has no logarithm; values below
 #: this are drawn at it (and the axis label says so).
 LOG_FLOOR = 1e-12
@@ -114,7 +119,7 @@ def trajectory_plot(model: Model, traj: Trajectory) -> Figure:
     # a plain path per robot plus event snapshots reads better at lab-meeting size.
     for i in range(pts.shape[1]):
         ax.plot(pts[:, i, 0], pts[:, i, 1], "-", color=robot_colour(i), lw=1.2, zorder=3,
-                label=f"robot {model.team.robot_name(i)}")
+                label=f"robot {model.team.robot_name(i)}" if pts.shape[1] <= 10 else None)
         ax.plot(pts[0, i, 0], pts[0, i, 1], "o", color=robot_colour(i), ms=5, zorder=4)
         ax.plot(pts[-1, i, 0], pts[-1, i, 1], "s", color=robot_colour(i), ms=5, zorder=4)
     for k, ev in enumerate(traj.events):
@@ -122,6 +127,10 @@ def trajectory_plot(model: Model, traj: Trajectory) -> Figure:
             continue
         q = np.asarray(ev.positions, dtype=float)
         j = _event_mode_index(traj, ev, "target")
+        if k >= MAX_LABELLED_EVENTS:
+            c = q.mean(axis=0)
+            ax.plot([c[0]], [c[1]], "x", color=mode_colour(j), ms=4, zorder=6)
+            continue
         f = model.formations[j]
         for a, b in f.pairs:
             ax.plot(q[[a, b], 0], q[[a, b], 1], "--", color=mode_colour(j), lw=0.9, zorder=5)
@@ -134,26 +143,44 @@ def trajectory_plot(model: Model, traj: Trajectory) -> Figure:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(True, lw=0.3, alpha=0.6)
-    ax.set_title("output points x_i: start o, end \u25a0, switches numbered (edges of the new formation)",
-                 fontsize=9)
-    ax.legend(fontsize=8, loc="best")
+    title = "output points x_i: start o, end \u25a0, switches numbered (edges of the new formation)"
+    if len(traj.events) > MAX_LABELLED_EVENTS:
+        title += f"; switches after #{MAX_LABELLED_EVENTS}: \u00d7"
+    ax.set_title(title, fontsize=9)
+    fig.legend(loc="outside right upper", fontsize=8)
     return fig
 
 
-def _shade_modes(ax, traj: Trajectory, alpha: float = 0.08) -> None:
+def _segments(traj: Trajectory) -> dict[int, list[tuple[float, float]]]:
+    """Stays in each mode as ``{mode index: [(start, duration), ...]}``."""
     t = np.asarray(traj.t, dtype=float)
     starts = [float(t[0])] + [float(e.t) for e in traj.events]
     ends = [float(e.t) for e in traj.events] + [float(t[-1])]
     modes = [int(traj.modes[0])] + [_event_mode_index(traj, e, "target") for e in traj.events]
+    out: dict[int, list[tuple[float, float]]] = {}
     for a, b, j in zip(starts, ends, modes, strict=True):
-        ax.axvspan(a, b, color=mode_colour(j), alpha=alpha, lw=0)
+        out.setdefault(j, []).append((a, max(b - a, 1e-9)))
+    return out
+
+
+def _shade_modes(ax, traj: Trajectory, alpha: float = 0.08) -> None:
+    # one collection per mode, spanning the axes' height: hundreds of switches stay cheap
+    for j, segs in _segments(traj).items():
+        ax.broken_barh(segs, (0, 1), transform=ax.get_xaxis_transform(), color=mode_colour(j), alpha=alpha, lw=0)
 
 
 def _mark_events(ax, traj: Trajectory, *, numbers: bool) -> None:
-    for k, ev in enumerate(traj.events):
-        ax.axvline(ev.t, color="black", lw=0.7, ls=":")
-        if numbers:
-            ax.annotate(str(k + 1), (ev.t, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10),
+    times = np.array([ev.t for ev in traj.events], dtype=float)
+    if not len(times):
+        return
+    head = times[:MAX_LABELLED_EVENTS]
+    ax.vlines(head, 0, 1, transform=ax.get_xaxis_transform(), colors="black", lw=0.7, linestyles=":")
+    if len(times) > MAX_LABELLED_EVENTS:
+        ax.vlines(times[MAX_LABELLED_EVENTS:], 0, 1, transform=ax.get_xaxis_transform(), colors="black", lw=0.3,
+                  linestyles=":")
+    if numbers:
+        for k, t in enumerate(head):
+            ax.annotate(str(k + 1), (t, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10),
                         textcoords="offset points", fontsize=7)
 
 
@@ -169,15 +196,16 @@ def cost_plot(model: Model, traj: Trajectory) -> Figure:
     ax_v, ax_g = fig.subplots(2, 1, sharex=True)
     for j, f in enumerate(model.formations):
         v = (g[:, j] - f.cost_offset) / f.cost_scale
-        ax_v.plot(t, np.maximum(v, LOG_FLOOR), color=mode_colour(j), lw=1.3, label=f"V[{f.name}]")
-        ax_g.plot(t, np.maximum(g[:, j], LOG_FLOOR), color=mode_colour(j), lw=1.3, label=f"G[{f.name}]")
+        ax_v.plot(t, np.maximum(v, LOG_FLOOR), color=mode_colour(j), lw=1.3, label=f.name)
+        ax_g.plot(t, np.maximum(g[:, j], LOG_FLOOR), color=mode_colour(j), lw=1.3)
     for ax, what in ((ax_v, "V_j (formation error)"), (ax_g, "G_j (switching cost)")):
         ax.set_yscale("log")
         _shade_modes(ax, traj)
         _mark_events(ax, traj, numbers=ax is ax_v)
         ax.set_ylabel(what)
         ax.grid(True, which="major", lw=0.3, alpha=0.6)
-        ax.legend(fontsize=8, loc="best")
+    # outside the axes: loc="best" scans every artist (seconds with hundreds of switches)
+    fig.legend(loc="outside right upper", fontsize=8, title="formation", title_fontsize=8)
     ax_g.set_xlabel("t [s]   (shading: active formation; dotted: switches; values below "
                     f"{LOG_FLOOR:g} drawn at {LOG_FLOOR:g})")
     return fig
@@ -189,11 +217,8 @@ def mode_timeline(model: Model, traj: Trajectory) -> Figure:
     m = len(model.formations)
     fig = Figure(figsize=(8.0, 0.55 * m + 1.0), layout="constrained")
     ax = fig.subplots()
-    starts = [float(t[0])] + [float(e.t) for e in traj.events]
-    ends = [float(e.t) for e in traj.events] + [float(t[-1])]
-    modes = [int(traj.modes[0])] + [_event_mode_index(traj, e, "target") for e in traj.events]
-    for a, b, j in zip(starts, ends, modes, strict=True):
-        ax.broken_barh([(a, max(b - a, 1e-9))], (j - 0.35, 0.7), color=mode_colour(j))
+    for j, segs in _segments(traj).items():
+        ax.broken_barh(segs, (j - 0.35, 0.7), color=mode_colour(j))
     _mark_events(ax, traj, numbers=True)
     ax.set_yticks(range(m), [f.name for f in model.formations])
     ax.set_ylim(m - 0.5, -0.5)
