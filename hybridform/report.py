@@ -1,8 +1,8 @@
 """Reports of a run: ``index.html``, ``report.md``, ``events.json`` and figures, written atomically.
 
 Contract: :func:`write_report` takes a :class:`~hybridform.spec.Model`, the
-:class:`~hybridform.trajectory.Trajectory` of a run (whoever produced it) and optionally a
-certificate (a JSON-like ``dict``), and writes a directory::
+:class:`~hybridform.trajectory.Trajectory` of a run (whoever produced it) and optionally
+certificates (JSON-like dicts, or objects with ``to_json()``), and writes a directory::
 
     DIR/index.html      self-contained page (inline CSS/JS, figures as data: URIs, animation)
     DIR/report.md       the same content for a repository or a lab notebook
@@ -151,11 +151,11 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
                          fmt(d.duration) + (" (run ended)" if d.censored else "")]
                         for d in stats.dwells])
     if certificates:
-        from .report_html import _verdict, cert_title
+        from .report_html import cert_title, cert_verdict
 
         lines += ["## Certificates" if len(certificates) > 1 else "## Certificate", ""]
         for k, cert in enumerate(certificates):
-            verdict = {True: "**certified**", False: "**not certified**", None: "no verdict stated"}[_verdict(cert)]
+            verdict = {True: "**certified**", False: "**not certified**", None: "no verdict stated"}[cert_verdict(cert)]
             text = json.dumps(_finite(cert), indent=2, ensure_ascii=False, default=str)
             lines += [f"### {_md(cert_title(cert, k))}", "", f"Verdict: {verdict}.", "",
                       "```json", text.replace("```", "` ` `"), "```", ""]
@@ -324,7 +324,8 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
     Raises
     ------
     ReportError
-        ``out_dir`` exists but is a file, or a non-empty directory that is not a report.
+        ``out_dir`` exists but is a file, a symbolic link, or a non-empty directory that is
+        not a report; or it cannot be written (disk full, permissions).
     ValueError
         The trajectory is empty or its arrays disagree in length.
     TypeError
@@ -336,7 +337,11 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
     _certificates(certificate)  # a malformed certificate fails before anything is written
     out = Path(os.path.abspath(os.fspath(out_dir)))
     _check_target(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ReportError(f"{out}: cannot create the parent directory ({exc.strerror or exc}); choose another "
+                          f"--out") from None
     stages = 1 + len(_FIGURES) + 4
     done = [0]
 
@@ -345,11 +350,18 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
             progress(done[0] / stages, message)
         done[0] += 1
 
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    except OSError as exc:
+        raise ReportError(f"{out.parent}: cannot write there ({exc.strerror or exc}); choose another --out") from None
     try:
         os.chmod(tmp, 0o777 & ~_umask())
         _build(tmp, model, trajectory, certificate, tuple(figure_formats), step)
         _swap(tmp, out)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise ReportError(f"{out}: writing the report failed ({exc.strerror or exc}); an existing report there "
+                          f"is unchanged") from exc
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -29,7 +29,8 @@ from .runstats import RunStats
 from .spec import Dynamics, InputLaw, Model
 from .trajectory import Termination, Trajectory
 
-__all__ = ["FigureFile", "render_html", "animation_data", "fmt", "LAW_TEXT", "MAX_FRAMES"]
+__all__ = ["FigureFile", "render_html", "animation_data", "event_rows", "stat_rows", "cert_title", "cert_verdict",
+           "fmt", "LAW_TEXT", "MAX_FRAMES"]
 
 #: Animation frames embedded in the page at most; longer runs are decimated uniformly in
 #: sample index, keeping both samples of every switch. 2,000 frames of a 10-robot team is
@@ -192,7 +193,8 @@ def cert_title(cert: dict, k: int) -> str:
     return " — ".join(parts) if parts else f"certificate {k + 1}"
 
 
-def _verdict(cert: dict):
+def cert_verdict(cert: dict) -> bool | None:
+    """True/False from a boolean ``certified`` or a ``verdict`` string; None if neither says."""
     for key in ("certified", "verdict"):
         v = cert.get(key)
         if isinstance(v, bool):
@@ -243,7 +245,7 @@ def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: Mod
         raise ValueError("report.js must not contain '</script'")
     return _template().render(
         model=model, traj=traj, stats=stats, prov=prov, figures=figures,
-        certificates=[{"title": cert_title(c, k), "verdict": _verdict(c), "data": c}
+        certificates=[{"title": cert_title(c, k), "verdict": cert_verdict(c), "data": c}
                       for k, c in enumerate(certificates or [])], model_text=model_text,
         formations=_formation_rows(model, summary), model_warnings=summary.warnings, initial=initial,
         law=law, events=event_rows(model, traj, stats), stat_rows=stat_rows(model, stats),

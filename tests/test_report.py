@@ -263,6 +263,8 @@ def test_replaces_previous_report_but_not_foreign_directories(run, tmp_path):
     afile.write_text("x")
     with pytest.raises(ReportError, match="not a directory"):
         write_report(model, traj, afile, figure_formats=SVG)
+    with pytest.raises(ReportError, match="cannot create the parent directory"):
+        write_report(model, traj, afile / "sub", figure_formats=SVG)
     empty = tmp_path / "empty"
     empty.mkdir()
     assert write_report(model, traj, empty, figure_formats=SVG).is_file()
@@ -406,3 +408,23 @@ def test_many_switches_stay_legible_and_fast(run, tmp_path):
     assert _parse(tmp_path / "r" / "index.html").rows == 300
     assert run_stats(model, many).chattering
     assert elapsed < 30  # generous on a shared 2-core machine; ~3 s measured
+
+
+def test_disk_errors_become_report_errors(run, tmp_path, monkeypatch):
+    """An OSError while writing (e.g. a full disk) is a ReportError naming DIR; DIR is untouched."""
+    model, traj = run
+    out = tmp_path / "rep"
+    write_report(model, traj, out, figure_formats=SVG)
+    before = _tree(out)
+    real = Path.write_text
+
+    def full(self, *args, **kwargs):
+        if self.name == "report.md":
+            raise OSError(28, "No space left on device")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "write_text", full)
+    with pytest.raises(ReportError, match="No space left on device"):
+        write_report(model, traj, out, figure_formats=SVG)
+    assert _tree(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
