@@ -60,15 +60,19 @@ def _version(dist: str) -> str:
 
 
 def _git_commit() -> str:
-    root = Path(__file__).resolve().parent.parent
+    pkg = Path(__file__).resolve().parent
+    root = pkg.parent
     try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                              timeout=5)
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD", "--show-toplevel"], capture_output=True,
+                              text=True, timeout=5)
     except (OSError, subprocess.SubprocessError) as exc:
         return f"unavailable (git could not run: {type(exc).__name__})"
-    if head.returncode != 0:
-        return "unavailable (not a git checkout)"
-    commit = head.stdout.strip()
+    lines = head.stdout.split()
+    # an installed copy inside some other repository (a project's .venv) must not report
+    # that repository's commit: the checkout must be the one hybridform is imported from
+    if head.returncode != 0 or len(lines) != 2 or Path(lines[1]).resolve() != root:
+        return "unavailable (not imported from a git checkout)"
+    commit = lines[0]
     try:
         st = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
                             capture_output=True, text=True, timeout=5)
@@ -82,8 +86,6 @@ def _git_commit() -> str:
 def _plain(v):
     if isinstance(v, enum.Enum):
         return v.value
-    if isinstance(v, float):
-        return repr(v)
     if isinstance(v, tuple | list):
         return [_plain(x) for x in v]
     return v

@@ -428,3 +428,31 @@ def test_disk_errors_become_report_errors(run, tmp_path, monkeypatch):
         write_report(model, traj, out, figure_formats=SVG)
     assert _tree(out) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+
+
+def test_provenance(tmp_path):
+    import dataclasses
+    import shutil
+    import subprocess
+
+    from hybridform.provenance import collect
+
+    src = Path(__file__).resolve().parent.parent / "models" / "fig5_line_triangle.toml"
+    import hybridform
+
+    model = hybridform.load(src)
+    prov = collect(model)
+    assert prov.model_sha256 == hashlib.sha256(src.read_bytes()).hexdigest()
+    params = dict(prov.parameters)
+    assert params["formations[triangle].gain"] == "0.1" and params["team.robots"] == "3"
+    assert params["team.law"] == '"offset"' and "obstacles[5].center" in params
+    assert dict(prov.packages)["numpy"] == np.__version__
+    if shutil.which("git"):
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=src.parent, capture_output=True, text=True)
+        if head.returncode == 0:
+            assert prov.git_commit.removesuffix("+dirty") == head.stdout.strip()
+    other = dataclasses.replace(model, formations=(dataclasses.replace(model.formations[0], gain=0.2),
+                                                   *model.formations[1:]))
+    assert collect(other).model_digest != prov.model_digest
+    built = dataclasses.replace(model, source=None)
+    assert collect(built).model_sha256 == "none" and collect(built).model_digest == prov.model_digest
