@@ -31,6 +31,14 @@ HOSTILE = "<script>alert(1)</script>"
 SVG = ("svg",)  # PNG rendering doubles the time and is covered once, by the `report` fixture
 
 
+@pytest.fixture
+def stub_figures(monkeypatch):
+    """Skip matplotlib's rendering (~1 s a report) in tests about files, atomicity and
+    certificates; the figures themselves are exercised by the `report` and `hostile`
+    fixtures and the browser tests."""
+    monkeypatch.setattr(plots, "render", lambda fig, fmt, **kw: b"<svg/>" if fmt == "svg" else b"\x89PNG\r\n\x1a\n")
+
+
 @pytest.fixture(scope="module")
 def run():
     return synthetic.run()
@@ -220,7 +228,7 @@ def _tree(path: Path) -> dict[str, bytes]:
     return {p.relative_to(path).as_posix(): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
 
 
-def test_failure_leaves_previous_report_intact(run, tmp_path, monkeypatch):
+def test_failure_leaves_previous_report_intact(run, stub_figures, tmp_path, monkeypatch):
     model, traj = run
     out = tmp_path / "rep"
     write_report(model, traj, out, figure_formats=SVG)
@@ -244,7 +252,7 @@ def test_failure_leaves_previous_report_intact(run, tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"], "temporary directories left behind"
 
 
-def test_replaces_previous_report_but_not_foreign_directories(run, tmp_path):
+def test_replaces_previous_report_but_not_foreign_directories(run, stub_figures, tmp_path):
     model, traj = run
     out = tmp_path / "rep"
     write_report(model, traj, out, figure_formats=SVG)
@@ -270,7 +278,7 @@ def test_replaces_previous_report_but_not_foreign_directories(run, tmp_path):
     assert write_report(model, traj, empty, figure_formats=SVG).is_file()
 
 
-def test_progress_is_monotone_and_finishes(run, tmp_path):
+def test_progress_is_monotone_and_finishes(run, stub_figures, tmp_path):
     model, traj = run
     seen = []
     write_report(model, traj, tmp_path / "r", progress=lambda f, m: seen.append((f, m)), figure_formats=SVG)
@@ -315,7 +323,7 @@ def test_animation_decimation_keeps_every_switch(run):
     assert data["t"] == sorted(data["t"])
 
 
-def test_team_names_reach_the_page(run, tmp_path):
+def test_team_names_reach_the_page(run, stub_figures, tmp_path):
     import dataclasses
 
     model, traj = run
@@ -369,7 +377,7 @@ def test_markdown_cells_are_inert(s):
     assert not re.search(r"(?<!\\)[|*_`\[\]]", out.replace("\\\\", ""))
 
 
-def test_several_certificates_and_certificate_objects(run, tmp_path):
+def test_several_certificates_and_certificate_objects(run, stub_figures, tmp_path):
     """A list of certificates (one per formation and level), one given as an object with
     ``to_json()`` like hybridform.certify's Certificate; gains render as a table."""
     model, traj = run
@@ -410,7 +418,7 @@ def test_many_switches_stay_legible_and_fast(run, tmp_path):
     assert elapsed < 30  # generous on a shared 2-core machine; ~3 s measured
 
 
-def test_disk_errors_become_report_errors(run, tmp_path, monkeypatch):
+def test_disk_errors_become_report_errors(run, stub_figures, tmp_path, monkeypatch):
     """An OSError while writing (e.g. a full disk) is a ReportError naming DIR; DIR is untouched."""
     model, traj = run
     out = tmp_path / "rep"
