@@ -148,6 +148,19 @@ def event_rows(model: Model, traj: Trajectory, stats: RunStats) -> list[dict]:
     return rows
 
 
+def _glance(model: Model, stats: RunStats) -> list[tuple[str, str]]:
+    """The header's one-line summary: the numbers people ask for first."""
+    out = [("switches", str(stats.switches))]
+    if model.goal is not None:
+        out.append(("time to goal", "not reached" if stats.time_to_goal is None else f"{fmt(stats.time_to_goal)} s"))
+    if stats.clearance is not None:
+        out.append(("min obstacle clearance", f"{fmt(stats.clearance.value)} m"))
+    if stats.body_gap is not None:
+        out.append(("min body gap", f"{fmt(stats.body_gap)} m"))
+    out.append(("chattering", "yes" if stats.chattering else "no"))
+    return out
+
+
 def _chatter_text(model: Model, stats: RunStats) -> str:
     if not stats.chattering:
         return f"no (no switch within {fmt(model.switching.chatter_window)} s of the previous one)"
@@ -249,5 +262,5 @@ def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: Mod
                       for k, c in enumerate(certificates or [])], model_text=model_text,
         formations=_formation_rows(model, summary), model_warnings=summary.warnings, initial=initial,
         law=law, events=event_rows(model, traj, stats), stat_rows=stat_rows(model, stats),
-        run_counters=counters, term_bad=term_bad, anim=anim, frames=len(anim["t"]), decimated=decimated,
+        run_counters=counters, term_bad=term_bad, glance=_glance(model, stats), anim=anim, frames=len(anim["t"]), decimated=decimated,
         t0=anim["t"][0] if anim["t"] else 0.0, css=css, js=markupsafe.Markup(js_src))
