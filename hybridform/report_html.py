@@ -111,6 +111,9 @@ def animation_data(model: Model, traj: Trajectory, *, max_frames: int = MAX_FRAM
         "points": r5(np.asarray(traj.points)[keep]),
         "bodies": r5(states[..., :2]),
         "heading": r5(states[..., 2]) if unicycle else None,
+        # G_j per frame, 4 significant digits; null where not finite
+        "costs": [[float(f"{c:.4g}") if np.isfinite(c) else None for c in row]
+                  for row in np.asarray(traj.costs, dtype=float)[keep]],
         "radius": float(model.team.radius),
         "robots": [{"name": model.team.robot_name(i), "colour": plots.robot_colour(i)}
                    for i in range(model.team.robots)],

@@ -107,6 +107,8 @@ def test_page_loads_clean_and_animation_plays(browser_context, report):
     page.click("#events tbody tr:nth-child(1)")
     assert float(page.get_attribute("#anim-time", "data-t")) == pytest.approx(traj.events[0].t, abs=1e-5)
     assert page.locator("#anim-mode").text_content() == traj.events[0].target
+    shown = page.locator("#anim-costs").text_content()
+    assert shown.startswith(f"G[{model.formations[0].name}] = ") and shown.count("G[") == len(model.formations)
 
     shot = os.environ.get("HYBRIDFORM_SCREENSHOT")
     if shot:

@@ -14,6 +14,7 @@
   var speedSel = document.getElementById("anim-speed");
   var timeOut = document.getElementById("anim-time");
   var modeOut = document.getElementById("anim-mode");
+  var costOut = document.getElementById("anim-costs");
   var T = D.t.length, N = D.robots.length;
   if (T === 0) {
     document.getElementById("anim-time").textContent = "no finite samples to animate";
@@ -98,6 +99,10 @@
     timeOut.textContent = D.t[frame].toFixed(3) + " s";
     timeOut.setAttribute("data-t", String(D.t[frame]));
     modeOut.textContent = mode.name;
+    costOut.textContent = D.modes.map(function (md, j) {
+      var c = D.costs[frame][j];
+      return "G[" + md.name + "] = " + (c === null ? "n/a" : c.toPrecision(3));
+    }).join(", ");
     modeOut.style.color = mode.colour;
     slider.value = String(frame);
   }
