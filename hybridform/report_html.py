@@ -120,6 +120,7 @@ def animation_data(model: Model, traj: Trajectory, *, max_frames: int = MAX_FRAM
         "modes": [{"name": f.name, "colour": plots.mode_colour(j), "pairs": [list(p) for p in f.pairs]}
                   for j, f in enumerate(model.formations)],
         "obstacles": [{"center": list(o.center), "radius": o.radius} for o in model.obstacles],
+        "sensing_range": None if model.sensing is None else float(model.sensing.range),
         "goal": None if model.goal is None else {"position": list(model.goal.position),
                                                  "stop_radius": model.goal.stop_radius},
     }

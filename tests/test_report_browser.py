@@ -133,19 +133,23 @@ def test_hostile_names_stay_text(browser_context, tmp_path):
 
 
 def test_failed_run_page_has_no_script_errors(browser_context, tmp_path):
-    """A run that failed with a non-finite last row: the page must still load cleanly."""
+    """A run that failed with a non-finite last row: the page must still load and play
+    cleanly (with the sensing-links overlay on)."""
     import dataclasses
 
     import numpy as np
 
+    from hybridform.spec import Sensing
     from hybridform.trajectory import Termination
 
     model, traj = synthetic.run(t_final=2.0)
+    model = dataclasses.replace(model, sensing=Sensing(range=1.2))  # and the sensing-links overlay
     states, points = traj.states.copy(), traj.points.copy()
     states[-1] = points[-1] = np.nan
     failed = dataclasses.replace(traj, states=states, points=points, termination=Termination.INTEGRATION_FAILURE)
     p = _Page(browser_context, write_report(model, failed, tmp_path / "r", figure_formats=("svg",)))
     assert p.page.locator("#termination").text_content() == Termination.INTEGRATION_FAILURE.value
+    p.page.check("#anim-sensing")
     p.page.select_option("#anim-speed", "4")  # play to the end in 0.5 s of wall time
     p.page.click("#anim-play")
     p.page.wait_for_function("() => document.getElementById('anim-play').textContent === 'Play'", timeout=10_000)

@@ -15,6 +15,7 @@
   var timeOut = document.getElementById("anim-time");
   var modeOut = document.getElementById("anim-mode");
   var costOut = document.getElementById("anim-costs");
+  var sensingBox = document.getElementById("anim-sensing");
   var T = D.t.length, N = D.robots.length;
   if (T === 0) {
     document.getElementById("anim-time").textContent = "no finite samples to animate";
@@ -75,6 +76,19 @@
       ctx.stroke(); ctx.globalAlpha = 1;
     }
     var m = D.mode[frame], mode = D.modes[m], pts = D.points[frame];
+    if (sensingBox && sensingBox.checked && D.sensing_range !== null) {
+      ctx.strokeStyle = "#888"; ctx.lineWidth = 0.8; ctx.setLineDash([3, 3]);
+      for (var a = 0; a < N; a++) {
+        for (var c = a + 1; c < N; c++) {
+          var dx = pts[a][0] - pts[c][0], dy = pts[a][1] - pts[c][1];
+          if (dx * dx + dy * dy <= D.sensing_range * D.sensing_range) {
+            ctx.beginPath(); ctx.moveTo(cx(pts[a][0]), cy(pts[a][1])); ctx.lineTo(cx(pts[c][0]), cy(pts[c][1]));
+            ctx.stroke();
+          }
+        }
+      }
+      ctx.setLineDash([]);
+    }
     ctx.strokeStyle = mode.colour; ctx.lineWidth = 2;
     mode.pairs.forEach(function (e) {
       ctx.beginPath(); ctx.moveTo(cx(pts[e[0]][0]), cy(pts[e[0]][1])); ctx.lineTo(cx(pts[e[1]][0]), cy(pts[e[1]][1]));
@@ -139,6 +153,7 @@
   slider.min = "0"; slider.max = String(T - 1); slider.step = "1";
   slider.addEventListener("input", function () { frame = parseInt(slider.value, 10); simTime = D.t[frame]; draw(); });
   playBtn.addEventListener("click", function () { setPlaying(!playing); });
+  if (sensingBox) { sensingBox.addEventListener("change", draw); }
   Array.prototype.forEach.call(document.querySelectorAll("#events tbody tr[data-t]"), function (row) {
     row.addEventListener("click", function () {
       setPlaying(false); seek(parseFloat(row.getAttribute("data-t")));
