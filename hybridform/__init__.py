@@ -9,6 +9,7 @@ Stable names (DESIGN.md §5): :func:`load`, :func:`simulate`, :class:`ModelError
 
 from .errors import CertificationError, HybridformError, ModelError, Problem, SimulationError
 from .modelfile import load, loads, validate
+from .simulate import simulate
 from .spec import (
     Avoidance,
     CertifyOptions,
@@ -23,6 +24,7 @@ from .spec import (
     Switching,
     Team,
 )
+from .trajectory import Event, Termination, Trajectory
 
 __version__ = "0.1.0"
 
@@ -30,6 +32,7 @@ __all__ = [
     "__version__",
     "load",
     "loads",
+    "simulate",
     "validate",
     "HybridformError",
     "ModelError",
@@ -48,4 +51,7 @@ __all__ = [
     "CertifyOptions",
     "Dynamics",
     "InputLaw",
+    "Trajectory",
+    "Event",
+    "Termination",
 ]

@@ -50,15 +50,16 @@ SONAR_PRESETS: dict[str, tuple[float, ...]] = {
 
 _TOP = ("name", "description", "team", "formations", "switching", "goal", "avoidance",
         "obstacles", "sensing", "simulation", "certify")
-_TEAM = ("robots", "dynamics", "law", "offset", "speed", "heading_gain", "radius", "initial", "names")
+_TEAM = ("robots", "dynamics", "law", "offset", "speed", "heading_gain", "radius", "paper_epsilon", "initial",
+         "names")
 _FORMATION = ("distances", "shape", "edges", "spacing", "weights", "gain", "cost_scale",
               "cost_offset", "pair_gains")
 _SWITCHING = ("hysteresis", "min_dwell", "chatter_window", "chatter_count")
-_GOAL = ("position", "gain", "stop_radius")
+_GOAL = ("position", "gain", "stop_radius", "smoothing")
 _AVOIDANCE = ("gain", "safety_distance", "sensors", "angles_deg", "rate")
 _OBSTACLE = ("center", "radius")
 _SENSING = ("range", "band")
-_SIMULATION = ("t_final",)
+_SIMULATION = ("t_final", "rtol", "atol", "max_steps", "max_events")
 _CERTIFY = ("gain_bounds",)
 
 _MISSING = object()
@@ -284,6 +285,7 @@ def _read_team(r: _Reader, raw: dict) -> Team | None:
     speed = r.number(t, "speed", "team", speed_default, positive=True)
     heading = r.number(t, "heading_gain", "team", 3.0, positive=True)
     radius = r.number(t, "radius", "team", 0.1, positive=True)
+    peps = r.number(t, "paper_epsilon", "team", Team.paper_epsilon, nonneg=True)
     if dyn == "single_integrator" and "law" in t:
         r.add("team.law", f"{t['law']!r} applies to unicycles only; team.dynamics is \"single_integrator\"",
               "remove `law` or set dynamics = \"unicycle\"")
@@ -312,12 +314,13 @@ def _read_team(r: _Reader, raw: dict) -> Team | None:
             vec = r.vector(row, f"team.initial[{m + 1}]", lengths)
             if vec is not None:
                 rows.append(vec if len(vec) == 3 or dyn != "unicycle" else vec + (0.0,))
-    if n is None or dyn is None or law is None or None in (offset, heading, radius):
+    if n is None or dyn is None or law is None or None in (offset, heading, radius, peps):
         return None
     if len(rows) != n:
         return None
     return Team(robots=n, initial=tuple(rows), dynamics=Dynamics(dyn), law=InputLaw(law),
-                offset=offset, speed=speed, heading_gain=heading, radius=radius, names=names)
+                offset=offset, speed=speed, heading_gain=heading, radius=radius, paper_epsilon=peps,
+                names=names)
 
 
 def _read_formations(r: _Reader, raw: dict, n: int | None) -> list[Formation]:
@@ -510,9 +513,10 @@ def _read_goal(r: _Reader, raw: dict) -> Goal | None:
         pos = r.vector(pos, "goal.position", 2)
     gain = r.number(t, "gain", "goal", 1.0, positive=True)
     stop = r.number(t, "stop_radius", "goal", 0.5, positive=True)
-    if pos is None or gain is None or stop is None:
+    smooth = r.number(t, "smoothing", "goal", Goal.smoothing, nonneg=True)
+    if pos is None or gain is None or stop is None or smooth is None:
         return None
-    return Goal(position=pos, gain=gain, stop_radius=stop)
+    return Goal(position=pos, gain=gain, stop_radius=stop, smoothing=smooth)
 
 
 def _read_avoidance(r: _Reader, raw: dict) -> Avoidance | None:
@@ -596,8 +600,19 @@ def _read_simulation(r: _Reader, raw: dict) -> Simulation:
     if t is None:
         return Simulation()
     r.keys(t, _SIMULATION, "simulation")
-    tf = r.number(t, "t_final", "simulation", Simulation().t_final, positive=True)
-    return Simulation(t_final=tf if tf is not None else Simulation().t_final)
+    d = Simulation()
+    vals = dict(
+        t_final=r.number(t, "t_final", "simulation", d.t_final, positive=True),
+        rtol=r.number(t, "rtol", "simulation", d.rtol, positive=True),
+        atol=r.number(t, "atol", "simulation", d.atol, positive=True),
+        max_steps=r.number(t, "max_steps", "simulation", d.max_steps, integer=True, positive=True),
+        max_events=r.number(t, "max_events", "simulation", d.max_events, integer=True, positive=True),
+    )
+    if vals["rtol"] is not None and not 1e-15 <= vals["rtol"] <= 0.1:
+        r.add("simulation.rtol", f"must lie in [1e-15, 0.1], got {vals['rtol']!r}",
+              "use e.g. rtol = 1e-10 (the default) or 1e-6 for a quick look")
+        vals["rtol"] = None
+    return Simulation(**{k: (getattr(d, k) if v is None else v) for k, v in vals.items()})
 
 
 def _read_certify(r: _Reader, raw: dict) -> CertifyOptions:

@@ -81,6 +81,9 @@ class Team:
         C [1/s] of the paper law.
     radius : float
         Body radius [m]: seen by other robots' sensors, used for collision checks.
+    paper_epsilon : float
+        ε ≥ 0 of the paper law's regularisation where the behaviours cancel (B = 0):
+        ``u2 = C·wrap(φ_B − θ)·r_B²/(r_B² + ε²)``; 0 = the raw, singular law.
     names : tuple of str
         Display names, ``("1", "2", ...)`` unless given.
     """
@@ -93,6 +96,7 @@ class Team:
     speed: float | None = 1.0
     heading_gain: float = 3.0
     radius: float = 0.1
+    paper_epsilon: float = 1e-3
     names: tuple[str, ...] = ()
 
     @property
@@ -150,11 +154,18 @@ class Formation:
 
 @dataclass(frozen=True)
 class Goal:
-    """Approach-target behaviour: ``B_AT = C_AT (cos φ, sin φ)``, φ = atan2 towards the goal."""
+    """Approach-target behaviour: ``B_AT = C_AT (cos φ, sin φ)``, φ = atan2 towards the goal.
+
+    ``smoothing`` ε_AT ≥ 0 [m]: the direction field jumps at the goal itself (a robot
+    that arrives first would chatter there); the simulator uses
+    ``B_AT = C_AT (x_g − x)/sqrt(‖x_g − x‖² + ε_AT²)``, the paper's vector outside a ball of a
+    few ε_AT. 0 = the raw atan2 law.
+    """
 
     position: tuple[float, float]
     gain: float = 1.0
     stop_radius: float = 0.5
+    smoothing: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -214,9 +225,19 @@ class Switching:
 
 @dataclass(frozen=True)
 class Simulation:
-    """Simulation horizon and numerics."""
+    """Simulation horizon and numerics.
+
+    ``rtol``, ``atol``: tolerances of the adaptive Dormand–Prince 5(4) stepper (the
+    defaults locate switch times to ≈1e-10 s on smooth problems; see tests).
+    ``max_steps``: bound on steps (accepted + rejected), so a stalling run stops with a
+    reason instead of hanging. ``max_events``: bound on switches.
+    """
 
     t_final: float = 30.0
+    rtol: float = 1e-10
+    atol: float = 1e-10
+    max_steps: int = 500_000
+    max_events: int = 10_000
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,179 @@
+"""Compiled hybrid integrator: CasADi-generated C for the model, plus one C stepper.
+
+Contract
+--------
+:func:`compile_model` generates C for the functions of :mod:`hybridform.dynamics`
+(right-hand side, sampled sensors, costs, clearances, goal — *not* an unrolled
+integrator, which exhausted gcc's memory here, DESIGN.md §4), compiles it together with
+the hand-written stepper ``_stepper.c`` (Dormand–Prince 5(4), dense output, event
+location; see that file's header) into a shared library and loads it with ``ctypes``.
+Libraries are cached on disk under ``$HYBRIDFORM_CACHE`` (default
+``~/.cache/hybridform``) by the SHA-256 of the generated source, the stepper source, the
+compiler flags and the CasADi version; a second run of the same model skips gcc. Within
+a process, :func:`compile_model` also memoises by the model's value.
+
+The whole hybrid loop — steps, sampling instants, event search, switching, chatter and
+limit checks — runs in C; Python calls :meth:`Engine.run` once per chunk of simulated
+time (for progress reports) and copies the output buffers out.
+
+Only the simulator uses this module.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import dynamics
+from .errors import SimulationError
+from .spec import Model
+
+__all__ = ["Engine", "compile_model", "cache_dir", "STATUS"]
+
+_STEPPER = Path(__file__).with_name("_stepper.c")
+_CFLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
+
+# option slots, in the order of the enum in _stepper.c
+_OPTS = ("rtol", "atol", "h0", "hmax", "t_final", "sample_dt", "out_dt", "hysteresis", "min_dwell",
+         "chatter_window", "chatter_count", "max_steps", "max_events", "nsub", "hold", "continuous_sonar",
+         "has_goal")
+
+STATUS = {0: "running", 1: "final", 2: "goal", 3: "chatter", 4: "collision", 5: "fail", 6: "limit", 100: "buffer"}
+
+_memo: dict = {}
+_memo_lock = threading.Lock()
+
+
+def cache_dir() -> Path:
+    """Where compiled libraries are kept (``$HYBRIDFORM_CACHE`` or ``~/.cache/hybridform``)."""
+    env = os.environ.get("HYBRIDFORM_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "hybridform"
+
+
+@dataclass
+class Engine:
+    """A loaded library for one model."""
+
+    model: Model
+    funcs: dynamics.DynamicsFunctions
+    lib: ctypes.CDLL
+    path: Path
+    build_seconds: float
+    compile_seconds: float
+    cached: bool
+
+    @property
+    def layout(self) -> dynamics.Layout:
+        return self.funcs.layout
+
+    def new(self, opts: dict) -> int:
+        arr = np.array([float(opts[k]) for k in _OPTS], dtype=float)
+        ctx = self.lib.hf_new(arr.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+        if not ctx:
+            raise SimulationError("could not allocate the integrator context (out of memory)")
+        return ctx
+
+    def free(self, ctx) -> None:
+        self.lib.hf_free(ctx)
+
+
+def _model_key(model: Model):
+    # Everything that shapes the generated code. Initial states, t_final, switching
+    # options and tolerances are run-time inputs and deliberately left out.
+    return (replace(model, source=None, simulation=None, switching=None,
+                    team=replace(model.team, initial=())))
+
+
+def _generate(funcs: dynamics.DynamicsFunctions, outdir: Path) -> str:
+    cg = ca.CodeGenerator("hf_gen.c", {"with_header": True})
+    for f in (funcs.rhs, funcs.sample, funcs.costs, funcs.clear, funcs.gdot):
+        cg.add(f)
+    if funcs.goal is not None:
+        cg.add(funcs.goal)
+    else:  # keep the C interface uniform
+        z = ca.SX.sym("z", funcs.layout.nz)
+        cg.add(ca.Function("hf_goal", [z], [ca.SX(1.0)], ["z"], ["g"]))
+    cwd = os.getcwd()
+    try:
+        os.chdir(outdir)
+        cg.generate()
+    finally:
+        os.chdir(cwd)
+    return (outdir / "hf_gen.c").read_text() + (outdir / "hf_gen.h").read_text()
+
+
+def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
+    """Generate, compile (or reuse from the cache) and load the engine for ``model``.
+
+    Raises
+    ------
+    SimulationError
+        When no C compiler is found or compilation fails (with gcc's message).
+    """
+    key = _model_key(model)
+    with _memo_lock:
+        eng = _memo.get(key)
+    if eng is not None:
+        return eng
+    t0 = time.perf_counter()
+    funcs = dynamics.build(model)
+    build_s = time.perf_counter() - t0
+    root = Path(cache) if cache is not None else cache_dir()
+    root.mkdir(parents=True, exist_ok=True)
+    stepper = _STEPPER.read_text()
+    with tempfile.TemporaryDirectory(dir=root, prefix="gen-") as tmp:
+        tmpd = Path(tmp)
+        gen = _generate(funcs, tmpd)
+        digest = hashlib.sha256("\0".join([gen, stepper, " ".join(_CFLAGS), ca.__version__]).encode()).hexdigest()[:24]
+        lib_path = root / f"hf_{digest}.so"
+        cached = lib_path.exists()
+        t1 = time.perf_counter()
+        if not cached:
+            cc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+            if cc is None:
+                raise SimulationError("no C compiler found (gcc or cc); install gcc or set $CC")
+            shutil.copy(_STEPPER, tmpd / "_stepper.c")
+            tmp_lib = tmpd / "lib.so"
+            cmd = [cc, *_CFLAGS, "-I", str(tmpd), str(tmpd / "hf_gen.c"), str(tmpd / "_stepper.c"), "-o",
+                   str(tmp_lib), "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise SimulationError(f"compiling the model failed ({' '.join(cmd[:2])} ...): "
+                                      f"{proc.stderr.strip()[:2000]}")
+            os.replace(tmp_lib, lib_path)  # atomic: concurrent runs never see a half-written library
+    compile_s = time.perf_counter() - t1
+    lib = ctypes.CDLL(str(lib_path))
+    _declare(lib)
+    eng = Engine(model=model, funcs=funcs, lib=lib, path=lib_path, build_seconds=build_s,
+                 compile_seconds=compile_s, cached=cached)
+    with _memo_lock:
+        _memo[key] = eng
+    return eng
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    P = ctypes.POINTER
+    d, i = ctypes.c_double, ctypes.c_int
+    lib.hf_new.restype = ctypes.c_void_p
+    lib.hf_new.argtypes = [P(d)]
+    lib.hf_free.restype = None
+    lib.hf_free.argtypes = [ctypes.c_void_p]
+    lib.hf_init.restype = i
+    lib.hf_init.argtypes = [ctypes.c_void_p, d, P(d), i, P(d)]
+    lib.hf_run.restype = i
+    lib.hf_run.argtypes = [ctypes.c_void_p, d, P(d), P(d), P(i), i, P(i), P(d), i, P(i)]
+    lib.hf_get.restype = d
+    lib.hf_get.argtypes = [ctypes.c_void_p, i]
+    lib.hf_state.restype = None
+    lib.hf_state.argtypes = [ctypes.c_void_p, P(d), P(d)]

@@ -1,0 +1,180 @@
+"""A plain-numpy restatement of the simulator's flow, and a fixed-step Euler loop.
+
+Contract
+--------
+This is an *independent oracle*, not the simulator: the formation gradient is written
+from the closed form of DESIGN.md §1 (``∂W_ik/∂x_i = 8 τ (‖x_i − x_k‖² − Δ²)(x_i − x_k)``)
+rather than derived by CasADi, and the sonar is ray-cast in numpy. Tests compare it with
+the generated right-hand side; ``analysis/bench_simulate.py`` times :func:`euler` as the
+baseline the compiled engine must beat. It follows the same modelling choices as
+:mod:`hybridform.dynamics` (sonar and range mask held between samples, the paper law's
+ε, the goal smoothing) so that the two agree to rounding.
+
+Slow by design (a Python loop); nothing else in the package uses it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .spec import Dynamics, InputLaw, Model
+
+__all__ = ["positions", "sample", "rhs", "costs", "euler"]
+
+
+def positions(model: Model, z: np.ndarray):
+    """Body centres (N, 2), output points (N, 2) and headings (N,) of flat state z."""
+    t = model.team
+    s = np.asarray(z, dtype=float).reshape(t.robots, t.state_dim)
+    body = s[:, :2]
+    if t.dynamics is Dynamics.UNICYCLE:
+        th = s[:, 2]
+        pts = body + t.offset * np.stack([np.cos(th), np.sin(th)], axis=1)
+    else:
+        th = np.zeros(t.robots)
+        pts = body
+    return body, pts, th
+
+
+def sample(model: Model, z: np.ndarray) -> np.ndarray:
+    """Held quantities ``[s (N·2); mask (N·N)]`` (layout of :mod:`hybridform.dynamics`)."""
+    n = model.team.robots
+    body, pts, th = positions(model, z)
+    s = np.zeros((n, 2))
+    av = model.avoidance
+    if av is not None:
+        D, C = av.safety_distance, av.gain
+        ang = np.asarray(av.angles)
+        for i in range(n):
+            cen = [o.center for o in model.obstacles] + [body[k] for k in range(n) if k != i]
+            rad = [o.radius for o in model.obstacles] + [model.team.radius] * (n - 1)
+            cen, rad = np.asarray(cen, dtype=float).reshape(-1, 2), np.asarray(rad)
+            u = np.stack([np.cos(th[i] + ang), np.sin(th[i] + ang)], axis=1)  # (k, 2)
+            w = cen - body[i]  # (C, 2)
+            b = u @ w.T  # (k, C)
+            c = np.sum(w * w, axis=1) - rad ** 2
+            disc = b * b - c
+            hit = b - np.sqrt(np.maximum(disc, 0.0))
+            hit = np.where((disc >= 0) & (hit > 0), hit, np.inf)
+            d = np.minimum(hit.min(axis=1) if hit.size else np.full(len(ang), np.inf), D)
+            r = np.where(d < D, C * (D - d) / (d * d), 0.0)
+            s[i] = [np.sum(r * np.cos(ang)), np.sum(r * np.sin(ang))]
+    mask = np.ones((n, n))
+    if model.sensing is not None:
+        dd = pts[:, None, :] - pts[None, :, :]
+        mask = (np.sum(dd * dd, axis=2) <= model.sensing.range ** 2).astype(float)
+        np.fill_diagonal(mask, 0.0)
+    return np.concatenate([s.ravel(), mask.ravel()])
+
+
+def _pair_grad(f, pts, i, k, d, tau):
+    diff = pts[i] - pts[k]
+    return 8.0 * tau * (diff @ diff - d * d) * diff
+
+
+def costs(model: Model, z: np.ndarray) -> np.ndarray:
+    _, pts, _ = positions(model, z)
+    out = []
+    for f in model.formations:
+        v = 0.0
+        for (i, k), d, tau in zip(f.pairs, f.distances, f.weights, strict=True):
+            diff = pts[i] - pts[k]
+            v += 2.0 * tau * (diff @ diff - d * d) ** 2
+        out.append(f.cost(v))
+    return np.asarray(out)
+
+
+def rhs(model: Model, z: np.ndarray, mode: int, held: np.ndarray) -> np.ndarray:
+    t = model.team
+    n = t.robots
+    body, pts, th = positions(model, z)
+    B = np.zeros((n, 2))
+    f = model.formations[mode]
+    mask = held[2 * n:].reshape(n, n)
+    gam = {}
+    for i, k in f.pairs:
+        gam[(i, k)] = gam[(k, i)] = f.gain
+    for i, k, g in f.pair_gains:
+        gam[(i, k)] = g
+    for (i, k), d, tau in zip(f.pairs, f.distances, f.weights, strict=True):
+        g = _pair_grad(f, pts, i, k, d, tau)
+        if model.sensing is None:
+            B[i] -= f.gain * g
+            B[k] += f.gain * g
+        else:
+            B[i] -= mask[i, k] * gam[(i, k)] * g
+            B[k] += mask[k, i] * gam[(k, i)] * g
+    if model.goal is not None:
+        dv = np.asarray(model.goal.position) - pts
+        eps = model.goal.smoothing
+        if eps > 0:
+            B += model.goal.gain * dv / np.sqrt(np.sum(dv * dv, axis=1) + eps * eps)[:, None]
+        else:
+            phi = np.arctan2(dv[:, 1], dv[:, 0])
+            B += model.goal.gain * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    if model.avoidance is not None:
+        s = (sample(model, z) if model.avoidance.rate is None else held)[:2 * n].reshape(n, 2)
+        c, si = np.cos(th), np.sin(th)
+        B[:, 0] -= c * s[:, 0] - si * s[:, 1]
+        B[:, 1] -= si * s[:, 0] + c * s[:, 1]
+    if t.dynamics is Dynamics.SINGLE_INTEGRATOR:
+        return (_sat(B, t.speed) if t.speed is not None else B).ravel()
+    out = np.zeros((n, 3))
+    c, si = np.cos(th), np.sin(th)
+    if t.law is InputLaw.OFFSET:
+        v = _sat(B, t.speed)
+        u1 = c * v[:, 0] + si * v[:, 1]
+        u2 = (-si * v[:, 0] + c * v[:, 1]) / t.offset
+    else:
+        r2 = np.sum(B * B, axis=1)
+        rb = np.sqrt(r2)
+        u1 = np.where(rb * t.speed > 1.0, 1.0 / np.maximum(rb, 1e-300), t.speed)
+        err = np.arctan2(c * B[:, 1] - si * B[:, 0], c * B[:, 0] + si * B[:, 1])
+        eps = t.paper_epsilon
+        u2 = t.heading_gain * err * (r2 / (r2 + eps * eps) if eps > 0 else 1.0)
+    out[:, 0], out[:, 1], out[:, 2] = u1 * c, u1 * si, u2
+    return out.ravel()
+
+
+def _sat(B, vmax):
+    n = np.sqrt(np.sum(B * B, axis=1))
+    return B * np.where(n > vmax, vmax / np.maximum(n, 1e-300), 1.0)[:, None]
+
+
+def euler(model: Model, *, dt: float = 0.01, t_final: float | None = None):
+    """Fixed-step explicit Euler with the argmin rule checked after every step.
+
+    Returns ``(t, z, modes, switch_times)``; switch times are only known to ±dt. Stops
+    at ``t_final`` or when every robot is within the goal's stop radius.
+    """
+    tf = model.simulation.t_final if t_final is None else t_final
+    sw = model.switching
+    z = np.array(model.team.initial, dtype=float)[:, :model.team.state_dim].ravel()
+    g = costs(model, z)
+    mode = int(np.argmin(g))
+    held = sample(model, z)
+    rate = model.avoidance.rate if model.avoidance is not None and model.avoidance.rate else 20.0
+    steps = int(math.ceil(tf / dt - 1e-9))
+    ts, zs, ms, sw_t = [0.0], [z.copy()], [mode], []
+    k_sample = 0
+    for s in range(1, steps + 1):
+        z = z + dt * rhs(model, z, mode, held)
+        t = s * dt
+        if math.floor(t * rate + 1e-9) > k_sample:
+            k_sample = math.floor(t * rate + 1e-9)
+            held = sample(model, z)
+        g = costs(model, z)
+        k = int(np.argmin(g))
+        if k != mode and g[k] < g[mode] - sw.hysteresis:
+            mode = k
+            sw_t.append(t)
+        ts.append(t)
+        zs.append(z.copy())
+        ms.append(mode)
+        if model.goal is not None:
+            _, pts, _ = positions(model, z)
+            if np.all(np.sum((pts - np.asarray(model.goal.position)) ** 2, axis=1) < model.goal.stop_radius ** 2):
+                break
+    return np.asarray(ts), np.asarray(zs), np.asarray(ms), sw_t
