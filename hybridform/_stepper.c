@@ -21,6 +21,9 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#ifdef HF_DEBUG
+#include <stdio.h>
+#endif
 #include "hf_gen.h"
 
 #define HF_RUNNING 0
@@ -255,6 +258,45 @@ static double locate(hf_ctx *c, int q, double a, double fa, double b, double fb,
     return b;
 }
 
+/* Refine the dense-output root th of event q with exact DOPRI5 steps of size th*h from the
+ * step start (Newton with the dense output's slope): the dense interpolant is only 4th
+ * order, the step itself is 5th order and error-controlled. Leaves the landing state,
+ * with e_q < 0, in c->y1 and returns its theta. */
+static double refine(hf_ctx *c, int q, double th, double h) {
+    int it;
+    double d = 1e-4, slope, e = 0, step;
+    double lo = -1.0, hi = 2.0; /* exact-step bracket: e(lo) >= 0, e(hi) < 0 (unknown yet) */
+    double tol = 8e-16 * (fabs(c->t) + fabs(h)) / fabs(h); /* a few ulp of t, in theta units */
+    double a0 = th - d < 0 ? 0 : th - d, b0 = th + d > 1 ? 1 : th + d;
+    dense(c, a0, c->yloc); f_events(c, c->yloc, c->eloc); slope = c->eloc[q];
+    dense(c, b0, c->yloc); f_events(c, c->yloc, c->eloc); slope = (c->eloc[q] - slope) / (b0 - a0);
+    if (!(slope < 0) || !isfinite(slope)) slope = -INFINITY; /* no Newton: keep the dense root */
+    for (it = 0; it < 60; it++) {
+        dp_step(c, th * h);
+        f_events(c, c->y1, c->eloc);
+        e = c->eloc[q];
+        c->nroot++;
+#ifdef HF_DEBUG
+        fprintf(stderr, "refine it=%d th=%.17g e=%.3g slope=%.3g\n", it, th, e, slope);
+#endif
+        if (e < 0) { if (th < hi) hi = th; } else if (th > lo) lo = th;
+        if (hi <= 1.0 && lo >= 0.0 && hi - lo <= 64 * tol) break;
+        step = -e / slope;
+        if (e < 0 && fabs(step) <= tol) break;
+        if (e >= 0 && step < tol) step = tol * (double)(1L << (it < 40 ? it : 40)); /* nudge past */
+        th += step;
+        if (hi <= 1.0 && lo >= 0.0 && (th <= lo || th >= hi)) th = 0.5 * (lo + hi);
+        if (th > 1.0) th = 1.0;
+        if (th < 0.0) th = 0.0;
+    }
+    if (hi > 1.0) { /* never landed beyond the surface with exact steps: use the dense state */
+        dense(c, th, c->y1);
+        return th;
+    }
+    if (hi != th || e >= 0) dp_step(c, hi * h);
+    return hi;
+}
+
 static void out_row(hf_ctx *c, double t, const double *z, int mode, double *ot, double *oz, int *om, int *on) {
     c->t_last_out = t;
     ot[*on] = t;
@@ -264,13 +306,15 @@ static void out_row(hf_ctx *c, double t, const double *z, int mode, double *ot, 
 }
 
 /* target of a switch at the current state: argmin G, ties by declaration order */
-static int argmin_target(hf_ctx *c) {
+static int argmin_target(hf_ctx *c, int fired) {
     int j, best = c->mode;
     double gb = c->G[c->mode] - c->hyst;
     for (j = 0; j < c->M; j++) {
         if (j == c->mode) continue;
         if (c->G[j] < gb || (best != c->mode && c->G[j] == gb && j < best)) { best = j; gb = c->G[j]; }
     }
+    /* landed within rounding of the surface: the guard that fired decides */
+    if (best == c->mode && fired >= 0 && fired != c->mode) best = fired;
     return best;
 }
 
@@ -319,7 +363,7 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
         c->k_out = 1;
     }
     while (c->t < t_stop) {
-        double t_next = t_stop, h, err, fac, t_sample = INFINITY, t_out;
+        double t_next = c->tfinal, h, err, fac, t_sample = INFINITY, t_out; /* t_stop is a check-in time only: it never truncates a step */
         int hit = 0;
         if (*on + 2 * c->nsub + 8 > cap || *evn + 2 > evcap) return HF_BUFFER;
         if (c->nsteps + c->nrej >= c->max_steps) {
@@ -334,6 +378,9 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
         if (h > c->hmax) h = c->hmax;
         if (c->t + h >= t_next || c->t + 1.01 * h >= t_next) { h = t_next - c->t; hit = 1; }
         err = dp_step(c, h);
+#ifdef HF_DEBUG
+        fprintf(stderr, "step t=%.6g h=%.3g err=%.3g\n", c->t, h, err);
+#endif
         if (!(err <= 1.0)) {
             c->nrej++;
             fac = isfinite(err) ? fmax(0.2, 0.9 * pow(err, -0.2)) : 0.25;
@@ -380,9 +427,10 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
                 }
             }
             if (found_q >= 0) {
-                double te = c->t + found_th * h;
-                dense(c, found_th, c->ytmp);
-                memcpy(c->z, c->ytmp, sizeof(double) * c->nz);
+                double te;
+                found_th = refine(c, found_q, found_th, h);
+                te = c->t + found_th * h;
+                memcpy(c->z, c->y1, sizeof(double) * c->nz);
                 c->t = te;
                 c->fsal_ok = 0;
                 c->h = h;
@@ -396,7 +444,7 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
                     return c->status;
                 }
                 f_events(c, c->z, c->eprev); /* fills G */
-                if (do_switch(c, argmin_target(c), ot, oz, om, on, ev, evn)) return c->status;
+                if (do_switch(c, argmin_target(c, found_q), ot, oz, om, on, ev, evn)) return c->status;
                 continue;
             }
         }
@@ -418,7 +466,7 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
             c->in_dwell = 0;
             f_events(c, c->z, c->eprev);
             for (i = 0, target = -1; i < c->M; i++) if (c->eprev[i] < 0) target = i;
-            if (target >= 0 && do_switch(c, argmin_target(c), ot, oz, om, on, ev, evn)) return c->status;
+            if (target >= 0 && do_switch(c, argmin_target(c, target), ot, oz, om, on, ev, evn)) return c->status;
         }
         if (c->t >= c->tfinal) {
             if (c->t_last_out < c->t) out_row(c, c->t, c->z, c->mode, ot, oz, om, on);

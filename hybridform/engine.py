@@ -42,7 +42,7 @@ from .spec import Model
 __all__ = ["Engine", "compile_model", "cache_dir", "STATUS"]
 
 _STEPPER = Path(__file__).with_name("_stepper.c")
-_CFLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
+_CFLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno") + tuple(os.environ.get("HF_EXTRA_CFLAGS", "").split())
 
 # option slots, in the order of the enum in _stepper.c
 _OPTS = ("rtol", "atol", "h0", "hmax", "t_final", "sample_dt", "out_dt", "hysteresis", "min_dwell",
