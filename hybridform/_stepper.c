@@ -21,6 +21,7 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #ifdef HF_DEBUG
 #include <stdio.h>
 #endif
@@ -57,7 +58,7 @@ typedef struct {
     int fsal_ok;
     const casadi_real **arg; casadi_real **res; casadi_int *iw; casadi_real *w;
     /* stats */
-    long nsteps, nrej, nfev, nevents, nsamples, nroot;
+    long nsteps, nrej, nfev, nevents, nsamples, nroot, nevf;
     int status;
     double fail_t, fail_h;
     int fail_kind; /* 1 step underflow, 2 non-finite, 3 step limit, 4 event limit */
@@ -89,6 +90,7 @@ static void f_sample(hf_ctx *c, const double *z) {
 /* event vector at state z, in the current mode */
 static void f_events(hf_ctx *c, const double *z, double *e) {
     int j, M = c->M;
+    c->nevf++;
     c->arg[0] = z; c->res[0] = c->G;
     hf_costs(c->arg, c->res, c->iw, c->w, 0);
     for (j = 0; j < M; j++)
@@ -491,6 +493,7 @@ double hf_get(hf_ctx *c, int what) {
     case 9: return c->fail_h;
     case 10: return (double)c->mode;
     case 11: return c->h;
+    case 12: return (double)c->nevf;
     default: return NAN;
     }
 }
@@ -498,4 +501,24 @@ double hf_get(hf_ctx *c, int what) {
 void hf_state(hf_ctx *c, double *z, double *p) {
     memcpy(z, c->z, sizeof(double) * c->nz);
     memcpy(p, c->p, sizeof(double) * c->np);
+}
+
+/* Mean wall time [s] of one call of a generated function at the current state, for the
+ * benchmark's "where the time goes": which = 0 rhs, 1 sample (sonar ring), 2 events. */
+double hf_time_fn(hf_ctx *c, int which, long reps) {
+    struct timespec a, b;
+    long r;
+    double *buf = (double *)calloc(c->np + c->nz + c->ne, sizeof(double));
+    double *saved = (double *)calloc(c->np, sizeof(double));
+    memcpy(saved, c->p, sizeof(double) * c->np);
+    clock_gettime(CLOCK_MONOTONIC, &a);
+    for (r = 0; r < reps; r++) {
+        if (which == 0) f_rhs(c, c->z, buf);
+        else if (which == 1) f_sample(c, c->z);
+        else f_events(c, c->z, buf);
+    }
+    clock_gettime(CLOCK_MONOTONIC, &b);
+    memcpy(c->p, saved, sizeof(double) * c->np);
+    free(buf); free(saved);
+    return ((double)(b.tv_sec - a.tv_sec) + 1e-9 * (double)(b.tv_nsec - a.tv_nsec)) / (double)reps;
 }

@@ -175,5 +175,7 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.hf_run.argtypes = [ctypes.c_void_p, d, P(d), P(d), P(i), i, P(i), P(d), i, P(i)]
     lib.hf_get.restype = d
     lib.hf_get.argtypes = [ctypes.c_void_p, i]
+    lib.hf_time_fn.restype = d
+    lib.hf_time_fn.argtypes = [ctypes.c_void_p, i, ctypes.c_long]
     lib.hf_state.restype = None
     lib.hf_state.argtypes = [ctypes.c_void_p, P(d), P(d)]

@@ -15,8 +15,8 @@ Contract
   iteration to ≈4 ulp of t) after a sign check at ``event_subdivisions`` points inside every
   step, and the state lands on the far side of the surface, so the new mode's reverse
   guard starts strictly positive (no re-trigger right after a switch). With the default
-  tolerances (rtol = atol = 1e-10) switch times agree with closed forms to ≈1e-11 s on
-  smooth problems (``tests/test_simulate.py``).
+  tolerances (rtol = atol = 1e-11) switch times agree with closed forms and with
+  scipy at 1e-13 to ≈1e-10 s on smooth problems (``tests/test_simulate.py``).
 * **min_dwell** [s]: guards are disarmed for that long after a switch; if a guard is
   negative when they re-arm, the switch happens at that instant.
 * **Chattering.** ``chatter_count`` switches within ``chatter_window`` stop the run with
@@ -78,7 +78,7 @@ def simulate(
     t_final : float, optional
         Horizon [s]; default ``model.simulation.t_final``.
     rtol, atol : float, optional
-        Step tolerances; default ``model.simulation.rtol`` / ``atol`` (1e-10).
+        Step tolerances; default ``model.simulation.rtol`` / ``atol`` (1e-11).
     max_steps, max_events : int, optional
         Limits (default from ``model.simulation``): the run stops with
         :attr:`Termination.STEP_LIMIT` and says which limit.
@@ -139,7 +139,7 @@ def simulate(
         ts = ts[0]
         stats = {k: int(lib.hf_get(ctx, i)) for i, k in
                  ((1, "steps"), (2, "rejected_steps"), (3, "rhs_evaluations"), (4, "switches"),
-                  (5, "samples"), (6, "root_iterations"))}
+                  (5, "samples"), (6, "root_iterations"), (12, "event_evaluations"))}
         fail_kind, fail_t, fail_h = int(lib.hf_get(ctx, 7)), lib.hf_get(ctx, 8), lib.hf_get(ctx, 9)
         t_end = lib.hf_get(ctx, 0)
     finally:

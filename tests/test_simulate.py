@@ -70,7 +70,7 @@ def test_two_robot_switch_time_closed_form():
     t_star = _logistic_time(0.25, 0.5, 1.0, 32 * 0.1)
     assert t_star == pytest.approx(math.log(3) / 3.2, rel=1e-14)
     assert [(e.source, e.target) for e in tr.events] == [("a", "b")]
-    # 1e-9 s is the target; default tolerances (1e-10) give ≈1e-11 here.
+    # 1e-9 s is the target; default tolerances (1e-11) give ≈1e-11 here.
     assert abs(tr.events[0].t - t_star) < 1e-9
     assert tr.termination is Termination.FINAL_TIME
     # at the event the costs are equal (landed on the far side by ≤ a few ulp of G)

@@ -1,0 +1,139 @@
+"""Differential tests: the compiled simulator against independent implementations.
+
+* The generated right-hand side and sampled sensors against the plain-numpy restatement
+  in :mod:`hybridform.reference` (closed-form gradient, numpy ray casting).
+* Switch times against ``scipy.integrate.solve_ivp`` (DOP853, rtol = atol = 1e-13,
+  terminal events, a restart loop) on a three-robot, three-formation case.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import hybridform as hf
+from hybridform import dynamics, reference
+from hybridform.spec import InputLaw
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG5 = ROOT / "models" / "fig5_line_triangle.toml"
+
+
+def _random_states(model, rng, k):
+    n = model.team.robots
+    base = np.array(model.team.initial, dtype=float)[:, :model.team.state_dim]
+    for _ in range(k):
+        z = base + rng.normal(scale=[1.0, 1.0, 1.0][:model.team.state_dim], size=base.shape)
+        z[:, :2] += rng.uniform(0, 5, size=2)  # move the team into the obstacle field
+        yield z.ravel(), n
+
+
+@pytest.mark.parametrize("law", [InputLaw.OFFSET, InputLaw.PAPER])
+def test_generated_flow_matches_numpy_reference(law):
+    """Fig. 5 model (unicycles, 16-beam sonar against 5 obstacles and 2 bodies, range mask).
+    Reference: the numpy restatement. Tolerance 1e-9 relative + 1e-12 absolute: the two
+    evaluate the same formulas in different orders (the sonar terms C(D − d)/d² reach ~10²,
+    so rounding differences of ~1e-13 relative are expected; 1e-9 leaves room, while any
+    modelling difference would show at 1e-2 or more)."""
+    m = hf.load(FIG5)
+    m = replace(m, team=replace(m.team, law=law))
+    f = dynamics.build(m)
+    rng = np.random.default_rng(0)
+    M = len(m.formations)
+    checked_sonar = 0
+    for z, _n in _random_states(m, rng, 25):
+        held_c = np.asarray(f.sample(z)).ravel()
+        held_r = reference.sample(m, z)
+        np.testing.assert_allclose(held_c, held_r, rtol=1e-9, atol=1e-12)
+        checked_sonar += int(np.any(held_r[: 2 * m.team.robots] != 0))
+        for j in range(M):
+            p = np.concatenate([dynamics.onehot(M, j), held_c])
+            np.testing.assert_allclose(np.asarray(f.rhs(z, p)).ravel(), reference.rhs(m, z, j, held_c),
+                                       rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(f.costs(z)).ravel(), reference.costs(m, z), rtol=1e-12)
+    assert checked_sonar >= 5  # the sample really exercised the sonar
+
+
+def _three(init="[[-0.978, 0.803], [1.313, 0.115], [-1.473, -1.307]]"):
+    return hf.loads(f"""
+name = "three-robots-three-formations"
+[team]
+robots = 3
+dynamics = "single_integrator"
+radius = 0.05
+initial = {init}
+[formations.triangle]
+shape = [[0.0, 0.0], [1.0, 0.0], [0.5, 0.8660254037844386]]
+gain = 0.05
+[formations.line]
+shape = "line"
+spacing = 0.6
+gain = 0.05
+cost_offset = -0.506
+[formations.wide]
+shape = [[0.0, 0.0], [2.0, 0.0], [1.0, 0.5]]
+gain = 0.02
+cost_offset = 2.084
+[goal]
+position = [3.0, 3.0]
+gain = 0.5
+stop_radius = 0.3
+[simulation]
+t_final = 10.0
+""")
+
+
+def _scipy_switch_times(model, t_final, tol=1e-13):
+    """Restart loop: integrate one mode with terminal events on its guards (direction −1),
+    switch to the argmin at the event, repeat. Uses the numpy reference flow."""
+    z = np.array(model.team.initial, dtype=float).ravel()
+    mode = int(np.argmin(reference.costs(model, z)))
+    held = reference.sample(model, z)  # no sonar, no range: constant
+    t, out = 0.0, []
+    M = len(model.formations)
+    while t < t_final and len(out) < 50:
+        def guard(k):
+            g = lambda _t, y: reference.costs(model, y)[k] - reference.costs(model, y)[mode]  # noqa: B023,E731
+            g.terminal, g.direction = True, -1
+            return g
+        evs = [guard(k) for k in range(M) if k != mode]
+        sol = solve_ivp(lambda _t, y: reference.rhs(model, y, mode, held), (t, t_final), z, method="DOP853",  # noqa: B023
+                        rtol=tol, atol=tol, events=evs)
+        if sol.status != 1:
+            break
+        te = min(e[0] for e in sol.t_events if len(e))
+        k = [e[0] if len(e) else math.inf for e in sol.t_events].index(te)
+        z = sol.y[:, -1]
+        g = reference.costs(model, z)
+        target = int(np.argmin(g))
+        if target == mode:
+            target = [j for j in range(M) if j != mode][k]
+        out.append((te, mode, target))
+        t, mode = te, target
+    return out
+
+
+@pytest.mark.slow
+def test_switch_times_match_solve_ivp_and_converge():
+    """Reference: scipy DOP853 at rtol = atol = 1e-13 (its own error ≈1e-12 s on these
+    times). The compiled engine must agree on the switch sequence and, at its default
+    tolerance (1e-11), on the times to 1e-9 s (the issue's target); the error must shrink as
+    the tolerance tightens (each 100× tighter → error ≤ 20·tol, as in the closed-form test)."""
+    m = _three()
+    ref = _scipy_switch_times(m, 10.0)
+    assert len(ref) >= 2
+    tr = hf.simulate(m)
+    got = [(e.t, e.source_index, e.target_index) for e in tr.events]
+    assert [g[1:] for g in got] == [r[1:] for r in ref]
+    for (tg, *_), (tr_, *_) in zip(got, ref, strict=True):
+        assert abs(tg - tr_) < 1e-9
+    for tol in (1e-6, 1e-8, 1e-10):
+        tr = hf.simulate(m, rtol=tol, atol=tol)
+        assert len(tr.events) == len(ref)
+        err = max(abs(e.t - r[0]) for e, r in zip(tr.events, ref, strict=True))
+        assert err <= 20 * tol + 2e-12, (tol, err)
