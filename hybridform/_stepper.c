@@ -522,3 +522,32 @@ double hf_time_fn(hf_ctx *c, int which, long reps) {
     free(buf); free(saved);
     return ((double)(b.tv_sec - a.tv_sec) + 1e-9 * (double)(b.tv_nsec - a.tv_nsec)) / (double)reps;
 }
+
+/* Evaluate a generated function on `rows` states Z (row-major, nz each) into out:
+ * which = 0 costs (M per row), 1 clearances (nc), 2 held sample (np - M), 3 flow (nz,
+ * with the context's current p), 4 goal (1). Returns the row width, or -1. */
+int hf_eval(hf_ctx *c, int which, const double *Z, int rows, double *out) {
+    int r, width;
+    double *saved = NULL;
+    switch (which) {
+    case 0: width = c->M; break;
+    case 1: width = c->nc; break;
+    case 2: width = c->np - c->M; saved = (double *)malloc(sizeof(double) * c->np);
+            memcpy(saved, c->p, sizeof(double) * c->np); break;
+    case 3: width = c->nz; break;
+    case 4: width = 1; break;
+    default: return -1;
+    }
+    for (r = 0; r < rows; r++) {
+        const double *z = Z + (size_t)r * c->nz;
+        double *o = out + (size_t)r * width;
+        c->arg[0] = z;
+        if (which == 0) { c->res[0] = o; hf_costs(c->arg, c->res, c->iw, c->w, 0); }
+        else if (which == 1) { c->res[0] = o; hf_clear(c->arg, c->res, c->iw, c->w, 0); }
+        else if (which == 2) { f_sample(c, z); memcpy(o, c->p + c->M, sizeof(double) * width); c->nsamples--; }
+        else if (which == 3) { c->arg[1] = c->p; c->res[0] = o; hf_rhs(c->arg, c->res, c->iw, c->w, 0); }
+        else { c->res[0] = o; hf_goal(c->arg, c->res, c->iw, c->w, 0); }
+    }
+    if (saved) { memcpy(c->p, saved, sizeof(double) * c->np); free(saved); }
+    return width;
+}

@@ -13,16 +13,19 @@ integration.
 Parameter vector ``p`` (length ``M + 2N + N²``)::
 
     p[0:M]          one-hot active formation (declaration order)
-    p[M:M+2N]       held sonar vector s_i = Σ_m r_m (cos α_m, sin α_m), body frame, row-major
+    p[M:M+2N]       held sonar vector s_i = Σ_m r_m (cos(θ_i + α_m), sin(θ_i + α_m)), world frame
     p[M+2N:]        held range mask m_ik ∈ {0, 1}, row-major (N, N); 1 = k sensed by i
 
 Treatment of each discontinuity (DESIGN.md §4)
 ----------------------------------------------
 * **Sonar (ray casting).** A beam's reading jumps when it grazes a circle. The ring is
   *sampled* at ``avoidance.rate`` Hz and the readings are held between samples (a
-  time-triggered sensor, as on real robots). What is held is the body-frame vector ``s_i``,
-  so between samples the repulsion ``B_OA,i = −R(θ_i) s_i`` turns with the robot
-  (``φ_m = π + θ_i + α_m``, the beam angle measured from the current heading). Rays start
+  time-triggered sensor, as on real robots). What is held is the repulsion in the *world*
+  frame, ``B_OA,i = −s_i`` with ``s_i = Σ_m r_m (cos(θ_i + α_m), sin(θ_i + α_m))`` and θ_i
+  the heading at the sample (``φ_m = π + θ_i + α_m``): obstacles do not move when the
+  robot turns between two pings. (Holding the body-frame readings instead makes the held
+  repulsion turn with the robot; with the paper law the heading error then sits on its
+  ±π jump and the run stalled at t ≈ 2.6 s on Fig. 5 for every ε tried — measured.) Rays start
   at the body centre (the axle point); obstacles and the other robots' bodies are circles.
   ``rate = "continuous"`` evaluates the ring inside the flow instead (the hazard measured in
   DESIGN.md §4; kept for comparison, bounded by the step limit).
@@ -100,8 +103,10 @@ class DynamicsFunctions:
     """The generated functions (all take the flat state ``z``).
 
     ``rhs(z, p) → zdot``; ``sample(z) → [s; mask]`` (the held quantities, sampled);
-    ``costs(z) → G (M)``; ``clear(z) → c (K)`` body clearances [m] (negative = overlap),
-    robot–obstacle pairs first then robot–robot pairs; ``goal(z) → g`` (max over robots of
+    ``costs(z) → G (M)``; ``clear(z) → q (K)`` squared-gap collision functions
+    ``q = ‖p_i − c‖² − R²`` (R = sum of the two radii; negative = overlap; no square root in
+    the event loop), robot–obstacle pairs first then robot–robot pairs — the clearance in
+    metres is ``sqrt(q + R²) − R`` (:meth:`DynamicsFunctions.clearance`); ``goal(z) → g`` (max over robots of
     ``‖x_i − goal‖² − stop_radius²``, negative = every robot inside); ``points(z) → x (N·2)``
     offset points; ``gdot(z, p) → dG/dt (M)`` along the flow; ``readings(z) → d (N·k)``
     beam ranges capped at D (for diagnostics).
@@ -117,6 +122,14 @@ class DynamicsFunctions:
     gdot: ca.Function
     readings: ca.Function | None
     clear_labels: tuple[str, ...]
+    clear_radii: tuple[float, ...]
+
+    def clearance(self, q):
+        """Clearances [m] from the squared-gap values ``q`` of :attr:`clear`."""
+        import numpy as np
+
+        R = np.asarray(self.clear_radii)
+        return np.sqrt(np.maximum(np.asarray(q) + R * R, 0.0)) - R
 
 
 def _rows(z: ca.SX, n: int, d: int) -> list[ca.SX]:
@@ -167,18 +180,20 @@ def _ray_ranges(model: Model, bodies: ca.SX, th) -> list[list[ca.SX]]:
     return out
 
 
-def _sonar_vector(model: Model, ranges) -> list[tuple[ca.SX, ca.SX]]:
-    """Body-frame s_i = Σ_m r_m (cos α_m, sin α_m), r_m = C_OA (D − d)/d² for d ≤ D."""
+def _sonar_vector(model: Model, ranges, th) -> list[tuple[ca.SX, ca.SX]]:
+    """World-frame s_i = Σ_m r_m (cos(θ_i + α_m), sin(θ_i + α_m)), r_m = C_OA (D − d)/d²
+    for d ≤ D (the repulsion is −s_i)."""
     av = model.avoidance
     D, C = av.safety_distance, av.gain
     out = []
-    for beams in ranges:
-        sx, sy = ca.SX(0.0), ca.SX(0.0)
+    for i, beams in enumerate(ranges):
+        bx, by = ca.SX(0.0), ca.SX(0.0)
         for a, d in zip(av.angles, beams, strict=True):
             r = ca.if_else(d < D, C * (D - d) / (d * d), 0.0)
-            sx += r * math.cos(a)
-            sy += r * math.sin(a)
-        out.append((sx, sy))
+            bx += r * math.cos(a)
+            by += r * math.sin(a)
+        c, s = ca.cos(th[i]), ca.sin(th[i])
+        out.append((c * bx - s * by, s * bx + c * by))
     return out
 
 
@@ -255,14 +270,13 @@ def build(model: Model, sym: symbolic.SymbolicModel | None = None, *, prefix: st
     ranges = _ray_ranges(model, bodies, th) if has_sonar else None
     if has_sonar:
         if continuous:
-            svec = _sonar_vector(model, ranges)
+            svec = _sonar_vector(model, ranges, th)
         else:
             svec = [(p[lay.off_sonar + 2 * i], p[lay.off_sonar + 2 * i + 1]) for i in range(n)]
         for i in range(n):
             sx, sy = svec[i]
-            c, s = ca.cos(th[i]), ca.sin(th[i])
-            B[i, 0] += -(c * sx - s * sy)
-            B[i, 1] += -(s * sx + c * sy)
+            B[i, 0] -= sx
+            B[i, 1] -= sy
 
     # -- input maps ----------------------------------------------------------------
     zdot = []
@@ -290,7 +304,7 @@ def build(model: Model, sym: symbolic.SymbolicModel | None = None, *, prefix: st
     # -- held quantities (sampled) ---------------------------------------------------
     held = []
     if has_sonar and not continuous:
-        for sx, sy in _sonar_vector(model, ranges):
+        for sx, sy in _sonar_vector(model, ranges, th):
             held += [sx, sy]
     else:
         held += [ca.SX(0.0)] * (2 * n)
@@ -308,20 +322,23 @@ def build(model: Model, sym: symbolic.SymbolicModel | None = None, *, prefix: st
 
     # -- events and diagnostics -------------------------------------------------------
     G = sym.costs(pts)
-    clear, labels = [], []
+    clear, labels, radii = [], [], []
     for i in range(n):
         for m, o in enumerate(model.obstacles):
             dv = bodies[i, :] - ca.DM(o.center).T
-            clear.append(ca.sqrt(ca.dot(dv, dv)) - o.radius - t.radius)
+            clear.append(ca.dot(dv, dv) - (o.radius + t.radius) ** 2)
+            radii.append(o.radius + t.radius)
             labels.append(f"robot {t.robot_name(i)} / obstacle {m + 1}")
     for i in range(n):
         for k in range(i + 1, n):
             dv = bodies[i, :] - bodies[k, :]
-            clear.append(ca.sqrt(ca.dot(dv, dv)) - 2 * t.radius)
+            clear.append(ca.dot(dv, dv) - (2 * t.radius) ** 2)
+            radii.append(2 * t.radius)
             labels.append(f"robot {t.robot_name(i)} / robot {t.robot_name(k)}")
     if not clear:  # keep the generated interface uniform: one clearance that never crosses
         clear.append(ca.SX(1.0))
         labels.append("")
+        radii.append(0.0)
     mk = lambda name, ins, outs, ni, no: ca.Function(prefix + name, ins, outs, ni, no)  # noqa: E731
     goal = None
     if model.goal is not None:
@@ -342,4 +359,5 @@ def build(model: Model, sym: symbolic.SymbolicModel | None = None, *, prefix: st
         gdot=mk("gdot", [z, p], [ca.jtimes(G, z, zdot)], ["z", "p"], ["Gdot"]),
         readings=readings,
         clear_labels=tuple(labels),
+        clear_radii=tuple(radii),
     )

@@ -87,6 +87,19 @@ class Engine:
     def free(self, ctx) -> None:
         self.lib.hf_free(ctx)
 
+    def eval(self, ctx, which: str, Z: np.ndarray) -> np.ndarray:
+        """Evaluate a generated function row-wise in C (``costs``, ``clear``, ``sample``,
+        ``rhs`` with the context's held parameters, ``goal``) on states ``Z`` (rows, nz)."""
+        code = {"costs": 0, "clear": 1, "sample": 2, "rhs": 3, "goal": 4}[which]
+        lay = self.layout
+        width = {0: lay.m, 1: self.funcs.clear.size1_out(0), 2: lay.np - lay.m, 3: lay.nz, 4: 1}[code]
+        Z = np.ascontiguousarray(np.atleast_2d(np.asarray(Z, dtype=float)))
+        out = np.empty((Z.shape[0], width))
+        P = ctypes.POINTER(ctypes.c_double)
+        if Z.shape[0]:
+            self.lib.hf_eval(ctx, code, Z.ctypes.data_as(P), Z.shape[0], out.ctypes.data_as(P))
+        return out
+
 
 def _model_key(model: Model):
     # Everything that shapes the generated code. Initial states, t_final, switching
@@ -175,6 +188,8 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.hf_run.argtypes = [ctypes.c_void_p, d, P(d), P(d), P(i), i, P(i), P(d), i, P(i)]
     lib.hf_get.restype = d
     lib.hf_get.argtypes = [ctypes.c_void_p, i]
+    lib.hf_eval.restype = i
+    lib.hf_eval.argtypes = [ctypes.c_void_p, i, P(d), i, P(d)]
     lib.hf_time_fn.restype = d
     lib.hf_time_fn.argtypes = [ctypes.c_void_p, i, ctypes.c_long]
     lib.hf_state.restype = None

@@ -60,7 +60,7 @@ def sample(model: Model, z: np.ndarray) -> np.ndarray:
             hit = np.where((disc >= 0) & (hit > 0), hit, np.inf)
             d = np.minimum(hit.min(axis=1) if hit.size else np.full(len(ang), np.inf), D)
             r = np.where(d < D, C * (D - d) / (d * d), 0.0)
-            s[i] = [np.sum(r * np.cos(ang)), np.sum(r * np.sin(ang))]
+            s[i] = [np.sum(r * u[:, 0]), np.sum(r * u[:, 1])]  # world frame
     mask = np.ones((n, n))
     if model.sensing is not None:
         dd = pts[:, None, :] - pts[None, :, :]
@@ -116,9 +116,7 @@ def rhs(model: Model, z: np.ndarray, mode: int, held: np.ndarray) -> np.ndarray:
             B += model.goal.gain * np.stack([np.cos(phi), np.sin(phi)], axis=1)
     if model.avoidance is not None:
         s = (sample(model, z) if model.avoidance.rate is None else held)[:2 * n].reshape(n, 2)
-        c, si = np.cos(th), np.sin(th)
-        B[:, 0] -= c * s[:, 0] - si * s[:, 1]
-        B[:, 1] -= si * s[:, 0] + c * s[:, 1]
+        B -= s
     if t.dynamics is Dynamics.SINGLE_INTEGRATOR:
         return (_sat(B, t.speed) if t.speed is not None else B).ravel()
     out = np.zeros((n, 3))

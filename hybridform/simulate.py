@@ -37,6 +37,7 @@ The whole hybrid loop runs in compiled code (:mod:`hybridform.engine`).
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 from collections.abc import Callable
@@ -113,13 +114,8 @@ def simulate(
     wall0 = time.perf_counter()
     eng = _engine.compile_model(model)
     lay = eng.layout
-    funcs = eng.funcs
     sw = model.switching
     z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
-    held0 = np.ascontiguousarray(np.asarray(funcs.sample(z0), dtype=float).ravel())
-    g0 = np.asarray(funcs.costs(z0), dtype=float).ravel()
-    _check_point(model, funcs, z0, held0, g0)
-    mode0 = int(np.argmin(g0))  # first minimum = declaration order
 
     sampled_sonar = model.avoidance is not None and model.avoidance.rate is not None
     hold = sampled_sonar or model.sensing is not None
@@ -134,7 +130,13 @@ def simulate(
     lib = eng.lib
     ctx = eng.new(opts)
     try:
-        ts, zs, ms, evs = _run(lib, ctx, lay, z0, mode0, held0, tf, chunks, progress)
+        held0 = np.ascontiguousarray(eng.eval(ctx, "sample", z0)[0])
+        g0 = eng.eval(ctx, "costs", z0)[0]
+        mode0 = int(np.argmin(g0))  # first minimum = declaration order
+        P = ctypes.POINTER(ctypes.c_double)
+        lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), mode0, held0.ctypes.data_as(P))
+        _check_point(model, eng, ctx, z0, held0, g0, mode0)
+        ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress)
         status_code = int(ts[1])
         ts = ts[0]
         stats = {k: int(lib.hf_get(ctx, i)) for i, k in
@@ -142,12 +144,12 @@ def simulate(
                   (5, "samples"), (6, "root_iterations"), (12, "event_evaluations"))}
         fail_kind, fail_t, fail_h = int(lib.hf_get(ctx, 7)), lib.hf_get(ctx, 8), lib.hf_get(ctx, 9)
         t_end = lib.hf_get(ctx, 0)
+        run_s = time.perf_counter() - wall0
+        term = _TERM.get(status_code, Termination.INTEGRATION_FAILURE)
+        traj = _assemble(model, eng, ctx, ts, zs, ms, evs, term, status_code, fail_kind, fail_t, fail_h, t_end,
+                         max_steps, max_events)
     finally:
         eng.free(ctx)
-    run_s = time.perf_counter() - wall0
-    term = _TERM.get(status_code, Termination.INTEGRATION_FAILURE)
-    traj = _assemble(model, eng, ts, zs, ms, evs, term, status_code, fail_kind, fail_t, fail_h, t_end,
-                     max_steps, max_events)
     stats.update(
         wall_seconds=time.perf_counter() - wall0, integrate_seconds=run_s,
         engine_build_seconds=eng.build_seconds, compile_seconds=eng.compile_seconds,
@@ -185,13 +187,11 @@ def _check_options(tf, rtol, atol, max_steps, max_events, nsub, output_rate, chu
         raise SimulationError("; ".join(bad))
 
 
-def _check_point(model, funcs, z0, held0, g0) -> None:
-    """Evaluate every derived function at the initial state before integrating."""
-    from .dynamics import onehot
-
-    p = np.concatenate([onehot(len(model.formations), 0), held0])
-    checks = {"costs G_j": g0, "held sensors": held0, "flow": np.asarray(funcs.rhs(z0, p)).ravel(),
-              "clearances": np.asarray(funcs.clear(z0)).ravel()}
+def _check_point(model, eng, ctx, z0, held0, g0, mode0) -> None:
+    """Evaluate every derived function at the initial state before integrating (in C, with
+    the initial mode and the first sensor sample)."""
+    checks = {"costs G_j": g0, "held sensors": held0, "flow": eng.eval(ctx, "rhs", z0)[0],
+              "clearances": eng.eval(ctx, "clear", z0)[0]}
     for what, v in checks.items():
         if not np.all(np.isfinite(v)):
             src = model.source or "<model>"
@@ -199,12 +199,9 @@ def _check_point(model, funcs, z0, held0, g0) -> None:
                                   "check team.initial (robots on the goal or on top of each other?)")
 
 
-def _run(lib, ctx, lay, z0, mode0, held0, tf, chunks, progress):
-    import ctypes
-
+def _run(lib, ctx, lay, tf, chunks, progress):
     P = ctypes.POINTER(ctypes.c_double)
     PI = ctypes.POINTER(ctypes.c_int)
-    lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), mode0, held0.ctypes.data_as(P))
     ot = np.empty(_BUF_ROWS)
     oz = np.empty((_BUF_ROWS, lay.nz))
     om = np.empty(_BUF_ROWS, dtype=np.intc)
@@ -234,7 +231,8 @@ def _run(lib, ctx, lay, z0, mode0, held0, tf, chunks, progress):
     return ((cat(T, (0,)), status), cat(Z, (0, lay.nz)), cat(Mo, (0,)).astype(int), cat(E, (0, 4)))
 
 
-def _assemble(model, eng, t, zs, modes, evs, term, status, fail_kind, fail_t, fail_h, t_end, max_steps, max_events):
+def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_t, fail_h, t_end, max_steps,
+              max_events):
     lay = eng.layout
     funcs = eng.funcs
     n, d = lay.n, lay.d
@@ -244,7 +242,7 @@ def _assemble(model, eng, t, zs, modes, evs, term, status, fail_kind, fail_t, fa
         points = states[:, :, :2] + l * np.stack([np.cos(states[:, :, 2]), np.sin(states[:, :, 2])], axis=-1)
     else:
         points = states.copy()
-    costs = np.asarray(funcs.costs.map(len(t))(zs.T)).T if len(t) else np.empty((0, lay.m))
+    costs = eng.eval(ctx, "costs", zs) if len(t) else np.empty((0, lay.m))
     names = model.formation_names
     events = []
     detail = ""
@@ -254,7 +252,7 @@ def _assemble(model, eng, t, zs, modes, evs, term, status, fail_kind, fail_t, fa
         idx = int(np.searchsorted(t, te))
         idx = min(idx, len(t) - 1)
         z = zs[idx]
-        clear = np.asarray(funcs.clear(z)).ravel()
+        clear = funcs.clearance(eng.eval(ctx, "clear", z)[0])
         if src < 0:  # collision or goal
             if term is Termination.COLLISION:
                 detail = f"{eng.funcs.clear_labels[tgt]} at t = {te:.6g} s"
