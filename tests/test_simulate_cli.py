@@ -1,0 +1,106 @@
+"""``hybridform simulate``: JSON schema (DESIGN.md §5), exit codes, atomic output."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import hybridform as hf
+from hybridform.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG5 = ROOT / "models" / "fig5_line_triangle.toml"
+
+TWO = """
+name = "two"
+[team]
+robots = 2
+dynamics = "single_integrator"
+radius = 0.05
+initial = [[0.0, 0.0], [0.5, 0.0]]
+[formations.a]
+distances = [[1, 2, 1.0]]
+cost_offset = 24.0
+[formations.b]
+distances = [[1, 2, 2.0]]
+[simulation]
+t_final = 1.0
+"""
+
+
+def _check_schema(doc: dict, model: hf.Model):
+    """The fixed fields (DESIGN.md §5) plus the ones reports rely on."""
+    assert isinstance(doc["termination"], str) and doc["termination"] in {t.key for t in hf.Termination}
+    assert isinstance(doc["events"], list)
+    for e in doc["events"]:
+        assert isinstance(e["t"], float) and math.isfinite(e["t"])
+        assert e["from"] in model.formation_names and e["to"] in model.formation_names and e["from"] != e["to"]
+        assert len(e["costs"]) == len(model.formations)
+        assert len(e["positions"]) == model.team.robots
+        assert e["guard_rate"] is None or isinstance(e["guard_rate"], float)
+    s = doc["samples"]
+    T = len(s["t"])
+    assert len(s["mode"]) == len(s["states"]) == len(s["points"]) == len(s["costs"]) == T
+    assert all(len(row) == model.team.robots for row in s["states"])
+
+
+def test_cli_simulate_writes_schema_json(tmp_path, capsys):
+    path = tmp_path / "two.toml"
+    path.write_text(TWO)
+    out = tmp_path / "out.json"
+    assert main(["simulate", str(path), "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    model = hf.load(path)
+    _check_schema(doc, model)
+    # the closed-form switch of tests/test_simulate.py: t* = ln 3 / 3.2
+    assert [(e["from"], e["to"]) for e in doc["events"]] == [("a", "b")]
+    assert abs(doc["events"][0]["t"] - math.log(3) / 3.2) < 1e-9
+    assert doc["termination"] == "final_time"
+    assert "a -> b" in capsys.readouterr().out
+    assert not list(tmp_path.glob(".hybridform-*"))  # no temporary left behind
+
+
+def test_cli_t_final_and_no_samples(tmp_path):
+    path = tmp_path / "two.toml"
+    path.write_text(TWO)
+    out = tmp_path / "o.json"
+    assert main(["simulate", str(path), "--t-final", "0.2", "--json", str(out), "--no-samples"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["events"] == [] and doc["t_end"] == pytest.approx(0.2) and "samples" not in doc
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["simulate", "missing.toml"], "no such file"),
+    (["simulate", "{model}", "--t-final", "-3"], "--t-final"),
+    (["simulate", "{model}", "--t-final", "nan"], "--t-final"),
+    (["simulate", "{model}", "--json", "/nonexistent-dir/x.json"], "does not exist"),
+    (["simulate", "{bad}"], "team.robots"),
+])
+def test_cli_invalid_input_exits_2_with_one_message(tmp_path, capsys, args, needle):
+    good = tmp_path / "two.toml"
+    good.write_text(TWO)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(TWO.replace("robots = 2", "robots = 0"))
+    argv = [a.format(model=good, bad=bad) for a in args]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+
+
+def test_console_entry_point_fig5(tmp_path):
+    """The bundled Fig. 5 model end to end through ``python -m hybridform``."""
+    out = tmp_path / "fig5.json"
+    proc = subprocess.run([sys.executable, "-m", "hybridform", "simulate", str(FIG5), "--json", str(out)],
+                          capture_output=True, text=True, cwd=ROOT, env={"PYTHONPATH": str(ROOT),
+                                                                          "HOME": str(Path.home())})
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    _check_schema(doc, hf.load(FIG5))
+    assert len(doc["events"]) >= 2  # the Fig. 5 story: triangle → line → triangle
+    assert doc["events"][0]["from"] == "triangle" and doc["events"][0]["to"] == "line"
+    assert doc["events"][1]["to"] == "triangle"
