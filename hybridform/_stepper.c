@@ -4,6 +4,7 @@
  * "Solving ODEs I", DOPRI5/CONTD5), driving CasADi-generated functions:
  *   hf_rhs(z, p) -> zdot     flow, with held parameters p
  *   hf_sample(z) -> held     sonar vector and range mask, at sampling instants
+ *   hf_control(z, p) -> u    inputs held under sampled control (at samples and switches)
  *   hf_costs(z)  -> G (M)    formation costs; guards h_jk = G_k - G_j + hysteresis
  *   hf_clear(z)  -> c (K)    body clearances (collision when a c turns negative)
  *   hf_goal(z)   -> g        goal function (goal reached when it turns negative)
@@ -38,10 +39,10 @@
 
 /* option indices (must match engine.py) */
 enum { O_RTOL, O_ATOL, O_H0, O_HMAX, O_TFINAL, O_SAMPLE_DT, O_OUT_DT, O_HYST, O_DWELL, O_CHAT_WIN,
-       O_CHAT_COUNT, O_MAX_STEPS, O_MAX_EVENTS, O_NSUB, O_HOLD, O_CONT_SONAR, O_HAS_GOAL, O_NOPT };
+       O_CHAT_COUNT, O_MAX_STEPS, O_MAX_EVENTS, O_NSUB, O_HOLD, O_CONT_SONAR, O_HAS_GOAL, O_SAMPLED_CTRL, O_NOPT };
 
 typedef struct {
-    int nz, np, M, nc, ne, nsub, hold, has_goal;
+    int nz, np, M, nc, ne, nsub, hold, has_goal, ns, sampled_ctrl;
     double rtol, atol, hmax, tfinal, sample_dt, out_dt, hyst, dwell, chat_win;
     long chat_count, max_steps, max_events;
     /* hybrid state */
@@ -80,10 +81,16 @@ static void f_rhs(hf_ctx *c, const double *z, double *out) {
     c->nfev++;
 }
 
+static void f_control(hf_ctx *c, const double *z) {
+    c->arg[0] = z; c->arg[1] = c->p; c->res[0] = c->p + c->M + c->ns;
+    hf_control(c->arg, c->res, c->iw, c->w, 0);
+}
+
 static void f_sample(hf_ctx *c, const double *z) {
-    /* held block lives at p[M:]; only the held part is overwritten */
+    /* the sensor block lives at p[M:M+ns]; then the held inputs, under sampled control */
     c->arg[0] = z; c->res[0] = c->p + c->M;
     hf_sample(c->arg, c->res, c->iw, c->w, 0);
+    if (c->sampled_ctrl) f_control(c, z);
     c->nsamples++;
 }
 
@@ -112,6 +119,8 @@ hf_ctx *hf_new(const double *o) {
     c->np = (int)hf_rhs_sparsity_in(1)[0];
     c->M = (int)hf_costs_sparsity_out(0)[0];
     c->nc = (int)hf_clear_sparsity_out(0)[0];
+    c->ns = (int)hf_sample_sparsity_out(0)[0];
+    c->sampled_ctrl = o[O_SAMPLED_CTRL] != 0.0;
     c->has_goal = o[O_HAS_GOAL] != 0.0;
     c->ne = c->M + c->nc + (c->has_goal ? 1 : 0);
     c->rtol = o[O_RTOL]; c->atol = o[O_ATOL]; c->h = o[O_H0]; c->hmax = o[O_HMAX];
@@ -127,6 +136,7 @@ hf_ctx *hf_new(const double *o) {
     grow(&a, &r, &i, &w, hf_clear_work);
     grow(&a, &r, &i, &w, hf_goal_work);
     grow(&a, &r, &i, &w, hf_gdot_work);
+    grow(&a, &r, &i, &w, hf_control_work);
     c->arg = (const casadi_real **)calloc(a + 1, sizeof(casadi_real *));
     c->res = (casadi_real **)calloc(r + 1, sizeof(casadi_real *));
     c->iw = (casadi_int *)calloc(i + 1, sizeof(casadi_int));
@@ -336,6 +346,7 @@ static int do_switch(hf_ctx *c, int target, double *ot, double *oz, int *om, int
     }
     (*evn)++;
     set_mode(c, target);
+    if (c->sampled_ctrl) f_control(c, c->z); /* the new mode's law acts from the jump on */
     out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
     c->nevents++;
     c->fsal_ok = 0;
@@ -532,7 +543,7 @@ int hf_eval(hf_ctx *c, int which, const double *Z, int rows, double *out) {
     switch (which) {
     case 0: width = c->M; break;
     case 1: width = c->nc; break;
-    case 2: width = c->np - c->M; saved = (double *)malloc(sizeof(double) * c->np);
+    case 2: width = c->ns; saved = (double *)malloc(sizeof(double) * c->np);
             memcpy(saved, c->p, sizeof(double) * c->np); break;
     case 3: width = c->nz; break;
     case 4: width = 1; break;

@@ -14,7 +14,9 @@ Parameter vector ``p`` (length ``M + 2N + N²``)::
 
     p[0:M]          one-hot active formation (declaration order)
     p[M:M+2N]       held sonar vector s_i = Σ_m r_m (cos(θ_i + α_m), sin(θ_i + α_m)), world frame
-    p[M+2N:]        held range mask m_ik ∈ {0, 1}, row-major (N, N); 1 = k sensed by i
+    p[M+2N:M+2N+N²] held range mask m_ik ∈ {0, 1}, row-major (N, N); 1 = k sensed by i
+    p[M+2N+N²:]     held inputs (u1, u2) per unicycle, or (vx, vy) per single integrator,
+                    used only under sampled control (``team.control = "sampled"``)
 
 Treatment of each discontinuity (DESIGN.md §4)
 ----------------------------------------------
@@ -44,6 +46,14 @@ Treatment of each discontinuity (DESIGN.md §4)
   (:class:`~hybridform.spec.Goal`); ``0`` is the raw law.
 * **Kinks** ``min(v0, 1/r_B)`` (paper law) and ``sat_v0`` (offset law, single integrators):
   continuous with a derivative jump. Not located; the embedded error estimate sees them.
+* **Sampled control** (``team.control = "sampled"``, the default for the paper law): the
+  inputs are computed at the sampling instants (and again right after every switch, so a
+  jump always acts with the new formation's law) and held in between; the unicycles then
+  move on exact arcs and no discontinuity of the input map is inside the flow at all —
+  the guard is still located exactly inside each interval. This is how the paper law
+  runs without stalling (DESIGN.md §4; with continuous paper-law control the Fig. 5 run
+  hit the step limit at t ≈ 6.8 s for ε = 0.1 and slid on a guard at t ≈ 5.03 s for
+  ε ≤ 0.01 — measured).
 * **Paper-law singularity at B = 0** (φ_B undefined). Regularised with the named parameter
   ``ε = team.paper_epsilon`` [behaviour units]: ``u_2 = C · wrap(φ_B − θ) · r_B²/(r_B² + ε²)``,
   which is the paper's law for ``r_B ≫ ε`` and turns the heading controller off smoothly as
@@ -60,7 +70,7 @@ import casadi as ca
 from . import symbolic
 from .spec import Dynamics, InputLaw, Model
 
-__all__ = ["Layout", "DynamicsFunctions", "build", "param_layout", "onehot"]
+__all__ = ["Layout", "DynamicsFunctions", "build", "param_layout", "onehot", "control_mode"]
 
 _NO_RANGE = 1e150  # δ passed to symbolic.flow so that its own range test always passes
 
@@ -86,8 +96,26 @@ class Layout:
         return self.m + 2 * self.n
 
     @property
+    def n_sample(self) -> int:
+        """Length of the sensor block written at sampling instants (sonar + mask)."""
+        return 2 * self.n + self.n * self.n
+
+    @property
+    def off_input(self) -> int:
+        return self.m + self.n_sample
+
+    @property
     def np(self) -> int:
-        return self.m + 2 * self.n + self.n * self.n
+        return self.m + self.n_sample + 2 * self.n
+
+
+def control_mode(model: Model) -> str:
+    """``"sampled"`` or ``"continuous"``: ``team.control``, or by default sampled for the
+    paper law (whose input map is singular inside the flow) and continuous otherwise."""
+    c = model.team.control
+    if c is not None:
+        return c
+    return "sampled" if (model.team.dynamics is Dynamics.UNICYCLE and model.team.law is InputLaw.PAPER) else "continuous"
 
 
 def param_layout(model: Model) -> Layout:
@@ -120,6 +148,8 @@ class DynamicsFunctions:
     goal: ca.Function | None
     points: ca.Function
     gdot: ca.Function
+    control: ca.Function
+    sampled_control: bool
     readings: ca.Function | None
     clear_labels: tuple[str, ...]
     clear_radii: tuple[float, ...]
@@ -279,11 +309,15 @@ def build(model: Model, sym: symbolic.SymbolicModel | None = None, *, prefix: st
             B[i, 1] -= sy
 
     # -- input maps ----------------------------------------------------------------
-    zdot = []
+    sampled = control_mode(model) == "sampled"
+    zdot, uvec = [], []
     for i in range(n):
         bx, by = B[i, 0], B[i, 1]
         if t.dynamics is Dynamics.SINGLE_INTEGRATOR:
             vx, vy = _sat(bx, by, t.speed) if t.speed is not None else (bx, by)
+            uvec += [vx, vy]
+            if sampled:
+                vx, vy = p[lay.off_input + 2 * i], p[lay.off_input + 2 * i + 1]
             zdot += [vx, vy]
             continue
         c, s = ca.cos(th[i]), ca.sin(th[i])
@@ -298,6 +332,9 @@ def build(model: Model, sym: symbolic.SymbolicModel | None = None, *, prefix: st
             err = ca.atan2(c * by - s * bx, c * bx + s * by)
             damp = r2 / (r2 + paper_epsilon ** 2) if paper_epsilon > 0 else 1.0
             u2 = t.heading_gain * err * damp
+        uvec += [u1, u2]
+        if sampled:
+            u1, u2 = p[lay.off_input + 2 * i], p[lay.off_input + 2 * i + 1]
         zdot += [u1 * c, u1 * s, u2]
     zdot = ca.vertcat(*zdot)
 
@@ -357,6 +394,8 @@ def build(model: Model, sym: symbolic.SymbolicModel | None = None, *, prefix: st
         goal=goal,
         points=mk("points", [z], [ca.vec(pts.T)], ["z"], ["x"]),
         gdot=mk("gdot", [z, p], [ca.jtimes(G, z, zdot)], ["z", "p"], ["Gdot"]),
+        control=mk("control", [z, p], [ca.vertcat(*uvec)], ["z", "p"], ["u"]),
+        sampled_control=sampled,
         readings=readings,
         clear_labels=tuple(labels),
         clear_radii=tuple(radii),

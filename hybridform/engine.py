@@ -47,7 +47,7 @@ _CFLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno") + tuple(os.environ.get(
 # option slots, in the order of the enum in _stepper.c
 _OPTS = ("rtol", "atol", "h0", "hmax", "t_final", "sample_dt", "out_dt", "hysteresis", "min_dwell",
          "chatter_window", "chatter_count", "max_steps", "max_events", "nsub", "hold", "continuous_sonar",
-         "has_goal")
+         "has_goal", "sampled_control")
 
 STATUS = {0: "running", 1: "final", 2: "goal", 3: "chatter", 4: "collision", 5: "fail", 6: "limit", 100: "buffer"}
 
@@ -92,7 +92,7 @@ class Engine:
         ``rhs`` with the context's held parameters, ``goal``) on states ``Z`` (rows, nz)."""
         code = {"costs": 0, "clear": 1, "sample": 2, "rhs": 3, "goal": 4}[which]
         lay = self.layout
-        width = {0: lay.m, 1: self.funcs.clear.size1_out(0), 2: lay.np - lay.m, 3: lay.nz, 4: 1}[code]
+        width = {0: lay.m, 1: self.funcs.clear.size1_out(0), 2: lay.n_sample, 3: lay.nz, 4: 1}[code]
         Z = np.ascontiguousarray(np.atleast_2d(np.asarray(Z, dtype=float)))
         out = np.empty((Z.shape[0], width))
         P = ctypes.POINTER(ctypes.c_double)
@@ -110,7 +110,7 @@ def _model_key(model: Model):
 
 def _generate(funcs: dynamics.DynamicsFunctions, outdir: Path) -> str:
     cg = ca.CodeGenerator("hf_gen.c", {"with_header": True})
-    for f in (funcs.rhs, funcs.sample, funcs.costs, funcs.clear, funcs.gdot):
+    for f in (funcs.rhs, funcs.sample, funcs.costs, funcs.clear, funcs.gdot, funcs.control):
         cg.add(f)
     if funcs.goal is not None:
         cg.add(funcs.goal)

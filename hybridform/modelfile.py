@@ -50,8 +50,8 @@ SONAR_PRESETS: dict[str, tuple[float, ...]] = {
 
 _TOP = ("name", "description", "team", "formations", "switching", "goal", "avoidance",
         "obstacles", "sensing", "simulation", "certify")
-_TEAM = ("robots", "dynamics", "law", "offset", "speed", "heading_gain", "radius", "paper_epsilon", "initial",
-         "names")
+_TEAM = ("robots", "dynamics", "law", "offset", "speed", "heading_gain", "radius", "paper_epsilon", "control",
+         "initial", "names")
 _FORMATION = ("distances", "shape", "edges", "spacing", "weights", "gain", "cost_scale",
               "cost_offset", "pair_gains")
 _SWITCHING = ("hysteresis", "min_dwell", "chatter_window", "chatter_count")
@@ -286,6 +286,7 @@ def _read_team(r: _Reader, raw: dict) -> Team | None:
     heading = r.number(t, "heading_gain", "team", 3.0, positive=True)
     radius = r.number(t, "radius", "team", 0.1, positive=True)
     peps = r.number(t, "paper_epsilon", "team", Team.paper_epsilon, nonneg=True)
+    control = r.string(t, "control", "team", default=None, choices=["continuous", "sampled"])
     if dyn == "single_integrator" and "law" in t:
         r.add("team.law", f"{t['law']!r} applies to unicycles only; team.dynamics is \"single_integrator\"",
               "remove `law` or set dynamics = \"unicycle\"")
@@ -320,7 +321,7 @@ def _read_team(r: _Reader, raw: dict) -> Team | None:
         return None
     return Team(robots=n, initial=tuple(rows), dynamics=Dynamics(dyn), law=InputLaw(law),
                 offset=offset, speed=speed, heading_gain=heading, radius=radius, paper_epsilon=peps,
-                names=names)
+                control=control, names=names)
 
 
 def _read_formations(r: _Reader, raw: dict, n: int | None) -> list[Formation]:

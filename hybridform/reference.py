@@ -86,13 +86,38 @@ def costs(model: Model, z: np.ndarray) -> np.ndarray:
     return np.asarray(out)
 
 
+def _sampled(model: Model) -> bool:
+    from .dynamics import control_mode
+
+    return control_mode(model) == "sampled"
+
+
 def rhs(model: Model, z: np.ndarray, mode: int, held: np.ndarray) -> np.ndarray:
+    """Flow in ``mode``. ``held`` = sensor block of :func:`sample`, followed under sampled
+    control by the held inputs of :func:`inputs`."""
+    t = model.team
+    n = t.robots
+    if _sampled(model):
+        u = np.asarray(held[2 * n + n * n:], dtype=float).reshape(n, 2)
+        if t.dynamics is Dynamics.SINGLE_INTEGRATOR:
+            return u.ravel()
+        th = np.asarray(z, dtype=float).reshape(n, 3)[:, 2]
+        return np.stack([u[:, 0] * np.cos(th), u[:, 0] * np.sin(th), u[:, 1]], axis=1).ravel()
+    return _flow(model, z, mode, held, inputs_only=False)
+
+
+def inputs(model: Model, z: np.ndarray, mode: int, held: np.ndarray) -> np.ndarray:
+    """The input map's output (u1, u2) per unicycle or (vx, vy) per single integrator."""
+    return _flow(model, z, mode, held, inputs_only=True)
+
+
+def _flow(model: Model, z, mode, held, *, inputs_only):
     t = model.team
     n = t.robots
     body, pts, th = positions(model, z)
     B = np.zeros((n, 2))
     f = model.formations[mode]
-    mask = held[2 * n:].reshape(n, n)
+    mask = held[2 * n:2 * n + n * n].reshape(n, n)
     gam = {}
     for i, k in f.pairs:
         gam[(i, k)] = gam[(k, i)] = f.gain
@@ -132,6 +157,8 @@ def rhs(model: Model, z: np.ndarray, mode: int, held: np.ndarray) -> np.ndarray:
         err = np.arctan2(c * B[:, 1] - si * B[:, 0], c * B[:, 0] + si * B[:, 1])
         eps = t.paper_epsilon
         u2 = t.heading_gain * err * (r2 / (r2 + eps * eps) if eps > 0 else 1.0)
+    if inputs_only:
+        return np.stack([u1, u2], axis=1).ravel()
     out[:, 0], out[:, 1], out[:, 2] = u1 * c, u1 * si, u2
     return out.ravel()
 
@@ -152,7 +179,13 @@ def euler(model: Model, *, dt: float = 0.01, t_final: float | None = None):
     z = np.array(model.team.initial, dtype=float)[:, :model.team.state_dim].ravel()
     g = costs(model, z)
     mode = int(np.argmin(g))
-    held = sample(model, z)
+    sampled = _sampled(model)
+
+    def resample(z, mode):
+        h = sample(model, z)
+        return np.concatenate([h, inputs(model, z, mode, h)]) if sampled else h
+
+    held = resample(z, mode)
     rate = model.avoidance.rate if model.avoidance is not None and model.avoidance.rate else 20.0
     steps = int(math.ceil(tf / dt - 1e-9))
     ts, zs, ms, sw_t = [0.0], [z.copy()], [mode], []
@@ -162,12 +195,15 @@ def euler(model: Model, *, dt: float = 0.01, t_final: float | None = None):
         t = s * dt
         if math.floor(t * rate + 1e-9) > k_sample:
             k_sample = math.floor(t * rate + 1e-9)
-            held = sample(model, z)
+            held = resample(z, mode)
         g = costs(model, z)
         k = int(np.argmin(g))
         if k != mode and g[k] < g[mode] - sw.hysteresis:
             mode = k
             sw_t.append(t)
+            if sampled:
+                sensors = held[:len(held) - 2 * model.team.robots]
+                held = np.concatenate([sensors, inputs(model, z, mode, sensors)])
         ts.append(t)
         zs.append(z.copy())
         ms.append(mode)

@@ -26,8 +26,9 @@ Contract
   as an event), collision (a body clearance turns negative, located as an event), final
   time, integration failure (step-size underflow or a non-finite right-hand side, with
   time and step), step or event limit (``simulation.max_steps`` / ``max_events``).
-* **Sampling.** Sonar (and, under ``[sensing]``, the in-range mask) is sampled at
-  ``avoidance.rate`` Hz and held between samples — see :mod:`hybridform.dynamics` for this
+* **Sampling.** Sonar (and, under ``[sensing]``, the in-range mask; under sampled
+  control, the inputs) is sampled at ``avoidance.rate`` Hz (20 Hz without sonar) and held
+  between samples — see :mod:`hybridform.dynamics` for this
   and the treatment of every other discontinuity of the flow. The trajectory has a row at
   every sampling instant (or every ``1/output_rate`` s when nothing is sampled), twice at
   every switch (mode before, mode after), and at the end.
@@ -118,7 +119,8 @@ def simulate(
     z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
 
     sampled_sonar = model.avoidance is not None and model.avoidance.rate is not None
-    hold = sampled_sonar or model.sensing is not None
+    sampled_control = eng.funcs.sampled_control
+    hold = sampled_sonar or model.sensing is not None or sampled_control
     sample_dt = 1.0 / model.avoidance.rate if sampled_sonar else 1.0 / 20.0
     out_dt = 1.0 / output_rate
     opts = dict(rtol=rtol, atol=atol, h0=min(1e-2, sample_dt), hmax=sample_dt if hold else out_dt,
@@ -126,11 +128,11 @@ def simulate(
                 min_dwell=sw.min_dwell, chatter_window=sw.chatter_window, chatter_count=sw.chatter_count,
                 max_steps=max_steps, max_events=max_events, nsub=event_subdivisions, hold=float(hold),
                 continuous_sonar=float(model.avoidance is not None and model.avoidance.rate is None),
-                has_goal=float(model.goal is not None))
+                has_goal=float(model.goal is not None), sampled_control=float(sampled_control))
     lib = eng.lib
     ctx = eng.new(opts)
     try:
-        held0 = np.ascontiguousarray(eng.eval(ctx, "sample", z0)[0])
+        held0 = np.ascontiguousarray(np.concatenate([eng.eval(ctx, "sample", z0)[0], np.zeros(2 * lay.n)]))
         g0 = eng.eval(ctx, "costs", z0)[0]
         mode0 = int(np.argmin(g0))  # first minimum = declaration order
         P = ctypes.POINTER(ctypes.c_double)
@@ -154,6 +156,8 @@ def simulate(
         wall_seconds=time.perf_counter() - wall0, integrate_seconds=run_s,
         engine_build_seconds=eng.build_seconds, compile_seconds=eng.compile_seconds,
         library_cached=eng.cached, law=_law(model), rtol=rtol, atol=atol,
+        control="sampled (zero-order hold at the sampling instants and after switches)" if sampled_control
+        else "continuous",
         sonar="none" if model.avoidance is None else
         ("continuous" if model.avoidance.rate is None else f"sampled at {model.avoidance.rate:g} Hz"),
         paper_epsilon=model.team.paper_epsilon, integrator="dopri5 (compiled C), dense-output event location",

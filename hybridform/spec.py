@@ -84,6 +84,11 @@ class Team:
     paper_epsilon : float
         ε ≥ 0 of the paper law's regularisation where the behaviours cancel (B = 0):
         ``u2 = C·wrap(φ_B − θ)·r_B²/(r_B² + ε²)``; 0 = the raw, singular law.
+    control : {"continuous", "sampled"} or None
+        Whether inputs are evaluated continuously or computed at the sampling instants
+        (sonar rate) and held (zero-order hold, recomputed right after every switch).
+        ``None`` = sampled for the paper law, continuous otherwise (see
+        :mod:`hybridform.dynamics`).
     names : tuple of str
         Display names, ``("1", "2", ...)`` unless given.
     """
@@ -97,6 +102,7 @@ class Team:
     heading_gain: float = 3.0
     radius: float = 0.1
     paper_epsilon: float = 1e-3
+    control: str | None = None
     names: tuple[str, ...] = ()
 
     @property

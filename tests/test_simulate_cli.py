@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -96,8 +97,7 @@ def test_console_entry_point_fig5(tmp_path):
     """The bundled Fig. 5 model end to end through ``python -m hybridform``."""
     out = tmp_path / "fig5.json"
     proc = subprocess.run([sys.executable, "-m", "hybridform", "simulate", str(FIG5), "--json", str(out)],
-                          capture_output=True, text=True, cwd=ROOT, env={"PYTHONPATH": str(ROOT),
-                                                                          "HOME": str(Path.home())})
+                          capture_output=True, text=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(out.read_text())
     _check_schema(doc, hf.load(FIG5))

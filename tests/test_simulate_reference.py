@@ -33,15 +33,16 @@ def _random_states(model, rng, k):
         yield z.ravel(), n
 
 
-@pytest.mark.parametrize("law", [InputLaw.OFFSET, InputLaw.PAPER])
-def test_generated_flow_matches_numpy_reference(law):
+@pytest.mark.parametrize("law, control", [(InputLaw.OFFSET, None), (InputLaw.PAPER, None),
+                                          (InputLaw.PAPER, "continuous"), (InputLaw.OFFSET, "sampled")])
+def test_generated_flow_matches_numpy_reference(law, control):
     """Fig. 5 model (unicycles, 16-beam sonar against 5 obstacles and 2 bodies, range mask).
     Reference: the numpy restatement. Tolerance 1e-9 relative + 1e-12 absolute: the two
     evaluate the same formulas in different orders (the sonar terms C(D − d)/d² reach ~10²,
     so rounding differences of ~1e-13 relative are expected; 1e-9 leaves room, while any
     modelling difference would show at 1e-2 or more)."""
     m = hf.load(FIG5)
-    m = replace(m, team=replace(m.team, law=law))
+    m = replace(m, team=replace(m.team, law=law, control=control))
     f = dynamics.build(m)
     rng = np.random.default_rng(0)
     M = len(m.formations)
@@ -52,9 +53,12 @@ def test_generated_flow_matches_numpy_reference(law):
         np.testing.assert_allclose(held_c, held_r, rtol=1e-9, atol=1e-12)
         checked_sonar += int(np.any(held_r[: 2 * m.team.robots] != 0))
         for j in range(M):
-            p = np.concatenate([dynamics.onehot(M, j), held_c])
-            np.testing.assert_allclose(np.asarray(f.rhs(z, p)).ravel(), reference.rhs(m, z, j, held_c),
-                                       rtol=1e-9, atol=1e-12)
+            p = np.concatenate([dynamics.onehot(M, j), held_c, np.zeros(2 * m.team.robots)])
+            u_c = np.asarray(f.control(z, p)).ravel()
+            np.testing.assert_allclose(u_c, reference.inputs(m, z, j, held_c), rtol=1e-9, atol=1e-12)
+            p[-2 * m.team.robots:] = u_c  # used only under sampled control (the paper law's default)
+            np.testing.assert_allclose(np.asarray(f.rhs(z, p)).ravel(),
+                                       reference.rhs(m, z, j, np.concatenate([held_c, u_c])), rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(np.asarray(f.costs(z)).ravel(), reference.costs(m, z), rtol=1e-12)
     assert checked_sonar >= 5  # the sample really exercised the sonar
 
