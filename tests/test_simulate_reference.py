@@ -141,3 +141,54 @@ def test_switch_times_match_solve_ivp_and_converge():
         assert len(tr.events) == len(ref)
         err = max(abs(e.t - r[0]) for e, r in zip(tr.events, ref, strict=True))
         assert err <= 20 * tol + 2e-12, (tol, err)
+
+
+def _switch_times(model, **kw):
+    return [e.t for e in hf.simulate(model, rtol=1e-12, atol=1e-12, **kw).events]
+
+
+def test_fig5_reaches_goal_with_both_laws_without_stalling():
+    """The Fig. 5 set-up must integrate without stalling (DESIGN.md §4: a textbook adaptive
+    integrator took 190 s for one simulated second). Both laws reach the goal in well
+    under a second of wall time; the run starts with the triangle → line switch."""
+    m = hf.load(FIG5)
+    for law in (InputLaw.OFFSET, InputLaw.PAPER):
+        tr = hf.simulate(replace(m, team=replace(m.team, law=law)))
+        assert tr.termination is hf.Termination.GOAL_REACHED, (law, tr.detail)
+        assert tr.events[0].source == "triangle" and tr.events[0].target == "line"
+        assert tr.stats["integrate_seconds"] < 1.0
+
+
+@pytest.mark.slow
+def test_paper_law_switch_times_converge_as_epsilon_shrinks():
+    """ε regularises the paper law where the behaviours cancel. The first three switch
+    times must converge as ε → 0: successive differences shrink (measured: ~ε², e.g. the
+    first switch moves 2e-3 s from ε = 0.1 to 0.01 and 2e-5 s from 0.01 to 0.001)."""
+    m = hf.load(FIG5)
+    m = replace(m, team=replace(m.team, law=InputLaw.PAPER))
+    ts = [_switch_times(replace(m, team=replace(m.team, paper_epsilon=e)))[:3] for e in (1e-1, 1e-2, 1e-3, 1e-4)]
+    for k in range(3):
+        d = [abs(a[k] - b[k]) for a, b in zip(ts, ts[1:], strict=False)]
+        assert d[2] < d[1] < d[0], (k, d)
+
+
+@pytest.mark.slow
+def test_sampled_sonar_converges_to_continuous_as_rate_grows():
+    """Zero-order-hold sonar at rate r: the switch times must approach the continuous-sonar
+    limit as r grows (measured: first-order, the second switch moves 0.12, 0.05, 0.02,
+    0.009 s per doubling from 10 Hz). Checked on the second switch, which follows the
+    obstacle-driven deformation at the (5, 5) obstacle."""
+    m = hf.load(FIG5)
+    ts = [_switch_times(replace(m, avoidance=replace(m.avoidance, rate=r)))[1] for r in (20.0, 40.0, 80.0, 160.0)]
+    d = [abs(a - b) for a, b in zip(ts, ts[1:], strict=False)]
+    assert d[2] < d[1] < d[0], d
+
+
+def test_continuous_sonar_is_bounded_by_the_step_limit():
+    """rate = "continuous" puts the ray casting inside the flow (the hazard of DESIGN.md §4);
+    the run must stop with a stated reason rather than hang."""
+    m = hf.load(FIG5)
+    m = replace(m, avoidance=replace(m.avoidance, rate=None))
+    tr = hf.simulate(m, max_steps=300)
+    assert tr.termination is hf.Termination.STEP_LIMIT
+    assert "max_steps = 300" in tr.detail and tr.stats["sonar"] == "continuous"
