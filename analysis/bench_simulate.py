@@ -49,17 +49,17 @@ def _breakdown(model, traj):
     import numpy as np
 
     from hybridform import engine
-    from hybridform.simulate import _TERM  # noqa: F401  (same engine the run used)
 
     eng = engine.compile_model(model)
     sim = model.simulation
     opts = dict(rtol=sim.rtol, atol=sim.atol, h0=0.01, hmax=0.05, t_final=1.0, sample_dt=0.05, out_dt=0.05,
                 hysteresis=0.0, min_dwell=0.0, chatter_window=0.1, chatter_count=6, max_steps=10, max_events=10,
-                nsub=4, hold=1.0, continuous_sonar=0.0, has_goal=float(model.goal is not None))
+                nsub=4, hold=1.0, continuous_sonar=0.0, has_goal=float(model.goal is not None),
+                sampled_control=float(eng.funcs.sampled_control))
     ctx = eng.new(opts)
     try:
         z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :eng.layout.d].ravel())
-        held = np.ascontiguousarray(np.asarray(eng.funcs.sample(z0), dtype=float).ravel())
+        held = np.zeros(eng.layout.np - eng.layout.m)
         P = ctypes.POINTER(ctypes.c_double)
         eng.lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), 0, held.ctypes.data_as(P))
         per = {name: eng.lib.hf_time_fn(ctx, w, reps) for name, w, reps in
@@ -80,6 +80,7 @@ def _breakdown(model, traj):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(ROOT / "models" / "fig5_line_triangle.toml"))
+    ap.add_argument("--law", choices=["paper", "offset"], default=None, help="override team.law")
     ap.add_argument("--repeats", type=int, default=7, help="timed runs of the compiled engine (median reported)")
     ap.add_argument("--euler-repeats", type=int, default=1, help="timed runs of the Euler baseline")
     ap.add_argument("--dt", type=float, default=0.01, help="Euler step [s]")
@@ -94,6 +95,12 @@ def main(argv=None) -> int:
     from hybridform import reference
 
     model = hf.load(args.model)
+    if args.law is not None:
+        from dataclasses import replace
+
+        from hybridform.spec import InputLaw
+
+        model = replace(model, team=replace(model.team, law=InputLaw(args.law)))
     t0 = time.perf_counter()
     warm = hf.simulate(model)
     warm_s = time.perf_counter() - t0
@@ -107,7 +114,8 @@ def main(argv=None) -> int:
 
     print(f"hybridform {hf.__version__}, casadi {casadi.__version__}, numpy {np.__version__}, "
           f"python {platform.python_version()}, {platform.machine()}")
-    print(f"model {model.name} ({args.model}); law {traj.stats['law']}, sonar {traj.stats['sonar']}")
+    print(f"model {model.name} ({args.model}); law {traj.stats['law']}, control {traj.stats['control']}, "
+          f"sonar {traj.stats['sonar']}")
     print(f"run: {traj.termination.value} ({traj.detail}); {len(traj.events)} switches; "
           f"{traj.stats['steps']} steps, {traj.stats['rejected_steps']} rejected, "
           f"{traj.stats['rhs_evaluations']} rhs evaluations")
@@ -123,7 +131,8 @@ def main(argv=None) -> int:
     print(f"reference: same engine at rtol = atol = {args.ref_tol:g}: switches at "
           + ", ".join(f"{t:.9f}" for t in ref_t))
     err = _event_error([e.t for e in traj.events], ref_t)
-    print(f"event-time error, engine (default tol): {err:.2e} s")
+    per_ev = ", ".join(f"{abs(e.t - r):.1e}" for e, r in zip(traj.events, ref_t, strict=False))
+    print(f"event-time error, engine (default tol): max {err:.2e} s; per switch: {per_ev}")
     eerr = _event_error(esw, ref_t)
     print(f"event-time error, Euler: {eerr:.2e} s ({len(esw)} switches"
           + ("" if len(esw) == len(ref_t) else f", reference has {len(ref_t)}") + ")")
