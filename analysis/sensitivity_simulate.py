@@ -53,10 +53,10 @@ def main(argv=None) -> int:
         out["goal_smoothing"] = [_row(f"{e:g}", hf.simulate(replace(m, goal=replace(m.goal, smoothing=e)), **tol))
                                  for e in (0.2, 0.1, 0.05, 0.02, 0.01)]
     if m.team.dynamics.value == "unicycle":
-        print("paper law, regularisation eps (u2 scaled by r_B^2/(r_B^2 + eps^2)):")
+        print("paper law (sampled control), regularisation eps (u2 scaled by r_B^2/(r_B^2 + eps^2)):")
         mp = replace(m, team=replace(m.team, law=InputLaw.PAPER))
         out["paper_epsilon"] = [_row(f"{e:g}", hf.simulate(replace(mp, team=replace(mp.team, paper_epsilon=e)), **tol))
-                                for e in (1e-1, 1e-2, 1e-3, 1e-4, 0.0)]
+                                for e in (1e-3, 1e-4, 1e-5, 1e-6, 0.0)]
     print("tolerance (integration error, for scale):")
     out["tolerance"] = [_row(f"{t:g}", hf.simulate(m, rtol=t, atol=t)) for t in (1e-8, 1e-10, 1e-11, 1e-12, 1e-13)]
     if args.out:

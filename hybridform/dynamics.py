@@ -57,7 +57,10 @@ Treatment of each discontinuity (DESIGN.md §4)
 * **Paper-law singularity at B = 0** (φ_B undefined). Regularised with the named parameter
   ``ε = team.paper_epsilon`` [behaviour units]: ``u_2 = C · wrap(φ_B − θ) · r_B²/(r_B² + ε²)``,
   which is the paper's law for ``r_B ≫ ε`` and turns the heading controller off smoothly as
-  the behaviours cancel. ``ε = 0`` is the raw law (``atan2(0, 0) = 0`` at B = 0 exactly).
+  the behaviours cancel. ``ε = 0`` (the default) is the raw law (``atan2(0, 0) = 0`` at B = 0
+  exactly); under sampled control it needs no regularisation. Measured on the bundled Fig. 5
+  model (sampled control): the first switch moves 2e-4, 2e-6, < 1e-8 s for ε = 1e-4 → 1e-5
+  → 1e-6 → 0, the second 2e-2, 5e-4, 5e-6 s; ε ≥ 1e-3 changes the switching sequence.
 """
 
 from __future__ import annotations

@@ -83,7 +83,9 @@ class Team:
         Body radius [m]: seen by other robots' sensors, used for collision checks.
     paper_epsilon : float
         ε ≥ 0 of the paper law's regularisation where the behaviours cancel (B = 0):
-        ``u2 = C·wrap(φ_B − θ)·r_B²/(r_B² + ε²)``; 0 = the raw, singular law.
+        ``u2 = C·wrap(φ_B − θ)·r_B²/(r_B² + ε²)``; 0 = the raw, singular law (the default:
+        under sampled control, the paper law's default, the singularity is never inside
+        the flow; give ε > 0 only with ``control = "continuous"``).
     control : {"continuous", "sampled"} or None
         Whether inputs are evaluated continuously or computed at the sampling instants
         (sonar rate) and held (zero-order hold, recomputed right after every switch).
@@ -101,7 +103,7 @@ class Team:
     speed: float | None = 1.0
     heading_gain: float = 3.0
     radius: float = 0.1
-    paper_epsilon: float = 1e-3
+    paper_epsilon: float = 0.0
     control: str | None = None
     names: tuple[str, ...] = ()
 
