@@ -56,9 +56,19 @@ _memo_lock = threading.Lock()
 
 
 def cache_dir() -> Path:
-    """Where compiled libraries are kept (``$HYBRIDFORM_CACHE`` or ``~/.cache/hybridform``)."""
+    """Where compiled libraries are kept (``$HYBRIDFORM_CACHE`` or ``~/.cache/hybridform``;
+    a per-user directory under the system temp dir when the home is not writable)."""
     env = os.environ.get("HYBRIDFORM_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "hybridform"
+    if env:
+        return Path(env)
+    home = Path.home() / ".cache" / "hybridform"
+    try:
+        home.mkdir(parents=True, exist_ok=True)
+        if os.access(home, os.W_OK):
+            return home
+    except OSError:
+        pass
+    return Path(tempfile.gettempdir()) / f"hybridform-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
 
 
 @dataclass
