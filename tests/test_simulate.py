@@ -289,3 +289,40 @@ def test_min_dwell_spaces_switches_exactly():
             assert e.t - prev.t > dwell
             (x1, y1), (x2, y2) = e.positions
             assert (x1 - x2) ** 2 + (y1 - y2) ** 2 == pytest.approx(1.5, abs=1e-8)
+
+
+def _grazing_model():
+    """Robot 1 drives along y = 0 at ≈ unit speed towards a far goal (100, 0) and passes
+    through an obstacle at (5.5, 0.25) of radius 0.2 (no avoidance): the body clearance is
+    negative only for x ∈ 5.5 ∓ sqrt(0.3² − 0.25²) = [5.3342, 5.6658] — a dip that starts and
+    ends inside one 1-s step."""
+    return hf.loads("""
+[team]
+robots = 2
+dynamics = "single_integrator"
+radius = 0.1
+initial = [[0.0, 0.0], [0.0, 50.0]]
+[formations.f]
+distances = [[1, 2, 50.0]]
+gain = 1e-15
+[goal]
+position = [100.0, 0.0]
+stop_radius = 0.1
+[[obstacles]]
+center = [5.5, 0.25]
+radius = 0.2
+""")
+
+
+def test_two_crossings_inside_one_step_are_found_by_the_sub_point_check():
+    """With output_rate = 1 Hz the steps grow to 1 s (the flow is nearly constant), so the
+    clearance goes − and back + inside a single step. The sign check at 4 sub-points per
+    step finds it; contact at x = 5.5 − sqrt(0.05) (speed 1 − O(ε²/r²) ≈ 1 − 1.3e-7, so
+    t = x within 1e-5 s). With a single check per step (event_subdivisions = 1) the same
+    dip is missed — the documented limit of any sampled sign check."""
+    x_hit = 5.5 - math.sqrt(0.3 ** 2 - 0.25 ** 2)
+    tr = hf.simulate(_grazing_model(), t_final=8.0, output_rate=1.0)
+    assert tr.termination is Termination.COLLISION
+    assert abs(tr.t[-1] - x_hit) < 1e-5
+    tr1 = hf.simulate(_grazing_model(), t_final=8.0, output_rate=1.0, event_subdivisions=1)
+    assert tr1.termination is Termination.FINAL_TIME  # missed: both crossings in one step
