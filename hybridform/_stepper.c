@@ -356,6 +356,10 @@ static int do_switch(hf_ctx *c, int target, double *ot, double *oz, int *om, int
         if (c->hist[m] > c->t - c->chat_win) cnt++;
     if (c->dwell > 0) { c->in_dwell = 1; c->dwell_end = c->t + c->dwell; }
     f_events(c, c->z, c->eprev);
+    /* If the landing could not be placed strictly beyond the surface (refine's fallback),
+     * a reverse guard may start slightly negative; arm it at 0 so that a flow pushing
+     * further into it (sliding) still fires, at once, instead of being ignored. */
+    for (m = 0; m < c->M; m++) if (c->eprev[m] < 0) c->eprev[m] = 0;
     if (cnt >= c->chat_count) { c->status = HF_CHATTER; return 1; }
     if (c->max_events > 0 && c->nevents >= c->max_events) {
         c->status = HF_LIMIT; c->fail_kind = 4; c->fail_t = c->t; return 1;

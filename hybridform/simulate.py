@@ -138,7 +138,9 @@ def simulate(
         P = ctypes.POINTER(ctypes.c_double)
         lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), mode0, held0.ctypes.data_as(P))
         _check_point(model, eng, ctx, z0, held0, g0, mode0)
+        run0 = time.perf_counter()
         ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress)
+        run_s = time.perf_counter() - run0
         status_code = int(ts[1])
         ts = ts[0]
         stats = {k: int(lib.hf_get(ctx, i)) for i, k in
@@ -146,7 +148,6 @@ def simulate(
                   (5, "samples"), (6, "root_iterations"), (12, "event_evaluations"))}
         fail_kind, fail_t, fail_h = int(lib.hf_get(ctx, 7)), lib.hf_get(ctx, 8), lib.hf_get(ctx, 9)
         t_end = lib.hf_get(ctx, 0)
-        run_s = time.perf_counter() - wall0
         term = _TERM.get(status_code, Termination.INTEGRATION_FAILURE)
         traj = _assemble(model, eng, ctx, ts, zs, ms, evs, term, status_code, fail_kind, fail_t, fail_h, t_end,
                          max_steps, max_events)

@@ -104,3 +104,17 @@ def test_console_entry_point_fig5(tmp_path):
     assert len(doc["events"]) >= 2  # the Fig. 5 story: triangle → line → triangle
     assert doc["events"][0]["from"] == "triangle" and doc["events"][0]["to"] == "line"
     assert doc["events"][1]["to"] == "triangle"
+
+
+def test_progress_line_on_long_runs(capsys):
+    from hybridform._cli_simulate import _Progress
+
+    p = _Progress(after=0.0)  # "long" from the start
+    p(1.5, 3.0)
+    p.done()
+    err = capsys.readouterr().err
+    assert "t =    1.50 / 3 s" in err and "50.0 %" in err
+    q = _Progress(after=60.0)  # a short run prints nothing
+    q(1.5, 3.0)
+    q.done()
+    assert capsys.readouterr().err == ""
