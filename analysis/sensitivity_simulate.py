@@ -35,6 +35,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(ROOT / "models" / "fig5_line_triangle.toml"))
     ap.add_argument("--tol", type=float, default=1e-12)
+    ap.add_argument("--continuous-steps", type=int, default=100_000,
+                    help="step limit of the continuous-sonar run (it can stall, DESIGN.md §4)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
 
@@ -48,6 +50,9 @@ def main(argv=None) -> int:
         print(f"sonar sampling rate [Hz] (held between samples), law {m.team.law.value}:")
         out["sonar_rate"] = [_row(f"{r:g}", hf.simulate(replace(m, avoidance=replace(m.avoidance, rate=r)), **tol))
                              for r in (10.0, 20.0, 40.0, 80.0, 160.0, 320.0)]
+        # the limit: ray casting inside the flow (may stall; bounded by max_steps)
+        mc = replace(m, avoidance=replace(m.avoidance, rate=None))
+        out["sonar_rate"].append(_row("continuous", hf.simulate(mc, max_steps=args.continuous_steps, **tol)))
     if m.goal is not None:
         print("goal smoothing eps_AT [m]:")
         out["goal_smoothing"] = [_row(f"{e:g}", hf.simulate(replace(m, goal=replace(m.goal, smoothing=e)), **tol))

@@ -42,7 +42,12 @@ from .spec import Model
 __all__ = ["Engine", "compile_model", "cache_dir", "STATUS"]
 
 _STEPPER = Path(__file__).with_name("_stepper.c")
-_CFLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno") + tuple(os.environ.get("HF_EXTRA_CFLAGS", "").split())
+# The generated model code is large (the sonar ring alone is ~8,500 SX nodes): -O1 keeps
+# gcc at ~3 s; the hand-written stepper is small and hot, so it gets -O3 (measured:
+# 14.1 → 13.1 ms per Fig. 5 run; -O2 on the generated code cost 3× the compile time).
+_CFLAGS = ("-fPIC", "-fno-math-errno") + tuple(os.environ.get("HF_EXTRA_CFLAGS", "").split())
+_OPT_GEN = os.environ.get("HF_OPT_GEN", "-O1")
+_OPT_STEPPER = os.environ.get("HF_OPT_STEPPER", "-O3")
 
 # option slots, in the order of the enum in _stepper.c
 _OPTS = ("rtol", "atol", "h0", "hmax", "t_final", "sample_dt", "out_dt", "hysteresis", "min_dwell",
@@ -158,7 +163,8 @@ def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
     with tempfile.TemporaryDirectory(dir=root, prefix="gen-") as tmp:
         tmpd = Path(tmp)
         gen = _generate(funcs, tmpd)
-        digest = hashlib.sha256("\0".join([gen, stepper, " ".join(_CFLAGS), ca.__version__]).encode()).hexdigest()[:24]
+        flags = " ".join((*_CFLAGS, _OPT_GEN, _OPT_STEPPER))
+        digest = hashlib.sha256("\0".join([gen, stepper, flags, ca.__version__]).encode()).hexdigest()[:24]
         lib_path = root / f"hf_{digest}.so"
         cached = lib_path.exists()
         t1 = time.perf_counter()
@@ -168,12 +174,17 @@ def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
                 raise SimulationError("no C compiler found (gcc or cc); install gcc or set $CC")
             shutil.copy(_STEPPER, tmpd / "_stepper.c")
             tmp_lib = tmpd / "lib.so"
-            cmd = [cc, *_CFLAGS, "-I", str(tmpd), str(tmpd / "hf_gen.c"), str(tmpd / "_stepper.c"), "-o",
-                   str(tmp_lib), "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise SimulationError(f"compiling the model failed ({' '.join(cmd[:2])} ...): "
-                                      f"{proc.stderr.strip()[:2000]}")
+            cmds = [
+                [cc, *_CFLAGS, _OPT_GEN, "-c", str(tmpd / "hf_gen.c"), "-o", str(tmpd / "hf_gen.o")],
+                [cc, *_CFLAGS, _OPT_STEPPER, "-I", str(tmpd), "-c", str(tmpd / "_stepper.c"), "-o",
+                 str(tmpd / "_stepper.o")],
+                [cc, "-shared", str(tmpd / "hf_gen.o"), str(tmpd / "_stepper.o"), "-o", str(tmp_lib), "-lm"],
+            ]
+            for cmd in cmds:
+                proc = subprocess.run(cmd, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    raise SimulationError(f"compiling the model failed ({' '.join(cmd[:3])} ...): "
+                                          f"{proc.stderr.strip()[:2000]}")
             os.replace(tmp_lib, lib_path)  # atomic: concurrent runs never see a half-written library
     compile_s = time.perf_counter() - t1
     lib = ctypes.CDLL(str(lib_path))
