@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import hybridform as hf
 from hybridform import Termination
@@ -326,3 +328,21 @@ def test_two_crossings_inside_one_step_are_found_by_the_sub_point_check():
     assert abs(tr.t[-1] - x_hit) < 1e-5
     tr1 = hf.simulate(_grazing_model(), t_final=8.0, output_rate=1.0, event_subdivisions=1)
     assert tr1.termination is Termination.FINAL_TIME  # missed: both crossings in one step
+
+
+@pytest.mark.slow
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(s0=st.floats(0.05, 0.8), da=st.floats(1.0, 1.5), db=st.floats(1.8, 2.5), ga=st.floats(0.02, 0.3),
+       frac=st.floats(0.1, 0.9))
+def test_two_robot_switch_time_property(s0, da, db, ga, frac):
+    """Random instances of the two-robot closed form. Mode a drives s = ‖x1 − x2‖² from s0
+    up towards Δ_a² along the logistic solution; the offset o_a is chosen so that the guard
+    h_ab = 2(Δ_a² − Δ_b²)(2s − Δ_a² − Δ_b²) − o_a vanishes at s* = s0 + frac·(Δ_a² − s0).
+    The switch must happen at the logistic time from s0 to s*, within 1e-9 s."""
+    a, b = da * da, db * db
+    s_star = s0 + frac * (a - s0)
+    oa = 2 * (a - b) * (2 * s_star - a - b)
+    m = _two_robot_model(s0=s0, da=da, db=db, ga=ga, oa=oa, t_final=_logistic_time(s0, s_star, a, 32 * ga) + 0.5)
+    tr = hf.simulate(m)
+    assert tr.events and tr.events[0].source == "a" and tr.events[0].target == "b"
+    assert abs(tr.events[0].t - _logistic_time(s0, s_star, a, 32 * ga)) < 1e-9

@@ -33,9 +33,10 @@ def _random_states(model, rng, k):
         yield z.ravel(), n
 
 
-@pytest.mark.parametrize("law, control", [(InputLaw.OFFSET, None), (InputLaw.PAPER, None),
-                                          (InputLaw.PAPER, "continuous"), (InputLaw.OFFSET, "sampled")])
-def test_generated_flow_matches_numpy_reference(law, control):
+@pytest.mark.parametrize("law, control, directed", [
+    (InputLaw.OFFSET, None, False), (InputLaw.PAPER, None, False), (InputLaw.PAPER, "continuous", False),
+    (InputLaw.OFFSET, "sampled", False), (InputLaw.OFFSET, None, True)])
+def test_generated_flow_matches_numpy_reference(law, control, directed):
     """Fig. 5 model (unicycles, 16-beam sonar against 5 obstacles and 2 bodies, range mask).
     Reference: the numpy restatement. Tolerance 1e-9 relative + 1e-12 absolute: the two
     evaluate the same formulas in different orders (the sonar terms C(D − d)/d² reach ~10²,
@@ -43,6 +44,9 @@ def test_generated_flow_matches_numpy_reference(law, control):
     modelling difference would show at 1e-2 or more)."""
     m = hf.load(FIG5)
     m = replace(m, team=replace(m.team, law=law, control=control))
+    if directed:  # Sec. 5 directed gains on the triangle (undeclared directions keep `gain`)
+        tri = replace(m.formations[0], pair_gains=((0, 1, 0.3), (1, 0, 0.05), (2, 1, 0.2)))
+        m = replace(m, formations=(tri, *m.formations[1:]))
     f = dynamics.build(m)
     rng = np.random.default_rng(0)
     M = len(m.formations)
