@@ -1,7 +1,9 @@
 /* hybridform's compiled hybrid integrator (see hybridform/engine.py for the contract).
  *
- * Dormand-Prince 5(4) with its 4th-order dense output (Hairer, Norsett & Wanner,
- * "Solving ODEs I", DOPRI5/CONTD5), driving CasADi-generated functions:
+ * Two embedded Runge-Kutta pairs (Hairer, Norsett & Wanner, "Solving ODEs I"): DOP853
+ * (order 8, error estimate of DOP853, cubic Hermite interpolant between steps) and
+ * Dormand-Prince 5(4) with its 4th-order dense output (DOPRI5/CONTD5), driving
+ * CasADi-generated functions:
  *   hf_rhs(z, p) -> zdot     flow, with held parameters p
  *   hf_sample(z) -> held     sonar vector and range mask, at sampling instants
  *   hf_control(z, p) -> u    inputs held under sampled control (at samples and switches)
@@ -31,6 +33,26 @@
 #endif
 #include "hf_gen.h"
 
+/* DOP853 coefficients (Hairer & Wanner), transcribed by a script from scipy 1.17.1,
+ * scipy/integrate/_ivp/dop853_coefficients.py: A (12x12), B (12), E3 and E5 (13). */
+static const double D8_A[12][12] = {
+    {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.05260015195876773, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.0197250569845379, 0.0591751709536137, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.02958758547680685, 0.0, 0.08876275643042054, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.2413651341592667, 0.0, -0.8845494793282861, 0.924834003261792, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.037037037037037035, 0.0, 0.0, 0.17082860872947386, 0.12546768756682242, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.037109375, 0.0, 0.0, 0.17025221101954405, 0.06021653898045596, -0.017578125, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.03709200011850479, 0.0, 0.0, 0.17038392571223998, 0.10726203044637328, -0.015319437748624402, 0.008273789163814023, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.6241109587160757, 0.0, 0.0, -3.3608926294469414, -0.868219346841726, 27.59209969944671, 20.154067550477894, -43.48988418106996, 0.0, 0.0, 0.0, 0.0},
+    {0.47766253643826434, 0.0, 0.0, -2.4881146199716677, -0.590290826836843, 21.230051448181193, 15.279233632882423, -33.28821096898486, -0.020331201708508627, 0.0, 0.0, 0.0},
+    {-0.9371424300859873, 0.0, 0.0, 5.186372428844064, 1.0914373489967295, -8.149787010746927, -18.52006565999696, 22.739487099350505, 2.4936055526796523, -3.0467644718982196, 0.0, 0.0},
+    {2.273310147516538, 0.0, 0.0, -10.53449546673725, -2.0008720582248625, -17.9589318631188, 27.94888452941996, -2.8589982771350235, -8.87285693353063, 12.360567175794303, 0.6433927460157636, 0.0},
+};
+static const double D8_B[12] = {0.054293734116568765, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003, -5.801203960010585, 0.3111643669578199, -0.1521609496625161, 0.20136540080403034, 0.04471061572777259};
+static const double D8_E3[13] = {-0.18980075407240762, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003, -5.801203960010585, -0.4226823213237919, -0.1521609496625161, 0.20136540080403034, 0.02265179219836082, 0.0};
+static const double D8_E5[13] = {0.01312004499419488, 0.0, 0.0, 0.0, 0.0, -1.2251564463762044, -0.4957589496572502, 1.6643771824549864, -0.35032884874997366, 0.3341791187130175, 0.08192320648511571, -0.022355307863886294, 0.0};
+
 #define HF_RUNNING 0
 #define HF_FINAL 1
 #define HF_GOAL 2
@@ -42,10 +64,12 @@
 
 /* option indices (must match engine.py) */
 enum { O_RTOL, O_ATOL, O_H0, O_HMAX, O_TFINAL, O_SAMPLE_DT, O_OUT_DT, O_HYST, O_DWELL, O_CHAT_WIN,
-       O_CHAT_COUNT, O_MAX_STEPS, O_MAX_EVENTS, O_NSUB, O_HOLD, O_CONT_SONAR, O_HAS_GOAL, O_SAMPLED_CTRL, O_NOPT };
+       O_CHAT_COUNT, O_MAX_STEPS, O_MAX_EVENTS, O_NSUB, O_HOLD, O_CONT_SONAR, O_HAS_GOAL, O_SAMPLED_CTRL, O_METHOD, O_NOPT };
 
 typedef struct {
     int nz, np, M, nc, ne, nsub, hold, has_goal, ns, sampled_ctrl;
+    int method, klast; /* 0: dopri5 (last stage k[6]); 1: dop853 (k[12]) */
+    double err_exp;
     double rtol, atol, hmax, tfinal, sample_dt, out_dt, hyst, dwell, chat_win;
     long chat_count, max_steps, max_events;
     /* hybrid state */
@@ -57,7 +81,7 @@ typedef struct {
     int in_dwell;
     double *hist; long nhist; /* switch times, ring of size chat_count */
     /* work */
-    double *k[7], *y1, *ytmp, *rc[5], *eprev, *ecur, *emid, *G, *yloc, *eloc;
+    double *k[13], *y1, *ytmp, *rc[5], *eprev, *ecur, *emid, *G, *yloc, *eloc;
     double t_last_out;
     int fsal_ok;
     const casadi_real **arg; casadi_real **res; casadi_int *iw; casadi_real *w;
@@ -124,6 +148,9 @@ hf_ctx *hf_new(const double *o) {
     c->nc = (int)hf_clear_sparsity_out(0)[0];
     c->ns = (int)hf_sample_sparsity_out(0)[0];
     c->sampled_ctrl = o[O_SAMPLED_CTRL] != 0.0;
+    c->method = o[O_METHOD] != 0.0;
+    c->klast = c->method ? 12 : 6;
+    c->err_exp = c->method ? -1.0 / 8.0 : -1.0 / 5.0;
     c->has_goal = o[O_HAS_GOAL] != 0.0;
     c->ne = c->M + c->nc + (c->has_goal ? 1 : 0);
     c->rtol = o[O_RTOL]; c->atol = o[O_ATOL]; c->h = o[O_H0]; c->hmax = o[O_HMAX];
@@ -146,7 +173,7 @@ hf_ctx *hf_new(const double *o) {
     c->w = (casadi_real *)calloc(w + 1, sizeof(casadi_real));
     c->z = (double *)calloc(c->nz, sizeof(double));
     c->p = (double *)calloc(c->np, sizeof(double));
-    for (s = 0; s < 7; s++) c->k[s] = (double *)calloc(c->nz, sizeof(double));
+    for (s = 0; s < 13; s++) c->k[s] = (double *)calloc(c->nz, sizeof(double));
     for (s = 0; s < 5; s++) c->rc[s] = (double *)calloc(c->nz, sizeof(double));
     c->y1 = (double *)calloc(c->nz, sizeof(double));
     c->ytmp = (double *)calloc(c->nz, sizeof(double));
@@ -164,7 +191,7 @@ void hf_free(hf_ctx *c) {
     int s;
     if (!c) return;
     free(c->arg); free(c->res); free(c->iw); free(c->w); free(c->z); free(c->p);
-    for (s = 0; s < 7; s++) free(c->k[s]);
+    for (s = 0; s < 13; s++) free(c->k[s]);
     for (s = 0; s < 5; s++) free(c->rc[s]);
     free(c->y1); free(c->ytmp); free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->yloc); free(c->eloc);
     free(c);
@@ -238,20 +265,58 @@ static double dp_step(hf_ctx *c, double h) {
     return sqrt(err / n);
 }
 
+/* one DOP853 step (12 stages + FSAL), error norm as in Hairer's DOP853 / scipy */
+static double d8_step(hf_ctx *c, double h) {
+    int i, j, s, n = c->nz;
+    double **k = c->k, *y = c->z, *yt = c->ytmp, *y1 = c->y1;
+    double e5 = 0.0, e3 = 0.0;
+    if (!c->fsal_ok) { f_rhs(c, y, k[0]); c->fsal_ok = 1; }
+    for (s = 1; s < 12; s++) {
+        for (i = 0; i < n; i++) {
+            double acc = 0.0;
+            for (j = 0; j < s; j++) acc += D8_A[s][j] * k[j][i];
+            yt[i] = y[i] + h * acc;
+        }
+        f_rhs(c, yt, k[s]);
+    }
+    for (i = 0; i < n; i++) {
+        double acc = 0.0;
+        for (j = 0; j < 12; j++) acc += D8_B[j] * k[j][i];
+        y1[i] = y[i] + h * acc;
+    }
+    f_rhs(c, y1, k[12]);
+    for (i = 0; i < n; i++) {
+        double a5 = 0.0, a3 = 0.0, sk;
+        for (j = 0; j < 13; j++) { a5 += D8_E5[j] * k[j][i]; a3 += D8_E3[j] * k[j][i]; }
+        sk = c->atol + c->rtol * fmax(fabs(y[i]), fabs(y1[i]));
+        a5 /= sk; a3 /= sk;
+        if (!isfinite(y1[i]) || !isfinite(a5) || !isfinite(a3)) return INFINITY;
+        e5 += a5 * a5; e3 += a3 * a3;
+    }
+    if (e5 == 0.0 && e3 == 0.0) return 0.0;
+    return fabs(h) * e5 / sqrt((e5 + 0.01 * e3) * n);
+}
+
+static double rk_step(hf_ctx *c, double h) { return c->method ? d8_step(c, h) : dp_step(c, h); }
+
 static void dp_dense_prepare(hf_ctx *c, double h) {
     static const double d1 = -12715105075.0 / 11282082432.0, d3 = 87487479700.0 / 32700410799.0,
                         d4 = -10690763975.0 / 1880347072.0, d5 = 701980252875.0 / 199316789632.0,
                         d6 = -1453857185.0 / 822651844.0, d7 = 69997945.0 / 29380423.0;
     int i;
-    double **k = c->k;
+    double **k = c->k, *kl = c->k[c->klast];
     for (i = 0; i < c->nz; i++) {
         double ydiff = c->y1[i] - c->z[i];
         double bspl = h * k[0][i] - ydiff;
         c->rc[0][i] = c->z[i];
         c->rc[1][i] = ydiff;
         c->rc[2][i] = bspl;
-        c->rc[3][i] = ydiff - h * k[6][i] - bspl;
-        c->rc[4][i] = h * (d1 * k[0][i] + d3 * k[2][i] + d4 * k[3][i] + d5 * k[4][i] + d6 * k[5][i] + d7 * k[6][i]);
+        c->rc[3][i] = ydiff - h * kl[i] - bspl;
+        /* DOPRI5: Hairer's 4th-order continuous extension; DOP853: the cubic Hermite
+         * interpolant (rc4 = 0), used only to bracket events and for output rows — event
+         * times are polished with exact steps (refine). */
+        c->rc[4][i] = c->method ? 0.0
+            : h * (d1 * k[0][i] + d3 * k[2][i] + d4 * k[3][i] + d5 * k[4][i] + d6 * k[5][i] + d7 * k[6][i]);
     }
 }
 
@@ -287,7 +352,7 @@ static double refine(hf_ctx *c, int q, double th, double h) {
     dense(c, b0, c->yloc); f_events(c, c->yloc, c->eloc); slope = (c->eloc[q] - slope) / (b0 - a0);
     if (!(slope < 0) || !isfinite(slope)) slope = -INFINITY; /* no Newton: keep the dense root */
     for (it = 0; it < 60; it++) {
-        dp_step(c, th * h);
+        rk_step(c, th * h);
         f_events(c, c->y1, c->eloc);
         e = c->eloc[q];
         c->nroot++;
@@ -308,7 +373,7 @@ static double refine(hf_ctx *c, int q, double th, double h) {
         dense(c, th, c->y1);
         return th;
     }
-    if (hi != th || e >= 0) dp_step(c, hi * h);
+    if (hi != th || e >= 0) rk_step(c, hi * h);
     return hi;
 }
 
@@ -397,13 +462,13 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
         h = c->h;
         if (h > c->hmax) h = c->hmax;
         if (c->t + h >= t_next || c->t + 1.01 * h >= t_next) { h = t_next - c->t; hit = 1; }
-        err = dp_step(c, h);
+        err = rk_step(c, h);
 #ifdef HF_DEBUG
         fprintf(stderr, "step t=%.6g h=%.3g err=%.3g\n", c->t, h, err);
 #endif
         if (!(err <= 1.0)) {
             c->nrej++;
-            fac = isfinite(err) ? fmax(0.2, 0.9 * pow(err, -0.2)) : 0.25;
+            fac = isfinite(err) ? fmax(0.2, 0.9 * pow(err, c->err_exp)) : 0.25;
             c->h = h * fac;
             if (c->h < 1e-14 * fmax(1.0, fabs(c->t))) {
                 c->status = HF_FAIL; c->fail_kind = isfinite(err) ? 1 : 2; c->fail_t = c->t; c->fail_h = c->h;
@@ -412,7 +477,7 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
             continue;
         }
         c->nsteps++;
-        fac = (err > 0) ? fmin(5.0, fmax(0.2, 0.9 * pow(err, -0.2))) : 5.0;
+        fac = (err > 0) ? fmin(5.0, fmax(0.2, 0.9 * pow(err, c->err_exp))) : 5.0;
         dp_dense_prepare(c, h);
         /* event search on sub-points of the dense output */
         {
@@ -470,7 +535,7 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
         }
         /* accept the full step */
         memcpy(c->z, c->y1, sizeof(double) * c->nz);
-        memcpy(c->k[0], c->k[6], sizeof(double) * c->nz);
+        memcpy(c->k[0], c->k[c->klast], sizeof(double) * c->nz);
         c->t = hit ? t_next : c->t + h;
         memcpy(c->eprev, c->ecur, sizeof(double) * c->ne);
         if (!hit) c->h = h * fac;

@@ -5,7 +5,7 @@ Contract
 :func:`compile_model` generates C for the functions of :mod:`hybridform.dynamics`
 (right-hand side, sampled sensors, costs, clearances, goal — *not* an unrolled
 integrator, which exhausted gcc's memory here, DESIGN.md §4), compiles it together with
-the hand-written stepper ``_stepper.c`` (Dormand–Prince 5(4), dense output, event
+the hand-written stepper ``_stepper.c`` (DOP853 or Dormand–Prince 5(4), event
 location; see that file's header) into a shared library and loads it with ``ctypes``.
 Libraries are cached on disk under ``$HYBRIDFORM_CACHE`` (default
 ``~/.cache/hybridform``) by the SHA-256 of the generated source, the stepper source, the
@@ -52,7 +52,7 @@ _OPT_STEPPER = os.environ.get("HF_OPT_STEPPER", "-O3")
 # option slots, in the order of the enum in _stepper.c
 _OPTS = ("rtol", "atol", "h0", "hmax", "t_final", "sample_dt", "out_dt", "hysteresis", "min_dwell",
          "chatter_window", "chatter_count", "max_steps", "max_events", "nsub", "hold", "continuous_sonar",
-         "has_goal", "sampled_control")
+         "has_goal", "sampled_control", "method")
 
 STATUS = {0: "running", 1: "final", 2: "goal", 3: "chatter", 4: "collision", 5: "fail", 6: "limit", 100: "buffer"}
 

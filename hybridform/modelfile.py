@@ -611,7 +611,7 @@ def _read_simulation(r: _Reader, raw: dict) -> Simulation:
     )
     if vals["rtol"] is not None and not 1e-15 <= vals["rtol"] <= 0.1:
         r.add("simulation.rtol", f"must lie in [1e-15, 0.1], got {vals['rtol']!r}",
-              "use e.g. rtol = 1e-11 (the default) or 1e-6 for a quick look")
+              "use e.g. rtol = 1e-12 (the default) or 1e-6 for a quick look")
         vals["rtol"] = None
     return Simulation(**{k: (getattr(d, k) if v is None else v) for k, v in vals.items()})
 

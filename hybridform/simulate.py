@@ -11,12 +11,13 @@ Contract
   guard of the active mode goes from ``≥ 0`` to ``< 0``; the target is the argmin of the
   costs at that instant (simultaneous guards: the lowest cost wins, ties by declaration
   order). With ``hysteresis = 0`` this is the paper's argmin rule.
-* **Exactness.** The crossing is located on the Dormand–Prince dense output (Illinois
-  iteration to ≈4 ulp of t) after a sign check at ``event_subdivisions`` points inside every
-  step, and the state lands on the far side of the surface, so the new mode's reverse
+* **Exactness.** The crossing is bracketed on the step's interpolant (Illinois iteration)
+  after a sign check at ``event_subdivisions`` points inside every step, polished by
+  Newton iterations on exact Runge–Kutta steps from the step start (to a few ulp of t),
+  and the state lands on the far side of the surface, so the new mode's reverse
   guard starts strictly positive (no re-trigger right after a switch). With the default
-  tolerances (rtol = atol = 1e-11) switch times agree with closed forms and with
-  scipy at 1e-13 to ≈1e-10 s on smooth problems (``tests/test_simulate.py``).
+  tolerances (DOP853, rtol = atol = 1e-12) switch times agree with closed forms and
+  with scipy at 1e-13 to ≈1e-12 s on smooth problems (``tests/test_simulate.py``).
 * **min_dwell** [s]: guards are disarmed for that long after a switch; if a guard is
   negative when they re-arm, the switch happens at that instant.
 * **Chattering.** ``chatter_count`` switches within ``chatter_window`` stop the run with
@@ -54,6 +55,7 @@ __all__ = ["simulate"]
 
 _TERM = {1: Termination.FINAL_TIME, 2: Termination.GOAL_REACHED, 3: Termination.CHATTERING,
          4: Termination.COLLISION, 5: Termination.INTEGRATION_FAILURE, 6: Termination.STEP_LIMIT}
+_METHODS = {"dopri5": 0, "dop853": 1}
 _BUF_ROWS = 4096
 _BUF_EVENTS = 512
 
@@ -66,6 +68,7 @@ def simulate(
     atol: float | None = None,
     max_steps: int | None = None,
     max_events: int | None = None,
+    method: str = "dop853",
     event_subdivisions: int = 4,
     output_rate: float = 20.0,
     chunks: int = 20,
@@ -80,10 +83,17 @@ def simulate(
     t_final : float, optional
         Horizon [s]; default ``model.simulation.t_final``.
     rtol, atol : float, optional
-        Step tolerances; default ``model.simulation.rtol`` / ``atol`` (1e-11).
+        Step tolerances; default ``model.simulation.rtol`` / ``atol`` (1e-12).
     max_steps, max_events : int, optional
         Limits (default from ``model.simulation``): the run stops with
         :attr:`Termination.STEP_LIMIT` and says which limit.
+    method : {"dop853", "dopri5"}
+        The embedded Runge–Kutta pair: Hairer's DOP853 (order 8; the cubic Hermite
+        interpolant brackets events and gives output rows between steps), or
+        Dormand–Prince 5(4) with its 4th-order dense output. Event times are polished
+        with exact steps of either method. DOP853 is the default: on Fig. 5 it is ≈1.4×
+        faster than DOPRI5 at equal tolerance and 10–100× more accurate (measured,
+        ``analysis/bench_simulate.py``).
     event_subdivisions : int
         Sign checks per step (4): a guard that goes − and back + between two of them is
         missed; raise it for very fast guards.
@@ -112,6 +122,8 @@ def simulate(
     max_steps = int(sim.max_steps if max_steps is None else max_steps)
     max_events = int(sim.max_events if max_events is None else max_events)
     _check_options(tf, rtol, atol, max_steps, max_events, event_subdivisions, output_rate, chunks)
+    if method not in _METHODS:
+        raise SimulationError(f"method = {method!r}: use one of {', '.join(map(repr, _METHODS))}")
     wall0 = time.perf_counter()
     eng = _engine.compile_model(model)
     lay = eng.layout
@@ -128,7 +140,8 @@ def simulate(
                 min_dwell=sw.min_dwell, chatter_window=sw.chatter_window, chatter_count=sw.chatter_count,
                 max_steps=max_steps, max_events=max_events, nsub=event_subdivisions, hold=float(hold),
                 continuous_sonar=float(model.avoidance is not None and model.avoidance.rate is None),
-                has_goal=float(model.goal is not None), sampled_control=float(sampled_control))
+                has_goal=float(model.goal is not None), sampled_control=float(sampled_control),
+                method=float(_METHODS[method]))
     lib = eng.lib
     ctx = eng.new(opts)
     try:
@@ -161,7 +174,8 @@ def simulate(
         else "continuous",
         sonar="none" if model.avoidance is None else
         ("continuous" if model.avoidance.rate is None else f"sampled at {model.avoidance.rate:g} Hz"),
-        paper_epsilon=model.team.paper_epsilon, integrator="dopri5 (compiled C), dense-output event location",
+        paper_epsilon=model.team.paper_epsilon,
+        integrator=f"{method} (compiled C), event location on the interpolant polished with exact steps",
     )
     return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
                       costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats)

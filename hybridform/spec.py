@@ -235,16 +235,16 @@ class Switching:
 class Simulation:
     """Simulation horizon and numerics.
 
-    ``rtol``, ``atol``: tolerances of the adaptive Dormand–Prince 5(4) stepper (the
-    defaults locate switch times to ≈1e-10 s on smooth problems: measured 5e-11 s against
-    closed forms and scipy DOP853 at 1e-13, see tests/test_simulate*.py).
+    ``rtol``, ``atol``: tolerances of the adaptive Runge–Kutta stepper (DOP853 by default;
+    the defaults locate switch times to ≈1e-12 s on smooth problems: measured ≤ 2e-12 s
+    against closed forms and scipy DOP853 at 1e-13, see tests/test_simulate*.py).
     ``max_steps``: bound on steps (accepted + rejected), so a stalling run stops with a
     reason instead of hanging. ``max_events``: bound on switches.
     """
 
     t_final: float = 30.0
-    rtol: float = 1e-11
-    atol: float = 1e-11
+    rtol: float = 1e-12
+    atol: float = 1e-12
     max_steps: int = 500_000
     max_events: int = 10_000
 

@@ -72,7 +72,7 @@ def test_two_robot_switch_time_closed_form():
     t_star = _logistic_time(0.25, 0.5, 1.0, 32 * 0.1)
     assert t_star == pytest.approx(math.log(3) / 3.2, rel=1e-14)
     assert [(e.source, e.target) for e in tr.events] == [("a", "b")]
-    # 1e-9 s is the issue's target; default tolerances (1e-11) give ≈1e-11 here.
+    # 1e-9 s is the issue's target; the defaults (DOP853, 1e-12) give ≈1e-12 here.
     assert abs(tr.events[0].t - t_star) < 1e-9
     assert tr.termination is Termination.FINAL_TIME
     # at the event the costs are equal (landed on the far side by ≤ a few ulp of G)
@@ -93,20 +93,24 @@ def test_hysteresis_moves_switch_to_closed_form(hyst):
     assert abs(tr.events[0].t - _logistic_time(0.25, s_star, 1.0, 3.2)) < 1e-9  # issue target
 
 
-def test_event_time_converges_with_tolerance():
+@pytest.mark.parametrize("method", ["dop853", "dopri5"])
+def test_event_time_converges_with_tolerance(method):
     """Slow variant (γ_a = 0.01, t* = 10 ln 3/3.2 ≈ 3.43 s) with sparse output so that step
     sizes are set by the tolerance alone. The event-time error against the closed form
     must shrink in proportion to rtol = atol: err ≤ 20·tol (+ 1e-13 rounding) at every
     tolerance from 1e-6 to 1e-12 — the location is limited by the integration error, not
-    by the root finder. (Measured: ratio err/tol between 0.1 and 10.)"""
+    by the root finder — and the tightest run must be ≥ 100× better than the loosest.
+    (Measured: DOPRI5 err/tol between 0.1 and 10, 1.2e-7 → 1e-11; DOP853 3e-10 → 1.6e-12,
+    its high order leaves little error even at 1e-6.)"""
     t_star = _logistic_time(0.25, 0.5, 1.0, 0.32)
     errs = []
     for tol in (1e-6, 1e-8, 1e-10, 1e-12):
-        tr = hf.simulate(_two_robot_model(ga=0.01, t_final=5.0), rtol=tol, atol=tol, output_rate=0.1)
+        tr = hf.simulate(_two_robot_model(ga=0.01, t_final=5.0), rtol=tol, atol=tol, output_rate=0.1,
+                         method=method)
         err = abs(tr.events[0].t - t_star)
         errs.append(err)
         assert err <= 20 * tol + 1e-13, (tol, err)
-    assert errs[-1] < errs[0] / 1000
+    assert errs[-1] < errs[0] / 100
 
 
 def test_initial_mode_is_argmin_and_ties_go_to_declaration_order():

@@ -130,8 +130,9 @@ def _scipy_switch_times(model, t_final, tol=1e-13):
 def test_switch_times_match_solve_ivp_and_converge():
     """Reference: scipy DOP853 at rtol = atol = 1e-13 (its own error ≈1e-12 s on these
     times). The compiled engine must agree on the switch sequence and, at its default
-    tolerance (1e-11), on the times to 1e-9 s (the issue's target); the error must shrink as
-    the tolerance tightens (each 100× tighter → error ≤ 20·tol, as in the closed-form test)."""
+    tolerance (DOP853, 1e-12), on the times to 1e-9 s (the issue's target); the error must
+    shrink as the tolerance tightens, for both Runge–Kutta pairs (each 100× tighter →
+    error ≤ 20·tol, as in the closed-form test). Measured at the defaults: ≈1e-13 s."""
     m = _three()
     ref = _scipy_switch_times(m, 10.0)
     assert len(ref) >= 2
@@ -140,11 +141,12 @@ def test_switch_times_match_solve_ivp_and_converge():
     assert [g[1:] for g in got] == [r[1:] for r in ref]
     for (tg, *_), (tr_, *_) in zip(got, ref, strict=True):
         assert abs(tg - tr_) < 1e-9
-    for tol in (1e-6, 1e-8, 1e-10):
-        tr = hf.simulate(m, rtol=tol, atol=tol)
-        assert len(tr.events) == len(ref)
-        err = max(abs(e.t - r[0]) for e, r in zip(tr.events, ref, strict=True))
-        assert err <= 20 * tol + 2e-12, (tol, err)
+    for method in ("dop853", "dopri5"):
+        for tol in (1e-6, 1e-8, 1e-10):
+            tr = hf.simulate(m, rtol=tol, atol=tol, method=method)
+            assert len(tr.events) == len(ref)
+            err = max(abs(e.t - r[0]) for e, r in zip(tr.events, ref, strict=True))
+            assert err <= 20 * tol + 2e-12, (method, tol, err)
 
 
 def _switch_times(model, **kw):
