@@ -55,7 +55,7 @@ def _breakdown(model, traj):
     opts = dict(rtol=sim.rtol, atol=sim.atol, h0=0.01, hmax=0.05, t_final=1.0, sample_dt=0.05, out_dt=0.05,
                 hysteresis=0.0, min_dwell=0.0, chatter_window=0.1, chatter_count=6, max_steps=10, max_events=10,
                 nsub=4, hold=1.0, continuous_sonar=0.0, has_goal=float(model.goal is not None),
-                sampled_control=float(eng.funcs.sampled_control))
+                sampled_control=float(eng.funcs.sampled_control), method=1.0)
     ctx = eng.new(opts)
     try:
         z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :eng.layout.d].ravel())
@@ -128,22 +128,35 @@ def main(argv=None) -> int:
           f"{len(et) - 1} steps to t = {et[-1]:.2f} s")
     print(f"ratio (Euler / engine): {emed / med:.1f}x")
     print()
-    print(f"reference: same engine at rtol = atol = {args.ref_tol:g}: switches at "
+    print(f"reference: same engine (DOP853) at rtol = atol = {args.ref_tol:g}: switches at "
           + ", ".join(f"{t:.9f}" for t in ref_t))
     err = _event_error([e.t for e in traj.events], ref_t)
     per_ev = ", ".join(f"{abs(e.t - r):.1e}" for e, r in zip(traj.events, ref_t, strict=False))
     print(f"event-time error, engine (default tol): max {err:.2e} s; per switch: {per_ev}")
+    # the model's own sensitivity: perturb robot 1's initial x by 1e-12 m
+    from dataclasses import replace as _replace
+
+    ini = [list(r) for r in model.team.initial]
+    ini[0][0] += 1e-12
+    pert = hf.simulate(_replace(model, team=_replace(model.team, initial=tuple(tuple(r) for r in ini))))
+    per_p = ", ".join(f"{abs(a.t - b.t):.1e}" for a, b in zip(traj.events, pert.events, strict=False))
+    print(f"sensitivity: initial x of robot 1 moved by 1e-12 m moves the switches by: {per_p}"
+          + ("" if len(pert.events) == len(traj.events) else
+             f" (and changes the number of switches: {len(traj.events)} -> {len(pert.events)})"))
     eerr = _event_error(esw, ref_t)
     print(f"event-time error, Euler: {eerr:.2e} s ({len(esw)} switches"
           + ("" if len(esw) == len(ref_t) else f", reference has {len(ref_t)}") + ")")
     print()
-    print("work-precision (engine): tol, median ms of 3, steps, max event-time error [s]")
+    print("work-precision (engine): method, tol, median ms of 3, steps, rhs evaluations, "
+          "max event-time error [s] (nan: a different number of switches)")
     wp = []
-    for tol in (1e-6, 1e-8, 1e-10, 1e-11, 1e-12):
-        tts, tr = _timed(lambda tol=tol: hf.simulate(model, rtol=tol, atol=tol), 3)
-        e = _event_error([x.t for x in tr.events], ref_t)
-        wp.append((tol, statistics.median(tts), tr.stats["steps"], e))
-        print(f"  {tol:7.0e}  {statistics.median(tts) * 1e3:8.2f}  {tr.stats['steps']:7d}  {e:.2e}")
+    for method in ("dop853", "dopri5"):
+        for tol in (1e-6, 1e-8, 1e-10, 1e-11, 1e-12):
+            tts, tr = _timed(lambda tol=tol, method=method: hf.simulate(model, rtol=tol, atol=tol, method=method), 3)
+            e = _event_error([x.t for x in tr.events], ref_t)
+            wp.append((method, tol, statistics.median(tts), tr.stats["steps"], e))
+            print(f"  {method:7s} {tol:7.0e}  {statistics.median(tts) * 1e3:8.2f}  {tr.stats['steps']:7d}  "
+                  f"{tr.stats['rhs_evaluations']:7d}  {e:.2e}")
     print()
     per, parts, total = _breakdown(model, traj)
     print(f"where the time goes (one run, {total * 1e3:.2f} ms): per call rhs {per['rhs'] * 1e6:.2f} us, "
