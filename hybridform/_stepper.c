@@ -214,6 +214,8 @@ int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_he
     if (c->hold) f_sample(c, c->z);
     c->fsal_ok = 0;
     f_events(c, c->z, c->eprev);
+    /* already at the goal (no crossing will ever happen): stop at once */
+    if (c->has_goal && c->eprev[c->M + c->nc] < 0) c->status = HF_GOAL;
     return 0;
 }
 
@@ -441,12 +443,12 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
            double *ev, int evcap, int *evn) {
     int i, q, s;
     *on = 0; *evn = 0;
-    if (c->status) return c->status;
-    if (t_stop > c->tfinal) t_stop = c->tfinal;
     if (c->t == c->t0 && c->nsteps == 0 && c->k_out == 0) {
         out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
         c->k_out = 1;
     }
+    if (c->status) return c->status;
+    if (t_stop > c->tfinal) t_stop = c->tfinal;
     while (c->t < t_stop) {
         double t_next = c->tfinal, h, err, fac, t_sample = INFINITY, t_out; /* t_stop is a check-in time only: it never truncates a step */
         int hit = 0;

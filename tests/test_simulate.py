@@ -350,3 +350,22 @@ def test_two_robot_switch_time_property(s0, da, db, ga, frac):
     tr = hf.simulate(m)
     assert tr.events and tr.events[0].source == "a" and tr.events[0].target == "b"
     assert abs(tr.events[0].t - _logistic_time(s0, s_star, a, 32 * ga)) < 1e-9
+
+
+def test_starting_inside_the_goal_stops_at_once():
+    """Every robot already within stop_radius: no crossing can happen, so the run must end
+    at t = 0 with GOAL_REACHED (not run to t_final)."""
+    m = hf.loads("""
+[team]
+robots = 2
+dynamics = "single_integrator"
+initial = [[0.0, 0.0], [0.5, 0.0]]
+[formations.f]
+distances = [[1, 2, 0.5]]
+[goal]
+position = [0.25, 0.0]
+stop_radius = 0.5
+""")
+    tr = hf.simulate(m, t_final=3.0)
+    assert tr.termination is Termination.GOAL_REACHED
+    assert tr.t[-1] == 0.0 and len(tr.t) == 1
