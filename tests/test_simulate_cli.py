@@ -93,6 +93,7 @@ def test_cli_invalid_input_exits_2_with_one_message(tmp_path, capsys, args, need
     assert needle in err and "Traceback" not in err
 
 
+@pytest.mark.slow  # a subprocess: pays the model build (and, on a fresh machine, gcc) again
 def test_console_entry_point_fig5(tmp_path):
     """The bundled Fig. 5 model end to end through ``python -m hybridform``."""
     out = tmp_path / "fig5.json"

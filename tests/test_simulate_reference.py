@@ -190,6 +190,7 @@ def test_sampled_sonar_converges_to_continuous_as_rate_grows():
     assert d[2] < d[1] < d[0], d
 
 
+@pytest.mark.slow  # compiles the ray casting into the flow (~8 s of gcc)
 def test_continuous_sonar_is_bounded_by_the_step_limit():
     """rate = "continuous" puts the ray casting inside the flow (the hazard of DESIGN.md §4);
     the run must stop with a stated reason rather than hang."""
