@@ -30,15 +30,19 @@ def add_parser(sub) -> None:
 
 
 class _Progress:
-    """A progress line on stderr once a run has taken more than ``after`` seconds."""
+    """A progress line on stderr once the integration has taken more than ``after``
+    seconds (timed from the first chunk, so a first-run compilation does not count)."""
 
     def __init__(self, after: float = 1.0):
-        self.t0 = time.perf_counter()
+        self.t0 = None
         self.after = after
         self.shown = False
 
     def __call__(self, t: float, tf: float) -> None:
-        el = time.perf_counter() - self.t0
+        now = time.perf_counter()
+        if self.t0 is None:
+            self.t0 = now
+        el = now - self.t0
         if el >= self.after:
             self.shown = True
             print(f"\rsimulating: t = {t:7.2f} / {tf:g} s ({100 * t / tf:5.1f} %), {el:.1f} s elapsed",

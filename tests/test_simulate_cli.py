@@ -111,6 +111,7 @@ def test_progress_line_on_long_runs(capsys):
     from hybridform._cli_simulate import _Progress
 
     p = _Progress(after=0.0)  # "long" from the start
+    p(0.0, 3.0)
     p(1.5, 3.0)
     p.done()
     err = capsys.readouterr().err
