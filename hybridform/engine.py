@@ -10,7 +10,7 @@ location; see that file's header) into a shared library and loads it with ``ctyp
 Libraries are cached on disk under ``$HYBRIDFORM_CACHE`` (default
 ``~/.cache/hybridform``) by the SHA-256 of the generated source, the stepper source, the
 compiler flags and the CasADi version; a second run of the same model skips gcc. Within
-a process, :func:`compile_model` also memoises by the model's value.
+a process, :func:`compile_model` also memoises by the model's value (the last 32 models).
 
 The whole hybrid loop — steps, sampling instants, event search, switching, chatter and
 limit checks — runs in C; Python calls :meth:`Engine.run` once per chunk of simulated
@@ -29,6 +29,7 @@ import subprocess
 import tempfile
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -56,7 +57,8 @@ _OPTS = ("rtol", "atol", "h0", "hmax", "t_final", "sample_dt", "out_dt", "hyster
 
 STATUS = {0: "running", 1: "final", 2: "goal", 3: "chatter", 4: "collision", 5: "fail", 6: "limit", 100: "buffer"}
 
-_memo: dict = {}
+_MEMO_SIZE = 32  # engines kept per process (a sweep over many models must not grow without bound)
+_memo: OrderedDict = OrderedDict()
 _memo_lock = threading.Lock()
 
 
@@ -152,6 +154,8 @@ def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
     key = _model_key(model)
     with _memo_lock:
         eng = _memo.get(key)
+        if eng is not None:
+            _memo.move_to_end(key)
     if eng is not None:
         return eng
     t0 = time.perf_counter()
@@ -193,6 +197,8 @@ def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
                  compile_seconds=compile_s, cached=cached)
     with _memo_lock:
         _memo[key] = eng
+        while len(_memo) > _MEMO_SIZE:
+            _memo.popitem(last=False)
     return eng
 
 
