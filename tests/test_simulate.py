@@ -369,3 +369,13 @@ stop_radius = 0.5
     tr = hf.simulate(m, t_final=3.0)
     assert tr.termination is Termination.GOAL_REACHED
     assert tr.t[-1] == 0.0 and len(tr.t) == 1
+
+
+def test_long_runs_drain_the_output_buffer():
+    """More rows than the 4096-row C buffer: the run is resumed and nothing is lost — one
+    row per 1/20 s on the grid plus two per switch (t_final = 250 s → 5001 + 2 rows)."""
+    tr = hf.simulate(_two_robot_model(t_final=250.0))
+    assert len(tr.events) == 1
+    assert len(tr.t) == 5001 + 2
+    grid = tr.t[np.isin(np.arange(len(tr.t)), np.flatnonzero(tr.t == tr.events[0].t), invert=True)]
+    np.testing.assert_allclose(np.diff(grid), 0.05, atol=1e-12)
