@@ -27,10 +27,17 @@ Treatment of each discontinuity (DESIGN.md §4)
   the heading at the sample (``φ_m = π + θ_i + α_m``): obstacles do not move when the
   robot turns between two pings. (Holding the body-frame readings instead makes the held
   repulsion turn with the robot; with the paper law the heading error then sits on its
-  ±π jump and the run stalled at t ≈ 2.6 s on Fig. 5 for every ε tried — measured.) Rays start
+  ±π jump and the run stalled at t ≈ 2.6 s for every ε tried — measured on the provisional
+  Fig. 5 parameters of commit 124e74b, continuous control.) Rays start
   at the body centre (the axle point); obstacles and the other robots' bodies are circles.
   ``rate = "continuous"`` evaluates the ring inside the flow instead (the hazard measured in
-  DESIGN.md §4; kept for comparison, bounded by the step limit).
+  DESIGN.md §4; kept for comparison, bounded by the step limit). Measured on the bundled
+  Fig. 5 model: the first switch is at 4.1560, 4.0999, 4.0689, 4.0539, 4.0476 s for 20, 40,
+  80, 160, 320 Hz and 4.0415 s with continuous sonar — first-order convergence in the
+  sampling period; the continuous run then stalls (100,000 steps by t = 9.2 s). The second
+  switch (11.0–12.3 s) does not settle monotonically over that range: the team passes near
+  obstacle 5 with beams close to tangency, where the hit distance is a square-root function
+  of the state (see analysis/sensitivity_simulate.py).
 * **Sensing range.** Under ``[sensing] range`` the in-range mask is sampled with the sonar
   (same instants) and held, so pairs entering or leaving range do not make the flow jump
   mid-step. The directed-gain flow is :attr:`FormationFunctions.flow` evaluated with
@@ -51,9 +58,9 @@ Treatment of each discontinuity (DESIGN.md §4)
   jump always acts with the new formation's law) and held in between; the unicycles then
   move on exact arcs and no discontinuity of the input map is inside the flow at all —
   the guard is still located exactly inside each interval. This is how the paper law
-  runs without stalling (DESIGN.md §4; with continuous paper-law control the Fig. 5 run
-  hit the step limit at t ≈ 6.8 s for ε = 0.1 and slid on a guard at t ≈ 5.03 s for
-  ε ≤ 0.01 — measured).
+  runs without stalling (DESIGN.md §4; with continuous paper-law control the bundled
+  Fig. 5 run hits the 500,000-step limit at t ≈ 6.3 s for ε = 0.1 and t ≈ 5.6 s for
+  ε ≤ 0.01 — measured; sampled, it reaches the goal in ≈8 ms).
 * **Paper-law singularity at B = 0** (φ_B undefined). Regularised with the named parameter
   ``ε = team.paper_epsilon`` [behaviour units]: ``u_2 = C · wrap(φ_B − θ) · r_B²/(r_B² + ε²)``,
   which is the paper's law for ``r_B ≫ ε`` and turns the heading controller off smoothly as
