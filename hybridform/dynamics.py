@@ -78,6 +78,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from . import symbolic
+from .errors import SimulationError
 from .spec import Dynamics, InputLaw, Model
 
 __all__ = ["Layout", "DynamicsFunctions", "build", "param_layout", "onehot", "control_mode"]
@@ -281,8 +282,11 @@ def build(model: Model, sym: symbolic.SymbolicModel | None = None, *, prefix: st
     prefix : str
         Prefix of the Function names (they become C symbol names when generated).
     """
-    sym = sym or symbolic.build(model)
     t = model.team
+    if t.dynamics is Dynamics.UNICYCLE and t.law is InputLaw.PAPER and t.speed is None:
+        raise SimulationError("team.speed is required by the paper law (u1 = min(v0, 1/r_B)); "
+                              "give team.speed = v0 [m/s]")
+    sym = sym or symbolic.build(model)
     paper_epsilon = t.paper_epsilon
     lay = param_layout(model)
     n = lay.n
@@ -332,7 +336,7 @@ def build(model: Model, sym: symbolic.SymbolicModel | None = None, *, prefix: st
             continue
         c, s = ca.cos(th[i]), ca.sin(th[i])
         if t.law is InputLaw.OFFSET:
-            vx, vy = _sat(bx, by, t.speed)
+            vx, vy = _sat(bx, by, t.speed) if t.speed is not None else (bx, by)
             u1 = c * vx + s * vy
             u2 = (-s * vx + c * vy) / t.offset
         else:

@@ -147,7 +147,7 @@ def _flow(model: Model, z, mode, held, *, inputs_only):
     out = np.zeros((n, 3))
     c, si = np.cos(th), np.sin(th)
     if t.law is InputLaw.OFFSET:
-        v = _sat(B, t.speed)
+        v = _sat(B, t.speed) if t.speed is not None else B
         u1 = c * v[:, 0] + si * v[:, 1]
         u2 = (-si * v[:, 0] + c * v[:, 1]) / t.offset
     else:
