@@ -379,3 +379,36 @@ def test_long_runs_drain_the_output_buffer():
     assert len(tr.t) == 5001 + 2
     grid = tr.t[np.isin(np.arange(len(tr.t)), np.flatnonzero(tr.t == tr.events[0].t), invert=True)]
     np.testing.assert_allclose(np.diff(grid), 0.05, atol=1e-12)
+
+
+def test_simultaneous_guards_resolve_by_argmin_then_declaration_order():
+    """Formations b and c are identical (Δ = 2), so in mode a both guards h_ab and h_ac
+    cross zero at the same instant t* = ln 3/3.2 (the closed form above). The rule picks
+    the argmin of the costs, ties by declaration order: b, declared before c. With c made
+    cheaper by a tiny offset, c wins instead."""
+    def model(oc):
+        return hf.loads(f"""
+[team]
+robots = 2
+dynamics = "single_integrator"
+radius = 0.05
+initial = [[0.0, 0.0], [0.5, 0.0]]
+[formations.a]
+distances = [[1, 2, 1.0]]
+cost_offset = 24.0
+[formations.b]
+distances = [[1, 2, 2.0]]
+[formations.c]
+distances = [[1, 2, 2.0]]
+cost_offset = {oc!r}
+[simulation]
+t_final = 1.0
+""")
+    t_star = math.log(3) / 3.2
+    tr = hf.simulate(model(0.0))
+    assert [(e.source, e.target) for e in tr.events] == [("a", "b")]
+    assert abs(tr.events[0].t - t_star) < 1e-9
+    # c cheaper by 1e-6: its guard crosses first, 1e-6/|ḣ| ≈ 1e-7 s earlier (ḣ = −9.6 at t*)
+    tr = hf.simulate(model(-1e-6))
+    assert [(e.source, e.target) for e in tr.events] == [("a", "c")]
+    assert tr.events[0].t < t_star
