@@ -152,10 +152,8 @@ def simulate(
         lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), mode0, held0.ctypes.data_as(P))
         _check_point(model, eng, ctx, z0, held0, g0, mode0)
         run0 = time.perf_counter()
-        ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress)
+        status_code, ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress)
         run_s = time.perf_counter() - run0
-        status_code = int(ts[1])
-        ts = ts[0]
         stats = {k: int(lib.hf_get(ctx, i)) for i, k in
                  ((1, "steps"), (2, "rejected_steps"), (3, "rhs_evaluations"), (4, "switches"),
                   (5, "samples"), (6, "root_iterations"), (12, "event_evaluations"))}
@@ -174,7 +172,7 @@ def simulate(
         else "continuous",
         sonar="none" if model.avoidance is None else
         ("continuous" if model.avoidance.rate is None else f"sampled at {model.avoidance.rate:g} Hz"),
-        paper_epsilon=model.team.paper_epsilon,
+        paper_epsilon=model.team.paper_epsilon, method=method,
         integrator=f"{method} (compiled C), event location on the interpolant polished with exact steps",
     )
     return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
@@ -247,7 +245,7 @@ def _run(lib, ctx, lay, tf, chunks, progress):
         if status != 0:
             break
     cat = lambda xs, shape: np.concatenate(xs) if xs else np.empty(shape)  # noqa: E731
-    return ((cat(T, (0,)), status), cat(Z, (0, lay.nz)), cat(Mo, (0,)).astype(int), cat(E, (0, 4)))
+    return int(status), cat(T, (0,)), cat(Z, (0, lay.nz)), cat(Mo, (0,)).astype(int), cat(E, (0, 4))
 
 
 def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_t, fail_h, t_end, max_steps,
