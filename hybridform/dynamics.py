@@ -203,9 +203,11 @@ def _ray_ranges(model: Model, bodies: ca.SX, th) -> list[list[ca.SX]]:
         circles = [(ca.SX(o.center[0]), ca.SX(o.center[1]), o.radius) for o in model.obstacles]
         circles += [(bodies[k, 0], bodies[k, 1], model.team.radius) for k in range(n) if k != i]
         px, py = bodies[i, 0], bodies[i, 1]
+        ct, st = ca.cos(th[i]), ca.sin(th[i])  # one cos/sin per robot, beams rotate constants
         beams = []
         for a in av.angles:
-            ux, uy = ca.cos(th[i] + a), ca.sin(th[i] + a)
+            ca_, sa_ = math.cos(a), math.sin(a)
+            ux, uy = ct * ca_ - st * sa_, st * ca_ + ct * sa_
             d = ca.SX(D)
             for cx, cy, rho in circles:
                 wx, wy = cx - px, cy - py
