@@ -18,9 +18,6 @@ from hybridform.cli import main
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "fig5_line_triangle.toml"
 
-if not callable(getattr(hybridform, "simulate", None)):  # until the simulator branch is merged
-    pytest.skip("hybridform.simulate is not in this build yet", allow_module_level=True)
-
 
 @pytest.fixture(scope="module")
 def fig5(tmp_path_factory):
