@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import math
 import sys
 import time
 
@@ -89,8 +90,9 @@ def _cmd_report(args) -> int:
     from .cli import EXIT_INPUT, EXIT_OK, _load
     from .report import write_report
 
-    if args.t_final is not None and not args.t_final > 0:
-        print(f"error: --t-final: must be > 0 s, got {args.t_final:g}; pass a positive horizon", file=sys.stderr)
+    if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
+        print(f"error: --t-final: must be a finite number of seconds > 0, got {args.t_final:g}; e.g. --t-final 30",
+              file=sys.stderr)
         return EXIT_INPUT
     model = _load(args.model)
     if args.certificate and args.certify:

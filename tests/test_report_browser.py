@@ -2,8 +2,9 @@
 
 Driven by playwright with ``executable_path`` pointing at the system browser —
 playwright's own browser download is never used. The browser is looked up as
-``$HYBRIDFORM_CHROMIUM``, then ``chromium`` / ``chromium-browser`` on PATH, then
-``/usr/bin/chromium``; the tests skip (with that reason) only when none exists.
+``$HYBRIDFORM_CHROMIUM`` (which must then exist), then ``chromium`` / ``chromium-browser``
+on PATH, then ``/usr/bin/chromium``; the tests skip (with that reason) only when none
+exists. A browser that is found but fails to start is a failure.
 A missing playwright package is a failure, not a skip: it is a test dependency
 (``pip install -e .[test]``).
 
@@ -30,8 +31,10 @@ FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "-
 
 def _chromium() -> str | None:
     env = os.environ.get("HYBRIDFORM_CHROMIUM")
-    if env:
-        return env if os.access(env, os.X_OK) else None
+    if env:  # asked for explicitly: a wrong path is a configuration error, not a reason to skip
+        if not os.access(env, os.X_OK):
+            pytest.fail(f"HYBRIDFORM_CHROMIUM={env!r} is not an executable file")
+        return env
     for name in ("chromium", "chromium-browser"):
         found = shutil.which(name)
         if found:

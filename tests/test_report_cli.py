@@ -56,7 +56,8 @@ def test_report_verb_with_certificate_file(fake_simulate, tmp_path, capsys):
 
 @pytest.mark.parametrize("args, message", [
     (["--certificate", "missing.json"], "no such certificate file"),
-    (["--t-final", "-1"], "--t-final: must be > 0"),
+    (["--t-final", "-1"], "--t-final: must be a finite number of seconds > 0"),
+    (["--t-final", "inf"], "--t-final: must be a finite number of seconds > 0"),
 ])
 def test_report_verb_input_errors(fake_simulate, tmp_path, capsys, args, message):
     rc = main(["report", str(MODEL), "--out", str(tmp_path / "r"), *args])
