@@ -255,16 +255,16 @@ def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: Mod
            else "single integrator: ẋ_i = sat_v0(B)", "used": law_used}
     counters = [(k, fmt(v)) for k, v in traj.stats.items() if k != "law"]
     term_bad = traj.termination not in (Termination.GOAL_REACHED, Termination.FINAL_TIME)
-    css = markupsafe.Markup(_asset("report.css"))
-    # </script> cannot occur in our own script; guard anyway so an edit cannot break the page
-    js_src = _asset("report.js")
-    if "</script" in js_src.lower():
-        raise ValueError("report.js must not contain '</script'")
+    # our own assets, inlined raw: guard the one thing that would end their element early
+    css_src, js_src = _asset("report.css"), _asset("report.js")
+    if "</style" in css_src.lower() or "</script" in js_src.lower():
+        raise ValueError("report.css / report.js must not contain '</style' / '</script'")
+    css = markupsafe.Markup(css_src)
     return _template().render(
         model=model, traj=traj, stats=stats, prov=prov, figures=figures,
         certificates=[{"title": cert_title(c, k), "verdict": cert_verdict(c), "data": c}
                       for k, c in enumerate(certificates or [])], model_text=model_text,
         formations=_formation_rows(model, summary), model_warnings=summary.warnings, initial=initial,
         law=law, events=event_rows(model, traj, stats), stat_rows=stat_rows(model, stats),
-        run_counters=counters, term_bad=term_bad, glance=_glance(model, stats), anim=anim, frames=len(anim["t"]), decimated=decimated,
-        t0=anim["t"][0] if anim["t"] else 0.0, css=css, js=markupsafe.Markup(js_src))
+        run_counters=counters, term_bad=term_bad, glance=_glance(model, stats), anim=anim, frames=len(anim["t"]),
+        decimated=decimated, t0=anim["t"][0] if anim["t"] else 0.0, css=css, js=markupsafe.Markup(js_src))
