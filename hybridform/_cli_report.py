@@ -98,7 +98,10 @@ def _cmd_report(args) -> int:
     if args.certificate and args.certify:
         print("error: --certify and --certificate: give one of them", file=sys.stderr)
         return EXIT_INPUT
-    certificate = _read_certificate(args.certificate) if args.certificate else None
+    certificate = None
+    if args.certificate:
+        read = [_read_certificate(path) for path in args.certificate]
+        certificate = read[0] if len(read) == 1 else [c for r in read for c in (r if isinstance(r, list) else [r])]
     simulate = _simulate()
     if args.certify:
         if not args.quiet:
@@ -130,8 +133,9 @@ def add_parser(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="report directory")
     p.add_argument("--t-final", type=float, default=None, metavar="T",
                    help="simulation horizon [s] (default: the model's simulation.t_final)")
-    p.add_argument("--certificate", metavar="JSON", default=None,
-                   help="include this certificate, or list of certificates (JSON from `hybridform certify --json`)")
+    p.add_argument("--certificate", metavar="JSON", action="append", default=None,
+                   help="include this certificate (JSON from `hybridform certify --json`, an object or a list of "
+                        "them); repeat for several")
     p.add_argument("--certify", nargs="?", const="band", default=None, metavar="LEVELS",
                    help="certify every formation at these levels (comma-separated, default: band) and include "
                         "the certificates")

@@ -52,6 +52,13 @@ def test_report_verb_with_certificate_file(fake_simulate, tmp_path, capsys):
     captured = capsys.readouterr()
     assert rc == 0 and captured.err == ""
     assert 'id="cert-verdict-1">certified' in (tmp_path / "r" / "index.html").read_text()
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"formation": "line", "level": "band", "certified": False}))
+    rc = main(["report", str(MODEL), "--out", str(tmp_path / "r"), "--certificate", str(cert), "--certificate",
+               str(other), "--quiet", "--no-png"])
+    assert rc == 0
+    saved = json.loads((tmp_path / "r" / "certificate.json").read_text())
+    assert [c["certified"] for c in saved] == [True, False]
 
 
 @pytest.mark.parametrize("args, message", [
