@@ -16,17 +16,19 @@ stored samples (:mod:`hybridform.runstats`), figures draw the stored arrays
 (:mod:`hybridform.plots`). Nothing here prints; progress goes to an optional callback.
 
 Atomicity: everything is built in a fresh temporary directory next to ``DIR`` and
-swapped in only when complete (rename ``DIR`` aside, rename the new one in, delete the
-old one). If building fails at any point — an exception, a failing figure, a progress
-callback raising ``KeyboardInterrupt`` — the temporary directory is removed and an
-existing ``DIR`` is left exactly as it was. The swap itself is two renames on one file
-system; between them ``DIR`` is briefly absent, never half-written. An existing ``DIR``
+swapped in only when complete: on Linux by one atomic ``renameat2(RENAME_EXCHANGE)``,
+elsewhere (or on file systems without it) by renaming ``DIR`` aside and the new one in,
+between which ``DIR`` is briefly absent — never half-written. If building fails at any
+point — an exception, a failing figure, a progress callback raising
+``KeyboardInterrupt`` — the temporary directory is removed and an existing ``DIR`` is
+left exactly as it was. An existing ``DIR``
 is only replaced when it is empty or was written by this function (has our
 ``manifest.json``), so ``--out ~`` cannot wipe a home directory.
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import html
 import json
@@ -34,6 +36,7 @@ import math
 import os
 import re
 import shutil
+import sys
 import tempfile
 import uuid
 from collections.abc import Callable
@@ -198,9 +201,40 @@ def _umask() -> int:
     return mask
 
 
+_RENAME_EXCHANGE = 2  # linux/fs.h
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Atomically swap two directories (Linux ``renameat2(RENAME_EXCHANGE)``); False if
+    the platform or file system cannot, so the caller falls back to two renames."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd = -100
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
 def _swap(tmp: Path, out: Path) -> None:
+    """Put ``tmp`` at ``out``. With an existing ``out``: one atomic exchange where the
+    kernel offers it (readers see the old report or the new one, never neither), else
+    rename the old one aside, rename the new one in (restoring the old one on failure)."""
     if not out.exists():
         os.rename(tmp, out)
+        return
+    if _exchange(tmp, out):
+        shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the old report
         return
     old = out.with_name(f".{out.name}.old-{uuid.uuid4().hex[:8]}")
     os.rename(out, old)

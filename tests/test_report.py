@@ -252,13 +252,23 @@ def test_failure_leaves_previous_report_intact(run, stub_figures, tmp_path, monk
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"], "temporary directories left behind"
 
 
-def test_replaces_previous_report_but_not_foreign_directories(run, stub_figures, tmp_path):
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2-exchange", "two-renames"])
+def test_replaces_previous_report_but_not_foreign_directories(run, stub_figures, tmp_path, monkeypatch, exchange):
+    import sys
+
+    import hybridform.report as rep
+
+    if exchange and not sys.platform.startswith("linux"):
+        pytest.skip("renameat2 is Linux-only; the fallback is the other case")
+    used = []
+    real = rep._exchange
+    monkeypatch.setattr(rep, "_exchange", lambda a, b: used.append(1) or (real(a, b) if exchange else False))
     model, traj = run
     out = tmp_path / "rep"
     write_report(model, traj, out, figure_formats=SVG)
     (out / "stale.txt").write_text("from an older report")
     write_report(model, traj, out, figure_formats=SVG)
-    assert not (out / "stale.txt").exists()
+    assert used == [1] and not (out / "stale.txt").exists() and (out / "index.html").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
 
     foreign = tmp_path / "home"
