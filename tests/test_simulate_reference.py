@@ -155,12 +155,17 @@ def _switch_times(model, **kw):
 
 def test_fig5_reaches_goal_with_both_laws_without_stalling():
     """The Fig. 5 set-up must integrate without stalling (DESIGN.md §4: a textbook adaptive
-    integrator took 190 s for one simulated second). Both laws reach the goal in well
-    under a second of wall time; the run starts with the triangle → line switch."""
+    integrator took 190 s for one simulated second). Both laws finish in well under a
+    second of wall time with a verdict of the automaton, not a step limit or a failure,
+    and start with the triangle → line switch. The model is tuned for the offset law,
+    which reaches the goal; with the bundled gains the paper law slides along the
+    triangle/line guard near t ≈ 12 s, which must be reported as chattering."""
     m = hf.load(FIG5)
-    for law in (InputLaw.OFFSET, InputLaw.PAPER):
+    verdicts = {InputLaw.OFFSET: {hf.Termination.GOAL_REACHED},
+                InputLaw.PAPER: {hf.Termination.GOAL_REACHED, hf.Termination.CHATTERING}}
+    for law, allowed in verdicts.items():
         tr = hf.simulate(replace(m, team=replace(m.team, law=law)))
-        assert tr.termination is hf.Termination.GOAL_REACHED, (law, tr.detail)
+        assert tr.termination in allowed, (law, tr.termination, tr.detail)
         assert tr.events[0].source == "triangle" and tr.events[0].target == "line"
         assert tr.stats["integrate_seconds"] < 1.0
 

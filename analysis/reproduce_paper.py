@@ -1,0 +1,416 @@
+"""Reproduce the paper's Fig. 1, Fig. 3 and Fig. 5 and write ``reports/paper/``.
+
+Simulates the bundled models (``models/fig1_triangle.toml``,
+``models/fig1_triangle_unicycle.toml``, ``models/fig3_wall.toml``,
+``models/fig5_line_triangle.toml``), draws figures in the spirit of the paper's
+(trajectories with obstacles and goal; formation errors over time with switch markers),
+runs a robustness sweep around the Fig. 5 parameters (initial positions jittered,
+gains ±20 %), and writes a Markdown page that puts each figure's described behaviour
+beside what we measured. The directory is replaced atomically.
+
+Run::
+
+    python analysis/reproduce_paper.py [--out reports/paper] [--seed 0] [--samples 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MODELS = {
+    "fig1": "models/fig1_triangle.toml",
+    "fig1u": "models/fig1_triangle_unicycle.toml",
+    "fig3": "models/fig3_wall.toml",
+    "fig5": "models/fig5_line_triangle.toml",
+}
+#: The mode pattern the paper describes for Fig. 5 (consecutive duplicates removed).
+FIG5_PATTERN = ("triangle", "line", "triangle")
+
+
+def mode_sequence(traj) -> tuple[str, ...]:
+    """Formation names visited, in order (the initial mode, then each event's target)."""
+    seq = [traj.mode_names[int(traj.modes[0])]] if len(traj.modes) else []
+    for e in traj.events:
+        seq.append(e.target)
+    return tuple(seq)
+
+
+def clearances(model, traj):
+    """Minimum body clearance to obstacles and minimum body separation [m] over the samples."""
+    import numpy as np
+
+    p = np.asarray(traj.states)[:, :, :2]
+    r = model.team.radius
+    clear = np.inf
+    for ob in model.obstacles:
+        d = np.linalg.norm(p - np.asarray(ob.center), axis=2) - ob.radius - r
+        clear = min(clear, float(d.min()))
+    sep = np.inf
+    n = p.shape[1]
+    for i in range(n):
+        for k in range(i + 1, n):
+            sep = min(sep, float((np.linalg.norm(p[:, i] - p[:, k], axis=1) - 2 * r).min()))
+    return clear, sep
+
+
+def perturbed(model, rng, *, jitter=0.1, gain_spread=0.2):
+    """A copy of ``model`` with initial positions jittered by N(0, jitter²) [m] and every
+    behaviour gain (formation γ, C_AT, C_OA) scaled by U(1 − spread, 1 + spread)."""
+    team = model.team
+    init = tuple(tuple([row[0] + rng.normal(0, jitter), row[1] + rng.normal(0, jitter), *row[2:]])
+                 for row in team.initial)
+    s = lambda: float(rng.uniform(1 - gain_spread, 1 + gain_spread))  # noqa: E731
+    forms = tuple(dataclasses.replace(f, gain=f.gain * s()) for f in model.formations)
+    goal = dataclasses.replace(model.goal, gain=model.goal.gain * s()) if model.goal else None
+    av = dataclasses.replace(model.avoidance, gain=model.avoidance.gain * s()) if model.avoidance else None
+    return dataclasses.replace(model, team=dataclasses.replace(team, initial=init), formations=forms,
+                               goal=goal, avoidance=av)
+
+
+def sweep_sample(model, seed: int, gain_spread: float = 0.2) -> dict:
+    """One robustness sample: a pure function of (model, seed, spread), so it can run
+    anywhere (a process pool or a dask worker) and be reproduced exactly."""
+    import numpy as np
+
+    import hybridform as hf
+
+    m = perturbed(model, np.random.default_rng(seed), gain_spread=gain_spread)
+    hf.validate(m)
+    tr = hf.simulate(m)
+    seq = mode_sequence(tr)
+    clear, sep = clearances(m, tr)
+    return {"seed": seed, "sequence": seq, "pattern": seq == FIG5_PATTERN,
+            "termination": tr.termination.key, "switches": len(tr.events),
+            "t_end": float(tr.t[-1]), "clearance": clear, "separation": sep}
+
+
+# ---------------------------------------------------------------------------------
+def _plot_scene(ax, model, traj, *, title):
+    import numpy as np
+    from matplotlib.patches import Circle
+
+    for ob in model.obstacles:
+        ax.add_patch(Circle(ob.center, ob.radius, color="0.55"))
+    pts = np.asarray(traj.points)
+    colors = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"]
+    for i in range(pts.shape[1]):
+        ax.plot(pts[:, i, 0], pts[:, i, 1], color=colors[i % 5], lw=1.2, label=f"robot {model.team.robot_name(i)}")
+        ax.plot(*pts[0, i], "o", color=colors[i % 5], ms=4)
+    # the formation at a few instants (edges of the active mode)
+    idx = np.linspace(0, len(traj.t) - 1, 7).astype(int)
+    for m_i in idx:
+        f = model.formations[int(traj.modes[m_i])]
+        for i, k in f.pairs:
+            ax.plot(*zip(pts[m_i, i], pts[m_i, k], strict=True), color="0.3", lw=0.6, alpha=0.6)
+    for n_e, e in enumerate(traj.events, start=1):
+        c = np.mean(np.asarray(e.positions), axis=0) if e.positions else None
+        if c is not None:
+            ax.annotate(f"{n_e}: {e.source}→{e.target}", c, xytext=(8, -12), textcoords="offset points",
+                        fontsize=8, color="crimson")
+            ax.plot(*c, "x", color="crimson", ms=7)
+    if model.goal:
+        ax.plot(*model.goal.position, "*", color="k", ms=12, label="goal")
+    ax.set_aspect("equal")
+    ax.set_title(title)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(fontsize=7, loc="best")
+
+
+def _plot_costs(ax, traj):
+    import numpy as np
+
+    c = np.asarray(traj.costs)
+    for j, name in enumerate(traj.mode_names):
+        ax.semilogy(traj.t, np.maximum(c[:, j], 1e-12), label=f"V_{name}")
+    for e in traj.events:
+        ax.axvline(e.t, color="crimson", lw=0.8, ls="--")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("formation error (G = V)")
+    ax.legend(fontsize=8)
+
+
+def _figure(model, traj, path, title):
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.6))
+    _plot_scene(a, model, traj, title=title)
+    _plot_costs(b, traj)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+
+
+def _plot_sweep(sweeps, path):
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    keys = []
+    for rows in sweeps.values():
+        for r in rows:
+            k = " → ".join(r["sequence"]) + f"  [{r['termination']}]"
+            if k not in keys:
+                keys.append(k)
+    counts = {label: [sum(" → ".join(r["sequence"]) + f"  [{r['termination']}]" == k for r in rows) for k in keys]
+              for label, rows in sweeps.items()}
+    order = np.argsort([-sum(c[i] for c in counts.values()) for i in range(len(keys))])[::-1]
+    fig, ax = plt.subplots(figsize=(9, 0.8 + 0.5 * len(keys)))
+    y = np.arange(len(keys))
+    h = 0.8 / len(sweeps)
+    for m, (label, c) in enumerate(counts.items()):
+        ax.barh(y + m * h, [c[i] for i in order], height=h, label=f"jittered {label}")
+    ax.set_yticks(y + h * (len(sweeps) - 1) / 2, [keys[i] for i in order], fontsize=8)
+    ax.set_xlabel(f"runs (of {len(next(iter(sweeps.values())))} per sweep)")
+    ax.legend(fontsize=8)
+    ax.set_title("Fig. 5 robustness: mode sequences and terminations")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+
+
+def _params(model) -> str:
+    t = model.team
+    rows = [f"- team: {t.robots} robots, {t.dynamics.value}"
+            + (f", law `{t.law.value}`, offset l = {t.offset:g} m, v0 = {t.speed:g} m/s" if t.dynamics.value == "unicycle" else "")
+            + f", body radius {t.radius:g} m; initial {[list(r) for r in t.initial]}"]
+    for f in model.formations:
+        d = ", ".join(f"Δ{i + 1}{k + 1} = {x:.4g}" for (i, k), x in zip(f.pairs, f.distances))
+        rows.append(f"- formation `{f.name}`: {d}; γ = {f.gain:g}; G = {f.cost_scale:g}·V")
+    if model.goal:
+        rows.append(f"- goal {list(model.goal.position)}, C_AT = {model.goal.gain:g}, stop radius {model.goal.stop_radius:g} m")
+    if model.avoidance:
+        a = model.avoidance
+        rows.append(f"- avoidance: {len(a.angles)} beams, C_OA = {a.gain:g}, D = {a.safety_distance:g} m, "
+                    + ("continuous" if a.rate is None else f"sampled at {a.rate:g} Hz"))
+    if model.obstacles:
+        rows.append("- obstacles: " + "; ".join(f"({o.center[0]:g}, {o.center[1]:g}) r {o.radius:g}" for o in model.obstacles))
+    sw = model.switching
+    rows.append(f"- switching: hysteresis {sw.hysteresis:g}, min dwell {sw.min_dwell:g} s")
+    return "\n".join(rows)
+
+
+def _measured(r) -> str:
+    tr = r["traj"]
+    ev = "; ".join(f"{e.t:.4f} s {e.source} → {e.target}" for e in tr.events) or "none"
+    return (f"termination **{tr.termination.key}** at t = {tr.t[-1]:.2f} s; switches: {ev}; "
+            f"minimum obstacle clearance {r['clearance']:.3f} m, minimum body separation {r['separation']:.3f} m")
+
+
+def _sweep_summary(label, rows) -> str:
+    n_pat = sum(r["pattern"] for r in rows)
+    n_goal = sum(r["termination"] == "goal_reached" for r in rows)
+    n_contact = sum(min(r["clearance"], r["separation"]) <= 0 for r in rows)
+    n_chat = sum(r["termination"] == "chattering" for r in rows)
+    return (f"- jittered {label}: triangle → line → triangle in **{n_pat}/{len(rows)}**, goal reached in "
+            f"{n_goal}/{len(rows)}, chattering in {n_chat}/{len(rows)}, body contact in {n_contact}/{len(rows)}; "
+            f"smallest clearance {min(r['clearance'] for r in rows):.3f} m")
+
+
+def _misses(rows) -> str:
+    counts: dict[str, int] = {}
+    for r in rows:
+        if not r["pattern"]:
+            k = f"{' → '.join(r['sequence'])} ({r['termination']})"
+            counts[k] = counts.get(k, 0) + 1
+    return "; ".join(f"{k}: {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])) or "none"
+
+
+def write_page(path, results, sweeps, args):
+    """The reproduction page: each figure's described behaviour beside ours."""
+    import numpy as np
+
+    rows = sweeps["positions and gains"]
+
+    f1 = results["fig1"]["traj"]
+    v1 = np.asarray(f1.costs)[:, 0]
+    mono = bool(np.all(np.diff(v1) <= 1e-12 * max(v1[0], 1.0)))
+    f5 = results["fig5"]
+    lines = [
+        "# Reproducing the paper's figures",
+        "",
+        "Regenerated by `python analysis/reproduce_paper.py` (seed "
+        f"{args.seed}, {args.samples} robustness samples). The paper gives no numeric gains, radii or speeds; "
+        "every parameter below was chosen by us and is stated with the reason.",
+        "",
+        "## Fig. 1 — three robots converge to the isosceles triangle",
+        "",
+        "Paper: Δ12 = 1, Δ13 = √2, Δ23 = 1; V_T decreases to zero under ẋ_i = −γ ∂V_T/∂x_i.",
+        "",
+        f"Ours (single integrator, `{results['fig1']['path']}`): V_T from {v1[0]:.3g} to {v1[-1]:.2e} "
+        f"in {f1.t[-1]:.0f} s, non-increasing at every sample: **{mono}**. {_measured(results['fig1'])}.",
+        "",
+        "![fig1](fig1.png)",
+        "",
+        f"Unicycle version (`{results['fig1u']['path']}`, offset law): V_T from "
+        f"{np.asarray(results['fig1u']['traj'].costs)[0, 0]:.3g} to {np.asarray(results['fig1u']['traj'].costs)[-1, 0]:.2e}. "
+        f"{_measured(results['fig1u'])}.",
+        "",
+        "![fig1 unicycle](fig1u.png)",
+        "",
+        "Parameters (γ = 0.05 keeps the quartic flow's initial speed below ~1 m/s from this start):",
+        "",
+        _params(results["fig1"]["model"]),
+        "",
+        "## Fig. 3 — a triangle negotiates a wall of obstacles",
+        "",
+        "Paper: the robots keep the triangle until the wall, deform while passing, and recover the triangle as "
+        "the obstacle-avoidance influence decreases.",
+        "",
+        f"Ours (`{results['fig3']['path']}`): maximum V_T {np.asarray(results['fig3']['traj'].costs)[:, 0].max():.3g}, "
+        f"final V_T {np.asarray(results['fig3']['traj'].costs)[-1, 0]:.3g}. {_measured(results['fig3'])}.",
+        "",
+        "![fig3](fig3.png)",
+        "",
+        _params(results["fig3"]["model"]),
+        "",
+        "## Fig. 5 — switching between a triangle and a line",
+        "",
+        "Paper: the team starts as a triangle; the narrow passage formed by the obstacles at (2, 3), (3, 2), (4, 3), "
+        "(3, 4) deforms it so that V_L < V_T and it switches to the line; at the obstacle at (5, 5) the leading robot "
+        "is pushed off its heading, V_T < V_L, and it switches back to the triangle; G_j = V_j.",
+        "",
+        f"Ours (`{f5['path']}`): mode sequence **{' → '.join(f5['sequence'])}**. {_measured(f5)}.",
+        "",
+        "![fig5](fig5.png)",
+        "",
+        f"The same model with the paper's input map (`law = \"paper\"`, inputs held between sonar samples): "
+        f"mode sequence {' → '.join(results['fig5p']['sequence'][:6])}{' → …' if len(results['fig5p']['sequence']) > 6 else ''}; "
+        f"termination **{results['fig5p']['traj'].termination.key}** at t = {results['fig5p']['traj'].t[-1]:.2f} s "
+        f"({results['fig5p']['traj'].detail or 'no detail'}). The parameters were tuned for the offset law.",
+        "",
+        "Parameters — why: robot 2 sits at the right angle with the hypotenuse 1–3 along the direction of travel, "
+        "so squeezing the triangle sideways in the passage pushes robot 2 between 1 and 3, i.e. towards the line "
+        "1–2–3; the line's spacing 0.75 m makes V_L and V_T comparable when the triangle is squeezed; the safety "
+        "distance D = 0.5 m lets the team enter the 0.8 m gap; the stop radius 1.5 m exceeds the triangle's "
+        "circumradius (0.71 m), so the team stops before the goal itself squeezes the formation. No hysteresis "
+        "and no minimum dwell: the paper's argmin rule.",
+        "",
+        _params(f5["model"]),
+        "",
+        "### Robustness",
+        "",
+        f"Two sweeps of {len(rows)} runs each: initial positions jittered (σ = 0.1 m per coordinate), and in the "
+        "second also every behaviour gain (both formation γ, C_AT, C_OA) scaled by an independent U(0.8, 1.2):",
+        "",
+        *[_sweep_summary(label, rs) for label, rs in sweeps.items()],
+        "",
+        "Runs that miss the pattern, by mode sequence and termination (both sweeps together): "
+        + _misses([r for rs in sweeps.values() for r in rs]) + ". A run that ends in the line reached (5, 5) "
+        "without its leading robot being pushed far enough off its heading; `final_time` means the team stalled "
+        "in a local minimum of the summed behaviours before the goal.",
+        "",
+        "![robustness](robustness.png)",
+        "",
+        "Runs with positions and gains perturbed:",
+        "",
+        "| seed | mode sequence | termination | t end [s] | min clearance [m] | min separation [m] |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        lines.append(f"| {r['seed']} | {' → '.join(r['sequence'])} | {r['termination']} | {r['t_end']:.2f} | "
+                     f"{r['clearance']:.3f} | {r['separation']:.3f} |")
+    lines += [
+        "",
+        "## Where the printed paper is wrong",
+        "",
+        "Each is checked by a test (derivation wins; DESIGN.md §2):",
+        "",
+        "1. The temporal difference of a pair term, `ΔW_ij/h`, printed with `(γ_ik − γ_jk)⟨g_ij, g_ik + g_jk⟩`, "
+        "is exact only for edges in no triangle; the exact form is "
+        "`−(γ_ij+γ_ji)‖g_ij‖² − Σ_{k∈N(i)∖j} γ_ik⟨g_ij, g_ik⟩ + Σ_{k∈N(j)∖i} γ_jk⟨g_ij, g_jk⟩` "
+        "(`tests/test_symbolic.py::test_printed_paper_formula_is_wrong_on_a_triangle`, "
+        "`::test_temporal_difference_exact_formula_and_finite_differences`).",
+        "2. The three-robot chain: robot 3 must use γ_32 (printed γ_31); the summed difference is "
+        "`−[a;b]ᵀ(M⊗I₂)[a;b]` (`tests/test_symbolic.py::test_three_robot_chain_sum_matches_closed_form`).",
+        "3. The summed constraint is called \"stricter\"; it is weaker: it can hold while a single edge grows "
+        "(the certification tests).",
+        "4. The formation behaviour's direction subtracts x_i inside the atan (a typo; we use −∂V/∂x_i), and the "
+        "approach-target angle needs atan2, not atan.",
+        "",
+        "## Deviations",
+        "",
+        "- Sonar readings are sampled at the declared rate and held between samples (a time-triggered sensing model; "
+        "continuous ray casting makes the right-hand side discontinuous where beams graze obstacles).",
+        "- The unicycle runs use the `offset` input law of Sec. 2 (ẋ = sat_v0(B), u = R⁻¹ẋ) unless a model says "
+        "`law = \"paper\"`.",
+        "- Body radii, gains, speeds and the stop radius are ours (the paper gives none).",
+        "",
+    ]
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines))
+
+
+def _atomic_replace_dir(tmp, out):
+    """Swap the finished ``tmp`` directory in for ``out`` (old copy removed only after)."""
+    import shutil
+
+    old = None
+    if os.path.exists(out):
+        old = out + ".old"
+        if os.path.exists(old):
+            shutil.rmtree(old)
+        os.replace(out, old)
+    os.replace(tmp, out)
+    if old:
+        shutil.rmtree(old)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default=os.path.join(ROOT, "reports", "paper"))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--samples", type=int, default=40, help="robustness sweep size")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    import tempfile
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import hybridform as hf
+
+    out = os.path.abspath(args.out)
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=".paper-", dir=os.path.dirname(out))
+    results = {}
+    for key, rel in MODELS.items():
+        model = hf.load(os.path.join(ROOT, rel))
+        t0 = time.perf_counter()
+        traj = hf.simulate(model)
+        wall = time.perf_counter() - t0
+        clear, sep = clearances(model, traj)
+        results[key] = dict(model=model, traj=traj, wall=wall, clearance=clear, separation=sep,
+                            sequence=mode_sequence(traj), path=rel)
+        _figure(model, traj, os.path.join(tmp, f"{key}.png"), f"{model.name}: {traj.termination.value}")
+        print(f"{key}: {rel}: {traj.termination.key} at t = {traj.t[-1]:.2f} s, modes {' -> '.join(mode_sequence(traj))}, "
+              f"{wall * 1e3:.0f} ms", file=sys.stderr)
+    base = results["fig5"]["model"]
+    paper_law = dataclasses.replace(base, team=dataclasses.replace(base.team, law=hf.InputLaw.PAPER))
+    tr = hf.simulate(paper_law)
+    results["fig5p"] = dict(model=paper_law, traj=tr, wall=float("nan"), sequence=mode_sequence(tr),
+                            path=MODELS["fig5"] + " with law = \"paper\"", **dict(zip(("clearance", "separation"),
+                                                                                    clearances(paper_law, tr))))
+    sweeps = {}
+    for label, spread in (("positions", 0.0), ("positions and gains", 0.2)):
+        rows = []
+        t0 = time.perf_counter()
+        for s in range(args.samples):
+            rows.append(sweep_sample(base, args.seed * 100_000 + s, gain_spread=spread))
+            if (s + 1) % 10 == 0 or s + 1 == args.samples:
+                print(f"robustness sweep ({label}) {s + 1}/{args.samples} ({time.perf_counter() - t0:.1f} s)",
+                      file=sys.stderr)
+        sweeps[label] = rows
+    _plot_sweep(sweeps, os.path.join(tmp, "robustness.png"))
+    write_page(os.path.join(tmp, "README.md"), results, sweeps, args)
+    _atomic_replace_dir(tmp, out)
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

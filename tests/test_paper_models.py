@@ -1,0 +1,89 @@
+"""The bundled reproductions of the paper's figures behave as the paper describes.
+
+Qualitative patterns and invariants only (mode sequences, goal reached, no contact,
+V_T non-increasing in Fig. 1) — exact switch times belong to the simulator's tests.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+
+import numpy as np
+import pytest
+
+import hybridform as hf
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _load(name):
+    return hf.load(os.path.join(ROOT, "models", name))
+
+
+def _repro():
+    spec = importlib.util.spec_from_file_location("reproduce_paper", os.path.join(ROOT, "analysis", "reproduce_paper.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", ["fig1_triangle.toml", "fig1_triangle_unicycle.toml"])
+def test_fig1_converges_to_the_triangle_with_V_non_increasing(name):
+    tr = hf.simulate(_load(name))
+    v = np.asarray(tr.costs)[:, 0]
+    assert tr.termination is hf.Termination.FINAL_TIME and not tr.events
+    # Gradient descent of the offset points (the saturation only rescales −γ∇V by a
+    # positive factor), so dV/dt ≤ 0 exactly; integrated at rtol = 1e-12, sample-to-sample
+    # increases stay below 1e-9·V(0) (round-off and local error of the integrator).
+    assert np.all(np.diff(v) <= 1e-9 * v[0])
+    # Converged: from V(0) ≈ 50 to below 1e-6 in 10 s (measured ≈ 1e-9; the flow is
+    # exponential near the rigid triangle, so 1e-6 has ample margin).
+    assert v[0] > 10 and v[-1] < 1e-6
+
+
+def test_fig3_deforms_at_the_wall_and_recovers():
+    m = _load("fig3_wall.toml")
+    tr = hf.simulate(m)
+    assert tr.termination is hf.Termination.GOAL_REACHED
+    v = np.asarray(tr.costs)[:, 0]
+    x = np.asarray(tr.points)[:, :, 0].mean(axis=1)
+    wall_x = m.obstacles[0].center[0]
+    before = v[x < wall_x - 1.5]
+    near = v[np.abs(x - wall_x) < 1.0]
+    after = v[(x > wall_x + 2.0) & (x < wall_x + 4.0)]
+    # The triangle is kept before the wall (V small), deformed while passing (V at least
+    # 10x larger than before and after), and recovered afterwards.
+    assert before.max() < 0.05
+    assert near.max() > 10 * max(before.max(), after.min())
+    assert after.min() < 0.05
+    rep = _repro()
+    clear, sep = rep.clearances(m, tr)
+    assert clear > 0 and sep > 0
+
+
+def test_fig5_triangle_line_triangle_without_contact_or_chattering():
+    m = _load("fig5_line_triangle.toml")
+    assert m.switching.hysteresis == 0 and m.switching.min_dwell == 0  # the paper's argmin rule
+    tr = hf.simulate(m)
+    rep = _repro()
+    assert rep.mode_sequence(tr) == ("triangle", "line", "triangle")
+    assert tr.termination is hf.Termination.GOAL_REACHED
+    clear, sep = rep.clearances(m, tr)
+    assert clear > 0 and sep > 0
+    t_line = tr.events[0]
+    # The first switch happens at the passage (robots' centroid within 1 m of its centre
+    # (3, 3)), the second near the obstacle at (5, 5).
+    c1 = np.mean(np.asarray(t_line.positions), axis=0)
+    c2 = np.mean(np.asarray(tr.events[1].positions), axis=0)
+    assert np.linalg.norm(c1 - [3.0, 3.0]) < 1.0
+    assert np.linalg.norm(c2 - [5.0, 5.0]) < 1.0
+
+
+def test_sweep_sample_is_a_pure_function_of_model_and_seed():
+    rep = _repro()
+    m = _load("fig5_line_triangle.toml")
+    a = rep.sweep_sample(m, 3)
+    b = rep.sweep_sample(m, 3)
+    assert a == b
+    assert set(a) >= {"seed", "sequence", "pattern", "termination", "clearance", "separation"}
