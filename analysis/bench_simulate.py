@@ -48,7 +48,7 @@ def _breakdown(model, traj):
 
     import numpy as np
 
-    from hybridform import engine
+    from hybridform import dynamics, engine
 
     eng = engine.compile_model(model)
     sim = model.simulation
@@ -56,7 +56,7 @@ def _breakdown(model, traj):
                 hysteresis=0.0, min_dwell=0.0, chatter_window=0.1, chatter_count=6, max_steps=10, max_events=10,
                 nsub=4, hold=1.0, continuous_sonar=0.0, has_goal=float(model.goal is not None),
                 sampled_control=float(eng.funcs.sampled_control), method=1.0)
-    ctx = eng.new(opts)
+    ctx = eng.new(opts, dynamics.parameters(model).values)
     try:
         z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :eng.layout.d].ravel())
         held = np.zeros(eng.layout.np - eng.layout.m)

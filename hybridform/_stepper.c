@@ -4,12 +4,15 @@
  * (order 8, error estimate of DOP853, cubic Hermite interpolant between steps) and
  * Dormand-Prince 5(4) with its 4th-order dense output (DOPRI5/CONTD5), driving
  * CasADi-generated functions:
- *   hf_rhs(z, p) -> zdot     flow, with held parameters p
- *   hf_sample(z) -> held     sonar vector and range mask, at sampling instants
- *   hf_control(z, p) -> u    inputs held under sampled control (at samples and switches)
- *   hf_costs(z)  -> G (M)    formation costs; guards h_jk = G_k - G_j + hysteresis
- *   hf_clear(z)  -> c (K)    body clearances (collision when a c turns negative)
- *   hf_goal(z)   -> g        goal function (goal reached when it turns negative)
+ *   hf_rhs     -> zdot     flow, with held parameters p
+ *   hf_sample  -> held     sonar vector and range mask, at sampling instants
+ *   hf_control -> u        inputs held under sampled control (at samples and switches)
+ *   hf_costs   -> G (M)    formation costs; guards h_jk = G_k - G_j + hysteresis
+ *   hf_clear   -> c (K)    body clearances (collision when a c turns negative)
+ *   hf_goal    -> g        goal function (goal reached when it turns negative)
+ * Every generated function takes (z, p, k): state, held vector, run-time constants.
+ * k (the model's numbers: gains, distances, obstacles, ...) is set once per context by
+ * hf_set_params, so one library serves every model of the same structure.
  *
  * Event functions e (guards of the active mode, clearances, goal) fire when they go
  * from >= 0 to < 0. After every accepted step each e is checked at `nsub` equally spaced
@@ -81,6 +84,7 @@ typedef struct {
     int in_dwell;
     double *hist; long nhist; /* switch times, ring of size chat_count */
     /* work */
+    double *prm; int nprm; /* run-time constants k */
     double *k[13], *y1, *ytmp, *rc[5], *eprev, *ecur, *emid, *G, *yloc, *eloc;
     double t_last_out;
     int fsal_ok;
@@ -102,20 +106,23 @@ static void grow(casadi_int *a, casadi_int *r, casadi_int *i, casadi_int *w,
     if (w2 > *w) *w = w2;
 }
 
+/* the three inputs of every generated function */
+#define HF_ARGS(c, zz) ((c)->arg[0] = (zz), (c)->arg[1] = (c)->p, (c)->arg[2] = (c)->prm)
+
 static void f_rhs(hf_ctx *c, const double *z, double *out) {
-    c->arg[0] = z; c->arg[1] = c->p; c->res[0] = out;
+    HF_ARGS(c, z); c->res[0] = out;
     hf_rhs(c->arg, c->res, c->iw, c->w, 0);
     c->nfev++;
 }
 
 static void f_control(hf_ctx *c, const double *z) {
-    c->arg[0] = z; c->arg[1] = c->p; c->res[0] = c->p + c->M + c->ns;
+    HF_ARGS(c, z); c->res[0] = c->p + c->M + c->ns;
     hf_control(c->arg, c->res, c->iw, c->w, 0);
 }
 
 static void f_sample(hf_ctx *c, const double *z) {
     /* the sensor block lives at p[M:M+ns]; then the held inputs, under sampled control */
-    c->arg[0] = z; c->res[0] = c->p + c->M;
+    HF_ARGS(c, z); c->res[0] = c->p + c->M;
     hf_sample(c->arg, c->res, c->iw, c->w, 0);
     if (c->sampled_ctrl) f_control(c, z);
     c->nsamples++;
@@ -125,14 +132,14 @@ static void f_sample(hf_ctx *c, const double *z) {
 static void f_events(hf_ctx *c, const double *z, double *e) {
     int j, M = c->M;
     c->nevf++;
-    c->arg[0] = z; c->res[0] = c->G;
+    HF_ARGS(c, z); c->res[0] = c->G;
     hf_costs(c->arg, c->res, c->iw, c->w, 0);
     for (j = 0; j < M; j++)
         e[j] = (j == c->mode || c->in_dwell) ? 1.0 : c->G[j] - c->G[c->mode] + c->hyst;
-    c->arg[0] = z; c->res[0] = e + M;
+    HF_ARGS(c, z); c->res[0] = e + M;
     hf_clear(c->arg, c->res, c->iw, c->w, 0);
     if (c->has_goal) {
-        c->arg[0] = z; c->res[0] = e + M + c->nc;
+        HF_ARGS(c, z); c->res[0] = e + M + c->nc;
         hf_goal(c->arg, c->res, c->iw, c->w, 0);
     }
 }
@@ -147,6 +154,7 @@ hf_ctx *hf_new(const double *o) {
     c->M = (int)hf_costs_sparsity_out(0)[0];
     c->nc = (int)hf_clear_sparsity_out(0)[0];
     c->ns = (int)hf_sample_sparsity_out(0)[0];
+    c->nprm = (int)hf_rhs_sparsity_in(2)[0];
     c->sampled_ctrl = o[O_SAMPLED_CTRL] != 0.0;
     c->method = o[O_METHOD] != 0.0;
     c->klast = c->method ? 12 : 6;
@@ -173,6 +181,7 @@ hf_ctx *hf_new(const double *o) {
     c->w = (casadi_real *)calloc(w + 1, sizeof(casadi_real));
     c->z = (double *)calloc(c->nz, sizeof(double));
     c->p = (double *)calloc(c->np, sizeof(double));
+    c->prm = (double *)calloc(c->nprm + 1, sizeof(double));
     for (s = 0; s < 13; s++) c->k[s] = (double *)calloc(c->nz, sizeof(double));
     for (s = 0; s < 5; s++) c->rc[s] = (double *)calloc(c->nz, sizeof(double));
     c->y1 = (double *)calloc(c->nz, sizeof(double));
@@ -190,12 +199,20 @@ hf_ctx *hf_new(const double *o) {
 void hf_free(hf_ctx *c) {
     int s;
     if (!c) return;
-    free(c->arg); free(c->res); free(c->iw); free(c->w); free(c->z); free(c->p);
+    free(c->arg); free(c->res); free(c->iw); free(c->w); free(c->z); free(c->p); free(c->prm);
     for (s = 0; s < 13; s++) free(c->k[s]);
     for (s = 0; s < 5; s++) free(c->rc[s]);
     free(c->y1); free(c->ytmp); free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->yloc); free(c->eloc);
     free(c);
 }
+
+/* copy the run-time constants k (length nprm) into the context; returns nprm */
+int hf_set_params(hf_ctx *c, const double *k) {
+    if (c->nprm) memcpy(c->prm, k, sizeof(double) * c->nprm);
+    return c->nprm;
+}
+
+int hf_n_params(hf_ctx *c) { return c->nprm; }
 
 static void set_mode(hf_ctx *c, int j) {
     int k;
@@ -408,7 +425,7 @@ static int do_switch(hf_ctx *c, int target, double *ot, double *oz, int *om, int
     {   /* guard rate d h_{mode,target}/dt along the source mode's flow */
         double gd[64], *gdp = gd;
         if (c->M > 64) gdp = (double *)calloc(c->M, sizeof(double));
-        c->arg[0] = c->z; c->arg[1] = c->p; c->res[0] = gdp;
+        HF_ARGS(c, c->z); c->res[0] = gdp;
         hf_gdot(c->arg, c->res, c->iw, c->w, 0);
         ev[4 * (*evn)] = c->t; ev[4 * (*evn) + 1] = c->mode; ev[4 * (*evn) + 2] = target;
         ev[4 * (*evn) + 3] = gdp[target] - gdp[c->mode];
@@ -626,11 +643,11 @@ int hf_eval(hf_ctx *c, int which, const double *Z, int rows, double *out) {
     for (r = 0; r < rows; r++) {
         const double *z = Z + (size_t)r * c->nz;
         double *o = out + (size_t)r * width;
-        c->arg[0] = z;
+        HF_ARGS(c, z);
         if (which == 0) { c->res[0] = o; hf_costs(c->arg, c->res, c->iw, c->w, 0); }
         else if (which == 1) { c->res[0] = o; hf_clear(c->arg, c->res, c->iw, c->w, 0); }
         else if (which == 2) { f_sample(c, z); memcpy(o, c->p + c->M, sizeof(double) * width); c->nsamples--; }
-        else if (which == 3) { c->arg[1] = c->p; c->res[0] = o; hf_rhs(c->arg, c->res, c->iw, c->w, 0); }
+        else if (which == 3) { c->res[0] = o; hf_rhs(c->arg, c->res, c->iw, c->w, 0); }
         else { c->res[0] = o; hf_goal(c->arg, c->res, c->iw, c->w, 0); }
     }
     if (saved) { memcpy(c->p, saved, sizeof(double) * c->np); free(saved); }

@@ -7,10 +7,19 @@ Contract
 integrator, which exhausted gcc's memory here, DESIGN.md §4), compiles it together with
 the hand-written stepper ``_stepper.c`` (DOP853 or Dormand–Prince 5(4), event
 location; see that file's header) into a shared library and loads it with ``ctypes``.
+The generated code depends only on the model's *structure*
+(:func:`hybridform.dynamics.structure`); its numbers (gains, distances, obstacles, …) are
+the run-time vector ``k`` (:func:`hybridform.dynamics.parameters`), handed to the library
+per run by :meth:`Engine.new`. So a sweep over perturbed models compiles once.
+
 Libraries are cached on disk under ``$HYBRIDFORM_CACHE`` (default
 ``~/.cache/hybridform``) by the SHA-256 of the generated source, the stepper source, the
-compiler flags and the CasADi version; a second run of the same model skips gcc. Within
-a process, :func:`compile_model` also memoises by the model's value (the last 32 models).
+compiler flags and the CasADi version — a structure hash, since no number of the model is
+in the source; a second run of any model of that structure skips gcc. The cache write is
+atomic (compiled in a private directory, then ``os.replace``) and, where ``fcntl`` exists,
+serialised per key by a lock file, so two processes that need the same library compile
+it once and never load a half-written file. Within a process, :func:`compile_model`
+also memoises by structure (the last 32 structures).
 
 The whole hybrid loop — steps, sampling instants, event search, switching, chatter and
 limit checks — runs in C; Python calls :meth:`Engine.run` once per chunk of simulated
@@ -21,6 +30,7 @@ Only the simulator uses this module.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import os
@@ -30,7 +40,7 @@ import tempfile
 import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -40,7 +50,7 @@ from . import dynamics
 from .errors import SimulationError
 from .spec import Model
 
-__all__ = ["Engine", "compile_model", "cache_dir", "STATUS"]
+__all__ = ["Engine", "compile_model", "cache_dir", "compiler_runs", "clear_memo", "STATUS"]
 
 _STEPPER = Path(__file__).with_name("_stepper.c")
 # The generated model code is large (the sonar ring alone is ~8,500 SX nodes): -O1 keeps
@@ -60,6 +70,19 @@ STATUS = {0: "running", 1: "final", 2: "goal", 3: "chatter", 4: "collision", 5: 
 _MEMO_SIZE = 32  # engines kept per process (a sweep over many models must not grow without bound)
 _memo: OrderedDict = OrderedDict()
 _memo_lock = threading.Lock()
+_compiler_runs = 0  # gcc invocations in this process (diagnostics and tests)
+
+
+def compiler_runs() -> int:
+    """How many libraries this process has compiled with the C compiler (cache and memo
+    hits do not count)."""
+    return _compiler_runs
+
+
+def clear_memo() -> None:
+    """Forget the in-process engines (the on-disk cache is untouched)."""
+    with _memo_lock:
+        _memo.clear()
 
 
 def cache_dir() -> Path:
@@ -80,9 +103,10 @@ def cache_dir() -> Path:
 
 @dataclass
 class Engine:
-    """A loaded library for one model."""
+    """A loaded library for one model *structure* (any model with equal
+    :func:`~hybridform.dynamics.structure` runs on it, with its own :func:`parameters`)."""
 
-    model: Model
+    structure: Model
     funcs: dynamics.DynamicsFunctions
     lib: ctypes.CDLL
     path: Path
@@ -94,11 +118,24 @@ class Engine:
     def layout(self) -> dynamics.Layout:
         return self.funcs.layout
 
-    def new(self, opts: dict) -> int:
+    @property
+    def key(self) -> str:
+        """The structure hash (the cache key of the library)."""
+        return self.path.stem.removeprefix("hf_")
+
+    def new(self, opts: dict, params: np.ndarray) -> int:
+        """A context with run options ``opts`` and run-time constants ``params``
+        (``dynamics.parameters(model).values`` of a model of this structure)."""
+        params = np.ascontiguousarray(np.asarray(params, dtype=float))
+        if params.shape != (self.funcs.n_params,):
+            raise SimulationError(f"{params.size} run-time constants given, the library expects "
+                                  f"{self.funcs.n_params}: the model's structure differs from the library's")
         arr = np.array([float(opts[k]) for k in _OPTS], dtype=float)
-        ctx = self.lib.hf_new(arr.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+        P = ctypes.POINTER(ctypes.c_double)
+        ctx = self.lib.hf_new(arr.ctypes.data_as(P))
         if not ctx:
             raise SimulationError("could not allocate the integrator context (out of memory)")
+        self.lib.hf_set_params(ctx, params.ctypes.data_as(P))
         return ctx
 
     def free(self, ctx) -> None:
@@ -118,11 +155,20 @@ class Engine:
         return out
 
 
-def _model_key(model: Model):
-    # Everything that shapes the generated code. Initial states, t_final, switching
-    # options and tolerances are run-time inputs and deliberately left out.
-    return (replace(model, source=None, simulation=None, switching=None,
-                    team=replace(model.team, initial=())))
+@contextlib.contextmanager
+def _key_lock(path: Path):
+    """Exclusive lock per cache key across processes (no-op without fcntl)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows: the atomic rename alone keeps it safe
+        yield
+        return
+    with open(path, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def _generate(funcs: dynamics.DynamicsFunctions, outdir: Path) -> str:
@@ -132,8 +178,8 @@ def _generate(funcs: dynamics.DynamicsFunctions, outdir: Path) -> str:
     if funcs.goal is not None:
         cg.add(funcs.goal)
     else:  # keep the C interface uniform
-        z = ca.SX.sym("z", funcs.layout.nz)
-        cg.add(ca.Function("hf_goal", [z], [ca.SX(1.0)], ["z"], ["g"]))
+        ins = [ca.SX.sym(n, funcs.rhs.sparsity_in(i)) for i, n in enumerate(funcs.rhs.name_in())]
+        cg.add(ca.Function("hf_goal", ins, [ca.SX(1.0)], funcs.rhs.name_in(), ["g"]))
     cwd = os.getcwd()
     try:
         os.chdir(outdir)
@@ -144,14 +190,16 @@ def _generate(funcs: dynamics.DynamicsFunctions, outdir: Path) -> str:
 
 
 def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
-    """Generate, compile (or reuse from the cache) and load the engine for ``model``.
+    """Generate, compile (or reuse from the cache) and load the engine for the structure
+    of ``model``. Run it with ``dynamics.parameters(model).values`` (:meth:`Engine.new`).
 
     Raises
     ------
     SimulationError
         When no C compiler is found or compilation fails (with gcc's message).
     """
-    key = _model_key(model)
+    global _compiler_runs
+    key = dynamics.structure(model)
     with _memo_lock:
         eng = _memo.get(key)
         if eng is not None:
@@ -159,7 +207,7 @@ def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
     if eng is not None:
         return eng
     t0 = time.perf_counter()
-    funcs = dynamics.build(model)
+    funcs = dynamics.build(key)  # from the structure alone: no number can leak into the code
     build_s = time.perf_counter() - t0
     root = Path(cache) if cache is not None else cache_dir()
     root.mkdir(parents=True, exist_ok=True)
@@ -170,30 +218,18 @@ def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
         flags = " ".join((*_CFLAGS, _OPT_GEN, _OPT_STEPPER))
         digest = hashlib.sha256("\0".join([gen, stepper, flags, ca.__version__]).encode()).hexdigest()[:24]
         lib_path = root / f"hf_{digest}.so"
-        cached = lib_path.exists()
         t1 = time.perf_counter()
+        cached = lib_path.exists()
         if not cached:
-            cc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
-            if cc is None:
-                raise SimulationError("no C compiler found (gcc or cc); install gcc or set $CC")
-            shutil.copy(_STEPPER, tmpd / "_stepper.c")
-            tmp_lib = tmpd / "lib.so"
-            cmds = [
-                [cc, *_CFLAGS, _OPT_GEN, "-c", str(tmpd / "hf_gen.c"), "-o", str(tmpd / "hf_gen.o")],
-                [cc, *_CFLAGS, _OPT_STEPPER, "-I", str(tmpd), "-c", str(tmpd / "_stepper.c"), "-o",
-                 str(tmpd / "_stepper.o")],
-                [cc, "-shared", str(tmpd / "hf_gen.o"), str(tmpd / "_stepper.o"), "-o", str(tmp_lib), "-lm"],
-            ]
-            for cmd in cmds:
-                proc = subprocess.run(cmd, capture_output=True, text=True)
-                if proc.returncode != 0:
-                    raise SimulationError(f"compiling the model failed ({' '.join(cmd[:3])} ...): "
-                                          f"{proc.stderr.strip()[:2000]}")
-            os.replace(tmp_lib, lib_path)  # atomic: concurrent runs never see a half-written library
+            with _key_lock(root / f"hf_{digest}.lock"):
+                cached = lib_path.exists()  # another process may have built it while we waited
+                if not cached:
+                    _build_library(tmpd, lib_path)
+                    _compiler_runs += 1
     compile_s = time.perf_counter() - t1
     lib = ctypes.CDLL(str(lib_path))
     _declare(lib)
-    eng = Engine(model=model, funcs=funcs, lib=lib, path=lib_path, build_seconds=build_s,
+    eng = Engine(structure=key, funcs=funcs, lib=lib, path=lib_path, build_seconds=build_s,
                  compile_seconds=compile_s, cached=cached)
     with _memo_lock:
         _memo[key] = eng
@@ -202,11 +238,34 @@ def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
     return eng
 
 
+def _build_library(tmpd: Path, lib_path: Path) -> None:
+    """gcc the generated code (-O1) and the stepper (-O3) in ``tmpd``; move the library into place."""
+    cc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+    if cc is None:
+        raise SimulationError("no C compiler found (gcc or cc); install gcc or set $CC")
+    shutil.copy(_STEPPER, tmpd / "_stepper.c")
+    tmp_lib = tmpd / "lib.so"
+    cmds = [
+        [cc, *_CFLAGS, _OPT_GEN, "-c", str(tmpd / "hf_gen.c"), "-o", str(tmpd / "hf_gen.o")],
+        [cc, *_CFLAGS, _OPT_STEPPER, "-I", str(tmpd), "-c", str(tmpd / "_stepper.c"), "-o",
+         str(tmpd / "_stepper.o")],
+        [cc, "-shared", str(tmpd / "hf_gen.o"), str(tmpd / "_stepper.o"), "-o", str(tmp_lib), "-lm"],
+    ]
+    for cmd in cmds:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise SimulationError(f"compiling the model failed ({' '.join(cmd[:3])} ...): "
+                                  f"{proc.stderr.strip()[:2000]}")
+    os.replace(tmp_lib, lib_path)  # atomic: concurrent runs never see a half-written library
+
+
 def _declare(lib: ctypes.CDLL) -> None:
     P = ctypes.POINTER
     d, i = ctypes.c_double, ctypes.c_int
     lib.hf_new.restype = ctypes.c_void_p
     lib.hf_new.argtypes = [P(d)]
+    lib.hf_set_params.restype = i
+    lib.hf_set_params.argtypes = [ctypes.c_void_p, P(d)]
     lib.hf_free.restype = None
     lib.hf_free.argtypes = [ctypes.c_void_p]
     lib.hf_init.restype = i

@@ -34,7 +34,9 @@ Contract
   every sampling instant (or every ``1/output_rate`` s when nothing is sampled), twice at
   every switch (mode before, mode after), and at the end.
 
-The whole hybrid loop runs in compiled code (:mod:`hybridform.engine`).
+The whole hybrid loop runs in compiled code (:mod:`hybridform.engine`). The model's numbers
+are run-time inputs of that code, so models that differ only in numbers (a parameter
+sweep; see :mod:`hybridform.sweep`) share one compiled library.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from . import dynamics as _dynamics
 from . import engine as _engine
 from .errors import SimulationError
 from .spec import Dynamics, Model
@@ -143,7 +146,7 @@ def simulate(
                 has_goal=float(model.goal is not None), sampled_control=float(sampled_control),
                 method=float(_METHODS[method]))
     lib = eng.lib
-    ctx = eng.new(opts)
+    ctx = eng.new(opts, _dynamics.parameters(model).values)
     try:
         held0 = np.ascontiguousarray(np.concatenate([eng.eval(ctx, "sample", z0)[0], np.zeros(2 * lay.n)]))
         g0 = eng.eval(ctx, "costs", z0)[0]
@@ -252,6 +255,7 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
               max_events):
     lay = eng.layout
     funcs = eng.funcs
+    radii = _dynamics.clear_radii(model)
     n, d = lay.n, lay.d
     states = zs.reshape(len(t), n, d)
     if model.team.dynamics is Dynamics.UNICYCLE:
@@ -269,7 +273,7 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
         idx = int(np.searchsorted(t, te))
         idx = min(idx, len(t) - 1)
         z = zs[idx]
-        clear = funcs.clearance(eng.eval(ctx, "clear", z)[0])
+        clear = funcs.clearance(eng.eval(ctx, "clear", z)[0], radii)
         if src < 0:  # collision or goal
             if term is Termination.COLLISION:
                 detail = f"{eng.funcs.clear_labels[tgt]} at t = {te:.6g} s"

@@ -43,7 +43,8 @@ import casadi as ca
 
 from .spec import Formation, Model
 
-__all__ = ["FormationFunctions", "SymbolicModel", "build", "build_formation", "positions_symbol"]
+__all__ = ["FormationFunctions", "ParametricFormation", "SymbolicModel", "build", "build_formation",
+           "parametric_formation", "positions_symbol"]
 
 
 def positions_symbol(n: int, name: str = "x") -> ca.SX:
@@ -51,10 +52,15 @@ def positions_symbol(n: int, name: str = "x") -> ca.SX:
     return ca.SX.sym(name, n, 2)
 
 
-def _pair_terms(f: Formation, x: ca.SX):
-    """Squared-distance errors and pair terms, one per unordered pair, as SX."""
+def _pair_terms(f: Formation, x: ca.SX, distances=None, weights=None):
+    """Squared-distance errors and pair terms, one per unordered pair, as SX.
+
+    ``distances`` / ``weights`` default to the declared Δ_e / τ_e (numbers); the
+    parametric functions pass SX symbols instead, so the formula exists once."""
+    distances = f.distances if distances is None else distances
+    weights = f.weights if weights is None else weights
     rho2, w = [], []
-    for (i, k), d, tau in zip(f.pairs, f.distances, f.weights):
+    for (i, k), d, tau in zip(f.pairs, distances, weights, strict=True):
         diff = x[i, :] - x[k, :]
         r2 = ca.dot(diff, diff)
         rho2.append(r2)
@@ -130,6 +136,60 @@ def build_formation(f: Formation, n: int) -> FormationFunctions:
         build_seconds=time.perf_counter() - t0,
     )
     return out
+
+
+@dataclass(frozen=True)
+class ParametricFormation:
+    """Formation functions with the numeric data as an input (for compiled code that serves
+    every value of the parameters: :mod:`hybridform.dynamics`).
+
+    ``theta = [Δ_e (E), τ_e (E), cost_scale, cost_offset]`` (pairs in :attr:`pairs` order;
+    :meth:`values` packs it from a :class:`~hybridform.spec.Formation`). Same formulas and
+    the same AD derivation as :func:`build_formation`:
+
+    ``grad(x, theta) → (N, 2)`` ∂V/∂x; ``G(x, theta) → G``;
+    ``flow(x, theta, gamma) → (N, 2)`` the directed-gain flow with every pair sensed
+    (the caller multiplies ``gamma`` by its range mask).
+    """
+
+    n: int
+    pairs: tuple[tuple[int, int], ...]
+    grad: ca.Function
+    G: ca.Function
+    flow: ca.Function
+
+    @property
+    def size(self) -> int:
+        return 2 * len(self.pairs) + 2
+
+    @staticmethod
+    def values(f: Formation) -> list[float]:
+        return [*map(float, f.distances), *map(float, f.weights), float(f.cost_scale), float(f.cost_offset)]
+
+
+def parametric_formation(f: Formation, n: int) -> ParametricFormation:
+    """The functions of :class:`ParametricFormation` for formation ``f`` (only its pair
+    set is used; Δ, τ and the cost are inputs)."""
+    e = len(f.pairs)
+    x = positions_symbol(n)
+    xf = ca.vec(x)
+    theta = ca.SX.sym("theta", 2 * e + 2)
+    gamma = ca.SX.sym("gamma", n, n)
+    _rho2, w = _pair_terms(f, x, [theta[q] for q in range(e)], [theta[e + q] for q in range(e)])
+    V = ca.sum1(ca.vertcat(*w)) if w else ca.SX(0.0)
+    grad = ca.reshape(ca.gradient(V, xf), n, 2)
+    G = theta[2 * e] * V + theta[2 * e + 1]
+    xdot = ca.SX.zeros(n, 2)
+    for q, (i, k) in enumerate(f.pairs):
+        gi = ca.reshape(ca.gradient(w[q], xf), n, 2)[i, :]
+        xdot[i, :] = xdot[i, :] - gamma[i, k] * gi
+        xdot[k, :] = xdot[k, :] + gamma[k, i] * gi
+    tag = f.name
+    return ParametricFormation(
+        n=n, pairs=tuple(f.pairs),
+        grad=ca.Function(f"gradp_{tag}", [x, theta], [grad], ["x", "theta"], ["grad"]),
+        G=ca.Function(f"Gp_{tag}", [x, theta], [G], ["x", "theta"], ["G"]),
+        flow=ca.Function(f"flowp_{tag}", [x, theta, gamma], [xdot], ["x", "theta", "gamma"], ["xdot"]))
 
 
 @dataclass(frozen=True)

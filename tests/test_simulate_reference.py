@@ -47,23 +47,25 @@ def test_generated_flow_matches_numpy_reference(law, control, directed):
     if directed:  # Sec. 5 directed gains on the triangle (undeclared directions keep `gain`)
         tri = replace(m.formations[0], pair_gains=((0, 1, 0.3), (1, 0, 0.05), (2, 1, 0.2)))
         m = replace(m, formations=(tri, *m.formations[1:]))
-    f = dynamics.build(m)
+    f = dynamics.build(dynamics.structure(m))  # what the engine compiles: numbers enter through k
+    k = dynamics.parameters(m).values
+    p0 = np.zeros(f.layout.np)
     rng = np.random.default_rng(0)
     M = len(m.formations)
     checked_sonar = 0
     for z, _n in _random_states(m, rng, 25):
-        held_c = np.asarray(f.sample(z)).ravel()
+        held_c = np.asarray(f.sample(z, p0, k)).ravel()
         held_r = reference.sample(m, z)
         np.testing.assert_allclose(held_c, held_r, rtol=1e-9, atol=1e-12)
         checked_sonar += int(np.any(held_r[: 2 * m.team.robots] != 0))
         for j in range(M):
             p = np.concatenate([dynamics.onehot(M, j), held_c, np.zeros(2 * m.team.robots)])
-            u_c = np.asarray(f.control(z, p)).ravel()
+            u_c = np.asarray(f.control(z, p, k)).ravel()
             np.testing.assert_allclose(u_c, reference.inputs(m, z, j, held_c), rtol=1e-9, atol=1e-12)
             p[-2 * m.team.robots:] = u_c  # used only under sampled control (the paper law's default)
-            np.testing.assert_allclose(np.asarray(f.rhs(z, p)).ravel(),
+            np.testing.assert_allclose(np.asarray(f.rhs(z, p, k)).ravel(),
                                        reference.rhs(m, z, j, np.concatenate([held_c, u_c])), rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(np.asarray(f.costs(z)).ravel(), reference.costs(m, z), rtol=1e-12)
+        np.testing.assert_allclose(np.asarray(f.costs(z, p0, k)).ravel(), reference.costs(m, z), rtol=1e-12)
     assert checked_sonar >= 5  # the sample really exercised the sonar
 
 
