@@ -24,6 +24,7 @@ from .spec import (
     Switching,
     Team,
 )
+from .sweep import Perturbation, Summary, perturb, run_sample, sweep
 from .trajectory import Event, Termination, Trajectory
 
 __version__ = "0.1.0"
@@ -33,6 +34,11 @@ __all__ = [
     "load",
     "loads",
     "simulate",
+    "sweep",
+    "run_sample",
+    "perturb",
+    "Perturbation",
+    "Summary",
     "validate",
     "HybridformError",
     "ModelError",
