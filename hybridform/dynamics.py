@@ -325,19 +325,26 @@ def _ray_ranges(model: Model, P: dict, bodies: ca.SX, th) -> list[list[ca.SX]]:
     D = P["avoidance.safety_distance"]
     obst = [(P[f"obstacles[{m}].x"], P[f"obstacles[{m}].y"], P[f"obstacles[{m}].radius"])
             for m in range(len(model.obstacles))]
+    # Beam-independent terms are built once and shared by every beam (an SX node is
+    # evaluated once per call): with the radii and centres now run-time inputs, nothing
+    # is constant-folded any more, so sharing is what keeps the ring's cost down.
+    rad2 = P["team.radius"] * P["team.radius"]
+    obst = [(cx, cy, rho * rho) for cx, cy, rho in obst]
     out = []
     for i in range(n):
-        circles = obst + [(bodies[k, 0], bodies[k, 1], P["team.radius"]) for k in range(n) if k != i]
+        circles = obst + [(bodies[k, 0], bodies[k, 1], rad2) for k in range(n) if k != i]
         px, py = bodies[i, 0], bodies[i, 1]
+        rel = []
+        for cx, cy, rho2 in circles:
+            wx, wy = cx - px, cy - py
+            rel.append((wx, wy, wx * wx + wy * wy - rho2))
         ct, st = ca.cos(th[i]), ca.sin(th[i])  # one cos/sin per robot, beams rotate (cos α, sin α)
         beams = []
         for ca_, sa_ in _beams(model, P):
             ux, uy = ct * ca_ - st * sa_, st * ca_ + ct * sa_
             d = D
-            for cx, cy, rho in circles:
-                wx, wy = cx - px, cy - py
+            for wx, wy, c in rel:
                 b = wx * ux + wy * uy
-                c = wx * wx + wy * wy - rho * rho
                 disc = b * b - c
                 hit = b - ca.sqrt(ca.fmax(disc, 0.0))
                 # a hit needs a real intersection in front of the sensor
@@ -517,15 +524,17 @@ def build(model: Model, *, prefix: str = "hf_") -> DynamicsFunctions:
     G = ca.vertcat(*[ff.G(pts, _formation_theta(model, P, j)) for j, ff in enumerate(forms)])
     clear, labels = [], []
     rad = P["team.radius"]
+    r2_obst = [(P[f"obstacles[{m}].radius"] + rad) ** 2 for m in range(len(model.obstacles))]  # shared nodes
+    r2_body = (2 * rad) ** 2
     for i in range(n):
         for m in range(len(model.obstacles)):
             dv = bodies[i, :] - ca.horzcat(P[f"obstacles[{m}].x"], P[f"obstacles[{m}].y"])
-            clear.append(ca.dot(dv, dv) - (P[f"obstacles[{m}].radius"] + rad) ** 2)
+            clear.append(ca.dot(dv, dv) - r2_obst[m])
             labels.append(f"robot {t.robot_name(i)} / obstacle {m + 1}")
     for i in range(n):
         for q in range(i + 1, n):
             dv = bodies[i, :] - bodies[q, :]
-            clear.append(ca.dot(dv, dv) - (2 * rad) ** 2)
+            clear.append(ca.dot(dv, dv) - r2_body)
             labels.append(f"robot {t.robot_name(i)} / robot {t.robot_name(q)}")
     if not clear:  # keep the generated interface uniform: one clearance that never crosses
         clear.append(ca.SX(1.0))
