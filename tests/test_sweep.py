@@ -123,6 +123,19 @@ def test_fig5_switch_times_equal_the_baked_in_build():
     np.testing.assert_allclose([e.t for e in t.events], _BAKED_SWITCHES, rtol=0, atol=1e-9)
 
 
+# Switch times of hf.perturb(Fig. 5, seed) recorded with the baked-in code of 65e8b42
+# (every number a C constant, one library per sample); seed 2 never switches.
+_BAKED_PERTURBED = {0: (4.0935886020289285, 9.210921464128267), 1: (5.132960689807084, 12.57942743371145)}
+
+
+@pytest.mark.parametrize("seed", sorted(_BAKED_PERTURBED))
+def test_perturbed_switch_times_equal_the_baked_in_build(seed):
+    """Reference: the same perturbed models compiled with their numbers baked in (recorded
+    above); 1e-9 s for the reason given in test_fig5_switch_times_equal_the_baked_in_build."""
+    t = hf.simulate(hf.perturb(hf.load(FIG5), seed))
+    np.testing.assert_allclose([e.t for e in t.events], _BAKED_PERTURBED[seed], rtol=0, atol=1e-9)
+
+
 def test_sweep_in_process_and_on_a_process_pool_agree():
     m = hf.load(FIG5)
     seeds = [0, 1, 2, 3]
