@@ -114,7 +114,20 @@ def main(argv=None) -> int:
     print(f"outcomes: {terms}; switches per sample: "
           f"{sorted({len(s.switch_times) for s in summaries})}")
     if args.out:
+        import platform
+        import subprocess
+
+        import casadi
+
+        try:
+            commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                                    check=True).stdout.strip()
+        except (OSError, subprocess.CalledProcessError):
+            commit = None
         Path(args.out).write_text(json.dumps({
+            "git_commit": commit, "casadi": casadi.__version__, "python": platform.python_version(),
+            "seed": args.seed, "perturbation": {"gain_spread": pert.gain_spread,
+                                                "position_jitter": pert.position_jitter},
             "model": args.model, "samples": args.samples, "before_per_sample_s": before,
             "after_per_sample_s": after, "before_median_s": med_b, "after_median_s": med_a,
             "first_compile_s": first_compile, "pool_per_sample_s": pool, "recompiles": recompiles,

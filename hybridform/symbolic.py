@@ -32,6 +32,10 @@ function   inputs → outputs    meaning
 Model-wide: ``costs`` x → (M, 1) every ``G_j``; ``guards`` x → (M, M) with entry
 ``(j, k) = h_jk = G_k − G_j`` — the guard from mode j to mode k is crossed when
 ``h_jk`` goes from positive to negative. ``guard(j, k)`` gives it as its own function.
+
+:func:`parametric_formation` derives ``grad``, ``G`` and ``flow`` by the same formulas with
+the formation's numbers (Δ, τ, cost scale and offset) as an input ``theta`` instead of
+constants — what the simulator compiles, so one library serves every value of them.
 """
 
 from __future__ import annotations
