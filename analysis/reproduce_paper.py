@@ -32,61 +32,19 @@ MODELS = {
 FIG5_PATTERN = ("triangle", "line", "triangle")
 
 
-def mode_sequence(traj) -> tuple[str, ...]:
-    """Formation names visited, in order (the initial mode, then each event's target)."""
-    seq = [traj.mode_names[int(traj.modes[0])]] if len(traj.modes) else []
-    for e in traj.events:
-        seq.append(e.target)
-    return tuple(seq)
+def _perturbation(spread: float):
+    """The robustness study's perturbation: positions jittered (σ = 0.1 m per coordinate),
+    every behaviour gain scaled by U(1 − spread, 1 + spread)."""
+    from hybridform.sweep import Perturbation
+
+    return Perturbation(gain_spread=spread, position_jitter=0.1)
 
 
-def clearances(model, traj):
-    """Minimum body clearance to obstacles and minimum body separation [m] over the samples."""
-    import numpy as np
-
-    p = np.asarray(traj.states)[:, :, :2]
-    r = model.team.radius
-    clear = np.inf
-    for ob in model.obstacles:
-        d = np.linalg.norm(p - np.asarray(ob.center), axis=2) - ob.radius - r
-        clear = min(clear, float(d.min()))
-    sep = np.inf
-    n = p.shape[1]
-    for i in range(n):
-        for k in range(i + 1, n):
-            sep = min(sep, float((np.linalg.norm(p[:, i] - p[:, k], axis=1) - 2 * r).min()))
-    return clear, sep
-
-
-def perturbed(model, rng, *, jitter=0.1, gain_spread=0.2):
-    """A copy of ``model`` with initial positions jittered by N(0, jitter²) [m] and every
-    behaviour gain (formation γ, C_AT, C_OA) scaled by U(1 − spread, 1 + spread)."""
-    team = model.team
-    init = tuple(tuple([row[0] + rng.normal(0, jitter), row[1] + rng.normal(0, jitter), *row[2:]])
-                 for row in team.initial)
-    s = lambda: float(rng.uniform(1 - gain_spread, 1 + gain_spread))  # noqa: E731
-    forms = tuple(dataclasses.replace(f, gain=f.gain * s()) for f in model.formations)
-    goal = dataclasses.replace(model.goal, gain=model.goal.gain * s()) if model.goal else None
-    av = dataclasses.replace(model.avoidance, gain=model.avoidance.gain * s()) if model.avoidance else None
-    return dataclasses.replace(model, team=dataclasses.replace(team, initial=init), formations=forms,
-                               goal=goal, avoidance=av)
-
-
-def sweep_sample(model, seed: int, gain_spread: float = 0.2) -> dict:
-    """One robustness sample: a pure function of (model, seed, spread), so it can run
-    anywhere (a process pool or a dask worker) and be reproduced exactly."""
-    import numpy as np
-
-    import hybridform as hf
-
-    m = perturbed(model, np.random.default_rng(seed), gain_spread=gain_spread)
-    hf.validate(m)
-    tr = hf.simulate(m)
-    seq = mode_sequence(tr)
-    clear, sep = clearances(m, tr)
-    return {"seed": seed, "sequence": seq, "pattern": seq == FIG5_PATTERN,
-            "termination": tr.termination.key, "switches": len(tr.events),
-            "t_end": float(tr.t[-1]), "clearance": clear, "separation": sep}
+def _row(summary) -> dict:
+    seq = summary.mode_sequence
+    return {"seed": summary.seed, "sequence": seq, "pattern": seq == FIG5_PATTERN,
+            "termination": summary.termination.lower(), "t_end": summary.t_end,
+            "clearance": summary.min_clearance}
 
 
 # ---------------------------------------------------------------------------------
@@ -198,13 +156,13 @@ def _measured(r) -> str:
     tr = r["traj"]
     ev = "; ".join(f"{e.t:.4f} s {e.source} → {e.target}" for e in tr.events) or "none"
     return (f"termination **{tr.termination.key}** at t = {tr.t[-1]:.2f} s; switches: {ev}; "
-            f"minimum obstacle clearance {r['clearance']:.3f} m, minimum body separation {r['separation']:.3f} m")
+            f"minimum clearance (bodies to obstacles and to each other) {r['clearance']:.3f} m")
 
 
 def _sweep_summary(label, rows) -> str:
     n_pat = sum(r["pattern"] for r in rows)
     n_goal = sum(r["termination"] == "goal_reached" for r in rows)
-    n_contact = sum(min(r["clearance"], r["separation"]) <= 0 for r in rows)
+    n_contact = sum(r["clearance"] <= 0 for r in rows)
     n_chat = sum(r["termination"] == "chattering" for r in rows)
     return (f"- jittered {label}: triangle → line → triangle in **{n_pat}/{len(rows)}**, goal reached in "
             f"{n_goal}/{len(rows)}, chattering in {n_chat}/{len(rows)}, body contact in {n_contact}/{len(rows)}; "
@@ -308,12 +266,12 @@ def write_page(path, results, sweeps, args):
         "",
         "Runs with positions and gains perturbed:",
         "",
-        "| seed | mode sequence | termination | t end [s] | min clearance [m] | min separation [m] |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| seed | mode sequence | termination | t end [s] | min clearance [m] |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(f"| {r['seed']} | {' → '.join(r['sequence'])} | {r['termination']} | {r['t_end']:.2f} | "
-                     f"{r['clearance']:.3f} | {r['separation']:.3f} |")
+                     f"{r['clearance']:.3f} |")
     lines += [
         "",
         "## Where the printed paper is wrong",
@@ -373,6 +331,7 @@ def main(argv=None):
 
     matplotlib.use("Agg")
     import hybridform as hf
+    from hybridform.sweep import summarize
 
     out = os.path.abspath(args.out)
     os.makedirs(os.path.dirname(out), exist_ok=True)
@@ -383,28 +342,23 @@ def main(argv=None):
         t0 = time.perf_counter()
         traj = hf.simulate(model)
         wall = time.perf_counter() - t0
-        clear, sep = clearances(model, traj)
-        results[key] = dict(model=model, traj=traj, wall=wall, clearance=clear, separation=sep,
-                            sequence=mode_sequence(traj), path=rel)
+        results[key] = dict(model=model, traj=traj, wall=wall, clearance=summarize(model, traj).min_clearance,
+                            sequence=traj.mode_sequence, path=rel)
         _figure(model, traj, os.path.join(tmp, f"{key}.png"), f"{model.name}: {traj.termination.value}")
-        print(f"{key}: {rel}: {traj.termination.key} at t = {traj.t[-1]:.2f} s, modes {' -> '.join(mode_sequence(traj))}, "
+        print(f"{key}: {rel}: {traj.termination.key} at t = {traj.t[-1]:.2f} s, modes {' -> '.join(traj.mode_sequence)}, "
               f"{wall * 1e3:.0f} ms", file=sys.stderr)
     base = results["fig5"]["model"]
     paper_law = dataclasses.replace(base, team=dataclasses.replace(base.team, law=hf.InputLaw.PAPER))
     tr = hf.simulate(paper_law)
-    results["fig5p"] = dict(model=paper_law, traj=tr, wall=float("nan"), sequence=mode_sequence(tr),
-                            path=MODELS["fig5"] + " with law = \"paper\"", **dict(zip(("clearance", "separation"),
-                                                                                    clearances(paper_law, tr))))
+    results["fig5p"] = dict(model=paper_law, traj=tr, wall=float("nan"), sequence=tr.mode_sequence,
+                            path=MODELS["fig5"] + " with law = \"paper\"",
+                            clearance=summarize(paper_law, tr).min_clearance)
     sweeps = {}
     for label, spread in (("positions", 0.0), ("positions and gains", 0.2)):
-        rows = []
         t0 = time.perf_counter()
-        for s in range(args.samples):
-            rows.append(sweep_sample(base, args.seed * 100_000 + s, gain_spread=spread))
-            if (s + 1) % 10 == 0 or s + 1 == args.samples:
-                print(f"robustness sweep ({label}) {s + 1}/{args.samples} ({time.perf_counter() - t0:.1f} s)",
-                      file=sys.stderr)
-        sweeps[label] = rows
+        seeds = range(args.seed * 100_000, args.seed * 100_000 + args.samples)
+        sweeps[label] = [_row(s) for s in hf.sweep(base, seeds, _perturbation(spread))]
+        print(f"robustness sweep ({label}): {args.samples} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     _plot_sweep(sweeps, os.path.join(tmp, "robustness.png"))
     write_page(os.path.join(tmp, "README.md"), results, sweeps, args)
     _atomic_replace_dir(tmp, out)

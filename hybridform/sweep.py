@@ -89,7 +89,8 @@ def perturb(model: Model, seed: int, perturbation: Perturbation = Perturbation()
 class Summary:
     """What one sample of a sweep returns (plain data, picklable).
 
-    ``switch_times`` [s] and ``switches`` ``(source, target)`` formation names in order;
+    ``initial_mode`` the formation active at t = 0; ``switch_times`` [s] and ``switches``
+    ``(source, target)`` formation names in order;
     ``min_clearance`` [m] over the output rows (bodies to obstacles and to each other;
     ``inf`` without obstacles and with one robot); ``structure_key`` the compiled library
     used (equal for every sample of a sweep); ``compile_seconds`` spent on code generation
@@ -97,6 +98,7 @@ class Summary:
     """
 
     seed: int | None
+    initial_mode: str
     termination: str
     t_end: float
     switch_times: tuple[float, ...]
@@ -105,6 +107,11 @@ class Summary:
     wall_seconds: float
     compile_seconds: float
     structure_key: str
+
+    @property
+    def mode_sequence(self) -> tuple[str, ...]:
+        """Formations visited in order: the initial one, then each switch's target."""
+        return (self.initial_mode, *(b for _, b in self.switches))
 
 
 def _min_clearance(model: Model, traj) -> float:
@@ -126,7 +133,8 @@ def summarize(model: Model, traj, *, seed: int | None = None, wall_seconds: floa
               structure_key: str = "") -> Summary:
     """Reduce a :class:`~hybridform.Trajectory` of ``model`` to a :class:`Summary`."""
     return Summary(
-        seed=seed, termination=traj.termination.name, t_end=float(traj.t[-1]) if len(traj.t) else 0.0,
+        seed=seed, initial_mode=traj.mode_names[int(traj.modes[0])] if len(traj.modes) else "",
+        termination=traj.termination.name, t_end=float(traj.t[-1]) if len(traj.t) else 0.0,
         switch_times=tuple(float(e.t) for e in traj.events),
         switches=tuple((e.source, e.target) for e in traj.events),
         min_clearance=_min_clearance(model, traj), wall_seconds=wall_seconds, compile_seconds=0.0,

@@ -125,6 +125,12 @@ class Trajectory:
     stats: dict = field(default_factory=dict)
 
     @property
+    def mode_sequence(self) -> tuple[str, ...]:
+        """Formations visited in order: the initial mode, then each event's target."""
+        first = (self.mode_names[int(self.modes[0])],) if len(self.modes) else ()
+        return first + tuple(e.target for e in self.events)
+
+    @property
     def jumps(self) -> int:
         """Number of discrete transitions (the hybrid-time jump counter)."""
         return len(self.events)

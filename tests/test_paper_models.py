@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import hybridform as hf
+from hybridform.sweep import summarize
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -57,20 +58,16 @@ def test_fig3_deforms_at_the_wall_and_recovers():
     assert before.max() < 0.05
     assert near.max() > 10 * max(before.max(), after.min())
     assert after.min() < 0.05
-    rep = _repro()
-    clear, sep = rep.clearances(m, tr)
-    assert clear > 0 and sep > 0
+    assert summarize(m, tr).min_clearance > 0  # no body touches an obstacle or another body
 
 
 def test_fig5_triangle_line_triangle_without_contact_or_chattering():
     m = _load("fig5_line_triangle.toml")
     assert m.switching.hysteresis == 0 and m.switching.min_dwell == 0  # the paper's argmin rule
     tr = hf.simulate(m)
-    rep = _repro()
-    assert rep.mode_sequence(tr) == ("triangle", "line", "triangle")
+    assert tr.mode_sequence == ("triangle", "line", "triangle")
     assert tr.termination is hf.Termination.GOAL_REACHED
-    clear, sep = rep.clearances(m, tr)
-    assert clear > 0 and sep > 0
+    assert summarize(m, tr).min_clearance > 0
     t_line = tr.events[0]
     # The first switch happens at the passage (robots' centroid within 1 m of its centre
     # (3, 3)), the second near the obstacle at (5, 5).
@@ -80,10 +77,12 @@ def test_fig5_triangle_line_triangle_without_contact_or_chattering():
     assert np.linalg.norm(c2 - [5.0, 5.0]) < 1.0
 
 
-def test_sweep_sample_is_a_pure_function_of_model_and_seed():
+def test_robustness_rows_follow_the_sweep_summaries():
+    """The page's rows come from hybridform.sweep (one compiled library for every sample)."""
     rep = _repro()
     m = _load("fig5_line_triangle.toml")
-    a = rep.sweep_sample(m, 3)
-    b = rep.sweep_sample(m, 3)
-    assert a == b
-    assert set(a) >= {"seed", "sequence", "pattern", "termination", "clearance", "separation"}
+    (s,) = hf.sweep(m, [3], rep._perturbation(0.2))
+    row = rep._row(s)
+    assert row["sequence"] == s.mode_sequence and row["sequence"][0] == s.initial_mode
+    assert row["pattern"] == (row["sequence"] == rep.FIG5_PATTERN)
+    assert row["clearance"] == s.min_clearance

@@ -32,6 +32,15 @@ FIG5 = ROOT / "models" / "fig5_line_triangle.toml"
 _BAKED_SWITCHES = (4.155986609015709, 11.00365487082489)
 
 
+def _fig5_as_recorded():
+    """The bundled Fig. 5 model with the gains it had when the switch times below were
+    recorded (γ = 0.1 in both formations, C_OA = 1.0; the bundled file has since been
+    retuned for robustness, see reports/paper)."""
+    m = hf.load(FIG5)
+    return replace(m, formations=tuple(replace(f, gain=0.1) for f in m.formations),
+                   avoidance=replace(m.avoidance, gain=1.0))
+
+
 def _moved(m):
     """Every kind of number changed (not only gains): a library that baked any of them
     in would differ."""
@@ -118,7 +127,7 @@ def test_fig5_switch_times_equal_the_baked_in_build():
     second moves 3e-8 s for a 1e-12 m change of one initial coordinate (bench_simulate's
     sensitivity line), so only a rounding-identical evaluation passes 1e-9 — which the
     parametric code is: CasADi folds the same operations in the same order."""
-    t = hf.simulate(hf.load(FIG5))
+    t = hf.simulate(_fig5_as_recorded())
     assert [(e.source, e.target) for e in t.events] == [("triangle", "line"), ("line", "triangle")]
     np.testing.assert_allclose([e.t for e in t.events], _BAKED_SWITCHES, rtol=0, atol=1e-9)
 
@@ -132,7 +141,7 @@ _BAKED_PERTURBED = {0: (4.0935886020289285, 9.210921464128267), 1: (5.1329606898
 def test_perturbed_switch_times_equal_the_baked_in_build(seed):
     """Reference: the same perturbed models compiled with their numbers baked in (recorded
     above); 1e-9 s for the reason given in test_fig5_switch_times_equal_the_baked_in_build."""
-    t = hf.simulate(hf.perturb(hf.load(FIG5), seed))
+    t = hf.simulate(hf.perturb(_fig5_as_recorded(), seed))
     np.testing.assert_allclose([e.t for e in t.events], _BAKED_PERTURBED[seed], rtol=0, atol=1e-9)
 
 
