@@ -10,7 +10,7 @@ beside what we measured. The directory is replaced atomically.
 
 Run::
 
-    python analysis/reproduce_paper.py [--out reports/paper] [--seed 0] [--samples 40]
+    python analysis/reproduce_paper.py [--out reports/paper] [--seed 0] [--samples 200]
 """
 
 from __future__ import annotations
@@ -253,7 +253,8 @@ def write_page(path, results, sweeps, args):
         "### Robustness",
         "",
         f"Two sweeps of {len(rows)} runs each: initial positions jittered (σ = 0.1 m per coordinate), and in the "
-        "second also every behaviour gain (both formation γ, C_AT, C_OA) scaled by an independent U(0.8, 1.2):",
+        "second also every behaviour gain (both formation γ, C_AT, C_OA, and the heading gain C, which the offset law "
+        "does not use) scaled by an independent U(0.8, 1.2) (`hybridform.sweep.Perturbation`):",
         "",
         *[_sweep_summary(label, rs) for label, rs in sweeps.items()],
         "",
@@ -322,7 +323,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "reports", "paper"))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--samples", type=int, default=40, help="robustness sweep size")
+    ap.add_argument("--samples", type=int, default=200, help="runs per robustness sweep")
     args = ap.parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")
     import tempfile

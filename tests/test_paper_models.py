@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import pathlib
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ import hybridform as hf
 from hybridform.sweep import summarize
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT_PATH = pathlib.Path(ROOT)
 
 
 def _load(name):
@@ -86,3 +88,16 @@ def test_robustness_rows_follow_the_sweep_summaries():
     assert row["sequence"] == s.mode_sequence and row["sequence"][0] == s.initial_mode
     assert row["pattern"] == (row["sequence"] == rep.FIG5_PATTERN)
     assert row["clearance"] == s.min_clearance
+
+
+@pytest.mark.slow
+def test_committed_reproduction_page_matches_a_regeneration(tmp_path):
+    """reports/paper/README.md is what analysis/reproduce_paper.py writes now (same seed,
+    same sample count): every number on the page comes from this code, not from an
+    older run. Regenerate the page when this fails."""
+    rep = _repro()
+    out = tmp_path / "paper"
+    assert rep.main(["--out", str(out)]) == 0
+    committed = (ROOT_PATH / "reports" / "paper" / "README.md").read_text(encoding="utf-8")
+    assert (out / "README.md").read_text(encoding="utf-8") == committed
+    assert {p.name for p in out.iterdir()} == {p.name for p in (ROOT_PATH / "reports" / "paper").iterdir()}
