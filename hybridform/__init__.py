@@ -26,6 +26,7 @@ from .spec import (
     Switching,
     Team,
 )
+from .sweep import Perturbation, Summary, perturb, run_sample, sweep
 from .trajectory import Event, Termination, Trajectory
 
 __version__ = "0.1.0"
@@ -35,6 +36,11 @@ __all__ = [
     "load",
     "loads",
     "simulate",
+    "sweep",
+    "run_sample",
+    "perturb",
+    "Perturbation",
+    "Summary",
     "validate",
     "write_report",
     "HybridformError",
