@@ -462,7 +462,8 @@ def test_provenance(tmp_path):
     prov = collect(model)
     assert prov.model_sha256 == hashlib.sha256(src.read_bytes()).hexdigest()
     params = dict(prov.parameters)
-    assert params["formations[triangle].gain"] == "0.1" and params["team.robots"] == "3"
+    assert params["formations[triangle].gain"] == json.dumps(model.formation("triangle").gain)
+    assert params["team.robots"] == "3"
     assert params["team.law"] == '"offset"' and "obstacles[5].center" in params
     assert dict(prov.packages)["numpy"] == np.__version__
     if shutil.which("git"):
