@@ -56,3 +56,19 @@ def test_fig5_cli(tmp_path, capsys):
     captured = capsys.readouterr()
     assert rc == 0, captured.err
     assert Path(captured.out.strip().splitlines()[-1]) == tmp_path / "r" / "index.html"
+
+
+def test_committed_fig5_report_is_current(fig5):
+    """reports/fig5 (shown in the README) must be the report of today's model and simulator.
+    Switch times compared to 1e-9 s: the simulator locates them to ≈1e-12 s, so only a
+    changed model or engine moves them. Regenerate with the command in the message."""
+    import hashlib
+
+    model, traj, _ = fig5
+    committed = json.loads((MODEL.parent.parent / "reports" / "fig5" / "events.json").read_text())
+    fix = ("regenerate: python analysis/report_screenshot.py models/fig5_line_triangle.toml "
+           "--out reports/fig5 --png reports/fig5_report.png")
+    assert committed["model_sha256"] == hashlib.sha256(MODEL.read_bytes()).hexdigest(), fix
+    assert [(e["from"], e["to"]) for e in committed["events"]] == [(e.source, e.target) for e in traj.events], fix
+    assert [e["t"] for e in committed["events"]] == pytest.approx([e.t for e in traj.events], abs=1e-9), fix
+    assert committed["termination"] == traj.termination.key, fix
