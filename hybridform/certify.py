@@ -1,0 +1,346 @@
+"""Certified directed-gain sets under limited sensing (paper Sec. 5).
+
+Contract
+--------
+``certify(model, formation=..., level=...) -> Certificate``. The robots use the limited-range
+flow ``ẋ_i = −Σ_{k in range} γ_ik ∂W_ik/∂x_i`` (:mod:`hybridform.symbolic`). A level names an
+inequality; the certificate says whether given gains (``pair_gains`` in the formation, or
+``gains=``) satisfy it, or searches gains in ``[certify] gain_bounds`` maximising its margin.
+Margins are always in gain units (1/s·m⁻⁴ like γ):
+
+``pointwise``  at one configuration, every sensed edge not at rest has
+               ``dW_e/dt ≤ −margin·‖∂W_e/∂x_i‖²`` (LP over γ).
+``global``     for all states with the formation's edges in range,
+               ``dW_tot/dt ≤ −margin·‖∇W_tot‖²`` (LMI ``sym Q(γ) ⪰ μ BᵀB`` after facial
+               reduction; on graphs with cycles only gains in the face can pass).
+``band``       every edge with length in ``[δ − band, δ]`` (others in range) has
+               ``dW_e/dt ≤ −margin·a_e·‖∂W_e/∂x_i‖ < 0`` (LP with closed-form bounds, sound for
+               every graph, exact for trees; re-checked by interval branch-and-bound with
+               outward rounding and, for small formations, an SOS certificate). With a fixed
+               graph this keeps every edge in range from any in-range start.
+``local``      near the target shape, ``dW_tot/dt ≤ −margin·‖∇W_tot‖²`` to second order
+               (LMI); the linearisation's eigenvalues (python-control) are reported too.
+
+Verdicts: certified only if the solver status is ``optimal`` (or no solver was needed) and
+an independent floating-point re-check gives a margin above :data:`MARGIN_FLOOR` times the
+largest gain. A negative verdict is a result, not an error; it carries a counterexample
+(positions, edges in range, confirmed by evaluating the CasADi functions) when one is found.
+Invalid requests raise :class:`~hybridform.errors.CertificationError`.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ._gainsets import Graph
+from .errors import CertificationError
+from .spec import Model
+
+__all__ = ["Level", "SolverInfo", "Check", "Certificate", "certify", "verify_certificate", "confirm_counterexample",
+           "Verification", "MARGIN_FLOOR"]
+
+#: Certified iff re-checked margin > MARGIN_FLOOR · max gain. Float evaluation of the margins
+#: has relative error ~1e-13; 1e-8 sits far above that and far below any useful margin.
+MARGIN_FLOOR = 1e-8
+
+CONVENTIONS = {
+    "robots": "1-based in this file, as in the paper and the model file",
+    "gains": "gamma = gain robot uses on neighbor (directed; gamma_ik != gamma_ki allowed); undeclared directed gains are 0",
+    "W_e": "W_e = 2 tau_e (rho_e^2 - Delta_e^2)^2, one term per unordered pair; W_tot = sum over the formation's pairs (= the paper's double sum V)",
+    "sensing": "robot i senses k iff |x_i - x_k| <= delta; pairs out of range contribute nothing to the flow",
+    "dWdt": "exact chain rule dW_e/dt (DESIGN 2.1), not the printed paper formula",
+    "connectivity": "W_tot(0) < min_e 2 tau_e (delta^2 - Delta_e^2)^2 with all edges in range at t = 0: "
+                    "then no edge reaches delta while W_tot is non-increasing (first exit); breaks at switches, new neighbours, obstacle inputs",
+}
+
+
+class Level(enum.Enum):
+    """What a certificate claims; the value is the CLI spelling."""
+
+    POINTWISE = "pointwise"
+    GLOBAL = "global"
+    BAND = "band"
+    LOCAL = "local"
+
+    @property
+    def claim(self) -> str:
+        return {
+            "pointwise": "dW_e/dt <= -margin*|dW_e/dx_i|^2 for every sensed edge at the configuration",
+            "global": "dW_tot/dt <= -margin*|grad W_tot|^2 for every state with the formation's edges in range",
+            "band": "dW_e/dt <= -margin*a_e*|dW_e/dx_i| < 0 whenever edge e is within the band below delta and the others are in range",
+            "local": "dW_tot/dt <= -margin*|grad W_tot|^2 near the target shape (second order); W_tot is a local Lyapunov function",
+        }[self.value]
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    name: str
+    status: str
+    time_s: float
+
+
+@dataclass(frozen=True)
+class Check:
+    """One named check; ``passed`` None = informational."""
+
+    name: str
+    passed: bool | None
+    value: float | None = None
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The verdict of one level for one formation. Robots 0-based here, 1-based in JSON."""
+
+    model: str
+    formation: str
+    level: Level
+    certified: bool
+    margin: float | None
+    gains: tuple[tuple[int, int, float], ...]
+    gains_source: str
+    reason: str
+    solver: SolverInfo
+    checks: tuple[Check, ...] = ()
+    counterexample: tuple[tuple[float, float], ...] | None = None
+    configuration: tuple[tuple[float, float], ...] | None = None
+    delta: float | None = None
+    band: float | None = None
+    gain_bounds: tuple[float, float] | None = None
+    conventions: tuple[tuple[str, str], ...] = field(default_factory=lambda: tuple(CONVENTIONS.items()))
+
+    def check(self, name: str) -> Check | None:
+        return next((c for c in self.checks if c.name == name), None)
+
+    def to_json(self) -> dict:
+        pos = lambda p: None if p is None else {"positions": [list(map(float, r)) for r in p]}  # noqa: E731
+        return {
+            "hybridform_certificate": 1,
+            "model": self.model,
+            "formation": self.formation,
+            "level": self.level.value,
+            "claim": self.level.claim,
+            "certified": bool(self.certified),
+            "margin": None if self.margin is None or not math.isfinite(self.margin) else float(self.margin),
+            "reason": self.reason,
+            "gains": [{"robot": i + 1, "neighbor": k + 1, "gamma": float(g)} for i, k, g in self.gains],
+            "gains_source": self.gains_source,
+            "counterexample": pos(self.counterexample),
+            "configuration": pos(self.configuration),
+            "solver": {"name": self.solver.name, "status": self.solver.status, "time_s": float(self.solver.time_s)},
+            "checks": [{"name": c.name, "passed": c.passed,
+                        "value": None if c.value is None or not math.isfinite(c.value) else float(c.value),
+                        "detail": c.detail} for c in self.checks],
+            "sensing": {"range": self.delta, "band": self.band},
+            "gain_bounds": None if self.gain_bounds is None else list(self.gain_bounds),
+            "conventions": dict(self.conventions),
+        }
+
+    def write_json(self, path: str | os.PathLike) -> None:
+        """Write atomically (temporary file in the same directory, then ``os.replace``)."""
+        write_json_atomic(path, self.to_json())
+
+
+def write_json_atomic(path, data: dict) -> None:
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".cert-", suffix=".json", dir=d)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=2, allow_nan=False)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Ctx:
+    model: Model
+    name: str
+    graph: Graph
+    delta: float
+    band: float
+    lo: float
+    hi: float
+    gains: np.ndarray | None  # fixed gains (verify) or None (search)
+    source: str
+    notes: tuple[Check, ...]
+    seed: int
+
+    def floor(self, gvec: np.ndarray | None = None) -> float:
+        scale = self.hi if gvec is None or gvec.size == 0 else max(float(np.max(np.abs(gvec))), 1e-300)
+        return MARGIN_FLOOR * scale
+
+    def functions(self):
+        from .symbolic import build_formation
+
+        return build_formation(self.model.formation(self.name), self.model.team.robots)
+
+    def base(self, level: Level, **kw) -> Certificate:
+        kw.setdefault("checks", ())
+        kw["checks"] = self.notes + tuple(kw["checks"])
+        return Certificate(model=self.model.name, formation=self.name, level=level, gains_source=self.source,
+                           delta=self.delta, band=self.band, gain_bounds=(self.lo, self.hi), **kw)
+
+
+def _context(model: Model, formation: str, level, gains, seed: int) -> tuple[_Ctx, Level]:
+    try:
+        lev = Level(level) if not isinstance(level, Level) else level
+    except ValueError:
+        raise CertificationError(f"unknown level {level!r}; use one of {', '.join(x.value for x in Level)}") from None
+    src = model.source or "<model>"
+    if model.sensing is None:
+        raise CertificationError(f"{src}: sensing: the model has no [sensing] table, so there is no range δ to certify "
+                                 "against; fix: add [sensing] with range = <δ> (and band = <ε>)")
+    try:
+        f = model.formation(formation)
+    except KeyError:
+        raise CertificationError(f"{src}: formations: no formation {formation!r}; fix: use --formation with one of "
+                                 f"{', '.join(model.formation_names)}") from None
+    g = Graph.of(f, model.team.robots)
+    if g.E == 0:
+        raise CertificationError(f"{src}: formations.{formation}.weights: every pair has weight 0, nothing to certify; "
+                                 "fix: give some pair a positive weight")
+    lo, hi = model.certify.gain_bounds
+    notes = []
+    if g.dropped:
+        notes.append(Check("zero_weight_pairs", None, detail="pairs with tau = 0 are not constrained: "
+                           + ", ".join(f"{i + 1}-{k + 1}" for i, k in g.dropped)))
+    gvec, source = None, "search"
+    if gains is None and f.pair_gains:
+        gains, source = f.pair_gains, "declared"
+    elif gains is not None:
+        source = "given"
+    if gains is not None:
+        gvec, missing = g.gain_vector(gains)
+        if np.any(gvec < 0) or not np.all(np.isfinite(gvec)):
+            raise CertificationError(f"{src}: gains must be finite and ≥ 0")
+        if missing:
+            notes.append(Check("undeclared_gains", None, float(len(missing)),
+                               "taken as 0: " + ", ".join(f"gamma_{i + 1}{k + 1}" for i, k in missing[:20])
+                               + (" ..." if len(missing) > 20 else "")))
+    ctx = _Ctx(model, formation, g, model.sensing.range, model.sensing.band, lo, hi, gvec, source, tuple(notes), seed)
+    return ctx, lev
+
+
+def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=None, sos: bool | None = None,
+            seed: int = 0) -> Certificate:
+    """Certify (or refute) a directed-gain set for one formation at one level.
+
+    Parameters
+    ----------
+    model : Model
+        Must have ``[sensing]`` (δ and the band width).
+    formation : str
+        Formation name.
+    level : Level or {"pointwise", "global", "band", "local"}
+    gains : sequence of (i, k, γ_ik), 0-based, optional
+        Gains to verify. Default: the formation's ``pair_gains`` if declared (verified,
+        never replaced), else search within ``model.certify.gain_bounds``.
+    at : array (N, 2), optional
+        Configuration for ``pointwise`` (default: the model's initial positions).
+    sos : bool, optional
+        ``band`` only: also run the SOS re-check (default: when the formation has ≤ 30 pairs).
+    seed : int
+        Seed of the counterexample searches (random starts).
+
+    Returns
+    -------
+    Certificate
+
+    Raises
+    ------
+    CertificationError
+        No ``[sensing]``, unknown formation or level, malformed ``at`` or gains.
+    """
+    ctx, lev = _context(model, formation, level, gains, seed)
+    from . import _levels
+
+    if lev is Level.POINTWISE:
+        x = _initial(model) if at is None else np.asarray(at, dtype=float)
+        if x.shape != (model.team.robots, 2) or not np.all(np.isfinite(x)):
+            raise CertificationError(f"--at: expected {model.team.robots} finite (x, y) positions, got shape {x.shape}; "
+                                     "fix: give x1 y1 x2 y2 ... (one pair per robot)")
+        cert = _levels.pointwise(ctx, x)
+    elif lev is Level.GLOBAL:
+        cert = _levels.global_(ctx)
+    elif lev is Level.BAND:
+        cert = _levels.band(ctx, sos=ctx.graph.E <= 30 if sos is None else sos)
+    else:
+        cert = _levels.local(ctx)
+    conn = _levels.connectivity(ctx, _initial(model))
+    return replace(cert, checks=cert.checks + (conn,))
+
+
+def _initial(model: Model) -> np.ndarray:
+    return np.array([row[:2] for row in model.team.initial], dtype=float)
+
+
+def confirm_counterexample(model: Model, cert: Certificate, x) -> tuple[bool, str]:
+    """Whether positions ``x`` (N, 2) violate ``cert``'s claim for its gains (CasADi evaluation)."""
+    from . import _levels
+
+    ctx, _ = _context(model, cert.formation, cert.level, cert.gains, 0)
+    return _levels.confirm(ctx, cert, x)
+
+
+# -- re-checking a saved certificate ----------------------------------------------------
+@dataclass(frozen=True)
+class Verification:
+    """Outcome of :func:`verify_certificate`: the recomputed certificate, and whether it
+    agrees with the stored one (verdict, margin within ``rtol``, counterexample confirmed)."""
+
+    recomputed: Certificate
+    agrees: bool
+    differences: tuple[str, ...]
+
+
+def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6) -> Verification:
+    """Re-check a certificate (as written by :meth:`Certificate.to_json`) without a solver.
+
+    The stored gains are verified at the stored level (direct evaluation, eigenvalues,
+    interval branch-and-bound; no LP/SDP). ``rtol`` on the margin: the stored margin came
+    from the same float formulas, so 1e-6 only absorbs JSON rounding and eigen-solver noise.
+    """
+    try:
+        level = data["level"]
+        formation = data["formation"]
+        gains = [(int(g["robot"]) - 1, int(g["neighbor"]) - 1, float(g["gamma"])) for g in data["gains"]]
+        stored_cert = bool(data["certified"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CertificationError(f"certificate: missing or malformed field ({exc}); fix: pass a JSON file written by "
+                                 "`hybridform certify --json`") from None
+    n = model.team.robots
+    if any(not (0 <= i < n and 0 <= k < n) for i, k, _ in gains):
+        raise CertificationError(f"certificate: gains name robots outside 1..{n}; fix: use the model it was made for")
+    at = None
+    if data.get("configuration"):
+        at = np.array(data["configuration"]["positions"], dtype=float)
+    rec = certify(model, formation=formation, level=level, gains=gains, at=at, sos=False)
+    diffs = []
+    if rec.certified != stored_cert:
+        diffs.append(f"verdict: stored certified={stored_cert}, re-check gives {rec.certified}")
+    m = data.get("margin")
+    if m is not None and rec.margin is not None and abs(rec.margin - m) > rtol * max(abs(m), rec.gain_bounds[1] * 1e-6):
+        diffs.append(f"margin: stored {m:.6g}, re-check {rec.margin:.6g}")
+    sens = data.get("sensing") or {}
+    if sens.get("range") is not None and abs(sens["range"] - rec.delta) > 1e-12:
+        diffs.append(f"sensing range: stored {sens['range']}, model {rec.delta}")
+    if data.get("counterexample"):
+        x = np.array(data["counterexample"]["positions"], dtype=float)
+        ok, why = confirm_counterexample(model, rec, x)
+        if not ok:
+            diffs.append(f"counterexample not confirmed: {why}")
+    return Verification(rec, not diffs, tuple(diffs))
