@@ -34,6 +34,7 @@ __all__ = ["OPTIMAL", "INACCURATE", "NOT_NEEDED", "ConicResult", "solve_conic", 
 OPTIMAL = "optimal"
 INACCURATE = "optimal_inaccurate"
 NOT_NEEDED = "not_needed"  # closed form or direct evaluation: no solver was called
+LMI_TOL = 1e-7
 
 _STATUS = {
     "Solved": OPTIMAL,
@@ -65,12 +66,14 @@ def _clarabel_version() -> str:
     return getattr(clarabel, "__version__", "?")
 
 
-def solve_conic(q: np.ndarray, A: sp.csc_matrix, b: np.ndarray, cones: list[tuple[str, int]]) -> ConicResult:
+def solve_conic(q: np.ndarray, A: sp.csc_matrix, b: np.ndarray, cones: list[tuple[str, int]], *,
+                tol: float | None = None) -> ConicResult:
     """``min qᵀx`` s.t. ``A x + s = b``, ``s`` in the product of ``cones``.
 
     ``cones`` is a list of ``("zero"|"nonneg"|"psd", size)``; a ``psd`` cone of size n takes
     ``n(n+1)/2`` rows: the upper triangle column by column, off-diagonals scaled by √2
-    (Clarabel's convention, checked on this machine).
+    (Clarabel's convention, checked on this machine). ``tol`` sets Clarabel's gap and
+    feasibility tolerances (default: Clarabel's 1e-8).
     """
     import clarabel
 
@@ -78,6 +81,8 @@ def solve_conic(q: np.ndarray, A: sp.csc_matrix, b: np.ndarray, cones: list[tupl
     cl = [kinds[k](n) for k, n in cones if n > 0]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
+    if tol is not None:
+        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
     n = len(q)
     P = sp.csc_matrix((n, n))
     t0 = time.perf_counter()
@@ -110,31 +115,32 @@ def max_lp(A_ub: sp.spmatrix, b_ub: np.ndarray, lo: np.ndarray, hi: np.ndarray) 
 def chordal_cliques(pattern: sp.spmatrix) -> list[np.ndarray]:
     """Maximal cliques of a chordal extension of the symmetric ``pattern`` (n×n).
 
-    Ordering: reverse Cuthill–McKee (small bandwidth on strips and meshes), then the
-    elimination game gives the filled graph; each vertex with its later neighbours is a
-    clique, and the maximal ones are kept.
+    Ordering: greedy minimum degree; the elimination game gives the filled graph; each
+    vertex with its neighbours at elimination is a clique, and the maximal ones are kept.
     """
-    from scipy.sparse.csgraph import reverse_cuthill_mckee
-
     S = sp.csr_matrix(pattern)
     S = ((abs(S) + abs(S.T)) > 0).astype(np.int8).tocsr()
     n = S.shape[0]
     if n == 0:
         return []
-    perm = reverse_cuthill_mckee(S, symmetric_mode=True)[::-1]
-    pos = np.empty(n, dtype=int)
-    pos[perm] = np.arange(n)
     adj = [set() for _ in range(n)]
     rows, cols = S.nonzero()
     for r, c in zip(rows, cols):
         if r != c:
             adj[r].add(c)
+    # greedy minimum-degree elimination (ties: lowest index); records each vertex's
+    # neighbours at elimination time, which with the vertex form a clique of the fill
+    alive = set(range(n))
     later = []
-    for v in perm:  # elimination game in order `perm`
-        nb = {u for u in adj[v] if pos[u] > pos[v]}
+    while alive:
+        v = min(alive, key=lambda u: (len(adj[u]), u))
+        nb = set(adj[v])
         later.append((v, nb))
         for a in nb:
+            adj[a].discard(v)
             adj[a].update(nb - {a})
+        alive.discard(v)
+        adj[v] = set()
     cliques = [frozenset({v} | nb) for v, nb in later]
     cliques.sort(key=len, reverse=True)
     kept: list[frozenset] = []
@@ -145,16 +151,22 @@ def chordal_cliques(pattern: sp.spmatrix) -> list[np.ndarray]:
 
 
 def max_lmi(F: list[sp.spmatrix], F0: sp.spmatrix, G: sp.spmatrix, lo: np.ndarray, hi: np.ndarray,
-            *, mu_cap: float, chordal: bool = True) -> tuple[ConicResult, np.ndarray | None, float | None, dict]:
+            *, mu_cap: float, chordal: bool = True, tie_break: float = 0.0) -> tuple[ConicResult, np.ndarray | None, float | None, dict]:
     """``max μ`` over ``(y, μ)`` s.t. ``Σ_j y_j F_j − μ F_0 ⪰ 0``, ``lo ≤ G y ≤ hi``, ``|μ| ≤ mu_cap``.
 
-    ``F_j`` and ``F_0`` are symmetric n×n. Returns the raw result, ``y``, ``μ`` and a dict of
+    ``F_j`` and ``F_0`` are symmetric n×n. ``tie_break`` > 0 adds ``tie_break · mean(y)`` to
+    the objective: the optimum of μ alone is often a whole face (a few weak edges fix μ, the
+    other gains are free), which leaves Clarabel at ``AlmostSolved``. Returns the raw result, ``y``, ``μ`` and a dict of
     structure statistics (``cliques``, ``largest_clique``).
     """
     p = len(F)
     n = F0.shape[0]
-    Fs = [sp.csc_matrix(f) for f in F]
     F0 = sp.csc_matrix(F0)
+    # congruence by diag(F_0)^(-1/2): same PSD cone and sparsity, unit diagonal in F_0
+    d = F0.diagonal()
+    sc = sp.diags(np.where(d > 0, 1.0 / np.sqrt(np.where(d > 0, d, 1.0)), 1.0))
+    F0 = sp.csc_matrix(sc @ F0 @ sc)
+    Fs = [sp.csc_matrix(sc @ sp.csc_matrix(f) @ sc) for f in F]
     pattern = abs(F0)
     for f in Fs:
         pattern = pattern + abs(f)
@@ -205,7 +217,11 @@ def max_lmi(F: list[sp.spmatrix], F0: sp.spmatrix, G: sp.spmatrix, lo: np.ndarra
     cones = [("zero", m_eq), ("nonneg", 2 * G.shape[0] + 2)] + [("psd", s) for s in psd_rows]
     q = np.zeros(nvar)
     q[p] = -1.0
-    res = solve_conic(q, A, b, cones)
+    q[:p] = -tie_break / max(p, 1)  # optional: among (near-)optimal μ prefer larger y (uniqueness)
+    # 1e-7: the normalised LMIs of long strips and random Laman frameworks have F_0 with
+    # condition numbers 1e5–1e9 (near-flexes); at 1e-8 Clarabel stops at AlmostSolved. The
+    # answer is re-checked by dense generalized eigenvalues anyway.
+    res = solve_conic(q, A, b, cones, tol=LMI_TOL)
     stats = {"cliques": len(cliques), "largest_clique": int(max((len(c) for c in cliques), default=0)),
              "matrix_size": int(n)}
     if res.x is None:

@@ -22,6 +22,17 @@ from ._interval import Neighbour, prove_edge
 __all__ = ["pointwise", "global_", "band", "local", "connectivity", "confirm"]
 
 
+_UNIFORM = ("closed form: with one gain bound for all, the margin is at most (gamma_ie + gamma_ke)/2 <= max gain "
+            "(test vector on one edge) and uniform maximal gains attain it; verify directed gains with pair_gains")
+
+
+def _lmi_check(stats):
+    Check, _ = _checks()
+    return Check("lmi_structure", None, float(stats["cliques"]),
+                 f"PSD constraint of size {stats['matrix_size']} split along a chordal extension into {stats['cliques']} "
+                 f"cliques (largest {stats['largest_clique']})")
+
+
 def _level():
     from .certify import Level
 
@@ -98,7 +109,7 @@ def pointwise(ctx, x):
         rows = sp.diags(1.0 / n2[active]) @ A[np.flatnonzero(active)]
         A_ub = sp.hstack([rows, np.ones((rows.shape[0], 1))])
         lo = np.where(free, ctx.lo, 0.0)
-        hi = np.where(free, ctx.hi, 0.0)
+        hi = np.where(free, ctx.hi_vec, 0.0)
         res, y, lp_margin = _conic.max_lp(A_ub, np.zeros(rows.shape[0]), lo, hi)
         solver = _solver(res)
         if y is None:
@@ -152,24 +163,29 @@ def global_(ctx):
     extra = ""
     if cyc == 0:
         checks.append(Check("gain_set", None, float(g.V), "tree: B^T B is positive definite, the LMI's gain set is full-dimensional"))
-        if ctx.gains is None:
-            res, y, _, _ = _conic.max_lmi(terms, sp.csr_matrix(BtB), sp.eye(g.V), np.full(g.V, ctx.lo), np.full(g.V, ctx.hi),
-                                       mu_cap=10.0 * ctx.hi * max(g.E, 1))
+        if ctx.gains is None and ctx.uniform:
+            gvec, solver = np.full(g.V, ctx.hi), _no_solver(_UNIFORM)
+        elif ctx.gains is None:
+            res, y, _, st = _conic.max_lmi(terms, sp.csr_matrix(BtB), sp.eye(g.V), np.full(g.V, ctx.lo), ctx.hi_vec,
+                                           mu_cap=10.0 * ctx.hi * max(g.E, 1))
             solver = _solver(res)
+            checks.append(_lmi_check(st))
             if y is None:
                 return _global_fail(ctx, solver, checks)
-            gvec = np.clip(y, ctx.lo, ctx.hi)
+            gvec = np.clip(y, ctx.lo, ctx.hi_vec)
         else:
             gvec, solver = ctx.gains, _no_solver("eigenvalues of fixed gains")
         M = g.sym_q(gvec, terms)
         mu_re = float(sla.eigh(M, BtB, eigvals_only=True)[0])
     else:
-        Z = sla.null_space(B)
-        U = sla.orth(B.T)
-        lam, vec = np.linalg.eigh(U.T @ BtB @ U)
-        Wn = U @ vec @ np.diag(lam ** -0.5)
-        A_face = np.column_stack([(S @ Z).ravel() for S in terms])
-        P = sla.null_space(A_face, rcond=1e-10)
+        Z = _cycle_basis(g)  # sparse (E, cyc), entries ±1
+        lam, vec = np.linalg.eigh(BtB)
+        keep = lam > 1e-9 * lam.max()
+        Wn = vec[:, keep] @ np.diag(lam[keep] ** -0.5)  # orthonormal range(Bᵀ), scaled: Wnᵀ BᵀB Wn = I
+        A_face = sp.hstack([sp.csr_matrix((S @ Z).reshape(-1, 1)) for S in terms]).tocsc()
+        gram = (A_face.T @ A_face).toarray()
+        lg, vg = np.linalg.eigh(gram)
+        P = vg[:, lg <= 1e-10 * max(lg.max(), 1e-300)]
         Nw = g.nodewise_basis()
         resid = np.linalg.norm(Nw - P @ (P.T @ Nw)) / max(np.linalg.norm(Nw), 1e-300)
         collapse = P.shape[1] == Nw.shape[1] and resid < 1e-8
@@ -182,17 +198,17 @@ def global_(ctx):
         checks.append(Check("face_dim", None, float(P.shape[1]), why + extra))
         checks.append(Check("nodewise_collapse", collapse, float(Nw.shape[1]), "dimension of the node-wise gain space"))
         if ctx.gains is None:
-            if collapse:
-                # max over c in [lo, hi]^N of lambda_min(diag(c) on 1-perp) is max(c) = hi: uniform gains
-                gvec = np.full(g.V, ctx.hi)
-                solver = _no_solver("closed form: node-wise gains, mu* = max gain")
+            if collapse or ctx.uniform:
+                # node-wise D = diag(c): lambda_min of D on 1-perp grows with every c_i, so c_i = its upper bound
+                gvec = ctx.hi_vec.copy()
+                solver = _no_solver(_UNIFORM if ctx.uniform else "closed form: node-wise gains at their upper bounds")
             else:
                 F = []
                 for j in range(P.shape[1]):
                     Mj = sum(P[v, j] * terms[v] for v in range(g.V) if P[v, j] != 0.0)
                     F.append(sp.csr_matrix(Wn.T @ (Mj @ Wn)))
                 res, y, _, _ = _conic.max_lmi(F, sp.eye(Wn.shape[1]), sp.csr_matrix(P), np.full(g.V, ctx.lo),
-                                           np.full(g.V, ctx.hi), mu_cap=10.0 * ctx.hi * g.E, chordal=False)
+                                              ctx.hi_vec, mu_cap=10.0 * ctx.hi * g.E, chordal=False)
                 solver = _solver(res)
                 if y is None:
                     return _global_fail(ctx, solver, checks)
@@ -200,7 +216,7 @@ def global_(ctx):
         else:
             gvec, solver = ctx.gains, _no_solver("eigenvalues of fixed gains")
         M = g.sym_q(gvec, terms)
-        face_res = float(np.linalg.norm(M @ Z) / max(np.linalg.norm(M), 1e-300))
+        face_res = float(np.linalg.norm(M @ Z.toarray()) / max(np.linalg.norm(M) * np.sqrt(Z.shape[1]), 1e-300))
         in_face = face_res <= 1e-9
         checks.append(Check("in_face", in_face, face_res, "|sym Q(gamma) Z| / |sym Q(gamma)| (tol 1e-9)"))
         mu_re = float(np.linalg.eigvalsh(Wn.T @ M @ Wn)[0]) if in_face else None
@@ -223,6 +239,55 @@ def global_(ctx):
                    "; no realisable counterexample found (the LMI treats gradients as free, which is conservative on cycles)")
     return ctx.base(L.GLOBAL, certified=certified, margin=mu_re, gains=g.gain_list(gvec), reason=reason,
                     solver=solver, checks=checks, counterexample=cx)
+
+
+def _cycle_basis(g) -> sp.csr_matrix:
+    """Fundamental cycles of a BFS spanning forest: sparse (E, E − rank B), B z = 0."""
+    parent = {}
+    pedge = {}
+    inc = g.incident()
+    for root in range(g.n):
+        if root in parent:
+            continue
+        parent[root] = None
+        queue = [root]
+        while queue:
+            a = queue.pop(0)
+            for e in inc[a]:
+                i, k = g.edges[e]
+                b = k if a == i else i
+                if b not in parent:
+                    parent[b], pedge[b] = a, e
+                    queue.append(b)
+    tree = set(pedge.values())
+
+    def path(v):  # edges from v up to its root, with orientation signs of walking upwards
+        out = []
+        while parent[v] is not None:
+            e = pedge[v]
+            i, _ = g.edges[e]
+            out.append((e, v, 1.0 if v == i else -1.0))  # walking v → parent
+            v = parent[v]
+        return out
+
+    rows, cols, vals = [], [], []
+    c = 0
+    for e, (i, k) in enumerate(g.edges):
+        if e in tree:
+            continue
+        # cycle: i → k along e (z_e = +1: B z adds +1 at i, −1 at k), then k → root → i
+        coef = {e: 1.0}
+        for f, v, sgn in path(k):
+            coef[f] = coef.get(f, 0.0) + sgn
+        for f, v, sgn in path(i):
+            coef[f] = coef.get(f, 0.0) - sgn
+        for f, v in coef.items():
+            if v != 0.0:
+                rows.append(f)
+                cols.append(c)
+                vals.append(v)
+        c += 1
+    return sp.csr_matrix((vals, (rows, cols)), shape=(g.E, c))
 
 
 def _global_fail(ctx, solver, checks):
@@ -394,12 +459,12 @@ def band(ctx, *, sos: bool):
     lp_margin = None
     if ctx.gains is None:
         A_ub = sp.hstack([rows, np.ones((g.E, 1))])
-        res, y, lp_margin = _conic.max_lp(A_ub, np.zeros(g.E), np.full(g.V, ctx.lo), np.full(g.V, ctx.hi))
+        res, y, lp_margin = _conic.max_lp(A_ub, np.zeros(g.E), np.full(g.V, ctx.lo), ctx.hi_vec)
         solver = _solver(res)
         if y is None:
             return ctx.base(L.BAND, certified=False, margin=None, gains=(), reason=_status_reason(res.status),
                             solver=solver, checks=checks)
-        gvec = np.clip(y, ctx.lo, ctx.hi)
+        gvec = np.clip(y, ctx.lo, ctx.hi_vec)
     else:
         gvec, solver = ctx.gains, _no_solver("closed-form bounds of fixed gains")
     per_edge = -(rows @ gvec)
@@ -536,7 +601,6 @@ def _confirm_band(ctx, gvec, x, e) -> bool:
 # -- local --------------------------------------------------------------------------------
 def local(ctx):
     import casadi as ca
-    import control
 
     from . import geometry
 
@@ -553,6 +617,8 @@ def local(ctx):
         why = rig.explain() if not rig.rigid else "some desired distances exceed delta, so those pairs are not sensed at the target"
         return ctx.base(L.LOCAL, certified=False, margin=None, gains=gl, solver=_no_solver("not attempted"), checks=checks,
                         reason=f"no local certificate: {why}", configuration=tuple(map(tuple, xs.tolist())))
+    import control
+
     fns = ctx.functions()
     fi = _fidx(ctx)
     X = ca.SX.sym("x", g.n, 2)
@@ -567,7 +633,9 @@ def local(ctx):
     P = vec[:, keep]
     Wn = P @ np.diag(lam[keep] ** -0.5)
     minimal = g.E == rig.rank
-    if ctx.gains is None:
+    if ctx.gains is None and ctx.uniform and minimal:
+        gvec, solver = np.full(g.V, ctx.hi), _no_solver(_UNIFORM)
+    elif ctx.gains is None:
         if minimal:
             # w-coordinates (g_e = d_e w_e): S_v ∘ K with K_ef = <d_e, d_f>, line-graph sparsity
             ii = [i for i, _ in g.edges]
@@ -576,17 +644,18 @@ def local(ctx):
             K = D @ D.T
             F = [sp.csr_matrix(S.multiply(K)) for S in terms]
             F0 = sp.csr_matrix(sp.csr_matrix(B.T @ B).multiply(K))
-            res, y, _, _ = _conic.max_lmi(F, F0, sp.eye(g.V), np.full(g.V, ctx.lo), np.full(g.V, ctx.hi),
-                                       mu_cap=10.0 * ctx.hi * g.E)
+            res, y, _, st = _conic.max_lmi(F, F0, sp.eye(g.V), np.full(g.V, ctx.lo), ctx.hi_vec,
+                                           mu_cap=10.0 * ctx.hi * g.E)
+            checks.append(_lmi_check(st))
         else:
             F = [sp.csr_matrix(Wn.T @ (Ghat.T @ np.kron(I2, S.toarray()) @ Ghat) @ Wn) for S in terms]
-            res, y, _, _ = _conic.max_lmi(F, sp.eye(Wn.shape[1]), sp.eye(g.V), np.full(g.V, ctx.lo), np.full(g.V, ctx.hi),
-                                       mu_cap=10.0 * ctx.hi * g.E, chordal=False)
+            res, y, _, _ = _conic.max_lmi(F, sp.eye(Wn.shape[1]), sp.eye(g.V), np.full(g.V, ctx.lo), ctx.hi_vec,
+                                          mu_cap=10.0 * ctx.hi * g.E, chordal=False)
         solver = _solver(res)
         if y is None:
             return ctx.base(L.LOCAL, certified=False, margin=None, gains=(), reason=_status_reason(res.status),
                             solver=solver, checks=checks)
-        gvec = np.clip(y, ctx.lo, ctx.hi)
+        gvec = np.clip(y, ctx.lo, ctx.hi_vec)
     else:
         gvec, solver = ctx.gains, _no_solver("eigenvalues of fixed gains")
     M = Ghat.T @ np.kron(I2, g.sym_q(gvec, terms)) @ Ghat

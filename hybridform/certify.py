@@ -136,7 +136,7 @@ class Certificate:
             "counterexample": pos(self.counterexample),
             "configuration": pos(self.configuration),
             "solver": {"name": self.solver.name, "status": self.solver.status, "time_s": float(self.solver.time_s)},
-            "checks": [{"name": c.name, "passed": c.passed,
+            "checks": [{"name": c.name, "passed": None if c.passed is None else bool(c.passed),
                         "value": None if c.value is None or not math.isfinite(c.value) else float(c.value),
                         "detail": c.detail} for c in self.checks],
             "sensing": {"range": self.delta, "band": self.band},
@@ -178,6 +178,18 @@ class _Ctx:
     source: str
     notes: tuple[Check, ...]
     seed: int
+    robot_max: np.ndarray | None = None  # per-robot upper gain bounds (None: uniform hi)
+
+    @property
+    def uniform(self) -> bool:
+        return self.robot_max is None
+
+    @property
+    def hi_vec(self) -> np.ndarray:
+        """Upper bound of each directed gain variable."""
+        if self.robot_max is None:
+            return np.full(self.graph.V, self.hi)
+        return self.robot_max[self.graph.var_robot()]
 
     def floor(self, gvec: np.ndarray | None = None) -> float:
         scale = self.hi if gvec is None or gvec.size == 0 else max(float(np.max(np.abs(gvec))), 1e-300)
@@ -195,7 +207,7 @@ class _Ctx:
                            delta=self.delta, band=self.band, gain_bounds=(self.lo, self.hi), **kw)
 
 
-def _context(model: Model, formation: str, level, gains, seed: int) -> tuple[_Ctx, Level]:
+def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_max=None) -> tuple[_Ctx, Level]:
     try:
         lev = Level(level) if not isinstance(level, Level) else level
     except ValueError:
@@ -231,12 +243,22 @@ def _context(model: Model, formation: str, level, gains, seed: int) -> tuple[_Ct
             notes.append(Check("undeclared_gains", None, float(len(missing)),
                                "taken as 0: " + ", ".join(f"gamma_{i + 1}{k + 1}" for i, k in missing[:20])
                                + (" ..." if len(missing) > 20 else "")))
-    ctx = _Ctx(model, formation, g, model.sensing.range, model.sensing.band, lo, hi, gvec, source, tuple(notes), seed)
+    rmax = None
+    if robot_gain_max is not None:
+        rmax = np.asarray(robot_gain_max, dtype=float)
+        if rmax.shape != (model.team.robots,) or not np.all(np.isfinite(rmax)) or np.any(rmax <= lo):
+            raise CertificationError(f"robot_gain_max: expected {model.team.robots} finite bounds above the lower gain "
+                                     f"bound {lo:g}, got {robot_gain_max!r}; fix: one upper bound per robot")
+        hi = float(rmax.max())
+        notes.append(Check("robot_gain_max", None, hi, "per-robot upper gain bounds: " +
+                           ", ".join(f"{i + 1}: {v:g}" for i, v in enumerate(rmax[:20]))))
+    ctx = _Ctx(model, formation, g, model.sensing.range, model.sensing.band, lo, hi, gvec, source, tuple(notes), seed,
+               rmax)
     return ctx, lev
 
 
 def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=None, sos: bool | None = None,
-            seed: int = 0) -> Certificate:
+            seed: int = 0, robot_gain_max=None) -> Certificate:
     """Certify (or refute) a directed-gain set for one formation at one level.
 
     Parameters
@@ -255,6 +277,11 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
         ``band`` only: also run the SOS re-check (default: when the formation has ≤ 30 pairs).
     seed : int
         Seed of the counterexample searches (random starts).
+    robot_gain_max : sequence of N floats, optional
+        Search only: robot i's gains on its neighbours are at most ``robot_gain_max[i]``
+        (robots with different actuation). With the uniform bounds of the model file the
+        global and local searches have a closed-form optimum (uniform maximal gains); with
+        per-robot bounds they solve the LMI.
 
     Returns
     -------
@@ -265,7 +292,25 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
     CertificationError
         No ``[sensing]``, unknown formation or level, malformed ``at`` or gains.
     """
-    ctx, lev = _context(model, formation, level, gains, seed)
+    ctx, lev = _context(model, formation, level, gains, seed, robot_gain_max)
+    with _single_thread_blas():
+        return _certify(ctx, lev, model, at, sos)
+
+
+def _single_thread_blas():
+    """BLAS on one thread while certifying: the matrices are at most a few hundred wide,
+    and on this 2-core shared machine OpenBLAS's threads measured 10–70× slower eigh
+    (oversubscription). threadpoolctl switches it at run time."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: results are identical, only slower
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def _certify(ctx, lev, model, at, sos):
     from . import _levels
 
     if lev is Level.POINTWISE:

@@ -1,0 +1,278 @@
+"""Benchmark of the certifier on sparse graphs (issue 5, "Performance").
+
+Graphs: triangulated strips and random Laman graphs (Henneberg type-I; both minimally
+rigid, 2N − 3 pairs) and random trees, N robots, all desired distances O(1), sensing range
+δ = 1.5 × the longest desired distance, band 5 % of δ. Columns (seconds, median over
+``--repeat`` runs after one warm-up):
+
+* ``band_lp``    the band LP (closed-form bounds, sparse, Clarabel called directly);
+  ``lp_cvxpy``  the same LP through cvxpy + Clarabel (baseline);
+* ``bnb``        the interval branch-and-bound re-check of every edge at the LP's gains
+                 (no solver; stops early on an edge it refutes);
+* ``global``     ``certify(level="global")`` with the model's uniform bounds: facial
+                 reduction (cycle basis, face dimension, node-wise collapse), closed-form
+                 optimum, dense eigenvalue re-check;
+* ``lmi``        the gain-search LMI with per-robot upper bounds drawn in [0.3, 1]
+                 (without them the optimum is closed-form): the local LMI in edge coordinates
+                 on rigid graphs, the global LMI ``sym Q ⪰ μ BᵀB`` on trees, split along a
+                 chordal extension of the line graph (``cliques`` = count/largest);
+  ``lmi_cvxpy``  the same LMI as one dense PSD constraint in cvxpy + Clarabel (baseline,
+                 up to ``--baseline-max`` robots).
+
+Targets from the issue: band LP at N = 200 ≤ 1 s, LMIs at N = 100 ≤ 5 s.
+
+Run: ``PYTHONPATH=. python analysis/bench_certify.py --sizes 25 50 100 200 --repeat 3``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+
+def strip_model(n: int, delta_factor: float = 1.5):
+    """Triangulated strip: p_i = (i/2, (i mod 2)·√3/2), pairs (i, i+1), (i, i+2), all Δ = 1."""
+    import numpy as np
+
+    from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
+
+    p = np.array([[0.5 * i, (i % 2) * np.sqrt(3) / 2] for i in range(n)])
+    pairs = [(i, i + 1) for i in range(n - 1)] + [(i, i + 2) for i in range(n - 2)]
+    return _model(f"strip{n}", p, pairs, delta_factor, Dynamics, Formation, Model, Sensing, Team)
+
+
+def laman_model(n: int, seed: int = 0, delta_factor: float = 1.5):
+    """Random minimally rigid graph by Henneberg type-I steps: robot v is placed at a
+    random point of a strip of width 3 and joined to its two nearest predecessors (so
+    pairs stay local, as in a formation, and lengths stay O(1))."""
+    import numpy as np
+
+    from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
+
+    rng = np.random.default_rng(seed)
+    p = [np.zeros(2), np.array([1.0, 0.0])]
+    pairs = [(0, 1)]
+    for v in range(2, n):
+        q = np.array([rng.uniform(0.0, 0.45 * v), rng.uniform(-1.5, 1.5)])
+        d = np.linalg.norm(np.array(p) - q, axis=1)
+        a, b = np.argsort(d)[:2]
+        # keep the new robot at distance 0.6–1.2 from its anchors' midpoint (no long pairs)
+        mid = 0.5 * (p[a] + p[b])
+        u = q - mid
+        u = u / max(np.linalg.norm(u), 1e-12)
+        p.append(mid + rng.uniform(0.6, 1.2) * u)
+        pairs += [(int(min(a, v)), int(max(a, v))), (int(min(b, v)), int(max(b, v)))]
+    return _model(f"laman{n}", np.array(p), pairs, delta_factor, Dynamics, Formation, Model, Sensing, Team)
+
+
+def tree_model(n: int, seed: int = 0, delta_factor: float = 1.5):
+    """Random recursive tree (each robot hangs off one of the previous 6), unit distances."""
+    import numpy as np
+
+    from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
+
+    rng = np.random.default_rng(seed)
+    p = [np.zeros(2)]
+    pairs = []
+    for v in range(1, n):
+        a = int(rng.integers(max(0, v - 6), v))
+        ang = rng.uniform(0, 2 * np.pi)
+        p.append(p[a] + np.array([np.cos(ang), np.sin(ang)]))
+        pairs.append((a, v))
+    return _model(f"tree{n}", np.array(p), pairs, delta_factor, Dynamics, Formation, Model, Sensing, Team)
+
+
+def _model(name, p, pairs, delta_factor, Dynamics, Formation, Model, Sensing, Team):
+    import numpy as np
+
+    d = [float(np.linalg.norm(p[i] - p[k])) for i, k in pairs]
+    delta = delta_factor * max(d)
+    f = Formation(name="f", pairs=tuple(pairs), distances=tuple(d), shape=tuple(map(tuple, p.tolist())))
+    team = Team(robots=len(p), initial=tuple(map(tuple, p.tolist())), dynamics=Dynamics.SINGLE_INTEGRATOR, speed=None)
+    return Model(name=name, team=team, formations=(f,), sensing=Sensing(range=delta, band=0.05 * delta))
+
+
+def _median(fn, repeat):
+    fn()  # warm-up (imports, Clarabel's first-call set-up)
+    ts = []
+    out = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), out
+
+
+def _band_lp(model):
+    import numpy as np
+    import scipy.sparse as sp
+
+    from hybridform import _conic
+    from hybridform._gainsets import Graph
+
+    g = Graph.of(model.formations[0], model.team.robots)
+    a, Alpha, _ = g.band_coefficients(model.sensing.range, model.sensing.band)
+    Ssum = sp.csr_matrix((np.ones(g.V), (g.var_edge(), np.arange(g.V))), shape=(g.E, g.V))
+    rows = (sp.diags(1.0 / a) @ (Alpha - sp.diags(a) @ Ssum)).tocsr()
+    lo, hi = model.certify.gain_bounds
+
+    def run():
+        res, y, m = _conic.max_lp(sp.hstack([rows, np.ones((g.E, 1))]), np.zeros(g.E), np.full(g.V, lo), np.full(g.V, hi))
+        return res.status, m
+
+    def base():
+        import cvxpy as cp
+
+        y = cp.Variable(g.V)
+        m = cp.Variable()
+        prob = cp.Problem(cp.Maximize(m), [rows @ y + m <= 0, y >= lo, y <= hi])
+        prob.solve(solver=cp.CLARABEL)
+        return prob.status, m.value
+
+    return run, base, g
+
+
+def _lmi_parts(model, hi_vec):
+    """The search LMI with per-variable upper bounds: local (edge coordinates) on rigid
+    graphs, global (sym Q ⪰ μ BᵀB) on trees. Returns (ours, dense cvxpy baseline)."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    from hybridform import _conic
+    from hybridform._gainsets import Graph
+
+    g = Graph.of(model.formations[0], model.team.robots)
+    B = g.incidence()
+    terms = g.sym_q_terms()
+    if g.E == g.n - 1:
+        F, F0 = terms, sp.csr_matrix(B.T @ B)
+    else:
+        xs = np.asarray(model.formations[0].shape)
+        ii = [i for i, _ in g.edges]
+        kk = [k for _, k in g.edges]
+        D = xs[ii] - xs[kk]
+        K = D @ D.T
+        F = [sp.csr_matrix(S.multiply(K)) for S in terms]
+        F0 = sp.csr_matrix((B.T @ B).multiply(K))
+    lo = model.certify.gain_bounds[0]
+    hv = hi_vec[g.var_robot()]
+
+    def run():
+        res, y, mu, st = _conic.max_lmi(F, F0, sp.eye(g.V), np.full(g.V, lo), hv, mu_cap=10 * hv.max() * g.E)
+        return res.status, mu, st
+
+    def base():
+        import cvxpy as cp
+
+        y = cp.Variable(g.V)
+        mu = cp.Variable()
+        F0d = F0.toarray()
+        expr = sum(y[j] * f.toarray() for j, f in enumerate(F))
+        prob = cp.Problem(cp.Maximize(mu), [expr - mu * F0d >> 0, y >= lo, y <= hv])
+        try:
+            prob.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError:
+            return "solver_error", float("nan")
+        return prob.status, mu.value
+
+    return run, base
+
+
+def _bench_ctx(model):
+    from hybridform.certify import _context
+
+    return _context(model, "f", "band", None, 0)[0]
+
+
+def _lp_gains(model, g):
+    import numpy as np
+    import scipy.sparse as sp
+
+    from hybridform import _conic
+
+    a, Alpha, _ = g.band_coefficients(model.sensing.range, model.sensing.band)
+    Ssum = sp.csr_matrix((np.ones(g.V), (g.var_edge(), np.arange(g.V))), shape=(g.E, g.V))
+    rows = (sp.diags(1.0 / a) @ (Alpha - sp.diags(a) @ Ssum)).tocsr()
+    lo, hi = model.certify.gain_bounds
+    _, y, _ = _conic.max_lp(sp.hstack([rows, np.ones((g.E, 1))]), np.zeros(g.E), np.full(g.V, lo), np.full(g.V, hi))
+    return np.clip(y, lo, hi)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sizes", nargs="+", type=int, default=[25, 50, 100, 200])
+    ap.add_argument("--graphs", nargs="+", choices=["strip", "laman", "tree"],
+                    default=["strip", "laman", "tree"])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--baseline-max", type=int, default=50, help="largest N for the dense cvxpy LMI baseline")
+    ap.add_argument("--out", help="also write the table as JSON here")
+    args = ap.parse_args(argv)
+
+    import numpy as np
+
+    from hybridform._levels import _neighbours
+    from hybridform._interval import prove_edge
+    from hybridform.certify import certify
+
+    rows = []
+    print(f"{'graph':6} {'N':>4} {'E':>4} {'band_lp':>8} {'lp_cvxpy':>8} {'bnb':>8} {'global':>8} {'lmi':>8} "
+          f"{'lmi_cvxpy':>9} {'cliques':>8}  notes")
+    makers = {"strip": strip_model, "laman": lambda n: laman_model(n, seed=args.seed),
+              "tree": lambda n: tree_model(n, seed=args.seed)}
+    for kind in args.graphs:
+        for n in args.sizes:
+            model = makers[kind](n)
+            run, base, g = _band_lp(model)
+            t_lp, (st_lp, m_lp) = _median(run, args.repeat)
+            t_lpb, (st_b, m_b) = _median(base, 1)
+            # B&B re-check at the LP's gains, every edge
+            from hybridform import _conic
+            import scipy.sparse as sp
+
+            ctx = _bench_ctx(model)
+            gl = _lp_gains(model, g)
+
+            def bnb():
+                out = []
+                for e in range(g.E):
+                    S, nbs, _ = _neighbours(ctx, gl, e)
+                    out.append(prove_edge(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band).proved)
+                return sum(out)
+
+            t_bnb, nproved = _median(bnb, 1)
+            t_gl, cg = _median(lambda: certify(model, formation="f", level="global"), args.repeat)
+            hi_vec = np.random.default_rng(args.seed + n).uniform(0.3, 1.0, size=n)
+            lrun, lbase = _lmi_parts(model, hi_vec)
+            t_lmi, (st_l, mu_l, stats) = _median(lrun, args.repeat)
+            if n <= args.baseline_max:
+                t_lb, (st_lb, mu_lb) = _median(lbase, 1)
+                lb = f"{t_lb:9.3f}"
+                rel = abs((mu_lb if mu_lb is not None else np.nan) - (mu_l if mu_l is not None else np.nan))
+                note_b = f"cvxpy mu {mu_lb:.5g} ({st_lb}), |diff| {rel:.1e}"
+            else:
+                t_lb, lb, note_b, st_lb = None, f"{'skip':>9}", "cvxpy LMI skipped", None
+            mu_s = "n/a" if mu_l is None else f"{mu_l:.5g}"
+            notes = (f"band m={m_lp:.4g} [{st_lp}; cvxpy {st_b}], bnb {nproved}/{g.E} proved; "
+                     f"global {'certified' if cg.certified else 'not certified'} mu={cg.margin:.3g}; "
+                     f"lmi mu={mu_s} [{st_l}]; {note_b}")
+            print(f"{kind:6} {n:4d} {g.E:4d} {t_lp:8.3f} {t_lpb:8.3f} {t_bnb:8.3f} {t_gl:8.3f} {t_lmi:8.3f} {lb} "
+                  f"{stats['cliques']:4d}/{stats['largest_clique']:<3d}  {notes}")
+            sys.stdout.flush()
+            rows.append(dict(graph=kind, N=n, E=g.E, band_lp_s=t_lp, band_lp_cvxpy_s=t_lpb, bnb_s=t_bnb,
+                             bnb_proved=int(nproved), global_s=t_gl, lmi_s=t_lmi, lmi_status=st_l,
+                             lmi_cvxpy_s=t_lb, lmi_cvxpy_status=st_lb, cliques=stats["cliques"],
+                             largest_clique=stats["largest_clique"], band_margin=m_lp,
+                             lmi_mu=mu_l, global_certified=cg.certified, global_margin=cg.margin))
+    if args.out:
+        import json
+
+        with open(args.out, "w", encoding="utf-8") as fh:
+            json.dump(rows, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

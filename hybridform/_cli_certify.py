@@ -1,0 +1,102 @@
+"""``hybridform certify``: the certify verb (registered by :mod:`hybridform.cli`).
+
+``hybridform certify MODEL --formation NAME --level {pointwise,global,band,local}
+[--json OUT] [--at X1 Y1 X2 Y2 ...] [--no-sos] [--seed S]`` and
+``hybridform certify --verify CERT.json MODEL``.
+Exit 0 certified (or: the saved certificate re-checks as certified), 1 not certified
+(a verdict), 2 invalid input (raised as HybridformError; cli.main prints one line).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from .errors import CertificationError
+
+__all__ = ["add_parser"]
+
+_LEVELS = ("pointwise", "global", "band", "local")
+
+
+def add_parser(sub) -> None:
+    c = sub.add_parser("certify", help="certify directed gains under limited sensing (Sec. 5)",
+                       description="Certify, or refute with a counterexample, the directed gains of one formation "
+                                   "under limited sensing. Exit 0 certified, 1 not certified, 2 invalid input.")
+    c.add_argument("model", help="model file (TOML)")
+    c.add_argument("--formation", help="formation name (default: the only one, if the model has one)")
+    c.add_argument("--level", choices=_LEVELS, help="which inequality to certify")
+    c.add_argument("--json", metavar="OUT", help="write the certificate as JSON (atomically)")
+    c.add_argument("--at", nargs="+", type=float, metavar="X",
+                   help="pointwise level: positions x1 y1 x2 y2 ... (default: the model's initial positions)")
+    c.add_argument("--no-sos", action="store_true", help="band level: skip the SOS re-check")
+    c.add_argument("--seed", type=int, default=0, help="seed of the counterexample searches (default 0)")
+    c.add_argument("--verify", metavar="CERT", help="re-check a saved certificate against MODEL without a solver")
+    c.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from .certify import certify, verify_certificate
+    from .modelfile import load
+
+    model = load(args.model)
+    if args.verify:
+        try:
+            with open(args.verify, encoding="utf-8") as fh:
+                data = json.load(fh)
+        except FileNotFoundError:
+            raise CertificationError(f"{args.verify}: no such file; fix: pass a certificate written by --json") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise CertificationError(f"{args.verify}: not valid JSON ({exc}); fix: pass a certificate written by --json") from None
+        if not isinstance(data, dict):
+            raise CertificationError(f"{args.verify}: expected a JSON object; fix: pass a certificate written by --json")
+        v = verify_certificate(model, data)
+        _print(v.recomputed)
+        if v.agrees:
+            print(f"re-check agrees with {args.verify}")
+        else:
+            for d in v.differences:
+                print(f"re-check DISAGREES with {args.verify}: {d}")
+        return 0 if (v.agrees and v.recomputed.certified) else 1
+    if args.level is None:
+        raise CertificationError("certify: --level is required; fix: add --level with one of " + ", ".join(_LEVELS))
+    formation = args.formation
+    if formation is None:
+        if len(model.formations) != 1:
+            raise CertificationError(f"{args.model}: formations: the model has {len(model.formations)} formations; "
+                                     f"fix: choose one with --formation ({', '.join(model.formation_names)})")
+        formation = model.formations[0].name
+    at = None
+    if args.at is not None:
+        n = model.team.robots
+        if len(args.at) != 2 * n:
+            raise CertificationError(f"--at: {len(args.at)} numbers for {n} robots; fix: give x1 y1 ... x{n} y{n} "
+                                     f"({2 * n} numbers)")
+        at = np.array(args.at, dtype=float).reshape(n, 2)
+    cert = certify(model, formation=formation, level=args.level, at=at, sos=False if args.no_sos else None,
+                   seed=args.seed)
+    _print(cert)
+    if args.json:
+        cert.write_json(args.json)
+        print(f"certificate written to {args.json}")
+    return 0 if cert.certified else 1
+
+
+def _print(c) -> None:
+    verdict = "CERTIFIED" if c.certified else "NOT CERTIFIED"
+    margin = "n/a" if c.margin is None else f"{c.margin:.6g}"
+    print(f"{verdict}: formation {c.formation!r}, level {c.level.value}, margin {margin}")
+    print(f"  claim: {c.level.claim}")
+    print(f"  {c.reason}")
+    print(f"  solver: {c.solver.name}, status {c.solver.status}, {c.solver.time_s:.3f} s; gains: {c.gains_source}")
+    if c.gains:
+        shown = ", ".join(f"g{i + 1}{k + 1}={g:.4g}" for i, k, g in c.gains[:12])
+        print(f"  gains (robot,neighbour): {shown}{' ...' if len(c.gains) > 12 else ''}")
+    for ch in c.checks:
+        mark = {True: "ok", False: "FAIL", None: "--"}[ch.passed]
+        val = "" if ch.value is None else f" = {ch.value:.6g}"
+        print(f"  [{mark}] {ch.name}{val}: {ch.detail}")
+    if c.counterexample is not None:
+        pos = "; ".join(f"{k + 1}: ({x:.4g}, {y:.4g})" for k, (x, y) in enumerate(c.counterexample))
+        print(f"  counterexample positions: {pos}")
