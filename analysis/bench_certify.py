@@ -213,8 +213,8 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from hybridform._levels import _neighbours
     from hybridform._interval import prove_edge
+    from hybridform._levels import _neighbours
     from hybridform.certify import certify
 
     rows = []
@@ -229,8 +229,6 @@ def main(argv=None) -> int:
             t_lp, (st_lp, m_lp) = _median(run, args.repeat)
             t_lpb, (st_b, m_b) = _median(base, 1)
             # B&B re-check at the LP's gains, every edge
-            from hybridform import _conic
-            import scipy.sparse as sp
 
             ctx = _bench_ctx(model)
             gl = _lp_gains(model, g)

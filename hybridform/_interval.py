@@ -242,6 +242,9 @@ def prove_edge(S: float, tau: float, dist: float, neighbours, delta: float, band
         if low >= 0:  # a feasible point violates the claim: stop, it is refuted
             worst_upper = max(worst_upper, up)
             return EdgeProof(False, worst_upper, best_lower, wit_rho, wit_x, total_boxes, False)
+        if up - low <= 1e-2 * span:  # bounds are tight and straddle 0: the relaxed max is ≈ 0, give up
+            worst_upper = max(worst_upper, up)
+            return EdgeProof(False, worst_upper, best_lower, wit_rho, wit_x, total_boxes, False)
         if depth >= max_depth or nodes >= max_nodes:
             worst_upper = max(worst_upper, up)
             exhausted = True

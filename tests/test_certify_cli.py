@@ -1,0 +1,110 @@
+"""``hybridform certify``: exit codes, JSON output, --verify, input errors."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import pytest
+
+from hybridform.cli import main
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CHAIN = str(ROOT / "models" / "chain3_limited_range.toml")
+TRIANGLE = str(ROOT / "models" / "triangle_limited_range.toml")
+FIG5 = str(ROOT / "models" / "fig5_line_triangle.toml")
+
+BAD_GAINS = """
+name = "chain-bad"
+[team]
+robots = 3
+dynamics = "single_integrator"
+initial = [[0.0, 0.0], [1.2, 0.1], [2.1, 0.6]]
+[formations.chain]
+distances = [[1, 2, 1.0], [2, 3, 1.0]]
+pair_gains = [[1, 2, 0.05], [2, 1, 1.0], [2, 3, 0.05], [3, 2, 0.05]]
+[sensing]
+range = 1.5
+band = 0.1
+"""
+
+NO_SENSING = """
+name = "no-sensing"
+[team]
+robots = 3
+dynamics = "single_integrator"
+initial = [[0.0, 0.0], [1.2, 0.1], [2.1, 0.6]]
+[formations.chain]
+distances = [[1, 2, 1.0], [2, 3, 1.0]]
+"""
+
+
+@pytest.mark.parametrize("level", ["pointwise", "global", "band"])
+def test_certified_exit_0_and_json(tmp_path, capsys, level):
+    out = tmp_path / "cert.json"
+    assert main(["certify", CHAIN, "--formation", "chain", "--level", level, "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["certified"] is True and data["level"] == level
+    assert "CERTIFIED" in capsys.readouterr().out
+    assert not list(tmp_path.glob(".cert-*"))  # the temporary file was renamed away
+    assert main(["certify", "--verify", str(out), CHAIN]) == 0
+
+
+def test_not_certified_exit_1_with_counterexample(tmp_path, capsys):
+    model = tmp_path / "bad.toml"
+    model.write_text(BAD_GAINS)
+    out = tmp_path / "c.json"
+    assert main(["certify", str(model), "--level", "global", "--json", str(out)]) == 1
+    data = json.loads(out.read_text())
+    assert data["certified"] is False
+    assert len(data["counterexample"]["positions"]) == 3
+    assert "NOT CERTIFIED" in capsys.readouterr().out
+    # the saved refutation re-checks (and is still "not certified": exit 1)
+    assert main(["certify", "--verify", str(out), str(model)]) == 1
+    assert "agrees" in capsys.readouterr().out
+
+
+def test_local_on_a_chain_is_a_verdict_not_an_error():
+    assert main(["certify", CHAIN, "--level", "local"]) == 1
+
+
+def test_no_sensing_is_invalid_input(tmp_path, capsys):
+    model = tmp_path / "ns.toml"
+    model.write_text(NO_SENSING)
+    assert main(["certify", str(model), "--level", "band"]) == 2
+    err = capsys.readouterr().err
+    assert "sensing" in err and "fix" in err and len(err.strip().splitlines()) == 1
+
+
+def test_unknown_formation_is_invalid_input(capsys):
+    assert main(["certify", FIG5, "--formation", "square", "--level", "band"]) == 2
+    err = capsys.readouterr().err
+    assert "square" in err and "triangle" in err
+
+
+def test_ambiguous_formation_and_missing_level(capsys):
+    assert main(["certify", FIG5, "--level", "band"]) == 2
+    assert "--formation" in capsys.readouterr().err
+    assert main(["certify", CHAIN]) == 2
+    assert "--level" in capsys.readouterr().err
+
+
+def test_bad_at_and_bad_level(capsys):
+    assert main(["certify", CHAIN, "--level", "pointwise", "--at", "0", "0", "1"]) == 2
+    assert "--at" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["certify", CHAIN, "--level", "everywhere"])
+    assert e.value.code == 2
+
+
+def test_verify_rejects_garbage(tmp_path, capsys):
+    p = tmp_path / "x.json"
+    p.write_text("{not json")
+    assert main(["certify", "--verify", str(p), CHAIN]) == 2
+    p.write_text(json.dumps({"level": "band"}))
+    assert main(["certify", "--verify", str(p), CHAIN]) == 2
+    assert main(["certify", "--verify", str(tmp_path / "missing.json"), CHAIN]) == 2
+
+
+def test_pointwise_at(capsys):
+    assert main(["certify", TRIANGLE, "--level", "pointwise", "--at", "0", "0", "1.2", "0", "0.5", "1.0"]) == 0

@@ -1,0 +1,186 @@
+"""Verdicts of the certificate levels, counterexamples, JSON round trips, solver statuses."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+import hybridform
+from hybridform import _conic
+from hybridform.certify import Level, certify, confirm_counterexample, verify_certificate
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CHAIN = ROOT / "models" / "chain3_limited_range.toml"
+TRIANGLE = ROOT / "models" / "triangle_limited_range.toml"
+
+
+def chain_condition(g12, g21, g23, g32):
+    """DESIGN §2.2: dW12/dt + dW23/dt < 0 for all states with non-zero gradients iff this."""
+    return g12 + g21 > 0 and 4 * (g12 + g21) * (g23 + g32) > (g21 + g23) ** 2
+
+
+def _chain_gains(g12, g21, g23, g32):
+    return [(0, 1, g12), (1, 0, g21), (1, 2, g23), (2, 1, g32)]
+
+
+@pytest.fixture(scope="module")
+def chain():
+    return hybridform.load(CHAIN)
+
+
+@pytest.mark.parametrize("gains", [(1.0, 0.1, 0.1, 1.0), (0.3, 0.9, 0.9, 0.3), (0.05, 1.0, 1.0, 0.05)])
+def test_chain_closed_form_accepted(chain, gains):
+    assert chain_condition(*gains)
+    c = certify(chain, formation="chain", level="global", gains=_chain_gains(*gains))
+    assert c.certified and c.margin > 0
+    # reference: the closed form's matrix M against the normalisation BᵀB = [[2, −1], [−1, 2]]
+    g12, g21, g23, g32 = gains
+    M = np.array([[g12 + g21, -(g21 + g23) / 2], [-(g21 + g23) / 2, g23 + g32]])
+    import scipy.linalg as sla
+
+    mu = sla.eigh(M, np.array([[2.0, -1.0], [-1.0, 2.0]]), eigvals_only=True)[0]
+    assert c.margin == pytest.approx(mu, rel=1e-12)  # both are one 2×2 generalized eigenvalue
+
+
+@pytest.mark.parametrize("gains", [(0.05, 1.0, 0.05, 0.05), (0.0, 1.0, 0.3, 0.0)])
+def test_chain_closed_form_refused_with_counterexample(chain, gains):
+    assert not chain_condition(*gains)
+    c = certify(chain, formation="chain", level="global", gains=_chain_gains(*gains))
+    assert not c.certified
+    assert c.counterexample is not None
+    x = np.array(c.counterexample)
+    # the counterexample: every edge in range, W_tot grows (direct CasADi evaluation)
+    from hybridform.symbolic import build_formation
+
+    fns = build_formation(chain.formation("chain"), 3)
+    G = np.zeros((3, 3))
+    for i, k, v in _chain_gains(*gains):
+        G[i, k] = v
+    assert np.all(np.linalg.norm(x[[0, 1]] - x[[1, 2]], axis=1) <= chain.sensing.range)
+    assert float(np.sum(np.array(fns.dWdt(x, G, chain.sensing.range)))) > 0
+    assert confirm_counterexample(chain, c, x)[0]
+
+
+def test_declared_gains_are_verified_not_replaced(chain):
+    c = certify(chain, formation="chain", level="band")
+    assert c.gains_source == "declared"
+    assert sorted(c.gains) == sorted(_chain_gains(1.0, 0.1, 0.1, 1.0))
+    assert c.certified
+    assert c.check("interval_bnb").passed and c.check("sos_putinar").passed
+
+
+def test_band_refused_with_a_counterexample_that_grows(chain):
+    # middle robot pulls hard towards 1: edge 2–3 can grow when it is near δ
+    bad = _chain_gains(0.05, 1.0, 0.05, 0.05)
+    c = certify(chain, formation="chain", level="band", gains=bad)
+    assert not c.certified and c.margin < 0
+    x = np.array(c.counterexample)
+    d = np.linalg.norm(x[[0, 1]] - x[[1, 2]], axis=1)
+    assert np.all(d <= chain.sensing.range)
+    assert d[1] >= chain.sensing.range - chain.sensing.band  # the growing edge is in the band
+    assert confirm_counterexample(chain, c, x)[0]
+
+
+def test_pointwise_search_and_counterexample(chain):
+    c = certify(chain, formation="chain", level="pointwise", gains=None)
+    assert c.gains_source == "declared"  # the model declares pair_gains
+    assert c.certified
+    x = np.array([[0.0, 0.0], [1.3, 0.0], [2.7, 0.0]])  # both edges stretched
+    bad = _chain_gains(0.05, 1.0, 1.0, 0.05)
+    c2 = certify(chain, formation="chain", level="pointwise", gains=bad, at=x)
+    assert not c2.certified
+    assert c2.counterexample is not None and confirm_counterexample(chain, c2, c2.counterexample)[0]
+
+
+def test_search_on_the_triangle_every_level():
+    m = hybridform.load(TRIANGLE)
+    for lev in Level:
+        c = certify(m, formation="triangle", level=lev)
+        assert c.gains_source == "search"
+        assert c.certified, (lev, c.reason)
+    loc = certify(m, formation="triangle", level="local")
+    assert loc.check("linearisation_max_real_part").passed
+
+
+def test_local_lmi_and_eigenvalues_differ():
+    # DESIGN §3: W_tot failing as a local Lyapunov function does not imply instability.
+    # These directed gains (found by a seeded log-uniform search; 16 of 60 draws behaved
+    # like this) fail the LMI but the linearisation is exponentially stable.
+    m = hybridform.load(TRIANGLE)
+    gam = [0.0814, 0.0064, 0.0013, 0.0011, 0.2753, 0.5474]
+    gains = [(0, 1, gam[0]), (1, 0, gam[1]), (0, 2, gam[2]), (2, 0, gam[3]), (1, 2, gam[4]), (2, 1, gam[5])]
+    c = certify(m, formation="triangle", level="local", gains=gains)
+    assert not c.certified and c.margin < 0
+    eig = c.check("linearisation_max_real_part")
+    assert eig.passed and eig.value < 0
+    assert "exponentially stable" in c.reason
+    # the counterexample lies near the target and W_tot grows there
+    assert c.counterexample is not None and confirm_counterexample(m, c, c.counterexample)[0]
+
+
+def test_mocked_optimal_inaccurate_is_never_certified(monkeypatch):
+    m = hybridform.load(TRIANGLE)
+    real = _conic.solve_conic
+
+    def inaccurate(*a, **k):
+        r = real(*a, **k)
+        return _conic.ConicResult(r.x, _conic.INACCURATE, r.time_s, r.solver)
+
+    monkeypatch.setattr(_conic, "solve_conic", inaccurate)
+    for lev in ("pointwise", "band"):
+        c = certify(m, formation="triangle", level=lev)
+        assert c.solver.status == "optimal_inaccurate"
+        assert not c.certified
+        assert "not 'optimal'" in c.reason
+    # the LMI path too (per-robot bounds make the search solve an LMI)
+    c = certify(m, formation="triangle", level="local", robot_gain_max=[0.5, 0.8, 1.0])
+    assert c.solver.status == "optimal_inaccurate" and not c.certified
+
+
+def test_lmi_search_with_per_robot_bounds_is_rechecked():
+    m = hybridform.load(TRIANGLE)
+    c = certify(m, formation="triangle", level="local", robot_gain_max=[0.5, 0.8, 1.0])
+    assert c.solver.status == "optimal" and c.certified
+    for i, _, gam in c.gains:
+        assert gam <= [0.5, 0.8, 1.0][i] + 1e-9
+
+
+@pytest.mark.parametrize("level", ["pointwise", "global", "band", "local"])
+def test_json_round_trip_and_verify(tmp_path, level):
+    m = hybridform.load(TRIANGLE)
+    c = certify(m, formation="triangle", level=level)
+    p = tmp_path / "c.json"
+    c.write_json(p)
+    data = json.loads(p.read_text())
+    for key in ("formation", "level", "certified", "margin", "gains", "counterexample", "solver", "checks", "conventions"):
+        assert key in data
+    assert {"name", "status", "time_s"} <= set(data["solver"])
+    assert data["gains"][0].keys() == {"robot", "neighbor", "gamma"}
+    assert min(gg["robot"] for gg in data["gains"]) == 1  # 1-based
+    v = verify_certificate(m, data)
+    assert v.agrees, v.differences
+    # tampering with the margin is caught
+    data["margin"] = (data["margin"] or 0) + 0.5
+    assert not verify_certificate(m, data).agrees
+
+
+def test_verify_confirms_a_stored_counterexample(tmp_path, chain):
+    c = certify(chain, formation="chain", level="global", gains=_chain_gains(0.05, 1.0, 0.05, 0.05))
+    data = c.to_json()
+    v = verify_certificate(chain, data)
+    assert v.agrees and not v.recomputed.certified
+    data["counterexample"]["positions"] = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]  # at rest: nothing grows
+    assert not verify_certificate(chain, data).agrees
+
+
+def test_connectivity_check_uses_one_term_per_pair(chain):
+    c = certify(chain, formation="chain", level="global")
+    conn = c.check("connectivity_sublevel")
+    x0 = np.array([r[:2] for r in chain.team.initial])
+    d = np.linalg.norm(x0[[0, 1]] - x0[[1, 2]], axis=1)
+    w = 2 * (d ** 2 - 1.0) ** 2  # W_e = 2 τ (ρ² − Δ²)², τ = 1
+    assert conn.value == pytest.approx(w.sum(), rel=1e-12)
+    assert conn.passed == (w.sum() < 2 * (1.5 ** 2 - 1.0) ** 2)
