@@ -4,9 +4,11 @@ Pipeline (one module per stage, dependencies point one way)::
 
     model file (modelfile) → spec → symbolic → automaton/simulate → certify → report
 
-Stable names (DESIGN.md §5): :func:`load`, :func:`simulate`, :class:`ModelError`.
+Stable names (DESIGN.md §5): :func:`load`, :func:`simulate`, :class:`ModelError`;
+:func:`certify` → :class:`Certificate` (issue 5).
 """
 
+from .certify import Certificate, Level, certify, verify_certificate
 from .errors import CertificationError, HybridformError, ModelError, Problem, SimulationError
 from .modelfile import load, loads, validate
 from .spec import (
@@ -36,6 +38,10 @@ __all__ = [
     "Problem",
     "SimulationError",
     "CertificationError",
+    "certify",
+    "verify_certificate",
+    "Certificate",
+    "Level",
     "Model",
     "Team",
     "Formation",

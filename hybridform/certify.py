@@ -39,7 +39,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ._gainsets import Graph
 from .errors import CertificationError
 from .spec import Model
 
@@ -169,7 +168,7 @@ def write_json_atomic(path, data: dict) -> None:
 class _Ctx:
     model: Model
     name: str
-    graph: Graph
+    graph: object  # hybridform._gainsets.Graph (imported lazily: scipy.sparse)
     delta: float
     band: float
     lo: float
@@ -212,6 +211,8 @@ def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_m
         lev = Level(level) if not isinstance(level, Level) else level
     except ValueError:
         raise CertificationError(f"unknown level {level!r}; use one of {', '.join(x.value for x in Level)}") from None
+    from ._gainsets import Graph
+
     src = model.source or "<model>"
     if model.sensing is None:
         raise CertificationError(f"{src}: sensing: the model has no [sensing] table, so there is no range δ to certify "
