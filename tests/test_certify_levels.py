@@ -184,3 +184,37 @@ def test_connectivity_check_uses_one_term_per_pair(chain):
     w = 2 * (d ** 2 - 1.0) ** 2  # W_e = 2 τ (ρ² − Δ²)², τ = 1
     assert conn.value == pytest.approx(w.sum(), rel=1e-12)
     assert conn.passed == (w.sum() < 2 * (1.5 ** 2 - 1.0) ** 2)
+
+
+def test_band_certificate_survives_random_sampling():
+    # A sanity check, not a proof: configurations with one edge in the band and every edge
+    # in range (3000 seeded draws) must all have dW_e/dt < 0 — and no larger than the
+    # interval bound times |g_e| (the certificate's own upper bound, soundness).
+    from hybridform._gainsets import Graph
+    from hybridform.symbolic import build_formation
+
+    m = hybridform.load(TRIANGLE)
+    f = m.formation("triangle")
+    g = Graph.of(f, 3)
+    c = certify(m, formation="triangle", level="band", sos=False)
+    assert c.certified
+    G = g.gain_matrix(g.gain_vector(c.gains)[0])
+    fns = build_formation(f, 3)
+    d, eps = m.sensing.range, m.sensing.band
+    bound = c.check("interval_bnb").value
+    rng = np.random.default_rng(0)
+    worst, used = -np.inf, 0
+    for _ in range(3000):
+        e = int(rng.integers(3))
+        i, k = g.edges[e]
+        x = np.zeros((3, 2))
+        x[k] = [rng.uniform(d - eps, d), 0.0]
+        r, ph = d * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+        x[3 - i - k] = r * np.array([np.cos(ph), np.sin(ph)]) + (x[k] if rng.uniform() < 0.5 else 0.0)
+        if np.any(g.lengths(x) > d):
+            continue
+        used += 1
+        dw = np.array(fns.dWdt(x, G, d)).ravel()[e]
+        worst = max(worst, dw / np.linalg.norm(np.array(fns.dW(x))[e]))
+    assert used > 1000
+    assert worst < 0 and worst <= bound
