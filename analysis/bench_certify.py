@@ -12,7 +12,8 @@ rigid, 2N − 3 pairs) and random trees, N robots, all desired distances O(1), s
 * ``global``     ``certify(level="global")`` with the model's uniform bounds: facial
                  reduction (cycle basis, face dimension, node-wise collapse), closed-form
                  optimum, dense eigenvalue re-check;
-* ``lmi``        the gain-search LMI with per-robot upper bounds drawn in [0.3, 1]
+* ``lmi``        the gain-search LMI (solver μ and the re-checked μ of the returned gains
+                 by a dense generalized eigenvalue are both printed) with per-robot upper bounds drawn in [0.3, 1]
                  (without them the optimum is closed-form): the local LMI in edge coordinates
                  on rigid graphs, the global LMI ``sym Q ⪰ μ BᵀB`` on trees, split along a
                  chordal extension of the line graph (``cliques`` = count/largest);
@@ -44,9 +45,10 @@ def strip_model(n: int, delta_factor: float = 1.5):
 
 
 def laman_model(n: int, seed: int = 0, delta_factor: float = 1.5):
-    """Random minimally rigid graph by Henneberg type-I steps: robot v is placed at a
-    random point of a strip of width 3 and joined to its two nearest predecessors (so
-    pairs stay local, as in a formation, and lengths stay O(1))."""
+    """Random minimally rigid graph by Henneberg type-I steps on a random existing pair
+    (a random 2-tree): robot v is joined to both robots of a uniformly chosen pair and
+    placed near the apex of an equilateral triangle over it (random side, 10 % jitter), so
+    lengths stay O(1) and the framework stays well away from flexible."""
     import numpy as np
 
     from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
@@ -55,15 +57,12 @@ def laman_model(n: int, seed: int = 0, delta_factor: float = 1.5):
     p = [np.zeros(2), np.array([1.0, 0.0])]
     pairs = [(0, 1)]
     for v in range(2, n):
-        q = np.array([rng.uniform(0.0, 0.45 * v), rng.uniform(-1.5, 1.5)])
-        d = np.linalg.norm(np.array(p) - q, axis=1)
-        a, b = np.argsort(d)[:2]
-        # keep the new robot at distance 0.6–1.2 from its anchors' midpoint (no long pairs)
-        mid = 0.5 * (p[a] + p[b])
-        u = q - mid
-        u = u / max(np.linalg.norm(u), 1e-12)
-        p.append(mid + rng.uniform(0.6, 1.2) * u)
-        pairs += [(int(min(a, v)), int(max(a, v))), (int(min(b, v)), int(max(b, v)))]
+        a, b = pairs[int(rng.integers(len(pairs)))]
+        d = p[b] - p[a]
+        nrm = np.array([-d[1], d[0]])
+        p.append(0.5 * (p[a] + p[b]) + rng.choice([-1.0, 1.0]) * np.sqrt(3) / 2 * nrm
+                 + 0.1 * np.linalg.norm(d) * rng.normal(size=2))
+        pairs += [(min(a, v), max(a, v)), (min(b, v), max(b, v))]
     return _model(f"laman{n}", np.array(p), pairs, delta_factor, Dynamics, Formation, Model, Sensing, Team)
 
 
@@ -161,7 +160,14 @@ def _lmi_parts(model, hi_vec):
 
     def run():
         res, y, mu, st = _conic.max_lmi(F, F0, sp.eye(g.V), np.full(g.V, lo), hv, mu_cap=10 * hv.max() * g.E)
-        return res.status, mu, st
+        return res.status, mu, st, y
+
+    def recheck(y):
+        """Independent re-check of the returned gains: dense generalized eigenvalue."""
+        import scipy.linalg as sla
+
+        M = sum(float(v) * f for v, f in zip(y, F, strict=True)).toarray()
+        return float(sla.eigh(M, F0.toarray(), eigvals_only=True)[0])
 
     def base():
         import cvxpy as cp
@@ -177,7 +183,7 @@ def _lmi_parts(model, hi_vec):
             return "solver_error", float("nan")
         return prob.status, mu.value
 
-    return run, base
+    return run, base, recheck
 
 
 def _bench_ctx(model):
@@ -233,7 +239,7 @@ def main(argv=None) -> int:
             ctx = _bench_ctx(model)
             gl = _lp_gains(model, g)
 
-            def bnb():
+            def bnb(g=g, ctx=ctx, gl=gl):
                 out = []
                 for e in range(g.E):
                     S, nbs, _ = _neighbours(ctx, gl, e)
@@ -241,10 +247,11 @@ def main(argv=None) -> int:
                 return sum(out)
 
             t_bnb, nproved = _median(bnb, 1)
-            t_gl, cg = _median(lambda: certify(model, formation="f", level="global"), args.repeat)
+            t_gl, cg = _median(lambda model=model: certify(model, formation="f", level="global"), args.repeat)
             hi_vec = np.random.default_rng(args.seed + n).uniform(0.3, 1.0, size=n)
-            lrun, lbase = _lmi_parts(model, hi_vec)
-            t_lmi, (st_l, mu_l, stats) = _median(lrun, args.repeat)
+            lrun, lbase, lrecheck = _lmi_parts(model, hi_vec)
+            t_lmi, (st_l, mu_l, stats, y_l) = _median(lrun, args.repeat)
+            mu_re = lrecheck(y_l) if y_l is not None else float("nan")
             if n <= args.baseline_max:
                 t_lb, (st_lb, mu_lb) = _median(lbase, 1)
                 lb = f"{t_lb:9.3f}"
@@ -255,7 +262,7 @@ def main(argv=None) -> int:
             mu_s = "n/a" if mu_l is None else f"{mu_l:.5g}"
             notes = (f"band m={m_lp:.4g} [{st_lp}; cvxpy {st_b}], bnb {nproved}/{g.E} proved; "
                      f"global {'certified' if cg.certified else 'not certified'} mu={cg.margin:.3g}; "
-                     f"lmi mu={mu_s} [{st_l}]; {note_b}")
+                     f"lmi mu={mu_s} [{st_l}] re-checked {mu_re:.5g}; {note_b}")
             print(f"{kind:6} {n:4d} {g.E:4d} {t_lp:8.3f} {t_lpb:8.3f} {t_bnb:8.3f} {t_gl:8.3f} {t_lmi:8.3f} {lb} "
                   f"{stats['cliques']:4d}/{stats['largest_clique']:<3d}  {notes}")
             sys.stdout.flush()
@@ -263,7 +270,7 @@ def main(argv=None) -> int:
                              bnb_proved=int(nproved), global_s=t_gl, lmi_s=t_lmi, lmi_status=st_l,
                              lmi_cvxpy_s=t_lb, lmi_cvxpy_status=st_lb, cliques=stats["cliques"],
                              largest_clique=stats["largest_clique"], band_margin=m_lp,
-                             lmi_mu=mu_l, global_certified=cg.certified, global_margin=cg.margin))
+                             lmi_mu=mu_l, lmi_mu_rechecked=mu_re, global_certified=cg.certified, global_margin=cg.margin))
     if args.out:
         import json
 

@@ -277,9 +277,9 @@ def _cycle_basis(g) -> sp.csr_matrix:
             continue
         # cycle: i → k along e (z_e = +1: B z adds +1 at i, −1 at k), then k → root → i
         coef = {e: 1.0}
-        for f, v, sgn in path(k):
+        for f, _v, sgn in path(k):
             coef[f] = coef.get(f, 0.0) + sgn
-        for f, v, sgn in path(i):
+        for f, _v, sgn in path(i):
             coef[f] = coef.get(f, 0.0) - sgn
         for f, v in coef.items():
             if v != 0.0:
@@ -628,10 +628,21 @@ def local(ctx):
     B = g.incidence().toarray()
     I2 = np.eye(2)
     N0 = Ghat.T @ np.kron(I2, B.T @ B) @ Ghat
-    lam, vec = np.linalg.eigh(0.5 * (N0 + N0.T))
-    keep = lam > 1e-9 * lam.max()
-    P = vec[:, keep]
-    Wn = P @ np.diag(lam[keep] ** -0.5)
+    # quotient by the exact trivial motions (translations, rotation about the centroid), not
+    # by a numerical null space: near-flexes of long or random frameworks give N0
+    # eigenvalues 1e-9 below the largest, and dropping them would hide where the LMI fails
+    c = xs - xs.mean(axis=0)
+    T = np.column_stack([np.r_[np.ones(g.n), np.zeros(g.n)], np.r_[np.zeros(g.n), np.ones(g.n)], np.r_[-c[:, 1], c[:, 0]]])
+    T, _ = np.linalg.qr(T)
+    Pc = sla.null_space(T.T)
+    lam, vec = np.linalg.eigh(Pc.T @ (0.5 * (N0 + N0.T)) @ Pc)
+    if lam[0] <= 0:
+        return ctx.base(L.LOCAL, certified=False, margin=None, gains=gl, solver=_no_solver("not attempted"), checks=checks,
+                        reason="no local certificate: |grad W_tot|^2 vanishes to second order along a non-trivial motion "
+                               "(numerically flexible target)", configuration=tuple(map(tuple, xs.tolist())))
+    Wn = Pc @ vec @ np.diag(lam ** -0.5)
+    checks.append(Check("normalisation_condition", None, float(lam[-1] / lam[0]),
+                        "condition number of the normaliser |grad W_tot|^2 near the target (large = near-flexible)"))
     minimal = g.E == rig.rank
     if ctx.gains is None and ctx.uniform and minimal:
         gvec, solver = np.full(g.V, ctx.hi), _no_solver(_UNIFORM)
@@ -665,8 +676,6 @@ def local(ctx):
     # linearisation of the limited-range flow at the target (CasADi Jacobian), trivial motions quotiented out
     G = ca.DM(g.gain_matrix(gvec))
     A = np.array(ca.Function("A", [X], [ca.jacobian(ca.vec(fns.flow(X, G, ctx.delta)), ca.vec(X))])(xs))
-    T = sla.null_space(Ghat)
-    Pc = sla.null_space(T.T) if T.size else np.eye(2 * g.n)
     Abar = Pc.T @ A @ Pc
     sysm = control.ss(Abar, np.zeros((Abar.shape[0], 1)), np.zeros((1, Abar.shape[0])), 0)
     poles = np.asarray(sysm.poles())
@@ -674,7 +683,7 @@ def local(ctx):
     scale = float(np.max(np.abs(A))) if A.size else 1.0
     stable = maxre < -1e-9 * scale
     checks.append(Check("linearisation_max_real_part", stable, maxre,
-                        f"python-control poles of the flow's Jacobian at the target with the {T.shape[1]} trivial motions "
+                        "python-control poles of the flow's Jacobian at the target with the 3 trivial motions "
                         "quotiented out; < 0 means locally exponentially stable (tol 1e-9 * |A|)"))
     certified = bool(_ok(solver.status) and mu_re > ctx.floor(gvec))
     cx = None

@@ -47,7 +47,7 @@ def test_exact_dwdt_matches_casadi_and_printed_formula_does_not_on_a_triangle():
         mine = g.dwdt_matrix(g.grads(x)) @ gam
         assert np.allclose(mine, ad, rtol=1e-10, atol=1e-10 * np.abs(ad).max())
         # printed: −(γij+γji)‖g_ij‖² − Σ_k (γik − γjk)⟨g_ij, g_ik + g_jk⟩, g_ab = ∂W_ab/∂x_a
-        def gab(a, b):
+        def gab(a, b, x=x):
             return 8 * (np.sum((x[a] - x[b]) ** 2) - f.distances[f.pairs.index((min(a, b), max(a, b)))] ** 2) * (x[a] - x[b])
         for e, (i, j) in enumerate(TRIANGLE):
             k = 3 - i - j
