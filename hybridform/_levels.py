@@ -160,7 +160,7 @@ def global_(ctx):
     cyc = g.E - rank
     checks = [Check("cycle_space_dim", None, float(cyc), "E - rank B: independent cycles of the formation graph")]
     in_face, mu_re, face_res = True, None, 0.0
-    extra = ""
+    extra, why = "", ""
     if cyc == 0:
         checks.append(Check("gain_set", None, float(g.V), "tree: B^T B is positive definite, the LMI's gain set is full-dimensional"))
         if ctx.gains is None and ctx.uniform:
@@ -230,8 +230,8 @@ def global_(ctx):
         reason = _status_reason(solver.status)
     else:
         if not in_face:
-            reason = ("sym Q(gamma) does not vanish on the cycle space (" + checks[-3].detail + extra +
-                      "), so no mu > 0 exists for these gains")
+            reason = ("sym Q(gamma) does not vanish on the cycle space, so no mu > 0 exists for these gains: "
+                      + why + extra)
         else:
             reason = f"normalised LMI margin {mu_re:.4g} is not positive" + extra
         cx = _global_counterexample(ctx, gvec, terms, BtB, cyc)
@@ -509,11 +509,34 @@ def band(ctx, *, sos: bool):
                   ("" if proofs[e].proved else f", interval upper bound {proofs[e].upper:.4g} not < 0"))
         if margin > 0 and nproved < g.E:
             reason += " (the closed-form bounds pass but the branch-and-bound could not confirm within its budget)"
+        elif ctx.gains is None and margin <= 0:
+            tree = g.E == g.n - len(_components(g))
+            reason += ("; the LP is exact on trees, so no gains within the bounds satisfy the band condition" if tree else
+                       "; these are the LP's best gains — the LP is conservative on graphs with cycles, so other gains "
+                       "might still pass (verify them with pair_gains)")
         cx = _band_counterexample(ctx, gvec, e, proofs[e])
         reason += ("; counterexample: that edge grows at the given positions" if cx is not None
                    else "; no realisable counterexample found")
     return ctx.base(L.BAND, certified=certified, margin=margin, gains=g.gain_list(gvec), reason=reason, solver=solver,
                     checks=checks, counterexample=cx)
+
+
+def _components(g) -> list[set[int]]:
+    seen, comps = set(), []
+    nb = g.neighbours()
+    for r in range(g.n):
+        if r in seen:
+            continue
+        comp, stack = set(), [r]
+        while stack:
+            a = stack.pop()
+            if a in comp:
+                continue
+            comp.add(a)
+            stack.extend(nb[a] - comp)
+        seen |= comp
+        comps.append(comp)
+    return comps
 
 
 def _witness_point(tau, dist, delta, rho, lens):

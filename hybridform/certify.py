@@ -54,6 +54,8 @@ CONVENTIONS = {
     "gains": "gamma = gain robot uses on neighbor (directed; gamma_ik != gamma_ki allowed); undeclared directed gains are 0",
     "W_e": "W_e = 2 tau_e (rho_e^2 - Delta_e^2)^2, one term per unordered pair; W_tot = sum over the formation's pairs (= the paper's double sum V)",
     "sensing": "robot i senses k iff |x_i - x_k| <= delta; pairs out of range contribute nothing to the flow",
+    "dynamics": "the certified flow is xdot_i = -sum_k gamma_ik dW_ik/dx_i of the output points (single integrators, "
+                "or unicycles' offset points under the offset law) without saturation, goal or obstacle inputs",
     "dWdt": "exact chain rule dW_e/dt (DESIGN 2.1), not the printed paper formula",
     "connectivity": "W_tot(0) < min_e 2 tau_e (delta^2 - Delta_e^2)^2 with all edges in range at t = 0: "
                     "then no edge reaches delta while W_tot is non-increasing (first exit); breaks at switches, new neighbours, obstacle inputs",
