@@ -186,6 +186,29 @@ def _lmi_parts(model, hi_vec):
     return run, base, recheck
 
 
+def _provenance(args) -> dict:
+    import os
+    import platform
+    import subprocess
+
+    import clarabel
+    import cvxpy
+    import numpy
+    import scipy
+
+    import hybridform
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                cwd=os.path.dirname(os.path.abspath(__file__)), check=False).stdout.strip()
+    except OSError:
+        commit = None
+    return {"hybridform": hybridform.__version__, "git_commit": commit, "python": platform.python_version(),
+            "numpy": numpy.__version__, "scipy": scipy.__version__, "cvxpy": cvxpy.__version__,
+            "clarabel": getattr(clarabel, "__version__", None), "machine": platform.machine(),
+            "cpus": os.cpu_count(), "args": vars(args)}
+
+
 def _bench_ctx(model):
     from hybridform.certify import _context
 
@@ -275,7 +298,7 @@ def main(argv=None) -> int:
         import json
 
         with open(args.out, "w", encoding="utf-8") as fh:
-            json.dump(rows, fh, indent=2)
+            json.dump({"provenance": _provenance(args), "rows": rows}, fh, indent=2)
     return 0
 
 

@@ -159,10 +159,14 @@ class _Inner:
         a, b = a.ravel(), b.ravel()
         self.x1 = (e1[a], e1[a + 1])
         self.x2 = (e2[b], e2[b + 1])
+        # Boxes dropped because their bound lies below a feasible value found for the
+        # current ρ interval: that value need not be reachable on a sub-interval, so the
+        # largest dropped bound is carried down and still counts (soundness).
+        self.floor = -_INF
 
     def copy(self):
         c = object.__new__(_Inner)
-        c.nb, c.x1, c.x2 = self.nb, self.x1, self.x2
+        c.nb, c.x1, c.x2, c.floor = self.nb, self.x1, self.x2, self.floor
         return c
 
     def bound(self, rho, delta, tol, max_boxes):
@@ -174,7 +178,7 @@ class _Inner:
             self.x1 = (self.x1[0][ok], self.x1[1][ok])
             self.x2 = (self.x2[0][ok], self.x2[1][ok])
             if self.x1[0].size == 0:
-                return -_INF, -_INF, best_x
+                return self.floor, -_INF, best_x
             ub = _phi_interval(self.nb, rho, self.x1, self.x2)[1]
             c1 = 0.5 * (self.x1[0] + self.x1[1])
             c2 = 0.5 * (self.x2[0] + self.x2[1])
@@ -183,11 +187,13 @@ class _Inner:
             m = int(np.argmax(pv))
             if pv[m] > best:
                 best, best_x = float(pv[m]), np.array([c1[m], c2[m]])
-            keep = ub >= best  # boxes below a feasible value cannot hold the maximum
+            keep = ub >= best  # boxes below a feasible value cannot hold the maximum (on this ρ interval)
+            if not keep.all():
+                self.floor = max(self.floor, float(ub[~keep].max()))
             self.x1 = (self.x1[0][keep], self.x1[1][keep])
             self.x2 = (self.x2[0][keep], self.x2[1][keep])
             ub = ub[keep]
-            top = float(ub.max())
+            top = max(float(ub.max()), self.floor)
             if top - best <= tol or 4 * ub.size > max_boxes:
                 return top, best, best_x
             split = ub > best + tol
@@ -201,7 +207,7 @@ class _Inner:
             self.x1 = (np.concatenate([self.x1[0][rest], n1[0]]), np.concatenate([self.x1[1][rest], n1[1]]))
             self.x2 = (np.concatenate([self.x2[0][rest], n2[0]]), np.concatenate([self.x2[1][rest], n2[1]]))
         ub = _phi_interval(self.nb, rho, self.x1, self.x2)[1]
-        return float(ub.max()), best, best_x
+        return max(float(ub.max()), self.floor), best, best_x
 
 
 def prove_edge(S: float, tau: float, dist: float, neighbours, delta: float, band: float, *,
