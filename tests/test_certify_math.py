@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hybridform import _conic
 from hybridform._gainsets import Graph, band_alpha
@@ -208,3 +210,35 @@ def test_chordal_lmi_matches_dense_lmi():
     assert st["cliques"] > 1 and st["largest_clique"] < g.E
     assert r1.status == r2.status == _conic.OPTIMAL
     assert mu1 == pytest.approx(mu2, rel=1e-5)
+
+
+@st.composite
+def _graph_state(draw):
+    n = draw(st.integers(3, 6))
+    allp = [(i, k) for i in range(n) for k in range(i + 1, n)]
+    pairs = draw(st.lists(st.sampled_from(allp), min_size=1, max_size=len(allp), unique=True))
+    dist = draw(st.lists(st.floats(0.5, 2.0), min_size=len(pairs), max_size=len(pairs)))
+    seed = draw(st.integers(0, 2 ** 31))
+    return n, sorted(pairs), dist, seed
+
+
+@settings(max_examples=25, deadline=None)
+@given(_graph_state())
+def test_gain_algebra_matches_casadi_on_random_graphs(case):
+    # Reference: CasADi AD (symbolic.dWdt). Per edge, A(x) γ must equal dW_e/dt, and
+    # −gᵀ(sym Q(γ) ⊗ I)g must equal Σ_e dW_e/dt; tolerance 1e-9 relative to the sum of
+    # absolute terms (round-off of O(E) products of O(10³) numbers).
+    n, pairs, dist, seed = case
+    rng = np.random.default_rng(seed)
+    f = Formation(name="f", pairs=tuple(pairs), distances=tuple(dist))
+    g = Graph.of(f, n)
+    fns = build_formation(f, n)
+    x = rng.normal(scale=1.5, size=(n, 2))
+    gam = rng.uniform(0.0, 1.0, g.V)
+    ad = np.array(fns.dWdt(x, g.gain_matrix(gam), 1e9)).ravel()
+    A = g.dwdt_matrix(g.grads(x))
+    scale = float(np.abs(A) @ np.abs(gam) @ np.ones(g.E)) + 1e-12
+    assert np.max(np.abs(A @ gam - ad)) <= 1e-9 * scale
+    gr = g.grads(x)
+    total = -float(np.sum(gr * (g.sym_q(gam) @ gr)))
+    assert abs(total - ad.sum()) <= 1e-9 * scale
