@@ -211,12 +211,15 @@ class _Inner:
 
 
 def prove_edge(S: float, tau: float, dist: float, neighbours, delta: float, band: float, *,
-               grid: int = 8, max_depth: int = 18, max_boxes: int = 40_000, max_nodes: int = 400) -> EdgeProof:
+               grid: int = 8, max_depth: int = 12, max_boxes: int = 40_000, max_nodes: int = 60) -> EdgeProof:
     """Bound ``max f`` over the band for edge (i, j) (see the module docstring).
 
     ``S`` = γ_ij + γ_ji, ``tau``/``dist`` = τ_e/Δ_e, ``neighbours`` a list of
     :class:`Neighbour`. ρ intervals are split until each has ``upper < 0`` (proved), or a
-    feasible point with ``f ≥ 0`` is found (refuted: the witness), or the budget runs out.
+    feasible point with ``f ≥ 0`` is found (refuted: the witness), or the bounds are tight
+    around 0, or the budget runs out (``max_nodes`` ρ intervals: the proofs on the bundled
+    models and on random trees needed fewer than 10; the budget bounds the time spent on
+    edges that cannot be proved).
     """
     rlo, rhi = delta - band, delta
     neighbours = list(neighbours)
