@@ -1,7 +1,7 @@
 """Benchmark of the certifier on sparse graphs (issue 5, "Performance").
 
 Graphs: triangulated strips and random Laman graphs (Henneberg type-I; both minimally
-rigid, 2N − 3 pairs) and random trees, N robots, all desired distances O(1), sensing range
+rigid, 2N − 3 pairs), random trees and chains, N robots, all desired distances O(1), sensing range
 δ = 1.5 × the longest desired distance, band 5 % of δ. Columns (seconds, median over
 ``--repeat`` runs after one warm-up):
 
@@ -81,6 +81,22 @@ def tree_model(n: int, seed: int = 0, delta_factor: float = 1.5):
         p.append(p[a] + np.array([np.cos(ang), np.sin(ang)]))
         pairs.append((a, v))
     return _model(f"tree{n}", np.array(p), pairs, delta_factor, Dynamics, Formation, Model, Sensing, Team)
+
+
+def path_model(n: int, seed: int = 0, delta_factor: float = 1.5):
+    """A chain 1–2–…–N (unit distances, headings turning by at most 60° per link): a tree
+    on which the band LP is exact and, with directed gains, feasible."""
+    import numpy as np
+
+    from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
+
+    rng = np.random.default_rng(seed)
+    p, ang = [np.zeros(2)], 0.0
+    for _ in range(1, n):
+        ang += rng.uniform(-np.pi / 3, np.pi / 3)
+        p.append(p[-1] + np.array([np.cos(ang), np.sin(ang)]))
+    pairs = [(i, i + 1) for i in range(n - 1)]
+    return _model(f"path{n}", np.array(p), pairs, delta_factor, Dynamics, Formation, Model, Sensing, Team)
 
 
 def _model(name, p, pairs, delta_factor, Dynamics, Formation, Model, Sensing, Team):
@@ -232,8 +248,8 @@ def _lp_gains(model, g):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", nargs="+", type=int, default=[25, 50, 100, 200])
-    ap.add_argument("--graphs", nargs="+", choices=["strip", "laman", "tree"],
-                    default=["strip", "laman", "tree"])
+    ap.add_argument("--graphs", nargs="+", choices=["strip", "laman", "tree", "path"],
+                    default=["strip", "laman", "tree", "path"])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--baseline-max", type=int, default=50, help="largest N for the dense cvxpy LMI baseline")
@@ -250,7 +266,7 @@ def main(argv=None) -> int:
     print(f"{'graph':6} {'N':>4} {'E':>4} {'band_lp':>8} {'lp_cvxpy':>8} {'bnb':>8} {'global':>8} {'lmi':>8} "
           f"{'lmi_cvxpy':>9} {'cliques':>8}  notes")
     makers = {"strip": strip_model, "laman": lambda n: laman_model(n, seed=args.seed),
-              "tree": lambda n: tree_model(n, seed=args.seed)}
+              "tree": lambda n: tree_model(n, seed=args.seed), "path": lambda n: path_model(n, seed=args.seed)}
     for kind in args.graphs:
         for n in args.sizes:
             model = makers[kind](n)

@@ -237,7 +237,8 @@ def prove_edge(S: float, tau: float, dist: float, neighbours, delta: float, band
         span = abs(first_mid) + 1e-300
         up, low, xs = float(first), first_mid, []
         for inn in inners:
-            u, lo_, x = inn.bound(rho, delta, 1e-3 * span / max(len(inners), 1), max_boxes)
+            # inner tolerance halves with each ρ split, so thin margins are reached eventually
+            u, lo_, x = inn.bound(rho, delta, 1e-3 * 0.5 ** depth * span / max(len(inners), 1), max_boxes)
             up += u
             low += lo_
             xs.append(x)
@@ -251,7 +252,7 @@ def prove_edge(S: float, tau: float, dist: float, neighbours, delta: float, band
         if low >= 0:  # a feasible point violates the claim: stop, it is refuted
             worst_upper = max(worst_upper, up)
             return EdgeProof(False, worst_upper, best_lower, wit_rho, wit_x, total_boxes, False)
-        if up - low <= 1e-2 * span:  # bounds are tight and straddle 0: the relaxed max is ≈ 0, give up
+        if up - low <= 1e-5 * span:  # bounds are tight and straddle 0: the relaxed max is ≈ 0, give up
             worst_upper = max(worst_upper, up)
             return EdgeProof(False, worst_upper, best_lower, wit_rho, wit_x, total_boxes, False)
         if depth >= max_depth or nodes >= max_nodes:
