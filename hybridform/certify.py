@@ -247,6 +247,8 @@ def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_m
                                "taken as 0: " + ", ".join(f"gamma_{i + 1}{k + 1}" for i, k in missing[:20])
                                + (" ..." if len(missing) > 20 else "")))
     rmax = None
+    if robot_gain_max is None and model.certify.robot_gain_max is not None:
+        robot_gain_max = model.certify.robot_gain_max
     if robot_gain_max is not None:
         rmax = np.asarray(robot_gain_max, dtype=float)
         if rmax.shape != (model.team.robots,) or not np.all(np.isfinite(rmax)) or np.any(rmax <= lo):
@@ -282,7 +284,7 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
         Seed of the counterexample searches (random starts).
     robot_gain_max : sequence of N floats, optional
         Search only: robot i's gains on its neighbours are at most ``robot_gain_max[i]``
-        (robots with different actuation). With the uniform bounds of the model file the
+        (robots with different actuation). Default: ``[certify] robot_gain_max``. With the uniform bounds of the model file the
         global and local searches have a closed-form optimum (uniform maximal gains); with
         per-robot bounds they solve the LMI.
 

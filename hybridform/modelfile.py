@@ -59,7 +59,7 @@ _AVOIDANCE = ("gain", "safety_distance", "sensors", "angles_deg", "rate")
 _OBSTACLE = ("center", "radius")
 _SENSING = ("range", "band")
 _SIMULATION = ("t_final",)
-_CERTIFY = ("gain_bounds",)
+_CERTIFY = ("gain_bounds", "robot_gain_max")
 
 _MISSING = object()
 
@@ -252,7 +252,7 @@ def from_dict(raw: dict, *, source: str | None = None) -> Model:
     obstacles = _read_obstacles(r, raw)
     sensing = _read_sensing(r, raw)
     simulation = _read_simulation(r, raw)
-    certify = _read_certify(r, raw)
+    certify = _read_certify(r, raw, n)
     if n is not None:
         _check_formations(r, formations, n)
     if r.problems or team is None or name is None:
@@ -600,20 +600,29 @@ def _read_simulation(r: _Reader, raw: dict) -> Simulation:
     return Simulation(t_final=tf if tf is not None else Simulation().t_final)
 
 
-def _read_certify(r: _Reader, raw: dict) -> CertifyOptions:
+def _read_certify(r: _Reader, raw: dict, n: int | None = None) -> CertifyOptions:
     t = r.table(raw, "certify", "")
     if t is None:
         return CertifyOptions()
     r.keys(t, _CERTIFY, "certify")
-    if "gain_bounds" not in t:
-        return CertifyOptions()
-    b = r.vector(t["gain_bounds"], "certify.gain_bounds", 2)
-    if b is None:
-        return CertifyOptions()
-    if not 0 <= b[0] < b[1]:
-        r.add("certify.gain_bounds", f"expected [low, high] with 0 ≤ low < high, got {list(b)}", "e.g. gain_bounds = [0.05, 1.0]")
-        return CertifyOptions()
-    return CertifyOptions(gain_bounds=b)
+    bounds = CertifyOptions().gain_bounds
+    if "gain_bounds" in t:
+        b = r.vector(t["gain_bounds"], "certify.gain_bounds", 2)
+        if b is not None and not 0 <= b[0] < b[1]:
+            r.add("certify.gain_bounds", f"expected [low, high] with 0 ≤ low < high, got {list(b)}", "e.g. gain_bounds = [0.05, 1.0]")
+        elif b is not None:
+            bounds = b
+    rmax = None
+    if "robot_gain_max" in t:
+        v = r.vector(t["robot_gain_max"], "certify.robot_gain_max", n, what="bound")
+        if v is not None:
+            low = [m + 1 for m, x in enumerate(v) if x <= bounds[0]]
+            if low:
+                r.add("certify.robot_gain_max", f"robot(s) {low} have an upper gain bound at or below the lower bound "
+                      f"{bounds[0]:g}", "give every robot a bound above gain_bounds[0]")
+            else:
+                rmax = v
+    return CertifyOptions(gain_bounds=bounds, robot_gain_max=rmax)
 
 
 # ---------------------------------------------------------------------------------

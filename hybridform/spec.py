@@ -221,9 +221,15 @@ class Simulation:
 
 @dataclass(frozen=True)
 class CertifyOptions:
-    """Options of the gain search (Sec. 5)."""
+    """Options of the gain search (Sec. 5).
+
+    ``gain_bounds`` ``(low, high)`` bound every directed gain; ``robot_gain_max``
+    (optional, one per robot, 0-based order) lowers the upper bound of robot i's gains on
+    all its neighbours (robots with different actuation).
+    """
 
     gain_bounds: tuple[float, float] = (0.05, 1.0)
+    robot_gain_max: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)

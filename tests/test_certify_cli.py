@@ -108,3 +108,22 @@ def test_verify_rejects_garbage(tmp_path, capsys):
 
 def test_pointwise_at(capsys):
     assert main(["certify", TRIANGLE, "--level", "pointwise", "--at", "0", "0", "1.2", "0", "0.5", "1.0"]) == 0
+
+
+def test_robot_gain_max_in_the_model_file(tmp_path, capsys):
+    from hybridform import ModelError, load
+
+    text = open(TRIANGLE).read().replace("[sensing]", "[certify]\nrobot_gain_max = [0.5, 0.8, 1.0]\n\n[sensing]")
+    p = tmp_path / "rb.toml"
+    p.write_text(text)
+    m = load(p)
+    assert m.certify.robot_gain_max == (0.5, 0.8, 1.0)
+    assert main(["certify", str(p), "--level", "local"]) == 0
+    out = capsys.readouterr().out
+    assert "status optimal" in out and "robot_gain_max" in out
+    p.write_text(text.replace("[0.5, 0.8, 1.0]", "[0.5, 0.01, 1.0]"))
+    with pytest.raises(ModelError, match="robot_gain_max"):
+        load(p)
+    p.write_text(text.replace("[0.5, 0.8, 1.0]", "[0.5, 0.8]"))
+    with pytest.raises(ModelError, match="expected 3"):
+        load(p)
