@@ -113,7 +113,7 @@ def test_pointwise_at(capsys):
 def test_robot_gain_max_in_the_model_file(tmp_path, capsys):
     from hybridform import ModelError, load
 
-    text = open(TRIANGLE).read().replace("[sensing]", "[certify]\nrobot_gain_max = [0.5, 0.8, 1.0]\n\n[sensing]")
+    text = pathlib.Path(TRIANGLE).read_text().replace("[sensing]", "[certify]\nrobot_gain_max = [0.5, 0.8, 1.0]\n\n[sensing]")
     p = tmp_path / "rb.toml"
     p.write_text(text)
     m = load(p)
