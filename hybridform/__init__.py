@@ -11,6 +11,7 @@ Stable names (DESIGN.md §5): :func:`load`, :func:`simulate`, :class:`ModelError
 from .certify import Certificate, Level, certify, verify_certificate
 from .errors import CertificationError, HybridformError, ModelError, Problem, SimulationError
 from .modelfile import load, loads, validate
+from .simulate import simulate
 from .spec import (
     Avoidance,
     CertifyOptions,
@@ -25,6 +26,7 @@ from .spec import (
     Switching,
     Team,
 )
+from .trajectory import Event, Termination, Trajectory
 
 __version__ = "0.1.0"
 
@@ -32,6 +34,7 @@ __all__ = [
     "__version__",
     "load",
     "loads",
+    "simulate",
     "validate",
     "HybridformError",
     "ModelError",
@@ -54,4 +57,7 @@ __all__ = [
     "CertifyOptions",
     "Dynamics",
     "InputLaw",
+    "Trajectory",
+    "Event",
+    "Termination",
 ]
