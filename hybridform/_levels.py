@@ -352,16 +352,21 @@ def band(ctx, *, sos: bool):
     if lp_margin is not None:
         checks.append(Check("lp_margin", None, lp_margin, "solver's margin; re-evaluated in floats below"))
     lp_ok = _ok(solver.status) and margin > ctx.floor(gvec)
-    # independent re-check: interval branch-and-bound on the exact edge-local expression
-    proofs = []
-    for e in range(g.E):
+    # independent re-check: interval branch-and-bound on the exact edge-local expression.
+    # When the closed-form bounds already fail, the verdict is "not certified" whatever
+    # the re-check says; then only the worst edge is bounded (for its witness).
+    todo = range(g.E) if lp_ok or not _ok(solver.status) else [int(np.argmin(per_edge))]
+    proofs = {}
+    for e in todo:
         S, nbs, _ = _neighbours(ctx, gvec, e)
-        proofs.append(prove_edge(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band))
-    nproved = sum(p.proved for p in proofs)
-    worst = max(p.upper for p in proofs)
+        proofs[e] = prove_edge(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band)
+    nproved = sum(p.proved for p in proofs.values())
+    worst = max(p.upper for p in proofs.values())
     checks.append(Check("interval_bnb", nproved == g.E, worst,
-                        f"{nproved}/{g.E} edges proved: max over edges of the outward-rounded upper bound of "
-                        "dW_e/dt/|g_e| on the band (must be < 0)"))
+                        f"{nproved}/{len(proofs)} edges proved" + ("" if len(proofs) == g.E else
+                        " (only the edge with the worst closed-form bound was bounded: the bounds already fail)") +
+                        ": max over those edges of the outward-rounded upper bound of dW_e/dt/|g_e| on the band "
+                        "(must be < 0)"))
     if sos:
         from ._sos import band_sos
 
@@ -383,11 +388,11 @@ def band(ctx, *, sos: bool):
     elif not _ok(solver.status):
         reason = _status_reason(solver.status)
     else:
-        e = int(np.argmin(per_edge)) if margin <= 0 else int(np.argmax([p.upper for p in proofs]))
+        e = int(np.argmin(per_edge)) if not lp_ok else max(proofs, key=lambda k: proofs[k].upper)
         i, j = g.edges[e]
         reason = (f"edge {i + 1}-{j + 1}: bound margin {per_edge[e]:.4g}" +
                   ("" if proofs[e].proved else f", interval upper bound {proofs[e].upper:.4g} not < 0"))
-        if margin > 0 and nproved < g.E:
+        if lp_ok and nproved < g.E:
             reason += " (the closed-form bounds pass but the branch-and-bound could not confirm within its budget)"
         elif ctx.gains is None and margin <= 0:
             tree = g.E == g.n - len(_components(g))
