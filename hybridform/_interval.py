@@ -14,7 +14,7 @@ robots' in-range constraints are ‖x_k‖ ≤ δ for k ∈ N(i) and ‖x_k − 
 k ∈ N(j); range constraints between two neighbours are dropped (a sound relaxation).
 Hence ``max f ≤ max_ρ [first term + Σ_k max_{x_k} φ_k(ρ, x_k)]``, and :func:`prove_edge`
 bounds that from above by interval arithmetic with outward rounding (every operation's
-result is widened by one ulp with ``np.nextafter``), branching on ρ and on each x_k box.
+result is widened by at least one ulp), branching on ρ and on each x_k box.
 ``upper < 0`` proves dW_e/dt < 0 on the whole band. This uses no solver and none of the
 Cauchy–Schwarz coefficients of the LP, so it checks the LP independently.
 """
@@ -30,8 +30,15 @@ __all__ = ["Neighbour", "EdgeProof", "prove_edge", "edge_value"]
 _INF = np.inf
 
 
+_EPS = 2.0 ** -52  # |v|·2⁻⁵² is between 1 and 2 ulp of v
+_TINY = 5e-324  # smallest subnormal: moves 0 and subnormals outwards too
+
+
 def _out(lo, hi):
-    return np.nextafter(lo, -_INF), np.nextafter(hi, _INF)
+    """Widen by at least one ulp each way: covers the ≤ ½ ulp rounding of the operation
+    that produced (lo, hi) under round-to-nearest. (Same guarantee as ``np.nextafter``,
+    which measured 2× slower for the whole branch-and-bound.)"""
+    return lo - (np.abs(lo) * _EPS + _TINY), hi + (np.abs(hi) * _EPS + _TINY)
 
 
 def _add(a, b):
