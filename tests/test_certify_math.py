@@ -242,3 +242,27 @@ def test_gain_algebra_matches_casadi_on_random_graphs(case):
     gr = g.grads(x)
     total = -float(np.sum(gr * (g.sym_q(gam) @ gr)))
     assert abs(total - ad.sum()) <= 1e-9 * scale
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False), min_size=4, max_size=4))
+def test_interval_operations_enclose_the_exact_result(v):
+    # Reference: exact rational arithmetic (fractions.Fraction of the float inputs). Each
+    # outward-rounded interval operation must contain the exact result (no tolerance).
+    from fractions import Fraction
+
+    from hybridform import _interval as iv
+
+    a0, a1 = sorted(v[:2])
+    b0, b1 = sorted(v[2:])
+    A = (np.array([a0]), np.array([a1]))
+    Bv = (np.array([b0]), np.array([b1]))
+    Fa = [Fraction(a0), Fraction(a1)]
+    Fb = [Fraction(b0), Fraction(b1)]
+    for (lo, hi), exact in (
+        (iv._add(A, Bv), [x + y for x in Fa for y in Fb]),
+        (iv._sub(A, Bv), [x - y for x in Fa for y in Fb]),
+        (iv._mul(A, Bv), [x * y for x in Fa for y in Fb]),
+        (iv._sq(A), [x * x for x in Fa] + ([Fraction(0)] if a0 <= 0 <= a1 else [])),
+    ):
+        assert Fraction(float(lo[0])) <= min(exact) and max(exact) <= Fraction(float(hi[0]))
