@@ -1,0 +1,103 @@
+"""The bundled reproductions of the paper's figures behave as the paper describes.
+
+Qualitative patterns and invariants only (mode sequences, goal reached, no contact,
+V_T non-increasing in Fig. 1) — exact switch times belong to the simulator's tests.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import pathlib
+
+import numpy as np
+import pytest
+
+import hybridform as hf
+from hybridform.sweep import summarize
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT_PATH = pathlib.Path(ROOT)
+
+
+def _load(name):
+    return hf.load(os.path.join(ROOT, "models", name))
+
+
+def _repro():
+    spec = importlib.util.spec_from_file_location("reproduce_paper", os.path.join(ROOT, "analysis", "reproduce_paper.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", ["fig1_triangle.toml", "fig1_triangle_unicycle.toml"])
+def test_fig1_converges_to_the_triangle_with_V_non_increasing(name):
+    tr = hf.simulate(_load(name))
+    v = np.asarray(tr.costs)[:, 0]
+    assert tr.termination is hf.Termination.FINAL_TIME and not tr.events
+    # Gradient descent of the offset points (the saturation only rescales −γ∇V by a
+    # positive factor), so dV/dt ≤ 0 exactly; integrated at rtol = 1e-12, sample-to-sample
+    # increases stay below 1e-9·V(0) (round-off and local error of the integrator).
+    assert np.all(np.diff(v) <= 1e-9 * v[0])
+    # Converged: from V(0) ≈ 50 to below 1e-6 in 10 s (measured ≈ 1e-9; the flow is
+    # exponential near the rigid triangle, so 1e-6 has ample margin).
+    assert v[0] > 10 and v[-1] < 1e-6
+
+
+def test_fig3_deforms_at_the_wall_and_recovers():
+    m = _load("fig3_wall.toml")
+    tr = hf.simulate(m)
+    assert tr.termination is hf.Termination.GOAL_REACHED
+    v = np.asarray(tr.costs)[:, 0]
+    x = np.asarray(tr.points)[:, :, 0].mean(axis=1)
+    wall_x = m.obstacles[0].center[0]
+    before = v[x < wall_x - 1.5]
+    near = v[np.abs(x - wall_x) < 1.0]
+    after = v[(x > wall_x + 2.0) & (x < wall_x + 4.0)]
+    # The triangle is kept before the wall (V small), deformed while passing (V at least
+    # 10x larger than before and after), and recovered afterwards.
+    assert before.max() < 0.05
+    assert near.max() > 10 * max(before.max(), after.min())
+    assert after.min() < 0.05
+    assert summarize(m, tr).min_clearance > 0  # no body touches an obstacle or another body
+
+
+def test_fig5_triangle_line_triangle_without_contact_or_chattering():
+    m = _load("fig5_line_triangle.toml")
+    assert m.switching.hysteresis == 0 and m.switching.min_dwell == 0  # the paper's argmin rule
+    tr = hf.simulate(m)
+    assert tr.mode_sequence == ("triangle", "line", "triangle")
+    assert tr.termination is hf.Termination.GOAL_REACHED
+    assert summarize(m, tr).min_clearance > 0
+    t_line = tr.events[0]
+    # The first switch happens at the passage (robots' centroid within 1 m of its centre
+    # (3, 3)), the second near the obstacle at (5, 5).
+    c1 = np.mean(np.asarray(t_line.positions), axis=0)
+    c2 = np.mean(np.asarray(tr.events[1].positions), axis=0)
+    assert np.linalg.norm(c1 - [3.0, 3.0]) < 1.0
+    assert np.linalg.norm(c2 - [5.0, 5.0]) < 1.0
+
+
+def test_robustness_rows_follow_the_sweep_summaries():
+    """The page's rows come from hybridform.sweep (one compiled library for every sample)."""
+    rep = _repro()
+    m = _load("fig5_line_triangle.toml")
+    (s,) = hf.sweep(m, [3], rep._perturbation(0.2))
+    row = rep._row(s)
+    assert row["sequence"] == s.mode_sequence and row["sequence"][0] == s.initial_mode
+    assert row["pattern"] == (row["sequence"] == rep.FIG5_PATTERN)
+    assert row["clearance"] == s.min_clearance
+
+
+@pytest.mark.slow
+def test_committed_reproduction_page_matches_a_regeneration(tmp_path):
+    """reports/paper/README.md is what analysis/reproduce_paper.py writes now (same seed,
+    same sample count): every number on the page comes from this code, not from an
+    older run. Regenerate the page when this fails."""
+    rep = _repro()
+    out = tmp_path / "paper"
+    assert rep.main(["--out", str(out)]) == 0
+    committed = (ROOT_PATH / "reports" / "paper" / "README.md").read_text(encoding="utf-8")
+    assert (out / "README.md").read_text(encoding="utf-8") == committed
+    assert {p.name for p in out.iterdir()} == {p.name for p in (ROOT_PATH / "reports" / "paper").iterdir()}
