@@ -5,9 +5,11 @@ Pipeline (one module per stage, dependencies point one way)::
     model file (modelfile) → spec → symbolic → automaton/simulate → certify → report
 
 Stable names (DESIGN.md §5): :func:`load`, :func:`simulate`, :class:`ModelError`;
-:func:`write_report` writes the report of a run (``hybridform report``).
+:func:`certify` → :class:`Certificate` (issue 5); :func:`write_report` writes the report of a
+run (``hybridform report``).
 """
 
+from .certify import Certificate, Level, certify, verify_certificate
 from .errors import CertificationError, HybridformError, ModelError, Problem, ReportError, SimulationError
 from .modelfile import load, loads, validate
 from .report import write_report
@@ -49,6 +51,10 @@ __all__ = [
     "SimulationError",
     "CertificationError",
     "ReportError",
+    "certify",
+    "verify_certificate",
+    "Certificate",
+    "Level",
     "Model",
     "Team",
     "Formation",
