@@ -72,3 +72,15 @@ def test_committed_fig5_report_is_current(fig5):
     assert [(e["from"], e["to"]) for e in committed["events"]] == [(e.source, e.target) for e in traj.events], fix
     assert [e["t"] for e in committed["events"]] == pytest.approx([e.t for e in traj.events], abs=1e-9), fix
     assert committed["termination"] == traj.termination.key, fix
+
+
+def test_report_with_the_real_certifier(tmp_path, capsys):
+    """`--certify band` runs hybridform.certify on every formation and the report shows it."""
+    model_file = MODEL.parent / "triangle_limited_range.toml"
+    rc = main(["report", str(model_file), "--out", str(tmp_path / "r"), "--certify", "band", "--no-png", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    cert = json.loads((tmp_path / "r" / "certificate.json").read_text())
+    assert [(c["formation"], c["level"]) for c in cert] == [("triangle", "band")]
+    html = (tmp_path / "r" / "index.html").read_text()
+    verdict = "certified" if cert[0]["certified"] else "not certified"
+    assert f'id="cert-verdict-1">{verdict}<' in html and "<h3>triangle — band</h3>" in html
