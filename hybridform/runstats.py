@@ -28,7 +28,8 @@ import numpy as np
 from .spec import Model
 from .trajectory import Trajectory
 
-__all__ = ["Dwell", "EventFlags", "Extremum", "RunStats", "run_stats", "GRAZING_RTOL"]
+__all__ = ["Dwell", "EventFlags", "Extremum", "RunStats", "run_stats", "obstacle_clearance", "centre_separation",
+           "GRAZING_RTOL"]
 
 #: An event whose guard rate satisfies ``|dh/dt| ≤ GRAZING_RTOL · max(1, max_j |G_j|)`` is
 #: flagged as grazing (tangential crossing, a candidate sliding surface). 1e-6 is far
@@ -219,7 +220,8 @@ def _argmin(a: np.ndarray) -> int:
     return int(np.argmin(np.where(np.isfinite(a), a, np.inf)))
 
 
-def _clearance(model: Model, traj: Trajectory) -> Extremum | None:
+def obstacle_clearance(model: Model, traj: Trajectory) -> Extremum | None:
+    """Smallest body-surface-to-obstacle-surface gap [m] over the samples (None without obstacles)."""
     if not model.obstacles:
         return None
     p = _bodies(traj)  # (T, N, 2)
@@ -232,7 +234,8 @@ def _clearance(model: Model, traj: Trajectory) -> Extremum | None:
     return Extremum(float(gap[ti, i, o]), float(traj.t[ti]), int(i), int(o))
 
 
-def _separation(traj: Trajectory) -> Extremum | None:
+def centre_separation(traj: Trajectory) -> Extremum | None:
+    """Smallest centre-to-centre distance between two robots [m] over the samples (None for one robot)."""
     p = _bodies(traj)
     n = p.shape[1]
     if n < 2:
@@ -272,7 +275,7 @@ def run_stats(model: Model, traj: Trajectory) -> RunStats:
             raise ValueError(f"trajectory.{name} has {arr.shape[0]} rows for {len(t)} sample times")
     flags = _flags(model, traj)
     chattering = traj.termination.key == "chattering" or any(f.rapid or f.reversal or f.burst for f in flags)
-    sep = _separation(traj)
+    sep = centre_separation(traj)
     seg = np.linalg.norm(np.diff(np.asarray(traj.points, dtype=float), axis=0), axis=-1)  # (T-1, N)
     seg = np.where(np.isfinite(seg), seg, 0.0)
     term = traj.termination.value + (f" ({traj.detail})" if traj.detail else "")
@@ -285,7 +288,7 @@ def run_stats(model: Model, traj: Trajectory) -> RunStats:
         dwells=_dwells(traj),
         event_flags=flags,
         chattering=bool(chattering),
-        clearance=_clearance(model, traj),
+        clearance=obstacle_clearance(model, traj),
         separation=sep,
         body_gap=None if sep is None else sep.value - 2.0 * model.team.radius,
         time_to_goal=_time_to_goal(model, traj),

@@ -31,7 +31,7 @@ from functools import partial
 
 import numpy as np
 
-from . import dynamics, engine
+from . import dynamics, engine, runstats
 from .simulate import simulate
 from .spec import Dynamics, Model
 
@@ -115,18 +115,13 @@ class Summary:
 
 
 def _min_clearance(model: Model, traj) -> float:
-    P = np.asarray(traj.states)[:, :, :2]  # body centres (rows, N, 2)
-    r = model.team.radius
-    best = np.inf
-    for o in model.obstacles:
-        d = np.linalg.norm(P - np.asarray(o.center), axis=-1) - (o.radius + r)
-        best = min(best, float(d.min(initial=np.inf)))
-    n = P.shape[1]
-    for i in range(n):
-        for k in range(i + 1, n):
-            d = np.linalg.norm(P[:, i] - P[:, k], axis=-1) - 2 * r
-            best = min(best, float(d.min(initial=np.inf)))
-    return best
+    """Smallest body gap [m]: to obstacles and to each other (``inf`` if neither exists)."""
+    obs = runstats.obstacle_clearance(model, traj)
+    sep = runstats.centre_separation(traj)
+    gaps = [obs.value] if obs else []
+    if sep:
+        gaps.append(sep.value - 2 * model.team.radius)
+    return min(gaps, default=float("inf"))
 
 
 def summarize(model: Model, traj, *, seed: int | None = None, wall_seconds: float = float("nan"),
