@@ -7,11 +7,11 @@ Progress goes to stderr, one line per stage; the last line on stdout is the path
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import sys
 import time
+from pathlib import Path
 
 from .errors import HybridformError, ReportError
 
@@ -43,18 +43,6 @@ class _SimProgress:
                   flush=True)
 
 
-def _simulate():
-    try:
-        from . import simulate
-    except ImportError:
-        simulate = None
-    if simulate is None or not callable(simulate):
-        raise HybridformError("this hybridform has no simulator (hybridform.simulate is missing); "
-                              "install a build that includes it, or call hybridform.report.write_report("
-                              "model, trajectory, out_dir) with a trajectory from elsewhere")
-    return simulate
-
-
 def _read_certificate(path: str) -> dict | list:
     try:
         with open(path, encoding="utf-8") as fh:
@@ -73,22 +61,19 @@ def _read_certificate(path: str) -> dict | list:
 
 def _certify(model, levels: list[str]) -> list:
     """One certificate per formation and level, from :func:`hybridform.certify`."""
-    try:
-        from . import certify
-    except ImportError:
-        certify = None
-    if certify is None or not callable(certify):
-        raise HybridformError("this hybridform has no certifier (hybridform.certify is missing); drop --certify "
-                              "or pass an existing certificate with --certificate JSON")
+    import hybridform  # the public API (tests stand a fake certifier in for it)
+
     if model.sensing is None:
         raise HybridformError(f"--certify: model {model.name!r} has no [sensing] section, and certificates are "
                               f"about limited sensing (range δ); add [sensing] range = ... or drop --certify")
-    return [certify(model, formation=f.name, level=level) for f in model.formations for level in levels]
+    return [hybridform.certify(model, formation=f.name, level=level) for f in model.formations for level in levels]
 
 
 def _cmd_report(args) -> int:
+    import hybridform  # the public API (tests stand a fake simulator in for it)
+
     from .cli import EXIT_INPUT, EXIT_OK, _load
-    from .report import write_report
+    from .report import check_target, write_report
 
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         print(f"error: --t-final: must be a finite number of seconds > 0, got {args.t_final:g}; e.g. --t-final 30",
@@ -102,7 +87,7 @@ def _cmd_report(args) -> int:
     if args.certificate:
         read = [_read_certificate(path) for path in args.certificate]
         certificate = read[0] if len(read) == 1 else [c for r in read for c in (r if isinstance(r, list) else [r])]
-    simulate = _simulate()
+    check_target(Path(args.out))  # before any work: a bad --out fails at once
     if args.certify:
         if not args.quiet:
             print(f"certifying {model.name} ...", file=sys.stderr, flush=True)
@@ -110,10 +95,7 @@ def _cmd_report(args) -> int:
     quiet = args.quiet
     if not quiet:
         print(f"simulating {model.name} ...", file=sys.stderr, flush=True)
-    kwargs = {}
-    if not quiet and "progress" in inspect.signature(simulate).parameters:
-        kwargs["progress"] = _SimProgress()
-    traj = simulate(model, t_final=args.t_final, **kwargs)
+    traj = hybridform.simulate(model, t_final=args.t_final, progress=None if quiet else _SimProgress())
     if not quiet:
         print(f"{len(traj.events)} switches; {traj.termination.value} at t = {float(traj.t[-1]):.4g} s",
               file=sys.stderr, flush=True)

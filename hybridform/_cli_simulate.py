@@ -53,10 +53,17 @@ class _Progress:
             print(file=sys.stderr)
 
 
-def _write_atomic(path: str, text: str) -> None:
+def _check_json_target(path: str) -> str:
     d = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(d):
         raise SimulationError(f"--json {path}: directory {d} does not exist; create it or choose another path")
+    if os.path.isdir(path):
+        raise SimulationError(f"--json {path}: is a directory; give a file name, e.g. {os.path.join(path, 'run.json')}")
+    return d
+
+
+def _write_atomic(path: str, text: str) -> None:
+    d = _check_json_target(path)
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".hybridform-", suffix=".json.tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
@@ -75,6 +82,8 @@ def _cmd_simulate(args) -> int:
     model = load(args.model)
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         raise SimulationError(f"--t-final {args.t_final!r}: must be a positive number of seconds, e.g. --t-final 30")
+    if args.json:
+        _check_json_target(args.json)  # before simulating: a bad path fails at once
     prog = _Progress()
     try:
         traj = simulate(model, t_final=args.t_final, progress=prog)

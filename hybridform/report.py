@@ -183,7 +183,8 @@ def _is_report_dir(path: Path) -> bool:
         return False
 
 
-def _check_target(out: Path) -> None:
+def check_target(out: Path) -> None:
+    """Raise ReportError unless ``out`` may receive a report (absent, empty, or an earlier report)."""
     if out.is_symlink():
         raise ReportError(f"{out}: is a symbolic link; pass the directory it points to ({os.path.realpath(out)}) "
                           f"or another --out (a link would be replaced, not followed)")
@@ -370,7 +371,7 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
         raise ValueError(f"figure_formats must contain 'svg' and may add 'png', got {tuple(figure_formats)!r}")
     _certificates(certificate)  # a malformed certificate fails before anything is written
     out = Path(os.path.abspath(os.fspath(out_dir)))
-    _check_target(out)
+    check_target(out)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

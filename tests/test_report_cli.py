@@ -23,7 +23,7 @@ MODEL = Path(__file__).resolve().parent.parent / "models" / "fig5_line_triangle.
 def fake_simulate(monkeypatch):
     calls = []
 
-    def simulate(model, *, t_final=None):
+    def simulate(model, *, t_final=None, progress=None):
         calls.append(t_final)
         return synthetic.run(model, t_final=t_final or 4.0)[1]
 
@@ -82,11 +82,13 @@ def test_report_verb_refuses_foreign_directory(fake_simulate, tmp_path, capsys):
     assert (tmp_path / "notes.txt").read_text() == "keep me"
 
 
-def test_report_verb_without_simulator(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(hybridform, "simulate", None, raising=False)
-    rc = main(["report", str(MODEL), "--out", str(tmp_path / "r")])
-    assert rc == 2
-    assert "no simulator" in capsys.readouterr().err
+def test_report_verb_checks_out_before_simulating(fake_simulate, tmp_path, capsys):
+    target = tmp_path / "file.txt"
+    target.write_text("keep me")
+    rc = main(["report", str(MODEL), "--out", str(target), "--quiet"])
+    assert rc == 2 and "exists and is not a directory" in capsys.readouterr().err
+    assert fake_simulate == []  # nothing was simulated for an --out that cannot be written
+    assert target.read_text() == "keep me"
 
 
 def test_report_verb_certify(fake_simulate, monkeypatch, tmp_path, capsys):

@@ -120,3 +120,15 @@ def test_progress_line_on_long_runs(capsys):
     q(1.5, 3.0)
     q.done()
     assert capsys.readouterr().err == ""
+
+
+def test_cli_checks_the_json_path_before_simulating(tmp_path, capsys, monkeypatch):
+    """A bad --json path fails at once: the simulator is never called."""
+    called = []
+    monkeypatch.setattr(sys.modules["hybridform.simulate"], "simulate", lambda *a, **k: called.append(1))
+    model = ROOT / "models" / "fig1_triangle.toml"
+    for bad in (tmp_path / "missing" / "x.json", tmp_path):
+        assert main(["simulate", str(model), "--json", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "does not exist" in err and "is a directory" in err
+    assert called == []
