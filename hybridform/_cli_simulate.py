@@ -26,6 +26,8 @@ def add_parser(sub) -> None:
                    help="horizon [s] (default: simulation.t_final of the model)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the trajectory as JSON to OUT")
     p.add_argument("--no-samples", action="store_true", help="JSON without the sampled states (events only)")
+    p.add_argument("--report", default=None, metavar="DIR",
+                   help="also write the run's report to DIR (as `hybridform report MODEL --out DIR`)")
     p.set_defaults(func=_cmd_simulate)
 
 
@@ -84,6 +86,12 @@ def _cmd_simulate(args) -> int:
         raise SimulationError(f"--t-final {args.t_final!r}: must be a positive number of seconds, e.g. --t-final 30")
     if args.json:
         _check_json_target(args.json)  # before simulating: a bad path fails at once
+    if args.report:
+        from pathlib import Path
+
+        from .report import check_target
+
+        check_target(Path(args.report))
     prog = _Progress()
     try:
         traj = simulate(model, t_final=args.t_final, progress=prog)
@@ -99,4 +107,10 @@ def _cmd_simulate(args) -> int:
     if args.json:
         _write_atomic(args.json, traj.to_json(samples=not args.no_samples))
         print(f"  wrote {args.json}")
+    if args.report:
+        from ._cli_report import progress_printer
+        from .report import write_report
+
+        index = write_report(model, traj, args.report, progress=progress_printer())
+        print(f"  wrote {index}")
     return 0

@@ -132,3 +132,14 @@ def test_cli_checks_the_json_path_before_simulating(tmp_path, capsys, monkeypatc
     err = capsys.readouterr().err
     assert "does not exist" in err and "is a directory" in err
     assert called == []
+
+
+def test_cli_simulate_with_report(tmp_path, capsys):
+    """`simulate MODEL --report DIR` writes the same report as the report verb, from the
+    run it just printed (one event-table row per printed switch)."""
+    out = tmp_path / "rep"
+    assert main(["simulate", str(ROOT / "models" / "fig5_line_triangle.toml"), "--report", str(out)]) == 0
+    printed = [line for line in capsys.readouterr().out.splitlines() if " -> " in line]
+    events = json.loads((out / "events.json").read_text())["events"]
+    assert len(events) == len(printed) == 2
+    assert (out / "index.html").is_file() and (out / "report.md").is_file()
