@@ -169,6 +169,23 @@ def _sweep_summary(label, rows) -> str:
             f"smallest clearance {min(r['clearance'] for r in rows):.3f} m")
 
 
+def _fig3_text(r) -> str:
+    """V_T before, at and after the wall (by the team's mean x relative to the wall)."""
+    import numpy as np
+
+    tr, m = r["traj"], r["model"]
+    v = np.asarray(tr.costs)[:, 0]
+    x = np.asarray(tr.points)[:, :, 0].mean(axis=1)
+    wall = m.obstacles[0].center[0]
+    before, near = v[x < wall - 1.5], v[np.abs(x - wall) < 1.0]
+    after = np.flatnonzero(x > wall + 1.0)
+    k = after[np.argmin(v[after])]
+    return (f"V_T stays below {before.max():.2g} before the wall, peaks at {near.max():.3g} while the team passes "
+            f"it, and recovers to {v[k]:.2g} at t = {tr.t[k]:.1f} s ({x[k] - wall:.1f} m past the wall); it rises "
+            f"again to {v[-1]:.2g} on the final approach, where all three robots are pulled towards the same goal "
+            "point.")
+
+
 def _misses(rows) -> str:
     counts: dict[str, int] = {}
     for r in rows:
@@ -219,8 +236,7 @@ def write_page(path, results, sweeps, args):
         "Paper: the robots keep the triangle until the wall, deform while passing, and recover the triangle as "
         "the obstacle-avoidance influence decreases.",
         "",
-        f"Ours (`{results['fig3']['path']}`): maximum V_T {np.asarray(results['fig3']['traj'].costs)[:, 0].max():.3g}, "
-        f"final V_T {np.asarray(results['fig3']['traj'].costs)[-1, 0]:.3g}. {_measured(results['fig3'])}.",
+        f"Ours (`{results['fig3']['path']}`): {_fig3_text(results['fig3'])} {_measured(results['fig3'])}.",
         "",
         "![fig3](fig3.png)",
         "",
