@@ -54,14 +54,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _add_more_verbs(sub) -> None:
-    """Verbs whose modules are optional at import time (simulate, certify, report)."""
-    for modname in ("simulate", "certify", "report"):
-        try:
-            mod = __import__(f"hybridform._cli_{modname}", fromlist=["add_parser"])
-        except ModuleNotFoundError as exc:
-            if exc.name != f"hybridform._cli_{modname}":
-                raise
-            continue
+    """The verbs with their own modules (imported lazily by their handlers)."""
+    from . import _cli_certify, _cli_report, _cli_simulate
+
+    for mod in (_cli_simulate, _cli_certify, _cli_report):
         mod.add_parser(sub)
 
 
