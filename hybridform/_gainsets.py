@@ -169,6 +169,63 @@ class Graph:
                 M = M + gv * S
         return M.toarray()
 
+    def spanning_forest(self) -> tuple[list[int], list[int]]:
+        """Edges of a BFS spanning forest (tree) and the others (cotree), both sorted."""
+        tree = set(self._bfs()[1].values())
+        return sorted(tree), [e for e in range(self.E) if e not in tree]
+
+    def _bfs(self) -> tuple[dict, dict]:
+        """BFS forest from robot 0, 1, ...: parent robot and edge to the parent of each robot."""
+        parent, pedge = {}, {}
+        inc = self.incident()
+        for root in range(self.n):
+            if root in parent:
+                continue
+            parent[root] = None
+            queue = [root]
+            while queue:
+                a = queue.pop(0)
+                for e in inc[a]:
+                    i, k = self.edges[e]
+                    b = k if a == i else i
+                    if b not in parent:
+                        parent[b], pedge[b] = a, e
+                        queue.append(b)
+        return parent, pedge
+
+    def cycle_basis(self) -> sp.csr_matrix:
+        """Fundamental cycles of the BFS spanning forest: sparse (E, E − rank B), entries ±1,
+        B z = 0, and the identity on the cotree edges (column c is cotree edge c's cycle)."""
+        parent, pedge = self._bfs()
+        tree = set(pedge.values())
+
+        def path(v):  # edges from v up to its root, with the orientation sign of walking upwards
+            out = []
+            while parent[v] is not None:
+                e = pedge[v]
+                out.append((e, 1.0 if v == self.edges[e][0] else -1.0))
+                v = parent[v]
+            return out
+
+        rows, cols, vals = [], [], []
+        c = 0
+        for e, (i, k) in enumerate(self.edges):
+            if e in tree:
+                continue
+            # cycle: i → k along e (z_e = +1: B z gets +1 at i, −1 at k), then k → root → i
+            coef = {e: 1.0}
+            for f, sgn in path(k):
+                coef[f] = coef.get(f, 0.0) + sgn
+            for f, sgn in path(i):
+                coef[f] = coef.get(f, 0.0) - sgn
+            for f, v in coef.items():
+                if v != 0.0:
+                    rows.append(f)
+                    cols.append(c)
+                    vals.append(v)
+            c += 1
+        return sp.csr_matrix((vals, (rows, cols)), shape=(self.E, c))
+
     def nodewise_basis(self) -> np.ndarray:
         """(V, N') one column per robot with neighbours: 1 on that robot's variables."""
         rob = self.var_robot()

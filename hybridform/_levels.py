@@ -13,13 +13,14 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from . import _conic
+from . import _conic, _exact
 from ._conic import NOT_NEEDED, OPTIMAL
 from ._interval import prove_edge
 from ._witness import (
     _band_counterexample,
     _components,
     _confirm_total,
+    _equilibrium_counterexample,
     _eval,
     _fidx,
     _neighbours,
@@ -166,7 +167,7 @@ def global_(ctx):
         M = g.sym_q(gvec, terms)
         mu_re = float(sla.eigh(M, BtB, eigvals_only=True)[0])
     else:
-        Z = _cycle_basis(g)  # sparse (E, cyc), entries ±1
+        Z = g.cycle_basis()  # sparse (E, cyc), entries ±1
         lam, vec = np.linalg.eigh(BtB)
         keep = lam > 1e-9 * lam.max()
         Wn = vec[:, keep] @ np.diag(lam[keep] ** -0.5)  # orthonormal range(Bᵀ), scaled: Wnᵀ BᵀB Wn = I
@@ -191,97 +192,107 @@ def global_(ctx):
                 gvec = ctx.hi_vec.copy()
                 solver = _no_solver(_UNIFORM if ctx.uniform else "closed form: node-wise gains at their upper bounds")
             else:
-                F = []
-                for j in range(P.shape[1]):
-                    Mj = sum(P[v, j] * terms[v] for v in range(g.V) if P[v, j] != 0.0)
-                    F.append(sp.csr_matrix(Wn.T @ (Mj @ Wn)))
-                res, y, _, _ = _conic.max_lmi(F, sp.eye(Wn.shape[1]), sp.csr_matrix(P), np.full(g.V, ctx.lo),
-                                              ctx.hi_vec, mu_cap=10.0 * ctx.hi * g.E, chordal=False)
-                solver = _solver(res)
-                if y is None:
+                gvec, solver = _face_search(ctx, terms, Wn, checks)
+                if gvec is None:
                     return _global_fail(ctx, solver, checks)
-                gvec = P @ y
         else:
             gvec, solver = ctx.gains, _no_solver("eigenvalues of fixed gains")
+        # the face condition is decided exactly: a float tolerance certified gains 3e-11 off
+        # the face, and those make W_tot grow next to equilibria of W_tot (g_e in the cycle space)
+        nnz, face_res = _exact.face_residual(g, gvec, Z)
+        in_face = nnz == 0
+        checks.append(Check("in_face", in_face, face_res,
+                            "sym Q(gamma) Z = 0 decided in exact rational arithmetic on the gains' float values: "
+                            + ("every entry is exactly 0" if in_face else
+                               f"{nnz} nonzero entries, largest |entry| {face_res:.3g}")))
         M = g.sym_q(gvec, terms)
-        face_res = float(np.linalg.norm(M @ Z.toarray()) / max(np.linalg.norm(M) * np.sqrt(Z.shape[1]), 1e-300))
-        in_face = face_res <= 1e-9
-        checks.append(Check("in_face", in_face, face_res, "|sym Q(gamma) Z| / |sym Q(gamma)| (tol 1e-9)"))
         mu_re = float(np.linalg.eigvalsh(Wn.T @ M @ Wn)[0]) if in_face else None
     cons = _consistency(ctx, gvec, terms)
     checks.append(cons)
-    certified = bool(_ok(solver.status) and in_face and mu_re is not None and mu_re > ctx.floor(gvec) and cons.passed)
+    margin, exact = _exact_margin(ctx, gvec, mu_re) if (in_face and mu_re is not None and mu_re > ctx.floor(gvec)) \
+        else (mu_re, None)
+    if exact is not None:
+        checks.append(exact)
+    certified = bool(_ok(solver.status) and in_face and margin is not None and margin > ctx.floor(gvec) and cons.passed
+                     and (exact is None or exact.passed is not False))
     cx = None
     if certified:
-        reason = f"dW_tot/dt <= -{mu_re:.4g}*|grad W_tot|^2 for every state with the edges in range" + extra
+        reason = f"dW_tot/dt <= -{margin:.4g}*|grad W_tot|^2 for every state with the edges in range" + extra
+        if exact is not None and exact.passed is None:
+            reason += " (margin from float eigenvalues: too large for the exact factorisation)"
     elif not _ok(solver.status):
         reason = _status_reason(solver.status)
     else:
         if not in_face:
-            reason = ("sym Q(gamma) does not vanish on the cycle space, so no mu > 0 exists for these gains: "
-                      + why + extra)
+            reason = ("sym Q(gamma) does not vanish exactly on the cycle space, so no mu > 0 exists for these gains "
+                      f"(largest entry of sym Q(gamma) Z: {face_res:.3g}); near an equilibrium of W_tot where the edge "
+                      "gradients lie in the cycle space, W_tot grows: " + why + extra)
+        elif exact is not None and exact.passed is False:
+            reason = (f"float eigenvalues give margin {mu_re:.4g}, but the exact factorisation does not confirm "
+                      "any margin above the floor")
         else:
             reason = f"normalised LMI margin {mu_re:.4g} is not positive" + extra
         cx = _global_counterexample(ctx, gvec, terms, BtB, cyc)
         reason += ("; counterexample: W_tot grows at the given positions" if cx is not None else
                    "; no realisable counterexample found (the LMI treats gradients as free, which is conservative on cycles)")
-    return ctx.base(L.GLOBAL, certified=certified, margin=mu_re, gains=g.gain_list(gvec), reason=reason,
+    return ctx.base(L.GLOBAL, certified=certified, margin=margin, gains=g.gain_list(gvec), reason=reason,
                     solver=solver, checks=checks, counterexample=cx)
-
-
-def _cycle_basis(g) -> sp.csr_matrix:
-    """Fundamental cycles of a BFS spanning forest: sparse (E, E − rank B), B z = 0."""
-    parent = {}
-    pedge = {}
-    inc = g.incident()
-    for root in range(g.n):
-        if root in parent:
-            continue
-        parent[root] = None
-        queue = [root]
-        while queue:
-            a = queue.pop(0)
-            for e in inc[a]:
-                i, k = g.edges[e]
-                b = k if a == i else i
-                if b not in parent:
-                    parent[b], pedge[b] = a, e
-                    queue.append(b)
-    tree = set(pedge.values())
-
-    def path(v):  # edges from v up to its root, with orientation signs of walking upwards
-        out = []
-        while parent[v] is not None:
-            e = pedge[v]
-            i, _ = g.edges[e]
-            out.append((e, v, 1.0 if v == i else -1.0))  # walking v → parent
-            v = parent[v]
-        return out
-
-    rows, cols, vals = [], [], []
-    c = 0
-    for e, (i, k) in enumerate(g.edges):
-        if e in tree:
-            continue
-        # cycle: i → k along e (z_e = +1: B z adds +1 at i, −1 at k), then k → root → i
-        coef = {e: 1.0}
-        for f, _v, sgn in path(k):
-            coef[f] = coef.get(f, 0.0) + sgn
-        for f, _v, sgn in path(i):
-            coef[f] = coef.get(f, 0.0) - sgn
-        for f, v in coef.items():
-            if v != 0.0:
-                rows.append(f)
-                cols.append(c)
-                vals.append(v)
-        c += 1
-    return sp.csr_matrix((vals, (rows, cols)), shape=(g.E, c))
 
 
 def _global_fail(ctx, solver, checks):
     L = _level()
     return ctx.base(L.GLOBAL, certified=False, margin=None, gains=(), reason=_status_reason(solver.status),
                     solver=solver, checks=checks)
+
+
+def _face_search(ctx, terms, Wn, checks):
+    """max mu over gains on the face, parametrised exactly (RREF) so the result lies on it exactly.
+
+    The solver works on the free gains; they are rounded to multiples of 2^-40 and the
+    pivot gains recomputed from them in exact arithmetic. Bounds are tightened by a relative
+    1e-6 so the rounding cannot leave them; gains whose exact pivots are not floats or leave
+    the bounds are reported, never clipped (clipping would leave the face).
+    """
+    g = ctx.graph
+    piv, free, R = _exact.face_basis(g)
+    P = np.zeros((g.V, len(free)))
+    for b, v in enumerate(free):
+        P[v, b] = 1.0
+    for a, v in enumerate(piv):
+        for b in range(len(free)):
+            P[v, b] = -_exact.to_float(R[a][b])
+    F = []
+    for j in range(P.shape[1]):
+        Mj = sum(P[v, j] * terms[v] for v in range(g.V) if P[v, j] != 0.0)
+        F.append(sp.csr_matrix(Wn.T @ (Mj @ Wn)))
+    lo = np.full(g.V, ctx.lo) * (1 + 1e-6)
+    hi = ctx.hi_vec * (1 - 1e-6)
+    res, y, _, _ = _conic.max_lmi(F, sp.eye(Wn.shape[1]), sp.csr_matrix(P), lo, hi,
+                                  mu_cap=10.0 * ctx.hi * g.E, chordal=False)
+    solver = _solver(res)
+    if y is None:
+        return None, solver
+    gvec = _exact.face_point(piv, free, R, y, g.V)
+    bad = np.flatnonzero((gvec < ctx.lo) | (gvec > ctx.hi_vec))
+    Check, _ = _checks()
+    checks.append(Check("face_point_bounds", bad.size == 0, float(bad.size),
+                        "gains rebuilt exactly on the face from the solver's free gains (rounded to 2^-40) that "
+                        "leave the gain bounds"))
+    return gvec, solver
+
+
+def _exact_margin(ctx, gvec, mu):
+    """The largest of mu·(1 − 1e-10), mu·(1 − 1e-6) for which sym Q − m BᵀB ⪰ 0 holds exactly."""
+    Check, _ = _checks()
+    g = ctx.graph
+    for rel in (1e-10, 1e-6):
+        m = float(mu * (1.0 - rel))
+        ok, how = _exact.global_margin_holds(g, gvec, m)
+        if ok is None:
+            return mu, Check("margin_exact", None, mu, how + "; the margin is the float eigenvalue")
+        if ok:
+            return m, Check("margin_exact", True, m, f"sym Q(gamma) - m B^T B >= 0 proven at m = {m!r}: " + how)
+    return mu, Check("margin_exact", False, mu, f"not proven at m = mu*(1 - 1e-6) (mu = {mu!r}): " + how)
 
 
 def _consistency(ctx, gvec, terms):
@@ -317,6 +328,10 @@ def _global_counterexample(ctx, gvec, terms, BtB, cyc):
                 x = _realise_tree(ctx, np.outer(v * s, [1.0, 0.0]))
                 if x is not None and _confirm_total(ctx, gvec, x):
                     return tuple(map(tuple, x.tolist()))
+    if cyc > 0:
+        cx = _equilibrium_counterexample(ctx, gvec)
+        if cx is not None:
+            return cx
     return _search(ctx, gvec, "total", None)
 
 
@@ -420,9 +435,14 @@ def local(ctx):
     rig = geometry.rigidity(xs, list(g.edges))
     checks = [Check("rigidity", rig.rigid, float(rig.rank), rig.explain())]
     gl = g.gain_list(ctx.gains if ctx.gains is not None else np.zeros(g.V))
-    far = [e for e in range(g.E) if g.dist[e] > ctx.delta]
+    # strictly inside: an edge with Delta_e = delta leaves the range arbitrarily close to the
+    # target (stretched past delta it is no longer sensed, and W_tot can grow there)
+    far = [e for e in range(g.E) if g.dist[e] >= ctx.delta]
     if not rig.rigid or far:
-        why = rig.explain() if not rig.rigid else "some desired distances exceed delta, so those pairs are not sensed at the target"
+        why = rig.explain() if not rig.rigid else (
+            "the desired distance of " + ", ".join(f"{g.edges[e][0] + 1}-{g.edges[e][1] + 1} ({g.dist[e]:g})" for e in far)
+            + f" is not strictly below delta = {ctx.delta:g}: arbitrarily close to the target such an edge can be "
+            "stretched out of range, stop being sensed and W_tot can grow; fix: a range above the longest desired distance")
         return ctx.base(L.LOCAL, certified=False, margin=None, gains=gl, solver=_no_solver("not attempted"), checks=checks,
                         reason=f"no local certificate: {why}", configuration=tuple(map(tuple, xs.tolist())))
     import control

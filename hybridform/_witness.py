@@ -16,9 +16,12 @@ import math
 
 import numpy as np
 
+import scipy.sparse as sp
+
+from . import _exact
 from ._interval import Neighbour
 
-__all__ = ["confirm"]
+__all__ = ["confirm"]  # the rest is the certifier's private toolbox
 
 
 def _fidx(ctx) -> np.ndarray:
@@ -74,10 +77,89 @@ def _realise_tree(ctx, gtarget: np.ndarray) -> np.ndarray | None:
 
 
 def _confirm_total(ctx, gvec, x) -> bool:
+    """dW_tot/dt > 0 with every edge in range: by CasADi in floats (a clear violation), else
+    in exact rational arithmetic from first principles (violations far below float
+    resolution, as next to equilibria of W_tot)."""
     if not _in_range(ctx, x):
         return False
     dwdt, _, W = _eval(ctx, x, gvec)
-    return float(np.sum(dwdt)) > 1e-12 * max(float(np.sum(np.abs(dwdt))), 1e-300)
+    if float(np.sum(dwdt)) > 1e-12 * max(float(np.sum(np.abs(dwdt))), 1e-300):
+        return True
+    rate, _, inrange = _exact.total_rate(ctx.graph, x, gvec, ctx.delta)
+    return inrange and rate > 0
+
+
+def _line_equilibria(ctx, tries: int = 12):
+    """Collinear equilibria of W_tot (∇W_tot = 0) whose edge gradients do not vanish and whose
+    edges are strictly in range: positions (N, 2) on the x-axis. Newton (Levenberg–Marquardt)
+    on the 1-D gradient from seeded random starts."""
+    from scipy.optimize import root
+
+    g = ctx.graph
+    ii = np.array([i for i, _ in g.edges], int)
+    kk = np.array([k for _, k in g.edges], int)
+    B = g.incidence()
+
+    def grad(p):
+        d = p[ii] - p[kk]
+        return B @ (8.0 * g.tau * (d * d - g.dist ** 2) * d)
+
+    def hess(p):
+        d = p[ii] - p[kk]
+        w = 8.0 * g.tau * (3.0 * d * d - g.dist ** 2)
+        return (B @ sp.diags(w) @ B.T).toarray()
+
+    rng = np.random.default_rng(ctx.seed + 7)
+    span = float(np.max(g.dist))
+    found = []
+    for _ in range(tries):
+        p0 = rng.uniform(0.0, span * max(1.0, g.n / 2.0), size=g.n)
+        sol = root(grad, p0, jac=hess, method="lm", options={"xtol": 1e-15, "ftol": 1e-15})
+        p = sol.x - sol.x.mean()
+        d = np.abs(p[ii] - p[kk])
+        s = 8.0 * g.tau * (d * d - g.dist ** 2)
+        scale = float(np.max(np.abs(s * d))) if d.size else 0.0
+        if scale <= 1e-6 * float(np.max(8.0 * g.tau * g.dist ** 3)):
+            continue  # at rest: every edge at its length
+        if np.max(np.abs(grad(p))) > 1e-12 * scale or np.any(d >= ctx.delta):
+            continue
+        found.append(np.column_stack([p, np.zeros(g.n)]))
+    return found
+
+
+def _equilibrium_counterexample(ctx, gvec):
+    """Off the face, W_tot grows next to an equilibrium x* of W_tot whose edge gradients g*
+    lie in the cycle space: there g*ᵀ sym Q g* = 0 and sym Q g* ≠ 0, so moving x* by ε
+    along −Jᵀ sym Q g* (J = ∂g/∂x) makes dW_tot/dt = −gᵀ sym Q g ≈ 2ε‖Jᵀ sym Q g*‖ > 0 while
+    ‖∇W_tot‖² = O(ε²). Tries a ladder of ε; each candidate is confirmed exactly."""
+    g = ctx.graph
+    M = g.sym_q(gvec)
+    ii = np.array([i for i, _ in g.edges], int)
+    kk = np.array([k for _, k in g.edges], int)
+    for xs in _line_equilibria(ctx):
+        p = xs[:, 0]
+        d = p[ii] - p[kk]
+        gs = 8.0 * g.tau * (d * d - g.dist ** 2) * d
+        v = M @ gs
+        if not np.any(v):
+            continue
+        # J (E, N): ∂g_e,x/∂x_i,x = s_e + 16 τ d²  at robot i, its negative at k
+        jd = 8.0 * g.tau * (d * d - g.dist ** 2) + 16.0 * g.tau * d * d
+        J = np.zeros((g.E, g.n))
+        J[np.arange(g.E), ii] = jd
+        J[np.arange(g.E), kk] = -jd
+        step = -(J.T @ v)
+        if not np.any(step):
+            continue
+        step /= np.max(np.abs(step))
+        size = float(np.max(np.abs(p))) + float(np.max(g.dist))
+        for eps in 10.0 ** -np.arange(2, 16):
+            x = xs.copy()
+            x[:, 0] += eps * size * step
+            rate, _, inrange = _exact.total_rate(g, x, gvec, ctx.delta)
+            if inrange and rate > 0:
+                return tuple(map(tuple, x.tolist()))
+    return None
 
 
 def _search(ctx, gvec, kind: str, edge: int | None, seeds=()):

@@ -12,14 +12,17 @@ Margins are always in gain units (1/s·m⁻⁴ like γ):
                ``dW_e/dt ≤ −margin·‖∂W_e/∂x_i‖²`` (LP over γ).
 ``global``     for all states with the formation's edges in range,
                ``dW_tot/dt ≤ −margin·‖∇W_tot‖²`` (LMI ``sym Q(γ) ⪰ μ BᵀB`` after facial
-               reduction; on graphs with cycles only gains in the face can pass).
+               reduction; on graphs with cycles only gains exactly in the face
+               ``sym Q(γ) Z = 0`` can pass, decided in exact rational arithmetic, and the
+               margin is proven by an exact LDLᵀ of ``sym Q(γ) − margin·BᵀB``).
 ``band``       every edge with length in ``[δ − band, δ]`` (others in range) has
                ``dW_e/dt ≤ −margin·a_e·‖∂W_e/∂x_i‖ < 0`` (LP with closed-form bounds, sound for
                every graph, exact for trees; re-checked by interval branch-and-bound with
                outward rounding and, for small formations, an SOS certificate). With a fixed
                graph this keeps every edge in range from any in-range start.
 ``local``      near the target shape, ``dW_tot/dt ≤ −margin·‖∇W_tot‖²`` to second order
-               (LMI); the linearisation's eigenvalues (python-control) are reported too.
+               (LMI; every desired distance strictly below δ); the linearisation's
+               eigenvalues (python-control) are reported too.
 
 Verdicts: certified only if the solver status is ``optimal`` (or no solver was needed) and
 an independent floating-point re-check gives a margin above :data:`MARGIN_FLOOR` times the

@@ -42,7 +42,10 @@ def test_chain_closed_form_accepted(chain, gains):
     import scipy.linalg as sla
 
     mu = sla.eigh(M, np.array([[2.0, -1.0], [-1.0, 2.0]]), eigvals_only=True)[0]
-    assert c.margin == pytest.approx(mu, rel=1e-12)  # both are one 2×2 generalized eigenvalue
+    # the certified margin is the float eigenvalue lowered by a relative 1e-10 and then proven
+    # exactly (sym Q − m BᵀB ⪰ 0 over the rationals): below mu, within 1e-10 + round-off of it
+    assert mu * (1 - 2e-10) <= c.margin <= mu
+    assert c.check("margin_exact").passed
 
 
 @pytest.mark.parametrize("gains", [(0.05, 1.0, 0.05, 0.05), (0.0, 1.0, 0.3, 0.0)])
