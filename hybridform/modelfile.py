@@ -1,12 +1,14 @@
 """Model files (TOML) → :class:`~hybridform.spec.Model`, with validation that lists
 every problem at once.
 
-The schema is fixed in DESIGN.md §5 and documented in the README. Every problem names
-the file, the field path (1-based robot indices, as in the file), the offending value,
-what was expected and how to fix it. Unknown keys are errors (with "did you mean").
-
-:func:`validate` checks a :class:`Model` built in Python by the same rules that apply to
-files (geometry: realisability, overlaps), so both routes give the same messages.
+Reading and rules are two steps. The reader here turns TOML into a spec and keeps only
+what needs the file: TOML syntax (with the line), unknown keys (with "did you mean"),
+missing keys, TOML types, file-only spellings (named shapes, sonar presets,
+``rate = "continuous"``, θ omitted from an initial row) and the mapping of file rows onto
+the spec. Every value rule lives in :mod:`hybridform.rules` and runs on what was read;
+:func:`validate` runs the same rules on a :class:`Model` built in Python, so both routes
+give the same messages. Every problem names the source, the field path (1-based robot
+indices, as in the file), the offending value, what was expected and how to fix it.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from . import geometry
+from . import geometry, rules
 from .errors import ModelError, Problem
 from .spec import (
     Avoidance,
@@ -116,7 +118,7 @@ class _Reader:
             extra = f" or one of {', '.join(map(repr, allow))}" if allow else ""
             self.add(full, f"expected a number{extra}, got {_show(v)}", f"write e.g. `{key} = 1.0`")
             return None
-        if not math.isfinite(v):
+        if (positive or nonneg) and not math.isfinite(v):
             self.add(full, f"{v!r} is not a finite number", "give a finite value")
             return None
         if positive and v <= 0:
@@ -146,7 +148,8 @@ class _Reader:
         return v
 
     def vector(self, v, full: str, length=None, *, what="number") -> tuple | None:
-        """A list of finite numbers (of a given length or set of lengths)."""
+        """A list of numbers (of a given length or set of lengths, when the reader needs
+        it); finiteness is a rule (:mod:`hybridform.rules`)."""
         if not isinstance(v, list):
             self.add(full, f"expected a list of numbers, got {_show(v)}", "write e.g. `[0.0, 1.0]`")
             return None
@@ -159,9 +162,6 @@ class _Reader:
         for m, x in enumerate(v):
             if isinstance(x, bool) or not isinstance(x, int | float):
                 self.add(f"{full}[{m}]", f"expected a number, got {_show(x)}", "write a number")
-                return None
-            if not math.isfinite(x):
-                self.add(f"{full}[{m}]", f"{x!r} is not a finite number", "give a finite value")
                 return None
             out.append(float(x))
         return tuple(out)
@@ -177,7 +177,7 @@ class _Reader:
         return v
 
     def robot(self, x, full: str, n: int | None) -> int | None:
-        """A 1-based robot index → 0-based."""
+        """A 1-based robot index → 0-based; ``n=None`` leaves the range to the rules."""
         if isinstance(x, bool) or not isinstance(x, int | float) or float(x) != int(x):
             self.add(full, f"expected a robot index (integer), got {_show(x)}", "robots are numbered 1..N")
             return None
@@ -245,24 +245,34 @@ def from_dict(raw: dict, *, source: str | None = None) -> Model:
     if name is None and "name" not in raw:
         name = os.path.splitext(os.path.basename(source))[0] if source else "model"
     team = _read_team(r, raw)
-    n = team.robots if team is not None else _robot_count(raw)
-    formations = _read_formations(r, raw, n)
+    n = _robot_count(raw)
+    formations, complete = _read_formations(r, raw)
     switching = _read_switching(r, raw)
     goal = _read_goal(r, raw)
     avoidance = _read_avoidance(r, raw)
-    obstacles = _read_obstacles(r, raw)
+    obstacles, obstacles_complete = _read_obstacles(r, raw)
     sensing = _read_sensing(r, raw)
     simulation = _read_simulation(r, raw)
-    certify = _read_certify(r, raw, n)
-    if n is not None:
-        _check_formations(r, formations, n)
-    if r.problems or team is None or name is None:
-        raise ModelError(r.problems or [Problem("", "invalid model", "", source)])
-    model = Model(name=name, team=team, formations=tuple(formations), goal=goal,
-                  avoidance=avoidance, obstacles=tuple(obstacles), sensing=sensing,
-                  switching=switching, simulation=simulation, certify=certify, source=source)
-    validate(model)
-    return model
+    certify = _read_certify(r, raw)
+    # The rules run on whatever could be read, so one pass reports every problem.
+    found = rules.check_parts(name=name, team=team, formations=tuple(formations), goal=goal,
+                              avoidance=avoidance, obstacles=tuple(obstacles) if obstacles_complete else (),
+                              sensing=sensing, switching=switching, simulation=simulation,
+                              certify=certify, robots=n, source=source, partial=not complete)
+    problems = _in_file_order(r.problems + found)
+    if problems or team is None or name is None:
+        raise ModelError(problems or [Problem("", "invalid model", "", source)])
+    return Model(name=name, team=team, formations=tuple(formations), goal=goal,
+                 avoidance=avoidance, obstacles=tuple(obstacles), sensing=sensing,
+                 switching=switching, simulation=simulation, certify=certify, source=source)
+
+
+def _in_file_order(problems: list[Problem]) -> list[Problem]:
+    """Reader and rule problems merged by top-level table (stable within a table)."""
+    def table(p: Problem) -> int:
+        head = p.field.split(".")[0].split("[")[0]
+        return _TOP.index(head) if head in _TOP else -1
+    return sorted(problems, key=table)
 
 
 def _robot_count(raw: dict) -> int | None:
@@ -277,17 +287,18 @@ def _read_team(r: _Reader, raw: dict) -> Team | None:
     if t is None:
         return None
     r.keys(t, _TEAM, "team")
-    n = r.number(t, "robots", "team", integer=True, positive=True)
+    before = len(r.problems)
+    n = r.number(t, "robots", "team", integer=True)
     dyn = r.string(t, "dynamics", "team", default="unicycle", choices=[d.value for d in Dynamics])
     law = r.string(t, "law", "team", default="offset", choices=[x.value for x in InputLaw])
-    offset = r.number(t, "offset", "team", 0.1, positive=True)
-    speed_default = 1.0 if dyn == "unicycle" else None
-    speed = r.number(t, "speed", "team", speed_default, positive=True)
-    heading = r.number(t, "heading_gain", "team", 3.0, positive=True)
-    radius = r.number(t, "radius", "team", 0.1, positive=True)
-    peps = r.number(t, "paper_epsilon", "team", Team.paper_epsilon, nonneg=True)
-    control = r.string(t, "control", "team", default=None, choices=["continuous", "sampled"])
+    offset = r.number(t, "offset", "team", 0.1)
+    speed = r.number(t, "speed", "team", 1.0 if dyn == "unicycle" else None)
+    heading = r.number(t, "heading_gain", "team", 3.0)
+    radius = r.number(t, "radius", "team", 0.1)
+    peps = r.number(t, "paper_epsilon", "team", Team.paper_epsilon)
+    control = r.string(t, "control", "team", default=None)
     if dyn == "single_integrator" and "law" in t:
+        # About the key being written at all, so it needs the file.
         r.add("team.law", f"{t['law']!r} applies to unicycles only; team.dynamics is \"single_integrator\"",
               "remove `law` or set dynamics = \"unicycle\"")
     names = ()
@@ -295,10 +306,6 @@ def _read_team(r: _Reader, raw: dict) -> Team | None:
         v = t["names"]
         if not isinstance(v, list) or not all(isinstance(s, str) and s for s in v):
             r.add("team.names", f"expected a list of non-empty strings, got {_show(v)}", "write e.g. names = [\"a\", \"b\"]")
-        elif n is not None and len(v) != n:
-            r.add("team.names", f"{len(v)} names for {n} robots", f"give exactly {n} names")
-        elif len(set(v)) != len(v):
-            r.add("team.names", f"names repeat: {_show(v)}", "give each robot its own name")
         else:
             names = tuple(v)
     init = t.get("initial", _MISSING)
@@ -308,43 +315,51 @@ def _read_team(r: _Reader, raw: dict) -> Team | None:
     elif not isinstance(init, list):
         r.add("team.initial", f"expected a list of [x, y(, θ)] rows, got {_show(init)}", "write `initial = [[0.0, 0.0, 0.0], ...]`")
     else:
-        if n is not None and len(init) != n:
-            r.add("team.initial", f"{len(init)} rows for {n} robots", f"give exactly one row per robot ({n} rows)")
+        # θ may be omitted in a file (it defaults to 0), so the row length is the reader's.
         lengths = (2, 3) if dyn == "unicycle" else (2,)
         for m, row in enumerate(init):
             vec = r.vector(row, f"team.initial[{m + 1}]", lengths)
             if vec is not None:
                 rows.append(vec if len(vec) == 3 or dyn != "unicycle" else vec + (0.0,))
-    if n is None or dyn is None or law is None or None in (offset, heading, radius, peps):
-        return None
-    if len(rows) != n:
+    if len(r.problems) > before or dyn is None or law is None:
         return None
     return Team(robots=n, initial=tuple(rows), dynamics=Dynamics(dyn), law=InputLaw(law),
                 offset=offset, speed=speed, heading_gain=heading, radius=radius, paper_epsilon=peps,
                 control=control, names=names)
 
 
-def _read_formations(r: _Reader, raw: dict, n: int | None) -> list[Formation]:
+def _read_formations(r: _Reader, raw: dict) -> tuple[list[Formation], bool]:
+    """The formations that could be read, and whether that is all of them."""
     fs = r.table(raw, "formations", "", required=True)
     if fs is None:
-        return []
+        return [], False
     if not fs:
         r.add("formations", "no formation declared", "add at least one [formations.NAME] table")
-    out = []
+        return [], False
+    n = _robot_count(raw)
+    out, complete = [], True
     for fname, t in fs.items():
         path = f"formations.{fname}"
         if not isinstance(t, dict):
             r.add(path, f"expected a table, got {_show(t)}", f"write it as [{path}]")
+            complete = False
             continue
         r.keys(t, _FORMATION, path)
         f = _read_formation(r, fname, t, path, n)
-        if f is not None:
+        if f is None:
+            complete = False
+        else:
             out.append(f)
-    return out
+    return out, complete
 
 
-def _read_pairs(r: _Reader, rows, full: str, n, width: int, what: str):
-    """Rows ``[i, k(, value)]`` → list of ((i, k) 0-based, value). Duplicates are errors."""
+def _read_pairs(r: _Reader, rows, full: str, n, width: int, what: str, *, check: bool):
+    """Rows ``[i, k(, value)]`` → list of ((i, k) 0-based, value).
+
+    ``check=False`` (distances, edges): the rows become the spec's pairs one for one and the
+    rules check ranges, self-pairs and duplicates. ``check=True`` (weights): rows are mapped
+    onto the pairs here, so the reader checks them itself.
+    """
     out, seen = [], {}
     for m, row in enumerate(rows):
         loc = f"{full}[{m + 1}]"
@@ -352,8 +367,8 @@ def _read_pairs(r: _Reader, rows, full: str, n, width: int, what: str):
             form = "[i, k, value]" if width == 3 else "[i, k]"
             r.add(loc, f"expected {form}, got {_show(row)}", f"write each {what} as {form} with 1-based robots")
             continue
-        i = r.robot(row[0], f"{loc}[1]", n)
-        k = r.robot(row[1], f"{loc}[2]", n)
+        i = r.robot(row[0], f"{loc}[1]", n if check else None)
+        k = r.robot(row[1], f"{loc}[2]", n if check else None)
         val = None
         if width == 3:
             val = r.vector(row[2:], loc + "[3]", 1)
@@ -361,6 +376,11 @@ def _read_pairs(r: _Reader, rows, full: str, n, width: int, what: str):
             if val is None:
                 continue
         if i is None or k is None:
+            continue
+        if not check:
+            in_range = n is None or (0 <= i < n and 0 <= k < n)
+            # Out-of-range rows keep their order so the rules name the position the file used.
+            out.append(((min(i, k), max(i, k)) if in_range else (i, k), val))
             continue
         if i == k:
             r.add(loc, f"robot {i + 1} paired with itself", "a pair needs two different robots")
@@ -376,8 +396,10 @@ def _read_pairs(r: _Reader, rows, full: str, n, width: int, what: str):
 
 
 def _read_formation(r: _Reader, fname: str, t: dict, path: str, n: int | None) -> Formation | None:
-    gain = r.number(t, "gain", path, 0.1, positive=True)
-    cost_scale = r.number(t, "cost_scale", path, 1.0, positive=True)
+    """One formation, or None when the file does not say enough to build it."""
+    before = len(r.problems)
+    gain = r.number(t, "gain", path, 0.1)
+    cost_scale = r.number(t, "cost_scale", path, 1.0)
     cost_offset = r.number(t, "cost_offset", path, 0.0)
     has_d, has_s = "distances" in t, "shape" in t
     if has_d == has_s:
@@ -392,11 +414,7 @@ def _read_formation(r: _Reader, fname: str, t: dict, path: str, n: int | None) -
         rows = r.rows(t, "distances", path)
         if rows is None:
             return None
-        entries = _read_pairs(r, rows, f"{path}.distances", n, 3, "distance")
-        for (i, k), d in entries:
-            if d <= 0:
-                r.add(f"{path}.distances", f"pair ({i + 1}, {k + 1}) has distance {d!r}",
-                      "desired distances must be > 0 (robots have bodies)")
+        for (i, k), d in _read_pairs(r, rows, f"{path}.distances", n, 3, "distance", check=False):
             pairs.append((i, k))
             dists.append(d)
         if not rows:
@@ -426,78 +444,58 @@ def _read_formation(r: _Reader, fname: str, t: dict, path: str, n: int | None) -
             vecs = [r.vector(row, f"{path}.shape[{m + 1}]", 2) for m, row in enumerate(s)]
             if any(v is None for v in vecs):
                 return None
-            pts = np.array(vecs, dtype=float)
+            pts = np.array(vecs, dtype=float).reshape(-1, 2)
         shape = tuple((float(x), float(y)) for x, y in pts)
         if "edges" in t:
             rows = r.rows(t, "edges", path)
             if rows is None:
                 return None
-            pairs = [p for p, _ in _read_pairs(r, rows, f"{path}.edges", n, 2, "edge")]
+            pairs = [p for p, _ in _read_pairs(r, rows, f"{path}.edges", n, 2, "edge", check=False)]
         else:
             pairs = geometry.pairwise_pairs(len(pts))
         for i, k in pairs:
-            d = float(np.linalg.norm(pts[i] - pts[k]))
-            if d <= 0:
-                r.add(f"{path}.shape", f"robots {i + 1} and {k + 1} share the point {shape[i]}",
-                      "give every robot its own point")
-            dists.append(d)
+            inside = 0 <= i < len(pts) and 0 <= k < len(pts)
+            # An edge naming a robot outside the shape has no distance; the rules report the index.
+            dists.append(float(np.linalg.norm(pts[i] - pts[k])) if inside else math.nan)
     weights = [1.0] * len(pairs)
     if "weights" in t:
         rows = r.rows(t, "weights", path)
-        for (i, k), w in _read_pairs(r, rows or [], f"{path}.weights", n, 3, "weight"):
-            if w < 0:
-                r.add(f"{path}.weights", f"pair ({i + 1}, {k + 1}) has weight {w!r}", "weights τ must be ≥ 0")
-            elif (i, k) not in pairs:
+        for (i, k), w in _read_pairs(r, rows or [], f"{path}.weights", n, 3, "weight", check=True):
+            if (i, k) not in pairs:
                 r.add(f"{path}.weights", f"pair ({i + 1}, {k + 1}) has no desired distance",
                       "weight only pairs listed in `distances` (or `edges`)")
             else:
                 weights[pairs.index((i, k))] = w
     pair_gains = []
     if "pair_gains" in t:
-        rows = r.rows(t, "pair_gains", path) or []
-        seen = set()
-        for m, row in enumerate(rows):
+        for m, row in enumerate(r.rows(t, "pair_gains", path) or []):
             loc = f"{path}.pair_gains[{m + 1}]"
             if len(row) != 3:
                 r.add(loc, f"expected [i, k, γ_ik], got {_show(row)}", "robot i's gain on neighbour k, 1-based")
                 continue
-            i, k = r.robot(row[0], loc + "[1]", n), r.robot(row[1], loc + "[2]", n)
+            i, k = r.robot(row[0], loc + "[1]", None), r.robot(row[1], loc + "[2]", None)
             g = r.vector(row[2:], loc + "[3]", 1)
-            if i is None or k is None or g is None:
-                continue
-            if i == k:
-                r.add(loc, f"robot {i + 1} given a gain on itself", "γ_ik needs two different robots")
-            elif (i, k) in seen:
-                r.add(loc, f"directed gain ({i + 1}, {k + 1}) given twice", "keep one entry per directed pair")
-            elif (min(i, k), max(i, k)) not in pairs:
-                r.add(loc, f"robots {i + 1} and {k + 1} are not a constrained pair of this formation",
-                      "give gains only on pairs with a desired distance")
-            elif g[0] < 0:
-                r.add(loc, f"gain {g[0]!r} is negative", "directed gains must be ≥ 0")
-            else:
-                seen.add((i, k))
+            if i is not None and k is not None and g is not None:
                 pair_gains.append((i, k, g[0]))
-    if gain is None or cost_scale is None or cost_offset is None or not pairs:
+    if len(r.problems) > before or not pairs:
         return None
     return Formation(name=fname, pairs=tuple(pairs), distances=tuple(dists), weights=tuple(weights),
                      gain=gain, cost_scale=cost_scale, cost_offset=cost_offset, shape=shape,
                      pair_gains=tuple(pair_gains))
 
 
-def _read_switching(r: _Reader, raw: dict) -> Switching:
+def _read_switching(r: _Reader, raw: dict) -> Switching | None:
     t = r.table(raw, "switching", "")
     if t is None:
-        return Switching()
+        return None if "switching" in raw else Switching()
     r.keys(t, _SWITCHING, "switching")
     d = Switching()
     vals = dict(
-        hysteresis=r.number(t, "hysteresis", "switching", d.hysteresis, nonneg=True),
-        min_dwell=r.number(t, "min_dwell", "switching", d.min_dwell, nonneg=True),
-        chatter_window=r.number(t, "chatter_window", "switching", d.chatter_window, positive=True),
-        chatter_count=r.number(t, "chatter_count", "switching", d.chatter_count, integer=True, positive=True),
+        hysteresis=r.number(t, "hysteresis", "switching", d.hysteresis),
+        min_dwell=r.number(t, "min_dwell", "switching", d.min_dwell),
+        chatter_window=r.number(t, "chatter_window", "switching", d.chatter_window),
+        chatter_count=r.number(t, "chatter_count", "switching", d.chatter_count, integer=True),
     )
-    if vals["chatter_count"] is not None and vals["chatter_count"] < 2:
-        r.add("switching.chatter_count", f"must be ≥ 2, got {vals['chatter_count']}", "a burst needs at least 2 switches")
     return Switching(**{k: (getattr(d, k) if v is None else v) for k, v in vals.items()})
 
 
@@ -511,10 +509,10 @@ def _read_goal(r: _Reader, raw: dict) -> Goal | None:
         r.add("goal.position", "missing", "add `position = [x, y]`")
         pos = None
     else:
-        pos = r.vector(pos, "goal.position", 2)
-    gain = r.number(t, "gain", "goal", 1.0, positive=True)
-    stop = r.number(t, "stop_radius", "goal", 0.5, positive=True)
-    smooth = r.number(t, "smoothing", "goal", Goal.smoothing, nonneg=True)
+        pos = r.vector(pos, "goal.position")
+    gain = r.number(t, "gain", "goal", 1.0)
+    stop = r.number(t, "stop_radius", "goal", 0.5)
+    smooth = r.number(t, "smoothing", "goal", Goal.smoothing)
     if pos is None or gain is None or stop is None or smooth is None:
         return None
     return Goal(position=pos, gain=gain, stop_radius=stop, smoothing=smooth)
@@ -525,9 +523,9 @@ def _read_avoidance(r: _Reader, raw: dict) -> Avoidance | None:
     if t is None:
         return None
     r.keys(t, _AVOIDANCE, "avoidance")
-    gain = r.number(t, "gain", "avoidance", 1.5, positive=True)
-    dist = r.number(t, "safety_distance", "avoidance", 0.8, positive=True)
-    rate = r.number(t, "rate", "avoidance", 20.0, positive=True, allow=("continuous",))
+    gain = r.number(t, "gain", "avoidance", 1.5)
+    dist = r.number(t, "safety_distance", "avoidance", 0.8)
+    rate = r.number(t, "rate", "avoidance", 20.0, allow=("continuous",))
     if isinstance(rate, str):
         rate = None
     elif "rate" in t and isinstance(t["rate"], str):
@@ -555,16 +553,17 @@ def _read_avoidance(r: _Reader, raw: dict) -> Avoidance | None:
                   "write e.g. sensors = 16 or sensors = \"pioneer8\"")
         else:
             angles = tuple(360.0 * m / s for m in range(s))
-    if None in (gain, dist, angles):
+    if None in (gain, dist, angles) or ("rate" in t and rate is None and t["rate"] != "continuous"):
         return None
     return Avoidance(gain=gain, safety_distance=dist, angles=tuple(math.radians(a) for a in angles), rate=rate)
 
 
-def _read_obstacles(r: _Reader, raw: dict) -> list[Obstacle]:
+def _read_obstacles(r: _Reader, raw: dict) -> tuple[list[Obstacle], bool]:
+    """The obstacles that could be read, and whether that is all of them."""
     v = raw.get("obstacles", [])
     if not isinstance(v, list) or not all(isinstance(o, dict) for o in v):
         r.add("obstacles", f"expected [[obstacles]] tables, got {_show(v)}", "write each as [[obstacles]] center = [x, y] radius = r")
-        return []
+        return [], False
     out = []
     for m, o in enumerate(v):
         path = f"obstacles[{m + 1}]"
@@ -574,11 +573,12 @@ def _read_obstacles(r: _Reader, raw: dict) -> list[Obstacle]:
             r.add(f"{path}.center", "missing", "add `center = [x, y]`")
             c = None
         else:
-            c = r.vector(c, f"{path}.center", 2)
-        rad = r.number(o, "radius", path, positive=True)
+            c = r.vector(c, f"{path}.center")
+        rad = r.number(o, "radius", path)
         if c is not None and rad is not None:
             out.append(Obstacle(center=c, radius=rad))
-    return out
+    # Obstacle numbers in messages are file positions, so the rules see all or none.
+    return out, len(out) == len(v)
 
 
 def _read_sensing(r: _Reader, raw: dict) -> Sensing | None:
@@ -586,121 +586,65 @@ def _read_sensing(r: _Reader, raw: dict) -> Sensing | None:
     if t is None:
         return None
     r.keys(t, _SENSING, "sensing")
-    rng = r.number(t, "range", "sensing", positive=True)
-    band = r.number(t, "band", "sensing", 0.1, positive=True)
+    rng = r.number(t, "range", "sensing")
+    band = r.number(t, "band", "sensing", Sensing.band)
     if rng is None or band is None:
-        return None
-    if band >= rng:
-        r.add("sensing.band", f"band {band!r} is not below the range {rng!r}", "the band [δ − band, δ] must lie inside (0, δ]")
         return None
     return Sensing(range=rng, band=band)
 
 
-def _read_simulation(r: _Reader, raw: dict) -> Simulation:
+def _read_simulation(r: _Reader, raw: dict) -> Simulation | None:
     t = r.table(raw, "simulation", "")
     if t is None:
-        return Simulation()
+        return None if "simulation" in raw else Simulation()
     r.keys(t, _SIMULATION, "simulation")
     d = Simulation()
     vals = dict(
-        t_final=r.number(t, "t_final", "simulation", d.t_final, positive=True),
-        rtol=r.number(t, "rtol", "simulation", d.rtol, positive=True),
-        atol=r.number(t, "atol", "simulation", d.atol, positive=True),
-        max_steps=r.number(t, "max_steps", "simulation", d.max_steps, integer=True, positive=True),
-        max_events=r.number(t, "max_events", "simulation", d.max_events, integer=True, positive=True),
+        t_final=r.number(t, "t_final", "simulation", d.t_final),
+        rtol=r.number(t, "rtol", "simulation", d.rtol),
+        atol=r.number(t, "atol", "simulation", d.atol),
+        max_steps=r.number(t, "max_steps", "simulation", d.max_steps, integer=True),
+        max_events=r.number(t, "max_events", "simulation", d.max_events, integer=True),
     )
-    if vals["rtol"] is not None and not 1e-15 <= vals["rtol"] <= 0.1:
-        r.add("simulation.rtol", f"must lie in [1e-15, 0.1], got {vals['rtol']!r}",
-              "use e.g. rtol = 1e-12 (the default) or 1e-6 for a quick look")
-        vals["rtol"] = None
     return Simulation(**{k: (getattr(d, k) if v is None else v) for k, v in vals.items()})
 
 
-def _read_certify(r: _Reader, raw: dict, n: int | None = None) -> CertifyOptions:
+def _read_certify(r: _Reader, raw: dict) -> CertifyOptions | None:
     t = r.table(raw, "certify", "")
     if t is None:
-        return CertifyOptions()
+        return None if "certify" in raw else CertifyOptions()
     r.keys(t, _CERTIFY, "certify")
     bounds = CertifyOptions().gain_bounds
     if "gain_bounds" in t:
-        b = r.vector(t["gain_bounds"], "certify.gain_bounds", 2)
-        if b is not None and not 0 <= b[0] < b[1]:
-            r.add("certify.gain_bounds", f"expected [low, high] with 0 ≤ low < high, got {list(b)}", "e.g. gain_bounds = [0.05, 1.0]")
-        elif b is not None:
-            bounds = b
+        bounds = r.vector(t["gain_bounds"], "certify.gain_bounds")
     rmax = None
     if "robot_gain_max" in t:
-        v = r.vector(t["robot_gain_max"], "certify.robot_gain_max", n, what="bound")
-        if v is not None:
-            low = [m + 1 for m, x in enumerate(v) if x <= bounds[0]]
-            if low:
-                r.add("certify.robot_gain_max", f"robot(s) {low} have an upper gain bound at or below the lower bound "
-                      f"{bounds[0]:g}", "give every robot a bound above gain_bounds[0]")
-            else:
-                rmax = v
+        rmax = r.vector(t["robot_gain_max"], "certify.robot_gain_max")
+    if bounds is None or ("robot_gain_max" in t and rmax is None):
+        return None
     return CertifyOptions(gain_bounds=bounds, robot_gain_max=rmax)
 
 
 # ---------------------------------------------------------------------------------
 def validate(model: Model) -> Model:
-    """Check a model's geometry and cross-field consistency; return it unchanged.
+    """Check a model by every rule a model file gets; return it unchanged.
 
-    Raises :class:`ModelError` listing every problem: formation distance sets that
-    cannot be realised in the plane (naming the robots), robots starting inside an
-    obstacle or overlapping each other, a goal or initial state of the wrong size.
+    The rules are those of :mod:`hybridform.rules`: values and signs, lengths and robot
+    indices of pairs, gains and initial states, choices such as ``team.control``, and the
+    geometry (distance sets that cannot be realised in the plane, robots starting inside
+    an obstacle or overlapping each other). A model read from a file gives the same
+    messages it gave when it was read.
+
+    Messages name the source as ``model.source``; a model built in Python has none and is
+    named ``<model>`` (set ``source=`` on the :class:`Model` to name it otherwise). Field
+    paths are those of the model file, with 1-based robot and row indices.
+
+    Raises
+    ------
+    ModelError
+        Listing every problem. No other exception, whatever the model holds.
     """
-    r = _Reader(model.source)
-    team = model.team
-    n = team.robots
-    if not model.formations:
-        r.add("formations", "no formation declared", "add at least one [formations.NAME] table")
-    if len(team.initial) != n:
-        r.add("team.initial", f"{len(team.initial)} rows for {n} robots", f"give exactly {n} rows")
-    _check_formations(r, model.formations, n)
-    pos = np.array([row[:2] for row in team.initial], dtype=float) if len(team.initial) == n else None
-    if pos is not None:
-        rad = team.radius
-        for m, ob in enumerate(model.obstacles):
-            for i in range(n):
-                gap = float(np.linalg.norm(pos[i] - np.asarray(ob.center))) - ob.radius - rad
-                if gap < 0:
-                    r.add(f"team.initial[{i + 1}]",
-                          f"robot {i + 1} at {tuple(team.initial[i][:2])} overlaps obstacle {m + 1} (center {ob.center}, radius {ob.radius}) by {-gap:.3g} m",
-                          "move the robot or the obstacle")
-        for i in range(n):
-            for k in range(i + 1, n):
-                gap = float(np.linalg.norm(pos[i] - pos[k])) - 2 * rad
-                if gap < 0:
-                    r.add(f"team.initial[{k + 1}]",
-                          f"robots {i + 1} and {k + 1} overlap (centres {np.linalg.norm(pos[i] - pos[k]):.3g} m apart, bodies need {2 * rad:.3g} m)",
-                          "move them apart or reduce team.radius")
-    if r.problems:
-        raise ModelError(r.problems)
+    problems = rules.check(model)
+    if problems:
+        raise ModelError(problems)
     return model
-
-
-def _check_formations(r: _Reader, formations, n: int) -> None:
-    """Names unique; every distance set realisable in the plane (naming the robots)."""
-    seen_names = set()
-    for f in formations:
-        path = f"formations.{f.name}"
-        if f.name in seen_names:
-            r.add(path, "declared twice", "give each formation its own name")
-        seen_names.add(f.name)
-        if f.shape is None and len(f.pairs) >= 3:
-            real = geometry.realise(n, f.pairs, f.distances)
-            for a, b, c in real.bad_triangles:
-                r.add(f"{path}.distances",
-                      f"robots {a + 1}, {b + 1}, {c + 1} cannot form a triangle with sides "
-                      f"{_d(f, a, b)}, {_d(f, a, c)}, {_d(f, b, c)} (triangle inequality)",
-                      "make the longest side at most the sum of the other two")
-            if not real.bad_triangles and not real.realisable:
-                how = "Gram-matrix test" if real.exact else "least-squares search"
-                r.add(f"{path}.distances",
-                      f"the distance set cannot be realised in the plane ({how}: best relative "
-                      f"squared-distance error {real.residual:.2e} > {geometry.REALISE_RTOL:g})",
-                      "check the distances; for 4 or more robots all given pairwise, they must come from planar points")
-
-
-def _d(f: Formation, a: int, b: int) -> str:
-    return f"{f.distances[f.pairs.index((a, b))]:g}"
