@@ -528,8 +528,6 @@ def _read_avoidance(r: _Reader, raw: dict) -> Avoidance | None:
     rate = r.number(t, "rate", "avoidance", 20.0, allow=("continuous",))
     if isinstance(rate, str):
         rate = None
-    elif "rate" in t and isinstance(t["rate"], str):
-        r.add("avoidance.rate", f"unknown value {t['rate']!r}", "give a rate in Hz or \"continuous\"")
     angles = None
     if "sensors" in t and "angles_deg" in t:
         r.add("avoidance", "give `sensors` or `angles_deg`, not both", "remove one of them")

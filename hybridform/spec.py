@@ -16,7 +16,8 @@ Conventions
   paper's double sum ``Σ_i Σ_{k≠i} τ_ik (…)²`` (DESIGN.md §1).
 
 Constructing these objects from Python does not validate them; use
-:func:`hybridform.validate` (the loader calls it) to get every problem at once.
+:func:`hybridform.validate` to get every problem at once. It applies the rules of
+:mod:`hybridform.rules`, the same ones the loader applies to what it read from a file.
 """
 
 from __future__ import annotations
