@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
+from .names import function_name
 from .spec import Formation, Model
 
 __all__ = ["FormationFunctions", "ParametricFormation", "SymbolicModel", "build", "build_formation",
@@ -96,7 +97,6 @@ class FormationFunctions:
 def build_formation(f: Formation, n: int) -> FormationFunctions:
     """Derive every function of formation ``f`` for a team of ``n`` robots."""
     t0 = time.perf_counter()
-    tag = f.name
     x = positions_symbol(n)
     xf = ca.vec(x)  # column-major flat view: x[i, c] ↔ xf[c * n + i]
     delta = ca.SX.sym("delta")
@@ -126,7 +126,7 @@ def build_formation(f: Formation, n: int) -> FormationFunctions:
         xdot[i, :] = xdot[i, :] - inrange[e] * gamma[i, k] * gi
         xdot[k, :] = xdot[k, :] + inrange[e] * gamma[k, i] * gi
     dWdt = ca.jtimes(W, xf, ca.vec(xdot))
-    mk = lambda fn, ins, outs, ni, no: ca.Function(f"{fn}_{tag}", ins, outs, ni, no)  # noqa: E731
+    mk = lambda fn, ins, outs, ni, no: ca.Function(function_name(fn, f.name), ins, outs, ni, no)  # noqa: E731
     out = FormationFunctions(
         name=f.name, n=n, pairs=tuple(f.pairs),
         V=mk("V", [x], [V], ["x"], ["V"]),
@@ -188,12 +188,12 @@ def parametric_formation(f: Formation, n: int) -> ParametricFormation:
         gi = ca.reshape(ca.gradient(w[q], xf), n, 2)[i, :]
         xdot[i, :] = xdot[i, :] - gamma[i, k] * gi
         xdot[k, :] = xdot[k, :] + gamma[k, i] * gi
-    tag = f.name
     return ParametricFormation(
         n=n, pairs=tuple(f.pairs),
-        grad=ca.Function(f"gradp_{tag}", [x, theta], [grad], ["x", "theta"], ["grad"]),
-        G=ca.Function(f"Gp_{tag}", [x, theta], [G], ["x", "theta"], ["G"]),
-        flow=ca.Function(f"flowp_{tag}", [x, theta, gamma], [xdot], ["x", "theta", "gamma"], ["xdot"]))
+        grad=ca.Function(function_name("gradp", f.name), [x, theta], [grad], ["x", "theta"], ["grad"]),
+        G=ca.Function(function_name("Gp", f.name), [x, theta], [G], ["x", "theta"], ["G"]),
+        flow=ca.Function(function_name("flowp", f.name), [x, theta, gamma], [xdot], ["x", "theta", "gamma"],
+                         ["xdot"]))
 
 
 @dataclass(frozen=True)
@@ -227,7 +227,7 @@ class SymbolicModel:
             x = positions_symbol(self.n)
             h = self.formations[k].G(x) - self.formations[j].G(x)
             self._guard_cache[key] = ca.Function(
-                f"h_{self.names[j]}_{self.names[k]}", [x], [h], ["x"], ["h"])
+                function_name("h", self.names[j], self.names[k]), [x], [h], ["x"], ["h"])
         return self._guard_cache[key]
 
 
