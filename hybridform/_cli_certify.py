@@ -4,7 +4,8 @@
 [--json OUT] [--at X1 Y1 X2 Y2 ...] [--no-sos] [--seed S]`` and
 ``hybridform certify --verify CERT.json MODEL``.
 Exit 0 certified (or: the saved certificate re-checks as certified), 1 not certified
-(a verdict), 2 invalid input (raised as HybridformError; cli.main prints one line).
+(a verdict), 2 invalid input (raised as HybridformError; cli.main prints one line); see
+:class:`hybridform.cli.ExitCode`.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ def add_parser(sub) -> None:
 
 def _run(args) -> int:
     from .certify import certify, verify_certificate
+    from .cli import ExitCode
     from .modelfile import load
 
     model = load(args.model)
@@ -58,7 +60,7 @@ def _run(args) -> int:
         else:
             for d in v.differences:
                 print(f"re-check DISAGREES with {args.verify}: {d}")
-        return 0 if (v.agrees and v.recomputed.certified) else 1
+        return ExitCode.OK if (v.agrees and v.recomputed.certified) else ExitCode.NOT_CERTIFIED
     if args.level is None:
         raise CertificationError("certify: --level is required; fix: add --level with one of " + ", ".join(_LEVELS))
     formation = args.formation
@@ -80,7 +82,7 @@ def _run(args) -> int:
     if args.json:
         cert.write_json(args.json)
         print(f"certificate written to {args.json}")
-    return 0 if cert.certified else 1
+    return ExitCode.OK if cert.certified else ExitCode.NOT_CERTIFIED
 
 
 def _print(c) -> None:

@@ -72,17 +72,17 @@ def _certify(model, levels: list[str]) -> list:
 def _cmd_report(args) -> int:
     import hybridform  # the public API (tests stand a fake simulator in for it)
 
-    from .cli import EXIT_INPUT, EXIT_OK, _load
+    from .cli import ExitCode, _load
     from .report import check_target, write_report
 
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         print(f"error: --t-final: must be a finite number of seconds > 0, got {args.t_final:g}; e.g. --t-final 30",
               file=sys.stderr)
-        return EXIT_INPUT
+        return ExitCode.INVALID_INPUT
     model = _load(args.model)
     if args.certificate and args.certify:
         print("error: --certify and --certificate: give one of them", file=sys.stderr)
-        return EXIT_INPUT
+        return ExitCode.INVALID_INPUT
     certificate = None
     if args.certificate:
         read = [_read_certificate(path) for path in args.certificate]
@@ -103,7 +103,7 @@ def _cmd_report(args) -> int:
                          progress=None if quiet else progress_printer(),
                          figure_formats=("svg",) if args.no_png else ("svg", "png"))
     print(index)
-    return EXIT_OK
+    return ExitCode.OK
 
 
 def add_parser(sub) -> None:

@@ -3,7 +3,8 @@
 Prints a summary (termination, switches) on stdout and, for runs longer than a second of
 wall time, a progress line on stderr. ``--json OUT`` writes :meth:`Trajectory.to_json`
 atomically (a temporary file in the same directory, then ``os.replace``). Invalid input
-raises :class:`~hybridform.errors.HybridformError` subclasses, which the CLI maps to exit 2.
+raises :class:`~hybridform.errors.HybridformError` subclasses, which the CLI maps to exit 2
+(:class:`hybridform.cli.ExitCode`).
 """
 
 from __future__ import annotations
@@ -78,6 +79,7 @@ def _write_atomic(path: str, text: str) -> None:
 
 
 def _cmd_simulate(args) -> int:
+    from .cli import ExitCode
     from .modelfile import load
     from .simulate import simulate
 
@@ -113,4 +115,4 @@ def _cmd_simulate(args) -> int:
 
         index = write_report(model, traj, args.report, progress=progress_printer())
         print(f"  wrote {index}")
-    return 0
+    return ExitCode.OK
