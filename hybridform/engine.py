@@ -4,7 +4,7 @@ Contract
 --------
 :func:`compile_model` generates C for the functions of :mod:`hybridform.dynamics`
 (right-hand side, sampled sensors, costs, clearances, goal — *not* an unrolled
-integrator, which exhausted gcc's memory here, DESIGN.md §4), compiles it together with
+integrator, which exhausted gcc's memory here), compiles it together with
 the hand-written stepper ``_stepper.c`` (DOP853 or Dormand–Prince 5(4), event
 location; see that file's header) into a shared library and loads it with ``ctypes``.
 The generated code depends only on the model's *structure*
@@ -14,12 +14,22 @@ per run by :meth:`Engine.new`. So a sweep over perturbed models compiles once.
 
 Libraries are cached on disk under ``$HYBRIDFORM_CACHE`` (default
 ``~/.cache/hybridform``) by the SHA-256 of the generated source, the stepper source, the
-compiler flags and the CasADi version — a structure hash, since no number of the model is
-in the source; a second run of any model of that structure skips gcc. The cache write is
-atomic (compiled in a private directory, then ``os.replace``) and, where ``fcntl`` exists,
-serialised per key by a lock file, so two processes that need the same library compile
-it once and never load a half-written file. Within a process, :func:`compile_model`
-also memoises by structure (the last 32 structures).
+compiler (resolved path and first line of ``--version``), its flags and the CasADi
+version — a structure hash, since no number of the model is in the source; a second run
+of any model of that structure built with the same toolchain skips gcc. The toolchain
+(:class:`Toolchain`: ``$CC``, ``$HF_EXTRA_CFLAGS``, ``$HF_OPT_GEN``, ``$HF_OPT_STEPPER``)
+is read from the environment each time a library is looked up, not at import, so a
+library built with other flags is never reused; :attr:`Engine.provenance` records it
+with the key. The cache write is atomic (compiled in a private directory, then
+``os.replace``) and, where ``fcntl`` exists, serialised per key by a lock file, so two
+processes (or threads) that need the same library compile it once and never load a
+half-written file. Code generation writes into that private directory by path: nothing
+here changes the working directory or other process-wide state.
+
+In-process state (the memo of loaded engines, its lock, the compiler-run counter) lives
+in an :class:`EngineCache`; :func:`compile_model`, :func:`compiler_runs` and
+:func:`clear_memo` use the default instance. The memo keeps the last 32 (structure,
+toolchain, cache directory) combinations.
 
 The whole hybrid loop — steps, sampling instants, event search, switching, chatter and
 limit checks — runs in C; Python calls :meth:`Engine.run` once per chunk of simulated
@@ -50,15 +60,16 @@ from . import dynamics
 from .errors import SimulationError
 from .spec import Model
 
-__all__ = ["Engine", "compile_model", "cache_dir", "compiler_runs", "clear_memo", "STATUS"]
+__all__ = ["Engine", "EngineCache", "Toolchain", "toolchain", "compile_model", "cache_dir", "compiler_runs",
+           "clear_memo", "STATUS"]
 
 _STEPPER = Path(__file__).with_name("_stepper.c")
 # The generated model code is large (the sonar ring alone is ~8,500 SX nodes): -O1 keeps
 # gcc at ~3 s; the hand-written stepper is small and hot, so it gets -O3 (measured:
 # 14.1 → 13.1 ms per Fig. 5 run; -O2 on the generated code cost 3× the compile time).
-_CFLAGS = ("-fPIC", "-fno-math-errno") + tuple(os.environ.get("HF_EXTRA_CFLAGS", "").split())
-_OPT_GEN = os.environ.get("HF_OPT_GEN", "-O1")
-_OPT_STEPPER = os.environ.get("HF_OPT_STEPPER", "-O3")
+_BASE_CFLAGS = ("-fPIC", "-fno-math-errno")
+_DEFAULT_OPT_GEN = "-O1"
+_DEFAULT_OPT_STEPPER = "-O3"
 
 # option slots, in the order of the enum in _stepper.c
 _OPTS = ("rtol", "atol", "h0", "hmax", "t_final", "sample_dt", "out_dt", "hysteresis", "min_dwell",
@@ -67,22 +78,73 @@ _OPTS = ("rtol", "atol", "h0", "hmax", "t_final", "sample_dt", "out_dt", "hyster
 
 STATUS = {0: "running", 1: "final", 2: "goal", 3: "chatter", 4: "collision", 5: "fail", 6: "limit", 100: "buffer"}
 
-_MEMO_SIZE = 32  # engines kept per process (a sweep over many models must not grow without bound)
-_memo: OrderedDict = OrderedDict()
-_memo_lock = threading.Lock()
-_compiler_runs = 0  # gcc invocations in this process (diagnostics and tests)
+_MEMO_SIZE = 32  # engines kept per cache object (a sweep over many models must not grow without bound)
 
 
-def compiler_runs() -> int:
-    """How many libraries this process has compiled with the C compiler (cache and memo
-    hits do not count)."""
-    return _compiler_runs
+@dataclass(frozen=True)
+class Toolchain:
+    """The C compiler and flags a library is built with.
+
+    Attributes
+    ----------
+    compiler : str
+        Resolved path of the compiler (``""`` when none was found).
+    version : str
+        First line of ``compiler --version`` (``""`` when it could not run).
+    cflags : tuple of str
+        Flags of both compilations (``-fPIC -fno-math-errno`` and ``$HF_EXTRA_CFLAGS``).
+    opt_generated, opt_stepper : str
+        Optimisation level of the generated model code (``$HF_OPT_GEN``, default ``-O1``)
+        and of the hand-written stepper (``$HF_OPT_STEPPER``, default ``-O3``).
+    """
+
+    compiler: str
+    version: str
+    cflags: tuple[str, ...]
+    opt_generated: str
+    opt_stepper: str
+
+    @property
+    def flags(self) -> str:
+        """All flags as one string, in the order they are keyed (cflags, generated, stepper)."""
+        return " ".join((*self.cflags, self.opt_generated, self.opt_stepper))
+
+    def identity(self) -> str:
+        """What of the toolchain enters the library key."""
+        return "\0".join((self.compiler, self.version, self.flags))
 
 
-def clear_memo() -> None:
-    """Forget the in-process engines (the on-disk cache is untouched)."""
-    with _memo_lock:
-        _memo.clear()
+def _find_compiler(env) -> str:
+    cc = shutil.which(env.get("CC", "gcc")) or shutil.which("cc")
+    return os.path.realpath(cc) if cc else ""
+
+
+def _version_line(cc: str) -> str:
+    if not cc:
+        return ""
+    try:
+        proc = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    lines = (proc.stdout or proc.stderr).splitlines()
+    return lines[0].strip() if lines else ""
+
+
+def toolchain(env=None) -> Toolchain:
+    """The toolchain a library would be built with now, read from ``env`` (default
+    ``os.environ``): ``$CC`` (default gcc, else cc), ``$HF_EXTRA_CFLAGS``, ``$HF_OPT_GEN``,
+    ``$HF_OPT_STEPPER``. Runs ``compiler --version`` (use :meth:`EngineCache.toolchain`
+    to ask once per compiler binary)."""
+    env = os.environ if env is None else env
+    cc = _find_compiler(env)
+    return _toolchain(env, cc, _version_line(cc))
+
+
+def _toolchain(env, cc: str, version: str) -> Toolchain:
+    return Toolchain(compiler=cc, version=version,
+                     cflags=_BASE_CFLAGS + tuple(env.get("HF_EXTRA_CFLAGS", "").split()),
+                     opt_generated=env.get("HF_OPT_GEN", _DEFAULT_OPT_GEN),
+                     opt_stepper=env.get("HF_OPT_STEPPER", _DEFAULT_OPT_STEPPER))
 
 
 def cache_dir() -> Path:
@@ -113,6 +175,7 @@ class Engine:
     build_seconds: float
     compile_seconds: float
     cached: bool
+    toolchain: Toolchain
 
     @property
     def layout(self) -> dynamics.Layout:
@@ -122,6 +185,16 @@ class Engine:
     def key(self) -> str:
         """The structure hash (the cache key of the library)."""
         return self.path.stem.removeprefix("hf_")
+
+    @property
+    def provenance(self) -> tuple[tuple[str, str], ...]:
+        """How the library was built, as ``(name, value)`` pairs: compiler path and version,
+        flags of the generated code and of the stepper, CasADi version, library key."""
+        tc = self.toolchain
+        return (("compiler", tc.compiler), ("compiler_version", tc.version),
+                ("cflags_generated", " ".join((*tc.cflags, tc.opt_generated))),
+                ("cflags_stepper", " ".join((*tc.cflags, tc.opt_stepper))),
+                ("casadi", ca.__version__), ("library_key", self.key))
 
     def new(self, opts: dict, params: np.ndarray) -> int:
         """A context with run options ``opts`` and run-time constants ``params``
@@ -172,6 +245,8 @@ def _key_lock(path: Path):
 
 
 def _generate(funcs: dynamics.DynamicsFunctions, outdir: Path) -> str:
+    """Write ``hf_gen.c`` and ``hf_gen.h`` into ``outdir`` (by path: the working directory is
+    not touched) and return their text."""
     cg = ca.CodeGenerator("hf_gen.c", {"with_header": True})
     for f in (funcs.rhs, funcs.sample, funcs.costs, funcs.clear, funcs.gdot, funcs.control):
         cg.add(f)
@@ -180,74 +255,154 @@ def _generate(funcs: dynamics.DynamicsFunctions, outdir: Path) -> str:
     else:  # keep the C interface uniform
         ins = [ca.SX.sym(n, funcs.rhs.sparsity_in(i)) for i, n in enumerate(funcs.rhs.name_in())]
         cg.add(ca.Function("hf_goal", ins, [ca.SX(1.0)], funcs.rhs.name_in(), ["g"]))
-    cwd = os.getcwd()
-    try:
-        os.chdir(outdir)
-        cg.generate()
-    finally:
-        os.chdir(cwd)
+    # the argument is a prefix of the file names (CasADi 3.8): a directory with a trailing
+    # separator writes the same files the bare name writes into the working directory
+    cg.generate(str(outdir) + os.sep)
     return (outdir / "hf_gen.c").read_text() + (outdir / "hf_gen.h").read_text()
+
+
+class EngineCache:
+    """Loaded engines of one process part (memo, its lock, the compiler-run counter).
+
+    :func:`compile_model` uses a default instance; make another for an isolated memo
+    and counter (tests, benchmarks). Thread-safe: two threads asking for the same key
+    build it once (the second waits), different keys build concurrently.
+
+    Parameters
+    ----------
+    size : int
+        Engines kept (least recently used dropped first).
+    """
+
+    def __init__(self, size: int = _MEMO_SIZE):
+        self._size = int(size)
+        self._memo: OrderedDict = OrderedDict()
+        self._lock = threading.Lock()
+        self._building: dict = {}  # memo key -> lock held while that key is being built
+        self._versions: dict = {}  # (compiler, mtime, size) -> first line of --version
+        self._compiler_runs = 0
+
+    @property
+    def compiler_runs(self) -> int:
+        """Libraries this cache compiled with the C compiler (cache and memo hits do not count)."""
+        return self._compiler_runs
+
+    def clear(self) -> None:
+        """Forget the loaded engines (the on-disk cache is untouched)."""
+        with self._lock:
+            self._memo.clear()
+
+    def toolchain(self, env=None) -> Toolchain:
+        """:func:`toolchain`, asking each compiler binary for its version once."""
+        env = os.environ if env is None else env
+        cc = _find_compiler(env)
+        try:
+            st = os.stat(cc) if cc else None
+            vkey = (cc, st.st_mtime_ns, st.st_size) if st else None
+        except OSError:
+            vkey = None
+        with self._lock:
+            version = self._versions.get(vkey) if vkey else None
+        if version is None:
+            version = _version_line(cc)
+            if vkey:
+                with self._lock:
+                    self._versions[vkey] = version
+        return _toolchain(env, cc, version)
+
+    def compile(self, model: Model, *, cache: Path | None = None) -> Engine:
+        """:func:`compile_model` on this cache."""
+        structure = dynamics.structure(model)
+        tc = self.toolchain()
+        root = Path(cache) if cache is not None else cache_dir()
+        mkey = (structure, tc, str(root))
+        with self._lock:
+            eng = self._memo.get(mkey)
+            if eng is not None:
+                self._memo.move_to_end(mkey)
+                return eng
+            building = self._building.setdefault(mkey, threading.Lock())
+        with building:  # a second thread asking for this key waits for the first
+            try:
+                with self._lock:
+                    eng = self._memo.get(mkey)
+                if eng is None:
+                    eng = self._build(structure, tc, root)
+                    with self._lock:
+                        self._memo[mkey] = eng
+                        while len(self._memo) > self._size:
+                            self._memo.popitem(last=False)
+            finally:
+                with self._lock:
+                    self._building.pop(mkey, None)
+        return eng
+
+    def _build(self, structure: Model, tc: Toolchain, root: Path) -> Engine:
+        t0 = time.perf_counter()
+        funcs = dynamics.build(structure)  # from the structure alone: no number can leak into the code
+        build_s = time.perf_counter() - t0
+        root.mkdir(parents=True, exist_ok=True)
+        stepper = _STEPPER.read_text()
+        with tempfile.TemporaryDirectory(dir=root, prefix="gen-") as tmp:
+            tmpd = Path(tmp)
+            gen = _generate(funcs, tmpd)
+            digest = hashlib.sha256("\0".join([gen, stepper, tc.identity(), ca.__version__]).encode()).hexdigest()[:24]
+            lib_path = root / f"hf_{digest}.so"
+            t1 = time.perf_counter()
+            cached = lib_path.exists()
+            if not cached:
+                with _key_lock(root / f"hf_{digest}.lock"):
+                    cached = lib_path.exists()  # another process may have built it while we waited
+                    if not cached:
+                        _build_library(tmpd, lib_path, tc)
+                        with self._lock:
+                            self._compiler_runs += 1
+        compile_s = time.perf_counter() - t1
+        lib = ctypes.CDLL(str(lib_path))
+        _declare(lib)
+        return Engine(structure=structure, funcs=funcs, lib=lib, path=lib_path, build_seconds=build_s,
+                      compile_seconds=compile_s, cached=cached, toolchain=tc)
+
+
+_DEFAULT = EngineCache()
 
 
 def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
     """Generate, compile (or reuse from the cache) and load the engine for the structure
     of ``model``. Run it with ``dynamics.parameters(model).values`` (:meth:`Engine.new`).
 
+    ``cache`` is the directory of compiled libraries (default :func:`cache_dir`). The
+    toolchain (:func:`toolchain`) is read from the environment on every call.
+
     Raises
     ------
     SimulationError
         When no C compiler is found or compilation fails (with gcc's message).
     """
-    global _compiler_runs
-    key = dynamics.structure(model)
-    with _memo_lock:
-        eng = _memo.get(key)
-        if eng is not None:
-            _memo.move_to_end(key)
-    if eng is not None:
-        return eng
-    t0 = time.perf_counter()
-    funcs = dynamics.build(key)  # from the structure alone: no number can leak into the code
-    build_s = time.perf_counter() - t0
-    root = Path(cache) if cache is not None else cache_dir()
-    root.mkdir(parents=True, exist_ok=True)
-    stepper = _STEPPER.read_text()
-    with tempfile.TemporaryDirectory(dir=root, prefix="gen-") as tmp:
-        tmpd = Path(tmp)
-        gen = _generate(funcs, tmpd)
-        flags = " ".join((*_CFLAGS, _OPT_GEN, _OPT_STEPPER))
-        digest = hashlib.sha256("\0".join([gen, stepper, flags, ca.__version__]).encode()).hexdigest()[:24]
-        lib_path = root / f"hf_{digest}.so"
-        t1 = time.perf_counter()
-        cached = lib_path.exists()
-        if not cached:
-            with _key_lock(root / f"hf_{digest}.lock"):
-                cached = lib_path.exists()  # another process may have built it while we waited
-                if not cached:
-                    _build_library(tmpd, lib_path)
-                    _compiler_runs += 1
-    compile_s = time.perf_counter() - t1
-    lib = ctypes.CDLL(str(lib_path))
-    _declare(lib)
-    eng = Engine(structure=key, funcs=funcs, lib=lib, path=lib_path, build_seconds=build_s,
-                 compile_seconds=compile_s, cached=cached)
-    with _memo_lock:
-        _memo[key] = eng
-        while len(_memo) > _MEMO_SIZE:
-            _memo.popitem(last=False)
-    return eng
+    return _DEFAULT.compile(model, cache=cache)
 
 
-def _build_library(tmpd: Path, lib_path: Path) -> None:
-    """gcc the generated code (-O1) and the stepper (-O3) in ``tmpd``; move the library into place."""
-    cc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
-    if cc is None:
+def compiler_runs() -> int:
+    """How many libraries this process has compiled with the C compiler through
+    :func:`compile_model` (cache and memo hits do not count)."""
+    return _DEFAULT.compiler_runs
+
+
+def clear_memo() -> None:
+    """Forget the engines :func:`compile_model` has loaded (the on-disk cache is untouched)."""
+    _DEFAULT.clear()
+
+
+def _build_library(tmpd: Path, lib_path: Path, tc: Toolchain) -> None:
+    """Compile the generated code and the stepper in ``tmpd`` with ``tc``; move the library into place."""
+    cc = tc.compiler
+    if not cc:
         raise SimulationError("no C compiler found (gcc or cc); install gcc or set $CC")
     shutil.copy(_STEPPER, tmpd / "_stepper.c")
     tmp_lib = tmpd / "lib.so"
     cmds = [
-        [cc, *_CFLAGS, _OPT_GEN, "-c", str(tmpd / "hf_gen.c"), "-o", str(tmpd / "hf_gen.o")],
-        [cc, *_CFLAGS, _OPT_STEPPER, "-I", str(tmpd), "-c", str(tmpd / "_stepper.c"), "-o",
+        [cc, *tc.cflags, tc.opt_generated, "-c", str(tmpd / "hf_gen.c"), "-o", str(tmpd / "hf_gen.o")],
+        [cc, *tc.cflags, tc.opt_stepper, "-I", str(tmpd), "-c", str(tmpd / "_stepper.c"), "-o",
          str(tmpd / "_stepper.o")],
         [cc, "-shared", str(tmpd / "hf_gen.o"), str(tmpd / "_stepper.o"), "-o", str(tmp_lib), "-lm"],
     ]
