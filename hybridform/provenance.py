@@ -5,7 +5,9 @@ for a :class:`~hybridform.spec.Model`; nothing here imports the solvers — vers
 read from installed package metadata, so collecting provenance is cheap and cannot fail
 because a solver is broken. The git commit is that of the checkout hybridform is
 imported from, when it is one (``git`` on PATH), with ``+dirty`` when the tree has
-uncommitted changes; otherwise it says why it is unavailable.
+uncommitted changes; otherwise it says why it is unavailable. ``build`` is what the
+simulator recorded about the compiled library of the run (compiler, flags, library key;
+``Trajectory.build``), passed through, not recomputed.
 """
 
 from __future__ import annotations
@@ -44,11 +46,13 @@ class Provenance:
     model_digest: str
     generated_utc: str
     parameters: tuple[tuple[str, str], ...]
+    build: tuple[tuple[str, str], ...] = ()
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["packages"] = dict(self.packages)
         d["parameters"] = dict(self.parameters)
+        d["build"] = dict(self.build)
         return d
 
 
@@ -127,8 +131,10 @@ def _file_hash(path: str | None) -> tuple[str, str]:
     return path, hashlib.sha256(data).hexdigest()
 
 
-def collect(model: Model, *, now: _dt.datetime | None = None) -> Provenance:
-    """Provenance of a report about ``model`` (``now`` fixes the timestamp, for tests)."""
+def collect(model: Model, *, build: tuple[tuple[str, str], ...] = (),
+            now: _dt.datetime | None = None) -> Provenance:
+    """Provenance of a report about ``model``; ``build`` is the run's ``Trajectory.build``
+    (``now`` fixes the timestamp, for tests)."""
     from . import __version__
 
     params = parameters(model)
@@ -146,4 +152,5 @@ def collect(model: Model, *, now: _dt.datetime | None = None) -> Provenance:
         model_digest=digest,
         generated_utc=now.strftime("%Y-%m-%dT%H:%M:%SZ"),
         parameters=params,
+        build=tuple((str(k), str(v)) for k, v in build),
     )

@@ -168,7 +168,8 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         ["python", _md(f"{prov.python} on {prov.platform}")],
         *[[name, ver] for name, ver in prov.packages],
         ["model file", _md(prov.model_file)], ["model file SHA-256", f"`{prov.model_sha256}`"],
-        ["parameter digest", f"`{prov.model_digest}`"], ["generated (UTC)", prov.generated_utc]])
+        ["parameter digest", f"`{prov.model_digest}`"], ["generated (UTC)", prov.generated_utc],
+        *[[_md(name.replace("_", " ")), _md(val)] for name, val in prov.build]])
     lines += ["### Parameters", ""]
     lines += _md_table(["parameter", "value"], [[_md(k), _md(v)] for k, v in prov.parameters])
     return "\n".join(lines)
@@ -277,7 +278,7 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
     step("statistics from the samples")
     stats = run_stats(model, traj)
     summary = summarise(model)
-    prov = collect(model)
+    prov = collect(model, build=traj.build)
     model_text = None
     if model.source:
         try:

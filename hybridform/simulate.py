@@ -179,7 +179,8 @@ def simulate(
         integrator=f"{method} (compiled C), event location on the interpolant polished with exact steps",
     )
     return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
-                      costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats)
+                      costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats,
+                      build=eng.provenance)
 
 
 def _law(model: Model) -> str:

@@ -94,7 +94,8 @@ class Summary:
     ``min_clearance`` [m] over the output rows (bodies to obstacles and to each other;
     ``inf`` without obstacles and with one robot); ``structure_key`` the compiled library
     used (equal for every sample of a sweep); ``compile_seconds`` spent on code generation
-    and compilation *in this call* (≈0 once the library is cached or memoised).
+    and compilation *in this call* (≈0 once the library is cached or memoised); ``build``
+    how that library was built (compiler, flags, key: ``Trajectory.build``).
     """
 
     seed: int | None
@@ -107,6 +108,7 @@ class Summary:
     wall_seconds: float
     compile_seconds: float
     structure_key: str
+    build: tuple[tuple[str, str], ...] = ()
 
     @property
     def mode_sequence(self) -> tuple[str, ...]:
@@ -133,7 +135,7 @@ def summarize(model: Model, traj, *, seed: int | None = None, wall_seconds: floa
         switch_times=tuple(float(e.t) for e in traj.events),
         switches=tuple((e.source, e.target) for e in traj.events),
         min_clearance=_min_clearance(model, traj), wall_seconds=wall_seconds, compile_seconds=0.0,
-        structure_key=structure_key)
+        structure_key=structure_key, build=traj.build)
 
 
 def run_sample(model: Model, seed: int | None, perturbation: Perturbation | None = Perturbation(), *,

@@ -111,6 +111,9 @@ class Trajectory:
         Extra words on the termination (failure detail, chattering window, ...).
     stats : dict
         Counters: steps, right-hand-side evaluations, wall time, law used, ...
+    build : tuple of (str, str)
+        How the compiled library that ran this was built: compiler path and version, flags,
+        CasADi version, library key (``Engine.provenance`` of :mod:`hybridform.engine`).
     """
 
     t: np.ndarray
@@ -123,6 +126,7 @@ class Trajectory:
     termination: Termination
     detail: str = ""
     stats: dict = field(default_factory=dict)
+    build: tuple[tuple[str, str], ...] = ()
 
     @property
     def mode_sequence(self) -> tuple[str, ...]:
@@ -145,6 +149,7 @@ class Trajectory:
             "modes": list(self.mode_names),
             "stats": {k: (v if isinstance(v, str | int | float | bool) or v is None else str(v))
                       for k, v in self.stats.items()},
+            "build": dict(self.build),
         }
         if samples:
             out["samples"] = {
