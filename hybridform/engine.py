@@ -70,6 +70,8 @@ _STEPPER = Path(__file__).with_name("_stepper.c")
 _BASE_CFLAGS = ("-fPIC", "-fno-math-errno")
 _DEFAULT_OPT_GEN = "-O1"
 _DEFAULT_OPT_STEPPER = "-O3"
+# what the toolchain is read from (PATH: where $CC is looked up)
+_TOOLCHAIN_VARS = ("CC", "PATH", "HF_EXTRA_CFLAGS", "HF_OPT_GEN", "HF_OPT_STEPPER")
 
 # option slots, in the order of the enum in _stepper.c
 _OPTS = ("rtol", "atol", "h0", "hmax", "t_final", "sample_dt", "out_dt", "hysteresis", "min_dwell",
@@ -133,8 +135,8 @@ def _version_line(cc: str) -> str:
 def toolchain(env=None) -> Toolchain:
     """The toolchain a library would be built with now, read from ``env`` (default
     ``os.environ``): ``$CC`` (default gcc, else cc), ``$HF_EXTRA_CFLAGS``, ``$HF_OPT_GEN``,
-    ``$HF_OPT_STEPPER``. Runs ``compiler --version`` (use :meth:`EngineCache.toolchain`
-    to ask once per compiler binary)."""
+    ``$HF_OPT_STEPPER``. Runs ``compiler --version`` (:meth:`EngineCache.toolchain`
+    remembers the answer)."""
     env = os.environ if env is None else env
     cc = _find_compiler(env)
     return _toolchain(env, cc, _version_line(cc))
@@ -279,7 +281,7 @@ class EngineCache:
         self._memo: OrderedDict = OrderedDict()
         self._lock = threading.Lock()
         self._building: dict = {}  # memo key -> lock held while that key is being built
-        self._versions: dict = {}  # (compiler, mtime, size) -> first line of --version
+        self._toolchains: dict = {}  # values of _TOOLCHAIN_VARS -> Toolchain
         self._compiler_runs = 0
 
     @property
@@ -293,22 +295,18 @@ class EngineCache:
             self._memo.clear()
 
     def toolchain(self, env=None) -> Toolchain:
-        """:func:`toolchain`, asking each compiler binary for its version once."""
+        """:func:`toolchain`, resolved once per value of the variables it reads (and
+        ``$PATH``): a memo hit must stay cheap, a changed variable takes effect at once."""
         env = os.environ if env is None else env
-        cc = _find_compiler(env)
-        try:
-            st = os.stat(cc) if cc else None
-            vkey = (cc, st.st_mtime_ns, st.st_size) if st else None
-        except OSError:
-            vkey = None
+        vkey = tuple(env.get(k) for k in _TOOLCHAIN_VARS)
         with self._lock:
-            version = self._versions.get(vkey) if vkey else None
-        if version is None:
-            version = _version_line(cc)
-            if vkey:
+            tc = self._toolchains.get(vkey)
+        if tc is None:
+            tc = toolchain(env)
+            if tc.compiler:  # none found: look again next time (it may have been installed)
                 with self._lock:
-                    self._versions[vkey] = version
-        return _toolchain(env, cc, version)
+                    self._toolchains[vkey] = tc
+        return tc
 
     def compile(self, model: Model, *, cache: Path | None = None) -> Engine:
         """:func:`compile_model` on this cache."""
