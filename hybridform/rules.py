@@ -187,7 +187,7 @@ def check_parts(*, name=None, team=None, formations=(), goal=None, avoidance=Non
         path = f"formations.{f.name}"
         if not isinstance(f.name, str) or not f.name:
             c.add(path, f"expected a non-empty string as the formation's name, got {_show(f.name)}",
-                  "name the formation, e.g. Formation(\"triangle\", ...)")
+                  "name the formation: [formations.triangle] in a file, Formation(\"triangle\", ...) in Python")
         elif f.name in seen:
             c.add(path, "declared twice", "give each formation its own name")
         else:

@@ -25,7 +25,8 @@ from hybridform.cli import main
 from hybridform.names import function_name, identifier
 
 # Formation names a TOML file can declare (quoted keys allow any string).
-NAMES = ["line-1", "line_1", "dreieck-ä", "线", "a__b", "two words", "_lead", "1st", "null", "x-", ""]
+# the empty name is refused by validation (tests/test_validate.py), so it is not among them
+NAMES = ["line-1", "line_1", "dreieck-ä", "线", "a__b", "two words", "_lead", "1st", "null", "x-"]
 MODEL_NAME = "klein modell-ä 线"
 ROBOT_NAMES = ["a-1", "b 2", "机器人"]
 
