@@ -1,4 +1,4 @@
-"""Benchmark of the certifier on sparse graphs (issue 5, "Performance").
+"""Benchmark of the certifier on sparse graphs .
 
 Graphs: triangulated strips and random Laman graphs (Henneberg type-I; both minimally
 rigid, 2N − 3 pairs), random trees and chains, N robots, all desired distances O(1), sensing range
@@ -37,7 +37,7 @@ def strip_model(n: int, delta_factor: float = 1.5):
     """Triangulated strip: p_i = (i/2, (i mod 2)·√3/2), pairs (i, i+1), (i, i+2), all Δ = 1."""
     import numpy as np
 
-    from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
+    from hybridform.model import Dynamics, Formation, Model, Sensing, Team
 
     p = np.array([[0.5 * i, (i % 2) * np.sqrt(3) / 2] for i in range(n)])
     pairs = [(i, i + 1) for i in range(n - 1)] + [(i, i + 2) for i in range(n - 2)]
@@ -51,7 +51,7 @@ def laman_model(n: int, seed: int = 0, delta_factor: float = 1.5):
     lengths stay O(1) and the framework stays well away from flexible."""
     import numpy as np
 
-    from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
+    from hybridform.model import Dynamics, Formation, Model, Sensing, Team
 
     rng = np.random.default_rng(seed)
     p = [np.zeros(2), np.array([1.0, 0.0])]
@@ -70,7 +70,7 @@ def tree_model(n: int, seed: int = 0, delta_factor: float = 1.5):
     """Random recursive tree (each robot hangs off one of the previous 6), unit distances."""
     import numpy as np
 
-    from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
+    from hybridform.model import Dynamics, Formation, Model, Sensing, Team
 
     rng = np.random.default_rng(seed)
     p = [np.zeros(2)]
@@ -88,7 +88,7 @@ def path_model(n: int, seed: int = 0, delta_factor: float = 1.5):
     on which the band LP is exact and, with directed gains, feasible."""
     import numpy as np
 
-    from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
+    from hybridform.model import Dynamics, Formation, Model, Sensing, Team
 
     rng = np.random.default_rng(seed)
     p, ang = [np.zeros(2)], 0.0
@@ -124,8 +124,8 @@ def _band_lp(model):
     import numpy as np
     import scipy.sparse as sp
 
-    from hybridform import _conic
-    from hybridform._gainsets import Graph
+    from hybridform.certification._gainsets import Graph
+    from hybridform.certification.solvers import _conic
 
     g = Graph.of(model.formations[0], model.team.robots)
     a, Alpha, _ = g.band_coefficients(model.sensing.range, model.sensing.band)
@@ -155,8 +155,8 @@ def _lmi_parts(model, hi_vec):
     import numpy as np
     import scipy.sparse as sp
 
-    from hybridform import _conic
-    from hybridform._gainsets import Graph
+    from hybridform.certification._gainsets import Graph
+    from hybridform.certification.solvers import _conic
 
     g = Graph.of(model.formations[0], model.team.robots)
     B = g.incidence()
@@ -226,7 +226,7 @@ def _provenance(args) -> dict:
 
 
 def _bench_ctx(model):
-    from hybridform.certify import _context
+    from hybridform.certification._certifier import _context
 
     return _context(model, "f", "band", None, 0)[0]
 
@@ -235,7 +235,7 @@ def _lp_gains(model, g):
     import numpy as np
     import scipy.sparse as sp
 
-    from hybridform import _conic
+    from hybridform.certification.solvers import _conic
 
     a, Alpha, _ = g.band_coefficients(model.sensing.range, model.sensing.band)
     Ssum = sp.csr_matrix((np.ones(g.V), (g.var_edge(), np.arange(g.V))), shape=(g.E, g.V))
@@ -258,9 +258,9 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from hybridform._interval import prove_edge
-    from hybridform._levels import _neighbours
-    from hybridform.certify import certify
+    from hybridform.certification import certify
+    from hybridform.certification._levels import _neighbours
+    from hybridform.certification.solvers._interval import prove_edge
 
     rows = []
     print(f"{'graph':6} {'N':>4} {'E':>4} {'band_lp':>8} {'lp_cvxpy':>8} {'bnb':>8} {'global':>8} {'lmi':>8} "

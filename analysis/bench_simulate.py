@@ -48,7 +48,8 @@ def _breakdown(model, traj):
 
     import numpy as np
 
-    from hybridform import dynamics, engine
+    from hybridform.simulation import _dynamics as dynamics
+    from hybridform.simulation import _engine as engine
 
     eng = engine.compile_model(model)
     sim = model.simulation
@@ -89,16 +90,16 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import casadi
+    import euler_baseline  # analysis/euler_baseline.py, beside this script
     import numpy as np
 
     import hybridform as hf
-    from hybridform import reference
 
     model = hf.load(args.model)
     if args.law is not None:
         from dataclasses import replace
 
-        from hybridform.spec import InputLaw
+        from hybridform.model import InputLaw
 
         model = replace(model, team=replace(model.team, law=InputLaw(args.law)))
     t0 = time.perf_counter()
@@ -109,7 +110,7 @@ def main(argv=None) -> int:
     med = statistics.median(ts)
     ref = hf.simulate(model, rtol=args.ref_tol, atol=args.ref_tol)
     ref_t = [e.t for e in ref.events]
-    ets, (et, ez, em, esw) = _timed(lambda: reference.euler(model, dt=args.dt, t_final=horizon), args.euler_repeats)
+    ets, (et, ez, em, esw) = _timed(lambda: euler_baseline.euler(model, dt=args.dt, t_final=horizon), args.euler_repeats)
     emed = statistics.median(ets)
 
     print(f"hybridform {hf.__version__}, casadi {casadi.__version__}, numpy {np.__version__}, "

@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import hybridform as hf
-    from hybridform import engine
+    from hybridform.simulation import _engine as engine
 
     model = hf.load(args.model)
     seeds = [args.seed + i for i in range(args.samples)]

@@ -34,7 +34,8 @@ def _median_call(fn, args, reps):
 
 
 def _model(n):
-    from hybridform import Formation, Model, Team, geometry
+    from hybridform import Formation, Model, Team
+    from hybridform.model import geometry
 
     tri = geometry.named_shape("triangle", n, 1.0)
     line = geometry.named_shape("line", n, 0.5)

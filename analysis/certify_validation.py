@@ -1,4 +1,4 @@
-"""Validation of the band/global certificates by simulation (issue 5).
+"""Validation of the band/global certificates by simulation.
 
 Runs :func:`hybridform.simulate` on the bundled chain model under limited sensing
 (single integrators, no goal, no obstacles: exactly the flow the certificates are about)
@@ -58,7 +58,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     import hybridform
-    from hybridform.certify import certify
+    from hybridform.certification import certify
 
     model = hybridform.load(args.model)
     f = model.formations[0]

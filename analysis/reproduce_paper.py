@@ -35,7 +35,7 @@ FIG5_PATTERN = ("triangle", "line", "triangle")
 def _perturbation(spread: float):
     """The robustness study's perturbation: positions jittered (σ = 0.1 m per coordinate),
     every behaviour gain scaled by U(1 − spread, 1 + spread)."""
-    from hybridform.sweep import Perturbation
+    from hybridform.simulation import Perturbation
 
     return Perturbation(gain_spread=spread, position_jitter=0.1)
 
@@ -270,7 +270,7 @@ def write_page(path, results, sweeps, args):
         "",
         f"Two sweeps of {len(rows)} runs each: initial positions jittered (σ = 0.1 m per coordinate), and in the "
         "second also every behaviour gain (both formation γ, C_AT, C_OA, and the heading gain C, which the offset law "
-        "does not use) scaled by an independent U(0.8, 1.2) (`hybridform.sweep.Perturbation`):",
+        "does not use) scaled by an independent U(0.8, 1.2) (`hybridform.simulation.Perturbation`):",
         "",
         *[_sweep_summary(label, rs) for label, rs in sweeps.items()],
         "",
@@ -293,7 +293,7 @@ def write_page(path, results, sweeps, args):
         "",
         "## Where the printed paper is wrong",
         "",
-        "Each is checked by a test (derivation wins; DESIGN.md §2):",
+        "Each is checked by a test (the derivation wins):",
         "",
         "1. The temporal difference of a pair term, `ΔW_ij/h`, printed with `(γ_ik − γ_jk)⟨g_ij, g_ik + g_jk⟩`, "
         "is exact only for edges in no triangle; the exact form is "
@@ -348,7 +348,7 @@ def main(argv=None):
 
     matplotlib.use("Agg")
     import hybridform as hf
-    from hybridform.sweep import summarize
+    from hybridform.simulation import summarize
 
     out = os.path.abspath(args.out)
     os.makedirs(os.path.dirname(out), exist_ok=True)

@@ -1,6 +1,6 @@
 """Sensitivity of the Fig. 5 switch times to each discontinuity treatment.
 
-For every named treatment parameter of :mod:`hybridform.dynamics` — the sonar sampling
+For every named treatment parameter of :mod:`hybridform.simulation._dynamics` — the sonar sampling
 rate, the paper law's regularisation ε, the goal smoothing ε_AT — re-run the model over a
 range of values and print the switch times, so one can see whether they converge as the
 parameter goes to its limit. Also prints the tolerance sweep (the integration error)
@@ -36,12 +36,12 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default=str(ROOT / "models" / "fig5_line_triangle.toml"))
     ap.add_argument("--tol", type=float, default=1e-12)
     ap.add_argument("--continuous-steps", type=int, default=100_000,
-                    help="step limit of the continuous-sonar run (it can stall, DESIGN.md §4)")
+                    help="step limit of the continuous-sonar run (it can stall)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
 
     import hybridform as hf
-    from hybridform.spec import InputLaw
+    from hybridform.model import InputLaw
 
     m = hf.load(args.model)
     tol = dict(rtol=args.tol, atol=args.tol)

@@ -1,20 +1,35 @@
 """hybridform — modelling and verification of autonomously switching robot formations.
 
-Pipeline (one module per stage, dependencies point one way)::
+The package reads like its pipeline; each stage is a subpackage and imports only the
+stages before it::
 
-    model file (modelfile) → spec → symbolic → automaton/simulate → certify → report
+    model  →  symbolic  →  simulation | certification  →  reporting  →  cli
+    (TOML → spec, rules,   (CasADi      (automaton,         (certified    (pages,      (prints,
+     geometry; plain data)  functions)   compiled C)         gains)        provenance)  exit codes)
 
-Stable names (DESIGN.md §5): :func:`load`, :func:`simulate`, :class:`ModelError`;
-:func:`certify` → :class:`Certificate` (issue 5); :func:`write_report` writes the report of a
-run (``hybridform report``).
+The public API is re-exported here. Names from the stages that need CasADi, cvxpy or
+matplotlib are loaded on first use, so ``import hybridform`` (and ``hybridform check``)
+stays light: :func:`load`, :func:`validate` and the model types are plain Python and numpy.
+
+Stable names: :func:`load`, :func:`loads`, :func:`validate`, :func:`simulate` →
+:class:`Trajectory`, :func:`sweep`, :func:`run_sample`, :func:`perturb`, :func:`certify` →
+:class:`Certificate`, :func:`verify_certificate`, :func:`write_report`, the model types and
+the errors; ``from hybridform import symbolic`` for the symbolic layer.
 """
 
-from .certify import Certificate, Level, certify, verify_certificate
-from .errors import CertificationError, HybridformError, ModelError, Problem, ReportError, SimulationError
-from .modelfile import load, loads, validate
-from .report import write_report
-from .simulate import simulate
-from .spec import (
+from __future__ import annotations
+
+import importlib
+
+from hybridform.errors import (
+    CertificationError,
+    HybridformError,
+    ModelError,
+    Problem,
+    ReportError,
+    SimulationError,
+)
+from hybridform.model import (
     Avoidance,
     CertifyOptions,
     Dynamics,
@@ -27,47 +42,55 @@ from .spec import (
     Simulation,
     Switching,
     Team,
+    load,
+    loads,
+    validate,
 )
-from .sweep import Perturbation, Summary, perturb, run_sample, sweep
-from .trajectory import Event, Termination, Trajectory
 
 __version__ = "0.1.0"
 
+# name → the stage that defines it; imported on first access (PEP 562)
+_LAZY = {
+    "simulate": "hybridform.simulation",
+    "sweep": "hybridform.simulation",
+    "run_sample": "hybridform.simulation",
+    "perturb": "hybridform.simulation",
+    "Perturbation": "hybridform.simulation",
+    "Summary": "hybridform.simulation",
+    "Trajectory": "hybridform.simulation",
+    "Event": "hybridform.simulation",
+    "Termination": "hybridform.simulation",
+    "certify": "hybridform.certification",
+    "verify_certificate": "hybridform.certification",
+    "Certificate": "hybridform.certification",
+    "Level": "hybridform.certification",
+    "write_report": "hybridform.reporting",
+}
+_SUBPACKAGES = ("model", "symbolic", "simulation", "certification", "reporting", "cli")
+
 __all__ = [
     "__version__",
-    "load",
-    "loads",
-    "simulate",
-    "sweep",
-    "run_sample",
-    "perturb",
-    "Perturbation",
-    "Summary",
-    "validate",
+    "load", "loads", "validate",
+    "simulate", "sweep", "run_sample", "perturb", "Perturbation", "Summary",
     "write_report",
-    "HybridformError",
-    "ModelError",
-    "Problem",
-    "SimulationError",
-    "CertificationError",
-    "ReportError",
-    "certify",
-    "verify_certificate",
-    "Certificate",
-    "Level",
-    "Model",
-    "Team",
-    "Formation",
-    "Goal",
-    "Avoidance",
-    "Obstacle",
-    "Sensing",
-    "Switching",
-    "Simulation",
-    "CertifyOptions",
-    "Dynamics",
-    "InputLaw",
-    "Trajectory",
-    "Event",
-    "Termination",
+    "HybridformError", "ModelError", "Problem", "SimulationError", "CertificationError", "ReportError",
+    "certify", "verify_certificate", "Certificate", "Level",
+    "Model", "Team", "Formation", "Goal", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
+    "CertifyOptions", "Dynamics", "InputLaw",
+    "Trajectory", "Event", "Termination",
 ]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+    elif name in _SUBPACKAGES:
+        value = importlib.import_module(f"hybridform.{name}")
+    else:
+        raise AttributeError(f"module 'hybridform' has no attribute {name!r}")
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY) | set(_SUBPACKAGES))

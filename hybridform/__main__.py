@@ -1,5 +1,5 @@
 """``python -m hybridform`` — the same as the ``hybridform`` console script."""
 
-from .cli import main
+from hybridform.cli._program import main
 
 raise SystemExit(main())

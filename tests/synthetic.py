@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybridform.spec import Formation, Goal, Model, Obstacle, Team
-from hybridform.trajectory import Event, Termination, Trajectory
+from hybridform.model import Formation, Goal, Model, Obstacle, Team
+from hybridform.simulation._trajectory import Event, Termination, Trajectory
 
 L = 0.1  # offset of the output point ahead of the axle [m]
 

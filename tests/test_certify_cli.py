@@ -7,7 +7,7 @@ import pathlib
 
 import pytest
 
-from hybridform.cli import main
+from hybridform.cli._program import main
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CHAIN = str(ROOT / "models" / "chain3_limited_range.toml")

@@ -22,9 +22,8 @@ import numpy as np
 import pytest
 from scipy.optimize import root
 
-from hybridform._gainsets import Graph
-from hybridform.certify import certify
-from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
+from hybridform.certification import certify
+from hybridform.model import Dynamics, Formation, Model, Sensing, Team
 
 S2 = math.sqrt(2.0)
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import hybridform
-from hybridform import _conic
-from hybridform.certify import Level, certify, confirm_counterexample, verify_certificate
+from hybridform.certification._certifier import Level, certify, confirm_counterexample, verify_certificate
+from hybridform.certification.solvers import _conic
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CHAIN = ROOT / "models" / "chain3_limited_range.toml"
@@ -56,7 +56,7 @@ def test_chain_closed_form_refused_with_counterexample(chain, gains):
     assert c.counterexample is not None
     x = np.array(c.counterexample)
     # the counterexample: every edge in range, W_tot grows (direct CasADi evaluation)
-    from hybridform.symbolic import build_formation
+    from hybridform.symbolic._formation import build_formation
 
     fns = build_formation(chain.formation("chain"), 3)
     G = np.zeros((3, 3))
@@ -193,8 +193,8 @@ def test_band_certificate_survives_random_sampling():
     # A sanity check, not a proof: configurations with one edge in the band and every edge
     # in range (3000 seeded draws) must all have dW_e/dt < 0 — and no larger than the
     # interval bound times |g_e| (the certificate's own upper bound, soundness).
-    from hybridform._gainsets import Graph
-    from hybridform.symbolic import build_formation
+    from hybridform.certification._gainsets import Graph
+    from hybridform.symbolic._formation import build_formation
 
     m = hybridform.load(TRIANGLE)
     f = m.formation("triangle")

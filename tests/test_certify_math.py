@@ -10,11 +10,11 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hybridform import _conic
-from hybridform._gainsets import Graph, band_alpha
-from hybridform._interval import Neighbour, _phi_point, edge_value, prove_edge
-from hybridform.spec import Dynamics, Formation, Model, Sensing, Team
-from hybridform.symbolic import build_formation
+from hybridform.certification._gainsets import Graph, band_alpha
+from hybridform.certification.solvers import _conic
+from hybridform.certification.solvers._interval import Neighbour, _phi_point, edge_value, prove_edge
+from hybridform.model import Dynamics, Formation, Model, Sensing, Team
+from hybridform.symbolic._formation import build_formation
 
 
 def _model(n, pairs, dist, delta=1.5, band=0.1, shape=None):
@@ -85,7 +85,7 @@ def _strip(n):
 def test_nodewise_collapse_on_a_laman_graph():
     # A triangulated strip with 6 robots is minimally rigid (E = 2N − 3 = 9). The global
     # level's face {γ : sym Q(γ) Z = 0} must be exactly the 6-dimensional node-wise space.
-    from hybridform.certify import certify
+    from hybridform.certification import certify
 
     p, pairs = _strip(6)
     m = _model(6, pairs, [1.0] * len(pairs), delta=1.5, shape=tuple(map(tuple, p.tolist())))
@@ -105,7 +105,7 @@ def test_nodewise_collapse_on_a_laman_graph():
 
 def test_triangle_face_is_larger_than_nodewise():
     # Measured fact (not a collapse): on a single triangle the face has dimension 4 > 3.
-    from hybridform.certify import certify
+    from hybridform.certification import certify
 
     m = _model(3, TRIANGLE, [1.0, 1.0, 1.0], delta=1.6)
     c = certify(m, formation="f", level="global")
@@ -175,7 +175,7 @@ def test_sos_bound_against_a_grid_maximum_on_the_chain():
     # Reference: grid maximum of f for the chain edge (one neighbour at the j end). The SOS
     # (Putinar, degree 4) safe bound must be ≥ the grid max (soundness) and, for this
     # 3-variable cubic, within 2 % of it (measured: the degree-4 relaxation is tight here).
-    from hybridform._sos import band_sos
+    from hybridform.certification.solvers._sos import band_sos
 
     nbs = [Neighbour(gj=0.1, tj=1.0, dj=1.0)]
     S, delta, band = 1.1, 1.5, 0.1
@@ -251,7 +251,7 @@ def test_interval_operations_enclose_the_exact_result(v):
     # outward-rounded interval operation must contain the exact result (no tolerance).
     from fractions import Fraction
 
-    from hybridform import _interval as iv
+    from hybridform.certification.solvers import _interval as iv
 
     a0, a1 = sorted(v[:2])
     b0, b1 = sorted(v[2:])

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 import hybridform
-from hybridform.cli import ExitCode, main
+from hybridform.cli._program import ExitCode, main
 from hybridform.errors import CertificationError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,9 +45,9 @@ def test_exit_codes_are_one_enum():
 
 
 @pytest.mark.parametrize(("verb", "module", "attr", "exc"), [
-    (["check", CHAIN], "hybridform.checks", "summarise", RuntimeError("boom in summarise\nsecond line")),
-    (["certify", CHAIN, "--level", "band"], "hybridform.certify", "certify", ZeroDivisionError("float division by zero")),
-    (["simulate", CHAIN], "hybridform.simulate", "simulate", RuntimeError("boom in simulate")),
+    (["check", CHAIN], "hybridform.cli._program", "summarise", RuntimeError("boom in summarise\nsecond line")),
+    (["certify", CHAIN, "--level", "band"], "hybridform.cli._certify_verb", "certify", ZeroDivisionError("float division by zero")),
+    (["simulate", CHAIN], "hybridform.cli._simulate_verb", "simulate", RuntimeError("boom in simulate")),
 ], ids=["check", "certify", "simulate"])
 def test_internal_error_exits_3_with_one_line(capsys, monkeypatch, verb, module, attr, exc):
     monkeypatch.delenv("HYBRIDFORM_DEBUG", raising=False)
@@ -70,14 +70,14 @@ def test_internal_error_in_report_exits_3(tmp_path, capsys, monkeypatch):
 
 def test_debug_variable_reraises(monkeypatch):
     monkeypatch.setenv("HYBRIDFORM_DEBUG", "1")
-    monkeypatch.setattr(importlib.import_module("hybridform.checks"), "summarise", _boom(RuntimeError("boom")))
+    monkeypatch.setattr(importlib.import_module("hybridform.cli._program"), "summarise", _boom(RuntimeError("boom")))
     with pytest.raises(RuntimeError, match="boom"):
         main(["check", CHAIN])
 
 
 def test_keyboard_interrupt_exits_130(capsys, monkeypatch):
     monkeypatch.delenv("HYBRIDFORM_DEBUG", raising=False)
-    monkeypatch.setattr(importlib.import_module("hybridform.checks"), "summarise", _boom(KeyboardInterrupt()))
+    monkeypatch.setattr(importlib.import_module("hybridform.cli._program"), "summarise", _boom(KeyboardInterrupt()))
     code = main(["check", CHAIN])
     _, err = capsys.readouterr()
     assert code == ExitCode.INTERRUPTED == 130
@@ -85,7 +85,7 @@ def test_keyboard_interrupt_exits_130(capsys, monkeypatch):
 
 
 def test_invalid_input_still_exits_2(capsys, monkeypatch):
-    monkeypatch.setattr(importlib.import_module("hybridform.certify"), "certify",
+    monkeypatch.setattr(importlib.import_module("hybridform.cli._certify_verb"), "certify",
                         _boom(CertificationError("certify: something the user can fix")))
     assert main(["certify", CHAIN, "--level", "band"]) == ExitCode.INVALID_INPUT
     assert "something the user can fix" in capsys.readouterr().err
@@ -103,7 +103,7 @@ def _env(tmp_path) -> dict:
 
 
 def test_internal_error_in_a_real_process_exits_3(tmp_path):
-    script = ("import sys, hybridform.checks as c\n"
+    script = ("import sys, hybridform.cli._program as c\n"
               "def fail(*a, **k): raise RuntimeError('injected')\n"
               "c.summarise = fail\n"
               "from hybridform.cli import main\n"

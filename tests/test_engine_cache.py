@@ -2,7 +2,7 @@
 
 Code generation must not change the working directory (two threads compiling at once
 would write into each other's directories), the memo and the compiler-run counter live in
-an :class:`hybridform.engine.EngineCache`, and the toolchain (compiler, flags) is read when
+an :class:`hybridform.simulation._engine.EngineCache`, and the toolchain (compiler, flags) is read when
 a library is looked up, keyed, and recorded with every result.
 """
 
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import hybridform as hf
-from hybridform import engine
-from hybridform.provenance import collect
+from hybridform.reporting._provenance import collect
+from hybridform.simulation import _engine as engine
 
 # Two single-integrator teams of different structure (3 and 4 robots): small libraries
 # (no sonar), gcc in about a second each. Each switches once, early: the cheap-offset
@@ -173,8 +173,8 @@ def test_report_provenance_records_the_build(tmp_path, monkeypatch):
     m = _models(tmp_path)[0]
     monkeypatch.setenv("HYBRIDFORM_CACHE", str(tmp_path / "cache"))
     traj = hf.simulate(m, t_final=0.5)
-    from hybridform.report import report_events
-    from hybridform.runstats import run_stats
+    from hybridform.reporting._writer import report_events
+    from hybridform.simulation._runstats import run_stats
 
     prov = collect(m, build=traj.build)
     data = report_events(m, traj, run_stats(m, traj), prov)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hybridform import geometry
+from hybridform.model import geometry
 
 
 def test_triangle_1_1_3_is_not_realisable():

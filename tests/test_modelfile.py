@@ -14,7 +14,7 @@ import sys
 import pytest
 
 import hybridform as hf
-from hybridform.cli import main
+from hybridform.cli._program import main
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = sorted(glob.glob(os.path.join(ROOT, "models", "*.toml")))

@@ -1,7 +1,7 @@
 """Any name a valid model file allows works in every verb, and is shown as the user wrote it.
 
 Names reach CasADi ``Function`` names (and, through them, generated C); those must be
-ASCII identifiers, so :func:`hybridform.names.identifier` maps user names to identifiers.
+ASCII identifiers, so :func:`hybridform.symbolic._names.identifier` maps user names to identifiers.
 The unit tests check that mapping (valid, injective, deterministic); the CLI tests run
 ``check``, ``simulate``, ``certify`` and ``report`` on models whose formations, robots and
 model name use ``-``, spaces, non-ASCII letters and ``__``, and two formations that differ
@@ -21,8 +21,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hybridform.cli import main
-from hybridform.names import function_name, identifier
+from hybridform.cli._program import main
+from hybridform.symbolic._names import function_name, identifier
 
 # Formation names a TOML file can declare (quoted keys allow any string).
 # the empty name is refused by validation (tests/test_validate.py), so it is not among them

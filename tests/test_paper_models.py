@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import hybridform as hf
-from hybridform.sweep import summarize
+from hybridform.simulation import summarize
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROOT_PATH = pathlib.Path(ROOT)

@@ -19,13 +19,13 @@ import synthetic
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hybridform import plots
 from hybridform.errors import ReportError
-from hybridform.report import GENERATOR, write_report
-from hybridform.report_html import animation_data
-from hybridform.runstats import run_stats
-from hybridform.spec import Team
-from hybridform.trajectory import Event, Trajectory
+from hybridform.model import Team
+from hybridform.reporting import _plots as plots
+from hybridform.reporting._html import animation_data
+from hybridform.reporting._writer import GENERATOR, write_report
+from hybridform.simulation._runstats import run_stats
+from hybridform.simulation._trajectory import Event, Trajectory
 
 HOSTILE = "<script>alert(1)</script>"
 SVG = ("svg",)  # PNG rendering doubles the time and is covered once, by the `report` fixture
@@ -256,7 +256,7 @@ def test_failure_leaves_previous_report_intact(run, stub_figures, tmp_path, monk
 def test_replaces_previous_report_but_not_foreign_directories(run, stub_figures, tmp_path, monkeypatch, exchange):
     import sys
 
-    import hybridform.report as rep
+    import hybridform.reporting._writer as rep
 
     if exchange and not sys.platform.startswith("linux"):
         pytest.skip("renameat2 is Linux-only; the fallback is the other case")
@@ -313,7 +313,7 @@ def test_run_without_switches(run, tmp_path):
 def test_single_integrator_and_single_robot_team(tmp_path):
     import dataclasses
 
-    from hybridform.spec import Dynamics
+    from hybridform.model import Dynamics
 
     model, traj = synthetic.run()
     si = dataclasses.replace(model, team=dataclasses.replace(model.team, dynamics=Dynamics.SINGLE_INTEGRATOR,
@@ -348,7 +348,7 @@ def test_degenerate_runs(run, tmp_path):
     """A run stopped at its first sample, and a failed run whose last row is NaN."""
     import dataclasses
 
-    from hybridform.trajectory import Termination
+    from hybridform.simulation._trajectory import Termination
 
     model, traj = run
     one = dataclasses.replace(traj, t=traj.t[:1], states=traj.states[:1], points=traj.points[:1],
@@ -380,7 +380,7 @@ def test_degenerate_runs(run, tmp_path):
 @given(st.text())
 def test_markdown_cells_are_inert(s):
     """Any user string becomes one Markdown table cell: no raw '|', '<', newline or markup."""
-    from hybridform.report import _md
+    from hybridform.reporting._writer import _md
 
     out = _md(s)
     assert "\n" not in out and "\r" not in out and "<" not in out and ">" not in out
@@ -453,7 +453,7 @@ def test_provenance(tmp_path):
     import shutil
     import subprocess
 
-    from hybridform.provenance import collect
+    from hybridform.reporting._provenance import collect
 
     src = Path(__file__).resolve().parent.parent / "models" / "fig5_line_triangle.toml"
     import hybridform

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 import synthetic
 
-from hybridform.report import write_report
+from hybridform.reporting._writer import write_report
 
 pytestmark = pytest.mark.browser
 
@@ -142,8 +142,8 @@ def test_failed_run_page_has_no_script_errors(browser_context, tmp_path):
 
     import numpy as np
 
-    from hybridform.spec import Sensing
-    from hybridform.trajectory import Termination
+    from hybridform.model import Sensing
+    from hybridform.simulation._trajectory import Termination
 
     model, traj = synthetic.run(t_final=2.0)
     model = dataclasses.replace(model, sensing=Sensing(range=1.2))  # and the sensing-links overlay

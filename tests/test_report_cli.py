@@ -14,7 +14,7 @@ import pytest
 import synthetic
 
 import hybridform
-from hybridform.cli import main
+from hybridform.cli._program import main
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "fig5_line_triangle.toml"
 

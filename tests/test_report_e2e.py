@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import hybridform
-from hybridform.cli import main
+from hybridform.cli._program import main
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "fig5_line_triangle.toml"
 
@@ -41,9 +41,9 @@ def test_fig5_report_matches_the_trajectory(fig5):
     stats = data["statistics"]
     assert stats["switches"] == len(traj.events)
     assert stats["t_end"] == pytest.approx(float(traj.t[-1]), abs=0)
-    if traj.termination is not hybridform.trajectory.Termination.COLLISION:
+    if traj.termination is not hybridform.Termination.COLLISION:
         assert stats["min_obstacle_clearance"]["value"] > 0
-    if traj.termination is hybridform.trajectory.Termination.GOAL_REACHED:
+    if traj.termination is hybridform.simulation._trajectory.Termination.GOAL_REACHED:
         # the goal is located as an event and the run ends there, on a stored sample
         assert stats["time_to_goal"] == pytest.approx(float(traj.t[-1]), abs=1e-9)
     dwell = sum(d["duration"] for d in stats["dwells"])

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 import hybridform as hf
-from hybridform.cli import main
+from hybridform.cli._program import main
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG5 = ROOT / "models" / "fig5_line_triangle.toml"
@@ -108,15 +108,15 @@ def test_console_entry_point_fig5(tmp_path):
 
 
 def test_progress_line_on_long_runs(capsys):
-    from hybridform._cli_simulate import _Progress
+    from hybridform.cli._common import SimulationProgress
 
-    p = _Progress(after=0.0)  # "long" from the start
+    p = SimulationProgress(after=0.0, every=0.0)  # "long" from the start, every call shown
     p(0.0, 3.0)
     p(1.5, 3.0)
     p.done()
     err = capsys.readouterr().err
     assert "t =    1.50 / 3 s" in err and "50.0 %" in err
-    q = _Progress(after=60.0)  # a short run prints nothing
+    q = SimulationProgress(after=60.0)  # a short run prints nothing
     q(1.5, 3.0)
     q.done()
     assert capsys.readouterr().err == ""
@@ -125,7 +125,7 @@ def test_progress_line_on_long_runs(capsys):
 def test_cli_checks_the_json_path_before_simulating(tmp_path, capsys, monkeypatch):
     """A bad --json path fails at once: the simulator is never called."""
     called = []
-    monkeypatch.setattr(sys.modules["hybridform.simulate"], "simulate", lambda *a, **k: called.append(1))
+    monkeypatch.setattr(sys.modules["hybridform.cli._simulate_verb"], "simulate", lambda *a, **k: called.append(1))
     model = ROOT / "models" / "fig1_triangle.toml"
     for bad in (tmp_path / "missing" / "x.json", tmp_path):
         assert main(["simulate", str(model), "--json", str(bad)]) == 2

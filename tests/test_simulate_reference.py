@@ -14,11 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import reference  # the numpy oracle, tests/reference.py
 from scipy.integrate import solve_ivp
 
 import hybridform as hf
-from hybridform import dynamics, reference
-from hybridform.spec import InputLaw
+from hybridform.model import InputLaw
+from hybridform.simulation import _dynamics as dynamics
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG5 = ROOT / "models" / "fig5_line_triangle.toml"

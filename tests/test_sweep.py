@@ -20,9 +20,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import reference  # the numpy oracle, tests/reference.py
 
 import hybridform as hf
-from hybridform import dynamics, engine, reference
+from hybridform.simulation import _dynamics as dynamics
+from hybridform.simulation import _engine as engine
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG5 = ROOT / "models" / "fig5_line_triangle.toml"
@@ -174,7 +176,8 @@ cost_offset = 0.3
 
 _COMPILE_ONE = """
 import sys, time
-from hybridform import engine, load
+from hybridform import load
+from hybridform.simulation import _engine as engine
 e = engine.compile_model(load(sys.argv[1]))
 print(e.key, engine.compiler_runs(), flush=True)
 """

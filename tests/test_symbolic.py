@@ -17,7 +17,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hybridform import Formation, Model, Team, geometry, symbolic
+from hybridform import Formation, Model, Team, symbolic
+from hybridform.model import geometry
 
 RTOL_CLOSED = 1e-11
 RTOL_FD = 1e-6

@@ -1,0 +1,28 @@
+"""Stage 3′: certified directed-gain sets under limited sensing (paper Sec. 5).
+
+``symbolic → certify``, a sibling of the simulation stage (neither imports the other).
+:func:`certify` verifies a formation's declared gains, or searches gains, at one of four
+levels (``pointwise``, ``global``, ``band``, ``local``) and returns a :class:`Certificate`
+with an independent re-check and, for failing gains, a confirmed counterexample;
+:func:`verify_certificate` re-checks a saved one without a solver.
+
+Inside: ``_certifier`` (requests and verdicts), ``_levels`` (the four levels),
+``_gainsets`` (directed-gain algebra), ``_witness`` (counterexamples), ``_exact`` (exact
+rational decisions) and the solver family ``solvers/`` (Clarabel LP/LMI, interval
+branch-and-bound, SOS).
+"""
+
+from hybridform.certification._certifier import (
+    MARGIN_FLOOR,
+    Certificate,
+    Check,
+    Level,
+    SolverInfo,
+    Verification,
+    certify,
+    confirm_counterexample,
+    verify_certificate,
+)
+
+__all__ = ["certify", "verify_certificate", "confirm_counterexample", "Certificate", "Level", "Check", "SolverInfo",
+           "Verification", "MARGIN_FLOOR"]

@@ -1,0 +1,142 @@
+"""What a certificate is: the level it claims, its checks, and its JSON form.
+
+Contract
+--------
+Plain data for the certifier and its readers (reports, ``--verify``): :class:`Level` (the
+claim of each level, whose value is the CLI spelling), :class:`SolverInfo`, :class:`Check`,
+:class:`Certificate` (robots 0-based here, 1-based in JSON) and :data:`MARGIN_FLOOR`.
+No solver, no CasADi.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+__all__ = ["Level", "SolverInfo", "Check", "Certificate", "CONVENTIONS", "MARGIN_FLOOR", "write_json_atomic"]
+
+#: Certified iff re-checked margin > MARGIN_FLOOR · max gain. Float evaluation of the margins
+#: has relative error ~1e-13; 1e-8 sits far above that and far below any useful margin.
+MARGIN_FLOOR = 1e-8
+
+CONVENTIONS = {
+    "robots": "1-based in this file, as in the paper and the model file",
+    "gains": "gamma = gain robot uses on neighbor (directed; gamma_ik != gamma_ki allowed); undeclared directed gains are 0",
+    "W_e": "W_e = 2 tau_e (rho_e^2 - Delta_e^2)^2, one term per unordered pair; W_tot = sum over the formation's pairs (= the paper's double sum V)",
+    "sensing": "robot i senses k iff |x_i - x_k| <= delta; pairs out of range contribute nothing to the flow",
+    "dynamics": "the certified flow is xdot_i = -sum_k gamma_ik dW_ik/dx_i of the output points (single integrators, "
+                "or unicycles' offset points under the offset law) without saturation, goal or obstacle inputs",
+    "dWdt": "exact chain rule dW_e/dt (derived by the chain rule), not the printed paper formula",
+    "connectivity": "W_tot(0) < min_e 2 tau_e (delta^2 - Delta_e^2)^2 with all edges in range at t = 0: "
+                    "then no edge reaches delta while W_tot is non-increasing (first exit); breaks at switches, new neighbours, obstacle inputs",
+}
+
+
+class Level(enum.Enum):
+    """What a certificate claims; the value is the CLI spelling."""
+
+    POINTWISE = "pointwise"
+    GLOBAL = "global"
+    BAND = "band"
+    LOCAL = "local"
+
+    @property
+    def claim(self) -> str:
+        return {
+            "pointwise": "dW_e/dt <= -margin*|dW_e/dx_i|^2 for every sensed edge at the configuration",
+            "global": "dW_tot/dt <= -margin*|grad W_tot|^2 for every state with the formation's edges in range",
+            "band": "dW_e/dt <= -margin*a_e*|dW_e/dx_i| < 0 whenever edge e is within the band below delta and the others are in range",
+            "local": "dW_tot/dt <= -margin*|grad W_tot|^2 near the target shape (second order); W_tot is a local Lyapunov function",
+        }[self.value]
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    name: str
+    status: str
+    time_s: float
+
+
+@dataclass(frozen=True)
+class Check:
+    """One named check; ``passed`` None = informational."""
+
+    name: str
+    passed: bool | None
+    value: float | None = None
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The verdict of one level for one formation. Robots 0-based here, 1-based in JSON."""
+
+    model: str
+    formation: str
+    level: Level
+    certified: bool
+    margin: float | None
+    gains: tuple[tuple[int, int, float], ...]
+    gains_source: str
+    reason: str
+    solver: SolverInfo
+    checks: tuple[Check, ...] = ()
+    counterexample: tuple[tuple[float, float], ...] | None = None
+    configuration: tuple[tuple[float, float], ...] | None = None
+    delta: float | None = None
+    band: float | None = None
+    gain_bounds: tuple[float, float] | None = None
+    conventions: tuple[tuple[str, str], ...] = field(default_factory=lambda: tuple(CONVENTIONS.items()))
+
+    def check(self, name: str) -> Check | None:
+        return next((c for c in self.checks if c.name == name), None)
+
+    def to_json(self) -> dict:
+        pos = lambda p: None if p is None else {"positions": [list(map(float, r)) for r in p]}  # noqa: E731
+        return {
+            "hybridform_certificate": 1,
+            "model": self.model,
+            "formation": self.formation,
+            "level": self.level.value,
+            "claim": self.level.claim,
+            "certified": bool(self.certified),
+            "margin": None if self.margin is None or not math.isfinite(self.margin) else float(self.margin),
+            "reason": self.reason,
+            "gains": [{"robot": i + 1, "neighbor": k + 1, "gamma": float(g)} for i, k, g in self.gains],
+            "gains_source": self.gains_source,
+            "counterexample": pos(self.counterexample),
+            "configuration": pos(self.configuration),
+            "solver": {"name": self.solver.name, "status": self.solver.status, "time_s": float(self.solver.time_s)},
+            "checks": [{"name": c.name, "passed": None if c.passed is None else bool(c.passed),
+                        "value": None if c.value is None or not math.isfinite(c.value) else float(c.value),
+                        "detail": c.detail} for c in self.checks],
+            "sensing": {"range": self.delta, "band": self.band},
+            "gain_bounds": None if self.gain_bounds is None else list(self.gain_bounds),
+            "conventions": dict(self.conventions),
+        }
+
+    def write_json(self, path: str | os.PathLike) -> None:
+        """Write atomically (temporary file in the same directory, then ``os.replace``)."""
+        write_json_atomic(path, self.to_json())
+
+
+def write_json_atomic(path, data: dict) -> None:
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".cert-", suffix=".json", dir=d)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=2, allow_nan=False)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# -------------------------------------------------------------------------------------

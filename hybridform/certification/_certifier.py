@@ -1,0 +1,238 @@
+"""Certified directed-gain sets under limited sensing (paper Sec. 5).
+
+Contract
+--------
+``certify(model, formation=..., level=...) -> Certificate``. The robots use the limited-range
+flow ``ẋ_i = −Σ_{k in range} γ_ik ∂W_ik/∂x_i`` (:mod:`hybridform.symbolic`). A level names an
+inequality; the certificate says whether given gains (``pair_gains`` in the formation, or
+``gains=``) satisfy it, or searches gains in ``[certify] gain_bounds`` maximising its margin.
+Margins are always in gain units (1/s·m⁻⁴ like γ):
+
+``pointwise``  at one configuration, every sensed edge not at rest has
+               ``dW_e/dt ≤ −margin·‖∂W_e/∂x_i‖²`` (LP over γ).
+``global``     for all states with the formation's edges in range,
+               ``dW_tot/dt ≤ −margin·‖∇W_tot‖²`` (LMI ``sym Q(γ) ⪰ μ BᵀB`` after facial
+               reduction; on graphs with cycles only gains exactly in the face
+               ``sym Q(γ) Z = 0`` can pass, decided in exact rational arithmetic, and the
+               margin is proven by an exact LDLᵀ of ``sym Q(γ) − margin·BᵀB``).
+``band``       every edge with length in ``[δ − band, δ]`` (others in range) has
+               ``dW_e/dt ≤ −margin·a_e·‖∂W_e/∂x_i‖ < 0`` (LP with closed-form bounds, sound for
+               every graph, exact for trees; re-checked by interval branch-and-bound with
+               outward rounding and, for small formations, an SOS certificate). With a fixed
+               graph this keeps every edge in range from any in-range start.
+``local``      near the target shape, ``dW_tot/dt ≤ −margin·‖∇W_tot‖²`` to second order
+               (LMI; every desired distance strictly below δ); the linearisation's
+               eigenvalues (python-control) are reported too.
+
+Verdicts: certified only if the solver status is ``optimal`` (or no solver was needed) and
+an independent floating-point re-check gives a margin above :data:`MARGIN_FLOOR` times the
+largest gain. A negative verdict is a result, not an error; it carries a counterexample
+(positions, edges in range, confirmed by evaluating the CasADi functions) when one is found.
+Invalid requests raise :class:`~hybridform.errors.CertificationError`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from hybridform.certification import _levels
+from hybridform.certification._certificate import (
+    CONVENTIONS,
+    MARGIN_FLOOR,
+    Certificate,
+    Check,
+    Level,
+    SolverInfo,
+    write_json_atomic,
+)
+from hybridform.certification._context import Context
+from hybridform.certification._gainsets import Graph
+from hybridform.errors import CertificationError
+from hybridform.model.spec import Model
+
+__all__ = ["Level", "SolverInfo", "Check", "Certificate", "certify", "verify_certificate", "confirm_counterexample",
+           "Verification", "MARGIN_FLOOR", "CONVENTIONS", "write_json_atomic"]
+
+
+def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_max=None) -> tuple[Context, Level]:
+    try:
+        lev = Level(level) if not isinstance(level, Level) else level
+    except ValueError:
+        raise CertificationError(f"unknown level {level!r}; use one of {', '.join(x.value for x in Level)}") from None
+    src = model.source or "<model>"
+    if model.sensing is None:
+        raise CertificationError(f"{src}: sensing: the model has no [sensing] table, so there is no range δ to certify "
+                                 "against; fix: add [sensing] with range = <δ> (and band = <ε>)")
+    try:
+        f = model.formation(formation)
+    except KeyError:
+        raise CertificationError(f"{src}: formations: no formation {formation!r}; fix: use --formation with one of "
+                                 f"{', '.join(model.formation_names)}") from None
+    g = Graph.of(f, model.team.robots)
+    if g.E == 0:
+        raise CertificationError(f"{src}: formations.{formation}.weights: every pair has weight 0, nothing to certify; "
+                                 "fix: give some pair a positive weight")
+    lo, hi = model.certify.gain_bounds
+    notes = []
+    if g.dropped:
+        notes.append(Check("zero_weight_pairs", None, detail="pairs with tau = 0 are not constrained: "
+                           + ", ".join(f"{i + 1}-{k + 1}" for i, k in g.dropped)))
+    gvec, source = None, "search"
+    if gains is None and f.pair_gains:
+        gains, source = f.pair_gains, "declared"
+    elif gains is not None:
+        source = "given"
+    if gains is not None:
+        gvec, missing = g.gain_vector(gains)
+        if np.any(gvec < 0) or not np.all(np.isfinite(gvec)):
+            raise CertificationError(f"{src}: gains must be finite and ≥ 0")
+        if missing:
+            notes.append(Check("undeclared_gains", None, float(len(missing)),
+                               "taken as 0: " + ", ".join(f"gamma_{i + 1}{k + 1}" for i, k in missing[:20])
+                               + (" ..." if len(missing) > 20 else "")))
+    rmax = None
+    if robot_gain_max is None and model.certify.robot_gain_max is not None:
+        robot_gain_max = model.certify.robot_gain_max
+    if robot_gain_max is not None:
+        rmax = np.asarray(robot_gain_max, dtype=float)
+        if rmax.shape != (model.team.robots,) or not np.all(np.isfinite(rmax)) or np.any(rmax <= lo):
+            raise CertificationError(f"robot_gain_max: expected {model.team.robots} finite bounds above the lower gain "
+                                     f"bound {lo:g}, got {robot_gain_max!r}; fix: one upper bound per robot")
+        hi = float(rmax.max())
+        notes.append(Check("robot_gain_max", None, hi, "per-robot upper gain bounds: " +
+                           ", ".join(f"{i + 1}: {v:g}" for i, v in enumerate(rmax[:20]))))
+    ctx = Context(model, formation, g, model.sensing.range, model.sensing.band, lo, hi, gvec, source, tuple(notes), seed,
+               rmax)
+    return ctx, lev
+
+
+def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=None, sos: bool | None = None,
+            seed: int = 0, robot_gain_max=None) -> Certificate:
+    """Certify (or refute) a directed-gain set for one formation at one level.
+
+    Parameters
+    ----------
+    model : Model
+        Must have ``[sensing]`` (δ and the band width).
+    formation : str
+        Formation name.
+    level : Level or {"pointwise", "global", "band", "local"}
+    gains : sequence of (i, k, γ_ik), 0-based, optional
+        Gains to verify. Default: the formation's ``pair_gains`` if declared (verified,
+        never replaced), else search within ``model.certify.gain_bounds``.
+    at : array (N, 2), optional
+        Configuration for ``pointwise`` (default: the model's initial positions).
+    sos : bool, optional
+        ``band`` only: also run the SOS re-check (default: when the formation has ≤ 30 pairs).
+    seed : int
+        Seed of the counterexample searches (random starts).
+    robot_gain_max : sequence of N floats, optional
+        Search only: robot i's gains on its neighbours are at most ``robot_gain_max[i]``
+        (robots with different actuation). Default: ``[certify] robot_gain_max``. With the uniform bounds of the model file the
+        global and local searches have a closed-form optimum (uniform maximal gains); with
+        per-robot bounds they solve the LMI.
+
+    Returns
+    -------
+    Certificate
+
+    Raises
+    ------
+    CertificationError
+        No ``[sensing]``, unknown formation or level, malformed ``at`` or gains.
+    """
+    ctx, lev = _context(model, formation, level, gains, seed, robot_gain_max)
+    with _single_thread_blas():
+        return _certify(ctx, lev, model, at, sos)
+
+
+def _single_thread_blas():
+    """BLAS on one thread while certifying: the matrices are at most a few hundred wide,
+    and on this 2-core shared machine OpenBLAS's threads measured 10–70× slower eigh
+    (oversubscription). threadpoolctl switches it at run time."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: results are identical, only slower
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def _certify(ctx, lev, model, at, sos):
+    if lev is Level.POINTWISE:
+        x = _initial(model) if at is None else np.asarray(at, dtype=float)
+        if x.shape != (model.team.robots, 2) or not np.all(np.isfinite(x)):
+            raise CertificationError(f"--at: expected {model.team.robots} finite (x, y) positions, got shape {x.shape}; "
+                                     "fix: give x1 y1 x2 y2 ... (one pair per robot)")
+        cert = _levels.pointwise(ctx, x)
+    elif lev is Level.GLOBAL:
+        cert = _levels.global_(ctx)
+    elif lev is Level.BAND:
+        cert = _levels.band(ctx, sos=ctx.graph.E <= 30 if sos is None else sos)
+    else:
+        cert = _levels.local(ctx)
+    conn = _levels.connectivity(ctx, _initial(model))
+    return replace(cert, checks=cert.checks + (conn,))
+
+
+def _initial(model: Model) -> np.ndarray:
+    return np.array([row[:2] for row in model.team.initial], dtype=float)
+
+
+def confirm_counterexample(model: Model, cert: Certificate, x) -> tuple[bool, str]:
+    """Whether positions ``x`` (N, 2) violate ``cert``'s claim for its gains (CasADi evaluation)."""
+    ctx, _ = _context(model, cert.formation, cert.level, cert.gains, 0)
+    return _levels.confirm(ctx, cert, x)
+
+
+# -- re-checking a saved certificate ----------------------------------------------------
+@dataclass(frozen=True)
+class Verification:
+    """Outcome of :func:`verify_certificate`: the recomputed certificate, and whether it
+    agrees with the stored one (verdict, margin within ``rtol``, counterexample confirmed)."""
+
+    recomputed: Certificate
+    agrees: bool
+    differences: tuple[str, ...]
+
+
+def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6) -> Verification:
+    """Re-check a certificate (as written by :meth:`Certificate.to_json`) without a solver.
+
+    The stored gains are verified at the stored level (direct evaluation, eigenvalues,
+    interval branch-and-bound; no LP/SDP). ``rtol`` on the margin: the stored margin came
+    from the same float formulas, so 1e-6 only absorbs JSON rounding and eigen-solver noise.
+    """
+    try:
+        level = data["level"]
+        formation = data["formation"]
+        gains = [(int(g["robot"]) - 1, int(g["neighbor"]) - 1, float(g["gamma"])) for g in data["gains"]]
+        stored_cert = bool(data["certified"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CertificationError(f"certificate: missing or malformed field ({exc}); fix: pass a JSON file written by "
+                                 "`hybridform certify --json`") from None
+    n = model.team.robots
+    if any(not (0 <= i < n and 0 <= k < n) for i, k, _ in gains):
+        raise CertificationError(f"certificate: gains name robots outside 1..{n}; fix: use the model it was made for")
+    at = None
+    if data.get("configuration"):
+        at = np.array(data["configuration"]["positions"], dtype=float)
+    rec = certify(model, formation=formation, level=level, gains=gains, at=at, sos=False)
+    diffs = []
+    if rec.certified != stored_cert:
+        diffs.append(f"verdict: stored certified={stored_cert}, re-check gives {rec.certified}")
+    m = data.get("margin")
+    if m is not None and rec.margin is not None and abs(rec.margin - m) > rtol * max(abs(m), rec.gain_bounds[1] * 1e-6):
+        diffs.append(f"margin: stored {m:.6g}, re-check {rec.margin:.6g}")
+    sens = data.get("sensing") or {}
+    if sens.get("range") is not None and abs(sens["range"] - rec.delta) > 1e-12:
+        diffs.append(f"sensing range: stored {sens['range']}, model {rec.delta}")
+    if data.get("counterexample"):
+        x = np.array(data["counterexample"]["positions"], dtype=float)
+        ok, why = confirm_counterexample(model, rec, x)
+        if not ok:
+            diffs.append(f"counterexample not confirmed: {why}")
+    return Verification(rec, not diffs, tuple(diffs))

@@ -1,0 +1,85 @@
+"""``hybridform certify``: the certify verb (parser in :mod:`hybridform.cli._arguments`).
+
+``hybridform certify MODEL --formation NAME --level {pointwise,global,band,local}
+[--json OUT] [--at X1 Y1 X2 Y2 ...] [--no-sos] [--seed S]`` and
+``hybridform certify --verify CERT.json MODEL``.
+Exit 0 certified (or: the saved certificate re-checks as certified), 1 not certified
+(a verdict), 2 invalid input (raised as HybridformError; cli.main prints one line); see
+:class:`hybridform.cli.ExitCode`.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from hybridform.certification import certify, verify_certificate
+from hybridform.cli._arguments import LEVELS
+from hybridform.cli._common import ExitCode, load_model
+from hybridform.errors import CertificationError
+
+__all__ = ["run"]
+
+def run(args) -> ExitCode:
+    """``hybridform certify``: certify (or refute) one formation's gains, or re-check a saved certificate."""
+    model = load_model(args.model)
+    if args.verify:
+        try:
+            with open(args.verify, encoding="utf-8") as fh:
+                data = json.load(fh)
+        except FileNotFoundError:
+            raise CertificationError(f"{args.verify}: no such file; fix: pass a certificate written by --json") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise CertificationError(f"{args.verify}: not valid JSON ({exc}); fix: pass a certificate written by --json") from None
+        if not isinstance(data, dict):
+            raise CertificationError(f"{args.verify}: expected a JSON object; fix: pass a certificate written by --json")
+        v = verify_certificate(model, data)
+        _print(v.recomputed)
+        if v.agrees:
+            print(f"re-check agrees with {args.verify}")
+        else:
+            for d in v.differences:
+                print(f"re-check DISAGREES with {args.verify}: {d}")
+        return ExitCode.OK if (v.agrees and v.recomputed.certified) else ExitCode.NOT_CERTIFIED
+    if args.level is None:
+        raise CertificationError("certify: --level is required; fix: add --level with one of " + ", ".join(LEVELS))
+    formation = args.formation
+    if formation is None:
+        if len(model.formations) != 1:
+            raise CertificationError(f"{args.model}: formations: the model has {len(model.formations)} formations; "
+                                     f"fix: choose one with --formation ({', '.join(model.formation_names)})")
+        formation = model.formations[0].name
+    at = None
+    if args.at is not None:
+        n = model.team.robots
+        if len(args.at) != 2 * n:
+            raise CertificationError(f"--at: {len(args.at)} numbers for {n} robots; fix: give x1 y1 ... x{n} y{n} "
+                                     f"({2 * n} numbers)")
+        at = np.array(args.at, dtype=float).reshape(n, 2)
+    cert = certify(model, formation=formation, level=args.level, at=at, sos=False if args.no_sos else None,
+                   seed=args.seed)
+    _print(cert)
+    if args.json:
+        cert.write_json(args.json)
+        print(f"certificate written to {args.json}")
+    return ExitCode.OK if cert.certified else ExitCode.NOT_CERTIFIED
+
+
+def _print(c) -> None:
+    verdict = "CERTIFIED" if c.certified else "NOT CERTIFIED"
+    margin = "n/a" if c.margin is None else f"{c.margin:.6g}"
+    print(f"{verdict}: formation {c.formation!r}, level {c.level.value}, margin {margin}")
+    print(f"  claim: {c.level.claim}")
+    print(f"  {c.reason}")
+    print(f"  solver: {c.solver.name}, status {c.solver.status}, {c.solver.time_s:.3f} s; gains: {c.gains_source}")
+    if c.gains:
+        shown = ", ".join(f"g{i + 1}{k + 1}={g:.4g}" for i, k, g in c.gains[:12])
+        print(f"  gains (robot,neighbour): {shown}{' ...' if len(c.gains) > 12 else ''}")
+    for ch in c.checks:
+        mark = {True: "ok", False: "FAIL", None: "--"}[ch.passed]
+        val = "" if ch.value is None else f" = {ch.value:.6g}"
+        print(f"  [{mark}] {ch.name}{val}: {ch.detail}")
+    if c.counterexample is not None:
+        pos = "; ".join(f"{k + 1}: ({x:.4g}, {y:.4g})" for k, (x, y) in enumerate(c.counterexample))
+        print(f"  counterexample positions: {pos}")

@@ -1,0 +1,76 @@
+"""What every verb shares: exit codes, the model loader and the progress printers.
+
+Only the CLI prints; these helpers print on stderr (progress) and never choose an exit code
+themselves.
+"""
+
+from __future__ import annotations
+
+import enum
+import sys
+import time
+
+from hybridform.model import Model, load
+
+__all__ = ["ExitCode", "DEBUG_ENV", "load_model", "progress_printer", "SimulationProgress"]
+
+DEBUG_ENV = "HYBRIDFORM_DEBUG"
+
+
+class ExitCode(enum.IntEnum):
+    """The exit codes of every verb."""
+
+    OK = 0
+    """Success; ``certify``: certified."""
+    NOT_CERTIFIED = 1
+    """A negative verdict: ``certify`` (or ``certify --verify``) did not certify."""
+    INVALID_INPUT = 2
+    """Invalid input: a model, an option or a file the user gave (a ``HybridformError``)."""
+    INTERNAL_ERROR = 3
+    """An unexpected exception inside hybridform: a bug, never an answer."""
+    INTERRUPTED = 130
+    """Interrupted (Ctrl-C), as shells report SIGINT."""
+
+
+def load_model(path: str) -> Model:
+    """Read and validate a model file (raises :class:`~hybridform.errors.ModelError`)."""
+    return load(path)
+
+
+def progress_printer(stream=None):
+    """A ``progress(fraction, message)`` callback printing ``[ 40%] message`` lines."""
+    stream = stream if stream is not None else sys.stderr
+
+    def show(fraction: float, message: str) -> None:
+        print(f"[{100 * fraction:3.0f}%] {message}", file=stream, flush=True)
+
+    return show
+
+
+class SimulationProgress:
+    """``progress(t, t_final)`` for the simulator: once the integration has taken more than
+    ``after`` seconds (timed from the first call, so a first-run compilation does not count),
+    one line on stderr at most every ``every`` seconds of wall time; :meth:`done` ends it."""
+
+    def __init__(self, after: float = 1.0, every: float = 1.0, stream=None):
+        self.t0 = None
+        self.last = None
+        self.after = after
+        self.every = every
+        self.shown = False
+        self.stream = stream
+
+    def __call__(self, t: float, t_final: float) -> None:
+        now = time.perf_counter()
+        if self.t0 is None:
+            self.t0 = now
+        elapsed = now - self.t0
+        if elapsed < self.after or (self.last is not None and now - self.last < self.every):
+            return
+        self.last = now
+        self.shown = True
+        print(f"simulating: t = {t:7.2f} / {t_final:g} s ({100 * t / t_final:5.1f} %), {elapsed:.1f} s elapsed",
+              file=self.stream if self.stream is not None else sys.stderr, flush=True)
+
+    def done(self) -> None:
+        """Nothing to finish (every line is complete); kept so callers can always call it."""

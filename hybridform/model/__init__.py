@@ -1,0 +1,35 @@
+"""Stage 1: the model — plain data, read from TOML and checked by one set of rules.
+
+``model file → spec``. :func:`load`/:func:`loads` read a TOML model file into the frozen
+dataclasses of :mod:`hybridform.model.spec`; :func:`validate` applies to any model (read
+from a file or built in Python) the same rules, listing every problem at once.
+:mod:`~hybridform.model.geometry` decides realisability and rigidity of formations;
+:func:`summarise` is what ``hybridform check`` prints.
+
+Contract: this stage is plain data and numpy/scipy.linalg only — it never imports CasADi,
+cvxpy or Clarabel (an import-linter contract in ``pyproject.toml`` keeps it so).
+"""
+
+from hybridform.model import geometry
+from hybridform.model._reader import SONAR_PRESETS, load, loads, validate
+from hybridform.model.spec import (
+    Avoidance,
+    CertifyOptions,
+    Dynamics,
+    Formation,
+    Goal,
+    InputLaw,
+    Model,
+    Obstacle,
+    Sensing,
+    Simulation,
+    Switching,
+    Team,
+)
+from hybridform.model.summary import FormationSummary, ModelSummary, summarise
+
+__all__ = [
+    "load", "loads", "validate", "SONAR_PRESETS", "geometry", "summarise", "ModelSummary", "FormationSummary",
+    "Model", "Team", "Formation", "Goal", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
+    "CertifyOptions", "Dynamics", "InputLaw",
+]

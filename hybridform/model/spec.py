@@ -1,0 +1,297 @@
+"""The scenario as plain, immutable data.
+
+This module is the contract between a model file and everything downstream. It knows
+nothing of CasADi, solvers or integration: a :class:`Model` is a tree of frozen
+dataclasses holding floats, ints, strings and tuples, so it can be hashed, compared,
+pickled to a dask worker and built directly from Python.
+
+Conventions
+-----------
+* Robots are indexed ``0..N-1`` here. Model files (and every user-facing message or
+  report) are 1-based, as in the paper; the loader converts.
+* Positions are ``(N, 2)`` arrays, one row per robot; unicycle states are ``(N, 3)``
+  rows ``(x, y, θ)`` with θ in radians.
+* A formation's pair ``(i, k)`` is stored with ``i < k``. ``W_ik = 2 τ_ik (‖x_i − x_k‖² −
+  Δ_ik²)²`` is *one* term per unordered pair, so ``V_j = Σ_pairs W_ik`` equals the
+  paper's double sum ``Σ_i Σ_{k≠i} τ_ik (…)²`` (the README's conventions).
+
+Constructing these objects from Python does not validate them; use
+:func:`hybridform.validate` to get every problem at once. It applies the rules of
+:mod:`hybridform.model._rules`, the same ones the loader applies to what it read from a file.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+__all__ = [
+    "Dynamics",
+    "InputLaw",
+    "Team",
+    "Formation",
+    "Goal",
+    "Avoidance",
+    "Obstacle",
+    "Sensing",
+    "Switching",
+    "Simulation",
+    "CertifyOptions",
+    "Model",
+]
+
+
+class Dynamics(enum.Enum):
+    """Robot dynamics; the value is the spelling in model files."""
+
+    UNICYCLE = "unicycle"
+    SINGLE_INTEGRATOR = "single_integrator"
+
+
+class InputLaw(enum.Enum):
+    """How the summed behaviour vector B becomes unicycle inputs (Sec. 2–3 of the paper).
+
+    ``PAPER``: Sec. 3 of the paper, ``u1 = min(v0, 1/‖B‖)``, ``u2 = C·wrap(φ_B − θ)``.
+    ``OFFSET``: Sec. 2's feedback linearisation, ``ẋ = sat_v0(B)``, ``u = R(θ, l)⁻¹ ẋ``.
+    """
+
+    PAPER = "paper"
+    OFFSET = "offset"
+
+
+@dataclass(frozen=True)
+class Team:
+    """The robots: count, dynamics, input law and initial states.
+
+    Parameters
+    ----------
+    robots : int
+        N, the number of robots.
+    initial : tuple of tuple of float
+        One row per robot: ``(x, y)`` or ``(x, y, θ)`` [m, m, rad]. θ defaults to 0
+        for unicycles when omitted (the loader fills it in; the default is documented).
+    dynamics : Dynamics
+    law : InputLaw
+        Only meaningful for unicycles.
+    offset : float
+        l > 0 [m], distance of the controlled output point ahead of the axle.
+    speed : float or None
+        v0 [m/s]; for single integrators, ``None`` means unsaturated.
+    heading_gain : float
+        C [1/s] of the paper law.
+    radius : float
+        Body radius [m]: seen by other robots' sensors, used for collision checks.
+    paper_epsilon : float
+        ε ≥ 0 of the paper law's regularisation where the behaviours cancel (B = 0):
+        ``u2 = C·wrap(φ_B − θ)·r_B²/(r_B² + ε²)``; 0 = the raw, singular law (the default:
+        under sampled control, the paper law's default, the singularity is never inside
+        the flow; give ε > 0 only with ``control = "continuous"``).
+    control : {"continuous", "sampled"} or None
+        Whether inputs are evaluated continuously or computed at the sampling instants
+        (sonar rate) and held (zero-order hold, recomputed right after every switch).
+        ``None`` = sampled for the paper law, continuous otherwise (see
+        :mod:`hybridform.simulation._dynamics`).
+    names : tuple of str
+        Display names, ``("1", "2", ...)`` unless given.
+    """
+
+    robots: int
+    initial: tuple[tuple[float, ...], ...]
+    dynamics: Dynamics = Dynamics.UNICYCLE
+    law: InputLaw = InputLaw.OFFSET
+    offset: float = 0.1
+    speed: float | None = 1.0
+    heading_gain: float = 3.0
+    radius: float = 0.1
+    paper_epsilon: float = 0.0
+    control: str | None = None
+    names: tuple[str, ...] = ()
+
+    @property
+    def state_dim(self) -> int:
+        """Per-robot state dimension: 3 for unicycles, 2 for single integrators."""
+        return 3 if self.dynamics is Dynamics.UNICYCLE else 2
+
+    def robot_name(self, i: int) -> str:
+        """Display name of 0-based robot ``i`` (its 1-based index unless named)."""
+        return self.names[i] if self.names else str(i + 1)
+
+
+@dataclass(frozen=True)
+class Formation:
+    """One formation (one discrete mode of the automaton).
+
+    Parameters
+    ----------
+    name : str
+    pairs : tuple of (int, int)
+        Constrained unordered pairs ``(i, k)``, 0-based, ``i < k``.
+    distances : tuple of float
+        Δ_ik [m] for each pair, same order.
+    weights : tuple of float
+        τ_ik ≥ 0 for each pair, same order (default 1).
+    gain : float
+        γ, the formation gain of the full-information law.
+    cost_scale, cost_offset : float
+        ``G_j(V) = cost_scale · V + cost_offset``.
+    shape : tuple of (float, float) or None
+        A realisation of the target (for drawing and rigidity), when the file gave one.
+    pair_gains : tuple of (int, int, float)
+        Directed gains ``(i, k, γ_ik)``, 0-based: robot i's gain on neighbour k
+        (Sec. 5). Empty = not declared. Verified by ``certify``, never replaced.
+    """
+
+    name: str
+    pairs: tuple[tuple[int, int], ...]
+    distances: tuple[float, ...]
+    weights: tuple[float, ...] = ()
+    gain: float = 0.1
+    cost_scale: float = 1.0
+    cost_offset: float = 0.0
+    shape: tuple[tuple[float, float], ...] | None = None
+    pair_gains: tuple[tuple[int, int, float], ...] = ()
+
+    def __post_init__(self):
+        if not self.weights:
+            object.__setattr__(self, "weights", tuple(1.0 for _ in self.pairs))
+
+    def cost(self, v: float) -> float:
+        """``G_j(V)``; kept here so every layer uses the same cost."""
+        return self.cost_scale * v + self.cost_offset
+
+
+@dataclass(frozen=True)
+class Goal:
+    """Approach-target behaviour: ``B_AT = C_AT (cos φ, sin φ)``, φ = atan2 towards the goal.
+
+    ``smoothing`` ε_AT ≥ 0 [m]: the direction field jumps at the goal itself (a robot
+    that arrives first would chatter there); the simulator uses
+    ``B_AT = C_AT (x_g − x)/sqrt(‖x_g − x‖² + ε_AT²)``, the paper's vector outside a ball of a
+    few ε_AT. 0 = the raw atan2 law.
+    """
+
+    position: tuple[float, float]
+    gain: float = 1.0
+    stop_radius: float = 0.5
+    smoothing: float = 0.05
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A circular obstacle [m]."""
+
+    center: tuple[float, float]
+    radius: float
+
+
+@dataclass(frozen=True)
+class Avoidance:
+    """Obstacle avoidance from a ring of range sensors.
+
+    Parameters
+    ----------
+    gain : float
+        C_OA.
+    safety_distance : float
+        D [m]: beams reading more than D contribute nothing.
+    angles : tuple of float
+        Beam angles relative to the heading [rad].
+    rate : float or None
+        Sampling rate of the sonar ring [Hz]; readings are held between samples.
+        ``None`` = continuous ray casting (hazardous for an adaptive stepper: beam-grazing surfaces can attract the state, see :mod:`hybridform.simulation._dynamics`).
+    """
+
+    gain: float = 1.5
+    safety_distance: float = 0.8
+    angles: tuple[float, ...] = tuple(2.0 * math.pi * m / 16 for m in range(16))
+    rate: float | None = 20.0
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """Limited sensing range (Sec. 5): robot i sees k iff ‖x_i − x_k‖ ≤ range."""
+
+    range: float
+    band: float = 0.1
+
+
+@dataclass(frozen=True)
+class Switching:
+    """Switching rule options; the defaults are the paper's argmin rule.
+
+    ``hysteresis`` h ≥ 0: leave mode j for k only when ``G_k < G_j − h``.
+    ``min_dwell`` [s]: no switch sooner than this after the previous one.
+    ``chatter_window`` [s] and ``chatter_count``: that many switches within the window
+    is reported as chattering and stops the run.
+    """
+
+    hysteresis: float = 0.0
+    min_dwell: float = 0.0
+    chatter_window: float = 0.1
+    chatter_count: int = 6
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Simulation horizon and numerics.
+
+    ``rtol``, ``atol``: tolerances of the adaptive Runge–Kutta stepper (DOP853 by default;
+    the defaults locate switch times to ≈1e-12 s on smooth problems: measured ≤ 2e-12 s
+    against closed forms and scipy DOP853 at 1e-13, see tests/test_simulate*.py).
+    ``max_steps``: bound on steps (accepted + rejected), so a stalling run stops with a
+    reason instead of hanging. ``max_events``: bound on switches.
+    """
+
+    t_final: float = 30.0
+    rtol: float = 1e-12
+    atol: float = 1e-12
+    max_steps: int = 500_000
+    max_events: int = 10_000
+
+
+@dataclass(frozen=True)
+class CertifyOptions:
+    """Options of the gain search (Sec. 5).
+
+    ``gain_bounds`` ``(low, high)`` bound every directed gain; ``robot_gain_max``
+    (optional, one per robot, 0-based order) lowers the upper bound of robot i's gains on
+    all its neighbours (robots with different actuation).
+    """
+
+    gain_bounds: tuple[float, float] = (0.05, 1.0)
+    robot_gain_max: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Model:
+    """A whole scenario: one model file.
+
+    ``formations`` are in declaration order, which is also the tie-break order of the
+    argmin switching rule.
+    """
+
+    name: str
+    team: Team
+    formations: tuple[Formation, ...]
+    goal: Goal | None = None
+    avoidance: Avoidance | None = None
+    obstacles: tuple[Obstacle, ...] = ()
+    sensing: Sensing | None = None
+    switching: Switching = field(default_factory=Switching)
+    simulation: Simulation = field(default_factory=Simulation)
+    certify: CertifyOptions = field(default_factory=CertifyOptions)
+    source: str | None = None
+    """Path of the file the model was read from, if any (for messages and provenance)."""
+
+    def formation(self, name: str) -> Formation:
+        """The formation called ``name``; raises ``KeyError`` listing the known names."""
+        for f in self.formations:
+            if f.name == name:
+                return f
+        known = ", ".join(f.name for f in self.formations)
+        raise KeyError(f"no formation {name!r}; the model has: {known}")
+
+    @property
+    def formation_names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in self.formations)

@@ -1,0 +1,121 @@
+"""What ``hybridform check`` reports about a valid model (computed, not printed here).
+
+For each formation: its constrained pairs, whether the distance set is realisable in
+the plane (and how that was decided), the infinitesimal rigidity of the target shape,
+and warnings a user should read before simulating (collinear targets converge
+sub-exponentially; flexible ones can fold). Model-wide: the guards derived from the
+formations, obstacles, sensing. The CLI renders :meth:`ModelSummary.text`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybridform.model import geometry
+from hybridform.model.spec import Formation, Model
+
+__all__ = ["FormationSummary", "ModelSummary", "summarise"]
+
+
+@dataclass(frozen=True)
+class FormationSummary:
+    name: str
+    pairs: tuple[tuple[int, int, float, float], ...]  # (i, k, Δ, τ), 1-based robots
+    target: np.ndarray  # (N, 2) a realisation of the target shape
+    realisable: bool
+    realisation_method: str
+    residual: float
+    rigidity: geometry.Rigidity
+    warnings: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class ModelSummary:
+    model: Model
+    formations: tuple[FormationSummary, ...]
+    guards: tuple[str, ...]
+    warnings: tuple[str, ...]
+
+    def text(self) -> str:
+        m = self.model
+        t = m.team
+        lines = [f"model {m.name!r}" + (f" ({m.source})" if m.source else "")]
+        law = f", law {t.law.value}" if t.dynamics.value == "unicycle" else ""
+        speed = "unsaturated" if t.speed is None else f"v0 = {t.speed:g} m/s"
+        lines.append(f"  team: {t.robots} robots, {t.dynamics.value}{law}, {speed}, "
+                     f"offset l = {t.offset:g} m, radius {t.radius:g} m")
+        lines.append(f"  formations ({len(self.formations)}, declaration order = tie-break order):")
+        for fs in self.formations:
+            f = m.formation(fs.name)
+            lines.append(f"    {fs.name}: {len(fs.pairs)} constrained pairs, gain γ = {f.gain:g}, "
+                         f"G(V) = {f.cost_scale:g}·V" + (f" + {f.cost_offset:g}" if f.cost_offset else ""))
+            pairs = ", ".join(f"{i}-{k}: {d:.4g}" + (f" (τ {w:g})" if w != 1.0 else "") for i, k, d, w in fs.pairs)
+            lines.append(f"      pairs Δ: {pairs}")
+            real = "realisable" if fs.realisable else "NOT realisable"
+            lines.append(f"      {real} in the plane ({fs.realisation_method}, max relative error {fs.residual:.1e})")
+            lines.append(f"      {fs.rigidity.explain()}")
+            for w in fs.warnings:
+                lines.append(f"      warning: {w}")
+        lines.append(f"  guards (h_jk = G_k - G_j, leave j for k when it falls below 0): {len(self.guards)}")
+        for g in self.guards:
+            lines.append(f"    {g}")
+        if m.goal:
+            lines.append(f"  goal: {m.goal.position}, C_AT = {m.goal.gain:g}, stop radius {m.goal.stop_radius:g} m")
+        if m.avoidance:
+            a = m.avoidance
+            rate = "continuous ray casting" if a.rate is None else f"sampled at {a.rate:g} Hz"
+            lines.append(f"  avoidance: {len(a.angles)} beams, C_OA = {a.gain:g}, D = {a.safety_distance:g} m, {rate}")
+        lines.append(f"  obstacles: {len(m.obstacles)}" + "".join(
+            f"\n    {o + 1}: center {ob.center}, radius {ob.radius:g}" for o, ob in enumerate(m.obstacles)))
+        if m.sensing:
+            lines.append(f"  sensing: range δ = {m.sensing.range:g} m, band {m.sensing.band:g} m")
+        else:
+            lines.append("  sensing: full information")
+        sw = m.switching
+        lines.append(f"  switching: hysteresis {sw.hysteresis:g}, min dwell {sw.min_dwell:g} s"
+                     + (" (the paper's argmin rule)" if sw.hysteresis == 0 and sw.min_dwell == 0 else ""))
+        for w in self.warnings:
+            lines.append(f"  warning: {w}")
+        lines.append("  valid")
+        return "\n".join(lines)
+
+
+def _summarise_formation(f: Formation, n: int) -> FormationSummary:
+    warnings = []
+    if f.shape is not None:
+        pts = np.asarray(f.shape, dtype=float)
+        method, residual, ok = "given as a shape", 0.0, True
+    else:
+        real = geometry.realise(n, f.pairs, f.distances)
+        pts, residual, ok = real.points, real.residual, real.realisable
+        method = "Gram-matrix test" if len(f.pairs) == n * (n - 1) // 2 else "least-squares realisation"
+    involved = sorted({i for p in f.pairs for i in p})
+    if len(involved) < n:
+        free = [i + 1 for i in range(n) if i not in involved]
+        warnings.append(f"robot(s) {free} take part in no pair: the formation does not constrain them")
+    rig = geometry.rigidity(pts, f.pairs)
+    if rig.collinear:
+        warnings.append("collinear target: never infinitesimally rigid, expect slow (sub-exponential) convergence")
+        if len(f.pairs) < n * (n - 1) // 2:
+            warnings.append("a line given only by some distances can fold: add the end-to-end distances")
+    elif not rig.rigid:
+        warnings.append("flexible target: V = 0 on a continuum of shapes, the formation can bend or fold")
+    pairs = tuple((i + 1, k + 1, d, w) for (i, k), d, w in zip(f.pairs, f.distances, f.weights))
+    return FormationSummary(f.name, pairs, pts, ok, method, residual, rig, tuple(warnings))
+
+
+def summarise(model: Model) -> ModelSummary:
+    """Summarise a (validated) model for ``hybridform check``."""
+    n = model.team.robots
+    fss = tuple(_summarise_formation(f, n) for f in model.formations)
+    names = model.formation_names
+    guards = tuple(f"{a} -> {b}: h = G_{b}(V_{b}) - G_{a}(V_{a})"
+                   for a in names for b in names if a != b)
+    warnings = []
+    if len(names) == 1:
+        warnings.append("one formation only: the automaton has a single mode and never switches")
+    if model.sensing and model.sensing.range < max(max(f.distances) for f in model.formations):
+        warnings.append("some desired distance exceeds the sensing range: that pair can never be sensed in formation")
+    return ModelSummary(model, fss, guards, tuple(warnings))

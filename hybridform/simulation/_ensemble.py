@@ -1,0 +1,186 @@
+"""Parameter sweeps and Monte Carlo over perturbed models, without recompiling.
+
+Contract
+--------
+Models that differ only in numbers (gains, distances, obstacles, initial states, …) have
+the same :func:`hybridform.simulation._dynamics.structure` and run on one compiled library: the
+numbers are run-time inputs of the generated code (:mod:`hybridform.simulation._engine`). This module
+adds the pieces a sweep needs on top of :func:`hybridform.simulate`:
+
+* :class:`Perturbation` — a frozen, seeded recipe ``(model, seed) → model``: initial
+  positions jittered by ``N(0, position_jitter²)`` per coordinate, every behaviour gain
+  (formation γ and directed pair gains, C_AT, C_OA, heading gain C) multiplied by its own
+  ``U(1 − gain_spread, 1 + gain_spread)``. The structure is never changed.
+* :func:`run_sample` — the pure function ``(model, seed) → Summary`` a worker runs
+  (``concurrent.futures`` now; a ``dask.distributed`` worker can run the same function).
+  Its arguments and result are plain frozen data (picklable).
+* :func:`sweep` — maps :func:`run_sample` over seeds, in this process or on a given
+  executor. It compiles (or loads) the library once in the calling process first, so
+  workers find it in the on-disk cache and each only loads it (a worker whose cache
+  directory differs compiles at most once: the cache write is atomic and locked per key).
+
+Seeds make samples reproducible independently of which worker runs them.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, replace
+from functools import partial
+
+import numpy as np
+
+from hybridform.model.spec import Dynamics, Model
+from hybridform.simulation import _dynamics as dynamics
+from hybridform.simulation import _engine as engine
+from hybridform.simulation import _runstats as runstats
+from hybridform.simulation._simulator import simulate
+
+__all__ = ["Perturbation", "Summary", "perturb", "summarize", "run_sample", "sweep", "structures"]
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """Seeded perturbation of a model (module docstring).
+
+    Parameters
+    ----------
+    gain_spread : float
+        Each behaviour gain is multiplied by ``U(1 − gain_spread, 1 + gain_spread)``
+        (0.2: the ±20 % of the robustness study).
+    position_jitter : float
+        Standard deviation [m] added to each initial x and y.
+    heading_jitter : float
+        Standard deviation [rad] added to each initial heading (unicycles).
+    """
+
+    gain_spread: float = 0.2
+    position_jitter: float = 0.05
+    heading_jitter: float = 0.0
+
+
+def perturb(model: Model, seed: int, perturbation: Perturbation = Perturbation()) -> Model:
+    """``model`` with the perturbation of ``seed`` applied (same structure, other numbers)."""
+    rng = np.random.default_rng(seed)
+    s = perturbation.gain_spread
+
+    def scale(v: float) -> float:
+        return float(v * rng.uniform(1.0 - s, 1.0 + s))
+
+    t = model.team
+    init = []
+    for row in t.initial:
+        r = list(map(float, row))
+        r[0] += float(rng.normal(0.0, perturbation.position_jitter)) if perturbation.position_jitter else 0.0
+        r[1] += float(rng.normal(0.0, perturbation.position_jitter)) if perturbation.position_jitter else 0.0
+        if len(r) > 2 and perturbation.heading_jitter:
+            r[2] += float(rng.normal(0.0, perturbation.heading_jitter))
+        init.append(tuple(r))
+    team = replace(t, initial=tuple(init))
+    if t.dynamics is Dynamics.UNICYCLE:
+        team = replace(team, heading_gain=scale(t.heading_gain))
+    forms = tuple(replace(f, gain=scale(f.gain), pair_gains=tuple((i, k, scale(g)) for i, k, g in f.pair_gains))
+                  for f in model.formations)
+    goal = None if model.goal is None else replace(model.goal, gain=scale(model.goal.gain))
+    av = None if model.avoidance is None else replace(model.avoidance, gain=scale(model.avoidance.gain))
+    return replace(model, team=team, formations=forms, goal=goal, avoidance=av)
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What one sample of a sweep returns (plain data, picklable).
+
+    ``initial_mode`` the formation active at t = 0; ``switch_times`` [s] and ``switches``
+    ``(source, target)`` formation names in order;
+    ``min_clearance`` [m] over the output rows (bodies to obstacles and to each other;
+    ``inf`` without obstacles and with one robot); ``structure_key`` the compiled library
+    used (equal for every sample of a sweep); ``compile_seconds`` spent on code generation
+    and compilation *in this call* (≈0 once the library is cached or memoised); ``build``
+    how that library was built (compiler, flags, key: ``Trajectory.build``).
+    """
+
+    seed: int | None
+    initial_mode: str
+    termination: str
+    t_end: float
+    switch_times: tuple[float, ...]
+    switches: tuple[tuple[str, str], ...]
+    min_clearance: float
+    wall_seconds: float
+    compile_seconds: float
+    structure_key: str
+    build: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def mode_sequence(self) -> tuple[str, ...]:
+        """Formations visited in order: the initial one, then each switch's target."""
+        return (self.initial_mode, *(b for _, b in self.switches))
+
+
+def _min_clearance(model: Model, traj) -> float:
+    """Smallest body gap [m]: to obstacles and to each other (``inf`` if neither exists)."""
+    obs = runstats.obstacle_clearance(model, traj)
+    sep = runstats.centre_separation(traj)
+    gaps = [obs.value] if obs else []
+    if sep:
+        gaps.append(sep.value - 2 * model.team.radius)
+    return min(gaps, default=float("inf"))
+
+
+def summarize(model: Model, traj, *, seed: int | None = None, wall_seconds: float = float("nan"),
+              structure_key: str = "") -> Summary:
+    """Reduce a :class:`~hybridform.Trajectory` of ``model`` to a :class:`Summary`."""
+    return Summary(
+        seed=seed, initial_mode=traj.mode_names[int(traj.modes[0])] if len(traj.modes) else "",
+        termination=traj.termination.name, t_end=float(traj.t[-1]) if len(traj.t) else 0.0,
+        switch_times=tuple(float(e.t) for e in traj.events),
+        switches=tuple((e.source, e.target) for e in traj.events),
+        min_clearance=_min_clearance(model, traj), wall_seconds=wall_seconds, compile_seconds=0.0,
+        structure_key=structure_key, build=traj.build)
+
+
+def run_sample(model: Model, seed: int | None, perturbation: Perturbation | None = Perturbation(), *,
+               t_final: float | None = None) -> Summary:
+    """Perturb ``model`` with ``seed`` (unless ``perturbation`` or ``seed`` is None) and
+    simulate it; the pure ``(model, seed) → Summary`` function of a sweep worker."""
+    t0 = time.perf_counter()
+    m = model if (perturbation is None or seed is None) else perturb(model, seed, perturbation)
+    compiled_before = engine.compiler_runs()
+    eng = engine.compile_model(m)
+    comp = time.perf_counter() - t0 if engine.compiler_runs() > compiled_before else 0.0
+    traj = simulate(m, t_final=t_final)
+    s = summarize(m, traj, seed=seed, wall_seconds=time.perf_counter() - t0, structure_key=eng.key)
+    return replace(s, compile_seconds=comp)
+
+
+def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None = Perturbation(), *,
+          t_final: float | None = None, executor=None,
+          run: Callable[..., Summary] = run_sample) -> list[Summary]:
+    """Run :func:`run_sample` for every seed; in order of ``seeds``.
+
+    Parameters
+    ----------
+    executor : concurrent.futures.Executor, optional
+        Where to run the samples (e.g. a ``ProcessPoolExecutor``); ``None`` = this process,
+        one after another. The library is compiled (or loaded) here first either way.
+    run : callable
+        The per-sample function (default :func:`run_sample`; must be picklable for a
+        process pool).
+
+    Raises
+    ------
+    SimulationError
+        From compiling the library (before any sample runs).
+    """
+    seeds = list(seeds)
+    engine.compile_model(model)  # one compile, in the parent: workers load from the cache
+    fn = partial(run, model, perturbation=perturbation, t_final=t_final)
+    if executor is None:
+        return [fn(s) for s in seeds]
+    return list(executor.map(fn, seeds))
+
+
+def structures(models: Sequence[Model]) -> int:
+    """How many distinct compiled libraries ``models`` need (distinct structures)."""
+    return len({dynamics.structure(m) for m in models})

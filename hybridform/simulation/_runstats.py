@@ -1,0 +1,299 @@
+"""Statistics of a finished run, read from its samples (numpy only, no dynamics).
+
+Contract: :func:`run_stats` takes a :class:`~hybridform.model.spec.Model` and a
+:class:`~hybridform.simulation._trajectory.Trajectory` and returns a frozen :class:`RunStats`.
+Nothing is re-simulated or re-integrated: every number is a reduction over the stored
+samples ``t``, ``states``, ``points``, ``modes``, ``costs`` and the stored events. So
+minima (clearance, separation) are minima *over the samples*; between two samples the
+true continuous-time value can be smaller. Reports say so next to the number.
+
+Geometry conventions (the README's conventions, hybridform.model.spec):
+
+* Bodies are discs of radius ``team.radius`` centred at the robot's position ``p_i``
+  (``states[..., :2]``; for single integrators the state *is* the position).
+* Obstacle clearance is the gap between body surface and obstacle surface,
+  ``‖p_i − c_o‖ − r_o − radius`` (negative = overlap).
+* Robot separation is the centre-to-centre distance ``‖p_i − p_k‖``; the body gap is that
+  minus ``2·radius``.
+* The goal is reached when every robot's *output point* ``x_i`` (``points``) is within
+  ``goal.stop_radius`` of the goal — the controlled point, as in the stop rule.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybridform.model.spec import Model
+from hybridform.simulation._trajectory import Trajectory
+
+__all__ = ["Dwell", "EventFlags", "Extremum", "RunStats", "run_stats", "obstacle_clearance", "centre_separation",
+           "GRAZING_RTOL"]
+
+#: An event whose guard rate satisfies ``|dh/dt| ≤ GRAZING_RTOL · max(1, max_j |G_j|)`` is
+#: flagged as grazing (tangential crossing, a candidate sliding surface). 1e-6 is far
+#: below the rates of transversal crossings seen on formation models (≈1e-3 … 1e1 per
+#: second) and far above the ≈1e-10 accuracy with which the guard is located.
+GRAZING_RTOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Dwell:
+    """One stay in a mode: ``[start, end]`` [s]; ``censored`` when the run ended in it."""
+
+    mode: str
+    mode_index: int
+    start: float
+    end: float
+    censored: bool
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+
+@dataclass(frozen=True)
+class EventFlags:
+    """Why an event looks like chattering.
+
+    ``rapid``: it came less than ``switching.chatter_window`` after the previous switch.
+    ``reversal``: it undid the previous switch (k → j right after j → k) within the window.
+    ``burst``: it belongs to a run of ``chatter_count`` switches inside one window.
+    ``grazing``: ``|guard_rate|`` is negligible (see :data:`GRAZING_RTOL`) or unknown.
+    """
+
+    rapid: bool = False
+    reversal: bool = False
+    burst: bool = False
+    grazing: bool = False
+
+    def words(self) -> tuple[str, ...]:
+        return tuple(n for n in ("rapid", "reversal", "burst", "grazing") if getattr(self, n))
+
+
+@dataclass(frozen=True)
+class Extremum:
+    """A minimum over the samples: its value, when, and who (0-based indices)."""
+
+    value: float
+    t: float
+    robot: int
+    other: int  # obstacle index (clearance) or second robot (separation)
+
+
+@dataclass(frozen=True)
+class RunStats:
+    """Everything the report states about a run; see the module docstring for definitions.
+
+    Attributes
+    ----------
+    t_start, t_end : float
+        First and last sample time [s].
+    samples : int
+    switches : int
+        Number of events.
+    dwells : tuple of Dwell
+        Consecutive stays, in time order (the last one is censored).
+    event_flags : tuple of EventFlags
+        One per event.
+    chattering : bool
+        Any event flagged rapid, reversal or burst, or the run stopped for chattering.
+    clearance : Extremum or None
+        Minimum body-to-obstacle gap [m]; None without obstacles. Non-finite samples
+        (the last row of a failed run) are ignored here and in ``separation``.
+    separation : Extremum or None
+        Minimum centre-to-centre robot distance [m]; None for a single robot.
+    body_gap : float or None
+        ``separation.value − 2·radius`` [m].
+    time_to_goal : float or None
+        First sample time [s] at which every output point is within the stop radius;
+        None if never (or no goal).
+    path_lengths : tuple of float
+        Polyline length of each robot's output point [m].
+    final_mode : str
+    final_costs : tuple of float
+    termination : str
+        The termination message (with detail, if any).
+    """
+
+    t_start: float
+    t_end: float
+    samples: int
+    switches: int
+    dwells: tuple[Dwell, ...]
+    event_flags: tuple[EventFlags, ...]
+    chattering: bool
+    clearance: Extremum | None
+    separation: Extremum | None
+    body_gap: float | None
+    time_to_goal: float | None
+    path_lengths: tuple[float, ...]
+    final_mode: str
+    final_costs: tuple[float, ...]
+    termination: str
+
+    @property
+    def min_dwell(self) -> float | None:
+        """Shortest *completed* stay [s] (censored last stay excluded); None without switches."""
+        done = [d.duration for d in self.dwells if not d.censored]
+        return min(done) if done else None
+
+    def dwell_totals(self) -> dict[str, float]:
+        """Total time spent in each mode [s] (modes never visited: 0)."""
+        out: dict[str, float] = {}
+        for d in self.dwells:
+            out[d.mode] = out.get(d.mode, 0.0) + d.duration
+        return out
+
+    def to_dict(self) -> dict:
+        def ext(e):
+            return None if e is None else {"value": e.value, "t": e.t, "robot": e.robot + 1, "other": e.other + 1}
+
+        return {
+            "t_start": self.t_start,
+            "t_end": self.t_end,
+            "samples": self.samples,
+            "switches": self.switches,
+            "dwells": [{"mode": d.mode, "start": d.start, "end": d.end, "duration": d.duration,
+                        "censored": d.censored} for d in self.dwells],
+            "min_dwell": self.min_dwell,
+            "event_flags": [list(f.words()) for f in self.event_flags],
+            "chattering": self.chattering,
+            "min_obstacle_clearance": ext(self.clearance),
+            "min_robot_separation": ext(self.separation),
+            "min_body_gap": self.body_gap,
+            "time_to_goal": self.time_to_goal,
+            "path_lengths": list(self.path_lengths),
+            "final_mode": self.final_mode,
+            "final_costs": list(self.final_costs),
+            "termination": self.termination,
+        }
+
+
+def _dwells(traj: Trajectory) -> tuple[Dwell, ...]:
+    names = traj.mode_names
+    t0, t1 = float(traj.t[0]), float(traj.t[-1])
+    cur = int(traj.modes[0])
+    start = t0
+    out = []
+    for ev in traj.events:
+        out.append(Dwell(names[cur], cur, start, float(ev.t), False))
+        cur = ev.target_index if ev.target_index >= 0 else names.index(ev.target)
+        start = float(ev.t)
+    out.append(Dwell(names[cur], cur, start, t1, True))
+    return tuple(out)
+
+
+def _flags(model: Model, traj: Trajectory) -> tuple[EventFlags, ...]:
+    win = model.switching.chatter_window
+    count = model.switching.chatter_count
+    times = np.array([e.t for e in traj.events], dtype=float)
+    burst = np.zeros(len(times), dtype=bool)
+    if count >= 2 and len(times) >= count:
+        # switches k .. k+count-1 lie inside one window of length `win`
+        for k in range(len(times) - count + 1):
+            if times[k + count - 1] - times[k] <= win:
+                burst[k:k + count] = True
+    out = []
+    for k, ev in enumerate(traj.events):
+        rapid = reversal = False
+        if k > 0:
+            prev = traj.events[k - 1]
+            rapid = ev.t - prev.t < win
+            reversal = rapid and ev.source == prev.target and ev.target == prev.source
+        scale = max([1.0] + [abs(c) for c in ev.costs if np.isfinite(c)])
+        rate = ev.guard_rate
+        grazing = (not np.isfinite(rate)) or abs(rate) <= GRAZING_RTOL * scale
+        out.append(EventFlags(rapid=bool(rapid), reversal=bool(reversal), burst=bool(burst[k]),
+                              grazing=bool(grazing)))
+    return tuple(out)
+
+
+def _bodies(traj: Trajectory) -> np.ndarray:
+    return np.asarray(traj.states, dtype=float)[..., :2]
+
+
+def _argmin(a: np.ndarray) -> int:
+    """Flat index of the smallest finite entry: a failed run can end on a non-finite row,
+    which must not win the minimum (np.argmin returns the first NaN)."""
+    return int(np.argmin(np.where(np.isfinite(a), a, np.inf)))
+
+
+def obstacle_clearance(model: Model, traj: Trajectory) -> Extremum | None:
+    """Smallest body-surface-to-obstacle-surface gap [m] over the samples (None without obstacles)."""
+    if not model.obstacles:
+        return None
+    p = _bodies(traj)  # (T, N, 2)
+    c = np.array([o.center for o in model.obstacles], dtype=float)  # (O, 2)
+    r = np.array([o.radius for o in model.obstacles], dtype=float)
+    gap = np.linalg.norm(p[:, :, None, :] - c[None, None], axis=-1) - r - model.team.radius  # (T, N, O)
+    if not np.isfinite(gap).any():
+        return None
+    ti, i, o = np.unravel_index(_argmin(gap), gap.shape)
+    return Extremum(float(gap[ti, i, o]), float(traj.t[ti]), int(i), int(o))
+
+
+def centre_separation(traj: Trajectory) -> Extremum | None:
+    """Smallest centre-to-centre distance between two robots [m] over the samples (None for one robot)."""
+    p = _bodies(traj)
+    n = p.shape[1]
+    if n < 2:
+        return None
+    iu, ku = np.triu_indices(n, 1)
+    d = np.linalg.norm(p[:, iu] - p[:, ku], axis=-1)  # (T, P)
+    if not np.isfinite(d).any():
+        return None
+    ti, j = np.unravel_index(_argmin(d), d.shape)
+    return Extremum(float(d[ti, j]), float(traj.t[ti]), int(iu[j]), int(ku[j]))
+
+
+def _time_to_goal(model: Model, traj: Trajectory) -> float | None:
+    if model.goal is None:
+        return None
+    g = np.asarray(model.goal.position, dtype=float)
+    inside = np.all(np.linalg.norm(np.asarray(traj.points, dtype=float) - g, axis=-1) <= model.goal.stop_radius,
+                    axis=1)
+    hit = np.flatnonzero(inside)
+    return float(traj.t[hit[0]]) if len(hit) else None
+
+
+def run_stats(model: Model, traj: Trajectory) -> RunStats:
+    """Reduce a trajectory's samples to the numbers a report states (see module docstring).
+
+    Raises
+    ------
+    ValueError
+        If the trajectory has no samples or its arrays disagree in length.
+    """
+    t = np.asarray(traj.t, dtype=float)
+    if t.ndim != 1 or len(t) == 0:
+        raise ValueError("trajectory has no samples (t must be a non-empty 1-D array)")
+    for name in ("states", "points", "modes", "costs"):
+        arr = np.asarray(getattr(traj, name))
+        if arr.shape[0] != len(t):
+            raise ValueError(f"trajectory.{name} has {arr.shape[0]} rows for {len(t)} sample times")
+    flags = _flags(model, traj)
+    chattering = traj.termination.key == "chattering" or any(f.rapid or f.reversal or f.burst for f in flags)
+    sep = centre_separation(traj)
+    seg = np.linalg.norm(np.diff(np.asarray(traj.points, dtype=float), axis=0), axis=-1)  # (T-1, N)
+    seg = np.where(np.isfinite(seg), seg, 0.0)
+    term = traj.termination.value + (f" ({traj.detail})" if traj.detail else "")
+    last = int(traj.modes[-1])
+    return RunStats(
+        t_start=float(t[0]),
+        t_end=float(t[-1]),
+        samples=len(t),
+        switches=len(traj.events),
+        dwells=_dwells(traj),
+        event_flags=flags,
+        chattering=bool(chattering),
+        clearance=obstacle_clearance(model, traj),
+        separation=sep,
+        body_gap=None if sep is None else sep.value - 2.0 * model.team.radius,
+        time_to_goal=_time_to_goal(model, traj),
+        path_lengths=tuple(float(x) for x in seg.sum(axis=0)),
+        final_mode=traj.mode_names[last],
+        final_costs=tuple(float(c) for c in np.asarray(traj.costs)[-1]),
+        termination=term,
+    )

@@ -1,0 +1,301 @@
+"""Event-exact simulation of the formation-switching hybrid automaton.
+
+Contract
+--------
+``simulate(model, ...) -> Trajectory``. The automaton (Sec. 4 of the paper):
+
+* **Modes** are the formations in declaration order. The initial mode is
+  ``argmin_j G_j(V_j(x0))``; ties go to the earlier declaration.
+* **Guards.** In mode j the guard to k is ``h_jk = G_k − G_j + hysteresis``, derived from
+  the declared costs (:mod:`hybridform.symbolic`). A switch happens at the first time any
+  guard of the active mode goes from ``≥ 0`` to ``< 0``; the target is the argmin of the
+  costs at that instant (simultaneous guards: the lowest cost wins, ties by declaration
+  order). With ``hysteresis = 0`` this is the paper's argmin rule.
+* **Exactness.** The crossing is bracketed on the step's interpolant (Illinois iteration)
+  after a sign check at ``event_subdivisions`` points inside every step, polished by
+  Newton iterations on exact Runge–Kutta steps from the step start (to a few ulp of t),
+  and the state lands on the far side of the surface, so the new mode's reverse
+  guard starts strictly positive (no re-trigger right after a switch). With the default
+  tolerances (DOP853, rtol = atol = 1e-12) switch times agree with closed forms and
+  with scipy at 1e-13 to ≈1e-12 s on smooth problems (``tests/test_simulate.py``).
+* **min_dwell** [s]: guards are disarmed for that long after a switch; if a guard is
+  negative when they re-arm, the switch happens at that instant.
+* **Chattering.** ``chatter_count`` switches within ``chatter_window`` stop the run with
+  :attr:`Termination.CHATTERING` (a sliding surface makes the argmin rule switch at
+  ever shorter intervals; the run never hangs).
+* **Other terminations.** Goal reached (every output point within ``stop_radius``, located
+  as an event), collision (a body clearance turns negative, located as an event), final
+  time, integration failure (step-size underflow or a non-finite right-hand side, with
+  time and step), step or event limit (``simulation.max_steps`` / ``max_events``).
+* **Sampling.** Sonar (and, under ``[sensing]``, the in-range mask; under sampled
+  control, the inputs) is sampled at ``avoidance.rate`` Hz (20 Hz without sonar) and held
+  between samples — see :mod:`hybridform.simulation._dynamics` for this
+  and the treatment of every other discontinuity of the flow. The trajectory has a row at
+  every sampling instant (or every ``1/output_rate`` s when nothing is sampled), twice at
+  every switch (mode before, mode after), and at the end.
+
+The whole hybrid loop runs in compiled code (:mod:`hybridform.simulation._engine`). The model's numbers
+are run-time inputs of that code, so models that differ only in numbers (a parameter
+sweep; see :mod:`hybridform.sweep`) share one compiled library.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from hybridform.errors import SimulationError
+from hybridform.model.spec import Dynamics, Model
+from hybridform.simulation import _dynamics, _engine
+from hybridform.simulation._trajectory import Event, Termination, Trajectory
+
+__all__ = ["simulate"]
+
+_TERM = {1: Termination.FINAL_TIME, 2: Termination.GOAL_REACHED, 3: Termination.CHATTERING,
+         4: Termination.COLLISION, 5: Termination.INTEGRATION_FAILURE, 6: Termination.STEP_LIMIT}
+_METHODS = {"dopri5": 0, "dop853": 1}
+_BUF_ROWS = 4096
+_BUF_EVENTS = 512
+
+
+def simulate(
+    model: Model,
+    *,
+    t_final: float | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_steps: int | None = None,
+    max_events: int | None = None,
+    method: str = "dop853",
+    event_subdivisions: int = 4,
+    output_rate: float = 20.0,
+    chunks: int = 20,
+    progress: Callable[[float, float], None] | None = None,
+) -> Trajectory:
+    """Simulate ``model`` from its initial state.
+
+    Parameters
+    ----------
+    model : Model
+        A validated model (:func:`hybridform.load`).
+    t_final : float, optional
+        Horizon [s]; default ``model.simulation.t_final``.
+    rtol, atol : float, optional
+        Step tolerances; default ``model.simulation.rtol`` / ``atol`` (1e-12).
+    max_steps, max_events : int, optional
+        Limits (default from ``model.simulation``): the run stops with
+        :attr:`Termination.STEP_LIMIT` and says which limit.
+    method : {"dop853", "dopri5"}
+        The embedded Runge–Kutta pair: Hairer's DOP853 (order 8; the cubic Hermite
+        interpolant brackets events and gives output rows between steps), or
+        Dormand–Prince 5(4) with its 4th-order dense output. Event times are polished
+        with exact steps of either method. DOP853 is the default: on Fig. 5 it is ≈1.4×
+        faster than DOPRI5 at equal tolerance and 10–100× more accurate (measured,
+        ``analysis/bench_simulate.py``).
+    event_subdivisions : int
+        Sign checks per step (4): a guard that goes − and back + between two of them is
+        missed; raise it for very fast guards.
+    output_rate : float
+        Rows per second when nothing is sampled (no sonar, no sensing range) [Hz].
+    chunks : int
+        The compiled loop returns to Python this many times over the horizon, to call
+        ``progress(t, t_final)``; it costs microseconds per chunk.
+    progress : callable, optional
+        Called with the simulated time after each chunk.
+
+    Returns
+    -------
+    Trajectory
+
+    Raises
+    ------
+    SimulationError
+        Invalid options, no C compiler, or a derived function non-finite at the initial
+        state (checked before integrating).
+    """
+    sim = model.simulation
+    tf = float(sim.t_final if t_final is None else t_final)
+    rtol = float(sim.rtol if rtol is None else rtol)
+    atol = float(sim.atol if atol is None else atol)
+    max_steps = int(sim.max_steps if max_steps is None else max_steps)
+    max_events = int(sim.max_events if max_events is None else max_events)
+    _check_options(tf, rtol, atol, max_steps, max_events, event_subdivisions, output_rate, chunks)
+    if method not in _METHODS:
+        raise SimulationError(f"method = {method!r}: use one of {', '.join(map(repr, _METHODS))}")
+    wall0 = time.perf_counter()
+    eng = _engine.compile_model(model)
+    lay = eng.layout
+    sw = model.switching
+    z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
+
+    sampled_sonar = model.avoidance is not None and model.avoidance.rate is not None
+    sampled_control = eng.funcs.sampled_control
+    hold = sampled_sonar or model.sensing is not None or sampled_control
+    sample_dt = 1.0 / model.avoidance.rate if sampled_sonar else 1.0 / 20.0
+    out_dt = 1.0 / output_rate
+    opts = dict(rtol=rtol, atol=atol, h0=min(1e-2, sample_dt), hmax=sample_dt if hold else out_dt,
+                t_final=tf, sample_dt=sample_dt, out_dt=out_dt, hysteresis=sw.hysteresis,
+                min_dwell=sw.min_dwell, chatter_window=sw.chatter_window, chatter_count=sw.chatter_count,
+                max_steps=max_steps, max_events=max_events, nsub=event_subdivisions, hold=float(hold),
+                continuous_sonar=float(model.avoidance is not None and model.avoidance.rate is None),
+                has_goal=float(model.goal is not None), sampled_control=float(sampled_control),
+                method=float(_METHODS[method]))
+    lib = eng.lib
+    ctx = eng.new(opts, _dynamics.parameters(model).values)
+    try:
+        held0 = np.ascontiguousarray(np.concatenate([eng.eval(ctx, "sample", z0)[0], np.zeros(2 * lay.n)]))
+        g0 = eng.eval(ctx, "costs", z0)[0]
+        mode0 = int(np.argmin(g0))  # first minimum = declaration order
+        P = ctypes.POINTER(ctypes.c_double)
+        lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), mode0, held0.ctypes.data_as(P))
+        _check_point(model, eng, ctx, z0, held0, g0, mode0)
+        run0 = time.perf_counter()
+        status_code, ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress)
+        run_s = time.perf_counter() - run0
+        stats = {k: int(lib.hf_get(ctx, i)) for i, k in
+                 ((1, "steps"), (2, "rejected_steps"), (3, "rhs_evaluations"), (4, "switches"),
+                  (5, "samples"), (6, "root_iterations"), (12, "event_evaluations"))}
+        fail_kind, fail_t, fail_h = int(lib.hf_get(ctx, 7)), lib.hf_get(ctx, 8), lib.hf_get(ctx, 9)
+        t_end = lib.hf_get(ctx, 0)
+        term = _TERM.get(status_code, Termination.INTEGRATION_FAILURE)
+        traj = _assemble(model, eng, ctx, ts, zs, ms, evs, term, status_code, fail_kind, fail_t, fail_h, t_end,
+                         max_steps, max_events)
+    finally:
+        eng.free(ctx)
+    stats.update(
+        wall_seconds=time.perf_counter() - wall0, integrate_seconds=run_s,
+        engine_build_seconds=eng.build_seconds, compile_seconds=eng.compile_seconds,
+        library_cached=eng.cached, law=_law(model), rtol=rtol, atol=atol,
+        control="sampled (zero-order hold at the sampling instants and after switches)" if sampled_control
+        else "continuous",
+        sonar="none" if model.avoidance is None else
+        ("continuous" if model.avoidance.rate is None else f"sampled at {model.avoidance.rate:g} Hz"),
+        paper_epsilon=model.team.paper_epsilon, method=method,
+        integrator=f"{method} (compiled C), event location on the interpolant polished with exact steps",
+    )
+    return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
+                      costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats,
+                      build=eng.provenance)
+
+
+def _law(model: Model) -> str:
+    t = model.team
+    return "single_integrator" if t.dynamics is Dynamics.SINGLE_INTEGRATOR else t.law.value
+
+
+def _check_options(tf, rtol, atol, max_steps, max_events, nsub, output_rate, chunks) -> None:
+    bad = []
+    if not (math.isfinite(tf) and tf > 0):
+        bad.append(f"t_final = {tf!r} must be a positive finite time [s]")
+    if not (1e-15 <= rtol <= 0.1):
+        bad.append(f"rtol = {rtol!r} must lie in [1e-15, 0.1]")
+    if not (math.isfinite(atol) and atol > 0):
+        bad.append(f"atol = {atol!r} must be positive")
+    if max_steps < 1 or max_events < 1:
+        bad.append("max_steps and max_events must be ≥ 1")
+    if not 1 <= nsub <= 64:
+        bad.append(f"event_subdivisions = {nsub!r} must lie in 1..64")
+    if not (math.isfinite(output_rate) and output_rate > 0):
+        bad.append(f"output_rate = {output_rate!r} must be a positive rate [Hz]")
+    if chunks < 1:
+        bad.append(f"chunks = {chunks!r} must be ≥ 1")
+    if bad:
+        raise SimulationError("; ".join(bad))
+
+
+def _check_point(model, eng, ctx, z0, held0, g0, mode0) -> None:
+    """Evaluate every derived function at the initial state before integrating (in C, with
+    the initial mode and the first sensor sample)."""
+    checks = {"costs G_j": g0, "held sensors": held0, "flow": eng.eval(ctx, "rhs", z0)[0],
+              "clearances": eng.eval(ctx, "clear", z0)[0]}
+    for what, v in checks.items():
+        if not np.all(np.isfinite(v)):
+            src = model.source or "<model>"
+            raise SimulationError(f"{src}: {what} is not finite at the initial state ({v.tolist()}); "
+                                  "check team.initial (robots on the goal or on top of each other?)")
+
+
+def _run(lib, ctx, lay, tf, chunks, progress):
+    P = ctypes.POINTER(ctypes.c_double)
+    PI = ctypes.POINTER(ctypes.c_int)
+    ot = np.empty(_BUF_ROWS)
+    oz = np.empty((_BUF_ROWS, lay.nz))
+    om = np.empty(_BUF_ROWS, dtype=np.intc)
+    ev = np.empty((_BUF_EVENTS, 4))
+    on, evn = ctypes.c_int(0), ctypes.c_int(0)
+    T, Z, Mo, E = [], [], [], []
+    status = 0
+    for c in range(1, chunks + 1):
+        t_stop = tf if c == chunks else tf * c / chunks
+        while True:
+            status = lib.hf_run(ctx, t_stop, ot.ctypes.data_as(P), oz.ctypes.data_as(P), om.ctypes.data_as(PI),
+                                _BUF_ROWS, ctypes.byref(on), ev.ctypes.data_as(P), _BUF_EVENTS, ctypes.byref(evn))
+            k, ke = on.value, evn.value
+            if k:
+                T.append(ot[:k].copy())
+                Z.append(oz[:k].copy())
+                Mo.append(om[:k].copy())
+            if ke:
+                E.append(ev[:ke].copy())
+            if status != 100:
+                break
+        if progress is not None:
+            progress(lib.hf_get(ctx, 0), tf)
+        if status != 0:
+            break
+    cat = lambda xs, shape: np.concatenate(xs) if xs else np.empty(shape)  # noqa: E731
+    return int(status), cat(T, (0,)), cat(Z, (0, lay.nz)), cat(Mo, (0,)).astype(int), cat(E, (0, 4))
+
+
+def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_t, fail_h, t_end, max_steps,
+              max_events):
+    lay = eng.layout
+    funcs = eng.funcs
+    radii = _dynamics.clear_radii(model)
+    n, d = lay.n, lay.d
+    states = zs.reshape(len(t), n, d)
+    if model.team.dynamics is Dynamics.UNICYCLE:
+        l = model.team.offset  # noqa: E741
+        points = states[:, :, :2] + l * np.stack([np.cos(states[:, :, 2]), np.sin(states[:, :, 2])], axis=-1)
+    else:
+        points = states.copy()
+    costs = eng.eval(ctx, "costs", zs) if len(t) else np.empty((0, lay.m))
+    names = model.formation_names
+    events = []
+    detail = ""
+    for row in evs:
+        te, src, tgt, rate = float(row[0]), int(row[1]), int(row[2]), float(row[3])
+        # the state at the event: the first output row at that time
+        idx = int(np.searchsorted(t, te))
+        idx = min(idx, len(t) - 1)
+        z = zs[idx]
+        clear = funcs.clearance(eng.eval(ctx, "clear", z)[0], radii)
+        if src < 0:  # collision or goal
+            if term is Termination.COLLISION:
+                detail = f"{eng.funcs.clear_labels[tgt]} at t = {te:.6g} s"
+            else:
+                detail = f"at t = {te:.6g} s"
+            continue
+        c = int(np.argmin(clear))
+        cause = f"nearest: {funcs.clear_labels[c]} (clearance {clear[c]:.3g} m)" if funcs.clear_labels[c] else ""
+        events.append(Event(
+            t=te, source=names[src], target=names[tgt], source_index=src, target_index=tgt,
+            costs=tuple(float(v) for v in costs[idx]), guard_rate=rate,
+            positions=tuple((float(a), float(b)) for a, b in points[idx]), cause=cause))
+    if term is Termination.CHATTERING:
+        sw = model.switching
+        detail = (f"{sw.chatter_count} switches within {sw.chatter_window:g} s, last at t = {t_end:.6g} s; "
+                  "a sliding surface between modes: raise switching.hysteresis or switching.min_dwell")
+    elif term is Termination.INTEGRATION_FAILURE:
+        why = {1: "step size underflow", 2: "non-finite right-hand side"}.get(fail_kind, f"status {status}")
+        detail = f"{why} at t = {fail_t:.9g} s (step {fail_h:.3g} s)"
+    elif term is Termination.STEP_LIMIT:
+        detail = (f"max_steps = {max_steps} reached at t = {fail_t:.6g} s (stalling? continuous sonar can make an adaptive stepper stall; use a sampled avoidance.rate)"
+                  if fail_kind == 3 else f"max_events = {max_events} switches reached at t = {fail_t:.6g} s")
+    elif term is Termination.FINAL_TIME:
+        detail = f"t = {t_end:.6g} s"
+    return t, states, points, modes, costs, tuple(events), detail
