@@ -196,7 +196,7 @@ class Engine:
         return (("compiler", tc.compiler), ("compiler_version", tc.version),
                 ("cflags_generated", " ".join((*tc.cflags, tc.opt_generated))),
                 ("cflags_stepper", " ".join((*tc.cflags, tc.opt_stepper))),
-                ("casadi", ca.__version__), ("library_key", self.key))
+                ("casadi_codegen", ca.__version__), ("library_key", self.key))
 
     def new(self, opts: dict, params: np.ndarray) -> int:
         """A context with run options ``opts`` and run-time constants ``params``
