@@ -61,7 +61,7 @@ def test_not_certified_exit_1_with_counterexample(tmp_path, capsys):
     assert "NOT CERTIFIED" in capsys.readouterr().out
     # the saved refutation re-checks (and is still "not certified": exit 1)
     assert main(["certify", "--verify", str(out), str(model)]) == 1
-    assert "agrees" in capsys.readouterr().out
+    assert capsys.readouterr().out.startswith("VERIFIED (not certified):")
 
 
 def test_local_on_a_chain_is_a_verdict_not_an_error():

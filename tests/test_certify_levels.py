@@ -171,12 +171,20 @@ def test_json_round_trip_and_verify(tmp_path, level):
 
 
 def test_verify_confirms_a_stored_counterexample(tmp_path, chain):
-    c = certify(chain, formation="chain", level="global", gains=_chain_gains(0.05, 1.0, 0.05, 0.05))
+    from dataclasses import replace
+
+    from hybridform.certification import _schema
+
+    # gains given in Python: the model must not declare others (verify compares them)
+    free = replace(chain, formations=(replace(chain.formations[0], pair_gains=()),))
+    c = certify(free, formation="chain", level="global", gains=_chain_gains(0.05, 1.0, 0.05, 0.05))
     data = c.to_json()
-    v = verify_certificate(chain, data)
+    v = verify_certificate(free, data)
     assert v.agrees and not v.recomputed.certified
     data["counterexample"]["positions"] = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]  # at rest: nothing grows
-    assert not verify_certificate(chain, data).agrees
+    data["digest"] = _schema.sha256({k: x for k, x in data.items() if k != "digest"})  # a careful forger
+    v = verify_certificate(free, data)
+    assert not v.agrees and any("counterexample not confirmed" in d for d in v.differences)
 
 
 def test_connectivity_check_uses_one_term_per_pair(chain):

@@ -40,7 +40,7 @@ def _assert_one_line_bug(err: str, kind: str, message: str) -> None:
 
 
 def test_exit_codes_are_one_enum():
-    assert [int(c) for c in ExitCode] == [0, 1, 2, 3, 130]
+    assert [int(c) for c in ExitCode] == [0, 1, 2, 3, 130, 141]
     assert ExitCode.NOT_CERTIFIED == 1 and ExitCode.INVALID_INPUT == 2 and ExitCode.INTERNAL_ERROR == 3
 
 
@@ -125,3 +125,16 @@ def test_certify_with_a_dashed_formation_name_is_a_verdict_not_a_crash(tmp_path)
     assert proc.returncode in (0, 1), proc.stderr
     assert "formation 'line-1'" in proc.stdout
     assert json.loads(out.read_text(encoding="utf-8"))["formation"] == "line-1"
+
+
+def test_a_closed_output_pipe_is_not_a_bug(tmp_path):
+    # `hybridform check MODEL | head -1`: the reader goes away; exit 141 (as for SIGPIPE),
+    # no "internal error" line. Reference: a real pipe whose read end is closed at once.
+    proc = subprocess.Popen([sys.executable, "-m", "hybridform", "check", CHAIN], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=_env(tmp_path))
+    proc.stdout.close()
+    with proc.stderr:
+        err = proc.stderr.read().decode()
+    code = proc.wait(timeout=120)
+    assert code in (ExitCode.BROKEN_PIPE, ExitCode.OK), err  # OK if everything fit in the pipe before it closed
+    assert "internal error" not in err and "Traceback" not in err

@@ -45,20 +45,53 @@ def test_report_verb_writes_a_report(fake_simulate, tmp_path, capsys):
     assert not list((out / "figures").glob("*.png"))
 
 
-def test_report_verb_with_certificate_file(fake_simulate, tmp_path, capsys):
-    cert = tmp_path / "cert.json"
-    cert.write_text(json.dumps({"certified": True, "method": "SOS (Putinar), Clarabel", "margin": 1e-3}))
-    rc = main(["report", str(MODEL), "--out", str(tmp_path / "r"), "--certificate", str(cert), "--quiet", "--no-png"])
+TRIANGLE = MODEL.parent / "triangle_limited_range.toml"
+CHAIN = MODEL.parent / "chain3_limited_range.toml"
+
+
+def _certificate_file(tmp_path, model_file, level, name):
+    out = tmp_path / name
+    assert main(["certify", str(model_file), "--level", level, "--json", str(out)]) in (0, 1)
+    return out
+
+
+def test_report_verb_with_certificate_file(tmp_path, capsys):  # the real simulator: the model has no goal
+    band = _certificate_file(tmp_path, TRIANGLE, "band", "band.json")
+    glob = _certificate_file(tmp_path, TRIANGLE, "global", "global.json")
+    capsys.readouterr()
+    rc = main(["report", str(TRIANGLE), "--out", str(tmp_path / "r"), "--certificate", str(band), "--quiet",
+               "--no-png", "--t-final", "1"])
     captured = capsys.readouterr()
     assert rc == 0 and captured.err == ""
-    assert 'id="cert-verdict-1">certified' in (tmp_path / "r" / "index.html").read_text()
-    other = tmp_path / "other.json"
-    other.write_text(json.dumps({"formation": "line", "level": "band", "certified": False}))
-    rc = main(["report", str(MODEL), "--out", str(tmp_path / "r"), "--certificate", str(cert), "--certificate",
-               str(other), "--quiet", "--no-png"])
+    stored = json.loads(band.read_text())
+    verdict = "certified" if stored["certified"] else "not certified"
+    assert f'id="cert-verdict-1">{verdict}<' in (tmp_path / "r" / "index.html").read_text()
+    rc = main(["report", str(TRIANGLE), "--out", str(tmp_path / "r"), "--certificate", str(band), "--certificate",
+               str(glob), "--quiet", "--no-png", "--t-final", "1"])
     assert rc == 0
     saved = json.loads((tmp_path / "r" / "certificate.json").read_text())
-    assert [c["certified"] for c in saved] == [True, False]
+    assert [c["level"] for c in saved] == ["band", "global"]
+
+
+def test_report_refuses_a_certificate_it_cannot_recheck(tmp_path, capsys):
+    """Another model's certificate, or a hand-edited one, is never shown (exit 2, named)."""
+    chain = _certificate_file(tmp_path, CHAIN, "band", "chain.json")
+    band = _certificate_file(tmp_path, TRIANGLE, "band", "band.json")
+    capsys.readouterr()
+    rc = main(["report", str(TRIANGLE), "--out", str(tmp_path / "r1"), "--certificate", str(chain), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not embedded: not this model's certificate" in err
+    data = json.loads(band.read_text())
+    data["margin"] = 0.5 if data["margin"] is None else data["margin"] * 2
+    band.write_text(json.dumps(data))
+    rc = main(["report", str(TRIANGLE), "--out", str(tmp_path / "r2"), "--certificate", str(band), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not embedded: digest" in err
+    bogus = tmp_path / "bogus.json"
+    bogus.write_text(json.dumps({"certified": True, "method": "SOS (Putinar), Clarabel", "margin": 1e-3}))
+    rc = main(["report", str(TRIANGLE), "--out", str(tmp_path / "r3"), "--certificate", str(bogus), "--quiet"])
+    assert rc == 2 and "hybridform_certificate" in capsys.readouterr().err
+    assert not any((tmp_path / d).exists() for d in ("r1", "r2", "r3"))
 
 
 @pytest.mark.parametrize("args, message", [

@@ -17,6 +17,8 @@ import os
 import tempfile
 from dataclasses import dataclass, field
 
+from hybridform.certification import _schema
+
 __all__ = ["Level", "SolverInfo", "Check", "Certificate", "CONVENTIONS", "MARGIN_FLOOR", "write_json_atomic"]
 
 #: Certified iff re-checked margin > MARGIN_FLOOR · max gain. Float evaluation of the margins
@@ -30,7 +32,7 @@ CONVENTIONS = {
     "sensing": "robot i senses k iff |x_i - x_k| <= delta; pairs out of range contribute nothing to the flow",
     "dynamics": "the certified flow is xdot_i = -sum_k gamma_ik dW_ik/dx_i of the output points (single integrators, "
                 "or unicycles' offset points under the offset law) without saturation, goal or obstacle inputs",
-    "dWdt": "exact chain rule dW_e/dt (derived by the chain rule), not the printed paper formula",
+    "dWdt": "exact dW_e/dt by the chain rule, not the printed paper formula",
     "connectivity": "W_tot(0) < min_e 2 tau_e (delta^2 - Delta_e^2)^2 with all edges in range at t = 0: "
                     "then no edge reaches delta while W_tot is non-increasing (first exit); breaks at switches, new neighbours, obstacle inputs",
 }
@@ -91,15 +93,35 @@ class Certificate:
     band: float | None = None
     gain_bounds: tuple[float, float] | None = None
     conventions: tuple[tuple[str, str], ...] = field(default_factory=lambda: tuple(CONVENTIONS.items()))
+    binding: dict | None = None  # the certificate-relevant part of the model (see _schema.binding)
+
+    @property
+    def proof(self) -> str:
+        """Which proof the verdict rests on (recorded in the file)."""
+        if self.level is Level.GLOBAL:
+            ex = self.check("margin_exact")
+            if ex is not None and ex.passed:
+                return ("exact: face condition and margin decided over the rationals (LDL^T of sym Q - m B^T B); "
+                        "float: CasADi cross-check of the Q form")
+            return "float: generalized eigenvalues"
+        if self.level is Level.BAND:
+            return "float closed-form bounds, re-checked by interval branch-and-bound with outward rounding"
+        if self.level is Level.LOCAL:
+            return "float: eigenvalues of the normalised second-order LMI"
+        return "float: direct evaluation, cross-checked with CasADi AD"
 
     def check(self, name: str) -> Check | None:
         return next((c for c in self.checks if c.name == name), None)
 
     def to_json(self) -> dict:
+        """The file form (schema :data:`~hybridform.certification._schema.SCHEMA_VERSION`):
+        bound to the model by ``binding``/``model_digest``, sealed by ``digest``."""
         pos = lambda p: None if p is None else {"positions": [list(map(float, r)) for r in p]}  # noqa: E731
-        return {
-            "hybridform_certificate": 1,
+        body = {
+            "hybridform_certificate": _schema.SCHEMA_VERSION,
             "model": self.model,
+            "model_digest": None if self.binding is None else _schema.sha256(self.binding),
+            "binding": self.binding,
             "formation": self.formation,
             "level": self.level.value,
             "claim": self.level.claim,
@@ -117,7 +139,10 @@ class Certificate:
             "sensing": {"range": self.delta, "band": self.band},
             "gain_bounds": None if self.gain_bounds is None else list(self.gain_bounds),
             "conventions": dict(self.conventions),
+            "proof": self.proof,
         }
+        body["digest"] = _schema.sha256(body)
+        return body
 
     def write_json(self, path: str | os.PathLike) -> None:
         """Write atomically (temporary file in the same directory, then ``os.replace``)."""

@@ -37,7 +37,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hybridform.certification import _levels
+from hybridform.certification import _levels, _schema
 from hybridform.certification._certificate import (
     CONVENTIONS,
     MARGIN_FLOOR,
@@ -191,46 +191,113 @@ def confirm_counterexample(model: Model, cert: Certificate, x) -> tuple[bool, st
 # -- re-checking a saved certificate ----------------------------------------------------
 @dataclass(frozen=True)
 class Verification:
-    """Outcome of :func:`verify_certificate`: the recomputed certificate, and whether it
-    agrees with the stored one (verdict, margin within ``rtol``, counterexample confirmed)."""
+    """Outcome of :func:`verify_certificate`.
 
-    recomputed: Certificate
+    ``agrees`` is True only if the file is the one the certifier wrote (digests), it is this
+    model's certificate (binding, declared gains) and every claim re-checks (verdict, margin
+    within ``rtol``, every check, the counterexample). ``recomputed`` is None when the
+    certificate is not this model's (nothing to recompute against). ``differences`` names
+    every disagreement, the most basic first.
+    """
+
+    recomputed: Certificate | None
     agrees: bool
     differences: tuple[str, ...]
 
+    @property
+    def certified(self) -> bool:
+        """The file's claim is this model's and re-checks as certified."""
+        return self.agrees and self.recomputed is not None and self.recomputed.certified
+
+
+# checks not compared by --verify: those only a gain search produces (a re-check verifies
+# fixed gains, without a solver), and the connectivity check, which is about the model's
+# initial state (not bound: moving the start does not change what the gains guarantee)
+_SEARCH_ONLY = frozenset({"lp_margin", "lmi_structure", "face_point_bounds", "sos_putinar", "robot_gain_max",
+                          "connectivity_sublevel"})
+
 
 def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6) -> Verification:
-    """Re-check a certificate (as written by :meth:`Certificate.to_json`) without a solver.
+    """Re-check a certificate file (as written by :meth:`Certificate.to_json`) without a solver.
 
-    The stored gains are verified at the stored level (direct evaluation, eigenvalues,
-    interval branch-and-bound; no LP/SDP). ``rtol`` on the margin: the stored margin came
-    from the same float formulas, so 1e-6 only absorbs JSON rounding and eigen-solver noise.
+    The file is read strictly (:func:`hybridform.certification._schema.read`: a malformed file
+    raises :class:`CertificationError` naming the field). Then, in this order: its digests
+    (any edit after writing is evident), its binding against ``model`` (a different model,
+    formation, distance, range, ... is "not this model's certificate", naming the first field
+    that differs), the model's declared ``pair_gains`` against the certificate's gains, and
+    finally every claim decided again from the model at the stored gains and level (direct
+    evaluation, eigenvalues, exact factorisation, interval branch-and-bound; no LP/SDP):
+    verdict, margin (``rtol``: both come from the same formulas, so 1e-6 only absorbs
+    eigen-solver noise), each check's verdict and value, the counterexample.
     """
-    try:
-        level = data["level"]
-        formation = data["formation"]
-        gains = [(int(g["robot"]) - 1, int(g["neighbor"]) - 1, float(g["gamma"])) for g in data["gains"]]
-        stored_cert = bool(data["certified"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise CertificationError(f"certificate: missing or malformed field ({exc}); fix: pass a JSON file written by "
-                                 "`hybridform certify --json`") from None
+    data = _schema.read(data)
+    diffs: list[str] = []
+    body = {k: v for k, v in data.items() if k != "digest"}
+    if _schema.sha256(body) != data["digest"]:
+        diffs.append("digest: the file was changed after the certifier wrote it (its SHA-256 does not match)")
+    if _schema.sha256(data["binding"]) != data["model_digest"]:
+        diffs.append("model_digest: does not match the file's own binding")
+    formation = data["formation"]
+    if formation not in model.formation_names:
+        diffs.append(f"not this model's certificate: formation {formation!r} is not in model {model.name!r} "
+                     f"(it has {', '.join(model.formation_names)})")
+        return Verification(None, False, tuple(diffs))
+    searched = data["gains_source"] == "search"
+    rgm = data["binding"].get("robot_gain_max") if isinstance(data["binding"], dict) else None
+    current = _schema.binding(model, formation, searched=searched,
+                              robot_gain_max=rgm if rgm is not None and model.certify.robot_gain_max is None
+                              else model.certify.robot_gain_max)
+    d = _schema.first_difference(data["binding"], current)
+    if d is not None:
+        diffs.append(f"not this model's certificate: {d}")
+        return Verification(None, False, tuple(diffs))
+    lev = Level(data["level"])
+    if data["claim"] != lev.claim:
+        diffs.append(f"claim: the file's claim text is not the {lev.value} level's claim")
     n = model.team.robots
-    if any(not (0 <= i < n and 0 <= k < n) for i, k, _ in gains):
-        raise CertificationError(f"certificate: gains name robots outside 1..{n}; fix: use the model it was made for")
+    for g in data["gains"]:
+        if g["robot"] > n or g["neighbor"] > n:
+            diffs.append(f"gains: gamma_{g['robot']}{g['neighbor']} names a robot outside 1..{n}")
+            return Verification(None, False, tuple(diffs))
+    gains = [(g["robot"] - 1, g["neighbor"] - 1, float(g["gamma"])) for g in data["gains"]]
+    declared = model.formation(formation).pair_gains
+    if declared:
+        want = {(i, k): float(v) for i, k, v in declared}
+        have = {(i, k): v for i, k, v in gains if v != 0.0 or (i, k) in want}
+        if want != have:
+            key = next(iter(sorted(set(want) ^ set(have)) or
+                            [k for k in sorted(want) if want[k] != have.get(k)]))
+            diffs.append(f"gains: the model declares pair_gains that are not the certificate's (gamma_{key[0] + 1}"
+                         f"{key[1] + 1}: model {want.get(key)}, certificate {have.get(key)}); the certificate does "
+                         "not describe the gains this model runs")
     at = None
-    if data.get("configuration"):
+    if data["configuration"] is not None:
         at = np.array(data["configuration"]["positions"], dtype=float)
-    rec = certify(model, formation=formation, level=level, gains=gains, at=at, sos=False)
-    diffs = []
-    if rec.certified != stored_cert:
-        diffs.append(f"verdict: stored certified={stored_cert}, re-check gives {rec.certified}")
-    m = data.get("margin")
-    if m is not None and rec.margin is not None and abs(rec.margin - m) > rtol * max(abs(m), rec.gain_bounds[1] * 1e-6):
-        diffs.append(f"margin: stored {m:.6g}, re-check {rec.margin:.6g}")
-    sens = data.get("sensing") or {}
-    if sens.get("range") is not None and abs(sens["range"] - rec.delta) > 1e-12:
-        diffs.append(f"sensing range: stored {sens['range']}, model {rec.delta}")
-    if data.get("counterexample"):
+    rec = certify(model, formation=formation, level=lev, gains=gains, at=at, sos=False)
+    if rec.certified != data["certified"]:
+        diffs.append(f"verdict: the file says certified={data['certified']}, the re-check gives {rec.certified}")
+    m = data["margin"]
+    if (m is None) != (rec.margin is None) or (
+            m is not None and abs(rec.margin - m) > rtol * max(abs(m), rec.gain_bounds[1] * 1e-6)):
+        diffs.append(f"margin: the file says {m!r}, the re-check gives {rec.margin!r}")
+    mine = {c.name: c for c in rec.checks}
+    for c in data["checks"]:
+        if c["name"] in _SEARCH_ONLY:
+            continue
+        r = mine.get(c["name"])
+        if r is None:
+            diffs.append(f"checks: {c['name']!r} is not a check of this level at these gains")
+            continue
+        if c["passed"] != r.passed:
+            diffs.append(f"checks: {c['name']} passed={c['passed']} in the file, {r.passed} in the re-check")
+        elif c["value"] is not None and r.value is not None and \
+                abs(c["value"] - r.value) > rtol * max(abs(c["value"]), abs(r.value)) + 1e-9:
+            diffs.append(f"checks: {c['name']} value {c['value']!r} in the file, {r.value!r} in the re-check")
+    stored_names = {c["name"] for c in data["checks"]}
+    for name in mine:
+        if name not in stored_names and name not in _SEARCH_ONLY:
+            diffs.append(f"checks: {name!r} is missing from the file")
+    if data["counterexample"] is not None:
         x = np.array(data["counterexample"]["positions"], dtype=float)
         ok, why = confirm_counterexample(model, rec, x)
         if not ok:

@@ -15,6 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
+from hybridform.certification import _schema
 from hybridform.certification._certificate import MARGIN_FLOOR, Certificate, Check, Level
 from hybridform.certification._gainsets import Graph
 from hybridform.model.spec import Model
@@ -64,5 +65,7 @@ class Context:
     def base(self, level: Level, **kw) -> Certificate:
         kw.setdefault("checks", ())
         kw["checks"] = self.notes + tuple(kw["checks"])
+        bound = _schema.binding(self.model, self.name, searched=self.source == "search",
+                                robot_gain_max=None if self.robot_max is None else self.robot_max.tolist())
         return Certificate(model=self.model.name, formation=self.name, level=level, gains_source=self.source,
-                           delta=self.delta, band=self.band, gain_bounds=(self.lo, self.hi), **kw)
+                           delta=self.delta, band=self.band, gain_bounds=(self.lo, self.hi), binding=bound, **kw)

@@ -35,13 +35,19 @@ def run(args) -> ExitCode:
         if not isinstance(data, dict):
             raise CertificationError(f"{args.verify}: expected a JSON object; fix: pass a certificate written by --json")
         v = verify_certificate(model, data)
-        _print(v.recomputed)
-        if v.agrees:
-            print(f"re-check agrees with {args.verify}")
+        if v.certified:
+            print(f"VERIFIED: {args.verify} is a certificate of model {model.name!r} and re-checks as certified")
+        elif v.agrees:
+            print(f"VERIFIED (not certified): {args.verify} is a certificate of model {model.name!r}; its negative "
+                  "verdict re-checks")
         else:
-            for d in v.differences:
-                print(f"re-check DISAGREES with {args.verify}: {d}")
-        return ExitCode.OK if (v.agrees and v.recomputed.certified) else ExitCode.NOT_CERTIFIED
+            print(f"NOT VERIFIED: {args.verify}: {v.differences[0]}")
+            for d in v.differences[1:]:
+                print(f"  also: {d}")
+        if v.recomputed is not None:
+            print("re-check:")
+            _print(v.recomputed)
+        return ExitCode.OK if v.certified else ExitCode.NOT_CERTIFIED
     if args.level is None:
         raise CertificationError("certify: --level is required; fix: add --level with one of " + ", ".join(LEVELS))
     formation = args.formation

@@ -30,6 +30,8 @@ class ExitCode(enum.IntEnum):
     """An unexpected exception inside hybridform: a bug, never an answer."""
     INTERRUPTED = 130
     """Interrupted (Ctrl-C), as shells report SIGINT."""
+    BROKEN_PIPE = 141
+    """The reader of the output went away (``| head``), as shells report SIGPIPE."""
 
 
 def load_model(path: str) -> Model:

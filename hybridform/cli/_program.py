@@ -67,6 +67,15 @@ def main(argv: list[str] | None = None) -> ExitCode:
     except HybridformError as exc:
         _print_error(exc)
         return ExitCode.INVALID_INPUT
+    except BrokenPipeError:
+        # the reader (e.g. `| head`) is gone: stop quietly; point stdout at /dev/null so
+        # the interpreter's final flush does not raise again
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except OSError:
+            pass
+        return ExitCode.BROKEN_PIPE
     except KeyboardInterrupt:
         if _debug():
             raise

@@ -36,6 +36,20 @@ def _read_certificate(path: str) -> dict | list:
     return cert
 
 
+def _recheck(model, path: str, cert) -> None:
+    """A report never vouches for what it did not check: every certificate given with
+    --certificate is re-checked against this model (digests, binding, every claim) first."""
+    for n, data in enumerate(cert if isinstance(cert, list) else [cert], start=1):
+        where = f"{path}" + (f" (certificate {n})" if isinstance(cert, list) else "")
+        try:
+            v = hybridform.verify_certificate(model, data)
+        except HybridformError as exc:
+            raise ReportError(f"{where}: not embedded: {exc}") from None
+        if not v.agrees:
+            raise ReportError(f"{where}: not embedded: {v.differences[0]}; fix: pass a certificate made for "
+                              f"{model.name!r} by `hybridform certify --json` (or use --certify)")
+
+
 def _certify(model, levels: list[str]) -> list:
     """One certificate per formation and level, from :func:`hybridform.certify` (looked up on
     the package at call time, so tests can stand a fake certifier in for it)."""
@@ -59,6 +73,8 @@ def run(args) -> ExitCode:
     certificate = None
     if args.certificate:
         read = [_read_certificate(path) for path in args.certificate]
+        for path, r in zip(args.certificate, read):
+            _recheck(model, path, r)
         certificate = read[0] if len(read) == 1 else [c for r in read for c in (r if isinstance(r, list) else [r])]
     check_target(Path(args.out))  # before any work: a bad --out fails at once
     if args.certify:

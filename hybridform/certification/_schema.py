@@ -1,0 +1,190 @@
+"""The certificate file: what it is bound to, its digests, and the strict reader.
+
+Contract
+--------
+A certificate file (schema :data:`SCHEMA_VERSION`) names what it certifies by content:
+
+* ``binding`` — the certificate-relevant part of the model: its name, robots, dynamics and input law
+  (the certified flow is that of the output points), the formation's pairs, distances and
+  weights, the sensing range and band, and, when gains were searched, the gain bounds.
+  Everything else in the model (initial state, goal, obstacles, other formations, gains of
+  other formations) can change without invalidating the certificate.
+* ``model_digest`` — SHA-256 of the canonical JSON of ``binding``.
+* ``digest`` — SHA-256 of the canonical JSON of the whole file without ``digest``: any
+  edit is evident. It is not a signature (anyone can recompute it); ``--verify`` re-decides
+  every claim from the model anyway, and the digest only says whether the file is the one
+  the certifier wrote.
+
+Canonical JSON: keys sorted, no whitespace, floats as Python's shortest round-trip repr,
+NaN and infinities refused. :func:`read` checks a parsed file field by field (required
+fields, types, finite margins, integer robot indices, no duplicate or self gains, no
+unknown fields) and raises :class:`~hybridform.errors.CertificationError` naming the
+first bad field.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from typing import Any
+
+from hybridform.errors import CertificationError
+from hybridform.model.spec import Dynamics, Model
+
+__all__ = ["SCHEMA_VERSION", "binding", "canonical", "sha256", "read", "first_difference"]
+
+SCHEMA_VERSION = 2
+
+_LEVELS = ("pointwise", "global", "band", "local")
+
+
+def canonical(obj: Any) -> str:
+    """Canonical JSON text (sorted keys, compact, finite numbers only)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False, ensure_ascii=False)
+
+
+def sha256(obj: Any) -> str:
+    return "sha256:" + hashlib.sha256(canonical(obj).encode("utf-8")).hexdigest()
+
+
+def binding(model: Model, formation: str, *, searched: bool, robot_gain_max=None) -> dict:
+    """The certificate-relevant part of ``model`` for one formation (robots 1-based)."""
+    f = model.formation(formation)
+    team = model.team
+    out = {
+        "model": model.name,
+        "robots": int(team.robots),
+        "dynamics": team.dynamics.value,
+        "law": None if team.dynamics is Dynamics.SINGLE_INTEGRATOR else team.law.value,
+        "offset": None if team.dynamics is Dynamics.SINGLE_INTEGRATOR else float(team.offset),
+        "formation": {
+            "name": f.name,
+            "pairs": [[int(i) + 1, int(k) + 1] for i, k in f.pairs],
+            "distances": [float(d) for d in f.distances],
+            "weights": [float(w) for w in f.weights],
+        },
+        "sensing": None if model.sensing is None else {"range": float(model.sensing.range),
+                                                        "band": float(model.sensing.band)},
+        "gain_bounds": [float(x) for x in model.certify.gain_bounds] if searched else None,
+        "robot_gain_max": (None if not searched or robot_gain_max is None
+                           else [float(x) for x in robot_gain_max]),
+    }
+    return out
+
+
+def first_difference(stored: Any, current: Any, path: str = "binding") -> str | None:
+    """The first field where two bindings differ, as ``path: stored X, model Y``."""
+    if isinstance(stored, dict) and isinstance(current, dict):
+        for key in sorted(set(stored) | set(current)):
+            if key not in stored or key not in current:
+                return f"{path}.{key}: present in {'the model' if key in current else 'the certificate'} only"
+            d = first_difference(stored[key], current[key], f"{path}.{key}")
+            if d:
+                return d
+        return None
+    if isinstance(stored, list) and isinstance(current, list):
+        if len(stored) != len(current):
+            return f"{path}: {len(stored)} entries in the certificate, {len(current)} in the model"
+        for n, (a, b) in enumerate(zip(stored, current)):
+            d = first_difference(a, b, f"{path}[{n + 1}]")
+            if d:
+                return d
+        return None
+    if stored != current or type(stored) is not type(current) and not (_num(stored) and _num(current)):
+        return f"{path}: certificate {stored!r}, model {current!r}"
+    return None
+
+
+def _num(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+# -- the strict reader ----------------------------------------------------------------
+_FIELDS = {
+    "hybridform_certificate": int, "model": str, "model_digest": str, "binding": dict, "formation": str,
+    "level": str, "claim": str, "certified": bool, "margin": (float, type(None)), "reason": str, "gains": list,
+    "gains_source": str, "counterexample": (dict, type(None)), "configuration": (dict, type(None)),
+    "solver": dict, "checks": list, "sensing": dict, "gain_bounds": (list, type(None)), "conventions": dict,
+    "proof": str, "digest": str,
+}
+
+
+def _bad(field: str, got, want: str) -> CertificationError:
+    shown = repr(got)
+    if len(shown) > 60:
+        shown = shown[:57] + "..."
+    return CertificationError(f"certificate: {field}: expected {want}, got {shown}; fix: use the file exactly as "
+                              "`hybridform certify --json` wrote it (re-run certify to get a new one)")
+
+
+def _is(value, kind) -> bool:
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    for k in kinds:
+        if k is float and _num(value):
+            return True
+        if k is int and isinstance(value, int) and not isinstance(value, bool):
+            return True
+        if k not in (float, int) and isinstance(value, k) and not (k is not bool and isinstance(value, bool)):
+            return True
+    return False
+
+
+def read(data: Any) -> dict:
+    """Check a parsed certificate file strictly; return it (unchanged) or raise naming the field."""
+    if not isinstance(data, dict):
+        raise _bad("<file>", type(data).__name__, "a JSON object")
+    version = data.get("hybridform_certificate")
+    if version != SCHEMA_VERSION:
+        raise CertificationError(f"certificate: hybridform_certificate: expected schema {SCHEMA_VERSION}, got "
+                                 f"{version!r}; fix: re-run `hybridform certify --json` with this version "
+                                 "(older files are not bound to a model and cannot be verified)")
+    for key in data:
+        if key not in _FIELDS:
+            raise CertificationError(f"certificate: {key}: unknown field; fix: remove it (the file must be exactly "
+                                     "as `hybridform certify --json` wrote it)")
+    for key, kind in _FIELDS.items():
+        if key not in data:
+            raise CertificationError(f"certificate: {key}: missing; fix: use the file exactly as "
+                                     "`hybridform certify --json` wrote it")
+        if not _is(data[key], kind):
+            want = {bool: "true or false", str: "a string", list: "a list", dict: "an object", int: "an integer",
+                    (float, type(None)): "a finite number or null", (dict, type(None)): "an object or null",
+                    (list, type(None)): "a list or null"}.get(kind, str(kind))
+            raise _bad(key, data[key], want)
+    m = data["margin"]
+    if m is not None and not math.isfinite(m):
+        raise _bad("margin", m, "a finite number or null")
+    if data["certified"] and m is None:
+        raise _bad("margin", m, "a finite number (a certified claim has a margin)")
+    if data["level"] not in _LEVELS:
+        raise _bad("level", data["level"], "one of " + ", ".join(_LEVELS))
+    seen = set()
+    for n, g in enumerate(data["gains"], start=1):
+        where = f"gains[{n}]"
+        if not isinstance(g, dict) or set(g) != {"robot", "neighbor", "gamma"}:
+            raise _bad(where, g, 'an object {"robot", "neighbor", "gamma"}')
+        for key in ("robot", "neighbor"):
+            if not _is(g[key], int) or g[key] < 1:
+                raise _bad(f"{where}.{key}", g[key], "a robot number (an integer from 1)")
+        if not _num(g["gamma"]) or not math.isfinite(g["gamma"]) or g["gamma"] < 0:
+            raise _bad(f"{where}.gamma", g["gamma"], "a finite gain >= 0")
+        if g["robot"] == g["neighbor"]:
+            raise _bad(f"{where}", f"robot {g['robot']} on itself", "a gain of a robot on another robot")
+        pair = (g["robot"], g["neighbor"])
+        if pair in seen:
+            raise _bad(f"{where}", f"gamma_{pair[0]}{pair[1]} given twice", "each directed gain once")
+        seen.add(pair)
+    for n, c in enumerate(data["checks"], start=1):
+        if not isinstance(c, dict) or set(c) != {"name", "passed", "value", "detail"}:
+            raise _bad(f"checks[{n}]", c, 'an object {"name", "passed", "value", "detail"}')
+        if not _is(c["passed"], (bool, type(None))):
+            raise _bad(f"checks[{n}].passed", c["passed"], "true, false or null")
+        if c["value"] is not None and not (_num(c["value"]) and math.isfinite(c["value"])):
+            raise _bad(f"checks[{n}].value", c["value"], "a finite number or null")
+    try:
+        canonical(data)
+    except ValueError:
+        raise CertificationError("certificate: a number is NaN or infinite (the certifier never writes one); fix: "
+                                 "use the file exactly as `hybridform certify --json` wrote it") from None
+    return data
