@@ -136,6 +136,10 @@ def test_gains_off_the_face_by_3e_11_are_refused_with_an_exact_counterexample(gr
     assert cert.counterexample is not None
     rate, n2, inr = exact_rate(pairs, dist, cert.counterexample, dict(((i, k), g) for i, k, g in gains), delta)
     assert inr and rate > 0  # W_tot grows with every edge in range: the refused claim is false there
+    # and real robots fit there: no two closer than two body radii (reference: pairwise distances)
+    x = np.array(cert.counterexample)
+    closest = min(np.linalg.norm(x[a] - x[b]) for a in range(n) for b in range(a))
+    assert cert.check("counterexample_bodies").passed and closest >= 2 * m.team.radius
     # and the same node-wise gains without the perturbation are certified
     ok = certify(m, formation="f", level="global", gains=_nodewise(n, pairs, c))
     assert ok.certified and ok.check("in_face").passed and ok.check("margin_exact").passed
@@ -211,3 +215,12 @@ def test_local_needs_every_target_edge_strictly_inside_the_range():
     # with the range strictly above every desired distance the level certifies
     ok = certify(_model(3, pairs, dist, 1.05, shape=m.formations[0].shape), formation="f", level="local")
     assert ok.certified
+
+
+def test_a_counterexample_with_overlapping_bodies_says_so():
+    from hybridform.certification._certifier import _bodies
+
+    m = _model(3, *TRIANGLE, 1.2)
+    near = _bodies(m, [(0.0, 0.0), (0.15, 0.0), (1.0, 0.0)])  # 0.15 m < 2 × 0.1 m
+    assert near.passed is False and "overlap" in near.detail and near.value == pytest.approx(0.15)
+    assert _bodies(m, [(0.0, 0.0), (0.25, 0.0), (1.0, 0.0)]).passed

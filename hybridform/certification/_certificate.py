@@ -33,6 +33,8 @@ CONVENTIONS = {
     "dynamics": "the certified flow is xdot_i = -sum_k gamma_ik dW_ik/dx_i of the output points (single integrators, "
                 "or unicycles' offset points under the offset law) without saturation, goal or obstacle inputs",
     "dWdt": "exact dW_e/dt by the chain rule, not the printed paper formula",
+    "bodies": "the certified flow has no bodies; a counterexample where bodies of radius team.radius would overlap "
+              "is flagged by the check counterexample_bodies",
     "connectivity": "W_tot(0) < min_e 2 tau_e (delta^2 - Delta_e^2)^2 with all edges in range at t = 0: "
                     "then no edge reaches delta while W_tot is non-increasing (first exit); breaks at switches, new neighbours, obstacle inputs",
 }

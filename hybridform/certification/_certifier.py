@@ -33,6 +33,7 @@ Invalid requests raise :class:`~hybridform.errors.CertificationError`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -50,7 +51,7 @@ from hybridform.certification._certificate import (
 from hybridform.certification._context import Context
 from hybridform.certification._gainsets import Graph
 from hybridform.errors import CertificationError
-from hybridform.model.spec import Model
+from hybridform.model.spec import Dynamics, Model
 
 __all__ = ["Level", "SolverInfo", "Check", "Certificate", "certify", "verify_certificate", "confirm_counterexample",
            "Verification", "MARGIN_FLOOR", "CONVENTIONS", "write_json_atomic"]
@@ -175,7 +176,30 @@ def _certify(ctx, lev, model, at, sos):
     else:
         cert = _levels.local(ctx)
     conn = _levels.connectivity(ctx, _initial(model))
-    return replace(cert, checks=cert.checks + (conn,))
+    extra = (conn,) if cert.counterexample is None else (conn, _bodies(model, cert.counterexample))
+    return replace(cert, checks=cert.checks + extra)
+
+
+def _bodies(model: Model, positions) -> Check:
+    """Whether a counterexample's robots could be there without their bodies overlapping.
+
+    The certified flow has no bodies, so a refutation holds either way; but positions where
+    bodies (radius ``team.radius``) must overlap are unreachable by real robots, and the
+    certificate says so. Output points of unicycles sit ``offset`` ahead of the body centre,
+    so with suitable headings bodies can be up to 2·offset farther apart than the points.
+    """
+    x = np.asarray(positions, float)
+    d = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(-1))
+    d = d[np.triu_indices(len(x), 1)]
+    closest = float(d.min()) if d.size else math.inf
+    slack = 0.0 if model.team.dynamics is Dynamics.SINGLE_INTEGRATOR else 2.0 * model.team.offset
+    need = 2.0 * model.team.radius - slack
+    ok = closest >= need
+    return Check("counterexample_bodies", ok, closest,
+                 f"closest pair of robots in the counterexample {closest:.4g} m; bodies of radius "
+                 f"{model.team.radius:g} m need {need:.4g} m" + ("" if ok else
+                 ": the bodies would overlap there, so the refutation is of the flow (which has no bodies), at "
+                 "positions real robots cannot reach"))
 
 
 def _initial(model: Model) -> np.ndarray:

@@ -136,7 +136,12 @@ def _equilibrium_counterexample(ctx, gvec):
     M = g.sym_q(gvec)
     ii = np.array([i for i, _ in g.edges], int)
     kk = np.array([k for _, k in g.edges], int)
-    for xs in _line_equilibria(ctx):
+    def closest(xs):
+        p = xs[:, 0]
+        return float(np.min(np.abs(p[:, None] - p[None, :])[np.triu_indices(len(p), 1)]))
+
+    # prefer equilibria whose robots are far apart (bodies of radius team.radius fit)
+    for xs in sorted(_line_equilibria(ctx), key=closest, reverse=True):
         p = xs[:, 0]
         d = p[ii] - p[kk]
         gs = 8.0 * g.tau * (d * d - g.dist ** 2) * d
