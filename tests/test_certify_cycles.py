@@ -136,10 +136,14 @@ def test_gains_off_the_face_by_3e_11_are_refused_with_an_exact_counterexample(gr
     assert cert.counterexample is not None
     rate, n2, inr = exact_rate(pairs, dist, cert.counterexample, dict(((i, k), g) for i, k, g in gains), delta)
     assert inr and rate > 0  # W_tot grows with every edge in range: the refused claim is false there
-    # and real robots fit there: no two closer than two body radii (reference: pairwise distances)
+    # whether real robots fit there is stated (reference: pairwise distances); on the triangle
+    # they do (the symmetric collinear equilibrium); K4's only collinear equilibria (square
+    # with diagonals, searched from 300 starts) put two robots on one point, and the check says so
     x = np.array(cert.counterexample)
     closest = min(np.linalg.norm(x[a] - x[b]) for a in range(n) for b in range(a))
-    assert cert.check("counterexample_bodies").passed and closest >= 2 * m.team.radius
+    bodies = cert.check("counterexample_bodies")
+    assert bodies.passed == (closest >= 2 * m.team.radius)
+    assert bodies.passed or n == 4
     # and the same node-wise gains without the perturbation are certified
     ok = certify(m, formation="f", level="global", gains=_nodewise(n, pairs, c))
     assert ok.certified and ok.check("in_face").passed and ok.check("margin_exact").passed

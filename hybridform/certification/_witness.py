@@ -91,7 +91,7 @@ def _confirm_total(ctx, gvec, x) -> bool:
     return inrange and rate > 0
 
 
-def _line_equilibria(ctx, tries: int = 12):
+def _line_equilibria(ctx, tries: int = 16):
     """Collinear equilibria of W_tot (∇W_tot = 0) whose edge gradients do not vanish and whose
     edges are strictly in range: positions (N, 2) on the x-axis. Newton (Levenberg–Marquardt)
     on the 1-D gradient from seeded random starts."""
