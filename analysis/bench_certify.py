@@ -1,4 +1,4 @@
-"""Benchmark of the certifier on sparse graphs .
+"""Benchmark of the certifier on sparse graphs.
 
 Graphs: triangulated strips and random Laman graphs (Henneberg type-I; both minimally
 rigid, 2N − 3 pairs), random trees and chains, N robots, all desired distances O(1), sensing range
@@ -16,7 +16,7 @@ rigid, 2N − 3 pairs), random trees and chains, N robots, all desired distances
                  by a dense generalized eigenvalue are both printed) with per-robot upper bounds drawn in [0.3, 1]
                  (without them the optimum is closed-form): the local LMI in edge coordinates
                  on rigid graphs, the global LMI ``sym Q ⪰ μ BᵀB`` on trees, split along a
-                 chordal extension of the line graph (``cliques`` = count/largest);
+                 chordal decomposition (``size/nnz`` = PSD matrix size / structurally nonzero entries);
   ``lmi_cvxpy``  the same LMI as one dense PSD constraint in cvxpy + Clarabel (baseline,
                  up to ``--baseline-max`` robots).
 
@@ -264,7 +264,7 @@ def main(argv=None) -> int:
 
     rows = []
     print(f"{'graph':6} {'N':>4} {'E':>4} {'band_lp':>8} {'lp_cvxpy':>8} {'bnb':>8} {'global':>8} {'lmi':>8} "
-          f"{'lmi_cvxpy':>9} {'cliques':>8}  notes")
+          f"{'lmi_cvxpy':>9} {'size/nnz':>10}  notes")
     makers = {"strip": strip_model, "laman": lambda n: laman_model(n, seed=args.seed),
               "tree": lambda n: tree_model(n, seed=args.seed), "path": lambda n: path_model(n, seed=args.seed)}
     for kind in args.graphs:
@@ -303,12 +303,12 @@ def main(argv=None) -> int:
                      f"global {'certified' if cg.certified else 'not certified'} mu={cg.margin:.3g}; "
                      f"lmi mu={mu_s} [{st_l}] re-checked {mu_re:.5g}; {note_b}")
             print(f"{kind:6} {n:4d} {g.E:4d} {t_lp:8.3f} {t_lpb:8.3f} {t_bnb:8.3f} {t_gl:8.3f} {t_lmi:8.3f} {lb} "
-                  f"{stats['cliques']:4d}/{stats['largest_clique']:<3d}  {notes}")
+                  f"{stats['matrix_size']:4d}/{stats['nonzeros']:<5d}  {notes}")
             sys.stdout.flush()
             rows.append(dict(graph=kind, N=n, E=g.E, band_lp_s=t_lp, band_lp_cvxpy_s=t_lpb, bnb_s=t_bnb,
                              bnb_proved=int(nproved), global_s=t_gl, lmi_s=t_lmi, lmi_status=st_l,
-                             lmi_cvxpy_s=t_lb, lmi_cvxpy_status=st_lb, cliques=stats["cliques"],
-                             largest_clique=stats["largest_clique"], band_margin=m_lp,
+                             lmi_cvxpy_s=t_lb, lmi_cvxpy_status=st_lb, lmi_size=stats["matrix_size"],
+                             lmi_nonzeros=stats["nonzeros"], band_margin=m_lp,
                              lmi_mu=mu_l, lmi_mu_rechecked=mu_re, global_certified=cg.certified, global_margin=cg.margin))
     if args.out:
         import json

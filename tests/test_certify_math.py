@@ -194,8 +194,9 @@ def test_sos_bound_against_a_grid_maximum_on_the_chain():
 
 
 def test_chordal_lmi_matches_dense_lmi():
-    # Reference: the same LMI as one dense PSD cone. The chordal decomposition is exact,
-    # so the optima agree to the solvers' tolerance (1e-7 → 1e-5 relative on μ ~ 0.3).
+    # Reference: the same LMI as one dense PSD cone (Clarabel's chordal decomposition off).
+    # The decomposition is exact, so the optima agree to the solver's tolerance (1e-7 →
+    # 1e-5 relative on μ ~ 0.3), and the options used are the ones recorded.
     p, pairs = _strip(12)
     m = _model(12, pairs, [1.0] * len(pairs), shape=tuple(map(tuple, p.tolist())))
     g = Graph.of(m.formations[0], 12)
@@ -207,7 +208,9 @@ def test_chordal_lmi_matches_dense_lmi():
     hv = np.random.default_rng(3).uniform(0.3, 1.0, 12)[g.var_robot()]
     r1, y1, mu1, st = _conic.max_lmi(F, F0, sp.eye(g.V), np.full(g.V, 0.05), hv, mu_cap=100)
     r2, y2, mu2, _ = _conic.max_lmi(F, F0, sp.eye(g.V), np.full(g.V, 0.05), hv, mu_cap=100, chordal=False)
-    assert st["cliques"] > 1 and st["largest_clique"] < g.E
+    assert st["matrix_size"] == g.E and st["decomposition"] == "clarabel"
+    assert dict(r1.options)["chordal_decomposition_enable"] is True
+    assert dict(r2.options)["chordal_decomposition_enable"] is False
     assert r1.status == r2.status == _conic.OPTIMAL
     assert mu1 == pytest.approx(mu2, rel=1e-5)
 

@@ -63,6 +63,7 @@ class SolverInfo:
     name: str
     status: str
     time_s: float
+    options: tuple[tuple[str, object], ...] = ()  # the solver options set (Clarabel: CLARABEL_OPTIONS)
 
 
 @dataclass(frozen=True)
@@ -134,7 +135,8 @@ class Certificate:
             "gains_source": self.gains_source,
             "counterexample": pos(self.counterexample),
             "configuration": pos(self.configuration),
-            "solver": {"name": self.solver.name, "status": self.solver.status, "time_s": float(self.solver.time_s)},
+            "solver": {"name": self.solver.name, "status": self.solver.status, "time_s": float(self.solver.time_s),
+                       "options": dict(self.solver.options)},
             "checks": [{"name": c.name, "passed": None if c.passed is None else bool(c.passed),
                         "value": None if c.value is None or not math.isfinite(c.value) else float(c.value),
                         "detail": c.detail} for c in self.checks],

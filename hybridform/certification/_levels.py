@@ -43,13 +43,13 @@ _UNIFORM = ("closed form: with one gain bound for all, the margin is at most (ga
 
 
 def _lmi_check(stats):
-    return Check("lmi_structure", None, float(stats["cliques"]),
-                 f"PSD constraint of size {stats['matrix_size']} split along a chordal extension into {stats['cliques']} "
-                 f"cliques (largest {stats['largest_clique']})")
+    return Check("lmi_structure", None, float(stats["matrix_size"]),
+                 f"one PSD constraint of size {stats['matrix_size']} ({stats['nonzeros']} structurally nonzero entries "
+                 f"of its triangle), decomposed by {stats['decomposition']} chordal decomposition")
 
 
 def _solver(res) -> object:
-    return SolverInfo(res.solver, res.status, res.time_s)
+    return SolverInfo(res.solver, res.status, res.time_s, res.options)
 
 
 def _no_solver(what: str):

@@ -9,12 +9,13 @@ Contract
   "solution present", which is not a proof). Tests monkeypatch this function.
 * :func:`max_lp` — ``max t`` s.t. ``A_ub [y; t] ≤ b_ub``, box bounds on y.
 * :func:`max_lmi` — ``max μ`` s.t. ``Σ_j y_j F_j − μ F_0 ⪰ 0`` and ``lo ≤ G y ≤ hi``.
-  The PSD constraint is split along a chordal extension of the aggregate sparsity pattern
-  (Agler/Grone: a matrix with chordal pattern is PSD iff it is a sum of PSD matrices
-  supported on the maximal cliques). Many small PSD cones instead of one big one is what
-  makes the LMIs on sparse graphs fast: Clarabel's KKT system carries a dense block per
-  PSD cone, ``(n(n+1)/2)²`` for an n×n cone. The decomposition is exact (not a relaxation)
-  because the extension is chordal.
+  The PSD constraint is one cone over the whole (sparse) matrix; Clarabel's own chordal
+  decomposition (Agler/Grone: a matrix with chordal pattern is PSD iff it is a sum of PSD
+  matrices supported on the maximal cliques; exact, not a relaxation) splits it into many
+  small cones, which is what makes the LMIs on sparse graphs fast. Its options are set
+  explicitly (:data:`CLARABEL_OPTIONS`) and recorded with every result. (A hand-written
+  decomposition along a minimum-degree chordal extension gave the same margins to 6 digits
+  and was slower: 7.0 s against 2.95 s on a 100-robot Laman LMI.)
 
 Nothing here knows about robots; the certifier builds the matrices.
 """
@@ -29,12 +30,21 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["OPTIMAL", "INACCURATE", "NOT_NEEDED", "ConicResult", "solve_conic", "max_lp", "max_lmi",
-           "chordal_cliques"]
+           "CLARABEL_OPTIONS"]
 
 OPTIMAL = "optimal"
 INACCURATE = "optimal_inaccurate"
 NOT_NEEDED = "not_needed"  # closed form or direct evaluation: no solver was called
 LMI_TOL = 1e-7
+
+#: Clarabel options set on every solve (the rest are Clarabel's defaults); recorded in results.
+CLARABEL_OPTIONS = {
+    "verbose": False,
+    "chordal_decomposition_enable": True,  # split sparse PSD cones along a chordal extension
+    "chordal_decomposition_merge_method": "clique_graph",  # merge small cliques (fewer, larger cones)
+    "chordal_decomposition_compact": True,
+    "chordal_decomposition_complete_dual": True,  # a full dual matrix, not only the clique blocks
+}
 
 _STATUS = {
     "Solved": OPTIMAL,
@@ -58,6 +68,7 @@ class ConicResult:
     status: str
     time_s: float
     solver: str = "clarabel"
+    options: tuple[tuple[str, object], ...] = ()
 
 
 def _clarabel_version() -> str:
@@ -67,22 +78,25 @@ def _clarabel_version() -> str:
 
 
 def solve_conic(q: np.ndarray, A: sp.csc_matrix, b: np.ndarray, cones: list[tuple[str, int]], *,
-                tol: float | None = None) -> ConicResult:
+                tol: float | None = None, chordal: bool = True) -> ConicResult:
     """``min qᵀx`` s.t. ``A x + s = b``, ``s`` in the product of ``cones``.
 
     ``cones`` is a list of ``("zero"|"nonneg"|"psd", size)``; a ``psd`` cone of size n takes
     ``n(n+1)/2`` rows: the upper triangle column by column, off-diagonals scaled by √2
     (Clarabel's convention, checked on this machine). ``tol`` sets Clarabel's gap and
-    feasibility tolerances (default: Clarabel's 1e-8).
+    feasibility tolerances (default: Clarabel's 1e-8); ``chordal`` False turns Clarabel's
+    chordal decomposition off (one dense cone, the reference in tests).
     """
     import clarabel
 
     kinds = {"zero": clarabel.ZeroConeT, "nonneg": clarabel.NonnegativeConeT, "psd": clarabel.PSDTriangleConeT}
     cl = [kinds[k](n) for k, n in cones if n > 0]
     settings = clarabel.DefaultSettings()
-    settings.verbose = False
+    opts = dict(CLARABEL_OPTIONS, chordal_decomposition_enable=bool(chordal))
     if tol is not None:
-        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
+        opts.update(tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
+    for key, value in opts.items():
+        setattr(settings, key, value)
     n = len(q)
     P = sp.csc_matrix((n, n))
     t0 = time.perf_counter()
@@ -90,7 +104,7 @@ def solve_conic(q: np.ndarray, A: sp.csc_matrix, b: np.ndarray, cones: list[tupl
     dt = time.perf_counter() - t0
     status = _STATUS.get(str(sol.status), str(sol.status).lower())
     x = np.array(sol.x) if sol.x is not None and len(sol.x) == n else None
-    return ConicResult(x, status, dt, f"clarabel {_clarabel_version()}")
+    return ConicResult(x, status, dt, f"clarabel {_clarabel_version()}", tuple(sorted(opts.items())))
 
 
 def max_lp(A_ub: sp.spmatrix, b_ub: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[ConicResult, np.ndarray | None, float | None]:
@@ -111,53 +125,20 @@ def max_lp(A_ub: sp.spmatrix, b_ub: np.ndarray, lo: np.ndarray, hi: np.ndarray) 
     return res, res.x[:p], float(res.x[-1])
 
 
-# -- chordal decomposition -------------------------------------------------------------
-def chordal_cliques(pattern: sp.spmatrix) -> list[np.ndarray]:
-    """Maximal cliques of a chordal extension of the symmetric ``pattern`` (n×n).
-
-    Ordering: greedy minimum degree; the elimination game gives the filled graph; each
-    vertex with its neighbours at elimination is a clique, and the maximal ones are kept.
-    """
-    S = sp.csr_matrix(pattern)
-    S = ((abs(S) + abs(S.T)) > 0).astype(np.int8).tocsr()
-    n = S.shape[0]
-    if n == 0:
-        return []
-    adj = [set() for _ in range(n)]
-    rows, cols = S.nonzero()
-    for r, c in zip(rows, cols):
-        if r != c:
-            adj[r].add(c)
-    # greedy minimum-degree elimination (ties: lowest index); records each vertex's
-    # neighbours at elimination time, which with the vertex form a clique of the fill
-    alive = set(range(n))
-    later = []
-    while alive:
-        v = min(alive, key=lambda u: (len(adj[u]), u))
-        nb = set(adj[v])
-        later.append((v, nb))
-        for a in nb:
-            adj[a].discard(v)
-            adj[a].update(nb - {a})
-        alive.discard(v)
-        adj[v] = set()
-    cliques = [frozenset({v} | nb) for v, nb in later]
-    cliques.sort(key=len, reverse=True)
-    kept: list[frozenset] = []
-    for c in cliques:
-        if not any(c <= k for k in kept):
-            kept.append(c)
-    return [np.array(sorted(c)) for c in kept]
+def _svec_index(n: int) -> dict[tuple[int, int], int]:
+    """Row of entry (r, c), r ≤ c, in Clarabel's PSD-triangle vector (column by column)."""
+    return {(r, c): c * (c + 1) // 2 + r for c in range(n) for r in range(c + 1)}
 
 
 def max_lmi(F: list[sp.spmatrix], F0: sp.spmatrix, G: sp.spmatrix, lo: np.ndarray, hi: np.ndarray,
             *, mu_cap: float, chordal: bool = True, tie_break: float = 0.0) -> tuple[ConicResult, np.ndarray | None, float | None, dict]:
     """``max μ`` over ``(y, μ)`` s.t. ``Σ_j y_j F_j − μ F_0 ⪰ 0``, ``lo ≤ G y ≤ hi``, ``|μ| ≤ mu_cap``.
 
-    ``F_j`` and ``F_0`` are symmetric n×n. ``tie_break`` > 0 adds ``tie_break · mean(y)`` to
-    the objective: the optimum of μ alone is often a whole face (a few weak edges fix μ, the
-    other gains are free), which leaves Clarabel at ``AlmostSolved``. Returns the raw result, ``y``, ``μ`` and a dict of
-    structure statistics (``cliques``, ``largest_clique``).
+    ``F_j`` and ``F_0`` are symmetric n×n. ``chordal`` lets Clarabel decompose the PSD cone
+    (off: one dense cone). ``tie_break`` > 0 adds ``tie_break · mean(y)`` to the objective:
+    the optimum of μ alone is often a whole face (a few weak edges fix μ, the other gains are
+    free), which leaves Clarabel at ``AlmostSolved``. Returns the raw result, ``y``, ``μ`` and
+    a dict of structure statistics (``matrix_size``, ``nonzeros`` of the aggregate pattern).
     """
     p = len(F)
     n = F0.shape[0]
@@ -167,63 +148,32 @@ def max_lmi(F: list[sp.spmatrix], F0: sp.spmatrix, G: sp.spmatrix, lo: np.ndarra
     sc = sp.diags(np.where(d > 0, 1.0 / np.sqrt(np.where(d > 0, d, 1.0)), 1.0))
     F0 = sp.csc_matrix(sc @ F0 @ sc)
     Fs = [sp.csc_matrix(sc @ sp.csc_matrix(f) @ sc) for f in F]
-    pattern = abs(F0)
-    for f in Fs:
-        pattern = pattern + abs(f)
-    pattern = pattern + sp.eye(n)
-    cliques = chordal_cliques(pattern) if chordal else [np.arange(n)]
-    # entries (r, c), r ≤ c, of the filled pattern, numbered
-    entry = {}
-    for cl in cliques:
-        for bi, c in enumerate(cl):
-            for r in cl[:bi + 1]:
-                if (r, c) not in entry:
-                    entry[(r, c)] = len(entry)
-    m_eq = len(entry)
-    nz = sum(len(c) * (len(c) + 1) // 2 for c in cliques)
-    nvar = p + 1 + nz
+    idx = _svec_index(n)
+    m_psd = n * (n + 1) // 2
     rows, cols, vals = [], [], []
-    # Σ_k Z_k[r, c] − Σ_j y_j F_j[r, c] + μ F_0[r, c] = 0
-    for j, f in enumerate(Fs):
+    # s = svec(Σ y_j F_j − μ F_0) = b − A x with b = 0: A = [−svec F_j, +svec F_0]
+    for j, f in enumerate([*Fs, F0]):
+        sign = -1.0 if j < p else 1.0
         fu = sp.triu(f).tocoo()
         for r, c, v in zip(fu.row, fu.col, fu.data):
-            rows.append(entry[(r, c)])
+            rows.append(idx[(int(r), int(c))])
             cols.append(j)
-            vals.append(-v)
-    f0 = sp.triu(F0).tocoo()
-    for r, c, v in zip(f0.row, f0.col, f0.data):
-        rows.append(entry[(r, c)])
-        cols.append(p)
-        vals.append(v)
-    off = p + 1
-    psd_rows = []
-    for cl in cliques:
-        for bi, c in enumerate(cl):
-            for ai, r in enumerate(cl[:bi + 1]):
-                k = off + bi * (bi + 1) // 2 + ai
-                rows.append(entry[(r, c)])
-                cols.append(k)
-                vals.append(1.0 if ai == bi else 1.0 / math.sqrt(2.0))
-        psd_rows.append(len(cl))
-        off += len(cl) * (len(cl) + 1) // 2
-    A_eq = sp.csc_matrix((vals, (rows, cols)), shape=(m_eq, nvar))
+            vals.append(sign * v * (1.0 if r == c else math.sqrt(2.0)))
+    A_psd = sp.csc_matrix((vals, (rows, cols)), shape=(m_psd, p + 1))
     G = sp.csc_matrix(G)
-    Gy = sp.hstack([G, sp.csc_matrix((G.shape[0], nvar - p))], format="csc")
-    emu = sp.csc_matrix(([1.0], ([0], [p])), shape=(1, nvar))
-    # PSD slacks: s = z  ⇔  −z + s = 0
-    A_psd = sp.hstack([sp.csc_matrix((nz, p + 1)), -sp.eye(nz, format="csc")], format="csc")
-    A = sp.vstack([A_eq, Gy, -Gy, emu, -emu, A_psd], format="csc")
-    b = np.concatenate([np.zeros(m_eq), hi, -lo, [mu_cap, mu_cap], np.zeros(nz)])
-    cones = [("zero", m_eq), ("nonneg", 2 * G.shape[0] + 2)] + [("psd", s) for s in psd_rows]
-    q = np.zeros(nvar)
+    Gy = sp.hstack([G, sp.csc_matrix((G.shape[0], 1))], format="csc")
+    emu = sp.csc_matrix(([1.0], ([0], [p])), shape=(1, p + 1))
+    A = sp.vstack([Gy, -Gy, emu, -emu, A_psd], format="csc")
+    b = np.concatenate([hi, -lo, [mu_cap, mu_cap], np.zeros(m_psd)])
+    cones = [("nonneg", 2 * G.shape[0] + 2), ("psd", n)]
+    q = np.zeros(p + 1)
     q[p] = -1.0
     q[:p] = -tie_break / max(p, 1)  # optional: among (near-)optimal μ prefer larger y (uniqueness)
     # 1e-7: the normalised LMIs of long strips and random Laman frameworks have F_0 with
     # condition numbers 1e5–1e9 (near-flexes); at 1e-8 Clarabel stops at AlmostSolved. The
     # answer is re-checked by dense generalized eigenvalues anyway.
-    res = solve_conic(q, A, b, cones, tol=LMI_TOL)
-    stats = {"cliques": len(cliques), "largest_clique": int(max((len(c) for c in cliques), default=0)),
-             "matrix_size": int(n)}
+    res = solve_conic(q, A, b, cones, tol=LMI_TOL, chordal=chordal)
+    stats = {"matrix_size": int(n), "nonzeros": int(len(set(rows))), "decomposition": "clarabel" if chordal else "none"}
     if res.x is None:
         return res, None, None, stats
     return res, res.x[:p], float(res.x[p]), stats
