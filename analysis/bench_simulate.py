@@ -50,13 +50,15 @@ def _breakdown(model, traj):
 
     from hybridform.simulation import _dynamics as dynamics
     from hybridform.simulation import _engine as engine
+    from hybridform.simulation._abi import Method, Option, TimedFunction
 
     eng = engine.compile_model(model)
     sim = model.simulation
-    opts = dict(rtol=sim.rtol, atol=sim.atol, h0=0.01, hmax=0.05, t_final=1.0, sample_dt=0.05, out_dt=0.05,
-                hysteresis=0.0, min_dwell=0.0, chatter_window=0.1, chatter_count=6, max_steps=10, max_events=10,
-                nsub=4, hold=1.0, continuous_sonar=0.0, has_goal=float(model.goal is not None),
-                sampled_control=float(eng.funcs.sampled_control), method=1.0)
+    O = Option  # noqa: E741
+    opts = {O.RTOL: sim.rtol, O.ATOL: sim.atol, O.H0: 0.01, O.HMAX: 0.05, O.T_FINAL: 1.0, O.SAMPLE_DT: 0.05,
+            O.OUT_DT: 0.05, O.HYSTERESIS: 0.0, O.MIN_DWELL: 0.0, O.CHATTER_WINDOW: 0.1, O.CHATTER_COUNT: 6,
+            O.MAX_STEPS: 10, O.MAX_EVENTS: 10, O.NSUB: 4, O.HOLD: 1.0, O.HAS_GOAL: float(model.goal is not None),
+            O.SAMPLED_CONTROL: float(eng.funcs.sampled_control), O.METHOD: float(Method.DOP853)}
     ctx = eng.new(opts, dynamics.parameters(model).values)
     try:
         z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :eng.layout.d].ravel())
@@ -64,7 +66,8 @@ def _breakdown(model, traj):
         P = ctypes.POINTER(ctypes.c_double)
         eng.lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), 0, held.ctypes.data_as(P))
         per = {name: eng.lib.hf_time_fn(ctx, w, reps) for name, w, reps in
-               (("rhs", 0, 20000), ("sample", 1, 2000), ("events", 2, 20000))}
+               (("rhs", TimedFunction.RHS, 20000), ("sample", TimedFunction.SAMPLE, 2000),
+                ("events", TimedFunction.EVENTS, 20000))}
     finally:
         eng.free(ctx)
     st = traj.stats

@@ -5,16 +5,21 @@ Contract
 :func:`compile_model` generates C for the functions of :mod:`hybridform.simulation._dynamics`
 (right-hand side, sampled sensors, costs, clearances, goal — *not* an unrolled
 integrator, which exhausted gcc's memory here), compiles it together with
-the hand-written stepper ``csrc/stepper.c`` (DOP853 or Dormand–Prince 5(4), event
-location; see that file's header) into a shared library and loads it with ``ctypes``.
+the hand-written stepper in ``csrc/`` (``stepper.c`` includes ``rk.c``: DOP853 and
+Dormand–Prince 5(4); ``events.c``: event location and its contract; ``hybrid.c``: the
+hybrid loop) into a shared library and loads it with ``ctypes``. The C interface —
+option slots, status codes, readings — is defined once, in
+:mod:`hybridform.simulation._abi`, and written as ``hf_abi.h`` next to the generated
+code at build time; a loaded library must report that module's ``ABI_VERSION``
+(``hf_abi_version()``) or it is refused.
 The generated code depends only on the model's *structure*
 (:func:`hybridform.simulation._dynamics.structure`); its numbers (gains, distances, obstacles, …) are
 the run-time vector ``k`` (:func:`hybridform.simulation._dynamics.parameters`), handed to the library
 per run by :meth:`Engine.new`. So a sweep over perturbed models compiles once.
 
 Libraries are cached on disk under ``$HYBRIDFORM_CACHE`` (default
-``~/.cache/hybridform``) by the SHA-256 of the generated source, the stepper source, the
-compiler (resolved path and first line of ``--version``), its flags and the CasADi
+``~/.cache/hybridform``) by the SHA-256 of the generated source, the stepper sources, the
+interface header and its version, the compiler (resolved path and first line of ``--version``), its flags and the CasADi
 version — a structure hash, since no number of the model is in the source; a second run
 of any model of that structure built with the same toolchain skips gcc. The toolchain
 (:class:`Toolchain`: ``$CC``, ``$HF_EXTRA_CFLAGS``, ``$HF_OPT_GEN``, ``$HF_OPT_STEPPER``)
@@ -58,12 +63,15 @@ import numpy as np
 
 from hybridform.errors import SimulationError
 from hybridform.model.spec import Model
+from hybridform.simulation import _abi
 from hybridform.simulation import _dynamics as dynamics
+from hybridform.simulation._abi import EvalTarget, Option
 
 __all__ = ["Engine", "EngineCache", "Toolchain", "toolchain", "compile_model", "cache_dir", "compiler_runs",
-           "clear_memo", "STATUS"]
+           "clear_memo"]
 
-_STEPPER = Path(__file__).with_name("csrc") / "stepper.c"
+_CSRC = Path(__file__).with_name("csrc")
+_STEPPER_UNIT = "stepper.c"  # the translation unit; it includes the other .c files of csrc/
 # The generated model code is large (the sonar ring alone is ~8,500 SX nodes): -O1 keeps
 # gcc at ~3 s; the hand-written stepper is small and hot, so it gets -O3 (measured:
 # 14.1 → 13.1 ms per Fig. 5 run; -O2 on the generated code cost 3× the compile time).
@@ -72,13 +80,6 @@ _DEFAULT_OPT_GEN = "-O1"
 _DEFAULT_OPT_STEPPER = "-O3"
 # what the toolchain is read from (PATH: where $CC is looked up)
 _TOOLCHAIN_VARS = ("CC", "PATH", "HF_EXTRA_CFLAGS", "HF_OPT_GEN", "HF_OPT_STEPPER")
-
-# option slots, in the order of the enum in csrc/stepper.c
-_OPTS = ("rtol", "atol", "h0", "hmax", "t_final", "sample_dt", "out_dt", "hysteresis", "min_dwell",
-         "chatter_window", "chatter_count", "max_steps", "max_events", "nsub", "hold", "continuous_sonar",
-         "has_goal", "sampled_control", "method")
-
-STATUS = {0: "running", 1: "final", 2: "goal", 3: "chatter", 4: "collision", 5: "fail", 6: "limit", 100: "buffer"}
 
 _MEMO_SIZE = 32  # engines kept per cache object (a sweep over many models must not grow without bound)
 
@@ -198,14 +199,20 @@ class Engine:
                 ("cflags_stepper", " ".join((*tc.cflags, tc.opt_stepper))),
                 ("casadi_codegen", ca.__version__), ("library_key", self.key))
 
-    def new(self, opts: dict, params: np.ndarray) -> int:
-        """A context with run options ``opts`` and run-time constants ``params``
-        (``dynamics.parameters(model).values`` of a model of this structure)."""
+    def new(self, opts: dict[Option, float], params: np.ndarray) -> int:
+        """A context with run options ``opts`` (a value for every :class:`~hybridform.simulation._abi.Option`)
+        and run-time constants ``params`` (``dynamics.parameters(model).values`` of a model of this
+        structure)."""
         params = np.ascontiguousarray(np.asarray(params, dtype=float))
         if params.shape != (self.funcs.n_params,):
             raise SimulationError(f"{params.size} run-time constants given, the library expects "
                                   f"{self.funcs.n_params}: the model's structure differs from the library's")
-        arr = np.array([float(opts[k]) for k in _OPTS], dtype=float)
+        missing = [o.name for o in Option if o not in opts]
+        unknown = [k for k in opts if not isinstance(k, Option)]
+        if missing or unknown:
+            raise SimulationError(f"engine options: missing {missing}, not an Option {unknown!r}; "
+                                  "give one value per hybridform.simulation._abi.Option")
+        arr = np.array([float(opts[o]) for o in Option], dtype=float)  # slot = the member's value
         P = ctypes.POINTER(ctypes.c_double)
         ctx = self.lib.hf_new(arr.ctypes.data_as(P))
         if not ctx:
@@ -218,10 +225,12 @@ class Engine:
 
     def eval(self, ctx, which: str, Z: np.ndarray) -> np.ndarray:
         """Evaluate a generated function row-wise in C (``costs``, ``clear``, ``sample``,
-        ``rhs`` with the context's held parameters, ``goal``) on states ``Z`` (rows, nz)."""
-        code = {"costs": 0, "clear": 1, "sample": 2, "rhs": 3, "goal": 4}[which]
+        ``rhs`` with the context's held parameters, ``goal``: an
+        :class:`~hybridform.simulation._abi.EvalTarget` by its lower-case name) on states ``Z`` (rows, nz)."""
+        code = EvalTarget[which.upper()]
         lay = self.layout
-        width = {0: lay.m, 1: self.funcs.clear.size1_out(0), 2: lay.n_sample, 3: lay.nz, 4: 1}[code]
+        width = {EvalTarget.COSTS: lay.m, EvalTarget.CLEAR: self.funcs.clear.size1_out(0),
+                 EvalTarget.SAMPLE: lay.n_sample, EvalTarget.RHS: lay.nz, EvalTarget.GOAL: 1}[code]
         Z = np.ascontiguousarray(np.atleast_2d(np.asarray(Z, dtype=float)))
         out = np.empty((Z.shape[0], width))
         P = ctypes.POINTER(ctypes.c_double)
@@ -261,6 +270,21 @@ def _generate(funcs: dynamics.DynamicsFunctions, outdir: Path) -> str:
     # separator writes the same files the bare name writes into the working directory
     cg.generate(str(outdir) + os.sep)
     return (outdir / "hf_gen.c").read_text() + (outdir / "hf_gen.h").read_text()
+
+
+def _write_stepper(outdir: Path) -> str:
+    """Copy the stepper's sources (``csrc/*.c``, ``csrc/*.h``) into ``outdir`` and write the
+    interface header ``hf_abi.h`` there; return what of them enters the library key (every
+    file's name and text, and the interface version)."""
+    parts = [f"abi {_abi.ABI_VERSION}"]
+    for src in sorted((*_CSRC.glob("*.c"), *_CSRC.glob("*.h"))):
+        text = src.read_text()
+        (outdir / src.name).write_text(text)
+        parts += [src.name, text]
+    abi = _abi.header()
+    (outdir / "hf_abi.h").write_text(abi)
+    parts += ["hf_abi.h", abi]
+    return "\0".join(parts)
 
 
 class EngineCache:
@@ -340,10 +364,10 @@ class EngineCache:
         funcs = dynamics.build(structure)  # from the structure alone: no number can leak into the code
         build_s = time.perf_counter() - t0
         root.mkdir(parents=True, exist_ok=True)
-        stepper = _STEPPER.read_text()
         with tempfile.TemporaryDirectory(dir=root, prefix="gen-") as tmp:
             tmpd = Path(tmp)
             gen = _generate(funcs, tmpd)
+            stepper = _write_stepper(tmpd)
             digest = hashlib.sha256("\0".join([gen, stepper, tc.identity(), ca.__version__]).encode()).hexdigest()[:24]
             lib_path = root / f"hf_{digest}.so"
             t1 = time.perf_counter()
@@ -356,8 +380,7 @@ class EngineCache:
                         with self._lock:
                             self._compiler_runs += 1
         compile_s = time.perf_counter() - t1
-        lib = ctypes.CDLL(str(lib_path))
-        _declare(lib)
+        lib = _load(lib_path)
         return Engine(structure=structure, funcs=funcs, lib=lib, path=lib_path, build_seconds=build_s,
                       compile_seconds=compile_s, cached=cached, toolchain=tc)
 
@@ -392,17 +415,17 @@ def clear_memo() -> None:
 
 
 def _build_library(tmpd: Path, lib_path: Path, tc: Toolchain) -> None:
-    """Compile the generated code and the stepper in ``tmpd`` with ``tc``; move the library into place."""
+    """Compile the generated code and the stepper (both written into ``tmpd``) with ``tc``;
+    move the library into place."""
     cc = tc.compiler
     if not cc:
         raise SimulationError("no C compiler found (gcc or cc); install gcc or set $CC")
-    shutil.copy(_STEPPER, tmpd / "_stepper.c")
     tmp_lib = tmpd / "lib.so"
     cmds = [
         [cc, *tc.cflags, tc.opt_generated, "-c", str(tmpd / "hf_gen.c"), "-o", str(tmpd / "hf_gen.o")],
-        [cc, *tc.cflags, tc.opt_stepper, "-I", str(tmpd), "-c", str(tmpd / "_stepper.c"), "-o",
-         str(tmpd / "_stepper.o")],
-        [cc, "-shared", str(tmpd / "hf_gen.o"), str(tmpd / "_stepper.o"), "-o", str(tmp_lib), "-lm"],
+        [cc, *tc.cflags, tc.opt_stepper, "-I", str(tmpd), "-c", str(tmpd / _STEPPER_UNIT), "-o",
+         str(tmpd / "stepper.o")],
+        [cc, "-shared", str(tmpd / "hf_gen.o"), str(tmpd / "stepper.o"), "-o", str(tmp_lib), "-lm"],
     ]
     for cmd in cmds:
         proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -410,6 +433,26 @@ def _build_library(tmpd: Path, lib_path: Path, tc: Toolchain) -> None:
             raise SimulationError(f"compiling the model failed ({' '.join(cmd[:3])} ...): "
                                   f"{proc.stderr.strip()[:2000]}")
     os.replace(tmp_lib, lib_path)  # atomic: concurrent runs never see a half-written library
+
+
+def _load(lib_path: Path) -> ctypes.CDLL:
+    """Load a compiled library and check that it was built for this interface
+    (:data:`hybridform.simulation._abi.ABI_VERSION`, read when called)."""
+    lib = ctypes.CDLL(str(lib_path))
+    try:
+        fn = lib.hf_abi_version
+    except AttributeError:
+        got = "an interface without a version"
+    else:
+        fn.restype, fn.argtypes = ctypes.c_int, []
+        got = fn()
+        if got == _abi.ABI_VERSION:
+            _declare(lib)
+            return lib
+        got = f"interface version {got}"
+    raise SimulationError(f"{lib_path}: the compiled library was built for {got}, this hybridform expects "
+                          f"interface version {_abi.ABI_VERSION}; delete the file (or the cache directory, "
+                          "$HYBRIDFORM_CACHE) and run again to rebuild it")
 
 
 def _declare(lib: ctypes.CDLL) -> None:

@@ -51,13 +51,19 @@ import numpy as np
 from hybridform.errors import SimulationError
 from hybridform.model.spec import Dynamics, Model
 from hybridform.simulation import _dynamics, _engine
+from hybridform.simulation._abi import Counter, EventColumn, FailKind, Method, Option, Status
 from hybridform.simulation._trajectory import Event, Termination, Trajectory
 
 __all__ = ["simulate"]
 
-_TERM = {1: Termination.FINAL_TIME, 2: Termination.GOAL_REACHED, 3: Termination.CHATTERING,
-         4: Termination.COLLISION, 5: Termination.INTEGRATION_FAILURE, 6: Termination.STEP_LIMIT}
-_METHODS = {"dopri5": 0, "dop853": 1}
+_TERM = {Status.FINAL: Termination.FINAL_TIME, Status.GOAL: Termination.GOAL_REACHED,
+         Status.CHATTER: Termination.CHATTERING, Status.COLLISION: Termination.COLLISION,
+         Status.FAIL: Termination.INTEGRATION_FAILURE, Status.LIMIT: Termination.STEP_LIMIT}
+_METHODS = {"dopri5": Method.DOPRI5, "dop853": Method.DOP853}
+# the run's counters, as named in Trajectory.stats
+_STATS = {"steps": Counter.STEPS, "rejected_steps": Counter.REJECTED_STEPS,
+          "rhs_evaluations": Counter.RHS_EVALUATIONS, "switches": Counter.SWITCHES, "samples": Counter.SAMPLES,
+          "root_iterations": Counter.ROOT_ITERATIONS, "event_evaluations": Counter.EVENT_EVALUATIONS}
 _BUF_ROWS = 4096
 _BUF_EVENTS = 512
 
@@ -137,13 +143,14 @@ def simulate(
     hold = sampled_sonar or model.sensing is not None or sampled_control
     sample_dt = 1.0 / model.avoidance.rate if sampled_sonar else 1.0 / 20.0
     out_dt = 1.0 / output_rate
-    opts = dict(rtol=rtol, atol=atol, h0=min(1e-2, sample_dt), hmax=sample_dt if hold else out_dt,
-                t_final=tf, sample_dt=sample_dt, out_dt=out_dt, hysteresis=sw.hysteresis,
-                min_dwell=sw.min_dwell, chatter_window=sw.chatter_window, chatter_count=sw.chatter_count,
-                max_steps=max_steps, max_events=max_events, nsub=event_subdivisions, hold=float(hold),
-                continuous_sonar=float(model.avoidance is not None and model.avoidance.rate is None),
-                has_goal=float(model.goal is not None), sampled_control=float(sampled_control),
-                method=float(_METHODS[method]))
+    # continuous sonar needs no option: the generated flow evaluates the ring itself
+    opts = {Option.RTOL: rtol, Option.ATOL: atol, Option.H0: min(1e-2, sample_dt),
+            Option.HMAX: sample_dt if hold else out_dt, Option.T_FINAL: tf, Option.SAMPLE_DT: sample_dt,
+            Option.OUT_DT: out_dt, Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell,
+            Option.CHATTER_WINDOW: sw.chatter_window, Option.CHATTER_COUNT: sw.chatter_count,
+            Option.MAX_STEPS: max_steps, Option.MAX_EVENTS: max_events, Option.NSUB: event_subdivisions,
+            Option.HOLD: float(hold), Option.HAS_GOAL: float(model.goal is not None),
+            Option.SAMPLED_CONTROL: float(sampled_control), Option.METHOD: float(_METHODS[method])}
     lib = eng.lib
     ctx = eng.new(opts, _dynamics.parameters(model).values)
     try:
@@ -156,11 +163,10 @@ def simulate(
         run0 = time.perf_counter()
         status_code, ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress)
         run_s = time.perf_counter() - run0
-        stats = {k: int(lib.hf_get(ctx, i)) for i, k in
-                 ((1, "steps"), (2, "rejected_steps"), (3, "rhs_evaluations"), (4, "switches"),
-                  (5, "samples"), (6, "root_iterations"), (12, "event_evaluations"))}
-        fail_kind, fail_t, fail_h = int(lib.hf_get(ctx, 7)), lib.hf_get(ctx, 8), lib.hf_get(ctx, 9)
-        t_end = lib.hf_get(ctx, 0)
+        stats = {k: int(lib.hf_get(ctx, c)) for k, c in _STATS.items()}
+        fail_kind = FailKind(int(lib.hf_get(ctx, Counter.FAIL_KIND)))
+        fail_t, fail_h = lib.hf_get(ctx, Counter.FAIL_T), lib.hf_get(ctx, Counter.FAIL_H)
+        t_end = lib.hf_get(ctx, Counter.T)
         term = _TERM.get(status_code, Termination.INTEGRATION_FAILURE)
         traj = _assemble(model, eng, ctx, ts, zs, ms, evs, term, status_code, fail_kind, fail_t, fail_h, t_end,
                          max_steps, max_events)
@@ -225,10 +231,10 @@ def _run(lib, ctx, lay, tf, chunks, progress):
     ot = np.empty(_BUF_ROWS)
     oz = np.empty((_BUF_ROWS, lay.nz))
     om = np.empty(_BUF_ROWS, dtype=np.intc)
-    ev = np.empty((_BUF_EVENTS, 4))
+    ev = np.empty((_BUF_EVENTS, len(EventColumn)))
     on, evn = ctypes.c_int(0), ctypes.c_int(0)
     T, Z, Mo, E = [], [], [], []
-    status = 0
+    status = Status.RUNNING
     for c in range(1, chunks + 1):
         t_stop = tf if c == chunks else tf * c / chunks
         while True:
@@ -241,14 +247,15 @@ def _run(lib, ctx, lay, tf, chunks, progress):
                 Mo.append(om[:k].copy())
             if ke:
                 E.append(ev[:ke].copy())
-            if status != 100:
+            if status != Status.BUFFER:
                 break
         if progress is not None:
-            progress(lib.hf_get(ctx, 0), tf)
-        if status != 0:
+            progress(lib.hf_get(ctx, Counter.T), tf)
+        if status != Status.RUNNING:
             break
     cat = lambda xs, shape: np.concatenate(xs) if xs else np.empty(shape)  # noqa: E731
-    return int(status), cat(T, (0,)), cat(Z, (0, lay.nz)), cat(Mo, (0,)).astype(int), cat(E, (0, 4))
+    return (int(status), cat(T, (0,)), cat(Z, (0, lay.nz)), cat(Mo, (0,)).astype(int),
+            cat(E, (0, len(EventColumn))))
 
 
 def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_t, fail_h, t_end, max_steps,
@@ -268,7 +275,8 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
     events = []
     detail = ""
     for row in evs:
-        te, src, tgt, rate = float(row[0]), int(row[1]), int(row[2]), float(row[3])
+        te, src = float(row[EventColumn.T]), int(row[EventColumn.SOURCE])
+        tgt, rate = int(row[EventColumn.TARGET]), float(row[EventColumn.GUARD_RATE])
         # the state at the event: the first output row at that time
         idx = int(np.searchsorted(t, te))
         idx = min(idx, len(t) - 1)
@@ -291,11 +299,12 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
         detail = (f"{sw.chatter_count} switches within {sw.chatter_window:g} s, last at t = {t_end:.6g} s; "
                   "a sliding surface between modes: raise switching.hysteresis or switching.min_dwell")
     elif term is Termination.INTEGRATION_FAILURE:
-        why = {1: "step size underflow", 2: "non-finite right-hand side"}.get(fail_kind, f"status {status}")
+        why = {FailKind.STEP_UNDERFLOW: "step size underflow",
+               FailKind.NON_FINITE: "non-finite right-hand side"}.get(fail_kind, f"status {status}")
         detail = f"{why} at t = {fail_t:.9g} s (step {fail_h:.3g} s)"
     elif term is Termination.STEP_LIMIT:
         detail = (f"max_steps = {max_steps} reached at t = {fail_t:.6g} s (stalling? continuous sonar can make an adaptive stepper stall; use a sampled avoidance.rate)"
-                  if fail_kind == 3 else f"max_events = {max_events} switches reached at t = {fail_t:.6g} s")
+                  if fail_kind is FailKind.STEP_LIMIT else f"max_events = {max_events} switches reached at t = {fail_t:.6g} s")
     elif term is Termination.FINAL_TIME:
         detail = f"t = {t_end:.6g} s"
     return t, states, points, modes, costs, tuple(events), detail

@@ -1,0 +1,158 @@
+"""The interface between Python and the compiled stepper, defined once.
+
+Contract
+--------
+Every number that crosses the ``ctypes`` boundary by *position* or by *value* is named
+here: the slots of the option vector handed to ``hf_new`` (:class:`Option`), the codes
+``hf_run`` returns (:class:`Status`), what ``hf_get`` reads (:class:`Counter`), why a
+run failed (:class:`FailKind`), the Runge–Kutta pair (:class:`Method`), the functions
+``hf_eval`` and ``hf_time_fn`` evaluate (:class:`EvalTarget`, :class:`TimedFunction`)
+and the columns of an event row (:class:`EventColumn`). The C side never spells these
+numbers: :func:`header` writes them as ``hf_abi.h``, which the engine puts next to the
+generated code at build time and the stepper includes. The C name of a member is
+``HF_<PREFIX>_<NAME>`` (``Option.RTOL`` is ``HF_OPT_RTOL``, ``Status.GOAL`` is
+``HF_STATUS_GOAL``); an enumeration numbered 0..n-1 also gets its count ``HF_N_<PREFIX>``
+(``HF_N_OPT`` is the length of the option vector).
+
+:data:`ABI_VERSION` names this interface. The library exports ``hf_abi_version()``;
+the engine refuses a library built for another version and keys its cache by the
+version (and the header text), so a changed interface rebuilds instead of loading a
+stale library. Raise it whenever a member is added, removed or renumbered, or a
+function of the library changes its signature.
+"""
+
+from __future__ import annotations
+
+import enum
+
+__all__ = ["ABI_VERSION", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget", "TimedFunction",
+           "EventColumn", "ENUMS", "header"]
+
+ABI_VERSION = 2
+"""Version of the C interface (1 was the positional interface before it was generated)."""
+
+
+class Option(enum.IntEnum):
+    """Slots of the option vector (``double[HF_N_OPT]``) read by ``hf_new``."""
+
+    RTOL = 0
+    ATOL = 1
+    H0 = 2  # first step [s]
+    HMAX = 3  # largest step [s]
+    T_FINAL = 4
+    SAMPLE_DT = 5  # sampling period of the held block [s]
+    OUT_DT = 6  # output period when nothing is held [s]
+    HYSTERESIS = 7
+    MIN_DWELL = 8
+    CHATTER_WINDOW = 9
+    CHATTER_COUNT = 10
+    MAX_STEPS = 11
+    MAX_EVENTS = 12
+    NSUB = 13  # sign checks per step
+    HOLD = 14  # 1: sample the held block at sampling instants
+    HAS_GOAL = 15
+    SAMPLED_CONTROL = 16
+    METHOD = 17  # a Method
+
+
+class Status(enum.IntEnum):
+    """What ``hf_run`` returns. Every code except ``RUNNING`` and ``BUFFER`` ends the run."""
+
+    RUNNING = 0  # t_stop reached: call again with a later t_stop
+    FINAL = 1
+    GOAL = 2
+    CHATTER = 3
+    COLLISION = 4
+    FAIL = 5  # integration failure (the FailKind says which)
+    LIMIT = 6  # step or event limit (the FailKind says which)
+    BUFFER = 100  # not a termination: an output buffer is full, call again
+
+
+class Counter(enum.IntEnum):
+    """What ``hf_get`` reads: counters of the run and the loop's state."""
+
+    T = 0  # current time [s]
+    STEPS = 1  # accepted steps
+    REJECTED_STEPS = 2
+    RHS_EVALUATIONS = 3
+    SWITCHES = 4
+    SAMPLES = 5  # sampling instants (held block evaluated)
+    ROOT_ITERATIONS = 6  # Illinois and Newton iterations of the event search
+    FAIL_KIND = 7  # a FailKind
+    FAIL_T = 8  # time of the failure [s]
+    FAIL_H = 9  # step at the failure [s]
+    MODE = 10
+    H = 11  # next step size [s]
+    EVENT_EVALUATIONS = 12  # evaluations of the event vector
+
+
+class FailKind(enum.IntEnum):
+    """Why a run ended with ``Status.FAIL`` or ``Status.LIMIT``."""
+
+    NONE = 0
+    STEP_UNDERFLOW = 1
+    NON_FINITE = 2  # non-finite right-hand side or step
+    STEP_LIMIT = 3
+    EVENT_LIMIT = 4
+
+
+class Method(enum.IntEnum):
+    """The embedded Runge–Kutta pair."""
+
+    DOPRI5 = 0
+    DOP853 = 1
+
+
+class EvalTarget(enum.IntEnum):
+    """The generated function ``hf_eval`` evaluates row-wise."""
+
+    COSTS = 0  # M per row
+    CLEAR = 1  # body clearances
+    SAMPLE = 2  # the held sensor block
+    RHS = 3  # the flow, with the context's held vector
+    GOAL = 4
+
+
+class TimedFunction(enum.IntEnum):
+    """The function ``hf_time_fn`` times."""
+
+    RHS = 0
+    SAMPLE = 1
+    EVENTS = 2
+
+
+class EventColumn(enum.IntEnum):
+    """Columns of one row of the event buffer ``hf_run`` fills (``HF_N_EVCOL`` doubles)."""
+
+    T = 0
+    SOURCE = 1  # mode before; -1 for a terminal event (collision, goal)
+    TARGET = 2  # mode after; for a terminal event the clearance (or goal) index
+    GUARD_RATE = 3  # d h_{source,target}/dt at the switch; NaN for a terminal event
+
+
+# enumeration -> prefix of its C names
+ENUMS: dict[type[enum.IntEnum], str] = {
+    Option: "OPT", Status: "STATUS", Counter: "GET", FailKind: "FAIL", Method: "METHOD",
+    EvalTarget: "EVAL", TimedFunction: "TIME", EventColumn: "EVCOL",
+}
+
+
+def c_name(member: enum.IntEnum) -> str:
+    """The C spelling of ``member`` (``Option.RTOL`` -> ``HF_OPT_RTOL``)."""
+    return f"HF_{ENUMS[type(member)]}_{member.name}"
+
+
+def header() -> str:
+    """The text of ``hf_abi.h``: :data:`ABI_VERSION` and every enumeration as ``#define`` s."""
+    lines = ["/* hf_abi.h: generated by hybridform.simulation._abi.header(); do not edit.",
+             " * The C interface of the stepper: option slots, status codes, hf_get readings,",
+             " * failure kinds, methods, hf_eval / hf_time_fn selectors and event-row columns. */",
+             "#ifndef HF_ABI_H", "#define HF_ABI_H", "", f"#define HF_ABI_VERSION {int(ABI_VERSION)}"]
+    for cls, prefix in ENUMS.items():
+        doc = (cls.__doc__ or "").strip().splitlines()[0].replace("``", "")
+        lines += ["", f"/* {cls.__name__}: {doc} */"]
+        lines += [f"#define {c_name(m)} {int(m)}" for m in cls]
+        if sorted(int(m) for m in cls) == list(range(len(cls))):  # a count only where the codes are 0..n-1
+            lines.append(f"#define HF_N_{prefix} {len(cls)}")
+    lines += ["", "#endif", ""]
+    return "\n".join(lines)

@@ -1,0 +1,48 @@
+/* Types shared by events.c and hybrid.c (internal to the stepper's one translation unit,
+ * stepper.c): the integrator context and the wrappers of the generated functions. */
+#ifndef HF_STEPPER_H
+#define HF_STEPPER_H
+
+#include "hf_abi.h"
+#include "hf_gen.h"
+#include "rk.h"
+
+typedef struct hf_ctx {
+    int nz, np, M, nc, ne, nsub, hold, has_goal, ns, sampled_ctrl;
+    double rtol, atol, hmax, tfinal, sample_dt, out_dt, hyst, dwell, chat_win;
+    long chat_count, max_steps, max_events;
+    /* hybrid state */
+    double t, h, t0;
+    int mode;
+    double *z, *p;
+    long k_sample, k_out;
+    double dwell_end;
+    int in_dwell;
+    double *hist; long nhist; /* switch times, ring of size chat_count */
+    /* work */
+    double *prm; int nprm; /* run-time constants k */
+    hf_rk rk; /* the Runge-Kutta pair; its step start is z */
+    double *eprev, *ecur, *emid, *G, *yloc, *eloc;
+    double t_last_out;
+    const casadi_real **arg; casadi_real **res; casadi_int *iw; casadi_real *w;
+    /* stats */
+    long nsteps, nrej, nfev, nevents, nsamples, nroot, nevf;
+    int status;
+    double fail_t, fail_h;
+    int fail_kind; /* an HF_FAIL_* */
+} hf_ctx;
+
+/* the three inputs of every generated function: state, held vector, run-time constants */
+#define HF_ARGS(c, zz) ((c)->arg[0] = (zz), (c)->arg[1] = (c)->p, (c)->arg[2] = (c)->prm)
+
+/* hybrid.c: the generated functions, called with the context's held vector */
+static void f_rhs(hf_ctx *c, const double *z, double *out);
+static void f_sample(hf_ctx *c, const double *z);
+static void f_control(hf_ctx *c, const double *z);
+
+/* events.c */
+static void f_events(hf_ctx *c, const double *z, double *e);
+static int find_event(hf_ctx *c, double h, double *th);
+static double refine(hf_ctx *c, int q, double th, double h);
+
+#endif
