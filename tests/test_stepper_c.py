@@ -1,0 +1,428 @@
+"""The C stepper on its own: its tableaux, its convergence order, its interface, and a
+sanitized build of the whole loop.
+
+* The DOP853 and Dormand–Prince 5(4) coefficients in ``csrc/rk.c`` equal scipy's to the
+  last bit (reference: ``scipy.integrate._ivp.dop853_coefficients`` and
+  ``scipy.integrate._ivp.rk.RK45``) and satisfy the order conditions.
+* Convergence order on ``ż = A z`` against ``expm(A t) z0``, with fixed steps: ``rk.c``
+  is compiled with a hand-written linear right-hand side into a small test library
+  (the stepper's ``hf_rk_rhs`` hook), so the steps under test are the stepper's own.
+* A library built for another interface version is refused; the version is in the key.
+* A C driver built with ``-Wall -Wextra -Werror -fsanitize=address,undefined`` runs
+  ``rk.c`` + ``events.c`` + ``hybrid.c`` on small models and must exit cleanly.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg
+from scipy.integrate._ivp import dop853_coefficients as d853
+from scipy.integrate._ivp.rk import RK45
+
+import hybridform as hf
+from hybridform.errors import SimulationError
+from hybridform.simulation import _abi
+from hybridform.simulation import _dynamics as dynamics
+from hybridform.simulation import _engine as engine
+from hybridform.simulation._abi import Method, Option, Status
+
+CSRC = Path(engine.__file__).with_name("csrc")
+RK_C = (CSRC / "rk.c").read_text()
+CC = shutil.which("gcc") or shutil.which("cc")
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (gcc or cc)")
+
+
+# --- the tableaux --------------------------------------------------------------------
+
+def _c_array(name: str) -> np.ndarray:
+    """The literals of ``static const double NAME[...] = {...};`` in rk.c, parsed with float()."""
+    m = re.search(rf"static const double {name}((?:\[\d+\])+) = \{{(.*?)\}};", RK_C, re.S)
+    assert m, f"{name} not found in rk.c"
+    dims = [int(x) for x in re.findall(r"\d+", m.group(1))]
+    vals = [float(x) for x in re.findall(r"-?\d+\.\d*(?:[eE][-+]?\d+)?", m.group(2))]
+    return np.array(vals).reshape(dims)
+
+
+def _c_fractions(function: str) -> dict[str, float]:
+    """Named coefficients ``x = p / q`` of a C function in rk.c, as C folds them: the
+    correctly rounded quotient of two exact doubles (IEEE division; Python's ``/`` is the same)."""
+    body = RK_C[RK_C.index(function):]
+    body = body[:body.index("\n}\n")]
+    return {n: float(p) / float(q) for n, p, q in re.findall(r"\b(\w+) = (-?\d+\.\d*) / (\d+\.\d*)", body)}
+
+
+def test_dop853_coefficients_equal_scipy_to_the_last_bit():
+    # reference: scipy's coefficients; tolerance 0 — the C literals were printed with repr,
+    # which round-trips, so float() of them must give the very doubles scipy holds
+    n = d853.N_STAGES
+    assert np.array_equal(_c_array("D8_A"), d853.A[:n, :n])
+    assert np.array_equal(_c_array("D8_B"), d853.B)
+    assert np.array_equal(_c_array("D8_E3"), d853.E3)
+    assert np.array_equal(_c_array("D8_E5"), d853.E5)
+
+
+def test_dopri5_coefficients_equal_scipy_to_the_last_bit():
+    # reference: scipy's RK45 (A, B, E, and the last column of P, Hairer's dense-output
+    # d_j); tolerance 0: both sides are the correctly rounded quotients of the same integers
+    a = _c_fractions("static double dp_step")
+    A = np.zeros((6, 5))
+    for name, v in a.items():
+        if name[0] == "a" and name[1] != "7":
+            A[int(name[1]) - 1, int(name[2]) - 1] = v
+    assert np.array_equal(A, RK45.A)
+    B = np.array([a.get(f"a7{j}", 0.0) for j in range(1, 7)])
+    assert np.array_equal(B, RK45.B)
+    E = np.array([-a.get(f"e{j}", 0.0) for j in range(1, 8)])  # rk.c keeps e = -E
+    assert np.array_equal(E, RK45.E)
+    d = _c_fractions("static void rk_dense_prepare")
+    D = np.array([d.get(f"d{j}", 0.0) for j in range(1, 8)])
+    assert np.array_equal(D, RK45.P[:, 3])
+
+
+@pytest.mark.parametrize("method", ["dop853", "dopri5"])
+def test_order_conditions(method):
+    """Row sums of A equal the nodes c; Σ b c^(k-1) = 1/k for k = 1..p (the quadrature
+    conditions of order p; k = 1, 2 are Σb = 1 and Σb·c = 1/2).
+    Tolerance 1e-15 relative to the sum of |terms|: every coefficient is a rational
+    rounded to a double (relative error ≤ 2^-53 ≈ 1.1e-16), and fsum adds them exactly,
+    so the residual is bounded by ≈1.1e-16 Σ|terms|; 1e-15 leaves a factor 9 and still
+    catches any mistyped digit (DOP853's rows have entries up to 43, so an absolute 1e-15
+    would be below their rounding)."""
+    if method == "dop853":
+        n = d853.N_STAGES
+        A, B, C, p = _c_array("D8_A"), _c_array("D8_B"), d853.C[:n], 8
+    else:
+        a = _c_fractions("static double dp_step")
+        A = np.zeros((6, 6))
+        for name, v in a.items():
+            if name[0] == "a" and name[1] != "7":
+                A[int(name[1]) - 1, int(name[2]) - 1] = v
+        B, C, p = np.array([a.get(f"a7{j}", 0.0) for j in range(1, 7)]), RK45.C, 5
+    for i in range(len(C)):
+        assert abs(math.fsum(A[i]) - C[i]) <= 1e-15 * max(1.0, math.fsum(abs(A[i]))), i
+    for k in range(1, p + 1):
+        terms = B * C ** (k - 1)
+        assert abs(math.fsum(terms) - 1.0 / k) <= 1e-15 * max(1.0, math.fsum(abs(terms))), k
+
+
+# --- convergence order, with the stepper's own steps -----------------------------------
+
+_RK_DRIVER = r"""
+#include <string.h>
+#include "rk.c"
+
+typedef struct { int n; const double *A; } linear;
+
+/* zdot = A z (row-major A) */
+static void hf_rk_rhs(void *user, const double *z, double *zdot) {
+    const linear *L = (const linear *)user;
+    int i, j;
+    for (i = 0; i < L->n; i++) {
+        double s = 0.0;
+        for (j = 0; j < L->n; j++) s += L->A[i * L->n + j] * z[j];
+        zdot[i] = s;
+    }
+}
+
+/* nsteps fixed steps of size h from z0; the step ends to ends (nsteps x n), the dense
+ * output at theta of every step to mid (nsteps x n); 0 on success */
+int rk_fixed(int method, double h, int nsteps, int n, const double *A, const double *z0, double theta,
+             double *ends, double *mid) {
+    linear L = {n, A};
+    hf_rk r;
+    int s;
+    memset(&r, 0, sizeof r);
+    r.n = n; r.method = method; r.rtol = 1.0; r.atol = 1.0; r.user = &L;
+    r.y = (double *)malloc(sizeof(double) * n);
+    if (!r.y || rk_setup(&r) != 0) return -1;
+    memcpy(r.y, z0, sizeof(double) * n);
+    for (s = 0; s < nsteps; s++) {
+        (void)rk_step(&r, h); /* the error norm is not used: fixed steps */
+        rk_dense_prepare(&r, h);
+        rk_dense(&r, theta, mid + (size_t)s * n);
+        memcpy(r.y, r.y1, sizeof(double) * n);
+        memcpy(r.k[0], r.k[r.klast], sizeof(double) * n);
+        memcpy(ends + (size_t)s * n, r.y, sizeof(double) * n);
+    }
+    rk_release(&r);
+    free(r.y);
+    return 0;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def rk_lib(tmp_path_factory):
+    if CC is None:
+        pytest.skip("no C compiler (gcc or cc)")
+    d = tmp_path_factory.mktemp("rk")
+    for name in ("rk.c", "rk.h"):
+        shutil.copy(CSRC / name, d / name)
+    (d / "hf_abi.h").write_text(_abi.header())
+    (d / "rk_driver.c").write_text(_RK_DRIVER)
+    # the library's flags for the stepper (-O3) plus warnings as errors
+    cmd = [CC, "-O3", "-fPIC", "-fno-math-errno", "-Wall", "-Wextra", "-Werror", "-shared", "-I", str(d),
+           str(d / "rk_driver.c"), "-o", str(d / "rk.so"), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    lib = ctypes.CDLL(str(d / "rk.so"))
+    P = ctypes.POINTER(ctypes.c_double)
+    lib.rk_fixed.restype = ctypes.c_int
+    lib.rk_fixed.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_int, ctypes.c_int, P, P, ctypes.c_double, P, P]
+    return lib
+
+
+# a lightly damped oscillator driven by a decaying mode (eigenvalues -0.8 ± 16i, -4), over
+# T = 1 (2.5 periods): fast enough that the finest DOP853 error (≈5e-12) stays two decades
+# above the rounding floor of this system (≈4e-14, where the error stops decreasing)
+_A = np.array([[0.0, 16.0, 0.0], [-16.0, -1.6, 4.0], [0.0, 0.0, -4.0]])
+_Z0 = np.array([1.0, 0.0, 0.5])
+_T = 1.0
+
+
+def _errors(lib, method: Method, n_steps: int, theta: float = 0.5) -> tuple[float, float]:
+    """Max-norm errors at t = T and of the dense output at theta of every step."""
+    P = ctypes.POINTER(ctypes.c_double)
+    A = np.ascontiguousarray(_A)
+    ends, mid = np.empty((n_steps, 3)), np.empty((n_steps, 3))
+    h = _T / n_steps
+    rc = lib.rk_fixed(int(method), h, n_steps, 3, A.ctypes.data_as(P), _Z0.ctypes.data_as(P), theta,
+                      ends.ctypes.data_as(P), mid.ctypes.data_as(P))
+    assert rc == 0
+    exact = lambda t: scipy.linalg.expm(_A * t) @ _Z0  # noqa: E731
+    end_err = np.max(np.abs(ends[-1] - exact(_T)))
+    mid_err = max(np.max(np.abs(mid[s] - exact((s + theta) * h))) for s in range(n_steps))
+    return float(end_err), float(mid_err)
+
+
+def _slope(hs, errs) -> float:
+    return float(np.polyfit(np.log(hs), np.log(errs), 1)[0])
+
+
+@pytest.mark.parametrize(("method", "order", "n0"), [(Method.DOP853, 8, 4), (Method.DOPRI5, 5, 16)])
+def test_convergence_order_with_fixed_steps(rk_lib, method, order, n0):
+    """Reference: expm(A t) z0. Fixed steps h0 / 2^k, k = 0..4 (halved four times); the
+    least-squares slope of log(error) against log(h) is the order: 8 ± 0.5 for DOP853,
+    5 ± 0.5 for DOPRI5 (±0.5: the pre-asymptotic coarsest step, h|λ| = 4, shifts the fit
+    by a few tenths; measured 8.16 and 5.08). The step counts keep the finest error
+    (≈5e-12 for DOP853, ≈2e-9 for DOPRI5) far above the rounding floor (≈4e-14).
+    Dense output (at θ = 0.5 of every step): DOPRI5's continuous extension has order 4,
+    DOP853's cubic Hermite interpolant local error O(h^4): slope ≥ 4 − 0.5 for both
+    (measured 3.83 for DOP853, 5.10 for DOPRI5)."""
+    ns = [n0 * 2**k for k in range(5)]
+    hs = [_T / n for n in ns]
+    errs = [_errors(rk_lib, method, n) for n in ns]
+    end, mid = [e[0] for e in errs], [e[1] for e in errs]
+    assert min(end) > 1e-12, end  # above the rounding floor: the slope measures truncation
+    assert abs(_slope(hs, end) - order) <= 0.5, (end, _slope(hs, end))
+    assert _slope(hs, mid) >= 3.5, (mid, _slope(hs, mid))
+
+
+# --- the interface version -----------------------------------------------------------
+
+_THREE = """
+name = "three"
+[team]
+robots = 3
+dynamics = "single_integrator"
+radius = 0.1
+initial = [[0.0, 0.0], [1.6, 0.1], [0.3, 1.5]]
+[formations.unit]
+distances = [[1, 2, 1.0], [1, 3, 1.0], [2, 3, 1.0]]
+gain = 0.5
+cost_offset = 0.2
+[formations.larger]
+distances = [[1, 2, 1.02], [1, 3, 1.02], [2, 3, 1.02]]
+gain = 0.5
+cost_scale = 10.0
+[[obstacles]]
+center = [8.0, 8.0]
+radius = 0.3
+[simulation]
+t_final = 2.0
+"""
+
+# a robot drives into an obstacle on its way to the goal (tests/test_simulate.py's
+# closed-form collision case): exercises the clearance and goal events
+_COLLIDE = """
+name = "collide"
+[team]
+robots = 2
+dynamics = "single_integrator"
+radius = 0.1
+initial = [[0.0, 0.0], [0.0, 5.0]]
+[formations.f]
+distances = [[1, 2, 5.0]]
+gain = 1e-15
+[goal]
+position = [3.0, 0.0]
+stop_radius = 0.5
+smoothing = 0.05
+[[obstacles]]
+center = [1.0, 0.0]
+radius = 0.3
+[simulation]
+t_final = 10.0
+"""
+
+
+def test_header_names_every_member():
+    text = _abi.header()
+    assert f"#define HF_ABI_VERSION {_abi.ABI_VERSION}" in text
+    for cls in _abi.ENUMS:
+        for m in cls:
+            assert f"#define {_abi.c_name(m)} {int(m)}\n" in text
+    # the option vector is indexed by the members' values: they must be 0..n-1
+    assert [int(o) for o in Option] == list(range(len(Option)))
+    assert f"#define HF_N_OPT {len(Option)}\n" in text
+    assert "continuous_sonar".upper() not in Option.__members__  # never read by the C
+
+
+@needs_cc
+def test_library_of_another_interface_version_is_refused(tmp_path, monkeypatch):
+    model = hf.loads(_THREE)
+    cache = engine.EngineCache()
+    eng = cache.compile(model, cache=tmp_path)
+    assert eng.lib.hf_abi_version() == _abi.ABI_VERSION
+    monkeypatch.setattr(_abi, "ABI_VERSION", _abi.ABI_VERSION + 1)
+    with pytest.raises(SimulationError, match=r"built for interface version \d+, this hybridform expects "
+                                              r"interface version \d+; delete the file"):
+        engine._load(eng.path)
+    # the version is part of the key: the same structure under the new version is a new
+    # library, built (not the old one loaded and refused)
+    other = engine.EngineCache().compile(model, cache=tmp_path)
+    assert other.path != eng.path and not other.cached
+    assert other.lib.hf_abi_version() == _abi.ABI_VERSION
+
+
+# --- a sanitized build of the whole loop ---------------------------------------------
+
+_DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "hf_abi.h"
+#include "hf_gen.h"
+
+typedef struct hf_ctx hf_ctx;
+hf_ctx *hf_new(const double *o);
+void hf_free(hf_ctx *c);
+int hf_set_params(hf_ctx *c, const double *k);
+int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_held);
+int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, int *on, double *ev, int evcap,
+           int *evn);
+double hf_get(hf_ctx *c, int what);
+int hf_eval(hf_ctx *c, int which, const double *Z, int rows, double *out);
+void hf_state(hf_ctx *c, double *z, double *p);
+int hf_abi_version(void);
+
+/* small buffers on purpose: the loop must return HF_STATUS_BUFFER and resume */
+#define CAP 24
+#define EVCAP 3
+
+int main(void) {
+    double o[HF_N_OPT];
+    static const double k[] = {PARAMS};
+    static const double z0[] = {Z0};
+    int nz = (int)hf_rhs_sparsity_in(0)[0], np = (int)hf_rhs_sparsity_in(1)[0];
+    int M = (int)hf_costs_sparsity_out(0)[0];
+    double *held = calloc((size_t)(np - M), sizeof(double)), *G = calloc((size_t)M, sizeof(double));
+    double *oz = calloc((size_t)CAP * nz, sizeof(double)), ot[CAP], ev[EVCAP * HF_N_EVCOL];
+    double *zs = calloc((size_t)nz, sizeof(double)), *ps = calloc((size_t)np, sizeof(double));
+    int om[CAP], on = 0, evn = 0, mode = 0, j, status, rows = 0, chunk;
+    hf_ctx *c;
+    if (hf_abi_version() != HF_ABI_VERSION) return 3;
+OPTIONS
+    c = hf_new(o);
+    if (!c || !held || !G || !oz || !zs || !ps) return 2;
+    hf_set_params(c, k);
+    hf_eval(c, HF_EVAL_SAMPLE, z0, 1, held);
+    hf_eval(c, HF_EVAL_COSTS, z0, 1, G);
+    for (j = 1; j < M; j++) if (G[j] < G[mode]) mode = j;
+    hf_init(c, 0.0, z0, mode, held);
+    status = HF_STATUS_RUNNING;
+    for (chunk = 1; chunk <= 4 && (status == HF_STATUS_RUNNING || status == HF_STATUS_BUFFER); chunk++) {
+        double t_stop = o[HF_OPT_T_FINAL] * chunk / 4;
+        do {
+            status = hf_run(c, t_stop, ot, oz, om, CAP, &on, ev, EVCAP, &evn);
+            rows += on;
+            for (j = 0; j < evn; j++)
+                printf("event %.17g %d %d\n", ev[j * HF_N_EVCOL + HF_EVCOL_T], (int)ev[j * HF_N_EVCOL + HF_EVCOL_SOURCE],
+                       (int)ev[j * HF_N_EVCOL + HF_EVCOL_TARGET]);
+        } while (status == HF_STATUS_BUFFER);
+    }
+    hf_state(c, zs, ps);
+    printf("status %d rows %d steps %.0f t %.17g\n", status, rows, hf_get(c, HF_GET_STEPS), hf_get(c, HF_GET_T));
+    hf_free(c);
+    free(held); free(G); free(oz); free(zs); free(ps);
+    return 0;
+}
+"""
+
+_SANITIZE = ["-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
+
+
+def _c_list(values) -> str:
+    return ", ".join(repr(float(v)) for v in values)
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize(("text", "method"), [(_THREE, "dop853"), (_COLLIDE, "dopri5")])
+def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
+    """rk.c + events.c + hybrid.c under AddressSanitizer and UBSan, with the stepper's
+    warnings as errors. The CasADi-generated hf_gen.c is compiled with the sanitizers
+    but without -Werror (generated code is not ours to fix). The run must exit 0 with no
+    sanitizer report, and reproduce the library's switch times and termination to 1e-9 s
+    (same arithmetic; the tolerance only allows for the different optimisation level)."""
+    model = hf.loads(text)
+    funcs = dynamics.build(dynamics.structure(model))
+    engine._generate(funcs, tmp_path)
+    engine._write_stepper(tmp_path)
+    ref = hf.simulate(model, method=method)
+    sim, sw = model.simulation, model.switching
+    # what simulate() passes for a model with nothing held (no sonar, no sensing range)
+    opts = {Option.RTOL: sim.rtol, Option.ATOL: sim.atol, Option.H0: 0.01, Option.HMAX: 0.05,
+            Option.T_FINAL: sim.t_final, Option.SAMPLE_DT: 0.05, Option.OUT_DT: 0.05,
+            Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell, Option.CHATTER_WINDOW: model.switching.chatter_window,
+            Option.CHATTER_COUNT: model.switching.chatter_count, Option.MAX_STEPS: sim.max_steps,
+            Option.MAX_EVENTS: sim.max_events, Option.NSUB: 4, Option.HOLD: 0.0,
+            Option.HAS_GOAL: float(model.goal is not None), Option.SAMPLED_CONTROL: 0.0,
+            Option.METHOD: float(Method[method.upper()])}
+    z0 = np.array(model.team.initial, dtype=float)[:, :funcs.layout.d].ravel()
+    src = (_DRIVER.replace("PARAMS", _c_list(dynamics.parameters(model).values) or "0.0")
+           .replace("Z0", _c_list(z0))
+           .replace("OPTIONS", "\n".join(f"    o[{_abi.c_name(k)}] = {float(v)!r};" for k, v in opts.items())))
+    (tmp_path / "driver.c").write_text(src)
+    strict = ["-Wall", "-Wextra", "-Werror"]
+    cmds = [
+        [CC, *_SANITIZE, "-c", "hf_gen.c", "-o", "hf_gen.o"],
+        [CC, *_SANITIZE, *strict, "-I", ".", "-c", "stepper.c", "-o", "stepper.o"],
+        [CC, *_SANITIZE, *strict, "-I", ".", "-c", "driver.c", "-o", "driver.o"],
+        [CC, *_SANITIZE, "hf_gen.o", "stepper.o", "driver.o", "-o", "driver", "-lm"],
+    ]
+    for cmd in cmds:
+        proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+        assert proc.returncode == 0, (cmd, proc.stderr)
+    env = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0", "UBSAN_OPTIONS": "print_stacktrace=1"}
+    proc = subprocess.run(["./driver"], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "Sanitizer" not in proc.stderr and "runtime error" not in proc.stderr, proc.stderr
+    lines = proc.stdout.splitlines()
+    events = [line.split() for line in lines if line.startswith("event ")]
+    status = int(lines[-1].split()[1])
+    switches = [(float(t), int(a), int(b)) for _, t, a, b in events if int(a) >= 0]
+    assert [(a, b) for _, a, b in switches] == [(e.source_index, e.target_index) for e in ref.events]
+    for (t, _, _), e in zip(switches, ref.events):
+        assert abs(t - e.t) <= 1e-9
+    expected = {"final_time": Status.FINAL, "collision": Status.COLLISION, "goal_reached": Status.GOAL}
+    assert status == expected[ref.termination.key]
+    if ref.termination.key == "collision":
+        assert abs(float(events[-1][1]) - ref.t[-1]) <= 1e-9
