@@ -33,9 +33,12 @@ Model-wide: ``costs`` x → (M, 1) every ``G_j``; ``guards`` x → (M, M) with e
 ``(j, k) = h_jk = G_k − G_j`` — the guard from mode j to mode k is crossed when
 ``h_jk`` goes from positive to negative. ``guard(j, k)`` gives it as its own function.
 
-:func:`parametric_formation` derives ``grad``, ``G`` and ``flow`` by the same formulas with
-the formation's numbers (Δ, τ, cost scale and offset) as an input ``theta`` instead of
-constants — what the simulator compiles, so one library serves every value of them.
+One derivation serves both uses. ``_derive`` builds every quantity above once, with the
+formation's numbers (Δ, τ, cost scale and offset) as a symbolic input ``theta``;
+:func:`parametric_formation` wraps those expressions as functions of ``theta`` (what the
+simulator compiles, so one library serves every value of them) and :func:`build_formation`
+substitutes the declared numbers into the same expressions (what ``build`` and the certifier
+use; CasADi folds the constants, so nothing is evaluated twice at run time).
 """
 
 from __future__ import annotations
@@ -57,20 +60,71 @@ def positions_symbol(n: int, name: str = "x") -> ca.SX:
     return ca.SX.sym(name, n, 2)
 
 
-def _pair_terms(f: Formation, x: ca.SX, distances=None, weights=None):
-    """Squared-distance errors and pair terms, one per unordered pair, as SX.
-
-    ``distances`` / ``weights`` default to the declared Δ_e / τ_e (numbers); the
-    parametric functions pass SX symbols instead, so the formula exists once."""
-    distances = f.distances if distances is None else distances
-    weights = f.weights if weights is None else weights
+def _pair_terms(f: Formation, x: ca.SX, distances: ca.SX, weights: ca.SX):
+    """Squared distances and pair terms ``W_e = 2 τ_e (ρ_e² − Δ_e²)²``, one per unordered
+    pair, as lists of SX; ``distances`` and ``weights`` are the (E, 1) blocks of ``theta``."""
+    # Δ² and 2τ as whole columns: two CasADi calls instead of 2E (the same nodes).
+    d2 = ca.vertsplit(distances * distances) if f.pairs else []
+    c = ca.vertsplit(2.0 * weights) if f.pairs else []
     rho2, w = [], []
-    for (i, k), d, tau in zip(f.pairs, distances, weights, strict=True):
+    for q, (i, k) in enumerate(f.pairs):
         diff = x[i, :] - x[k, :]
         r2 = ca.dot(diff, diff)
         rho2.append(r2)
-        w.append(2.0 * tau * (r2 - d * d) ** 2)
+        w.append(c[q] * (r2 - d2[q]) ** 2)
     return rho2, w
+
+
+def _descend(n: int, pairs, dW: list, gain_ik: list, gain_ki: list) -> ca.SX:
+    """``ẋ_i = −Σ_k γ_ik ∂W_ik/∂x_i`` from the pair gradients ``dW[e] = ∂W_e/∂x_i``
+    (``∂W_e/∂x_k = −dW[e]``: pair terms depend on ``x_i − x_k`` only)."""
+    xdot = ca.SX.zeros(n, 2)
+    for e, (i, k) in enumerate(pairs):
+        xdot[i, :] = xdot[i, :] - gain_ik[e] * dW[e]
+        xdot[k, :] = xdot[k, :] + gain_ki[e] * dW[e]
+    return xdot
+
+
+def _derive(f: Formation, n: int) -> dict:
+    """The one derivation of every formation quantity, with the formation's numbers as the
+    symbol ``theta`` (layout of :meth:`ParametricFormation.values`).
+
+    Returns the symbols ``x`` (N, 2), ``theta``, ``gamma`` (N, N), ``delta`` and the SX
+    expressions of :class:`ParametricFormation`'s functions (``flow_all``: every pair sensed;
+    ``flow``: range-limited). :func:`build_formation` substitutes the declared numbers for
+    ``theta`` in these, so both uses share this graph."""
+    e = len(f.pairs)
+    x = positions_symbol(n)
+    xf = ca.vec(x)  # column-major flat view: x[i, c] ↔ xf[c * n + i]
+    theta = ca.SX.sym("theta", 2 * e + 2)
+    gamma = ca.SX.sym("gamma", n, n)
+    delta = ca.SX.sym("delta")
+    rho2, w = _pair_terms(f, x, theta[:e], theta[e:2 * e])
+    W = ca.vertcat(*w) if w else ca.SX(0, 1)
+    V = ca.sum1(W) if w else ca.SX(0.0)
+    grad = ca.reshape(ca.gradient(V, xf), n, 2)
+    dW_rows = [ca.reshape(ca.gradient(w[q], xf), n, 2)[i, :] for q, (i, _k) in enumerate(f.pairs)]
+    dW = ca.vertcat(*dW_rows) if dW_rows else ca.SX(0, 2)
+    G = theta[2 * e] * V + theta[2 * e + 1]
+    # Limited range: a pair is sensed iff ‖x_i − x_k‖ ≤ δ (compared squared: no sqrt
+    # kink at coincident robots). Both robots see each other (equal ranges, Sec. 5).
+    inrange = [ca.if_else(r2 <= delta * delta, 1.0, 0.0) for r2 in rho2]
+    vloc = [ca.SX(0.0)] * n
+    for q, (i, k) in enumerate(f.pairs):
+        vloc[i] = vloc[i] + inrange[q] * w[q]
+        vloc[k] = vloc[k] + inrange[q] * w[q]
+    V_local = ca.vertcat(*vloc)
+    # The flow with every pair sensed (the simulator masks gamma itself); the range-limited
+    # flow is the same flow with the gains of out-of-range pairs set to 0.
+    flow_all = _descend(n, f.pairs, dW_rows, [gamma[i, k] for i, k in f.pairs], [gamma[k, i] for i, k in f.pairs])
+    flow = flow_all
+    if f.pairs:
+        rows, cols = [i for i, _k in f.pairs], [k for _i, k in f.pairs]
+        mask = ca.SX.triplet(rows + cols, cols + rows, ca.vertcat(*inrange, *inrange), n, n)
+        flow = ca.substitute(flow_all, gamma, ca.densify(mask * gamma))
+    dWdt = ca.jtimes(W, xf, ca.vec(flow)) if w else ca.SX(0, 1)
+    return dict(x=x, theta=theta, gamma=gamma, delta=delta, V=V, grad=grad, W=W, dW=dW, G=G,
+                V_local=V_local, flow_all=flow_all, flow=flow, dWdt=dWdt)
 
 
 @dataclass(frozen=True)
@@ -94,52 +148,31 @@ class FormationFunctions:
         return {k: getattr(self, k) for k in ("V", "grad", "W", "dW", "G", "V_local", "flow", "dWdt")}
 
 
+# Ports of each function after its ``theta`` input is fixed (shared by both builders).
+_PORTS = {
+    "V": (["x"], "V"), "grad": (["x"], "grad"), "W": (["x"], "W"), "dW": (["x"], "dW"), "G": (["x"], "G"),
+    "V_local": (["x", "delta"], "V_local"), "flow": (["x", "gamma", "delta"], "xdot"),
+    "dWdt": (["x", "gamma", "delta"], "dWdt"),
+}
+
+
 def build_formation(f: Formation, n: int) -> FormationFunctions:
-    """Derive every function of formation ``f`` for a team of ``n`` robots."""
+    """Derive every function of formation ``f`` for a team of ``n`` robots, with its numbers
+    (Δ, τ, cost scale and offset) as constants.
+
+    These are the expressions of :func:`parametric_formation` (one derivation, ``_derive``)
+    with ``theta = ParametricFormation.values(f)`` substituted; CasADi folds the constants,
+    so the graphs are the ones a direct construction with numbers would give."""
     t0 = time.perf_counter()
-    x = positions_symbol(n)
-    xf = ca.vec(x)  # column-major flat view: x[i, c] ↔ xf[c * n + i]
-    delta = ca.SX.sym("delta")
-    gamma = ca.SX.sym("gamma", n, n)
-    rho2, w = _pair_terms(f, x)
-    W = ca.vertcat(*w)
-    V = ca.sum1(W)
-    grad = ca.reshape(ca.gradient(V, xf), n, 2)
-    dW_rows = []
-    for e, (i, _k) in enumerate(f.pairs):
-        g = ca.reshape(ca.gradient(w[e], xf), n, 2)
-        dW_rows.append(g[i, :])
-    dW = ca.vertcat(*dW_rows)
-    G = f.cost_scale * V + f.cost_offset
-    # Limited range: a pair is sensed iff ‖x_i − x_k‖ ≤ δ (compared squared: no sqrt
-    # kink at coincident robots). Both robots see each other (equal ranges, Sec. 5).
-    inrange = [ca.if_else(r2 <= delta * delta, 1.0, 0.0) for r2 in rho2]
-    vloc = [0] * n
-    for e, (i, k) in enumerate(f.pairs):
-        vloc[i] = vloc[i] + inrange[e] * w[e]
-        vloc[k] = vloc[k] + inrange[e] * w[e]
-    V_local = ca.vertcat(*[ca.SX(v) if isinstance(v, int) else v for v in vloc])
-    # Directed-gain flow: robot i descends each sensed pair term with its own gain.
-    xdot = ca.SX.zeros(n, 2)
-    for e, (i, k) in enumerate(f.pairs):
-        gi = dW[e, :]  # ∂W_e/∂x_i ; ∂W_e/∂x_k = −gi (pair terms depend on x_i − x_k)
-        xdot[i, :] = xdot[i, :] - inrange[e] * gamma[i, k] * gi
-        xdot[k, :] = xdot[k, :] + inrange[e] * gamma[k, i] * gi
-    dWdt = ca.jtimes(W, xf, ca.vec(xdot))
-    mk = lambda fn, ins, outs, ni, no: ca.Function(function_name(fn, f.name), ins, outs, ni, no)  # noqa: E731
-    out = FormationFunctions(
-        name=f.name, n=n, pairs=tuple(f.pairs),
-        V=mk("V", [x], [V], ["x"], ["V"]),
-        grad=mk("grad", [x], [grad], ["x"], ["grad"]),
-        W=mk("W", [x], [W], ["x"], ["W"]),
-        dW=mk("dW", [x], [dW], ["x"], ["dW"]),
-        G=mk("G", [x], [G], ["x"], ["G"]),
-        V_local=mk("V_local", [x, delta], [V_local], ["x", "delta"], ["V_local"]),
-        flow=mk("flow", [x, gamma, delta], [xdot], ["x", "gamma", "delta"], ["xdot"]),
-        dWdt=mk("dWdt", [x, gamma, delta], [dWdt], ["x", "gamma", "delta"], ["dWdt"]),
-        build_seconds=time.perf_counter() - t0,
-    )
-    return out
+    d = _derive(f, n)
+    keys = list(_PORTS)
+    exprs = ca.substitute([d[key] for key in keys], [d["theta"]], [ca.SX(ca.DM(ParametricFormation.values(f)))])
+    fns = {}
+    for key, expr in zip(keys, exprs, strict=True):
+        ins, out = _PORTS[key]
+        fns[key] = ca.Function(function_name(key, f.name), [d[a] for a in ins], [expr], ins, [out])
+    return FormationFunctions(name=f.name, n=n, pairs=tuple(f.pairs), **fns,
+                              build_seconds=time.perf_counter() - t0)
 
 
 @dataclass(frozen=True)
@@ -148,12 +181,14 @@ class ParametricFormation:
     every value of the parameters: :mod:`hybridform.simulation._dynamics`).
 
     ``theta = [Δ_e (E), τ_e (E), cost_scale, cost_offset]`` (pairs in :attr:`pairs` order;
-    :meth:`values` packs it from a :class:`~hybridform.model.spec.Formation`). Same formulas and
-    the same AD derivation as :func:`build_formation`:
+    :meth:`values` packs it from a :class:`~hybridform.model.spec.Formation`). Each function
+    is the :class:`FormationFunctions` one of the same name with ``theta`` as an extra input:
 
-    ``grad(x, theta) → (N, 2)`` ∂V/∂x; ``G(x, theta) → G``;
-    ``flow(x, theta, gamma) → (N, 2)`` the directed-gain flow with every pair sensed
-    (the caller multiplies ``gamma`` by its range mask).
+    ``V``, ``grad``, ``W``, ``dW``, ``G`` take ``(x, theta)``; ``V_local`` takes
+    ``(x, theta, delta)``; ``ranged_flow`` and ``dWdt`` take ``(x, theta, gamma, delta)``
+    (``ranged_flow`` is :attr:`FormationFunctions.flow`). ``flow(x, theta, gamma) → (N, 2)`` is
+    the directed-gain flow with every pair sensed (the caller multiplies ``gamma`` by its
+    range mask).
     """
 
     n: int
@@ -161,6 +196,12 @@ class ParametricFormation:
     grad: ca.Function
     G: ca.Function
     flow: ca.Function
+    V: ca.Function
+    W: ca.Function
+    dW: ca.Function
+    V_local: ca.Function
+    ranged_flow: ca.Function
+    dWdt: ca.Function
 
     @property
     def size(self) -> int:
@@ -174,26 +215,14 @@ class ParametricFormation:
 def parametric_formation(f: Formation, n: int) -> ParametricFormation:
     """The functions of :class:`ParametricFormation` for formation ``f`` (only its pair
     set is used; Δ, τ and the cost are inputs)."""
-    e = len(f.pairs)
-    x = positions_symbol(n)
-    xf = ca.vec(x)
-    theta = ca.SX.sym("theta", 2 * e + 2)
-    gamma = ca.SX.sym("gamma", n, n)
-    _rho2, w = _pair_terms(f, x, [theta[q] for q in range(e)], [theta[e + q] for q in range(e)])
-    V = ca.sum1(ca.vertcat(*w)) if w else ca.SX(0.0)
-    grad = ca.reshape(ca.gradient(V, xf), n, 2)
-    G = theta[2 * e] * V + theta[2 * e + 1]
-    xdot = ca.SX.zeros(n, 2)
-    for q, (i, k) in enumerate(f.pairs):
-        gi = ca.reshape(ca.gradient(w[q], xf), n, 2)[i, :]
-        xdot[i, :] = xdot[i, :] - gamma[i, k] * gi
-        xdot[k, :] = xdot[k, :] + gamma[k, i] * gi
-    return ParametricFormation(
-        n=n, pairs=tuple(f.pairs),
-        grad=ca.Function(function_name("gradp", f.name), [x, theta], [grad], ["x", "theta"], ["grad"]),
-        G=ca.Function(function_name("Gp", f.name), [x, theta], [G], ["x", "theta"], ["G"]),
-        flow=ca.Function(function_name("flowp", f.name), [x, theta, gamma], [xdot], ["x", "theta", "gamma"],
-                         ["xdot"]))
+    d = _derive(f, n)
+    mk = lambda fn, ins, out, expr: ca.Function(  # noqa: E731
+        function_name(fn, f.name), [d[a] for a in ins], [expr], ins, [out])
+    fns = {key: mk(key + "p", [ins[0], "theta", *ins[1:]], out, d[key])
+           for key, (ins, out) in _PORTS.items() if key != "flow"}
+    fns["ranged_flow"] = mk("ranged_flowp", ["x", "theta", "gamma", "delta"], "xdot", d["flow"])
+    fns["flow"] = mk("flowp", ["x", "theta", "gamma"], "xdot", d["flow_all"])
+    return ParametricFormation(n=n, pairs=tuple(f.pairs), **fns)
 
 
 @dataclass(frozen=True)
