@@ -263,9 +263,9 @@ def test_both_builders_and_every_consumer_go_through_the_one_derivation(monkeypa
     calls = []
     real = _formation._derive
 
-    def spy(f, n):
+    def spy(f, n, **kw):
         calls.append(f.name)
-        return real(f, n)
+        return real(f, n, **kw)
 
     monkeypatch.setattr(_formation, "_derive", spy)
     f = _triangle()

@@ -78,20 +78,23 @@ def _pair_terms(f: Formation, x: ca.SX, distances: ca.SX, weights: ca.SX):
 def _descend(n: int, pairs, dW: list, gain_ik: list, gain_ki: list) -> ca.SX:
     """``ẋ_i = −Σ_k γ_ik ∂W_ik/∂x_i`` from the pair gradients ``dW[e] = ∂W_e/∂x_i``
     (``∂W_e/∂x_k = −dW[e]``: pair terms depend on ``x_i − x_k`` only)."""
-    xdot = ca.SX.zeros(n, 2)
+    # One (1, 2) row per robot, stacked once: element access on an SX matrix costs a
+    # Python round trip each, and the nodes are the same.
+    rows = [ca.SX.zeros(1, 2) for _ in range(n)]
     for e, (i, k) in enumerate(pairs):
-        xdot[i, :] = xdot[i, :] - gain_ik[e] * dW[e]
-        xdot[k, :] = xdot[k, :] + gain_ki[e] * dW[e]
-    return xdot
+        rows[i] = rows[i] - gain_ik[e] * dW[e]
+        rows[k] = rows[k] + gain_ki[e] * dW[e]
+    return ca.vertcat(*rows)
 
 
-def _derive(f: Formation, n: int) -> dict:
+def _derive(f: Formation, n: int, *, all_sensed: bool = True) -> dict:
     """The one derivation of every formation quantity, with the formation's numbers as the
     symbol ``theta`` (layout of :meth:`ParametricFormation.values`).
 
     Returns the symbols ``x`` (N, 2), ``theta``, ``gamma`` (N, N), ``delta`` and the SX
-    expressions of :class:`ParametricFormation`'s functions (``flow_all``: every pair sensed;
-    ``flow``: range-limited). :func:`build_formation` substitutes the declared numbers for
+    expressions of :class:`ParametricFormation`'s functions (``flow``: range-limited;
+    ``flow_all``: every pair sensed, ``None`` unless ``all_sensed``, which only the simulator
+    needs). :func:`build_formation` substitutes the declared numbers for
     ``theta`` in these, so both uses share this graph."""
     e = len(f.pairs)
     x = positions_symbol(n)
@@ -114,14 +117,13 @@ def _derive(f: Formation, n: int) -> dict:
         vloc[i] = vloc[i] + inrange[q] * w[q]
         vloc[k] = vloc[k] + inrange[q] * w[q]
     V_local = ca.vertcat(*vloc)
-    # The flow with every pair sensed (the simulator masks gamma itself); the range-limited
-    # flow is the same flow with the gains of out-of-range pairs set to 0.
-    flow_all = _descend(n, f.pairs, dW_rows, [gamma[i, k] for i, k in f.pairs], [gamma[k, i] for i, k in f.pairs])
-    flow = flow_all
-    if f.pairs:
-        rows, cols = [i for i, _k in f.pairs], [k for _i, k in f.pairs]
-        mask = ca.SX.triplet(rows + cols, cols + rows, ca.vertcat(*inrange, *inrange), n, n)
-        flow = ca.substitute(flow_all, gamma, ca.densify(mask * gamma))
+    ik = [gamma[i, k] for i, k in f.pairs]
+    ki = [gamma[k, i] for i, k in f.pairs]
+    # Range-limited flow: the gains of out-of-range pairs are multiplied by 0.
+    flow = _descend(n, f.pairs, dW_rows, [s * g for s, g in zip(inrange, ik, strict=True)],
+                    [s * g for s, g in zip(inrange, ki, strict=True)])
+    # Every pair sensed (the simulator multiplies gamma by its own range mask).
+    flow_all = _descend(n, f.pairs, dW_rows, ik, ki) if all_sensed else None
     dWdt = ca.jtimes(W, xf, ca.vec(flow)) if w else ca.SX(0, 1)
     return dict(x=x, theta=theta, gamma=gamma, delta=delta, V=V, grad=grad, W=W, dW=dW, G=G,
                 V_local=V_local, flow_all=flow_all, flow=flow, dWdt=dWdt)
@@ -164,7 +166,7 @@ def build_formation(f: Formation, n: int) -> FormationFunctions:
     with ``theta = ParametricFormation.values(f)`` substituted; CasADi folds the constants,
     so the graphs are the ones a direct construction with numbers would give."""
     t0 = time.perf_counter()
-    d = _derive(f, n)
+    d = _derive(f, n, all_sensed=False)
     keys = list(_PORTS)
     exprs = ca.substitute([d[key] for key in keys], [d["theta"]], [ca.SX(ca.DM(ParametricFormation.values(f)))])
     fns = {}
@@ -215,7 +217,7 @@ class ParametricFormation:
 def parametric_formation(f: Formation, n: int) -> ParametricFormation:
     """The functions of :class:`ParametricFormation` for formation ``f`` (only its pair
     set is used; Δ, τ and the cost are inputs)."""
-    d = _derive(f, n)
+    d = _derive(f, n, all_sensed=True)
     mk = lambda fn, ins, out, expr: ca.Function(  # noqa: E731
         function_name(fn, f.name), [d[a] for a in ins], [expr], ins, [out])
     fns = {key: mk(key + "p", [ins[0], "theta", *ins[1:]], out, d[key])
