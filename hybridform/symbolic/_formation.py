@@ -87,19 +87,21 @@ def _descend(n: int, pairs, dW: list, gain_ik: list, gain_ki: list) -> ca.SX:
     return ca.vertcat(*rows)
 
 
-def _derive(f: Formation, n: int, *, all_sensed: bool = True) -> dict:
-    """The one derivation of every formation quantity, with the formation's numbers as the
-    symbol ``theta`` (layout of :meth:`ParametricFormation.values`).
+def _derive(f: Formation, n: int, *, theta: ca.SX | None = None, all_sensed: bool = True) -> dict:
+    """The one derivation of every formation quantity, with the formation's numbers as
+    ``theta`` (layout of :meth:`ParametricFormation.values`).
 
-    Returns the symbols ``x`` (N, 2), ``theta``, ``gamma`` (N, N), ``delta`` and the SX
-    expressions of :class:`ParametricFormation`'s functions (``flow``: range-limited;
-    ``flow_all``: every pair sensed, ``None`` unless ``all_sensed``, which only the simulator
-    needs). :func:`build_formation` substitutes the declared numbers for
-    ``theta`` in these, so both uses share this graph."""
+    ``theta`` is the symbol ``theta`` by default (:func:`parametric_formation`);
+    :func:`build_formation` passes the declared numbers as a constant SX column instead, and
+    CasADi folds them while the graph is built (the same nodes as substituting them into the
+    symbolic graph afterwards, without the second pass). Returns the symbols ``x`` (N, 2),
+    ``theta``, ``gamma`` (N, N), ``delta`` and the SX expressions of
+    :class:`ParametricFormation`'s functions (``flow``: range-limited; ``flow_all``: every pair
+    sensed, ``None`` unless ``all_sensed``, which only the simulator needs)."""
     e = len(f.pairs)
     x = positions_symbol(n)
     xf = ca.vec(x)  # column-major flat view: x[i, c] ↔ xf[c * n + i]
-    theta = ca.SX.sym("theta", 2 * e + 2)
+    theta = ca.SX.sym("theta", 2 * e + 2) if theta is None else theta
     gamma = ca.SX.sym("gamma", n, n)
     delta = ca.SX.sym("delta")
     rho2, w = _pair_terms(f, x, theta[:e], theta[e:2 * e])
@@ -163,16 +165,13 @@ def build_formation(f: Formation, n: int) -> FormationFunctions:
     (Δ, τ, cost scale and offset) as constants.
 
     These are the expressions of :func:`parametric_formation` (one derivation, ``_derive``)
-    with ``theta = ParametricFormation.values(f)`` substituted; CasADi folds the constants,
-    so the graphs are the ones a direct construction with numbers would give."""
+    with ``theta = ParametricFormation.values(f)`` as constants; CasADi folds them, so each
+    graph is the parametric one with the numbers substituted."""
     t0 = time.perf_counter()
-    d = _derive(f, n, all_sensed=False)
-    keys = list(_PORTS)
-    exprs = ca.substitute([d[key] for key in keys], [d["theta"]], [ca.SX(ca.DM(ParametricFormation.values(f)))])
+    d = _derive(f, n, theta=ca.SX(ca.DM(ParametricFormation.values(f))), all_sensed=False)
     fns = {}
-    for key, expr in zip(keys, exprs, strict=True):
-        ins, out = _PORTS[key]
-        fns[key] = ca.Function(function_name(key, f.name), [d[a] for a in ins], [expr], ins, [out])
+    for key, (ins, out) in _PORTS.items():
+        fns[key] = ca.Function(function_name(key, f.name), [d[a] for a in ins], [d[key]], ins, [out])
     return FormationFunctions(name=f.name, n=n, pairs=tuple(f.pairs), **fns,
                               build_seconds=time.perf_counter() - t0)
 
