@@ -37,8 +37,9 @@ One derivation serves both uses. ``_derive`` builds every quantity above once, w
 formation's numbers (Δ, τ, cost scale and offset) as a symbolic input ``theta``;
 :func:`parametric_formation` wraps those expressions as functions of ``theta`` (what the
 simulator compiles, so one library serves every value of them) and :func:`build_formation`
-substitutes the declared numbers into the same expressions (what ``build`` and the certifier
-use; CasADi folds the constants, so nothing is evaluated twice at run time).
+runs the same derivation with the declared numbers as a constant ``theta`` (what ``build`` and
+the certifier use; CasADi folds the constants, so each graph is the parametric one with the
+numbers substituted and nothing is computed twice at run time).
 """
 
 from __future__ import annotations
