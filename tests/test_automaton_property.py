@@ -10,7 +10,7 @@ differ by rounding only (≈1e-15 relative); any mis-assigned row between switch
 |ḣ| times the time since the crossing, far above that.
 
 Reference for the costs themselves: the closed form ``G_j = Σ_pairs 2(‖x_i − x_k‖² − Δ²)² + o_j``
-(DESIGN.md §1 with τ = 1 and cost_scale 1), evaluated here in numpy at the initial row.
+(the paper's V with unit weights, cost_scale 1), evaluated here in numpy at the initial row.
 Models of one (robots, formations) structure share one compiled library, so the run
 compiles at most six libraries (cached across runs in HYBRIDFORM_CACHE).
 """

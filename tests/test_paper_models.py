@@ -90,7 +90,16 @@ def test_robustness_rows_follow_the_sweep_summaries():
     assert row["clearance"] == s.min_clearance
 
 
+# The environment reports/paper/README.md was last verified against (byte-identical regeneration);
+# the golden test skips elsewhere (tests/conftest.py). Update it when regenerating the page.
+_PAGE_ENV = {
+    "python": "3.11.7", "numpy": "2.4.6", "scipy": "1.17.1", "casadi": "3.8.2", "machine": "Linux-x86_64",
+    "compiler": "x86_64-linux-gnu-gcc-12 (Debian 12.2.0-14+deb12u1) 12.2.0",
+}
+
+
 @pytest.mark.slow
+@pytest.mark.golden(recorded=_PAGE_ENV)
 def test_committed_reproduction_page_matches_a_regeneration(tmp_path):
     """reports/paper/README.md is what analysis/reproduce_paper.py writes now (same seed,
     same sample count): every number on the page comes from this code, not from an

@@ -17,6 +17,18 @@ import hybridform
 from hybridform.cli._program import main
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "fig5_line_triangle.toml"
+COMMITTED = MODEL.parent.parent / "reports" / "fig5" / "events.json"
+
+
+def _recorded_environment(path: Path) -> dict[str, str]:
+    """The environment the committed report was generated under, from its own provenance
+    block (the golden's record lives beside its values), in the keys of tests/conftest.py."""
+    prov = json.loads(path.read_text(encoding="utf-8"))["provenance"]
+    plat = prov["platform"]
+    arch = next((a for a in ("x86_64", "aarch64", "arm64", "ppc64le", "s390x") if a in plat), plat)
+    pk = prov["packages"]
+    return {"python": prov["python"], "numpy": pk["numpy"], "scipy": pk["scipy"], "casadi": pk["casadi"],
+            "machine": f"{plat.split('-')[0]}-{arch}", "compiler": prov["build"]["compiler_version"]}
 
 
 @pytest.fixture(scope="module")
@@ -58,6 +70,7 @@ def test_fig5_cli(tmp_path, capsys):
     assert Path(captured.out.strip().splitlines()[-1]) == tmp_path / "r" / "index.html"
 
 
+@pytest.mark.golden(recorded=_recorded_environment(COMMITTED))
 def test_committed_fig5_report_is_current(fig5):
     """reports/fig5 (shown in the README) must be the report of today's model and simulator.
     Switch times compared to 1e-9 s: the simulator locates them to ≈1e-12 s, so only a
@@ -65,7 +78,7 @@ def test_committed_fig5_report_is_current(fig5):
     import hashlib
 
     model, traj, _ = fig5
-    committed = json.loads((MODEL.parent.parent / "reports" / "fig5" / "events.json").read_text())
+    committed = json.loads(COMMITTED.read_text())
     fix = ("regenerate: python analysis/report_screenshot.py models/fig5_line_triangle.toml "
            "--out reports/fig5 --png reports/fig5_report.png")
     assert committed["model_sha256"] == hashlib.sha256(MODEL.read_bytes()).hexdigest(), fix

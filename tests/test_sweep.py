@@ -33,6 +33,14 @@ FIG5 = ROOT / "models" / "fig5_line_triangle.toml"
 # default tolerances (DOP853, rtol = atol = 1e-12).
 _BAKED_SWITCHES = (4.155986609015709, 11.00365487082489)
 
+# The environment the recorded switch times below were last verified under (they pass here to
+# 1e-9 s); the golden tests skip elsewhere (tests/conftest.py). Update it with the values when
+# re-recording.
+_GOLDEN_ENV = {
+    "python": "3.11.7", "numpy": "2.4.6", "scipy": "1.17.1", "casadi": "3.8.2", "machine": "Linux-x86_64",
+    "compiler": "x86_64-linux-gnu-gcc-12 (Debian 12.2.0-14+deb12u1) 12.2.0",
+}
+
 
 def _fig5_as_recorded():
     """The bundled Fig. 5 model with the gains it had when the switch times below were
@@ -123,6 +131,7 @@ def test_runtime_parameters_match_numpy_reference(sensing):
                                        rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.golden(recorded=_GOLDEN_ENV)
 def test_fig5_switch_times_equal_the_baked_in_build():
     """Reference: switch times of the same model with every number compiled in as a
     constant (recorded above). Tolerance 1e-9 s: the first switch is well conditioned; the
@@ -139,12 +148,35 @@ def test_fig5_switch_times_equal_the_baked_in_build():
 _BAKED_PERTURBED = {0: (4.0935886020289285, 9.210921464128267), 1: (5.132960689807084, 12.57942743371145)}
 
 
+@pytest.mark.golden(recorded=_GOLDEN_ENV)
 @pytest.mark.parametrize("seed", sorted(_BAKED_PERTURBED))
 def test_perturbed_switch_times_equal_the_baked_in_build(seed):
     """Reference: the same perturbed models compiled with their numbers baked in (recorded
     above); 1e-9 s for the reason given in test_fig5_switch_times_equal_the_baked_in_build."""
     t = hf.simulate(hf.perturb(_fig5_as_recorded(), seed))
     np.testing.assert_allclose([e.t for e in t.events], _BAKED_PERTURBED[seed], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 2, 5])
+def test_perturbed_switch_times_match_solve_ivp(seed):
+    """Correctness beside the two golden tests above (which only compare with recorded
+    values): a perturbed model runs with its numbers as run-time inputs of the shared
+    library, and its switches must be those of an independent integration. Reference:
+    scipy DOP853 at rtol = atol = 1e-13 on the numpy flow of tests/reference.py, with
+    terminal events on the guards (``_scipy_switch_times`` of tests/test_simulate_reference.py),
+    on the three-robot, three-formation model of that module perturbed by hf.perturb(seed)
+    (seeds that switch; measured agreement ≤ 7e-12 s). Tolerance 1e-9 s, the project's
+    target. All seeds share the unperturbed model's library (same structure)."""
+    from test_simulate_reference import _scipy_switch_times, _three
+
+    base = _three()
+    m = hf.perturb(base, seed)
+    ref = _scipy_switch_times(m, 10.0)
+    assert len(ref) >= 2
+    tr = hf.simulate(m)
+    assert [(e.source_index, e.target_index) for e in tr.events] == [(a, b) for _, a, b in ref]
+    np.testing.assert_allclose([e.t for e in tr.events], [r[0] for r in ref], rtol=0, atol=1e-9)
+    assert dict(tr.build)["library_key"] == dict(hf.simulate(base, t_final=0.1).build)["library_key"]
 
 
 def test_sweep_in_process_and_on_a_process_pool_agree():
