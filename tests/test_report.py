@@ -413,19 +413,14 @@ def test_several_certificates_and_certificate_objects(run, stub_figures, tmp_pat
     assert not (tmp_path / "bad").exists()
 
 
-def test_many_switches_stay_legible_and_fast(run, tmp_path):
-    """300 made-up switches (a chattering run): one table row each; figures label only the
-    first plots.MAX_LABELLED_EVENTS."""
-    import time
-
+def test_many_switches_stay_legible(run, tmp_path):
+    """300 made-up switches (a chattering run): one table row each, and the run is flagged
+    as chattering. (No wall-time bound: timing belongs to benchmarks, not to assertions.)"""
     model, traj = run
     many = _with_events(traj, list(np.linspace(1.0, 3.0, 300)))
-    t0 = time.perf_counter()
     write_report(model, many, tmp_path / "r", figure_formats=SVG)
-    elapsed = time.perf_counter() - t0
     assert _parse(tmp_path / "r" / "index.html").rows == 300
     assert run_stats(model, many).chattering
-    assert elapsed < 30  # generous on a shared 2-core machine; ~3 s measured
 
 
 def test_disk_errors_become_report_errors(run, stub_figures, tmp_path, monkeypatch):

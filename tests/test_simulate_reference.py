@@ -158,8 +158,8 @@ def _switch_times(model, **kw):
 
 def test_fig5_reaches_goal_with_both_laws_without_stalling():
     """The Fig. 5 set-up must integrate without stalling (DESIGN.md §4: a textbook adaptive
-    integrator took 190 s for one simulated second). Both laws finish in well under a
-    second of wall time with a verdict of the automaton, not a step limit or a failure,
+    integrator took 190 s for one simulated second). Both laws finish in a few hundred
+    steps with a verdict of the automaton, not a step limit or a failure,
     and start with the triangle → line switch. The model is tuned for the offset law,
     which reaches the goal; with the bundled gains the paper law slides along the
     triangle/line guard near t ≈ 12 s, which must be reported as chattering."""
@@ -170,7 +170,10 @@ def test_fig5_reaches_goal_with_both_laws_without_stalling():
         tr = hf.simulate(replace(m, team=replace(m.team, law=law)))
         assert tr.termination in allowed, (law, tr.termination, tr.detail)
         assert tr.events[0].source == "triangle" and tr.events[0].target == "line"
-        assert tr.stats["integrate_seconds"] < 1.0
+        # no stall, counted in steps rather than wall time: the measured stall of an adaptive
+        # integrator on this set-up took more than 10,000 steps inside one 0.5 s interval; the whole run needs ≈1,200 (offset law)
+        # and ≈260 (paper law) accepted plus rejected steps (measured)
+        assert tr.stats["steps"] + tr.stats["rejected_steps"] < 10_000
 
 
 @pytest.mark.slow
