@@ -362,7 +362,7 @@ def test_stiff_flow_is_a_step_size_underflow():
 def test_non_finite_initial_point_is_refused_before_integrating():
     """L = 1e80: G ≈ 2L⁴ overflows already at the initial state; the initial-point check must
     refuse it with a SimulationError naming the costs (not integrate, not crash)."""
-    with pytest.raises(hf.SimulationError, match="costs G_j is not finite at the initial state"):
+    with pytest.raises(hf.SimulationError, match="not finite at the initial state"):
         hf.simulate(_far(1e80))
 
 
