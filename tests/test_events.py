@@ -359,6 +359,50 @@ def test_stiff_flow_is_a_step_size_underflow():
     assert len(tr.t) == 1
 
 
+def _raw_goal():
+    """Robot 1 at (−1, 0) heads for the goal at the origin with the raw approach law
+    (goal.smoothing = 0: unit speed towards the goal, direction undefined on it); robot 2 is
+    50 m away, so the goal is not reached. Robot 1 arrives at t = 1 s, where the flow flips
+    sign across the goal point: a discontinuous right-hand side no adaptive step can resolve."""
+    return hf.loads("""
+[team]
+robots = 2
+dynamics = "single_integrator"
+radius = 0.05
+initial = [[-1.0, 0.0], [0.0, 50.0]]
+[formations.f]
+distances = [[1, 2, 50.0]]
+gain = 1e-15
+[goal]
+position = [0.0, 0.0]
+stop_radius = 0.1
+smoothing = 0.0
+[simulation]
+t_final = 3.0
+""")
+
+
+def test_discontinuous_flow_stops_at_the_step_limit_with_its_time():
+    """The stepper creeps at the goal point with ever shorter steps; it must stop with the
+    step-limit termination, naming the limit and a time just past the arrival at t = 1 s
+    (closed form: unit speed over 1 m; within 1e-3 s, the creep is ≪ 1 ms of simulated time)."""
+    tr = hf.simulate(_raw_goal(), max_steps=20_000)
+    assert tr.termination is Termination.STEP_LIMIT
+    assert tr.detail.startswith("max_steps = 20000 reached at t = ")
+    t_stop = float(tr.detail.split("at t = ")[1].split(" s")[0])
+    assert 1.0 <= t_stop < 1.001
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "the step-limit detail always suggests continuous sonar as the cause, also for a model "
+    "without avoidance (measured: '... (stalling? continuous sonar can make an adaptive stepper "
+    "stall; use a sampled avoidance.rate)' for the raw goal law)"))
+def test_step_limit_hint_does_not_blame_sonar_that_is_not_there():
+    tr = hf.simulate(_raw_goal(), max_steps=20_000)
+    assert _raw_goal().avoidance is None
+    assert "sonar" not in tr.detail and "avoidance" not in tr.detail
+
+
 def test_non_finite_initial_point_is_refused_before_integrating():
     """L = 1e80: G ≈ 2L⁴ overflows already at the initial state; the initial-point check must
     refuse it with a SimulationError naming the costs (not integrate, not crash)."""
