@@ -393,14 +393,11 @@ def test_discontinuous_flow_stops_at_the_step_limit_with_its_time():
     assert 1.0 <= t_stop < 1.001
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the step-limit detail always suggests continuous sonar as the cause, also for a model "
-    "without avoidance (measured: '... (stalling? continuous sonar can make an adaptive stepper "
-    "stall; use a sampled avoidance.rate)' for the raw goal law)"))
 def test_step_limit_hint_does_not_blame_sonar_that_is_not_there():
     tr = hf.simulate(_raw_goal(), max_steps=20_000)
     assert _raw_goal().avoidance is None
     assert "sonar" not in tr.detail and "avoidance" not in tr.detail
+    assert "goal.smoothing" in tr.detail  # the cause this model has: the raw goal law's kink
 
 
 def test_non_finite_initial_point_is_refused_before_integrating():

@@ -258,6 +258,21 @@ def _run(lib, ctx, lay, tf, chunks, progress):
             cat(E, (0, len(EventColumn))))
 
 
+def _stall_hint(model: Model) -> str:
+    """Why an adaptive stepper may have crept, for the step-limit message: only causes the
+    model actually has (ray-cast sonar evaluated continuously; the raw goal law's kink at the
+    goal point), else a generic hint."""
+    av, goal = model.avoidance, model.goal
+    if av is not None and av.rate is None:
+        return (" (stalling? continuous sonar can make an adaptive stepper stall at beam-grazing surfaces; "
+                "use a sampled avoidance.rate)")
+    if goal is not None and not goal.smoothing:
+        return (" (stalling? the approach-target vector is discontinuous at the goal point; set goal.smoothing "
+                "or a larger goal.stop_radius)")
+    return " (a discontinuous or very stiff right-hand side makes the step collapse; raise simulation.max_steps "\
+           "if the run is merely long)"
+
+
 def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_t, fail_h, t_end, max_steps,
               max_events):
     lay = eng.layout
@@ -303,8 +318,10 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
                FailKind.NON_FINITE: "non-finite right-hand side"}.get(fail_kind, f"status {status}")
         detail = f"{why} at t = {fail_t:.9g} s (step {fail_h:.3g} s)"
     elif term is Termination.STEP_LIMIT:
-        detail = (f"max_steps = {max_steps} reached at t = {fail_t:.6g} s (stalling? continuous sonar can make an adaptive stepper stall; use a sampled avoidance.rate)"
-                  if fail_kind is FailKind.STEP_LIMIT else f"max_events = {max_events} switches reached at t = {fail_t:.6g} s")
+        if fail_kind is FailKind.STEP_LIMIT:
+            detail = f"max_steps = {max_steps} reached at t = {fail_t:.6g} s" + _stall_hint(model)
+        else:
+            detail = f"max_events = {max_events} switches reached at t = {fail_t:.6g} s"
     elif term is Termination.FINAL_TIME:
         detail = f"t = {t_end:.6g} s"
     return t, states, points, modes, costs, tuple(events), detail
