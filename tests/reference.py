@@ -123,10 +123,10 @@ def _flow(model: Model, z, mode, held, *, inputs_only):
         gam[(i, k)] = g
     for (i, k), d, tau in zip(f.pairs, f.distances, f.weights, strict=True):
         g = _pair_grad(f, pts, i, k, d, tau)
-        if model.sensing is None:
+        if model.sensing is None and not f.pair_gains:  # uniform gain: ẋ_i = −γ ∂V/∂x_i
             B[i] -= f.gain * g
             B[k] += f.gain * g
-        else:
+        else:  # directed gains ẋ_i = −Σ_k γ_ik ∂W_ik/∂x_i (mask all ones without [sensing])
             B[i] -= mask[i, k] * gam[(i, k)] * g
             B[k] += mask[k, i] * gam[(k, i)] * g
     if model.goal is not None:

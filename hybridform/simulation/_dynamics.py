@@ -50,6 +50,11 @@ Treatment of each discontinuity
   switch (11.0–12.3 s) does not settle monotonically over that range: the team passes near
   obstacle 5 with beams close to tangency, where the hit distance is a square-root function
   of the state (see analysis/sensitivity_simulate.py).
+* **Directed gains.** A formation that declares ``pair_gains``, or any formation of a model
+  with ``[sensing]``, runs ``ẋ_i = −Σ_k γ_ik ∂W_ik/∂x_i`` with every γ_ik (declared, else the
+  formation's ``gain``) a run-time constant; without ``[sensing]`` every pair is sensed.
+  Whether a formation runs it is structure (:func:`directed`), because the uniform flow
+  ``−γ ∂V/∂x_i`` is a different expression; :func:`gains_run` says which gains ran.
 * **Sensing range.** Under ``[sensing] range`` the in-range mask is sampled with the sonar
   (same instants) and held, so pairs entering or leaving range do not make the flow jump
   mid-step. The directed-gain flow is :attr:`FormationFunctions.flow` evaluated with
@@ -106,7 +111,7 @@ from hybridform.model.spec import (
 )
 
 __all__ = ["Layout", "DynamicsFunctions", "Parameters", "build", "param_layout", "onehot", "control_mode",
-           "parameters", "structure", "clear_radii"]
+           "parameters", "structure", "clear_radii", "directed", "gains_run"]
 
 _NO_RANGE = 1e150  # δ passed to symbolic.flow so that its own range test always passes
 
@@ -177,6 +182,42 @@ class Parameters:
         return self.names.index(name)
 
 
+def directed(model: Model, j: int) -> bool:
+    """Whether formation j runs the directed-gain flow ``ẋ_i = −Σ_k γ_ik ∂W_ik/∂x_i``: when it
+    declares ``pair_gains`` or the model has ``[sensing]`` (gains masked by range). Otherwise
+    it runs the uniform flow ``ẋ_i = −γ ∂V_j/∂x_i`` (the same vector field when every γ_ik = γ,
+    but a different expression: kept so full-information models without declared gains
+    simulate bit for bit as before and carry no 2E gain inputs)."""
+    return model.sensing is not None or bool(model.formations[j].pair_gains)
+
+
+def gains_run(model: Model) -> tuple[tuple[str, str], ...]:
+    """``(formation name, what ran)`` per formation, read back from the run-time constants
+    :func:`parameters` hands to the generated code (robot indices 1-based): ``"declared
+    pair_gains γ_12 = 1, γ_21 = 0.1"`` (directions left undeclared are named with the gain
+    they ran with) or ``"uniform gain γ = 0.5"``. Under ``[sensing]`` every γ_ik is further
+    multiplied by the held range mask."""
+    par = parameters(model)
+    val = lambda name: float(par.values[par.index(name)])  # noqa: E731
+    out = []
+    for j, f in enumerate(model.formations):
+        tag = f"formations[{j}]"
+        if not f.pair_gains:  # uniform flow, or (under [sensing]) every γ_ik = gain
+            out.append((f.name, f"uniform gain γ = {val(tag + '.gain'):g}"))
+            continue
+        ran = {}
+        for q, (i, k) in enumerate(f.pairs):
+            ran[(i, k)] = val(f"{tag}.gamma_ik[{q}]")
+            ran[(k, i)] = val(f"{tag}.gamma_ki[{q}]")
+        declared = [(i, k) for i, k, _ in f.pair_gains]
+        text = "declared pair_gains " + ", ".join(f"γ_{i + 1}{k + 1} = {ran[(i, k)]:g}" for i, k in declared)
+        rest = sorted({v for ik, v in ran.items() if ik not in declared})
+        if rest:
+            text += "; other directions γ = " + ", ".join(f"{v:g}" for v in rest)
+        out.append((f.name, text))
+    return tuple(out)
+
+
 def _directed_gains(model: Model, j: int) -> list[float]:
     """γ_ik then γ_ki for every pair (i, k) of formation j (declared ``pair_gains``, else
     its ``gain``)."""
@@ -202,7 +243,7 @@ def _table(model: Model) -> list[tuple[str, float]]:
         out += [(f"{tag}.distance[{q}]", theta[q]) for q in range(e)]
         out += [(f"{tag}.weight[{q}]", theta[e + q]) for q in range(e)]
         out += [(f"{tag}.cost_scale", theta[2 * e]), (f"{tag}.cost_offset", theta[2 * e + 1])]
-        if model.sensing is not None:
+        if directed(model, j):
             gs = _directed_gains(model, j)
             for q in range(e):
                 out += [(f"{tag}.gamma_ik[{q}]", gs[2 * q]), (f"{tag}.gamma_ki[{q}]", gs[2 * q + 1])]
@@ -235,8 +276,8 @@ def structure(model: Model) -> Model:
     replaced by a placeholder. Two models with equal structures share one compiled library.
 
     Kept: N, dynamics, law, control mode, robot names (collision labels), the formations'
-    pair sets, the number of obstacles and beams, which of goal / avoidance / sensing is
-    present, continuous vs sampled sonar, and whether ε (``team.paper_epsilon``) and ε_AT
+    pair sets, which formations run directed gains (:func:`directed`), the number of
+    obstacles and beams, which of goal / avoidance / sensing is present, continuous vs sampled sonar, and whether ε (``team.paper_epsilon``) and ε_AT
     (``goal.smoothing``) are zero — ε = 0 selects the raw law, not a limit of the
     regularised one (r²/(r² + 0) is 0/0 at B = 0)."""
     t = model.team
@@ -244,7 +285,8 @@ def structure(model: Model) -> Model:
                 speed=None if t.speed is None else 0.0, heading_gain=0.0, radius=0.0,
                 paper_epsilon=float(t.paper_epsilon > 0), control=control_mode(model), names=t.names)
     forms = tuple(replace(f, name="", distances=(0.0,) * len(f.pairs), weights=(0.0,) * len(f.pairs), gain=0.0,
-                          cost_scale=0.0, cost_offset=0.0, shape=None, pair_gains=()) for f in model.formations)
+                          cost_scale=0.0, cost_offset=0.0, shape=None, pair_gains=_directed_marker(model, f))
+                  for f in model.formations)
     goal = None if model.goal is None else Goal(position=(0.0, 0.0), gain=0.0, stop_radius=0.0,
                                                smoothing=float(model.goal.smoothing > 0))
     av = model.avoidance
@@ -254,6 +296,16 @@ def structure(model: Model) -> Model:
                  obstacles=tuple(Obstacle((0.0, 0.0), 0.0) for _ in model.obstacles),
                  sensing=None if model.sensing is None else Sensing(range=0.0, band=0.0),
                  switching=Switching(), simulation=Simulation(), source=None)
+
+
+def _directed_marker(model: Model, f) -> tuple[tuple[int, int, float], ...]:
+    """What of ``f.pair_gains`` is structure: only whether they are declared, and only
+    without ``[sensing]`` (with it every formation is directed anyway, :func:`directed`).
+    Which directions and values were declared are run-time constants (both directions of
+    every pair are in ``k``), so this marker is the same for every declaration."""
+    if not f.pair_gains or model.sensing is not None:
+        return ()
+    return tuple((a, b, 0.0) for i, k in f.pairs for a, b in ((i, k), (k, i)))
 
 
 def clear_radii(model: Model) -> tuple[float, ...]:
@@ -409,14 +461,14 @@ def _formation_behaviour(model: Model, P: dict, forms, pts: ca.SX, p: ca.SX, lay
         mask = ca.reshape(p[lay.off_mask:lay.off_mask + n * n], n, n).T  # row-major → (N, N)
     for j, ff in enumerate(forms):
         theta = _formation_theta(model, P, j)
-        if model.sensing is None:
+        if not directed(model, j):
             bf = -P[f"formations[{j}].gain"] * ff.grad(pts, theta)
         else:
             gam = ca.SX.zeros(n, n)
             for q, (i, k) in enumerate(ff.pairs):
                 gam[i, k] = P[f"formations[{j}].gamma_ik[{q}]"]
                 gam[k, i] = P[f"formations[{j}].gamma_ki[{q}]"]
-            bf = ff.flow(pts, theta, gam * mask)
+            bf = ff.flow(pts, theta, gam if model.sensing is None else gam * mask)
         out += p[j] * bf
     return out
 
