@@ -29,7 +29,7 @@ from hybridform.reporting._provenance import Provenance
 from hybridform.simulation._runstats import RunStats
 from hybridform.simulation._trajectory import Termination, Trajectory
 
-__all__ = ["FigureFile", "render_html", "animation_data", "event_rows", "stat_rows", "cert_title", "cert_verdict",
+__all__ = ["GAINS_NOT_RECORDED", "FigureFile", "render_html", "animation_data", "event_rows", "stat_rows", "cert_title", "cert_verdict",
            "fmt", "LAW_TEXT", "MAX_FRAMES"]
 
 #: Animation frames embedded in the page at most; longer runs are decimated uniformly in
@@ -127,13 +127,19 @@ def animation_data(model: Model, traj: Trajectory, *, max_frames: int = MAX_FRAM
     return data, decimated
 
 
-def _formation_rows(model: Model, summary: ModelSummary) -> list[dict]:
+#: The gains column when the trajectory did not record them (built outside :func:`hybridform.simulate`).
+GAINS_NOT_RECORDED = "not recorded by the run"
+
+
+def _formation_rows(model: Model, summary: ModelSummary, traj: Trajectory) -> list[dict]:
+    ran = dict(traj.gains)
     rows = []
     for j, (f, fs) in enumerate(zip(model.formations, summary.formations, strict=True)):
         pairs = ", ".join(f"{i}–{k}: {fmt(d)}" + (f" ({fmt(w)})" if w != 1.0 else "") for i, k, d, w in fs.pairs)
         cost = f"{fmt(f.cost_scale)}·V" + (f" + {fmt(f.cost_offset)}" if f.cost_offset else "")
         real = ("realisable" if fs.realisable else "NOT realisable") + f" ({fs.realisation_method})"
-        rows.append({"name": f.name, "colour": plots.mode_colour(j), "pairs": pairs, "gain": f.gain,
+        rows.append({"name": f.name, "colour": plots.mode_colour(j), "pairs": pairs,
+                     "gains": ran.get(f.name, GAINS_NOT_RECORDED),
                      "cost": cost, "realisable": real, "rigidity": fs.rigidity.explain(),
                      "warnings": fs.warnings})
     return rows
@@ -264,7 +270,7 @@ def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: Mod
         model=model, traj=traj, stats=stats, prov=prov, figures=figures,
         certificates=[{"title": cert_title(c, k), "verdict": cert_verdict(c), "data": c}
                       for k, c in enumerate(certificates or [])], model_text=model_text,
-        formations=_formation_rows(model, summary), model_warnings=summary.warnings, initial=initial,
+        formations=_formation_rows(model, summary, traj), model_warnings=summary.warnings, initial=initial,
         law=law, events=event_rows(model, traj, stats), stat_rows=stat_rows(model, stats),
         run_counters=counters, term_bad=term_bad, glance=_glance(model, stats), anim=anim, frames=len(anim["t"]),
         decimated=decimated, t0=anim["t"][0] if anim["t"] else 0.0, css=css, js=markupsafe.Markup(js_src))

@@ -7,7 +7,8 @@ because a solver is broken. The git commit is that of the checkout hybridform is
 imported from, when it is one (``git`` on PATH), with ``+dirty`` when the tree has
 uncommitted changes; otherwise it says why it is unavailable. ``build`` is what the
 simulator recorded about the compiled library of the run (compiler, flags, library key;
-``Trajectory.build``), passed through, not recomputed.
+``Trajectory.build``) and ``gains`` the formation gains the run used (``Trajectory.gains``),
+both passed through, not recomputed.
 """
 
 from __future__ import annotations
@@ -48,12 +49,14 @@ class Provenance:
     generated_utc: str
     parameters: tuple[tuple[str, str], ...]
     build: tuple[tuple[str, str], ...] = ()
+    gains: tuple[tuple[str, str], ...] = ()
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["packages"] = dict(self.packages)
         d["parameters"] = dict(self.parameters)
         d["build"] = dict(self.build)
+        d["gains"] = dict(self.gains)
         return d
 
 
@@ -132,10 +135,10 @@ def _file_hash(path: str | None) -> tuple[str, str]:
     return path, hashlib.sha256(data).hexdigest()
 
 
-def collect(model: Model, *, build: tuple[tuple[str, str], ...] = (),
+def collect(model: Model, *, build: tuple[tuple[str, str], ...] = (), gains: tuple[tuple[str, str], ...] = (),
             now: _dt.datetime | None = None) -> Provenance:
-    """Provenance of a report about ``model``; ``build`` is the run's ``Trajectory.build``
-    (``now`` fixes the timestamp, for tests)."""
+    """Provenance of a report about ``model``; ``build`` and ``gains`` are the run's
+    ``Trajectory.build`` and ``Trajectory.gains`` (``now`` fixes the timestamp, for tests)."""
 
     params = parameters(model)
     digest = hashlib.sha256("\n".join(f"{k}={v}" for k, v in params).encode()).hexdigest()
@@ -153,4 +156,5 @@ def collect(model: Model, *, build: tuple[tuple[str, str], ...] = (),
         generated_utc=now.strftime("%Y-%m-%dT%H:%M:%SZ"),
         parameters=params,
         build=tuple((str(k), str(v)) for k, v in build),
+        gains=tuple((str(k), str(v)) for k, v in gains),
     )

@@ -50,6 +50,7 @@ from hybridform.model.spec import Model
 from hybridform.model.summary import summarise
 from hybridform.reporting import _plots as plots
 from hybridform.reporting._html import (
+    GAINS_NOT_RECORDED,
     LAW_TEXT,
     FigureFile,
     cert_title,
@@ -144,8 +145,10 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         ["switching", f"hysteresis {fmt(model.switching.hysteresis)}, min dwell {fmt(model.switching.min_dwell)} s"],
     ])
     lines += ["### Formations", "", f"![target shapes](figures/shapes.{ext})", ""]
-    lines += _md_table(["formation", "pairs Δ [m]", "γ", "target"], [
-        [_md(f.name), ", ".join(f"{i}–{k}: {fmt(d)}" for i, k, d, _ in fs.pairs), fmt(f.gain),
+    ran = dict(traj.gains)
+    lines += _md_table(["formation", "pairs Δ [m]", "gains that ran", "target"], [
+        [_md(f.name), ", ".join(f"{i}–{k}: {fmt(d)}" for i, k, d, _ in fs.pairs),
+         _md(ran.get(f.name, GAINS_NOT_RECORDED)),
          _md(fs.rigidity.explain()) + "".join(f"<br>warning: {_md(w)}" for w in fs.warnings)]
         for f, fs in zip(model.formations, summary.formations, strict=True)])
     for stem, caption in _FIGURES[1:]:
@@ -181,7 +184,8 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         *[[name, ver] for name, ver in prov.packages],
         ["model file", _md(prov.model_file)], ["model file SHA-256", f"`{prov.model_sha256}`"],
         ["parameter digest", f"`{prov.model_digest}`"], ["generated (UTC)", prov.generated_utc],
-        *[[_md(name.replace("_", " ")), _md(val)] for name, val in prov.build]])
+        *[[_md(name.replace("_", " ")), _md(val)] for name, val in prov.build],
+        *[[f"gains ran: {_md(name)}", _md(val)] for name, val in prov.gains]])
     lines += ["### Parameters", ""]
     lines += _md_table(["parameter", "value"], [[_md(k), _md(v)] for k, v in prov.parameters])
     return "\n".join(lines)
@@ -285,7 +289,7 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
     step("statistics from the samples")
     stats = run_stats(model, traj)
     summary = summarise(model)
-    prov = collect(model, build=traj.build)
+    prov = collect(model, build=traj.build, gains=traj.gains)
     model_text = None
     if model.source:
         try:

@@ -185,7 +185,7 @@ def simulate(
     )
     return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
                       costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats,
-                      build=eng.provenance)
+                      build=eng.provenance, gains=_dynamics.gains_run(model))
 
 
 def _law(model: Model) -> str:

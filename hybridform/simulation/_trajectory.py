@@ -114,6 +114,10 @@ class Trajectory:
     build : tuple of (str, str)
         How the compiled library that ran this was built: compiler path and version, flags,
         CasADi version, library key (``Engine.provenance`` of :mod:`hybridform.simulation._engine`).
+    gains : tuple of (str, str)
+        ``(formation name, gains that ran)`` per formation, from the run-time constants the
+        simulator passed: ``"declared pair_gains γ_12 = 1, γ_21 = 0.1"`` or
+        ``"uniform gain γ = 0.5"`` (``_dynamics.gains_run``); empty when not recorded.
     """
 
     t: np.ndarray
@@ -127,6 +131,7 @@ class Trajectory:
     detail: str = ""
     stats: dict = field(default_factory=dict)
     build: tuple[tuple[str, str], ...] = ()
+    gains: tuple[tuple[str, str], ...] = ()
 
     @property
     def mode_sequence(self) -> tuple[str, ...]:
@@ -150,6 +155,7 @@ class Trajectory:
             "stats": {k: (v if isinstance(v, str | int | float | bool) or v is None else str(v))
                       for k, v in self.stats.items()},
             "build": dict(self.build),
+            "gains": dict(self.gains),
         }
         if samples:
             out["samples"] = {
