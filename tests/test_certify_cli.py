@@ -127,3 +127,36 @@ def test_robot_gain_max_in_the_model_file(tmp_path, capsys):
     p.write_text(text.replace("[0.5, 0.8, 1.0]", "[0.5, 0.8]"))
     with pytest.raises(ModelError, match="expected 3"):
         load(p)
+
+
+# -- progress on stderr ---------------------------------------------------------------------
+def test_quick_run_prints_no_progress(capsys):
+    # the chain certifies in well under the 2 s threshold: stderr stays empty
+    assert main(["certify", CHAIN, "--formation", "chain", "--level", "band"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_slow_stage_prints_progress_lines(capsys, monkeypatch):
+    # a fake slow stage: building the formation functions takes 0.5 s, above a threshold
+    # lowered to 0.2 s (the 2 s default would make the test slow); later stages are shown too
+    # (the chain declares its gains: no LP, the band level goes straight to the branch-and-bound)
+    import time
+
+    import hybridform.certification._context as context_mod
+    import hybridform.cli._certify_verb as verb
+
+    real = context_mod.build_formation
+
+    def slow_build(*args, **kwargs):
+        time.sleep(0.5)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(context_mod, "build_formation", slow_build)
+    monkeypatch.setattr(verb, "PROGRESS_AFTER_S", 0.2)
+    assert main(["certify", CHAIN, "--formation", "chain", "--level", "band", "--no-sos"]) == 0
+    cap = capsys.readouterr()
+    lines = cap.err.splitlines()
+    # the timer shows the stage still running at 0.2 s; then each new stage, with the elapsed time
+    assert lines[0].startswith("certify: building the formation functions, ") and lines[0].endswith(" s elapsed")
+    assert any(ln.startswith("certify: interval branch-and-bound (2/2 edges), ") for ln in lines)
+    assert "certify:" not in cap.out  # progress never mixes into the result on stdout

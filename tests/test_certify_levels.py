@@ -229,3 +229,25 @@ def test_band_certificate_survives_random_sampling():
         worst = max(worst, dw / np.linalg.norm(np.array(fns.dW(x))[e]))
     assert used > 1000
     assert worst < 0 and worst <= bound
+
+
+def test_progress_reports_stages_in_order():
+    # the callback sees each stage once on entry, in the order they run; the branch-and-bound
+    # also reports edge counts (first and last edge at least)
+    model = hybridform.load(CHAIN)
+    seen = []
+    cert = certify(model, formation="chain", level="band", sos=True,
+                   progress=lambda stage, done, total: seen.append((str(stage), done, total)))
+    assert cert.certified
+    names = [s for s, _, _ in seen]
+    assert names[0] == "building the formation functions"
+    assert names.index("interval branch-and-bound") < names.index("SOS re-check")  # declared gains: no LP
+    assert ("interval branch-and-bound", 1, 2) in seen and ("interval branch-and-bound", 2, 2) in seen
+    seen.clear()
+    certify(model, formation="chain", level="global", progress=lambda *a: seen.append(str(a[0])))
+    assert seen == ["building the formation functions", "exact re-check"]  # a tree: no solver, exact LDLᵀ margin
+
+
+def test_progress_must_be_callable():
+    with pytest.raises(hybridform.CertificationError, match="progress: expected a callable"):
+        certify(hybridform.load(CHAIN), formation="chain", level="global", progress="yes")

@@ -18,6 +18,7 @@ from hybridform.certification._certifier import (
     Check,
     Level,
     SolverInfo,
+    Stage,
     Verification,
     certify,
     confirm_counterexample,
@@ -25,4 +26,4 @@ from hybridform.certification._certifier import (
 )
 
 __all__ = ["certify", "verify_certificate", "confirm_counterexample", "Certificate", "Level", "Check", "SolverInfo",
-           "Verification", "MARGIN_FLOOR"]
+           "Verification", "MARGIN_FLOOR", "Stage"]

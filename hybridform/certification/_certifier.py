@@ -38,7 +38,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hybridform.certification import _levels, _schema
+from hybridform.certification import _levels, _progress, _schema
 from hybridform.certification._certificate import (
     CONVENTIONS,
     MARGIN_FLOOR,
@@ -50,11 +50,12 @@ from hybridform.certification._certificate import (
 )
 from hybridform.certification._context import Context
 from hybridform.certification._gainsets import Graph
+from hybridform.certification._progress import ProgressCallback, Stage
 from hybridform.errors import CertificationError
 from hybridform.model.spec import Dynamics, Model
 
 __all__ = ["Level", "SolverInfo", "Check", "Certificate", "certify", "verify_certificate", "confirm_counterexample",
-           "Verification", "MARGIN_FLOOR", "CONVENTIONS", "write_json_atomic"]
+           "Verification", "MARGIN_FLOOR", "CONVENTIONS", "write_json_atomic", "Stage", "ProgressCallback"]
 
 
 def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_max=None) -> tuple[Context, Level]:
@@ -110,7 +111,7 @@ def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_m
 
 
 def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=None, sos: bool | None = None,
-            seed: int = 0, robot_gain_max=None) -> Certificate:
+            seed: int = 0, robot_gain_max=None, progress: ProgressCallback | None = None) -> Certificate:
     """Certify (or refute) a directed-gain set for one formation at one level.
 
     Parameters
@@ -134,6 +135,13 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
         (robots with different actuation). Default: ``[certify] robot_gain_max``. With the uniform bounds of the model file the
         global and local searches have a closed-form optimum (uniform maximal gains); with
         per-robot bounds they solve the LMI.
+    progress : callable, optional
+        Called as ``progress(stage, done, total)`` on entering each stage (:class:`Stage`, a
+        ``str``: building the formation functions, solving the LP or LMI, exact re-check,
+        interval branch-and-bound, SOS re-check, counterexample search); ``done``/``total`` count the
+        edges of the branch-and-bound (reported after its first edge, its last and at most
+        every 0.5 s) and are None otherwise. Called from the certifying thread; it must not
+        raise. Default None: no reports. The result does not depend on it.
 
     Returns
     -------
@@ -144,9 +152,10 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
     CertificationError
         No ``[sensing]``, unknown formation or level, malformed ``at`` or gains.
     """
-    ctx, lev = _context(model, formation, level, gains, seed, robot_gain_max)
-    with _single_thread_blas():
-        return _certify(ctx, lev, model, at, sos)
+    with _progress.reporting(progress):
+        ctx, lev = _context(model, formation, level, gains, seed, robot_gain_max)
+        with _single_thread_blas():
+            return _certify(ctx, lev, model, at, sos)
 
 
 def _single_thread_blas():
@@ -163,6 +172,7 @@ def _single_thread_blas():
 
 
 def _certify(ctx, lev, model, at, sos):
+    ctx.functions()  # every level's connectivity check needs them: build them first, as a stage of its own
     if lev is Level.POINTWISE:
         x = _initial(model) if at is None else np.asarray(at, dtype=float)
         if x.shape != (model.team.robots, 2) or not np.all(np.isfinite(x)):
@@ -241,7 +251,8 @@ _SEARCH_ONLY = frozenset({"lp_margin", "lmi_structure", "face_point_bounds", "so
                           "connectivity_sublevel"})
 
 
-def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6) -> Verification:
+def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
+                       progress: ProgressCallback | None = None) -> Verification:
     """Re-check a certificate file (as written by :meth:`Certificate.to_json`) without a solver.
 
     The file is read strictly (:func:`hybridform.certification._schema.read`: a malformed file
@@ -252,7 +263,8 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6) -> Verif
     finally every claim decided again from the model at the stored gains and level (direct
     evaluation, eigenvalues, exact factorisation, interval branch-and-bound; no LP/SDP):
     verdict, margin (``rtol``: both come from the same formulas, so 1e-6 only absorbs
-    eigen-solver noise), each check's verdict and value, the counterexample.
+    eigen-solver noise), each check's verdict and value, the counterexample. ``progress``
+    as for :func:`certify` (the re-check's stages).
     """
     data = _schema.read(data)
     diffs: list[str] = []
@@ -297,7 +309,7 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6) -> Verif
     at = None
     if data["configuration"] is not None:
         at = np.array(data["configuration"]["positions"], dtype=float)
-    rec = certify(model, formation=formation, level=lev, gains=gains, at=at, sos=False)
+    rec = certify(model, formation=formation, level=lev, gains=gains, at=at, sos=False, progress=progress)
     if rec.certified != data["certified"]:
         diffs.append(f"verdict: the file says certified={data['certified']}, the re-check gives {rec.certified}")
     m = data["margin"]

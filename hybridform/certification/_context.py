@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from hybridform.certification import _schema
+from hybridform.certification import _progress, _schema
 from hybridform.certification._certificate import MARGIN_FLOOR, Certificate, Check, Level
 from hybridform.certification._gainsets import Graph
 from hybridform.model.spec import Model
@@ -60,6 +60,7 @@ class Context:
 
     @cached_property
     def _functions(self):
+        _progress.stage(_progress.Stage.BUILD)
         return build_formation(self.model.formation(self.name), self.model.team.robots)
 
     def base(self, level: Level, **kw) -> Certificate:

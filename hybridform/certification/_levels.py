@@ -15,7 +15,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from hybridform.certification import _exact
+from hybridform.certification import _exact, _progress
 from hybridform.certification._certificate import Check, Level, SolverInfo
 from hybridform.certification._witness import (
     _band_counterexample,
@@ -36,6 +36,8 @@ from hybridform.certification.solvers._sos import band_sos
 from hybridform.model import geometry
 
 __all__ = ["pointwise", "global_", "band", "local", "connectivity", "confirm"]
+
+band_sos = _progress.staged(_progress.Stage.SOS, band_sos)  # reports the stage; the solver is unchanged
 
 
 _UNIFORM = ("closed form: with one gain bound for all, the margin is at most (gamma_ie + gamma_ke)/2 <= max gain "
@@ -186,6 +188,7 @@ def global_(ctx):
             gvec, solver = ctx.gains, _no_solver("eigenvalues of fixed gains")
         # the face condition is decided exactly: a float tolerance certified gains 3e-11 off
         # the face, and those make W_tot grow next to equilibria of W_tot (g_e in the cycle space)
+        _progress.stage(_progress.Stage.EXACT)
         nnz, face_res = _exact.face_residual(g, gvec, Z)
         in_face = nnz == 0
         checks.append(Check("in_face", in_face, face_res,
@@ -268,6 +271,7 @@ def _face_search(ctx, terms, Wn, checks):
 
 def _exact_margin(ctx, gvec, mu):
     """The largest of mu·(1 − 1e-10), mu·(1 − 1e-6) for which sym Q − m BᵀB ⪰ 0 holds exactly."""
+    _progress.stage(_progress.Stage.EXACT)
     g = ctx.graph
     for rel in (1e-10, 1e-6):
         m = float(mu * (1.0 - rel))
@@ -320,6 +324,7 @@ def _global_counterexample(ctx, gvec, terms, BtB, cyc):
 
 # -- band ---------------------------------------------------------------------------------
 def band(ctx, *, sos: bool):
+    _progress.expect_edges(ctx.graph.E)
     g = ctx.graph
     a, Alpha, lens = g.band_coefficients(ctx.delta, ctx.band)
     Ssum = sp.csr_matrix((np.ones(g.V), (g.var_edge(), np.arange(g.V))), shape=(g.E, g.V))

@@ -19,7 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import root
 
-from hybridform.certification import _exact
+from hybridform.certification import _exact, _progress
 from hybridform.certification._certificate import Level
 from hybridform.certification.solvers._interval import Neighbour
 
@@ -49,6 +49,7 @@ def _in_range(ctx, x) -> bool:
 
 def _realise_tree(ctx, gtarget: np.ndarray) -> np.ndarray | None:
     """Positions with ∂W_e/∂x_i = gtarget[e] (E, 2) on a tree, edges in range, or None."""
+    _progress.stage(_progress.Stage.COUNTEREXAMPLE)
     g = ctx.graph
     d = np.zeros((g.E, 2))
     for e in range(g.E):
@@ -132,6 +133,7 @@ def _equilibrium_counterexample(ctx, gvec):
     lie in the cycle space: there g*ᵀ sym Q g* = 0 and sym Q g* ≠ 0, so moving x* by ε
     along −Jᵀ sym Q g* (J = ∂g/∂x) makes dW_tot/dt = −gᵀ sym Q g ≈ 2ε‖Jᵀ sym Q g*‖ > 0 while
     ‖∇W_tot‖² = O(ε²). Tries a ladder of ε; each candidate is confirmed exactly."""
+    _progress.stage(_progress.Stage.COUNTEREXAMPLE)
     g = ctx.graph
     M = g.sym_q(gvec)
     ii = np.array([i for i, _ in g.edges], int)
@@ -171,6 +173,7 @@ def _search(ctx, gvec, kind: str, edge: int | None, seeds=()):
     """Maximise dW_tot/dt (kind "total") or dW_e/dt (kind "band", edge e in the band) over
     configurations with every edge in range (CasADi + Ipopt, a few starts). Returns a
     confirmed counterexample (tuple of positions) or None."""
+    _progress.stage(_progress.Stage.COUNTEREXAMPLE)
     g = ctx.graph
     n = g.n
     fns = ctx.functions()
@@ -274,6 +277,7 @@ def _witness_point(tau, dist, delta, rho, lens):
 
 
 def _band_counterexample(ctx, gvec, e, proof):
+    _progress.stage(_progress.Stage.COUNTEREXAMPLE)
     g = ctx.graph
     i, j = g.edges[e]
     S, nbs, ks = _neighbours(ctx, gvec, e)

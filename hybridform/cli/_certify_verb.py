@@ -16,13 +16,25 @@ import numpy as np
 
 from hybridform.certification import certify, verify_certificate
 from hybridform.cli._arguments import LEVELS
-from hybridform.cli._common import ExitCode, load_model
+from hybridform.cli._common import ExitCode, StageProgress, load_model
 from hybridform.errors import CertificationError
 
 __all__ = ["run"]
 
+PROGRESS_AFTER_S = 2.0
+"""Progress lines (stderr) start once a run has taken this long; quick runs print none."""
+
+
 def run(args) -> ExitCode:
     """``hybridform certify``: certify (or refute) one formation's gains, or re-check a saved certificate."""
+    progress = StageProgress(after=PROGRESS_AFTER_S)
+    try:
+        return _run(args, progress)
+    finally:
+        progress.done()
+
+
+def _run(args, progress) -> ExitCode:
     model = load_model(args.model)
     if args.verify:
         try:
@@ -34,7 +46,8 @@ def run(args) -> ExitCode:
             raise CertificationError(f"{args.verify}: not valid JSON ({exc}); fix: pass a certificate written by --json") from None
         if not isinstance(data, dict):
             raise CertificationError(f"{args.verify}: expected a JSON object; fix: pass a certificate written by --json")
-        v = verify_certificate(model, data)
+        v = verify_certificate(model, data, progress=progress)
+        progress.done()
         if v.certified:
             print(f"VERIFIED: {args.verify} is a certificate of model {model.name!r} and re-checks as certified")
         elif v.agrees:
@@ -64,7 +77,8 @@ def run(args) -> ExitCode:
                                      f"({2 * n} numbers)")
         at = np.array(args.at, dtype=float).reshape(n, 2)
     cert = certify(model, formation=formation, level=args.level, at=at, sos=False if args.no_sos else None,
-                   seed=args.seed)
+                   seed=args.seed, progress=progress)
+    progress.done()
     _print(cert)
     if args.json:
         cert.write_json(args.json)

@@ -12,7 +12,7 @@ import time
 
 from hybridform.model import Model, load
 
-__all__ = ["ExitCode", "DEBUG_ENV", "load_model", "progress_printer", "SimulationProgress"]
+__all__ = ["ExitCode", "DEBUG_ENV", "load_model", "progress_printer", "SimulationProgress", "StageProgress"]
 
 DEBUG_ENV = "HYBRIDFORM_DEBUG"
 
@@ -76,3 +76,60 @@ class SimulationProgress:
 
     def done(self) -> None:
         """Nothing to finish (every line is complete); kept so callers can always call it."""
+
+
+class StageProgress:
+    """``progress(stage, done, total)`` for the certifier: silent for quick runs.
+
+    Timed from construction. Once the run has taken more than ``after`` seconds, one line on
+    stderr per new stage with the elapsed time (within one stage, a new branch-and-bound
+    edge count at most every ``every`` seconds, and its last); a stage still
+    running at ``after`` seconds is shown then by a timer, so a long first stage is not
+    silent until it ends. :meth:`done` stops the timer; call it when the run ends.
+    """
+
+    def __init__(self, after: float = 2.0, every: float = 2.0, stream=None, clock=time.perf_counter):
+        import threading
+
+        self.after = after
+        self.every = every
+        self.last = -float("inf")
+        self.stream = stream
+        self.clock = clock
+        self.t0 = clock()
+        self.current = None  # the latest (stage, done, total), shown or not
+        self.shown = None  # the latest line's (stage, done, total)
+        self.lock = threading.Lock()
+        self.timer = threading.Timer(after, self._tick)
+        self.timer.daemon = True
+        self.timer.start()
+
+    def __call__(self, stage, done=None, total=None) -> None:
+        with self.lock:
+            self.current = (stage, done, total)
+            now = self.clock()
+            same = self.shown is not None and self.shown[0] == stage
+            if now - self.t0 > self.after and not (same and done != total and now - self.last < self.every):
+                self._show()
+
+    def _tick(self) -> None:
+        with self.lock:
+            if self.current is not None and self.shown is None:
+                self._show()
+
+    def _show(self) -> None:
+        if self.current == self.shown:
+            return
+        stage, done, total = self.current
+        count = "" if done is None else f" ({done}/{total if total is not None else '?'} edges)"
+        print(f"certify: {stage}{count}, {self.clock() - self.t0:.1f} s elapsed",
+              file=self.stream if self.stream is not None else sys.stderr, flush=True)
+        self.shown = self.current
+        self.last = self.clock()
+
+    def done(self) -> None:
+        """Stop the timer (no line is printed after this)."""
+        self.timer.cancel()
+        with self.lock:
+            self.current = self.shown  # nothing pending
+            self.after = float("inf")

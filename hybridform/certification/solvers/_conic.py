@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from hybridform.certification import _progress
+
 __all__ = ["OPTIMAL", "INACCURATE", "NOT_NEEDED", "ConicResult", "solve_conic", "max_lp", "max_lmi",
            "CLARABEL_OPTIONS"]
 
@@ -112,6 +114,7 @@ def max_lp(A_ub: sp.spmatrix, b_ub: np.ndarray, lo: np.ndarray, hi: np.ndarray) 
 
     Returns the raw result, ``y`` and ``t`` (None when no point came back).
     """
+    _progress.stage(_progress.Stage.SOLVE_LP)
     p = len(lo)
     A_ub = sp.csc_matrix(A_ub)
     eye = sp.eye(p, p + 1, format="csc")
@@ -140,6 +143,7 @@ def max_lmi(F: list[sp.spmatrix], F0: sp.spmatrix, G: sp.spmatrix, lo: np.ndarra
     free), which leaves Clarabel at ``AlmostSolved``. Returns the raw result, ``y``, ``μ`` and
     a dict of structure statistics (``matrix_size``, ``nonzeros`` of the aggregate pattern).
     """
+    _progress.stage(_progress.Stage.SOLVE_LMI)
     p = len(F)
     n = F0.shape[0]
     F0 = sp.csc_matrix(F0)

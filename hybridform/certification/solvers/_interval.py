@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybridform.certification import _progress
+
 __all__ = ["Neighbour", "EdgeProof", "prove_edge", "edge_value"]
 
 _INF = np.inf
@@ -228,6 +230,13 @@ def prove_edge(S: float, tau: float, dist: float, neighbours, delta: float, band
     models and on random trees needed fewer than 10; the budget bounds the time spent on
     edges that cannot be proved).
     """
+    proof = _prove_edge(S, tau, dist, neighbours, delta, band, grid=grid, max_depth=max_depth, max_boxes=max_boxes,
+                        max_nodes=max_nodes)
+    _progress.edge_done()
+    return proof
+
+
+def _prove_edge(S, tau, dist, neighbours, delta, band, *, grid, max_depth, max_boxes, max_nodes) -> EdgeProof:
     rlo, rhi = delta - band, delta
     neighbours = list(neighbours)
     stack = [((rlo, rhi), [_Inner(nb, rhi, delta, grid) for nb in neighbours], 0)]
