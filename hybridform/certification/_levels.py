@@ -10,7 +10,6 @@ of :mod:`hybridform.symbolic` at the real range δ.
 from __future__ import annotations
 
 import casadi as ca
-import control
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
@@ -481,6 +480,8 @@ def local(ctx):
     G = ca.DM(g.gain_matrix(gvec))
     A = np.array(ca.Function("A", [X], [ca.jacobian(ca.vec(fns.flow(X, G, ctx.delta)), ca.vec(X))])(xs))
     Abar = Pc.T @ A @ Pc
+    import control  # here, not at the top: importing it (scipy.signal, matplotlib) takes seconds
+
     sysm = control.ss(Abar, np.zeros((Abar.shape[0], 1)), np.zeros((1, Abar.shape[0])), 0)
     poles = np.asarray(sysm.poles())
     maxre = float(np.max(poles.real)) if poles.size else -np.inf
