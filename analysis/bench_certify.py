@@ -20,7 +20,25 @@ rigid, 2N − 3 pairs), random trees and chains, N robots, all desired distances
   ``lmi_cvxpy``  the same LMI as one dense PSD constraint in cvxpy + Clarabel (baseline,
                  up to ``--baseline-max`` robots).
 
-Targets from the issue: band LP at N = 200 ≤ 1 s, LMIs at N = 100 ≤ 5 s.
+Second table (``--exact-sizes``, triangulated strips, and the bundled triangle model): the
+global level of ``certify`` in-process split into its parts (median over ``--repeat`` runs
+after one warm-up; the parts are timed inside the same runs by wrapping the two exact
+routines):
+
+* ``certify``    the whole in-process ``certify(level="global")`` call;
+* ``functions``  building the formation's CasADi functions (done once per request);
+* ``float``      the floating-point part of the global level: cycle basis, facial reduction,
+                 closed-form optimum (or LMI), dense eigenvalue margin;
+* ``face``       the exact rational face check ``sym Q(γ) Z = 0``;
+* ``ldl``        the exact LDLᵀ proof of ``sym Q(γ) − m BᵀB ⪰ 0`` at the margin.
+
+Third table (``--cli-sizes``): wall time of the command ``python -m hybridform certify MODEL
+--level global`` on a strip model file written to a temporary directory (pairs (i, i+1) and
+(i, i+2), unit distances, ``shape`` given, ``[sensing] range = 1.5``), median of
+``--repeat`` runs after one warm-up run, next to the wall time of importing the CLI verb.
+
+Targets: band LP at N = 200 ≤ 1 s, LMIs at N = 100 ≤ 5 s; ``certify --level global`` on
+the 60-robot strip ≤ 5 s (command, wall time); exact re-check (face + LDLᵀ) ≤ 2 s.
 
 Run: ``PYTHONPATH=. python analysis/bench_certify.py --sizes 25 50 100 200 --repeat 3``.
 """
@@ -202,6 +220,89 @@ def _lmi_parts(model, hi_vec):
     return run, base, recheck
 
 
+def _exact_split(model, repeat):
+    """Median seconds of (certify, functions, float, face, ldl) for the global level, and the certificate."""
+    from hybridform.certification import _context, _exact
+    from hybridform.certification._certifier import certify
+
+    parts = {"functions": (_context, "build_formation"), "face": (_exact, "face_residual"),
+             "ldl": (_exact, "global_margin_holds")}
+    spent = dict.fromkeys(parts, 0.0)
+
+    def timed(name, fn):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[name] += time.perf_counter() - t0
+
+        return wrapper
+
+    real = {name: getattr(mod, attr) for name, (mod, attr) in parts.items()}
+    for name, (mod, attr) in parts.items():
+        setattr(mod, attr, timed(name, real[name]))
+    try:
+        cols = {k: [] for k in ("certify", *parts)}
+        cert = None
+        for r in range(repeat + 1):  # the first run is a warm-up
+            for k in spent:
+                spent[k] = 0.0
+            t0 = time.perf_counter()
+            cert = certify(model, formation=model.formations[0].name, level="global")
+            total = time.perf_counter() - t0
+            if r:
+                cols["certify"].append(total)
+                for k in parts:
+                    cols[k].append(spent[k])
+    finally:
+        for name, (mod, attr) in parts.items():
+            setattr(mod, attr, real[name])
+    med = {k: statistics.median(v) for k, v in cols.items()}
+    med["float"] = max(med["certify"] - med["functions"] - med["face"] - med["ldl"], 0.0)
+    return med, cert
+
+
+def strip_toml(n: int) -> str:
+    """The strip of :func:`strip_model` as a model file: ``shape`` plus ``edges``, ``[sensing] range = 1.5``."""
+    import math
+
+    p = [(0.5 * i, (i % 2) * math.sqrt(3) / 2) for i in range(n)]
+    pairs = [(i, i + 1) for i in range(n - 1)] + [(i, i + 2) for i in range(n - 2)]
+    pts = "[" + ", ".join(f"[{x!r}, {y!r}]" for x, y in p) + "]"
+    edges = "[" + ", ".join(f"[{i + 1}, {k + 1}]" for i, k in pairs) + "]"
+    return (f'name = "strip{n}"\n[team]\nrobots = {n}\ndynamics = "single_integrator"\ninitial = {pts}\n'
+            f"[formations.strip]\nshape = {pts}\nedges = {edges}\n[sensing]\nrange = 1.5\n")
+
+
+def _cli_times(n: int, repeat: int):
+    """Median wall seconds of ``python -m hybridform certify strip.toml --level global`` and of importing the verb."""
+    import os
+    import pathlib
+    import subprocess
+    import tempfile
+
+    root = str(pathlib.Path(__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+    def wall(cmd):
+        ts, rc = [], None
+        for r in range(repeat + 1):  # the first run is a warm-up (bytecode caches)
+            t0 = time.perf_counter()
+            rc = subprocess.run(cmd, env=env, capture_output=True, check=False).returncode
+            if r:
+                ts.append(time.perf_counter() - t0)
+        return statistics.median(ts), rc
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, f"strip{n}.toml")
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(strip_toml(n))
+        t_cli, rc = wall([sys.executable, "-m", "hybridform", "certify", path, "--level", "global"])
+    t_imp, _ = wall([sys.executable, "-c", "import hybridform.cli._certify_verb"])
+    return t_cli, rc, t_imp
+
+
 def _provenance(args) -> dict:
     import os
     import platform
@@ -253,7 +354,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--baseline-max", type=int, default=50, help="largest N for the dense cvxpy LMI baseline")
-    ap.add_argument("--out", help="also write the table as JSON here")
+    ap.add_argument("--exact-sizes", nargs="*", type=int, default=[20, 60, 120, 200],
+                    help="strip sizes of the global-level split (float / exact face / exact LDL^T); none to skip")
+    ap.add_argument("--cli-sizes", nargs="*", type=int, default=[60],
+                    help="strip sizes of the command-line wall time; none to skip")
+    ap.add_argument("--out", help="also write the tables as JSON here")
     args = ap.parse_args(argv)
 
     import numpy as np
@@ -310,11 +415,43 @@ def main(argv=None) -> int:
                              lmi_cvxpy_s=t_lb, lmi_cvxpy_status=st_lb, lmi_size=stats["matrix_size"],
                              lmi_nonzeros=stats["nonzeros"], band_margin=m_lp,
                              lmi_mu=mu_l, lmi_mu_rechecked=mu_re, global_certified=cg.certified, global_margin=cg.margin))
+    exact_rows = []
+    if args.exact_sizes:
+        import pathlib
+
+        import hybridform
+
+        print(f"\n{'global':8} {'N':>4} {'E':>4} {'certify':>8} {'functions':>9} {'float':>8} {'face':>8} {'ldl':>8}  notes")
+        tri = pathlib.Path(__file__).resolve().parents[1] / "models" / "triangle_limited_range.toml"
+        cases = [("triangle", hybridform.load(tri))] + [("strip", strip_model(n)) for n in args.exact_sizes]
+        for kind, model in cases:
+            med, cert = _exact_split(model, args.repeat)
+            n, e = model.team.robots, len(model.formations[0].pairs)
+            ex = {c.name: c for c in cert.checks}.get("margin_exact")
+            note = (f"{'certified' if cert.certified else 'not certified'} mu={cert.margin:.6g}; exact margin "
+                    f"{'proven' if ex is not None and ex.passed else 'not proven'}; exact total "
+                    f"{med['face'] + med['ldl']:.3f} s")
+            print(f"{kind:8} {n:4d} {e:4d} {med['certify']:8.3f} {med['functions']:9.3f} {med['float']:8.3f} "
+                  f"{med['face']:8.3f} {med['ldl']:8.3f}  {note}")
+            sys.stdout.flush()
+            exact_rows.append(dict(graph=kind, N=n, E=e, certify_s=med["certify"], functions_s=med["functions"],
+                                   float_s=med["float"], face_exact_s=med["face"], ldl_exact_s=med["ldl"],
+                                   certified=cert.certified, margin=cert.margin,
+                                   margin_exact_proven=bool(ex is not None and ex.passed)))
+    cli_rows = []
+    if args.cli_sizes:
+        print(f"\n{'command':8} {'N':>4} {'wall':>8} {'import':>8}  (python -m hybridform certify strip.toml --level global)")
+        for n in args.cli_sizes:
+            t_cli, rc, t_imp = _cli_times(n, args.repeat)
+            print(f"{'strip':8} {n:4d} {t_cli:8.3f} {t_imp:8.3f}  exit {rc}")
+            sys.stdout.flush()
+            cli_rows.append(dict(graph="strip", N=n, wall_s=t_cli, exit_code=rc, import_s=t_imp))
     if args.out:
         import json
 
         with open(args.out, "w", encoding="utf-8") as fh:
-            json.dump({"provenance": _provenance(args), "rows": rows}, fh, indent=2)
+            json.dump({"provenance": _provenance(args), "rows": rows, "global_split": exact_rows, "cli": cli_rows},
+                      fh, indent=2)
     return 0
 
 
