@@ -28,7 +28,7 @@ from collections.abc import Callable
 __all__ = ["Stage", "ProgressCallback", "EDGE_EVERY_S", "reporting", "stage", "staged", "expect_edges", "edge_done"]
 
 
-class Stage(str, enum.Enum):
+class Stage(enum.StrEnum):
     """The stages a request goes through; the value is what a user is shown."""
 
     BUILD = "building the formation functions"
@@ -39,11 +39,8 @@ class Stage(str, enum.Enum):
     SOS = "SOS re-check"
     COUNTEREXAMPLE = "counterexample search"
 
-    def __str__(self) -> str:
-        return self.value
 
-
-ProgressCallback = Callable[[Stage, "int | None", "int | None"], None]
+ProgressCallback = Callable[[Stage, int | None, int | None], None]
 
 EDGE_EVERY_S = 0.5
 """Seconds between two edge-count reports of the branch-and-bound (first and last always)."""
