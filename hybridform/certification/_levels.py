@@ -10,12 +10,11 @@ of :mod:`hybridform.symbolic` at the real range δ.
 from __future__ import annotations
 
 import casadi as ca
-import control
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from hybridform.certification import _exact
+from hybridform.certification import _exact, _progress
 from hybridform.certification._certificate import Check, Level, SolverInfo
 from hybridform.certification._witness import (
     _band_counterexample,
@@ -36,6 +35,8 @@ from hybridform.certification.solvers._sos import band_sos
 from hybridform.model import geometry
 
 __all__ = ["pointwise", "global_", "band", "local", "connectivity", "confirm"]
+
+band_sos = _progress.staged(_progress.Stage.SOS, band_sos)  # reports the stage; the solver is unchanged
 
 
 _UNIFORM = ("closed form: with one gain bound for all, the margin is at most (gamma_ie + gamma_ke)/2 <= max gain "
@@ -186,6 +187,7 @@ def global_(ctx):
             gvec, solver = ctx.gains, _no_solver("eigenvalues of fixed gains")
         # the face condition is decided exactly: a float tolerance certified gains 3e-11 off
         # the face, and those make W_tot grow next to equilibria of W_tot (g_e in the cycle space)
+        _progress.stage(_progress.Stage.EXACT)
         nnz, face_res = _exact.face_residual(g, gvec, Z)
         in_face = nnz == 0
         checks.append(Check("in_face", in_face, face_res,
@@ -268,6 +270,7 @@ def _face_search(ctx, terms, Wn, checks):
 
 def _exact_margin(ctx, gvec, mu):
     """The largest of mu·(1 − 1e-10), mu·(1 − 1e-6) for which sym Q − m BᵀB ⪰ 0 holds exactly."""
+    _progress.stage(_progress.Stage.EXACT)
     g = ctx.graph
     for rel in (1e-10, 1e-6):
         m = float(mu * (1.0 - rel))
@@ -320,6 +323,7 @@ def _global_counterexample(ctx, gvec, terms, BtB, cyc):
 
 # -- band ---------------------------------------------------------------------------------
 def band(ctx, *, sos: bool):
+    _progress.expect_edges(ctx.graph.E)
     g = ctx.graph
     a, Alpha, lens = g.band_coefficients(ctx.delta, ctx.band)
     Ssum = sp.csr_matrix((np.ones(g.V), (g.var_edge(), np.arange(g.V))), shape=(g.E, g.V))
@@ -476,6 +480,8 @@ def local(ctx):
     G = ca.DM(g.gain_matrix(gvec))
     A = np.array(ca.Function("A", [X], [ca.jacobian(ca.vec(fns.flow(X, G, ctx.delta)), ca.vec(X))])(xs))
     Abar = Pc.T @ A @ Pc
+    import control  # here, not at the top: importing it (scipy.signal, matplotlib) takes seconds
+
     sysm = control.ss(Abar, np.zeros((Abar.shape[0], 1)), np.zeros((1, Abar.shape[0])), 0)
     poles = np.asarray(sysm.poles())
     maxre = float(np.max(poles.real)) if poles.size else -np.inf
