@@ -25,6 +25,8 @@ import functools
 import time
 from collections.abc import Callable
 
+from hybridform.errors import CertificationError
+
 __all__ = ["Stage", "ProgressCallback", "EDGE_EVERY_S", "reporting", "stage", "staged", "expect_edges", "edge_done"]
 
 
