@@ -69,8 +69,6 @@ def reporting(callback: ProgressCallback | None):
         yield
         return
     if not callable(callback):
-        from hybridform.errors import CertificationError
-
         raise CertificationError(f"progress: expected a callable progress(stage, done, total), got {callback!r}; "
                                  "fix: pass a function or None")
     token = _active.set(_Tracker(callback))
