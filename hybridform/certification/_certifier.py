@@ -110,7 +110,7 @@ def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_m
 
 
 def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=None, sos: bool | None = None,
-            seed: int = 0, robot_gain_max=None) -> Certificate:
+            seed: int = 0, robot_gain_max=None, sos_search: bool | None = None) -> Certificate:
     """Certify (or refute) a directed-gain set for one formation at one level.
 
     Parameters
@@ -127,6 +127,12 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
         Configuration for ``pointwise`` (default: the model's initial positions).
     sos : bool, optional
         ``band`` only: also run the SOS re-check (default: when the formation has ≤ 30 pairs).
+    sos_search : bool, optional
+        ``band`` only, used only where the closed-form bounds fail (graphs with cycles):
+        search gains by one joint SOS program (or, for fixed gains, bound every edge by
+        interval branch-and-bound) and certify if every edge is proved at those gains.
+        Default: when the formation has ≤ 30 pairs (the program grows with the pairs'
+        neighbourhoods).
     seed : int
         Seed of the counterexample searches (random starts).
     robot_gain_max : sequence of N floats, optional
@@ -146,7 +152,7 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
     """
     ctx, lev = _context(model, formation, level, gains, seed, robot_gain_max)
     with _single_thread_blas():
-        return _certify(ctx, lev, model, at, sos)
+        return _certify(ctx, lev, model, at, sos, sos_search)
 
 
 def _single_thread_blas():
@@ -162,7 +168,7 @@ def _single_thread_blas():
     return threadpool_limits(1, user_api="blas")
 
 
-def _certify(ctx, lev, model, at, sos):
+def _certify(ctx, lev, model, at, sos, sos_search=None):
     if lev is Level.POINTWISE:
         x = _initial(model) if at is None else np.asarray(at, dtype=float)
         if x.shape != (model.team.robots, 2) or not np.all(np.isfinite(x)):
@@ -172,7 +178,8 @@ def _certify(ctx, lev, model, at, sos):
     elif lev is Level.GLOBAL:
         cert = _levels.global_(ctx)
     elif lev is Level.BAND:
-        cert = _levels.band(ctx, sos=ctx.graph.E <= 30 if sos is None else sos)
+        small = ctx.graph.E <= 30
+        cert = _levels.band(ctx, sos=small if sos is None else sos, sos_search=small if sos_search is None else sos_search)
     else:
         cert = _levels.local(ctx)
     conn = _levels.connectivity(ctx, _initial(model))
@@ -237,8 +244,8 @@ class Verification:
 # checks not compared by --verify: those only a gain search produces (a re-check verifies
 # fixed gains, without a solver), and the connectivity check, which is about the model's
 # initial state (not bound: moving the start does not change what the gains guarantee)
-_SEARCH_ONLY = frozenset({"lp_margin", "lmi_structure", "face_point_bounds", "sos_putinar", "robot_gain_max",
-                          "connectivity_sublevel"})
+_SEARCH_ONLY = frozenset({"lp_margin", "lmi_structure", "face_point_bounds", "sos_putinar", "sos_search",
+                          "robot_gain_max", "connectivity_sublevel"})
 
 
 def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6) -> Verification:

@@ -33,6 +33,7 @@ from hybridform.certification.solvers import _conic
 from hybridform.certification.solvers._conic import NOT_NEEDED, OPTIMAL
 from hybridform.certification.solvers._interval import prove_edge
 from hybridform.certification.solvers._sos import band_sos
+from hybridform.certification.solvers._sos_search import search_band_sos
 from hybridform.model import geometry
 
 __all__ = ["pointwise", "global_", "band", "local", "connectivity", "confirm"]
@@ -319,7 +320,7 @@ def _global_counterexample(ctx, gvec, terms, BtB, cyc):
 
 
 # -- band ---------------------------------------------------------------------------------
-def band(ctx, *, sos: bool):
+def band(ctx, *, sos: bool, sos_search: bool = False):
     g = ctx.graph
     a, Alpha, lens = g.band_coefficients(ctx.delta, ctx.band)
     Ssum = sp.csr_matrix((np.ones(g.V), (g.var_edge(), np.arange(g.V))), shape=(g.E, g.V))
@@ -348,6 +349,10 @@ def band(ctx, *, sos: bool):
     if lp_margin is not None:
         checks.append(Check("lp_margin", None, lp_margin, "solver's margin; re-evaluated in floats below"))
     lp_ok = _ok(solver.status) and margin > ctx.floor(gvec)
+    if sos_search and not lp_ok and _ok(solver.status):
+        exact = _band_exact(ctx, a, gvec, solver, sos, checks)
+        if exact is not None:
+            return exact
     # independent re-check: interval branch-and-bound on the exact edge-local expression.
     # When the closed-form bounds already fail, the verdict is "not certified" whatever
     # the re-check says; then only the worst edge is bounded (for its witness).
@@ -398,6 +403,77 @@ def band(ctx, *, sos: bool):
                    else "; no realisable counterexample found")
     return ctx.base(Level.BAND, certified=certified, margin=margin, gains=g.gain_list(gvec), reason=reason, solver=solver,
                     checks=checks, counterexample=cx)
+
+
+def _band_exact(ctx, a, gvec_lp, lp_solver, sos, checks):
+    """The closed-form bounds failed: decide the band claim edge by edge without them.
+
+    Candidates: for a search, the gains of one joint SOS program
+    (:mod:`~hybridform.certification.solvers._sos_search`, only if its status is
+    ``optimal``), then the LP's gains; for fixed gains, the gains. The first candidate
+    bounded below zero on every edge by interval branch-and-bound (and, with ``sos``, by the
+    float-checked SOS bound at fixed gains) is certified, with margin ``min_e −upper_e / a_e``
+    from the interval bounds, so a re-check of those gains without any solver reproduces
+    verdict and margin. Returns ``None`` when no candidate passes (the caller then reports the
+    closed-form failure); a search appends what it tried to ``checks``.
+    """
+    g = ctx.graph
+    cands = []
+    if ctx.gains is None:
+        res = search_band_sos(g, ctx.delta, ctx.band, a, np.full(g.V, ctx.lo), ctx.hi_vec)
+        ok = res.status == OPTIMAL and res.gains is not None and res.margin > ctx.floor(res.gains)
+        checks.append(Check("sos_search", ok, res.margin,
+                            f"joint SOS gain search over {g.E} edges (degree-4 Putinar, Gram size {res.size}, cvxpy + "
+                            f"Clarabel, {res.time_s:.2f} s): status {res.status!r}; value = the program's common margin "
+                            "(not trusted: its gains are re-checked edge by edge)"))
+        if ok:
+            cands.append((res.gains, SolverInfo("cvxpy+clarabel (joint SOS gain search)", res.status, res.time_s),
+                          "gains from the joint SOS search"))
+        cands.append((gvec_lp, lp_solver, "the LP's gains"))
+    else:
+        cands.append((ctx.gains, _no_solver("interval branch-and-bound of fixed gains"), "the given gains"))
+    for gvec, solver, src in cands:
+        cert = _band_exact_gains(ctx, a, gvec, sos, checks, solver, src)
+        if cert is not None:
+            return cert
+    return None
+
+
+def _band_exact_gains(ctx, a, gvec, sos, checks, solver, src):
+    g = ctx.graph
+    proofs = []
+    for e in range(g.E):
+        S, nbs, _ = _neighbours(ctx, gvec, e)
+        p = prove_edge(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band)
+        if not p.proved:
+            return None
+        proofs.append(p)
+    margin = float(min(-p.upper / a[e] for e, p in enumerate(proofs)))
+    if margin <= ctx.floor(gvec):
+        return None
+    out = list(checks)
+    out.append(Check("interval_bnb", True, max(p.upper for p in proofs),
+                     f"{g.E}/{g.E} edges proved: max over the edges of the outward-rounded upper bound of dW_e/dt/|g_e| "
+                     "on the band (must be < 0); the closed-form bounds fail at these gains, so the margin is taken "
+                     "from these bounds"))
+    if sos:
+        srs = []
+        for e in range(g.E):
+            S, nbs, _ = _neighbours(ctx, gvec, e)
+            srs.append(band_sos(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band))
+        sok = all(r.proved for r in srs)
+        ub = max((r.upper_safe for r in srs if r.upper_safe is not None), default=None)
+        out.append(Check("sos_putinar", sok, ub,
+                         f"{sum(r.proved for r in srs)}/{g.E} edges proved by a degree-4 Putinar certificate at fixed "
+                         f"gains (cvxpy + Clarabel, statuses {sorted({r.status for r in srs})}, "
+                         f"{sum(r.time_s for r in srs):.2f} s); value = max safe upper bound"))
+        if not sok:
+            return None
+    reason = (f"every edge shrinks in the band: dW_e/dt <= -{margin:.4g}*a_e*|g_e| (interval branch-and-bound on every "
+              "edge" + (", confirmed by SOS at fixed gains" if sos else "") + f"; {src}; the closed-form bounds alone "
+              "do not show it)")
+    return ctx.base(Level.BAND, certified=True, margin=margin, gains=g.gain_list(gvec), reason=reason, solver=solver,
+                    checks=out)
 
 
 # -- local --------------------------------------------------------------------------------
