@@ -11,12 +11,13 @@ see the ``margin`` asserts).
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pytest
 
-from hybridform.certification import certify
+from hybridform.certification import certify, verify_certificate
 from hybridform.certification._gainsets import Graph
 from hybridform.certification._witness import _neighbours
 from hybridform.certification.solvers import _conic
@@ -131,7 +132,7 @@ def test_sos_search_gains_pass_the_rechecks_and_sampling(shape, factor):
 def test_search_beats_the_lp_where_the_closed_form_fails():
     # K4 at δ = 1.19·√2: the closed-form LP's best margin is negative (-0.01); the SOS
     # program's gains are proved on every edge (measured: margin 6.9e-4 from the interval
-    # bounds) and survive sampling.
+    # bounds), survive sampling, and the written certificate verifies.
     m = _model(*K4, 1.19)
     lp = certify(m, formation="f", level="band", sos=False, sos_search=False)
     assert not lp.certified and lp.margin < 0
@@ -140,6 +141,9 @@ def test_search_beats_the_lp_where_the_closed_form_fails():
     assert c.check("sos_search").passed and c.check("interval_bnb").passed and c.check("sos_putinar").passed
     assert c.solver.status == _conic.OPTIMAL
     _assert_sampled_negative(m, c.gains)
+    # the file re-checks without any solver (interval bounds at the stored gains): same verdict and margin
+    v = verify_certificate(m, json.loads(json.dumps(c.to_json())))
+    assert v.agrees and v.certified, v.differences
 
 
 def test_triangle_at_1_2_has_a_real_violation():
