@@ -18,8 +18,12 @@ Margins are always in gain units (1/s·m⁻⁴ like γ):
 ``band``       every edge with length in ``[δ − band, δ]`` (others in range) has
                ``dW_e/dt ≤ −margin·a_e·‖∂W_e/∂x_i‖ < 0`` (LP with closed-form bounds, sound for
                every graph, exact for trees; re-checked by interval branch-and-bound with
-               outward rounding and, for small formations, an SOS certificate). With a fixed
-               graph this keeps every edge in range from any in-range start.
+               outward rounding and, for small formations, an SOS certificate). Where those
+               bounds fail (graphs with cycles), small formations get a second route: gains
+               from one joint SOS program, certified only if interval branch-and-bound (and
+               the fixed-gain SOS bound) prove every edge; the margin then comes from the
+               interval bounds. With a fixed graph this keeps every edge in range from any
+               in-range start.
 ``local``      near the target shape, ``dW_tot/dt ≤ −margin·‖∇W_tot‖²`` to second order
                (LMI; every desired distance strictly below δ); the linearisation's
                eigenvalues (python-control) are reported too.

@@ -60,6 +60,9 @@ def _certify(sub) -> None:
     c.add_argument("--at", nargs="+", type=float, metavar="X",
                    help="pointwise level: positions x1 y1 x2 y2 ... (default: the model's initial positions)")
     c.add_argument("--no-sos", action="store_true", help="band level: skip the SOS re-check")
+    c.add_argument("--no-sos-search", action="store_true",
+                   help="band level: where the closed-form bounds fail, do not search gains by the joint SOS program "
+                        "(default: search when the formation has at most 30 pairs)")
     c.add_argument("--seed", type=int, default=0, help="seed of the counterexample searches (default 0)")
     c.add_argument("--verify", metavar="CERT", help="re-check a saved certificate against MODEL without a solver")
     c.set_defaults(verb_module="hybridform.cli._certify_verb")

@@ -1,7 +1,7 @@
 """``hybridform certify``: the certify verb (parser in :mod:`hybridform.cli._arguments`).
 
 ``hybridform certify MODEL --formation NAME --level {pointwise,global,band,local}
-[--json OUT] [--at X1 Y1 X2 Y2 ...] [--no-sos] [--seed S]`` and
+[--json OUT] [--at X1 Y1 X2 Y2 ...] [--no-sos] [--no-sos-search] [--seed S]`` and
 ``hybridform certify --verify CERT.json MODEL``.
 Exit 0 certified (or: the saved certificate re-checks as certified), 1 not certified
 (a verdict), 2 invalid input (raised as HybridformError; cli.main prints one line); see
@@ -64,7 +64,7 @@ def run(args) -> ExitCode:
                                      f"({2 * n} numbers)")
         at = np.array(args.at, dtype=float).reshape(n, 2)
     cert = certify(model, formation=formation, level=args.level, at=at, sos=False if args.no_sos else None,
-                   seed=args.seed)
+                   seed=args.seed, sos_search=False if args.no_sos_search else None)
     _print(cert)
     if args.json:
         cert.write_json(args.json)
