@@ -411,8 +411,8 @@ def _band_exact(ctx, a, gvec_lp, lp_solver, sos, checks):
     Candidates: for a search, the gains of one joint SOS program
     (:mod:`~hybridform.certification.solvers._sos_search`, only if its status is
     ``optimal``), then the LP's gains; for fixed gains, the gains. The first candidate
-    bounded below zero on every edge by interval branch-and-bound (and, with ``sos``, by the
-    float-checked SOS bound at fixed gains) is certified, with margin ``min_e −upper_e / a_e``
+    bounded below zero on every edge by interval branch-and-bound (and, for a search or with
+    ``sos``, by the float-checked SOS bound at fixed gains) is certified, with margin ``min_e −upper_e / a_e``
     from the interval bounds, so a re-check of those gains without any solver reproduces
     verdict and margin. Returns ``None`` when no candidate passes (the caller then reports the
     closed-form failure); a search appends what it tried to ``checks``.
@@ -432,8 +432,10 @@ def _band_exact(ctx, a, gvec_lp, lp_solver, sos, checks):
         cands.append((gvec_lp, lp_solver, "the LP's gains"))
     else:
         cands.append((ctx.gains, _no_solver("interval branch-and-bound of fixed gains"), "the given gains"))
+    # searched gains always get the fixed-gain SOS re-check too (the program's status is not trusted);
+    # fixed gains only when asked (a re-check of a file runs without solvers)
     for gvec, solver, src in cands:
-        cert = _band_exact_gains(ctx, a, gvec, sos, checks, solver, src)
+        cert = _band_exact_gains(ctx, a, gvec, sos or ctx.gains is None, checks, solver, src)
         if cert is not None:
             return cert
     return None
