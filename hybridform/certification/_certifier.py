@@ -18,8 +18,12 @@ Margins are always in gain units (1/s·m⁻⁴ like γ):
 ``band``       every edge with length in ``[δ − band, δ]`` (others in range) has
                ``dW_e/dt ≤ −margin·a_e·‖∂W_e/∂x_i‖ < 0`` (LP with closed-form bounds, sound for
                every graph, exact for trees; re-checked by interval branch-and-bound with
-               outward rounding and, for small formations, an SOS certificate). With a fixed
-               graph this keeps every edge in range from any in-range start.
+               outward rounding and, for small formations, an SOS certificate). Where those
+               bounds fail (graphs with cycles), small formations get a second route: gains
+               from one joint SOS program, certified only if interval branch-and-bound (and
+               the fixed-gain SOS bound) prove every edge; the margin then comes from the
+               interval bounds. With a fixed graph this keeps every edge in range from any
+               in-range start.
 ``local``      near the target shape, ``dW_tot/dt ≤ −margin·‖∇W_tot‖²`` to second order
                (LMI; every desired distance strictly below δ); the linearisation's
                eigenvalues (python-control) are reported too.
@@ -111,7 +115,8 @@ def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_m
 
 
 def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=None, sos: bool | None = None,
-            seed: int = 0, robot_gain_max=None, progress: ProgressCallback | None = None) -> Certificate:
+            seed: int = 0, robot_gain_max=None, sos_search: bool | None = None,
+            progress: ProgressCallback | None = None) -> Certificate:
     """Certify (or refute) a directed-gain set for one formation at one level.
 
     Parameters
@@ -128,6 +133,12 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
         Configuration for ``pointwise`` (default: the model's initial positions).
     sos : bool, optional
         ``band`` only: also run the SOS re-check (default: when the formation has ≤ 30 pairs).
+    sos_search : bool, optional
+        ``band`` only, used only where the closed-form bounds fail (graphs with cycles):
+        search gains by one joint SOS program (or, for fixed gains, bound every edge by
+        interval branch-and-bound) and certify if every edge is proved at those gains.
+        Default: when the formation has ≤ 30 pairs (the program grows with the pairs'
+        neighbourhoods).
     seed : int
         Seed of the counterexample searches (random starts).
     robot_gain_max : sequence of N floats, optional
@@ -155,7 +166,7 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
     with _progress.reporting(progress):
         ctx, lev = _context(model, formation, level, gains, seed, robot_gain_max)
         with _single_thread_blas():
-            return _certify(ctx, lev, model, at, sos)
+            return _certify(ctx, lev, model, at, sos, sos_search)
 
 
 def _single_thread_blas():
@@ -171,7 +182,7 @@ def _single_thread_blas():
     return threadpool_limits(1, user_api="blas")
 
 
-def _certify(ctx, lev, model, at, sos):
+def _certify(ctx, lev, model, at, sos, sos_search=None):
     ctx.functions()  # every level's connectivity check needs them: build them first, as a stage of its own
     if lev is Level.POINTWISE:
         x = _initial(model) if at is None else np.asarray(at, dtype=float)
@@ -182,7 +193,8 @@ def _certify(ctx, lev, model, at, sos):
     elif lev is Level.GLOBAL:
         cert = _levels.global_(ctx)
     elif lev is Level.BAND:
-        cert = _levels.band(ctx, sos=ctx.graph.E <= 30 if sos is None else sos)
+        small = ctx.graph.E <= 30
+        cert = _levels.band(ctx, sos=small if sos is None else sos, sos_search=small if sos_search is None else sos_search)
     else:
         cert = _levels.local(ctx)
     conn = _levels.connectivity(ctx, _initial(model))
@@ -247,8 +259,8 @@ class Verification:
 # checks not compared by --verify: those only a gain search produces (a re-check verifies
 # fixed gains, without a solver), and the connectivity check, which is about the model's
 # initial state (not bound: moving the start does not change what the gains guarantee)
-_SEARCH_ONLY = frozenset({"lp_margin", "lmi_structure", "face_point_bounds", "sos_putinar", "robot_gain_max",
-                          "connectivity_sublevel"})
+_SEARCH_ONLY = frozenset({"lp_margin", "lmi_structure", "face_point_bounds", "sos_putinar", "sos_search",
+                          "robot_gain_max", "connectivity_sublevel"})
 
 
 def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
