@@ -364,7 +364,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from hybridform.certification import certify
-    from hybridform.certification._levels import _neighbours
+    from hybridform.certification._witness import _neighbours
     from hybridform.certification.solvers._interval import prove_edge
 
     rows = []

@@ -161,12 +161,12 @@ def test_sdp_status_alone_never_certifies(monkeypatch, status):
     # A program result with an inaccurate status is not used at all; an "optimal" one whose
     # gains do not satisfy the claim (triangle at δ = 1.2: no gains do) is refused by the
     # re-checks.
-    from hybridform.certification import _levels
+    from hybridform.certification.levels import _band
 
     def fake(graph, *args, **kwargs):
         return SOSSearch(status, np.full(graph.V, 1.0), 0.5, 0.0, 0)
 
-    monkeypatch.setattr(_levels, "search_band_sos", fake)
+    monkeypatch.setattr(_band, "search_band_sos", fake)
     c = certify(_model(*TRIANGLE, 1.2), formation="f", level="band", sos=True, sos_search=True)
     assert not c.certified
     assert c.check("sos_search").passed is (status == _conic.OPTIMAL)

@@ -6,7 +6,7 @@ levels (``pointwise``, ``global``, ``band``, ``local``) and returns a :class:`Ce
 with an independent re-check and, for failing gains, a confirmed counterexample;
 :func:`verify_certificate` re-checks a saved one without a solver.
 
-Inside: ``_certifier`` (requests and verdicts), ``_levels`` (the four levels),
+Inside: ``_certifier`` (requests and verdicts), ``levels/`` (the four levels, one module each),
 ``_gainsets`` (directed-gain algebra), ``_witness`` (counterexamples), ``_exact`` (exact
 rational decisions) and the solver family ``solvers/`` (Clarabel LP/LMI, interval
 branch-and-bound, SOS).

@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hybridform.certification import _levels, _progress, _schema
+from hybridform.certification import _progress, _schema, levels
 from hybridform.certification._certificate import (
     CONVENTIONS,
     MARGIN_FLOOR,
@@ -189,15 +189,15 @@ def _certify(ctx, lev, model, at, sos, sos_search=None):
         if x.shape != (model.team.robots, 2) or not np.all(np.isfinite(x)):
             raise CertificationError(f"--at: expected {model.team.robots} finite (x, y) positions, got shape {x.shape}; "
                                      "fix: give x1 y1 x2 y2 ... (one pair per robot)")
-        cert = _levels.pointwise(ctx, x)
+        cert = levels.pointwise(ctx, x)
     elif lev is Level.GLOBAL:
-        cert = _levels.global_(ctx)
+        cert = levels.global_(ctx)
     elif lev is Level.BAND:
         small = ctx.graph.E <= 30
-        cert = _levels.band(ctx, sos=small if sos is None else sos, sos_search=small if sos_search is None else sos_search)
+        cert = levels.band(ctx, sos=small if sos is None else sos, sos_search=small if sos_search is None else sos_search)
     else:
-        cert = _levels.local(ctx)
-    conn = _levels.connectivity(ctx, _initial(model))
+        cert = levels.local(ctx)
+    conn = levels.connectivity(ctx, _initial(model))
     extra = (conn,) if cert.counterexample is None else (conn, _bodies(model, cert.counterexample))
     return replace(cert, checks=cert.checks + extra)
 
@@ -231,7 +231,7 @@ def _initial(model: Model) -> np.ndarray:
 def confirm_counterexample(model: Model, cert: Certificate, x) -> tuple[bool, str]:
     """Whether positions ``x`` (N, 2) violate ``cert``'s claim for its gains (CasADi evaluation)."""
     ctx, _ = _context(model, cert.formation, cert.level, cert.gains, 0)
-    return _levels.confirm(ctx, cert, x)
+    return levels.confirm(ctx, cert, x)
 
 
 # -- re-checking a saved certificate ----------------------------------------------------

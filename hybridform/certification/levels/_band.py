@@ -1,0 +1,188 @@
+"""The ``band`` level: every edge in the band below δ shrinks (closed-form LP; SOS gain search
+where it fails on small formations; interval branch-and-bound and SOS re-checks)."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from hybridform.certification import _progress
+from hybridform.certification._certificate import Check, Level, SolverInfo
+from hybridform.certification._witness import (
+    _band_counterexample,
+    _components,
+    _neighbours,
+)
+from hybridform.certification.levels._common import (
+    _no_solver,
+    _ok,
+    _solver,
+    _status_reason,
+)
+from hybridform.certification.solvers import _conic
+from hybridform.certification.solvers._conic import OPTIMAL
+from hybridform.certification.solvers._interval import prove_edge
+from hybridform.certification.solvers._sos import band_sos
+from hybridform.certification.solvers._sos_search import search_band_sos
+
+band_sos = _progress.staged(_progress.Stage.SOS, band_sos)  # reports the stage; the solver is unchanged
+
+
+# -- band ---------------------------------------------------------------------------------
+def band(ctx, *, sos: bool, sos_search: bool = False):
+    _progress.expect_edges(ctx.graph.E)
+    g = ctx.graph
+    a, Alpha, lens = g.band_coefficients(ctx.delta, ctx.band)
+    Ssum = sp.csr_matrix((np.ones(g.V), (g.var_edge(), np.arange(g.V))), shape=(g.E, g.V))
+    checks = [Check("lens_bounds", None, float(sum(lens)), "neighbour terms bounded over the lens (adjacent to both ends)")]
+    bad = np.flatnonzero(a <= 0)
+    if bad.size:
+        names = ", ".join(f"{g.edges[e][0] + 1}-{g.edges[e][1] + 1} (Delta {g.dist[e]:g})" for e in bad)
+        gl = g.gain_list(ctx.gains if ctx.gains is not None else np.zeros(g.V))
+        return ctx.base(Level.BAND, certified=False, margin=None, gains=gl, solver=_no_solver("not attempted"), checks=checks,
+                        reason=f"desired length at or above the band's lower end delta - band = {ctx.delta - ctx.band:g} for "
+                               f"{names}: the edge rests inside the band, so W_e cannot strictly decrease there")
+    rows = (sp.diags(1.0 / a) @ (Alpha - sp.diags(a) @ Ssum)).tocsr()  # (Alpha γ − a S γ)/a ≤ −m
+    lp_margin = None
+    if ctx.gains is None:
+        A_ub = sp.hstack([rows, np.ones((g.E, 1))])
+        res, y, lp_margin = _conic.max_lp(A_ub, np.zeros(g.E), np.full(g.V, ctx.lo), ctx.hi_vec)
+        solver = _solver(res)
+        if y is None:
+            return ctx.base(Level.BAND, certified=False, margin=None, gains=(), reason=_status_reason(res.status),
+                            solver=solver, checks=checks)
+        gvec = np.clip(y, ctx.lo, ctx.hi_vec)
+    else:
+        gvec, solver = ctx.gains, _no_solver("closed-form bounds of fixed gains")
+    per_edge = -(rows @ gvec)
+    margin = float(per_edge.min())
+    if lp_margin is not None:
+        checks.append(Check("lp_margin", None, lp_margin, "solver's margin; re-evaluated in floats below"))
+    lp_ok = _ok(solver.status) and margin > ctx.floor(gvec)
+    if sos_search and not lp_ok and _ok(solver.status):
+        exact = _band_exact(ctx, a, gvec, solver, sos, checks)
+        if exact is not None:
+            return exact
+    # independent re-check: interval branch-and-bound on the exact edge-local expression.
+    # When the closed-form bounds already fail, the verdict is "not certified" whatever
+    # the re-check says; then only the worst edge is bounded (for its witness).
+    todo = range(g.E) if lp_ok or not _ok(solver.status) else [int(np.argmin(per_edge))]
+    proofs = {}
+    for e in todo:
+        S, nbs, _ = _neighbours(ctx, gvec, e)
+        proofs[e] = prove_edge(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band)
+    nproved = sum(p.proved for p in proofs.values())
+    worst = max(p.upper for p in proofs.values())
+    checks.append(Check("interval_bnb", nproved == g.E, worst,
+                        f"{nproved}/{len(proofs)} edges proved" + ("" if len(proofs) == g.E else
+                        " (only the edge with the worst closed-form bound was bounded: the bounds already fail)") +
+                        ": max over those edges of the outward-rounded upper bound of dW_e/dt/|g_e| on the band "
+                        "(must be < 0)"))
+    if sos:
+        srs = []
+        for e in range(g.E):
+            S, nbs, _ = _neighbours(ctx, gvec, e)
+            srs.append(band_sos(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band))
+        ok = all(r.proved for r in srs)
+        ub = max((r.upper_safe for r in srs if r.upper_safe is not None), default=None)
+        checks.append(Check("sos_putinar", ok, ub,
+                            f"{sum(r.proved for r in srs)}/{g.E} edges proved by a degree-4 Putinar certificate "
+                            f"(cvxpy + Clarabel, statuses {sorted({r.status for r in srs})}, "
+                            f"{sum(r.time_s for r in srs):.2f} s); value = max safe upper bound"))
+    certified = bool(lp_ok and nproved == g.E)
+    cx = None
+    if certified:
+        reason = (f"every edge shrinks in the band: dW_e/dt <= -{margin:.4g}*a_e*|g_e| (closed-form bounds), "
+                  "confirmed by interval branch-and-bound")
+    elif not _ok(solver.status):
+        reason = _status_reason(solver.status)
+    else:
+        e = int(np.argmin(per_edge)) if not lp_ok else max(proofs, key=lambda k: proofs[k].upper)
+        i, j = g.edges[e]
+        reason = (f"edge {i + 1}-{j + 1}: bound margin {per_edge[e]:.4g}" +
+                  ("" if proofs[e].proved else f", interval upper bound {proofs[e].upper:.4g} not < 0"))
+        if lp_ok and nproved < g.E:
+            reason += " (the closed-form bounds pass but the branch-and-bound could not confirm within its budget)"
+        elif ctx.gains is None and margin <= 0:
+            tree = g.E == g.n - len(_components(g))
+            reason += ("; the LP is exact on trees, so no gains within the bounds satisfy the band condition" if tree else
+                       "; these are the LP's best gains — the LP is conservative on graphs with cycles, so other gains "
+                       "might still pass (verify them with pair_gains)")
+        cx = _band_counterexample(ctx, gvec, e, proofs[e])
+        reason += ("; counterexample: that edge grows at the given positions" if cx is not None
+                   else "; no realisable counterexample found")
+    return ctx.base(Level.BAND, certified=certified, margin=margin, gains=g.gain_list(gvec), reason=reason, solver=solver,
+                    checks=checks, counterexample=cx)
+
+
+def _band_exact(ctx, a, gvec_lp, lp_solver, sos, checks):
+    """The closed-form bounds failed: decide the band claim edge by edge without them.
+
+    Candidates: for a search, the gains of one joint SOS program
+    (:mod:`~hybridform.certification.solvers._sos_search`, only if its status is
+    ``optimal``), then the LP's gains; for fixed gains, the gains. The first candidate
+    bounded below zero on every edge by interval branch-and-bound (and, for a search or with
+    ``sos``, by the float-checked SOS bound at fixed gains) is certified, with margin ``min_e −upper_e / a_e``
+    from the interval bounds, so a re-check of those gains without any solver reproduces
+    verdict and margin. Returns ``None`` when no candidate passes (the caller then reports the
+    closed-form failure); a search appends what it tried to ``checks``.
+    """
+    g = ctx.graph
+    cands = []
+    if ctx.gains is None:
+        res = search_band_sos(g, ctx.delta, ctx.band, a, np.full(g.V, ctx.lo), ctx.hi_vec)
+        ok = res.status == OPTIMAL and res.gains is not None and res.margin > ctx.floor(res.gains)
+        checks.append(Check("sos_search", ok, res.margin,
+                            f"joint SOS gain search over {g.E} edges (degree-4 Putinar, Gram size {res.size}, cvxpy + "
+                            f"Clarabel, {res.time_s:.2f} s): status {res.status!r}; value = the program's common margin "
+                            "(not trusted: its gains are re-checked edge by edge)"))
+        if ok:
+            cands.append((res.gains, SolverInfo("cvxpy+clarabel (joint SOS gain search)", res.status, res.time_s),
+                          "gains from the joint SOS search"))
+        cands.append((gvec_lp, lp_solver, "the LP's gains"))
+    else:
+        cands.append((ctx.gains, _no_solver("interval branch-and-bound of fixed gains"), "the given gains"))
+    # searched gains always get the fixed-gain SOS re-check too (the program's status is not trusted);
+    # fixed gains only when asked (a re-check of a file runs without solvers)
+    for gvec, solver, src in cands:
+        cert = _band_exact_gains(ctx, a, gvec, sos or ctx.gains is None, checks, solver, src)
+        if cert is not None:
+            return cert
+    return None
+
+
+def _band_exact_gains(ctx, a, gvec, sos, checks, solver, src):
+    g = ctx.graph
+    proofs = []
+    for e in range(g.E):
+        S, nbs, _ = _neighbours(ctx, gvec, e)
+        p = prove_edge(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band)
+        if not p.proved:
+            return None
+        proofs.append(p)
+    margin = float(min(-p.upper / a[e] for e, p in enumerate(proofs)))
+    if margin <= ctx.floor(gvec):
+        return None
+    out = list(checks)
+    out.append(Check("interval_bnb", True, max(p.upper for p in proofs),
+                     f"{g.E}/{g.E} edges proved: max over the edges of the outward-rounded upper bound of dW_e/dt/|g_e| "
+                     "on the band (must be < 0); the closed-form bounds fail at these gains, so the margin is taken "
+                     "from these bounds"))
+    if sos:
+        srs = []
+        for e in range(g.E):
+            S, nbs, _ = _neighbours(ctx, gvec, e)
+            srs.append(band_sos(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band))
+        sok = all(r.proved for r in srs)
+        ub = max((r.upper_safe for r in srs if r.upper_safe is not None), default=None)
+        out.append(Check("sos_putinar", sok, ub,
+                         f"{sum(r.proved for r in srs)}/{g.E} edges proved by a degree-4 Putinar certificate at fixed "
+                         f"gains (cvxpy + Clarabel, statuses {sorted({r.status for r in srs})}, "
+                         f"{sum(r.time_s for r in srs):.2f} s); value = max safe upper bound"))
+        if not sok:
+            return None
+    reason = (f"every edge shrinks in the band: dW_e/dt <= -{margin:.4g}*a_e*|g_e| (interval branch-and-bound on every "
+              "edge" + (", confirmed by SOS at fixed gains" if sos else "") + f"; {src}; the closed-form bounds alone "
+              "do not show it)")
+    return ctx.base(Level.BAND, certified=True, margin=margin, gains=g.gain_list(gvec), reason=reason, solver=solver,
+                    checks=out)

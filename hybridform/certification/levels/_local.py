@@ -1,0 +1,137 @@
+"""The ``local`` level: ``W_tot`` is a local Lyapunov function at the target shape (LMI in edge
+coordinates; python-control poles of the linearisation reported too)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from hybridform.certification._certificate import Check, Level
+from hybridform.certification._witness import (
+    _confirm_total,
+    _fidx,
+)
+from hybridform.certification.levels._common import (
+    _UNIFORM,
+    _lmi_check,
+    _no_solver,
+    _ok,
+    _solver,
+    _status_reason,
+)
+from hybridform.certification.solvers import _conic
+from hybridform.model import geometry
+
+
+# -- local --------------------------------------------------------------------------------
+def local(ctx):
+    g = ctx.graph
+    f = ctx.model.formation(ctx.name)
+    xs = np.asarray(f.shape, float) if f.shape is not None else geometry.realise(g.n, f.pairs, f.distances).points
+    rig = geometry.rigidity(xs, list(g.edges))
+    checks = [Check("rigidity", rig.rigid, float(rig.rank), rig.explain())]
+    gl = g.gain_list(ctx.gains if ctx.gains is not None else np.zeros(g.V))
+    # strictly inside: an edge with Delta_e = delta leaves the range arbitrarily close to the
+    # target (stretched past delta it is no longer sensed, and W_tot can grow there)
+    far = [e for e in range(g.E) if g.dist[e] >= ctx.delta]
+    if not rig.rigid or far:
+        why = rig.explain() if not rig.rigid else (
+            "the desired distance of " + ", ".join(f"{g.edges[e][0] + 1}-{g.edges[e][1] + 1} ({g.dist[e]:g})" for e in far)
+            + f" is not strictly below delta = {ctx.delta:g}: arbitrarily close to the target such an edge can be "
+            "stretched out of range, stop being sensed and W_tot can grow; fix: a range above the longest desired distance")
+        return ctx.base(Level.LOCAL, certified=False, margin=None, gains=gl, solver=_no_solver("not attempted"), checks=checks,
+                        reason=f"no local certificate: {why}", configuration=tuple(map(tuple, xs.tolist())))
+    fns = ctx.functions()
+    fi = _fidx(ctx)
+    X = ca.SX.sym("x", g.n, 2)
+    dW = fns.dW(X)[fi.tolist(), :]
+    Ghat = np.array(ca.Function("J", [X], [ca.jacobian(ca.vec(dW), ca.vec(X))])(xs))  # (2E, 2N), column-major vecs
+    terms = g.sym_q_terms()
+    B = g.incidence().toarray()
+    I2 = np.eye(2)
+    N0 = Ghat.T @ np.kron(I2, B.T @ B) @ Ghat
+    # quotient by the exact trivial motions (translations, rotation about the centroid), not
+    # by a numerical null space: near-flexes of long or random frameworks give N0
+    # eigenvalues 1e-9 below the largest, and dropping them would hide where the LMI fails
+    c = xs - xs.mean(axis=0)
+    T = np.column_stack([np.r_[np.ones(g.n), np.zeros(g.n)], np.r_[np.zeros(g.n), np.ones(g.n)], np.r_[-c[:, 1], c[:, 0]]])
+    T, _ = np.linalg.qr(T)
+    Pc = sla.null_space(T.T)
+    lam, vec = np.linalg.eigh(Pc.T @ (0.5 * (N0 + N0.T)) @ Pc)
+    if lam[0] <= 0:
+        return ctx.base(Level.LOCAL, certified=False, margin=None, gains=gl, solver=_no_solver("not attempted"), checks=checks,
+                        reason="no local certificate: |grad W_tot|^2 vanishes to second order along a non-trivial motion "
+                               "(numerically flexible target)", configuration=tuple(map(tuple, xs.tolist())))
+    Wn = Pc @ vec @ np.diag(lam ** -0.5)
+    checks.append(Check("normalisation_condition", None, float(lam[-1] / lam[0]),
+                        "condition number of the normaliser |grad W_tot|^2 near the target (large = near-flexible)"))
+    minimal = g.E == rig.rank
+    if ctx.gains is None and ctx.uniform and minimal:
+        gvec, solver = np.full(g.V, ctx.hi), _no_solver(_UNIFORM)
+    elif ctx.gains is None:
+        if minimal:
+            # w-coordinates (g_e = d_e w_e): S_v ∘ K with K_ef = <d_e, d_f>, line-graph sparsity
+            ii = [i for i, _ in g.edges]
+            kk = [k for _, k in g.edges]
+            D = xs[ii] - xs[kk]
+            K = D @ D.T
+            F = [sp.csr_matrix(S.multiply(K)) for S in terms]
+            F0 = sp.csr_matrix(sp.csr_matrix(B.T @ B).multiply(K))
+            res, y, _, st = _conic.max_lmi(F, F0, sp.eye(g.V), np.full(g.V, ctx.lo), ctx.hi_vec,
+                                           mu_cap=10.0 * ctx.hi * g.E)
+            checks.append(_lmi_check(st))
+        else:
+            F = [sp.csr_matrix(Wn.T @ (Ghat.T @ np.kron(I2, S.toarray()) @ Ghat) @ Wn) for S in terms]
+            res, y, _, _ = _conic.max_lmi(F, sp.eye(Wn.shape[1]), sp.eye(g.V), np.full(g.V, ctx.lo), ctx.hi_vec,
+                                          mu_cap=10.0 * ctx.hi * g.E, chordal=False)
+        solver = _solver(res)
+        if y is None:
+            return ctx.base(Level.LOCAL, certified=False, margin=None, gains=(), reason=_status_reason(res.status),
+                            solver=solver, checks=checks)
+        gvec = np.clip(y, ctx.lo, ctx.hi_vec)
+    else:
+        gvec, solver = ctx.gains, _no_solver("eigenvalues of fixed gains")
+    M = Ghat.T @ np.kron(I2, g.sym_q(gvec, terms)) @ Ghat
+    Mn = Wn.T @ M @ Wn
+    wv, vv = np.linalg.eigh(0.5 * (Mn + Mn.T))
+    mu_re = float(wv[0])
+    # linearisation of the limited-range flow at the target (CasADi Jacobian), trivial motions quotiented out
+    G = ca.DM(g.gain_matrix(gvec))
+    A = np.array(ca.Function("A", [X], [ca.jacobian(ca.vec(fns.flow(X, G, ctx.delta)), ca.vec(X))])(xs))
+    Abar = Pc.T @ A @ Pc
+    import control  # here, not at the top: importing it (scipy.signal, matplotlib) takes seconds
+
+    sysm = control.ss(Abar, np.zeros((Abar.shape[0], 1)), np.zeros((1, Abar.shape[0])), 0)
+    poles = np.asarray(sysm.poles())
+    maxre = float(np.max(poles.real)) if poles.size else -np.inf
+    scale = float(np.max(np.abs(A))) if A.size else 1.0
+    stable = maxre < -1e-9 * scale
+    checks.append(Check("linearisation_max_real_part", stable, maxre,
+                        "python-control poles of the flow's Jacobian at the target with the 3 trivial motions "
+                        "quotiented out; < 0 means locally exponentially stable (tol 1e-9 * |A|)"))
+    certified = bool(_ok(solver.status) and mu_re > ctx.floor(gvec))
+    cx = None
+    if certified:
+        reason = f"W_tot is a local Lyapunov function: dW_tot/dt <= -{mu_re:.4g}*|grad W_tot|^2 near the target"
+        if not stable:
+            reason += " (but the linearisation is not exponentially stable: check the eigenvalues)"
+    elif not _ok(solver.status):
+        reason = _status_reason(solver.status)
+    else:
+        reason = f"W_tot is not a local Lyapunov function for these gains (normalised margin {mu_re:.4g})"
+        reason += ("; the linearisation is nevertheless exponentially stable (another Lyapunov function exists)"
+                   if stable else "; the linearisation is not exponentially stable either")
+        if mu_re < 0:
+            dx = (Wn @ vv[:, 0]).reshape(g.n, 2, order="F")
+            dx /= np.max(np.abs(dx))
+            size = float(np.max(g.dist))
+            for h in (1e-2, 3e-3, 1e-3, 3e-4, 1e-4):
+                x = xs + h * size * dx
+                if _confirm_total(ctx, gvec, x):
+                    cx = tuple(map(tuple, x.tolist()))
+                    break
+            reason += ("; counterexample near the target: W_tot grows there" if cx else "; no counterexample confirmed")
+    return ctx.base(Level.LOCAL, certified=certified, margin=mu_re, gains=g.gain_list(gvec), reason=reason, solver=solver,
+                    checks=checks, counterexample=cx, configuration=tuple(map(tuple, xs.tolist())))
