@@ -232,7 +232,7 @@ def cert_verdict(cert: dict) -> bool | None:
 
 
 def _template():
-    import jinja2
+    import jinja2  # loaded when a page is rendered
 
     env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined, trim_blocks=False,
                              keep_trailing_newline=True)
@@ -249,7 +249,7 @@ def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: Mod
                 figures: dict[str, FigureFile], certificates: list[dict] | None = None,
                 model_text: str | None = None) -> str:
     """The whole page as a string (see the module docstring for the guarantees)."""
-    import markupsafe
+    import markupsafe  # loaded when a page is rendered (comes with jinja2)
 
     anim, decimated = animation_data(model, traj)
     initial = []

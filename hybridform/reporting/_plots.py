@@ -230,7 +230,7 @@ def mode_timeline(model: Model, traj: Trajectory) -> Figure:
 
 def render(fig: Figure, fmt: str, *, dpi: int = 110) -> bytes:
     """The figure as ``svg`` or ``png`` bytes, deterministic (no date, fixed SVG ids)."""
-    import matplotlib
+    import matplotlib  # for rcParams only; the module already imports matplotlib.figure at the top
 
     buf = io.BytesIO()
     meta = {"Date": None} if fmt == "svg" else {}

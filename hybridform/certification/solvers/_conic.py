@@ -74,7 +74,7 @@ class ConicResult:
 
 
 def _clarabel_version() -> str:
-    import clarabel
+    import clarabel  # loaded with the first solve, not with the certifier
 
     return getattr(clarabel, "__version__", "?")
 
@@ -89,7 +89,7 @@ def solve_conic(q: np.ndarray, A: sp.csc_matrix, b: np.ndarray, cones: list[tupl
     feasibility tolerances (default: Clarabel's 1e-8); ``chordal`` False turns Clarabel's
     chordal decomposition off (one dense cone, the reference in tests).
     """
-    import clarabel
+    import clarabel  # loaded with the first solve, not with the certifier
 
     kinds = {"zero": clarabel.ZeroConeT, "nonneg": clarabel.NonnegativeConeT, "psd": clarabel.PSDTriangleConeT}
     cl = [kinds[k](n) for k, n in cones if n > 0]

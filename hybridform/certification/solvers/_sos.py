@@ -86,7 +86,7 @@ def _mono_basis(nv, idx, deg):
 
 def band_sos(S, tau, dist, neighbours, delta, band) -> SOSResult:
     """Putinar bound of the band problem for one edge (see the module docstring)."""
-    import cvxpy as cp
+    import cvxpy as cp  # heavy (≈1 s to import): loaded only when an SOS program is built
 
     K = len(neighbours)
     nv = 1 + 2 * K

@@ -103,7 +103,7 @@ def search_band_sos(graph, delta: float, band: float, a: np.ndarray, lo: np.ndar
 
     ``a`` (E,) are the band's smallest ‖g_e‖ (all > 0). See the module docstring.
     """
-    import cvxpy as cp
+    import cvxpy as cp  # heavy (≈1 s to import): loaded only when the SOS search runs
 
     gam = cp.Variable(graph.V)
     m = cp.Variable()
