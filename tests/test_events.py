@@ -22,6 +22,7 @@ import math
 import numpy as np
 import pytest
 from scipy.optimize import brentq
+from test_simulate import _sliding_model  # one definition of the sliding model
 
 import hybridform as hf
 from hybridform import Termination
@@ -287,30 +288,10 @@ def test_max_events_stops_at_the_limit_with_its_message():
     assert hf.simulate(m).detail == tr.detail
 
 
-def _sliding(hyst, t_final=2.0, extra=""):
+def _sliding(hyst, t_final=2.0):
     """The sliding model of tests/test_simulate.py with hysteresis: a relaxation cycle of many
     switches (no chattering at H ≥ 1)."""
-    return hf.loads(f"""
-[team]
-robots = 2
-dynamics = "single_integrator"
-radius = 0.05
-initial = [[-1.0, 0.0], [1.0, 0.0]]
-[formations.a]
-distances = [[1, 2, 2.0]]
-gain = 0.001
-cost_offset = -12.0
-[formations.b]
-distances = [[1, 2, 1.4142135623730951]]
-gain = 1.0
-[goal]
-position = [0.0, 0.0]
-stop_radius = 0.05
-[switching]
-hysteresis = {hyst!r}
-[simulation]
-t_final = {t_final!r}
-{extra}""")
+    return _sliding_model(hyst=hyst, t_final=t_final)
 
 
 def test_max_events_keeps_the_first_switches_of_the_unlimited_run():
