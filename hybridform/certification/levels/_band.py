@@ -79,16 +79,7 @@ def band(ctx, *, sos: bool, sos_search: bool = False):
                         ": max over those edges of the outward-rounded upper bound of dW_e/dt/|g_e| on the band "
                         "(must be < 0)"))
     if sos:
-        srs = []
-        for e in range(g.E):
-            S, nbs, _ = _neighbours(ctx, gvec, e)
-            srs.append(band_sos(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band))
-        ok = all(r.proved for r in srs)
-        ub = max((r.upper_safe for r in srs if r.upper_safe is not None), default=None)
-        checks.append(Check("sos_putinar", ok, ub,
-                            f"{sum(r.proved for r in srs)}/{g.E} edges proved by a degree-4 Putinar certificate "
-                            f"(cvxpy + Clarabel, statuses {sorted({r.status for r in srs})}, "
-                            f"{sum(r.time_s for r in srs):.2f} s); value = max safe upper bound"))
+        checks.append(_sos_recheck(ctx, gvec))
     certified = bool(lp_ok and nproved == g.E)
     cx = None
     if certified:
@@ -169,16 +160,8 @@ def _band_exact_gains(ctx, a, gvec, sos, checks, solver, src):
                      "on the band (must be < 0); the closed-form bounds fail at these gains, so the margin is taken "
                      "from these bounds"))
     if sos:
-        srs = []
-        for e in range(g.E):
-            S, nbs, _ = _neighbours(ctx, gvec, e)
-            srs.append(band_sos(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band))
-        sok = all(r.proved for r in srs)
-        ub = max((r.upper_safe for r in srs if r.upper_safe is not None), default=None)
-        out.append(Check("sos_putinar", sok, ub,
-                         f"{sum(r.proved for r in srs)}/{g.E} edges proved by a degree-4 Putinar certificate at fixed "
-                         f"gains (cvxpy + Clarabel, statuses {sorted({r.status for r in srs})}, "
-                         f"{sum(r.time_s for r in srs):.2f} s); value = max safe upper bound"))
+        out.append(_sos_recheck(ctx, gvec))
+        sok = out[-1].passed
         if not sok:
             return None
     reason = (f"every edge shrinks in the band: dW_e/dt <= -{margin:.4g}*a_e*|g_e| (interval branch-and-bound on every "
@@ -186,3 +169,17 @@ def _band_exact_gains(ctx, a, gvec, sos, checks, solver, src):
               "do not show it)")
     return ctx.base(Level.BAND, certified=True, margin=margin, gains=g.gain_list(gvec), reason=reason, solver=solver,
                     checks=out)
+
+
+def _sos_recheck(ctx, gvec) -> Check:
+    """The fixed-gain SOS (Putinar) bound of every edge, as one check."""
+    g = ctx.graph
+    srs = []
+    for e in range(g.E):
+        S, nbs, _ = _neighbours(ctx, gvec, e)
+        srs.append(band_sos(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band))
+    ub = max((r.upper_safe for r in srs if r.upper_safe is not None), default=None)
+    return Check("sos_putinar", all(r.proved for r in srs), ub,
+                 f"{sum(r.proved for r in srs)}/{g.E} edges proved by a degree-4 Putinar certificate at fixed gains "
+                 f"(cvxpy + Clarabel, statuses {sorted({r.status for r in srs})}, {sum(r.time_s for r in srs):.2f} s); "
+                 "value = max safe upper bound")
