@@ -421,8 +421,8 @@ def test_tiny_buffers_lose_or_repeat_nothing(monkeypatch, rows, events):
     row and event buffers shrunk to a few entries, so that they fill many times and at
     switches. Reference: the same run with the default buffers — resuming after a full
     buffer must not change a bit of the result (times, modes, states, events)."""
-    if not (hasattr(_simulator, "_BUF_ROWS") and hasattr(_simulator, "_BUF_EVENTS")):
-        pytest.skip("the simulator no longer has module-level buffer sizes to shrink")
+    # the buffer sizes are ours: if they are renamed, this test must follow, not skip
+    assert hasattr(_simulator, "_BUF_ROWS") and hasattr(_simulator, "_BUF_EVENTS")
     ref = hf.simulate(_sliding(1.0))
     assert len(ref.events) > 6
     monkeypatch.setattr(_simulator, "_BUF_ROWS", rows)
