@@ -46,7 +46,7 @@ def _compiler_line() -> str:
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     lines = (proc.stdout or proc.stderr).splitlines()
-    flags = " ".join(os.environ.get(v, "") for v in ("HF_EXTRA_CFLAGS", "HF_OPT_GEN", "HF_OPT_STEPPER")).strip()
+    flags = " ".join(os.environ.get(v, "") for v in ("HF_EXTRA_CFLAGS", "HF_OPT_STEPPER")).strip()
     return (lines[0].strip() if lines else "unknown") + (f" [{flags}]" if flags else "")
 
 

@@ -36,8 +36,14 @@ def positions(model: Model, z: np.ndarray):
     return body, pts, th
 
 
+def _edge_offsets(model: Model) -> list[int]:
+    """Index of each formation's first edge in the per-edge mask (declaration order)."""
+    return list(np.cumsum([0] + [len(f.pairs) for f in model.formations]))
+
+
 def sample(model: Model, z: np.ndarray) -> np.ndarray:
-    """Held quantities ``[s (N·2); mask (N·N)]`` (layout of :mod:`hybridform.simulation._dynamics`)."""
+    """Held quantities ``[s (N·2); mask (E)]`` (layout of :mod:`hybridform.simulation._dynamics`:
+    one mask value per edge of every formation, in declaration order)."""
     n = model.team.robots
     body, pts, th = positions(model, z)
     s = np.zeros((n, 2))
@@ -59,12 +65,10 @@ def sample(model: Model, z: np.ndarray) -> np.ndarray:
             d = np.minimum(hit.min(axis=1) if hit.size else np.full(len(ang), np.inf), D)
             r = np.where(d < D, C * (D - d) / (d * d), 0.0)
             s[i] = [np.sum(r * u[:, 0]), np.sum(r * u[:, 1])]  # world frame
-    mask = np.ones((n, n))
-    if model.sensing is not None:
-        dd = pts[:, None, :] - pts[None, :, :]
-        mask = (np.sum(dd * dd, axis=2) <= model.sensing.range ** 2).astype(float)
-        np.fill_diagonal(mask, 0.0)
-    return np.concatenate([s.ravel(), mask.ravel()])
+    mask = [1.0 if model.sensing is None else
+            float(np.sum((pts[i] - pts[k]) ** 2) <= model.sensing.range ** 2)
+            for f in model.formations for i, k in f.pairs]
+    return np.concatenate([s.ravel(), np.asarray(mask, dtype=float)])
 
 
 def _pair_grad(f, pts, i, k, d, tau):
@@ -96,7 +100,7 @@ def rhs(model: Model, z: np.ndarray, mode: int, held: np.ndarray) -> np.ndarray:
     t = model.team
     n = t.robots
     if _sampled(model):
-        u = np.asarray(held[2 * n + n * n:], dtype=float).reshape(n, 2)
+        u = np.asarray(held[2 * n + _edge_offsets(model)[-1]:], dtype=float).reshape(n, 2)
         if t.dynamics is Dynamics.SINGLE_INTEGRATOR:
             return u.ravel()
         th = np.asarray(z, dtype=float).reshape(n, 3)[:, 2]
@@ -115,20 +119,21 @@ def _flow(model: Model, z, mode, held, *, inputs_only):
     body, pts, th = positions(model, z)
     B = np.zeros((n, 2))
     f = model.formations[mode]
-    mask = held[2 * n:2 * n + n * n].reshape(n, n)
+    e0 = _edge_offsets(model)[mode]
+    mask = held[2 * n + e0:2 * n + e0 + len(f.pairs)]
     gam = {}
     for i, k in f.pairs:
         gam[(i, k)] = gam[(k, i)] = f.gain
     for i, k, g in f.pair_gains:
         gam[(i, k)] = g
-    for (i, k), d, tau in zip(f.pairs, f.distances, f.weights, strict=True):
+    for q, ((i, k), d, tau) in enumerate(zip(f.pairs, f.distances, f.weights, strict=True)):
         g = _pair_grad(f, pts, i, k, d, tau)
         if model.sensing is None and not f.pair_gains:  # uniform gain: ẋ_i = −γ ∂V/∂x_i
             B[i] -= f.gain * g
             B[k] += f.gain * g
         else:  # directed gains ẋ_i = −Σ_k γ_ik ∂W_ik/∂x_i (mask all ones without [sensing])
-            B[i] -= mask[i, k] * gam[(i, k)] * g
-            B[k] += mask[k, i] * gam[(k, i)] * g
+            B[i] -= mask[q] * gam[(i, k)] * g
+            B[k] += mask[q] * gam[(k, i)] * g
     if model.goal is not None:
         dv = np.asarray(model.goal.position) - pts
         eps = model.goal.smoothing

@@ -19,8 +19,8 @@ import hybridform as hf
 from hybridform.reporting._provenance import collect
 from hybridform.simulation import _engine as engine
 
-# Two single-integrator teams of different structure (3 and 4 robots): small libraries
-# (no sonar), gcc in about a second each. Each switches once, early: the cheap-offset
+# Two single-integrator teams of different structure (the second has a goal, far away;
+# team size alone is run-time data): small libraries, gcc in a few seconds each. Each switches once, early: the cheap-offset
 # formation is active first; near its target the scaled cost of the slightly larger
 # shape drops below it.
 _THREE = """
@@ -55,6 +55,10 @@ cost_offset = 0.2
 shape = [[0, 0], [1.02, 0], [1.02, 1.02], [0, 1.02]]
 gain = 0.5
 cost_scale = 3.0
+[goal]
+position = [50.0, 50.0]
+gain = 0.01
+stop_radius = 0.5
 [simulation]
 t_final = 2.0
 """
@@ -137,31 +141,28 @@ def test_compiler_flags_from_the_environment_reach_key_and_provenance(tmp_path, 
     m = _models(tmp_path)[0]
     monkeypatch.setenv("HYBRIDFORM_CACHE", str(tmp_path / "cache"))
     monkeypatch.delenv("HF_EXTRA_CFLAGS", raising=False)
-    monkeypatch.delenv("HF_OPT_GEN", raising=False)
     monkeypatch.delenv("HF_OPT_STEPPER", raising=False)
     engine.clear_memo()
     base = hf.simulate(m, t_final=0.5)
     b = dict(base.build)
     assert Path(b["compiler"]).is_file() and b["compiler_version"]
-    assert b["cflags_generated"] == "-fPIC -fno-math-errno -O1"
-    assert b["cflags_stepper"] == "-fPIC -fno-math-errno -O3"
+    assert b["cflags"] == "-fPIC -fno-math-errno -fno-semantic-interposition -O3"
     assert b["library_key"] == engine.compile_model(m).key
     assert base.to_dict(samples=False)["build"] == b
     assert collect(m, build=base.build).to_dict()["build"] == b
 
     # set after import: read when the library is looked up, so it must take effect now
-    monkeypatch.setenv("HF_OPT_GEN", "-O0")
+    monkeypatch.setenv("HF_OPT_STEPPER", "-O1")
     monkeypatch.setenv("HF_EXTRA_CFLAGS", "-DHF_FLAG_UNDER_TEST=1")
     runs = engine.compiler_runs()
     other = dict(hf.simulate(m, t_final=0.5).build)
     assert engine.compiler_runs() == runs + 1  # not reused: built with the new flags
     assert other["library_key"] != b["library_key"]
-    assert other["cflags_generated"] == "-fPIC -fno-math-errno -DHF_FLAG_UNDER_TEST=1 -O0"
-    assert other["cflags_stepper"] == "-fPIC -fno-math-errno -DHF_FLAG_UNDER_TEST=1 -O3"
+    assert other["cflags"] == "-fPIC -fno-math-errno -fno-semantic-interposition -DHF_FLAG_UNDER_TEST=1 -O1"
     assert sorted(p.stem.removeprefix("hf_") for p in (tmp_path / "cache").glob("hf_*.so")) == sorted(
         [b["library_key"], other["library_key"]])
 
-    monkeypatch.delenv("HF_OPT_GEN")
+    monkeypatch.delenv("HF_OPT_STEPPER")
     monkeypatch.delenv("HF_EXTRA_CFLAGS")
     engine.clear_memo()
     again = hf.simulate(m, t_final=0.5)

@@ -255,7 +255,7 @@ def _callers_of(name):
 def test_pair_terms_are_built_in_one_place():
     # Structurally: only the one derivation refers to the pair terms, and both public
     # builders refer to that derivation.
-    assert _callers_of("_pair_terms") == ["_derive"]
+    assert _callers_of("_pair_terms") == ["_derive", "pair_kernels"]
     assert {"build_formation", "parametric_formation"} <= set(_callers_of("_derive"))
 
 
@@ -280,8 +280,14 @@ def test_both_builders_and_every_consumer_go_through_the_one_derivation(monkeypa
     assert calls == names  # symbolic.build
     calls.clear()
     from hybridform.simulation import _dynamics
-    _dynamics.build(model)
-    assert calls == names  # what the simulator compiles
+    pair_calls = []
+    real_terms = _formation._pair_terms
+    monkeypatch.setattr(_formation, "_pair_terms", lambda pairs, *a: (pair_calls.append(tuple(pairs)),
+                                                                     real_terms(pairs, *a))[1])
+    _dynamics.build(_dynamics.structure(model))
+    # what the simulator compiles: one pair term (the engine loops over the edges), from
+    # the same _pair_terms the derivation uses
+    assert calls == [] and pair_calls == [((0, 1),)]
     calls.clear()
     from hybridform.certification import certify
     certify(model, formation=names[0], level="pointwise")

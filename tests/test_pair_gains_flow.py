@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import reference  # the numpy oracle, tests/reference.py
+from compiled import Compiled
 
 import hybridform as hf
 from hybridform.reporting import write_report
@@ -103,33 +104,31 @@ def test_generated_flow_without_sensing_matches_numpy_reference():
     tri = replace(m.formations[0], pair_gains=((0, 1, 0.3), (1, 0, 0.05), (2, 1, 0.2)))
     m = replace(m, formations=(tri,))
     assert m.sensing is None
-    f = dynamics.build(dynamics.structure(m))
-    k = dynamics.parameters(m).values
     n = m.team.robots
     rng = np.random.default_rng(3)
-    p0 = np.zeros(f.layout.np)
-    for _ in range(20):
-        z = rng.normal(scale=2.0, size=2 * n)
-        held = np.asarray(f.sample(z, p0, k)).ravel()
-        p = np.concatenate([[1.0], held, np.zeros(2 * n)])
-        got = np.asarray(f.rhs(z, p, k)).ravel()
-        np.testing.assert_allclose(got, reference.rhs(m, z, 0, np.concatenate([held, np.zeros(2 * n)])),
-                                   rtol=1e-12, atol=1e-14)
-        uniform = reference.rhs(replace(m, formations=(replace(tri, pair_gains=()),)), z, 0,
-                                np.concatenate([held, np.zeros(2 * n)]))
-        assert not np.allclose(got, uniform, rtol=1e-6)  # the declared gains matter here
+    with Compiled(m) as f:
+        for _ in range(20):
+            z = rng.normal(scale=2.0, size=2 * n)
+            held = f.sample(z)
+            got = f.rhs(z, 0, held)
+            np.testing.assert_allclose(got, reference.rhs(m, z, 0, np.concatenate([held, np.zeros(2 * n)])),
+                                       rtol=1e-12, atol=1e-14)
+            uniform = reference.rhs(replace(m, formations=(replace(tri, pair_gains=()),)), z, 0,
+                                    np.concatenate([held, np.zeros(2 * n)]))
+            assert not np.allclose(got, uniform, rtol=1e-6)  # the declared gains matter here
 
 
 def test_gain_values_stay_run_time_data():
-    """Directed gains are numbers in ``k``; only *whether* a formation uses them is structure."""
+    """Directed gains are numbers in ``k``: declaring them, or not, does not change the
+    structure (every formation runs ``−Σ_k γ_ik ∂W_ik/∂x_i`` over its edges)."""
     a, b = _two(), _two()
     b = replace(b, formations=(replace(b.formations[0], pair_gains=((0, 1, 0.7),)),))
-    assert dynamics.structure(a) == dynamics.structure(b)
     uni = replace(a, formations=(replace(a.formations[0], pair_gains=()),))
-    assert dynamics.structure(uni) != dynamics.structure(a)
+    assert dynamics.structure(a) == dynamics.structure(b) == dynamics.structure(uni)
     pa = dynamics.parameters(a)
-    assert pa.values[pa.index("formations[0].gamma_ik[0]")] == G12
-    assert pa.values[pa.index("formations[0].gamma_ki[0]")] == G21
+    assert pa["gik"][0] == G12 and pa["gki"][0] == G21
+    pu = dynamics.parameters(uni)
+    assert pu["gik"][0] == pu["gki"][0] == uni.formations[0].gain
 
 
 def _md(s: str) -> str:

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import reference  # the numpy oracle, tests/reference.py
+from compiled import Compiled
 from scipy.integrate import solve_ivp
 
 import hybridform as hf
 from hybridform.model import InputLaw
-from hybridform.simulation import _dynamics as dynamics
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG5 = ROOT / "models" / "fig5_line_triangle.toml"
@@ -48,25 +48,21 @@ def test_generated_flow_matches_numpy_reference(law, control, directed):
     if directed:  # Sec. 5 directed gains on the triangle (undeclared directions keep `gain`)
         tri = replace(m.formations[0], pair_gains=((0, 1, 0.3), (1, 0, 0.05), (2, 1, 0.2)))
         m = replace(m, formations=(tri, *m.formations[1:]))
-    f = dynamics.build(dynamics.structure(m))  # what the engine compiles: numbers enter through k
-    k = dynamics.parameters(m).values
-    p0 = np.zeros(f.layout.np)
     rng = np.random.default_rng(0)
     M = len(m.formations)
     checked_sonar = 0
-    for z, _n in _random_states(m, rng, 25):
-        held_c = np.asarray(f.sample(z, p0, k)).ravel()
-        held_r = reference.sample(m, z)
-        np.testing.assert_allclose(held_c, held_r, rtol=1e-9, atol=1e-12)
-        checked_sonar += int(np.any(held_r[: 2 * m.team.robots] != 0))
-        for j in range(M):
-            p = np.concatenate([dynamics.onehot(M, j), held_c, np.zeros(2 * m.team.robots)])
-            u_c = np.asarray(f.control(z, p, k)).ravel()
-            np.testing.assert_allclose(u_c, reference.inputs(m, z, j, held_c), rtol=1e-9, atol=1e-12)
-            p[-2 * m.team.robots:] = u_c  # used only under sampled control (the paper law's default)
-            np.testing.assert_allclose(np.asarray(f.rhs(z, p, k)).ravel(),
-                                       reference.rhs(m, z, j, np.concatenate([held_c, u_c])), rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(np.asarray(f.costs(z, p0, k)).ravel(), reference.costs(m, z), rtol=1e-12)
+    with Compiled(m) as f:  # the library the engine runs: kernels looped over with the team as data
+        for z, _n in _random_states(m, rng, 25):
+            held_c = f.sample(z)
+            held_r = reference.sample(m, z)
+            np.testing.assert_allclose(held_c, held_r, rtol=1e-9, atol=1e-12)
+            checked_sonar += int(np.any(held_r[: 2 * m.team.robots] != 0))
+            for j in range(M):
+                u_c = f.control(z, j, held_c)
+                np.testing.assert_allclose(u_c, reference.inputs(m, z, j, held_c), rtol=1e-9, atol=1e-12)
+                full = np.concatenate([held_c, u_c])  # held inputs: used only under sampled control
+                np.testing.assert_allclose(f.rhs(z, j, full), reference.rhs(m, z, j, full), rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(f.costs(z), reference.costs(m, z), rtol=1e-12)
     assert checked_sonar >= 5  # the sample really exercised the sonar
 
 

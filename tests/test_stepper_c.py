@@ -309,12 +309,10 @@ _DRIVER = r"""
 #include <stdio.h>
 #include <stdlib.h>
 #include "hf_abi.h"
-#include "hf_gen.h"
 
 typedef struct hf_ctx hf_ctx;
-hf_ctx *hf_new(const double *o);
+hf_ctx *hf_new(const double *o, const double *k, int nk);
 void hf_free(hf_ctx *c);
-int hf_set_params(hf_ctx *c, const double *k);
 int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_held);
 int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, int *on, double *ev, int evcap,
            int *evn);
@@ -331,18 +329,19 @@ int main(void) {
     double o[HF_N_OPT];
     static const double k[] = {PARAMS};
     static const double z0[] = {Z0};
-    int nz = (int)hf_rhs_sparsity_in(0)[0], np = (int)hf_rhs_sparsity_in(1)[0];
-    int M = (int)hf_costs_sparsity_out(0)[0];
-    double *held = calloc((size_t)(np - M), sizeof(double)), *G = calloc((size_t)M, sizeof(double));
-    double *oz = calloc((size_t)CAP * nz, sizeof(double)), ot[CAP], ev[EVCAP * HF_N_EVCOL];
-    double *zs = calloc((size_t)nz, sizeof(double)), *ps = calloc((size_t)np, sizeof(double));
+    int nz, np, M;
+    double *held, *G, *oz, ot[CAP], ev[EVCAP * HF_N_EVCOL], *zs, *ps;
     int om[CAP], on = 0, evn = 0, mode = 0, j, status, rows = 0, chunk;
     hf_ctx *c;
     if (hf_abi_version() != HF_ABI_VERSION) return 3;
 OPTIONS
-    c = hf_new(o);
-    if (!c || !held || !G || !oz || !zs || !ps) return 2;
-    hf_set_params(c, k);
+    c = hf_new(o, k, (int)(sizeof(k) / sizeof(k[0])));
+    if (!c) return 2;
+    nz = (int)hf_get(c, HF_GET_NZ); np = (int)hf_get(c, HF_GET_NP); M = (int)hf_get(c, HF_GET_NM);
+    held = calloc((size_t)(np - M), sizeof(double)); G = calloc((size_t)M, sizeof(double));
+    oz = calloc((size_t)CAP * nz, sizeof(double));
+    zs = calloc((size_t)nz, sizeof(double)); ps = calloc((size_t)np, sizeof(double));
+    if (!held || !G || !oz || !zs || !ps) return 2;
     hf_eval(c, HF_EVAL_SAMPLE, z0, 1, held);
     hf_eval(c, HF_EVAL_COSTS, z0, 1, G);
     for (j = 1; j < M; j++) if (G[j] < G[mode]) mode = j;
@@ -377,14 +376,14 @@ def _c_list(values) -> str:
 @needs_cc
 @pytest.mark.parametrize(("text", "method"), [(_THREE, "dop853"), (_COLLIDE, "dopri5")])
 def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
-    """rk.c + events.c + hybrid.c under AddressSanitizer and UBSan, with the stepper's
-    warnings as errors. The CasADi-generated hf_gen.c is compiled with the sanitizers
-    but without -Werror (generated code is not ours to fix). The run must exit 0 with no
+    """rk.c + model.c + events.c + hybrid.c under AddressSanitizer and UBSan, with the
+    stepper's warnings as errors (the CasADi-generated hf_gen.c it includes is exempt from
+    the warnings stepper.c lists: generated code is not ours to fix). The run must exit 0 with no
     sanitizer report, and reproduce the library's switch times and termination to 1e-9 s
     (same arithmetic; the tolerance only allows for the different optimisation level)."""
     model = hf.loads(text)
-    funcs = dynamics.build(dynamics.structure(model))
-    engine._generate(funcs, tmp_path)
+    st = dynamics.structure(model)
+    engine._generate(dynamics.build(st), tmp_path)
     engine._write_stepper(tmp_path)
     ref = hf.simulate(model, method=method)
     sim, sw = model.simulation, model.switching
@@ -396,17 +395,16 @@ def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
             Option.MAX_EVENTS: sim.max_events, Option.NSUB: 4, Option.HOLD: 0.0,
             Option.HAS_GOAL: float(model.goal is not None), Option.SAMPLED_CONTROL: 0.0,
             Option.METHOD: float(Method[method.upper()])}
-    z0 = np.array(model.team.initial, dtype=float)[:, :funcs.layout.d].ravel()
+    z0 = np.array(model.team.initial, dtype=float)[:, :st.d].ravel()
     src = (_DRIVER.replace("PARAMS", _c_list(dynamics.parameters(model).values) or "0.0")
            .replace("Z0", _c_list(z0))
            .replace("OPTIONS", "\n".join(f"    o[{_abi.c_name(k)}] = {float(v)!r};" for k, v in opts.items())))
     (tmp_path / "driver.c").write_text(src)
     strict = ["-Wall", "-Wextra", "-Werror"]
     cmds = [
-        [CC, *_SANITIZE, "-c", "hf_gen.c", "-o", "hf_gen.o"],
         [CC, *_SANITIZE, *strict, "-I", ".", "-c", "stepper.c", "-o", "stepper.o"],
         [CC, *_SANITIZE, *strict, "-I", ".", "-c", "driver.c", "-o", "driver.o"],
-        [CC, *_SANITIZE, "hf_gen.o", "stepper.o", "driver.o", "-o", "driver", "-lm"],
+        [CC, *_SANITIZE, "stepper.o", "driver.o", "-o", "driver", "-lm"],
     ]
     for cmd in cmds:
         proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)

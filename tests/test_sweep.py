@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import reference  # the numpy oracle, tests/reference.py
+from compiled import Compiled
 
 import hybridform as hf
 from hybridform.simulation import _dynamics as dynamics
@@ -95,11 +96,15 @@ def test_generated_source_has_no_model_numbers():
 
 
 def test_structure_changes_do_change_the_key():
+    """The library depends on the dynamics, the input law, the control mode and which
+    behaviours the robot kernel holds — not on the team's size or what it is made of."""
     m = hf.load(FIG5)
     fewer = replace(m, obstacles=m.obstacles[:-1])
-    assert dynamics.structure(fewer) != dynamics.structure(m)
+    assert dynamics.structure(fewer) == dynamics.structure(m)  # obstacles are run-time data
     law = replace(m, team=replace(m.team, law=hf.InputLaw.PAPER))
     assert dynamics.structure(law) != dynamics.structure(m)
+    no_goal = replace(m, goal=None)
+    assert dynamics.structure(no_goal) != dynamics.structure(m)
 
 
 @pytest.mark.parametrize("sensing", [False, True])
@@ -112,35 +117,36 @@ def test_runtime_parameters_match_numpy_reference(sensing):
     if sensing:
         tri = replace(m.formations[0], pair_gains=((0, 1, 0.3), (1, 0, 0.05), (2, 1, 0.2)))
         m = replace(m, formations=(tri, *m.formations[1:]), sensing=hf.Sensing(range=1.7))
-    f = dynamics.build(dynamics.structure(m))
-    k = dynamics.parameters(m).values
-    p0 = np.zeros(f.layout.np)
     rng = np.random.default_rng(1)
-    n, M = m.team.robots, len(m.formations)
+    M = len(m.formations)
     base = np.array(m.team.initial)[:, :3]
-    for _ in range(10):
-        z = base + rng.normal(size=base.shape)
-        z[:, :2] += rng.uniform(0, 5, size=2)
-        z = z.ravel()
-        held = np.asarray(f.sample(z, p0, k)).ravel()
-        np.testing.assert_allclose(held, reference.sample(m, z), rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(np.asarray(f.costs(z, p0, k)).ravel(), reference.costs(m, z), rtol=1e-12)
-        for j in range(M):
-            p = np.concatenate([dynamics.onehot(M, j), held, np.zeros(2 * n)])
-            np.testing.assert_allclose(np.asarray(f.rhs(z, p, k)).ravel(), reference.rhs(m, z, j, held),
-                                       rtol=1e-9, atol=1e-12)
+    with Compiled(m) as f:
+        for _ in range(10):
+            z = base + rng.normal(size=base.shape)
+            z[:, :2] += rng.uniform(0, 5, size=2)
+            z = z.ravel()
+            held = f.sample(z)
+            np.testing.assert_allclose(held, reference.sample(m, z), rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(f.costs(z), reference.costs(m, z), rtol=1e-12)
+            for j in range(M):
+                np.testing.assert_allclose(f.rhs(z, j, held), reference.rhs(m, z, j, held), rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.golden(recorded=_GOLDEN_ENV)
 def test_fig5_switch_times_equal_the_baked_in_build():
     """Reference: switch times of the same model with every number compiled in as a
-    constant (recorded above). Tolerance 1e-9 s: the first switch is well conditioned; the
-    second moves 3e-8 s for a 1e-12 m change of one initial coordinate (bench_simulate's
-    sensitivity line), so only a rounding-identical evaluation passes 1e-9 — which the
-    parametric code is: CasADi folds the same operations in the same order."""
+    constant (recorded above). Tolerance 1e-9 s on the first switch, which is well
+    conditioned; 5e-8 s on the second, which moves 3e-8 s for a 1e-12 m change of one
+    initial coordinate (bench_simulate's sensitivity line), so only a rounding-identical
+    evaluation would pass 1e-9. The kernel engine sums the same terms in another order
+    (edge by edge; beams in the body frame, then rotated) and, compiled in one unit,
+    rounds differently: the second switch moved 1.7e-8 s (measured; the bundled Fig. 5's
+    second switch moved 7.4e-10 s)."""
     t = hf.simulate(_fig5_as_recorded())
     assert [(e.source, e.target) for e in t.events] == [("triangle", "line"), ("line", "triangle")]
-    np.testing.assert_allclose([e.t for e in t.events], _BAKED_SWITCHES, rtol=0, atol=1e-9)
+    got = [e.t for e in t.events]
+    np.testing.assert_allclose(got[0], _BAKED_SWITCHES[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got[1], _BAKED_SWITCHES[1], rtol=0, atol=5e-8)
 
 
 # Switch times of hf.perturb(Fig. 5, seed) recorded with the baked-in code of 65e8b42
@@ -152,9 +158,16 @@ _BAKED_PERTURBED = {0: (4.0935886020289285, 9.210921464128267), 1: (5.1329606898
 @pytest.mark.parametrize("seed", sorted(_BAKED_PERTURBED))
 def test_perturbed_switch_times_equal_the_baked_in_build(seed):
     """Reference: the same perturbed models compiled with their numbers baked in (recorded
-    above); 1e-9 s for the reason given in test_fig5_switch_times_equal_the_baked_in_build."""
+    above). Tolerance 1e-9 s on the first switch; 2e-8 s on the second, which is as
+    ill-conditioned as Fig. 5's (3e-8 s for a 1e-12 m change of one initial coordinate):
+    the kernel engine sums the same terms in another order (edges, beams in the body
+    frame), and seed 1's second switch moved 8.0e-9 s with it (measured; the first
+    switches agree to 1e-11 s). Correctness is test_perturbed_switch_times_match_solve_ivp's."""
     t = hf.simulate(hf.perturb(_fig5_as_recorded(), seed))
-    np.testing.assert_allclose([e.t for e in t.events], _BAKED_PERTURBED[seed], rtol=0, atol=1e-9)
+    got = [e.t for e in t.events]
+    assert len(got) == 2
+    np.testing.assert_allclose(got[0], _BAKED_PERTURBED[seed][0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got[1], _BAKED_PERTURBED[seed][1], rtol=0, atol=2e-8)
 
 
 @pytest.mark.parametrize("seed", [0, 2, 5])

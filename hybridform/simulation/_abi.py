@@ -25,11 +25,12 @@ from __future__ import annotations
 
 import enum
 
-__all__ = ["ABI_VERSION", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget", "TimedFunction",
+__all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget", "TimedFunction",
            "EventColumn", "ENUMS", "header"]
 
-ABI_VERSION = 2
-"""Version of the C interface (1 was the positional interface before it was generated)."""
+ABI_VERSION = 3
+"""Version of the C interface (1 was the positional interface before it was generated; 2 had
+one unrolled function per team, 3 loops over kernels with the team as run-time data)."""
 
 
 class Option(enum.IntEnum):
@@ -53,6 +54,43 @@ class Option(enum.IntEnum):
     HAS_GOAL = 15
     SAMPLED_CONTROL = 16
     METHOD = 17  # a Method
+
+
+class KSlot(enum.IntEnum):
+    """Header of the run-time data vector ``k`` handed to ``hf_new`` (``double[nk]``).
+
+    Sizes are stored as doubles (exact up to 2^53). The scalars from ``RADIUS`` to
+    ``SKIN`` are the kernels' team-parameter vector (``HF_N_TP`` of them, in this order);
+    the arrays follow the header, in the order :func:`hybridform.simulation._dynamics.parameters`
+    documents."""
+
+    N = 0  # robots
+    D = 1  # state dimension per robot (2 or 3)
+    M = 2  # formations
+    E = 3  # edges of all formations together
+    NOBST = 4  # obstacles
+    NBEAM = 5  # beams of the sonar ring (0: no avoidance)
+    SONAR = 6  # 0 none, 1 sampled, 2 evaluated in the flow
+    SENSING = 7  # 1: gains masked by the held range mask
+    RADIUS = 8  # body radius [m]; first team parameter
+    OFFSET = 9  # l [m]
+    HEADING_GAIN = 10  # C
+    PAPER_EPS = 11  # ε of the paper law
+    SPEED = 12  # v0 [m/s]
+    GOAL_X = 13
+    GOAL_Y = 14
+    GOAL_GAIN = 15  # C_AT
+    GOAL_STOP = 16  # stop radius [m]
+    GOAL_SMOOTH = 17  # ε_AT [m]
+    AV_GAIN = 18  # C_OA
+    AV_D = 19  # safety distance D [m]
+    RANGE = 20  # sensing range δ [m]
+    SKIN = 21  # Verlet skin of the neighbour lists [m]; last team parameter
+    HEADER = 22  # length of the header: the arrays start here
+
+
+TEAM_PARAMS = tuple(s for s in KSlot if KSlot.RADIUS <= s <= KSlot.SKIN)
+"""The kernels' team-parameter vector: ``k[RADIUS:SKIN + 1]``."""
 
 
 class Status(enum.IntEnum):
@@ -84,6 +122,12 @@ class Counter(enum.IntEnum):
     MODE = 10
     H = 11  # next step size [s]
     EVENT_EVALUATIONS = 12  # evaluations of the event vector
+    NEIGHBOUR_REBUILDS = 13  # neighbour lists (collisions, sonar) rebuilt
+    NZ = 14  # state length
+    NP = 15  # held-vector length
+    NM = 16  # formations (costs per row of hf_eval)
+    NC = 17  # clearance events (one per robot)
+    NS = 18  # held sensor block (sonar 2N + range mask E)
 
 
 class FailKind(enum.IntEnum):
@@ -94,6 +138,7 @@ class FailKind(enum.IntEnum):
     NON_FINITE = 2  # non-finite right-hand side or step
     STEP_LIMIT = 3
     EVENT_LIMIT = 4
+    OUT_OF_MEMORY = 5  # a neighbour list could not grow
 
 
 class Method(enum.IntEnum):
@@ -111,6 +156,8 @@ class EvalTarget(enum.IntEnum):
     SAMPLE = 2  # the held sensor block
     RHS = 3  # the flow, with the context's held vector
     GOAL = 4
+    CONTROL = 5  # the inputs (2 per robot), with the context's held vector
+    GDOT = 6  # dG_j/dt along the flow (M per row)
 
 
 class TimedFunction(enum.IntEnum):
@@ -132,7 +179,7 @@ class EventColumn(enum.IntEnum):
 
 # enumeration -> prefix of its C names
 ENUMS: dict[type[enum.IntEnum], str] = {
-    Option: "OPT", Status: "STATUS", Counter: "GET", FailKind: "FAIL", Method: "METHOD",
+    KSlot: "K", Option: "OPT", Status: "STATUS", Counter: "GET", FailKind: "FAIL", Method: "METHOD",
     EvalTarget: "EVAL", TimedFunction: "TIME", EventColumn: "EVCOL",
 }
 
@@ -154,5 +201,6 @@ def header() -> str:
         lines += [f"#define {c_name(m)} {int(m)}" for m in cls]
         if sorted(int(m) for m in cls) == list(range(len(cls))):  # a count only where the codes are 0..n-1
             lines.append(f"#define HF_N_{prefix} {len(cls)}")
-    lines += ["", "#endif", ""]
+    lines += ["", "/* the kernels' team-parameter vector: k[HF_K_RADIUS .. HF_K_SKIN] */",
+              f"#define HF_N_TP {len(TEAM_PARAMS)}", "", "#endif", ""]
     return "\n".join(lines)

@@ -1,34 +1,52 @@
-"""Robot dynamics and behaviours as CasADi expressions (the simulator's right-hand side).
+"""Robot dynamics and behaviours as small CasADi kernels (the simulator's right-hand side).
 
 Contract
 --------
-:func:`build` turns a :class:`~hybridform.model.spec.Model` into a handful of CasADi
-``Function`` s over the flat team state ``z`` (row-major ``(N, 3)`` unicycle rows
-``(x, y, θ)`` of the axle point, or ``(N, 2)`` single-integrator positions) and a parameter
-vector ``p`` of quantities that are *held* between sampling instants. Formation terms
-come from :mod:`hybridform.symbolic` (derived by AD, never hand-written); this module only
-adds the behaviours and input maps of the paper (Sec. 2–3) and knows nothing of
-integration.
+:func:`build` derives a handful of *kernels* — CasADi ``Function`` s over one robot, one
+pair, one beam against one circle — that the compiled driver (``csrc/model.c``) loops
+over at run time. The team is data, not code: the number of robots, the formations' pair
+lists, gains, obstacles, beam directions and every other number of the model are packed
+into one vector ``k`` by :func:`parameters` and read by the driver. So the generated code
+has the same size for every team, and the library depends only on :func:`structure`
+(dynamics, input law, control mode, which behaviours the robot kernel contains). One
+library serves 3 robots and 10,000; a parameter sweep compiles nothing.
 
-Run-time constants ``k`` (:func:`parameters`): every numeric quantity of the model — formation
-distances Δ, weights τ, cost scales and offsets, gains γ and directed pair gains, C_AT,
-C_OA, D, v0, l, C, ε, body radius, goal position and stop radius, obstacle centres and
-radii, beam directions, sensing range δ — is an *input* of the generated functions, not a
-constant in them. What remains in the generated code is the model's *structure*
-(:func:`structure`: N, dynamics, law, control mode, the formations' pair sets, the
-number of obstacles and beams, which behaviours are present, whether ε and ε_AT are
-zero); so one compiled library serves every model of the same structure, and a
-parameter sweep compiles once. ``k`` is packed per run from the model by
-:func:`parameters` and passed by the C stepper to every generated call; all generated
-functions take ``(z, p, k)``.
+Formation terms come from :mod:`hybridform.symbolic` (:func:`~hybridform.symbolic._formation.pair_kernels`:
+the pair term ``W_e`` and its gradient by AD, the cost ``G_j(V)``); this module adds the
+behaviours and input maps of the paper (Sec. 2–3) and knows nothing of integration.
 
-Held vector ``p`` (length ``M + 2N + N²``)::
+Per-step cost is proportional to robots + edges: the formation flow and the costs loop
+over each formation's edges; collisions and the sonar's view of other robots use
+neighbour lists from a uniform grid (cell list) with a Verlet skin, rebuilt when some
+robot has moved more than half the skin (so a pair left out of the list can never be
+in contact, or within the sonar's reach, before the next rebuild); the range mask is
+one value per edge.
 
-    p[0:M]          one-hot active formation (declaration order)
-    p[M:M+2N]       held sonar vector s_i = Σ_m r_m (cos(θ_i + α_m), sin(θ_i + α_m)), world frame
-    p[M+2N:M+2N+N²] held range mask m_ik ∈ {0, 1}, row-major (N, N); 1 = k sensed by i
-    p[M+2N+N²:]     held inputs (u1, u2) per unicycle, or (vx, vy) per single integrator,
-                    used only under sampled control (``team.control = "sampled"``)
+Run-time data ``k`` (:func:`parameters`)::
+
+    k[0:HEADER]      header (hybridform.simulation._abi.KSlot): sizes N, D, M, E, obstacles,
+                     beams, sonar kind, sensing flag, then the team parameters
+                     (radius, l, C, ε, v0, goal, C_OA, D, δ, skin)
+    fstart  (M+1)    formation j's edges are fstart[j] .. fstart[j+1]-1
+    cw      (2·M)    cost_scale, cost_offset per formation: G_j(V) = scale·V + offset
+    ei, ek  (E each) the pair (i < k), 0-based
+    dw      (2·E)    Δ_e, τ_e per edge
+    gik, gki (E each)        directed gains γ_ik (robot i on k) and γ_ki: declared
+                     ``pair_gains``, else the formation's ``gain``
+    obst    (3·NOBST)        centre x, centre y, radius per obstacle
+    beam    (2·NBEAM)        cos α_m, sin α_m per beam (body frame)
+
+Held vector ``p`` (length ``M + 2N + E + 2N``)::
+
+    p[0:M]           weights of the formations' flows: one-hot of the active formation
+    p[M:M+2N]        held sonar vector s_i = Σ_m r_m (cos(θ_i + α_m), sin(θ_i + α_m)), world frame
+    p[M+2N:M+2N+E]   held range mask per edge, 1 = the pair senses each other (1 without [sensing])
+    p[M+2N+E:]       held inputs (u1, u2) per unicycle, or (vx, vy) per single integrator,
+                     used only under sampled control (``team.control = "sampled"``)
+
+The formation flow of robot i is ``−Σ_k γ_ik m_ik ∂W_ik/∂x_i`` summed over the active
+formation's edges (m_ik the mask). Without declared ``pair_gains`` every γ_ik is the
+formation's ``gain``, which is the paper's ``−γ ∂V_j/∂x_i``.
 
 Treatment of each discontinuity
 ----------------------------------------------
@@ -90,39 +108,30 @@ Treatment of each discontinuity
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-import hybridform.symbolic._formation as symbolic
 from hybridform.errors import SimulationError
-from hybridform.model.spec import (
-    Avoidance,
-    Dynamics,
-    Goal,
-    InputLaw,
-    Model,
-    Obstacle,
-    Sensing,
-    Simulation,
-    Switching,
-    Team,
-)
+from hybridform.model.spec import Dynamics, InputLaw, Model
+from hybridform.simulation._abi import TEAM_PARAMS, KSlot
+from hybridform.symbolic._formation import pair_kernels
 
-__all__ = ["Layout", "DynamicsFunctions", "Parameters", "build", "param_layout", "onehot", "control_mode",
-           "parameters", "structure", "clear_radii", "directed", "gains_run"]
+__all__ = ["Layout", "Structure", "Kernels", "Parameters", "build", "param_layout", "onehot", "control_mode",
+           "parameters", "structure", "gains_run", "skin"]
 
-_NO_RANGE = 1e150  # δ passed to symbolic.flow so that its own range test always passes
+_TP = {slot: q for q, slot in enumerate(TEAM_PARAMS)}  # team parameter → index in the kernels' tp vector
 
 
 @dataclass(frozen=True)
 class Layout:
-    """Sizes and offsets of the flat state ``z`` and the held parameters ``p``."""
+    """Sizes and offsets of the flat state ``z`` and the held vector ``p``."""
 
     n: int
     d: int
     m: int
+    e: int = 0
 
     @property
     def nz(self) -> int:
@@ -139,7 +148,7 @@ class Layout:
     @property
     def n_sample(self) -> int:
         """Length of the sensor block written at sampling instants (sonar + mask)."""
-        return 2 * self.n + self.n * self.n
+        return 2 * self.n + self.e
 
     @property
     def off_input(self) -> int:
@@ -160,7 +169,8 @@ def control_mode(model: Model) -> str:
 
 
 def param_layout(model: Model) -> Layout:
-    return Layout(model.team.robots, model.team.state_dim, len(model.formations))
+    return Layout(model.team.robots, model.team.state_dim, len(model.formations),
+                  sum(len(f.pairs) for f in model.formations))
 
 
 def onehot(m: int, j: int) -> list[float]:
@@ -168,47 +178,137 @@ def onehot(m: int, j: int) -> list[float]:
 
 
 @dataclass(frozen=True)
-class Parameters:
-    """The run-time constants ``k`` of a model: names (for messages and tests) and values,
-    in the order the generated functions expect them."""
+class Structure:
+    """What the generated kernels depend on: two models with equal structures share one
+    compiled library, whatever their team size, formations, obstacles or numbers.
 
-    names: tuple[str, ...]
+    ``paper_epsilon`` and ``goal_smoothing`` say whether ε and ε_AT are non-zero: ε = 0
+    selects the raw law, not a limit of the regularised one (r²/(r² + 0) is 0/0 at B = 0)."""
+
+    dynamics: Dynamics
+    law: InputLaw | None  # None for single integrators
+    sampled_control: bool
+    speed: bool  # v0 given (saturation / the paper law's u1)
+    goal: bool
+    goal_smoothing: bool
+    paper_epsilon: bool
+
+    @property
+    def d(self) -> int:
+        return 3 if self.dynamics is Dynamics.UNICYCLE else 2
+
+
+def structure(model: Model) -> Structure:
+    """The :class:`Structure` of ``model`` (cheap: nothing symbolic is built)."""
+    t = model.team
+    uni = t.dynamics is Dynamics.UNICYCLE
+    return Structure(dynamics=t.dynamics, law=t.law if uni else None,
+                     sampled_control=control_mode(model) == "sampled", speed=t.speed is not None,
+                     goal=model.goal is not None, goal_smoothing=model.goal is not None and model.goal.smoothing > 0,
+                     paper_epsilon=uni and t.paper_epsilon > 0)
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """The run-time data ``k`` of a model: its values and where each named part lies
+    (``fields[name]`` is a slice of ``values``; header slots by their
+    :class:`~hybridform.simulation._abi.KSlot` name in lower case)."""
+
     values: np.ndarray
+    fields: dict
 
     def __len__(self) -> int:
-        return len(self.names)
+        return len(self.values)
 
-    def index(self, name: str) -> int:
-        return self.names.index(name)
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.values[self.fields[name]]
 
 
-def directed(model: Model, j: int) -> bool:
-    """Whether formation j runs the directed-gain flow ``ẋ_i = −Σ_k γ_ik ∂W_ik/∂x_i``: when it
-    declares ``pair_gains`` or the model has ``[sensing]`` (gains masked by range). Otherwise
-    it runs the uniform flow ``ẋ_i = −γ ∂V_j/∂x_i`` (the same vector field when every γ_ik = γ,
-    but a different expression: kept so full-information models without declared gains
-    simulate bit for bit as before and carry no 2E gain inputs)."""
-    return model.sensing is not None or bool(model.formations[j].pair_gains)
+def skin(model: Model) -> float:
+    """Verlet skin of the neighbour lists [m]: half the largest reach that needs them (two
+    bodies touching, the sonar seeing a body), so lists are rebuilt about every
+    quarter-reach of travel."""
+    t = model.team
+    reach = 2.0 * t.radius
+    if model.avoidance is not None:
+        reach = max(reach, model.avoidance.safety_distance + t.radius)
+    return 0.5 * reach
+
+
+def _gamma(f) -> tuple[list[float], list[float]]:
+    """γ_ik and γ_ki per pair of formation f: declared ``pair_gains``, else its ``gain``."""
+    declared = {(i, k): v for i, k, v in f.pair_gains}
+    gik = [declared.get((i, k), f.gain) for i, k in f.pairs]
+    gki = [declared.get((k, i), f.gain) for i, k in f.pairs]
+    return gik, gki
+
+
+def parameters(model: Model) -> Parameters:
+    """Pack the run-time data ``k`` of ``model`` (layout in the module docstring)."""
+    t = model.team
+    forms = model.formations
+    E = sum(len(f.pairs) for f in forms)
+    av, goal = model.avoidance, model.goal
+    head = np.zeros(int(KSlot.HEADER))
+    head[KSlot.N], head[KSlot.D], head[KSlot.M], head[KSlot.E] = t.robots, t.state_dim, len(forms), E
+    head[KSlot.NOBST] = len(model.obstacles)
+    head[KSlot.NBEAM] = 0 if av is None else len(av.angles)
+    head[KSlot.SONAR] = 0 if av is None else (2 if av.rate is None else 1)
+    head[KSlot.SENSING] = float(model.sensing is not None)
+    head[KSlot.RADIUS], head[KSlot.OFFSET] = t.radius, t.offset
+    head[KSlot.HEADING_GAIN], head[KSlot.PAPER_EPS] = t.heading_gain, t.paper_epsilon
+    head[KSlot.SPEED] = 0.0 if t.speed is None else t.speed
+    if goal is not None:
+        head[KSlot.GOAL_X], head[KSlot.GOAL_Y] = goal.position
+        head[KSlot.GOAL_GAIN], head[KSlot.GOAL_STOP], head[KSlot.GOAL_SMOOTH] = goal.gain, goal.stop_radius, goal.smoothing
+    if av is not None:
+        head[KSlot.AV_GAIN], head[KSlot.AV_D] = av.gain, av.safety_distance
+    head[KSlot.RANGE] = 0.0 if model.sensing is None else model.sensing.range
+    head[KSlot.SKIN] = skin(model)
+    fstart = np.cumsum([0] + [len(f.pairs) for f in forms])
+    ei, ek, dw, gik, gki = [], [], [], [], []
+    for f in forms:
+        ei += [i for i, _ in f.pairs]
+        ek += [k for _, k in f.pairs]
+        dw += [v for d, w in zip(f.distances, f.weights, strict=True) for v in (d, w)]
+        a, b = _gamma(f)
+        gik += a
+        gki += b
+    parts = [("header", head), ("fstart", fstart), ("cw", [v for f in forms for v in (f.cost_scale, f.cost_offset)]),
+             ("ei", ei), ("ek", ek), ("dw", dw), ("gik", gik), ("gki", gki),
+             ("obst", [v for o in model.obstacles for v in (*o.center, o.radius)]),
+             ("beam", [] if av is None else [v for a in av.angles for v in (math.cos(a), math.sin(a))])]
+    fields, pos, arrays = {}, 0, []
+    for name, arr in parts:
+        arr = np.asarray(arr, dtype=float).ravel()
+        fields[name] = slice(pos, pos + arr.size)
+        pos += arr.size
+        arrays.append(arr)
+    for slot in KSlot:
+        if slot is not KSlot.HEADER:
+            fields[slot.name.lower()] = slice(int(slot), int(slot) + 1)
+    return Parameters(np.concatenate(arrays), fields)
 
 
 def gains_run(model: Model) -> tuple[tuple[str, str], ...]:
-    """``(formation name, what ran)`` per formation, read back from the run-time constants
-    :func:`parameters` hands to the generated code (robot indices 1-based): ``"declared
+    """``(formation name, what ran)`` per formation, read back from the run-time data
+    :func:`parameters` hands to the compiled code (robot indices 1-based): ``"declared
     pair_gains γ_12 = 1, γ_21 = 0.1"`` (directions left undeclared are named with the gain
     they ran with) or ``"uniform gain γ = 0.5"``. Under ``[sensing]`` every γ_ik is further
     multiplied by the held range mask."""
     par = parameters(model)
-    val = lambda name: float(par.values[par.index(name)])  # noqa: E731
+    fstart, gik, gki = par["fstart"].astype(int), par["gik"], par["gki"]
     out = []
     for j, f in enumerate(model.formations):
-        tag = f"formations[{j}]"
-        if not f.pair_gains:  # uniform flow, or (under [sensing]) every γ_ik = gain
-            out.append((f.name, f"uniform gain γ = {val(tag + '.gain'):g}"))
-            continue
+        a, b = fstart[j], fstart[j + 1]
         ran = {}
         for q, (i, k) in enumerate(f.pairs):
-            ran[(i, k)] = val(f"{tag}.gamma_ik[{q}]")
-            ran[(k, i)] = val(f"{tag}.gamma_ki[{q}]")
+            ran[(i, k)], ran[(k, i)] = float(gik[a + q]), float(gki[a + q])
+        if not f.pair_gains:
+            vals = sorted(set(ran.values())) or [float(f.gain)]
+            out.append((f.name, "uniform gain γ = " + ", ".join(f"{v:g}" for v in vals)))
+            continue
+        assert b - a == len(f.pairs)
         declared = [(i, k) for i, k, _ in f.pair_gains]
         text = "declared pair_gains " + ", ".join(f"γ_{i + 1}{k + 1} = {ran[(i, k)]:g}" for i, k in declared)
         rest = sorted({v for ik, v in ran.items() if ik not in declared})
@@ -218,259 +318,29 @@ def gains_run(model: Model) -> tuple[tuple[str, str], ...]:
     return tuple(out)
 
 
-def _directed_gains(model: Model, j: int) -> list[float]:
-    """γ_ik then γ_ki for every pair (i, k) of formation j (declared ``pair_gains``, else
-    its ``gain``)."""
-    g = _gamma_matrix(model, j)
-    return [v for i, k in model.formations[j].pairs for v in (g[i][k], g[k][i])]
-
-
-def _table(model: Model) -> list[tuple[str, float]]:
-    """(name, value) of every run-time constant, in ``k`` order; which entries exist
-    depends only on :func:`structure`."""
-    t = model.team
-    out = [("team.radius", t.radius)]
-    if t.dynamics is Dynamics.UNICYCLE:
-        out += [("team.offset", t.offset), ("team.heading_gain", t.heading_gain),
-                ("team.paper_epsilon", t.paper_epsilon)]
-    if t.speed is not None:
-        out.append(("team.speed", t.speed))
-    for j, f in enumerate(model.formations):
-        tag = f"formations[{j}]"
-        out.append((f"{tag}.gain", f.gain))
-        theta = symbolic.ParametricFormation.values(f)
-        e = len(f.pairs)
-        out += [(f"{tag}.distance[{q}]", theta[q]) for q in range(e)]
-        out += [(f"{tag}.weight[{q}]", theta[e + q]) for q in range(e)]
-        out += [(f"{tag}.cost_scale", theta[2 * e]), (f"{tag}.cost_offset", theta[2 * e + 1])]
-        if directed(model, j):
-            gs = _directed_gains(model, j)
-            for q in range(e):
-                out += [(f"{tag}.gamma_ik[{q}]", gs[2 * q]), (f"{tag}.gamma_ki[{q}]", gs[2 * q + 1])]
-    if model.goal is not None:
-        g = model.goal
-        out += [("goal.x", g.position[0]), ("goal.y", g.position[1]), ("goal.gain", g.gain),
-                ("goal.stop_radius", g.stop_radius), ("goal.smoothing", g.smoothing)]
-    if model.avoidance is not None:
-        av = model.avoidance
-        out += [("avoidance.gain", av.gain), ("avoidance.safety_distance", av.safety_distance)]
-        for m, a in enumerate(av.angles):
-            out += [(f"avoidance.cos[{m}]", math.cos(a)), (f"avoidance.sin[{m}]", math.sin(a))]
-    for m, o in enumerate(model.obstacles):
-        out += [(f"obstacles[{m}].x", o.center[0]), (f"obstacles[{m}].y", o.center[1]),
-                (f"obstacles[{m}].radius", o.radius)]
-    if model.sensing is not None:
-        out.append(("sensing.range", model.sensing.range))
-    return [(name, float(v)) for name, v in out]
-
-
-def parameters(model: Model) -> Parameters:
-    """Pack the run-time constants ``k`` of ``model`` (see the module docstring)."""
-    tab = _table(model)
-    return Parameters(tuple(n for n, _ in tab), np.array([v for _, v in tab], dtype=float))
-
-
-def structure(model: Model) -> Model:
-    """``model`` with every run-time constant (and everything else the generated code does
-    not depend on: initial state, options, names of the model and formations, source)
-    replaced by a placeholder. Two models with equal structures share one compiled library.
-
-    Kept: N, dynamics, law, control mode, robot names (collision labels), the formations'
-    pair sets, which formations run directed gains (:func:`directed`), the number of
-    obstacles and beams, which of goal / avoidance / sensing is present, continuous vs sampled sonar, and whether ε (``team.paper_epsilon``) and ε_AT
-    (``goal.smoothing``) are zero — ε = 0 selects the raw law, not a limit of the
-    regularised one (r²/(r² + 0) is 0/0 at B = 0)."""
-    t = model.team
-    team = Team(robots=t.robots, initial=(), dynamics=t.dynamics, law=t.law, offset=0.0,
-                speed=None if t.speed is None else 0.0, heading_gain=0.0, radius=0.0,
-                paper_epsilon=float(t.paper_epsilon > 0), control=control_mode(model), names=t.names)
-    forms = tuple(replace(f, name="", distances=(0.0,) * len(f.pairs), weights=(0.0,) * len(f.pairs), gain=0.0,
-                          cost_scale=0.0, cost_offset=0.0, shape=None, pair_gains=_directed_marker(model, f))
-                  for f in model.formations)
-    goal = None if model.goal is None else Goal(position=(0.0, 0.0), gain=0.0, stop_radius=0.0,
-                                               smoothing=float(model.goal.smoothing > 0))
-    av = model.avoidance
-    av = None if av is None else Avoidance(gain=0.0, safety_distance=0.0, angles=(0.0,) * len(av.angles),
-                                           rate=None if av.rate is None else 1.0)
-    return Model(name="", team=team, formations=forms, goal=goal, avoidance=av,
-                 obstacles=tuple(Obstacle((0.0, 0.0), 0.0) for _ in model.obstacles),
-                 sensing=None if model.sensing is None else Sensing(range=0.0, band=0.0),
-                 switching=Switching(), simulation=Simulation(), source=None)
-
-
-def _directed_marker(model: Model, f) -> tuple[tuple[int, int, float], ...]:
-    """What of ``f.pair_gains`` is structure: only whether they are declared, and only
-    without ``[sensing]`` (with it every formation is directed anyway, :func:`directed`).
-    Which directions and values were declared are run-time constants (both directions of
-    every pair are in ``k``), so this marker is the same for every declaration."""
-    if not f.pair_gains or model.sensing is not None:
-        return ()
-    return tuple((a, b, 0.0) for i, k in f.pairs for a, b in ((i, k), (k, i)))
-
-
-def clear_radii(model: Model) -> tuple[float, ...]:
-    """Sum of the two radii of every clearance pair of :attr:`DynamicsFunctions.clear`
-    (robot–obstacle pairs first, then robot–robot pairs), for :meth:`DynamicsFunctions.clearance`."""
-    t = model.team
-    n = t.robots
-    out = [o.radius + t.radius for _i in range(n) for o in model.obstacles]
-    out += [2 * t.radius for i in range(n) for _k in range(i + 1, n)]
-    return tuple(out) if out else (0.0,)
-
-
 @dataclass(frozen=True)
-class DynamicsFunctions:
-    """The generated functions. Every one takes ``(z, p, k)``: the flat state, the held
-    vector and the run-time constants (:func:`parameters`); an input a function does not
-    need is simply unused, which keeps the C interface uniform.
+class Kernels:
+    """The generated kernels (``hf_k*`` C functions); ``tp`` is the team-parameter vector
+    ``k[RADIUS:SKIN + 1]``, positions are columns.
 
-    ``rhs → zdot``; ``sample → [s; mask]`` (the held quantities, sampled);
-    ``costs → G (M)``; ``clear → q (K)`` squared-gap collision functions
-    ``q = ‖p_i − c‖² − R²`` (R = sum of the two radii; negative = overlap; no square root in
-    the event loop), robot–obstacle pairs first then robot–robot pairs — the clearance in
-    metres is ``sqrt(q + R²) − R`` (:meth:`DynamicsFunctions.clearance`); ``goal → g`` (max over robots of
-    ``‖x_i − goal‖² − stop_radius²``, negative = every robot inside); ``points → x (N·2)``
-    offset points; ``gdot → dG/dt (M)`` along the flow; ``control → u`` the inputs;
-    ``readings → d (N·k)`` beam ranges capped at D (for diagnostics).
+    ``point(zi, zdi, tp) → (x, xd, h)`` output point of robot i, its velocity along ``zdi``
+    and the heading ``h = (cos θ, sin θ)`` (``(1, 0)`` for single integrators);
+    ``robot(zi, h, bf, s, uh, tp) → (zdot, u)`` robot i's flow and inputs from its formation
+    behaviour ``bf``, held sonar vector ``s`` and held inputs ``uh`` (used under sampled
+    control); ``pair``, ``pair_w``, ``cost`` from :class:`~hybridform.symbolic._formation.PairKernels`;
+    ``dir(th, cs) → u`` a beam's world direction; ``ray(p, u, c, d) → d'`` one beam from
+    body centre ``p`` against circle ``c = (cx, cy, ρ)``, the reading so far ``d``;
+    ``sonar(d, tp) → r`` the beam's repulsion magnitude ``C_OA (D − d)/d²`` (0 beyond D); ``clear(pa, pb, rs) → ‖pa − pb‖² − rs²``;
+    ``goal(x, tp) → ‖x − x_g‖² − R²``; ``inrange(xi, xk, tp) → 1 or 0``."""
 
-    Built from :func:`structure` alone, so one instance serves every model of that structure.
-    """
+    structure: Structure
+    functions: tuple[ca.Function, ...]
 
-    layout: Layout
-    n_params: int
-    rhs: ca.Function
-    sample: ca.Function
-    costs: ca.Function
-    clear: ca.Function
-    goal: ca.Function | None
-    points: ca.Function
-    gdot: ca.Function
-    control: ca.Function
-    sampled_control: bool
-    readings: ca.Function | None
-    clear_labels: tuple[str, ...]
-
-    @staticmethod
-    def clearance(q, radii):
-        """Clearances [m] from the squared-gap values ``q`` of :attr:`clear` and the radius
-        sums ``radii`` of the model (:func:`clear_radii`)."""
-        R = np.asarray(radii)
-        return np.sqrt(np.maximum(np.asarray(q) + R * R, 0.0)) - R
-
-
-def _rows(z: ca.SX, n: int, d: int) -> list[ca.SX]:
-    return [z[i * d:(i + 1) * d] for i in range(n)]
-
-
-def _body_and_points(model: Model, P: dict, z: ca.SX):
-    """Body centres (N, 2), output points X (N, 2) and headings (list) from flat z."""
-    t = model.team
-    rows = _rows(z, t.robots, t.state_dim)
-    bodies = ca.vertcat(*[ca.horzcat(r[0], r[1]) for r in rows])
-    if t.dynamics is Dynamics.UNICYCLE:
-        th = [r[2] for r in rows]
-        l = P["team.offset"]  # noqa: E741
-        pts = ca.vertcat(*[ca.horzcat(r[0] + l * ca.cos(r[2]), r[1] + l * ca.sin(r[2])) for r in rows])
-    else:
-        th = [ca.SX(0.0) for _ in rows]
-        pts = bodies
-    return bodies, pts, th
-
-
-def _beams(model: Model, P: dict) -> list[tuple[ca.SX, ca.SX]]:
-    return [(P[f"avoidance.cos[{m}]"], P[f"avoidance.sin[{m}]"]) for m in range(len(model.avoidance.angles))]
-
-
-def _ray_ranges(model: Model, P: dict, bodies: ca.SX, th) -> list[list[ca.SX]]:
-    """Per robot, per beam: distance from the body centre to the nearest circle along the
-    beam, capped at D (obstacles and the other robots' bodies)."""
-    n = model.team.robots
-    D = P["avoidance.safety_distance"]
-    obst = [(P[f"obstacles[{m}].x"], P[f"obstacles[{m}].y"], P[f"obstacles[{m}].radius"])
-            for m in range(len(model.obstacles))]
-    # Beam-independent terms are built once and shared by every beam (an SX node is
-    # evaluated once per call): with the radii and centres now run-time inputs, nothing
-    # is constant-folded any more, so sharing is what keeps the ring's cost down.
-    rad2 = P["team.radius"] * P["team.radius"]
-    obst = [(cx, cy, rho * rho) for cx, cy, rho in obst]
-    out = []
-    for i in range(n):
-        circles = obst + [(bodies[k, 0], bodies[k, 1], rad2) for k in range(n) if k != i]
-        px, py = bodies[i, 0], bodies[i, 1]
-        rel = []
-        for cx, cy, rho2 in circles:
-            wx, wy = cx - px, cy - py
-            rel.append((wx, wy, wx * wx + wy * wy - rho2))
-        ct, st = ca.cos(th[i]), ca.sin(th[i])  # one cos/sin per robot, beams rotate (cos α, sin α)
-        beams = []
-        for ca_, sa_ in _beams(model, P):
-            ux, uy = ct * ca_ - st * sa_, st * ca_ + ct * sa_
-            d = D
-            for wx, wy, c in rel:
-                b = wx * ux + wy * uy
-                disc = b * b - c
-                hit = b - ca.sqrt(ca.fmax(disc, 0.0))
-                # a hit needs a real intersection in front of the sensor
-                ok = ca.logic_and(disc >= 0, hit > 0)
-                d = ca.if_else(ca.logic_and(ok, hit < d), hit, d)
-            beams.append(d)
-        out.append(beams)
-    return out
-
-
-def _sonar_vector(model: Model, P: dict, ranges, th) -> list[tuple[ca.SX, ca.SX]]:
-    """World-frame s_i = Σ_m r_m (cos(θ_i + α_m), sin(θ_i + α_m)), r_m = C_OA (D − d)/d²
-    for d ≤ D (the repulsion is −s_i)."""
-    D, C = P["avoidance.safety_distance"], P["avoidance.gain"]
-    out = []
-    for i, beams in enumerate(ranges):
-        bx, by = ca.SX(0.0), ca.SX(0.0)
-        for (ca_, sa_), d in zip(_beams(model, P), beams, strict=True):
-            r = ca.if_else(d < D, C * (D - d) / (d * d), 0.0)
-            bx += r * ca_
-            by += r * sa_
-        c, s = ca.cos(th[i]), ca.sin(th[i])
-        out.append((c * bx - s * by, s * bx + c * by))
-    return out
-
-
-def _gamma_matrix(model: Model, j: int) -> list[list[float]]:
-    """Directed gains of formation j: declared ``pair_gains``, else its ``gain``."""
-    f = model.formations[j]
-    n = model.team.robots
-    g = [[0.0] * n for _ in range(n)]
-    for i, k in f.pairs:
-        g[i][k] = g[k][i] = f.gain
-    for i, k, v in f.pair_gains:
-        g[i][k] = v
-    return g
-
-
-def _formation_theta(model: Model, P: dict, j: int) -> ca.SX:
-    tag = f"formations[{j}]"
-    e = len(model.formations[j].pairs)
-    return ca.vertcat(*[P[f"{tag}.distance[{q}]"] for q in range(e)], *[P[f"{tag}.weight[{q}]"] for q in range(e)],
-                      P[f"{tag}.cost_scale"], P[f"{tag}.cost_offset"])
-
-
-def _formation_behaviour(model: Model, P: dict, forms, pts: ca.SX, p: ca.SX, lay: Layout) -> ca.SX:
-    """Σ_j onehot_j · B_F,j (N, 2)."""
-    n = lay.n
-    out = ca.SX.zeros(n, 2)
-    if model.sensing is not None:
-        mask = ca.reshape(p[lay.off_mask:lay.off_mask + n * n], n, n).T  # row-major → (N, N)
-    for j, ff in enumerate(forms):
-        theta = _formation_theta(model, P, j)
-        if not directed(model, j):
-            bf = -P[f"formations[{j}].gain"] * ff.grad(pts, theta)
-        else:
-            gam = ca.SX.zeros(n, n)
-            for q, (i, k) in enumerate(ff.pairs):
-                gam[i, k] = P[f"formations[{j}].gamma_ik[{q}]"]
-                gam[k, i] = P[f"formations[{j}].gamma_ki[{q}]"]
-            bf = ff.flow(pts, theta, gam if model.sensing is None else gam * mask)
-        out += p[j] * bf
-    return out
+    def __getitem__(self, name: str) -> ca.Function:
+        for f in self.functions:
+            if f.name() == "hf_k" + name:
+                return f
+        raise KeyError(name)
 
 
 def _sat(vx, vy, vmax):
@@ -479,152 +349,97 @@ def _sat(vx, vy, vmax):
     return vx * s, vy * s
 
 
-def build(model: Model, *, prefix: str = "hf_") -> DynamicsFunctions:
-    """Build the simulator's CasADi functions for the *structure* of ``model`` (see
-    :class:`DynamicsFunctions`; its numbers enter through ``k = parameters(model).values``).
-
-    The paper law's regularisation ε is ``model.team.paper_epsilon`` (module docstring).
-
-    Parameters
-    ----------
-    prefix : str
-        Prefix of the Function names (they become C symbol names when generated).
-    """
-    t = model.team
-    if t.dynamics is Dynamics.UNICYCLE and t.law is InputLaw.PAPER and t.speed is None:
+def build(st: Structure, *, prefix: str = "hf_k") -> Kernels:
+    """Derive the kernels of structure ``st`` (see :class:`Kernels`)."""
+    if st.dynamics is Dynamics.UNICYCLE and st.law is InputLaw.PAPER and not st.speed:
         raise SimulationError("team.speed is required by the paper law (u1 = min(v0, 1/r_B)); "
                               "give team.speed = v0 [m/s]")
-    names = parameters(model).names
-    k = ca.SX.sym("k", len(names))
-    P = {name: k[q] for q, name in enumerate(names)}
-    lay = param_layout(model)
-    n = lay.n
-    z = ca.SX.sym("z", lay.nz)
-    p = ca.SX.sym("p", lay.np)
-    bodies, pts, th = _body_and_points(model, P, z)
-    forms = [symbolic.parametric_formation(f, n) for f in model.formations]
+    d = st.d
+    tp = ca.SX.sym("tp", len(TEAM_PARAMS))
+    P = lambda slot: tp[_TP[slot]]  # noqa: E731
+    zi, zdi = ca.SX.sym("zi", d), ca.SX.sym("zdi", d)
+    uni = st.dynamics is Dynamics.UNICYCLE
+    l = P(KSlot.OFFSET)  # noqa: E741
+    if uni:
+        hd = ca.vertcat(ca.cos(zi[2]), ca.sin(zi[2]))
+        x = ca.vertcat(zi[0] + l * hd[0], zi[1] + l * hd[1])
+    else:
+        hd = ca.vertcat(1.0, 0.0)
+        x = zi[0:2]
+    # The heading's (cos θ, sin θ) is an output of the point kernel and an input of the robot
+    # kernel: one sincos per robot and evaluation (it was 18% of a Fig. 5 run when both
+    # kernels computed it).
+    fns = [ca.Function(prefix + "point", [zi, zdi, tp], [x, ca.jtimes(x, zi, zdi), hd], ["zi", "zdi", "tp"],
+                       ["x", "xd", "h"])]
+    h = ca.SX.sym("h", 2)
+    c, s = h[0], h[1]
 
-    # -- behaviours --------------------------------------------------------------
-    B = _formation_behaviour(model, P, forms, pts, p, lay)
-    if model.goal is not None:
-        gx, gy, C_at = P["goal.x"], P["goal.y"], P["goal.gain"]
-        for i in range(n):
-            dx, dy = gx - pts[i, 0], gy - pts[i, 1]
-            if model.goal.smoothing > 0:
-                eps = P["goal.smoothing"]
-                nrm = ca.sqrt(dx * dx + dy * dy + eps * eps)
-                B[i, 0] += C_at * dx / nrm
-                B[i, 1] += C_at * dy / nrm
-            else:
-                phi = ca.atan2(dy, dx)
-                B[i, 0] += C_at * ca.cos(phi)
-                B[i, 1] += C_at * ca.sin(phi)
-    has_sonar = model.avoidance is not None
-    continuous = has_sonar and model.avoidance.rate is None
-    ranges = _ray_ranges(model, P, bodies, th) if has_sonar else None
-    if has_sonar:
-        if continuous:
-            svec = _sonar_vector(model, P, ranges, th)
+    # -- one robot: behaviours and input map -------------------------------------------
+    bf, sv, uh = ca.SX.sym("bf", 2), ca.SX.sym("s", 2), ca.SX.sym("uh", 2)
+    bx, by = bf[0] - sv[0], bf[1] - sv[1]  # formation + avoidance (the repulsion is −s)
+    if st.goal:
+        dx, dy = P(KSlot.GOAL_X) - x[0], P(KSlot.GOAL_Y) - x[1]
+        C_at = P(KSlot.GOAL_GAIN)
+        if st.goal_smoothing:
+            eps = P(KSlot.GOAL_SMOOTH)
+            nrm = ca.sqrt(dx * dx + dy * dy + eps * eps)
+            bx, by = bx + C_at * dx / nrm, by + C_at * dy / nrm
         else:
-            svec = [(p[lay.off_sonar + 2 * i], p[lay.off_sonar + 2 * i + 1]) for i in range(n)]
-        for i in range(n):
-            sx, sy = svec[i]
-            B[i, 0] -= sx
-            B[i, 1] -= sy
-
-    # -- input maps ----------------------------------------------------------------
-    sampled = control_mode(model) == "sampled"
-    v0 = P.get("team.speed")
-    zdot, uvec = [], []
-    for i in range(n):
-        bx, by = B[i, 0], B[i, 1]
-        if t.dynamics is Dynamics.SINGLE_INTEGRATOR:
-            vx, vy = _sat(bx, by, v0) if v0 is not None else (bx, by)
-            uvec += [vx, vy]
-            if sampled:
-                vx, vy = p[lay.off_input + 2 * i], p[lay.off_input + 2 * i + 1]
-            zdot += [vx, vy]
-            continue
-        c, s = ca.cos(th[i]), ca.sin(th[i])
-        if t.law is InputLaw.OFFSET:
+            phi = ca.atan2(dy, dx)
+            bx, by = bx + C_at * ca.cos(phi), by + C_at * ca.sin(phi)
+    v0 = P(KSlot.SPEED) if st.speed else None
+    if not uni:
+        vx, vy = _sat(bx, by, v0) if v0 is not None else (bx, by)
+        u = ca.vertcat(vx, vy)
+        zdot = uh if st.sampled_control else u
+    else:
+        if st.law is InputLaw.OFFSET:
             vx, vy = _sat(bx, by, v0) if v0 is not None else (bx, by)
             u1 = c * vx + s * vy
-            u2 = (-s * vx + c * vy) / P["team.offset"]
+            u2 = (-s * vx + c * vy) / l
         else:
             r2 = bx * bx + by * by
             rb = ca.sqrt(r2)
             u1 = ca.if_else(rb * v0 > 1.0, 1.0 / rb, v0)
             err = ca.atan2(c * by - s * bx, c * bx + s * by)
-            eps = P["team.paper_epsilon"]
-            damp = r2 / (r2 + eps * eps) if t.paper_epsilon > 0 else 1.0
-            u2 = P["team.heading_gain"] * err * damp
-        uvec += [u1, u2]
-        if sampled:
-            u1, u2 = p[lay.off_input + 2 * i], p[lay.off_input + 2 * i + 1]
-        zdot += [u1 * c, u1 * s, u2]
-    zdot = ca.vertcat(*zdot)
+            eps = P(KSlot.PAPER_EPS)
+            damp = r2 / (r2 + eps * eps) if st.paper_epsilon else 1.0
+            u2 = P(KSlot.HEADING_GAIN) * err * damp
+        u = ca.vertcat(u1, u2)
+        w1, w2 = (uh[0], uh[1]) if st.sampled_control else (u1, u2)
+        zdot = ca.vertcat(w1 * c, w1 * s, w2)
+    fns.append(ca.Function(prefix + "robot", [zi, h, bf, sv, uh, tp], [zdot, u], ["zi", "h", "bf", "s", "uh", "tp"],
+                           ["zdot", "u"]))
 
-    # -- held quantities (sampled) ---------------------------------------------------
-    held = []
-    if has_sonar and not continuous:
-        for sx, sy in _sonar_vector(model, P, ranges, th):
-            held += [sx, sy]
-    else:
-        held += [ca.SX(0.0)] * (2 * n)
-    if model.sensing is not None:
-        dl = P["sensing.range"]
-        for i in range(n):
-            for q in range(n):
-                if i == q:
-                    held.append(ca.SX(0.0))
-                else:
-                    dd = pts[i, :] - pts[q, :]
-                    held.append(ca.if_else(ca.dot(dd, dd) <= dl * dl, 1.0, 0.0))
-    else:
-        held += [ca.SX(1.0)] * (n * n)
+    # -- formation terms (derived in the symbolic layer) --------------------------------
+    pk = pair_kernels(prefix)
+    fns += [pk.pair, pk.pair_w, pk.cost]
 
-    # -- events and diagnostics -------------------------------------------------------
-    G = ca.vertcat(*[ff.G(pts, _formation_theta(model, P, j)) for j, ff in enumerate(forms)])
-    clear, labels = [], []
-    rad = P["team.radius"]
-    r2_obst = [(P[f"obstacles[{m}].radius"] + rad) ** 2 for m in range(len(model.obstacles))]  # shared nodes
-    r2_body = (2 * rad) ** 2
-    for i in range(n):
-        for m in range(len(model.obstacles)):
-            dv = bodies[i, :] - ca.horzcat(P[f"obstacles[{m}].x"], P[f"obstacles[{m}].y"])
-            clear.append(ca.dot(dv, dv) - r2_obst[m])
-            labels.append(f"robot {t.robot_name(i)} / obstacle {m + 1}")
-    for i in range(n):
-        for q in range(i + 1, n):
-            dv = bodies[i, :] - bodies[q, :]
-            clear.append(ca.dot(dv, dv) - r2_body)
-            labels.append(f"robot {t.robot_name(i)} / robot {t.robot_name(q)}")
-    if not clear:  # keep the generated interface uniform: one clearance that never crosses
-        clear.append(ca.SX(1.0))
-        labels.append("")
-    ins, in_names = [z, p, k], ["z", "p", "k"]
-    mk = lambda name, out, oname: ca.Function(prefix + name, ins, [out], in_names, [oname])  # noqa: E731
-    goal = None
-    if model.goal is not None:
-        gpos = ca.horzcat(P["goal.x"], P["goal.y"])
-        R = P["goal.stop_radius"]
-        gv = [ca.dot(pts[i, :] - gpos, pts[i, :] - gpos) - R * R for i in range(n)]
-        goal = mk("goal", ca.mmax(ca.vertcat(*gv)), "g")
-    readings = None
-    if has_sonar:
-        readings = mk("readings", ca.vertcat(*[d for beams in ranges for d in beams]), "d")
-    return DynamicsFunctions(
-        layout=lay,
-        n_params=len(names),
-        rhs=mk("rhs", zdot, "zdot"),
-        sample=mk("sample", ca.vertcat(*held), "held"),
-        costs=mk("costs", G, "G"),
-        clear=mk("clear", ca.vertcat(*clear), "c"),
-        goal=goal,
-        points=mk("points", ca.vec(pts.T), "x"),
-        gdot=mk("gdot", ca.jtimes(G, z, zdot), "Gdot"),
-        control=mk("control", ca.vertcat(*uvec), "u"),
-        sampled_control=sampled,
-        readings=readings,
-        clear_labels=tuple(labels),
-    )
+    # -- sonar: one beam against one circle ---------------------------------------------
+    th, cs = ca.SX.sym("th"), ca.SX.sym("cs", 2)
+    ct, st_ = ca.cos(th), ca.sin(th)
+    fns.append(ca.Function(prefix + "dir", [th, cs], [ca.vertcat(ct * cs[0] - st_ * cs[1], st_ * cs[0] + ct * cs[1])],
+                           ["th", "cs"], ["u"]))
+    p, ub, circ, dcur = ca.SX.sym("p", 2), ca.SX.sym("u", 2), ca.SX.sym("c", 3), ca.SX.sym("d")
+    wx, wy = circ[0] - p[0], circ[1] - p[1]
+    b = wx * ub[0] + wy * ub[1]
+    disc = b * b - (wx * wx + wy * wy - circ[2] * circ[2])
+    hit = b - ca.sqrt(ca.fmax(disc, 0.0))
+    ok = ca.logic_and(disc >= 0, hit > 0)  # a real intersection in front of the sensor
+    fns.append(ca.Function(prefix + "ray", [p, ub, circ, dcur], [ca.if_else(ca.logic_and(ok, hit < dcur), hit, dcur)],
+                           ["p", "u", "c", "d"], ["dnew"]))
+    D, C = P(KSlot.AV_D), P(KSlot.AV_GAIN)
+    r = ca.if_else(dcur < D, C * (D - dcur) / (dcur * dcur), 0.0)
+    fns.append(ca.Function(prefix + "sonar", [dcur, tp], [r], ["d", "tp"], ["r"]))
+
+    # -- events and masks ------------------------------------------------------------------
+    pa, pb, rs = ca.SX.sym("pa", 2), ca.SX.sym("pb", 2), ca.SX.sym("rs")
+    dv = pa - pb
+    fns.append(ca.Function(prefix + "clear", [pa, pb, rs], [ca.dot(dv, dv) - rs * rs], ["pa", "pb", "rs"], ["q"]))
+    xg = ca.SX.sym("x", 2)
+    gv = xg - ca.vertcat(P(KSlot.GOAL_X), P(KSlot.GOAL_Y))
+    fns.append(ca.Function(prefix + "goal", [xg, tp], [ca.dot(gv, gv) - P(KSlot.GOAL_STOP) ** 2], ["x", "tp"], ["g"]))
+    dl = P(KSlot.RANGE)
+    fns.append(ca.Function(prefix + "inrange", [pa, pb, tp], [ca.if_else(ca.dot(dv, dv) <= dl * dl, 1.0, 0.0)],
+                           ["xi", "xk", "tp"], ["m"]))
+    return Kernels(structure=st, functions=tuple(fns))

@@ -2,12 +2,13 @@
 
 Contract
 --------
-:func:`compile_model` generates C for the functions of :mod:`hybridform.simulation._dynamics`
-(right-hand side, sampled sensors, costs, clearances, goal — *not* an unrolled
-integrator, which exhausted gcc's memory here), compiles it together with
-the hand-written stepper in ``csrc/`` (``stepper.c`` includes ``rk.c``: DOP853 and
-Dormand–Prince 5(4); ``events.c``: event location and its contract; ``hybrid.c``: the
-hybrid loop) into a shared library and loads it with ``ctypes``. The C interface —
+:func:`compile_model` generates C for the kernels of :mod:`hybridform.simulation._dynamics`
+(one robot's behaviours and input map, one pair term, one beam against one circle, …:
+the same size for every team), compiles it together with the hand-written stepper in
+``csrc/`` as one translation unit (``stepper.c`` includes ``hf_gen.c``; ``rk.c``: DOP853 and
+Dormand–Prince 5(4); ``model.c``: the loops over robots, edges and neighbour lists with
+the team as run-time data; ``events.c``: event location and its contract; ``hybrid.c``:
+the hybrid loop) into a shared library and loads it with ``ctypes``. The C interface —
 option slots, status codes, readings — is defined once, in
 :mod:`hybridform.simulation._abi`, and written as ``hf_abi.h`` next to the generated
 code at build time; a loaded library must report that module's ``ABI_VERSION``
@@ -18,11 +19,13 @@ the run-time vector ``k`` (:func:`hybridform.simulation._dynamics.parameters`), 
 per run by :meth:`Engine.new`. So a sweep over perturbed models compiles once.
 
 Libraries are cached on disk under ``$HYBRIDFORM_CACHE`` (default
-``~/.cache/hybridform``) by the SHA-256 of the generated source, the stepper sources, the
-interface header and its version, the compiler (resolved path and first line of ``--version``), its flags and the CasADi
-version — a structure hash, since no number of the model is in the source; a second run
-of any model of that structure built with the same toolchain skips gcc. The toolchain
-(:class:`Toolchain`: ``$CC``, ``$HF_EXTRA_CFLAGS``, ``$HF_OPT_GEN``, ``$HF_OPT_STEPPER``)
+``~/.cache/hybridform``) by the SHA-256 of the structure, the source of the modules the
+kernels are derived in, the stepper sources, the interface header and its version, the
+compiler (resolved path and first line of ``--version``), its flags and the CasADi
+version — these fix the generated code, so a cached library is found without deriving
+anything; a second run of any model of that structure built with the same toolchain
+skips code generation and gcc. The toolchain
+(:class:`Toolchain`: ``$CC``, ``$HF_EXTRA_CFLAGS``, ``$HF_OPT_STEPPER``)
 is read from the environment each time a library is looked up, not at import, so a
 library built with other flags is never reused; :attr:`Engine.provenance` records it
 with the key. The cache write is atomic (compiled in a private directory, then
@@ -61,25 +64,25 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+import hybridform.symbolic._formation as formation
 from hybridform.errors import SimulationError
 from hybridform.model.spec import Model
 from hybridform.simulation import _abi
 from hybridform.simulation import _dynamics as dynamics
-from hybridform.simulation._abi import EvalTarget, Option
+from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Option
 
 __all__ = ["Engine", "EngineCache", "Toolchain", "toolchain", "compile_model", "cache_dir", "compiler_runs",
            "clear_memo"]
 
 _CSRC = Path(__file__).with_name("csrc")
 _STEPPER_UNIT = "stepper.c"  # the translation unit; it includes the other .c files of csrc/
-# The generated model code is large (the sonar ring alone is ~8,500 SX nodes): -O1 keeps
-# gcc at ~3 s; the hand-written stepper is small and hot, so it gets -O3 (measured:
-# 14.1 → 13.1 ms per Fig. 5 run; -O2 on the generated code cost 3× the compile time).
-_BASE_CFLAGS = ("-fPIC", "-fno-math-errno")
-_DEFAULT_OPT_GEN = "-O1"
+# The generated kernels are small (a few dozen operations each) and compiled in the
+# stepper's one translation unit at -O3, so they inline into the loops of model.c;
+# -fno-semantic-interposition lets gcc inline the library's own exported functions.
+_BASE_CFLAGS = ("-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
 _DEFAULT_OPT_STEPPER = "-O3"
 # what the toolchain is read from (PATH: where $CC is looked up)
-_TOOLCHAIN_VARS = ("CC", "PATH", "HF_EXTRA_CFLAGS", "HF_OPT_GEN", "HF_OPT_STEPPER")
+_TOOLCHAIN_VARS = ("CC", "PATH", "HF_EXTRA_CFLAGS", "HF_OPT_STEPPER")
 
 _MEMO_SIZE = 32  # engines kept per cache object (a sweep over many models must not grow without bound)
 
@@ -96,21 +99,20 @@ class Toolchain:
         First line of ``compiler --version`` (``""`` when it could not run).
     cflags : tuple of str
         Flags of both compilations (``-fPIC -fno-math-errno`` and ``$HF_EXTRA_CFLAGS``).
-    opt_generated, opt_stepper : str
-        Optimisation level of the generated model code (``$HF_OPT_GEN``, default ``-O1``)
-        and of the hand-written stepper (``$HF_OPT_STEPPER``, default ``-O3``).
+    opt_stepper : str
+        Optimisation level of the library (``$HF_OPT_STEPPER``, default ``-O3``): the
+        stepper and the generated kernels are one translation unit.
     """
 
     compiler: str
     version: str
     cflags: tuple[str, ...]
-    opt_generated: str
     opt_stepper: str
 
     @property
     def flags(self) -> str:
-        """All flags as one string, in the order they are keyed (cflags, generated, stepper)."""
-        return " ".join((*self.cflags, self.opt_generated, self.opt_stepper))
+        """All flags as one string, in the order they are keyed."""
+        return " ".join((*self.cflags, self.opt_stepper))
 
     def identity(self) -> str:
         """What of the toolchain enters the library key."""
@@ -135,7 +137,7 @@ def _version_line(cc: str) -> str:
 
 def toolchain(env=None) -> Toolchain:
     """The toolchain a library would be built with now, read from ``env`` (default
-    ``os.environ``): ``$CC`` (default gcc, else cc), ``$HF_EXTRA_CFLAGS``, ``$HF_OPT_GEN``,
+    ``os.environ``): ``$CC`` (default gcc, else cc), ``$HF_EXTRA_CFLAGS``,
     ``$HF_OPT_STEPPER``. Runs ``compiler --version`` (:meth:`EngineCache.toolchain`
     remembers the answer)."""
     env = os.environ if env is None else env
@@ -146,7 +148,6 @@ def toolchain(env=None) -> Toolchain:
 def _toolchain(env, cc: str, version: str) -> Toolchain:
     return Toolchain(compiler=cc, version=version,
                      cflags=_BASE_CFLAGS + tuple(env.get("HF_EXTRA_CFLAGS", "").split()),
-                     opt_generated=env.get("HF_OPT_GEN", _DEFAULT_OPT_GEN),
                      opt_stepper=env.get("HF_OPT_STEPPER", _DEFAULT_OPT_STEPPER))
 
 
@@ -169,20 +170,16 @@ def cache_dir() -> Path:
 @dataclass
 class Engine:
     """A loaded library for one model *structure* (any model with equal
-    :func:`~hybridform.simulation._dynamics.structure` runs on it, with its own :func:`parameters`)."""
+    :func:`~hybridform.simulation._dynamics.structure` runs on it, whatever its team, with
+    its own :func:`~hybridform.simulation._dynamics.parameters`)."""
 
-    structure: Model
-    funcs: dynamics.DynamicsFunctions
+    structure: dynamics.Structure
     lib: ctypes.CDLL
     path: Path
     build_seconds: float
     compile_seconds: float
     cached: bool
     toolchain: Toolchain
-
-    @property
-    def layout(self) -> dynamics.Layout:
-        return self.funcs.layout
 
     @property
     def key(self) -> str:
@@ -192,21 +189,21 @@ class Engine:
     @property
     def provenance(self) -> tuple[tuple[str, str], ...]:
         """How the library was built, as ``(name, value)`` pairs: compiler path and version,
-        flags of the generated code and of the stepper, CasADi version, library key."""
+        flags of the library (one translation unit), CasADi version, library key."""
         tc = self.toolchain
         return (("compiler", tc.compiler), ("compiler_version", tc.version),
-                ("cflags_generated", " ".join((*tc.cflags, tc.opt_generated))),
-                ("cflags_stepper", " ".join((*tc.cflags, tc.opt_stepper))),
+                ("cflags", " ".join((*tc.cflags, tc.opt_stepper))),
                 ("casadi_codegen", ca.__version__), ("library_key", self.key))
 
     def new(self, opts: dict[Option, float], params: np.ndarray) -> int:
         """A context with run options ``opts`` (a value for every :class:`~hybridform.simulation._abi.Option`)
-        and run-time constants ``params`` (``dynamics.parameters(model).values`` of a model of this
+        and run-time data ``params`` (``dynamics.parameters(model).values`` of a model of this
         structure)."""
         params = np.ascontiguousarray(np.asarray(params, dtype=float))
-        if params.shape != (self.funcs.n_params,):
-            raise SimulationError(f"{params.size} run-time constants given, the library expects "
-                                  f"{self.funcs.n_params}: the model's structure differs from the library's")
+        if params.ndim != 1 or params.size < int(KSlot.HEADER) or int(params[KSlot.D]) != self.structure.d:
+            raise SimulationError(f"run-time data of {params.size} values for state dimension "
+                                  f"{params[KSlot.D] if params.size > KSlot.D else '?'}: this library runs "
+                                  f"{self.structure.dynamics.value} robots (dimension {self.structure.d})")
         missing = [o.name for o in Option if o not in opts]
         unknown = [k for k in opts if not isinstance(k, Option)]
         if missing or unknown:
@@ -214,23 +211,33 @@ class Engine:
                                   "give one value per hybridform.simulation._abi.Option")
         arr = np.array([float(opts[o]) for o in Option], dtype=float)  # slot = the member's value
         P = ctypes.POINTER(ctypes.c_double)
-        ctx = self.lib.hf_new(arr.ctypes.data_as(P))
+        ctx = self.lib.hf_new(arr.ctypes.data_as(P), params.ctypes.data_as(P), params.size)
         if not ctx:
-            raise SimulationError("could not allocate the integrator context (out of memory)")
-        self.lib.hf_set_params(ctx, params.ctypes.data_as(P))
+            raise SimulationError("could not allocate the integrator context (out of memory, or run-time "
+                                  "data that do not describe a team: build it with dynamics.parameters)")
         return ctx
+
+    def set_held(self, ctx, mode: int, held: np.ndarray) -> None:
+        """Set the context's mode and held block (sonar, range mask, held inputs: length
+        ``np − M``) as they are, for :meth:`eval` (a run sets them itself)."""
+        held = np.ascontiguousarray(np.asarray(held, dtype=float))
+        want = int(self.lib.hf_get(ctx, Counter.NP)) - int(self.lib.hf_get(ctx, Counter.NM))
+        if held.shape != (want,):
+            raise SimulationError(f"held block of {held.size} values given, the context has {want}")
+        self.lib.hf_set_held(ctx, int(mode), held.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
 
     def free(self, ctx) -> None:
         self.lib.hf_free(ctx)
 
     def eval(self, ctx, which: str, Z: np.ndarray) -> np.ndarray:
-        """Evaluate a generated function row-wise in C (``costs``, ``clear``, ``sample``,
-        ``rhs`` with the context's held parameters, ``goal``: an
+        """Evaluate a model function row-wise in C (``costs``, ``clear`` — one smallest
+        squared gap per robot —, ``sample``, ``rhs`` with the context's held vector, ``goal``: an
         :class:`~hybridform.simulation._abi.EvalTarget` by its lower-case name) on states ``Z`` (rows, nz)."""
         code = EvalTarget[which.upper()]
-        lay = self.layout
-        width = {EvalTarget.COSTS: lay.m, EvalTarget.CLEAR: self.funcs.clear.size1_out(0),
-                 EvalTarget.SAMPLE: lay.n_sample, EvalTarget.RHS: lay.nz, EvalTarget.GOAL: 1}[code]
+        get = lambda c: int(self.lib.hf_get(ctx, c))  # noqa: E731
+        width = {EvalTarget.COSTS: get(Counter.NM), EvalTarget.CLEAR: get(Counter.NC),
+                 EvalTarget.SAMPLE: get(Counter.NS), EvalTarget.RHS: get(Counter.NZ), EvalTarget.GOAL: 1,
+                 EvalTarget.CONTROL: 2 * get(Counter.NC), EvalTarget.GDOT: get(Counter.NM)}[code]
         Z = np.ascontiguousarray(np.atleast_2d(np.asarray(Z, dtype=float)))
         out = np.empty((Z.shape[0], width))
         P = ctypes.POINTER(ctypes.c_double)
@@ -255,36 +262,43 @@ def _key_lock(path: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def _generate(funcs: dynamics.DynamicsFunctions, outdir: Path) -> str:
-    """Write ``hf_gen.c`` and ``hf_gen.h`` into ``outdir`` (by path: the working directory is
-    not touched) and return their text."""
+def _generate(kernels: dynamics.Kernels, outdir: Path) -> str:
+    """Write ``hf_gen.c`` and ``hf_gen.h`` (the kernels) into ``outdir`` (by path: the working
+    directory is not touched) and return their text."""
     cg = ca.CodeGenerator("hf_gen.c", {"with_header": True})
-    for f in (funcs.rhs, funcs.sample, funcs.costs, funcs.clear, funcs.gdot, funcs.control):
+    for f in kernels.functions:
         cg.add(f)
-    if funcs.goal is not None:
-        cg.add(funcs.goal)
-    else:  # keep the C interface uniform
-        ins = [ca.SX.sym(n, funcs.rhs.sparsity_in(i)) for i, n in enumerate(funcs.rhs.name_in())]
-        cg.add(ca.Function("hf_goal", ins, [ca.SX(1.0)], funcs.rhs.name_in(), ["g"]))
     # the argument is a prefix of the file names (CasADi 3.8): a directory with a trailing
     # separator writes the same files the bare name writes into the working directory
     cg.generate(str(outdir) + os.sep)
     return (outdir / "hf_gen.c").read_text() + (outdir / "hf_gen.h").read_text()
 
 
+def _derivation_sources() -> str:
+    """The text of the modules the kernels are derived in (with the structure, this fixes
+    the generated code, so the library key needs no code generation)."""
+    return "\0".join(Path(m.__file__).read_text() for m in (dynamics, formation))
+
+
+def _stepper_files() -> list[tuple[str, str]]:
+    """``(name, text)`` of the stepper's sources (``csrc/*.c``, ``csrc/*.h``) and of the
+    interface header ``hf_abi.h``."""
+    files = [(src.name, src.read_text()) for src in sorted((*_CSRC.glob("*.c"), *_CSRC.glob("*.h")))]
+    return files + [("hf_abi.h", _abi.header())]
+
+
+def _stepper_sources() -> str:
+    """What of the stepper enters the library key: every file's name and text, and the
+    interface version."""
+    return "\0".join([f"abi {_abi.ABI_VERSION}", *(part for nt in _stepper_files() for part in nt)])
+
+
 def _write_stepper(outdir: Path) -> str:
-    """Copy the stepper's sources (``csrc/*.c``, ``csrc/*.h``) into ``outdir`` and write the
-    interface header ``hf_abi.h`` there; return what of them enters the library key (every
-    file's name and text, and the interface version)."""
-    parts = [f"abi {_abi.ABI_VERSION}"]
-    for src in sorted((*_CSRC.glob("*.c"), *_CSRC.glob("*.h"))):
-        text = src.read_text()
-        (outdir / src.name).write_text(text)
-        parts += [src.name, text]
-    abi = _abi.header()
-    (outdir / "hf_abi.h").write_text(abi)
-    parts += ["hf_abi.h", abi]
-    return "\0".join(parts)
+    """Write the stepper's sources and ``hf_abi.h`` into ``outdir``; return
+    :func:`_stepper_sources`."""
+    for name, text in _stepper_files():
+        (outdir / name).write_text(text)
+    return _stepper_sources()
 
 
 class EngineCache:
@@ -332,9 +346,9 @@ class EngineCache:
                     self._toolchains[vkey] = tc
         return tc
 
-    def compile(self, model: Model, *, cache: Path | None = None) -> Engine:
+    def compile(self, model: Model | dynamics.Structure, *, cache: Path | None = None) -> Engine:
         """:func:`compile_model` on this cache."""
-        structure = dynamics.structure(model)
+        structure = model if isinstance(model, dynamics.Structure) else dynamics.structure(model)
         tc = self.toolchain()
         root = Path(cache) if cache is not None else cache_dir()
         mkey = (structure, tc, str(root))
@@ -359,29 +373,33 @@ class EngineCache:
                     self._building.pop(mkey, None)
         return eng
 
-    def _build(self, structure: Model, tc: Toolchain, root: Path) -> Engine:
-        t0 = time.perf_counter()
-        funcs = dynamics.build(structure)  # from the structure alone: no number can leak into the code
-        build_s = time.perf_counter() - t0
-        root.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=root, prefix="gen-") as tmp:
-            tmpd = Path(tmp)
-            gen = _generate(funcs, tmpd)
-            stepper = _write_stepper(tmpd)
-            digest = hashlib.sha256("\0".join([gen, stepper, tc.identity(), ca.__version__]).encode()).hexdigest()[:24]
-            lib_path = root / f"hf_{digest}.so"
-            t1 = time.perf_counter()
-            cached = lib_path.exists()
-            if not cached:
-                with _key_lock(root / f"hf_{digest}.lock"):
-                    cached = lib_path.exists()  # another process may have built it while we waited
-                    if not cached:
+    def _build(self, structure: dynamics.Structure, tc: Toolchain, root: Path) -> Engine:
+        # The key is fixed by the structure, the derivation's sources, the stepper's sources,
+        # the toolchain and CasADi: a cached library is found without deriving anything.
+        stepper = _stepper_sources()
+        digest = hashlib.sha256("\0".join([repr(structure), _derivation_sources(), stepper, tc.identity(),
+                                           ca.__version__]).encode()).hexdigest()[:24]
+        lib_path = root / f"hf_{digest}.so"
+        build_s = 0.0
+        t1 = time.perf_counter()
+        cached = lib_path.exists()
+        if not cached:
+            root.mkdir(parents=True, exist_ok=True)
+            with _key_lock(root / f"hf_{digest}.lock"):
+                cached = lib_path.exists()  # another process may have built it while we waited
+                if not cached:
+                    with tempfile.TemporaryDirectory(dir=root, prefix="gen-") as tmp:
+                        tmpd = Path(tmp)
+                        t0 = time.perf_counter()
+                        _generate(dynamics.build(structure), tmpd)  # from the structure alone
+                        _write_stepper(tmpd)
+                        build_s = time.perf_counter() - t0
                         _build_library(tmpd, lib_path, tc)
-                        with self._lock:
-                            self._compiler_runs += 1
-        compile_s = time.perf_counter() - t1
+                    with self._lock:
+                        self._compiler_runs += 1
+        compile_s = time.perf_counter() - t1 - build_s
         lib = _load(lib_path)
-        return Engine(structure=structure, funcs=funcs, lib=lib, path=lib_path, build_seconds=build_s,
+        return Engine(structure=structure, lib=lib, path=lib_path, build_seconds=build_s,
                       compile_seconds=compile_s, cached=cached, toolchain=tc)
 
 
@@ -421,11 +439,11 @@ def _build_library(tmpd: Path, lib_path: Path, tc: Toolchain) -> None:
     if not cc:
         raise SimulationError("no C compiler found (gcc or cc); install gcc or set $CC")
     tmp_lib = tmpd / "lib.so"
+    # one translation unit: stepper.c includes hf_gen.c, so the kernels inline into model.c
     cmds = [
-        [cc, *tc.cflags, tc.opt_generated, "-c", str(tmpd / "hf_gen.c"), "-o", str(tmpd / "hf_gen.o")],
         [cc, *tc.cflags, tc.opt_stepper, "-I", str(tmpd), "-c", str(tmpd / _STEPPER_UNIT), "-o",
          str(tmpd / "stepper.o")],
-        [cc, "-shared", str(tmpd / "hf_gen.o"), str(tmpd / "stepper.o"), "-o", str(tmp_lib), "-lm"],
+        [cc, "-shared", str(tmpd / "stepper.o"), "-o", str(tmp_lib), "-lm"],
     ]
     for cmd in cmds:
         proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -459,9 +477,7 @@ def _declare(lib: ctypes.CDLL) -> None:
     P = ctypes.POINTER
     d, i = ctypes.c_double, ctypes.c_int
     lib.hf_new.restype = ctypes.c_void_p
-    lib.hf_new.argtypes = [P(d)]
-    lib.hf_set_params.restype = i
-    lib.hf_set_params.argtypes = [ctypes.c_void_p, P(d)]
+    lib.hf_new.argtypes = [P(d), P(d), i]
     lib.hf_free.restype = None
     lib.hf_free.argtypes = [ctypes.c_void_p]
     lib.hf_init.restype = i
@@ -474,5 +490,7 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.hf_eval.argtypes = [ctypes.c_void_p, i, P(d), i, P(d)]
     lib.hf_time_fn.restype = d
     lib.hf_time_fn.argtypes = [ctypes.c_void_p, i, ctypes.c_long]
+    lib.hf_set_held.restype = None
+    lib.hf_set_held.argtypes = [ctypes.c_void_p, i, P(d)]
     lib.hf_state.restype = None
     lib.hf_state.argtypes = [ctypes.c_void_p, P(d), P(d)]

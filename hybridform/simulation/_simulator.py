@@ -64,8 +64,11 @@ _METHODS = {"dopri5": Method.DOPRI5, "dop853": Method.DOP853}
 _STATS = {"steps": Counter.STEPS, "rejected_steps": Counter.REJECTED_STEPS,
           "rhs_evaluations": Counter.RHS_EVALUATIONS, "switches": Counter.SWITCHES, "samples": Counter.SAMPLES,
           "root_iterations": Counter.ROOT_ITERATIONS, "event_evaluations": Counter.EVENT_EVALUATIONS}
-_BUF_ROWS = 4096
+_BUF_ROWS = 4096  # output rows per call of the compiled loop, for small teams
+_BUF_BYTES = 1 << 25  # ... and at most 32 MiB of rows for large ones
+_BUF_ROWS_MIN = 64  # above the loop's own need per pass (2·nsub + 8 rows)
 _BUF_EVENTS = 512
+_NEAREST_ALL = 200  # teams up to this size search every robot for the nearest pair of an event
 
 
 def simulate(
@@ -134,12 +137,12 @@ def simulate(
         raise SimulationError(f"method = {method!r}: use one of {', '.join(map(repr, _METHODS))}")
     wall0 = time.perf_counter()
     eng = _engine.compile_model(model)
-    lay = eng.layout
+    lay = _dynamics.param_layout(model)
     sw = model.switching
     z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
 
     sampled_sonar = model.avoidance is not None and model.avoidance.rate is not None
-    sampled_control = eng.funcs.sampled_control
+    sampled_control = eng.structure.sampled_control
     hold = sampled_sonar or model.sensing is not None or sampled_control
     sample_dt = 1.0 / model.avoidance.rate if sampled_sonar else 1.0 / 20.0
     out_dt = 1.0 / output_rate
@@ -228,9 +231,10 @@ def _check_point(model, eng, ctx, z0, held0, g0, mode0) -> None:
 def _run(lib, ctx, lay, tf, chunks, progress):
     P = ctypes.POINTER(ctypes.c_double)
     PI = ctypes.POINTER(ctypes.c_int)
-    ot = np.empty(_BUF_ROWS)
-    oz = np.empty((_BUF_ROWS, lay.nz))
-    om = np.empty(_BUF_ROWS, dtype=np.intc)
+    rows = max(_BUF_ROWS_MIN, min(_BUF_ROWS, _BUF_BYTES // (8 * max(lay.nz, 1))))
+    ot = np.empty(rows)
+    oz = np.empty((rows, lay.nz))
+    om = np.empty(rows, dtype=np.intc)
     ev = np.empty((_BUF_EVENTS, len(EventColumn)))
     on, evn = ctypes.c_int(0), ctypes.c_int(0)
     T, Z, Mo, E = [], [], [], []
@@ -239,7 +243,7 @@ def _run(lib, ctx, lay, tf, chunks, progress):
         t_stop = tf if c == chunks else tf * c / chunks
         while True:
             status = lib.hf_run(ctx, t_stop, ot.ctypes.data_as(P), oz.ctypes.data_as(P), om.ctypes.data_as(PI),
-                                _BUF_ROWS, ctypes.byref(on), ev.ctypes.data_as(P), _BUF_EVENTS, ctypes.byref(evn))
+                                rows, ctypes.byref(on), ev.ctypes.data_as(P), _BUF_EVENTS, ctypes.byref(evn))
             k, ke = on.value, evn.value
             if k:
                 T.append(ot[:k].copy())
@@ -273,11 +277,45 @@ def _stall_hint(model: Model) -> str:
            "if the run is merely long)"
 
 
+def _bodies(model: Model, z: np.ndarray) -> np.ndarray:
+    t = model.team
+    return np.asarray(z, dtype=float).reshape(t.robots, t.state_dim)[:, :2]
+
+
+def _contact(model: Model, z: np.ndarray, i: int) -> tuple[str, float]:
+    """The body nearest to robot i at state z and the clearance [m] between them."""
+    t = model.team
+    body = _bodies(model, z)
+    best = ("", math.inf)
+    for m, o in enumerate(model.obstacles):
+        gap = float(np.hypot(*(body[i] - o.center))) - o.radius - t.radius
+        if gap < best[1]:
+            best = (f"robot {t.robot_name(i)} / obstacle {m + 1}", gap)
+    if t.robots > 1:
+        dist = np.hypot(*(body - body[i]).T)
+        dist[i] = math.inf
+        k = int(np.argmin(dist))
+        gap = float(dist[k]) - 2 * t.radius
+        if gap < best[1]:
+            a, b = sorted((i, k))
+            best = (f"robot {t.robot_name(a)} / robot {t.robot_name(b)}", gap)
+    return best
+
+
+def _nearest(model: Model, clear_q: np.ndarray, z: np.ndarray) -> tuple[str, float]:
+    """The closest pair of bodies at state z and their clearance [m]: every robot's nearest
+    body, or for teams above :data:`_NEAREST_ALL` robots those of the robots with the
+    smallest squared gaps ``clear_q`` of the compiled model (squared gaps order pairs of
+    equal radii exactly; with obstacles of different radii the 16 smallest are searched)."""
+    order = np.argsort(clear_q)
+    cand = order if len(order) <= _NEAREST_ALL else order[:16]
+    gaps = [_contact(model, z, int(i)) for i in cand]
+    return min(gaps, key=lambda g: g[1]) if gaps else ("", math.inf)
+
+
 def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_t, fail_h, t_end, max_steps,
               max_events):
-    lay = eng.layout
-    funcs = eng.funcs
-    radii = _dynamics.clear_radii(model)
+    lay = _dynamics.param_layout(model)
     n, d = lay.n, lay.d
     states = zs.reshape(len(t), n, d)
     if model.team.dynamics is Dynamics.UNICYCLE:
@@ -296,15 +334,14 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
         idx = int(np.searchsorted(t, te))
         idx = min(idx, len(t) - 1)
         z = zs[idx]
-        clear = funcs.clearance(eng.eval(ctx, "clear", z)[0], radii)
         if src < 0:  # collision or goal
             if term is Termination.COLLISION:
-                detail = f"{eng.funcs.clear_labels[tgt]} at t = {te:.6g} s"
+                detail = f"{_contact(model, z, tgt)[0]} at t = {te:.6g} s"
             else:
                 detail = f"at t = {te:.6g} s"
             continue
-        c = int(np.argmin(clear))
-        cause = f"nearest: {funcs.clear_labels[c]} (clearance {clear[c]:.3g} m)" if funcs.clear_labels[c] else ""
+        label, gap = _nearest(model, eng.eval(ctx, "clear", z)[0], z) if (model.obstacles or n > 1) else ("", 0.0)
+        cause = f"nearest: {label} (clearance {gap:.3g} m)" if label else ""
         events.append(Event(
             t=te, source=names[src], target=names[tgt], source_index=src, target_index=tgt,
             costs=tuple(float(v) for v in costs[idx]), guard_rate=rate,

@@ -52,7 +52,7 @@ import casadi as ca
 from hybridform.model.spec import Formation, Model
 from hybridform.symbolic._names import function_name
 
-__all__ = ["FormationFunctions", "ParametricFormation", "SymbolicModel", "build", "build_formation",
+__all__ = ["FormationFunctions", "ParametricFormation", "PairKernels", "pair_kernels", "SymbolicModel", "build", "build_formation",
            "parametric_formation", "positions_symbol"]
 
 
@@ -61,19 +61,25 @@ def positions_symbol(n: int, name: str = "x") -> ca.SX:
     return ca.SX.sym(name, n, 2)
 
 
-def _pair_terms(f: Formation, x: ca.SX, distances: ca.SX, weights: ca.SX):
+def _pair_terms(pairs, x: ca.SX, distances: ca.SX, weights: ca.SX):
     """Squared distances and pair terms ``W_e = 2 τ_e (ρ_e² − Δ_e²)²``, one per unordered
-    pair, as lists of SX; ``distances`` and ``weights`` are the (E, 1) blocks of ``theta``."""
+    pair of ``pairs``, as lists of SX; ``distances`` and ``weights`` are the (E, 1) blocks of
+    ``theta``."""
     # Δ² and 2τ as whole columns: two CasADi calls instead of 2E (the same nodes).
-    d2 = ca.vertsplit(distances * distances) if f.pairs else []
-    c = ca.vertsplit(2.0 * weights) if f.pairs else []
+    d2 = ca.vertsplit(distances * distances) if pairs else []
+    c = ca.vertsplit(2.0 * weights) if pairs else []
     rho2, w = [], []
-    for q, (i, k) in enumerate(f.pairs):
+    for q, (i, k) in enumerate(pairs):
         diff = x[i, :] - x[k, :]
         r2 = ca.dot(diff, diff)
         rho2.append(r2)
         w.append(c[q] * (r2 - d2[q]) ** 2)
     return rho2, w
+
+
+def _cost(V, scale, offset):
+    """``G_j(V) = cost_scale · V + cost_offset`` (the one place the cost is written)."""
+    return scale * V + offset
 
 
 def _descend(n: int, pairs, dW: list, gain_ik: list, gain_ki: list) -> ca.SX:
@@ -105,13 +111,13 @@ def _derive(f: Formation, n: int, *, theta: ca.SX | None = None, all_sensed: boo
     theta = ca.SX.sym("theta", 2 * e + 2) if theta is None else theta
     gamma = ca.SX.sym("gamma", n, n)
     delta = ca.SX.sym("delta")
-    rho2, w = _pair_terms(f, x, theta[:e], theta[e:2 * e])
+    rho2, w = _pair_terms(f.pairs, x, theta[:e], theta[e:2 * e])
     W = ca.vertcat(*w) if w else ca.SX(0, 1)
     V = ca.sum1(W) if w else ca.SX(0.0)
     grad = ca.reshape(ca.gradient(V, xf), n, 2)
     dW_rows = [ca.reshape(ca.gradient(w[q], xf), n, 2)[i, :] for q, (i, _k) in enumerate(f.pairs)]
     dW = ca.vertcat(*dW_rows) if dW_rows else ca.SX(0, 2)
-    G = theta[2 * e] * V + theta[2 * e + 1]
+    G = _cost(V, theta[2 * e], theta[2 * e + 1])
     # Limited range: a pair is sensed iff ‖x_i − x_k‖ ≤ δ (compared squared: no sqrt
     # kink at coincident robots). Both robots see each other (equal ranges, Sec. 5).
     inrange = [ca.if_else(r2 <= delta * delta, 1.0, 0.0) for r2 in rho2]
@@ -130,6 +136,36 @@ def _derive(f: Formation, n: int, *, theta: ca.SX | None = None, all_sensed: boo
     dWdt = ca.jtimes(W, xf, ca.vec(flow)) if w else ca.SX(0, 1)
     return dict(x=x, theta=theta, gamma=gamma, delta=delta, V=V, grad=grad, W=W, dW=dW, G=G,
                 V_local=V_local, flow_all=flow_all, flow=flow, dWdt=dWdt)
+
+
+@dataclass(frozen=True)
+class PairKernels:
+    """One pair term and one cost, for engines that loop over a formation's edges at run
+    time (the team's size, pair set and numbers are then data, not code).
+
+    ``pair(xi, xk, dw) → (W, g)``: ``W_e = 2 τ (‖x_i − x_k‖² − Δ²)²`` and
+    ``g = ∂W_e/∂x_i`` (``∂W_e/∂x_k = −g``) with ``dw = (Δ, τ)``; ``pair_w`` the same ``W``
+    alone; ``cost(V, cw) → (G, dG/dV)`` with ``cw = (cost_scale, cost_offset)``. Summed over
+    a formation's pairs they are exactly the quantities of :func:`parametric_formation`:
+    both come from ``_pair_terms`` and ``_cost``, and the gradient is CasADi's."""
+
+    pair: ca.Function
+    pair_w: ca.Function
+    cost: ca.Function
+
+
+def pair_kernels(prefix: str = "") -> PairKernels:
+    """The :class:`PairKernels` (function names prefixed by ``prefix``)."""
+    xi, xk = ca.SX.sym("xi", 2), ca.SX.sym("xk", 2)
+    dw = ca.SX.sym("dw", 2)
+    _rho2, (w,) = _pair_terms(((0, 1),), ca.vertcat(xi.T, xk.T), dw[0], dw[1])
+    g = ca.gradient(w, xi)
+    V, cw = ca.SX.sym("V"), ca.SX.sym("cw", 2)
+    G = _cost(V, cw[0], cw[1])
+    return PairKernels(
+        pair=ca.Function(prefix + "pair", [xi, xk, dw], [w, g], ["xi", "xk", "dw"], ["W", "g"]),
+        pair_w=ca.Function(prefix + "pair_w", [xi, xk, dw], [w], ["xi", "xk", "dw"], ["W"]),
+        cost=ca.Function(prefix + "cost", [V, cw], [G, ca.gradient(G, V)], ["V", "cw"], ["G", "dGdV"]))
 
 
 @dataclass(frozen=True)

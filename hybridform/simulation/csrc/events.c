@@ -5,8 +5,8 @@
  * Event functions. In mode j the event vector e (length ne = M + nc [+ 1]) is
  *   e[k]         guard h_jk = G_k - G_j + hysteresis, for k != j;  e[j] = 1 (never fires);
  *                every guard is 1 while the dwell time after a switch runs (disarmed);
- *   e[M + i]     body clearance i (hf_clear): a collision when it fires;
- *   e[M + nc]    the goal function (hf_goal), when the model has a goal.
+ *   e[M + i]     robot i's smallest body clearance (m_clear): a collision when it fires;
+ *   e[M + nc]    the goal function (m_goal), when the model has a goal.
  * Direction. An event fires when its function goes from >= 0 to < 0 (never the other
  * way; a function that starts negative has to come back to >= 0 first).
  * Sign checks inside a step. After every accepted step, e is evaluated at nsub equally
@@ -68,16 +68,11 @@
 static void f_events(hf_ctx *c, const double *z, double *e) {
     int j, M = c->M;
     c->nevf++;
-    HF_ARGS(c, z); c->res[0] = c->G;
-    hf_costs(c->arg, c->res, c->iw, c->w, 0);
+    m_costs(c, z, c->G);
     for (j = 0; j < M; j++)
         e[j] = (j == c->mode || c->in_dwell) ? 1.0 : c->G[j] - c->G[c->mode] + c->hyst;
-    HF_ARGS(c, z); c->res[0] = e + M;
-    hf_clear(c->arg, c->res, c->iw, c->w, 0);
-    if (c->has_goal) {
-        HF_ARGS(c, z); c->res[0] = e + M + c->nc;
-        hf_goal(c->arg, c->res, c->iw, c->w, 0);
-    }
+    m_clear(c, z, e + M);
+    if (c->has_goal) m_goal(c, z, e + M + c->nc);
 }
 
 /* Illinois on the dense output for event index q between theta a (e>=0) and b (e<0) */

@@ -39,34 +39,19 @@
 /* Chattering needs at least two switches in the window (also the ring's smallest size). */
 #define HF_CHATTER_MIN_COUNT 2
 
-static void grow(casadi_int *a, casadi_int *r, casadi_int *i, casadi_int *w,
-                 int (*wk)(casadi_int *, casadi_int *, casadi_int *, casadi_int *)) {
-    casadi_int a2, r2, i2, w2;
-    wk(&a2, &r2, &i2, &w2);
-    if (a2 > *a) *a = a2;
-    if (r2 > *r) *r = r2;
-    if (i2 > *i) *i = i2;
-    if (w2 > *w) *w = w2;
-}
-
 static void f_rhs(hf_ctx *c, const double *z, double *out) {
-    HF_ARGS(c, z); c->res[0] = out;
-    hf_rhs(c->arg, c->res, c->iw, c->w, 0);
+    m_rhs(c, z, out);
     c->nfev++;
 }
 
 /* the Runge-Kutta pair's flow: the generated right-hand side in the current mode */
 static void hf_rk_rhs(void *user, const double *z, double *zdot) { f_rhs((hf_ctx *)user, z, zdot); }
 
-static void f_control(hf_ctx *c, const double *z) {
-    HF_ARGS(c, z); c->res[0] = c->p + c->M + c->ns;
-    hf_control(c->arg, c->res, c->iw, c->w, 0);
-}
+static void f_control(hf_ctx *c, const double *z) { m_control(c, z, c->p + c->M + c->ns); }
 
 static void f_sample(hf_ctx *c, const double *z) {
     /* the sensor block lives at p[M:M+ns]; then the held inputs, under sampled control */
-    HF_ARGS(c, z); c->res[0] = c->p + c->M;
-    hf_sample(c->arg, c->res, c->iw, c->w, 0);
+    m_sample(c, z, c->p + c->M);
     if (c->sampled_ctrl) f_control(c, z);
     c->nsamples++;
 }
@@ -75,17 +60,17 @@ int hf_abi_version(void) { return HF_ABI_VERSION; }
 
 void hf_free(hf_ctx *c);
 
-/* a context from the option vector o (HF_N_OPT slots, HF_OPT_*); NULL when out of memory */
-hf_ctx *hf_new(const double *o) {
+/* a context from the option vector o (HF_N_OPT slots, HF_OPT_*) and the run-time data k
+ * (length nk); NULL when out of memory or when k does not describe a team these kernels
+ * can run (the engine checks that before calling) */
+hf_ctx *hf_new(const double *o, const double *k, int nk) {
     hf_ctx *c = (hf_ctx *)calloc(1, sizeof(hf_ctx));
-    casadi_int a = 0, r = 0, i = 0, w = 0;
     if (!c) return NULL;
-    c->nz = (int)hf_rhs_sparsity_in(0)[0];
-    c->np = (int)hf_rhs_sparsity_in(1)[0];
-    c->M = (int)hf_costs_sparsity_out(0)[0];
-    c->nc = (int)hf_clear_sparsity_out(0)[0];
-    c->ns = (int)hf_sample_sparsity_out(0)[0];
-    c->nprm = (int)hf_rhs_sparsity_in(2)[0];
+    c->nprm = nk;
+    c->prm = (double *)calloc(nk + 1, sizeof(double));
+    if (!c->prm) { free(c); return NULL; }
+    if (nk) memcpy(c->prm, k, sizeof(double) * nk);
+    if (m_open(c, c->prm, nk) != 0) { m_close(c); free(c->prm); free(c); return NULL; }
     c->sampled_ctrl = o[HF_OPT_SAMPLED_CONTROL] != 0.0;
     c->has_goal = o[HF_OPT_HAS_GOAL] != 0.0;
     c->ne = c->M + c->nc + (c->has_goal ? 1 : 0);
@@ -96,20 +81,8 @@ hf_ctx *hf_new(const double *o) {
     c->max_events = (long)o[HF_OPT_MAX_EVENTS]; c->nsub = (int)o[HF_OPT_NSUB]; c->hold = o[HF_OPT_HOLD] != 0.0;
     if (c->nsub < 1) c->nsub = 1;
     if (c->chat_count < HF_CHATTER_MIN_COUNT) c->chat_count = HF_CHATTER_MIN_COUNT;
-    grow(&a, &r, &i, &w, hf_rhs_work);
-    grow(&a, &r, &i, &w, hf_sample_work);
-    grow(&a, &r, &i, &w, hf_costs_work);
-    grow(&a, &r, &i, &w, hf_clear_work);
-    grow(&a, &r, &i, &w, hf_goal_work);
-    grow(&a, &r, &i, &w, hf_gdot_work);
-    grow(&a, &r, &i, &w, hf_control_work);
-    c->arg = (const casadi_real **)calloc(a + 1, sizeof(casadi_real *));
-    c->res = (casadi_real **)calloc(r + 1, sizeof(casadi_real *));
-    c->iw = (casadi_int *)calloc(i + 1, sizeof(casadi_int));
-    c->w = (casadi_real *)calloc(w + 1, sizeof(casadi_real));
     c->z = (double *)calloc(c->nz, sizeof(double));
     c->p = (double *)calloc(c->np, sizeof(double));
-    c->prm = (double *)calloc(c->nprm + 1, sizeof(double));
     c->rk.n = c->nz;
     c->rk.method = o[HF_OPT_METHOD] == HF_METHOD_DOP853 ? HF_METHOD_DOP853 : HF_METHOD_DOPRI5;
     c->rk.rtol = c->rtol; c->rk.atol = c->atol;
@@ -123,7 +96,7 @@ hf_ctx *hf_new(const double *o) {
     c->eloc = (double *)calloc(c->ne, sizeof(double));
     c->hist = (double *)calloc(c->chat_count, sizeof(double));
     /* calloc of 0 bytes may return NULL: only a requested array missing is a failure */
-    if (rk_setup(&c->rk) != 0 || !c->arg || !c->res || !c->iw || !c->w || (c->nz && (!c->z || !c->yloc))
+    if (rk_setup(&c->rk) != 0 || (c->nz && (!c->z || !c->yloc))
         || (c->np && !c->p) || !c->prm || (c->ne && (!c->eprev || !c->ecur || !c->emid || !c->eloc))
         || (c->M && !c->G) || !c->hist) {
         hf_free(c);
@@ -134,19 +107,12 @@ hf_ctx *hf_new(const double *o) {
 
 void hf_free(hf_ctx *c) {
     if (!c) return;
-    free(c->arg); free(c->res); free(c->iw); free(c->w); free(c->z); free(c->p); free(c->prm);
+    m_close(c);
+    free(c->z); free(c->p); free(c->prm);
     rk_release(&c->rk);
     free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->yloc); free(c->eloc);
     free(c);
 }
-
-/* copy the run-time constants k (length nprm) into the context; returns nprm */
-int hf_set_params(hf_ctx *c, const double *k) {
-    if (c->nprm) memcpy(c->prm, k, sizeof(double) * c->nprm);
-    return c->nprm;
-}
-
-int hf_n_params(hf_ctx *c) { return c->nprm; }
 
 static void set_mode(hf_ctx *c, int j) {
     int k;
@@ -168,6 +134,12 @@ int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_he
     /* already at the goal (no crossing will ever happen): stop at once */
     if (c->has_goal && c->eprev[c->M + c->nc] < 0) c->status = HF_STATUS_GOAL;
     return 0;
+}
+
+/* set the mode and the held block (length np - M) without sampling (for hf_eval) */
+void hf_set_held(hf_ctx *c, int mode, const double *p_held) {
+    set_mode(c, mode);
+    memcpy(c->p + c->M, p_held, sizeof(double) * (c->np - c->M));
 }
 
 static void out_row(hf_ctx *c, double t, const double *z, int mode, double *ot, double *oz, int *om, int *on) {
@@ -200,8 +172,7 @@ static int do_switch(hf_ctx *c, int target, double *ot, double *oz, int *om, int
     {   /* guard rate d h_{mode,target}/dt along the source mode's flow */
         double gd[HF_GDOT_STACK], *gdp = gd;
         if (c->M > HF_GDOT_STACK) gdp = (double *)calloc(c->M, sizeof(double));
-        HF_ARGS(c, c->z); c->res[0] = gdp;
-        hf_gdot(c->arg, c->res, c->iw, c->w, 0);
+        m_gdot(c, c->z, gdp);
         row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = c->mode; row[HF_EVCOL_TARGET] = target;
         row[HF_EVCOL_GUARD_RATE] = gdp[target] - gdp[c->mode];
         if (gdp != gd) free(gdp);
@@ -258,6 +229,9 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
         if (h > c->hmax) h = c->hmax;
         if (c->t + h >= t_next || c->t + HF_STRETCH * h >= t_next) { h = t_next - c->t; hit = 1; }
         err = rk_step(&c->rk, h);
+        if (c->nbr_fail) {
+            c->status = HF_STATUS_FAIL; c->fail_kind = HF_FAIL_OUT_OF_MEMORY; c->fail_t = c->t; return c->status;
+        }
 #ifdef HF_DEBUG
         fprintf(stderr, "step t=%.6g h=%.3g err=%.3g\n", c->t, h, err);
 #endif
@@ -360,6 +334,12 @@ double hf_get(hf_ctx *c, int what) {
     case HF_GET_MODE: return (double)c->mode;
     case HF_GET_H: return c->h;
     case HF_GET_EVENT_EVALUATIONS: return (double)c->nevf;
+    case HF_GET_NEIGHBOUR_REBUILDS: return (double)c->nrebuild;
+    case HF_GET_NZ: return (double)c->nz;
+    case HF_GET_NP: return (double)c->np;
+    case HF_GET_NM: return (double)c->M;
+    case HF_GET_NC: return (double)c->nc;
+    case HF_GET_NS: return (double)c->ns;
     default: return NAN;
     }
 }
@@ -394,26 +374,26 @@ double hf_time_fn(hf_ctx *c, int which, long reps) {
  * flow (nz, with the context's current p), goal (1). Returns the row width, or -1. */
 int hf_eval(hf_ctx *c, int which, const double *Z, int rows, double *out) {
     int r, width;
-    double *saved = NULL;
     switch (which) {
     case HF_EVAL_COSTS: width = c->M; break;
     case HF_EVAL_CLEAR: width = c->nc; break;
-    case HF_EVAL_SAMPLE: width = c->ns; saved = (double *)malloc(sizeof(double) * c->np);
-            memcpy(saved, c->p, sizeof(double) * c->np); break;
+    case HF_EVAL_SAMPLE: width = c->ns; break;
     case HF_EVAL_RHS: width = c->nz; break;
     case HF_EVAL_GOAL: width = 1; break;
+    case HF_EVAL_CONTROL: width = 2 * (c->nc); break;
+    case HF_EVAL_GDOT: width = c->M; break;
     default: return -1;
     }
     for (r = 0; r < rows; r++) {
         const double *z = Z + (size_t)r * c->nz;
         double *o = out + (size_t)r * width;
-        HF_ARGS(c, z);
-        if (which == HF_EVAL_COSTS) { c->res[0] = o; hf_costs(c->arg, c->res, c->iw, c->w, 0); }
-        else if (which == HF_EVAL_CLEAR) { c->res[0] = o; hf_clear(c->arg, c->res, c->iw, c->w, 0); }
-        else if (which == HF_EVAL_SAMPLE) { f_sample(c, z); memcpy(o, c->p + c->M, sizeof(double) * width); c->nsamples--; }
-        else if (which == HF_EVAL_RHS) { c->res[0] = o; hf_rhs(c->arg, c->res, c->iw, c->w, 0); }
-        else { c->res[0] = o; hf_goal(c->arg, c->res, c->iw, c->w, 0); }
+        if (which == HF_EVAL_COSTS) m_costs(c, z, o);
+        else if (which == HF_EVAL_CLEAR) m_clear(c, z, o);
+        else if (which == HF_EVAL_SAMPLE) { m_sample(c, z, o); }
+        else if (which == HF_EVAL_RHS) m_rhs(c, z, o);
+        else if (which == HF_EVAL_CONTROL) m_control(c, z, o);
+        else if (which == HF_EVAL_GDOT) m_gdot(c, z, o);
+        else m_goal(c, z, o);
     }
-    if (saved) { memcpy(c->p, saved, sizeof(double) * c->np); free(saved); }
     return width;
 }

@@ -1,4 +1,4 @@
-/* Types shared by events.c and hybrid.c (internal to the stepper's one translation unit,
+/* Types shared by model.c, events.c and hybrid.c (internal to the stepper's one translation unit,
  * stepper.c): the integrator context and the wrappers of the generated functions. */
 #ifndef HF_STEPPER_H
 #define HF_STEPPER_H
@@ -24,18 +24,27 @@ typedef struct hf_ctx {
     hf_rk rk; /* the Runge-Kutta pair; its step start is z */
     double *eprev, *ecur, *emid, *G, *yloc, *eloc;
     double t_last_out;
-    const casadi_real **arg; casadi_real **res; casadi_int *iw; casadi_real *w;
+    void *model; /* model.c: the team as run-time data */
+    int nbr_fail; /* a neighbour list could not be allocated */
     /* stats */
-    long nsteps, nrej, nfev, nevents, nsamples, nroot, nevf;
+    long nsteps, nrej, nfev, nevents, nsamples, nroot, nevf, nrebuild;
     int status;
     double fail_t, fail_h;
     int fail_kind; /* an HF_FAIL_* */
 } hf_ctx;
 
-/* the three inputs of every generated function: state, held vector, run-time constants */
-#define HF_ARGS(c, zz) ((c)->arg[0] = (zz), (c)->arg[1] = (c)->p, (c)->arg[2] = (c)->prm)
+/* model.c: the model at a state z, with the context's held vector p */
+static int m_open(hf_ctx *c, const double *k, int nk);
+static void m_close(hf_ctx *c);
+static void m_rhs(hf_ctx *c, const double *z, double *zdot);
+static void m_sample(hf_ctx *c, const double *z, double *held);
+static void m_control(hf_ctx *c, const double *z, double *u);
+static void m_costs(hf_ctx *c, const double *z, double *G);
+static void m_gdot(hf_ctx *c, const double *z, double *gd);
+static void m_clear(hf_ctx *c, const double *z, double *q);
+static void m_goal(hf_ctx *c, const double *z, double *g);
 
-/* hybrid.c: the generated functions, called with the context's held vector */
+/* hybrid.c: the model's functions, counted */
 static void f_rhs(hf_ctx *c, const double *z, double *out);
 static void f_sample(hf_ctx *c, const double *z);
 static void f_control(hf_ctx *c, const double *z);

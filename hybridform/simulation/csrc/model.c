@@ -1,0 +1,453 @@
+/* The model side of the stepper: the team as run-time data, looped over generated kernels.
+ *
+ * The generated code (hf_gen.c) holds small kernels only — one robot's behaviours and
+ * input map (hf_krobot), its output point (hf_kpoint), one pair term and its gradient
+ * (hf_kpair, hf_kpair_w), one cost (hf_kcost), one beam against one circle (hf_kdir,
+ * hf_kray, hf_ksonar), one clearance, the goal test, one range test. Everything that
+ * grows with the team — robots, the formations' edge lists, gains, obstacles, beams — is
+ * the run-time vector k (layout: hf_abi.h HF_K_*, then the arrays documented in
+ * _dynamics.py), read here once per context. So one library serves every team size.
+ *
+ * What the stepper calls (hybrid.c, events.c), each at a state z with the context's held
+ * vector p (one-hot formation weights, sonar, range mask per edge, held inputs):
+ *   m_rhs     -> zdot (nz)        m_sample  -> held block (ns = 2N + E)
+ *   m_control -> u (2N)           m_costs   -> G (M)
+ *   m_gdot    -> dG/dt (M)        m_clear   -> q (N): per robot, the smallest squared gap
+ *   m_goal    -> g (1)                        ‖p_i − c‖² − R² to an obstacle or a robot k > i
+ * Cost per call: O(N + E) plus the neighbour pairs (collisions, sonar against robots),
+ * found from a Verlet list (below); obstacles are tested against every robot with a
+ * distance cull before any beam is cast.
+ *
+ * Neighbour lists. Pairs of bodies within reach + skin (reach: two radii, or the sonar's
+ * D plus a radius) are found with a hashed uniform grid of cell size reach + skin and
+ * kept until some body has moved more than skin/2 from where it was at the build; then
+ * every pair left out is still farther apart than reach, so no contact and no sonar hit
+ * can involve it. The check runs at every state evaluated (an O(N) pass) and the list is
+ * rebuilt at that state when it fails, so the sign of every clearance event is always
+ * that of the true minimum over all pairs.
+ */
+
+#define K_CALL(m, fn) fn((m)->arg, (m)->res, (m)->iw, (m)->w, 0)
+
+typedef struct hf_model {
+    int N, D, M, E, nobst, nbeam, sonar, sensing;
+    const double *tp, *cw, *dw, *gik, *gki, *obst, *beam;
+    int *fs, *ei, *ek;
+    double *X, *XD, *H, *BF, *zd, *V, *s;
+    double *zlast; /* the state m->X and m->H were last computed at */
+    int have_last;
+    const casadi_real *arg[8];
+    casadi_real *res[4];
+    casadi_int *iw;
+    casadi_real *w;
+    /* neighbour list (CSR over robots, both directions) */
+    double reach, skin, *ref;
+    int built, *nstart, *nidx;
+    long ncap;
+    /* hashed grid */
+    int nb, *bstart, *bitem, *bcell;
+    /* sonar candidates of one robot: circles (cx, cy, rho) */
+    double *circ;
+} hf_model;
+
+static void kgrow(casadi_int *a, casadi_int *r, casadi_int *i, casadi_int *w,
+                  int (*wk)(casadi_int *, casadi_int *, casadi_int *, casadi_int *)) {
+    casadi_int a2, r2, i2, w2;
+    wk(&a2, &r2, &i2, &w2);
+    if (a2 > *a) *a = a2;
+    if (r2 > *r) *r = r2;
+    if (i2 > *i) *i = i2;
+    if (w2 > *w) *w = w2;
+}
+
+static void m_close(hf_ctx *c) {
+    hf_model *m = (hf_model *)c->model;
+    if (!m) return;
+    free(m->fs); free(m->ei); free(m->ek); free(m->X); free(m->XD); free(m->H); free(m->zlast); free(m->BF); free(m->zd); free(m->V);
+    free(m->s); free(m->iw); free(m->w); free(m->ref); free(m->nstart); free(m->nidx);
+    free(m->bstart); free(m->bitem); free(m->bcell); free(m->circ);
+    free(m);
+    c->model = NULL;
+}
+
+/* Read the run-time data k (length nk) into a new model of the context and set the
+ * context's sizes. Returns 0, or -1 when k does not fit these kernels or memory ran out. */
+static int m_open(hf_ctx *c, const double *k, int nk) {
+    hf_model *m;
+    casadi_int a = 0, r = 0, i = 0, w = 0;
+    long need;
+    int q, N, E, M;
+    if (nk < HF_K_HEADER) return -1;
+    m = (hf_model *)calloc(1, sizeof(hf_model));
+    if (!m) return -1;
+    c->model = m;
+    m->N = N = (int)k[HF_K_N]; m->D = (int)k[HF_K_D]; m->M = M = (int)k[HF_K_M]; m->E = E = (int)k[HF_K_E];
+    m->nobst = (int)k[HF_K_NOBST]; m->nbeam = (int)k[HF_K_NBEAM];
+    m->sonar = (int)k[HF_K_SONAR]; m->sensing = k[HF_K_SENSING] != 0.0;
+    need = HF_K_HEADER + (M + 1) + 2L * M + 2L * E + 2L * E + 2L * E + 3L * m->nobst + 2L * m->nbeam;
+    if (N < 1 || M < 1 || E < 0 || m->D != (int)hf_kpoint_sparsity_in(0)[0] || need != nk) return -1;
+    m->tp = k + HF_K_RADIUS;
+    {
+        const double *f = k + HF_K_HEADER, *ei = f + M + 1 + 2 * M, *ek = ei + E;
+        m->cw = f + M + 1;
+        m->dw = ek + E; m->gik = m->dw + 2 * E; m->gki = m->gik + E;
+        m->obst = m->gki + E; m->beam = m->obst + 3 * m->nobst;
+        m->fs = (int *)calloc(M + 1, sizeof(int));
+        m->ei = (int *)calloc(E + 1, sizeof(int));
+        m->ek = (int *)calloc(E + 1, sizeof(int));
+        if (!m->fs || !m->ei || !m->ek) return -1;
+        for (q = 0; q <= M; q++) m->fs[q] = (int)f[q];
+        for (q = 0; q < E; q++) {
+            m->ei[q] = (int)ei[q]; m->ek[q] = (int)ek[q];
+            if (m->ei[q] < 0 || m->ei[q] >= N || m->ek[q] < 0 || m->ek[q] >= N) return -1;
+        }
+        if (m->fs[0] != 0 || m->fs[M] != E) return -1;
+    }
+    kgrow(&a, &r, &i, &w, hf_kpoint_work); kgrow(&a, &r, &i, &w, hf_krobot_work);
+    kgrow(&a, &r, &i, &w, hf_kpair_work); kgrow(&a, &r, &i, &w, hf_kpair_w_work);
+    kgrow(&a, &r, &i, &w, hf_kcost_work); kgrow(&a, &r, &i, &w, hf_kdir_work);
+    kgrow(&a, &r, &i, &w, hf_kray_work); kgrow(&a, &r, &i, &w, hf_ksonar_work);
+    kgrow(&a, &r, &i, &w, hf_kclear_work); kgrow(&a, &r, &i, &w, hf_kgoal_work);
+    kgrow(&a, &r, &i, &w, hf_kinrange_work);
+    if (a > 8 || r > 4) return -1;
+    m->iw = (casadi_int *)calloc(i + 1, sizeof(casadi_int));
+    m->w = (casadi_real *)calloc(w + 1, sizeof(casadi_real));
+    m->X = (double *)calloc(2 * N, sizeof(double));
+    m->XD = (double *)calloc(2 * N, sizeof(double));
+    m->H = (double *)calloc(2 * N, sizeof(double));
+    m->zlast = (double *)calloc((size_t)N * m->D, sizeof(double));
+    m->BF = (double *)calloc(2 * N, sizeof(double));
+    m->zd = (double *)calloc((size_t)N * m->D, sizeof(double));
+    m->V = (double *)calloc(M, sizeof(double));
+    m->s = (double *)calloc(2 * N, sizeof(double));
+    m->ref = (double *)calloc(2 * N, sizeof(double));
+    m->nstart = (int *)calloc(N + 1, sizeof(int));
+    m->bcell = (int *)calloc(N, sizeof(int));
+    m->bitem = (int *)calloc(N, sizeof(int));
+    for (m->nb = 16; m->nb < 2 * N; m->nb *= 2) {}
+    m->bstart = (int *)calloc(m->nb + 1, sizeof(int));
+    m->circ = (double *)calloc(3 * (size_t)(m->nobst + N), sizeof(double));
+    if (!m->iw || !m->w || !m->X || !m->XD || !m->H || !m->zlast || !m->BF || !m->zd || !m->V || !m->s || !m->ref || !m->nstart
+        || !m->bcell || !m->bitem || !m->bstart || !m->circ)
+        return -1;
+    {
+        double R = m->tp[HF_K_RADIUS - HF_K_RADIUS], D = m->tp[HF_K_AV_D - HF_K_RADIUS];
+        m->reach = 2 * R;
+        if (m->nbeam > 0 && m->sonar && D + R > m->reach) m->reach = D + R;
+        m->skin = m->tp[HF_K_SKIN - HF_K_RADIUS];
+        if (!(m->skin >= 0)) m->skin = 0;
+    }
+    c->nz = N * m->D;
+    c->M = M;
+    c->nc = N;
+    c->ns = 2 * N + E;
+    c->np = M + c->ns + 2 * N;
+    return 0;
+}
+
+#define TPV(m, slot) ((m)->tp[(slot) - HF_K_RADIUS])
+
+/* output points of every robot into m->X, headings (cos, sin) into m->H (and the points'
+ * velocities into m->XD when zd) */
+static void m_points(hf_model *m, const double *z, const double *zd) {
+    int i;
+    size_t nz = (size_t)m->N * m->D;
+    /* the event vector evaluates costs, clearances and the goal at one state: compute its
+     * points (one sincos per unicycle) once */
+    if (!zd && m->have_last && memcmp(z, m->zlast, sizeof(double) * nz) == 0) return;
+    memcpy(m->zlast, z, sizeof(double) * nz);
+    m->have_last = 1;
+    for (i = 0; i < m->N; i++) {
+        m->arg[0] = z + (size_t)i * m->D; m->arg[1] = zd ? zd + (size_t)i * m->D : NULL; m->arg[2] = m->tp;
+        m->res[0] = m->X + 2 * i; m->res[1] = zd ? m->XD + 2 * i : NULL; m->res[2] = m->H + 2 * i;
+        K_CALL(m, hf_kpoint);
+    }
+}
+
+/* --- neighbour lists ------------------------------------------------------------------ */
+
+static unsigned cell_hash(long cx, long cy, int nb) {
+    unsigned long h = (unsigned long)cx * 73856093UL ^ (unsigned long)cy * 19349663UL;
+    return (unsigned)(h & (unsigned long)(nb - 1));
+}
+
+static long cell_of(double v, double h) { return (long)floor(v / h); }
+
+/* rebuild the list of pairs within reach + skin at the bodies of z; 0 or -1 (memory) */
+static int nbr_build(hf_model *m, const double *z) {
+    int i, b, N = m->N;
+    double h = m->reach + m->skin, h2 = h * h;
+    long cnt = 0;
+    for (i = 0; i < N; i++) { m->ref[2 * i] = z[(size_t)i * m->D]; m->ref[2 * i + 1] = z[(size_t)i * m->D + 1]; }
+    m->built = 1;
+    if (!(h > 0) || N < 2) { memset(m->nstart, 0, sizeof(int) * (N + 1)); return 0; }
+    /* counting sort of the robots by grid bucket */
+    memset(m->bstart, 0, sizeof(int) * (m->nb + 1));
+    for (i = 0; i < N; i++) {
+        double x = m->ref[2 * i], y = m->ref[2 * i + 1];
+        m->bcell[i] = isfinite(x) && isfinite(y) ? (int)cell_hash(cell_of(x, h), cell_of(y, h), m->nb) : -1;
+        if (m->bcell[i] >= 0) m->bstart[m->bcell[i] + 1]++;
+    }
+    for (b = 0; b < m->nb; b++) m->bstart[b + 1] += m->bstart[b];
+    {   /* place items: a cursor per bucket (bstart shifted) */
+        int *cur = (int *)malloc(sizeof(int) * m->nb);
+        if (!cur) return -1;
+        memcpy(cur, m->bstart, sizeof(int) * m->nb);
+        for (i = 0; i < N; i++) if (m->bcell[i] >= 0) m->bitem[cur[m->bcell[i]]++] = i;
+        free(cur);
+    }
+    for (i = 0; i < N; i++) {
+        double x = m->ref[2 * i], y = m->ref[2 * i + 1];
+        long cx, cy;
+        unsigned bks[9];
+        m->nstart[i] = (int)cnt;
+        if (m->bcell[i] < 0) continue;
+        cx = cell_of(x, h); cy = cell_of(y, h);
+        for (b = 0; b < 9; b++) bks[b] = cell_hash(cx + b / 3 - 1, cy + b % 3 - 1, m->nb);
+        for (b = 0; b < 9; b++) {
+            unsigned bk = bks[b];
+            int q, dup = 0, p;
+            /* a bucket reached twice from this 3x3 block (hash collision) is scanned once */
+            for (p = 0; p < b; p++) if (bks[p] == bk) dup = 1;
+            if (dup) continue;
+            for (q = m->bstart[bk]; q < m->bstart[bk + 1]; q++) {
+                int k = m->bitem[q];
+                double ax = m->ref[2 * k] - x, ay = m->ref[2 * k + 1] - y;
+                if (k == i || ax * ax + ay * ay > h2) continue;
+                if (cnt >= m->ncap) {
+                    long nc = m->ncap ? 2 * m->ncap : 8L * N;
+                    int *ni = (int *)realloc(m->nidx, sizeof(int) * nc);
+                    if (!ni) return -1;
+                    m->nidx = ni; m->ncap = nc;
+                }
+                m->nidx[cnt++] = k;
+            }
+        }
+    }
+    m->nstart[N] = (int)cnt;
+    return 0;
+}
+
+/* make the list valid at the bodies of z (rebuild when a body moved more than skin/2) */
+static void nbr_ensure(hf_ctx *c, const double *z) {
+    hf_model *m = (hf_model *)c->model;
+    int i;
+    double lim = 0.25 * m->skin * m->skin;
+    if (m->built) {
+        for (i = 0; i < m->N; i++) {
+            double ax = z[(size_t)i * m->D] - m->ref[2 * i], ay = z[(size_t)i * m->D + 1] - m->ref[2 * i + 1];
+            if (!(ax * ax + ay * ay <= lim)) break;
+        }
+        if (i == m->N) return;
+    }
+    if (nbr_build(m, z) != 0) { m->built = 0; c->nbr_fail = 1; }
+    c->nrebuild++;
+}
+
+/* --- behaviours ------------------------------------------------------------------------ */
+
+/* world-frame sonar vector of robot i at z (bodies of z; list valid at z) into s[2] */
+static void ring(hf_model *m, const double *z, int i, double *s) {
+    const double *zi = z + (size_t)i * m->D;
+    double th = m->D == 3 ? zi[2] : 0.0, D = TPV(m, HF_K_AV_D), R = TPV(m, HF_K_RADIUS), u[2], d, r, bs[2];
+    int q, b, nc = 0;
+    bs[0] = bs[1] = 0.0;
+    /* circles that can give a reading below D: centre within D + radius of the body */
+    for (q = 0; q < m->nobst; q++) {
+        const double *o = m->obst + 3 * q;
+        double ax = o[0] - zi[0], ay = o[1] - zi[1], lim = D + o[2];
+        if (ax * ax + ay * ay > lim * lim) continue;
+        m->circ[3 * nc] = o[0]; m->circ[3 * nc + 1] = o[1]; m->circ[3 * nc + 2] = o[2]; nc++;
+    }
+    if (m->built) for (q = m->nstart[i]; q < m->nstart[i + 1]; q++) {
+        const double *zk = z + (size_t)m->nidx[q] * m->D;
+        double ax = zk[0] - zi[0], ay = zk[1] - zi[1], lim = D + R;
+        if (ax * ax + ay * ay > lim * lim) continue;
+        m->circ[3 * nc] = zk[0]; m->circ[3 * nc + 1] = zk[1]; m->circ[3 * nc + 2] = R; nc++;
+    }
+    for (b = 0; b < m->nbeam; b++) {
+        m->arg[0] = &th; m->arg[1] = m->beam + 2 * b; m->res[0] = u;
+        K_CALL(m, hf_kdir);
+        d = D;
+        for (q = 0; q < nc; q++) {
+            double dn;
+            m->arg[0] = zi; m->arg[1] = u; m->arg[2] = m->circ + 3 * q; m->arg[3] = &d; m->res[0] = &dn;
+            K_CALL(m, hf_kray);
+            d = dn;
+        }
+        m->arg[0] = &d; m->arg[1] = m->tp; m->res[0] = &r;
+        K_CALL(m, hf_ksonar);
+        bs[0] += r * m->beam[2 * b]; bs[1] += r * m->beam[2 * b + 1]; /* body frame */
+    }
+    m->arg[0] = &th; m->arg[1] = bs; m->res[0] = s; /* to the world frame */
+    K_CALL(m, hf_kdir);
+}
+
+/* formation behaviour of every robot into m->BF (m->X must hold the points of z):
+ * −Σ_j p_j Σ_{e in j} γ m_e ∂W_e/∂x, with p_j the held formation weights */
+static void behaviour(hf_ctx *c) {
+    hf_model *m = (hf_model *)c->model;
+    const double *mask = c->p + m->M + 2 * m->N;
+    int j, e;
+    memset(m->BF, 0, sizeof(double) * 2 * m->N);
+    for (j = 0; j < m->M; j++) {
+        double wj = c->p[j];
+        if (wj == 0.0) continue;
+        for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
+            int i = m->ei[e], k = m->ek[e];
+            double W, g[2], a, b;
+            if (mask[e] == 0.0) continue;
+            m->arg[0] = m->X + 2 * i; m->arg[1] = m->X + 2 * k; m->arg[2] = m->dw + 2 * e;
+            m->res[0] = &W; m->res[1] = g;
+            K_CALL(m, hf_kpair);
+            a = wj * m->gik[e] * mask[e]; b = wj * m->gki[e] * mask[e];
+            m->BF[2 * i] -= a * g[0]; m->BF[2 * i + 1] -= a * g[1];
+            m->BF[2 * k] += b * g[0]; m->BF[2 * k + 1] += b * g[1];
+        }
+    }
+}
+
+/* sonar vectors of every robot into m->s: held, or cast now (sonar in the flow) */
+static void sonar_now(hf_ctx *c, const double *z) {
+    hf_model *m = (hf_model *)c->model;
+    int i;
+    if (m->sonar == 2) {
+        nbr_ensure(c, z);
+        for (i = 0; i < m->N; i++) ring(m, z, i, m->s + 2 * i);
+    } else if (m->sonar == 1) {
+        memcpy(m->s, c->p + m->M, sizeof(double) * 2 * m->N);
+    } else {
+        memset(m->s, 0, sizeof(double) * 2 * m->N);
+    }
+}
+
+/* the robots' flow (zdot, when not NULL) and inputs (u, 2 per robot, when not NULL) */
+static void robots(hf_ctx *c, const double *z, double *zdot, double *u) {
+    hf_model *m = (hf_model *)c->model;
+    const double *uh = c->p + m->M + c->ns;
+    int i;
+    m_points(m, z, NULL);
+    behaviour(c);
+    sonar_now(c, z);
+    for (i = 0; i < m->N; i++) {
+        m->arg[0] = z + (size_t)i * m->D; m->arg[1] = m->H + 2 * i; m->arg[2] = m->BF + 2 * i;
+        m->arg[3] = m->s + 2 * i; m->arg[4] = uh + 2 * i; m->arg[5] = m->tp;
+        m->res[0] = zdot ? zdot + (size_t)i * m->D : NULL; m->res[1] = u ? u + 2 * i : NULL;
+        K_CALL(m, hf_krobot);
+    }
+}
+
+static void m_rhs(hf_ctx *c, const double *z, double *zdot) { robots(c, z, zdot, NULL); }
+
+static void m_control(hf_ctx *c, const double *z, double *u) { robots(c, z, NULL, u); }
+
+/* the held block: sonar vectors (sampled sonar) and the range mask per edge */
+static void m_sample(hf_ctx *c, const double *z, double *held) {
+    hf_model *m = (hf_model *)c->model;
+    int i, e;
+    double *mask = held + 2 * m->N;
+    if (m->sonar == 1) {
+        nbr_ensure(c, z);
+        for (i = 0; i < m->N; i++) ring(m, z, i, held + 2 * i);
+    } else {
+        memset(held, 0, sizeof(double) * 2 * m->N);
+    }
+    if (m->sensing) {
+        m_points(m, z, NULL);
+        for (e = 0; e < m->E; e++) {
+            m->arg[0] = m->X + 2 * m->ei[e]; m->arg[1] = m->X + 2 * m->ek[e]; m->arg[2] = m->tp;
+            m->res[0] = mask + e;
+            K_CALL(m, hf_kinrange);
+        }
+    } else {
+        for (e = 0; e < m->E; e++) mask[e] = 1.0;
+    }
+}
+
+/* V_j of every formation into m->V (m->X must hold the points) */
+static void potentials(hf_model *m) {
+    int j, e;
+    for (j = 0; j < m->M; j++) {
+        double V = 0.0, W;
+        for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
+            m->arg[0] = m->X + 2 * m->ei[e]; m->arg[1] = m->X + 2 * m->ek[e]; m->arg[2] = m->dw + 2 * e;
+            m->res[0] = &W;
+            K_CALL(m, hf_kpair_w);
+            V += W;
+        }
+        m->V[j] = V;
+    }
+}
+
+static void m_costs(hf_ctx *c, const double *z, double *G) {
+    hf_model *m = (hf_model *)c->model;
+    int j;
+    m_points(m, z, NULL);
+    potentials(m);
+    for (j = 0; j < m->M; j++) {
+        m->arg[0] = m->V + j; m->arg[1] = m->cw + 2 * j; m->res[0] = G + j; m->res[1] = NULL;
+        K_CALL(m, hf_kcost);
+    }
+}
+
+/* dG_j/dt along the current flow: G_j'(V_j) Σ_e ∂W_e/∂x_i · (ẋ_i − ẋ_k) */
+static void m_gdot(hf_ctx *c, const double *z, double *gd) {
+    hf_model *m = (hf_model *)c->model;
+    int j, e;
+    robots(c, z, m->zd, NULL);
+    m_points(m, z, m->zd);
+    for (j = 0; j < m->M; j++) {
+        double V = 0.0, dV = 0.0, W, g[2], G, dG;
+        for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
+            int i = m->ei[e], k = m->ek[e];
+            m->arg[0] = m->X + 2 * i; m->arg[1] = m->X + 2 * k; m->arg[2] = m->dw + 2 * e;
+            m->res[0] = &W; m->res[1] = g;
+            K_CALL(m, hf_kpair);
+            V += W;
+            dV += g[0] * (m->XD[2 * i] - m->XD[2 * k]) + g[1] * (m->XD[2 * i + 1] - m->XD[2 * k + 1]);
+        }
+        m->arg[0] = &V; m->arg[1] = m->cw + 2 * j; m->res[0] = &G; m->res[1] = &dG;
+        K_CALL(m, hf_kcost);
+        gd[j] = dG * dV;
+    }
+}
+
+/* per robot i: the smallest squared gap to an obstacle or to a robot k > i (1 if none) */
+static void m_clear(hf_ctx *c, const double *z, double *q) {
+    hf_model *m = (hf_model *)c->model;
+    int i, o, a;
+    double R = TPV(m, HF_K_RADIUS), r2 = 2 * R;
+    nbr_ensure(c, z);
+    for (i = 0; i < m->N; i++) {
+        const double *zi = z + (size_t)i * m->D;
+        double best = INFINITY, v, rs;
+        for (o = 0; o < m->nobst; o++) {
+            rs = m->obst[3 * o + 2] + R;
+            m->arg[0] = zi; m->arg[1] = m->obst + 3 * o; m->arg[2] = &rs; m->res[0] = &v;
+            K_CALL(m, hf_kclear);
+            if (!(v >= best)) best = v; /* NaN propagates */
+        }
+        if (m->built) for (a = m->nstart[i]; a < m->nstart[i + 1]; a++) {
+            int k = m->nidx[a];
+            if (k <= i) continue;
+            m->arg[0] = zi; m->arg[1] = z + (size_t)k * m->D; m->arg[2] = &r2; m->res[0] = &v;
+            K_CALL(m, hf_kclear);
+            if (!(v >= best)) best = v;
+        }
+        q[i] = best == INFINITY ? 1.0 : best;
+    }
+}
+
+/* max over robots of ‖x_i − x_g‖² − R² (negative: every robot inside the stop radius) */
+static void m_goal(hf_ctx *c, const double *z, double *g) {
+    hf_model *m = (hf_model *)c->model;
+    int i;
+    double best = -INFINITY, v;
+    m_points(m, z, NULL);
+    for (i = 0; i < m->N; i++) {
+        m->arg[0] = m->X + 2 * i; m->arg[1] = m->tp; m->res[0] = &v;
+        K_CALL(m, hf_kgoal);
+        if (v > best || isnan(v)) best = v;
+    }
+    *g = best;
+}
