@@ -43,7 +43,8 @@ def _event_error(times, ref):
 
 
 def _breakdown(model, traj):
-    """Per-call cost of the generated functions, measured in C, times the call counts."""
+    """Per-call cost of the model functions (loops over the kernels), measured in C, times
+    the call counts."""
     import ctypes
 
     import numpy as np
@@ -58,11 +59,12 @@ def _breakdown(model, traj):
     opts = {O.RTOL: sim.rtol, O.ATOL: sim.atol, O.H0: 0.01, O.HMAX: 0.05, O.T_FINAL: 1.0, O.SAMPLE_DT: 0.05,
             O.OUT_DT: 0.05, O.HYSTERESIS: 0.0, O.MIN_DWELL: 0.0, O.CHATTER_WINDOW: 0.1, O.CHATTER_COUNT: 6,
             O.MAX_STEPS: 10, O.MAX_EVENTS: 10, O.NSUB: 4, O.HOLD: 1.0, O.HAS_GOAL: float(model.goal is not None),
-            O.SAMPLED_CONTROL: float(eng.funcs.sampled_control), O.METHOD: float(Method.DOP853)}
+            O.SAMPLED_CONTROL: float(eng.structure.sampled_control), O.METHOD: float(Method.DOP853)}
     ctx = eng.new(opts, dynamics.parameters(model).values)
+    lay = dynamics.param_layout(model)
     try:
-        z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :eng.layout.d].ravel())
-        held = np.zeros(eng.layout.np - eng.layout.m)
+        z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
+        held = np.zeros(lay.np - lay.m)
         P = ctypes.POINTER(ctypes.c_double)
         eng.lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), 0, held.ctypes.data_as(P))
         per = {name: eng.lib.hf_time_fn(ctx, w, reps) for name, w, reps in
