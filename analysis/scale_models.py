@@ -125,7 +125,6 @@ def passage_text(n: int, *, t_final: float = 10.0, seed: int = 0, obstacles: int
     grid = _grid(n, s, cols)
     column = _grid(n, s, 2)
     pg, pc = _near_pairs(grid, 1.5 * s), _near_pairs(column, 1.5 * s)
-    pairs = sorted(set(pg) | set(pc))
     init = [(x + a, y + b, 0.785) for (x, y), (a, b) in zip(grid, _jitter(n, seed, 0.02), strict=True)]
     width = cols * s
     far = width + 12.0
@@ -151,11 +150,11 @@ radius = 0.1
 initial = {_rows(init)}
 
 [formations.grid]
-distances = {_rows(_distances(grid, pairs))}
+distances = {_rows(_distances(grid, pg))}
 gain = 0.05
 
 [formations.column]
-distances = {_rows(_distances(column, pairs))}
+distances = {_rows(_distances(column, pc))}
 gain = 0.05
 cost_offset = {0.02 * n:g}
 

@@ -1,0 +1,152 @@
+"""The kernel engine: one library for every team size, neighbour lists that never hide a
+contact, and per-robot events that match independent references on larger teams.
+
+References: numpy brute force over every pair (clearances), the numpy oracle of
+tests/reference.py (sonar of a dense team), and scipy's solve_ivp with one terminal event
+per pair of bodies on that oracle's flow (collision time of a 12-robot team).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import hybridform as hf
+import reference
+from compiled import Compiled
+from hybridform.model import Avoidance, Dynamics, Formation, Goal, Model, Obstacle, Sensing, Simulation, Team
+from hybridform.simulation import _dynamics as dynamics
+from hybridform.simulation import _engine as engine
+
+
+def _ring(n: int, radius: float, *, dynamics_=Dynamics.SINGLE_INTEGRATOR, obstacles=(), avoidance=None,
+          t_final: float = 5.0, seed: int = 0, goal=None, sensing=None) -> Model:
+    """n robots on a circle, bound to their two neighbours on it (a cycle graph)."""
+    rng = np.random.default_rng(seed)
+    ang = 2 * np.pi * np.arange(n) / n
+    pts = np.stack([radius * np.cos(ang), radius * np.sin(ang)], axis=1)
+    pairs = tuple(sorted((min(i, (i + 1) % n), max(i, (i + 1) % n)) for i in range(n)))
+    dist = tuple(float(np.linalg.norm(pts[i] - pts[k])) for i, k in pairs)
+    init = pts + rng.normal(scale=0.05, size=pts.shape)
+    if dynamics_ is Dynamics.UNICYCLE:
+        init = np.concatenate([init, rng.uniform(-np.pi, np.pi, size=(n, 1))], axis=1)
+    form = Formation("ring", pairs=pairs, distances=dist, weights=(1.0,) * len(pairs), gain=0.2)
+    return Model(name=f"ring{n}", team=Team(robots=n, initial=tuple(map(tuple, init)), dynamics=dynamics_,
+                                            radius=0.1),
+                 formations=(form,), obstacles=tuple(obstacles), avoidance=avoidance, goal=goal, sensing=sensing,
+                 simulation=Simulation(t_final=t_final))
+
+
+def test_one_library_serves_every_team_size():
+    """The library depends on the structure only: 2, 7 and 60 robots, with and without
+    obstacles and a sensing range, run on one library (compiled at most once here)."""
+    models = [_ring(2, 0.6), _ring(7, 1.5, obstacles=(Obstacle((5.0, 5.0), 0.5),)),
+              _ring(60, 10.0, sensing=Sensing(range=2.0))]
+    runs = engine.compiler_runs()
+    keys = {dict(hf.simulate(m, t_final=0.5).build)["library_key"] for m in models}
+    assert len(keys) == 1
+    assert engine.compiler_runs() - runs <= 1
+    assert len({dynamics.structure(m) for m in models}) == 1
+
+
+def _brute_clear(model: Model, z: np.ndarray) -> np.ndarray:
+    """Per robot, the smallest ‖p_i − c‖² − R² over every obstacle and every robot k > i
+    (1.0 when there is none): the definition, by brute force."""
+    t = model.team
+    body = z.reshape(t.robots, t.state_dim)[:, :2]
+    out = np.ones(t.robots)
+    for i in range(t.robots):
+        vals = [np.sum((body[i] - o.center) ** 2) - (o.radius + t.radius) ** 2 for o in model.obstacles]
+        vals += [np.sum((body[i] - body[k]) ** 2) - (2 * t.radius) ** 2 for k in range(i + 1, t.robots)]
+        if vals:
+            out[i] = min(vals)
+    return out
+
+
+def test_clearances_through_neighbour_lists_keep_the_sign_of_brute_force():
+    """A random walk of a 60-robot team with jumps far beyond the Verlet skin: at every
+    state the compiled per-robot clearance must have the sign of the brute-force minimum,
+    equal it whenever that minimum is a contact (a pair left out of the list is farther
+    apart than two radii), and never be below it (a list can only leave pairs out).
+    Equality to 1e-12 relative: the same squared difference in another order."""
+    obst = tuple(Obstacle((float(x), float(y)), 0.3) for x, y in [(0.0, 0.0), (3.0, -2.0), (-4.0, 1.0)])
+    m = _ring(60, 4.0, obstacles=obst)
+    rng = np.random.default_rng(7)
+    z = np.array(m.team.initial, dtype=float).ravel()
+    contacts = 0
+    with Compiled(m) as f:
+        for step in range(300):
+            jump = 0.02 if step % 10 else 1.5  # mostly small moves, sometimes far past the skin
+            z = z + rng.normal(scale=jump, size=z.shape)
+            z = np.clip(z, -6.0, 6.0)
+            got, ref = f.clear(z), _brute_clear(m, z)
+            assert np.array_equal(np.sign(got), np.sign(ref))
+            assert np.all(got >= ref - 1e-12 * np.abs(ref))
+            hit = ref <= 0
+            np.testing.assert_allclose(got[hit], ref[hit], rtol=1e-12, atol=1e-15)
+            contacts += int(np.sum(ref < 0))
+    assert contacts > 20  # the walk really produced contacts
+
+
+def test_sonar_of_a_dense_team_matches_the_oracle():
+    """30 unicycles packed so that every ring sees several other bodies and obstacles.
+    Reference: tests/reference.py's sonar (every circle against every beam, no culling,
+    no neighbour list). Tolerance as in test_simulate_reference (1e-9 relative)."""
+    obst = tuple(Obstacle((float(x), float(y)), 0.25) for x, y in [(0.3, 0.2), (-0.5, 0.6), (0.8, -0.7)])
+    m = _ring(30, 1.2, dynamics_=Dynamics.UNICYCLE, obstacles=obst, avoidance=Avoidance(),
+              goal=Goal(position=(5.0, 5.0)))
+    rng = np.random.default_rng(2)
+    seen = 0
+    with Compiled(m) as f:
+        for _ in range(15):
+            z = np.array(m.team.initial, dtype=float)
+            z[:, :2] += rng.normal(scale=0.3, size=(30, 2))
+            z[:, 2] = rng.uniform(-np.pi, np.pi, size=30)
+            z = z.ravel()
+            got, ref = f.sample(z), reference.sample(m, z)
+            np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+            seen += int(np.count_nonzero(ref[:60]))
+    assert seen > 300  # most rings saw something
+
+
+def _scipy_collision(model: Model, t_final: float) -> float:
+    """First body contact of ``model`` (no switching: one formation), by solve_ivp
+    (DOP853, rtol = atol = 1e-13) on the oracle's flow with one terminal event per pair."""
+    t = model.team
+    n = t.robots
+    held = reference.sample(model, np.array(model.team.initial, dtype=float).ravel())
+    R2 = (2 * t.radius) ** 2
+
+    def ev(i, k):
+        def g(_t, y):
+            b = y.reshape(n, t.state_dim)
+            return float(np.sum((b[i, :2] - b[k, :2]) ** 2) - R2)
+        g.terminal, g.direction = True, -1
+        return g
+
+    events = [ev(i, k) for i in range(n) for k in range(i + 1, n)]
+    sol = solve_ivp(lambda _t, y: reference.rhs(model, y, 0, held), (0, t_final),
+                    np.array(model.team.initial, dtype=float).ravel(), method="DOP853", rtol=1e-13, atol=1e-13,
+                    events=events)
+    hits = [te[0] for te in sol.t_events if len(te)]
+    return min(hits) if hits else math.inf
+
+
+@pytest.mark.slow
+def test_collision_in_a_twelve_robot_team_matches_scipy():
+    """Two robots of a 12-robot ring are driven into each other by a goal on the far side
+    (single integrators, so the oracle's flow is smooth). Reference: scipy with one
+    terminal event per pair (66 events); tolerance 1e-9 s, the project's event target."""
+    base = _ring(12, 1.5, t_final=20.0, seed=3)
+    m = replace(base, goal=Goal(position=(0.0, 0.0), gain=0.6, stop_radius=0.01, smoothing=0.2),
+                team=replace(base.team, radius=0.35, speed=None))
+    ref = _scipy_collision(m, 20.0)
+    assert math.isfinite(ref)
+    tr = hf.simulate(m)
+    assert tr.termination.key == "collision"
+    assert abs(tr.t[-1] - ref) <= 1e-9
+    assert "robot" in tr.detail
