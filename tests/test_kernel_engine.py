@@ -13,11 +13,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import reference
+from compiled import Compiled
 from scipy.integrate import solve_ivp
 
 import hybridform as hf
-import reference
-from compiled import Compiled
 from hybridform.model import Avoidance, Dynamics, Formation, Goal, Model, Obstacle, Sensing, Simulation, Team
 from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation import _engine as engine
