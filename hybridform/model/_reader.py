@@ -407,11 +407,12 @@ def _read_formation(r: _Reader, fname: str, t: dict, path: str, n: int | None) -
         r.add(path, "give exactly one of `distances` or `shape`" + (" (both given)" if has_d else ""),
               "e.g. distances = [[1, 2, 1.0], ...] or shape = \"triangle\"")
         return None
-    pairs, dists, shape = [], [], None
+    pairs, dists, shape, rule = [], [], None, None
     if has_d:
         for key in ("edges", "spacing"):
             if key in t:
-                r.add(f"{path}.{key}", "only used with `shape`", f"remove `{key}` or use `shape`")
+                r.add(f"{path}.{key}", f"{key} = {_show(t[key])} is only used with `shape`",
+                      f"remove `{key}`, or give the formation as `shape = \"grid\"` (or a list of [x, y])")
         rows = r.rows(t, "distances", path)
         if rows is None:
             return None
@@ -446,27 +447,45 @@ def _read_formation(r: _Reader, fname: str, t: dict, path: str, n: int | None) -
             if any(v is None for v in vecs):
                 return None
             pts = np.array(vecs, dtype=float).reshape(-1, 2)
+        bad = [m for m, pt in enumerate(pts) if not np.all(np.isfinite(pt))]
+        for m in bad:
+            r.add(f"{path}.shape[{m + 1}]", f"{tuple(pts[m])} is not a finite point", "give finite coordinates")
+        if bad:
+            return None
         shape = tuple((float(x), float(y)) for x, y in pts)
-        if "edges" in t:
+        e = t.get("edges", "all")
+        if isinstance(e, str):
+            try:
+                geometry.parse_edge_rule(e)
+            except ValueError as exc:
+                r.add(f"{path}.edges", str(exc),
+                      'write edges = "all", "delaunay" or "knn:K" with an integer K ≥ 1 '
+                      "(or a list of [i, k] pairs)")
+                return None
+            rule = e
+            # The rule's K ≤ N − 1 is the rules' to say; all pairs stand in meanwhile.
+            pairs = [(int(i), int(k)) for i, k in geometry.shape_edges(pts, e).tolist()]
+        else:
             rows = r.rows(t, "edges", path)
             if rows is None:
                 return None
             pairs = [p for p, _ in _read_pairs(r, rows, f"{path}.edges", n, 2, "edge", check=False)]
-        else:
-            pairs = geometry.pairwise_pairs(len(pts))
-        for i, k in pairs:
-            inside = 0 <= i < len(pts) and 0 <= k < len(pts)
-            # An edge naming a robot outside the shape has no distance; the rules report the index.
-            dists.append(float(np.linalg.norm(pts[i] - pts[k])) if inside else math.nan)
+        idx = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+        inside = np.all((idx >= 0) & (idx < len(pts)), axis=1)
+        safe = np.where(inside[:, None], idx, 0)
+        # An edge naming a robot outside the shape has no distance; the rules report the index.
+        dd = np.sqrt(np.sum((pts[safe[:, 0]] - pts[safe[:, 1]]) ** 2, axis=1))
+        dists = np.where(inside, dd, math.nan).tolist()
     weights = [1.0] * len(pairs)
     if "weights" in t:
         rows = r.rows(t, "weights", path)
+        where = {p: m for m, p in enumerate(pairs)}
         for (i, k), w in _read_pairs(r, rows or [], f"{path}.weights", n, 3, "weight", check=True):
-            if (i, k) not in pairs:
+            if (i, k) not in where:
                 r.add(f"{path}.weights", f"pair ({i + 1}, {k + 1}) has no desired distance",
                       "weight only pairs listed in `distances` (or `edges`)")
             else:
-                weights[pairs.index((i, k))] = w
+                weights[where[(i, k)]] = w
     pair_gains = []
     if "pair_gains" in t:
         for m, row in enumerate(r.rows(t, "pair_gains", path) or []):
@@ -482,7 +501,7 @@ def _read_formation(r: _Reader, fname: str, t: dict, path: str, n: int | None) -
         return None
     return Formation(name=fname, pairs=tuple(pairs), distances=tuple(dists), weights=tuple(weights),
                      gain=gain, cost_scale=cost_scale, cost_offset=cost_offset, shape=shape,
-                     pair_gains=tuple(pair_gains))
+                     pair_gains=tuple(pair_gains), edges=rule)
 
 
 def _read_switching(r: _Reader, raw: dict) -> Switching | None:

@@ -280,24 +280,39 @@ def _enum(c: _Checker, v, cls, field: str) -> bool:
 
 
 def _overlaps(c: _Checker, team: Team, obstacles) -> None:
-    n, rad = team.robots, float(team.radius)
-    pos = np.array([row[:2] for row in team.initial], dtype=float)
+    rad = float(team.radius)
+    pos = np.array([row[:2] for row in team.initial], dtype=float).reshape(-1, 2)
     for m, ob in enumerate(obstacles):
-        for i in range(n):
-            gap = float(np.linalg.norm(pos[i] - np.asarray(ob.center, dtype=float))) - ob.radius - rad
-            if gap < 0:
-                c.add(f"team.initial[{i + 1}]",
-                      f"robot {i + 1} at {tuple(team.initial[i][:2])} overlaps obstacle {m + 1} (center {ob.center}, "
-                      f"radius {ob.radius}) by {-gap:.3g} m",
-                      "move the robot or the obstacle")
-    for i in range(n):
-        for k in range(i + 1, n):
-            gap = float(np.linalg.norm(pos[i] - pos[k])) - 2 * rad
-            if gap < 0:
-                c.add(f"team.initial[{k + 1}]",
-                      f"robots {i + 1} and {k + 1} overlap (centres {np.linalg.norm(pos[i] - pos[k]):.3g} m apart, "
-                      f"bodies need {2 * rad:.3g} m)",
-                      "move them apart or reduce team.radius")
+        gaps = np.sqrt(np.sum((pos - np.asarray(ob.center, dtype=float)) ** 2, axis=1)) - ob.radius - rad
+        for i in np.flatnonzero(gaps < 0):
+            gap = float(gaps[i])
+            c.add(f"team.initial[{i + 1}]",
+                  f"robot {i + 1} at {tuple(team.initial[i][:2])} overlaps obstacle {m + 1} (center {ob.center}, "
+                  f"radius {ob.radius}) by {-gap:.3g} m",
+                  "move the robot or the obstacle")
+    for i, k in _close_pairs(pos, 2 * rad):
+        gap = float(np.linalg.norm(pos[i] - pos[k])) - 2 * rad
+        if gap < 0:
+            c.add(f"team.initial[{k + 1}]",
+                  f"robots {i + 1} and {k + 1} overlap (centres {np.linalg.norm(pos[i] - pos[k]):.3g} m apart, "
+                  f"bodies need {2 * rad:.3g} m)",
+                  "move them apart or reduce team.radius")
+
+
+def _close_pairs(pos: np.ndarray, r: float) -> list[tuple[int, int]]:
+    """Pairs ``(i, k)``, ``i < k``, of points within ``r`` (a superset: the caller decides
+    with its own exact test), in lexicographic order.
+
+    All pairs for small teams; a KD-tree above 64 robots, so 1,000 robots cost
+    milliseconds instead of the half million Python distance evaluations of the double loop.
+    """
+    n = len(pos)
+    if n <= 64 or not np.all(np.isfinite(pos)):
+        return [(i, k) for i in range(n) for k in range(i + 1, n)]
+    from scipy.spatial import cKDTree
+
+    # 1e-9 relative slack: the tree's distance and the caller's may round differently.
+    return sorted(cKDTree(pos).query_pairs(r * (1.0 + 1e-9)))
 
 
 # -- formations --------------------------------------------------------------------
@@ -313,9 +328,10 @@ def _formation(c: _Checker, f: Formation, path: str, n: int | None) -> None:
     if not f.pairs:
         c.add(f"{path}.distances", "empty", "list at least one pair [i, k, Δ]")
         return
-    good = []          # indices m of pairs that are sound
+    fast = _pairs_sound(f.pairs, n)
+    good = list(range(len(f.pairs))) if fast else []  # indices m of pairs that are sound
     seen: dict[tuple[int, int], int] = {}
-    for m, p in enumerate(f.pairs):
+    for m, p in enumerate(() if fast else f.pairs):
         loc = f"{rows}[{m + 1}]"
         if not _seq(p) or len(p) != 2:
             c.add(loc, f"expected a pair (i, k), got {_show(p)}", "give each pair as (i, k) with 0-based robots")
@@ -347,10 +363,12 @@ def _formation(c: _Checker, f: Formation, path: str, n: int | None) -> None:
             c.add(f"{path}.{what}", f"{len(vals)} {what} for {len(f.pairs)} pairs",
                   f"give one {what[:-1]} per pair, in the order of the pairs")
             lengths_ok = False
-    if f.shape is not None:
-        _shape(c, f, path, n, good)
+    shape_ok = f.shape is not None and _shape(c, f, path, n)
+    if f.edges is not None:
+        _edge_rule(c, f, path, n, shape_ok and fast)
     values_ok = True
-    for m in good if lengths_ok else ():
+    # The per-pair loop only runs to name the problems; a sound formation skips it.
+    for m in good if lengths_ok and not (fast and _values_sound(f)) else ():
         i, k = f.pairs[m]
         d, w = f.distances[m], f.weights[m]
         if f.shape is None:
@@ -370,7 +388,62 @@ def _formation(c: _Checker, f: Formation, path: str, n: int | None) -> None:
         _realisable(c, f, path, n)
 
 
-def _shape(c: _Checker, f: Formation, path: str, n: int | None, good) -> bool:
+def _pairs_sound(pairs, n: int | None) -> bool:
+    """Whether every pair is ``(i, k)`` of plain ints, ``0 ≤ i < k < n``, none twice.
+
+    O(E) and vectorised: the per-pair checks of :func:`_formation` are only needed to
+    name what is wrong, and cost ≈ 10 µs a pair (half a second for 1,000 robots' pairs).
+    """
+    if n is None or not all(type(p) is tuple and len(p) == 2 and type(p[0]) is int and type(p[1]) is int
+                            for p in pairs):
+        return False
+    a = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    if not (np.all(a[:, 0] >= 0) and np.all(a[:, 0] < a[:, 1]) and np.all(a[:, 1] < n)):
+        return False
+    return len(np.unique(a[:, 0] * n + a[:, 1])) == len(a)
+
+
+def _values_sound(f: Formation) -> bool:
+    """Whether distances (when they are the formation's own) are finite and > 0 and the
+    weights finite and ≥ 0, all plain numbers (vectorised, like :func:`_pairs_sound`)."""
+    def plain(vals):
+        return all(type(x) is float or type(x) is int for x in vals)
+
+    if not plain(f.weights) or (f.shape is None and not plain(f.distances)):
+        return False
+    w = np.asarray(f.weights, dtype=float)
+    if not (np.all(np.isfinite(w)) and np.all(w >= 0)):
+        return False
+    d = np.asarray(f.distances, dtype=float)
+    return f.shape is not None or bool(np.all(np.isfinite(d)) and np.all(d > 0))
+
+
+def _edge_rule(c: _Checker, f: Formation, path: str, n: int | None, compare: bool) -> None:
+    """``Formation.edges``: a known rule, with a shape, K ≤ N − 1, and (``compare``) the
+    pairs exactly that rule's edges of the shape."""
+    fix = 'use edges = "all", "delaunay" or "knn:K" with an integer K ≥ 1 (or list the pairs)'
+    try:
+        kind, kk = geometry.parse_edge_rule(f.edges)
+    except ValueError as exc:
+        c.add(f"{path}.edges", str(exc), fix)
+        return
+    if f.shape is None:
+        c.add(f"{path}.edges", f"edges = {f.edges!r} is only used with `shape`",
+              "give the formation a shape (a named shape or a list of [x, y]), or drop `edges`")
+        return
+    if kind == "knn" and n is not None and kk > n - 1:
+        c.add(f"{path}.edges", f"{f.edges!r}: each robot has only {n - 1} other robots",
+              f"use K ≤ {n - 1}, or edges = \"all\"")
+        return
+    if compare:
+        want = geometry.shape_edges(np.asarray(f.shape, dtype=float), f.edges)
+        have = np.array(f.pairs, dtype=np.int64).reshape(-1, 2)
+        if want.shape != have.shape or not np.array_equal(want, have):
+            c.add(f"{path}.edges", f"the {len(have)} pairs are not the {len(want)} {f.edges!r} edges of the shape",
+                  f"build them with hybridform.model.geometry.shape_edges(shape, {f.edges!r}), or set edges=None")
+
+
+def _shape(c: _Checker, f: Formation, path: str, n: int | None) -> bool:
     s = f.shape
     if not _seq(s):
         c.add(f"{path}.shape", f"expected a list of [x, y], got {_show(s)}", "give one (x, y) per robot")
@@ -383,9 +456,20 @@ def _shape(c: _Checker, f: Formation, path: str, n: int | None, good) -> bool:
         ok = c.vector(pt, f"{path}.shape[{m + 1}]", 2) and ok
     if not ok:
         return False
-    for m in good:
-        i, k = f.pairs[m]
-        if i < len(s) and k < len(s) and tuple(s[i]) == tuple(s[k]):
+    # Any two robots on one point, constrained or not: their bodies would overlap in
+    # formation, and a sparse edge rule could otherwise hide the pair.
+    pts = np.asarray(s, dtype=float).reshape(-1, 2)
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    same = np.all(pts[order[1:]] == pts[order[:-1]], axis=1)
+    first = {}
+    for j in np.flatnonzero(same):
+        a, b = int(order[j]), int(order[j + 1])
+        first.setdefault(a, a)
+        first[b] = first[a]
+    for b in sorted(first):
+        a = first[b]
+        if a != b:
+            i, k = min(a, b), max(a, b)
             c.add(f"{path}.shape", f"robots {i + 1} and {k + 1} share the point {tuple(s[i])}",
                   "give every robot its own point")
             ok = False

@@ -1,8 +1,14 @@
-"""Plane geometry of formations: named shapes, realisability and rigidity (numpy only).
+"""Plane geometry of formations: named shapes, their edge sets, realisability and rigidity.
 
 Nothing here is symbolic: these are the checks a user wants *before* simulating —
 can this distance set be drawn in the plane at all, and does it pin the shape down
 (infinitesimal rigidity), or can the formation flex or fold?
+
+Everything scales to thousands of robots: edge sets of shapes (:func:`shape_edges`) are
+O(N log N), realisability of shapes, trees and complete graphs is decided without a
+numerical search, and :func:`rigidity` uses sparse linear algebra above
+:data:`DENSE_RIGIDITY_MAX` robots. numpy and scipy only (scipy.spatial and scipy.sparse are
+imported where they are used, so loading a small all-pairs model never pays for them).
 
 Conventions: positions ``(N, 2)``; pairs ``(i, k)`` 0-based with ``i < k``.
 """
@@ -19,6 +25,9 @@ __all__ = [
     "NAMED_SHAPES",
     "named_shape",
     "pairwise_pairs",
+    "EDGE_RULES",
+    "parse_edge_rule",
+    "shape_edges",
     "distances_of",
     "triangle_defect",
     "realise",
@@ -91,6 +100,132 @@ def named_shape(kind: str, n: int, spacing: float = 1.0) -> np.ndarray:
 def pairwise_pairs(n: int) -> list[tuple[int, int]]:
     """All unordered pairs of ``n`` robots, ``(i, k)`` with ``i < k``."""
     return list(itertools.combinations(range(n), 2))
+
+
+#: Spellings of a formation's ``edges`` rule (besides an explicit list of pairs).
+EDGE_RULES = ("all", "delaunay", "knn:K")
+
+
+def parse_edge_rule(rule: str) -> tuple[str, int | None]:
+    """``"all"`` → ``("all", None)``, ``"delaunay"`` → ``("delaunay", None)``,
+    ``"knn:K"`` → ``("knn", K)``.
+
+    Raises
+    ------
+    ValueError
+        With a message naming the value and what was expected (the callers add the
+        field and the fix), for anything else, including ``K < 1`` and non-integer K.
+    """
+    if not isinstance(rule, str):
+        raise ValueError(f"expected one of {', '.join(map(repr, EDGE_RULES))}, got {rule!r}")
+    if rule in ("all", "delaunay"):
+        return rule, None
+    if rule.startswith("knn:"):
+        k = rule[4:]
+        # int() would accept "+3" or "٣"; only plain decimal digits are a K a user meant.
+        if not (k.isascii() and k.isdigit()):
+            raise ValueError(f"{rule!r}: K must be a positive integer, got {k!r}")
+        if int(k) < 1:
+            raise ValueError(f"{rule!r}: K must be at least 1, got {int(k)}")
+        return "knn", int(k)
+    raise ValueError(f"unknown edge rule {rule!r}")
+
+
+def _line_order(p: np.ndarray) -> np.ndarray:
+    """Indices of collinear points sorted along their line (principal direction)."""
+    c = p - p.mean(axis=0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    return np.argsort(c @ vt[0], kind="stable")
+
+
+def _sorted_pairs(i: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Unique unordered pairs ``(E, 2)``, ``i < k``, sorted lexicographically."""
+    lo, hi = np.minimum(i, k).astype(np.int64), np.maximum(i, k).astype(np.int64)
+    keep = lo != hi
+    lo, hi = lo[keep], hi[keep]
+    # One int64 key per pair: np.unique on it is several times faster than on rows.
+    base = int(hi.max()) + 1 if len(hi) else 1
+    key = np.unique(lo * base + hi)
+    return np.stack([key // base, key % base], axis=1)
+
+
+def shape_edges(points: np.ndarray, rule: str) -> np.ndarray:
+    """The constrained pairs of a formation given by target ``points`` ``(N, 2)``.
+
+    Parameters
+    ----------
+    points : array ``(N, 2)``
+        Distinct target positions [m].
+    rule : str
+        ``"all"``: every pair (N(N−1)/2 edges). ``"delaunay"``: the edges of the Delaunay
+        triangulation (``scipy.spatial.Delaunay``; at most 3N − 6 edges by Euler's formula,
+        infinitesimally rigid for points in general position because a triangulated disc
+        is). Cocircular points (the cells of a grid) have several Delaunay
+        triangulations; Qhull picks one, deterministically for given points. Collinear
+        points (a ``line`` or ``column``) have no triangulation: the rule then takes each
+        point to its next *and* its second-next point along the line, 2N − 3 edges. That
+        is as rigid as a line can be: the 1-D rank N − 1 of all pairs, and the target is
+        the only realisation up to congruence, because distances with
+        ``d(a, c) = d(a, b) + d(b, c)`` force b onto the segment ac, so the line cannot fold
+        (a plain chain could). No line is *infinitesimally* rigid in the plane.
+        ``"knn:K"``: each robot to its K nearest other target points (ties in distance
+        broken by the lower robot index), the union of those edges (between NK/2 and NK
+        edges; K ≥ N − 1 gives all pairs).
+
+    Returns
+    -------
+    ndarray of int, ``(E, 2)``
+        Pairs ``(i, k)``, 0-based, ``i < k``, sorted lexicographically.
+
+    Raises
+    ------
+    ValueError
+        For an unknown rule (see :func:`parse_edge_rule`).
+    """
+    kind, kk = parse_edge_rule(rule)
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    n = p.shape[0]
+    if kind == "all" or n <= 2 or (kind == "knn" and kk >= n - 1):
+        ii, jj = np.triu_indices(n, 1)
+        return np.stack([ii, jj], axis=1).astype(np.int64)
+    if kind == "delaunay":
+        if is_collinear(p):
+            o = _line_order(p)
+            return _sorted_pairs(np.concatenate([o[:-1], o[:-2]]), np.concatenate([o[1:], o[2:]]))
+        # heavy optional dependency (≈0.2 s to import): only sparse shape rules need it
+        from scipy.spatial import Delaunay, QhullError
+
+        try:
+            tri = Delaunay(p).simplices
+        except QhullError:
+            # Qhull's flatness test is stricter than is_collinear's 1e-9: points it calls
+            # flat get the line rule too.
+            o = _line_order(p)
+            return _sorted_pairs(np.concatenate([o[:-1], o[:-2]]), np.concatenate([o[1:], o[2:]]))
+        return _sorted_pairs(tri[:, [0, 1, 2]].ravel(), tri[:, [1, 2, 0]].ravel())
+    return _knn_edges(p, kk)
+
+
+def _knn_edges(p: np.ndarray, kk: int) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    n = p.shape[0]
+    tree = cKDTree(p)
+    # The K-th neighbour distance from the tree, then every point within it (plus a
+    # relative 1e-9 for the tree's own rounding): ties at the K-th distance are then all
+    # candidates, and the exact (distance, index) order below picks among them.
+    dk, _ = tree.query(p, k=kk + 1)
+    radius = dk[:, -1] * (1.0 + 1e-9) + 1e-300
+    balls = tree.query_ball_point(p, radius)
+    heads, tails = [], []
+    for i in range(n):
+        cand = np.asarray(balls[i], dtype=np.int64)
+        cand = cand[cand != i]
+        d = np.sqrt(np.sum((p[cand] - p[i]) ** 2, axis=1))
+        pick = cand[np.lexsort((cand, d))[:kk]]
+        heads.append(np.full(len(pick), i))
+        tails.append(pick)
+    return _sorted_pairs(np.concatenate(heads), np.concatenate(tails))
 
 
 def distances_of(points: np.ndarray, pairs) -> np.ndarray:

@@ -140,6 +140,11 @@ class Formation:
     pair_gains : tuple of (int, int, float)
         Directed gains ``(i, k, γ_ik)``, 0-based: robot i's gain on neighbour k
         (Sec. 5). Empty = not declared. Verified by ``certify``, never replaced.
+    edges : str or None
+        How ``pairs`` were chosen from ``shape``: ``"all"`` (every pair), ``"delaunay"``
+        or ``"knn:K"`` (see :func:`hybridform.model.geometry.shape_edges`); ``pairs`` must
+        then be exactly that edge set, in its order (the rules check it). ``None``: the
+        pairs were given one by one (``distances``, or a list of ``edges`` in a file).
     """
 
     name: str
@@ -151,6 +156,7 @@ class Formation:
     cost_offset: float = 0.0
     shape: tuple[tuple[float, float], ...] | None = None
     pair_gains: tuple[tuple[int, int, float], ...] = ()
+    edges: str | None = None
 
     def __post_init__(self):
         if not self.weights:
