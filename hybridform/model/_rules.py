@@ -521,7 +521,7 @@ def _realisable(c: _Checker, f: Formation, path: str, n: int) -> None:
               f"{d(a, b)}, {d(a, cc)}, {d(b, cc)} (triangle inequality)",
               "make the longest side at most the sum of the other two")
     if not real.bad_triangles and not real.realisable:
-        how = "Gram-matrix test" if real.exact else "least-squares search"
+        how = real.method
         c.add(f"{path}.distances",
               f"the distance set cannot be realised in the plane ({how}: best relative "
               f"squared-distance error {real.residual:.2e} > {geometry.REALISE_RTOL:g})",

@@ -15,6 +15,7 @@ Conventions: positions ``(N, 2)``; pairs ``(i, k)`` 0-based with ``i < k``.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -33,9 +34,12 @@ __all__ = [
     "realise",
     "Realisation",
     "rigidity_matrix",
+    "rigidity_matrix_sparse",
+    "DENSE_RIGIDITY_MAX",
     "Rigidity",
     "rigidity",
     "is_collinear",
+    "line_is_locked",
 ]
 
 NAMED_SHAPES = ("line", "column", "triangle", "wedge", "diamond", "circle", "grid")
@@ -249,12 +253,13 @@ def triangle_defect(a: float, b: float, c: float) -> float:
 class Realisation:
     """Result of :func:`realise`.
 
-    ``points`` ``(N, 2)`` best configuration found; ``residual`` the largest
+    ``points`` ``(N, 2)`` best configuration found (read-only); ``residual`` the largest
     ``|‖p_i − p_k‖² − Δ²| / max Δ²`` over the pairs; ``realisable`` whether that is
     within :data:`REALISE_RTOL`; ``bad_triangles`` triples of robots whose three given
     distances violate the triangle inequality (a proof of non-realisability);
-    ``exact`` whether the verdict is a proof (complete graphs: Gram-matrix test;
-    triangle violations) rather than the outcome of a numerical search.
+    ``exact`` whether the verdict is a proof (complete graphs: Gram-matrix test; forests:
+    always realisable; triangle violations) rather than the outcome of a numerical
+    search; ``method`` names how it was decided, for messages.
     """
 
     points: np.ndarray
@@ -262,6 +267,7 @@ class Realisation:
     realisable: bool
     bad_triangles: tuple[tuple[int, int, int], ...]
     exact: bool
+    method: str = ""
 
 
 def _gram_realisation(n: int, dist: dict) -> tuple[np.ndarray, float]:
@@ -282,44 +288,127 @@ def _gram_realisation(n: int, dist: dict) -> tuple[np.ndarray, float]:
     return pts, float(rest)
 
 
+def _triangles(n: int, pairs) -> list[tuple[int, int, int]]:
+    """Every triple ``a < b < c`` whose three pairs are all constrained.
+
+    Through adjacency sets, O(E · max degree), instead of the O(N³) scan of all triples
+    (166 million for 1,000 robots).
+    """
+    adj: list[set[int]] = [set() for _ in range(n)]
+    for i, k in pairs:
+        adj[i].add(k)
+        adj[k].add(i)
+    out = []
+    for a, b in sorted(pairs):
+        for c in adj[a] & adj[b]:
+            if c > b:
+                out.append((a, b, c))
+    return sorted(out)
+
+
+def _forest(n: int, pairs) -> bool:
+    """Whether the graph has no cycle (union–find)."""
+    parent = list(range(n))
+
+    def root(v):
+        while parent[v] != v:
+            parent[v] = parent[parent[v]]
+            v = parent[v]
+        return v
+
+    for i, k in pairs:
+        a, b = root(i), root(k)
+        if a == b:
+            return False
+        parent[a] = b
+    return True
+
+
+def _place_forest(n: int, dist: dict) -> np.ndarray:
+    """A realisation of a forest's distances: each robot placed from its parent in a
+    breadth-first order, along directions stepping by the golden angle (so no three
+    robots line up by accident and the drawing reads as a tree)."""
+    adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
+    for (i, k), d in dist.items():
+        adj[i].append((k, d))
+        adj[k].append((i, d))
+    pts = np.zeros((n, 2))
+    placed = np.zeros(n, dtype=bool)
+    golden = math.pi * (3.0 - math.sqrt(5.0))
+    offset = 0.0
+    for root in range(n):
+        if placed[root]:
+            continue
+        # separate components along x: they are unconstrained relative to each other
+        pts[root] = (offset, 0.0)
+        placed[root] = True
+        queue, head = [root], 0
+        while head < len(queue):
+            v = queue[head]
+            head += 1
+            for w, d in adj[v]:
+                if not placed[w]:
+                    ang = golden * w
+                    pts[w] = pts[v] + d * np.array([math.cos(ang), math.sin(ang)])
+                    placed[w] = True
+                    queue.append(w)
+        offset = float(pts[placed, 0].max()) + 1.0
+    return pts
+
+
+def _frozen(p: np.ndarray) -> np.ndarray:
+    p = np.array(p, dtype=float)
+    p.flags.writeable = False
+    return p
+
+
 def realise(n: int, pairs, distances, *, seed: int = 0, starts: int = 8) -> Realisation:
     """Find planar positions with the given pairwise distances, or show there are none.
 
-    Complete graphs use the Gram-matrix test (exact up to :data:`REALISE_RTOL`).
-    Otherwise every fully specified triangle is checked against the triangle
-    inequality, then a least-squares search (``scipy.optimize.least_squares`` on the
-    squared-distance residuals, ``starts`` random starts) looks for a realisation.
-    A failed search is strong evidence, not a proof: ``exact`` is False then.
+    Decided without a search where a direct argument exists: every fully specified
+    triangle is checked against the triangle inequality (a violation proves there is
+    none); complete graphs use the Gram-matrix test (exact up to :data:`REALISE_RTOL`);
+    forests (no cycle, e.g. a chain or a star) are always realisable, edge by edge. Only
+    other graphs get a least-squares search (``scipy.optimize.least_squares`` on the
+    squared-distance residuals, ``starts`` random starts): a failed search is strong
+    evidence, not a proof, so ``exact`` is False then. Results are cached on the
+    arguments (``hybridform check`` asks twice: the rules, then the summary).
     """
-    pairs = [tuple(p) for p in pairs]
-    dist = {p: float(d) for p, d in zip(pairs, distances)}
+    key = (int(n), tuple((int(i), int(k)) for i, k in pairs), tuple(float(d) for d in distances))
+    return _realise_cached(*key, seed=int(seed), starts=int(starts))
+
+
+@functools.lru_cache(maxsize=16)
+def _realise_cached(n: int, pairs, distances, *, seed: int, starts: int) -> Realisation:
+    dist = dict(zip(pairs, distances))
     dmax2 = max((d * d for d in dist.values()), default=1.0)
-    bad = []
-    for a, b, c in itertools.combinations(range(n), 3):
-        if (a, b) in dist and (a, c) in dist and (b, c) in dist:
-            if triangle_defect(dist[(a, b)], dist[(a, c)], dist[(b, c)]) > REALISE_RTOL:
-                bad.append((a, b, c))
+    bad = [(a, b, c) for a, b, c in _triangles(n, pairs)
+           if triangle_defect(dist[(a, b)], dist[(a, c)], dist[(b, c)]) > REALISE_RTOL]
     complete = len(dist) == n * (n - 1) // 2
+    ii = np.array([p[0] for p in pairs], dtype=np.int64)
+    kk = np.array([p[1] for p in pairs], dtype=np.int64)
+    d2 = np.array([dist[p] ** 2 for p in pairs])
 
     def residual_of(p):
         if not pairs:
             return 0.0
-        return max(abs(np.sum((p[i] - p[k]) ** 2) - d * d) for (i, k), d in dist.items()) / dmax2
+        return float(np.max(np.abs(np.sum((p[ii] - p[kk]) ** 2, axis=1) - d2)) / dmax2)
 
+    if bad:
+        pts = np.zeros((n, 2))
+        return Realisation(_frozen(pts), residual_of(pts), False, tuple(bad), True, "triangle inequality")
     if complete and n >= 3:
         pts, _ = _gram_realisation(n, dist)
         res = residual_of(pts)
-        return Realisation(pts, res, res <= REALISE_RTOL and not bad, tuple(bad), True)
-    if not pairs:
-        return Realisation(np.zeros((n, 2)), 0.0, True, (), True)
+        return Realisation(_frozen(pts), res, res <= REALISE_RTOL, (), True, "Gram-matrix test")
+    if not pairs or _forest(n, pairs):
+        pts = _place_forest(n, dist)
+        return Realisation(_frozen(pts), residual_of(pts), True, (), True,
+                           "a forest: always realisable, placed edge by edge")
 
     # heavy optional dependency: scipy.optimize takes ≈0.3 s to import and only partial
-    # distance sets need it (``hybridform check`` of complete formations never loads it)
+    # distance sets with cycles need it (complete formations and trees never load it)
     from scipy.optimize import least_squares
-
-    ii = np.array([p[0] for p in pairs])
-    kk = np.array([p[1] for p in pairs])
-    d2 = np.array([dist[p] ** 2 for p in pairs])
 
     def fun(z):
         p = z.reshape(n, 2)
@@ -337,20 +426,28 @@ def realise(n: int, pairs, distances, *, seed: int = 0, starts: int = 8) -> Real
             best, best_res = p, res
         if best_res <= REALISE_RTOL * 1e-3:
             break
-    ok = best_res <= REALISE_RTOL and not bad
-    return Realisation(best, float(best_res), ok, tuple(bad), bool(bad))
+    ok = best_res <= REALISE_RTOL
+    return Realisation(_frozen(best), float(best_res), ok, (), False, "least-squares search")
 
 
 def rigidity_matrix(points: np.ndarray, pairs) -> np.ndarray:
-    """The rigidity matrix ``R`` ``(E, 2N)``: row e = ½ ∂(‖p_i − p_k‖²)/∂p."""
-    p = np.asarray(points, dtype=float)
+    """The rigidity matrix ``R`` ``(E, 2N)``, dense: row e = ½ ∂(‖p_i − p_k‖²)/∂p."""
+    return rigidity_matrix_sparse(points, pairs).toarray()
+
+
+def rigidity_matrix_sparse(points: np.ndarray, pairs):
+    """The rigidity matrix ``R`` ``(E, 2N)`` as a ``scipy.sparse.csr_matrix`` (4 entries a
+    row: ``p_i − p_k`` in robot i's columns, its negative in robot k's)."""
+    from scipy import sparse
+
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
     n = p.shape[0]
-    r = np.zeros((len(pairs), 2 * n))
-    for e, (i, k) in enumerate(pairs):
-        d = p[i] - p[k]
-        r[e, 2 * i:2 * i + 2] = d
-        r[e, 2 * k:2 * k + 2] = -d
-    return r
+    e = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    d = p[e[:, 0]] - p[e[:, 1]]
+    rows = np.repeat(np.arange(len(e)), 4)
+    cols = np.stack([2 * e[:, 0], 2 * e[:, 0] + 1, 2 * e[:, 1], 2 * e[:, 1] + 1], axis=1).ravel()
+    vals = np.concatenate([d, -d], axis=1).ravel()
+    return sparse.csr_matrix((vals, (rows, cols)), shape=(len(e), 2 * n))
 
 
 def is_collinear(points: np.ndarray, rtol: float = 1e-9) -> bool:
@@ -363,6 +460,25 @@ def is_collinear(points: np.ndarray, rtol: float = 1e-9) -> bool:
     return bool(s[1] <= rtol * max(s[0], 1e-300))
 
 
+
+
+#: Up to this many robots :func:`rigidity` takes the singular values of the dense rigidity
+#: matrix (exact rank at ``rtol``, ≤ 50 ms); above it, sparse methods that scale to
+#: tens of thousands of robots.
+DENSE_RIGIDITY_MAX = 150
+
+#: The sparse route's candidates for zero singular values: eigenvalues of ``RᵀR`` (or
+#: ``RRᵀ``) below ``SPARSE_CANDIDATE_RTOL · λ_max``, i.e. σ below ≈ 1e-5 σ_max. Lanczos on
+#: the squared matrix resolves eigenvalues to ≈ 1e-15 λ_max only, far too coarse for the
+#: 1e-9 threshold on σ itself, so each candidate's σ is then measured as ‖R v‖ on its
+#: eigenvector (accurate to ≈ 1e-15 σ_max) and the same ``rtol`` as the dense route decides.
+SPARSE_CANDIDATE_RTOL = 1e-10
+
+#: The sparse route counts zero eigenvalues in blocks; past this many it stops and
+#: reports an upper bound on the rank (the verdict "not rigid" is still a proof then).
+SPARSE_NULLITY_MAX = 256
+
+
 @dataclass(frozen=True)
 class Rigidity:
     """Infinitesimal rigidity of a framework.
@@ -371,7 +487,10 @@ class Rigidity:
     ``rigid`` iff equal; ``collinear`` whether the target points lie on a line (never
     infinitesimally rigid for N ≥ 3: the gradient flow converges sub-exponentially);
     ``redundant`` = E − rank (edges beyond a minimally rigid set);
-    ``flexes`` = required − rank (independent infinitesimal motions that keep distances).
+    ``flexes`` = required − rank (independent infinitesimal motions that keep distances);
+    ``method`` how the rank was found; ``rank_exact`` False when ``rank`` is only an upper
+    bound (more than :data:`SPARSE_NULLITY_MAX` zero eigenvalues on the sparse route:
+    ``rigid`` is False for certain then).
     """
 
     rank: int
@@ -380,35 +499,129 @@ class Rigidity:
     collinear: bool
     redundant: int
     flexes: int
+    method: str = "singular values of the rigidity matrix"
+    rank_exact: bool = True
 
     def explain(self) -> str:
         if self.rigid:
             kind = "minimally rigid" if self.redundant == 0 else f"rigid, {self.redundant} redundant pair(s)"
             return f"infinitesimally rigid (rank {self.rank} = 2N-3; {kind}): locally exponential convergence"
+        rank = f"rank {self.rank}" if self.rank_exact else f"rank at most {self.rank}"
         why = ("the target is collinear: a straight line is never infinitesimally rigid in the plane, "
                "so the gradient flow converges sub-exponentially near it"
                if self.collinear else
-               f"{self.flexes} independent flex(es): the distances do not pin the shape down, "
-               "it can bend or fold while V stays 0")
-        return f"not infinitesimally rigid (rank {self.rank} < 2N-3 = {self.required}): {why}"
+               f"{self.flexes}{'' if self.rank_exact else ' or more'} independent flex(es): the distances do not "
+               "pin the shape down, it can bend or fold while V stays 0")
+        return f"not infinitesimally rigid ({rank} < 2N-3 = {self.required}): {why}"
 
 
 def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9) -> Rigidity:
     """Infinitesimal rigidity of ``(points, pairs)`` by the rank of the rigidity matrix.
 
-    The numerical rank uses singular values above ``rtol`` times the largest — the
-    rigidity matrix is built from coordinates of order the formation size, so 1e-9 sits
-    far above round-off (~1e-15) and far below any geometric near-degeneracy a user
-    would call rigid.
+    The rank is numerical, *at the target points*, not generic: a Laman count or pebble
+    game would call a triangulated line rigid, yet no collinear framework is
+    infinitesimally rigid, and it is the rank at the target that decides whether the
+    formation flow converges exponentially there. Three routes, all giving the rank:
+
+    * up to :data:`DENSE_RIGIDITY_MAX` robots, the singular values of the dense
+      ``(E, 2N)`` matrix above ``rtol`` times the largest. The matrix is built from
+      coordinates of order the formation size, so 1e-9 sits far above round-off
+      (~1e-15) and far below any geometric near-degeneracy a user would call rigid;
+    * collinear targets: rank N − (number of connected components), exactly (every row
+      is a multiple of the line's direction, so R has the rank of the graph's incidence
+      matrix);
+    * otherwise sparse: the zero eigenvalues of the smaller of ``RᵀR`` ``(2N, 2N)`` and
+      ``RRᵀ`` ``(E, E)`` (so what is counted is flexes plus 3 for braced graphs, redundant
+      edges for sparse ones — few either way), found by shift-invert Lanczos
+      (``scipy.sparse.linalg.eigsh`` on a sparse LU) in blocks of 8, 16, … up to
+      :data:`SPARSE_NULLITY_MAX` eigenvalues below :data:`SPARSE_CANDIDATE_RTOL`, whose
+      singular values are then measured directly (``‖R v‖``) against the same ``rtol``.
     """
-    p = np.asarray(points, dtype=float)
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
     n = p.shape[0]
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     required = max(2 * n - 3, 0) if n >= 2 else 0
-    r = rigidity_matrix(p, pairs)
-    if r.size:
-        s = np.linalg.svd(r, compute_uv=False)
-        rank = int(np.sum(s > rtol * max(s[0], 1e-300)))
-    else:
-        rank = 0
     col = n >= 3 and is_collinear(p)
-    return Rigidity(rank, required, rank == required, col, len(pairs) - rank, required - rank)
+
+    def result(rank, method, exact=True):
+        return Rigidity(rank, required, rank == required and exact, col, len(pairs) - rank, required - rank,
+                        method, exact)
+
+    if len(pairs) == 0:
+        return result(0, "no pairs")
+    if n <= DENSE_RIGIDITY_MAX:
+        s = np.linalg.svd(rigidity_matrix(p, pairs), compute_uv=False)
+        return result(int(np.sum(s > rtol * max(s[0], 1e-300))), "singular values of the rigidity matrix")
+    from scipy import sparse
+    from scipy.sparse.csgraph import connected_components
+
+    if col:
+        adj = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        comps, _ = connected_components(adj, directed=False)
+        return result(n - comps, "collinear target: rank N - components of the graph")
+    r = rigidity_matrix_sparse(p, pairs)
+    gram_of_rows = len(pairs) <= 2 * n
+    a = (r @ r.T) if gram_of_rows else (r.T @ r)
+    zeros, exact = _count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol)
+    # a is (E, E) or (2N, 2N); either way its zero eigenvalues are dim − rank(R)
+    return result(a.shape[0] - zeros, "sparse: shift-invert Lanczos on R's Gram matrix, σ = |R v| re-measured",
+                  exact)
+
+
+def _count_zero_singular_values(r, a, rtol: float) -> tuple[int, bool]:
+    """How many singular values of ``r`` are ``≤ rtol · σ_max``, with ``a = rᵀr`` sparse, and
+    whether that count is exact (False: at least that many, :data:`SPARSE_NULLITY_MAX`)."""
+    from scipy.sparse.linalg import eigsh
+
+    dim = a.shape[0]
+    rng = np.random.default_rng(0)  # fixed start vectors: the same verdict every run
+    if a.nnz == 0:
+        return dim, True
+    if dim <= 400 or a.nnz > 0.05 * dim * dim:
+        # small or nearly dense (e.g. all pairs of 1,000 robots): dense eigenvalues, then
+        # σ re-measured on the eigenvectors as below
+        w, v = np.linalg.eigh(a.toarray())
+        lam = float(w[-1])
+    else:
+        lam = float(eigsh(a, k=1, which="LA", return_eigenvectors=False, v0=rng.standard_normal(dim))[0])
+        # Shift a little below 0 so A + sI is non-singular; the eigenvalues nearest −s are
+        # the smallest. s = 1e-6 λ keeps the factorisation's condition number ≈ 1e6.
+        k = 8
+        while True:
+            k = min(k, dim - 1)
+            w, v = eigsh(a, k=k, sigma=-1e-6 * lam, which="LM", v0=rng.standard_normal(dim))
+            if np.sum(w <= SPARSE_CANDIDATE_RTOL * lam) < k or k >= min(SPARSE_NULLITY_MAX, dim - 1):
+                break
+            k *= 2
+    cand = w <= SPARSE_CANDIDATE_RTOL * lam
+    if not np.any(cand):
+        return 0, True
+    basis, _ = np.linalg.qr(v[:, cand])
+    sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
+    zeros = int(np.sum(sig <= rtol * math.sqrt(lam)))
+    exact = dim <= 400 or a.nnz > 0.05 * dim * dim or int(np.sum(cand)) < min(SPARSE_NULLITY_MAX, dim - 1)
+    return zeros, bool(exact or zeros < int(np.sum(cand)))
+
+
+def line_is_locked(points: np.ndarray, pairs) -> bool:
+    """Whether the distances of collinear ``points`` over ``pairs`` force a straight line.
+
+    A sufficient test, O(E): true when the pairs contain, in the order along the line,
+    every consecutive pair and either every second-neighbour pair (each triple then has
+    ``d(a, c) = d(a, b) + d(b, c)``, which puts b on the segment ac: the
+    :func:`shape_edges` ``"delaunay"`` rule for lines) or the end-to-end pair (the chain's
+    length then equals the ends' distance). A chain alone can fold at every joint.
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    n = p.shape[0]
+    if n <= 2:
+        return True
+    have = {(min(int(i), int(k)), max(int(i), int(k))) for i, k in pairs}
+    o = [int(v) for v in _line_order(p)]
+
+    def has(a, b):
+        return (min(a, b), max(a, b)) in have
+
+    if not all(has(o[j], o[j + 1]) for j in range(n - 1)):
+        return False
+    return has(o[0], o[-1]) or all(has(o[j], o[j + 2]) for j in range(n - 2))

@@ -16,7 +16,11 @@ import numpy as np
 from hybridform.model import geometry
 from hybridform.model.spec import Formation, Model
 
-__all__ = ["FormationSummary", "ModelSummary", "summarise"]
+__all__ = ["FormationSummary", "ModelSummary", "summarise", "PAIRS_SHOWN"]
+
+#: How many pairs (and unconstrained robots) :meth:`ModelSummary.text` lists per formation;
+#: the rest are counted. A thousand-robot team has thousands of pairs: nobody reads them.
+PAIRS_SHOWN = 40
 
 
 @dataclass(frozen=True)
@@ -49,10 +53,13 @@ class ModelSummary:
         lines.append(f"  formations ({len(self.formations)}, declaration order = tie-break order):")
         for fs in self.formations:
             f = m.formation(fs.name)
-            lines.append(f"    {fs.name}: {len(fs.pairs)} constrained pairs, gain γ = {f.gain:g}, "
+            rule = "" if f.edges is None else f' (edges = "{f.edges}")'
+            lines.append(f"    {fs.name}: {len(fs.pairs)} constrained pairs{rule}, gain γ = {f.gain:g}, "
                          f"G(V) = {f.cost_scale:g}·V" + (f" + {f.cost_offset:g}" if f.cost_offset else ""))
-            pairs = ", ".join(f"{i}-{k}: {d:.4g}" + (f" (τ {w:g})" if w != 1.0 else "") for i, k, d, w in fs.pairs)
-            lines.append(f"      pairs Δ: {pairs}")
+            shown = fs.pairs[:PAIRS_SHOWN]
+            pairs = ", ".join(f"{i}-{k}: {d:.4g}" + (f" (τ {w:g})" if w != 1.0 else "") for i, k, d, w in shown)
+            more = f", ... and {len(fs.pairs) - len(shown)} more" if len(fs.pairs) > len(shown) else ""
+            lines.append(f"      pairs Δ: {pairs}{more}")
             real = "realisable" if fs.realisable else "NOT realisable"
             lines.append(f"      {real} in the plane ({fs.realisation_method}, max relative error {fs.residual:.1e})")
             lines.append(f"      {fs.rigidity.explain()}")
@@ -84,22 +91,27 @@ class ModelSummary:
 
 def _summarise_formation(f: Formation, n: int) -> FormationSummary:
     warnings = []
+    complete = len(f.pairs) == n * (n - 1) // 2
     if f.shape is not None:
+        # a formation given by a shape is realised by the shape itself: no search
         pts = np.asarray(f.shape, dtype=float)
         method, residual, ok = "given as a shape", 0.0, True
     else:
         real = geometry.realise(n, f.pairs, f.distances)
-        pts, residual, ok = real.points, real.residual, real.realisable
-        method = "Gram-matrix test" if len(f.pairs) == n * (n - 1) // 2 else "least-squares realisation"
-    involved = sorted({i for p in f.pairs for i in p})
-    if len(involved) < n:
-        free = [i + 1 for i in range(n) if i not in involved]
-        warnings.append(f"robot(s) {free} take part in no pair: the formation does not constrain them")
+        pts, residual, ok, method = real.points, real.residual, real.realisable, real.method
+    involved = np.zeros(n, dtype=bool)
+    involved[np.asarray(f.pairs, dtype=np.int64).ravel()] = True
+    if not involved.all():
+        free = [int(i) + 1 for i in np.flatnonzero(~involved)]
+        more = f" and {len(free) - PAIRS_SHOWN} more" if len(free) > PAIRS_SHOWN else ""
+        warnings.append(f"robot(s) {free[:PAIRS_SHOWN]}{more} take part in no pair: the formation does not "
+                        "constrain them")
     rig = geometry.rigidity(pts, f.pairs)
     if rig.collinear:
         warnings.append("collinear target: never infinitesimally rigid, expect slow (sub-exponential) convergence")
-        if len(f.pairs) < n * (n - 1) // 2:
-            warnings.append("a line given only by some distances can fold: add the end-to-end distances")
+        if not complete and not geometry.line_is_locked(pts, f.pairs):
+            warnings.append("a line given only by some distances can fold: add the end-to-end distances "
+                            "(or use edges = \"delaunay\", which adds each robot's second neighbour)")
     elif not rig.rigid:
         warnings.append("flexible target: V = 0 on a continuum of shapes, the formation can bend or fold")
     pairs = tuple((i + 1, k + 1, d, w) for (i, k), d, w in zip(f.pairs, f.distances, f.weights))
