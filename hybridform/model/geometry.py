@@ -562,22 +562,23 @@ def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9) -> Rigidity:
     r = rigidity_matrix_sparse(p, pairs)
     gram_of_rows = len(pairs) <= 2 * n
     a = (r @ r.T) if gram_of_rows else (r.T @ r)
-    zeros, exact = _count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol)
+    zeros, exact, how = _count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol)
     # a is (E, E) or (2N, 2N); either way its zero eigenvalues are dim − rank(R)
-    return result(a.shape[0] - zeros, "sparse: shift-invert Lanczos on R's Gram matrix, σ = |R v| re-measured",
-                  exact)
+    return result(a.shape[0] - zeros, f"sparse: {how} of R's Gram matrix, σ = |R v| re-measured", exact)
 
 
-def _count_zero_singular_values(r, a, rtol: float) -> tuple[int, bool]:
-    """How many singular values of ``r`` are ``≤ rtol · σ_max``, with ``a = rᵀr`` sparse, and
-    whether that count is exact (False: at least that many, :data:`SPARSE_NULLITY_MAX`)."""
+def _count_zero_singular_values(r, a, rtol: float) -> tuple[int, bool, str]:
+    """How many singular values of ``r`` are ``≤ rtol · σ_max``, with ``a = rᵀr`` sparse,
+    whether that count is exact (False: at least that many, :data:`SPARSE_NULLITY_MAX`),
+    and how the candidates were found."""
     from scipy.sparse.linalg import eigsh
 
     dim = a.shape[0]
     rng = np.random.default_rng(0)  # fixed start vectors: the same verdict every run
     if a.nnz == 0:
-        return dim, True
-    if dim <= 400 or a.nnz > 0.05 * dim * dim:
+        return dim, True, "no entries"
+    dense = dim <= 400 or a.nnz > 0.05 * dim * dim
+    if dense:
         # small or nearly dense (e.g. all pairs of 1,000 robots): dense eigenvalues, then
         # σ re-measured on the eigenvectors as below
         w, v = np.linalg.eigh(a.toarray())
@@ -594,13 +595,14 @@ def _count_zero_singular_values(r, a, rtol: float) -> tuple[int, bool]:
                 break
             k *= 2
     cand = w <= SPARSE_CANDIDATE_RTOL * lam
+    how = "dense eigenvalues" if dense else "shift-invert Lanczos"
     if not np.any(cand):
-        return 0, True
+        return 0, True, how
     basis, _ = np.linalg.qr(v[:, cand])
     sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
     zeros = int(np.sum(sig <= rtol * math.sqrt(lam)))
-    exact = dim <= 400 or a.nnz > 0.05 * dim * dim or int(np.sum(cand)) < min(SPARSE_NULLITY_MAX, dim - 1)
-    return zeros, bool(exact or zeros < int(np.sum(cand)))
+    exact = dense or int(np.sum(cand)) < min(SPARSE_NULLITY_MAX, dim - 1)
+    return zeros, bool(exact or zeros < int(np.sum(cand))), how
 
 
 def line_is_locked(points: np.ndarray, pairs) -> bool:
