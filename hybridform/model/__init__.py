@@ -6,7 +6,7 @@ from a file or built in Python) the same rules, listing every problem at once.
 :mod:`~hybridform.model.geometry` decides realisability and rigidity of formations;
 :func:`summarise` is what ``hybridform check`` prints.
 
-Contract: this stage is plain data and numpy/scipy.linalg only — it never imports CasADi,
+Contract: this stage is plain data and numpy/scipy only — it never imports CasADi,
 cvxpy or Clarabel (an import-linter contract in ``pyproject.toml`` keeps it so).
 """
 
