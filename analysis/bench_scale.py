@@ -14,7 +14,8 @@ the compiled loop per simulated second, steps, switches, peak resident memory of
 process and the library's size. Beside them, the unrolled engine's figures measured on
 this machine before the kernel engine (commit d10d24f; gcc time of the first run /
 cached wall) where they exist. Ends with the fitted slope of log(cached wall) against
-log N per family.
+log N per family, and of the loop's time per step (the step count itself changes with
+the scenario's stiffness as the team grows).
 
 Usage::
 
@@ -81,9 +82,9 @@ def _case(family: str, n: int, t_final: float, repeats: int, cache: str, first: 
     return out
 
 
-def _slope(rows) -> float:
+def _slope(rows, y=lambda r: r["wall_s"]) -> float:
     xs = [math.log(r["n"]) for r in rows]
-    ys = [math.log(r["wall_s"]) for r in rows]
+    ys = [math.log(y(r)) for r in rows]
     mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
     return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sum((x - mx) ** 2 for x in xs)
 
@@ -126,7 +127,8 @@ def main(argv=None) -> int:
     for fam in ("si", "uni"):
         sub = [r for r in rows if r["family"] == fam]
         if len(sub) >= 2:
-            print(f"{fam}: fitted slope of log(cached wall) against log N = {_slope(sub):.2f}")
+            print(f"{fam}: fitted slope of log(cached wall) against log N = {_slope(sub):.2f}; "
+                  f"of log(loop time per step) = {_slope(sub, lambda r: r['loop_s'] / r['steps']):.2f}")
     if args.out:
         path = Path(args.out)
         path.parent.mkdir(parents=True, exist_ok=True)
