@@ -184,7 +184,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.write:
         for name, text in (("rally1000_spacings.toml", strip_text(1000, t_final=10.0)),
-                           ("passage200_unicycles.toml", passage_text(200, t_final=30.0))):
+                           ("passage200_unicycles.toml", passage_text(200, t_final=15.0))):
             path = ROOT / "models" / name
             tmp = path.with_suffix(".tmp")
             tmp.write_text(text)
