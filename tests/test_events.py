@@ -115,18 +115,12 @@ def _output_grid(rate, t_final):
     return g[g <= t_final]
 
 
-@pytest.mark.parametrize("delta", [
-    1e-9,
-    -1e-6,
-    pytest.param(-1e-9, marks=pytest.mark.xfail(strict=True, reason=(
-        "output rows are placed with the interpolant's root, not the polished one: a switch "
-        "within ≈3e-8 s before an output instant writes the row at that instant in the old mode "
-        "first, then the two event rows at an earlier time (t decreases; measured for "
-        "delta in [-3e-8, -1e-15])"))),
-])
+@pytest.mark.parametrize("delta", [1e-9, -1e-6, -3e-8, -1e-9, -1e-12, -1e-15])
 def test_switch_next_to_an_output_instant(delta):
     """Nothing is sampled, so rows are written every 1/20 s from the interpolant. The switch is
-    placed `delta` from the output instant 0.35 s by the closed form (:func:`_switch_at`).
+    placed `delta` from the output instant 0.35 s by the closed form (:func:`_switch_at`);
+    deltas in [−3e-8, −1e-15] once wrote the grid row in the old mode after the switch's
+    rows (rows were placed with the interpolant's root, before it was polished).
     Reference: t* = 0.35 + delta (1e-9 s); the rows must be the 20 Hz grid plus two rows at
     t*, in order (the Trajectory contract)."""
     t_star = 0.35 + delta
@@ -149,17 +143,16 @@ def _sampling_grid(dt, t_final):
 
 @pytest.mark.parametrize("extra, dt", [
     pytest.param(_SENSING, 0.05, id="range-mask-20Hz"),
-    pytest.param(_SONAR, 0.025, id="sonar-40Hz", marks=pytest.mark.xfail(strict=True, reason=(
-        "a switch whose root lies within a few ulp below a sampling instant is landed exactly on "
-        "it; the sampling row is then written as well, so that time appears three times "
-        "(modes a, b, b) instead of twice (measured: 8 of 41 roots spaced 1 ulp around 0.35 s)"))),
+    pytest.param(_SONAR, 0.025, id="sonar-40Hz"),
 ])
 def test_switch_at_a_sampling_instant(extra, dt):
     """Held quantities (range mask; sonar that sees nothing) leave the flow unchanged: the
     logistic closed form holds, and 0.35 s is a sampling instant (7·0.05, 14·0.025). The
     root is swept over 41 values spaced one ulp around it, so that it falls on either side
-    of, and onto, the instant. Reference: each switch at its closed-form time (1e-9 s); one
-    row per sampling instant, two at the switch, in order."""
+    of, and onto, the instant (a root a few ulp below it is landed on the instant itself:
+    the sample is then taken there and the switch's two rows are that instant's rows; they
+    once made it appear three times). Reference: each switch at its closed-form time
+    (1e-9 s); one row per sampling instant, two at the switch, in order."""
     t_final = 0.6
     grid = _sampling_grid(dt, t_final)
     assert np.min(np.abs(grid - 0.35)) <= math.ulp(0.35)  # premise: 0.35 s is a sampling instant (to 1 ulp)

@@ -321,17 +321,19 @@ radius = 0.2
 
 
 def test_two_crossings_inside_one_step_are_found_by_the_sub_point_check():
-    """With output_rate = 1 Hz the steps grow to 1 s (the flow is nearly constant), so the
-    clearance goes − and back + inside a single step. The sign check at 4 sub-points per
-    step finds it; contact at x = 5.5 − sqrt(0.05) (speed 1 − O(ε²/r²) ≈ 1 − 1.3e-7, so
-    t = x within 1e-5 s). With a single check per step (event_subdivisions = 1) the same
-    dip is missed — the documented limit of any sampled sign check."""
+    """With output_rate = 1 Hz the steps grow to 1 s and more (the flow is nearly constant),
+    so the clearance goes − and back + inside a single step. The sign check at 4 sub-points
+    per step finds it; contact at x = 5.5 − sqrt(0.05) (speed 1 − O(ε²/r²) ≈ 1 − 1.3e-7, so
+    t = x within 1e-5 s). With a single check per step (event_subdivisions = 1) no
+    sub-point falls inside the dip: the extremum check (the clearance's rate changes sign
+    inside the step) finds it, at the same time."""
     x_hit = 5.5 - math.sqrt(0.3 ** 2 - 0.25 ** 2)
     tr = hf.simulate(_grazing_model(), t_final=8.0, output_rate=1.0)
     assert tr.termination is Termination.COLLISION
     assert abs(tr.t[-1] - x_hit) < 1e-5
     tr1 = hf.simulate(_grazing_model(), t_final=8.0, output_rate=1.0, event_subdivisions=1)
-    assert tr1.termination is Termination.FINAL_TIME  # missed: both crossings in one step
+    assert tr1.termination is Termination.COLLISION
+    assert abs(tr1.t[-1] - x_hit) < 1e-5
 
 
 @pytest.mark.slow
@@ -374,7 +376,7 @@ stop_radius = 0.5
 def test_long_runs_drain_the_output_buffer():
     """More rows than the 4096-row C buffer: the run is resumed and nothing is lost — one
     row per 1/20 s on the grid plus two per switch (t_final = 250 s → 5001 + 2 rows)."""
-    tr = hf.simulate(_two_robot_model(t_final=250.0))
+    tr = hf.simulate(_two_robot_model(t_final=250.0), stop_at_rest=False)  # at rest from t ≈ 2.6 s on
     assert len(tr.events) == 1
     assert len(tr.t) == 5001 + 2
     grid = tr.t[np.isin(np.arange(len(tr.t)), np.flatnonzero(tr.t == tr.events[0].t), invert=True)]

@@ -28,8 +28,9 @@ import enum
 __all__ = ["ABI_VERSION", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget", "TimedFunction",
            "EventColumn", "ENUMS", "header"]
 
-ABI_VERSION = 2
-"""Version of the C interface (1 was the positional interface before it was generated)."""
+ABI_VERSION = 3
+"""Version of the C interface (1 was the positional interface before it was generated; 3 added
+the tie tolerance, the rest termination and the guard-rate counter)."""
 
 
 class Option(enum.IntEnum):
@@ -53,6 +54,8 @@ class Option(enum.IntEnum):
     HAS_GOAL = 15
     SAMPLED_CONTROL = 16
     METHOD = 17  # a Method
+    TIE_RTOL = 18  # costs equal within this fraction of their magnitude are a tie, not a crossing
+    CONVERGE = 19  # 1: end a run at rest (no event ahead) with Status.CONVERGED
 
 
 class Status(enum.IntEnum):
@@ -65,6 +68,7 @@ class Status(enum.IntEnum):
     COLLISION = 4
     FAIL = 5  # integration failure (the FailKind says which)
     LIMIT = 6  # step or event limit (the FailKind says which)
+    CONVERGED = 7  # at rest within tolerance, no event ahead before t_final
     BUFFER = 100  # not a termination: an output buffer is full, call again
 
 
@@ -84,6 +88,7 @@ class Counter(enum.IntEnum):
     MODE = 10
     H = 11  # next step size [s]
     EVENT_EVALUATIONS = 12  # evaluations of the event vector
+    RATE_EVALUATIONS = 13  # evaluations of the guard rates (hf_gdot) by the event search
 
 
 class FailKind(enum.IntEnum):

@@ -58,12 +58,14 @@ __all__ = ["simulate"]
 
 _TERM = {Status.FINAL: Termination.FINAL_TIME, Status.GOAL: Termination.GOAL_REACHED,
          Status.CHATTER: Termination.CHATTERING, Status.COLLISION: Termination.COLLISION,
-         Status.FAIL: Termination.INTEGRATION_FAILURE, Status.LIMIT: Termination.STEP_LIMIT}
+         Status.FAIL: Termination.INTEGRATION_FAILURE, Status.LIMIT: Termination.STEP_LIMIT,
+         Status.CONVERGED: Termination.CONVERGED}
 _METHODS = {"dopri5": Method.DOPRI5, "dop853": Method.DOP853}
 # the run's counters, as named in Trajectory.stats
 _STATS = {"steps": Counter.STEPS, "rejected_steps": Counter.REJECTED_STEPS,
           "rhs_evaluations": Counter.RHS_EVALUATIONS, "switches": Counter.SWITCHES, "samples": Counter.SAMPLES,
-          "root_iterations": Counter.ROOT_ITERATIONS, "event_evaluations": Counter.EVENT_EVALUATIONS}
+          "root_iterations": Counter.ROOT_ITERATIONS, "event_evaluations": Counter.EVENT_EVALUATIONS,
+          "rate_evaluations": Counter.RATE_EVALUATIONS}
 _BUF_ROWS = 4096
 _BUF_EVENTS = 512
 
@@ -79,6 +81,9 @@ def simulate(
     method: str = "dop853",
     event_subdivisions: int = 4,
     output_rate: float = 20.0,
+    tie_rtol: float = 1e-12,
+    stop_at_rest: bool = True,
+    max_rows: int = 1_000_000,
     chunks: int = 20,
     progress: Callable[[float, float], None] | None = None,
 ) -> Trajectory:
@@ -129,7 +134,8 @@ def simulate(
     atol = float(sim.atol if atol is None else atol)
     max_steps = int(sim.max_steps if max_steps is None else max_steps)
     max_events = int(sim.max_events if max_events is None else max_events)
-    _check_options(tf, rtol, atol, max_steps, max_events, event_subdivisions, output_rate, chunks)
+    _check_options(tf, rtol, atol, max_steps, max_events, event_subdivisions, output_rate, chunks, tie_rtol,
+                   max_rows)
     if method not in _METHODS:
         raise SimulationError(f"method = {method!r}: use one of {', '.join(map(repr, _METHODS))}")
     wall0 = time.perf_counter()
@@ -145,23 +151,24 @@ def simulate(
     out_dt = 1.0 / output_rate
     # continuous sonar needs no option: the generated flow evaluates the ring itself
     opts = {Option.RTOL: rtol, Option.ATOL: atol, Option.H0: min(1e-2, sample_dt),
-            Option.HMAX: sample_dt if hold else out_dt, Option.T_FINAL: tf, Option.SAMPLE_DT: sample_dt,
+            Option.HMAX: sample_dt if hold else math.inf, Option.T_FINAL: tf, Option.SAMPLE_DT: sample_dt,
             Option.OUT_DT: out_dt, Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell,
             Option.CHATTER_WINDOW: sw.chatter_window, Option.CHATTER_COUNT: sw.chatter_count,
             Option.MAX_STEPS: max_steps, Option.MAX_EVENTS: max_events, Option.NSUB: event_subdivisions,
             Option.HOLD: float(hold), Option.HAS_GOAL: float(model.goal is not None),
-            Option.SAMPLED_CONTROL: float(sampled_control), Option.METHOD: float(_METHODS[method])}
+            Option.SAMPLED_CONTROL: float(sampled_control), Option.METHOD: float(_METHODS[method]),
+            Option.TIE_RTOL: tie_rtol, Option.CONVERGE: float(stop_at_rest)}
     lib = eng.lib
     ctx = eng.new(opts, _dynamics.parameters(model).values)
     try:
         held0 = np.ascontiguousarray(np.concatenate([eng.eval(ctx, "sample", z0)[0], np.zeros(2 * lay.n)]))
         g0 = eng.eval(ctx, "costs", z0)[0]
-        mode0 = int(np.argmin(g0))  # first minimum = declaration order
+        mode0 = _initial_mode(g0, tie_rtol)
         P = ctypes.POINTER(ctypes.c_double)
         lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), mode0, held0.ctypes.data_as(P))
         _check_point(model, eng, ctx, z0, held0, g0, mode0)
         run0 = time.perf_counter()
-        status_code, ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress)
+        status_code, ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress, max_rows)
         run_s = time.perf_counter() - run0
         stats = {k: int(lib.hf_get(ctx, c)) for k, c in _STATS.items()}
         fail_kind = FailKind(int(lib.hf_get(ctx, Counter.FAIL_KIND)))
@@ -193,7 +200,15 @@ def _law(model: Model) -> str:
     return "single_integrator" if t.dynamics is Dynamics.SINGLE_INTEGRATOR else t.law.value
 
 
-def _check_options(tf, rtol, atol, max_steps, max_events, nsub, output_rate, chunks) -> None:
+def _initial_mode(g0: np.ndarray, tie_rtol: float) -> int:
+    """The first formation (declaration order) whose cost ties with the least one: within
+    ``tie_rtol`` of their magnitude, as the stepper's ties (``csrc/events.c``)."""
+    gmin = float(np.min(g0))
+    return int(np.flatnonzero(g0 <= gmin + tie_rtol * np.maximum(np.abs(g0), abs(gmin)))[0])
+
+
+def _check_options(tf, rtol, atol, max_steps, max_events, nsub, output_rate, chunks, tie_rtol=0.0,
+                   max_rows=2) -> None:
     bad = []
     if not (math.isfinite(tf) and tf > 0):
         bad.append(f"t_final = {tf!r} must be a positive finite time [s]")
@@ -209,6 +224,10 @@ def _check_options(tf, rtol, atol, max_steps, max_events, nsub, output_rate, chu
         bad.append(f"output_rate = {output_rate!r} must be a positive rate [Hz]")
     if chunks < 1:
         bad.append(f"chunks = {chunks!r} must be ≥ 1")
+    if not (0.0 <= tie_rtol < 1e-3):
+        bad.append(f"tie_rtol = {tie_rtol!r} must lie in [0, 1e-3) (a fraction of the costs' magnitude)")
+    if max_rows < 2:
+        bad.append(f"max_rows = {max_rows!r} must be ≥ 2")
     if bad:
         raise SimulationError("; ".join(bad))
 
@@ -225,7 +244,18 @@ def _check_point(model, eng, ctx, z0, held0, g0, mode0) -> None:
                                   "check team.initial (robots on the goal or on top of each other?)")
 
 
-def _run(lib, ctx, lay, tf, chunks, progress):
+def _thin(t: np.ndarray, z: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every second stored row, keeping the first and last rows and both rows of every
+    event (two rows at one time): bounded memory on long horizons, older rows sparser."""
+    keep = np.zeros(len(t), dtype=bool)
+    keep[::2] = True
+    keep[0] = keep[-1] = True
+    same = np.flatnonzero(np.diff(t) == 0)
+    keep[same] = keep[same + 1] = True
+    return t[keep], z[keep], m[keep]
+
+
+def _run(lib, ctx, lay, tf, chunks, progress, max_rows=1_000_000):
     P = ctypes.POINTER(ctypes.c_double)
     PI = ctypes.POINTER(ctypes.c_int)
     ot = np.empty(_BUF_ROWS)
@@ -234,6 +264,7 @@ def _run(lib, ctx, lay, tf, chunks, progress):
     ev = np.empty((_BUF_EVENTS, len(EventColumn)))
     on, evn = ctypes.c_int(0), ctypes.c_int(0)
     T, Z, Mo, E = [], [], [], []
+    stored = 0
     status = Status.RUNNING
     for c in range(1, chunks + 1):
         t_stop = tf if c == chunks else tf * c / chunks
@@ -245,6 +276,12 @@ def _run(lib, ctx, lay, tf, chunks, progress):
                 T.append(ot[:k].copy())
                 Z.append(oz[:k].copy())
                 Mo.append(om[:k].copy())
+                stored += k
+                while stored > max_rows:  # thin what is stored (rarely: it halves the rows)
+                    t1, z1, m1 = _thin(np.concatenate(T), np.concatenate(Z), np.concatenate(Mo))
+                    T, Z, Mo, stored = [t1], [z1], [m1], len(t1)
+                    if stored > max_rows and len(t1) == len(_thin(t1, z1, m1)[0]):
+                        break  # only event rows are left: they are never dropped
             if ke:
                 E.append(ev[:ke].copy())
             if status != Status.BUFFER:

@@ -30,6 +30,7 @@ class Termination(enum.Enum):
     COLLISION = "collision: a body overlaps an obstacle or another robot"
     INTEGRATION_FAILURE = "integration failure"
     STEP_LIMIT = "step or event limit reached"
+    CONVERGED = "converged: at rest within tolerance, no event ahead"
 
     @property
     def key(self) -> str:

@@ -7,28 +7,65 @@
  *                every guard is 1 while the dwell time after a switch runs (disarmed);
  *   e[M + i]     body clearance i (hf_clear): a collision when it fires;
  *   e[M + nc]    the goal function (hf_goal), when the model has a goal.
- * Direction. An event fires when its function goes from >= 0 to < 0 (never the other
- * way; a function that starts negative has to come back to >= 0 first).
+ * Ties. Costs within tau_jk = tie_rtol * max(|G_j|, |G_k|) of each other are a tie, not a
+ * crossing (tie_rtol: HF_OPT_TIE_RTOL, 1e-12 by default in Python): a guard fires only
+ * when it goes below -tau (its tie band), and ties go to the earlier declaration (the
+ * initial mode is the first formation within the band of the least cost; see the
+ * target rule below). Clearances and the goal have no band (tau = 0).
+ * Direction. An event fires when its function goes from >= -tau to < -tau (never the
+ * other way; a function that starts below its band has to come back first). The time
+ * of the event is the root of e itself (e = 0) when e >= 0 at the start of the
+ * sub-interval searched, else the instant e leaves the band (e = -tau): that only happens
+ * when the last sub-point fell inside the lower half of the band, and the time is then
+ * late by at most the time e takes to cross that half (tau / |de/dt|).
  * Sign checks inside a step. After every accepted step, e is evaluated at nsub equally
  * spaced points theta = s/nsub, s = 1..nsub, of the step (dense output; the step end is
- * the exact step state). The first sub-interval [theta_a, theta_b] in which some e
- * goes from >= 0 to < 0 is the one searched; so two crossings in one step are both seen
- * unless they fall between the same two sub-points (a guard that goes - and back +
- * between two sub-points is missed: raise nsub for very fast guards).
- * Earliest first. Inside that sub-interval every bracketed function is located; the
- * smallest root wins (equal roots: the lowest index, i.e. guards before clearances
- * before the goal, guards in declaration order).
+ * the exact step state), together with the rates de/dt there: guards from the compiled
+ * cost rates (hf_gdot along the current flow), clearances and the goal from a one-sided
+ * difference quotient on the dense output (HF_FD_DTHETA).
+ * Extremum checks inside a step. In a sub-interval where an armed event function stays
+ * in or above its band at both sub-points but its rate goes from < 0 to > 0, the interior
+ * minimum is located (Illinois on the rate, dense output, to HF_EXTREMUM_TOL in theta) and
+ * e is tested there: on the dense output, and, when the dense value comes within
+ * HF_NEAR_FRAC of zero relative to the sub-points, on an exact step to that instant. If e
+ * is below its band there, the first crossing, in [sub-point, minimum], is the event.
+ * What is guaranteed: an event function that, between two consecutive sub-points, has a
+ * single interior minimum (de/dt changes sign once, from - to +, and is resolved at the
+ * sub-points: above the tie band for guards, above HF_FD_NOISE of e for the others) and
+ * goes below its band there by more than the integration error of the state there, is
+ * found, however short the dip (dips of 1 us and depth 1e-9 on steps of 0.05 s are found,
+ * tests/test_events.py). What cannot be: several minima between two sub-points (only the
+ * one Illinois converges to is tested: raise nsub), a dip shallower than the state's error
+ * (it may not exist in the exact flow either), or a dip so narrow that its rate is rounding
+ * noise at the sub-points (a flat function with a spike; for clearances and the goal also
+ * dips narrower than about 1e2 HF_FD_DTHETA of a step, where the difference quotient spans them).
+ * Earliest first. Inside the first sub-interval with an event every event there is
+ * located; the smallest root wins (equal roots: the lowest index, i.e. guards before
+ * clearances before the goal, guards in declaration order). The winner is then polished
+ * (below), and if another armed event function is already beyond its band at the exact
+ * landing state, it crossed first (two roots closer than the dense output's error, e.g.
+ * 1e-9 s apart under DOP853's cubic interpolant): that one is located and polished
+ * instead (land), until no other event precedes the landing.
  * Illinois refinement (locate). The root is bracketed on the dense output by the
  * Illinois variant of regula falsi until the bracket is a few ulp of t wide; the
- * returned end is the one with e < 0.
+ * returned end is the one with e < 0. When only an exact step showed the dip (above), the
+ * same search runs on exact steps.
  * Newton polish (refine). The dense output of DOP853 is a cubic and that of DOPRI5 of
  * order 4, while a step itself has the method's order and is error-controlled, so the
  * root is then polished by Newton iterations on exact steps from the step start
  * (measured: 6e-10 s event error from the interpolant alone on a smooth problem, 2e-11
- * after), keeping an exact-step bracket [lo, hi] with e(lo) >= 0 > e(hi).
+ * after), keeping an exact-step bracket [lo, hi] with e(lo) >= 0 > e(hi). The slope of a
+ * guard is its compiled rate; that of a clearance or the goal a dense-output secant.
  * Landing side. The state after the event is an exact-step state with e < 0 (the far
  * side of the surface), within a few ulp of t of the root. Only when no exact step
  * could be placed beyond the surface does the state come from the dense output.
+ * Target. At the landing, the candidates are the guard that fired, every armed guard
+ * within its tie band of zero, and every guard that reaches its band within
+ * HF_SIMULTANEOUS (1e-12 s) at its current rate: simultaneous crossings. The least cost
+ * among them wins; candidates tied with it are resolved by their own flows (the first
+ * in declaration order whose cost stays least among them under its own flow, else the
+ * first in declaration order). So three guards crossing at once make one switch, never
+ * a zero-length mode (choose_target).
  * No re-trigger. Because the state lands where the fired guard h_jk < 0, the reverse
  * guard h_kj = -h_jk + 2 hysteresis of the new mode starts strictly positive, so it
  * cannot fire at once. If the landing had to fall back to the dense state, a reverse
@@ -63,6 +100,22 @@
  * 2^40 tolerances (~1e-3 of the step): geometric growth reaches the far side in few
  * steps, the cap keeps a nudge from jumping across a second root. */
 #define HF_REFINE_NUDGE_MAXDOUBLE 40
+/* Simultaneous crossings: guards reaching their band within this time [s] of the landing
+ * (plus a few ulp of t) are one switch to the least cost among them. */
+#define HF_SIMULTANEOUS 1e-12
+/* Theta tolerance of the interior-minimum search: the value at the minimum is
+ * insensitive to its place (quadratic), so 1e-13 of a step is far more than enough. */
+#define HF_EXTREMUM_TOL 1e-13
+/* A dense-output minimum within this fraction of the smaller sub-point value from zero
+ * is checked on an exact step (the dense output of DOP853 is only a cubic). */
+#define HF_NEAR_FRAC 1e-3
+/* Theta step of the difference quotient that gives the rates of clearances and the goal:
+ * small enough not to span a short dip (1e-8 of a step), large enough that the quotient of
+ * values rounded to 1e-16 is resolved to ~1e-8 relative. */
+#define HF_FD_DTHETA 1e-8
+/* Rate changes of a clearance or the goal over a sub-interval below this fraction of the
+ * function's values are difference-quotient noise (HF_FD_DTHETA), not an extremum. */
+#define HF_FD_NOISE 1e-7
 
 /* event vector at state z, in the current mode */
 static void f_events(hf_ctx *c, const double *z, double *e) {
@@ -70,8 +123,11 @@ static void f_events(hf_ctx *c, const double *z, double *e) {
     c->nevf++;
     HF_ARGS(c, z); c->res[0] = c->G;
     hf_costs(c->arg, c->res, c->iw, c->w, 0);
-    for (j = 0; j < M; j++)
-        e[j] = (j == c->mode || c->in_dwell) ? 1.0 : c->G[j] - c->G[c->mode] + c->hyst;
+    for (j = 0; j < M; j++) {
+        int off = j == c->mode || c->in_dwell;
+        e[j] = off ? 1.0 : c->G[j] - c->G[c->mode] + c->hyst;
+        c->tau[j] = off ? 0.0 : c->tie_rtol * fmax(fabs(c->G[j]), fabs(c->G[c->mode]));
+    }
     HF_ARGS(c, z); c->res[0] = e + M;
     hf_clear(c->arg, c->res, c->iw, c->w, 0);
     if (c->has_goal) {
@@ -80,8 +136,52 @@ static void f_events(hf_ctx *c, const double *z, double *e) {
     }
 }
 
-/* Illinois on the dense output for event index q between theta a (e>=0) and b (e<0) */
-static double locate(hf_ctx *c, int q, double a, double fa, double b, double fb, double h) {
+/* cost rates dG/dt at state z along the flow of the held vector p, into c->gd: the one
+ * place the event search calls the generated hf_gdot. f_rates: the guard rates
+ * r[k] = dG_k/dt - dG_mode/dt of h_mode,k along the current flow (0 for the current mode
+ * and while the guards are disarmed). */
+static void f_gdot(hf_ctx *c, const double *z) {
+    HF_ARGS(c, z); c->res[0] = c->gd;
+    hf_gdot(c->arg, c->res, c->iw, c->w, 0);
+    c->ngdot++;
+}
+
+static void f_rates(hf_ctx *c, const double *z, double *r) {
+    int k;
+    f_gdot(c, z);
+    for (k = 0; k < c->M; k++) r[k] = (k == c->mode || c->in_dwell) ? 0.0 : c->gd[k] - c->gd[c->mode];
+}
+
+/* rates of the non-guard event functions (clearances, goal) at dense theta th, where
+ * their values are e: a one-sided difference on the dense output (no compiled rate) */
+static void fd_rates(hf_ctx *c, double th, const double *e, double h, double *r) {
+    int q;
+    double d = th >= HF_FD_DTHETA ? -HF_FD_DTHETA : HF_FD_DTHETA;
+    if (c->ne == c->M) return;
+    rk_dense(&c->rk, th + d, c->yloc); f_events(c, c->yloc, c->eloc);
+    for (q = c->M; q < c->ne; q++) r[q] = (c->eloc[q] - e[q]) / (d * h);
+}
+
+/* the rate of event q at dense theta th (state y there) */
+static double rate_at(hf_ctx *c, int q, double th, const double *y, double h) {
+    if (q < c->M) { f_rates(c, y, c->rloc); return c->rloc[q]; }
+    f_events(c, y, c->efd);
+    fd_rates(c, th, c->efd, h, c->rloc);
+    return c->rloc[q];
+}
+
+/* event function q at theta th of the step: dense output, or an exact step from the step
+ * start (which overwrites the pair's y1 and stages, see find_event) */
+static double e_at(hf_ctx *c, int q, double th, double h, int exact) {
+    if (exact) { rk_step(&c->rk, th * h); f_events(c, c->rk.y1, c->eloc); }
+    else { rk_dense(&c->rk, th, c->yloc); f_events(c, c->yloc, c->eloc); }
+    return c->eloc[q];
+}
+
+/* Illinois for event index q, on e_q + off, between theta a (e + off >= 0) and b (< 0):
+ * on the dense output, or on exact steps when the dense output does not show the sign
+ * change the exact steps show (exact = 1) */
+static double locate(hf_ctx *c, int q, double off, double a, double fa, double b, double fb, double h, int exact) {
     int it, side = 0;
     /* 1e-300: the tolerance is never zero */
     double tol = HF_LOCATE_TOL * (fabs(c->t) + fabs(h)) / fabs(h) + 1e-300;
@@ -89,9 +189,7 @@ static double locate(hf_ctx *c, int q, double a, double fa, double b, double fb,
         double m = (fb != fa) ? b - fb * (b - a) / (fb - fa) : 0.5 * (a + b);
         double fm;
         if (!(m > a && m < b)) m = 0.5 * (a + b);
-        rk_dense(&c->rk, m, c->yloc);
-        f_events(c, c->yloc, c->eloc);
-        fm = c->eloc[q];
+        fm = e_at(c, q, m, h, exact) + off;
         if (fm < 0) { b = m; fb = fm; if (side == -1) fa *= HF_ILLINOIS_FACTOR; side = -1; }
         else { a = m; fa = fm; if (side == 1) fb *= HF_ILLINOIS_FACTOR; side = 1; }
         c->nroot++;
@@ -99,52 +197,107 @@ static double locate(hf_ctx *c, int q, double a, double fa, double b, double fb,
     return b;
 }
 
-/* The sign checks of the step just taken (size h, dense output prepared): returns the
- * index of the earliest event and writes its dense-output theta to *th, or returns -1
- * (*th = 2). Leaves c->ecur at the last sub-point checked (the step end when nothing
- * fired). */
-static int find_event(hf_ctx *c, double h, double *th) {
-    int q, s, found_q = -1;
-    double th_a = 0.0, found_th = 2.0; /* 2: beyond any theta of the step */
+/* Illinois on the rate of event q between theta a (rate ra < 0) and b (rb > 0): the
+ * interior minimum of e_q, to HF_EXTREMUM_TOL in theta */
+static double locate_min(hf_ctx *c, int q, double a, double ra, double b, double rb, double h) {
+    int it, side = 0;
+    for (it = 0; it < HF_LOCATE_MAXIT && (b - a) > HF_EXTREMUM_TOL; it++) {
+        double m = (rb != ra) ? b - rb * (b - a) / (rb - ra) : 0.5 * (a + b);
+        double rm;
+        if (!(m > a && m < b)) m = 0.5 * (a + b);
+        rk_dense(&c->rk, m, c->yloc);
+        rm = rate_at(c, q, m, c->yloc, h);
+        if (rm > 0) { b = m; rb = rm; if (side == -1) ra *= HF_ILLINOIS_FACTOR; side = -1; }
+        else { a = m; ra = rm; if (side == 1) rb *= HF_ILLINOIS_FACTOR; side = 1; }
+        c->nroot++;
+    }
+    return 0.5 * (a + b);
+}
+
+/* tie band of event q at the last f_events: tie_rtol * max(|G_q|, |G_mode|) for a guard, 0 else */
+#define HF_TAU(c, q) ((q) < (c)->M ? (c)->tau[q] : 0.0)
+
+/* The sign checks and extremum checks of the step just taken (size h, dense output
+ * prepared): returns the index of the earliest event, writes its dense-output theta to
+ * *th and the offset of its located function (0, or the tie band: see the contract) to
+ * *off, or returns -1 (*th = 2). Leaves c->ecur / c->rcur at the last sub-point checked
+ * (the step end when nothing fired); c->th_sub_a is the start of the sub-interval searched. */
+static int find_event(hf_ctx *c, double h, double *th, double *off) {
+    int q, s, found_q = -1, clobbered = 0;
+    double th_a = 0.0, found_th = 2.0, found_off = 0.0; /* 2: beyond any theta of the step */
+    double dt_sub = fabs(h) / c->nsub;
+    if (!c->rate_ok) { f_rates(c, c->z, c->rprev); fd_rates(c, 0.0, c->eprev, h, c->rprev); c->rate_ok = 1; }
     memcpy(c->emid, c->eprev, sizeof(double) * c->ne);
+    memcpy(c->rmid, c->rprev, sizeof(double) * c->ne);
     for (s = 1; s <= c->nsub && found_q < 0; s++) {
         double th_b = (double)s / c->nsub;
         if (s == c->nsub) memcpy(c->rk.ytmp, c->rk.y1, sizeof(double) * c->nz);
         else rk_dense(&c->rk, th_b, c->rk.ytmp);
-        f_events(c, c->rk.ytmp, c->ecur);
+        memcpy(c->yb, c->rk.ytmp, sizeof(double) * c->nz); /* ytmp is a stage buffer of exact steps */
+        f_events(c, c->yb, c->ecur);
+        memcpy(c->taub, c->tau, sizeof(double) * c->M);
+        f_rates(c, c->yb, c->rcur);
+        fd_rates(c, th_b, c->ecur, h, c->rcur);
         for (q = 0; q < c->ne; q++) {
-            if (c->emid[q] >= 0 && c->ecur[q] < 0) {
-                double r = locate(c, q, th_a, c->emid[q], th_b, c->ecur[q], h);
-                if (r < found_th) { found_th = r; found_q = q; }
+            double tau = q < c->M ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], r = 2.0, o;
+            if (ea < -tau || (q < c->M && (q == c->mode || c->in_dwell))) continue; /* not armed */
+            o = ea >= 0 ? 0.0 : tau;
+            if (eb < -tau) {
+                r = locate(c, q, o, th_a, ea + o, th_b, eb + o, h, 0);
+            } else if (c->rmid[q] < 0 && c->rcur[q] > 0
+                       && (fabs(c->rmid[q]) + fabs(c->rcur[q])) * dt_sub
+                          > (q < c->M ? tau : HF_FD_NOISE * (fabs(ea) + fabs(eb)))) {
+                /* an interior minimum: is e below the band there? */
+                double tm = locate_min(c, q, th_a, c->rmid[q], th_b, c->rcur[q], h);
+                double em = e_at(c, q, tm, h, 0), tau_m = HF_TAU(c, q);
+                int exact = 0;
+                if (!(em < -tau_m) && em < HF_NEAR_FRAC * fmin(ea + tau, eb + tau)) {
+                    /* the dense output comes near zero: ask an exact step */
+                    em = e_at(c, q, tm, h, 1); tau_m = HF_TAU(c, q);
+                    exact = clobbered = 1;
+                }
+                if (em < -tau_m) r = locate(c, q, o, th_a, ea + o, tm, em + o, h, exact);
             }
+            if (r < found_th) { found_th = r; found_q = q; found_off = o; }
         }
-        if (found_q < 0) { memcpy(c->emid, c->ecur, sizeof(double) * c->ne); th_a = th_b; }
+        if (found_q < 0) {
+            memcpy(c->emid, c->ecur, sizeof(double) * c->ne);
+            memcpy(c->rmid, c->rcur, sizeof(double) * c->ne);
+            th_a = th_b;
+        }
     }
-    *th = found_th;
+    if (found_q < 0 && clobbered) rk_step(&c->rk, h); /* the step end and its stages again (bitwise) */
+    c->th_sub_a = th_a;
+    *th = found_th; *off = found_off;
     return found_q;
 }
 
 /* Refine the dense-output root th of event q with exact steps of size th*h from the
  * step start (Newton with the dense output's slope). Leaves the landing state, with
  * e_q < 0, in c->rk.y1 and returns its theta. */
-static double refine(hf_ctx *c, int q, double th, double h) {
+static double refine(hf_ctx *c, int q, double th, double off, double h) {
     int it;
     double d = HF_REFINE_DTHETA, slope, e = 0, step;
     double lo = -1.0, hi = 2.0; /* exact-step bracket: e(lo) >= 0, e(hi) < 0; outside [0, 1]: not found yet */
     double tol = HF_REFINE_TOL * (fabs(c->t) + fabs(h)) / fabs(h); /* a few ulp of t, in theta units */
     double a0 = th - d < 0 ? 0 : th - d, b0 = th + d > 1 ? 1 : th + d;
-    rk_dense(&c->rk, a0, c->yloc); f_events(c, c->yloc, c->eloc); slope = c->eloc[q];
-    rk_dense(&c->rk, b0, c->yloc); f_events(c, c->yloc, c->eloc); slope = (c->eloc[q] - slope) / (b0 - a0);
+    if (q < c->M) { /* a guard: the compiled rate at the dense root (no secant across a short dip) */
+        rk_dense(&c->rk, th, c->yloc); slope = rate_at(c, q, th, c->yloc, h) * h;
+    } else {
+        rk_dense(&c->rk, a0, c->yloc); f_events(c, c->yloc, c->eloc); slope = c->eloc[q];
+        rk_dense(&c->rk, b0, c->yloc); f_events(c, c->yloc, c->eloc); slope = (c->eloc[q] - slope) / (b0 - a0);
+    }
     if (!(slope < 0) || !isfinite(slope)) slope = -INFINITY; /* no Newton: keep the dense root */
     for (it = 0; it < HF_REFINE_MAXIT; it++) {
         rk_step(&c->rk, th * h);
         f_events(c, c->rk.y1, c->eloc);
-        e = c->eloc[q];
+        e = c->eloc[q] + off;
         c->nroot++;
 #ifdef HF_DEBUG
         fprintf(stderr, "refine it=%d th=%.17g e=%.3g slope=%.3g\n", it, th, e, slope);
 #endif
-        if (e < 0) { if (th < hi) hi = th; } else if (th > lo) lo = th;
+        /* lo only left of hi: beyond a short dip e is >= 0 again, and that is not the bracket */
+        if (e < 0) { if (th < hi) hi = th; } else if (th > lo && th < hi) lo = th;
         if (hi <= 1.0 && lo >= 0.0 && hi - lo <= HF_REFINE_BRACKET * tol) break;
         step = -e / slope;
         if (e < 0 && fabs(step) <= tol) break;
@@ -161,4 +314,81 @@ static double refine(hf_ctx *c, int q, double th, double h) {
     }
     if (hi != th || e >= 0) rk_step(&c->rk, hi * h);
     return hi;
+}
+
+/* Refine the event q found at dense theta th (offset off) and land beyond it; then make
+ * sure it was the earliest: if another armed event is already beyond its band at the
+ * (exact) landing state, it crossed first, so it is located in [th_sub_a, landing] and
+ * refined instead (at most ne rounds, each landing strictly earlier). This is what makes
+ * the earliest of two crossings closer than the dense output's error win. Returns the
+ * landing theta (state in c->rk.y1) and the event in *qp. */
+static double land(hf_ctx *c, int *qp, double th, double off, double h) {
+    int q = *qp, it, q2, M = c->M;
+    double thl = refine(c, q, th, off, h), a = c->th_sub_a;
+    for (it = 0; it < c->ne; it++) {
+        int best = -1;
+        double o = 0.0, tau = 0.0, ea, eb, r, r2;
+        memcpy(c->yland, c->rk.y1, sizeof(double) * c->nz);
+        f_events(c, c->yland, c->eland);
+        for (q2 = 0; q2 < c->ne && best < 0; q2++) {
+            tau = HF_TAU(c, q2);
+            if (q2 == q || c->emid[q2] < -HF_TAU(c, q2) || (q2 < M && (q2 == c->mode || c->in_dwell))) continue;
+            if (c->eland[q2] < -tau) best = q2;
+        }
+        if (best < 0) break;
+        ea = c->emid[best];
+        o = ea >= 0 ? 0.0 : tau;
+        eb = c->eland[best];
+        if (e_at(c, best, thl, h, 0) + o < 0) /* the dense output shows it: locate there */
+            r = locate(c, best, o, a, ea + o, thl, c->eloc[best] + o, h, 0);
+        else
+            r = locate(c, best, o, a, ea + o, thl, eb + o, h, 1);
+        r2 = refine(c, best, r, o, h);
+        if (!(r2 < thl)) { /* the same instant to rounding: keep the first landing */
+            memcpy(c->rk.y1, c->yland, sizeof(double) * c->nz);
+            break;
+        }
+        q = best; thl = r2;
+    }
+    *qp = q;
+    return thl;
+}
+
+/* The target of a switch from the current mode at the landing state c->z, with c->eprev
+ * = f_events(c->z) (so c->G and c->tau are the landing's). Candidates: the guard that
+ * fired, every armed guard within its tie band of zero, and every guard that reaches its
+ * band within HF_SIMULTANEOUS at its rate along the current flow. The lowest cost among
+ * them wins; candidates whose costs tie with it (tie band) are resolved by their own
+ * flows: the first in declaration order whose cost stays lowest among them under its own
+ * flow (rates equal within tie_rtol count as equal), else the first in declaration order.
+ * So simultaneous crossings make one switch, and not a zero-length mode. */
+static int choose_target(hf_ctx *c, int fired) {
+    int k, m, M = c->M, j = c->mode, best = -1, n = 0;
+    double dt = HF_SIMULTANEOUS + HF_LOCATE_TOL * fabs(c->t), gmin = INFINITY;
+    const double *e = c->eprev;
+    f_rates(c, c->z, c->rloc);
+    for (k = 0; k < M; k++) {
+        c->cand[k] = k != j && (k == fired || e[k] <= c->tau[k] || e[k] + fmin(0.0, c->rloc[k]) * dt <= c->tau[k]);
+        if (c->cand[k] && c->G[k] < gmin) gmin = c->G[k];
+    }
+    for (k = 0; k < M; k++) {
+        if (c->cand[k] && c->G[k] > gmin + c->tie_rtol * fmax(fabs(c->G[k]), fabs(gmin))) c->cand[k] = 0;
+        if (c->cand[k]) { n++; if (best < 0) best = k; }
+    }
+    if (n <= 1) return best >= 0 ? best : fired;
+    /* several tied: the first that stays lowest under its own flow */
+    memcpy(c->psave, c->p, sizeof(double) * c->np);
+    for (k = 0; k < M; k++) {
+        int ok = 1;
+        if (!c->cand[k]) continue;
+        for (m = 0; m < M; m++) c->p[m] = (m == k) ? 1.0 : 0.0;
+        if (c->sampled_ctrl) f_control(c, c->z);
+        f_gdot(c, c->z);
+        for (m = 0; m < M && ok; m++)
+            if (c->cand[m] && m != k && c->gd[k] > c->gd[m] + c->tie_rtol * fmax(fabs(c->gd[k]), fabs(c->gd[m])))
+                ok = 0;
+        memcpy(c->p, c->psave, sizeof(double) * c->np);
+        if (ok) return k;
+    }
+    return best;
 }

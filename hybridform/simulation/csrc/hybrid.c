@@ -27,15 +27,19 @@
 /* A step that would end within 1% before a sampling instant (or dwell end, t_final) is
  * stretched to hit it, instead of leaving a sliver step that costs a full step. */
 #define HF_STRETCH 1.01
-/* Output rows one pass of the loop can write, with margin: dense-output rows (hmax <=
- * out_dt keeps them to 2 per step), two at a switch, one at a sample, one at the end. */
-#define HF_ROWS_PER_PASS(nsub) (2 * (nsub) + 8)
-/* Rows kept free while writing dense-output rows, for the switch rows that may follow. */
+/* Rows kept free while writing dense-output rows (any number per step: the step is not
+ * capped at the output interval), for the rows one pass writes besides them: two at a
+ * switch, one at a sample, one at the end, with margin. */
 #define HF_ROWS_RESERVE 8
 /* Event rows one pass can write (one switch or one terminal event), with margin. */
 #define HF_EVENTS_PER_PASS 2
 /* Guard rates of up to this many modes fit on the stack; more go to the heap. */
 #define HF_GDOT_STACK 64
+/* Rest (at_rest): a flow below this many error tolerances per second. A converged flow
+ * cannot be slower than the errors each step admits feed back into it: at rtol = atol =
+ * 1e-12 the converged Fig. 1 triangle moves at 2-5e-12 /s (2-3 tolerances per second),
+ * so one tolerance per second would never be met; ten is still 1e-11 /s there. */
+#define HF_REST_FACTOR 10.0
 /* Chattering needs at least two switches in the window (also the ring's smallest size). */
 #define HF_CHATTER_MIN_COUNT 2
 
@@ -94,6 +98,8 @@ hf_ctx *hf_new(const double *o) {
     c->hyst = o[HF_OPT_HYSTERESIS]; c->dwell = o[HF_OPT_MIN_DWELL]; c->chat_win = o[HF_OPT_CHATTER_WINDOW];
     c->chat_count = (long)o[HF_OPT_CHATTER_COUNT]; c->max_steps = (long)o[HF_OPT_MAX_STEPS];
     c->max_events = (long)o[HF_OPT_MAX_EVENTS]; c->nsub = (int)o[HF_OPT_NSUB]; c->hold = o[HF_OPT_HOLD] != 0.0;
+    c->tie_rtol = o[HF_OPT_TIE_RTOL]; c->converge = o[HF_OPT_CONVERGE] != 0.0;
+    c->pend_ev = -1;
     if (c->nsub < 1) c->nsub = 1;
     if (c->chat_count < HF_CHATTER_MIN_COUNT) c->chat_count = HF_CHATTER_MIN_COUNT;
     grow(&a, &r, &i, &w, hf_rhs_work);
@@ -122,10 +128,21 @@ hf_ctx *hf_new(const double *o) {
     c->yloc = (double *)calloc(c->nz, sizeof(double));
     c->eloc = (double *)calloc(c->ne, sizeof(double));
     c->hist = (double *)calloc(c->chat_count, sizeof(double));
+    {   /* event-search work; never a 0-byte request */
+        size_t ne = (size_t)c->ne + 1, M = (size_t)c->M + 1, nz = (size_t)c->nz + 1, np = (size_t)c->np + 1;
+        c->tau = (double *)calloc(M, sizeof(double)); c->taub = (double *)calloc(M, sizeof(double));
+        c->rprev = (double *)calloc(ne, sizeof(double)); c->rcur = (double *)calloc(ne, sizeof(double));
+        c->rmid = (double *)calloc(ne, sizeof(double)); c->rloc = (double *)calloc(ne, sizeof(double));
+        c->gd = (double *)calloc(M, sizeof(double)); c->yb = (double *)calloc(nz, sizeof(double));
+        c->efd = (double *)calloc(ne, sizeof(double)); c->eland = (double *)calloc(ne, sizeof(double));
+        c->yland = (double *)calloc(nz, sizeof(double)); c->psave = (double *)calloc(np, sizeof(double));
+        c->cand = (int *)calloc(M, sizeof(int));
+    }
     /* calloc of 0 bytes may return NULL: only a requested array missing is a failure */
     if (rk_setup(&c->rk) != 0 || !c->arg || !c->res || !c->iw || !c->w || (c->nz && (!c->z || !c->yloc))
         || (c->np && !c->p) || !c->prm || (c->ne && (!c->eprev || !c->ecur || !c->emid || !c->eloc))
-        || (c->M && !c->G) || !c->hist) {
+        || (c->M && !c->G) || !c->hist || !c->tau || !c->taub || !c->rprev || !c->rcur || !c->rmid
+        || !c->rloc || !c->gd || !c->yb || !c->efd || !c->eland || !c->yland || !c->psave || !c->cand) {
         hf_free(c);
         return NULL;
     }
@@ -137,6 +154,8 @@ void hf_free(hf_ctx *c) {
     free(c->arg); free(c->res); free(c->iw); free(c->w); free(c->z); free(c->p); free(c->prm);
     rk_release(&c->rk);
     free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->yloc); free(c->eloc);
+    free(c->tau); free(c->taub); free(c->rprev); free(c->rcur); free(c->rmid); free(c->rloc); free(c->gd);
+    free(c->yb); free(c->efd); free(c->eland); free(c->yland); free(c->psave); free(c->cand);
     free(c);
 }
 
@@ -163,7 +182,8 @@ int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_he
     c->k_sample = 0; c->k_out = 0; c->t_last_out = -INFINITY;
     c->in_dwell = 0; c->dwell_end = t0; c->nhist = 0;
     if (c->hold) f_sample(c, c->z);
-    c->rk.fsal_ok = 0;
+    c->rk.fsal_ok = 0; c->rate_ok = 0;
+    c->pend = 0; c->pend_ev = -1; c->pend_post = 0;
     f_events(c, c->z, c->eprev);
     /* already at the goal (no crossing will ever happen): stop at once */
     if (c->has_goal && c->eprev[c->M + c->nc] < 0) c->status = HF_STATUS_GOAL;
@@ -176,19 +196,6 @@ static void out_row(hf_ctx *c, double t, const double *z, int mode, double *ot, 
     memcpy(oz + (size_t)(*on) * c->nz, z, sizeof(double) * c->nz);
     om[*on] = mode;
     (*on)++;
-}
-
-/* target of a switch at the current state: argmin G, ties by declaration order */
-static int argmin_target(hf_ctx *c, int fired) {
-    int j, best = c->mode;
-    double gb = c->G[c->mode] - c->hyst;
-    for (j = 0; j < c->M; j++) {
-        if (j == c->mode) continue;
-        if (c->G[j] < gb || (best != c->mode && c->G[j] == gb && j < best)) { best = j; gb = c->G[j]; }
-    }
-    /* landed within rounding of the surface: the guard that fired decides */
-    if (best == c->mode && fired >= 0 && fired != c->mode) best = fired;
-    return best;
 }
 
 /* returns 1 if the run ends (chattering or the event limit) */
@@ -211,7 +218,7 @@ static int do_switch(hf_ctx *c, int target, double *ot, double *oz, int *om, int
     if (c->sampled_ctrl) f_control(c, c->z); /* the new mode's law acts from the jump on */
     out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
     c->nevents++;
-    c->rk.fsal_ok = 0;
+    c->rk.fsal_ok = 0; c->rate_ok = 0;
     c->hist[c->nhist % c->chat_count] = c->t;
     c->nhist++;
     for (m = 0; m < c->chat_count && m < c->nhist; m++)
@@ -229,9 +236,49 @@ static int do_switch(hf_ctx *c, int target, double *ot, double *oz, int *om, int
     return 0;
 }
 
+/* Write the output rows of the last accepted step (its dense output, on [pend_t, pend_t +
+ * pend_h]) on the output grid up to pend_end (inclusive when pend_incl). Returns 0 when
+ * the buffer filled first (the rest is written by the next call: the step's dense output
+ * stays valid until the next step is prepared). */
+static int flush_rows(hf_ctx *c, double *ot, double *oz, int *om, int cap, int *on) {
+    while (c->pend) {
+        double t_out = c->t0 + (double)c->k_out * c->out_dt;
+        if (t_out > c->tfinal || (c->pend_incl ? t_out > c->pend_end : t_out >= c->pend_end)) { c->pend = 0; break; }
+        if (*on + HF_ROWS_RESERVE > cap) return 0;
+        if (t_out > c->t_last_out) {
+            rk_dense(&c->rk, (t_out - c->pend_t) / c->pend_h, c->yloc);
+            out_row(c, t_out, c->yloc, c->mode, ot, oz, om, on);
+        }
+        c->k_out++;
+    }
+    return 1;
+}
+
+/* At rest within tolerance with no event ahead: every component of the flow at z is
+ * below HF_REST_FACTOR error tolerances per second (|zdot_i| <= HF_REST_FACTOR (atol +
+ * rtol |z_i|) / s), the guards are armed, and no armed event
+ * function reaches its band before t_final at its current rate (e_q + tau_q >
+ * |de_q/dt| (t_final - t), rates of the step end). The flow is k[0] (FSAL). */
+static int at_rest(hf_ctx *c) {
+    int i, q;
+    double left = c->tfinal - c->t;
+    if (!c->converge || c->in_dwell || !c->rk.fsal_ok || !c->rate_ok) return 0;
+    for (i = 0; i < c->nz; i++)
+        if (!(fabs(c->rk.k[0][i]) <= HF_REST_FACTOR * (c->atol + c->rtol * fabs(c->z[i])))) return 0;
+    for (q = 0; q < c->ne; q++) {
+        double tau = q < c->M ? c->tau[q] : 0.0;
+        if (q < c->M && q == c->mode) continue;
+        if (c->eprev[q] < -tau) continue; /* not armed: it came from below and stays (at rest) */
+        if (!(c->eprev[q] + tau > fabs(c->rprev[q]) * left)) return 0;
+    }
+    return 1;
+}
+
 /* Run until t_stop (<= tfinal), a termination, or buffers nearly full.
- * ot/oz/om: output rows (capacity cap, >= HF_ROWS_PER_PASS(nsub)); ev: event rows
- * (HF_N_EVCOL doubles each, HF_EVCOL_*), capacity evcap. Returns an HF_STATUS_*. */
+ * ot/oz/om: output rows (capacity cap, > HF_ROWS_RESERVE); ev: event rows (HF_N_EVCOL
+ * doubles each, HF_EVCOL_*), capacity evcap. Returns an HF_STATUS_*.
+ * One pass: write the rows the last step left pending, then act on what it found (an
+ * event, a sampling instant, the end of a dwell, rest, t_final), then take the next step. */
 int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, int *on,
            double *ev, int evcap, int *evn) {
     int i;
@@ -242,10 +289,61 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
     }
     if (c->status) return c->status;
     if (t_stop > c->tfinal) t_stop = c->tfinal;
-    while (c->t < t_stop) {
-        double t_next = c->tfinal, h, err, fac, t_sample = INFINITY, t_out; /* t_stop is a check-in time only: it never truncates a step */
+    for (;;) {
+        double t_next = c->tfinal, h, err, fac, t_sample = INFINITY, t_old;
         int hit = 0;
-        if (*on + HF_ROWS_PER_PASS(c->nsub) > cap || *evn + HF_EVENTS_PER_PASS > evcap) return HF_STATUS_BUFFER;
+        if (c->pend && !flush_rows(c, ot, oz, om, cap, on)) return HF_STATUS_BUFFER;
+        if (*on + HF_ROWS_RESERVE > cap || *evn + HF_EVENTS_PER_PASS > evcap) return HF_STATUS_BUFFER;
+        if (c->pend_ev >= 0) { /* the event the last step landed on */
+            int q = c->pend_ev;
+            c->pend_ev = -1;
+            if (c->pend_sample) { /* landed on a sampling instant: sample there, its rows are the switch's */
+                c->pend_sample = 0;
+                c->k_sample++;
+                f_sample(c, c->z);
+            }
+            f_events(c, c->z, c->eprev); /* fills G and the tie bands */
+            if (q >= c->M) {
+                double *row = ev + HF_N_EVCOL * (*evn);
+                out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
+                c->status = (q >= c->M + c->nc) ? HF_STATUS_GOAL : HF_STATUS_COLLISION;
+                row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = -1; row[HF_EVCOL_TARGET] = q - c->M;
+                row[HF_EVCOL_GUARD_RATE] = NAN;
+                (*evn)++;
+                return c->status;
+            }
+            if (do_switch(c, choose_target(c, q), ot, oz, om, on, ev, evn)) return c->status;
+            if (c->t >= c->tfinal) { c->status = HF_STATUS_FINAL; return c->status; }
+            continue;
+        }
+        if (c->pend_post) { /* the full step just accepted */
+            c->pend_post = 0;
+            if (c->pend_sample) {
+                c->pend_sample = 0;
+                c->k_sample++;
+                f_sample(c, c->z);
+                c->rk.fsal_ok = 0; c->rate_ok = 0;
+                out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
+            }
+            if (c->in_dwell && c->t >= c->dwell_end) {
+                int target;
+                c->in_dwell = 0; c->rate_ok = 0;
+                f_events(c, c->z, c->eprev);
+                for (i = 0, target = -1; i < c->M; i++) if (c->eprev[i] < -c->tau[i]) target = i;
+                if (target >= 0 && do_switch(c, choose_target(c, target), ot, oz, om, on, ev, evn)) return c->status;
+            }
+            if (c->t >= c->tfinal) {
+                if (c->t_last_out < c->t) out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
+                c->status = HF_STATUS_FINAL;
+                return c->status;
+            }
+            if (at_rest(c)) {
+                if (c->t_last_out < c->t) out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
+                c->status = HF_STATUS_CONVERGED;
+                return c->status;
+            }
+        }
+        if (!(c->t < t_stop)) break; /* t_stop is a check-in time only: it never truncates a step */
         if (c->nsteps + c->nrej >= c->max_steps) {
             c->status = HF_STATUS_LIMIT; c->fail_kind = HF_FAIL_STEP_LIMIT; c->fail_t = c->t; return c->status;
         }
@@ -275,43 +373,23 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
         c->nsteps++;
         fac = (err > 0) ? fmin(HF_GROW_MAX, fmax(HF_SHRINK_MIN, HF_SAFETY * pow(err, c->rk.err_exp))) : HF_GROW_MAX;
         rk_dense_prepare(&c->rk, h);
+        t_old = c->t;
         {
-            double found_th;
-            int found_q = find_event(c, h, &found_th);
-            /* dense output rows on the output grid (when nothing is held) */
-            if (!c->hold) {
-                double t_end = (found_q >= 0) ? c->t + found_th * h : c->t + h;
-                for (;;) {
-                    t_out = c->t0 + (double)c->k_out * c->out_dt;
-                    if (t_out > c->tfinal || (found_q >= 0 ? t_out >= t_end : t_out > t_end)) break;
-                    if (t_out > c->t_last_out) {
-                        rk_dense(&c->rk, (t_out - c->t) / h, c->yloc);
-                        out_row(c, t_out, c->yloc, c->mode, ot, oz, om, on);
-                    }
-                    c->k_out++;
-                    if (*on + HF_ROWS_RESERVE > cap) break;
-                }
-            }
+            double found_th, off;
+            int found_q = find_event(c, h, &found_th, &off);
             if (found_q >= 0) {
                 double te;
-                found_th = refine(c, found_q, found_th, h);
+                found_th = land(c, &found_q, found_th, off, h);
                 te = c->t + found_th * h;
+                if (hit && (found_th >= 1.0 || te > t_next)) te = t_next; /* on the instant itself */
                 memcpy(c->z, c->rk.y1, sizeof(double) * c->nz);
                 c->t = te;
-                c->rk.fsal_ok = 0;
+                c->rk.fsal_ok = 0; c->rate_ok = 0;
                 c->h = h;
-                if (found_q >= c->M) {
-                    double *row = ev + HF_N_EVCOL * (*evn);
-                    f_events(c, c->z, c->eprev);
-                    out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
-                    c->status = (found_q >= c->M + c->nc) ? HF_STATUS_GOAL : HF_STATUS_COLLISION;
-                    row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = -1; row[HF_EVCOL_TARGET] = found_q - c->M;
-                    row[HF_EVCOL_GUARD_RATE] = NAN;
-                    (*evn)++;
-                    return c->status;
-                }
-                f_events(c, c->z, c->eprev); /* fills G */
-                if (do_switch(c, argmin_target(c, found_q), ot, oz, om, on, ev, evn)) return c->status;
+                c->pend_ev = found_q;
+                c->pend_sample = hit && c->hold && te == t_sample;
+                /* rows strictly before the (polished) event time, in the old mode */
+                if (!c->hold) { c->pend = 1; c->pend_t = t_old; c->pend_h = h; c->pend_end = te; c->pend_incl = 0; }
                 continue;
             }
         }
@@ -320,26 +398,14 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
         memcpy(c->rk.k[0], c->rk.k[c->rk.klast], sizeof(double) * c->nz);
         c->t = hit ? t_next : c->t + h;
         memcpy(c->eprev, c->ecur, sizeof(double) * c->ne);
+        memcpy(c->rprev, c->rcur, sizeof(double) * c->ne);
+        memcpy(c->tau, c->taub, sizeof(double) * c->M);
+        c->rate_ok = 1;
         if (!hit) c->h = h * fac;
         else if (h * fac > c->h) c->h = fmin(h * fac, c->h * HF_GROW_MAX);
-        if (hit && c->hold && c->t == t_sample) {
-            c->k_sample++;
-            f_sample(c, c->z);
-            c->rk.fsal_ok = 0;
-            out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
-        }
-        if (c->in_dwell && c->t >= c->dwell_end) {
-            int target;
-            c->in_dwell = 0;
-            f_events(c, c->z, c->eprev);
-            for (i = 0, target = -1; i < c->M; i++) if (c->eprev[i] < 0) target = i;
-            if (target >= 0 && do_switch(c, argmin_target(c, target), ot, oz, om, on, ev, evn)) return c->status;
-        }
-        if (c->t >= c->tfinal) {
-            if (c->t_last_out < c->t) out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
-            c->status = HF_STATUS_FINAL;
-            return c->status;
-        }
+        if (!c->hold) { c->pend = 1; c->pend_t = t_old; c->pend_h = h; c->pend_end = c->t; c->pend_incl = 1; }
+        c->pend_post = 1;
+        c->pend_sample = hit && c->hold && c->t == t_sample;
     }
     return c->status;
 }
@@ -360,6 +426,7 @@ double hf_get(hf_ctx *c, int what) {
     case HF_GET_MODE: return (double)c->mode;
     case HF_GET_H: return c->h;
     case HF_GET_EVENT_EVALUATIONS: return (double)c->nevf;
+    case HF_GET_RATE_EVALUATIONS: return (double)c->ngdot;
     default: return NAN;
     }
 }

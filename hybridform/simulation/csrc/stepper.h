@@ -10,6 +10,8 @@
 typedef struct hf_ctx {
     int nz, np, M, nc, ne, nsub, hold, has_goal, ns, sampled_ctrl;
     double rtol, atol, hmax, tfinal, sample_dt, out_dt, hyst, dwell, chat_win;
+    double tie_rtol; /* costs within tie_rtol of their magnitude are a tie (events.c) */
+    int converge; /* end a run at rest with HF_STATUS_CONVERGED */
     long chat_count, max_steps, max_events;
     /* hybrid state */
     double t, h, t0;
@@ -23,10 +25,18 @@ typedef struct hf_ctx {
     double *prm; int nprm; /* run-time constants k */
     hf_rk rk; /* the Runge-Kutta pair; its step start is z */
     double *eprev, *ecur, *emid, *G, *yloc, *eloc;
+    /* event search (events.c): tie bands, rates at sub-points, work */
+    double *tau, *taub, *rprev, *rcur, *rmid, *rloc, *gd, *yb, *efd, *eland, *yland, *psave;
+    int *cand;
+    int rate_ok;     /* rprev holds the rates at z in the current flow */
+    double th_sub_a; /* start of the sub-interval find_event searched */
+    /* output rows of the last accepted step still to write (hybrid.c, flush_rows) */
+    int pend, pend_incl, pend_ev, pend_post, pend_sample;
+    double pend_t, pend_h, pend_end;
     double t_last_out;
     const casadi_real **arg; casadi_real **res; casadi_int *iw; casadi_real *w;
     /* stats */
-    long nsteps, nrej, nfev, nevents, nsamples, nroot, nevf;
+    long nsteps, nrej, nfev, nevents, nsamples, nroot, nevf, ngdot;
     int status;
     double fail_t, fail_h;
     int fail_kind; /* an HF_FAIL_* */
@@ -42,7 +52,9 @@ static void f_control(hf_ctx *c, const double *z);
 
 /* events.c */
 static void f_events(hf_ctx *c, const double *z, double *e);
-static int find_event(hf_ctx *c, double h, double *th);
-static double refine(hf_ctx *c, int q, double th, double h);
+static int find_event(hf_ctx *c, double h, double *th, double *off);
+static double refine(hf_ctx *c, int q, double th, double off, double h);
+static double land(hf_ctx *c, int *qp, double th, double off, double h);
+static int choose_target(hf_ctx *c, int fired);
 
 #endif
