@@ -361,4 +361,7 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
             detail = f"max_events = {max_events} switches reached at t = {fail_t:.6g} s"
     elif term is Termination.FINAL_TIME:
         detail = f"t = {t_end:.6g} s"
+    elif term is Termination.CONVERGED:
+        detail = (f"at rest at t = {t_end:.6g} s: the flow is below 10 error tolerances per second and no "
+                  "event can occur before t_final at the current rates (simulate(stop_at_rest=False) runs on)")
     return t, states, points, modes, costs, tuple(events), detail

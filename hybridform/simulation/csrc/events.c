@@ -197,16 +197,26 @@ static double locate(hf_ctx *c, int q, double off, double a, double fa, double b
     return b;
 }
 
+/* the rate of event q at theta th on an exact step from the step start (overwrites y1) */
+static double rate_exact(hf_ctx *c, int q, double th, double h) {
+    if (q < c->M) { rk_step(&c->rk, th * h); f_rates(c, c->rk.y1, c->rloc); return c->rloc[q]; }
+    {
+        double d = th >= HF_FD_DTHETA ? -HF_FD_DTHETA : HF_FD_DTHETA, e0 = e_at(c, q, th, h, 1);
+        return (e_at(c, q, th + d, h, 1) - e0) / (d * h);
+    }
+}
+
 /* Illinois on the rate of event q between theta a (rate ra < 0) and b (rb > 0): the
- * interior minimum of e_q, to HF_EXTREMUM_TOL in theta */
-static double locate_min(hf_ctx *c, int q, double a, double ra, double b, double rb, double h) {
+ * interior minimum of e_q, to HF_EXTREMUM_TOL in theta, on the dense output or on exact
+ * steps */
+static double locate_min(hf_ctx *c, int q, double a, double ra, double b, double rb, double h, int exact) {
     int it, side = 0;
     for (it = 0; it < HF_LOCATE_MAXIT && (b - a) > HF_EXTREMUM_TOL; it++) {
         double m = (rb != ra) ? b - rb * (b - a) / (rb - ra) : 0.5 * (a + b);
         double rm;
         if (!(m > a && m < b)) m = 0.5 * (a + b);
-        rk_dense(&c->rk, m, c->yloc);
-        rm = rate_at(c, q, m, c->yloc, h);
+        if (exact) rm = rate_exact(c, q, m, h);
+        else { rk_dense(&c->rk, m, c->yloc); rm = rate_at(c, q, m, c->yloc, h); }
         if (rm > 0) { b = m; rb = rm; if (side == -1) ra *= HF_ILLINOIS_FACTOR; side = -1; }
         else { a = m; ra = rm; if (side == 1) rb *= HF_ILLINOIS_FACTOR; side = 1; }
         c->nroot++;
@@ -216,6 +226,37 @@ static double locate_min(hf_ctx *c, int q, double a, double ra, double b, double
 
 /* tie band of event q at the last f_events: tie_rtol * max(|G_q|, |G_mode|) for a guard, 0 else */
 #define HF_TAU(c, q) ((q) < (c)->M ? (c)->tau[q] : 0.0)
+
+/* The first crossing of event q below its band in [a, b] (theta; e(a) = ea >= -tau with
+ * rate ra, e(b) = eb < -tau with rate rb): returns its theta and the offset off of the
+ * function located (e + off = 0). When e(a) is clearly above the band, the root of e
+ * itself. When it starts inside the band (a landing leaves the reverse guard there, at
+ * rounding level), the root of e near a is rounding noise: if e rises clearly above the
+ * band first (an interior maximum, rate + to -), the root of e after that maximum;
+ * else the instant e leaves the band (e = -tau), late by at most tau / |de/dt|. */
+static double first_crossing(hf_ctx *c, int q, double tau, double a, double ea, double ra, double b, double eb,
+                             double rb, double h, int exact, double *off) {
+    *off = 0.0;
+    if (ea > tau) return locate(c, q, 0.0, a, ea, b, eb, h, exact);
+    if (ra > 0 && rb < 0) {
+        double tm, em;
+        int it, side = 0;
+        for (it = 0; it < HF_LOCATE_MAXIT && (b - a) > HF_EXTREMUM_TOL; it++) { /* the maximum: Illinois on the rate */
+            double m = (rb != ra) ? b - rb * (b - a) / (rb - ra) : 0.5 * (a + b), rm;
+            if (!(m > a && m < b)) m = 0.5 * (a + b);
+            if (exact) rm = rate_exact(c, q, m, h);
+            else { rk_dense(&c->rk, m, c->yloc); rm = rate_at(c, q, m, c->yloc, h); }
+            if (rm < 0) { b = m; rb = rm; if (side == -1) ra *= HF_ILLINOIS_FACTOR; side = -1; }
+            else { a = m; ra = rm; if (side == 1) rb *= HF_ILLINOIS_FACTOR; side = 1; }
+            c->nroot++;
+        }
+        tm = 0.5 * (a + b);
+        em = e_at(c, q, tm, h, exact);
+        if (em > tau) return locate(c, q, 0.0, tm, em, b, eb, h, exact);
+    }
+    *off = tau;
+    return locate(c, q, tau, a, ea + tau, b, eb + tau, h, exact);
+}
 
 /* The sign checks and extremum checks of the step just taken (size h, dense output
  * prepared): returns the index of the earliest event, writes its dense-output theta to
@@ -229,6 +270,7 @@ static int find_event(hf_ctx *c, double h, double *th, double *off) {
     if (!c->rate_ok) { f_rates(c, c->z, c->rprev); fd_rates(c, 0.0, c->eprev, h, c->rprev); c->rate_ok = 1; }
     memcpy(c->emid, c->eprev, sizeof(double) * c->ne);
     memcpy(c->rmid, c->rprev, sizeof(double) * c->ne);
+    c->found_exact = c->root_exact = 0;
     for (s = 1; s <= c->nsub && found_q < 0; s++) {
         double th_b = (double)s / c->nsub;
         if (s == c->nsub) memcpy(c->rk.ytmp, c->rk.y1, sizeof(double) * c->nz);
@@ -239,26 +281,39 @@ static int find_event(hf_ctx *c, double h, double *th, double *off) {
         f_rates(c, c->yb, c->rcur);
         fd_rates(c, th_b, c->ecur, h, c->rcur);
         for (q = 0; q < c->ne; q++) {
-            double tau = q < c->M ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], r = 2.0, o;
+            double tau = q < c->M ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], r = 2.0, o = 0.0;
             if (ea < -tau || (q < c->M && (q == c->mode || c->in_dwell))) continue; /* not armed */
-            o = ea >= 0 ? 0.0 : tau;
             if (eb < -tau) {
-                r = locate(c, q, o, th_a, ea + o, th_b, eb + o, h, 0);
+                r = first_crossing(c, q, tau, th_a, ea, c->rmid[q], th_b, eb, c->rcur[q], h, 0, &o);
             } else if (c->rmid[q] < 0 && c->rcur[q] > 0
                        && (fabs(c->rmid[q]) + fabs(c->rcur[q])) * dt_sub
                           > (q < c->M ? tau : HF_FD_NOISE * (fabs(ea) + fabs(eb)))) {
                 /* an interior minimum: is e below the band there? */
-                double tm = locate_min(c, q, th_a, c->rmid[q], th_b, c->rcur[q], h);
-                double em = e_at(c, q, tm, h, 0), tau_m = HF_TAU(c, q);
-                int exact = 0;
-                if (!(em < -tau_m) && em < HF_NEAR_FRAC * fmin(ea + tau, eb + tau)) {
-                    /* the dense output comes near zero: ask an exact step */
-                    em = e_at(c, q, tm, h, 1); tau_m = HF_TAU(c, q);
-                    exact = clobbered = 1;
+                double tm = locate_min(c, q, th_a, c->rmid[q], th_b, c->rcur[q], h, 0);
+                double em = e_at(c, q, tm, h, 0);
+                if (em < -HF_TAU(c, q) || em < HF_NEAR_FRAC * fmin(ea + tau, eb + tau)) {
+                    /* Below or near zero: the dense output places a short dip only to its own
+                     * error in time (ms on a step of 1.6 s under DOP853's cubic, far more than a
+                     * dip of 1 us), so the minimum and the crossing are searched on exact steps,
+                     * in the sub-interval if the exact rates bracket it there, else in the step. */
+                    double xa = th_a, xb = th_b, sa = rate_exact(c, q, th_a, h), sb = rate_exact(c, q, th_b, h);
+                    clobbered = 1;
+                    if (!(sa < 0 && sb > 0)) { xa = 0.0; xb = 1.0; sa = c->rprev[q]; sb = rate_exact(c, q, 1.0, h); }
+                    if (sa < 0 && sb > 0) {
+                        double xm = locate_min(c, q, xa, sa, xb, sb, h, 1), exa;
+                        em = e_at(c, q, xm, h, 1);
+                        if (em < -HF_TAU(c, q)) {
+                            exa = xa == th_a ? ea : c->eprev[q];
+                            if (exa >= -tau) {
+                                r = first_crossing(c, q, tau, xa, exa, sa, xm, em, 0.0, h, 1, &o);
+                                if (r < found_th) c->root_exact = 1;
+                            }
+                        }
+                    }
                 }
-                if (em < -tau_m) r = locate(c, q, o, th_a, ea + o, tm, em + o, h, exact);
             }
-            if (r < found_th) { found_th = r; found_q = q; found_off = o; }
+            if (r < found_th) { found_th = r; found_q = q; found_off = o; c->found_exact = c->root_exact; }
+            c->root_exact = 0;
         }
         if (found_q < 0) {
             memcpy(c->emid, c->ecur, sizeof(double) * c->ne);
@@ -324,7 +379,9 @@ static double refine(hf_ctx *c, int q, double th, double off, double h) {
  * landing theta (state in c->rk.y1) and the event in *qp. */
 static double land(hf_ctx *c, int *qp, double th, double off, double h) {
     int q = *qp, it, q2, M = c->M;
-    double thl = refine(c, q, th, off, h), a = c->th_sub_a;
+    double thl, a = c->th_sub_a;
+    if (c->found_exact) { rk_step(&c->rk, th * h); thl = th; } /* located on exact steps already */
+    else thl = refine(c, q, th, off, h);
     for (it = 0; it < c->ne; it++) {
         int best = -1;
         double o = 0.0, tau = 0.0, ea, eb, r, r2;
@@ -337,12 +394,11 @@ static double land(hf_ctx *c, int *qp, double th, double off, double h) {
         }
         if (best < 0) break;
         ea = c->emid[best];
-        o = ea >= 0 ? 0.0 : tau;
         eb = c->eland[best];
-        if (e_at(c, best, thl, h, 0) + o < 0) /* the dense output shows it: locate there */
-            r = locate(c, best, o, a, ea + o, thl, c->eloc[best] + o, h, 0);
+        if (e_at(c, best, thl, h, 0) < -tau) /* the dense output shows it: locate there */
+            r = first_crossing(c, best, tau, a, ea, c->rmid[best], thl, c->eloc[best], 0.0, h, 0, &o);
         else
-            r = locate(c, best, o, a, ea + o, thl, eb + o, h, 1);
+            r = first_crossing(c, best, tau, a, ea, c->rmid[best], thl, eb, 0.0, h, 1, &o);
         r2 = refine(c, best, r, o, h);
         if (!(r2 < thl)) { /* the same instant to rounding: keep the first landing */
             memcpy(c->rk.y1, c->yland, sizeof(double) * c->nz);

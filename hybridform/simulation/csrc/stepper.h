@@ -30,6 +30,7 @@ typedef struct hf_ctx {
     int *cand;
     int rate_ok;     /* rprev holds the rates at z in the current flow */
     double th_sub_a; /* start of the sub-interval find_event searched */
+    int root_exact, found_exact; /* the root was located on exact steps (no polish needed) */
     /* output rows of the last accepted step still to write (hybrid.c, flush_rows) */
     int pend, pend_incl, pend_ev, pend_post, pend_sample;
     double pend_t, pend_h, pend_end;
