@@ -58,7 +58,8 @@ def _breakdown(model, traj):
     opts = {O.RTOL: sim.rtol, O.ATOL: sim.atol, O.H0: 0.01, O.HMAX: 0.05, O.T_FINAL: 1.0, O.SAMPLE_DT: 0.05,
             O.OUT_DT: 0.05, O.HYSTERESIS: 0.0, O.MIN_DWELL: 0.0, O.CHATTER_WINDOW: 0.1, O.CHATTER_COUNT: 6,
             O.MAX_STEPS: 10, O.MAX_EVENTS: 10, O.NSUB: 4, O.HOLD: 1.0, O.HAS_GOAL: float(model.goal is not None),
-            O.SAMPLED_CONTROL: float(eng.funcs.sampled_control), O.METHOD: float(Method.DOP853)}
+            O.SAMPLED_CONTROL: float(eng.funcs.sampled_control), O.METHOD: float(Method.DOP853),
+            O.TIE_RTOL: 1e-12, O.CONVERGE: 1.0, O.SLIDING: 0.0}
     ctx = eng.new(opts, dynamics.parameters(model).values)
     try:
         z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :eng.layout.d].ravel())

@@ -258,3 +258,123 @@ def test_stored_rows_are_bounded_by_thinning_older_rows():
     assert thin.t[0] == 0.0 and thin.t[-1] == 250.0
     assert np.all(np.isin(thin.t, full.t))
     assert [(e.t, e.source, e.target) for e in thin.events] == [(e.t, e.source, e.target) for e in full.events]
+
+
+# -- 5. sliding modes ----------------------------------------------------------------------
+
+_U = math.sqrt(1.5) / 2  # half the separation on the surface s = 1.5
+_Y, _EPS, _GB = 10.0, 0.05, 0.1
+
+
+def _slide(sliding="filippov", t_final=12.0):
+    """Two single integrators at (∓u, 0), u = √1.5 / 2, pulled by a goal at (0, 10) (unit gain,
+    smoothing ε = 0.05). Formation a: Δ_a = 2, gain 0.001, offset −12; b: Δ_b = √2, gain 0.1.
+    Then G_b − G_a = 8 s − 12 vanishes at s* = 1.5, where the robots start: a is active for
+    s > s* and the goal's inward pull beats its weak outward push, b is active for s < s*
+    and pushes out: both flows point into the surface (a sliding surface, the model of
+    tests/test_simulate.py with the goal moved off the axis so that the team moves along it).
+
+    Closed form on the surface. The formation flows act along x (the line of the robots);
+    with s = 4u² they give u̇_j = −4 γ_j s (s − Δ_j²)/u (0.0245 for a, 0.490 for b), the goal
+    gives u̇ = −u/q and ṙ = −r/q for r = 10 − y, q = sqrt(u² + r² + ε²). Filippov's α keeps
+    u̇ = 0: α = (u/q − u̇_a)/(u̇_b − u̇_a); so u stays √1.5/2, r(t) solves F(10) − F(r) = t with
+    F(r) = q − ε' ln((ε' + q)/r), ε'² = u² + ε² (the goal approach of tests/test_simulate.py
+    with ε'), and α rises to 1 at q = u/u̇_b: the exit into b, at t = F(10) − F(r_exit)."""
+    return hf.loads(f"""
+[team]
+robots = 2
+dynamics = "single_integrator"
+radius = 0.05
+initial = [[{-_U!r}, 0.0], [{_U!r}, 0.0]]
+[formations.a]
+distances = [[1, 2, 2.0]]
+gain = 0.001
+cost_offset = -12.0
+[formations.b]
+distances = [[1, 2, 1.4142135623730951]]
+gain = {_GB!r}
+[goal]
+position = [0.0, {_Y!r}]
+stop_radius = 0.05
+smoothing = {_EPS!r}
+[switching]
+sliding = "{sliding}"
+[simulation]
+t_final = {t_final!r}
+""")
+
+
+def _slide_closed_form():
+    s = 1.5
+    ua, ub = -4 * 0.001 * s * (s - 4) / _U, -4 * _GB * s * (s - 2) / _U
+    ep = math.sqrt(_U * _U + _EPS * _EPS)
+
+    def F(r):
+        q = math.sqrt(r * r + ep * ep)
+        return q - ep * math.log((ep + q) / r)
+
+    r_exit = math.sqrt((_U / ub) ** 2 - ep * ep)
+    return ua, ub, F, F(_Y) - F(r_exit)
+
+
+def test_filippov_sliding_follows_the_closed_form_sliding_motion():
+    """Reference: the closed form of :func:`_slide`. One sliding interval between a and b,
+    entered at once (the initial state is on the surface: the guard leaves its tie band,
+    1e-12 of G ≈ 0.5, within ≈1e-12 s), left into b when α reaches 1 at the closed-form time
+    (1e-9 s; measured 1.3e-12 s), then one switch a → b there; on the surface s stays 1.5 and
+    y(t) = 10 − r(t) at every row (1e-9 m; rows between step ends, on steps of up to 1.2 s,
+    come from DOP853's 7th-order dense output: measured 2.8e-11 m, where the cubic Hermite
+    interpolant it replaced was off by 7.5e-6 m), and α at every step end (exact step
+    states) is the closed form at that time (1e-9; measured 8e-13)."""
+    ua, ub, F, t_exit = _slide_closed_form()
+    tr = hf.simulate(_slide())
+    assert len(tr.slides) == 1
+    sl = tr.slides[0]
+    assert (sl.source, sl.target, sl.exit) == ("a", "b", "b")
+    assert 0 <= sl.start < 1e-9
+    assert abs(sl.end - t_exit) < TOL_T
+    assert [(e.source, e.target) for e in tr.events] == [("a", "b")] and tr.events[0].t == sl.end
+    on = (tr.t > sl.start) & (tr.t < sl.end)
+    assert np.count_nonzero(on) > 100
+    s = np.sum((tr.points[on, 0] - tr.points[on, 1]) ** 2, axis=1)
+    np.testing.assert_allclose(s, 1.5, atol=1e-9)
+    for t, y in zip(tr.t[on], tr.points[on, 0, 1], strict=True):
+        r = brentq(lambda r: F(_Y) - F(r) - t, 1e-9, _Y + 1.0, xtol=1e-15)
+        assert abs(y - (_Y - r)) < 1e-9
+    ts, al = np.array(sl.t_alpha), np.array(sl.alpha)
+    assert len(al) > 10 and al[0] == pytest.approx((_U / math.sqrt(_U ** 2 + _Y ** 2 + _EPS ** 2) - ua) / (ub - ua),
+                                                 abs=1e-9)
+    assert abs(al[-1] - 1.0) < 1e-9
+    for t, a in zip(ts[1:-1], al[1:-1], strict=True):
+        r = brentq(lambda r: F(_Y) - F(r) - t, 1e-9, _Y + 1.0, xtol=1e-15)
+        q = math.sqrt(_U ** 2 + r * r + _EPS ** 2)
+        assert abs(a - (_U / q - ua) / (ub - ua)) < 1e-9
+
+
+def test_sliding_stop_names_the_surface_and_the_fixes():
+    """The same surface under sliding = "stop" (the default): the argmin rule chatters, the run
+    stops with CHATTERING, and the message names both formations and every fix."""
+    tr = hf.simulate(_slide("stop"))
+    assert tr.termination is Termination.CHATTERING and tr.slides == ()
+    assert "sliding surface between a and b" in tr.detail
+    for fix in ("switching.hysteresis", "switching.min_dwell", 'switching.sliding = "filippov"'):
+        assert fix in tr.detail
+
+
+def test_filippov_needs_the_plain_argmin_rule():
+    """Bad input: Filippov sliding with hysteresis is refused with a one-line message naming the
+    file, the field, the value and the fix."""
+    text = _slide().source or ""
+    with pytest.raises(hf.ModelError, match=r"switching\.sliding: \"filippov\" with hysteresis = 0\.5.*fix: "):
+        hf.loads(f"""
+[team]
+robots = 2
+dynamics = "single_integrator"
+initial = [[0.0, 0.0], [1.0, 0.0]]
+[formations.a]
+distances = [[1, 2, 1.0]]
+[switching]
+sliding = "filippov"
+hysteresis = 0.5
+""")
+    assert text == ""

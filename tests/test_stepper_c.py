@@ -388,14 +388,16 @@ def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
     engine._write_stepper(tmp_path)
     ref = hf.simulate(model, method=method)
     sim, sw = model.simulation, model.switching
-    # what simulate() passes for a model with nothing held (no sonar, no sensing range)
-    opts = {Option.RTOL: sim.rtol, Option.ATOL: sim.atol, Option.H0: 0.01, Option.HMAX: 0.05,
+    # what simulate() passes for a model with nothing held (no sonar, no sensing range; the
+    # step is not capped: HMAX is infinite there, 1e300 here because C has no literal inf)
+    opts = {Option.RTOL: sim.rtol, Option.ATOL: sim.atol, Option.H0: 0.01, Option.HMAX: 1e300,
             Option.T_FINAL: sim.t_final, Option.SAMPLE_DT: 0.05, Option.OUT_DT: 0.05,
             Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell, Option.CHATTER_WINDOW: model.switching.chatter_window,
             Option.CHATTER_COUNT: model.switching.chatter_count, Option.MAX_STEPS: sim.max_steps,
             Option.MAX_EVENTS: sim.max_events, Option.NSUB: 4, Option.HOLD: 0.0,
             Option.HAS_GOAL: float(model.goal is not None), Option.SAMPLED_CONTROL: 0.0,
-            Option.METHOD: float(Method[method.upper()])}
+            Option.METHOD: float(Method[method.upper()]), Option.TIE_RTOL: 1e-12, Option.CONVERGE: 1.0,
+            Option.SLIDING: 0.0}
     z0 = np.array(model.team.initial, dtype=float)[:, :funcs.layout.d].ravel()
     src = (_DRIVER.replace("PARAMS", _c_list(dynamics.parameters(model).values) or "0.0")
            .replace("Z0", _c_list(z0))

@@ -23,6 +23,7 @@ from hybridform.model.spec import (
     Obstacle,
     Sensing,
     Simulation,
+    Sliding,
     Switching,
     Team,
 )
@@ -31,5 +32,5 @@ from hybridform.model.summary import FormationSummary, ModelSummary, summarise
 __all__ = [
     "load", "loads", "validate", "SONAR_PRESETS", "geometry", "summarise", "ModelSummary", "FormationSummary",
     "Model", "Team", "Formation", "Goal", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
-    "CertifyOptions", "Dynamics", "InputLaw",
+    "CertifyOptions", "Dynamics", "InputLaw", "Sliding",
 ]

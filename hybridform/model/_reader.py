@@ -35,6 +35,7 @@ from hybridform.model.spec import (
     Obstacle,
     Sensing,
     Simulation,
+    Sliding,
     Switching,
     Team,
 )
@@ -57,7 +58,7 @@ _TEAM = ("robots", "dynamics", "law", "offset", "speed", "heading_gain", "radius
          "initial", "names")
 _FORMATION = ("distances", "shape", "edges", "spacing", "weights", "gain", "cost_scale",
               "cost_offset", "pair_gains")
-_SWITCHING = ("hysteresis", "min_dwell", "chatter_window", "chatter_count")
+_SWITCHING = ("hysteresis", "min_dwell", "chatter_window", "chatter_count", "sliding")
 _GOAL = ("position", "gain", "stop_radius", "smoothing")
 _AVOIDANCE = ("gain", "safety_distance", "sensors", "angles_deg", "rate")
 _OBSTACLE = ("center", "radius")
@@ -497,6 +498,8 @@ def _read_switching(r: _Reader, raw: dict) -> Switching | None:
         chatter_window=r.number(t, "chatter_window", "switching", d.chatter_window),
         chatter_count=r.number(t, "chatter_count", "switching", d.chatter_count, integer=True),
     )
+    sliding = r.string(t, "sliding", "switching", default=d.sliding.value, choices=[x.value for x in Sliding])
+    vals["sliding"] = None if sliding is None else Sliding(sliding)
     return Switching(**{k: (getattr(d, k) if v is None else v) for k, v in vals.items()})
 
 

@@ -40,6 +40,7 @@ from hybridform.model.spec import (
     Obstacle,
     Sensing,
     Simulation,
+    Sliding,
     Switching,
     Team,
 )
@@ -451,6 +452,12 @@ def _switching(c: _Checker, s: Switching) -> None:
     c.number(s.chatter_window, "switching.chatter_window", positive=True)
     if c.number(s.chatter_count, "switching.chatter_count", integer=True) and s.chatter_count < 2:
         c.add("switching.chatter_count", f"must be ≥ 2, got {int(s.chatter_count)}", "a burst needs at least 2 switches")
+    if not isinstance(s.sliding, Sliding):
+        c.add("switching.sliding", f"expected a Sliding, got {s.sliding!r}", 'use "stop" or "filippov"')
+    elif s.sliding is Sliding.FILIPPOV and (s.hysteresis != 0 or s.min_dwell != 0):
+        c.add("switching.sliding", f'"filippov" with hysteresis = {s.hysteresis!r}, min_dwell = {s.min_dwell!r}',
+              'Filippov sliding follows the cost ties themselves: set hysteresis = 0 and min_dwell = 0, '
+              'or keep sliding = "stop"')
 
 
 def _goal(c: _Checker, g: Goal) -> None:

@@ -35,6 +35,7 @@ __all__ = [
     "Avoidance",
     "Obstacle",
     "Sensing",
+    "Sliding",
     "Switching",
     "Simulation",
     "CertifyOptions",
@@ -216,6 +217,22 @@ class Sensing:
     band: float = 0.1
 
 
+class Sliding(enum.Enum):
+    """What the simulator does on a sliding surface (both flows push the state onto a
+    guard); the value is the spelling in model files (``[switching] sliding``).
+
+    ``STOP``: the argmin rule switches at ever shorter intervals; the run stops with the
+    chattering termination, which names the surface and the fixes (hysteresis, min_dwell,
+    or ``sliding = "filippov"``).
+    ``FILIPPOV``: the run continues along the surface with Filippov's convex combination
+    ``(1 − α) f_j + α f_k`` of the two flows (the equivalent control α makes the guard rate
+    zero), records a sliding interval, and leaves the surface when α leaves [0, 1].
+    """
+
+    STOP = "stop"
+    FILIPPOV = "filippov"
+
+
 @dataclass(frozen=True)
 class Switching:
     """Switching rule options; the defaults are the paper's argmin rule.
@@ -224,12 +241,16 @@ class Switching:
     ``min_dwell`` [s]: no switch sooner than this after the previous one.
     ``chatter_window`` [s] and ``chatter_count``: that many switches within the window
     is reported as chattering and stops the run.
+    ``sliding``: :class:`Sliding` (``"stop"`` by default: the paper's rule as it stands;
+    ``"filippov"`` needs ``hysteresis = 0`` and ``min_dwell = 0``, whose surfaces are the
+    cost ties themselves).
     """
 
     hysteresis: float = 0.0
     min_dwell: float = 0.0
     chatter_window: float = 0.1
     chatter_count: int = 6
+    sliding: Sliding = Sliding.STOP
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ here: the slots of the option vector handed to ``hf_new`` (:class:`Option`), the
 ``hf_run`` returns (:class:`Status`), what ``hf_get`` reads (:class:`Counter`), why a
 run failed (:class:`FailKind`), the Runge–Kutta pair (:class:`Method`), the functions
 ``hf_eval`` and ``hf_time_fn`` evaluate (:class:`EvalTarget`, :class:`TimedFunction`)
-and the columns of an event row (:class:`EventColumn`). The C side never spells these
+the columns of an event row (:class:`EventColumn`) and what a row records (:class:`EventKind`). The C side never spells these
 numbers: :func:`header` writes them as ``hf_abi.h``, which the engine puts next to the
 generated code at build time and the stepper includes. The C name of a member is
 ``HF_<PREFIX>_<NAME>`` (``Option.RTOL`` is ``HF_OPT_RTOL``, ``Status.GOAL`` is
@@ -26,11 +26,11 @@ from __future__ import annotations
 import enum
 
 __all__ = ["ABI_VERSION", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget", "TimedFunction",
-           "EventColumn", "ENUMS", "header"]
+           "EventColumn", "EventKind", "ENUMS", "header"]
 
 ABI_VERSION = 3
 """Version of the C interface (1 was the positional interface before it was generated; 3 added
-the tie tolerance, the rest termination and the guard-rate counter)."""
+the tie tolerance, the rest termination, the guard-rate counter and Filippov sliding)."""
 
 
 class Option(enum.IntEnum):
@@ -56,6 +56,7 @@ class Option(enum.IntEnum):
     METHOD = 17  # a Method
     TIE_RTOL = 18  # costs equal within this fraction of their magnitude are a tie, not a crossing
     CONVERGE = 19  # 1: end a run at rest (no event ahead) with Status.CONVERGED
+    SLIDING = 20  # 1: Filippov sliding on surfaces both flows push onto (0: switch, i.e. chatter)
 
 
 class Status(enum.IntEnum):
@@ -133,12 +134,23 @@ class EventColumn(enum.IntEnum):
     SOURCE = 1  # mode before; -1 for a terminal event (collision, goal)
     TARGET = 2  # mode after; for a terminal event the clearance (or goal) index
     GUARD_RATE = 3  # d h_{source,target}/dt at the switch; NaN for a terminal event
+    KIND = 4  # an EventKind
+    ALPHA = 5  # sliding rows: the equivalent control alpha (the weight of the target's flow)
+
+
+class EventKind(enum.IntEnum):
+    """What an event row records (``EventColumn.KIND``)."""
+
+    SWITCH = 0  # a switch (source -> target) or a terminal event (source -1)
+    SLIDE_START = 1  # sliding starts between source and target
+    SLIDE_ALPHA = 2  # alpha at a step end while sliding
+    SLIDE_END = 3  # sliding ends; target: the mode it leaves into, or -1 (the run ended on it)
 
 
 # enumeration -> prefix of its C names
 ENUMS: dict[type[enum.IntEnum], str] = {
     Option: "OPT", Status: "STATUS", Counter: "GET", FailKind: "FAIL", Method: "METHOD",
-    EvalTarget: "EVAL", TimedFunction: "TIME", EventColumn: "EVCOL",
+    EvalTarget: "EVAL", TimedFunction: "TIME", EventColumn: "EVCOL", EventKind: "EVENT",
 }
 
 

@@ -49,10 +49,10 @@ from collections.abc import Callable
 import numpy as np
 
 from hybridform.errors import SimulationError
-from hybridform.model.spec import Dynamics, Model
+from hybridform.model.spec import Dynamics, Model, Sliding
 from hybridform.simulation import _dynamics, _engine
-from hybridform.simulation._abi import Counter, EventColumn, FailKind, Method, Option, Status
-from hybridform.simulation._trajectory import Event, Termination, Trajectory
+from hybridform.simulation._abi import Counter, EventColumn, EventKind, FailKind, Method, Option, Status
+from hybridform.simulation._trajectory import Event, SlidingInterval, Termination, Trajectory
 
 __all__ = ["simulate"]
 
@@ -157,7 +157,8 @@ def simulate(
             Option.MAX_STEPS: max_steps, Option.MAX_EVENTS: max_events, Option.NSUB: event_subdivisions,
             Option.HOLD: float(hold), Option.HAS_GOAL: float(model.goal is not None),
             Option.SAMPLED_CONTROL: float(sampled_control), Option.METHOD: float(_METHODS[method]),
-            Option.TIE_RTOL: tie_rtol, Option.CONVERGE: float(stop_at_rest)}
+            Option.TIE_RTOL: tie_rtol, Option.CONVERGE: float(stop_at_rest),
+            Option.SLIDING: float(sw.sliding is Sliding.FILIPPOV)}
     lib = eng.lib
     ctx = eng.new(opts, _dynamics.parameters(model).values)
     try:
@@ -192,7 +193,7 @@ def simulate(
     )
     return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
                       costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats,
-                      build=eng.provenance, gains=_dynamics.gains_run(model))
+                      build=eng.provenance, gains=_dynamics.gains_run(model), slides=traj[7])
 
 
 def _law(model: Model) -> str:
@@ -325,9 +326,25 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
     costs = eng.eval(ctx, "costs", zs) if len(t) else np.empty((0, lay.m))
     names = model.formation_names
     events = []
+    slides, open_slide = [], None
     detail = ""
     for row in evs:
         te, src = float(row[EventColumn.T]), int(row[EventColumn.SOURCE])
+        kind = EventKind(int(row[EventColumn.KIND]))
+        if kind is not EventKind.SWITCH:
+            tgt, alpha = int(row[EventColumn.TARGET]), float(row[EventColumn.ALPHA])
+            if kind is EventKind.SLIDE_START:
+                open_slide = dict(start=te, source=names[src], target=names[tgt], source_index=src,
+                                  target_index=tgt, t_alpha=[te], alpha=[alpha])
+            elif open_slide is not None:
+                open_slide["t_alpha"].append(te)
+                open_slide["alpha"].append(alpha)
+                if kind is EventKind.SLIDE_END:
+                    slides.append(SlidingInterval(
+                        end=te, exit=names[tgt] if tgt >= 0 else "",
+                        **{k: (tuple(v) if isinstance(v, list) else v) for k, v in open_slide.items()}))
+                    open_slide = None
+            continue
         tgt, rate = int(row[EventColumn.TARGET]), float(row[EventColumn.GUARD_RATE])
         # the state at the event: the first output row at that time
         idx = int(np.searchsorted(t, te))
@@ -348,8 +365,10 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
             positions=tuple((float(a), float(b)) for a, b in points[idx]), cause=cause))
     if term is Termination.CHATTERING:
         sw = model.switching
-        detail = (f"{sw.chatter_count} switches within {sw.chatter_window:g} s, last at t = {t_end:.6g} s; "
-                  "a sliding surface between modes: raise switching.hysteresis or switching.min_dwell")
+        pair = sorted({events[-1].source, events[-1].target}, key=names.index) if events else list(names[:2])
+        detail = (f"{sw.chatter_count} switches within {sw.chatter_window:g} s, last at t = {t_end:.6g} s: "
+                  f"a sliding surface between {pair[0]} and {pair[-1]}; raise switching.hysteresis or "
+                  'switching.min_dwell, or set switching.sliding = "filippov" to slide along it')
     elif term is Termination.INTEGRATION_FAILURE:
         why = {FailKind.STEP_UNDERFLOW: "step size underflow",
                FailKind.NON_FINITE: "non-finite right-hand side"}.get(fail_kind, f"status {status}")
@@ -364,4 +383,4 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
     elif term is Termination.CONVERGED:
         detail = (f"at rest at t = {t_end:.6g} s: the flow is below 10 error tolerances per second and no "
                   "event can occur before t_final at the current rates (simulate(stop_at_rest=False) runs on)")
-    return t, states, points, modes, costs, tuple(events), detail
+    return t, states, points, modes, costs, tuple(events), detail, tuple(slides)

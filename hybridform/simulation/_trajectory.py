@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Termination", "Event", "Trajectory"]
+__all__ = ["Termination", "Event", "SlidingInterval", "Trajectory"]
 
 
 class Termination(enum.Enum):
@@ -83,6 +83,47 @@ class Event:
         }
 
 
+@dataclass(frozen=True)
+class SlidingInterval:
+    """A stay on a sliding surface between two formations (``[switching] sliding =
+    "filippov"``): the flow is ``(1 − α) f_source + α f_target``, with the equivalent control
+    α that keeps the guard ``G_target − G_source`` at zero.
+
+    Attributes
+    ----------
+    start, end : float
+        When the run entered and left the surface [s].
+    source, target : str
+        The two formations (``source`` is the mode the rows show during the interval).
+    source_index, target_index : int
+    exit : str
+        The formation the run left into (``source`` when α fell to 0, ``target`` when it
+        rose to 1, another formation when its guard fired), or "" when the run ended on
+        the surface.
+    t_alpha, alpha : tuple of float
+        α at the start, at every step end on the surface, and at the exit.
+    """
+
+    start: float
+    end: float
+    source: str
+    target: str
+    source_index: int
+    target_index: int
+    exit: str
+    t_alpha: tuple[float, ...] = ()
+    alpha: tuple[float, ...] = ()
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+    def to_dict(self) -> dict:
+        return {"start": float(self.start), "end": float(self.end), "from": self.source, "to": self.target,
+                "exit": self.exit, "t_alpha": [float(v) for v in self.t_alpha],
+                "alpha": [_num(v) for v in self.alpha]}
+
+
 def _num(v: float):
     v = float(v)
     return v if np.isfinite(v) else None
@@ -108,6 +149,8 @@ class Trajectory:
         ``G_j`` of every formation at each sample.
     events : tuple of Event
     termination : Termination
+    slides : tuple of SlidingInterval
+        Sliding intervals (Filippov sliding; empty unless ``[switching] sliding = "filippov"``).
     detail : str
         Extra words on the termination (failure detail, chattering window, ...).
     stats : dict
@@ -133,6 +176,7 @@ class Trajectory:
     stats: dict = field(default_factory=dict)
     build: tuple[tuple[str, str], ...] = ()
     gains: tuple[tuple[str, str], ...] = ()
+    slides: tuple[SlidingInterval, ...] = ()
 
     @property
     def mode_sequence(self) -> tuple[str, ...]:
@@ -157,6 +201,7 @@ class Trajectory:
                       for k, v in self.stats.items()},
             "build": dict(self.build),
             "gains": dict(self.gains),
+            "sliding": [sl.to_dict() for sl in self.slides],
         }
         if samples:
             out["samples"] = {

@@ -117,6 +117,8 @@
  * function's values are difference-quotient noise (HF_FD_DTHETA), not an extremum. */
 #define HF_FD_NOISE 1e-7
 
+static void slide_rates(hf_ctx *c, const double *z, double *hj, double *hk);
+
 /* event vector at state z, in the current mode */
 static void f_events(hf_ctx *c, const double *z, double *e) {
     int j, M = c->M;
@@ -127,6 +129,12 @@ static void f_events(hf_ctx *c, const double *z, double *e) {
         int off = j == c->mode || c->in_dwell;
         e[j] = off ? 1.0 : c->G[j] - c->G[c->mode] + c->hyst;
         c->tau[j] = off ? 0.0 : c->tie_rtol * fmax(fabs(c->G[j]), fabs(c->G[c->mode]));
+    }
+    if (c->sliding) { /* exits: alpha leaves [0, 1] when a flow stops pushing onto the surface */
+        double hj, hk;
+        slide_rates(c, z, &hj, &hk);
+        e[c->sj] = -hj; e[c->sk] = hk;
+        c->tau[c->sj] = c->tau[c->sk] = 0.0;
     }
     HF_ARGS(c, z); c->res[0] = e + M;
     hf_clear(c->arg, c->res, c->iw, c->w, 0);
@@ -146,8 +154,42 @@ static void f_gdot(hf_ctx *c, const double *z) {
     c->ngdot++;
 }
 
+/* Sliding (Filippov). On the surface H = G_sk - G_sj = 0 the flow is (1 - alpha) f_sj +
+ * alpha f_sk, alpha = Hj / (Hj - Hk), where Hj, Hk are dH/dt along f_sj (< 0: it pushes
+ * onto the surface from sj's side, H > 0) and along f_sk (> 0: from sk's side). The
+ * held vector of each flow is pj, pk (one-hot sj / sk, the same sensor block, each its
+ * own held inputs under sampled control). slide_rates leaves c->p = pj, the cost rates
+ * along f_sj in c->gd and along f_sk in c->gdk. */
+static void slide_rates(hf_ctx *c, const double *z, double *hj, double *hk) {
+    memcpy(c->p, c->pk, sizeof(double) * c->np);
+    f_gdot(c, z);
+    memcpy(c->gdk, c->gd, sizeof(double) * c->M);
+    *hk = c->gd[c->sk] - c->gd[c->sj];
+    memcpy(c->p, c->pj, sizeof(double) * c->np);
+    f_gdot(c, z);
+    *hj = c->gd[c->sk] - c->gd[c->sj];
+}
+
+/* the equivalent control, clamped to [0, 1] (outside it the exit events fire) */
+static double slide_alpha(double hj, double hk) {
+    double a = (hj != hk) ? hj / (hj - hk) : 0.5;
+    return a < 0 ? 0.0 : (a > 1 ? 1.0 : a);
+}
+
+/* exit functions of the sliding pair have no compiled rate (they are rates themselves) */
+#define HF_EXIT_SLOT(c, q) ((c)->sliding && ((q) == (c)->sj || (q) == (c)->sk))
+
 static void f_rates(hf_ctx *c, const double *z, double *r) {
     int k;
+    if (c->sliding) { /* along the sliding flow: the convex combination of the rates */
+        double hj, hk, a;
+        slide_rates(c, z, &hj, &hk);
+        a = slide_alpha(hj, hk);
+        for (k = 0; k < c->M; k++)
+            r[k] = HF_EXIT_SLOT(c, k) ? 0.0
+                 : (1 - a) * (c->gd[k] - c->gd[c->sj]) + a * (c->gdk[k] - c->gdk[c->sj]);
+        return;
+    }
     f_gdot(c, z);
     for (k = 0; k < c->M; k++) r[k] = (k == c->mode || c->in_dwell) ? 0.0 : c->gd[k] - c->gd[c->mode];
 }
@@ -282,10 +324,10 @@ static int find_event(hf_ctx *c, double h, double *th, double *off) {
         fd_rates(c, th_b, c->ecur, h, c->rcur);
         for (q = 0; q < c->ne; q++) {
             double tau = q < c->M ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], r = 2.0, o = 0.0;
-            if (ea < -tau || (q < c->M && (q == c->mode || c->in_dwell))) continue; /* not armed */
+            if (ea < -tau || (q < c->M && !c->sliding && (q == c->mode || c->in_dwell))) continue; /* not armed */
             if (eb < -tau) {
                 r = first_crossing(c, q, tau, th_a, ea, c->rmid[q], th_b, eb, c->rcur[q], h, 0, &o);
-            } else if (c->rmid[q] < 0 && c->rcur[q] > 0
+            } else if (!HF_EXIT_SLOT(c, q) && c->rmid[q] < 0 && c->rcur[q] > 0
                        && (fabs(c->rmid[q]) + fabs(c->rcur[q])) * dt_sub
                           > (q < c->M ? tau : HF_FD_NOISE * (fabs(ea) + fabs(eb)))) {
                 /* an interior minimum: is e below the band there? */
@@ -336,7 +378,7 @@ static double refine(hf_ctx *c, int q, double th, double off, double h) {
     double lo = -1.0, hi = 2.0; /* exact-step bracket: e(lo) >= 0, e(hi) < 0; outside [0, 1]: not found yet */
     double tol = HF_REFINE_TOL * (fabs(c->t) + fabs(h)) / fabs(h); /* a few ulp of t, in theta units */
     double a0 = th - d < 0 ? 0 : th - d, b0 = th + d > 1 ? 1 : th + d;
-    if (q < c->M) { /* a guard: the compiled rate at the dense root (no secant across a short dip) */
+    if (q < c->M && !HF_EXIT_SLOT(c, q)) { /* a guard: the compiled rate at the dense root (no secant across a short dip) */
         rk_dense(&c->rk, th, c->yloc); slope = rate_at(c, q, th, c->yloc, h) * h;
     } else {
         rk_dense(&c->rk, a0, c->yloc); f_events(c, c->yloc, c->eloc); slope = c->eloc[q];
@@ -389,7 +431,8 @@ static double land(hf_ctx *c, int *qp, double th, double off, double h) {
         f_events(c, c->yland, c->eland);
         for (q2 = 0; q2 < c->ne && best < 0; q2++) {
             tau = HF_TAU(c, q2);
-            if (q2 == q || c->emid[q2] < -HF_TAU(c, q2) || (q2 < M && (q2 == c->mode || c->in_dwell))) continue;
+            if (q2 == q || c->emid[q2] < -HF_TAU(c, q2) || (q2 < M && !c->sliding && (q2 == c->mode || c->in_dwell)))
+                continue;
             if (c->eland[q2] < -tau) best = q2;
         }
         if (best < 0) break;

@@ -31,7 +31,8 @@
  * capped at the output interval), for the rows one pass writes besides them: two at a
  * switch, one at a sample, one at the end, with margin. */
 #define HF_ROWS_RESERVE 8
-/* Event rows one pass can write (one switch or one terminal event), with margin. */
+/* Event rows one pass can write: one switch or terminal event, after the end of a sliding
+ * interval; or an alpha sample and the end of the interval (at t_final or at rest). */
 #define HF_EVENTS_PER_PASS 2
 /* Guard rates of up to this many modes fit on the stack; more go to the heap. */
 #define HF_GDOT_STACK 64
@@ -59,8 +60,27 @@ static void f_rhs(hf_ctx *c, const double *z, double *out) {
     c->nfev++;
 }
 
-/* the Runge-Kutta pair's flow: the generated right-hand side in the current mode */
-static void hf_rk_rhs(void *user, const double *z, double *zdot) { f_rhs((hf_ctx *)user, z, zdot); }
+/* Filippov's sliding flow (1 - alpha) f_sj + alpha f_sk (events.c, slide_rates): both flows
+ * through the one wrapper f_rhs, each with its own held vector */
+static void slide_flow(hf_ctx *c, const double *z, double *zdot) {
+    int i;
+    double hj, hk, a;
+    memcpy(c->p, c->pk, sizeof(double) * c->np);
+    f_rhs(c, z, c->fk);
+    memcpy(c->p, c->pj, sizeof(double) * c->np);
+    f_rhs(c, z, c->fj);
+    slide_rates(c, z, &hj, &hk);
+    a = slide_alpha(hj, hk);
+    for (i = 0; i < c->nz; i++) zdot[i] = (1 - a) * c->fj[i] + a * c->fk[i];
+}
+
+/* the Runge-Kutta pair's flow: the generated right-hand side in the current mode, or the
+ * sliding flow on a surface */
+static void hf_rk_rhs(void *user, const double *z, double *zdot) {
+    hf_ctx *c = (hf_ctx *)user;
+    if (c->sliding) slide_flow(c, z, zdot);
+    else f_rhs(c, z, zdot);
+}
 
 static void f_control(hf_ctx *c, const double *z) {
     HF_ARGS(c, z); c->res[0] = c->p + c->M + c->ns;
@@ -99,6 +119,7 @@ hf_ctx *hf_new(const double *o) {
     c->chat_count = (long)o[HF_OPT_CHATTER_COUNT]; c->max_steps = (long)o[HF_OPT_MAX_STEPS];
     c->max_events = (long)o[HF_OPT_MAX_EVENTS]; c->nsub = (int)o[HF_OPT_NSUB]; c->hold = o[HF_OPT_HOLD] != 0.0;
     c->tie_rtol = o[HF_OPT_TIE_RTOL]; c->converge = o[HF_OPT_CONVERGE] != 0.0;
+    c->slide_opt = o[HF_OPT_SLIDING] != 0.0;
     c->pend_ev = -1;
     if (c->nsub < 1) c->nsub = 1;
     if (c->chat_count < HF_CHATTER_MIN_COUNT) c->chat_count = HF_CHATTER_MIN_COUNT;
@@ -137,12 +158,16 @@ hf_ctx *hf_new(const double *o) {
         c->efd = (double *)calloc(ne, sizeof(double)); c->eland = (double *)calloc(ne, sizeof(double));
         c->yland = (double *)calloc(nz, sizeof(double)); c->psave = (double *)calloc(np, sizeof(double));
         c->cand = (int *)calloc(M, sizeof(int));
+        c->pj = (double *)calloc(np, sizeof(double)); c->pk = (double *)calloc(np, sizeof(double));
+        c->fj = (double *)calloc(nz, sizeof(double)); c->fk = (double *)calloc(nz, sizeof(double));
+        c->gdk = (double *)calloc(M, sizeof(double));
     }
     /* calloc of 0 bytes may return NULL: only a requested array missing is a failure */
     if (rk_setup(&c->rk) != 0 || !c->arg || !c->res || !c->iw || !c->w || (c->nz && (!c->z || !c->yloc))
         || (c->np && !c->p) || !c->prm || (c->ne && (!c->eprev || !c->ecur || !c->emid || !c->eloc))
         || (c->M && !c->G) || !c->hist || !c->tau || !c->taub || !c->rprev || !c->rcur || !c->rmid
-        || !c->rloc || !c->gd || !c->yb || !c->efd || !c->eland || !c->yland || !c->psave || !c->cand) {
+        || !c->rloc || !c->gd || !c->yb || !c->efd || !c->eland || !c->yland || !c->psave || !c->cand
+        || !c->pj || !c->pk || !c->fj || !c->fk || !c->gdk) {
         hf_free(c);
         return NULL;
     }
@@ -156,6 +181,7 @@ void hf_free(hf_ctx *c) {
     free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->yloc); free(c->eloc);
     free(c->tau); free(c->taub); free(c->rprev); free(c->rcur); free(c->rmid); free(c->rloc); free(c->gd);
     free(c->yb); free(c->efd); free(c->eland); free(c->yland); free(c->psave); free(c->cand);
+    free(c->pj); free(c->pk); free(c->fj); free(c->fk); free(c->gdk);
     free(c);
 }
 
@@ -183,7 +209,7 @@ int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_he
     c->in_dwell = 0; c->dwell_end = t0; c->nhist = 0;
     if (c->hold) f_sample(c, c->z);
     c->rk.fsal_ok = 0; c->rate_ok = 0;
-    c->pend = 0; c->pend_ev = -1; c->pend_post = 0;
+    c->pend = 0; c->pend_ev = -1; c->pend_post = 0; c->sliding = 0;
     f_events(c, c->z, c->eprev);
     /* already at the goal (no crossing will ever happen): stop at once */
     if (c->has_goal && c->eprev[c->M + c->nc] < 0) c->status = HF_STATUS_GOAL;
@@ -196,6 +222,51 @@ static void out_row(hf_ctx *c, double t, const double *z, int mode, double *ot, 
     memcpy(oz + (size_t)(*on) * c->nz, z, sizeof(double) * c->nz);
     om[*on] = mode;
     (*on)++;
+}
+
+/* an event row of a sliding interval: kind (HF_EVENT_SLIDE_*), the pair, the exit mode (or -1) */
+static void slide_row(hf_ctx *c, int kind, int target, double *ev, int *evn) {
+    double *row = ev + HF_N_EVCOL * (*evn);
+    row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = c->sj; row[HF_EVCOL_TARGET] = target;
+    row[HF_EVCOL_GUARD_RATE] = NAN; row[HF_EVCOL_KIND] = kind; row[HF_EVCOL_ALPHA] = c->alpha;
+    (*evn)++;
+}
+
+/* the held vector of flow sk from the current one (pj): one-hot sk, the same sensor block,
+ * and under sampled control sk's own inputs at z */
+static void slide_hold(hf_ctx *c) {
+    int m;
+    memcpy(c->pj, c->p, sizeof(double) * c->np);
+    for (m = 0; m < c->M; m++) c->p[m] = (m == c->sk) ? 1.0 : 0.0;
+    if (c->sampled_ctrl) f_control(c, c->z);
+    memcpy(c->pk, c->p, sizeof(double) * c->np);
+    memcpy(c->p, c->pj, sizeof(double) * c->np);
+}
+
+/* At a switch from mode j to k at z: if f_j pushes onto the surface H = G_k - G_j = 0
+ * from j's side (dH/dt < 0) and f_k from k's side (> 0), start sliding instead (returns 1). */
+static int slide_start(hf_ctx *c, int k, double *ev, int *evn) {
+    double hj, hk;
+    c->sj = c->mode; c->sk = k;
+    slide_hold(c);
+    slide_rates(c, c->z, &hj, &hk);
+    if (!(hj < 0 && hk > 0)) return 0;
+    c->alpha = slide_alpha(hj, hk);
+    c->sliding = 1;
+    c->rk.fsal_ok = 0; c->rate_ok = 0;
+    slide_row(c, HF_EVENT_SLIDE_START, k, ev, evn);
+    f_events(c, c->z, c->eprev);
+    return 1;
+}
+
+/* the end of the sliding interval at z (exit mode `target`, or -1 when the run ends on it) */
+static void slide_end(hf_ctx *c, int target, double *ev, int *evn) {
+    double hj, hk;
+    slide_rates(c, c->z, &hj, &hk);
+    c->alpha = (hj != hk) ? hj / (hj - hk) : 0.5;
+    slide_row(c, HF_EVENT_SLIDE_END, target, ev, evn);
+    c->sliding = 0;
+    c->rk.fsal_ok = 0; c->rate_ok = 0;
 }
 
 /* returns 1 if the run ends (chattering or the event limit) */
@@ -211,6 +282,7 @@ static int do_switch(hf_ctx *c, int target, double *ot, double *oz, int *om, int
         hf_gdot(c->arg, c->res, c->iw, c->w, 0);
         row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = c->mode; row[HF_EVCOL_TARGET] = target;
         row[HF_EVCOL_GUARD_RATE] = gdp[target] - gdp[c->mode];
+        row[HF_EVCOL_KIND] = HF_EVENT_SWITCH; row[HF_EVCOL_ALPHA] = NAN;
         if (gdp != gd) free(gdp);
     }
     (*evn)++;
@@ -302,17 +374,41 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
                 c->k_sample++;
                 f_sample(c, c->z);
             }
+            if (c->pend_sample && c->sliding) slide_hold(c);
             f_events(c, c->z, c->eprev); /* fills G and the tie bands */
+            if (c->sliding) { /* leave the surface: into sj, sk, or through another event */
+                int exit_to = q == c->sj ? c->sj : (q == c->sk ? c->sk : -1);
+                slide_end(c, q >= c->M ? -1 : (exit_to >= 0 ? exit_to : q), ev, evn);
+                f_events(c, c->z, c->eprev);
+                if (exit_to == c->mode) {
+                    for (i = 0; i < c->M; i++) if (c->eprev[i] < 0) c->eprev[i] = 0; /* on the surface: armed */
+                    if (c->t >= c->tfinal) { c->status = HF_STATUS_FINAL; return c->status; }
+                    continue;
+                }
+                if (exit_to >= 0) {
+                    if (do_switch(c, exit_to, ot, oz, om, on, ev, evn)) return c->status;
+                    if (c->t >= c->tfinal) { c->status = HF_STATUS_FINAL; return c->status; }
+                    continue;
+                }
+            }
             if (q >= c->M) {
                 double *row = ev + HF_N_EVCOL * (*evn);
                 out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
                 c->status = (q >= c->M + c->nc) ? HF_STATUS_GOAL : HF_STATUS_COLLISION;
                 row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = -1; row[HF_EVCOL_TARGET] = q - c->M;
                 row[HF_EVCOL_GUARD_RATE] = NAN;
+                row[HF_EVCOL_KIND] = HF_EVENT_SWITCH; row[HF_EVCOL_ALPHA] = NAN;
                 (*evn)++;
                 return c->status;
             }
-            if (do_switch(c, choose_target(c, q), ot, oz, om, on, ev, evn)) return c->status;
+            {
+                int target = choose_target(c, q);
+                if (c->slide_opt && !c->sliding && slide_start(c, target, ev, evn)) {
+                    if (c->t >= c->tfinal) { slide_end(c, -1, ev, evn); c->status = HF_STATUS_FINAL; return c->status; }
+                    continue;
+                }
+                if (do_switch(c, target, ot, oz, om, on, ev, evn)) return c->status;
+            }
             if (c->t >= c->tfinal) { c->status = HF_STATUS_FINAL; return c->status; }
             continue;
         }
@@ -322,8 +418,15 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
                 c->pend_sample = 0;
                 c->k_sample++;
                 f_sample(c, c->z);
+                if (c->sliding) slide_hold(c);
                 c->rk.fsal_ok = 0; c->rate_ok = 0;
                 out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
+            }
+            if (c->sliding) { /* alpha along the sliding interval, once per step */
+                double hj, hk;
+                slide_rates(c, c->z, &hj, &hk);
+                c->alpha = slide_alpha(hj, hk);
+                slide_row(c, HF_EVENT_SLIDE_ALPHA, c->sk, ev, evn);
             }
             if (c->in_dwell && c->t >= c->dwell_end) {
                 int target;
@@ -334,11 +437,13 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
             }
             if (c->t >= c->tfinal) {
                 if (c->t_last_out < c->t) out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
+                if (c->sliding) slide_end(c, -1, ev, evn);
                 c->status = HF_STATUS_FINAL;
                 return c->status;
             }
             if (at_rest(c)) {
                 if (c->t_last_out < c->t) out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
+                if (c->sliding) slide_end(c, -1, ev, evn);
                 c->status = HF_STATUS_CONVERGED;
                 return c->status;
             }

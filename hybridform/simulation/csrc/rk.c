@@ -5,9 +5,12 @@
  *           solution is kept), error estimate of order 4, Hairer's 4th-order continuous
  *           extension (CONTD5);
  *   DOP853  Dormand & Prince 8(5,3): 12 stages plus FSAL, Hairer's combined 5th/3rd-order
- *           error estimate, and here a cubic Hermite interpolant between steps (used to
- *           bracket events and for output rows; event times are polished with exact
- *           steps, see events.c).
+ *           error estimate, and Hairer's 7th-order dense output (CONTD8: three more
+ *           stages per step, as scipy's DOP853 dense output), used to bracket events and
+ *           for output rows; event times are polished with exact steps (events.c). Steps
+ *           are no longer capped at the output interval, so the rows between step ends
+ *           need an interpolant of the method's quality: the cubic Hermite one it
+ *           replaced was off by 7.5e-6 m on 1.2 s steps of a sliding run at rtol 1e-12.
  * Both compute exactly what scipy.integrate's RK45 and DOP853 compute for one step of the
  * same size (coefficients equal to the last bit, tests/test_stepper_c.py), except that
  * the flow is autonomous (the generated functions take no t, so the nodes c_i are not
@@ -39,6 +42,21 @@ static const double D8_A[12][12] = {
 static const double D8_B[12] = {0.054293734116568765, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003, -5.801203960010585, 0.3111643669578199, -0.1521609496625161, 0.20136540080403034, 0.04471061572777259};
 static const double D8_E3[13] = {-0.18980075407240762, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003, -5.801203960010585, -0.4226823213237919, -0.1521609496625161, 0.20136540080403034, 0.02265179219836082, 0.0};
 static const double D8_E5[13] = {0.01312004499419488, 0.0, 0.0, 0.0, 0.0, -1.2251564463762044, -0.4957589496572502, 1.6643771824549864, -0.35032884874997366, 0.3341791187130175, 0.08192320648511571, -0.022355307863886294, 0.0};
+
+/* DOP853 dense output (scipy dop853_coefficients.py, same transcription): the rows 13..15
+ * of A for the three extra stages (over the 16 extended stages), and D (4 x 16), which
+ * gives the coefficients F3..F6 of the 7th-order interpolant. */
+static const double D8_AX[3][16] = {
+    {0.056167502283047954, 0.0, 0.0, 0.0, 0.0, 0.0, 0.25350021021662483, -0.2462390374708025, -0.12419142326381637, 0.15329179827876568, 0.00820105229563469, 0.007567897660545699, -0.008298, 0.0, 0.0, 0.0},
+    {0.03183464816350214, 0.0, 0.0, 0.0, 0.0, 0.028300909672366776, 0.053541988307438566, -0.05492374857139099, 0.0, 0.0, -0.00010834732869724932, 0.0003825710908356584, -0.00034046500868740456, 0.1413124436746325, 0.0, 0.0},
+    {-0.42889630158379194, 0.0, 0.0, 0.0, 0.0, -4.697621415361164, 7.683421196062599, 4.06898981839711, 0.3567271874552811, 0.0, 0.0, 0.0, -0.0013990241651590145, 2.9475147891527724, -9.15095847217987, 0.0},
+};
+static const double D8_D[4][16] = {
+    {-8.428938276109013, 0.0, 0.0, 0.0, 0.0, 0.5667149535193777, -3.0689499459498917, 2.38466765651207, 2.117034582445028, -0.871391583777973, 2.2404374302607883, 0.6315787787694688, -0.08899033645133331, 18.148505520854727, -9.194632392478356, -4.436036387594894},
+    {10.427508642579134, 0.0, 0.0, 0.0, 0.0, 242.28349177525817, 165.20045171727028, -374.5467547226902, -22.113666853125306, 7.733432668472264, -30.674084731089398, -9.332130526430229, 15.697238121770845, -31.139403219565178, -9.35292435884448, 35.81684148639408},
+    {19.985053242002433, 0.0, 0.0, 0.0, 0.0, -387.0373087493518, -189.17813819516758, 527.8081592054236, -11.57390253995963, 6.8812326946963, -1.0006050966910838, 0.7777137798053443, -2.778205752353508, -60.19669523126412, 84.32040550667716, 11.99229113618279},
+    {-25.69393346270375, 0.0, 0.0, 0.0, 0.0, -154.18974869023643, -231.5293791760455, 357.6391179106141, 93.40532418362432, -37.45832313645163, 104.0996495089623, 29.8402934266605, -43.53345659001114, 96.32455395918828, -39.17726167561544, -149.72683625798564},
+};
 
 /* Hairer's combined DOP853 estimate err5^2 / sqrt(err5^2 + 0.01 err3^2): the 5th-order
  * estimate is the one controlled; the 3rd-order one only keeps the norm from vanishing
@@ -145,15 +163,27 @@ static double d8_step(hf_rk *r, double h) {
 
 static double rk_step(hf_rk *r, double h) { return r->method == HF_METHOD_DOP853 ? d8_step(r, h) : dp_step(r, h); }
 
-/* Dense output y(t + th h) = rc0 + th (rc1 + (1-th) (rc2 + th (rc3 + (1-th) rc4))), Hairer's
- * CONTD5 form. rc0..rc3 make the cubic Hermite interpolant of (y, f(y)) and (y1, f(y1));
- * DOPRI5 adds rc4 with Hairer's coefficients d_j (scipy's RK45.P[:, 3]) to reach order 4. */
+/* Dense output y(t + th h) = rc0 + th (rc1 + (1-th) (rc2 + th (rc3 + (1-th) (rc4 + th (rc5
+ * + (1-th) (rc6 + th rc7)))))), Hairer's CONTD5 / CONTD8 form. rc0..rc3 make the cubic
+ * Hermite interpolant of (y, f(y)) and (y1, f(y1)); DOPRI5 adds rc4 with Hairer's
+ * coefficients d_j (scipy's RK45.P[:, 3]) to reach order 4; DOP853 adds rc4..rc7 = h D K
+ * over its 16 extended stages (the three extra ones computed here) to reach order 7. */
 static void rk_dense_prepare(hf_rk *r, double h) {
     static const double d1 = -12715105075.0 / 11282082432.0, d3 = 87487479700.0 / 32700410799.0,
                         d4 = -10690763975.0 / 1880347072.0, d5 = 701980252875.0 / 199316789632.0,
                         d6 = -1453857185.0 / 822651844.0, d7 = 69997945.0 / 29380423.0;
-    int i, d8 = r->method == HF_METHOD_DOP853;
+    int i, j, s, d8 = r->method == HF_METHOD_DOP853;
     double **k = r->k, *kl = r->k[r->klast];
+    if (d8) { /* the three extra stages of the dense output */
+        for (s = 13; s < 16; s++) {
+            for (i = 0; i < r->n; i++) {
+                double acc = 0.0;
+                for (j = 0; j < s; j++) acc += D8_AX[s - 13][j] * k[j][i];
+                r->ytmp[i] = r->y[i] + h * acc;
+            }
+            hf_rk_rhs(r->user, r->ytmp, k[s]);
+        }
+    }
     for (i = 0; i < r->n; i++) {
         double ydiff = r->y1[i] - r->y[i];
         double bspl = h * k[0][i] - ydiff;
@@ -161,9 +191,16 @@ static void rk_dense_prepare(hf_rk *r, double h) {
         r->rc[1][i] = ydiff;
         r->rc[2][i] = bspl;
         r->rc[3][i] = ydiff - h * kl[i] - bspl;
-        /* DOP853: the cubic Hermite interpolant (rc4 = 0) */
-        r->rc[4][i] = d8 ? 0.0
-            : h * (d1 * k[0][i] + d3 * k[2][i] + d4 * k[3][i] + d5 * k[4][i] + d6 * k[5][i] + d7 * k[6][i]);
+        if (d8) {
+            for (s = 0; s < 4; s++) {
+                double acc = 0.0;
+                for (j = 0; j < 16; j++) acc += D8_D[s][j] * k[j][i];
+                r->rc[4 + s][i] = h * acc;
+            }
+        } else {
+            r->rc[4][i] = h * (d1 * k[0][i] + d3 * k[2][i] + d4 * k[3][i] + d5 * k[4][i] + d6 * k[5][i] + d7 * k[6][i]);
+            r->rc[5][i] = r->rc[6][i] = r->rc[7][i] = 0.0;
+        }
     }
 }
 
@@ -171,5 +208,6 @@ static void rk_dense(const hf_rk *r, double th, double *y) {
     int i;
     double th1 = 1.0 - th;
     for (i = 0; i < r->n; i++)
-        y[i] = r->rc[0][i] + th * (r->rc[1][i] + th1 * (r->rc[2][i] + th * (r->rc[3][i] + th1 * r->rc[4][i])));
+        y[i] = r->rc[0][i] + th * (r->rc[1][i] + th1 * (r->rc[2][i] + th * (r->rc[3][i] + th1 * (r->rc[4][i]
+               + th * (r->rc[5][i] + th1 * (r->rc[6][i] + th * r->rc[7][i]))))));
 }

@@ -9,15 +9,15 @@
 #ifndef HF_RK_H
 #define HF_RK_H
 
-/* stages: DOP853 has 12 plus its FSAL stage; DOPRI5 uses the first 7 */
-#define HF_RK_STAGES 13
+/* stages: DOP853 has 12 plus its FSAL stage plus 3 for its dense output; DOPRI5 uses the first 7 */
+#define HF_RK_STAGES 16
 /* coefficient vectors of the dense output polynomial (rk_dense) */
-#define HF_RK_DENSE 5
+#define HF_RK_DENSE 8
 
 typedef struct hf_rk {
     int n;          /* state dimension */
     int method;     /* HF_METHOD_DOPRI5 or HF_METHOD_DOP853 */
-    int klast;      /* the FSAL stage: k[6] (DOPRI5) or k[12] (DOP853) */
+    int klast;      /* the FSAL stage: k[6] (DOPRI5) or k[12] (DOP853; k[13..15]: dense output) */
     double err_exp; /* exponent of the step controller, -1/(q+1) for an estimate of order q */
     double rtol, atol;
     double *y;      /* step start (owned by the caller) */

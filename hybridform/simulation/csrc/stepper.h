@@ -12,6 +12,7 @@ typedef struct hf_ctx {
     double rtol, atol, hmax, tfinal, sample_dt, out_dt, hyst, dwell, chat_win;
     double tie_rtol; /* costs within tie_rtol of their magnitude are a tie (events.c) */
     int converge; /* end a run at rest with HF_STATUS_CONVERGED */
+    int slide_opt; /* 1: Filippov sliding on surfaces both flows push onto (events.c) */
     long chat_count, max_steps, max_events;
     /* hybrid state */
     double t, h, t0;
@@ -31,6 +32,10 @@ typedef struct hf_ctx {
     int rate_ok;     /* rprev holds the rates at z in the current flow */
     double th_sub_a; /* start of the sub-interval find_event searched */
     int root_exact, found_exact; /* the root was located on exact steps (no polish needed) */
+    /* Filippov sliding between modes sj (= mode) and sk: held vectors of either flow,
+     * their flows, the cost rates along f_sk, the last equivalent control alpha */
+    int sliding, sj, sk;
+    double *pj, *pk, *fj, *fk, *gdk, alpha;
     /* output rows of the last accepted step still to write (hybrid.c, flush_rows) */
     int pend, pend_incl, pend_ev, pend_post, pend_sample;
     double pend_t, pend_h, pend_end;
