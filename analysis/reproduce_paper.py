@@ -195,6 +195,19 @@ def _misses(rows) -> str:
     return "; ".join(f"{k}: {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])) or "none"
 
 
+def _filippov_paragraph(r: dict) -> str:
+    """The paper-law Fig. 5 run under Filippov sliding: what happened on the surface."""
+    tr = r["traj"]
+    slides = "; ".join(f"{s.source}/{s.target} from t = {s.start:.4f} s to {s.end:.4f} s (α {s.alpha[0]:.3f} → "
+                       f"{s.alpha[-1]:.3f}; left into {s.exit or '— the run ended on it'})" for s in tr.slides)
+    return (f"The paper's input map again, with `[switching] sliding = \"filippov\"` (`{r['path']}`): where the "
+            "argmin rule chatters, the run slides along the surface with Filippov's convex combination of the two "
+            f"flows instead. Mode sequence {' → '.join(r['sequence'])}; "
+            f"{len(tr.slides)} sliding interval{'s' if len(tr.slides) != 1 else ''}"
+            f"{': ' + slides if slides else ''}; termination **{tr.termination.key}** at t = {tr.t[-1]:.2f} s"
+            f"{' (' + tr.detail + ')' if tr.detail else ''}; smallest clearance {r['clearance']:.3f} m.")
+
+
 def write_page(path, results, sweeps, args):
     """The reproduction page: each figure's described behaviour beside ours."""
     import numpy as np
@@ -256,6 +269,10 @@ def write_page(path, results, sweeps, args):
         f"mode sequence {' → '.join(results['fig5p']['sequence'][:6])}{' → …' if len(results['fig5p']['sequence']) > 6 else ''}; "
         f"termination **{results['fig5p']['traj'].termination.key}** at t = {results['fig5p']['traj'].t[-1]:.2f} s "
         f"({results['fig5p']['traj'].detail or 'no detail'}). The parameters were tuned for the offset law.",
+        "",
+        _filippov_paragraph(results["fig5pf"]),
+        "",
+        "![fig5 paper law, Filippov sliding](fig5pf.png)",
         "",
         "Parameters — why: robot 2 sits at the right angle with the hypotenuse 1–3 along the direction of travel, "
         "so squeezing the triangle sideways in the passage pushes robot 2 between 1 and 3, i.e. towards the line "
@@ -348,6 +365,7 @@ def main(argv=None):
 
     matplotlib.use("Agg")
     import hybridform as hf
+    from hybridform.model import Sliding
     from hybridform.simulation import summarize
 
     out = os.path.abspath(args.out)
@@ -370,6 +388,13 @@ def main(argv=None):
     results["fig5p"] = dict(model=paper_law, traj=tr, wall=float("nan"), sequence=tr.mode_sequence,
                             path=MODELS["fig5"] + " with law = \"paper\"",
                             clearance=summarize(paper_law, tr).min_clearance)
+    filippov = dataclasses.replace(paper_law, switching=dataclasses.replace(paper_law.switching,
+                                                                            sliding=Sliding.FILIPPOV))
+    tr = hf.simulate(filippov)
+    results["fig5pf"] = dict(model=filippov, traj=tr, wall=float("nan"), sequence=tr.mode_sequence,
+                             path=MODELS["fig5"] + " with law = \"paper\" and sliding = \"filippov\"",
+                             clearance=summarize(filippov, tr).min_clearance)
+    _figure(filippov, tr, os.path.join(tmp, "fig5pf.png"), f"paper law, Filippov sliding: {tr.termination.key}")
     sweeps = {}
     for label, spread in (("positions", 0.0), ("positions and gains", 0.2)):
         t0 = time.perf_counter()

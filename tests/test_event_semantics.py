@@ -317,6 +317,11 @@ def _slide_closed_form():
     return ua, ub, F, F(_Y) - F(r_exit)
 
 
+def _r_at(F, t):
+    """Distance r to the goal line at time t on the surface: F(10) − F(r) = t (brentq, 1e-15)."""
+    return brentq(lambda r: F(_Y) - F(r) - t, 1e-9, _Y + 1.0, xtol=1e-15)
+
+
 def test_filippov_sliding_follows_the_closed_form_sliding_motion():
     """Reference: the closed form of :func:`_slide`. One sliding interval between a and b,
     entered at once (the initial state is on the surface: the guard leaves its tie band,
@@ -339,15 +344,13 @@ def test_filippov_sliding_follows_the_closed_form_sliding_motion():
     s = np.sum((tr.points[on, 0] - tr.points[on, 1]) ** 2, axis=1)
     np.testing.assert_allclose(s, 1.5, atol=1e-9)
     for t, y in zip(tr.t[on], tr.points[on, 0, 1], strict=True):
-        r = brentq(lambda r: F(_Y) - F(r) - t, 1e-9, _Y + 1.0, xtol=1e-15)
-        assert abs(y - (_Y - r)) < 1e-9
+        assert abs(y - (_Y - _r_at(F, t))) < 1e-9
     ts, al = np.array(sl.t_alpha), np.array(sl.alpha)
     assert len(al) > 10 and al[0] == pytest.approx((_U / math.sqrt(_U ** 2 + _Y ** 2 + _EPS ** 2) - ua) / (ub - ua),
                                                  abs=1e-9)
     assert abs(al[-1] - 1.0) < 1e-9
     for t, a in zip(ts[1:-1], al[1:-1], strict=True):
-        r = brentq(lambda r: F(_Y) - F(r) - t, 1e-9, _Y + 1.0, xtol=1e-15)
-        q = math.sqrt(_U ** 2 + r * r + _EPS ** 2)
+        q = math.sqrt(_U ** 2 + _r_at(F, t) ** 2 + _EPS ** 2)
         assert abs(a - (_U / q - ua) / (ub - ua)) < 1e-9
 
 
@@ -364,9 +367,8 @@ def test_sliding_stop_names_the_surface_and_the_fixes():
 def test_filippov_needs_the_plain_argmin_rule():
     """Bad input: Filippov sliding with hysteresis is refused with a one-line message naming the
     file, the field, the value and the fix."""
-    text = _slide().source or ""
     with pytest.raises(hf.ModelError, match=r"switching\.sliding: \"filippov\" with hysteresis = 0\.5.*fix: "):
-        hf.loads(f"""
+        hf.loads("""
 [team]
 robots = 2
 dynamics = "single_integrator"
@@ -377,4 +379,34 @@ distances = [[1, 2, 1.0]]
 sliding = "filippov"
 hysteresis = 0.5
 """)
-    assert text == ""
+
+
+@pytest.mark.slow
+def test_paper_law_fig5_slides_to_the_goal_under_filippov():
+    """models/fig5_line_triangle.toml with the paper's input map. Under sliding = "stop" the
+    argmin rule chatters on a line/triangle surface and the run stops there (measured: t =
+    12.23 s, before the goal); under "filippov" it slides along that surface and reaches the
+    goal (measured 14.49 s). No closed form: the references are the sliding invariants —
+    on every interval the surface holds (|G_target − G_source| ≤ 1e-9 · max G at every row
+    strictly inside it: integration error, the costs are ≈1), α stays in [0, 1] (1e-9), and the
+    exit is where α reached the end named by the exit formation (0 → source, 1 → target)."""
+    import dataclasses
+
+    from hybridform.model import Sliding
+
+    base = hf.load(ROOT / "models" / "fig5_line_triangle.toml")
+    paper = dataclasses.replace(base, team=dataclasses.replace(base.team, law=hf.InputLaw.PAPER))
+    stop = hf.simulate(paper)
+    assert stop.termination is Termination.CHATTERING and "between triangle and line" in stop.detail
+    fil = hf.simulate(dataclasses.replace(paper, switching=dataclasses.replace(paper.switching,
+                                                                               sliding=Sliding.FILIPPOV)))
+    assert fil.termination is Termination.GOAL_REACHED and fil.t[-1] > stop.t[-1]
+    assert len(fil.slides) >= 1
+    for sl in fil.slides:
+        inside = (fil.t > sl.start) & (fil.t < sl.end)
+        assert np.count_nonzero(inside) >= 1
+        gap = fil.costs[inside, sl.target_index] - fil.costs[inside, sl.source_index]
+        assert np.all(np.abs(gap) <= 1e-9 * np.max(np.abs(fil.costs[inside]), axis=1))
+        assert np.all((np.array(sl.alpha) >= -1e-9) & (np.array(sl.alpha) <= 1 + 1e-9))
+        assert sl.exit in (sl.source, sl.target)
+        assert abs(sl.alpha[-1] - (0.0 if sl.exit == sl.source else 1.0)) < 1e-9

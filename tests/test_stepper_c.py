@@ -424,7 +424,8 @@ def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
     assert [(a, b) for _, a, b in switches] == [(e.source_index, e.target_index) for e in ref.events]
     for (t, _, _), e in zip(switches, ref.events):
         assert abs(t - e.t) <= 1e-9
-    expected = {"final_time": Status.FINAL, "collision": Status.COLLISION, "goal_reached": Status.GOAL}
+    expected = {"final_time": Status.FINAL, "collision": Status.COLLISION, "goal_reached": Status.GOAL,
+                "converged": Status.CONVERGED}
     assert status == expected[ref.termination.key]
     if ref.termination.key == "collision":
         assert abs(float(events[-1][1]) - ref.t[-1]) <= 1e-9

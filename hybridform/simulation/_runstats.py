@@ -115,6 +115,11 @@ class RunStats:
     final_costs : tuple of float
     termination : str
         The termination message (with detail, if any).
+    sliding : tuple of (str, str, float, float, str)
+        Filippov sliding intervals (``[switching] sliding = "filippov"``): the two
+        formations, start and end [s], and the formation the run left into ("" when it
+        ended on the surface). The stored rows show the first formation meanwhile, so
+        ``dwells`` count that time as its stay.
     """
 
     t_start: float
@@ -132,6 +137,12 @@ class RunStats:
     final_mode: str
     final_costs: tuple[float, ...]
     termination: str
+    sliding: tuple[tuple[str, str, float, float, str], ...] = ()
+
+    @property
+    def sliding_time(self) -> float:
+        """Total time on sliding surfaces [s] (0 without Filippov sliding)."""
+        return float(sum(end - start for _, _, start, end, _ in self.sliding))
 
     @property
     def min_dwell(self) -> float | None:
@@ -168,6 +179,8 @@ class RunStats:
             "final_mode": self.final_mode,
             "final_costs": list(self.final_costs),
             "termination": self.termination,
+            "sliding": [{"between": [a, b], "start": t0, "end": t1, "exit": ex} for a, b, t0, t1, ex in self.sliding],
+            "sliding_time": self.sliding_time,
         }
 
 
@@ -296,4 +309,6 @@ def run_stats(model: Model, traj: Trajectory) -> RunStats:
         final_mode=traj.mode_names[last],
         final_costs=tuple(float(c) for c in np.asarray(traj.costs)[-1]),
         termination=term,
+        sliding=tuple((sl.source, sl.target, float(sl.start), float(sl.end), sl.exit)
+                      for sl in getattr(traj, "slides", ())),
     )

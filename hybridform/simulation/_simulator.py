@@ -6,33 +6,54 @@ Contract
 
 * **Modes** are the formations in declaration order. The initial mode is
   ``argmin_j G_j(V_j(x0))``; ties go to the earlier declaration.
+* **Ties.** Costs within ``tie_rtol`` (1e-12) of their magnitude are a tie, not a
+  crossing: a guard fires only when it goes below that band, ties go to the earlier
+  declaration, so identical formations listed in another order never switch.
 * **Guards.** In mode j the guard to k is ``h_jk = G_k − G_j + hysteresis``, derived from
   the declared costs (:mod:`hybridform.symbolic`). A switch happens at the first time any
-  guard of the active mode goes from ``≥ 0`` to ``< 0``; the target is the argmin of the
-  costs at that instant (simultaneous guards: the lowest cost wins, ties by declaration
-  order). With ``hysteresis = 0`` this is the paper's argmin rule.
-* **Exactness.** The crossing is bracketed on the step's interpolant (Illinois iteration)
-  after a sign check at ``event_subdivisions`` points inside every step, polished by
-  Newton iterations on exact Runge–Kutta steps from the step start (to a few ulp of t),
-  and the state lands on the far side of the surface, so the new mode's reverse
-  guard starts strictly positive (no re-trigger right after a switch). With the default
-  tolerances (DOP853, rtol = atol = 1e-12) switch times agree with closed forms and
-  with scipy at 1e-13 to ≈1e-12 s on smooth problems (``tests/test_simulate.py``).
+  guard of the active mode goes below its tie band; the target is the argmin of the costs
+  at that instant. Guards crossing within 1e-12 s of each other are one simultaneous
+  crossing, resolved in one switch (the least cost; among tied costs the formation that
+  stays least under its own flow, then declaration order), never through a zero-length
+  mode. With ``hysteresis = 0`` this is the paper's argmin rule.
+* **Detection inside a step.** Besides a sign check at ``event_subdivisions`` points of
+  every step, every guard's interior minimum between two of them (its compiled rate
+  dh/dt changes sign) is located and tested, so a dip below the band is found however
+  short (1 µs on steps of ≈0.1 s and more, ``tests/test_event_semantics.py``); clearances
+  and the goal get the same check from a difference quotient of the interpolant. The
+  precise guarantee is the event contract at the top of ``csrc/events.c``.
+* **Exactness.** The crossing is bracketed on the step's interpolant (Illinois iteration),
+  polished by Newton iterations on exact Runge–Kutta steps from the step start (to a few
+  ulp of t), checked to be the earliest on exact steps, and the state lands on the far
+  side of the surface, so the new mode's reverse guard starts strictly positive (no
+  re-trigger right after a switch). With the default tolerances (DOP853, rtol = atol =
+  1e-12) switch times agree with closed forms and with scipy at 1e-13 to ≈1e-12 s on
+  smooth problems (``tests/test_simulate.py``, ``tests/test_simulate_reference.py``).
 * **min_dwell** [s]: guards are disarmed for that long after a switch; if a guard is
   negative when they re-arm, the switch happens at that instant.
-* **Chattering.** ``chatter_count`` switches within ``chatter_window`` stop the run with
-  :attr:`Termination.CHATTERING` (a sliding surface makes the argmin rule switch at
-  ever shorter intervals; the run never hangs).
+* **Sliding surfaces.** When both flows push the state onto a guard, the argmin rule
+  switches at ever shorter intervals. ``[switching] sliding = "stop"`` (default):
+  ``chatter_count`` switches within ``chatter_window`` stop the run with
+  :attr:`Termination.CHATTERING`, whose detail names the two formations and the fixes
+  (the run never hangs). ``sliding = "filippov"``: the run continues along the surface with
+  Filippov's convex combination ``(1 − α) f_j + α f_k`` (α keeps the guard rate zero),
+  records a :class:`~hybridform.simulation._trajectory.SlidingInterval` (``Trajectory.slides``)
+  and leaves the surface when α leaves [0, 1] (the rows show mode j meanwhile).
 * **Other terminations.** Goal reached (every output point within ``stop_radius``, located
   as an event), collision (a body clearance turns negative, located as an event), final
-  time, integration failure (step-size underflow or a non-finite right-hand side, with
-  time and step), step or event limit (``simulation.max_steps`` / ``max_events``).
+  time, at rest (:attr:`Termination.CONVERGED`: the flow below 10 error tolerances per
+  second and no event reachable before t_final at the current rates; ``stop_at_rest``),
+  integration failure (step-size underflow or a non-finite right-hand side, with time and
+  step), step or event limit (``simulation.max_steps`` / ``max_events``).
 * **Sampling.** Sonar (and, under ``[sensing]``, the in-range mask; under sampled
   control, the inputs) is sampled at ``avoidance.rate`` Hz (20 Hz without sonar) and held
   between samples — see :mod:`hybridform.simulation._dynamics` for this
   and the treatment of every other discontinuity of the flow. The trajectory has a row at
-  every sampling instant (or every ``1/output_rate`` s when nothing is sampled), twice at
-  every switch (mode before, mode after), and at the end.
+  every sampling instant (or every ``1/output_rate`` s when nothing is sampled, from the
+  dense output: the step is not capped at the output interval), twice at every switch
+  (mode before, mode after), and at the end. At most ``max_rows`` (10⁶) rows are kept:
+  beyond that every second stored row is dropped (never an event's two rows, the first or
+  the last), so older rows get sparser instead of the run failing.
 
 The whole hybrid loop runs in compiled code (:mod:`hybridform.simulation._engine`). The model's numbers
 are run-time inputs of that code, so models that differ only in numbers (a parameter
@@ -108,10 +129,24 @@ def simulate(
         faster than DOPRI5 at equal tolerance and 10–100× more accurate (measured,
         ``analysis/bench_simulate.py``).
     event_subdivisions : int
-        Sign checks per step (4): a guard that goes − and back + between two of them is
-        missed; raise it for very fast guards.
+        Sign checks per step (4). A dip of an event function between two of them is still
+        found when it has one minimum there (the extremum check); raise it for functions
+        that oscillate faster than that.
     output_rate : float
-        Rows per second when nothing is sampled (no sonar, no sensing range) [Hz].
+        Rows per second when nothing is sampled (no sonar, no sensing range) [Hz], written
+        from the dense output (the step is not capped at 1/output_rate).
+    tie_rtol : float
+        Costs within this fraction of their magnitude are a tie (1e-12: ≈4500 ulp, far
+        above the rounding of costs, which is what made identical formations switch on
+        noise; far below any cost difference a model means). 0 makes every rounding
+        difference a crossing.
+    stop_at_rest : bool
+        End a run that is at rest (the flow below 10 error tolerances per second, no event
+        reachable before t_final) with :attr:`Termination.CONVERGED` at that time, instead
+        of integrating a standstill to t_final (True).
+    max_rows : int
+        Most rows kept (10⁶, ≈50 MB for 6 states): beyond it older rows are thinned (every
+        second one dropped, never an event's rows), instead of failing.
     chunks : int
         The compiled loop returns to Python this many times over the horizon, to call
         ``progress(t, t_final)``; it costs microseconds per chunk.
