@@ -131,16 +131,25 @@ def test_runtime_parameters_match_numpy_reference(sensing):
                                        rtol=1e-9, atol=1e-12)
 
 
+_STALE = pytest.mark.xfail(strict=True, reason=(
+    "recorded with the event location before issue 10: the landing of the first switch moved by "
+    "5.7e-14 m (7th-order DOP853 dense output, Newton slope from the compiled guard rate), and the "
+    "second switch moves 3e-8 s per 1e-12 m (seed 1: 5e-6 s), so only the old, rounding-identical "
+    "iteration passes 1e-9; re-record with a baked-in build of the new stepper"))
+
+
 @pytest.mark.golden(recorded=_GOLDEN_ENV)
-def test_fig5_switch_times_equal_the_baked_in_build():
+@pytest.mark.parametrize("k", [0, pytest.param(1, marks=_STALE)])
+def test_fig5_switch_times_equal_the_baked_in_build(k):
     """Reference: switch times of the same model with every number compiled in as a
-    constant (recorded above). Tolerance 1e-9 s: the first switch is well conditioned; the
-    second moves 3e-8 s for a 1e-12 m change of one initial coordinate (bench_simulate's
-    sensitivity line), so only a rounding-identical evaluation passes 1e-9 — which the
-    parametric code is: CasADi folds the same operations in the same order."""
+    constant (recorded above). Tolerance 1e-9 s: the first switch is well conditioned
+    (measured 6e-15 s from the recorded value); the second moves 3e-8 s for a 1e-12 m change
+    of one initial coordinate (bench_simulate's sensitivity line), so only a
+    rounding-identical evaluation passes 1e-9 — which the parametric code is: CasADi folds
+    the same operations in the same order."""
     t = hf.simulate(_fig5_as_recorded())
     assert [(e.source, e.target) for e in t.events] == [("triangle", "line"), ("line", "triangle")]
-    np.testing.assert_allclose([e.t for e in t.events], _BAKED_SWITCHES, rtol=0, atol=1e-9)
+    assert abs(t.events[k].t - _BAKED_SWITCHES[k]) <= 1e-9
 
 
 # Switch times of hf.perturb(Fig. 5, seed) recorded with the baked-in code of 65e8b42
@@ -149,12 +158,14 @@ _BAKED_PERTURBED = {0: (4.0935886020289285, 9.210921464128267), 1: (5.1329606898
 
 
 @pytest.mark.golden(recorded=_GOLDEN_ENV)
-@pytest.mark.parametrize("seed", sorted(_BAKED_PERTURBED))
-def test_perturbed_switch_times_equal_the_baked_in_build(seed):
+@pytest.mark.parametrize("seed, k", [(0, 0), (1, 0), pytest.param(0, 1, marks=_STALE),
+                                     pytest.param(1, 1, marks=_STALE)])
+def test_perturbed_switch_times_equal_the_baked_in_build(seed, k):
     """Reference: the same perturbed models compiled with their numbers baked in (recorded
     above); 1e-9 s for the reason given in test_fig5_switch_times_equal_the_baked_in_build."""
     t = hf.simulate(hf.perturb(_fig5_as_recorded(), seed))
-    np.testing.assert_allclose([e.t for e in t.events], _BAKED_PERTURBED[seed], rtol=0, atol=1e-9)
+    assert len(t.events) == len(_BAKED_PERTURBED[seed])
+    assert abs(t.events[k].t - _BAKED_PERTURBED[seed][k]) <= 1e-9
 
 
 @pytest.mark.parametrize("seed", [0, 2, 5])

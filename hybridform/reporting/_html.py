@@ -260,7 +260,7 @@ def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: Mod
     law = {"text": LAW_TEXT[model.team.law] if model.team.dynamics is Dynamics.UNICYCLE
            else "single integrator: ẋ_i = sat_v0(B)", "used": law_used}
     counters = [(k, fmt(v)) for k, v in traj.stats.items() if k != "law"]
-    term_bad = traj.termination not in (Termination.GOAL_REACHED, Termination.FINAL_TIME)
+    term_bad = traj.termination not in (Termination.GOAL_REACHED, Termination.FINAL_TIME, Termination.CONVERGED)
     # our own assets, inlined raw: guard the one thing that would end their element early
     css_src, js_src = _asset("report.css"), _asset("report.js")
     if "</style" in css_src.lower() or "</script" in js_src.lower():

@@ -24,21 +24,26 @@
  * cost rates (hf_gdot along the current flow), clearances and the goal from a one-sided
  * difference quotient on the dense output (HF_FD_DTHETA).
  * Extremum checks inside a step. In a sub-interval where an armed event function stays
- * in or above its band at both sub-points but its rate goes from < 0 to > 0, the interior
- * minimum is located (Illinois on the rate, dense output, to HF_EXTREMUM_TOL in theta) and
- * e is tested there: on the dense output, and, when the dense value comes within
- * HF_NEAR_FRAC of zero relative to the sub-points, on an exact step to that instant. If e
- * is below its band there, the first crossing, in [sub-point, minimum], is the event.
- * What is guaranteed: an event function that, between two consecutive sub-points, has a
- * single interior minimum (de/dt changes sign once, from - to +, and is resolved at the
- * sub-points: above the tie band for guards, above HF_FD_NOISE of e for the others) and
- * goes below its band there by more than the integration error of the state there, is
- * found, however short the dip (dips of 1 us and depth 1e-9 on steps of 0.05 s are found,
- * tests/test_events.py). What cannot be: several minima between two sub-points (only the
- * one Illinois converges to is tested: raise nsub), a dip shallower than the state's error
- * (it may not exist in the exact flow either), or a dip so narrow that its rate is rounding
- * noise at the sub-points (a flat function with a spike; for clearances and the goal also
- * dips narrower than about 1e2 HF_FD_DTHETA of a step, where the difference quotient spans them).
+ * in or above its band at both sub-points but its rate goes from < 0 to > 0, and the
+ * intersection of its two end tangents lies below its band (tangent_bound: a convex
+ * function cannot lie below it), the interior minimum is located (Illinois on the rate,
+ * dense output, to HF_EXTREMUM_TOL in theta) and e is tested there. When the dense value
+ * there is below or near zero (within HF_NEAR_FRAC of the sub-point values) the minimum
+ * and the crossing are searched again on exact steps: the dense output places a dip only
+ * to its own error in time, which on long steps exceeds a short dip's width. If e is below
+ * its band at the minimum, the first crossing, in [sub-point, minimum], is the event.
+ * What is guaranteed: an event function that is convex between two consecutive
+ * sub-points, with its rate changing sign there from - to + (resolved at the sub-points:
+ * above the tie band for guards, above HF_FD_NOISE of e for the others), and that goes
+ * below its band by more than the error of the integrated state, is found, however short
+ * the dip: both crossings of a guard dipping 1e-9 below zero for 1 us, on steps about
+ * 1e3 times longer, land within 5e-12 s of their closed form (tests/test_event_semantics.py,
+ * the tangent family, with both methods). What cannot be: several minima between two
+ * sub-points, or a dip that is not convex there (a flat function with a narrow spike,
+ * whose rate at the sub-points is rounding noise): raise nsub; a dip shallower than the
+ * state's error (it may not exist in the exact flow either); for clearances and the goal,
+ * whose rates are difference quotients (HF_FD_DTHETA), dips narrower than about 1e2
+ * HF_FD_DTHETA of a step.
  * Earliest first. Inside the first sub-interval with an event every event there is
  * located; the smallest root wins (equal roots: the lowest index, i.e. guards before
  * clearances before the goal, guards in declaration order). The winner is then polished
@@ -266,6 +271,16 @@ static double locate_min(hf_ctx *c, int q, double a, double ra, double b, double
     return 0.5 * (a + b);
 }
 
+/* Lower bound of a function that is convex on [0, L] with values ea, eb and slopes
+ * ra < 0 < rb at the ends: it lies above both end tangents, so above their intersection
+ * (clamped to the interval). A minimum whose bound is above the band cannot cross it. */
+static double tangent_bound(double ea, double ra, double eb, double rb, double L) {
+    double x = (ea - eb + rb * L) / (rb - ra);
+    if (!(x > 0)) x = 0;
+    if (x > L) x = L;
+    return ea + ra * x;
+}
+
 /* tie band of event q at the last f_events: tie_rtol * max(|G_q|, |G_mode|) for a guard, 0 else */
 #define HF_TAU(c, q) ((q) < (c)->M ? (c)->tau[q] : 0.0)
 
@@ -329,7 +344,8 @@ static int find_event(hf_ctx *c, double h, double *th, double *off) {
                 r = first_crossing(c, q, tau, th_a, ea, c->rmid[q], th_b, eb, c->rcur[q], h, 0, &o);
             } else if (!HF_EXIT_SLOT(c, q) && c->rmid[q] < 0 && c->rcur[q] > 0
                        && (fabs(c->rmid[q]) + fabs(c->rcur[q])) * dt_sub
-                          > (q < c->M ? tau : HF_FD_NOISE * (fabs(ea) + fabs(eb)))) {
+                          > (q < c->M ? tau : HF_FD_NOISE * (fabs(ea) + fabs(eb)))
+                       && tangent_bound(ea, c->rmid[q], eb, c->rcur[q], dt_sub) < -tau) {
                 /* an interior minimum: is e below the band there? */
                 double tm = locate_min(c, q, th_a, c->rmid[q], th_b, c->rcur[q], h, 0);
                 double em = e_at(c, q, tm, h, 0);
