@@ -7,7 +7,7 @@ here: the slots of the option vector handed to ``hf_new`` (:class:`Option`), the
 ``hf_run`` returns (:class:`Status`), what ``hf_get`` reads (:class:`Counter`), why a
 run failed (:class:`FailKind`), the Runge–Kutta pair (:class:`Method`), the functions
 ``hf_eval`` and ``hf_time_fn`` evaluate (:class:`EvalTarget`, :class:`TimedFunction`)
-and the columns of an event row (:class:`EventColumn`). The C side never spells these
+the columns of an event row (:class:`EventColumn`) and what a row records (:class:`EventKind`). The C side never spells these
 numbers: :func:`header` writes them as ``hf_abi.h``, which the engine puts next to the
 generated code at build time and the stepper includes. The C name of a member is
 ``HF_<PREFIX>_<NAME>`` (``Option.RTOL`` is ``HF_OPT_RTOL``, ``Status.GOAL`` is
@@ -25,12 +25,14 @@ from __future__ import annotations
 
 import enum
 
-__all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget", "TimedFunction",
-           "EventColumn", "ENUMS", "header"]
+__all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget",
+           "TimedFunction", "EventColumn", "EventKind", "ENUMS", "header"]
 
-ABI_VERSION = 3
+ABI_VERSION = 4
 """Version of the C interface (1 was the positional interface before it was generated; 2 had
-one unrolled function per team, 3 loops over kernels with the team as run-time data)."""
+one unrolled function per team; 3 added the tie tolerance, the rest termination, the
+guard-rate counter and Filippov sliding; 4 loops over kernels with the team as run-time
+data k)."""
 
 
 class Option(enum.IntEnum):
@@ -54,6 +56,9 @@ class Option(enum.IntEnum):
     HAS_GOAL = 15
     SAMPLED_CONTROL = 16
     METHOD = 17  # a Method
+    TIE_RTOL = 18  # costs equal within this fraction of their magnitude are a tie, not a crossing
+    CONVERGE = 19  # 1: end a run at rest (no event ahead) with Status.CONVERGED
+    SLIDING = 20  # 1: Filippov sliding on surfaces both flows push onto (0: switch, i.e. chatter)
 
 
 class KSlot(enum.IntEnum):
@@ -103,6 +108,7 @@ class Status(enum.IntEnum):
     COLLISION = 4
     FAIL = 5  # integration failure (the FailKind says which)
     LIMIT = 6  # step or event limit (the FailKind says which)
+    CONVERGED = 7  # at rest within tolerance, no event ahead before t_final
     BUFFER = 100  # not a termination: an output buffer is full, call again
 
 
@@ -122,12 +128,13 @@ class Counter(enum.IntEnum):
     MODE = 10
     H = 11  # next step size [s]
     EVENT_EVALUATIONS = 12  # evaluations of the event vector
-    NEIGHBOUR_REBUILDS = 13  # neighbour lists (collisions, sonar) rebuilt
-    NZ = 14  # state length
-    NP = 15  # held-vector length
-    NM = 16  # formations (costs per row of hf_eval)
-    NC = 17  # clearance events (one per robot)
-    NS = 18  # held sensor block (sonar 2N + range mask E)
+    RATE_EVALUATIONS = 13  # evaluations of the guard rates (hf_gdot) by the event search
+    NEIGHBOUR_REBUILDS = 14  # neighbour lists (collisions, sonar) rebuilt
+    NZ = 15  # state length
+    NP = 16  # held-vector length
+    NM = 17  # formations (costs per row of hf_eval)
+    NC = 18  # clearance events (one per robot)
+    NS = 19  # held sensor block (sonar 2N + range mask E)
 
 
 class FailKind(enum.IntEnum):
@@ -175,12 +182,23 @@ class EventColumn(enum.IntEnum):
     SOURCE = 1  # mode before; -1 for a terminal event (collision, goal)
     TARGET = 2  # mode after; for a terminal event the clearance (or goal) index
     GUARD_RATE = 3  # d h_{source,target}/dt at the switch; NaN for a terminal event
+    KIND = 4  # an EventKind
+    ALPHA = 5  # sliding rows: the equivalent control alpha (the weight of the target's flow)
+
+
+class EventKind(enum.IntEnum):
+    """What an event row records (``EventColumn.KIND``)."""
+
+    SWITCH = 0  # a switch (source -> target) or a terminal event (source -1)
+    SLIDE_START = 1  # sliding starts between source and target
+    SLIDE_ALPHA = 2  # alpha at a step end while sliding
+    SLIDE_END = 3  # sliding ends; target: the mode it leaves into, or -1 (the run ended on it)
 
 
 # enumeration -> prefix of its C names
 ENUMS: dict[type[enum.IntEnum], str] = {
     KSlot: "K", Option: "OPT", Status: "STATUS", Counter: "GET", FailKind: "FAIL", Method: "METHOD",
-    EvalTarget: "EVAL", TimedFunction: "TIME", EventColumn: "EVCOL",
+    EvalTarget: "EVAL", TimedFunction: "TIME", EventColumn: "EVCOL", EventKind: "EVENT",
 }
 
 

@@ -6,33 +6,54 @@ Contract
 
 * **Modes** are the formations in declaration order. The initial mode is
   ``argmin_j G_j(V_j(x0))``; ties go to the earlier declaration.
+* **Ties.** Costs within ``tie_rtol`` (1e-12) of their magnitude are a tie, not a
+  crossing: a guard fires only when it goes below that band, ties go to the earlier
+  declaration, so identical formations listed in another order never switch.
 * **Guards.** In mode j the guard to k is ``h_jk = G_k − G_j + hysteresis``, derived from
   the declared costs (:mod:`hybridform.symbolic`). A switch happens at the first time any
-  guard of the active mode goes from ``≥ 0`` to ``< 0``; the target is the argmin of the
-  costs at that instant (simultaneous guards: the lowest cost wins, ties by declaration
-  order). With ``hysteresis = 0`` this is the paper's argmin rule.
-* **Exactness.** The crossing is bracketed on the step's interpolant (Illinois iteration)
-  after a sign check at ``event_subdivisions`` points inside every step, polished by
-  Newton iterations on exact Runge–Kutta steps from the step start (to a few ulp of t),
-  and the state lands on the far side of the surface, so the new mode's reverse
-  guard starts strictly positive (no re-trigger right after a switch). With the default
-  tolerances (DOP853, rtol = atol = 1e-12) switch times agree with closed forms and
-  with scipy at 1e-13 to ≈1e-12 s on smooth problems (``tests/test_simulate.py``).
+  guard of the active mode goes below its tie band; the target is the argmin of the costs
+  at that instant. Guards crossing within 1e-12 s of each other are one simultaneous
+  crossing, resolved in one switch (the least cost; among tied costs the formation that
+  stays least under its own flow, then declaration order), never through a zero-length
+  mode. With ``hysteresis = 0`` this is the paper's argmin rule.
+* **Detection inside a step.** Besides a sign check at ``event_subdivisions`` points of
+  every step, every guard's interior minimum between two of them (its compiled rate
+  dh/dt changes sign) is located and tested, so a dip below the band is found however
+  short (1 µs on steps of ≈0.1 s and more, ``tests/test_event_semantics.py``); clearances
+  and the goal get the same check from a difference quotient of the interpolant. The
+  precise guarantee is the event contract at the top of ``csrc/events.c``.
+* **Exactness.** The crossing is bracketed on the step's interpolant (Illinois iteration),
+  polished by Newton iterations on exact Runge–Kutta steps from the step start (to a few
+  ulp of t), checked to be the earliest on exact steps, and the state lands on the far
+  side of the surface, so the new mode's reverse guard starts strictly positive (no
+  re-trigger right after a switch). With the default tolerances (DOP853, rtol = atol =
+  1e-12) switch times agree with closed forms and with scipy at 1e-13 to ≈1e-12 s on
+  smooth problems (``tests/test_simulate.py``, ``tests/test_simulate_reference.py``).
 * **min_dwell** [s]: guards are disarmed for that long after a switch; if a guard is
   negative when they re-arm, the switch happens at that instant.
-* **Chattering.** ``chatter_count`` switches within ``chatter_window`` stop the run with
-  :attr:`Termination.CHATTERING` (a sliding surface makes the argmin rule switch at
-  ever shorter intervals; the run never hangs).
+* **Sliding surfaces.** When both flows push the state onto a guard, the argmin rule
+  switches at ever shorter intervals. ``[switching] sliding = "stop"`` (default):
+  ``chatter_count`` switches within ``chatter_window`` stop the run with
+  :attr:`Termination.CHATTERING`, whose detail names the two formations and the fixes
+  (the run never hangs). ``sliding = "filippov"``: the run continues along the surface with
+  Filippov's convex combination ``(1 − α) f_j + α f_k`` (α keeps the guard rate zero),
+  records a :class:`~hybridform.simulation._trajectory.SlidingInterval` (``Trajectory.slides``)
+  and leaves the surface when α leaves [0, 1] (the rows show mode j meanwhile).
 * **Other terminations.** Goal reached (every output point within ``stop_radius``, located
   as an event), collision (a body clearance turns negative, located as an event), final
-  time, integration failure (step-size underflow or a non-finite right-hand side, with
-  time and step), step or event limit (``simulation.max_steps`` / ``max_events``).
+  time, at rest (:attr:`Termination.CONVERGED`: the flow below 10 error tolerances per
+  second and no event reachable before t_final at the current rates; ``stop_at_rest``),
+  integration failure (step-size underflow or a non-finite right-hand side, with time and
+  step), step or event limit (``simulation.max_steps`` / ``max_events``).
 * **Sampling.** Sonar (and, under ``[sensing]``, the in-range mask; under sampled
   control, the inputs) is sampled at ``avoidance.rate`` Hz (20 Hz without sonar) and held
   between samples — see :mod:`hybridform.simulation._dynamics` for this
   and the treatment of every other discontinuity of the flow. The trajectory has a row at
-  every sampling instant (or every ``1/output_rate`` s when nothing is sampled), twice at
-  every switch (mode before, mode after), and at the end.
+  every sampling instant (or every ``1/output_rate`` s when nothing is sampled, from the
+  dense output: the step is not capped at the output interval), twice at every switch
+  (mode before, mode after), and at the end. At most ``max_rows`` (10⁶) rows are kept:
+  beyond that every second stored row is dropped (never an event's two rows, the first or
+  the last), so older rows get sparser instead of the run failing.
 
 The whole hybrid loop runs in compiled code (:mod:`hybridform.simulation._engine`). The model's numbers
 are run-time inputs of that code, so models that differ only in numbers (a parameter
@@ -49,21 +70,23 @@ from collections.abc import Callable
 import numpy as np
 
 from hybridform.errors import SimulationError
-from hybridform.model.spec import Dynamics, Model
+from hybridform.model.spec import Dynamics, Model, Sliding
 from hybridform.simulation import _dynamics, _engine
-from hybridform.simulation._abi import Counter, EventColumn, FailKind, Method, Option, Status
-from hybridform.simulation._trajectory import Event, Termination, Trajectory
+from hybridform.simulation._abi import Counter, EventColumn, EventKind, FailKind, Method, Option, Status
+from hybridform.simulation._trajectory import Event, SlidingInterval, Termination, Trajectory
 
 __all__ = ["simulate"]
 
 _TERM = {Status.FINAL: Termination.FINAL_TIME, Status.GOAL: Termination.GOAL_REACHED,
          Status.CHATTER: Termination.CHATTERING, Status.COLLISION: Termination.COLLISION,
-         Status.FAIL: Termination.INTEGRATION_FAILURE, Status.LIMIT: Termination.STEP_LIMIT}
+         Status.FAIL: Termination.INTEGRATION_FAILURE, Status.LIMIT: Termination.STEP_LIMIT,
+         Status.CONVERGED: Termination.CONVERGED}
 _METHODS = {"dopri5": Method.DOPRI5, "dop853": Method.DOP853}
 # the run's counters, as named in Trajectory.stats
 _STATS = {"steps": Counter.STEPS, "rejected_steps": Counter.REJECTED_STEPS,
           "rhs_evaluations": Counter.RHS_EVALUATIONS, "switches": Counter.SWITCHES, "samples": Counter.SAMPLES,
-          "root_iterations": Counter.ROOT_ITERATIONS, "event_evaluations": Counter.EVENT_EVALUATIONS}
+          "root_iterations": Counter.ROOT_ITERATIONS, "event_evaluations": Counter.EVENT_EVALUATIONS,
+          "rate_evaluations": Counter.RATE_EVALUATIONS, "neighbour_rebuilds": Counter.NEIGHBOUR_REBUILDS}
 _BUF_ROWS = 4096  # output rows per call of the compiled loop, for small teams
 _BUF_BYTES = 1 << 25  # ... and at most 32 MiB of rows for large ones
 _BUF_ROWS_MIN = 64  # above the loop's own need per pass (2·nsub + 8 rows)
@@ -82,6 +105,9 @@ def simulate(
     method: str = "dop853",
     event_subdivisions: int = 4,
     output_rate: float = 20.0,
+    tie_rtol: float = 1e-12,
+    stop_at_rest: bool = True,
+    max_rows: int = 1_000_000,
     chunks: int = 20,
     progress: Callable[[float, float], None] | None = None,
 ) -> Trajectory:
@@ -106,10 +132,24 @@ def simulate(
         faster than DOPRI5 at equal tolerance and 10–100× more accurate (measured,
         ``analysis/bench_simulate.py``).
     event_subdivisions : int
-        Sign checks per step (4): a guard that goes − and back + between two of them is
-        missed; raise it for very fast guards.
+        Sign checks per step (4). A dip of an event function between two of them is still
+        found when it has one minimum there (the extremum check); raise it for functions
+        that oscillate faster than that.
     output_rate : float
-        Rows per second when nothing is sampled (no sonar, no sensing range) [Hz].
+        Rows per second when nothing is sampled (no sonar, no sensing range) [Hz], written
+        from the dense output (the step is not capped at 1/output_rate).
+    tie_rtol : float
+        Costs within this fraction of their magnitude are a tie (1e-12: ≈4500 ulp, far
+        above the rounding of costs, which is what made identical formations switch on
+        noise; far below any cost difference a model means). 0 makes every rounding
+        difference a crossing.
+    stop_at_rest : bool
+        End a run that is at rest (the flow below 10 error tolerances per second, no event
+        reachable before t_final) with :attr:`Termination.CONVERGED` at that time, instead
+        of integrating a standstill to t_final (True).
+    max_rows : int
+        Most rows kept (10⁶, ≈50 MB for 6 states): beyond it older rows are thinned (every
+        second one dropped, never an event's rows), instead of failing.
     chunks : int
         The compiled loop returns to Python this many times over the horizon, to call
         ``progress(t, t_final)``; it costs microseconds per chunk.
@@ -132,7 +172,8 @@ def simulate(
     atol = float(sim.atol if atol is None else atol)
     max_steps = int(sim.max_steps if max_steps is None else max_steps)
     max_events = int(sim.max_events if max_events is None else max_events)
-    _check_options(tf, rtol, atol, max_steps, max_events, event_subdivisions, output_rate, chunks)
+    _check_options(tf, rtol, atol, max_steps, max_events, event_subdivisions, output_rate, chunks, tie_rtol,
+                   max_rows)
     if method not in _METHODS:
         raise SimulationError(f"method = {method!r}: use one of {', '.join(map(repr, _METHODS))}")
     wall0 = time.perf_counter()
@@ -148,23 +189,25 @@ def simulate(
     out_dt = 1.0 / output_rate
     # continuous sonar needs no option: the generated flow evaluates the ring itself
     opts = {Option.RTOL: rtol, Option.ATOL: atol, Option.H0: min(1e-2, sample_dt),
-            Option.HMAX: sample_dt if hold else out_dt, Option.T_FINAL: tf, Option.SAMPLE_DT: sample_dt,
+            Option.HMAX: sample_dt if hold else math.inf, Option.T_FINAL: tf, Option.SAMPLE_DT: sample_dt,
             Option.OUT_DT: out_dt, Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell,
             Option.CHATTER_WINDOW: sw.chatter_window, Option.CHATTER_COUNT: sw.chatter_count,
             Option.MAX_STEPS: max_steps, Option.MAX_EVENTS: max_events, Option.NSUB: event_subdivisions,
             Option.HOLD: float(hold), Option.HAS_GOAL: float(model.goal is not None),
-            Option.SAMPLED_CONTROL: float(sampled_control), Option.METHOD: float(_METHODS[method])}
+            Option.SAMPLED_CONTROL: float(sampled_control), Option.METHOD: float(_METHODS[method]),
+            Option.TIE_RTOL: tie_rtol, Option.CONVERGE: float(stop_at_rest),
+            Option.SLIDING: float(sw.sliding is Sliding.FILIPPOV)}
     lib = eng.lib
     ctx = eng.new(opts, _dynamics.parameters(model).values)
     try:
         held0 = np.ascontiguousarray(np.concatenate([eng.eval(ctx, "sample", z0)[0], np.zeros(2 * lay.n)]))
         g0 = eng.eval(ctx, "costs", z0)[0]
-        mode0 = int(np.argmin(g0))  # first minimum = declaration order
+        mode0 = _initial_mode(g0, tie_rtol)
         P = ctypes.POINTER(ctypes.c_double)
         lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), mode0, held0.ctypes.data_as(P))
         _check_point(model, eng, ctx, z0, held0, g0, mode0)
         run0 = time.perf_counter()
-        status_code, ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress)
+        status_code, ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress, max_rows)
         run_s = time.perf_counter() - run0
         stats = {k: int(lib.hf_get(ctx, c)) for k, c in _STATS.items()}
         fail_kind = FailKind(int(lib.hf_get(ctx, Counter.FAIL_KIND)))
@@ -188,7 +231,7 @@ def simulate(
     )
     return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
                       costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats,
-                      build=eng.provenance, gains=_dynamics.gains_run(model))
+                      build=eng.provenance, gains=_dynamics.gains_run(model), slides=traj[7])
 
 
 def _law(model: Model) -> str:
@@ -196,7 +239,15 @@ def _law(model: Model) -> str:
     return "single_integrator" if t.dynamics is Dynamics.SINGLE_INTEGRATOR else t.law.value
 
 
-def _check_options(tf, rtol, atol, max_steps, max_events, nsub, output_rate, chunks) -> None:
+def _initial_mode(g0: np.ndarray, tie_rtol: float) -> int:
+    """The first formation (declaration order) whose cost ties with the least one: within
+    ``tie_rtol`` of their magnitude, as the stepper's ties (``csrc/events.c``)."""
+    gmin = float(np.min(g0))
+    return int(np.flatnonzero(g0 <= gmin + tie_rtol * np.maximum(np.abs(g0), abs(gmin)))[0])
+
+
+def _check_options(tf, rtol, atol, max_steps, max_events, nsub, output_rate, chunks, tie_rtol=0.0,
+                   max_rows=2) -> None:
     bad = []
     if not (math.isfinite(tf) and tf > 0):
         bad.append(f"t_final = {tf!r} must be a positive finite time [s]")
@@ -212,6 +263,10 @@ def _check_options(tf, rtol, atol, max_steps, max_events, nsub, output_rate, chu
         bad.append(f"output_rate = {output_rate!r} must be a positive rate [Hz]")
     if chunks < 1:
         bad.append(f"chunks = {chunks!r} must be ≥ 1")
+    if not (0.0 <= tie_rtol < 1e-3):
+        bad.append(f"tie_rtol = {tie_rtol!r} must lie in [0, 1e-3) (a fraction of the costs' magnitude)")
+    if max_rows < 2:
+        bad.append(f"max_rows = {max_rows!r} must be ≥ 2")
     if bad:
         raise SimulationError("; ".join(bad))
 
@@ -228,7 +283,18 @@ def _check_point(model, eng, ctx, z0, held0, g0, mode0) -> None:
                                   "check team.initial (robots on the goal or on top of each other?)")
 
 
-def _run(lib, ctx, lay, tf, chunks, progress):
+def _thin(t: np.ndarray, z: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every second stored row, keeping the first and last rows and both rows of every
+    event (two rows at one time): bounded memory on long horizons, older rows sparser."""
+    keep = np.zeros(len(t), dtype=bool)
+    keep[::2] = True
+    keep[0] = keep[-1] = True
+    same = np.flatnonzero(np.diff(t) == 0)
+    keep[same] = keep[same + 1] = True
+    return t[keep], z[keep], m[keep]
+
+
+def _run(lib, ctx, lay, tf, chunks, progress, max_rows=1_000_000):
     P = ctypes.POINTER(ctypes.c_double)
     PI = ctypes.POINTER(ctypes.c_int)
     rows = max(_BUF_ROWS_MIN, min(_BUF_ROWS, _BUF_BYTES // (8 * max(lay.nz, 1))))
@@ -238,6 +304,7 @@ def _run(lib, ctx, lay, tf, chunks, progress):
     ev = np.empty((_BUF_EVENTS, len(EventColumn)))
     on, evn = ctypes.c_int(0), ctypes.c_int(0)
     T, Z, Mo, E = [], [], [], []
+    stored = 0
     status = Status.RUNNING
     for c in range(1, chunks + 1):
         t_stop = tf if c == chunks else tf * c / chunks
@@ -249,6 +316,12 @@ def _run(lib, ctx, lay, tf, chunks, progress):
                 T.append(ot[:k].copy())
                 Z.append(oz[:k].copy())
                 Mo.append(om[:k].copy())
+                stored += k
+                while stored > max_rows:  # thin what is stored (rarely: it halves the rows)
+                    t1, z1, m1 = _thin(np.concatenate(T), np.concatenate(Z), np.concatenate(Mo))
+                    T, Z, Mo, stored = [t1], [z1], [m1], len(t1)
+                    if stored > max_rows and len(t1) == len(_thin(t1, z1, m1)[0]):
+                        break  # only event rows are left: they are never dropped
             if ke:
                 E.append(ev[:ke].copy())
             if status != Status.BUFFER:
@@ -326,9 +399,25 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
     costs = eng.eval(ctx, "costs", zs) if len(t) else np.empty((0, lay.m))
     names = model.formation_names
     events = []
+    slides, open_slide = [], None
     detail = ""
     for row in evs:
         te, src = float(row[EventColumn.T]), int(row[EventColumn.SOURCE])
+        kind = EventKind(int(row[EventColumn.KIND]))
+        if kind is not EventKind.SWITCH:
+            tgt, alpha = int(row[EventColumn.TARGET]), float(row[EventColumn.ALPHA])
+            if kind is EventKind.SLIDE_START:
+                open_slide = dict(start=te, source=names[src], target=names[tgt], source_index=src,
+                                  target_index=tgt, t_alpha=[te], alpha=[alpha])
+            elif open_slide is not None:
+                open_slide["t_alpha"].append(te)
+                open_slide["alpha"].append(alpha)
+                if kind is EventKind.SLIDE_END:
+                    slides.append(SlidingInterval(
+                        end=te, exit=names[tgt] if tgt >= 0 else "",
+                        **{k: (tuple(v) if isinstance(v, list) else v) for k, v in open_slide.items()}))
+                    open_slide = None
+            continue
         tgt, rate = int(row[EventColumn.TARGET]), float(row[EventColumn.GUARD_RATE])
         # the state at the event: the first output row at that time
         idx = int(np.searchsorted(t, te))
@@ -348,8 +437,10 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
             positions=tuple((float(a), float(b)) for a, b in points[idx]), cause=cause))
     if term is Termination.CHATTERING:
         sw = model.switching
-        detail = (f"{sw.chatter_count} switches within {sw.chatter_window:g} s, last at t = {t_end:.6g} s; "
-                  "a sliding surface between modes: raise switching.hysteresis or switching.min_dwell")
+        pair = sorted({events[-1].source, events[-1].target}, key=names.index) if events else list(names[:2])
+        detail = (f"{sw.chatter_count} switches within {sw.chatter_window:g} s, last at t = {t_end:.6g} s: "
+                  f"a sliding surface between {pair[0]} and {pair[-1]}; raise switching.hysteresis or "
+                  'switching.min_dwell, or set switching.sliding = "filippov" to slide along it')
     elif term is Termination.INTEGRATION_FAILURE:
         why = {FailKind.STEP_UNDERFLOW: "step size underflow",
                FailKind.NON_FINITE: "non-finite right-hand side"}.get(fail_kind, f"status {status}")
@@ -361,4 +452,7 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
             detail = f"max_events = {max_events} switches reached at t = {fail_t:.6g} s"
     elif term is Termination.FINAL_TIME:
         detail = f"t = {t_end:.6g} s"
-    return t, states, points, modes, costs, tuple(events), detail
+    elif term is Termination.CONVERGED:
+        detail = (f"at rest at t = {t_end:.6g} s: the flow is below 10 error tolerances per second and no "
+                  "event can occur before t_final at the current rates (simulate(stop_at_rest=False) runs on)")
+    return t, states, points, modes, costs, tuple(events), detail, tuple(slides)

@@ -7,28 +7,70 @@
  *                every guard is 1 while the dwell time after a switch runs (disarmed);
  *   e[M + i]     robot i's smallest body clearance (m_clear): a collision when it fires;
  *   e[M + nc]    the goal function (m_goal), when the model has a goal.
- * Direction. An event fires when its function goes from >= 0 to < 0 (never the other
- * way; a function that starts negative has to come back to >= 0 first).
+ * Ties. Costs within tau_jk = tie_rtol * max(|G_j|, |G_k|) of each other are a tie, not a
+ * crossing (tie_rtol: HF_OPT_TIE_RTOL, 1e-12 by default in Python): a guard fires only
+ * when it goes below -tau (its tie band), and ties go to the earlier declaration (the
+ * initial mode is the first formation within the band of the least cost; see the
+ * target rule below). Clearances and the goal have no band (tau = 0).
+ * Direction. An event fires when its function goes from >= -tau to < -tau (never the
+ * other way; a function that starts below its band has to come back first). The time
+ * of the event is the root of e itself (e = 0) when e >= 0 at the start of the
+ * sub-interval searched, else the instant e leaves the band (e = -tau): that only happens
+ * when the last sub-point fell inside the lower half of the band, and the time is then
+ * late by at most the time e takes to cross that half (tau / |de/dt|).
  * Sign checks inside a step. After every accepted step, e is evaluated at nsub equally
  * spaced points theta = s/nsub, s = 1..nsub, of the step (dense output; the step end is
- * the exact step state). The first sub-interval [theta_a, theta_b] in which some e
- * goes from >= 0 to < 0 is the one searched; so two crossings in one step are both seen
- * unless they fall between the same two sub-points (a guard that goes - and back +
- * between two sub-points is missed: raise nsub for very fast guards).
- * Earliest first. Inside that sub-interval every bracketed function is located; the
- * smallest root wins (equal roots: the lowest index, i.e. guards before clearances
- * before the goal, guards in declaration order).
+ * the exact step state), together with the rates de/dt there: guards from the compiled
+ * cost rates (m_gdot along the current flow), clearances and the goal from a one-sided
+ * difference quotient on the dense output (HF_FD_DTHETA).
+ * Extremum checks inside a step. In a sub-interval where an armed event function stays
+ * in or above its band at both sub-points but its rate goes from < 0 to > 0, and the
+ * intersection of its two end tangents lies below its band (tangent_bound: a convex
+ * function cannot lie below it), the interior minimum is located (Illinois on the rate,
+ * dense output, to HF_EXTREMUM_TOL in theta) and e is tested there. When the dense value
+ * there is below or near zero (within HF_NEAR_FRAC of the sub-point values) the minimum
+ * and the crossing are searched again on exact steps: the dense output places a dip only
+ * to its own error in time, which on long steps exceeds a short dip's width. If e is below
+ * its band at the minimum, the first crossing, in [sub-point, minimum], is the event.
+ * What is guaranteed: an event function that is convex between two consecutive
+ * sub-points, with its rate changing sign there from - to + (resolved at the sub-points:
+ * above the tie band for guards, above HF_FD_NOISE of e for the others), and that goes
+ * below its band by more than the error of the integrated state, is found, however short
+ * the dip: both crossings of a guard dipping 1e-9 below zero for 1 us, on steps about
+ * 1e3 times longer, land within 5e-12 s of their closed form (tests/test_event_semantics.py,
+ * the tangent family, with both methods). What cannot be: several minima between two
+ * sub-points, or a dip that is not convex there (a flat function with a narrow spike,
+ * whose rate at the sub-points is rounding noise): raise nsub; a dip shallower than the
+ * state's error (it may not exist in the exact flow either); for clearances and the goal,
+ * whose rates are difference quotients (HF_FD_DTHETA), dips narrower than about 1e2
+ * HF_FD_DTHETA of a step.
+ * Earliest first. Inside the first sub-interval with an event every event there is
+ * located; the smallest root wins (equal roots: the lowest index, i.e. guards before
+ * clearances before the goal, guards in declaration order). The winner is then polished
+ * (below), and if another armed event function is already beyond its band at the exact
+ * landing state, it crossed first (two roots closer than the dense output's error, e.g.
+ * 1e-9 s apart under DOP853's cubic interpolant): that one is located and polished
+ * instead (land), until no other event precedes the landing.
  * Illinois refinement (locate). The root is bracketed on the dense output by the
  * Illinois variant of regula falsi until the bracket is a few ulp of t wide; the
- * returned end is the one with e < 0.
+ * returned end is the one with e < 0. When only an exact step showed the dip (above), the
+ * same search runs on exact steps.
  * Newton polish (refine). The dense output of DOP853 is a cubic and that of DOPRI5 of
  * order 4, while a step itself has the method's order and is error-controlled, so the
  * root is then polished by Newton iterations on exact steps from the step start
  * (measured: 6e-10 s event error from the interpolant alone on a smooth problem, 2e-11
- * after), keeping an exact-step bracket [lo, hi] with e(lo) >= 0 > e(hi).
+ * after), keeping an exact-step bracket [lo, hi] with e(lo) >= 0 > e(hi). The slope of a
+ * guard is its compiled rate; that of a clearance or the goal a dense-output secant.
  * Landing side. The state after the event is an exact-step state with e < 0 (the far
  * side of the surface), within a few ulp of t of the root. Only when no exact step
  * could be placed beyond the surface does the state come from the dense output.
+ * Target. At the landing, the candidates are the guard that fired, every armed guard
+ * within its tie band of zero, and every guard that reaches its band within
+ * HF_SIMULTANEOUS (1e-12 s) at its current rate: simultaneous crossings. The least cost
+ * among them wins; candidates tied with it are resolved by their own flows (the first
+ * in declaration order whose cost stays least among them under its own flow, else the
+ * first in declaration order). So three guards crossing at once make one switch, never
+ * a zero-length mode (choose_target).
  * No re-trigger. Because the state lands where the fired guard h_jk < 0, the reverse
  * guard h_kj = -h_jk + 2 hysteresis of the new mode starts strictly positive, so it
  * cannot fire at once. If the landing had to fall back to the dense state, a reverse
@@ -63,20 +105,124 @@
  * 2^40 tolerances (~1e-3 of the step): geometric growth reaches the far side in few
  * steps, the cap keeps a nudge from jumping across a second root. */
 #define HF_REFINE_NUDGE_MAXDOUBLE 40
+/* Simultaneous crossings: guards reaching their band within this time [s] of the landing
+ * (plus a few ulp of t) are one switch to the least cost among them. */
+#define HF_SIMULTANEOUS 1e-12
+/* Theta tolerance of the interior-minimum search: the value at the minimum is
+ * insensitive to its place (quadratic), so 1e-13 of a step is far more than enough. */
+#define HF_EXTREMUM_TOL 1e-13
+/* A dense-output minimum within this fraction of the smaller sub-point value from zero
+ * is checked on an exact step (the dense output of DOP853 is only a cubic). */
+#define HF_NEAR_FRAC 1e-3
+/* Theta step of the difference quotient that gives the rates of clearances and the goal:
+ * small enough not to span a short dip (1e-8 of a step), large enough that the quotient of
+ * values rounded to 1e-16 is resolved to ~1e-8 relative. */
+#define HF_FD_DTHETA 1e-8
+/* Rate changes of a clearance or the goal over a sub-interval below this fraction of the
+ * function's values are difference-quotient noise (HF_FD_DTHETA), not an extremum. */
+#define HF_FD_NOISE 1e-7
+
+static void slide_rates(hf_ctx *c, const double *z, double *hj, double *hk);
 
 /* event vector at state z, in the current mode */
 static void f_events(hf_ctx *c, const double *z, double *e) {
     int j, M = c->M;
     c->nevf++;
     m_costs(c, z, c->G);
-    for (j = 0; j < M; j++)
-        e[j] = (j == c->mode || c->in_dwell) ? 1.0 : c->G[j] - c->G[c->mode] + c->hyst;
+    for (j = 0; j < M; j++) {
+        int off = j == c->mode || c->in_dwell;
+        e[j] = off ? 1.0 : c->G[j] - c->G[c->mode] + c->hyst;
+        c->tau[j] = off ? 0.0 : c->tie_rtol * fmax(fabs(c->G[j]), fabs(c->G[c->mode]));
+    }
+    if (c->sliding) { /* exits: alpha leaves [0, 1] when a flow stops pushing onto the surface */
+        double hj, hk;
+        slide_rates(c, z, &hj, &hk);
+        e[c->sj] = -hj; e[c->sk] = hk;
+        c->tau[c->sj] = c->tau[c->sk] = 0.0;
+    }
     m_clear(c, z, e + M);
     if (c->has_goal) m_goal(c, z, e + M + c->nc);
 }
 
-/* Illinois on the dense output for event index q between theta a (e>=0) and b (e<0) */
-static double locate(hf_ctx *c, int q, double a, double fa, double b, double fb, double h) {
+/* cost rates dG/dt at state z along the flow of the held vector p, into c->gd: the one
+ * place the event search calls the model's m_gdot. f_rates: the guard rates
+ * r[k] = dG_k/dt - dG_mode/dt of h_mode,k along the current flow (0 for the current mode
+ * and while the guards are disarmed). */
+static void f_gdot(hf_ctx *c, const double *z) {
+    m_gdot(c, z, c->gd);
+    c->ngdot++;
+}
+
+/* Sliding (Filippov). On the surface H = G_sk - G_sj = 0 the flow is (1 - alpha) f_sj +
+ * alpha f_sk, alpha = Hj / (Hj - Hk), where Hj, Hk are dH/dt along f_sj (< 0: it pushes
+ * onto the surface from sj's side, H > 0) and along f_sk (> 0: from sk's side). The
+ * held vector of each flow is pj, pk (one-hot sj / sk, the same sensor block, each its
+ * own held inputs under sampled control). slide_rates leaves c->p = pj, the cost rates
+ * along f_sj in c->gd and along f_sk in c->gdk. */
+static void slide_rates(hf_ctx *c, const double *z, double *hj, double *hk) {
+    memcpy(c->p, c->pk, sizeof(double) * c->np);
+    f_gdot(c, z);
+    memcpy(c->gdk, c->gd, sizeof(double) * c->M);
+    *hk = c->gd[c->sk] - c->gd[c->sj];
+    memcpy(c->p, c->pj, sizeof(double) * c->np);
+    f_gdot(c, z);
+    *hj = c->gd[c->sk] - c->gd[c->sj];
+}
+
+/* the equivalent control, clamped to [0, 1] (outside it the exit events fire) */
+static double slide_alpha(double hj, double hk) {
+    double a = (hj != hk) ? hj / (hj - hk) : 0.5;
+    return a < 0 ? 0.0 : (a > 1 ? 1.0 : a);
+}
+
+/* exit functions of the sliding pair have no compiled rate (they are rates themselves) */
+#define HF_EXIT_SLOT(c, q) ((c)->sliding && ((q) == (c)->sj || (q) == (c)->sk))
+
+static void f_rates(hf_ctx *c, const double *z, double *r) {
+    int k;
+    if (c->sliding) { /* along the sliding flow: the convex combination of the rates */
+        double hj, hk, a;
+        slide_rates(c, z, &hj, &hk);
+        a = slide_alpha(hj, hk);
+        for (k = 0; k < c->M; k++)
+            r[k] = HF_EXIT_SLOT(c, k) ? 0.0
+                 : (1 - a) * (c->gd[k] - c->gd[c->sj]) + a * (c->gdk[k] - c->gdk[c->sj]);
+        return;
+    }
+    f_gdot(c, z);
+    for (k = 0; k < c->M; k++) r[k] = (k == c->mode || c->in_dwell) ? 0.0 : c->gd[k] - c->gd[c->mode];
+}
+
+/* rates of the non-guard event functions (clearances, goal) at dense theta th, where
+ * their values are e: a one-sided difference on the dense output (no compiled rate) */
+static void fd_rates(hf_ctx *c, double th, const double *e, double h, double *r) {
+    int q;
+    double d = th >= HF_FD_DTHETA ? -HF_FD_DTHETA : HF_FD_DTHETA;
+    if (c->ne == c->M) return;
+    rk_dense(&c->rk, th + d, c->yloc); f_events(c, c->yloc, c->eloc);
+    for (q = c->M; q < c->ne; q++) r[q] = (c->eloc[q] - e[q]) / (d * h);
+}
+
+/* the rate of event q at dense theta th (state y there) */
+static double rate_at(hf_ctx *c, int q, double th, const double *y, double h) {
+    if (q < c->M) { f_rates(c, y, c->rloc); return c->rloc[q]; }
+    f_events(c, y, c->efd);
+    fd_rates(c, th, c->efd, h, c->rloc);
+    return c->rloc[q];
+}
+
+/* event function q at theta th of the step: dense output, or an exact step from the step
+ * start (which overwrites the pair's y1 and stages, see find_event) */
+static double e_at(hf_ctx *c, int q, double th, double h, int exact) {
+    if (exact) { rk_step(&c->rk, th * h); f_events(c, c->rk.y1, c->eloc); }
+    else { rk_dense(&c->rk, th, c->yloc); f_events(c, c->yloc, c->eloc); }
+    return c->eloc[q];
+}
+
+/* Illinois for event index q, on e_q + off, between theta a (e + off >= 0) and b (< 0):
+ * on the dense output, or on exact steps when the dense output does not show the sign
+ * change the exact steps show (exact = 1) */
+static double locate(hf_ctx *c, int q, double off, double a, double fa, double b, double fb, double h, int exact) {
     int it, side = 0;
     /* 1e-300: the tolerance is never zero */
     double tol = HF_LOCATE_TOL * (fabs(c->t) + fabs(h)) / fabs(h) + 1e-300;
@@ -84,9 +230,7 @@ static double locate(hf_ctx *c, int q, double a, double fa, double b, double fb,
         double m = (fb != fa) ? b - fb * (b - a) / (fb - fa) : 0.5 * (a + b);
         double fm;
         if (!(m > a && m < b)) m = 0.5 * (a + b);
-        rk_dense(&c->rk, m, c->yloc);
-        f_events(c, c->yloc, c->eloc);
-        fm = c->eloc[q];
+        fm = e_at(c, q, m, h, exact) + off;
         if (fm < 0) { b = m; fb = fm; if (side == -1) fa *= HF_ILLINOIS_FACTOR; side = -1; }
         else { a = m; fa = fm; if (side == 1) fb *= HF_ILLINOIS_FACTOR; side = 1; }
         c->nroot++;
@@ -94,52 +238,173 @@ static double locate(hf_ctx *c, int q, double a, double fa, double b, double fb,
     return b;
 }
 
-/* The sign checks of the step just taken (size h, dense output prepared): returns the
- * index of the earliest event and writes its dense-output theta to *th, or returns -1
- * (*th = 2). Leaves c->ecur at the last sub-point checked (the step end when nothing
- * fired). */
-static int find_event(hf_ctx *c, double h, double *th) {
-    int q, s, found_q = -1;
-    double th_a = 0.0, found_th = 2.0; /* 2: beyond any theta of the step */
+/* the rate of event q at theta th on an exact step from the step start (overwrites y1) */
+static double rate_exact(hf_ctx *c, int q, double th, double h) {
+    if (q < c->M) { rk_step(&c->rk, th * h); f_rates(c, c->rk.y1, c->rloc); return c->rloc[q]; }
+    {
+        double d = th >= HF_FD_DTHETA ? -HF_FD_DTHETA : HF_FD_DTHETA, e0 = e_at(c, q, th, h, 1);
+        return (e_at(c, q, th + d, h, 1) - e0) / (d * h);
+    }
+}
+
+/* Illinois on the rate of event q between theta a (rate ra < 0) and b (rb > 0): the
+ * interior minimum of e_q, to HF_EXTREMUM_TOL in theta, on the dense output or on exact
+ * steps */
+static double locate_min(hf_ctx *c, int q, double a, double ra, double b, double rb, double h, int exact) {
+    int it, side = 0;
+    for (it = 0; it < HF_LOCATE_MAXIT && (b - a) > HF_EXTREMUM_TOL; it++) {
+        double m = (rb != ra) ? b - rb * (b - a) / (rb - ra) : 0.5 * (a + b);
+        double rm;
+        if (!(m > a && m < b)) m = 0.5 * (a + b);
+        if (exact) rm = rate_exact(c, q, m, h);
+        else { rk_dense(&c->rk, m, c->yloc); rm = rate_at(c, q, m, c->yloc, h); }
+        if (rm > 0) { b = m; rb = rm; if (side == -1) ra *= HF_ILLINOIS_FACTOR; side = -1; }
+        else { a = m; ra = rm; if (side == 1) rb *= HF_ILLINOIS_FACTOR; side = 1; }
+        c->nroot++;
+    }
+    return 0.5 * (a + b);
+}
+
+/* Lower bound of a function that is convex on [0, L] with values ea, eb and slopes
+ * ra < 0 < rb at the ends: it lies above both end tangents, so above their intersection
+ * (clamped to the interval). A minimum whose bound is above the band cannot cross it. */
+static double tangent_bound(double ea, double ra, double eb, double rb, double L) {
+    double x = (ea - eb + rb * L) / (rb - ra);
+    if (!(x > 0)) x = 0;
+    if (x > L) x = L;
+    return ea + ra * x;
+}
+
+/* tie band of event q at the last f_events: tie_rtol * max(|G_q|, |G_mode|) for a guard, 0 else */
+#define HF_TAU(c, q) ((q) < (c)->M ? (c)->tau[q] : 0.0)
+
+/* The first crossing of event q below its band in [a, b] (theta; e(a) = ea >= -tau with
+ * rate ra, e(b) = eb < -tau with rate rb): returns its theta and the offset off of the
+ * function located (e + off = 0). When e(a) is clearly above the band, the root of e
+ * itself. When it starts inside the band (a landing leaves the reverse guard there, at
+ * rounding level), the root of e near a is rounding noise: if e rises clearly above the
+ * band first (an interior maximum, rate + to -), the root of e after that maximum;
+ * else the instant e leaves the band (e = -tau), late by at most tau / |de/dt|. */
+static double first_crossing(hf_ctx *c, int q, double tau, double a, double ea, double ra, double b, double eb,
+                             double rb, double h, int exact, double *off) {
+    *off = 0.0;
+    if (ea > tau) return locate(c, q, 0.0, a, ea, b, eb, h, exact);
+    if (ra > 0 && rb < 0) {
+        double tm, em;
+        int it, side = 0;
+        for (it = 0; it < HF_LOCATE_MAXIT && (b - a) > HF_EXTREMUM_TOL; it++) { /* the maximum: Illinois on the rate */
+            double m = (rb != ra) ? b - rb * (b - a) / (rb - ra) : 0.5 * (a + b), rm;
+            if (!(m > a && m < b)) m = 0.5 * (a + b);
+            if (exact) rm = rate_exact(c, q, m, h);
+            else { rk_dense(&c->rk, m, c->yloc); rm = rate_at(c, q, m, c->yloc, h); }
+            if (rm < 0) { b = m; rb = rm; if (side == -1) ra *= HF_ILLINOIS_FACTOR; side = -1; }
+            else { a = m; ra = rm; if (side == 1) rb *= HF_ILLINOIS_FACTOR; side = 1; }
+            c->nroot++;
+        }
+        tm = 0.5 * (a + b);
+        em = e_at(c, q, tm, h, exact);
+        if (em > tau) return locate(c, q, 0.0, tm, em, b, eb, h, exact);
+    }
+    *off = tau;
+    return locate(c, q, tau, a, ea + tau, b, eb + tau, h, exact);
+}
+
+/* The sign checks and extremum checks of the step just taken (size h, dense output
+ * prepared): returns the index of the earliest event, writes its dense-output theta to
+ * *th and the offset of its located function (0, or the tie band: see the contract) to
+ * *off, or returns -1 (*th = 2). Leaves c->ecur / c->rcur at the last sub-point checked
+ * (the step end when nothing fired); c->th_sub_a is the start of the sub-interval searched. */
+static int find_event(hf_ctx *c, double h, double *th, double *off) {
+    int q, s, found_q = -1, clobbered = 0;
+    double th_a = 0.0, found_th = 2.0, found_off = 0.0; /* 2: beyond any theta of the step */
+    double dt_sub = fabs(h) / c->nsub;
+    if (!c->rate_ok) { f_rates(c, c->z, c->rprev); fd_rates(c, 0.0, c->eprev, h, c->rprev); c->rate_ok = 1; }
     memcpy(c->emid, c->eprev, sizeof(double) * c->ne);
+    memcpy(c->rmid, c->rprev, sizeof(double) * c->ne);
+    c->found_exact = c->root_exact = 0;
     for (s = 1; s <= c->nsub && found_q < 0; s++) {
         double th_b = (double)s / c->nsub;
         if (s == c->nsub) memcpy(c->rk.ytmp, c->rk.y1, sizeof(double) * c->nz);
         else rk_dense(&c->rk, th_b, c->rk.ytmp);
-        f_events(c, c->rk.ytmp, c->ecur);
+        memcpy(c->yb, c->rk.ytmp, sizeof(double) * c->nz); /* ytmp is a stage buffer of exact steps */
+        f_events(c, c->yb, c->ecur);
+        memcpy(c->taub, c->tau, sizeof(double) * c->M);
+        f_rates(c, c->yb, c->rcur);
+        fd_rates(c, th_b, c->ecur, h, c->rcur);
         for (q = 0; q < c->ne; q++) {
-            if (c->emid[q] >= 0 && c->ecur[q] < 0) {
-                double r = locate(c, q, th_a, c->emid[q], th_b, c->ecur[q], h);
-                if (r < found_th) { found_th = r; found_q = q; }
+            double tau = q < c->M ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], r = 2.0, o = 0.0;
+            if (ea < -tau || (q < c->M && !c->sliding && (q == c->mode || c->in_dwell))) continue; /* not armed */
+            if (eb < -tau) {
+                r = first_crossing(c, q, tau, th_a, ea, c->rmid[q], th_b, eb, c->rcur[q], h, 0, &o);
+            } else if (!HF_EXIT_SLOT(c, q) && c->rmid[q] < 0 && c->rcur[q] > 0
+                       && (fabs(c->rmid[q]) + fabs(c->rcur[q])) * dt_sub
+                          > (q < c->M ? tau : HF_FD_NOISE * (fabs(ea) + fabs(eb)))
+                       && tangent_bound(ea, c->rmid[q], eb, c->rcur[q], dt_sub) < -tau) {
+                /* an interior minimum: is e below the band there? */
+                double tm = locate_min(c, q, th_a, c->rmid[q], th_b, c->rcur[q], h, 0);
+                double em = e_at(c, q, tm, h, 0);
+                if (em < -HF_TAU(c, q) || em < HF_NEAR_FRAC * fmin(ea + tau, eb + tau)) {
+                    /* Below or near zero: the dense output places a short dip only to its own
+                     * error in time (ms on a step of 1.6 s under DOP853's cubic, far more than a
+                     * dip of 1 us), so the minimum and the crossing are searched on exact steps,
+                     * in the sub-interval if the exact rates bracket it there, else in the step. */
+                    double xa = th_a, xb = th_b, sa = rate_exact(c, q, th_a, h), sb = rate_exact(c, q, th_b, h);
+                    clobbered = 1;
+                    if (!(sa < 0 && sb > 0)) { xa = 0.0; xb = 1.0; sa = c->rprev[q]; sb = rate_exact(c, q, 1.0, h); }
+                    if (sa < 0 && sb > 0) {
+                        double xm = locate_min(c, q, xa, sa, xb, sb, h, 1), exa;
+                        em = e_at(c, q, xm, h, 1);
+                        if (em < -HF_TAU(c, q)) {
+                            exa = xa == th_a ? ea : c->eprev[q];
+                            if (exa >= -tau) {
+                                r = first_crossing(c, q, tau, xa, exa, sa, xm, em, 0.0, h, 1, &o);
+                                if (r < found_th) c->root_exact = 1;
+                            }
+                        }
+                    }
+                }
             }
+            if (r < found_th) { found_th = r; found_q = q; found_off = o; c->found_exact = c->root_exact; }
+            c->root_exact = 0;
         }
-        if (found_q < 0) { memcpy(c->emid, c->ecur, sizeof(double) * c->ne); th_a = th_b; }
+        if (found_q < 0) {
+            memcpy(c->emid, c->ecur, sizeof(double) * c->ne);
+            memcpy(c->rmid, c->rcur, sizeof(double) * c->ne);
+            th_a = th_b;
+        }
     }
-    *th = found_th;
+    if (found_q < 0 && clobbered) rk_step(&c->rk, h); /* the step end and its stages again (bitwise) */
+    c->th_sub_a = th_a;
+    *th = found_th; *off = found_off;
     return found_q;
 }
 
 /* Refine the dense-output root th of event q with exact steps of size th*h from the
  * step start (Newton with the dense output's slope). Leaves the landing state, with
  * e_q < 0, in c->rk.y1 and returns its theta. */
-static double refine(hf_ctx *c, int q, double th, double h) {
+static double refine(hf_ctx *c, int q, double th, double off, double h) {
     int it;
     double d = HF_REFINE_DTHETA, slope, e = 0, step;
     double lo = -1.0, hi = 2.0; /* exact-step bracket: e(lo) >= 0, e(hi) < 0; outside [0, 1]: not found yet */
     double tol = HF_REFINE_TOL * (fabs(c->t) + fabs(h)) / fabs(h); /* a few ulp of t, in theta units */
     double a0 = th - d < 0 ? 0 : th - d, b0 = th + d > 1 ? 1 : th + d;
-    rk_dense(&c->rk, a0, c->yloc); f_events(c, c->yloc, c->eloc); slope = c->eloc[q];
-    rk_dense(&c->rk, b0, c->yloc); f_events(c, c->yloc, c->eloc); slope = (c->eloc[q] - slope) / (b0 - a0);
+    if (q < c->M && !HF_EXIT_SLOT(c, q)) { /* a guard: the compiled rate at the dense root (no secant across a short dip) */
+        rk_dense(&c->rk, th, c->yloc); slope = rate_at(c, q, th, c->yloc, h) * h;
+    } else {
+        rk_dense(&c->rk, a0, c->yloc); f_events(c, c->yloc, c->eloc); slope = c->eloc[q];
+        rk_dense(&c->rk, b0, c->yloc); f_events(c, c->yloc, c->eloc); slope = (c->eloc[q] - slope) / (b0 - a0);
+    }
     if (!(slope < 0) || !isfinite(slope)) slope = -INFINITY; /* no Newton: keep the dense root */
     for (it = 0; it < HF_REFINE_MAXIT; it++) {
         rk_step(&c->rk, th * h);
         f_events(c, c->rk.y1, c->eloc);
-        e = c->eloc[q];
+        e = c->eloc[q] + off;
         c->nroot++;
 #ifdef HF_DEBUG
         fprintf(stderr, "refine it=%d th=%.17g e=%.3g slope=%.3g\n", it, th, e, slope);
 #endif
-        if (e < 0) { if (th < hi) hi = th; } else if (th > lo) lo = th;
+        /* lo only left of hi: beyond a short dip e is >= 0 again, and that is not the bracket */
+        if (e < 0) { if (th < hi) hi = th; } else if (th > lo && th < hi) lo = th;
         if (hi <= 1.0 && lo >= 0.0 && hi - lo <= HF_REFINE_BRACKET * tol) break;
         step = -e / slope;
         if (e < 0 && fabs(step) <= tol) break;
@@ -156,4 +421,83 @@ static double refine(hf_ctx *c, int q, double th, double h) {
     }
     if (hi != th || e >= 0) rk_step(&c->rk, hi * h);
     return hi;
+}
+
+/* Refine the event q found at dense theta th (offset off) and land beyond it; then make
+ * sure it was the earliest: if another armed event is already beyond its band at the
+ * (exact) landing state, it crossed first, so it is located in [th_sub_a, landing] and
+ * refined instead (at most ne rounds, each landing strictly earlier). This is what makes
+ * the earliest of two crossings closer than the dense output's error win. Returns the
+ * landing theta (state in c->rk.y1) and the event in *qp. */
+static double land(hf_ctx *c, int *qp, double th, double off, double h) {
+    int q = *qp, it, q2, M = c->M;
+    double thl, a = c->th_sub_a;
+    if (c->found_exact) { rk_step(&c->rk, th * h); thl = th; } /* located on exact steps already */
+    else thl = refine(c, q, th, off, h);
+    for (it = 0; it < c->ne; it++) {
+        int best = -1;
+        double o = 0.0, tau = 0.0, ea, eb, r, r2;
+        memcpy(c->yland, c->rk.y1, sizeof(double) * c->nz);
+        f_events(c, c->yland, c->eland);
+        for (q2 = 0; q2 < c->ne && best < 0; q2++) {
+            tau = HF_TAU(c, q2);
+            if (q2 == q || c->emid[q2] < -HF_TAU(c, q2) || (q2 < M && !c->sliding && (q2 == c->mode || c->in_dwell)))
+                continue;
+            if (c->eland[q2] < -tau) best = q2;
+        }
+        if (best < 0) break;
+        ea = c->emid[best];
+        eb = c->eland[best];
+        if (e_at(c, best, thl, h, 0) < -tau) /* the dense output shows it: locate there */
+            r = first_crossing(c, best, tau, a, ea, c->rmid[best], thl, c->eloc[best], 0.0, h, 0, &o);
+        else
+            r = first_crossing(c, best, tau, a, ea, c->rmid[best], thl, eb, 0.0, h, 1, &o);
+        r2 = refine(c, best, r, o, h);
+        if (!(r2 < thl)) { /* the same instant to rounding: keep the first landing */
+            memcpy(c->rk.y1, c->yland, sizeof(double) * c->nz);
+            break;
+        }
+        q = best; thl = r2;
+    }
+    *qp = q;
+    return thl;
+}
+
+/* The target of a switch from the current mode at the landing state c->z, with c->eprev
+ * = f_events(c->z) (so c->G and c->tau are the landing's). Candidates: the guard that
+ * fired, every armed guard within its tie band of zero, and every guard that reaches its
+ * band within HF_SIMULTANEOUS at its rate along the current flow. The lowest cost among
+ * them wins; candidates whose costs tie with it (tie band) are resolved by their own
+ * flows: the first in declaration order whose cost stays lowest among them under its own
+ * flow (rates equal within tie_rtol count as equal), else the first in declaration order.
+ * So simultaneous crossings make one switch, and not a zero-length mode. */
+static int choose_target(hf_ctx *c, int fired) {
+    int k, m, M = c->M, j = c->mode, best = -1, n = 0;
+    double dt = HF_SIMULTANEOUS + HF_LOCATE_TOL * fabs(c->t), gmin = INFINITY;
+    const double *e = c->eprev;
+    f_rates(c, c->z, c->rloc);
+    for (k = 0; k < M; k++) {
+        c->cand[k] = k != j && (k == fired || e[k] <= c->tau[k] || e[k] + fmin(0.0, c->rloc[k]) * dt <= c->tau[k]);
+        if (c->cand[k] && c->G[k] < gmin) gmin = c->G[k];
+    }
+    for (k = 0; k < M; k++) {
+        if (c->cand[k] && c->G[k] > gmin + c->tie_rtol * fmax(fabs(c->G[k]), fabs(gmin))) c->cand[k] = 0;
+        if (c->cand[k]) { n++; if (best < 0) best = k; }
+    }
+    if (n <= 1) return best >= 0 ? best : fired;
+    /* several tied: the first that stays lowest under its own flow */
+    memcpy(c->psave, c->p, sizeof(double) * c->np);
+    for (k = 0; k < M; k++) {
+        int ok = 1;
+        if (!c->cand[k]) continue;
+        for (m = 0; m < M; m++) c->p[m] = (m == k) ? 1.0 : 0.0;
+        if (c->sampled_ctrl) f_control(c, c->z);
+        f_gdot(c, c->z);
+        for (m = 0; m < M && ok; m++)
+            if (c->cand[m] && m != k && c->gd[k] > c->gd[m] + c->tie_rtol * fmax(fabs(c->gd[k]), fabs(c->gd[m])))
+                ok = 0;
+        memcpy(c->p, c->psave, sizeof(double) * c->np);
+        if (ok) return k;
+    }
+    return best;
 }
