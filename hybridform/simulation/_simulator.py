@@ -51,9 +51,10 @@ Contract
   and the treatment of every other discontinuity of the flow. The trajectory has a row at
   every sampling instant (or every ``1/output_rate`` s when nothing is sampled, from the
   dense output: the step is not capped at the output interval), twice at every switch
-  (mode before, mode after), and at the end. At most ``max_rows`` (10⁶) rows are kept:
-  beyond that every second stored row is dropped (never an event's two rows, the first or
-  the last), so older rows get sparser instead of the run failing.
+  (mode before, mode after), and at the end. At most ``max_rows`` (10⁶) rows are kept,
+  and at most 1 GiB of them for large teams (2,000 rows of a 10,000-robot team of
+  unicycles): beyond that every second stored row is dropped (never an event's two rows,
+  the first or the last), so older rows get sparser instead of the run failing.
 
 The whole hybrid loop runs in compiled code (:mod:`hybridform.simulation._engine`). The model's numbers
 are run-time inputs of that code, so models that differ only in numbers (a parameter
@@ -90,6 +91,7 @@ _STATS = {"steps": Counter.STEPS, "rejected_steps": Counter.REJECTED_STEPS,
 _BUF_ROWS = 4096  # output rows per call of the compiled loop, for small teams
 _BUF_BYTES = 1 << 25  # ... and at most 32 MiB of rows for large ones
 _BUF_ROWS_MIN = 64  # above the loop's own need per pass (2·nsub + 8 rows)
+_ROW_BYTES = 1 << 30  # stored rows of one run are thinned beyond 1 GiB, whatever max_rows says
 _BUF_EVENTS = 512
 _NEAREST_ALL = 200  # teams up to this size search every robot for the nearest pair of an event
 
@@ -148,8 +150,9 @@ def simulate(
         reachable before t_final) with :attr:`Termination.CONVERGED` at that time, instead
         of integrating a standstill to t_final (True).
     max_rows : int
-        Most rows kept (10⁶, ≈50 MB for 6 states): beyond it older rows are thinned (every
-        second one dropped, never an event's rows), instead of failing.
+        Most rows kept (10⁶, ≈50 MB for 6 states; never more than :data:`_ROW_BYTES` of
+        them, whatever the team): beyond it older rows are thinned (every second one
+        dropped, never an event's rows), instead of failing.
     chunks : int
         The compiled loop returns to Python this many times over the horizon, to call
         ``progress(t, t_final)``; it costs microseconds per chunk.
@@ -207,7 +210,8 @@ def simulate(
         lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), mode0, held0.ctypes.data_as(P))
         _check_point(model, eng, ctx, z0, held0, g0, mode0)
         run0 = time.perf_counter()
-        status_code, ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress, max_rows)
+        rows_cap = max(_BUF_ROWS_MIN, min(max_rows, _ROW_BYTES // (8 * max(lay.nz, 1))))
+        status_code, ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress, rows_cap)
         run_s = time.perf_counter() - run0
         stats = {k: int(lib.hf_get(ctx, c)) for k, c in _STATS.items()}
         fail_kind = FailKind(int(lib.hf_get(ctx, Counter.FAIL_KIND)))
