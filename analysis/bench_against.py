@@ -30,8 +30,14 @@ MODELS = ("models/fig5_line_triangle.toml", "models/fig1_triangle.toml", "models
 
 # runs inside the subprocess: warm up (compile or load), then time `repeats` runs
 _CHILD = r"""
-import json, sys, time
+import json, os, sys, time
+# `python -c` puts the working directory (the repository, for the model paths) first on
+# sys.path, ahead of PYTHONPATH: drop it, so that `import hybridform` finds the code under
+# test, not the working tree (every comparison before this fix timed the working tree twice).
+sys.path = [os.environ["PYTHONPATH"]] + [p for p in sys.path if p not in ("", os.getcwd())]
 import hybridform as hf
+if os.path.dirname(os.path.dirname(os.path.abspath(hf.__file__))) != os.path.abspath(os.environ["PYTHONPATH"]):
+    sys.exit("imported " + hf.__file__ + ", not the code under test in " + os.environ["PYTHONPATH"])
 out = {}
 for path in sys.argv[2:]:
     m = hf.load(path)
