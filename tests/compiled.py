@@ -73,6 +73,3 @@ class Compiled:
 
     def clear(self, z) -> np.ndarray:
         return self._eval("clear", z)
-
-    def goal(self, z) -> float:
-        return float(self._eval("goal", z)[0])

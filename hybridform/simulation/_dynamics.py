@@ -118,7 +118,7 @@ from hybridform.model.spec import Dynamics, InputLaw, Model
 from hybridform.simulation._abi import TEAM_PARAMS, KSlot
 from hybridform.symbolic._formation import pair_kernels
 
-__all__ = ["Layout", "Structure", "Kernels", "Parameters", "build", "param_layout", "onehot", "control_mode",
+__all__ = ["Layout", "Structure", "Kernels", "Parameters", "build", "param_layout", "control_mode",
            "parameters", "structure", "gains_run", "skin"]
 
 _TP = {slot: q for q, slot in enumerate(TEAM_PARAMS)}  # team parameter → index in the kernels' tp vector
@@ -138,21 +138,9 @@ class Layout:
         return self.n * self.d
 
     @property
-    def off_sonar(self) -> int:
-        return self.m
-
-    @property
-    def off_mask(self) -> int:
-        return self.m + 2 * self.n
-
-    @property
     def n_sample(self) -> int:
         """Length of the sensor block written at sampling instants (sonar + mask)."""
         return 2 * self.n + self.e
-
-    @property
-    def off_input(self) -> int:
-        return self.m + self.n_sample
 
     @property
     def np(self) -> int:
@@ -171,10 +159,6 @@ def control_mode(model: Model) -> str:
 def param_layout(model: Model) -> Layout:
     return Layout(model.team.robots, model.team.state_dim, len(model.formations),
                   sum(len(f.pairs) for f in model.formations))
-
-
-def onehot(m: int, j: int) -> list[float]:
-    return [1.0 if k == j else 0.0 for k in range(m)]
 
 
 @dataclass(frozen=True)
@@ -290,13 +274,14 @@ def parameters(model: Model) -> Parameters:
     return Parameters(np.concatenate(arrays), fields)
 
 
-def gains_run(model: Model) -> tuple[tuple[str, str], ...]:
+def gains_run(model: Model, par: Parameters | None = None) -> tuple[tuple[str, str], ...]:
     """``(formation name, what ran)`` per formation, read back from the run-time data
     :func:`parameters` hands to the compiled code (robot indices 1-based): ``"declared
     pair_gains γ_12 = 1, γ_21 = 0.1"`` (directions left undeclared are named with the gain
     they ran with) or ``"uniform gain γ = 0.5"``. Under ``[sensing]`` every γ_ik is further
-    multiplied by the held range mask."""
-    par = parameters(model)
+    multiplied by the held range mask. ``par``: ``parameters(model)``, when the caller has
+    packed it already (packing is O(N + E))."""
+    par = parameters(model) if par is None else par
     fstart, gik, gki = par["fstart"].astype(int), par["gik"], par["gki"]
     out = []
     for j, f in enumerate(model.formations):
@@ -335,12 +320,6 @@ class Kernels:
 
     structure: Structure
     functions: tuple[ca.Function, ...]
-
-    def __getitem__(self, name: str) -> ca.Function:
-        for f in self.functions:
-            if f.name() == "hf_k" + name:
-                return f
-        raise KeyError(name)
 
 
 def _sat(vx, vy, vmax):

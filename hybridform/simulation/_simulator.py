@@ -201,7 +201,8 @@ def simulate(
             Option.TIE_RTOL: tie_rtol, Option.CONVERGE: float(stop_at_rest),
             Option.SLIDING: float(sw.sliding is Sliding.FILIPPOV)}
     lib = eng.lib
-    ctx = eng.new(opts, _dynamics.parameters(model).values)
+    par = _dynamics.parameters(model)
+    ctx = eng.new(opts, par.values)
     try:
         held0 = np.ascontiguousarray(np.concatenate([eng.eval(ctx, "sample", z0)[0], np.zeros(2 * lay.n)]))
         g0 = eng.eval(ctx, "costs", z0)[0]
@@ -235,7 +236,7 @@ def simulate(
     )
     return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
                       costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats,
-                      build=eng.provenance, gains=_dynamics.gains_run(model), slides=traj[7])
+                      build=eng.provenance, gains=_dynamics.gains_run(model, par), slides=traj[7])
 
 
 def _law(model: Model) -> str:

@@ -45,7 +45,7 @@ typedef struct hf_model {
     int built, *nstart, *nidx;
     long ncap;
     /* hashed grid */
-    int nb, *bstart, *bitem, *bcell;
+    int nb, *bstart, *bitem, *bcell, *bcur;
     /* sonar candidates of one robot: circles (cx, cy, rho) */
     double *circ;
 } hf_model;
@@ -65,7 +65,7 @@ static void m_close(hf_ctx *c) {
     if (!m) return;
     free(m->fs); free(m->ei); free(m->ek); free(m->X); free(m->XD); free(m->H); free(m->zlast); free(m->BF); free(m->zd); free(m->V);
     free(m->s); free(m->iw); free(m->w); free(m->ref); free(m->nstart); free(m->nidx);
-    free(m->bstart); free(m->bitem); free(m->bcell); free(m->circ);
+    free(m->bstart); free(m->bitem); free(m->bcell); free(m->bcur); free(m->circ);
     free(m);
     c->model = NULL;
 }
@@ -126,9 +126,10 @@ static int m_open(hf_ctx *c, const double *k, int nk) {
     m->bitem = (int *)calloc(N, sizeof(int));
     for (m->nb = 16; m->nb < 2 * N; m->nb *= 2) {}
     m->bstart = (int *)calloc(m->nb + 1, sizeof(int));
+    m->bcur = (int *)calloc(m->nb, sizeof(int));
     m->circ = (double *)calloc(3 * (size_t)(m->nobst + N), sizeof(double));
     if (!m->iw || !m->w || !m->X || !m->XD || !m->H || !m->zlast || !m->BF || !m->zd || !m->V || !m->s || !m->ref || !m->nstart
-        || !m->bcell || !m->bitem || !m->bstart || !m->circ)
+        || !m->bcell || !m->bitem || !m->bstart || !m->bcur || !m->circ)
         return -1;
     {
         double R = m->tp[HF_K_RADIUS - HF_K_RADIUS], D = m->tp[HF_K_AV_D - HF_K_RADIUS];
@@ -189,13 +190,9 @@ static int nbr_build(hf_model *m, const double *z) {
         if (m->bcell[i] >= 0) m->bstart[m->bcell[i] + 1]++;
     }
     for (b = 0; b < m->nb; b++) m->bstart[b + 1] += m->bstart[b];
-    {   /* place items: a cursor per bucket (bstart shifted) */
-        int *cur = (int *)malloc(sizeof(int) * m->nb);
-        if (!cur) return -1;
-        memcpy(cur, m->bstart, sizeof(int) * m->nb);
-        for (i = 0; i < N; i++) if (m->bcell[i] >= 0) m->bitem[cur[m->bcell[i]]++] = i;
-        free(cur);
-    }
+    /* place items: a cursor per bucket, from its start */
+    memcpy(m->bcur, m->bstart, sizeof(int) * m->nb);
+    for (i = 0; i < N; i++) if (m->bcell[i] >= 0) m->bitem[m->bcur[m->bcell[i]]++] = i;
     for (i = 0; i < N; i++) {
         double x = m->ref[2 * i], y = m->ref[2 * i + 1];
         long cx, cy;
