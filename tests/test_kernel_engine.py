@@ -150,3 +150,27 @@ def test_collision_in_a_twelve_robot_team_matches_scipy():
     assert tr.termination.key == "collision"
     assert abs(tr.t[-1] - ref) <= 1e-9
     assert "robot" in tr.detail
+
+
+def test_cost_rates_equal_finite_differences_along_the_flow():
+    """m_gdot (the guard rates of every event row and of the extremum checks) against a
+    central difference of the compiled costs along the compiled flow, on Fig. 5 (unicycles,
+    held sonar) at random states, in each mode. Reference: (G(z + εf) − G(z − εf)) / 2ε with
+    ε = 1e-6 / ‖f‖; its truncation error is O(ε²)·G''' ≈ 1e-12 and its rounding ≈ 1e-16·G/ε,
+    so 1e-6 relative to the larger of |dG/dt| and 1 is loose for both and tight for a wrong
+    chain rule (a missing point-velocity term is an O(1) error)."""
+    m = hf.load("models/fig5_line_triangle.toml")
+    rng = np.random.default_rng(4)
+    with Compiled(m) as f:
+        for _ in range(10):
+            z = np.array(m.team.initial, dtype=float)
+            z[:, :2] += rng.normal(scale=0.5, size=(3, 2)) + rng.uniform(0, 5, size=2)
+            z[:, 2] = rng.uniform(-np.pi, np.pi, size=3)
+            z = z.ravel()
+            held = f.sample(z)
+            for j in range(len(m.formations)):
+                flow = f.rhs(z, j, held)
+                eps = 1e-6 / np.linalg.norm(flow)
+                fd = (f.costs(z + eps * flow) - f.costs(z - eps * flow)) / (2 * eps)
+                got = f.gdot(z, j, held)
+                np.testing.assert_allclose(got, fd, rtol=0, atol=1e-6 * max(1.0, np.abs(fd).max()))
