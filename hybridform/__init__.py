@@ -35,6 +35,7 @@ from hybridform.model import (
     Dynamics,
     Formation,
     Goal,
+    GoalTarget,
     InputLaw,
     Model,
     Obstacle,
@@ -75,7 +76,7 @@ __all__ = [
     "write_report",
     "HybridformError", "ModelError", "Problem", "SimulationError", "CertificationError", "ReportError",
     "certify", "verify_certificate", "Certificate", "Level",
-    "Model", "Team", "Formation", "Goal", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
+    "Model", "Team", "Formation", "Goal", "GoalTarget", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
     "CertifyOptions", "Dynamics", "InputLaw",
     "Trajectory", "Event", "Termination",
 ]

@@ -18,6 +18,7 @@ from hybridform.model.spec import (
     Dynamics,
     Formation,
     Goal,
+    GoalTarget,
     InputLaw,
     Model,
     Obstacle,
@@ -31,6 +32,6 @@ from hybridform.model.summary import FormationSummary, ModelSummary, summarise
 
 __all__ = [
     "load", "loads", "validate", "SONAR_PRESETS", "geometry", "summarise", "ModelSummary", "FormationSummary",
-    "Model", "Team", "Formation", "Goal", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
+    "Model", "Team", "Formation", "Goal", "GoalTarget", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
     "CertifyOptions", "Dynamics", "InputLaw", "Sliding",
 ]

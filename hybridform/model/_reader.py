@@ -30,6 +30,7 @@ from hybridform.model.spec import (
     Dynamics,
     Formation,
     Goal,
+    GoalTarget,
     InputLaw,
     Model,
     Obstacle,
@@ -59,7 +60,7 @@ _TEAM = ("robots", "dynamics", "law", "offset", "speed", "heading_gain", "radius
 _FORMATION = ("distances", "shape", "edges", "spacing", "weights", "gain", "cost_scale",
               "cost_offset", "pair_gains")
 _SWITCHING = ("hysteresis", "min_dwell", "chatter_window", "chatter_count", "sliding")
-_GOAL = ("position", "gain", "stop_radius", "smoothing")
+_GOAL = ("position", "gain", "stop_radius", "smoothing", "target")
 _AVOIDANCE = ("gain", "safety_distance", "sensors", "angles_deg", "rate")
 _OBSTACLE = ("center", "radius")
 _SENSING = ("range", "band")
@@ -536,9 +537,10 @@ def _read_goal(r: _Reader, raw: dict) -> Goal | None:
     gain = r.number(t, "gain", "goal", 1.0)
     stop = r.number(t, "stop_radius", "goal", 0.5)
     smooth = r.number(t, "smoothing", "goal", Goal.smoothing)
-    if pos is None or gain is None or stop is None or smooth is None:
+    target = r.string(t, "target", "goal", default=Goal.target.value, choices=[x.value for x in GoalTarget])
+    if pos is None or gain is None or stop is None or smooth is None or target is None:
         return None
-    return Goal(position=pos, gain=gain, stop_radius=stop, smoothing=smooth)
+    return Goal(position=pos, gain=gain, stop_radius=stop, smoothing=smooth, target=GoalTarget(target))
 
 
 def _read_avoidance(r: _Reader, raw: dict) -> Avoidance | None:

@@ -35,6 +35,7 @@ from hybridform.model.spec import (
     Dynamics,
     Formation,
     Goal,
+    GoalTarget,
     InputLaw,
     Model,
     Obstacle,
@@ -197,7 +198,7 @@ def check_parts(*, name=None, team=None, formations=(), goal=None, avoidance=Non
     if switching is not None:
         _typed(c, switching, Switching, "switching") and _switching(c, switching)
     if goal is not None:
-        _typed(c, goal, Goal, "goal") and _goal(c, goal)
+        _typed(c, goal, Goal, "goal") and _goal(c, goal, formations, n)
     if avoidance is not None:
         _typed(c, avoidance, Avoidance, "avoidance") and _avoidance(c, avoidance)
     obstacles_ok = _seq(obstacles)
@@ -544,11 +545,30 @@ def _switching(c: _Checker, s: Switching) -> None:
               'or keep sliding = "stop"')
 
 
-def _goal(c: _Checker, g: Goal) -> None:
+def _goal(c: _Checker, g: Goal, formations, n: int | None) -> None:
     c.vector(g.position, "goal.position", 2)
     c.number(g.gain, "goal.gain", positive=True)
     c.number(g.stop_radius, "goal.stop_radius", positive=True)
     c.number(g.smoothing, "goal.smoothing", nonneg=True)
+    if not isinstance(g.target, GoalTarget):
+        c.add("goal.target", f"expected a GoalTarget, got {g.target!r}",
+              'use GoalTarget("each"), GoalTarget("centroid") or GoalTarget("slots")')
+        return
+    if g.target is not GoalTarget.SLOTS or n is None:
+        return
+    for f in formations:
+        if not isinstance(f, Formation) or not isinstance(f.name, str):
+            continue
+        try:
+            shape = geometry.target_shape(f, n)
+        except (TypeError, ValueError, IndexError):  # the formation's own problems are reported there
+            continue
+        if shape is None:
+            why = (f"its shape has {len(f.shape)} points for {n} robots" if f.shape is not None else
+                   f"it gives {len(set(f.pairs))} of the {n * (n - 1) // 2} pair distances, which do not fix a shape")
+            c.add("goal.target", f'"slots" needs a target shape of every formation; formations.{f.name} has none '
+                  f"({why})", f"give formations.{f.name} a `shape` (or every pair's distance), or use "
+                  'target = "centroid"')
 
 
 def _avoidance(c: _Checker, a: Avoidance) -> None:

@@ -40,6 +40,8 @@ __all__ = [
     "rigidity",
     "is_collinear",
     "line_is_locked",
+    "target_shape",
+    "goal_slots",
 ]
 
 NAMED_SHAPES = ("line", "column", "triangle", "wedge", "diamond", "circle", "grid")
@@ -627,3 +629,60 @@ def line_is_locked(points: np.ndarray, pairs) -> bool:
     if not all(has(o[j], o[j + 1]) for j in range(n - 1)):
         return False
     return has(o[0], o[-1]) or all(has(o[j], o[j + 2]) for j in range(n - 2))
+
+
+def target_shape(formation, n: int) -> np.ndarray | None:
+    """The target shape ``(n, 2)`` of a formation, unique up to congruence, or None.
+
+    The formation's ``shape`` when it has one (a file's ``shape = ...``, named or a list of
+    points); else, for a complete distance set (every pair given), its Gram-matrix (classical
+    MDS) realisation from :func:`realise` — complete distances fix the shape up to rotation,
+    translation and mirror image. None for a partial distance list (a chain, a star, any
+    graph with a missing pair): its realisations are not unique, so it names no shape.
+    Point i is robot i's place (0-based), in the formation's own numbering.
+    """
+    if formation.shape is not None:
+        pts = np.asarray(formation.shape, dtype=float)
+        return pts if pts.shape == (n, 2) else None
+    if len(set(formation.pairs)) != n * (n - 1) // 2:
+        return None
+    real = realise(n, formation.pairs, formation.distances)
+    return np.array(real.points, dtype=float) if real.realisable else None
+
+
+def goal_slots(model) -> tuple[np.ndarray, ...]:
+    """Slot offsets ``o_j`` ``(N, 2)`` of every formation j (declaration order) for
+    ``[goal] target = "slots"``: robot i's slot in formation j is ``x_g + o_j[i]``.
+
+    Fixed once per run, from the model alone:
+
+    * shape: :func:`target_shape` (robot i takes point i: no reassignment);
+    * centre: the shape's centroid sits on the goal (``Σ_i o_j[i] = 0``);
+    * rotation: the orthogonal matrix Q of the least-squares fit of the centred shape to
+      the centred initial positions ``team.initial`` (x, y) — orthogonal Procrustes,
+      ``Q = V Uᵀ`` from the SVD ``U Σ Vᵀ`` of ``Sᵀ P`` (S the centred shape, P the centred
+      start, rows per robot). Q may include a mirror image: the formation error cannot
+      tell a shape from its mirror image, and the fit then keeps each robot on the side of
+      the team it starts on. So the team arrives oriented as it started. Where the fit does
+      not determine Q (a team starting at one point, or a start collinear with a
+      non-collinear shape's symmetry), numpy's SVD picks it; ``hybridform check`` prints
+      the slots.
+
+    Raises ``ValueError`` naming the formation when one has no target shape (the model
+    rules report that as a problem of ``goal.target`` first).
+    """
+    n = model.team.robots
+    start = np.asarray([row[:2] for row in model.team.initial], dtype=float)
+    start = start - start.mean(axis=0)
+    out = []
+    for f in model.formations:
+        s = target_shape(f, n)
+        if s is None:
+            raise ValueError(f"formation {f.name!r} has no target shape (give it a shape or every pair's distance)")
+        s = s - s.mean(axis=0)
+        u, _, vt = np.linalg.svd(s.T @ start)
+        q = vt.T @ u.T
+        o = s @ q.T
+        o.flags.writeable = False
+        out.append(o)
+    return tuple(out)

@@ -32,6 +32,7 @@ __all__ = [
     "Team",
     "Formation",
     "Goal",
+    "GoalTarget",
     "Avoidance",
     "Obstacle",
     "Sensing",
@@ -168,6 +169,27 @@ class Formation:
         return self.cost_scale * v + self.cost_offset
 
 
+class GoalTarget(enum.Enum):
+    """What the approach-target behaviour pulls on; the value is the spelling in model files
+    (``[goal] target``).
+
+    ``EACH``: every robot's output point ``x_i`` is pulled to the goal point (the paper's
+    behaviour). Near the goal it squeezes whatever formation the team holds; the run stops
+    when every ``x_i`` is within ``stop_radius`` of the goal.
+    ``CENTROID``: every robot receives the same vector, the approach-target vector computed
+    for the team's centroid ``x̄ = (1/N) Σ_i x_i``; it translates the formation without
+    deforming it. The run stops when ``‖x̄ − x_g‖ ≤ stop_radius``.
+    ``SLOTS``: robot i is pulled to its slot ``x_g + o_ji`` in the active formation j, the
+    formation's target shape centred on the goal (:func:`hybridform.model.geometry.goal_slots`
+    fixes the shape, its rotation and the assignment). The run stops when every robot is
+    within ``stop_radius`` of its slot.
+    """
+
+    EACH = "each"
+    CENTROID = "centroid"
+    SLOTS = "slots"
+
+
 @dataclass(frozen=True)
 class Goal:
     """Approach-target behaviour: ``B_AT = C_AT (cos φ, sin φ)``, φ = atan2 towards the goal.
@@ -176,12 +198,17 @@ class Goal:
     that arrives first would chatter there); the simulator uses
     ``B_AT = C_AT (x_g − x)/sqrt(‖x_g − x‖² + ε_AT²)``, the paper's vector outside a ball of a
     few ε_AT. 0 = the raw atan2 law.
+
+    ``target`` (:class:`GoalTarget`): which point the vector is computed for — each robot's
+    own output point (the paper), the team's centroid, or each robot's slot — and, with
+    it, what the stop rule measures.
     """
 
     position: tuple[float, float]
     gain: float = 1.0
     stop_radius: float = 0.5
     smoothing: float = 0.05
+    target: GoalTarget = GoalTarget.EACH
 
 
 @dataclass(frozen=True)
