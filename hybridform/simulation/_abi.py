@@ -28,11 +28,12 @@ import enum
 __all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget",
            "TimedFunction", "EventColumn", "EventKind", "ENUMS", "header"]
 
-ABI_VERSION = 4
+ABI_VERSION = 5
 """Version of the C interface (1 was the positional interface before it was generated; 2 had
 one unrolled function per team; 3 added the tie tolerance, the rest termination, the
 guard-rate counter and Filippov sliding; 4 loops over kernels with the team as run-time
-data k)."""
+data k; 5 added the goal target (``KSlot.GOAL_TARGET``, the slot offsets in k, the
+approach-target kernel ``hf_kgoalb`` and its input to ``hf_krobot``))."""
 
 
 class Option(enum.IntEnum):
@@ -91,7 +92,8 @@ class KSlot(enum.IntEnum):
     AV_D = 19  # safety distance D [m]
     RANGE = 20  # sensing range δ [m]
     SKIN = 21  # Verlet skin of the neighbour lists [m]; last team parameter
-    HEADER = 22  # length of the header: the arrays start here
+    GOAL_TARGET = 22  # 0 no goal, 1 each robot, 2 the team's centroid, 3 slots (offsets in k)
+    HEADER = 23  # length of the header: the arrays start here
 
 
 TEAM_PARAMS = tuple(s for s in KSlot if KSlot.RADIUS <= s <= KSlot.SKIN)

@@ -35,6 +35,9 @@ Run-time data ``k`` (:func:`parameters`)::
                      ``pair_gains``, else the formation's ``gain``
     obst    (3·NOBST)        centre x, centre y, radius per obstacle
     beam    (2·NBEAM)        cos α_m, sin α_m per beam (body frame)
+    slot    (2·M·N)          ``[goal] target = "slots"`` only: slot offset o_ji (x, y) of
+                     robot i in formation j, formation-major
+                     (:func:`hybridform.model.geometry.goal_slots`); empty otherwise
 
 Held vector ``p`` (length ``M + 2N + E + 2N``)::
 
@@ -82,6 +85,15 @@ Treatment of each discontinuity
   It jumps only where B points exactly backwards; there ``u_2 = ±Cπ`` turns the robot
   away, so the surface is repelling and crossed at most transversally. Not located; the
   adaptive step rejects around it (counted in ``stats``).
+* **Goal target** (``[goal] target``, header ``GOAL_TARGET``). The approach-target vector is
+  its own kernel, ``goalb(x_r, tp)``, evaluated by the driver at a *reference point* x_r and
+  added to the robot kernel's input ``bg``: ``x_r = x_i`` (``"each"``, the paper); the team's
+  centroid ``x̄ = (1/N) Σ x_i`` for every robot (``"centroid"``: evaluated once per state,
+  so the coupling of all robots costs O(N), not O(N²)); ``x_i − o_i`` with o_i the slot
+  offset of robot i in the formation weighted by the held weights p_j (``"slots"``:
+  ``x_g − x_r = (x_g + o_i) − x_i``, the pull towards the slot). The stop rule is the goal
+  kernel ``‖x_r − x_g‖² − R²`` at the same reference points (max over robots; once for the
+  centroid), an event of the stepper located like every other.
 * **Goal point.** ``φ = atan2(x_g − x)`` jumps at the goal itself: a robot arriving before
   its team-mates would chatter there and stall an adaptive stepper (measured: 280,000
   steps in 0.1 s). Regularised with the named parameter ``goal.smoothing`` ε_AT [m]
@@ -114,7 +126,8 @@ import casadi as ca
 import numpy as np
 
 from hybridform.errors import SimulationError
-from hybridform.model.spec import Dynamics, InputLaw, Model
+from hybridform.model.geometry import goal_slots
+from hybridform.model.spec import Dynamics, GoalTarget, InputLaw, Model
 from hybridform.simulation._abi import TEAM_PARAMS, KSlot
 from hybridform.symbolic._formation import pair_kernels
 
@@ -122,6 +135,8 @@ __all__ = ["Layout", "Structure", "Kernels", "Parameters", "build", "param_layou
            "parameters", "structure", "gains_run", "skin"]
 
 _TP = {slot: q for q, slot in enumerate(TEAM_PARAMS)}  # team parameter → index in the kernels' tp vector
+#: ``KSlot.GOAL_TARGET`` of each goal target (0: no goal)
+_TARGET_CODE = {GoalTarget.EACH: 1.0, GoalTarget.CENTROID: 2.0, GoalTarget.SLOTS: 3.0}
 
 
 @dataclass(frozen=True)
@@ -242,9 +257,13 @@ def parameters(model: Model) -> Parameters:
     head[KSlot.RADIUS], head[KSlot.OFFSET] = t.radius, t.offset
     head[KSlot.HEADING_GAIN], head[KSlot.PAPER_EPS] = t.heading_gain, t.paper_epsilon
     head[KSlot.SPEED] = 0.0 if t.speed is None else t.speed
+    slots: list[float] = []
     if goal is not None:
         head[KSlot.GOAL_X], head[KSlot.GOAL_Y] = goal.position
         head[KSlot.GOAL_GAIN], head[KSlot.GOAL_STOP], head[KSlot.GOAL_SMOOTH] = goal.gain, goal.stop_radius, goal.smoothing
+        head[KSlot.GOAL_TARGET] = _TARGET_CODE[goal.target]
+        if goal.target is GoalTarget.SLOTS:
+            slots = [v for o in goal_slots(model) for v in np.asarray(o, dtype=float).ravel()]
     if av is not None:
         head[KSlot.AV_GAIN], head[KSlot.AV_D] = av.gain, av.safety_distance
     head[KSlot.RANGE] = 0.0 if model.sensing is None else model.sensing.range
@@ -261,7 +280,8 @@ def parameters(model: Model) -> Parameters:
     parts = [("header", head), ("fstart", fstart), ("cw", [v for f in forms for v in (f.cost_scale, f.cost_offset)]),
              ("ei", ei), ("ek", ek), ("dw", dw), ("gik", gik), ("gki", gki),
              ("obst", [v for o in model.obstacles for v in (*o.center, o.radius)]),
-             ("beam", [] if av is None else [v for a in av.angles for v in (math.cos(a), math.sin(a))])]
+             ("beam", [] if av is None else [v for a in av.angles for v in (math.cos(a), math.sin(a))]),
+             ("slot", slots)]
     fields, pos, arrays = {}, 0, []
     for name, arr in parts:
         arr = np.asarray(arr, dtype=float).ravel()
@@ -310,9 +330,10 @@ class Kernels:
 
     ``point(zi, zdi, tp) → (x, xd, h)`` output point of robot i, its velocity along ``zdi``
     and the heading ``h = (cos θ, sin θ)`` (``(1, 0)`` for single integrators);
-    ``robot(zi, h, bf, s, uh, tp) → (zdot, u)`` robot i's flow and inputs from its formation
-    behaviour ``bf``, held sonar vector ``s`` and held inputs ``uh`` (used under sampled
-    control); ``pair``, ``pair_w``, ``cost`` from :class:`~hybridform.symbolic._formation.PairKernels`;
+    ``robot(zi, h, bf, s, uh, tp, bg) → (zdot, u)`` robot i's flow and inputs from its formation
+    behaviour ``bf``, held sonar vector ``s``, held inputs ``uh`` (used under sampled
+    control) and approach-target vector ``bg`` (ignored without a goal);
+    ``goalb(x, tp) → b`` the approach-target vector of reference point ``x``; ``pair``, ``pair_w``, ``cost`` from :class:`~hybridform.symbolic._formation.PairKernels`;
     ``dir(th, cs) → u`` a beam's world direction; ``ray(p, u, c, d) → d'`` one beam from
     body centre ``p`` against circle ``c = (cx, cy, ρ)``, the reading so far ``d``;
     ``sonar(d, tp) → r`` the beam's repulsion magnitude ``C_OA (D − d)/d²`` (0 beyond D); ``clear(pa, pb, rs) → ‖pa − pb‖² − rs²``;
@@ -353,19 +374,24 @@ def build(st: Structure, *, prefix: str = "hf_k") -> Kernels:
     h = ca.SX.sym("h", 2)
     c, s = h[0], h[1]
 
+    # -- approach target: the vector of a reference point (the driver chooses it) -------
+    xr = ca.SX.sym("x", 2)
+    dx, dy = P(KSlot.GOAL_X) - xr[0], P(KSlot.GOAL_Y) - xr[1]
+    C_at = P(KSlot.GOAL_GAIN)
+    if st.goal_smoothing:
+        eps = P(KSlot.GOAL_SMOOTH)
+        nrm = ca.sqrt(dx * dx + dy * dy + eps * eps)
+        bat = ca.vertcat(C_at * dx / nrm, C_at * dy / nrm)
+    else:
+        phi = ca.atan2(dy, dx)
+        bat = ca.vertcat(C_at * ca.cos(phi), C_at * ca.sin(phi))
+    fns.append(ca.Function(prefix + "goalb", [xr, tp], [bat], ["x", "tp"], ["b"]))
+
     # -- one robot: behaviours and input map -------------------------------------------
-    bf, sv, uh = ca.SX.sym("bf", 2), ca.SX.sym("s", 2), ca.SX.sym("uh", 2)
+    bf, sv, uh, bg = ca.SX.sym("bf", 2), ca.SX.sym("s", 2), ca.SX.sym("uh", 2), ca.SX.sym("bg", 2)
     bx, by = bf[0] - sv[0], bf[1] - sv[1]  # formation + avoidance (the repulsion is −s)
     if st.goal:
-        dx, dy = P(KSlot.GOAL_X) - x[0], P(KSlot.GOAL_Y) - x[1]
-        C_at = P(KSlot.GOAL_GAIN)
-        if st.goal_smoothing:
-            eps = P(KSlot.GOAL_SMOOTH)
-            nrm = ca.sqrt(dx * dx + dy * dy + eps * eps)
-            bx, by = bx + C_at * dx / nrm, by + C_at * dy / nrm
-        else:
-            phi = ca.atan2(dy, dx)
-            bx, by = bx + C_at * ca.cos(phi), by + C_at * ca.sin(phi)
+        bx, by = bx + bg[0], by + bg[1]
     v0 = P(KSlot.SPEED) if st.speed else None
     if not uni:
         vx, vy = _sat(bx, by, v0) if v0 is not None else (bx, by)
@@ -387,8 +413,8 @@ def build(st: Structure, *, prefix: str = "hf_k") -> Kernels:
         u = ca.vertcat(u1, u2)
         w1, w2 = (uh[0], uh[1]) if st.sampled_control else (u1, u2)
         zdot = ca.vertcat(w1 * c, w1 * s, w2)
-    fns.append(ca.Function(prefix + "robot", [zi, h, bf, sv, uh, tp], [zdot, u], ["zi", "h", "bf", "s", "uh", "tp"],
-                           ["zdot", "u"]))
+    fns.append(ca.Function(prefix + "robot", [zi, h, bf, sv, uh, tp, bg], [zdot, u],
+                           ["zi", "h", "bf", "s", "uh", "tp", "bg"], ["zdot", "u"]))
 
     # -- formation terms (derived in the symbolic layer) --------------------------------
     pk = pair_kernels(prefix)

@@ -3,7 +3,8 @@
  * The generated code (hf_gen.c) holds small kernels only — one robot's behaviours and
  * input map (hf_krobot), its output point (hf_kpoint), one pair term and its gradient
  * (hf_kpair, hf_kpair_w), one cost (hf_kcost), one beam against one circle (hf_kdir,
- * hf_kray, hf_ksonar), one clearance, the goal test, one range test. Everything that
+ * hf_kray, hf_ksonar), one clearance, the approach-target vector of a reference point
+ * (hf_kgoalb), the goal test at a reference point (hf_kgoal), one range test. Everything that
  * grows with the team — robots, the formations' edge lists, gains, obstacles, beams — is
  * the run-time vector k (layout: hf_abi.h HF_K_*, then the arrays documented in
  * _dynamics.py), read here once per context. So one library serves every team size.
@@ -14,6 +15,10 @@
  *   m_control -> u (2N)           m_costs   -> G (M)
  *   m_gdot    -> dG/dt (M)        m_clear   -> q (N): per robot, the smallest squared gap
  *   m_goal    -> g (1)                        ‖p_i − c‖² − R² to an obstacle or a robot k > i
+ * Goal target (HF_K_GOAL_TARGET): the approach-target vector and the stop test are the
+ * kernels hf_kgoalb / hf_kgoal at reference points x_r (goal_refs): each robot's point
+ * (1, "each"), the team's centroid (2, "centroid": one evaluation per state, O(N)), or
+ * x_i − o_i with o_i robot i's slot offset in the formations weighted by p (3, "slots").
  * Cost per call: O(N + E) plus the neighbour pairs (collisions, sonar against robots),
  * found from a Verlet list (below); obstacles are tested against every robot with a
  * distance cull before any beam is cast.
@@ -30,10 +35,10 @@
 #define K_CALL(m, fn) fn((m)->arg, (m)->res, (m)->iw, (m)->w, 0)
 
 typedef struct hf_model {
-    int N, D, M, E, nobst, nbeam, sonar, sensing;
-    const double *tp, *cw, *dw, *gik, *gki, *obst, *beam;
+    int N, D, M, E, nobst, nbeam, sonar, sensing, target;
+    const double *tp, *cw, *dw, *gik, *gki, *obst, *beam, *slot;
     int *fs, *ei, *ek;
-    double *X, *XD, *H, *BF, *zd, *V, *s;
+    double *X, *XD, *H, *BF, *zd, *V, *s, *BG, *XR;
     double *zlast; /* the state m->X and m->H were last computed at */
     int have_last;
     const casadi_real *arg[8];
@@ -66,6 +71,7 @@ static void m_close(hf_ctx *c) {
     free(m->fs); free(m->ei); free(m->ek); free(m->X); free(m->XD); free(m->H); free(m->zlast); free(m->BF); free(m->zd); free(m->V);
     free(m->s); free(m->iw); free(m->w); free(m->ref); free(m->nstart); free(m->nidx);
     free(m->bstart); free(m->bitem); free(m->bcell); free(m->bcur); free(m->circ);
+    free(m->BG); free(m->XR);
     free(m);
     c->model = NULL;
 }
@@ -84,14 +90,19 @@ static int m_open(hf_ctx *c, const double *k, int nk) {
     m->N = N = (int)k[HF_K_N]; m->D = (int)k[HF_K_D]; m->M = M = (int)k[HF_K_M]; m->E = E = (int)k[HF_K_E];
     m->nobst = (int)k[HF_K_NOBST]; m->nbeam = (int)k[HF_K_NBEAM];
     m->sonar = (int)k[HF_K_SONAR]; m->sensing = k[HF_K_SENSING] != 0.0;
-    need = HF_K_HEADER + (M + 1) + 2L * M + 2L * E + 2L * E + 2L * E + 3L * m->nobst + 2L * m->nbeam;
-    if (N < 1 || M < 1 || E < 0 || m->D != (int)hf_kpoint_sparsity_in(0)[0] || need != nk) return -1;
+    m->target = (int)k[HF_K_GOAL_TARGET];
+    need = HF_K_HEADER + (M + 1) + 2L * M + 2L * E + 2L * E + 2L * E + 3L * m->nobst + 2L * m->nbeam
+         + (m->target == 3 ? 2L * M * N : 0);
+    if (N < 1 || M < 1 || E < 0 || m->target < 0 || m->target > 3 || m->D != (int)hf_kpoint_sparsity_in(0)[0]
+        || need != nk)
+        return -1;
     m->tp = k + HF_K_RADIUS;
     {
         const double *f = k + HF_K_HEADER, *ei = f + M + 1 + 2 * M, *ek = ei + E;
         m->cw = f + M + 1;
         m->dw = ek + E; m->gik = m->dw + 2 * E; m->gki = m->gik + E;
         m->obst = m->gki + E; m->beam = m->obst + 3 * m->nobst;
+        m->slot = m->target == 3 ? m->beam + 2 * m->nbeam : NULL;
         m->fs = (int *)calloc(M + 1, sizeof(int));
         m->ei = (int *)calloc(E + 1, sizeof(int));
         m->ek = (int *)calloc(E + 1, sizeof(int));
@@ -108,7 +119,7 @@ static int m_open(hf_ctx *c, const double *k, int nk) {
     kgrow(&a, &r, &i, &w, hf_kcost_work); kgrow(&a, &r, &i, &w, hf_kdir_work);
     kgrow(&a, &r, &i, &w, hf_kray_work); kgrow(&a, &r, &i, &w, hf_ksonar_work);
     kgrow(&a, &r, &i, &w, hf_kclear_work); kgrow(&a, &r, &i, &w, hf_kgoal_work);
-    kgrow(&a, &r, &i, &w, hf_kinrange_work);
+    kgrow(&a, &r, &i, &w, hf_kinrange_work); kgrow(&a, &r, &i, &w, hf_kgoalb_work);
     if (a > 8 || r > 4) return -1;
     m->iw = (casadi_int *)calloc(i + 1, sizeof(casadi_int));
     m->w = (casadi_real *)calloc(w + 1, sizeof(casadi_real));
@@ -128,6 +139,9 @@ static int m_open(hf_ctx *c, const double *k, int nk) {
     m->bstart = (int *)calloc(m->nb + 1, sizeof(int));
     m->bcur = (int *)calloc(m->nb, sizeof(int));
     m->circ = (double *)calloc(3 * (size_t)(m->nobst + N), sizeof(double));
+    m->BG = (double *)calloc(2 * N, sizeof(double));
+    m->XR = (double *)calloc(2 * N, sizeof(double));
+    if (!m->BG || !m->XR) return -1;
     if (!m->iw || !m->w || !m->X || !m->XD || !m->H || !m->zlast || !m->BF || !m->zd || !m->V || !m->s || !m->ref || !m->nstart
         || !m->bcell || !m->bitem || !m->bstart || !m->bcur || !m->circ)
         return -1;
@@ -318,6 +332,41 @@ static void sonar_now(hf_ctx *c, const double *z) {
     }
 }
 
+/* Reference points of the goal target into m->XR (m->X must hold the points); returns how
+ * many there are: N (each robot's own, or x_i − o_i for slots) or 1 (the centroid). */
+static int goal_refs(hf_ctx *c) {
+    hf_model *m = (hf_model *)c->model;
+    int i, j;
+    if (m->target == 2) {
+        double sx = 0.0, sy = 0.0;
+        for (i = 0; i < m->N; i++) { sx += m->X[2 * i]; sy += m->X[2 * i + 1]; }
+        m->XR[0] = sx / m->N; m->XR[1] = sy / m->N;
+        return 1;
+    }
+    memcpy(m->XR, m->X, sizeof(double) * 2 * m->N);
+    if (m->target == 3)
+        for (j = 0; j < m->M; j++) {
+            const double *o = m->slot + 2L * m->N * j;
+            double wj = c->p[j];
+            if (wj == 0.0) continue;
+            for (i = 0; i < 2 * m->N; i++) m->XR[i] -= wj * o[i];
+        }
+    return m->N;
+}
+
+/* approach-target vectors of every robot into m->BG (zero without a goal) */
+static void goal_behaviour(hf_ctx *c) {
+    hf_model *m = (hf_model *)c->model;
+    int i, nr;
+    if (m->target == 0) { memset(m->BG, 0, sizeof(double) * 2 * m->N); return; }
+    nr = goal_refs(c);
+    for (i = 0; i < nr; i++) {
+        m->arg[0] = m->XR + 2 * i; m->arg[1] = m->tp; m->res[0] = m->BG + 2 * i;
+        K_CALL(m, hf_kgoalb);
+    }
+    for (i = nr; i < m->N; i++) { m->BG[2 * i] = m->BG[0]; m->BG[2 * i + 1] = m->BG[1]; } /* the centroid's */
+}
+
 /* the robots' flow (zdot, when not NULL) and inputs (u, 2 per robot, when not NULL) */
 static void robots(hf_ctx *c, const double *z, double *zdot, double *u) {
     hf_model *m = (hf_model *)c->model;
@@ -325,10 +374,11 @@ static void robots(hf_ctx *c, const double *z, double *zdot, double *u) {
     int i;
     m_points(m, z, NULL);
     behaviour(c);
+    goal_behaviour(c);
     sonar_now(c, z);
     for (i = 0; i < m->N; i++) {
         m->arg[0] = z + (size_t)i * m->D; m->arg[1] = m->H + 2 * i; m->arg[2] = m->BF + 2 * i;
-        m->arg[3] = m->s + 2 * i; m->arg[4] = uh + 2 * i; m->arg[5] = m->tp;
+        m->arg[3] = m->s + 2 * i; m->arg[4] = uh + 2 * i; m->arg[5] = m->tp; m->arg[6] = m->BG + 2 * i;
         m->res[0] = zdot ? zdot + (size_t)i * m->D : NULL; m->res[1] = u ? u + 2 * i : NULL;
         K_CALL(m, hf_krobot);
     }
@@ -435,14 +485,16 @@ static void m_clear(hf_ctx *c, const double *z, double *q) {
     }
 }
 
-/* max over robots of ‖x_i − x_g‖² − R² (negative: every robot inside the stop radius) */
+/* max over the reference points x_r of ‖x_r − x_g‖² − R² (negative: every robot, the
+ * centroid, or every robot relative to its slot inside the stop radius) */
 static void m_goal(hf_ctx *c, const double *z, double *g) {
     hf_model *m = (hf_model *)c->model;
-    int i;
+    int i, nr;
     double best = -INFINITY, v;
     m_points(m, z, NULL);
-    for (i = 0; i < m->N; i++) {
-        m->arg[0] = m->X + 2 * i; m->arg[1] = m->tp; m->res[0] = &v;
+    nr = goal_refs(c);
+    for (i = 0; i < nr; i++) {
+        m->arg[0] = m->XR + 2 * i; m->arg[1] = m->tp; m->res[0] = &v;
         K_CALL(m, hf_kgoal);
         if (v > best || isnan(v)) best = v;
     }
