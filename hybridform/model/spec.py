@@ -210,6 +210,16 @@ class Goal:
     smoothing: float = 0.05
     target: GoalTarget = GoalTarget.EACH
 
+    def stop_rule(self) -> str:
+        """The stop rule of this goal in words, e.g. ``"the team's centroid within 0.25 m of
+        the goal"`` (for messages, ``check`` and reports)."""
+        r = f"{self.stop_radius:g} m"
+        if self.target is GoalTarget.CENTROID:
+            return f"the team's centroid within {r} of the goal"
+        if self.target is GoalTarget.SLOTS:
+            return f"every robot within {r} of its slot (the active formation's shape centred on the goal)"
+        return f"every robot within {r} of the goal"
+
 
 @dataclass(frozen=True)
 class Obstacle:

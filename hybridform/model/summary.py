@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybridform.model import geometry
-from hybridform.model.spec import Formation, Model
+from hybridform.model.spec import Formation, GoalTarget, Model
 
 __all__ = ["FormationSummary", "ModelSummary", "summarise", "PAIRS_SHOWN"]
 
@@ -69,7 +69,16 @@ class ModelSummary:
         for g in self.guards:
             lines.append(f"    {g}")
         if m.goal:
-            lines.append(f"  goal: {m.goal.position}, C_AT = {m.goal.gain:g}, stop radius {m.goal.stop_radius:g} m")
+            g = m.goal
+            lines.append(f"  goal: {g.position}, C_AT = {g.gain:g}, target \"{g.target.value}\": "
+                         + _TARGET_TEXT[g.target] + f"; stops with {g.stop_rule()}")
+            if g.target is GoalTarget.SLOTS:
+                lines.append("    slots (the formation's target shape centred on the goal, rotated to fit the start):")
+                for f, off in zip(m.formations, geometry.goal_slots(m), strict=True):
+                    sl = ", ".join(f"{m.team.robot_name(i)}: ({g.position[0] + a:.3f}, {g.position[1] + b:.3f})"
+                                   for i, (a, b) in enumerate(off[:PAIRS_SHOWN]))
+                    more = f", ... and {len(off) - PAIRS_SHOWN} more" if len(off) > PAIRS_SHOWN else ""
+                    lines.append(f"      {f.name}: {sl}{more}")
         if m.avoidance:
             a = m.avoidance
             rate = "continuous ray casting" if a.rate is None else f"sampled at {a.rate:g} Hz"
@@ -87,6 +96,13 @@ class ModelSummary:
             lines.append(f"  warning: {w}")
         lines.append("  valid")
         return "\n".join(lines)
+
+
+_TARGET_TEXT = {
+    GoalTarget.EACH: "every robot is pulled to the goal point",
+    GoalTarget.CENTROID: "every robot gets the approach-target vector of the team's centroid",
+    GoalTarget.SLOTS: "robot i is pulled to its slot in the active formation",
+}
 
 
 def _summarise_formation(f: Formation, n: int) -> FormationSummary:

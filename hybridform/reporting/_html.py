@@ -22,7 +22,7 @@ from importlib import resources
 
 import numpy as np
 
-from hybridform.model.spec import Dynamics, InputLaw, Model
+from hybridform.model.spec import Dynamics, GoalTarget, InputLaw, Model
 from hybridform.model.summary import ModelSummary
 from hybridform.reporting import _plots as plots
 from hybridform.reporting._provenance import Provenance
@@ -122,7 +122,8 @@ def animation_data(model: Model, traj: Trajectory, *, max_frames: int = MAX_FRAM
         "obstacles": [{"center": list(o.center), "radius": o.radius} for o in model.obstacles],
         "sensing_range": None if model.sensing is None else float(model.sensing.range),
         "goal": None if model.goal is None else {"position": list(model.goal.position),
-                                                 "stop_radius": model.goal.stop_radius},
+                                                 "stop_radius": model.goal.stop_radius,
+                                                 "target": model.goal.target.value},
     }
     return data, decimated
 
@@ -200,9 +201,15 @@ def stat_rows(model: Model, stats: RunStats) -> list[tuple[str, str]]:
                  "single robot" if s is None else
                  f"{fmt(s.value)} m — robots {name(s.robot)} and {name(s.other)} at t = {fmt(s.t)} s; "
                  f"body gap {fmt(stats.body_gap)} m" + (" (OVERLAP)" if stats.body_gap < 0 else "")))
-    rows.append(("time to goal (every output point within the stop radius)",
+    rows.append(("time to goal" + ("" if model.goal is None else f" ({model.goal.stop_rule()})"),
                  "no goal" if model.goal is None else
                  ("not reached" if stats.time_to_goal is None else f"{fmt(stats.time_to_goal)} s")))
+    if model.goal is not None:
+        what = {GoalTarget.EACH: "the farthest robot's distance to the goal",
+                GoalTarget.CENTROID: "the centroid's distance to the goal",
+                GoalTarget.SLOTS: "the farthest robot's distance to its slot"}[model.goal.target]
+        rows.append((f"at the end: {what}; the team's centroid to the goal",
+                     f"{fmt(stats.final_goal_distance)} m; {fmt(stats.final_centroid_distance)} m"))
     rows.append(("path length per robot",
                  ", ".join(f"{name(i)}: {fmt(v)} m" for i, v in enumerate(stats.path_lengths))))
     rows.append(("final formation and costs", f"{stats.final_mode}; " + ", ".join(

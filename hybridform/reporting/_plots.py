@@ -20,7 +20,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from hybridform.model.spec import Model
+from hybridform.model.geometry import goal_slots
+from hybridform.model.spec import GoalTarget, Model
 from hybridform.simulation._trajectory import Trajectory
 
 __all__ = [
@@ -115,6 +116,12 @@ def trajectory_plot(model: Model, traj: Trajectory) -> Figure:
         g = model.goal.position
         ax.add_patch(Circle(g, model.goal.stop_radius, fill=False, ls="--", ec="#2ca02c", lw=1, zorder=1))
         ax.plot([g[0]], [g[1]], marker="*", ms=14, color="#2ca02c", ls="none", zorder=4, label="goal")
+        if model.goal.target is GoalTarget.CENTROID:  # what the behaviour and the stop rule act on
+            c = pts.mean(axis=1)
+            ax.plot(c[:, 0], c[:, 1], ":", color="#2ca02c", lw=1.2, zorder=3, label="centroid")
+        elif model.goal.target is GoalTarget.SLOTS:  # the slots of the final formation
+            sl = np.asarray(g, dtype=float) + goal_slots(model)[int(traj.modes[-1])]
+            ax.plot(sl[:, 0], sl[:, 1], "+", color="#2ca02c", ms=9, ls="none", zorder=4, label="slots (final formation)")
     # colour each path segment by the active mode would need a LineCollection per robot;
     # a plain path per robot plus event snapshots reads better at lab-meeting size.
     for i in range(pts.shape[1]):

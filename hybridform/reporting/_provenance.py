@@ -26,7 +26,8 @@ from importlib import metadata
 from pathlib import Path
 
 from hybridform import __version__
-from hybridform.model.spec import Model
+from hybridform.model.geometry import goal_slots
+from hybridform.model.spec import GoalTarget, Model
 
 __all__ = ["Provenance", "collect", "parameters", "PACKAGES"]
 
@@ -122,6 +123,12 @@ def parameters(model: Model) -> tuple[tuple[str, str], ...]:
     for f in dataclasses.fields(model):
         if f.name != "source":
             walk(f.name, getattr(model, f.name))
+    if model.goal is not None and model.goal.target is GoalTarget.SLOTS:
+        # derived, not declared: the slots the run was pulled to (goal + offset, per robot)
+        g = model.goal.position
+        for form, off in zip(model.formations, goal_slots(model), strict=True):
+            out.append((f"goal.slots[{form.name}]",
+                        json.dumps([[float(g[0] + a), float(g[1] + b)] for a, b in off])))
     return tuple(out)
 
 

@@ -138,7 +138,7 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         ["speed v0", "unsaturated" if t.speed is None else f"{fmt(t.speed)} m/s"],
         ["goal", "none" if model.goal is None else
          f"({fmt(model.goal.position[0])}, {fmt(model.goal.position[1])}), C_AT = {fmt(model.goal.gain)}, "
-         f"stop radius {fmt(model.goal.stop_radius)} m"],
+         f"target \"{model.goal.target.value}\"; stops with {_md(model.goal.stop_rule())}"],
         ["obstacles", "; ".join(f"O{k + 1}: ({fmt(o.center[0])}, {fmt(o.center[1])}) r {fmt(o.radius)}"
                                 for k, o in enumerate(model.obstacles)) or "none"],
         ["sensing", "full information" if model.sensing is None else f"range δ = {fmt(model.sensing.range)} m"],

@@ -15,8 +15,10 @@ Geometry conventions (the README's conventions, hybridform.model.spec):
   ``‖p_i − c_o‖ − r_o − radius`` (negative = overlap).
 * Robot separation is the centre-to-centre distance ``‖p_i − p_k‖``; the body gap is that
   minus ``2·radius``.
-* The goal is reached when every robot's *output point* ``x_i`` (``points``) is within
-  ``goal.stop_radius`` of the goal — the controlled point, as in the stop rule.
+* The goal is reached when the stop rule of ``goal.target`` holds at a sample
+  (:func:`goal_distance` ≤ ``goal.stop_radius``): every robot's *output point* ``x_i``
+  (``points``, the controlled point) within it of the goal, the team's centroid of the
+  output points, or every output point within it of its slot.
 """
 
 from __future__ import annotations
@@ -25,11 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridform.model.spec import Model
+from hybridform.model.geometry import goal_slots
+from hybridform.model.spec import GoalTarget, Model
 from hybridform.simulation._trajectory import Trajectory
 
 __all__ = ["Dwell", "EventFlags", "Extremum", "RunStats", "run_stats", "obstacle_clearance", "centre_separation",
-           "GRAZING_RTOL"]
+           "goal_distance", "GRAZING_RTOL"]
 
 #: An event whose guard rate satisfies ``|dh/dt| ≤ GRAZING_RTOL · max(1, max_j |G_j|)`` is
 #: flagged as grazing (tangential crossing, a candidate sliding surface). 1e-6 is far
@@ -107,8 +110,14 @@ class RunStats:
     body_gap : float or None
         ``separation.value − 2·radius`` [m].
     time_to_goal : float or None
-        First sample time [s] at which every output point is within the stop radius;
-        None if never (or no goal).
+        First sample time [s] at which the stop rule of ``goal.target`` holds
+        (:func:`goal_distance` within the stop radius); None if never (or no goal).
+    final_goal_distance : float or None
+        :func:`goal_distance` at the last sample [m] (what the stop rule measures); None
+        without a goal.
+    final_centroid_distance : float or None
+        Distance of the team's centroid (of the output points) to the goal at the last
+        sample [m], whatever the target; None without a goal.
     path_lengths : tuple of float
         Polyline length of each robot's output point [m].
     final_mode : str
@@ -133,6 +142,8 @@ class RunStats:
     separation: Extremum | None
     body_gap: float | None
     time_to_goal: float | None
+    final_goal_distance: float | None
+    final_centroid_distance: float | None
     path_lengths: tuple[float, ...]
     final_mode: str
     final_costs: tuple[float, ...]
@@ -175,6 +186,8 @@ class RunStats:
             "min_robot_separation": ext(self.separation),
             "min_body_gap": self.body_gap,
             "time_to_goal": self.time_to_goal,
+            "final_goal_distance": self.final_goal_distance,
+            "final_centroid_distance": self.final_centroid_distance,
             "path_lengths": list(self.path_lengths),
             "final_mode": self.final_mode,
             "final_costs": list(self.final_costs),
@@ -261,12 +274,25 @@ def centre_separation(traj: Trajectory) -> Extremum | None:
     return Extremum(float(d[ti, j]), float(traj.t[ti]), int(iu[j]), int(ku[j]))
 
 
+def goal_distance(model: Model, traj: Trajectory) -> np.ndarray:
+    """What the stop rule of ``goal.target`` measures, per sample ``(T,)`` [m]: the largest
+    distance of a robot's output point to the goal (``"each"``), the distance of the team's
+    centroid (``"centroid"``), or the largest distance of a robot to its slot in the
+    sample's formation (``"slots"``). The run stops when it is within ``stop_radius``."""
+    g = np.asarray(model.goal.position, dtype=float)
+    x = np.asarray(traj.points, dtype=float)  # (T, N, 2)
+    if model.goal.target is GoalTarget.CENTROID:
+        return np.linalg.norm(x.mean(axis=1) - g, axis=-1)
+    if model.goal.target is GoalTarget.SLOTS:
+        off = np.stack(goal_slots(model))  # (M, N, 2)
+        x = x - off[np.asarray(traj.modes, dtype=int)]
+    return np.linalg.norm(x - g, axis=-1).max(axis=1)
+
+
 def _time_to_goal(model: Model, traj: Trajectory) -> float | None:
     if model.goal is None:
         return None
-    g = np.asarray(model.goal.position, dtype=float)
-    inside = np.all(np.linalg.norm(np.asarray(traj.points, dtype=float) - g, axis=-1) <= model.goal.stop_radius,
-                    axis=1)
+    inside = goal_distance(model, traj) <= model.goal.stop_radius
     hit = np.flatnonzero(inside)
     return float(traj.t[hit[0]]) if len(hit) else None
 
@@ -305,6 +331,9 @@ def run_stats(model: Model, traj: Trajectory) -> RunStats:
         separation=sep,
         body_gap=None if sep is None else sep.value - 2.0 * model.team.radius,
         time_to_goal=_time_to_goal(model, traj),
+        final_goal_distance=None if model.goal is None else float(goal_distance(model, traj)[-1]),
+        final_centroid_distance=None if model.goal is None else float(np.linalg.norm(
+            np.asarray(traj.points, dtype=float)[-1].mean(axis=0) - np.asarray(model.goal.position, dtype=float))),
         path_lengths=tuple(float(x) for x in seg.sum(axis=0)),
         final_mode=traj.mode_names[last],
         final_costs=tuple(float(c) for c in np.asarray(traj.costs)[-1]),

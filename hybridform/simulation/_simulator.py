@@ -39,8 +39,9 @@ Contract
   Filippov's convex combination ``(1 − α) f_j + α f_k`` (α keeps the guard rate zero),
   records a :class:`~hybridform.simulation._trajectory.SlidingInterval` (``Trajectory.slides``)
   and leaves the surface when α leaves [0, 1] (the rows show mode j meanwhile).
-* **Other terminations.** Goal reached (every output point within ``stop_radius``, located
-  as an event), collision (a body clearance turns negative, located as an event), final
+* **Other terminations.** Goal reached (the stop rule of ``goal.target``: every output
+  point, the team's centroid, or every robot relative to its slot within ``stop_radius``;
+  located as an event), collision (a body clearance turns negative, located as an event), final
   time, at rest (:attr:`Termination.CONVERGED`: the flow below 10 error tolerances per
   second and no event reachable before t_final at the current rates; ``stop_at_rest``),
   integration failure (step-size underflow or a non-finite right-hand side, with time and
@@ -432,7 +433,7 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
             if term is Termination.COLLISION:
                 detail = f"{_contact(model, z, tgt)[0]} at t = {te:.6g} s"
             else:
-                detail = f"at t = {te:.6g} s"
+                detail = f"at t = {te:.6g} s: {model.goal.stop_rule()}"
             continue
         label, gap = _nearest(model, eng.eval(ctx, "clear", z)[0], z) if (model.obstacles or n > 1) else ("", 0.0)
         cause = f"nearest: {label} (clearance {gap:.3g} m)" if label else ""

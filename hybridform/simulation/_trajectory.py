@@ -25,7 +25,7 @@ class Termination(enum.Enum):
     """Why a run stopped; the value is the message shown to users."""
 
     FINAL_TIME = "final time reached"
-    GOAL_REACHED = "goal reached: every robot within stop_radius"
+    GOAL_REACHED = "goal reached"
     CHATTERING = "chattering: a burst of switches within the chatter window"
     COLLISION = "collision: a body overlaps an obstacle or another robot"
     INTEGRATION_FAILURE = "integration failure"
