@@ -2,7 +2,8 @@
 
 Simulates the bundled models (``models/fig1_triangle.toml``,
 ``models/fig1_triangle_unicycle.toml``, ``models/fig3_wall.toml``,
-``models/fig5_line_triangle.toml``), draws figures in the spirit of the paper's
+``models/fig5_line_triangle.toml`` and its comparison ``models/fig5_line_triangle_each.toml``,
+every robot pulled to the goal point), draws figures in the spirit of the paper's
 (trajectories with obstacles and goal; formation errors over time with switch markers),
 runs a robustness sweep around the Fig. 5 parameters (initial positions jittered,
 gains ±20 %), and writes a Markdown page that puts each figure's described behaviour
@@ -27,6 +28,7 @@ MODELS = {
     "fig1u": "models/fig1_triangle_unicycle.toml",
     "fig3": "models/fig3_wall.toml",
     "fig5": "models/fig5_line_triangle.toml",
+    "fig5each": "models/fig5_line_triangle_each.toml",
 }
 #: The mode pattern the paper describes for Fig. 5 (consecutive duplicates removed).
 FIG5_PATTERN = ("triangle", "line", "triangle")
@@ -140,7 +142,8 @@ def _params(model) -> str:
         d = ", ".join(f"Δ{i + 1}{k + 1} = {x:.4g}" for (i, k), x in zip(f.pairs, f.distances))
         rows.append(f"- formation `{f.name}`: {d}; γ = {f.gain:g}; G = {f.cost_scale:g}·V")
     if model.goal:
-        rows.append(f"- goal {list(model.goal.position)}, C_AT = {model.goal.gain:g}, stop radius {model.goal.stop_radius:g} m")
+        rows.append(f"- goal {list(model.goal.position)}, C_AT = {model.goal.gain:g}, target `{model.goal.target.value}`, "
+                    f"stops with {model.goal.stop_rule()}")
     if model.avoidance:
         a = model.avoidance
         rows.append(f"- avoidance: {len(a.angles)} beams, C_OA = {a.gain:g}, D = {a.safety_distance:g} m, "
@@ -153,10 +156,20 @@ def _params(model) -> str:
 
 
 def _measured(r) -> str:
-    tr = r["traj"]
+    import numpy as np
+
+    tr, m = r["traj"], r["model"]
     ev = "; ".join(f"{e.t:.4f} s {e.source} → {e.target}" for e in tr.events) or "none"
-    return (f"termination **{tr.termination.key}** at t = {tr.t[-1]:.2f} s; switches: {ev}; "
+    text = (f"termination **{tr.termination.key}** at t = {tr.t[-1]:.2f} s; switches: {ev}; "
             f"minimum clearance (bodies to obstacles and to each other) {r['clearance']:.3f} m")
+    if m.goal is not None:
+        pts = np.asarray(tr.points)[-1]
+        g = np.asarray(m.goal.position)
+        j = int(tr.modes[-1])
+        text += (f"; at the end: formation **{tr.mode_names[j]}** (V = {np.asarray(tr.costs)[-1, j]:.2g}), the team's "
+                 f"centroid {np.linalg.norm(pts.mean(axis=0) - g):.3f} m and the farthest robot "
+                 f"{np.linalg.norm(pts - g, axis=1).max():.3f} m from the goal")
+    return text
 
 
 def _sweep_summary(label, rows) -> str:
@@ -170,7 +183,8 @@ def _sweep_summary(label, rows) -> str:
 
 
 def _fig3_text(r) -> str:
-    """V_T before, at and after the wall (by the team's mean x relative to the wall)."""
+    """V_T before, at and after the wall (by the team's mean x relative to the wall), and on
+    the final approach (the last 2 m before the stop)."""
     import numpy as np
 
     tr, m = r["traj"], r["model"]
@@ -180,10 +194,15 @@ def _fig3_text(r) -> str:
     before, near = v[x < wall - 1.5], v[np.abs(x - wall) < 1.0]
     after = np.flatnonzero(x > wall + 1.0)
     k = after[np.argmin(v[after])]
-    return (f"V_T stays below {before.max():.2g} before the wall, peaks at {near.max():.3g} while the team passes "
-            f"it, and recovers to {v[k]:.2g} at t = {tr.t[k]:.1f} s ({x[k] - wall:.1f} m past the wall); it rises "
-            f"again to {v[-1]:.2g} on the final approach, where all three robots are pulled towards the same goal "
-            "point.")
+    final = v[x > x[-1] - 2.0]
+    text = (f"V_T stays below {before.max():.2g} before the wall, peaks at {near.max():.3g} while the team passes "
+            f"it, and recovers to {v[k]:.2g} at t = {tr.t[k]:.1f} s ({x[k] - wall:.1f} m past the wall); ")
+    if m.goal.target.value == "each":
+        return text + (f"it rises again to {final.max():.2g} on the final approach (the last 2 m), where all three "
+                       "robots are pulled towards the same goal point.")
+    return text + (f"on the final approach (the last 2 m) it stays below {final.max():.2g}, and it is {v[-1]:.2g} at the "
+                   "stop: every robot receives the approach-target vector of the team's centroid, which translates "
+                   "the triangle without deforming it.")
 
 
 def _misses(rows) -> str:
@@ -208,7 +227,7 @@ def _filippov_paragraph(r: dict) -> str:
             f"{' (' + tr.detail + ')' if tr.detail else ''}; smallest clearance {r['clearance']:.3f} m.")
 
 
-def write_page(path, results, sweeps, args):
+def write_page(path, results, sweeps, compare, args):
     """The reproduction page: each figure's described behaviour beside ours."""
     import numpy as np
 
@@ -253,6 +272,14 @@ def write_page(path, results, sweeps, args):
         "",
         "![fig3](fig3.png)",
         "",
+        "What changed and why: the model now uses the team goal (`[goal] target = \"centroid\"`, stop radius "
+        "0.25 m: the run ends when the team's centroid has arrived). Before, every robot was pulled to the goal "
+        "point itself, which squeezes the triangle on the final approach; the comparison, "
+        f"`{results['fig3each']['path']}` (the model as it was): {_fig3_text(results['fig3each'])} "
+        f"{_measured(results['fig3each'])}.",
+        "",
+        "![fig3, every robot pulled to the goal point](fig3each.png)",
+        "",
         _params(results["fig3"]["model"]),
         "",
         "## Fig. 5 — switching between a triangle and a line",
@@ -265,10 +292,35 @@ def write_page(path, results, sweeps, args):
         "",
         "![fig5](fig5.png)",
         "",
-        f"The same model with the paper's input map (`law = \"paper\"`, inputs held between sonar samples): "
-        f"mode sequence {' → '.join(results['fig5p']['sequence'][:6])}{' → …' if len(results['fig5p']['sequence']) > 6 else ''}; "
-        f"termination **{results['fig5p']['traj'].termination.key}** at t = {results['fig5p']['traj'].t[-1]:.2f} s "
-        f"({results['fig5p']['traj'].detail or 'no detail'}). The parameters were tuned for the offset law.",
+        "What changed and why: the paper's approach-target behaviour pulls every robot to the goal point, so near "
+        "the goal it squeezes whatever formation the team holds. With a stop radius that means arrival this forces a "
+        f"third switch: `{results['fig5each025']['path']}` gives mode sequence "
+        f"{' → '.join(results['fig5each025']['sequence'])}; {_measured(results['fig5each025'])}. The model used to "
+        "stop early instead (stop radius 1.5 m, twice the triangle's size), which the comparison model "
+        f"`{results['fig5each']['path']}` keeps: {' → '.join(results['fig5each']['sequence'])}; "
+        f"{_measured(results['fig5each'])}. The bundled model now uses the team goal, `[goal] target = "
+        "\"centroid\"`: every robot receives the approach-target vector computed for the team's centroid, which "
+        "moves the formation without deforming it, and the run stops when the centroid is within 0.25 m of the "
+        "goal (about a third of the triangle's circumradius, 0.71 m: the team has arrived). Nothing else changed: "
+        "the gains, spacing and sonar are those the robustness sweep selected for the old goal (a scan of line "
+        "spacing, γ and C_OA on seeds 10000–10099, disjoint from the page's, found none better with the team "
+        "goal; see the model file).",
+        "",
+        "![fig5, every robot pulled to the goal point](fig5each.png)",
+        "",
+        f"With `target = \"slots\"` instead (`{results['fig5slots']['path']}`: robot i pulled to its place in the "
+        "active formation's shape centred on the goal, rotated to fit the start): mode sequence "
+        f"{' → '.join(results['fig5slots']['sequence'])}; {_measured(results['fig5slots'])}. The team comes back from "
+        "the line in the mirror image of its starting triangle, and the slots, fixed at the start, pull it through "
+        "a line into the starting orientation; the team goal leaves the orientation free.",
+        "",
+        f"The same model with the paper's input map (`law = \"paper\"`, inputs held between sonar samples, "
+        f"`{results['fig5p']['path']}`): mode sequence {' → '.join(results['fig5p']['sequence'])}; "
+        f"{_measured(results['fig5p'])}. The parameters were tuned for the offset law. With every robot pulled to "
+        f"the goal point (`{results['fig5eachp']['path']}`): mode sequence "
+        f"{' → '.join(results['fig5eachp']['sequence'][:6])}{' → …' if len(results['fig5eachp']['sequence']) > 6 else ''}; "
+        f"termination **{results['fig5eachp']['traj'].termination.key}** at t = {results['fig5eachp']['traj'].t[-1]:.2f} s "
+        f"({results['fig5eachp']['traj'].detail or 'no detail'}).",
         "",
         _filippov_paragraph(results["fig5pf"]),
         "",
@@ -277,9 +329,9 @@ def write_page(path, results, sweeps, args):
         "Parameters — why: robot 2 sits at the right angle with the hypotenuse 1–3 along the direction of travel, "
         "so squeezing the triangle sideways in the passage pushes robot 2 between 1 and 3, i.e. towards the line "
         "1–2–3; the line's spacing 0.75 m makes V_L and V_T comparable when the triangle is squeezed; the safety "
-        "distance D = 0.5 m lets the team enter the 0.8 m gap; the stop radius 1.5 m exceeds the triangle's "
-        "circumradius (0.71 m), so the team stops before the goal itself squeezes the formation. No hysteresis "
-        "and no minimum dwell: the paper's argmin rule.",
+        "distance D = 0.5 m lets the team enter the 0.8 m gap; the team goal with a 0.25 m stop radius for the "
+        "centroid: the team arrives in formation (see above). No hysteresis and no minimum dwell: the paper's "
+        "argmin rule.",
         "",
         _params(f5["model"]),
         "",
@@ -295,6 +347,15 @@ def write_page(path, results, sweeps, args):
         + _misses([r for rs in sweeps.values() for r in rs]) + ". A run that ends in the line reached (5, 5) "
         "without its leading robot being pushed far enough off its heading; `final_time` means the team stalled "
         "in a local minimum of the summed behaviours before the goal.",
+        "",
+        "For comparison, the same seeds on the comparison model (every robot pulled to the goal point, stop "
+        "radius 1.5 m), which the sweep was first tuned on:",
+        "",
+        *[_sweep_summary(label, rs) for label, rs in compare.items()],
+        "",
+        "With the team goal fewer runs follow the pattern; most misses never switch back at (5, 5) and reach the "
+        "goal in the line, which the team goal, unlike the point goal, does not squeeze. A scan on other seeds "
+        "found no setting of γ, C_OA or the line spacing that does better (see the model file).",
         "",
         "![robustness](robustness.png)",
         "",
@@ -331,6 +392,9 @@ def write_page(path, results, sweeps, args):
         "- The unicycle runs use the `offset` input law of Sec. 2 (ẋ = sat_v0(B), u = R⁻¹ẋ) unless a model says "
         "`law = \"paper\"`.",
         "- Body radii, gains, speeds and the stop radius are ours (the paper gives none).",
+        "- In Fig. 3 and Fig. 5 the approach-target behaviour acts on the team's centroid (`[goal] target = "
+        "\"centroid\"`), so the team arrives in formation; the paper's per-robot behaviour (`target = \"each\"`) "
+        "is kept as the comparison above.",
         "",
     ]
     with open(path, "w", encoding="utf-8") as fh:
@@ -382,19 +446,33 @@ def main(argv=None):
         _figure(model, traj, os.path.join(tmp, f"{key}.png"), f"{model.name}: {traj.termination.value}")
         print(f"{key}: {rel}: {traj.termination.key} at t = {traj.t[-1]:.2f} s, modes {' -> '.join(traj.mode_sequence)}, "
               f"{wall * 1e3:.0f} ms", file=sys.stderr)
-    base = results["fig5"]["model"]
-    paper_law = dataclasses.replace(base, team=dataclasses.replace(base.team, law=hf.InputLaw.PAPER))
-    tr = hf.simulate(paper_law)
-    results["fig5p"] = dict(model=paper_law, traj=tr, wall=float("nan"), sequence=tr.mode_sequence,
-                            path=MODELS["fig5"] + " with law = \"paper\"",
-                            clearance=summarize(paper_law, tr).min_clearance)
-    filippov = dataclasses.replace(paper_law, switching=dataclasses.replace(paper_law.switching,
-                                                                            sliding=Sliding.FILIPPOV))
-    tr = hf.simulate(filippov)
-    results["fig5pf"] = dict(model=filippov, traj=tr, wall=float("nan"), sequence=tr.mode_sequence,
-                             path=MODELS["fig5"] + " with law = \"paper\" and sliding = \"filippov\"",
-                             clearance=summarize(filippov, tr).min_clearance)
-    _figure(filippov, tr, os.path.join(tmp, "fig5pf.png"), f"paper law, Filippov sliding: {tr.termination.key}")
+    def derived(key, model, path, fig=None, title=None):
+        tr = hf.simulate(model)
+        results[key] = dict(model=model, traj=tr, wall=float("nan"), sequence=tr.mode_sequence, path=path,
+                            clearance=summarize(model, tr).min_clearance)
+        if fig:
+            _figure(model, tr, os.path.join(tmp, fig), title or f"{model.name}: {tr.termination.key}")
+
+    def with_goal(model, **kw):
+        return dataclasses.replace(model, goal=dataclasses.replace(model.goal, **kw))
+
+    def paper(model):
+        return dataclasses.replace(model, team=dataclasses.replace(model.team, law=hf.InputLaw.PAPER))
+
+    base, each = results["fig5"]["model"], results["fig5each"]["model"]
+    # "each" with the team goal's stop radius: the third switch the team goal removes
+    derived("fig5each025", with_goal(each, stop_radius=base.goal.stop_radius),
+            MODELS["fig5each"] + f" with stop_radius = {base.goal.stop_radius:g}")
+    # Fig. 3 as it was: every robot pulled to the goal point, 1.5 m stop radius
+    derived("fig3each", with_goal(results["fig3"]["model"], target=hf.GoalTarget.EACH, stop_radius=1.5),
+            MODELS["fig3"] + ' with target = "each" and stop_radius = 1.5', "fig3each.png",
+            'Fig. 3 with target = "each" (comparison)')
+    derived("fig5slots", with_goal(base, target=hf.GoalTarget.SLOTS), MODELS["fig5"] + ' with target = "slots"')
+    derived("fig5p", paper(base), MODELS["fig5"] + " with law = \"paper\"")
+    derived("fig5eachp", paper(each), MODELS["fig5each"] + " with law = \"paper\"")
+    filippov = dataclasses.replace(paper(each), switching=dataclasses.replace(each.switching, sliding=Sliding.FILIPPOV))
+    derived("fig5pf", filippov, MODELS["fig5each"] + " with law = \"paper\" and sliding = \"filippov\"", "fig5pf.png",
+            "paper law, Filippov sliding")
     sweeps = {}
     for label, spread in (("positions", 0.0), ("positions and gains", 0.2)):
         t0 = time.perf_counter()
@@ -402,7 +480,11 @@ def main(argv=None):
         sweeps[label] = [_row(s) for s in hf.sweep(base, seeds, _perturbation(spread))]
         print(f"robustness sweep ({label}): {args.samples} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     _plot_sweep(sweeps, os.path.join(tmp, "robustness.png"))
-    write_page(os.path.join(tmp, "README.md"), results, sweeps, args)
+    compare = {}
+    for label, spread in (("positions, target = \"each\"", 0.0), ("positions and gains, target = \"each\"", 0.2)):
+        seeds = range(args.seed * 100_000, args.seed * 100_000 + args.samples)
+        compare[label] = [_row(s) for s in hf.sweep(each, seeds, _perturbation(spread))]
+    write_page(os.path.join(tmp, "README.md"), results, sweeps, compare, args)
     _atomic_replace_dir(tmp, out)
     print(f"wrote {out}", file=sys.stderr)
     return 0

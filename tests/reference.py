@@ -8,7 +8,9 @@ rather than derived by CasADi, and the sonar is ray-cast in numpy. Tests compare
 the generated right-hand side; ``analysis/bench_simulate.py`` times :func:`euler` as the
 baseline the compiled engine must beat. It follows the same modelling choices as
 :mod:`hybridform.simulation._dynamics` (sonar and range mask held between samples, the paper law's
-ε, the goal smoothing) so that the two agree to rounding.
+ε, the goal smoothing, the goal target) so that the two agree to rounding. The slot offsets
+of ``target = "slots"`` come from :func:`hybridform.model.geometry.goal_slots` (checked on
+its own against a closed-form fit in tests/test_goal_target.py).
 
 Slow by design (a Python loop); nothing else in the package uses it.
 """
@@ -17,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybridform.model import Dynamics, InputLaw, Model
+from hybridform.model import Dynamics, GoalTarget, InputLaw, Model, geometry
 
 __all__ = ["positions", "sample", "rhs", "inputs", "costs"]
 
@@ -135,7 +137,14 @@ def _flow(model: Model, z, mode, held, *, inputs_only):
             B[i] -= mask[q] * gam[(i, k)] * g
             B[k] += mask[q] * gam[(k, i)] * g
     if model.goal is not None:
-        dv = np.asarray(model.goal.position) - pts
+        # the point the approach-target vector is computed for (goal.target)
+        if model.goal.target is GoalTarget.CENTROID:
+            ref = np.broadcast_to(pts.mean(axis=0), pts.shape)
+        elif model.goal.target is GoalTarget.SLOTS:  # pulled to goal + o_i: x_g − (x_i − o_i)
+            ref = pts - geometry.goal_slots(model)[mode]
+        else:
+            ref = pts
+        dv = np.asarray(model.goal.position) - ref
         eps = model.goal.smoothing
         if eps > 0:
             B += model.goal.gain * dv / np.sqrt(np.sum(dv * dv, axis=1) + eps * eps)[:, None]

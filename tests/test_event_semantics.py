@@ -383,7 +383,8 @@ hysteresis = 0.5
 
 @pytest.mark.slow
 def test_paper_law_fig5_slides_to_the_goal_under_filippov():
-    """models/fig5_line_triangle.toml with the paper's input map. Under sliding = "stop" the
+    """models/fig5_line_triangle_each.toml (every robot pulled to the goal point) with the
+    paper's input map. Under sliding = "stop" the
     argmin rule chatters on a line/triangle surface and the run stops there (measured: t =
     12.23 s, before the goal); under "filippov" it slides along that surface and reaches the
     goal (measured 14.49 s). No closed form: the references are the sliding invariants —
@@ -394,7 +395,7 @@ def test_paper_law_fig5_slides_to_the_goal_under_filippov():
 
     from hybridform.model import Sliding
 
-    base = hf.load(ROOT / "models" / "fig5_line_triangle.toml")
+    base = hf.load(ROOT / "models" / "fig5_line_triangle_each.toml")
     paper = dataclasses.replace(base, team=dataclasses.replace(base.team, law=hf.InputLaw.PAPER))
     stop = hf.simulate(paper)
     assert stop.termination is Termination.CHATTERING and "between triangle and line" in stop.detail

@@ -205,6 +205,30 @@ def test_slots_follow_the_active_formation():
     assert goal_distance(m, tr)[-1] == pytest.approx(0.25, abs=1e-9)
 
 
+@pytest.mark.parametrize("target", list(GoalTarget))
+def test_compiled_flow_matches_numpy_reference_for_every_target(target):
+    """The Fig. 5 model (unicycles, sonar, two formations) with each target: the compiled
+    right-hand side (kernels looped over in C) against tests/reference.py at random states,
+    in both modes. Tolerance 1e-9 relative + 1e-12 absolute, as test_simulate_reference's
+    (same formulas, different evaluation order)."""
+    from dataclasses import replace
+
+    import reference
+    from compiled import Compiled
+
+    base = hf.load(os.path.join(ROOT, "models", "fig5_line_triangle.toml"))
+    m = replace(base, goal=replace(base.goal, target=target))
+    rng = np.random.default_rng(4)
+    z0 = np.array(m.team.initial, dtype=float)
+    with Compiled(m) as f:
+        for _ in range(8):
+            u = rng.uniform(0, 6)
+            z = (z0 + rng.normal(scale=0.5, size=z0.shape) + [u, u, 0.0]).ravel()
+            held = f.sample(z)
+            for j in range(len(m.formations)):
+                np.testing.assert_allclose(f.rhs(z, j, held), reference.rhs(m, z, j, held), rtol=1e-9, atol=1e-12)
+
+
 @pytest.mark.parametrize("text, field, words", [
     ('target = "centriod"', "goal.target", "did you mean 'centroid'"),
     ("target = 3", "goal.target", "expected a string"),

@@ -61,14 +61,28 @@ def test_fig3_deforms_at_the_wall_and_recovers():
     assert near.max() > 10 * max(before.max(), after.min())
     assert after.min() < 0.05
     assert summarize(m, tr).min_clearance > 0  # no body touches an obstacle or another body
+    # The team goal: V_T stays small to the end (with every robot pulled to the goal point it
+    # rose to 0.3 on the final approach; measured now ≈1e-25), and the run ends when the
+    # centroid has arrived (0.25 m; the stop event lands within 1e-9 m of the surface).
+    assert m.goal.target is hf.GoalTarget.CENTROID and m.goal.stop_radius <= 0.25
+    assert v[x > wall_x + 2.0].max() < 0.05
+    c_end = np.asarray(tr.points)[-1].mean(axis=0)
+    assert np.linalg.norm(c_end - m.goal.position) <= m.goal.stop_radius + 1e-9
 
 
 def test_fig5_triangle_line_triangle_without_contact_or_chattering():
     m = _load("fig5_line_triangle.toml")
     assert m.switching.hysteresis == 0 and m.switching.min_dwell == 0  # the paper's argmin rule
     tr = hf.simulate(m)
-    assert tr.mode_sequence == ("triangle", "line", "triangle")
+    assert tr.mode_sequence == ("triangle", "line", "triangle") and len(tr.events) == 2  # no third switch
     assert tr.termination is hf.Termination.GOAL_REACHED
+    # arrival in the triangle: the team goal with a stop radius that means arrival (the
+    # centroid within 0.25 m, a third of the triangle's circumradius), the run ends in the
+    # triangle with V_T small (measured 1.3e-10; 1e-3 is a triangle to a millimetre)
+    assert m.goal.target is hf.GoalTarget.CENTROID and m.goal.stop_radius <= 0.25
+    c_end = np.asarray(tr.points)[-1].mean(axis=0)
+    assert np.linalg.norm(c_end - m.goal.position) <= m.goal.stop_radius + 1e-9
+    assert tr.mode_names[int(tr.modes[-1])] == "triangle" and tr.costs[-1, 0] < 1e-3
     assert summarize(m, tr).min_clearance > 0
     t_line = tr.events[0]
     # The first switch happens at the passage (robots' centroid within 1 m of its centre
@@ -77,6 +91,21 @@ def test_fig5_triangle_line_triangle_without_contact_or_chattering():
     c2 = np.mean(np.asarray(tr.events[1].positions), axis=0)
     assert np.linalg.norm(c1 - [3.0, 3.0]) < 1.0
     assert np.linalg.norm(c2 - [5.0, 5.0]) < 1.0
+
+
+def test_fig5_with_every_robot_pulled_to_the_goal_point_switches_a_third_time():
+    """The comparison model (target = "each"): it keeps the pattern only because its 1.5 m
+    stop radius ends the run early, with the centroid far from the goal; with the team
+    goal's 0.25 m the goal point squeezes the triangle into a third switch."""
+    from dataclasses import replace
+
+    m = _load("fig5_line_triangle_each.toml")
+    assert m.goal.target is hf.GoalTarget.EACH
+    tr = hf.simulate(m)
+    assert tr.mode_sequence == ("triangle", "line", "triangle") and tr.termination is hf.Termination.GOAL_REACHED
+    assert np.linalg.norm(np.asarray(tr.points)[-1].mean(axis=0) - m.goal.position) > 0.5
+    tight = hf.simulate(replace(m, goal=replace(m.goal, stop_radius=0.25)))
+    assert tight.mode_sequence[:4] == ("triangle", "line", "triangle", "line")
 
 
 def test_robustness_rows_follow_the_sweep_summaries():

@@ -157,8 +157,10 @@ def test_fig5_reaches_goal_with_both_laws_without_stalling():
     integrator took 190 s for one simulated second). Both laws finish in a few hundred
     steps with a verdict of the automaton, not a step limit or a failure,
     and start with the triangle → line switch. The model is tuned for the offset law,
-    which reaches the goal; with the bundled gains the paper law slides along the
-    triangle/line guard near t ≈ 12 s, which must be reported as chattering."""
+    which reaches the goal; the paper law reaches it too with the team goal (measured:
+    26.2 s), and with every robot pulled to the goal point
+    (models/fig5_line_triangle_each.toml) slides along the triangle/line guard near
+    t ≈ 12 s, which must be reported as chattering."""
     m = hf.load(FIG5)
     verdicts = {InputLaw.OFFSET: {hf.Termination.GOAL_REACHED},
                 InputLaw.PAPER: {hf.Termination.GOAL_REACHED, hf.Termination.CHATTERING}}

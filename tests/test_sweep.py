@@ -44,12 +44,14 @@ _GOLDEN_ENV = {
 
 
 def _fig5_as_recorded():
-    """The bundled Fig. 5 model with the gains it had when the switch times below were
-    recorded (γ = 0.1 in both formations, C_OA = 1.0; the bundled file has since been
-    retuned for robustness, see reports/paper)."""
+    """The bundled Fig. 5 model with the gains and the goal it had when the switch times below
+    were recorded (γ = 0.1 in both formations, C_OA = 1.0, every robot pulled to the goal
+    point and a 1.5 m stop radius; the bundled file has since been retuned for robustness
+    and uses the team's centroid, see reports/paper)."""
     m = hf.load(FIG5)
     return replace(m, formations=tuple(replace(f, gain=0.1) for f in m.formations),
-                   avoidance=replace(m.avoidance, gain=1.0))
+                   avoidance=replace(m.avoidance, gain=1.0),
+                   goal=replace(m.goal, target=hf.GoalTarget.EACH, stop_radius=1.5))
 
 
 def _moved(m):
