@@ -29,7 +29,7 @@ from hybridform.reporting._provenance import Provenance
 from hybridform.simulation._runstats import RunStats
 from hybridform.simulation._trajectory import Termination, Trajectory
 
-__all__ = ["GAINS_NOT_RECORDED", "FigureFile", "render_html", "animation_data", "event_rows", "stat_rows", "cert_title", "cert_verdict",
+__all__ = ["GAINS_NOT_RECORDED", "FigureFile", "render_html", "animation_data", "event_rows", "stat_rows", "outcome", "cert_title", "cert_verdict",
            "fmt", "LAW_TEXT", "MAX_FRAMES"]
 
 #: Animation frames embedded in the page at most; longer runs are decimated uniformly in
@@ -180,6 +180,16 @@ def _chatter_text(model: Model, stats: RunStats) -> str:
     return "YES — " + ("; ".join(flagged) or "the run stopped for chattering")
 
 
+def outcome(model: Model, traj: Trajectory, stats: RunStats) -> str:
+    """The closing note of a report: the switch times, the final formation and, with a goal,
+    how far the team's centroid ended from it."""
+    sw = "; ".join(f"{e.t:.6f} s {e.source} → {e.target}" for e in traj.events) or "none"
+    text = f"Switches: {sw}. The run ends at t = {fmt(stats.t_end)} s in {stats.final_mode}"
+    if model.goal is not None:
+        text += f", the team's centroid {fmt(stats.final_centroid_distance)} m from the goal"
+    return text + f"; termination: {stats.termination}."
+
+
 def stat_rows(model: Model, stats: RunStats) -> list[tuple[str, str]]:
     """(label, value) rows of the statistics table (also used by the Markdown report)."""
     name = model.team.robot_name
@@ -205,11 +215,13 @@ def stat_rows(model: Model, stats: RunStats) -> list[tuple[str, str]]:
                  "no goal" if model.goal is None else
                  ("not reached" if stats.time_to_goal is None else f"{fmt(stats.time_to_goal)} s")))
     if model.goal is not None:
-        what = {GoalTarget.EACH: "the farthest robot's distance to the goal",
-                GoalTarget.CENTROID: "the centroid's distance to the goal",
-                GoalTarget.SLOTS: "the farthest robot's distance to its slot"}[model.goal.target]
-        rows.append((f"at the end: {what}; the team's centroid to the goal",
-                     f"{fmt(stats.final_goal_distance)} m; {fmt(stats.final_centroid_distance)} m"))
+        if model.goal.target is GoalTarget.CENTROID:
+            rows.append(("at the end: the team's centroid to the goal", f"{fmt(stats.final_centroid_distance)} m"))
+        else:
+            what = ("the farthest robot to the goal" if model.goal.target is GoalTarget.EACH
+                    else "the farthest robot to its slot")
+            rows.append((f"at the end: {what}; the team's centroid to the goal",
+                         f"{fmt(stats.final_goal_distance)} m; {fmt(stats.final_centroid_distance)} m"))
     rows.append(("path length per robot",
                  ", ".join(f"{name(i)}: {fmt(v)} m" for i, v in enumerate(stats.path_lengths))))
     rows.append(("final formation and costs", f"{stats.final_mode}; " + ", ".join(
@@ -279,5 +291,6 @@ def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: Mod
                       for k, c in enumerate(certificates or [])], model_text=model_text,
         formations=_formation_rows(model, summary, traj), model_warnings=summary.warnings, initial=initial,
         law=law, events=event_rows(model, traj, stats), stat_rows=stat_rows(model, stats),
+        outcome=outcome(model, traj, stats),
         run_counters=counters, term_bad=term_bad, glance=_glance(model, stats), anim=anim, frames=len(anim["t"]),
         decimated=decimated, t0=anim["t"][0] if anim["t"] else 0.0, css=css, js=markupsafe.Markup(js_src))

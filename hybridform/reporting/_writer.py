@@ -57,6 +57,7 @@ from hybridform.reporting._html import (
     cert_verdict,
     event_rows,
     fmt,
+    outcome,
     render_html,
     stat_rows,
 )
@@ -165,6 +166,7 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         lines += [f"No switches: the run stayed in {_md(stats.final_mode)}.", ""]
     lines += ["## Statistics", "", f"From the {stats.samples} stored samples (nothing re-simulated).", ""]
     lines += _md_table(["statistic", "value"], [[_md(a), _md(b)] for a, b in stat_rows(model, stats)])
+    lines += [f"**Outcome.** {_md(outcome(model, traj, stats))}", ""]
     lines += _md_table(["mode", "from [s]", "to [s]", "dwell [s]"],
                        [[_md(d.mode), fmt(d.start), fmt(d.end),
                          fmt(d.duration) + (" (run ended)" if d.censored else "")]
