@@ -192,11 +192,12 @@ def _fig3_text(r) -> str:
     x = np.asarray(tr.points)[:, :, 0].mean(axis=1)
     wall = m.obstacles[0].center[0]
     before, near = v[x < wall - 1.5], v[np.abs(x - wall) < 1.0]
-    after = np.flatnonzero(x > wall + 1.0)
-    k = after[np.argmin(v[after])]
+    peak = int(np.argmax(np.where(np.abs(x - wall) < 1.0, v, -np.inf)))
+    back = np.flatnonzero((np.arange(len(v)) > peak) & (v < 0.01))
+    k = int(back[0]) if len(back) else len(v) - 1
     final = v[x > x[-1] - 2.0]
     text = (f"V_T stays below {before.max():.2g} before the wall, peaks at {near.max():.3g} while the team passes "
-            f"it, and recovers to {v[k]:.2g} at t = {tr.t[k]:.1f} s ({x[k] - wall:.1f} m past the wall); ")
+            f"it, and is back below 0.01 at t = {tr.t[k]:.1f} s ({x[k] - wall:.1f} m past the wall); ")
     if m.goal.target.value == "each":
         return text + (f"it rises again to {final.max():.2g} on the final approach (the last 2 m), where all three "
                        "robots are pulled towards the same goal point.")
