@@ -97,6 +97,7 @@ class Certificate:
     gain_bounds: tuple[float, float] | None = None
     conventions: tuple[tuple[str, str], ...] = field(default_factory=lambda: tuple(CONVENTIONS.items()))
     binding: dict | None = None  # the certificate-relevant part of the model (see _schema.binding)
+    exact_proof: dict | None = None  # band: the stored exact proof (see levels._band, _exact_sos)
 
     @property
     def proof(self) -> str:
@@ -108,6 +109,12 @@ class Certificate:
                         "float: CasADi cross-check of the Q form")
             return "float: generalized eigenvalues"
         if self.level is Level.BAND:
+            ex = self.check("band_exact")
+            if ex is not None and ex.passed and self.exact_proof is not None:
+                return ("exact: one Putinar SOS identity per edge with rational Gram matrices (exact_proof), decided over "
+                        "the rationals (residual projected into the h = 1 blocks, LDL^T of every block); float: "
+                        + ("closed-form bounds and interval branch-and-bound" if (self.check("interval_bnb") or Check("", None)).passed
+                           else "the interval bounds cannot show it (they drop the neighbours' mutual range)"))
             return "float closed-form bounds, re-checked by interval branch-and-bound with outward rounding"
         if self.level is Level.LOCAL:
             return "float: eigenvalues of the normalised second-order LMI"
@@ -144,6 +151,7 @@ class Certificate:
             "gain_bounds": None if self.gain_bounds is None else list(self.gain_bounds),
             "conventions": dict(self.conventions),
             "proof": self.proof,
+            "exact_proof": self.exact_proof,
         }
         body["digest"] = _schema.sha256(body)
         return body

@@ -115,7 +115,7 @@ def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_m
 
 
 def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=None, sos: bool | None = None,
-            seed: int = 0, robot_gain_max=None, sos_search: bool | None = None,
+            seed: int = 0, robot_gain_max=None, sos_search: bool | None = None, exact: bool | None = None,
             progress: ProgressCallback | None = None) -> Certificate:
     """Certify (or refute) a directed-gain set for one formation at one level.
 
@@ -139,6 +139,12 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
         interval branch-and-bound) and certify if every edge is proved at those gains.
         Default: when the formation has ≤ 30 pairs (the program grows with the pairs'
         neighbourhoods).
+    exact : bool, optional
+        ``band`` only: prove the certified margin exactly (one Putinar SOS identity per edge,
+        Gram matrices found by cvxpy + Clarabel, rounded to rationals and decided over ℚ by
+        :mod:`~hybridform.certification._exact_sos`), store the proof in the certificate
+        (``exact_proof``; ``--verify`` decides it again), and certify by it where the interval
+        bounds cannot. Default: when the formation has ≤ 30 pairs.
     seed : int
         Seed of the counterexample searches (random starts).
     robot_gain_max : sequence of N floats, optional
@@ -166,7 +172,7 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
     with _progress.reporting(progress):
         ctx, lev = _context(model, formation, level, gains, seed, robot_gain_max)
         with _single_thread_blas():
-            return _certify(ctx, lev, model, at, sos, sos_search)
+            return _certify(ctx, lev, model, at, sos, sos_search, exact)
 
 
 def _single_thread_blas():
@@ -182,7 +188,7 @@ def _single_thread_blas():
     return threadpool_limits(1, user_api="blas")
 
 
-def _certify(ctx, lev, model, at, sos, sos_search=None):
+def _certify(ctx, lev, model, at, sos, sos_search=None, exact=None):
     ctx.functions()  # every level's connectivity check needs them: build them first, as a stage of its own
     if lev is Level.POINTWISE:
         x = _initial(model) if at is None else np.asarray(at, dtype=float)
@@ -194,7 +200,8 @@ def _certify(ctx, lev, model, at, sos, sos_search=None):
         cert = levels.global_(ctx)
     elif lev is Level.BAND:
         small = ctx.graph.E <= 30
-        cert = levels.band(ctx, sos=small if sos is None else sos, sos_search=small if sos_search is None else sos_search)
+        cert = levels.band(ctx, sos=small if sos is None else sos, sos_search=small if sos_search is None else sos_search,
+                           exact=small if exact is None else exact)
     else:
         cert = levels.local(ctx)
     conn = levels.connectivity(ctx, _initial(model))
@@ -260,6 +267,7 @@ class Verification:
 # fixed gains, without a solver), and the connectivity check, which is about the model's
 # initial state (not bound: moving the start does not change what the gains guarantee)
 _SEARCH_ONLY = frozenset({"lp_margin", "lmi_structure", "face_point_bounds", "sos_putinar", "sos_search",
+                          "sos_search_mutual",
                           "robot_gain_max", "connectivity_sublevel"})
 
 
@@ -321,7 +329,13 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
     at = None
     if data["configuration"] is not None:
         at = np.array(data["configuration"]["positions"], dtype=float)
-    rec = certify(model, formation=formation, level=lev, gains=gains, at=at, sos=False, progress=progress)
+    stored = levels.Stored(data["margin"], data["exact_proof"]) if lev is Level.BAND else False
+    if data["exact_proof"] is not None and lev is not Level.BAND:
+        diffs.append("exact_proof: only band certificates carry one")
+    with _progress.reporting(progress):
+        ctx, _ = _context(model, formation, lev, gains, 0)
+        with _single_thread_blas():
+            rec = _certify(ctx, lev, model, at, False, None, stored)
     if rec.certified != data["certified"]:
         diffs.append(f"verdict: the file says certified={data['certified']}, the re-check gives {rec.certified}")
     m = data["margin"]
@@ -330,8 +344,8 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
         diffs.append(f"margin: the file says {m!r}, the re-check gives {rec.margin!r}")
     mine = {c.name: c for c in rec.checks}
     for c in data["checks"]:
-        if c["name"] in _SEARCH_ONLY:
-            continue
+        if c["name"] in _SEARCH_ONLY or (c["name"] == "band_exact" and c["passed"] is None):
+            continue  # (an exact proof not found at certification: informational, needs a solver)
         r = mine.get(c["name"])
         if r is None:
             diffs.append(f"checks: {c['name']!r} is not a check of this level at these gains")
@@ -341,6 +355,8 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
         elif c["value"] is not None and r.value is not None and \
                 abs(c["value"] - r.value) > rtol * max(abs(c["value"]), abs(r.value)) + 1e-9:
             diffs.append(f"checks: {c['name']} value {c['value']!r} in the file, {r.value!r} in the re-check")
+    if data["proof"] != rec.proof:
+        diffs.append(f"proof: the file says {data['proof']!r}, the re-check rests on {rec.proof!r}")
     stored_names = {c["name"] for c in data["checks"]}
     for name in mine:
         if name not in stored_names and name not in _SEARCH_ONLY:

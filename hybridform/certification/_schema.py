@@ -34,7 +34,7 @@ from hybridform.model.spec import Dynamics, Model
 
 __all__ = ["SCHEMA_VERSION", "binding", "canonical", "sha256", "read", "first_difference"]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3  # 3: exact_proof (band level's rational SOS proof)
 
 _LEVELS = ("pointwise", "global", "band", "local")
 
@@ -106,7 +106,7 @@ _FIELDS = {
     "level": str, "claim": str, "certified": bool, "margin": (float, type(None)), "reason": str, "gains": list,
     "gains_source": str, "counterexample": (dict, type(None)), "configuration": (dict, type(None)),
     "solver": dict, "checks": list, "sensing": dict, "gain_bounds": (list, type(None)), "conventions": dict,
-    "proof": str, "digest": str,
+    "proof": str, "exact_proof": (dict, type(None)), "digest": str,
 }
 
 
@@ -138,7 +138,7 @@ def read(data: Any) -> dict:
     if version != SCHEMA_VERSION:
         raise CertificationError(f"certificate: hybridform_certificate: expected schema {SCHEMA_VERSION}, got "
                                  f"{version!r}; fix: re-run `hybridform certify --json` with this version "
-                                 "(older files are not bound to a model and cannot be verified)")
+                                 "(older schemas are not read: schema 1 was not bound to a model, schema 2 had no exact proofs)")
     for key in data:
         if key not in _FIELDS:
             raise CertificationError(f"certificate: {key}: unknown field; fix: remove it (the file must be exactly "

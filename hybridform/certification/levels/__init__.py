@@ -8,10 +8,10 @@ of :mod:`hybridform.symbolic` at the real range δ.
 """
 
 from hybridform.certification._witness import confirm
-from hybridform.certification.levels._band import band
+from hybridform.certification.levels._band import Stored, band
 from hybridform.certification.levels._common import connectivity
 from hybridform.certification.levels._global import global_
 from hybridform.certification.levels._local import local
 from hybridform.certification.levels._pointwise import pointwise
 
-__all__ = ["pointwise", "global_", "band", "local", "connectivity", "confirm"]
+__all__ = ["pointwise", "global_", "band", "Stored", "local", "connectivity", "confirm"]

@@ -1,12 +1,25 @@
 """The ``band`` level: every edge in the band below δ shrinks (closed-form LP; SOS gain search
-where it fails on small formations; interval branch-and-bound and SOS re-checks)."""
+where it fails on small formations; interval branch-and-bound and SOS re-checks; on small
+formations an exact rational SOS proof of the certified margin, stored in the certificate).
+
+``exact`` (argument of :func:`band`): ``False`` — no exact proof; ``True`` — search one
+(cvxpy + Clarabel, :func:`~hybridform.certification._exact_sos.find`) and decide it exactly;
+``Stored(margin, data)`` — decide a proof read from a certificate file, without a solver.
+A certified verdict whose exact proof passed rests on that proof (``Certificate.proof``);
+where the interval bounds cannot prove an edge (they drop the range constraint between two
+neighbours that are themselves a pair, which the exact identity uses), an exact proof alone
+certifies, with the margin it proves.
+"""
 
 from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
 
-from hybridform.certification import _progress
+from hybridform.certification import _exact_sos, _progress
 from hybridform.certification._certificate import Check, Level, SolverInfo
 from hybridform.certification._witness import (
     _band_counterexample,
@@ -20,7 +33,7 @@ from hybridform.certification.levels._common import (
     _status_reason,
 )
 from hybridform.certification.solvers import _conic
-from hybridform.certification.solvers._conic import OPTIMAL
+from hybridform.certification.solvers._conic import INACCURATE, OPTIMAL
 from hybridform.certification.solvers._interval import prove_edge
 from hybridform.certification.solvers._sos import band_sos
 from hybridform.certification.solvers._sos_search import search_band_sos
@@ -28,8 +41,23 @@ from hybridform.certification.solvers._sos_search import search_band_sos
 band_sos = _progress.staged(_progress.Stage.SOS, band_sos)  # reports the stage; the solver is unchanged
 
 
+@dataclass(frozen=True)
+class Stored:
+    """An exact proof read from a file: the file's margin and its ``exact_proof`` (or None)."""
+
+    margin: float | None
+    data: dict | None
+
+
 # -- band ---------------------------------------------------------------------------------
-def band(ctx, *, sos: bool, sos_search: bool = False):
+def band(ctx, *, sos: bool, sos_search: bool = False, exact=False):
+    cert = _band(ctx, sos=sos, sos_search=sos_search, exact=exact)
+    if cert.certified and cert.exact_proof is None and exact is not False:
+        cert = _attach_exact(ctx, cert, exact)
+    return cert
+
+
+def _band(ctx, *, sos, sos_search, exact):
     _progress.expect_edges(ctx.graph.E)
     g = ctx.graph
     a, Alpha, lens = g.band_coefficients(ctx.delta, ctx.band)
@@ -60,9 +88,9 @@ def band(ctx, *, sos: bool, sos_search: bool = False):
         checks.append(Check("lp_margin", None, lp_margin, "solver's margin; re-evaluated in floats below"))
     lp_ok = _ok(solver.status) and margin > ctx.floor(gvec)
     if sos_search and not lp_ok and _ok(solver.status):
-        exact = _band_exact(ctx, a, gvec, solver, sos, checks)
-        if exact is not None:
-            return exact
+        done = _band_exact(ctx, a, gvec, solver, sos, checks, exact)
+        if done is not None:
+            return done
     # independent re-check: interval branch-and-bound on the exact edge-local expression.
     # When the closed-form bounds already fail, the verdict is "not certified" whatever
     # the re-check says; then only the worst edge is bounded (for its witness).
@@ -106,7 +134,7 @@ def band(ctx, *, sos: bool, sos_search: bool = False):
                     checks=checks, counterexample=cx)
 
 
-def _band_exact(ctx, a, gvec_lp, lp_solver, sos, checks):
+def _band_exact(ctx, a, gvec_lp, lp_solver, sos, checks, exact=False):
     """The closed-form bounds failed: decide the band claim edge by edge without them.
 
     Candidates: for a search, the gains of one joint SOS program
@@ -129,16 +157,36 @@ def _band_exact(ctx, a, gvec_lp, lp_solver, sos, checks):
                             "(not trusted: its gains are re-checked edge by edge)"))
         if ok:
             cands.append((res.gains, SolverInfo("cvxpy+clarabel (joint SOS gain search)", res.status, res.time_s),
-                          "gains from the joint SOS search"))
-        cands.append((gvec_lp, lp_solver, "the LP's gains"))
+                          "gains from the joint SOS search", res.margin))
+        cands.append((gvec_lp, lp_solver, "the LP's gains", None))
     else:
-        cands.append((ctx.gains, _no_solver("interval branch-and-bound of fixed gains"), "the given gains"))
+        cands.append((ctx.gains, _no_solver("interval branch-and-bound of fixed gains"), "the given gains", None))
     # searched gains always get the fixed-gain SOS re-check too (the program's status is not trusted);
     # fixed gains only when asked (a re-check of a file runs without solvers)
-    for gvec, solver, src in cands:
+    for gvec, solver, src, _ in cands:
         cert = _band_exact_gains(ctx, a, gvec, sos or ctx.gains is None, checks, solver, src)
         if cert is not None:
             return cert
+    if exact is not False:
+        if ctx.gains is None:
+            # the exact identity uses the neighbours' mutual range: search again with it. Nothing
+            # of the program is trusted on this route (the exact check decides), so an inaccurate
+            # status may still propose gains
+            mres = search_band_sos(g, ctx.delta, ctx.band, a, np.full(g.V, ctx.lo), ctx.hi_vec, mutual=True)
+            checks.append(Check("sos_search_mutual", None, mres.margin,
+                                f"joint SOS gain search with the neighbours' mutual range ({mres.time_s:.2f} s): status "
+                                f"{mres.status!r}; a proposal for the exact proof"))
+            proposals = [(mres, " with the mutual range")] + ([] if ok else [(res, "")])  # (res is in cands if ok)
+            for at, (r_, what) in enumerate(proposals):
+                if r_.status in (OPTIMAL, INACCURATE) and r_.gains is not None and r_.margin is not None:
+                    cands.insert(at, (r_.gains, SolverInfo(f"cvxpy+clarabel (joint SOS gain search{what})", r_.status,
+                                                           r_.time_s),
+                                      f"gains from the joint SOS search{what} (status {r_.status}: a proposal, decided "
+                                      "exactly)", r_.margin))
+        for gvec, solver, src, prog in cands:
+            cert = _band_sos_only(ctx, gvec, checks, solver, src, exact, prog)
+            if cert is not None:
+                return cert
     return None
 
 
@@ -183,3 +231,112 @@ def _sos_recheck(ctx, gvec) -> Check:
                  f"{sum(r.proved for r in srs)}/{g.E} edges proved by a degree-4 Putinar certificate at fixed gains "
                  f"(cvxpy + Clarabel, statuses {sorted({r.status for r in srs})}, {sum(r.time_s for r in srs):.2f} s); "
                  "value = max safe upper bound")
+
+
+# -- exact rational proofs ------------------------------------------------------------------
+def _mutual(g, ks) -> tuple[tuple[int, int], ...]:
+    """Positions (c, d) in the neighbour list ``ks`` of two neighbours that are a formation pair."""
+    pairs = set(g.edges)
+    return tuple((c, d) for c in range(len(ks)) for d in range(c + 1, len(ks))
+                 if (min(ks[c], ks[d]), max(ks[c], ks[d])) in pairs)
+
+
+def _exact_edges(ctx, gvec, margin, exact) -> tuple[Check, dict | None]:
+    """Exact proof of ``dW_e/dt ≤ −margin·a_e·‖g_e‖`` on every edge: found (``exact`` True) or
+    read (:class:`Stored`), then decided by :func:`~hybridform.certification._exact_sos.check`.
+
+    Returns the check ``band_exact`` (passed True: proven; False: a stored proof fails; None:
+    no proof found at this margin, informational) and the proof data when it passed."""
+    _progress.stage(_progress.Stage.EXACT)
+    g = ctx.graph
+    t0 = time.perf_counter()
+    stored = exact.data if isinstance(exact, Stored) else None
+    if isinstance(exact, Stored):
+        if stored is None:
+            return None, None
+        bad = _exact_sos.malformed(stored, g)
+        if bad:
+            return Check("band_exact", False, None, f"the stored exact proof is malformed: {bad}"), None
+    bits = stored["bits"] if stored else _exact_sos.BITS
+    edges, nmut = [], 0
+    for e in range(g.E):
+        S, nbs, ks = _neighbours(ctx, gvec, e)
+        mut = _mutual(g, ks)
+        nmut += len(mut)
+        p = _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, margin, mut)
+        i, j = g.edges[e]
+        if stored is None:
+            ints, lam = _exact_sos.find(p)
+            if ints is None:
+                return Check("band_exact", None, None,
+                             f"no exact proof at margin {margin:.6g}: edge {i + 1}-{j + 1}'s SOS program found no "
+                             f"strictly feasible Gram matrices (smallest eigenvalue {lam!r})"), None
+        else:
+            ints = stored["edges"][e]["blocks"]
+        ok, how = _exact_sos.check(p, ints, bits)
+        if not ok:
+            return Check("band_exact", False if stored else None, None,
+                         f"edge {i + 1}-{j + 1}: the exact check refuses the proof: {how}"), None
+        edges.append({"pair": [i + 1, j + 1], "blocks": ints})
+    data = {"method": "putinar-sos-rational", "bits": bits, "edges": edges}
+    return Check("band_exact", True, None,
+                 f"{g.E}/{g.E} edges proved exactly at margin {margin!r}: per edge a Putinar identity "
+                 "-f/delta^3 - margin*a_e/delta^3 = sum of (Gram-matrix squares) x (band, range and, for "
+                 f"{nmut} neighbour pairs, mutual-range multipliers), with the Gram matrices stored as integers x 2^-{bits}; "
+                 "decided over the rationals: the residual projected into the h = 1 blocks (Peyrl-Parrilo), "
+                 f"identity zero, every block PSD by LDL^T ({time.perf_counter() - t0:.2f} s)"), data
+
+
+def _attach_exact(ctx, cert, exact):
+    """A certified verdict from the float route: add its exact proof (at the certified margin) when one is found."""
+    gvec, _ = ctx.graph.gain_vector(cert.gains)
+    chk, data = _exact_edges(ctx, gvec, cert.margin, exact)
+    if chk is None:
+        return cert
+    if chk.passed is False:  # a stored proof that does not decide: the file's claim is not proven
+        return replace(cert, certified=False, checks=cert.checks + (chk,),
+                       reason=cert.reason + "; but its stored exact proof fails: " + chk.detail)
+    return replace(cert, checks=cert.checks + (chk,), exact_proof=data)
+
+
+def _band_sos_only(ctx, gvec, checks, solver, src, exact, program_margin=None):
+    """Gains that interval branch-and-bound cannot prove: certified if an exact SOS proof
+    (with the neighbours' mutual range) holds on every edge. The margin is the file's
+    (:class:`Stored`), else (1 − 1e-3) × the joint program's common margin (gains from the
+    SOS search), else (1 − 1e-3) × the smallest per-edge SOS optimum. The 1e-3 leaves the
+    Gram matrices a strictly positive smallest eigenvalue to survive rounding."""
+    g = ctx.graph
+    if isinstance(exact, Stored):
+        margin = exact.margin
+        if margin is None or exact.data is None:
+            return None
+    elif program_margin is not None:
+        margin = (1.0 - 1e-3) * program_margin
+        if margin <= ctx.floor(gvec):
+            return None
+    else:
+        best = []
+        for e in range(g.E):
+            S, nbs, ks = _neighbours(ctx, gvec, e)
+            p = _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, None,
+                                        _mutual(g, ks))
+            t = _exact_sos.max_t(p)
+            if t is None:
+                return None
+            unit = _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, 1.0).t
+            best.append(t / _exact_sos.to_float(unit))
+        margin = (1.0 - 1e-3) * min(best)
+        if margin <= ctx.floor(gvec):
+            return None
+    chk, data = _exact_edges(ctx, gvec, margin, exact)
+    if chk is None or not chk.passed:
+        return None
+    out = list(checks)
+    out.append(Check("interval_bnb", None, None, "the interval bounds (which drop the range constraint between two "
+                     "neighbours) could not prove every edge at these gains; not needed: the exact proof below"))
+    out.append(chk)
+    reason = (f"every edge shrinks in the band: dW_e/dt <= -{margin:.4g}*a_e*|g_e|, proved exactly on every edge by a "
+              f"rational Putinar SOS identity (using the neighbours' mutual range; {src}; the closed-form and interval "
+              "bounds do not show it)")
+    return ctx.base(Level.BAND, certified=True, margin=float(margin), gains=g.gain_list(gvec), reason=reason,
+                    solver=solver, checks=out, exact_proof=data)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import itertools
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -155,7 +156,9 @@ def band_sos(S, tau, dist, neighbours, delta, band) -> SOSResult:
     prob = cp.Problem(cp.Maximize(t), [lhs + t * e0 == target])
     t0 = time.perf_counter()
     try:
-        prob.solve(solver=cp.CLARABEL)
+        with warnings.catch_warnings():  # "may be inaccurate": the status is read instead
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError:
         return SOSResult("solver_error", None, None, False, time.perf_counter() - t0, sum(x.shape[0] for x in Xs))
     dt = time.perf_counter() - t0

@@ -17,7 +17,12 @@ between the edges' identities and the objective is the *common* margin, a max–
 edge-by-edge iteration could only approach (each edge alone would want its own gains as
 large as possible and its neighbours' as small as possible); the edges' Gram blocks are
 independent given γ, so the joint program is block-sparse and stays small (E ≤ 30: a
-few hundred 10×10 and 4×4 blocks).
+few hundred 10×10 and 4×4 blocks). Unlike the closed-form LP and the interval bounds, the
+identity also uses the range constraint ``‖y_c − y_d‖ ≤ 1`` between two neighbours c, d of
+the edge that are themselves a formation pair (one 21×21 and one 6×6 block per such pair over
+(r, y_c, y_d)) when ``mutual`` is set: the band claim's domain has every formation pair in
+range. Those blocks make the program harder for Clarabel (more often ``optimal_inaccurate``),
+so the band level runs it only where the plain program's gains cannot be proved.
 
 Nothing here is a certificate. The returned gains must be re-checked at fixed values
 (interval branch-and-bound and the float-checked SOS bound); only a status of
@@ -28,6 +33,7 @@ from __future__ import annotations
 
 import itertools
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,7 +56,7 @@ class SOSSearch:
     size: int  # total Gram dimension
 
 
-def _edge_identity(graph, e, delta, band):
+def _edge_identity(graph, e, delta, band, mutual=False):
     """Blocks and the gain-linear target of edge e's identity.
 
     Returns ``(blocks, nv, polys)``: blocks as in :func:`band_sos`, the number of variables,
@@ -95,13 +101,25 @@ def _edge_identity(graph, e, delta, band):
                       _padd(_padd(_pmul(dx, dx), _pmul(y2, y2)), _const(nv, -(graph.dist[f] / delta) ** 2)))
             add(idx[(j, k)], _pmul(s, dx))
             blocks.append((_mono_basis(nv, idxs, 1), _padd(one, _padd(_pmul(dx, dx), _pmul(y2, y2)), -1.0), 1.0))
+    # two neighbours that are themselves a pair are in range of each other: ‖y_c − y_d‖ ≤ 1
+    pairs = set(graph.edges) if mutual else set()
+    for c, d in itertools.combinations(range(len(ks)), 2):
+        if (min(ks[c], ks[d]), max(ks[c], ks[d])) not in pairs:
+            continue
+        u = _padd(_var(nv, 1 + 2 * c), _var(nv, 1 + 2 * d), -1.0)
+        w = _padd(_var(nv, 2 + 2 * c), _var(nv, 2 + 2 * d), -1.0)
+        idxs = [0, 1 + 2 * c, 2 + 2 * c, 1 + 2 * d, 2 + 2 * d]
+        blocks.append((_mono_basis(nv, idxs, 2), one, 1.0))
+        blocks.append((_mono_basis(nv, idxs, 1), _padd(one, _padd(_pmul(u, u), _pmul(w, w)), -1.0), 1.0))
     return blocks, nv, polys
 
 
-def search_band_sos(graph, delta: float, band: float, a: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> SOSSearch:
+def search_band_sos(graph, delta: float, band: float, a: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
+                    mutual: bool = False) -> SOSSearch:
     """Maximise the common band margin m over gains ``lo ≤ γ ≤ hi`` (V,) by one joint SDP.
 
-    ``a`` (E,) are the band's smallest ‖g_e‖ (all > 0). See the module docstring.
+    ``a`` (E,) are the band's smallest ‖g_e‖ (all > 0); ``mutual``: also use the range
+    constraint between neighbours that are a pair (larger, harder program). See the module docstring.
     """
     import cvxpy as cp  # heavy (≈1 s to import): loaded only when the SOS search runs
 
@@ -111,7 +129,7 @@ def search_band_sos(graph, delta: float, band: float, a: np.ndarray, lo: np.ndar
     size = 0
     d3 = delta ** 3
     for e in range(graph.E):
-        blocks, nv, polys = _edge_identity(graph, e, delta, band)
+        blocks, nv, polys = _edge_identity(graph, e, delta, band, mutual)
         monos: dict = {(0,) * nv: 0}
 
         def row(mo, monos=monos):
@@ -149,7 +167,9 @@ def search_band_sos(graph, delta: float, band: float, a: np.ndarray, lo: np.ndar
     prob = cp.Problem(cp.Maximize(m), cons)
     t0 = time.perf_counter()
     try:
-        prob.solve(solver=cp.CLARABEL)
+        with warnings.catch_warnings():  # "may be inaccurate": the status is read instead
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError:
         return SOSSearch("solver_error", None, None, time.perf_counter() - t0, size)
     dt = time.perf_counter() - t0

@@ -1,0 +1,133 @@
+"""Exact rational proofs of the band level (rounded Gram matrices decided over ℚ).
+
+References: the claim ``dW_e/dt ≤ −m·a_e·‖g_e‖`` is sampled with ``dW_e/dt`` written from
+first principles in numpy (``tests/test_band_sos._dwdt``, independent of the package), with
+``a_e = 8τ(ρ_lo² − Δ²)ρ_lo`` in closed form; the refusals perturb a stored Gram matrix in a
+direction that keeps the polynomial identity exact (two entries feeding the same monomial),
+so that only the exact PSD test can catch it.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+from test_band_sos import K4, TRIANGLE, _dwdt, _model, _samples
+
+from hybridform.certification import _exact_sos, _schema, certify, verify_certificate
+from hybridform.certification._gainsets import Graph
+from hybridform.certification._witness import _neighbours
+from hybridform.certification.levels._band import _mutual
+
+
+def _tri(n, a, c):
+    """Index of entry (a, c), a ≤ c, in the row-major upper triangle of an n×n matrix."""
+    return sum(n - r for r in range(a)) + (c - a)
+
+
+def _problem(m, gains, margin, e):
+    g = Graph.of(m.formation("f"), m.team.robots)
+    gv, _ = g.gain_vector(gains)
+    S, nbs, ks = _neighbours(type("C", (), {"graph": g})(), gv, e)
+    return _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, m.sensing.range, m.sensing.band,
+                                   margin, _mutual(g, ks))
+
+
+@pytest.fixture(scope="module")
+def triangle():
+    m = _model(*TRIANGLE, 1.5)
+    c = certify(m, formation="f", level="band")
+    return m, c, json.loads(json.dumps(c.to_json()))
+
+
+def test_a_correct_proof_passes_and_the_claim_holds_at_samples(triangle):
+    m, c, data = triangle
+    assert c.certified and c.check("band_exact").passed
+    assert data["proof"].startswith("exact:") and data["exact_proof"]["method"] == "putinar-sos-rational"
+    for e, ent in enumerate(data["exact_proof"]["edges"]):
+        ok, how = _exact_sos.check(_problem(m, c.gains, c.margin, e), ent["blocks"], data["exact_proof"]["bits"])
+        assert ok, how
+    # the proven inequality at configurations: every edge in the band, the others in range
+    f = m.formation("f")
+    n, delta, band = m.team.robots, m.sensing.range, m.sensing.band
+    G = np.zeros((n, n))
+    for i, k, v in c.gains:
+        G[i, k] = v
+    rng = np.random.default_rng(3)
+    for e in range(len(f.pairs)):
+        x = _samples(list(f.pairs), n, delta, band, e, 5000, rng)
+        dw, gn = _dwdt(x, list(f.pairs), list(f.distances), G, delta, e)
+        rlo = delta - band
+        a_e = 8.0 * (rlo ** 2 - f.distances[e] ** 2) * rlo  # τ = 1
+        assert len(x) > 1000
+        # float evaluation of a polynomial of size ~10: relative error ~1e-13, far below the gap
+        assert np.all(dw <= -c.margin * a_e * gn * (1 - 1e-9)), float((dw / gn).max())
+    v = verify_certificate(m, data)
+    assert v.agrees and v.certified, v.differences
+
+
+def test_a_gram_matrix_perturbed_into_indefiniteness_is_refused(triangle):
+    m, c, data = triangle
+    ent = data["exact_proof"]["edges"][0]
+    p = _problem(m, c.gains, c.margin, 0)
+    b = 0  # the block over (1, r, r²) with h = 1: entries (1, 1) and (0, 2) both feed r²
+    assert p.blocks[b].kind == "1" and p.blocks[b].basis[1][0] == 1 and p.blocks[b].basis[2][0] == 2
+    ints = copy.deepcopy(ent["blocks"])
+    n = 3
+    d11 = ints[b][_tri(n, 1, 1)]
+    shift = d11 // 2 + 2 ** 20  # X_11 − 2·shift < 0: the 2x2 minor on (1, 1) is negative
+    ints[b][_tri(n, 1, 1)] -= 2 * shift
+    ints[b][_tri(n, 0, 2)] += shift  # X_02 + X_20 feed r² as well: the identity is unchanged
+    ok, how = _exact_sos.check(p, ints, data["exact_proof"]["bits"])
+    assert not ok and "Gram block 1" in how and "not PSD" in how
+    # the same forgery in the file (re-sealed, so only the re-check can catch it)
+    forged = copy.deepcopy(data)
+    forged["exact_proof"]["edges"][0]["blocks"] = ints
+    forged["digest"] = _schema.sha256({k: v for k, v in forged.items() if k != "digest"})
+    v = verify_certificate(m, forged)
+    assert not v.agrees and not v.certified
+    assert any("band_exact" in d or "verdict" in d for d in v.differences), v.differences
+
+
+def test_a_margin_beyond_the_proof_is_refused(triangle):
+    m, c, data = triangle
+    ent = data["exact_proof"]["edges"][0]
+    # the stored proof at a raised margin: the projection moves the deficit into the constant
+    # entries, which turn negative far beyond what the solver's slack covers
+    ok, how = _exact_sos.check(_problem(m, c.gains, 3.0 * c.margin, 0), ent["blocks"], data["exact_proof"]["bits"])
+    assert not ok and "not PSD" in how
+    forged = copy.deepcopy(data)
+    forged["margin"] = 3.0 * c.margin
+    forged["digest"] = _schema.sha256({k: v for k, v in forged.items() if k != "digest"})
+    v = verify_certificate(m, forged)
+    assert not v.agrees
+
+
+def test_a_truncated_proof_is_named(triangle):
+    m, _, data = triangle
+    forged = copy.deepcopy(data)
+    forged["exact_proof"]["edges"].pop()
+    forged["digest"] = _schema.sha256({k: v for k, v in forged.items() if k != "digest"})
+    v = verify_certificate(m, forged)
+    assert not v.agrees and any("malformed" in d or "band_exact" in d for d in v.differences), v.differences
+
+
+def test_a_deleted_proof_is_refused(triangle):
+    m, _, data = triangle
+    forged = copy.deepcopy(data)
+    forged["exact_proof"] = None
+    forged["digest"] = _schema.sha256({k: v for k, v in forged.items() if k != "digest"})
+    v = verify_certificate(m, forged)
+    assert not v.agrees and any("band_exact" in d or "proof" in d for d in v.differences), v.differences
+
+
+def test_k4_proof_uses_the_neighbours_mutual_range():
+    # every edge of K4 has two neighbours that are themselves a pair: the identity has their
+    # mutual-range block, and the proof decides exactly
+    m = _model(*K4, 1.5)
+    c = certify(m, formation="f", level="band", sos_search=False)
+    assert c.certified and c.check("band_exact").passed
+    p = _problem(m, c.gains, c.margin, 0)
+    assert sum(b.kind == "mutual" for b in p.blocks) == 1
