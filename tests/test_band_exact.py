@@ -14,7 +14,7 @@ import json
 
 import numpy as np
 import pytest
-from test_band_sos import K4, TRIANGLE, _dwdt, _model, _samples
+from test_band_sos import TRIANGLE, _dwdt, _model, _samples
 
 from hybridform.certification import _exact_sos, _schema, certify, verify_certificate
 from hybridform.certification._gainsets import Graph
@@ -27,12 +27,12 @@ def _tri(n, a, c):
     return sum(n - r for r in range(a)) + (c - a)
 
 
-def _problem(m, gains, margin, e):
+def _problem(m, gains, margin, e, mutual):
     g = Graph.of(m.formation("f"), m.team.robots)
     gv, _ = g.gain_vector(gains)
     S, nbs, ks = _neighbours(type("C", (), {"graph": g})(), gv, e)
     return _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, m.sensing.range, m.sensing.band,
-                                   margin, _mutual(g, ks))
+                                   margin, _mutual(g, ks) if mutual else ())
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_a_correct_proof_passes_and_the_claim_holds_at_samples(triangle):
     assert c.certified and c.check("band_exact").passed
     assert data["proof"].startswith("exact:") and data["exact_proof"]["method"] == "putinar-sos-rational"
     for e, ent in enumerate(data["exact_proof"]["edges"]):
-        ok, how = _exact_sos.check(_problem(m, c.gains, c.margin, e), ent["blocks"], data["exact_proof"]["bits"])
+        ok, how = _exact_sos.check(_problem(m, c.gains, c.margin, e, ent["mutual"]), ent["blocks"], data["exact_proof"]["bits"])
         assert ok, how
     # the proven inequality at configurations: every edge in the band, the others in range
     f = m.formation("f")
@@ -71,7 +71,7 @@ def test_a_correct_proof_passes_and_the_claim_holds_at_samples(triangle):
 def test_a_gram_matrix_perturbed_into_indefiniteness_is_refused(triangle):
     m, c, data = triangle
     ent = data["exact_proof"]["edges"][0]
-    p = _problem(m, c.gains, c.margin, 0)
+    p = _problem(m, c.gains, c.margin, 0, ent["mutual"])
     b = 0  # the block over (1, r, r²) with h = 1: entries (1, 1) and (0, 2) both feed r²
     assert p.blocks[b].kind == "1" and p.blocks[b].basis[1][0] == 1 and p.blocks[b].basis[2][0] == 2
     ints = copy.deepcopy(ent["blocks"])
@@ -96,7 +96,7 @@ def test_a_margin_beyond_the_proof_is_refused(triangle):
     ent = data["exact_proof"]["edges"][0]
     # the stored proof at a raised margin: the projection moves the deficit into the constant
     # entries, which turn negative far beyond what the solver's slack covers
-    ok, how = _exact_sos.check(_problem(m, c.gains, 3.0 * c.margin, 0), ent["blocks"], data["exact_proof"]["bits"])
+    ok, how = _exact_sos.check(_problem(m, c.gains, 3.0 * c.margin, 0, ent["mutual"]), ent["blocks"], data["exact_proof"]["bits"])
     assert not ok and "not PSD" in how
     forged = copy.deepcopy(data)
     forged["margin"] = 3.0 * c.margin
@@ -123,11 +123,36 @@ def test_a_deleted_proof_is_refused(triangle):
     assert not v.agrees and any("band_exact" in d or "proof" in d for d in v.differences), v.differences
 
 
-def test_k4_proof_uses_the_neighbours_mutual_range():
-    # every edge of K4 has two neighbours that are themselves a pair: the identity has their
-    # mutual-range block, and the proof decides exactly
-    m = _model(*K4, 1.5)
-    c = certify(m, formation="f", level="band", sos_search=False)
-    assert c.certified and c.check("band_exact").passed
-    p = _problem(m, c.gains, c.margin, 0)
-    assert sum(b.kind == "mutual" for b in p.blocks) == 1
+LADDER6 = ([(float(i // 2), float(i % 2)) for i in range(6)],
+           sorted([(i, i + 1) for i in range(5)] + [(i, i + 2) for i in range(4)]))
+
+
+@pytest.mark.slow  # ≈ 40 s: two joint SOS searches and the exact proofs of 9 edges
+def test_the_neighbours_mutual_range_certifies_what_the_relaxations_cannot():
+    # 6-robot ladder (unit squares with one diagonal each; minimally rigid) at δ = 1.2·√2:
+    # the closed-form LP fails (best margin −0.069) and the interval bounds cannot prove the
+    # edges (both drop the range constraint between two neighbours that are a pair); the
+    # exact identity uses it and proves every edge. Sampling at configurations with every
+    # formation pair in range confirms the claim with the independent formula.
+    m = _model(*LADDER6, 1.2)
+    lp = certify(m, formation="f", level="band", sos=False, sos_search=False, exact=False)
+    assert not lp.certified and lp.margin < 0
+    c = certify(m, formation="f", level="band")
+    assert c.certified and c.margin > 0.1 and c.proof.startswith("exact:")
+    assert c.check("interval_bnb").passed is None and c.check("band_exact").passed
+    assert any(ent["mutual"] for ent in c.exact_proof["edges"])
+    f = m.formation("f")
+    n, delta, band = m.team.robots, m.sensing.range, m.sensing.band
+    G = np.zeros((n, n))
+    for i, k, v in c.gains:
+        G[i, k] = v
+    rng = np.random.default_rng(5)
+    for e in range(len(f.pairs)):
+        x = _samples(list(f.pairs), n, delta, band, e, 60000, rng)
+        dw, gn = _dwdt(x, list(f.pairs), list(f.distances), G, delta, e)
+        rlo = delta - band
+        a_e = 8.0 * (rlo ** 2 - f.distances[e] ** 2) * rlo
+        assert len(x) > 2000  # feasible draws (every pair in range) of the 60000
+        assert np.all(dw <= -c.margin * a_e * gn * (1 - 1e-9)), (f.pairs[e], float((dw / gn).max()))
+    v = verify_certificate(m, json.loads(json.dumps(c.to_json())))
+    assert v.agrees and v.certified, v.differences

@@ -25,7 +25,8 @@ Parrilo (each entry of such a block feeds exactly one monomial, so the projectio
 holds with zero residual, and factors every Gram matrix by LDLᵀ over the rationals (PSD iff
 every pivot ≥ 0 and a zero pivot has a zero row). No float enters the decision.
 
-:func:`find` produces the rounded matrices with cvxpy + Clarabel: at fixed ``t_e`` it
+:func:`find` produces the rounded matrices with Clarabel (called directly: cvxpy's compilation
+cost more than the solve on these small programs): at fixed ``t_e`` it
 maximises the smallest eigenvalue λ (``X_b = Y_b + λI``, ``Y_b ⪰ 0``), so that rounding
 and projection (perturbations ~1e-11) cannot leave the PSD cone when λ is not tiny;
 :func:`max_t` gives the largest ``t_e`` the bases reach. Neither is trusted: only
@@ -35,7 +36,6 @@ and projection (perturbations ~1e-11) cannot leave the PSD cone when λ is not t
 from __future__ import annotations
 
 import itertools
-import warnings
 from dataclasses import dataclass
 
 import flint
@@ -166,8 +166,9 @@ def malformed(data, graph) -> str | None:
     if not isinstance(edges, list) or len(edges) != graph.E:
         return f"expected one entry per pair ({graph.E})"
     for n, (ent, (i, j)) in enumerate(zip(edges, graph.edges), start=1):
-        if not isinstance(ent, dict) or set(ent) != {"pair", "blocks"} or ent["pair"] != [i + 1, j + 1]:
-            return f"edges[{n}]: expected {{\"pair\": [{i + 1}, {j + 1}], \"blocks\": ...}}"
+        if not isinstance(ent, dict) or set(ent) != {"pair", "mutual", "blocks"} or ent["pair"] != [i + 1, j + 1] \
+                or not isinstance(ent["mutual"], bool):
+            return f"edges[{n}]: expected {{\"pair\": [{i + 1}, {j + 1}], \"mutual\": true|false, \"blocks\": ...}}"
         bl = ent["blocks"]
         if not isinstance(bl, list) or not all(isinstance(b, list) and all(isinstance(v, int) and not isinstance(v, bool)
                                                                           for v in b) for b in bl):
@@ -185,6 +186,20 @@ def _feeds(p: EdgeProblem):
             f[(a, c)] = {tuple(x + y for x, y in zip(base, ge)): gv for ge, gv in b.mult.items()}
         out.append(f)
     return out
+
+
+def _residual(p: EdgeProblem, Xs, feeds) -> dict:
+    """Nonzero coefficients of ``target − Σ_b m_bᵀ X_b m_b h_b`` (exact, accumulated in place)."""
+    out = dict(p.target)
+    zero = flint.fmpq(0)
+    for X, f in zip(Xs, feeds):
+        for (a, c), poly in f.items():
+            x = X[a][c]
+            if x == 0:
+                continue
+            for m, v in poly.items():
+                out[m] = out.get(m, zero) - x * v
+    return {m: v for m, v in out.items() if v != 0}
 
 
 def _unpack(ints, n: int, bits: int):
@@ -209,11 +224,7 @@ def check(p: EdgeProblem, blocks_ints, bits: int = BITS) -> tuple[bool, str]:
             return False, f"Gram block {n_b + 1}: {len(ints)} entries stored, a {n}x{n} block has {n * (n + 1) // 2}"
         Xs.append(_unpack(ints, n, bits))
     feeds = _feeds(p)
-    resid = dict(p.target)
-    for X, f in zip(Xs, feeds):
-        for (a, c), poly in f.items():
-            if X[a][c] != 0:
-                resid = _add(resid, poly, -X[a][c])
+    resid = _residual(p, Xs, feeds)
     # Peyrl–Parrilo: in a block with h = 1 the entry (a, c) feeds monomial m_a m_c alone
     who: dict = {}
     for nb, (b, f) in enumerate(zip(p.blocks, feeds)):
@@ -228,12 +239,7 @@ def check(p: EdgeProblem, blocks_ints, bits: int = BITS) -> tuple[bool, str]:
         share = val / len(ent)
         for nb, a, c in ent:
             Xs[nb][a][c] += share
-    left = dict(p.target)
-    for X, f in zip(Xs, feeds):
-        for (a, c), poly in f.items():
-            if X[a][c] != 0:
-                left = _add(left, poly, -X[a][c])
-    if left:
+    if _residual(p, Xs, feeds):
         return False, "the identity does not hold after the projection"
     for nb, X in enumerate(Xs):
         ok, how = _ldl_psd([row[:] for row in X])
@@ -244,7 +250,9 @@ def check(p: EdgeProblem, blocks_ints, bits: int = BITS) -> tuple[bool, str]:
 
 # -- the float side: candidates only ------------------------------------------------------
 def _program(p: EdgeProblem, free_t: bool):
-    import cvxpy as cp  # heavy: only when a proof is searched
+    """Conic data for Clarabel (:func:`~hybridform.certification.solvers._conic.solve_conic`):
+    x = [svec Y_1, ..., svec Y_B, s] with s = λ (``X_b = Y_b + λI``, max λ ≤ 1) or s = t
+    (``X_b = Y_b``, max t); one equality row per monomial of the identity."""
     import numpy as np
     import scipy.sparse as sp
 
@@ -256,56 +264,70 @@ def _program(p: EdgeProblem, free_t: bool):
             monos[m] = len(monos)
         return monos[m]
 
-    mats = []
+    r2 = 2.0 ** -0.5
+    rows, cols, vals, offs = [], [], [], []
+    off = 0
+    lam_col: dict[int, float] = {}
     for b, f in zip(p.blocks, feeds):
         n = len(b.basis)
-        rr, cc, vv = [], [], []
+        offs.append((off, n))
         for (a, c), poly in f.items():
+            lo, hi = min(a, c), max(a, c)
+            col = off + hi * (hi + 1) // 2 + lo  # Clarabel's svec: upper triangle column by column
+            w = 1.0 if a == c else r2  # Y_ac = svec_ac/√2 off the diagonal, fed once per ordered pair
             for m, v in poly.items():
-                rr.append(row(m))
-                cc.append(c * n + a)
-                vv.append(to_float(v))
-        mats.append((rr, cc, vv, n))
+                rows.append(row(m))
+                cols.append(col)
+                vals.append(w * to_float(v))
+                if a == c and not free_t:
+                    lam_col[row(m)] = lam_col.get(row(m), 0.0) + to_float(v)
+        off += n * (n + 1) // 2
     for m in p.target:
         row(m)
+    ns = off
+    if free_t:
+        rows.append(0)
+        cols.append(ns)
+        vals.append(1.0)
+    else:
+        for rr, v in lam_col.items():
+            rows.append(rr)
+            cols.append(ns)
+            vals.append(v)
     nm = len(monos)
+    A_eq = sp.csc_matrix((vals, (rows, cols)), shape=(nm, ns + 1))
     target = np.zeros(nm)
     for m, v in p.target.items():
         target[monos[m]] = to_float(v)
-    lam, t = cp.Variable(), cp.Variable()
-    Ys = [cp.Variable((n, n), PSD=True) for *_, n in mats]
-    lhs = 0
-    for (rr, cc, vv, n), Y in zip(mats, Ys):
-        M = sp.csr_matrix((vv, (rr, cc)), shape=(nm, n * n))
-        X = Y if free_t else Y + lam * np.eye(n)
-        lhs = lhs + M @ cp.vec(X, order="F")
-    e0 = np.zeros(nm)
-    e0[0] = 1.0
-    if free_t:
-        prob = cp.Problem(cp.Maximize(t), [lhs + t * e0 == target])
-    else:
-        prob = cp.Problem(cp.Maximize(lam), [lhs == target, lam <= 1.0])
-    return cp, prob, Ys, lam, t
+    # PSD cones: s = x_svec (A = −I, b = 0); λ ≤ 1 as a nonnegative slack
+    A_psd = -sp.eye(ns, ns + 1, format="csc")
+    parts, b, cones = [A_eq], [target], [("zero", nm)]
+    if not free_t:
+        parts.append(sp.csc_matrix(([1.0], ([0], [ns])), shape=(1, ns + 1)))
+        b.append(np.ones(1))
+        cones.append(("nonneg", 1))
+    parts.append(A_psd)
+    b.append(np.zeros(ns))
+    cones += [("psd", n) for _, n in offs]
+    q = np.zeros(ns + 1)
+    q[ns] = -1.0
+    return q, sp.vstack(parts, format="csc"), np.concatenate(b), cones, offs
 
 
-def _solve(cp, prob) -> bool:
-    """Solve with Clarabel; False on a solver error. cvxpy's "may be inaccurate" warning is
-    dropped: the status is read instead, and nothing here is trusted anyway."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        try:
-            prob.solve(solver=cp.CLARABEL)
-        except cp.error.SolverError:
-            return False
-    return True
+def _solve(p: EdgeProblem, free_t: bool):
+    from hybridform.certification.solvers._conic import OPTIMAL, solve_conic
+
+    q, A, b, cones, offs = _program(p, free_t)
+    res = solve_conic(q, A, b, cones)
+    if res.status != OPTIMAL or res.x is None:
+        return None, offs
+    return res.x, offs
 
 
 def max_t(p: EdgeProblem) -> float | None:
     """Largest t with −f̃ − t = SOS in these bases (solver value, ``p`` built with margin None)."""
-    cp, prob, _, _, t = _program(p, True)
-    if not _solve(cp, prob):
-        return None
-    return float(t.value) if prob.status == "optimal" and t.value is not None else None
+    x, _ = _solve(p, True)
+    return None if x is None else float(x[-1])
 
 
 def find(p: EdgeProblem, bits: int = BITS) -> tuple[list[list[int]] | None, float | None]:
@@ -313,18 +335,20 @@ def find(p: EdgeProblem, bits: int = BITS) -> tuple[list[list[int]] | None, floa
     solver's smallest eigenvalue λ; ``(None, λ)`` when λ ≤ 0 or the status is not optimal."""
     import numpy as np
 
-    cp, prob, Ys, lam, _ = _program(p, False)
-    if not _solve(cp, prob):
+    x, offs = _solve(p, False)
+    if x is None:
         return None, None
-    if prob.status != "optimal" or lam.value is None:
-        return None, None
-    lv = float(lam.value)
+    lv = float(x[-1])
     if lv <= 0:
         return None, lv
     out = []
-    for Y in Ys:
-        X = np.asarray(Y.value, float)
-        X = 0.5 * (X + X.T) + lv * np.eye(X.shape[0])
-        iu = np.triu_indices(X.shape[0])
+    for off, n in offs:
+        Y = np.zeros((n, n))
+        for c in range(n):
+            for r in range(c + 1):
+                v = x[off + c * (c + 1) // 2 + r]
+                Y[r, c] = Y[c, r] = v if r == c else v * 2.0 ** -0.5
+        X = Y + lv * np.eye(n)
+        iu = np.triu_indices(n)
         out.append([int(v) for v in np.rint(X[iu] * 2.0 ** bits)])
     return out, lv

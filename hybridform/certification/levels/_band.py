@@ -262,22 +262,32 @@ def _exact_edges(ctx, gvec, margin, exact) -> tuple[Check, dict | None]:
     for e in range(g.E):
         S, nbs, ks = _neighbours(ctx, gvec, e)
         mut = _mutual(g, ks)
-        nmut += len(mut)
-        p = _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, margin, mut)
         i, j = g.edges[e]
+
+        def problem(use, S=S, nbs=nbs, mut=mut, e=e):
+            return _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, margin,
+                                           mut if use else ())
         if stored is None:
-            ints, lam = _exact_sos.find(p)
+            # without the mutual-range blocks first: 10x faster to solve, and enough wherever
+            # the interval bounds (which drop them too) already prove the edge
+            for use in (False, True) if mut else (False,):
+                p = problem(use)
+                ints, lam = _exact_sos.find(p)
+                if ints is not None:
+                    break
             if ints is None:
                 return Check("band_exact", None, None,
                              f"no exact proof at margin {margin:.6g}: edge {i + 1}-{j + 1}'s SOS program found no "
                              f"strictly feasible Gram matrices (smallest eigenvalue {lam!r})"), None
         else:
-            ints = stored["edges"][e]["blocks"]
+            use, ints = stored["edges"][e]["mutual"], stored["edges"][e]["blocks"]
+            p = problem(use)
+        nmut += len(mut) if use else 0
         ok, how = _exact_sos.check(p, ints, bits)
         if not ok:
             return Check("band_exact", False if stored else None, None,
                          f"edge {i + 1}-{j + 1}: the exact check refuses the proof: {how}"), None
-        edges.append({"pair": [i + 1, j + 1], "blocks": ints})
+        edges.append({"pair": [i + 1, j + 1], "mutual": bool(use and mut), "blocks": ints})
     data = {"method": "putinar-sos-rational", "bits": bits, "edges": edges}
     return Check("band_exact", True, None,
                  f"{g.E}/{g.E} edges proved exactly at margin {margin!r}: per edge a Putinar identity "
