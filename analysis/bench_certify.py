@@ -37,8 +37,25 @@ Third table (``--cli-sizes``): wall time of the command ``python -m hybridform c
 (i, i+2), unit distances, ``shape`` given, ``[sensing] range = 1.5``), median of
 ``--repeat`` runs after one warm-up run, next to the wall time of importing the CLI verb.
 
+Fourth table (``--band-cases``, graphs with cycles from ``analysis/band_cycles.py`` at a
+range factor δ/Δ): the band level's SOS search and exact proofs, medians over ``--repeat``
+runs after one warm-up, each next to its same-run baseline:
+
+* ``lp``         ``certify(level="band", sos_search=False, exact=False)``: the closed-form
+                 LP + interval branch-and-bound alone (baseline of the two next columns);
+* ``band``       the whole ``certify(level="band")``: LP, the joint SOS gain search where
+                 the LP fails, SOS re-check, and the exact proof (found and decided);
+* ``search``     the joint SOS gain search alone (one SDP, γ as variables);
+* ``find``       finding the exact proof's Gram matrices at the certified margin (Clarabel,
+                 one program per edge);
+* ``exact``      the exact re-check alone from the stored proof (identities rebuilt from the
+                 model, Peyrl–Parrilo projection, LDLᵀ over ℚ; no solver);
+  ``float_sos``  baseline: the float-checked fixed-gain SOS bound of every edge (cvxpy + Clarabel);
+* ``verify``     ``verify_certificate`` of the written file (everything re-decided, no solver).
+
 Targets: band LP at N = 200 ≤ 1 s, LMIs at N = 100 ≤ 5 s; ``certify --level global`` on
-the 60-robot strip ≤ 5 s (command, wall time); exact re-check (face + LDLᵀ) ≤ 2 s.
+the 60-robot strip ≤ 5 s (command, wall time); exact re-check (face + LDLᵀ) ≤ 2 s; triangle
+band search ≤ 5 s and its exact re-check ≤ 2 s.
 
 Run: ``PYTHONPATH=. python analysis/bench_certify.py --sizes 25 50 100 200 --repeat 3``.
 """
@@ -263,6 +280,91 @@ def _exact_split(model, repeat):
     return med, cert
 
 
+def _band_exact_rows(cases, repeat):
+    """The fourth table: (name, factor) pairs of ``band_cycles.graphs()``; prints and returns rows."""
+    import json
+    import pathlib
+
+    import numpy as np
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+    import band_cycles
+
+    from hybridform.certification import _exact_sos, certify, verify_certificate
+    from hybridform.certification._gainsets import Graph
+    from hybridform.certification._witness import _neighbours
+    from hybridform.certification.levels._band import _mutual
+    from hybridform.certification.solvers._sos import band_sos
+    from hybridform.certification.solvers._sos_search import search_band_sos
+
+    gs = band_cycles.graphs()
+    print(f"\n{'band':15} {'δ/Δ':>5} {'E':>3} {'lp':>8} {'band':>8} {'search':>8} {'find':>8} {'exact':>8} "
+          f"{'float_sos':>9} {'verify':>8}  notes")
+    rows = []
+
+    def one(name, fac):
+        model = band_cycles.model(*gs[name], fac)
+        d, eps = model.sensing.range, model.sensing.band
+        g = Graph.of(model.formation("f"), model.team.robots)
+        t_lp, lp = _median(lambda model=model: certify(model, formation="f", level="band", sos=False,
+                                                       sos_search=False, exact=False), repeat)
+        t_band, c = _median(lambda model=model: certify(model, formation="f", level="band"), repeat)
+        a = g.band_coefficients(d, eps)[0]
+        lo, hi = model.certify.gain_bounds
+        t_srch, res = _median(lambda g=g, a=a: search_band_sos(g, d, eps, a, np.full(g.V, lo), np.full(g.V, hi)),
+                              repeat)
+        row = dict(graph=name, factor=fac, E=g.E, lp_s=t_lp, lp_certified=lp.certified, band_s=t_band,
+                   certified=c.certified, margin=c.margin, proof=c.proof.split(":")[0], search_s=t_srch,
+                   search_status=res.status, search_margin=res.margin)
+        note = (f"LP {'certified' if lp.certified else 'not certified'}; band {'certified' if c.certified else 'not'}"
+                f" m={c.margin:.4g} ({row['proof']}); search {res.status} m={res.margin:.4g}")
+        t_find = t_exact = t_fsos = t_ver = None
+        if c.exact_proof is not None:
+            gv = g.gain_vector(c.gains)[0]
+            ctx = type("Ctx", (), {"graph": g})()
+            edges = c.exact_proof["edges"]
+            bits = c.exact_proof["bits"]
+
+            def problems(gv=gv, ctx=ctx, edges=edges, margin=c.margin):
+                out = []
+                for e, ent in enumerate(edges):
+                    S, nbs, ks = _neighbours(ctx, gv, e)
+                    out.append(_exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, d, eps, margin,
+                                                       _mutual(g, ks) if ent["mutual"] else ()))
+                return out
+
+            ps = problems()
+            t_find, _ = _median(lambda ps=ps: [_exact_sos.find(p) for p in ps], repeat)
+            t_exact, oks = _median(lambda: [_exact_sos.check(p, ent["blocks"], bits)[0]
+                                            for p, ent in zip(problems(), edges)], repeat)
+
+            def float_sos(gv=gv, ctx=ctx):
+                out = []
+                for e in range(g.E):
+                    S, nbs, _ = _neighbours(ctx, gv, e)
+                    out.append(band_sos(S, float(g.tau[e]), float(g.dist[e]), nbs, d, eps).proved)
+                return out
+
+            t_fsos, fok = _median(float_sos, repeat)
+            data = json.loads(json.dumps(c.to_json()))
+            t_ver, v = _median(lambda data=data, model=model: verify_certificate(model, data), repeat)
+            note += (f"; exact {sum(oks)}/{g.E} edges proved, float SOS {sum(fok)}/{g.E}; verify "
+                     f"{'agrees' if v.agrees and v.certified else 'DISAGREES'}")
+            row.update(find_s=t_find, exact_s=t_exact, float_sos_s=t_fsos, verify_s=t_ver,
+                       exact_proved=int(sum(oks)), verify_agrees=bool(v.agrees and v.certified))
+
+        def f(v, w=8):
+            return f"{v:{w}.3f}" if v is not None else f"{'-':>{w}}"
+        print(f"{name:15} {fac:5.2f} {g.E:3d} {f(t_lp)} {f(t_band)} {f(t_srch)} {f(t_find)} {f(t_exact)} "
+              f"{f(t_fsos, 9)} {f(t_ver)}  {note}")
+        sys.stdout.flush()
+        return row
+
+    for name, fac in cases:
+        rows.append(one(name, fac))
+    return rows
+
+
 def strip_toml(n: int) -> str:
     """The strip of :func:`strip_model` as a model file: ``shape`` plus ``edges``, ``[sensing] range = 1.5``."""
     import math
@@ -358,6 +460,8 @@ def main(argv=None) -> int:
                     help="strip sizes of the global-level split (float / exact face / exact LDL^T); none to skip")
     ap.add_argument("--cli-sizes", nargs="*", type=int, default=[60],
                     help="strip sizes of the command-line wall time; none to skip")
+    ap.add_argument("--band-cases", nargs="*", default=["triangle:1.5", "right triangle:1.2", "K4:1.5", "K4:1.19"],
+                    help="band SOS/exact table: NAME:FACTOR of analysis/band_cycles.py's graphs (none: skip)")
     ap.add_argument("--out", help="also write the tables as JSON here")
     args = ap.parse_args(argv)
 
@@ -446,12 +550,16 @@ def main(argv=None) -> int:
             print(f"{'strip':8} {n:4d} {t_cli:8.3f} {t_imp:8.3f}  exit {rc}")
             sys.stdout.flush()
             cli_rows.append(dict(graph="strip", N=n, wall_s=t_cli, exit_code=rc, import_s=t_imp))
+    band_rows = []
+    if args.band_cases:
+        band_rows = _band_exact_rows([(c.rsplit(":", 1)[0], float(c.rsplit(":", 1)[1])) for c in args.band_cases],
+                                     args.repeat)
     if args.out:
         import json
 
         with open(args.out, "w", encoding="utf-8") as fh:
-            json.dump({"provenance": _provenance(args), "rows": rows, "global_split": exact_rows, "cli": cli_rows},
-                      fh, indent=2)
+            json.dump({"provenance": _provenance(args), "rows": rows, "global_split": exact_rows, "cli": cli_rows,
+                       "band_exact": band_rows}, fh, indent=2)
     return 0
 
 
