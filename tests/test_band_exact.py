@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 
 import numpy as np
 import pytest
@@ -156,3 +157,19 @@ def test_the_neighbours_mutual_range_certifies_what_the_relaxations_cannot():
         assert np.all(dw <= -c.margin * a_e * gn * (1 - 1e-9)), (f.pairs[e], float((dw / gn).max()))
     v = verify_certificate(m, json.loads(json.dumps(c.to_json())))
     assert v.agrees and v.certified, v.differences
+
+
+@pytest.mark.parametrize(("edit", "field"), [
+    (lambda ep: ep.update(bits=1.5), "exact_proof.bits"),
+    (lambda ep: ep["edges"][1].update(mutual="yes"), "exact_proof.edges[2].mutual"),
+    (lambda ep: ep["edges"][0]["blocks"][2].__setitem__(0, 0.5), "exact_proof.edges[1].blocks[3]"),
+    (lambda ep: ep.update(extra=1), "exact_proof"),
+])
+def test_a_malformed_proof_is_invalid_input_naming_the_field(triangle, edit, field):
+    from hybridform.errors import CertificationError
+
+    m, _, data = triangle
+    bad = copy.deepcopy(data)
+    edit(bad["exact_proof"])
+    with pytest.raises(CertificationError, match=f"certificate: {re.escape(field)}:"):
+        verify_certificate(m, bad)

@@ -182,9 +182,38 @@ def read(data: Any) -> dict:
             raise _bad(f"checks[{n}].passed", c["passed"], "true, false or null")
         if c["value"] is not None and not (_num(c["value"]) and math.isfinite(c["value"])):
             raise _bad(f"checks[{n}].value", c["value"], "a finite number or null")
+    _read_exact_proof(data["exact_proof"])
     try:
         canonical(data)
     except ValueError:
         raise CertificationError("certificate: a number is NaN or infinite (the certifier never writes one); fix: "
                                  "use the file exactly as `hybridform certify --json` wrote it") from None
     return data
+
+
+def _read_exact_proof(ep) -> None:
+    """The shape of ``exact_proof`` (null, or the band level's stored Putinar proof); its
+    numbers are decided by the re-check, not here."""
+    if ep is None:
+        return
+    if set(ep) != {"method", "bits", "edges"}:
+        raise _bad("exact_proof", ep, 'null or an object {"method", "bits", "edges"}')
+    if ep["method"] != "putinar-sos-rational":
+        raise _bad("exact_proof.method", ep["method"], '"putinar-sos-rational"')
+    if not _is(ep["bits"], int) or not 0 <= ep["bits"] <= 200:
+        raise _bad("exact_proof.bits", ep["bits"], "an integer in 0..200")
+    if not isinstance(ep["edges"], list):
+        raise _bad("exact_proof.edges", ep["edges"], "a list (one entry per pair)")
+    for n, ent in enumerate(ep["edges"], start=1):
+        where = f"exact_proof.edges[{n}]"
+        if not isinstance(ent, dict) or set(ent) != {"pair", "mutual", "blocks"}:
+            raise _bad(where, ent, 'an object {"pair", "mutual", "blocks"}')
+        if not (isinstance(ent["pair"], list) and len(ent["pair"]) == 2 and all(_is(v, int) for v in ent["pair"])):
+            raise _bad(f"{where}.pair", ent["pair"], "two robot numbers")
+        if not isinstance(ent["mutual"], bool):
+            raise _bad(f"{where}.mutual", ent["mutual"], "true or false")
+        if not isinstance(ent["blocks"], list):
+            raise _bad(f"{where}.blocks", ent["blocks"], "a list of Gram matrices")
+        for b, blk in enumerate(ent["blocks"], start=1):
+            if not isinstance(blk, list) or not all(_is(v, int) for v in blk):
+                raise _bad(f"{where}.blocks[{b}]", blk, "a list of integers (upper triangle, row by row)")
