@@ -93,6 +93,7 @@ def _print(c) -> None:
     print(f"  claim: {c.level.claim}")
     print(f"  {c.reason}")
     print(f"  solver: {c.solver.name}, status {c.solver.status}, {c.solver.time_s:.3f} s; gains: {c.gains_source}")
+    print(f"  proof: {c.proof}")
     if c.gains:
         shown = ", ".join(f"g{i + 1}{k + 1}={g:.4g}" for i, k, g in c.gains[:12])
         print(f"  gains (robot,neighbour): {shown}{' ...' if len(c.gains) > 12 else ''}")

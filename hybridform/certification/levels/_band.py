@@ -297,16 +297,37 @@ def _exact_edges(ctx, gvec, margin, exact) -> tuple[Check, dict | None]:
                  f"identity zero, every block PSD by LDL^T ({time.perf_counter() - t0:.2f} s)"), data
 
 
+#: Margins tried for the exact proof of a float-certified margin m: m·(1 − r) for r here. Where
+#: the float margin is tight (the closed-form LP is exact on trees) no strictly feasible Gram
+#: matrices exist at m itself; the first margin proven exactly becomes the certificate's.
+EXACT_STEPS = (0.0, 1e-6, 1e-3)
+
+
 def _attach_exact(ctx, cert, exact):
-    """A certified verdict from the float route: add its exact proof (at the certified margin) when one is found."""
+    """A certified verdict from the float route: add its exact proof when one is found, at the
+    first margin of :data:`EXACT_STEPS` (found), or at the file's margin (:class:`Stored`;
+    taken as the margin only when it is the float margin times one of those steps)."""
     gvec, _ = ctx.graph.gain_vector(cert.gains)
-    chk, data = _exact_edges(ctx, gvec, cert.margin, exact)
-    if chk is None:
-        return cert
-    if chk.passed is False:  # a stored proof that does not decide: the file's claim is not proven
-        return replace(cert, certified=False, checks=cert.checks + (chk,),
-                       reason=cert.reason + "; but its stored exact proof fails: " + chk.detail)
-    return replace(cert, checks=cert.checks + (chk,), exact_proof=data)
+    if isinstance(exact, Stored):
+        m = exact.margin if exact.margin is not None else cert.margin
+        chk, data = _exact_edges(ctx, gvec, m, exact)
+        if chk is None:
+            return cert
+        if chk.passed is False:  # a stored proof that does not decide: the file's claim is not proven
+            return replace(cert, certified=False, checks=cert.checks + (chk,),
+                           reason=cert.reason + "; but its stored exact proof fails: " + chk.detail)
+        # the file's margin is the float margin times one of the steps (up to its last bits), or it is not
+        # this re-check's margin and the caller's comparison names the difference
+        step = any(abs(m - cert.margin * (1.0 - r)) <= 1e-12 * abs(m) for r in EXACT_STEPS)
+        return replace(cert, checks=cert.checks + (chk,), exact_proof=data, margin=m if step else cert.margin)
+    for r in EXACT_STEPS:
+        m = cert.margin * (1.0 - r)
+        chk, data = _exact_edges(ctx, gvec, m, exact)
+        if chk.passed:
+            note = "" if r == 0.0 else (f"; margin {cert.margin:.6g} x (1 - {r:g}) = {m:.6g}, the largest of those "
+                                        "tried that is proven exactly (the float bound is tight here)")
+            return replace(cert, checks=cert.checks + (chk,), exact_proof=data, margin=m, reason=cert.reason + note)
+    return replace(cert, checks=cert.checks + (chk,))
 
 
 def _band_sos_only(ctx, gvec, checks, solver, src, exact, program_margin=None):
