@@ -173,3 +173,21 @@ def test_a_malformed_proof_is_invalid_input_naming_the_field(triangle, edit, fie
     edit(bad["exact_proof"])
     with pytest.raises(CertificationError, match=f"certificate: {re.escape(field)}:"):
         verify_certificate(m, bad)
+
+
+def test_a_tight_float_margin_is_proven_exactly_one_step_below():
+    # On a chain (a tree) the closed-form LP bound is exact, so at the LP's margin itself no
+    # strictly feasible Gram matrices exist; the certificate's margin is the first of
+    # m(1 - r), r in EXACT_STEPS, that is proven over the rationals, and the file verifies.
+    import pathlib
+
+    import hybridform
+    from hybridform.certification.levels._band import EXACT_STEPS
+
+    m = hybridform.load(pathlib.Path(__file__).resolve().parents[1] / "models" / "chain3_limited_range.toml")
+    f = certify(m, formation="chain", level="band", exact=False)
+    c = certify(m, formation="chain", level="band")
+    assert f.certified and c.certified and c.proof.startswith("exact:")
+    assert any(c.margin == f.margin * (1.0 - r) for r in EXACT_STEPS[1:]), (c.margin, f.margin)
+    v = verify_certificate(m, json.loads(json.dumps(c.to_json())))
+    assert v.agrees and v.certified, v.differences
