@@ -4,8 +4,17 @@ For each graph (equilateral triangle, the paper's right triangle 1–√2–1, K
 with diagonals, triangulated strips of N = 4..8 robots with pairs (i, i+1), (i, i+2): an
 equilateral-triangle strip and a unit-square ladder) and range δ = f·Δ (Δ the longest
 desired distance, f in ``--factors``), band = 0.1·δ, gain bounds [0.05, 1.0], it runs
-``certify(level="band")`` twice: closed-form LP only (``sos_search=False``) and with the
-SOS search (``sos_search=True``, SOS re-check on), and records verdicts, margins and times.
+``certify(level="band")`` twice: closed-form LP only (``sos_search=False, exact=False``)
+and the full level (SOS search, SOS re-check, exact rational proof), and records verdicts,
+margins, which proof each certificate carries, and times. For every certificate with an
+exact proof it times the exact re-check alone (rebuild each edge's identity from the model,
+project, LDLᵀ; no solver) and the whole ``verify_certificate`` of the written file.
+
+Verdicts: ``LP`` (closed-form bounds + interval branch-and-bound), ``SOS`` (gains of the
+joint SOS search, proved by interval branch-and-bound), ``exact`` (gains proved only by the
+exact SOS identity, which uses the range constraint between neighbours that are a pair; the
+interval bounds drop it), else ``neither`` — then sampled as below. Certificates on the
+``exact`` route are sampled as well, at their gains (a violation would be a soundness bug).
 
 Where neither certifies, it samples: configurations with one edge in the band and every
 formation edge in range (neighbours of the edge's ends drawn in their disks, the rest
@@ -156,7 +165,9 @@ def climb(x, pairs, dist, delta, gains, e, rng, relaxed, steps=300):
 
     def val(z):
         R, gn = dwdt_rows(z, pairs, dist, delta, e)
-        return (R @ gains) / gn
+        with np.errstate(invalid="ignore", divide="ignore"):  # ‖g_e‖ = 0 only at rejected (infeasible) proposals
+            v = (R @ gains) / gn
+        return np.where(np.isfinite(v), v, -np.inf)
 
     v = val(x)
     for t in range(steps):
@@ -227,7 +238,7 @@ def run_case(name, pos, pairs, factor, count, rng):
 
     m = model(pos, pairs, factor)
     t0 = time.perf_counter()
-    lp = certify(m, formation="f", level="band", sos=False, sos_search=False)
+    lp = certify(m, formation="f", level="band", sos=False, sos_search=False, exact=False)
     t_lp = time.perf_counter() - t0
     t0 = time.perf_counter()
     ss = certify(m, formation="f", level="band", sos=True, sos_search=True)
@@ -238,8 +249,19 @@ def run_case(name, pos, pairs, factor, count, rng):
            "lp": {"certified": lp.certified, "margin": lp.margin, "time_s": t_lp},
            "sos_search": {"certified": ss.certified, "margin": ss.margin, "time_s": t_ss,
                           "program_margin": None if sch is None else sch.value,
-                          "program_detail": None if sch is None else sch.detail, "reason": ss.reason}}
-    row["verdict"] = "LP" if lp.certified else ("SOS search" if ss.certified else "neither")
+                          "program_detail": None if sch is None else sch.detail, "reason": ss.reason,
+                          "proof": ss.proof}}
+    bnb = ss.check("interval_bnb")
+    row["verdict"] = ("LP" if lp.certified else "neither" if not ss.certified else
+                      "SOS" if bnb is not None and bnb.passed else "exact")
+    if ss.certified:
+        row["exact"] = exact_timing(m, ss)
+    if row["verdict"] == "exact":
+        g = Graph.of(m.formation("f"), len(pos))
+        gv = g.gain_vector(ss.gains)[0]
+        worst, _ = violations(list(g.edges), len(pos), g.dist, m.sensing.range, gv, count, rng)
+        row["sampling_certified"] = {"worst_dwdt_over_g": max(worst), "violation": max(worst) >= 0,
+                                     "samples_per_edge": count}
     if row["verdict"] == "neither":
         g = Graph.of(m.formation("f"), len(pos))
         a = g.band_coefficients(m.sensing.range, m.sensing.band)[0]
@@ -255,6 +277,37 @@ def run_case(name, pos, pairs, factor, count, rng):
     return row
 
 
+def exact_timing(m, cert):
+    """Seconds of the exact re-check alone (identities rebuilt from the model, projection,
+    LDLᵀ; no solver) and of ``verify_certificate`` on the written file; None without a proof."""
+    from hybridform.certification import _exact_sos, verify_certificate
+    from hybridform.certification._gainsets import Graph
+    from hybridform.certification._witness import _neighbours
+    from hybridform.certification.levels._band import _mutual
+
+    if cert.exact_proof is None:
+        return {"proof": "float", "check_s": None, "verify_s": None}
+    g = Graph.of(m.formation("f"), m.team.robots)
+    gv = g.gain_vector(cert.gains)[0]
+    ctx = type("Ctx", (), {"graph": g})()
+    t0 = time.perf_counter()
+    for e, ent in enumerate(cert.exact_proof["edges"]):
+        S, nbs, ks = _neighbours(ctx, gv, e)
+        p = _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, m.sensing.range, m.sensing.band,
+                                    cert.margin, _mutual(g, ks) if ent["mutual"] else ())
+        ok, how = _exact_sos.check(p, ent["blocks"], cert.exact_proof["bits"])
+        if not ok:
+            raise AssertionError(f"the certificate's own exact proof fails: {how}")
+    t_check = time.perf_counter() - t0
+    data = json.loads(json.dumps(cert.to_json()))
+    t0 = time.perf_counter()
+    v = verify_certificate(m, data)
+    t_verify = time.perf_counter() - t0
+    if not (v.agrees and v.certified):
+        raise AssertionError(f"the written certificate does not verify: {v.differences}")
+    return {"proof": "exact", "check_s": t_check, "verify_s": t_verify}
+
+
 def provenance():
     import clarabel
     import cvxpy
@@ -267,12 +320,43 @@ def provenance():
             "clarabel": getattr(clarabel, "__version__", "unknown"), "numpy": np.__version__}
 
 
+def outcome(r):
+    """LP / SOS / exact (certified) or refuted / conservative / undecided (sampled)."""
+    if r["verdict"] != "neither":
+        return r["verdict"]
+    smp = r.get("sampling", {})
+    if "note" in smp or smp.get("no_gains_can_certify"):
+        return "refuted"
+    if not smp.get("violation_at_best_gains", True) or "scenario_gains_without_violation" in smp:
+        return "conservative"
+    return "undecided"
+
+
+def summary(rows):
+    """Per family and δ/Δ: how many band searches end in each outcome."""
+    kinds = ("LP", "SOS", "exact", "refuted", "conservative", "undecided")
+    lines = ["\n== summary: band searches per family and range (LP / SOS / exact = certified; refuted = no gains "
+             "can certify; conservative = clean gains sampled, not certified) ==",
+             f"{'family':<16}{'δ/Δ':>6}  " + "".join(f"{k:>13}" for k in kinds) + f"{'exact proofs':>14}"]
+    fams = {}
+    for r in rows:
+        key = (r["family"].split(" (")[0], r["factor"])
+        fams.setdefault(key, []).append(r)
+    for (fam, fac), rs in fams.items():
+        cnt = {k: sum(outcome(r) == k for r in rs) for k in kinds}
+        nex = sum(r.get("exact", {}).get("proof") == "exact" for r in rs)
+        ncert = sum(r["sos_search"]["certified"] for r in rs)
+        lines.append(f"{fam:<16}{fac:>6.2f}  " + "".join(f"{cnt[k]:>13}" for k in kinds) + f"{f'{nex}/{ncert}':>14}")
+    return "\n".join(lines)
+
+
 def table(rows):
     lines = []
     for fam in dict.fromkeys(r["family"] for r in rows):
         lines.append(f"\n== {fam} ==")
-        lines.append(f"{'graph':<15}{'N':>3}{'E':>4}{'δ/Δ':>6}  {'LP':<8}{'margin':>9}{'t[s]':>7}  "
-                     f"{'SOS srch':<9}{'margin':>9}{'prog m':>9}{'t[s]':>7}  verdict   sampling")
+        lines.append(f"{'graph':<15}{'N':>3}{'E':>4}{'δ/Δ':>6}  {'LP':<6}{'margin':>9}{'t[s]':>7}  "
+                     f"{'full':<6}{'margin':>9}{'prog m':>9}{'t[s]':>7}  {'proof':<6}{'exact[s]':>9}{'verify[s]':>10}"
+                     "  verdict  sampling")
         for r in rows:
             if r["family"] != fam:
                 continue
@@ -280,26 +364,32 @@ def table(rows):
 
             def f(v):
                 return f"{v:9.4f}" if v is not None else f"{'-':>9}"
+
+            def t(v, w=9):
+                return f"{v:{w}.3f}" if v is not None else f"{'-':>{w}}"
             smp = r.get("sampling", {})
             if "note" in smp:
                 s = smp["note"]
             elif smp:
-                if smp["no_gains_can_certify"]:
-                    why = "refuted: no gains in the bounds satisfy the band claim"
-                elif not smp["violation_at_best_gains"] or "scenario_gains_without_violation" in smp:
-                    why = "conservative: gains with no sampled violation exist"
-                else:
-                    why = "undecided: the cutting-plane rounds neither refuted nor found clean gains"
+                why = {"refuted": "refuted: no gains in the bounds satisfy the band claim",
+                       "conservative": "conservative: gains with no sampled violation exist",
+                       "undecided": "undecided: the cutting-plane rounds neither refuted nor found clean gains"}[outcome(r)]
                 s = (f"max dW/dt/|g| at LP gains {smp['worst_dwdt_over_g_at_best_gains']:+.3g} "
                      f"({'VIOLATION' if smp['violation_at_best_gains'] else 'none'}; edge-local relaxation "
                      f"{smp['worst_dwdt_over_g_relaxed']:+.3g}); scenario LP margin <= "
                      f"{smp['scenario_lp_margin_upper_bound']:+.3g} -> {why}")
+            elif "sampling_certified" in r:
+                sc = r["sampling_certified"]
+                s = (f"at the certified gains max dW/dt/|g| {sc['worst_dwdt_over_g']:+.3g} "
+                     f"({'VIOLATION' if sc['violation'] else 'none'})")
             else:
                 s = ""
+            ex = r.get("exact", {})
             lines.append(f"{r['graph']:<15}{r['robots']:>3}{r['pairs']:>4}{r['factor']:>6.2f}  "
-                         f"{str(lp['certified']):<8}{f(lp['margin'])}{lp['time_s']:7.2f}  "
-                         f"{str(ss['certified']):<9}{f(ss['margin'])}{f(ss['program_margin'])}{ss['time_s']:7.2f}  "
-                         f"{r['verdict']:<9} {s}")
+                         f"{str(lp['certified']):<6}{f(lp['margin'])}{lp['time_s']:7.2f}  "
+                         f"{str(ss['certified']):<6}{f(ss['margin'])}{f(ss['program_margin'])}{ss['time_s']:7.2f}  "
+                         f"{ex.get('proof', '-'):<6}{t(ex.get('check_s'))}{t(ex.get('verify_s'), 10)}  "
+                         f"{r['verdict']:<8} {s}")
     return "\n".join(lines)
 
 
@@ -323,8 +413,10 @@ def main(argv=None):
             print(name, fac, rows[-1]["verdict"], flush=True)
     head = (f"band level on graphs with cycles: band = {BAND}·δ, gain bounds [{LO}, {HI}], τ = 1, "
             f"seed {args.seed}, {args.samples} samples per edge and round\n"
-            "LP = closed-form bounds only; SOS srch = with the joint SOS gain search where the LP fails "
-            "(margin = certified, from interval bounds; prog m = the program's own common margin)\n"
+            "LP = closed-form bounds only; full = the whole band level (joint SOS gain search where the LP fails, "
+            "exact rational SOS proof; prog m = the search program's own common margin); proof = what the "
+            "certificate rests on (exact: rational Gram matrices decided over Q); exact[s] = the exact re-check "
+            "alone, verify[s] = verify_certificate of the written file (both without a solver)\n"
             "strip = equilateral triangles (all Δ = 1), ladder = unit squares with one diagonal each (Δ 1 and √2); "
             "pairs (i, i+1), (i, i+2)\n"
             "sampling (only where neither certifies): max dW_e/dt/|g_e| over samples at the LP's gains, and the "
@@ -332,7 +424,7 @@ def main(argv=None):
             "the pairs at the band edge's ends must be in range (the domain the LP, SOS and interval bounds use); "
             "times in seconds")
     prov = provenance()
-    text = head + "\n" + json.dumps(prov) + "\n" + table(rows) + "\n"
+    text = head + "\n" + json.dumps(prov) + "\n" + table(rows) + "\n" + summary(rows) + "\n"
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
