@@ -22,8 +22,12 @@ Margins are always in gain units (1/s·m⁻⁴ like γ):
                bounds fail (graphs with cycles), small formations get a second route: gains
                from one joint SOS program, certified only if interval branch-and-bound (and
                the fixed-gain SOS bound) prove every edge; the margin then comes from the
-               interval bounds. With a fixed graph this keeps every edge in range from any
-               in-range start.
+               interval bounds. For ≤ 30 pairs the certified margin is also proven exactly
+               (one rational Putinar identity per edge, stored in the certificate and decided
+               over ℚ; :mod:`~hybridform.certification._exact_sos`), and where the interval
+               bounds cannot prove an edge an exact proof alone certifies (it uses the range
+               between neighbours that are a pair; solver output is only its proposal). With a
+               fixed graph this keeps every edge in range from any in-range start.
 ``local``      near the target shape, ``dW_tot/dt ≤ −margin·‖∇W_tot‖²`` to second order
                (LMI; every desired distance strictly below δ); the linearisation's
                eigenvalues (python-control) are reported too.
