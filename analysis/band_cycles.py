@@ -293,7 +293,7 @@ def exact_timing(m, cert):
     t0 = time.perf_counter()
     for e, ent in enumerate(cert.exact_proof["edges"]):
         S, nbs, ks = _neighbours(ctx, gv, e)
-        p = _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, m.sensing.range, m.sensing.band,
+        p = _exact_sos.edge_problem((float(gv[2 * e]), float(gv[2 * e + 1])), float(g.tau[e]), float(g.dist[e]), nbs, m.sensing.range, m.sensing.band,
                                     cert.margin, _mutual(g, ks) if ent["mutual"] else ())
         ok, how = _exact_sos.check(p, ent["blocks"], cert.exact_proof["bits"])
         if not ok:

@@ -329,7 +329,7 @@ def _band_exact_rows(cases, repeat):
                 out = []
                 for e, ent in enumerate(edges):
                     S, nbs, ks = _neighbours(ctx, gv, e)
-                    out.append(_exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, d, eps, margin,
+                    out.append(_exact_sos.edge_problem((float(gv[2 * e]), float(gv[2 * e + 1])), float(g.tau[e]), float(g.dist[e]), nbs, d, eps, margin,
                                                        _mutual(g, ks) if ent["mutual"] else ()))
                 return out
 

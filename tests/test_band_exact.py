@@ -15,7 +15,7 @@ import re
 
 import numpy as np
 import pytest
-from test_band_sos import TRIANGLE, _dwdt, _model, _samples
+from test_band_sos import K4, TRIANGLE, _dwdt, _model, _samples
 
 from hybridform.certification import _exact_sos, _schema, certify, verify_certificate
 from hybridform.certification._gainsets import Graph
@@ -32,7 +32,7 @@ def _problem(m, gains, margin, e, mutual):
     g = Graph.of(m.formation("f"), m.team.robots)
     gv, _ = g.gain_vector(gains)
     S, nbs, ks = _neighbours(type("C", (), {"graph": g})(), gv, e)
-    return _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, m.sensing.range, m.sensing.band,
+    return _exact_sos.edge_problem((float(gv[2 * e]), float(gv[2 * e + 1])), float(g.tau[e]), float(g.dist[e]), nbs, m.sensing.range, m.sensing.band,
                                    margin, _mutual(g, ks) if mutual else ())
 
 
@@ -191,3 +191,43 @@ def test_a_tight_float_margin_is_proven_exactly_one_step_below():
     assert any(c.margin == f.margin * (1.0 - r) for r in EXACT_STEPS[1:]), (c.margin, f.margin)
     v = verify_certificate(m, json.loads(json.dumps(c.to_json())))
     assert v.agrees and v.certified, v.differences
+
+
+def test_the_identity_is_about_the_band_expression():
+    # The exact target −f̃ (margin None: t = 0) at z = (ρ/δ, x_k/δ) against the independent
+    # first-principles dW_e/dt / ‖g_e‖ of test_band_sos, divided by −δ³, at random positions
+    # (edge e from robot i at the origin to robot j at (ρ, 0), every neighbour in range of its
+    # end), K4 with random asymmetric gains. Float evaluation of a cubic with O(10) terms:
+    # relative error ~1e-14, so 1e-9 is far above rounding and far below any formula error.
+    m = _model(*K4, 1.5)
+    f = m.formation("f")
+    g = Graph.of(f, m.team.robots)
+    rng = np.random.default_rng(11)
+    gv = rng.uniform(0.05, 1.0, g.V)
+    n, delta, band = m.team.robots, m.sensing.range, m.sensing.band
+    G = g.gain_matrix(gv)
+    nbr = g.neighbours()
+    for e, (i, j) in enumerate(g.edges):
+        _, nbs, ks = _neighbours(type("C", (), {"graph": g})(), gv, e)
+        p = _exact_sos.edge_problem((float(gv[2 * e]), float(gv[2 * e + 1])), float(g.tau[e]), float(g.dist[e]), nbs,
+                                    delta, band, None, _mutual(g, ks))
+        coef = [(np.array(mono), _exact_sos.to_float(v)) for mono, v in p.target.items()]
+        x = np.zeros((3000, n, 2))
+        x[:, j, 0] = rng.uniform(delta - band, delta, 3000)
+        for k in ks:
+            c = x[:, i] if k in nbr[i] else x[:, j]
+            r = 0.95 * delta * np.sqrt(rng.uniform(size=3000))
+            ph = rng.uniform(0, 2 * np.pi, 3000)
+            x[:, k] = c + r[:, None] * np.c_[np.cos(ph), np.sin(ph)]
+        ok = np.ones(3000, bool)
+        for k in ks:
+            if k in nbr[i]:
+                ok &= np.linalg.norm(x[:, k] - x[:, i], axis=1) <= delta
+            if k in nbr[j]:
+                ok &= np.linalg.norm(x[:, k] - x[:, j], axis=1) <= delta
+        x = x[ok]
+        dw, gn = _dwdt(x, list(f.pairs), list(f.distances), G, delta, e)
+        z = np.concatenate([x[:, j, :1], *[x[:, k] for k in ks]], axis=1) / delta  # (r, y_k1, y_k2, ...)
+        poly = sum(v * np.prod(z ** mono, axis=1) for mono, v in coef)
+        assert len(x) > 50
+        np.testing.assert_allclose(poly, -(dw / gn) / delta ** 3, rtol=1e-9, atol=1e-12)

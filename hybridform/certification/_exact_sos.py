@@ -108,7 +108,7 @@ class EdgeProblem:
 
 
 def edge_problem(S, tau, dist, neighbours, delta, band, margin, mutual=()) -> EdgeProblem:
-    """The identity for edge e at gains ``S`` = γ_ij + γ_ji and ``neighbours``
+    """The identity for edge e at gains ``S`` = (γ_ij, γ_ji) (summed exactly) and ``neighbours``
     (:class:`~hybridform.certification.solvers._interval.Neighbour`), claimed margin
     ``margin`` (``None``: t = 0, the target −f̃ itself); ``mutual`` = pairs (c, d) of
     neighbour positions in ``neighbours`` that are a formation pair (in range of each other)."""
@@ -120,7 +120,8 @@ def edge_problem(S, tau, dist, neighbours, delta, band, margin, mutual=()) -> Ed
     rlo = (dq - q(band)) / dq
     one = _c(nv, 1)
     # −f̃ = S·8τ(r² − D²) r + Σ γ_ik 8τ_ik (‖y‖² − D_ik²) y_1 + Σ γ_jk 8τ_jk (‖y − (r,0)‖² − D_jk²)(r − y_1)
-    negf = _mul(_c(nv, q(S) * 8 * q(tau)), _mul(_add(_mul(r, r), _c(nv, -D(dist) ** 2)), r))
+    Sq = sum((q(v) for v in S), flint.fmpq(0)) if isinstance(S, tuple) else q(S)  # a float sum would round
+    negf = _mul(_c(nv, Sq * 8 * q(tau)), _mul(_add(_mul(r, r), _c(nv, -D(dist) ** 2)), r))
     g_band = _mul(_add(r, _c(nv, -rlo)), _add(one, r, -1))
     blocks = [Block("1", _basis(nv, [0], 2), one), Block("band", _basis(nv, [0], 1), g_band)]
     ys = []

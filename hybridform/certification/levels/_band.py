@@ -260,12 +260,13 @@ def _exact_edges(ctx, gvec, margin, exact) -> tuple[Check, dict | None]:
     bits = stored["bits"] if stored else _exact_sos.BITS
     edges, nmut = [], 0
     for e in range(g.E):
-        S, nbs, ks = _neighbours(ctx, gvec, e)
+        _, nbs, ks = _neighbours(ctx, gvec, e)
         mut = _mutual(g, ks)
         i, j = g.edges[e]
 
-        def problem(use, S=S, nbs=nbs, mut=mut, e=e):
-            return _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, margin,
+        def problem(use, nbs=nbs, mut=mut, e=e):
+            pair = (float(gvec[2 * e]), float(gvec[2 * e + 1]))  # γ_ij + γ_ji summed exactly, not in floats
+            return _exact_sos.edge_problem(pair, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, margin,
                                            mut if use else ())
         if stored is None:
             # without the mutual-range blocks first: 10x faster to solve, and enough wherever
@@ -348,13 +349,14 @@ def _band_sos_only(ctx, gvec, checks, solver, src, exact, program_margin=None):
     else:
         best = []
         for e in range(g.E):
-            S, nbs, ks = _neighbours(ctx, gvec, e)
-            p = _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, None,
+            _, nbs, ks = _neighbours(ctx, gvec, e)
+            pair = (float(gvec[2 * e]), float(gvec[2 * e + 1]))
+            p = _exact_sos.edge_problem(pair, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, None,
                                         _mutual(g, ks))
             t = _exact_sos.max_t(p)
             if t is None:
                 return None
-            unit = _exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, 1.0).t
+            unit = _exact_sos.edge_problem(pair, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, 1.0).t
             best.append(t / _exact_sos.to_float(unit))
         margin = (1.0 - 1e-3) * min(best)
         if margin <= ctx.floor(gvec):
