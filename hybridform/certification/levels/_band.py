@@ -143,8 +143,11 @@ def _band_exact(ctx, a, gvec_lp, lp_solver, sos, checks, exact=False):
     bounded below zero on every edge by interval branch-and-bound (and, for a search or with
     ``sos``, by the float-checked SOS bound at fixed gains) is certified, with margin ``min_e −upper_e / a_e``
     from the interval bounds, so a re-check of those gains without any solver reproduces
-    verdict and margin. Returns ``None`` when no candidate passes (the caller then reports the
-    closed-form failure); a search appends what it tried to ``checks``.
+    verdict and margin. With ``exact`` (not False), candidates no interval bound proves get the
+    exact route (:func:`_band_sos_only`): a search first adds the gains of a second joint SOS
+    program with the neighbours' mutual range (and an ``optimal_inaccurate`` first program's
+    gains: on this route a program only proposes). Returns ``None`` when no candidate passes
+    (the caller then reports the closed-form failure); a search appends what it tried to ``checks``.
     """
     g = ctx.graph
     cands = []
