@@ -39,8 +39,11 @@ import itertools
 from dataclasses import dataclass
 
 import flint
+import numpy as np
+import scipy.sparse as sp
 
 from hybridform.certification._exact import _ldl_psd, q, to_float
+from hybridform.certification.solvers._conic import OPTIMAL, solve_conic
 
 __all__ = ["Block", "EdgeProblem", "edge_problem", "check", "find", "max_t", "malformed", "BITS"]
 
@@ -254,9 +257,6 @@ def _program(p: EdgeProblem, free_t: bool):
     """Conic data for Clarabel (:func:`~hybridform.certification.solvers._conic.solve_conic`):
     x = [svec Y_1, ..., svec Y_B, s] with s = λ (``X_b = Y_b + λI``, max λ ≤ 1) or s = t
     (``X_b = Y_b``, max t); one equality row per monomial of the identity."""
-    import numpy as np
-    import scipy.sparse as sp
-
     feeds = _feeds(p)
     monos: dict = {(0,) * p.nv: 0}
 
@@ -316,10 +316,8 @@ def _program(p: EdgeProblem, free_t: bool):
 
 
 def _solve(p: EdgeProblem, free_t: bool):
-    from hybridform.certification.solvers._conic import OPTIMAL, solve_conic
-
-    q, A, b, cones, offs = _program(p, free_t)
-    res = solve_conic(q, A, b, cones)
+    cost, A, b, cones, offs = _program(p, free_t)
+    res = solve_conic(cost, A, b, cones)
     if res.status != OPTIMAL or res.x is None:
         return None, offs
     return res.x, offs
@@ -334,8 +332,6 @@ def max_t(p: EdgeProblem) -> float | None:
 def find(p: EdgeProblem, bits: int = BITS) -> tuple[list[list[int]] | None, float | None]:
     """Rounded Gram matrices for ``p`` (upper triangles as integers ×2^-bits) and the
     solver's smallest eigenvalue λ; ``(None, λ)`` when λ ≤ 0 or the status is not optimal."""
-    import numpy as np
-
     x, offs = _solve(p, False)
     if x is None:
         return None, None
