@@ -77,8 +77,8 @@ def main(argv=None) -> int:
         cert.write_json(cpath)
         t_exact = band_cycles.exact_timing(model, cert)["check_s"] if cert.certified else None
         t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, "-m", "hybridform", "certify", "--verify", str(cpath), str(mpath)],
-                           env=env, capture_output=True, text=True, check=False)
+        r = subprocess.run([sys.executable, "-m", "hybridform", "certify", "--verify", cpath.name, mpath.name],
+                           env=env, cwd=out, capture_output=True, text=True, check=False)
         t_ver = time.perf_counter() - t0
         first = (r.stdout.strip().splitlines() or [""])[0]
         mut = sum(e["mutual"] for e in cert.exact_proof["edges"]) if cert.exact_proof else 0
