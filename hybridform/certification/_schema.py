@@ -34,7 +34,7 @@ from hybridform.model.spec import Dynamics, Model
 
 __all__ = ["SCHEMA_VERSION", "binding", "canonical", "sha256", "read", "first_difference"]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3  # 3: exact_proof (band level's rational SOS proof)
 
 _LEVELS = ("pointwise", "global", "band", "local")
 
@@ -106,7 +106,7 @@ _FIELDS = {
     "level": str, "claim": str, "certified": bool, "margin": (float, type(None)), "reason": str, "gains": list,
     "gains_source": str, "counterexample": (dict, type(None)), "configuration": (dict, type(None)),
     "solver": dict, "checks": list, "sensing": dict, "gain_bounds": (list, type(None)), "conventions": dict,
-    "proof": str, "digest": str,
+    "proof": str, "exact_proof": (dict, type(None)), "digest": str,
 }
 
 
@@ -138,7 +138,7 @@ def read(data: Any) -> dict:
     if version != SCHEMA_VERSION:
         raise CertificationError(f"certificate: hybridform_certificate: expected schema {SCHEMA_VERSION}, got "
                                  f"{version!r}; fix: re-run `hybridform certify --json` with this version "
-                                 "(older files are not bound to a model and cannot be verified)")
+                                 "(older schemas are not read: schema 1 was not bound to a model, schema 2 had no exact proofs)")
     for key in data:
         if key not in _FIELDS:
             raise CertificationError(f"certificate: {key}: unknown field; fix: remove it (the file must be exactly "
@@ -182,9 +182,38 @@ def read(data: Any) -> dict:
             raise _bad(f"checks[{n}].passed", c["passed"], "true, false or null")
         if c["value"] is not None and not (_num(c["value"]) and math.isfinite(c["value"])):
             raise _bad(f"checks[{n}].value", c["value"], "a finite number or null")
+    _read_exact_proof(data["exact_proof"])
     try:
         canonical(data)
     except ValueError:
         raise CertificationError("certificate: a number is NaN or infinite (the certifier never writes one); fix: "
                                  "use the file exactly as `hybridform certify --json` wrote it") from None
     return data
+
+
+def _read_exact_proof(ep) -> None:
+    """The shape of ``exact_proof`` (null, or the band level's stored Putinar proof); its
+    numbers are decided by the re-check, not here."""
+    if ep is None:
+        return
+    if set(ep) != {"method", "bits", "edges"}:
+        raise _bad("exact_proof", ep, 'null or an object {"method", "bits", "edges"}')
+    if ep["method"] != "putinar-sos-rational":
+        raise _bad("exact_proof.method", ep["method"], '"putinar-sos-rational"')
+    if not _is(ep["bits"], int) or not 0 <= ep["bits"] <= 200:
+        raise _bad("exact_proof.bits", ep["bits"], "an integer in 0..200")
+    if not isinstance(ep["edges"], list):
+        raise _bad("exact_proof.edges", ep["edges"], "a list (one entry per pair)")
+    for n, ent in enumerate(ep["edges"], start=1):
+        where = f"exact_proof.edges[{n}]"
+        if not isinstance(ent, dict) or set(ent) != {"pair", "mutual", "blocks"}:
+            raise _bad(where, ent, 'an object {"pair", "mutual", "blocks"}')
+        if not (isinstance(ent["pair"], list) and len(ent["pair"]) == 2 and all(_is(v, int) for v in ent["pair"])):
+            raise _bad(f"{where}.pair", ent["pair"], "two robot numbers")
+        if not isinstance(ent["mutual"], bool):
+            raise _bad(f"{where}.mutual", ent["mutual"], "true or false")
+        if not isinstance(ent["blocks"], list):
+            raise _bad(f"{where}.blocks", ent["blocks"], "a list of Gram matrices")
+        for b, blk in enumerate(ent["blocks"], start=1):
+            if not isinstance(blk, list) or not all(_is(v, int) for v in blk):
+                raise _bad(f"{where}.blocks[{b}]", blk, "a list of integers (upper triangle, row by row)")

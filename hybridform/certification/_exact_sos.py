@@ -1,0 +1,351 @@
+"""Exact rational proofs of the band condition: Putinar SOS identities checked over ℚ.
+
+Contract
+--------
+For one edge e = (i, j) in the band (the frame and notation of
+:mod:`hybridform.certification.solvers._interval`, scaled by δ: ρ = δ r, x_k = δ y_k,
+``f = δ³ f̃``), a band certificate with margin m claims ``f̃ ≤ −t_e`` on the domain, with
+``t_e = m·a_e/δ³ = 8 m τ_e (r_lo² − D_e²) r_lo`` (``a_e`` the smallest ‖g_e‖ on the band,
+``r_lo = (δ − ε)/δ``, ``D = Δ/δ``). The proof is a polynomial identity
+
+    −f̃ − t_e = Σ_b  m_b(z)ᵀ X_b m_b(z) · h_b(z),     X_b ⪰ 0,
+
+with the monomial bases m_b and multipliers h_b of :func:`edge_problem` (h = 1, the band
+``(r − r_lo)(1 − r)``, the range constraints ``1 − ‖y_k‖²``, ``1 − ‖y_k − (r, 0)‖²`` and,
+for two neighbours that are themselves a formation pair, ``1 − ‖y_k − y_l‖²``). Each h_b is
+≥ 0 on the domain, so the identity proves the claim there. Every number in it is an exact
+rational: gains, weights, distances, δ and ε at their float values (every float is a dyadic
+rational), and the margin as written in the file.
+
+A proof is stored as the Gram matrices rounded to multiples of ``2^-bits`` (integers).
+:func:`check` decides it exactly (python-flint ``fmpq``): it computes the residual of the
+identity, moves it into the blocks with h = 1 by the orthogonal projection of Peyrl and
+Parrilo (each entry of such a block feeds exactly one monomial, so the projection adds
+``R_α / n_α`` to the n_α entries that feed monomial α), confirms that the identity then
+holds with zero residual, and factors every Gram matrix by LDLᵀ over the rationals (PSD iff
+every pivot ≥ 0 and a zero pivot has a zero row). No float enters the decision.
+
+:func:`find` produces the rounded matrices with Clarabel (called directly: cvxpy's compilation
+cost more than the solve on these small programs): at fixed ``t_e`` it
+maximises the smallest eigenvalue λ (``X_b = Y_b + λI``, ``Y_b ⪰ 0``), so that rounding
+and projection (perturbations ~1e-11) cannot leave the PSD cone when λ is not tiny;
+:func:`max_t` gives the largest ``t_e`` the bases reach. Neither is trusted: only
+:func:`check` decides.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import flint
+import numpy as np
+import scipy.sparse as sp
+
+from hybridform.certification._exact import _ldl_psd, q, to_float
+from hybridform.certification.solvers._conic import OPTIMAL, solve_conic
+
+__all__ = ["Block", "EdgeProblem", "edge_problem", "check", "find", "max_t", "malformed", "BITS"]
+
+#: Gram entries are stored as integers times 2^-BITS: rounding moves them by ≤ 2^-37 ≈ 7e-12,
+#: far below the smallest eigenvalue :func:`find` aims for at useful margins.
+BITS = 36
+
+Mono = tuple
+
+
+def _add(p: dict, r: dict, s=1) -> dict:
+    out = dict(p)
+    for k, v in r.items():
+        out[k] = out.get(k, flint.fmpq(0)) + s * v
+    return {k: v for k, v in out.items() if v != 0}
+
+
+def _mul(p: dict, r: dict) -> dict:
+    out: dict = {}
+    for (a, u), (b, v) in itertools.product(p.items(), r.items()):
+        k = tuple(x + y for x, y in zip(a, b))
+        out[k] = out.get(k, flint.fmpq(0)) + u * v
+    return {k: v for k, v in out.items() if v != 0}
+
+
+def _var(nv: int, j: int) -> dict:
+    e = [0] * nv
+    e[j] = 1
+    return {tuple(e): flint.fmpq(1)}
+
+
+def _c(nv: int, c) -> dict:
+    c = c if isinstance(c, flint.fmpq) else q(c)
+    return {(0,) * nv: c} if c != 0 else {}
+
+
+def _basis(nv: int, idx, deg: int) -> tuple[Mono, ...]:
+    out = []
+    for d in range(deg + 1):
+        for comb in itertools.combinations_with_replacement(idx, d):
+            e = [0] * nv
+            for j in comb:
+                e[j] += 1
+            out.append(tuple(e))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class Block:
+    """One Gram block: ``m_bᵀ X_b m_b · h_b`` with ``basis`` = m_b and ``mult`` = h_b."""
+
+    kind: str  # "1" (h = 1), "band", "range_i", "range_j", "mutual"
+    basis: tuple[Mono, ...]
+    mult: dict
+
+
+@dataclass(frozen=True)
+class EdgeProblem:
+    """The identity of one edge: ``target`` = −f̃ − t_e (exact), the blocks, the variable count."""
+
+    nv: int
+    target: dict
+    blocks: tuple[Block, ...]
+    t: flint.fmpq
+
+
+def edge_problem(S, tau, dist, neighbours, delta, band, margin, mutual=()) -> EdgeProblem:
+    """The identity for edge e at gains ``S`` = (γ_ij, γ_ji) (summed exactly) and ``neighbours``
+    (:class:`~hybridform.certification.solvers._interval.Neighbour`), claimed margin
+    ``margin`` (``None``: t = 0, the target −f̃ itself); ``mutual`` = pairs (c, d) of
+    neighbour positions in ``neighbours`` that are a formation pair (in range of each other)."""
+    K = len(neighbours)
+    nv = 1 + 2 * K
+    dq = q(delta)
+    D = lambda x: q(x) / dq  # noqa: E731  (exact Δ/δ)
+    r = _var(nv, 0)
+    rlo = (dq - q(band)) / dq
+    one = _c(nv, 1)
+    # −f̃ = S·8τ(r² − D²) r + Σ γ_ik 8τ_ik (‖y‖² − D_ik²) y_1 + Σ γ_jk 8τ_jk (‖y − (r,0)‖² − D_jk²)(r − y_1)
+    Sq = sum((q(v) for v in S), flint.fmpq(0)) if isinstance(S, tuple) else q(S)  # a float sum would round
+    negf = _mul(_c(nv, Sq * 8 * q(tau)), _mul(_add(_mul(r, r), _c(nv, -D(dist) ** 2)), r))
+    g_band = _mul(_add(r, _c(nv, -rlo)), _add(one, r, -1))
+    blocks = [Block("1", _basis(nv, [0], 2), one), Block("band", _basis(nv, [0], 1), g_band)]
+    ys = []
+    for k, nb in enumerate(neighbours):
+        y1, y2 = _var(nv, 1 + 2 * k), _var(nv, 2 + 2 * k)
+        ys.append((y1, y2))
+        dx = _add(r, y1, -1)
+        if nb.gi is not None and nb.gi != 0.0:
+            s = _mul(_c(nv, 8 * q(nb.ti)), _add(_add(_mul(y1, y1), _mul(y2, y2)), _c(nv, -D(nb.di) ** 2)))
+            negf = _add(negf, _mul(_c(nv, nb.gi), _mul(s, y1)))
+        if nb.gj is not None and nb.gj != 0.0:
+            s = _mul(_c(nv, 8 * q(nb.tj)), _add(_add(_mul(dx, dx), _mul(y2, y2)), _c(nv, -D(nb.dj) ** 2)))
+            negf = _add(negf, _mul(_c(nv, nb.gj), _mul(s, dx)))
+        idx = [0, 1 + 2 * k, 2 + 2 * k]
+        blocks.append(Block("1", _basis(nv, idx, 2), one))
+        blocks.append(Block("band", _basis(nv, idx, 1), g_band))
+        if nb.gi is not None:
+            blocks.append(Block("range_i", _basis(nv, idx, 1), _add(one, _add(_mul(y1, y1), _mul(y2, y2)), -1)))
+        if nb.gj is not None:
+            blocks.append(Block("range_j", _basis(nv, idx, 1), _add(one, _add(_mul(dx, dx), _mul(y2, y2)), -1)))
+    for c, d in mutual:
+        (a1, a2), (b1, b2) = ys[c], ys[d]
+        u, w = _add(a1, b1, -1), _add(a2, b2, -1)
+        idx = [0, 1 + 2 * c, 2 + 2 * c, 1 + 2 * d, 2 + 2 * d]
+        blocks.append(Block("1", _basis(nv, idx, 2), one))
+        blocks.append(Block("mutual", _basis(nv, idx, 1), _add(one, _add(_mul(u, u), _mul(w, w)), -1)))
+    t = flint.fmpq(0)
+    if margin is not None:
+        t = q(margin) * 8 * q(tau) * (rlo * rlo - D(dist) ** 2) * rlo
+    return EdgeProblem(nv, _add(negf, _c(nv, t), -1), tuple(blocks), t)
+
+
+def malformed(data, graph) -> str | None:
+    """Why a stored proof (``exact_proof`` of a certificate file) does not have the shape of
+    one for ``graph``'s edges, or None. The numbers themselves are decided by :func:`check`."""
+    if not isinstance(data, dict) or set(data) != {"method", "bits", "edges"}:
+        return 'expected an object {"method", "bits", "edges"}'
+    if data["method"] != "putinar-sos-rational":
+        return f"method {data['method']!r} is not 'putinar-sos-rational'"
+    if not isinstance(data["bits"], int) or isinstance(data["bits"], bool) or not 0 <= data["bits"] <= 200:
+        return f"bits {data['bits']!r} is not an integer in 0..200"
+    edges = data["edges"]
+    if not isinstance(edges, list) or len(edges) != graph.E:
+        return f"expected one entry per pair ({graph.E})"
+    for n, (ent, (i, j)) in enumerate(zip(edges, graph.edges), start=1):
+        if not isinstance(ent, dict) or set(ent) != {"pair", "mutual", "blocks"} or ent["pair"] != [i + 1, j + 1] \
+                or not isinstance(ent["mutual"], bool):
+            return f"edges[{n}]: expected {{\"pair\": [{i + 1}, {j + 1}], \"mutual\": true|false, \"blocks\": ...}}"
+        bl = ent["blocks"]
+        if not isinstance(bl, list) or not all(isinstance(b, list) and all(isinstance(v, int) and not isinstance(v, bool)
+                                                                          for v in b) for b in bl):
+            return f"edges[{n}].blocks: expected lists of integers"
+    return None
+
+
+def _feeds(p: EdgeProblem):
+    """Per block: {(a, c): {monomial: coefficient}} of ``m_a m_c h_b`` (ordered pairs)."""
+    out = []
+    for b in p.blocks:
+        f = {}
+        for a, c in itertools.product(range(len(b.basis)), repeat=2):
+            base = tuple(x + y for x, y in zip(b.basis[a], b.basis[c]))
+            f[(a, c)] = {tuple(x + y for x, y in zip(base, ge)): gv for ge, gv in b.mult.items()}
+        out.append(f)
+    return out
+
+
+def _residual(p: EdgeProblem, Xs, feeds) -> dict:
+    """Nonzero coefficients of ``target − Σ_b m_bᵀ X_b m_b h_b`` (exact, accumulated in place)."""
+    out = dict(p.target)
+    zero = flint.fmpq(0)
+    for X, f in zip(Xs, feeds):
+        for (a, c), poly in f.items():
+            x = X[a][c]
+            if x == 0:
+                continue
+            for m, v in poly.items():
+                out[m] = out.get(m, zero) - x * v
+    return {m: v for m, v in out.items() if v != 0}
+
+
+def _unpack(ints, n: int, bits: int):
+    """Upper triangle (row-major) of integers → symmetric n×n list of fmpq."""
+    X = [[flint.fmpq(0)] * n for _ in range(n)]
+    scale = flint.fmpz(2) ** bits
+    it = iter(ints)
+    for a in range(n):
+        for c in range(a, n):
+            X[a][c] = X[c][a] = flint.fmpq(int(next(it)), scale)
+    return X
+
+
+def check(p: EdgeProblem, blocks_ints, bits: int = BITS) -> tuple[bool, str]:
+    """Decide a stored proof exactly (see the module docstring): ``(proved, how)``."""
+    if len(blocks_ints) != len(p.blocks):
+        return False, f"{len(blocks_ints)} Gram blocks stored, the identity has {len(p.blocks)}"
+    Xs = []
+    for n_b, (b, ints) in enumerate(zip(p.blocks, blocks_ints)):
+        n = len(b.basis)
+        if len(ints) != n * (n + 1) // 2:
+            return False, f"Gram block {n_b + 1}: {len(ints)} entries stored, a {n}x{n} block has {n * (n + 1) // 2}"
+        Xs.append(_unpack(ints, n, bits))
+    feeds = _feeds(p)
+    resid = _residual(p, Xs, feeds)
+    # Peyrl–Parrilo: in a block with h = 1 the entry (a, c) feeds monomial m_a m_c alone
+    who: dict = {}
+    for nb, (b, f) in enumerate(zip(p.blocks, feeds)):
+        if b.kind == "1":
+            for (a, c), poly in f.items():
+                (mono,) = poly
+                who.setdefault(mono, []).append((nb, a, c))
+    for mono, val in resid.items():
+        ent = who.get(mono)
+        if not ent:
+            return False, f"the identity's residual has monomial {mono}, which no h = 1 block can absorb"
+        share = val / len(ent)
+        for nb, a, c in ent:
+            Xs[nb][a][c] += share
+    if _residual(p, Xs, feeds):
+        return False, "the identity does not hold after the projection"
+    for nb, X in enumerate(Xs):
+        ok, how = _ldl_psd([row[:] for row in X])
+        if not ok:
+            return False, f"Gram block {nb + 1} ({p.blocks[nb].kind}, {len(X)}x{len(X)}) is not PSD: {how}"
+    return True, f"identity exact, {len(Xs)} Gram blocks PSD by LDL^T over the rationals"
+
+
+# -- the float side: candidates only ------------------------------------------------------
+def _program(p: EdgeProblem, free_t: bool):
+    """Conic data for Clarabel (:func:`~hybridform.certification.solvers._conic.solve_conic`):
+    x = [svec Y_1, ..., svec Y_B, s] with s = λ (``X_b = Y_b + λI``, max λ ≤ 1) or s = t
+    (``X_b = Y_b``, max t); one equality row per monomial of the identity."""
+    feeds = _feeds(p)
+    monos: dict = {(0,) * p.nv: 0}
+
+    def row(m):
+        if m not in monos:
+            monos[m] = len(monos)
+        return monos[m]
+
+    r2 = 2.0 ** -0.5
+    rows, cols, vals, offs = [], [], [], []
+    off = 0
+    lam_col: dict[int, float] = {}
+    for b, f in zip(p.blocks, feeds):
+        n = len(b.basis)
+        offs.append((off, n))
+        for (a, c), poly in f.items():
+            lo, hi = min(a, c), max(a, c)
+            col = off + hi * (hi + 1) // 2 + lo  # Clarabel's svec: upper triangle column by column
+            w = 1.0 if a == c else r2  # Y_ac = svec_ac/√2 off the diagonal, fed once per ordered pair
+            for m, v in poly.items():
+                rows.append(row(m))
+                cols.append(col)
+                vals.append(w * to_float(v))
+                if a == c and not free_t:
+                    lam_col[row(m)] = lam_col.get(row(m), 0.0) + to_float(v)
+        off += n * (n + 1) // 2
+    for m in p.target:
+        row(m)
+    ns = off
+    if free_t:
+        rows.append(0)
+        cols.append(ns)
+        vals.append(1.0)
+    else:
+        for rr, v in lam_col.items():
+            rows.append(rr)
+            cols.append(ns)
+            vals.append(v)
+    nm = len(monos)
+    A_eq = sp.csc_matrix((vals, (rows, cols)), shape=(nm, ns + 1))
+    target = np.zeros(nm)
+    for m, v in p.target.items():
+        target[monos[m]] = to_float(v)
+    # PSD cones: s = x_svec (A = −I, b = 0); λ ≤ 1 as a nonnegative slack
+    A_psd = -sp.eye(ns, ns + 1, format="csc")
+    parts, b, cones = [A_eq], [target], [("zero", nm)]
+    if not free_t:
+        parts.append(sp.csc_matrix(([1.0], ([0], [ns])), shape=(1, ns + 1)))
+        b.append(np.ones(1))
+        cones.append(("nonneg", 1))
+    parts.append(A_psd)
+    b.append(np.zeros(ns))
+    cones += [("psd", n) for _, n in offs]
+    q = np.zeros(ns + 1)
+    q[ns] = -1.0
+    return q, sp.vstack(parts, format="csc"), np.concatenate(b), cones, offs
+
+
+def _solve(p: EdgeProblem, free_t: bool):
+    cost, A, b, cones, offs = _program(p, free_t)
+    res = solve_conic(cost, A, b, cones)
+    if res.status != OPTIMAL or res.x is None:
+        return None, offs
+    return res.x, offs
+
+
+def max_t(p: EdgeProblem) -> float | None:
+    """Largest t with −f̃ − t = SOS in these bases (solver value, ``p`` built with margin None)."""
+    x, _ = _solve(p, True)
+    return None if x is None else float(x[-1])
+
+
+def find(p: EdgeProblem, bits: int = BITS) -> tuple[list[list[int]] | None, float | None]:
+    """Rounded Gram matrices for ``p`` (upper triangles as integers ×2^-bits) and the
+    solver's smallest eigenvalue λ; ``(None, λ)`` when λ ≤ 0 or the status is not optimal."""
+    x, offs = _solve(p, False)
+    if x is None:
+        return None, None
+    lv = float(x[-1])
+    if lv <= 0:
+        return None, lv
+    out = []
+    for off, n in offs:
+        Y = np.zeros((n, n))
+        for c in range(n):
+            for r in range(c + 1):
+                v = x[off + c * (c + 1) // 2 + r]
+                Y[r, c] = Y[c, r] = v if r == c else v * 2.0 ** -0.5
+        X = Y + lv * np.eye(n)
+        iu = np.triu_indices(n)
+        out.append([int(v) for v in np.rint(X[iu] * 2.0 ** bits)])
+    return out, lv
