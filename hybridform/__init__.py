@@ -7,9 +7,10 @@ stages before it::
     (TOML → spec, rules,   (CasADi      (automaton,         (certified    (pages,      (prints,
      geometry; plain data)  functions)   compiled C)         gains)        provenance)  exit codes)
 
-The public API is re-exported here. Names from the stages that need CasADi, cvxpy or
-matplotlib are loaded on first use, so ``import hybridform`` (and ``hybridform check``)
-stays light: :func:`load`, :func:`validate` and the model types are plain Python and numpy.
+The public API is re-exported here, every name loaded on first use (PEP 562), so
+``import hybridform`` (and ``hybridform --version``) imports nothing but the errors, and
+``hybridform check`` only the model stage: :func:`load`, :func:`validate` and the model
+types are plain Python and numpy.
 
 Stable names: :func:`load`, :func:`loads`, :func:`validate`, :func:`simulate` →
 :class:`Trajectory`, :func:`sweep`, :func:`run_sample`, :func:`perturb`, :func:`certify` →
@@ -29,28 +30,14 @@ from hybridform.errors import (
     ReportError,
     SimulationError,
 )
-from hybridform.model import (
-    Avoidance,
-    CertifyOptions,
-    Dynamics,
-    Formation,
-    Goal,
-    InputLaw,
-    Model,
-    Obstacle,
-    Sensing,
-    Simulation,
-    Switching,
-    Team,
-    load,
-    loads,
-    validate,
-)
 
 __version__ = "0.1.0"
 
 # name → the stage that defines it; imported on first access (PEP 562)
+_MODEL_NAMES = ("Avoidance", "CertifyOptions", "Dynamics", "Formation", "Goal", "InputLaw", "Model", "Obstacle",
+                "Sensing", "Simulation", "Switching", "Team", "load", "loads", "validate")
 _LAZY = {
+    **dict.fromkeys(_MODEL_NAMES, "hybridform.model"),
     "simulate": "hybridform.simulation",
     "sweep": "hybridform.simulation",
     "run_sample": "hybridform.simulation",

@@ -1,5 +1,5 @@
 """``python -m hybridform`` — the same as the ``hybridform`` console script."""
 
-from hybridform.cli._program import main
+from hybridform.cli import main
 
 raise SystemExit(main())

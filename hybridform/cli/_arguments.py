@@ -8,6 +8,7 @@ load CasADi, cvxpy or matplotlib.
 from __future__ import annotations
 
 import argparse
+import textwrap
 
 from hybridform import __version__
 from hybridform.cli._common import ExitCode
@@ -24,11 +25,47 @@ class _Parser(argparse.ArgumentParser):
         self.exit(ExitCode.INVALID_INPUT, f"{self.prog}: error: {message} (see --help)\n")
 
 
+_FORMAT = argparse.RawDescriptionHelpFormatter
+
+_COMMON_CODES = ("2 invalid input (a model, option or path; one line naming it and the fix), 3 internal error "
+                 "(a bug; HYBRIDFORM_DEBUG=1 shows the traceback), 130 interrupted")
+
+_TOP = """\
+Model, simulate and certify switching robot formations.
+
+Run `hybridform VERB --help` for a verb's options, exit codes and examples; README.md
+describes the model file, the Python API and every output.
+
+environment:
+  HYBRIDFORM_CACHE   directory of compiled simulator libraries (default ~/.cache/hybridform);
+                     the first run of a model structure compiles one (seconds), later runs reuse it
+  HYBRIDFORM_DEBUG   set to 1 for the traceback of an internal error
+
+exit codes:
+""" + textwrap.fill(f"0 success, 1 not certified (certify), 4-7 a simulation that did not end as the model intends "
+                   f"(simulate), {_COMMON_CODES}", 88, initial_indent="  ", subsequent_indent="  ")
+
+
+def _fill(text: str) -> str:
+    return textwrap.fill(text, 88)
+
+
+def _epilog(codes: str, *examples: str) -> str:
+    lines = ["exit codes:", *textwrap.wrap(f"{codes}, {_COMMON_CODES}", 88, initial_indent="  ",
+                                           subsequent_indent="  "), "", "examples:"]
+    return "\n".join(lines + [f"  {e}" for e in examples])
+
+
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="hybridform", description="Model, simulate and certify switching robot formations.")
-    p.add_argument("--version", action="version", version=f"hybridform {__version__}")
-    sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser)
-    c = sub.add_parser("check", help="validate a model file and summarise it")
+    p = _Parser(prog="hybridform", description=_TOP, formatter_class=_FORMAT)
+    p.add_argument("-V", "--version", action="version", version=f"hybridform {__version__}")
+    sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser, metavar="VERB")
+    c = sub.add_parser("check", help="validate a model file and summarise it", formatter_class=_FORMAT,
+                       description=_fill("Validate MODEL (every problem at once, with the file, the field and the fix) and "
+                                   "summarise it: formations, realisability, rigidity, guards, warnings. Fast: no "
+                                   "simulation, no compiler."),
+                       epilog=_epilog("0 valid (warnings do not change it)",
+                                      "hybridform check models/fig5_line_triangle.toml"))
     c.add_argument("model", help="model file (TOML)")
     c.set_defaults(verb_module=None)
     _simulate(sub)
@@ -38,11 +75,22 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _simulate(sub) -> None:
-    p = sub.add_parser("simulate", help="simulate a model (event-exact formation switching)")
+    p = sub.add_parser("simulate", help="simulate a model (event-exact formation switching)", formatter_class=_FORMAT,
+                       description=_fill("Simulate MODEL with every formation switch located exactly; print the "
+                                   "termination and the switches. The first run of a model structure compiles "
+                                   "its simulator (seconds, announced on stderr, cached in $HYBRIDFORM_CACHE)."),
+                       epilog=_epilog("0 the run ended as the model intends (goal reached, final time, at rest), "
+                                      "4 collision, 5 chattering, 6 integration_failure, 7 step_limit (the termination keys of the JSON) "
+                                      "(the JSON is written in every case)",
+                                      "hybridform simulate models/fig5_line_triangle.toml --json out.json",
+                                      "hybridform simulate models/fig1_triangle.toml --t-final 5 --json - | jq "
+                                      ".termination"))
     p.add_argument("model", help="model file (TOML)")
     p.add_argument("--t-final", type=float, default=None, metavar="T",
                    help="horizon [s] (default: simulation.t_final of the model)")
-    p.add_argument("--json", default=None, metavar="OUT", help="write the trajectory as JSON to OUT")
+    p.add_argument("--json", default=None, metavar="OUT",
+                   help="write the trajectory as JSON to OUT (atomically; - for stdout, the summary then goes to "
+                        "stderr)")
     p.add_argument("--no-samples", action="store_true", help="JSON without the sampled states (events only)")
     p.add_argument("--report", default=None, metavar="DIR",
                    help="also write the run's report to DIR (as `hybridform report MODEL --out DIR`)")
@@ -51,12 +99,22 @@ def _simulate(sub) -> None:
 
 def _certify(sub) -> None:
     c = sub.add_parser("certify", help="certify directed gains under limited sensing (Sec. 5)",
-                       description="Certify, or refute with a counterexample, the directed gains of one formation "
-                                   "under limited sensing. Exit 0 certified, 1 not certified, 2 invalid input.")
-    c.add_argument("model", help="model file (TOML)")
-    c.add_argument("--formation", help="formation name (default: the only one, if the model has one)")
-    c.add_argument("--level", choices=LEVELS, help="which inequality to certify")
-    c.add_argument("--json", metavar="OUT", help="write the certificate as JSON (atomically)")
+                       formatter_class=_FORMAT,
+                       usage="hybridform certify [-h] MODEL --level {" + ",".join(LEVELS) + "} [--formation NAME] "
+                             "[--json OUT] [options]\n       hybridform certify [-h] MODEL --verify CERT",
+                       description=_fill("Certify, or refute with a counterexample, the directed gains of one formation "
+                                   "under limited sensing; or (--verify) re-check a saved certificate against "
+                                   "MODEL without a solver, printing the verdict first."),
+                       epilog=_epilog("0 certified (--verify: the certificate re-checks as certified), 1 not "
+                                      "certified (--verify: it does not re-check, or its verdict is negative)",
+                                      "hybridform certify models/chain3_limited_range.toml --level band --json "
+                                      "cert.json",
+                                      "hybridform certify models/chain3_limited_range.toml --verify cert.json"))
+    c.add_argument("model", metavar="MODEL", help="model file (TOML)")
+    c.add_argument("--formation", metavar="NAME", help="formation name (default: the only one, if the model has one)")
+    c.add_argument("--level", choices=LEVELS,
+                   help="which inequality to certify (required, unless --verify)")
+    c.add_argument("--json", metavar="OUT", help="write the certificate as JSON (atomically; - for stdout)")
     c.add_argument("--at", nargs="+", type=float, metavar="X",
                    help="pointwise level: positions x1 y1 x2 y2 ... (default: the model's initial positions)")
     c.add_argument("--no-sos", action="store_true", help="band level: skip the SOS re-check")
@@ -70,9 +128,16 @@ def _certify(sub) -> None:
 
 def _report(sub) -> None:
     p = sub.add_parser("report", help="simulate a model and write an HTML/Markdown/JSON report",
-                       description="Simulate MODEL and write DIR/index.html (self-contained), DIR/report.md, "
+                       formatter_class=_FORMAT,
+                       description=_fill("Simulate MODEL and write DIR/index.html (self-contained), DIR/report.md, "
                                    "DIR/events.json and DIR/figures/. DIR is replaced atomically, and only if it "
-                                   "is empty or an earlier report.")
+                                   "is empty or an earlier report holding only its own files. Progress on stderr "
+                                   "names each stage; the last line on stdout is the path of index.html."),
+                       epilog=_epilog("0 the report was written (whatever the run's termination, which the report "
+                                      "shows)",
+                                      "hybridform report models/fig5_line_triangle.toml --out out/fig5",
+                                      "hybridform report models/chain3_limited_range.toml --out out/chain --certify "
+                                      "band"))
     p.add_argument("model", help="model file (TOML)")
     p.add_argument("--out", required=True, metavar="DIR", help="report directory")
     p.add_argument("--t-final", type=float, default=None, metavar="T",

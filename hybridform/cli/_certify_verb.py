@@ -10,13 +10,16 @@ Exit 0 certified (or: the saved certificate re-checks as certified), 1 not certi
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sys
 
 import numpy as np
 
 from hybridform.certification import certify, verify_certificate
 from hybridform.cli._arguments import LEVELS
 from hybridform.cli._common import ExitCode, StageProgress, load_model
+from hybridform.cli._output import STDOUT, check_output_file, write_output_file
 from hybridform.errors import CertificationError
 
 __all__ = ["run"]
@@ -27,14 +30,18 @@ PROGRESS_AFTER_S = 2.0
 
 def run(args) -> ExitCode:
     """``hybridform certify``: certify (or refute) one formation's gains, or re-check a saved certificate."""
+    if args.json:
+        check_output_file(args.json)  # before certifying: a bad path fails at once
+    stdout = sys.stdout
     progress = StageProgress(after=PROGRESS_AFTER_S)
     try:
-        return _run(args, progress)
+        with contextlib.redirect_stdout(sys.stderr) if args.json == STDOUT else contextlib.nullcontext():
+            return _run(args, progress, stdout)
     finally:
         progress.done()
 
 
-def _run(args, progress) -> ExitCode:
+def _run(args, progress, stdout) -> ExitCode:
     model = load_model(args.model)
     if args.verify:
         try:
@@ -81,8 +88,9 @@ def _run(args, progress) -> ExitCode:
     progress.done()
     _print(cert)
     if args.json:
-        cert.write_json(args.json)
-        print(f"certificate written to {args.json}")
+        write_output_file(args.json, json.dumps(cert.to_json(), indent=2, allow_nan=False) + "\n", stdout=stdout)
+        if args.json != STDOUT:
+            print(f"certificate written to {args.json}")
     return ExitCode.OK if cert.certified else ExitCode.NOT_CERTIFIED
 
 
@@ -97,7 +105,9 @@ def _print(c) -> None:
         shown = ", ".join(f"g{i + 1}{k + 1}={g:.4g}" for i, k, g in c.gains[:12])
         print(f"  gains (robot,neighbour): {shown}{' ...' if len(c.gains) > 12 else ''}")
     for ch in c.checks:
-        mark = {True: "ok", False: "FAIL", None: "--"}[ch.passed]
+        # FAIL only for a failed condition of a negative verdict; in a certified claim a
+        # False entry is a diagnostic (e.g. the sublevel test of another level)
+        mark = "ok" if ch.passed else "FAIL" if ch.passed is False and not c.certified else "info"
         val = "" if ch.value is None else f" = {ch.value:.6g}"
         print(f"  [{mark}] {ch.name}{val}: {ch.detail}")
     if c.counterexample is not None:

@@ -12,7 +12,7 @@ import time
 
 from hybridform.model import Model, load
 
-__all__ = ["ExitCode", "DEBUG_ENV", "load_model", "progress_printer", "SimulationProgress", "StageProgress"]
+__all__ = ["ExitCode", "TERMINATION_EXIT", "DEBUG_ENV", "load_model", "progress_printer", "SimulationProgress", "StageProgress"]
 
 DEBUG_ENV = "HYBRIDFORM_DEBUG"
 
@@ -28,10 +28,24 @@ class ExitCode(enum.IntEnum):
     """Invalid input: a model, an option or a file the user gave (a ``HybridformError``)."""
     INTERNAL_ERROR = 3
     """An unexpected exception inside hybridform: a bug, never an answer."""
+    COLLISION = 4
+    """``simulate``: the run stopped at a collision (a body overlaps an obstacle or a robot)."""
+    CHATTERING = 5
+    """``simulate``: the run stopped on chattering (a burst of switches within the chatter window)."""
+    INTEGRATION_FAILURE = 6
+    """``simulate``: the integrator failed (step size underflow, non-finite state)."""
+    STEP_LIMIT = 7
+    """``simulate``: the step or event limit was reached before the run ended."""
     INTERRUPTED = 130
     """Interrupted (Ctrl-C), as shells report SIGINT."""
     BROKEN_PIPE = 141
     """The reader of the output went away (``| head``), as shells report SIGPIPE."""
+
+
+TERMINATION_EXIT = {"collision": ExitCode.COLLISION, "chattering": ExitCode.CHATTERING,
+                    "integration_failure": ExitCode.INTEGRATION_FAILURE, "step_limit": ExitCode.STEP_LIMIT}
+"""``simulate``'s exit code by :attr:`Termination.key`; the ends the model intends (``goal_reached``,
+``final_time``, ``converged``) exit 0."""
 
 
 def load_model(path: str) -> Model:

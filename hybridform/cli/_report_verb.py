@@ -14,6 +14,7 @@ from pathlib import Path
 
 import hybridform
 from hybridform.cli._common import ExitCode, SimulationProgress, load_model, progress_printer
+from hybridform.cli._output import check_cache
 from hybridform.errors import HybridformError, ReportError
 from hybridform.reporting import check_target, write_report
 
@@ -77,6 +78,7 @@ def run(args) -> ExitCode:
             _recheck(model, path, r)
         certificate = read[0] if len(read) == 1 else [c for r in read for c in (r if isinstance(r, list) else [r])]
     check_target(Path(args.out))  # before any work: a bad --out fails at once
+    check_cache()
     if args.certify:
         if not args.quiet:
             print(f"certifying {model.name} ...", file=sys.stderr, flush=True)

@@ -1,47 +1,29 @@
 """``hybridform simulate MODEL [--t-final T] [--json OUT]`` (parser in :mod:`hybridform.cli._arguments`).
 
-Prints a summary (termination, switches) on stdout and, for runs longer than a second of
-wall time, a progress line on stderr. ``--json OUT`` writes :meth:`Trajectory.to_json`
-atomically (a temporary file in the same directory, then ``os.replace``). Invalid input
-raises :class:`~hybridform.errors.HybridformError` subclasses, which the CLI maps to exit 2
-(:class:`hybridform.cli.ExitCode`).
+Prints a summary (termination, switches) on stdout (on stderr with ``--json -``, which
+puts the JSON on stdout) and, for runs longer than a second of wall time, a progress line
+on stderr. ``--json OUT`` writes :meth:`Trajectory.to_json` through
+:func:`hybridform.cli._output.write_output_file` (checked before simulating; atomic).
+Exit 0 when the run ended as the model intends (goal reached, final time, converged);
+collision 4, chattering 5, integration failure 6, step or event limit 7
+(:data:`hybridform.cli._common.TERMINATION_EXIT`). Invalid input raises
+:class:`~hybridform.errors.HybridformError` subclasses, which the CLI maps to exit 2.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
-import os
-import tempfile
+import sys
 from pathlib import Path
 
-from hybridform.cli._common import ExitCode, SimulationProgress, load_model, progress_printer
+from hybridform.cli._common import TERMINATION_EXIT, ExitCode, SimulationProgress, load_model, progress_printer
+from hybridform.cli._output import STDOUT, check_cache, check_output_file, write_output_file
 from hybridform.errors import SimulationError
 from hybridform.reporting import check_target, write_report
 from hybridform.simulation import simulate
 
 __all__ = ["run"]
-
-
-def _check_json_target(path: str) -> str:
-    d = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(d):
-        raise SimulationError(f"--json {path}: directory {d} does not exist; create it or choose another path")
-    if os.path.isdir(path):
-        raise SimulationError(f"--json {path}: is a directory; give a file name, e.g. {os.path.join(path, 'run.json')}")
-    return d
-
-
-def _write_atomic(path: str, text: str) -> None:
-    d = _check_json_target(path)
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".hybridform-", suffix=".json.tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def run(args) -> ExitCode:
@@ -50,9 +32,16 @@ def run(args) -> ExitCode:
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         raise SimulationError(f"--t-final {args.t_final!r}: must be a positive number of seconds, e.g. --t-final 30")
     if args.json:
-        _check_json_target(args.json)  # before simulating: a bad path fails at once
+        check_output_file(args.json)  # before simulating: a bad path fails at once
     if args.report:
         check_target(Path(args.report))
+    check_cache()
+    stdout = sys.stdout
+    with contextlib.redirect_stdout(sys.stderr) if args.json == STDOUT else contextlib.nullcontext():
+        return _simulate(args, model, stdout)
+
+
+def _simulate(args, model, stdout) -> ExitCode:
     prog = SimulationProgress()
     try:
         traj = simulate(model, t_final=args.t_final, progress=prog)
@@ -66,9 +55,14 @@ def run(args) -> ExitCode:
     for e in traj.events:
         print(f"    t = {e.t:.9f} s  {e.source} -> {e.target}" + (f"  [{e.cause}]" if e.cause else ""))
     if args.json:
-        _write_atomic(args.json, traj.to_json(samples=not args.no_samples))
-        print(f"  wrote {args.json}")
+        write_output_file(args.json, traj.to_json(samples=not args.no_samples), stdout=stdout)
+        if args.json != STDOUT:
+            print(f"  wrote {args.json}")
     if args.report:
         index = write_report(model, traj, args.report, progress=progress_printer())
         print(f"  wrote {index}")
-    return ExitCode.OK
+    code = TERMINATION_EXIT.get(traj.termination.key, ExitCode.OK)
+    if code != ExitCode.OK:
+        print(f"  exit {int(code)}: the run ended by {traj.termination.key}, not as the model intends "
+              "(goal or final time)", file=sys.stderr)
+    return code

@@ -200,8 +200,22 @@ def _is_report_dir(path: Path) -> bool:
         return False
 
 
+def _foreign_files(out: Path) -> list[str]:
+    """Files under an earlier report ``out`` that its ``manifest.json`` does not list (the
+    user's own notes, a copied figure): replacing the report would delete them."""
+    try:
+        with open(out / "manifest.json", encoding="utf-8") as fh:
+            listed = set(json.load(fh).get("files", {})) | {"manifest.json"}
+    except (OSError, ValueError, AttributeError):
+        return []
+    return sorted(p.relative_to(out).as_posix() for p in out.rglob("*")
+                  if not p.is_dir() and p.relative_to(out).as_posix() not in listed)
+
+
 def check_target(out: Path) -> None:
-    """Raise ReportError unless ``out`` may receive a report (absent, empty, or an earlier report)."""
+    """Raise ReportError unless ``out`` may receive a report: absent, empty, or an earlier
+    report holding only the files its ``manifest.json`` lists (anything else there would be
+    deleted by the replacement, so it is refused and named)."""
     if out.is_symlink():
         raise ReportError(f"{out}: is a symbolic link; pass the directory it points to ({os.path.realpath(out)}) "
                           f"or another --out (a link would be replaced, not followed)")
@@ -211,6 +225,22 @@ def check_target(out: Path) -> None:
         if any(out.iterdir()) and not _is_report_dir(out):
             raise ReportError(f"{out}: exists, is not empty and is not a hybridform report (no manifest.json "
                               f"of ours); refusing to replace it — choose a new or empty --out directory")
+        foreign = _foreign_files(out) if out.is_dir() else []
+        if foreign:
+            shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5:,} more" if len(foreign) > 5 else "")
+            raise ReportError(f"{out}: an earlier report that also holds files it did not write ({shown}); "
+                              f"replacing it would delete them — move them out or choose another --out")
+    parent = Path(os.path.abspath(out)).parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ReportError(f"{out}: {parent} is not a directory; choose another --out")
+    try:  # the report is built next to out, then renamed: the parent must take new files
+        fd, probe = tempfile.mkstemp(prefix=f".{out.name}.probe-", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ReportError(f"{out}: cannot write in {parent} ({exc.strerror or exc}); choose another --out") from None
 
 
 def _umask() -> int:

@@ -133,7 +133,7 @@ def summarize(model: Model, traj, *, seed: int | None = None, wall_seconds: floa
     """Reduce a :class:`~hybridform.Trajectory` of ``model`` to a :class:`Summary`."""
     return Summary(
         seed=seed, initial_mode=traj.mode_names[int(traj.modes[0])] if len(traj.modes) else "",
-        termination=traj.termination.name, t_end=float(traj.t[-1]) if len(traj.t) else 0.0,
+        termination=traj.termination.key, t_end=float(traj.t[-1]) if len(traj.t) else 0.0,
         switch_times=tuple(float(e.t) for e in traj.events),
         switches=tuple((e.source, e.target) for e in traj.events),
         min_clearance=_min_clearance(model, traj), wall_seconds=wall_seconds, compile_seconds=0.0,
