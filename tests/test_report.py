@@ -267,8 +267,12 @@ def test_replaces_previous_report_but_not_foreign_directories(run, stub_figures,
     out = tmp_path / "rep"
     write_report(model, traj, out, figure_formats=SVG)
     (out / "stale.txt").write_text("from an older report")
+    with pytest.raises(ReportError, match=r"files it did not write \(stale.txt\)"):  # never deleted silently
+        write_report(model, traj, out, figure_formats=SVG)
+    assert (out / "stale.txt").read_text() == "from an older report" and used == []
+    (out / "stale.txt").unlink()
     write_report(model, traj, out, figure_formats=SVG)
-    assert used == [1] and not (out / "stale.txt").exists() and (out / "index.html").is_file()
+    assert used == [1] and (out / "index.html").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
 
     foreign = tmp_path / "home"
@@ -457,7 +461,7 @@ def test_provenance(tmp_path):
     prov = collect(model)
     assert prov.model_sha256 == hashlib.sha256(src.read_bytes()).hexdigest()
     params = dict(prov.parameters)
-    assert params["formations[triangle].gain"] == json.dumps(model.formation("triangle").gain)
+    assert params["formations.triangle.gain"] == json.dumps(model.formation("triangle").gain)
     assert params["team.robots"] == "3"
     assert params["team.law"] == '"offset"' and "obstacles[5].center" in params
     assert dict(prov.packages)["numpy"] == np.__version__

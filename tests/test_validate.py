@@ -175,7 +175,6 @@ INCONSISTENT = [
     ("short-initial-row", _team(initial=((0.0, 0.0, 0.0), (1.0, 0.0), (0.0, 1.0, 0.0))), "team.initial[2]",
      "expected 3 numbers, got 2"),
     ("string-gain", _formation(gain="0.1"), "formations.triangle.gain", "expected a number"),
-    ("string-law", _team(law="paper"), "team.law", "got the string 'paper'"),
     ("law-typo", _team(law="papr"), "team.law", "unknown value 'papr'"),
     ("no-formations", _with(formations=()), "formations", "no formation declared"),
     ("zero-robots", _team(robots=0), "team.robots", "must be > 0"),

@@ -15,7 +15,10 @@ Conventions
   Δ_ik²)²`` is *one* term per unordered pair, so ``V_j = Σ_pairs W_ik`` equals the
   paper's double sum ``Σ_i Σ_{k≠i} τ_ik (…)²`` (the README's conventions).
 
-Constructing these objects from Python does not validate them; use
+Constructing these objects from Python coerces containers (lists, numpy arrays → tuples,
+numpy scalars → Python numbers) and enum spellings (``dynamics="unicycle"`` →
+:attr:`Dynamics.UNICYCLE`) but does not validate anything (an unknown spelling is left for
+validation to report); use
 :func:`hybridform.validate` to get every problem at once. It applies the rules of
 :mod:`hybridform.model._rules`, the same ones the loader applies to what it read from a file.
 """
@@ -24,7 +27,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 __all__ = [
     "Dynamics",
@@ -41,6 +44,35 @@ __all__ = [
     "CertifyOptions",
     "Model",
 ]
+
+
+def _freeze(value):
+    """Lists, tuples and numpy arrays → nested tuples; numpy scalars → Python numbers."""
+    if isinstance(value, str | bytes | enum.Enum) or value is None:
+        return value
+    if hasattr(value, "tolist") and callable(value.tolist):  # numpy arrays and scalars
+        value = value.tolist()
+    if isinstance(value, list | tuple):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _coerce(obj, enums: dict | None = None) -> None:
+    """Freeze every container field of the frozen dataclass ``obj`` and turn enum spellings
+    into members; a wrong spelling is left as given for :func:`hybridform.validate` to
+    report with the choices (with every other problem, at once)."""
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        cls = (enums or {}).get(f.name)
+        if cls is not None and isinstance(value, str):
+            try:
+                object.__setattr__(obj, f.name, cls(value))
+            except ValueError:
+                pass  # left as given: validate() reports it with the choices, with every other problem
+            continue
+        new = _freeze(value)
+        if new is not value:
+            object.__setattr__(obj, f.name, new)
 
 
 class Dynamics(enum.Enum):
@@ -109,6 +141,9 @@ class Team:
     control: str | None = None
     names: tuple[str, ...] = ()
 
+    def __post_init__(self):
+        _coerce(self, {"dynamics": Dynamics, "law": InputLaw})
+
     @property
     def state_dim(self) -> int:
         """Per-robot state dimension: 3 for unicycles, 2 for single integrators."""
@@ -160,6 +195,7 @@ class Formation:
     edges: str | None = None
 
     def __post_init__(self):
+        _coerce(self)
         if not self.weights:
             object.__setattr__(self, "weights", tuple(1.0 for _ in self.pairs))
 
@@ -183,6 +219,9 @@ class Goal:
     stop_radius: float = 0.5
     smoothing: float = 0.05
 
+    def __post_init__(self):
+        _coerce(self)
+
 
 @dataclass(frozen=True)
 class Obstacle:
@@ -190,6 +229,9 @@ class Obstacle:
 
     center: tuple[float, float]
     radius: float
+
+    def __post_init__(self):
+        _coerce(self)
 
 
 @dataclass(frozen=True)
@@ -213,6 +255,9 @@ class Avoidance:
     safety_distance: float = 0.8
     angles: tuple[float, ...] = tuple(2.0 * math.pi * m / 16 for m in range(16))
     rate: float | None = 20.0
+
+    def __post_init__(self):
+        _coerce(self)
 
 
 @dataclass(frozen=True)
@@ -258,6 +303,9 @@ class Switching:
     chatter_count: int = 6
     sliding: Sliding = Sliding.STOP
 
+    def __post_init__(self):
+        _coerce(self, {"sliding": Sliding})
+
 
 @dataclass(frozen=True)
 class Simulation:
@@ -289,6 +337,9 @@ class CertifyOptions:
     gain_bounds: tuple[float, float] = (0.05, 1.0)
     robot_gain_max: tuple[float, ...] | None = None
 
+    def __post_init__(self):
+        _coerce(self)
+
 
 @dataclass(frozen=True)
 class Model:
@@ -310,6 +361,11 @@ class Model:
     certify: CertifyOptions = field(default_factory=CertifyOptions)
     source: str | None = None
     """Path of the file the model was read from, if any (for messages and provenance)."""
+
+    def __post_init__(self):
+        _coerce(self)
+        if self.source is not None and not isinstance(self.source, str):
+            object.__setattr__(self, "source", str(self.source))
 
     def formation(self, name: str) -> Formation:
         """The formation called ``name``; raises ``KeyError`` listing the known names."""

@@ -19,6 +19,7 @@ import enum
 import hashlib
 import json
 import platform
+import re
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -102,22 +103,32 @@ def _plain(v):
 def parameters(model: Model) -> tuple[tuple[str, str], ...]:
     """Every field of the model as ``(dotted.path, value)``, in declaration order.
 
-    Formations appear as ``formations[<name>].<field>``, obstacles as ``obstacles[<k>]``
-    (1-based); robot indices inside values are the 0-based ones of :mod:`hybridform.model.spec`
-    (pairs) — the report's tables show 1-based indices.
+    In the model file's syntax: formations as ``formations.<name>.<field>`` (a name that
+    is not a bare TOML key is quoted), obstacles as ``obstacles[<k>]`` (1-based), and robots
+    numbered from 1 as in files and messages (``pairs`` ``[[1, 2], ...]``, ``pair_gains``
+    ``[[1, 2, γ], ...]``), not the 0-based indices of :mod:`hybridform.model.spec`.
     """
     out: list[tuple[str, str]] = []
+    one_based = {"pairs": lambda v: [[i + 1, k + 1] for i, k in v],
+                 "pair_gains": lambda v: [[i + 1, k + 1, g] for i, k, g in v]}
 
-    def walk(prefix: str, obj):
+    def walk(prefix: str, obj, name: str = ""):
         if dataclasses.is_dataclass(obj):
             for f in dataclasses.fields(obj):
-                walk(f"{prefix}.{f.name}" if prefix else f.name, getattr(obj, f.name))
+                walk(f"{prefix}.{f.name}" if prefix else f.name, getattr(obj, f.name), f.name)
         elif isinstance(obj, tuple) and obj and dataclasses.is_dataclass(obj[0]):
             for k, item in enumerate(obj):
                 key = getattr(item, "name", None)
-                walk(f"{prefix}[{key}]" if isinstance(key, str) else f"{prefix}[{k + 1}]", item)
+                if isinstance(key, str):
+                    walk(f"{prefix}.{key}" if re.fullmatch(r"[A-Za-z0-9_-]+", key) else f"{prefix}.{json.dumps(key)}",
+                         item)
+                else:
+                    walk(f"{prefix}[{k + 1}]", item)
         else:
-            out.append((prefix, json.dumps(_plain(obj), ensure_ascii=False)))
+            value = _plain(obj)
+            if name in one_based and prefix.startswith("formations."):
+                value = one_based[name](value)
+            out.append((prefix, json.dumps(value, ensure_ascii=False)))
 
     for f in dataclasses.fields(model):
         if f.name != "source":

@@ -234,7 +234,8 @@ def check_target(out: Path) -> None:
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
     if not parent.is_dir():
-        raise ReportError(f"{out}: {parent} is not a directory; choose another --out")
+        raise ReportError(f"{out}: cannot create the parent directory: {parent} is not a directory; choose another "
+                          f"--out")
     try:  # the report is built next to out, then renamed: the parent must take new files
         fd, probe = tempfile.mkstemp(prefix=f".{out.name}.probe-", dir=parent)
         os.close(fd)

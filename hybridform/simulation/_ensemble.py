@@ -156,7 +156,8 @@ def run_sample(model: Model, seed: int | None, perturbation: Perturbation | None
 
 def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None = Perturbation(), *,
           t_final: float | None = None, executor=None,
-          run: Callable[..., Summary] = run_sample) -> list[Summary]:
+          run: Callable[..., Summary] = run_sample,
+          progress: Callable[[int, int], None] | None = None) -> list[Summary]:
     """Run :func:`run_sample` for every seed; in order of ``seeds``.
 
     Parameters
@@ -167,6 +168,10 @@ def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None 
     run : callable
         The per-sample function (default :func:`run_sample`; must be picklable for a
         process pool).
+    progress : callable, optional
+        ``progress(done, total)`` after each sample (in order of ``seeds``), as
+        :func:`hybridform.simulate` reports ``progress(t, t_final)``; it may raise (e.g.
+        ``KeyboardInterrupt``) to stop the sweep.
 
     Raises
     ------
@@ -176,9 +181,14 @@ def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None 
     seeds = list(seeds)
     engine.compile_model(model)  # one compile, in the parent: workers load from the cache
     fn = partial(run, model, perturbation=perturbation, t_final=t_final)
-    if executor is None:
-        return [fn(s) for s in seeds]
-    return list(executor.map(fn, seeds))
+    results = map(fn, seeds) if executor is None else executor.map(fn, seeds)
+    if progress is None:
+        return list(results)
+    out = []
+    for r in results:
+        out.append(r)
+        progress(len(out), len(seeds))
+    return out
 
 
 def structures(models: Sequence[Model]) -> int:

@@ -215,3 +215,93 @@ class Trajectory:
 
     def to_json(self, *, samples: bool = True, indent: int | None = None) -> str:
         return json.dumps(self.to_dict(samples=samples), indent=indent, allow_nan=False)
+
+
+# -- reading a saved run back, and tidy tables ------------------------------------------
+def _from_dict(cls, data: dict) -> Trajectory:
+    """The inverse of :meth:`Trajectory.to_dict` (which must have kept its samples)."""
+    if not isinstance(data, dict) or "termination" not in data or "modes" not in data:
+        raise ValueError("not a saved trajectory: expected the JSON object of Trajectory.to_json() "
+                         "(keys 'termination', 'modes', 'events', 'samples')")
+    if "samples" not in data:
+        raise ValueError("this trajectory was saved without its samples (--no-samples / samples=False); "
+                         "only a run saved with them can be read back")
+    names = tuple(data["modes"])
+    s = data["samples"]
+    index = {n: i for i, n in enumerate(names)}
+
+    def event(e: dict) -> Event:
+        return Event(t=float(e["t"]), source=e["from"], target=e["to"], source_index=index.get(e["from"], -1),
+                     target_index=index.get(e["to"], -1), costs=tuple(float(c) for c in e.get("costs", ())),
+                     guard_rate=float("nan") if e.get("guard_rate") is None else float(e["guard_rate"]),
+                     positions=tuple((float(a), float(b)) for a, b in e.get("positions", ())),
+                     cause=e.get("cause", ""))
+
+    def slide(d: dict) -> SlidingInterval:
+        return SlidingInterval(start=float(d["start"]), end=float(d["end"]), source=d["from"], target=d["to"],
+                               source_index=index.get(d["from"], -1), target_index=index.get(d["to"], -1),
+                               exit=d.get("exit", ""), t_alpha=tuple(float(v) for v in d.get("t_alpha", ())),
+                               alpha=tuple(float("nan") if v is None else float(v) for v in d.get("alpha", ())))
+
+    try:
+        termination = Termination[str(data["termination"]).upper()]
+    except KeyError:
+        raise ValueError(f"unknown termination {data['termination']!r}; expected one of "
+                         f"{', '.join(t.key for t in Termination)}") from None
+    return cls(t=np.asarray(s["t"], dtype=float), states=np.asarray(s["states"], dtype=float),
+               points=np.asarray(s["points"], dtype=float), modes=np.asarray(s["mode"], dtype=int),
+               mode_names=names, costs=np.asarray(s["costs"], dtype=float),
+               events=tuple(event(e) for e in data.get("events", ())), termination=termination,
+               detail=data.get("detail", ""), stats=dict(data.get("stats", {})),
+               build=tuple((str(k), str(v)) for k, v in data.get("build", {}).items()),
+               gains=tuple((str(k), str(v)) for k, v in data.get("gains", {}).items()),
+               slides=tuple(slide(d) for d in data.get("sliding", ())))
+
+
+def _from_json(cls, text: str | bytes) -> Trajectory:
+    """Read a run saved by :meth:`Trajectory.to_json` (``hybridform simulate --json``) back,
+    e.g. to write its report again without simulating: ``write_report(model,
+    Trajectory.from_json(Path("run.json").read_text()), "out/run")``. Raises ``ValueError``
+    for anything else (or a run saved without samples)."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not JSON ({exc})") from None
+    return _from_dict(cls, data)
+
+
+def _to_records(self) -> list[dict]:
+    """A tidy table: one record per sample and robot, ``t``, ``sample`` (its row), ``mode``
+    (formation name), ``robot`` (0-based, as everywhere in Python), ``x``, ``y`` (state
+    position), ``theta`` (unicycles), ``point_x``, ``point_y`` (the controlled output point).
+    """
+    unicycle = self.states.ndim == 3 and self.states.shape[2] == 3
+    out = []
+    for k in range(len(self.t)):
+        t, mode = float(self.t[k]), self.mode_names[int(self.modes[k])]
+        for i in range(self.states.shape[1]):
+            rec = {"t": t, "sample": k, "mode": mode, "robot": i, "x": float(self.states[k, i, 0]),
+                   "y": float(self.states[k, i, 1])}
+            if unicycle:
+                rec["theta"] = float(self.states[k, i, 2])
+            rec["point_x"] = float(self.points[k, i, 0])
+            rec["point_y"] = float(self.points[k, i, 1])
+            out.append(rec)
+    return out
+
+
+def _to_dataframe(self):
+    """:meth:`to_records` as a ``pandas.DataFrame`` (pandas is an optional extra:
+    ``pip install 'hybridform[dataframe]'``)."""
+    try:
+        import pandas as pd
+    except ImportError:
+        raise ImportError("Trajectory.to_dataframe needs pandas (an optional extra): pip install "
+                          "'hybridform[dataframe]' or pip install pandas; Trajectory.to_records() needs nothing") from None
+    return pd.DataFrame.from_records(_to_records(self))
+
+
+Trajectory.from_dict = classmethod(_from_dict)
+Trajectory.from_json = classmethod(_from_json)
+Trajectory.to_records = _to_records
+Trajectory.to_dataframe = _to_dataframe

@@ -29,6 +29,10 @@ function   inputs → outputs    meaning
            dWdt (E, 1)          the derived formula, *not* the printed paper one)
 ========== =================== ==================================================
 
+:func:`build` hands them out as :class:`~hybridform.symbolic._ports.Port` s (``sm[name].V``,
+``sm.costs``, ``sm.guards``, ``sm.guard(j, k)``): called with array-likes they return numpy
+(a float for a scalar, a 1-D array for a column); with symbols, CasADi expressions.
+
 Model-wide: ``costs`` x → (M, 1) every ``G_j``; ``guards`` x → (M, M) with entry
 ``(j, k) = h_jk = G_k − G_j`` — the guard from mode j to mode k is crossed when
 ``h_jk`` goes from positive to negative. ``guard(j, k)`` gives it as its own function.
@@ -51,6 +55,7 @@ import casadi as ca
 
 from hybridform.model.spec import Formation, Model
 from hybridform.symbolic._names import function_name
+from hybridform.symbolic._ports import FormationPorts, Port
 
 __all__ = ["FormationFunctions", "ParametricFormation", "PairKernels", "pair_kernels", "SymbolicModel", "build", "build_formation",
            "parametric_formation", "positions_symbol"]
@@ -270,8 +275,8 @@ class SymbolicModel:
 
     n: int
     formations: tuple[FormationFunctions, ...]
-    costs: ca.Function
-    guards: ca.Function
+    costs: Port
+    guards: Port
     build_seconds: float = 0.0
     _guard_cache: dict = field(default_factory=dict, compare=False, repr=False)
 
@@ -279,13 +284,15 @@ class SymbolicModel:
     def names(self) -> tuple[str, ...]:
         return tuple(f.name for f in self.formations)
 
-    def __getitem__(self, name: str) -> FormationFunctions:
+    def __getitem__(self, name: str) -> FormationPorts:
+        """Formation ``name``'s functions as :class:`~hybridform.symbolic._ports.Port` s:
+        ``sm["triangle"].V([[0, 0], [1, 0], [0, 1]])`` is a float."""
         for f in self.formations:
             if f.name == name:
-                return f
+                return FormationPorts(f)
         raise KeyError(f"no formation {name!r}; known: {', '.join(self.names)}")
 
-    def guard(self, j: int, k: int) -> ca.Function:
+    def guard(self, j: int, k: int) -> Port:
         """``h_jk(x) = G_k(V_k(x)) − G_j(V_j(x))``: leave mode j for k when it turns negative."""
         if j == k:
             raise ValueError("a guard joins two different modes")
@@ -293,8 +300,8 @@ class SymbolicModel:
         if key not in self._guard_cache:
             x = positions_symbol(self.n)
             h = self.formations[k].G(x) - self.formations[j].G(x)
-            self._guard_cache[key] = ca.Function(
-                function_name("h", self.names[j], self.names[k]), [x], [h], ["x"], ["h"])
+            self._guard_cache[key] = Port(ca.Function(
+                function_name("h", self.names[j], self.names[k]), [x], [h], ["x"], ["h"]))
         return self._guard_cache[key]
 
 
@@ -311,7 +318,7 @@ def build(model: Model) -> SymbolicModel:
         for k in range(m):
             if j != k:
                 h[j, k] = g[k] - g[j]
-    costs = ca.Function("costs", [x], [g], ["x"], ["G"])
-    guards = ca.Function("guards", [x], [h], ["x"], ["h"])
+    costs = Port(ca.Function("costs", [x], [g], ["x"], ["G"]))
+    guards = Port(ca.Function("guards", [x], [h], ["x"], ["h"]))
     return SymbolicModel(n=n, formations=fs, costs=costs, guards=guards,
                          build_seconds=time.perf_counter() - t0)
