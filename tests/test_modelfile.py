@@ -60,7 +60,7 @@ def test_syntax_error_names_line():
     [
         (("robots = 3", "robots = 3\nrobts = 2"), "team.robts", "did you mean 'robots'"),
         (("robots = 3", "robots = \"three\""), "team.robots", "expected an integer"),
-        (("robots = 3", "robots = 3\nradius = 0.0"), "team.radius", "must be > 0"),
+        (("robots = 3", "robots = 3\nradius = -0.1"), "team.radius", "must be ≥ 0"),
         (("robots = 3", "robots = 3\noffset = -0.1"), "team.offset", "must be > 0"),
         (("robots = 3", "robots = 3\nspeed = nan"), "team.speed", "not a finite number"),
         (("robots = 3", "robots = 3\nspeed = inf"), "team.speed", "not a finite number"),

@@ -195,7 +195,7 @@ def test_check_of_1000_robots_in_a_line(capsys):
     (fs,) = s.formations
     assert fs.rigidity.rank == 999 and fs.rigidity.collinear
     assert not any("can fold" in w for w in fs.warnings)
-    assert "... and" in s.text()  # the pair list is cut short
+    assert f"… {len(fs.pairs) - 40:,} more" in s.text()  # the pair list is cut short (40 shown)
 
 
 def test_weights_and_listed_edges_still_work_with_shapes():

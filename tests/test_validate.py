@@ -73,7 +73,7 @@ CASES = [
     ("nan-initial", ("[1.0, 0.0, 0.0]", "[1.0, nan, 0.0]"),
      _team(initial=((0.0, 0.0, 0.0), (1.0, math.nan, 0.0), (0.0, 1.0, 0.0))),
      "team.initial[2][2]", "nan is not a finite number"),
-    ("zero-radius", ("robots = 3", "robots = 3\nradius = 0.0"), _team(radius=0.0), "team.radius", "must be > 0"),
+    ("negative-radius", ("robots = 3", "robots = 3\nradius = -0.1"), _team(radius=-0.1), "team.radius", "must be ≥ 0"),
     ("negative-offset", ("robots = 3", "robots = 3\noffset = -0.1"), _team(offset=-0.1), "team.offset", "must be > 0"),
     ("negative-epsilon", ("robots = 3", "robots = 3\npaper_epsilon = -1.0"), _team(paper_epsilon=-1.0),
      "team.paper_epsilon", "must be ≥ 0"),
@@ -152,7 +152,7 @@ def test_python_and_file_routes_give_the_same_problems(tmp_path, edit, built, fi
 def test_a_python_model_names_its_source_when_it_has_one():
     with pytest.raises(hf.ModelError) as info:
         hf.validate(dataclasses.replace(_team(radius=-1.0), source="fleet.py"))
-    assert str(info.value) == "fleet.py: team.radius: must be > 0, got -1.0; fix: give a positive value"
+    assert str(info.value) == "fleet.py: team.radius: must be ≥ 0, got -1.0; fix: give a non-negative value"
 
 
 # Inconsistent lengths and indices that a file cannot express: a ModelError naming the field,

@@ -20,6 +20,7 @@ from pathlib import Path
 from hybridform.cli._common import TERMINATION_EXIT, ExitCode, SimulationProgress, load_model, progress_printer
 from hybridform.cli._output import STDOUT, check_cache, check_output_file, write_output_file
 from hybridform.errors import SimulationError
+from hybridform.model import model_warnings
 from hybridform.reporting import check_target, write_report
 from hybridform.simulation import simulate
 
@@ -36,6 +37,9 @@ def run(args) -> ExitCode:
     if args.report:
         check_target(Path(args.report))
     check_cache()
+    for w in model_warnings(model):
+        if not w.startswith("one formation only"):  # a note for check, not a hazard of the run
+            print(f"warning: {w}", file=sys.stderr)
     stdout = sys.stdout
     with contextlib.redirect_stdout(sys.stderr) if args.json == STDOUT else contextlib.nullcontext():
         return _simulate(args, model, stdout)

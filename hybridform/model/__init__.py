@@ -27,10 +27,10 @@ from hybridform.model.spec import (
     Switching,
     Team,
 )
-from hybridform.model.summary import FormationSummary, ModelSummary, summarise
+from hybridform.model.summary import FormationSummary, ModelSummary, model_warnings, summarise
 
 __all__ = [
-    "load", "loads", "validate", "SONAR_PRESETS", "geometry", "summarise", "ModelSummary", "FormationSummary",
+    "load", "loads", "validate", "SONAR_PRESETS", "geometry", "summarise", "model_warnings", "ModelSummary", "FormationSummary",
     "Model", "Team", "Formation", "Goal", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
     "CertifyOptions", "Dynamics", "InputLaw", "Sliding",
 ]

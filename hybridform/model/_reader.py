@@ -82,11 +82,16 @@ class _Reader:
 
     # -- structure ---------------------------------------------------------------
     def keys(self, table: dict, allowed, path: str):
-        for key in table:
+        """Report unknown keys. A misspelling of a key the table lacks (``robts`` for
+        ``robots``) is also read as that key, so it is reported once and the rest of the
+        table is still checked (instead of "robots: missing" and nothing else)."""
+        for key in list(table):
             if key not in allowed:
                 close = difflib.get_close_matches(str(key), allowed, n=1)
                 hint = f"did you mean {close[0]!r}?" if close else f"allowed keys: {', '.join(allowed)}"
                 self.add(f"{path}{'.' if path else ''}{key}", "unknown key", hint)
+                if close and close[0] not in table:
+                    table[close[0]] = table[key]  # read on as the key meant (the problem above stands)
 
     def table(self, parent: dict, key: str, path: str, required=False) -> dict | None:
         v = parent.get(key, _MISSING)
@@ -222,8 +227,17 @@ def load(path: str | os.PathLike) -> Model:
     return loads(text, source=p)
 
 
+def _bom(text: str, source: str | None) -> None:
+    if text.startswith("\ufeff"):
+        raise ModelError([Problem("<file>", "starts with a UTF-8 byte-order mark (BOM, bytes EF BB BF), which TOML "
+                                  "does not allow", "save the file as UTF-8 without BOM (e.g. `sed -i '1s/^\\xEF\\xBB"
+                                  "\\xBF//' FILE`, or your editor's \"UTF-8\" rather than \"UTF-8 with BOM\")",
+                                  source, 1)])
+
+
 def loads(text: str, *, source: str | None = None) -> Model:
     """Parse and validate a model from TOML text (``source`` names it in messages)."""
+    _bom(text, source)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -242,6 +256,7 @@ def loads(text: str, *, source: str | None = None) -> Model:
 def from_dict(raw: dict, *, source: str | None = None) -> Model:
     """Build and validate a model from the parsed TOML dictionary."""
     r = _Reader(source)
+    raw = _copy_tables(raw)  # the reader may add keys (read a misspelt key as meant): never in the caller's dict
     r.keys(raw, _TOP, "")
     name = r.string(raw, "name", "", default=None)
     if name is None and "name" not in raw:
@@ -267,6 +282,15 @@ def from_dict(raw: dict, *, source: str | None = None) -> Model:
     return Model(name=name, team=team, formations=tuple(formations), goal=goal,
                  avoidance=avoidance, obstacles=tuple(obstacles), sensing=sensing,
                  switching=switching, simulation=simulation, certify=certify, source=source)
+
+
+def _copy_tables(v):
+    """Copies of every table (dict) of ``v``, arrays of tables included; other values shared."""
+    if isinstance(v, dict):
+        return {k: _copy_tables(x) for k, x in v.items()}
+    if isinstance(v, list) and v and isinstance(v[0], dict):
+        return [_copy_tables(x) for x in v]
+    return v
 
 
 def _in_file_order(problems: list[Problem]) -> list[Problem]:
@@ -464,6 +488,8 @@ def _read_formation(r: _Reader, fname: str, t: dict, path: str, n: int | None) -
                       "(or a list of [i, k] pairs)")
                 return None
             rule = e
+            if geometry.parse_edge_rule(e)[0] == "all" and not _size_ok(r, f"{path}.edges", len(pts), e, "edges" in t):
+                return None
             # The rule's K ≤ N − 1 is the rules' to say; all pairs stand in meanwhile.
             pairs = [(int(i), int(k)) for i, k in geometry.shape_edges(pts, e).tolist()]
         else:
@@ -503,6 +529,23 @@ def _read_formation(r: _Reader, fname: str, t: dict, path: str, n: int | None) -
     return Formation(name=fname, pairs=tuple(pairs), distances=tuple(dists), weights=tuple(weights),
                      gain=gain, cost_scale=cost_scale, cost_offset=cost_offset, shape=shape,
                      pair_gains=tuple(pair_gains), edges=rule)
+
+
+def _size_ok(r: _Reader, field: str, n: int, rule: str, written: bool) -> bool:
+    """Refuse, in milliseconds, a formation whose every pair is constrained when there are
+    too many pairs to check or simulate (the estimate and the fix in the message)."""
+    pairs = n * (n - 1) // 2
+    if pairs <= geometry.MAX_PAIRS:
+        return True
+    est = pairs * geometry.BYTES_PER_PAIR
+    size = next(f"{est / 2 ** p:.3g} {u}" for p, u in ((40, "TiB"), (30, "GiB"), (20, "MiB"), (0, "B"))
+                if est >= 2 ** p)
+    given = f"edges = {rule!r}" if written else 'edges = "all" (the default for a shape)'
+    r.add(field, f"{given} constrains every pair of the {n:,} robots: {pairs:,} pairs, more than the "
+                 f"{geometry.MAX_PAIRS:,} that check and simulate handle in seconds (about {size} of memory, and "
+                 f"minutes or hours of work)",
+          'use edges = "delaunay" (about 3N pairs, rigid) or edges = "knn:K" (K nearest neighbours)')
+    return False
 
 
 def _read_switching(r: _Reader, raw: dict) -> Switching | None:

@@ -243,7 +243,7 @@ def _team(c: _Checker, t: Team) -> bool:
     else:
         c.number(t.speed, "team.speed", positive=True)
     c.number(t.heading_gain, "team.heading_gain", positive=True)
-    radius_ok = c.number(t.radius, "team.radius", positive=True)
+    radius_ok = c.number(t.radius, "team.radius", nonneg=True)  # 0: point robots (no body, no robot-robot collisions)
     c.number(t.paper_epsilon, "team.paper_epsilon", nonneg=True)
     if t.control is not None:
         c.choice(t.control, "team.control", CONTROL_MODES)

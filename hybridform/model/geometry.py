@@ -42,6 +42,15 @@ __all__ = [
     "line_is_locked",
 ]
 
+MAX_PAIRS = 200_000
+"""Most pairs a formation given by a shape may constrain with ``edges = "all"`` (N ≈ 630):
+beyond it ``check`` and the simulator spend minutes and gigabytes on pairs a sparse rule
+(``"delaunay"``, ``"knn:K"``) makes unnecessary; the loader refuses it with the estimate."""
+
+BYTES_PER_PAIR = 300
+"""Memory per constrained pair while checking (pair tuples, distances, the rigidity matrix;
+measured ≈ 300 B on N = 200 and 400 lines with every pair), for that estimate."""
+
 NAMED_SHAPES = ("line", "column", "triangle", "wedge", "diamond", "circle", "grid")
 
 #: Relative tolerance of the realisability tests: a distance set is realisable when a

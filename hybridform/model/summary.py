@@ -16,7 +16,7 @@ import numpy as np
 from hybridform.model import geometry
 from hybridform.model.spec import Formation, Model
 
-__all__ = ["FormationSummary", "ModelSummary", "summarise", "PAIRS_SHOWN"]
+__all__ = ["FormationSummary", "ModelSummary", "summarise", "model_warnings", "PAIRS_SHOWN"]
 
 #: How many pairs (and unconstrained robots) :meth:`ModelSummary.text` lists per formation;
 #: the rest are counted. A thousand-robot team has thousands of pairs: nobody reads them.
@@ -58,7 +58,7 @@ class ModelSummary:
                          f"G(V) = {f.cost_scale:g}·V" + (f" + {f.cost_offset:g}" if f.cost_offset else ""))
             shown = fs.pairs[:PAIRS_SHOWN]
             pairs = ", ".join(f"{i}-{k}: {d:.4g}" + (f" (τ {w:g})" if w != 1.0 else "") for i, k, d, w in shown)
-            more = f", ... and {len(fs.pairs) - len(shown)} more" if len(fs.pairs) > len(shown) else ""
+            more = f", … {len(fs.pairs) - len(shown):,} more" if len(fs.pairs) > len(shown) else ""
             lines.append(f"      pairs Δ: {pairs}{more}")
             real = "realisable" if fs.realisable else "NOT realisable"
             lines.append(f"      {real} in the plane ({fs.realisation_method}, max relative error {fs.residual:.1e})")
@@ -125,9 +125,54 @@ def summarise(model: Model) -> ModelSummary:
     names = model.formation_names
     guards = tuple(f"{a} -> {b}: h = G_{b}(V_{b}) - G_{a}(V_{a})"
                    for a in names for b in names if a != b)
+    return ModelSummary(model, fss, guards, model_warnings(model))
+
+
+#: How many pairs one warning names before it counts the rest.
+NAMED_IN_WARNING = 5
+
+
+def _pairs_text(items: list[str]) -> str:
+    more = f" and {len(items) - NAMED_IN_WARNING:,} more" if len(items) > NAMED_IN_WARNING else ""
+    return ", ".join(items[:NAMED_IN_WARNING]) + more
+
+
+def model_warnings(model: Model) -> tuple[str, ...]:
+    """Model-wide warnings of a valid model: things that make a run fail or mean something
+    other than intended, each naming what to change. Cheap (O(pairs + obstacles)), so
+    ``simulate`` prints them too."""
     warnings = []
+    names = model.formation_names
     if len(names) == 1:
         warnings.append("one formation only: the automaton has a single mode and never switches")
-    if model.sensing and model.sensing.range < max(max(f.distances) for f in model.formations):
-        warnings.append("some desired distance exceeds the sensing range: that pair can never be sensed in formation")
-    return ModelSummary(model, fss, guards, tuple(warnings))
+    r = float(model.team.radius)
+    for f in model.formations:
+        close = [f"{i + 1}-{k + 1}: {d:.4g} m" for (i, k), d in zip(f.pairs, f.distances) if r > 0 and d < 2 * r]
+        if close:
+            warnings.append(f"formation {f.name}: desired distance below the body diameter 2·team.radius = {2 * r:g} m "
+                            f"({_pairs_text(close)}): the bodies overlap in that formation, so the run will end in "
+                            f"a collision; fix: increase those distances or reduce team.radius (0 = point robots)")
+        if model.sensing is not None:
+            far = [f"{i + 1}-{k + 1}: {d:.4g} m" for (i, k), d in zip(f.pairs, f.distances) if d > model.sensing.range]
+            if far:
+                warnings.append(f"formation {f.name}: desired distance above the sensing range δ = "
+                                f"{model.sensing.range:g} m ({_pairs_text(far)}): in formation those robots cannot "
+                                f"sense each other; fix: raise sensing.range or shrink those distances")
+    seen = {}
+    for f in model.formations:
+        key = (tuple(sorted(zip(f.pairs, f.distances, f.weights))), f.cost_scale, f.cost_offset)
+        if key in seen:
+            warnings.append(f"formations {seen[key]} and {f.name} have the same pairs, distances, weights and cost: "
+                            f"their costs tie everywhere, so {f.name} is never entered (the argmin rule keeps the "
+                            f"first declared); fix: remove one or make them differ")
+        else:
+            seen[key] = f.name
+    if model.goal is not None:
+        gx, gy = model.goal.position
+        for m, ob in enumerate(model.obstacles):
+            gap = float(np.hypot(gx - ob.center[0], gy - ob.center[1])) - ob.radius
+            if gap < 0:
+                warnings.append(f"goal {tuple(model.goal.position)} is inside obstacle {m + 1} (center {ob.center}, "
+                                f"radius {ob.radius:g}): the robots cannot reach it; fix: move goal.position or the "
+                                f"obstacle")
+    return tuple(warnings)
