@@ -38,7 +38,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 # The unrolled engine on this machine (gcc time of the first run, cached wall), as
-# measured for the issue that asked for this benchmark; None: not measured / did not finish.
+# measured before the kernel engine replaced it; None: not measured / did not finish.
 _TODAY = {("si", 10): ("2.3 s", "1.0 s"), ("si", 30): ("9 s", "1.5 s"), ("si", 100): ("155-322 s", "4.7 s"),
           ("si", 300): ("> 600 s", "—"), ("uni", 10): ("104 s", "5.7 s"), ("uni", 30): ("> 600 s", "—")}
 

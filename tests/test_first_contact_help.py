@@ -1,0 +1,131 @@
+"""Help and docs: every verb explains itself, the docs point only at things that exist.
+
+Each verb's ``--help`` has a description, its exit codes and examples; the top-level help
+names the cache variable and the README; ``-V`` prints the version; ``certify`` shows that
+``--level`` is required unless ``--verify``. No product text points to internal files or
+issue numbers; the README's commands use ``.venv/bin/python`` and the Quick start's two
+commands are the ones ``.ci/run`` runs; a second ``.ci/setup`` installs nothing.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hybridform import __version__
+from hybridform.cli._program import main
+
+ROOT = Path(__file__).resolve().parents[1]
+VERBS = ("check", "simulate", "certify", "report")
+
+
+def _help(*argv: str) -> str:
+    proc = subprocess.run([sys.executable, "-m", "hybridform", *argv, "--help"], capture_output=True, text=True,
+                          timeout=60, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+@pytest.mark.parametrize("verb", VERBS)
+def test_every_verb_help_has_a_description_exit_codes_and_examples(verb):
+    text = _help(verb)
+    usage, _, rest = text.partition("\n\n")
+    assert rest and not rest.startswith(("positional", "options")), "no description after the usage line"
+    assert "exit codes:" in text and "examples:" in text
+    codes = " ".join(text.split("exit codes:")[1].split("examples:")[0].split())
+    assert re.search(r"\b0 ", codes) and "2 invalid input" in codes and "130 interrupted" in codes
+    examples = [line.strip() for line in text.split("examples:")[1].splitlines() if line.strip()]
+    assert examples and all(e.startswith(f"hybridform {verb} ") for e in examples)
+    for e in examples:  # the examples name files that exist
+        for word in e.split():
+            if word.startswith("models/"):
+                assert (ROOT / word).is_file(), word
+
+
+def test_top_level_help_names_the_cache_and_the_readme():
+    text = _help()
+    assert "HYBRIDFORM_CACHE" in text and "README.md" in text and "HYBRIDFORM_DEBUG" in text
+    for verb in VERBS:
+        assert verb in text
+
+
+def test_dash_capital_v_prints_the_version():
+    proc = subprocess.run([sys.executable, "-m", "hybridform", "-V"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"hybridform {__version__}"
+
+
+def test_certify_shows_level_as_required_unless_verify(capsys):
+    usage = _help("certify").split("\n\n")[0]
+    assert "MODEL --level {" in usage and "--verify CERT" in usage
+    assert "[--level" not in usage
+    code = main(["certify", str(ROOT / "models" / "chain3_limited_range.toml")])
+    assert code == 2 and "--level is required" in capsys.readouterr().err
+
+
+def _product_files():
+    for path in sorted((ROOT / "hybridform").rglob("*")):
+        if path.is_file() and path.suffix in (".py", ".c", ".h", ".j2", ".js", ".css"):
+            yield path
+    yield from sorted((ROOT / "models").glob("*.toml"))
+    yield ROOT / "README.md"
+
+
+DANGLING = re.compile(r"DESIGN\.md|STYLE\.md|/work/shared|once issue|issue #\d|issue \d+\b", re.I)
+
+
+def test_no_product_text_points_at_internal_files_or_issue_numbers():
+    hits = []
+    for path in _product_files():
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+            if DANGLING.search(line):
+                hits.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()[:100]}")
+    assert hits == []
+
+
+def test_readme_commands_use_the_venv_python():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    bare = [m.group(0) for m in re.finditer(r"(?<![/\w.])python3? (-m |analysis/)\S*", text)]
+    assert bare == []
+    for script in set(re.findall(r"\.venv/bin/python (analysis/\w+\.py)", text)):
+        assert (ROOT / script).is_file(), script
+
+
+def test_quick_start_is_two_commands_and_ci_runs_the_second():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = text.split("## Quick start", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
+    assert block.strip().splitlines() == [
+        "bash .ci/setup && .venv/bin/hybridform report models/fig5_line_triangle.toml --out out/fig5",
+        "bash .ci/setup && .venv/bin/python -m pytest",
+    ]
+    assert "bash .ci/setup && .venv/bin/python -m pytest" in (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+
+
+def test_a_second_ci_setup_installs_nothing(tmp_path):
+    """.ci/setup in a copy of the checkout whose .venv is already set up (a stamp of this
+    pyproject.toml and checkout, hybridform importable from it): the fake python logs its
+    arguments; a pip call would show there."""
+    clone = tmp_path / "clone"
+    (clone / ".ci").mkdir(parents=True)
+    (clone / ".ci" / "setup").write_bytes((ROOT / ".ci" / "setup").read_bytes())
+    (clone / "pyproject.toml").write_bytes((ROOT / "pyproject.toml").read_bytes())
+    (clone / "hybridform").mkdir()
+    (clone / "hybridform" / "__init__.py").write_text("", encoding="utf-8")
+    log = tmp_path / "calls.log"
+    fake = clone / ".venv" / "bin" / "python"
+    fake.parent.mkdir(parents=True)
+    fake.write_text(f'#!/bin/sh\necho "$@" >> {log}\ncd {clone} && exec {sys.executable} "$@"\n', encoding="utf-8")
+    fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
+    digest = subprocess.run(["sha256sum", "pyproject.toml"], cwd=clone, capture_output=True, text=True,
+                            check=True).stdout.split()[0]
+    (clone / ".venv" / ".hybridform-setup").write_text(f"{digest} {clone}\n", encoding="utf-8")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    proc = subprocess.run(["bash", ".ci/setup"], cwd=clone, capture_output=True, text=True, timeout=60, env=env)
+    assert proc.returncode == 0 and proc.stdout == "" and proc.stderr == "", proc.stderr
+    calls = log.read_text(encoding="utf-8")
+    assert "import os, hybridform" in calls and "pip" not in calls
