@@ -7,12 +7,14 @@ themselves.
 from __future__ import annotations
 
 import enum
+import importlib
 import sys
+import threading
 import time
 
 from hybridform.model import Model, load
 
-__all__ = ["ExitCode", "TERMINATION_EXIT", "DEBUG_ENV", "load_model", "progress_printer", "SimulationProgress", "StageProgress"]
+__all__ = ["ExitCode", "TERMINATION_EXIT", "DEBUG_ENV", "load_model", "compile_announced", "progress_printer", "SimulationProgress", "StageProgress"]
 
 DEBUG_ENV = "HYBRIDFORM_DEBUG"
 
@@ -48,9 +50,43 @@ TERMINATION_EXIT = {"collision": ExitCode.COLLISION, "chattering": ExitCode.CHAT
 ``final_time``, ``converged``) exit 0."""
 
 
-def load_model(path: str) -> Model:
-    """Read and validate a model file (raises :class:`~hybridform.errors.ModelError`)."""
-    return load(path)
+LOAD_HEARTBEAT_S = 3.0
+"""Reading a model that takes longer than this says so on stderr (then every 3 s more)."""
+
+
+def load_model(path: str, heartbeat: float | None = None) -> Model:
+    """Read and validate a model file (raises :class:`~hybridform.errors.ModelError`); a
+    file that takes more than :data:`LOAD_HEARTBEAT_S` (a 100,000-row TOML file) prints
+    "reading ... (N s)" lines on stderr until it is read."""
+    every = LOAD_HEARTBEAT_S if heartbeat is None else heartbeat
+    t0 = time.perf_counter()
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(every):
+            print(f"reading and checking {path} ... ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+
+    thread = threading.Thread(target=beat, daemon=True)
+    thread.start()
+    try:
+        return load(path)
+    finally:
+        stop.set()
+
+
+def compile_announced(model: Model, stream=None) -> None:
+    """Load the model's compiled simulator; when it has to be compiled first (the first run
+    of this structure), say so on stderr before, and how long it took after."""
+    stream = stream if stream is not None else sys.stderr
+    engine = importlib.import_module("hybridform.simulation._engine")
+    path = engine.library_path(model)
+    if path.exists():
+        return
+    print(f"compiling the simulator for {model.name!r} (first run of this structure; cached in {path.parent}) ...",
+          file=stream, flush=True)
+    t0 = time.perf_counter()
+    engine.compile_model(model)
+    print(f"compiled in {time.perf_counter() - t0:.1f} s", file=stream, flush=True)
 
 
 def progress_printer(stream=None):
@@ -102,9 +138,9 @@ class StageProgress:
     silent until it ends. :meth:`done` stops the timer; call it when the run ends.
     """
 
-    def __init__(self, after: float = 2.0, every: float = 2.0, stream=None, clock=time.perf_counter):
-        import threading
-
+    def __init__(self, after: float = 2.0, every: float = 2.0, stream=None, clock=time.perf_counter,
+                 heartbeat: float = 10.0):
+        self.heartbeat = heartbeat
         self.after = after
         self.every = every
         self.last = -float("inf")
@@ -130,6 +166,25 @@ class StageProgress:
         with self.lock:
             if self.current is not None and self.shown is None:
                 self._show()
+            self._schedule()
+
+    def _schedule(self) -> None:
+        if self.after != float("inf"):
+            self.timer = threading.Timer(self.heartbeat, self._beat)
+            self.timer.daemon = True
+            self.timer.start()
+
+    def _beat(self) -> None:
+        """Heartbeat: a stage running ``heartbeat`` seconds without a new line says so."""
+        with self.lock:
+            if self.after == float("inf") or self.current is None:
+                return
+            if self.clock() - self.last >= self.heartbeat:
+                stage = self.current[0]
+                print(f"certify: {stage} still running, {self.clock() - self.t0:.0f} s elapsed",
+                      file=self.stream if self.stream is not None else sys.stderr, flush=True)
+                self.last = self.clock()
+            self._schedule()
 
     def _show(self) -> None:
         if self.current == self.shown:
@@ -143,7 +198,7 @@ class StageProgress:
 
     def done(self) -> None:
         """Stop the timer (no line is printed after this)."""
-        self.timer.cancel()
         with self.lock:
             self.current = self.shown  # nothing pending
             self.after = float("inf")
+            self.timer.cancel()

@@ -13,10 +13,11 @@ import sys
 from pathlib import Path
 
 import hybridform
-from hybridform.cli._common import ExitCode, SimulationProgress, load_model, progress_printer
+from hybridform.cli._common import ExitCode, SimulationProgress, compile_announced, load_model, progress_printer
 from hybridform.cli._output import check_cache
 from hybridform.errors import HybridformError, ReportError
 from hybridform.reporting import check_target, write_report
+from hybridform.simulation import simulate as _REAL_SIMULATE
 
 __all__ = ["run"]
 
@@ -84,6 +85,8 @@ def run(args) -> ExitCode:
             print(f"certifying {model.name} ...", file=sys.stderr, flush=True)
         certificate = _certify(model, [x.strip() for x in args.certify.split(",") if x.strip()])
     quiet = args.quiet
+    if not quiet and hybridform.simulate is _REAL_SIMULATE:  # (a fake simulator in tests needs no library)
+        compile_announced(model)
     if not quiet:
         print(f"simulating {model.name} ...", file=sys.stderr, flush=True)
     traj = hybridform.simulate(model, t_final=args.t_final, progress=None if quiet else SimulationProgress())

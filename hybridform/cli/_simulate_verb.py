@@ -13,15 +13,22 @@ collision 4, chattering 5, integration failure 6, step or event limit 7
 from __future__ import annotations
 
 import contextlib
+import importlib
 import math
 import sys
 from pathlib import Path
 
-from hybridform.cli._common import TERMINATION_EXIT, ExitCode, SimulationProgress, load_model, progress_printer
+from hybridform.cli._common import (
+    TERMINATION_EXIT,
+    ExitCode,
+    SimulationProgress,
+    compile_announced,
+    load_model,
+    progress_printer,
+)
 from hybridform.cli._output import STDOUT, check_cache, check_output_file, write_output_file
 from hybridform.errors import SimulationError
 from hybridform.model import model_warnings
-from hybridform.reporting import check_target, write_report
 from hybridform.simulation import simulate
 
 __all__ = ["run"]
@@ -34,8 +41,8 @@ def run(args) -> ExitCode:
         raise SimulationError(f"--t-final {args.t_final!r}: must be a positive number of seconds, e.g. --t-final 30")
     if args.json:
         check_output_file(args.json)  # before simulating: a bad path fails at once
-    if args.report:
-        check_target(Path(args.report))
+    if args.report:  # matplotlib and the report templates load only when a report is asked for
+        importlib.import_module("hybridform.reporting").check_target(Path(args.report))
     check_cache()
     for w in model_warnings(model):
         if not w.startswith("one formation only"):  # a note for check, not a hazard of the run
@@ -46,6 +53,7 @@ def run(args) -> ExitCode:
 
 
 def _simulate(args, model, stdout) -> ExitCode:
+    compile_announced(model)
     prog = SimulationProgress()
     try:
         traj = simulate(model, t_final=args.t_final, progress=prog)
@@ -63,7 +71,8 @@ def _simulate(args, model, stdout) -> ExitCode:
         if args.json != STDOUT:
             print(f"  wrote {args.json}")
     if args.report:
-        index = write_report(model, traj, args.report, progress=progress_printer())
+        index = importlib.import_module("hybridform.reporting").write_report(model, traj, args.report,
+                                                                             progress=progress_printer())
         print(f"  wrote {index}")
     code = TERMINATION_EXIT.get(traj.termination.key, ExitCode.OK)
     if code != ExitCode.OK:

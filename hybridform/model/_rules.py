@@ -401,7 +401,8 @@ def _pairs_sound(pairs, n: int | None) -> bool:
     a = np.array(pairs, dtype=np.int64).reshape(-1, 2)
     if not (np.all(a[:, 0] >= 0) and np.all(a[:, 0] < a[:, 1]) and np.all(a[:, 1] < n)):
         return False
-    return len(np.unique(a[:, 0] * n + a[:, 1])) == len(a)
+    key = np.sort(a[:, 0] * n + a[:, 1])  # sorted keys, not np.unique: that imports numpy.ma (≈ 0.1 s) on first use
+    return not bool(np.any(key[1:] == key[:-1]))
 
 
 def _values_sound(f: Formation) -> bool:

@@ -158,7 +158,8 @@ def _sorted_pairs(i: np.ndarray, k: np.ndarray) -> np.ndarray:
     lo, hi = lo[keep], hi[keep]
     # One int64 key per pair: np.unique on it is several times faster than on rows.
     base = int(hi.max()) + 1 if len(hi) else 1
-    key = np.unique(lo * base + hi)
+    key = np.sort(lo * base + hi)  # unique by sort and compare: np.unique imports numpy.ma (≈ 0.1 s) on first use
+    key = key[np.concatenate(([True], key[1:] != key[:-1]))] if len(key) else key
     return np.stack([key // base, key % base], axis=1)
 
 
@@ -440,8 +441,18 @@ def _realise_cached(n: int, pairs, distances, *, seed: int, starts: int) -> Real
 
 
 def rigidity_matrix(points: np.ndarray, pairs) -> np.ndarray:
-    """The rigidity matrix ``R`` ``(E, 2N)``, dense: row e = ½ ∂(‖p_i − p_k‖²)/∂p."""
-    return rigidity_matrix_sparse(points, pairs).toarray()
+    """The rigidity matrix ``R`` ``(E, 2N)``, dense: row e = ½ ∂(‖p_i − p_k‖²)/∂p (the
+    entries of :func:`rigidity_matrix_sparse`, built in numpy: small models never import
+    scipy.sparse, ≈ 0.1 s)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    e = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    d = p[e[:, 0]] - p[e[:, 1]]
+    r = np.zeros((len(e), 2 * p.shape[0]))
+    rows = np.arange(len(e))
+    for c in range(2):
+        r[rows, 2 * e[:, 0] + c] += d[:, c]
+        r[rows, 2 * e[:, 1] + c] -= d[:, c]
+    return r
 
 
 def rigidity_matrix_sparse(points: np.ndarray, pairs):

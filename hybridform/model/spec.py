@@ -46,14 +46,26 @@ __all__ = [
 ]
 
 
+_ATOMS = frozenset((int, float, str, bool, type(None)))
+
+
 def _freeze(value):
-    """Lists, tuples and numpy arrays → nested tuples; numpy scalars → Python numbers."""
-    if isinstance(value, str | bytes | enum.Enum) or value is None:
+    """Lists, tuples and numpy arrays → nested tuples; numpy scalars → Python numbers.
+
+    Returns ``value`` itself when it is already frozen (the loader's tuples of floats), at
+    the cost of one type check per element."""
+    t = type(value)
+    if t in _ATOMS or isinstance(value, enum.Enum):
         return value
-    if hasattr(value, "tolist") and callable(value.tolist):  # numpy arrays and scalars
-        value = value.tolist()
-    if isinstance(value, list | tuple):
+    if t is tuple:
+        if all(type(v) in _ATOMS for v in value):
+            return value
+        new = tuple(_freeze(v) for v in value)
+        return value if all(a is b for a, b in zip(new, value)) else new
+    if t is list:
         return tuple(_freeze(v) for v in value)
+    if hasattr(value, "tolist") and callable(value.tolist):  # numpy arrays and scalars
+        return _freeze(value.tolist())
     return value
 
 

@@ -71,7 +71,7 @@ from hybridform.simulation import _abi
 from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Option
 
-__all__ = ["Engine", "EngineCache", "Toolchain", "toolchain", "compile_model", "cache_dir", "compiler_runs",
+__all__ = ["Engine", "EngineCache", "Toolchain", "toolchain", "compile_model", "library_path", "cache_dir", "compiler_runs",
            "clear_memo"]
 
 _CSRC = Path(__file__).with_name("csrc")
@@ -374,12 +374,8 @@ class EngineCache:
         return eng
 
     def _build(self, structure: dynamics.Structure, tc: Toolchain, root: Path) -> Engine:
-        # The key is fixed by the structure, the derivation's sources, the stepper's sources,
-        # the toolchain and CasADi: a cached library is found without deriving anything.
-        stepper = _stepper_sources()
-        digest = hashlib.sha256("\0".join([repr(structure), _derivation_sources(), stepper, tc.identity(),
-                                           ca.__version__]).encode()).hexdigest()[:24]
-        lib_path = root / f"hf_{digest}.so"
+        lib_path = _library_path(structure, tc, root)
+        digest = lib_path.stem[len("hf_"):]
         build_s = 0.0
         t1 = time.perf_counter()
         cached = lib_path.exists()
@@ -494,3 +490,19 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.hf_set_held.argtypes = [ctypes.c_void_p, i, P(d)]
     lib.hf_state.restype = None
     lib.hf_state.argtypes = [ctypes.c_void_p, P(d), P(d)]
+
+
+def _library_path(structure: dynamics.Structure, tc: Toolchain, root: Path) -> Path:
+    """Where the library of ``structure`` is cached. The key is fixed by the structure, the
+    derivation's sources, the stepper's sources, the toolchain and CasADi: a cached library
+    is found without deriving anything."""
+    digest = hashlib.sha256("\0".join([repr(structure), _derivation_sources(), _stepper_sources(), tc.identity(),
+                                       ca.__version__]).encode()).hexdigest()[:24]
+    return root / f"hf_{digest}.so"
+
+
+def library_path(model: Model, *, cache: Path | None = None) -> Path:
+    """The cached library :func:`compile_model` would load for ``model`` (it exists once
+    compiled; callers use it to say "compiling ..." before a first run)."""
+    root = Path(cache) if cache is not None else cache_dir()
+    return _library_path(dynamics.structure(model), _DEFAULT.toolchain(), root)
