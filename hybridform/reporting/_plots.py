@@ -31,6 +31,8 @@ __all__ = [
     "formation_shapes",
     "trajectory_plot",
     "cost_plot",
+    "guard_series",
+    "guard_window",
     "mode_timeline",
     "render",
 ]
@@ -184,30 +186,87 @@ def _mark_events(ax, traj: Trajectory, *, numbers: bool) -> None:
                         textcoords="offset points", fontsize=7)
 
 
+#: How many switches the costs figure explains with a guard panel of their own.
+GUARD_PANELS = 4
+
+
+def guard_window(traj: Trajectory, k: int) -> tuple[float, float]:
+    """The time window of switch ``k``'s guard panel: half the time to the neighbouring
+    switches (or run ends) on each side, at most 1 s, widened to hold a few samples."""
+    t = np.asarray(traj.t, dtype=float)
+    times = [ev.t for ev in traj.events]
+    te = times[k]
+    before = te - (times[k - 1] if k > 0 else float(t[0]))
+    after = (times[k + 1] if k + 1 < len(times) else float(t[-1])) - te
+    lo, hi = te - min(1.0, 0.5 * before), te + min(1.0, 0.5 * after)
+    i = int(np.searchsorted(t, te))
+    lo = min(lo, float(t[max(i - 4, 0)]))
+    hi = max(hi, float(t[min(i + 4, len(t) - 1)]))
+    return lo, hi
+
+
+def guard_series(traj: Trajectory, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, h)`` in :func:`guard_window` of switch ``k``: the guard it crossed,
+    ``h = G_to − G_from`` read from the stored costs (nothing re-evaluated)."""
+    ev = traj.events[k]
+    src, dst = _event_mode_index(traj, ev, "source"), _event_mode_index(traj, ev, "target")
+    t = np.asarray(traj.t, dtype=float)
+    g = np.asarray(traj.costs, dtype=float)
+    lo, hi = guard_window(traj, k)
+    on = (t >= lo) & (t <= hi)
+    return t[on], g[on, dst] - g[on, src]
+
+
 def cost_plot(model: Model, traj: Trajectory) -> Figure:
-    """V_j(t) and G_j(t) of every formation on log axes, modes shaded, switches marked.
+    """Why each switch happened: V_j(t) of every formation on a log axis (modes shaded,
+    switches marked), and below, for the first :data:`GUARD_PANELS` switches, the guard
+    each one crossed, ``h = G_to − G_from``, on a linear axis around the switch (it falls
+    through 0, or through −hysteresis, at the dotted line).
 
     V_j is read back from the stored costs through the (affine) cost map,
     ``V_j = (G_j − cost_offset_j) / cost_scale_j``; nothing is re-evaluated.
     """
     t = np.asarray(traj.t, dtype=float)
     g = np.asarray(traj.costs, dtype=float)
+    shown = min(len(traj.events), GUARD_PANELS)
     fig = Figure(figsize=(8.0, 5.4), layout="constrained")
-    ax_v, ax_g = fig.subplots(2, 1, sharex=True)
+    grid = fig.add_gridspec(2, max(shown, 1), height_ratios=(1.1, 1.0))
+    ax_v = fig.add_subplot(grid[0, :])
     for j, f in enumerate(model.formations):
         v = (g[:, j] - f.cost_offset) / f.cost_scale
         ax_v.plot(t, np.maximum(v, LOG_FLOOR), color=mode_colour(j), lw=1.3, label=f.name)
-        ax_g.plot(t, np.maximum(g[:, j], LOG_FLOOR), color=mode_colour(j), lw=1.3)
-    for ax, what in ((ax_v, "V_j (formation error)"), (ax_g, "G_j (switching cost)")):
-        ax.set_yscale("log")
-        _shade_modes(ax, traj)
-        _mark_events(ax, traj, numbers=ax is ax_v)
-        ax.set_ylabel(what)
-        ax.grid(True, which="major", lw=0.3, alpha=0.6)
+    ax_v.set_yscale("log")
+    _shade_modes(ax_v, traj)
+    _mark_events(ax_v, traj, numbers=True)
+    ax_v.set_ylabel("V_j (formation error)")
+    ax_v.set_xlabel(f"t [s]   (shading: active formation; dotted: switches; values below {LOG_FLOOR:g} drawn at "
+                    f"{LOG_FLOOR:g})", fontsize=8)
+    ax_v.grid(True, which="major", lw=0.3, alpha=0.6)
     # outside the axes: loc="best" scans every artist (seconds with hundreds of switches)
     fig.legend(loc="outside right upper", fontsize=8, title="formation", title_fontsize=8)
-    ax_g.set_xlabel("t [s]   (shading: active formation; dotted: switches; values below "
-                    f"{LOG_FLOOR:g} drawn at {LOG_FLOOR:g})")
+    hyst = float(model.switching.hysteresis)
+    if not shown:
+        ax = fig.add_subplot(grid[1, 0])
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no switch in this run: no guard was crossed", ha="center", va="center",
+                transform=ax.transAxes, fontsize=9)
+        return fig
+    for k in range(shown):
+        ax = fig.add_subplot(grid[1, k])
+        ev = traj.events[k]
+        ts, h = guard_series(traj, k)
+        ax.plot(ts, h, color=mode_colour(_event_mode_index(traj, ev, "target")), lw=1.3, marker=".", ms=2.5)
+        ax.axhline(0.0, color="black", lw=0.6)
+        if hyst > 0:
+            ax.axhline(-hyst, color="black", lw=0.6, ls="--")
+        ax.axvline(ev.t, color="black", lw=0.7, ls=":")
+        ax.set_title(f"{k + 1}: {ev.source} → {ev.target}", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
+        ax.set_xlabel("t [s]", fontsize=7)
+        if k == 0:
+            ax.set_ylabel("G_to − G_from", fontsize=8)
+        ax.grid(True, lw=0.3, alpha=0.6)
     return fig
 
 

@@ -76,8 +76,10 @@ _FIGURES = (
     ("shapes", "Target shape of each formation (centred); edge labels are the desired distances Δ [m]."),
     ("trajectory", "Output points of the robots; obstacles grey (O1, O2, …), goal ★ with its stop radius; "
                    "numbered markers: the team at each switch, with the edges of the formation it switches to."),
-    ("costs", "Formation errors V_j and switching costs G_j of every formation (log scale); background: the "
-              "active formation; dotted lines: the switches, numbered as in the event table."),
+    ("costs", "Why each switch happened. Top: the formation error V_j of every formation (log scale); "
+              "background: the active formation; dotted lines: the switches, numbered as in the event table. "
+              "Bottom, for the first switches: the guard each one crossed, G_to − G_from, on a linear axis "
+              "around the switch; it falls through 0 (−hysteresis when there is one, dashed) at the dotted line."),
     ("timeline", "Active formation over time; dotted lines: switches."),
 )
 
