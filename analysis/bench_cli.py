@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+BASE = "python -c 'import numpy' (baseline)"
 
 _LOAD = """
 import statistics, sys, time
@@ -44,51 +45,65 @@ print(t_import, first, statistics.median(ts))
 """
 
 
-def _wall(argv: list[str], env: dict, repeat: int) -> float:
-    subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, check=False, timeout=600)  # warm-up
-    ts = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, check=False, timeout=600)
-        ts.append(time.perf_counter() - t0)
-        if proc.returncode not in (0, 1):
-            raise SystemExit(f"{' '.join(argv)} exited {proc.returncode}: {proc.stderr.decode()[-500:]}")
-    return statistics.median(ts)
+def _run(argv: list[str], env: dict) -> float:
+    t0 = time.perf_counter()
+    proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, check=False, timeout=600)
+    dt = time.perf_counter() - t0
+    if proc.returncode not in (0, 1):
+        raise SystemExit(f"{' '.join(argv)} exited {proc.returncode}: {proc.stderr.decode()[-500:]}")
+    return dt
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
-    ap.add_argument("--tree", default=str(ROOT), help="checkout to time (default: this one)")
+    ap.add_argument("--tree", action="append", default=None,
+                    help="checkout to time (default: this one); repeat to compare trees, run alternately")
     args = ap.parse_args()
-    tree = os.path.abspath(args.tree)
-    env = dict(os.environ, PYTHONPATH=tree, MPLBACKEND="Agg")
+    trees = [os.path.abspath(t) for t in (args.tree or [str(ROOT)])]
+    envs = [dict(os.environ, PYTHONPATH=t, MPLBACKEND="Agg") for t in trees]
     py = sys.executable
     out = os.path.join(tempfile.mkdtemp(prefix="bench-cli-"), "out.json")
     fig5 = "models/fig5_line_triangle.toml"
-    print(f"tree {tree}; python {sys.version.split()[0]}; {os.cpu_count()} cores, load "
-          f"{os.getloadavg()[0]:.1f}; medians of {args.repeat} fresh processes (after one warm-up)")
-    base = _wall([py, "-c", "import numpy"], env, args.repeat)
+    print(f"python {sys.version.split()[0]}; {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; medians of "
+          f"{args.repeat} fresh processes per command and tree (after one warm-up), trees alternating:")
+    for k, t in enumerate(trees):
+        print(f"  [{k}] {t}")
     rows = [
         ("python -c pass", [py, "-c", "pass"]),
-        ("python -c 'import numpy' (baseline)", None),
+        (BASE, [py, "-c", "import numpy"]),
         ("python -c 'import numpy, casadi'", [py, "-c", "import numpy, casadi"]),
         ("hybridform --version", [py, "-m", "hybridform", "--version"]),
-        (f"hybridform check {fig5}", [py, "-m", "hybridform", "check", fig5]),
-        (f"hybridform simulate {fig5} --json out.json (warm)", [py, "-m", "hybridform", "simulate", fig5, "--json",
-                                                              out]),
+        ("hybridform check fig5", [py, "-m", "hybridform", "check", fig5]),
+        ("hybridform simulate fig5 --json out.json (warm)", [py, "-m", "hybridform", "simulate", fig5, "--json", out]),
     ]
-    print(f"{'command':62s} {'wall':>9s} {'÷ numpy':>8s}")
-    for label, argv in rows:
-        t = base if argv is None else _wall(argv, env, args.repeat)
-        print(f"{label:62s} {1e3 * t:7.0f} ms {t / base:8.2f}")
-    print(f"\n{'hf.load (in one process)':40s} {'first':>9s} {'median':>9s}")
+    times = {(label, k): [] for label, _ in rows for k in range(len(trees))}
+    for _label, argv in rows:
+        for env in envs:
+            _run(argv, env)  # warm-up: caches, the compiled library
+    for _ in range(args.repeat):
+        for label, argv in rows:
+            for k, env in enumerate(envs):
+                times[(label, k)].append(_run(argv, env))
+    med = {key: statistics.median(v) for key, v in times.items()}
+    head = "".join(f" {'[' + str(k) + '] wall':>10s} {'÷ numpy':>8s}" for k in range(len(trees)))
+    print(f"{'command':50s}{head}")
+    for label, _ in rows:
+        cells = ""
+        for k in range(len(trees)):
+            t = med[(label, k)]
+            cells += f" {1e3 * t:7.0f} ms {t / med[(BASE, k)]:8.2f}"
+        print(f"{label:50s}{cells}")
+    print(f"\n{'hf.load (one process per model and tree)':44s}" + "".join(
+        f" {'[' + str(k) + '] first':>10s} {'median':>9s}" for k in range(len(trees))))
     for model in sorted((ROOT / "models").glob("*.toml")):
-        proc = subprocess.run([py, "-c", _LOAD, str(model), str(args.repeat)], cwd=ROOT, env=env, capture_output=True,
-                              text=True, check=True, timeout=600)
-        t_import, first, med = map(float, proc.stdout.split())
-        print(f"{model.name:40s} {1e3 * first:7.1f} ms {1e3 * med:7.1f} ms")
-    print(f"(import hybridform: {1e3 * t_import:.1f} ms)")
+        cells = ""
+        for env in envs:
+            proc = subprocess.run([py, "-c", _LOAD, str(model), str(args.repeat)], cwd=ROOT, env=env,
+                                  capture_output=True, text=True, check=True, timeout=600)
+            t_import, first, m = map(float, proc.stdout.split())
+            cells += f" {1e3 * first:7.1f} ms {1e3 * m:6.1f} ms"
+        print(f"{model.name:44s}{cells}")
 
 
 if __name__ == "__main__":
