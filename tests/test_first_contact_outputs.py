@@ -163,3 +163,16 @@ def test_quick_start_writes_to_an_ignored_untracked_path():
     assert "report models/fig5_line_triangle.toml --out out/fig5" in readme
     ignored = (ROOT / ".gitignore").read_text(encoding="utf-8").split()
     assert "/out/" in ignored
+
+
+def test_python_api_with_an_unwritable_cache_raises_a_simulation_error(monkeypatch, two):
+    from hybridform.simulation import _engine
+
+    model = hybridform.load(two)
+    monkeypatch.setenv("HYBRIDFORM_CACHE", "/proc/hybridform-cache")
+    _engine.clear_memo()  # a memo hit would never look at the directory
+    try:
+        with pytest.raises(hybridform.SimulationError, match="cache directory /proc/hybridform-cache"):
+            hybridform.simulate(model)
+    finally:
+        _engine.clear_memo()

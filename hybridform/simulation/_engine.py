@@ -380,7 +380,11 @@ class EngineCache:
         t1 = time.perf_counter()
         cached = lib_path.exists()
         if not cached:
-            root.mkdir(parents=True, exist_ok=True)
+            try:
+                root.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise SimulationError(f"cache directory {root}: cannot create it ({exc.strerror or exc}); point "
+                                      "$HYBRIDFORM_CACHE at a directory you can write") from None
             with _key_lock(root / f"hf_{digest}.lock"):
                 cached = lib_path.exists()  # another process may have built it while we waited
                 if not cached:
