@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import hybridform.cli._common as common
+from hybridform import __version__
 from hybridform.cli._program import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -117,3 +118,11 @@ def test_report_progress_names_its_stages(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     for stage in ("simulating fig5-line-triangle", "figure: costs", "events.json", "index.html", "done"):
         assert stage in err, err
+
+
+def test_version_is_answered_before_numpy_loads():
+    script = ("import sys\nfrom hybridform.cli import main\ncode = main(['-V'])\n"
+              "print('NUMPY', 'numpy' in sys.modules)\nsys.exit(code)\n")
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines() == [f"hybridform {__version__}", "NUMPY False"], proc.stdout

@@ -18,6 +18,10 @@ _INTERRUPTED = 130
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit code (an :class:`ExitCode`)."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    if args in (["--version"], ["-V"]):  # answered before numpy and the model stage load
+        print(f"hybridform {importlib.import_module('hybridform').__version__}")
+        return 0
     try:
         run = importlib.import_module("hybridform.cli._program").main
     except KeyboardInterrupt:
