@@ -7,7 +7,8 @@ simulator's library is cached and the OS file cache is warm); the median wall ti
 printed with its ratio to the baseline ``python -c "import numpy"`` measured in the same
 run (the machine's load moves both alike). Baselines: an empty interpreter, numpy, numpy +
 CasADi (what a simulation must import). ``hf.load`` is timed in one process per model
-(median of ``--repeat`` loads after a first one), since it is an API call, not a command.
+(``import hybridform`` plus the first load, which imports what loading needs, then the
+median of ``--repeat`` more loads), since it is an API call, not a command.
 
 ``--tree DIR`` times another checkout (e.g. the main branch) with ``PYTHONPATH=DIR``, for a
 before/after comparison on the same machine.
@@ -41,13 +42,15 @@ t0 = time.perf_counter(); hf.load(path); first = time.perf_counter() - t0
 ts = []
 for _ in range(int(sys.argv[2])):
     t0 = time.perf_counter(); hf.load(path); ts.append(time.perf_counter() - t0)
-print(t_import, first, statistics.median(ts))
+print(t_import, first, statistics.median(ts), hf.__file__)
 """
 
 
 def _run(argv: list[str], env: dict) -> float:
+    # cwd = the tree: `python -m` and `-c` put the working directory first on sys.path, so
+    # from anywhere else they would import that directory's hybridform, not PYTHONPATH's
     t0 = time.perf_counter()
-    proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, check=False, timeout=600)
+    proc = subprocess.run(argv, cwd=env["PYTHONPATH"], env=env, capture_output=True, check=False, timeout=600)
     dt = time.perf_counter() - t0
     if proc.returncode not in (0, 1):
         raise SystemExit(f"{' '.join(argv)} exited {proc.returncode}: {proc.stderr.decode()[-500:]}")
@@ -94,16 +97,18 @@ def main() -> None:
             t = med[(label, k)]
             cells += f" {1e3 * t:7.0f} ms {t / med[(BASE, k)]:8.2f}"
         print(f"{label:50s}{cells}")
-    print(f"\n{'hf.load (one process per model and tree)':44s}" + "".join(
+    print(f"\n{'import hybridform + first hf.load; then median':47s}" + "".join(
         f" {'[' + str(k) + '] first':>10s} {'median':>9s}" for k in range(len(trees))))
     for model in sorted((ROOT / "models").glob("*.toml")):
         cells = ""
         for env in envs:
-            proc = subprocess.run([py, "-c", _LOAD, str(model), str(args.repeat)], cwd=ROOT, env=env,
+            proc = subprocess.run([py, "-c", _LOAD, str(model), str(args.repeat)], cwd=env["PYTHONPATH"], env=env,
                                   capture_output=True, text=True, check=True, timeout=600)
-            t_import, first, m = map(float, proc.stdout.split())
-            cells += f" {1e3 * first:7.1f} ms {1e3 * m:6.1f} ms"
-        print(f"{model.name:44s}{cells}")
+            *nums, where = proc.stdout.split()
+            assert where.startswith(env["PYTHONPATH"] + os.sep), (where, env["PYTHONPATH"])  # the tree under test
+            t_import, first, m = map(float, nums)
+            cells += f" {1e3 * (t_import + first):7.1f} ms {1e3 * m:6.1f} ms"
+        print(f"{model.name:47s}{cells}")
 
 
 if __name__ == "__main__":
