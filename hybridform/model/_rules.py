@@ -244,7 +244,7 @@ def _team(c: _Checker, t: Team) -> bool:
     else:
         c.number(t.speed, "team.speed", positive=True)
     c.number(t.heading_gain, "team.heading_gain", positive=True)
-    radius_ok = c.number(t.radius, "team.radius", positive=True)
+    radius_ok = c.number(t.radius, "team.radius", nonneg=True)  # 0: point robots (no body, no robot-robot collisions)
     c.number(t.paper_epsilon, "team.paper_epsilon", nonneg=True)
     if t.control is not None:
         c.choice(t.control, "team.control", CONTROL_MODES)
@@ -402,7 +402,8 @@ def _pairs_sound(pairs, n: int | None) -> bool:
     a = np.array(pairs, dtype=np.int64).reshape(-1, 2)
     if not (np.all(a[:, 0] >= 0) and np.all(a[:, 0] < a[:, 1]) and np.all(a[:, 1] < n)):
         return False
-    return len(np.unique(a[:, 0] * n + a[:, 1])) == len(a)
+    key = np.sort(a[:, 0] * n + a[:, 1])  # sorted keys, not np.unique: that imports numpy.ma (≈ 0.1 s) on first use
+    return not bool(np.any(key[1:] == key[:-1]))
 
 
 def _values_sound(f: Formation) -> bool:
