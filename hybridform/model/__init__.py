@@ -19,8 +19,10 @@ from hybridform.model.spec import (
     Formation,
     Goal,
     InputLaw,
+    LocalCost,
     Model,
     Obstacle,
+    Scope,
     Sensing,
     Simulation,
     Sliding,
@@ -32,5 +34,5 @@ from hybridform.model.summary import FormationSummary, ModelSummary, summarise
 __all__ = [
     "load", "loads", "validate", "SONAR_PRESETS", "geometry", "summarise", "ModelSummary", "FormationSummary",
     "Model", "Team", "Formation", "Goal", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
-    "CertifyOptions", "Dynamics", "InputLaw", "Sliding",
+    "CertifyOptions", "Dynamics", "InputLaw", "Sliding", "Scope", "LocalCost",
 ]

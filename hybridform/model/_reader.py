@@ -31,8 +31,10 @@ from hybridform.model.spec import (
     Formation,
     Goal,
     InputLaw,
+    LocalCost,
     Model,
     Obstacle,
+    Scope,
     Sensing,
     Simulation,
     Sliding,
@@ -58,11 +60,11 @@ _TEAM = ("robots", "dynamics", "law", "offset", "speed", "heading_gain", "radius
          "initial", "names")
 _FORMATION = ("distances", "shape", "edges", "spacing", "weights", "gain", "cost_scale",
               "cost_offset", "pair_gains")
-_SWITCHING = ("hysteresis", "min_dwell", "chatter_window", "chatter_count", "sliding")
+_SWITCHING = ("hysteresis", "min_dwell", "chatter_window", "chatter_count", "sliding", "scope", "local_cost")
 _GOAL = ("position", "gain", "stop_radius", "smoothing")
 _AVOIDANCE = ("gain", "safety_distance", "sensors", "angles_deg", "rate")
 _OBSTACLE = ("center", "radius")
-_SENSING = ("range", "band")
+_SENSING = ("range", "band", "rate")
 _SIMULATION = ("t_final", "rtol", "atol", "max_steps", "max_events")
 _CERTIFY = ("gain_bounds", "robot_gain_max")
 
@@ -519,6 +521,10 @@ def _read_switching(r: _Reader, raw: dict) -> Switching | None:
     )
     sliding = r.string(t, "sliding", "switching", default=d.sliding.value, choices=[x.value for x in Sliding])
     vals["sliding"] = None if sliding is None else Sliding(sliding)
+    scope = r.string(t, "scope", "switching", default=d.scope.value, choices=[x.value for x in Scope])
+    vals["scope"] = None if scope is None else Scope(scope)
+    local = r.string(t, "local_cost", "switching", default=d.local_cost.value, choices=[x.value for x in LocalCost])
+    vals["local_cost"] = None if local is None else LocalCost(local)
     return Switching(**{k: (getattr(d, k) if v is None else v) for k, v in vals.items()})
 
 
@@ -609,9 +615,11 @@ def _read_sensing(r: _Reader, raw: dict) -> Sensing | None:
     r.keys(t, _SENSING, "sensing")
     rng = r.number(t, "range", "sensing")
     band = r.number(t, "band", "sensing", Sensing.band)
-    if rng is None or band is None:
+    before = len(r.problems)
+    rate = r.number(t, "rate", "sensing", None, positive=True, allow=("continuous",))
+    if rng is None or band is None or len(r.problems) > before:
         return None
-    return Sensing(range=rng, band=band)
+    return Sensing(range=rng, band=band, rate=rate)
 
 
 def _read_simulation(r: _Reader, raw: dict) -> Simulation | None:

@@ -36,8 +36,10 @@ from hybridform.model.spec import (
     Formation,
     Goal,
     InputLaw,
+    LocalCost,
     Model,
     Obstacle,
+    Scope,
     Sensing,
     Simulation,
     Sliding,
@@ -213,6 +215,7 @@ def check_parts(*, name=None, team=None, formations=(), goal=None, avoidance=Non
             obstacles_ok = False
     if sensing is not None:
         _typed(c, sensing, Sensing, "sensing") and _sensing(c, sensing)
+    _scope_rules(c, switching, sensing, avoidance)
     if simulation is not None:
         _typed(c, simulation, Simulation, "simulation") and _simulation(c, simulation)
     if certify is not None:
@@ -542,6 +545,37 @@ def _switching(c: _Checker, s: Switching) -> None:
         c.add("switching.sliding", f'"filippov" with hysteresis = {s.hysteresis!r}, min_dwell = {s.min_dwell!r}',
               'Filippov sliding follows the cost ties themselves: set hysteresis = 0 and min_dwell = 0, '
               'or keep sliding = "stop"')
+
+
+def _scope_rules(c: _Checker, sw, sensing, avoidance) -> None:
+    """What robot scope and continuous range sensing do not (yet) combine with."""
+    if isinstance(sw, Switching):
+        if not isinstance(sw.scope, Scope):
+            c.add("switching.scope", f"expected a Scope, got {sw.scope!r}", 'use "team" or "robot"')
+        if not isinstance(sw.local_cost, LocalCost):
+            c.add("switching.local_cost", f"expected a LocalCost, got {sw.local_cost!r}", 'use "incident" or "sensed"')
+        if sw.scope is Scope.ROBOT:
+            if sw.sliding is Sliding.FILIPPOV:
+                c.add("switching.sliding", '"filippov" with scope = "robot"',
+                      'per-robot Filippov sliding is not supported: keep sliding = "stop" (chattering stops the '
+                      'run), add hysteresis, or use scope = "team"')
+            if _is_num(sw.min_dwell) and sw.min_dwell != 0:
+                c.add("switching.min_dwell", f'{sw.min_dwell!r} with scope = "robot"',
+                      "a per-robot dwell time is not supported: set min_dwell = 0 and use hysteresis against "
+                      'chattering, or use scope = "team"')
+    if isinstance(sensing, Sensing) and sensing.rate is not None:
+        if sensing.rate == "continuous":
+            if avoidance is not None:
+                c.add("sensing.rate", '"continuous" with an [avoidance] sonar ring',
+                      "located range events are not supported together with sonar: give sensing.rate in Hz "
+                      "(or leave it out to sample the range with the sonar)")
+        elif _is_num(sensing.rate):
+            if isinstance(avoidance, Avoidance) and _is_num(avoidance.rate) and sensing.rate != avoidance.rate:
+                c.add("sensing.rate", f"{sensing.rate!r} Hz with the sonar sampled at {avoidance.rate!r} Hz",
+                      "one sampling clock serves both: leave sensing.rate out or make it equal to avoidance.rate")
+        else:
+            c.add("sensing.rate", f"expected a rate in Hz or \"continuous\", got {sensing.rate!r}",
+                  'give e.g. rate = 20.0 or rate = "continuous"')
 
 
 def _goal(c: _Checker, g: Goal) -> None:

@@ -36,6 +36,8 @@ __all__ = [
     "Obstacle",
     "Sensing",
     "Sliding",
+    "Scope",
+    "LocalCost",
     "Switching",
     "Simulation",
     "CertifyOptions",
@@ -217,10 +219,23 @@ class Avoidance:
 
 @dataclass(frozen=True)
 class Sensing:
-    """Limited sensing range (Sec. 5): robot i sees k iff ‖x_i − x_k‖ ≤ range."""
+    """Limited sensing range (Sec. 5): robot i sees k iff ‖x_i − x_k‖ ≤ range.
+
+    ``rate``: how the in-range relation is observed. ``None`` (the default): sampled with
+    the sonar (``avoidance.rate``, or 20 Hz without sonar) and held between samples. A
+    number [Hz]: sampled at that rate (with sampled sonar it must equal
+    ``avoidance.rate``: one sampling clock). ``"continuous"``: every pair entering or
+    leaving range (‖x_i − x_k‖ = range) is located as an event and the relation changes
+    exactly there.
+    """
 
     range: float
     band: float = 0.1
+    rate: float | str | None = None
+
+    @property
+    def continuous(self) -> bool:
+        return self.rate == "continuous"
 
 
 class Sliding(enum.Enum):
@@ -239,6 +254,28 @@ class Sliding(enum.Enum):
     FILIPPOV = "filippov"
 
 
+class Scope(enum.Enum):
+    """Who switches (``[switching] scope``). ``TEAM``: one team-wide mode, the argmin of
+    the full costs G_j(V_j) (Sec. 4). ``ROBOT``: one automaton per robot (Sec. 5–6): robot
+    i holds its own mode j_i, the argmin of G_j(V_j^i) over what it can compute, and uses
+    the distances of its own mode in its formation behaviour; the team is the
+    synchronous product of the robots' automata."""
+
+    TEAM = "team"
+    ROBOT = "robot"
+
+
+class LocalCost(enum.Enum):
+    """What robot i's potential V_j^i sums under robot scope (``[switching] local_cost``).
+
+    ``INCIDENT``: the paper's V^i, the pair terms W_ik of the pairs that involve i with k
+    sensed by i. ``SENSED``: every constrained pair among the robots i senses, itself
+    included (with a range that covers every pair this is the team's V_j)."""
+
+    INCIDENT = "incident"
+    SENSED = "sensed"
+
+
 @dataclass(frozen=True)
 class Switching:
     """Switching rule options; the defaults are the paper's argmin rule.
@@ -250,6 +287,9 @@ class Switching:
     ``sliding``: :class:`Sliding` (``"stop"`` by default: the paper's rule as it stands;
     ``"filippov"`` needs ``hysteresis = 0`` and ``min_dwell = 0``, whose surfaces are the
     cost ties themselves).
+    ``scope``: :class:`Scope` (``"team"`` by default); ``local_cost``: :class:`LocalCost`,
+    used under robot scope. Under robot scope hysteresis and the chattering rule apply
+    per robot (a burst counts one robot's switches).
     """
 
     hysteresis: float = 0.0
@@ -257,6 +297,8 @@ class Switching:
     chatter_window: float = 0.1
     chatter_count: int = 6
     sliding: Sliding = Sliding.STOP
+    scope: Scope = Scope.TEAM
+    local_cost: LocalCost = LocalCost.INCIDENT
 
 
 @dataclass(frozen=True)

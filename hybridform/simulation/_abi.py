@@ -28,11 +28,12 @@ import enum
 __all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget",
            "TimedFunction", "EventColumn", "EventKind", "ENUMS", "header"]
 
-ABI_VERSION = 4
+ABI_VERSION = 5
 """Version of the C interface (1 was the positional interface before it was generated; 2 had
 one unrolled function per team; 3 added the tie tolerance, the rest termination, the
 guard-rate counter and Filippov sliding; 4 loops over kernels with the team as run-time
-data k)."""
+data k; 5 adds robot scope (a mode per robot, N·M guards), range events, the robot and pair
+columns of event rows and the per-row cost buffer hf_set_rowbuf)."""
 
 
 class Option(enum.IntEnum):
@@ -91,7 +92,9 @@ class KSlot(enum.IntEnum):
     AV_D = 19  # safety distance D [m]
     RANGE = 20  # sensing range δ [m]
     SKIN = 21  # Verlet skin of the neighbour lists [m]; last team parameter
-    HEADER = 22  # length of the header: the arrays start here
+    SCOPE = 22  # 0: one team mode; 1: one mode per robot, incident local costs; 2: ... sensed local costs
+    RANGE_EVENTS = 23  # 1: pairs entering or leaving range are located as events (continuous sensing)
+    HEADER = 24  # length of the header: the arrays start here
 
 
 TEAM_PARAMS = tuple(s for s in KSlot if KSlot.RADIUS <= s <= KSlot.SKIN)
@@ -134,7 +137,9 @@ class Counter(enum.IntEnum):
     NP = 16  # held-vector length
     NM = 17  # formations (costs per row of hf_eval)
     NC = 18  # clearance events (one per robot)
-    NS = 19  # held sensor block (sonar 2N + range mask E)
+    NS = 19  # held sensor block (sonar 2N + range mask E [+ sensed points 2N under robot scope])
+    NG = 20  # guard slots: M (team scope) or N·M (robot scope: robot i's guards are i·M .. i·M + M − 1)
+    PM = 21  # length of the mode block of the held vector: M (one-hot team mode) or N (a mode per robot)
 
 
 class FailKind(enum.IntEnum):
@@ -184,6 +189,9 @@ class EventColumn(enum.IntEnum):
     GUARD_RATE = 3  # d h_{source,target}/dt at the switch; NaN for a terminal event
     KIND = 4  # an EventKind
     ALPHA = 5  # sliding rows: the equivalent control alpha (the weight of the target's flow)
+    ROBOT = 6  # robot scope: the robot that switched (0-based); -1 under team scope
+    PAIR_I = 7  # range events (EventKind.RANGE): the pair (i < k, 0-based); -1 otherwise
+    PAIR_K = 8
 
 
 class EventKind(enum.IntEnum):
@@ -193,6 +201,7 @@ class EventKind(enum.IntEnum):
     SLIDE_START = 1  # sliding starts between source and target
     SLIDE_ALPHA = 2  # alpha at a step end while sliding
     SLIDE_END = 3  # sliding ends; target: the mode it leaves into, or -1 (the run ended on it)
+    RANGE = 4  # a pair enters (target 1) or leaves (target 0) sensing range (continuous sensing)
 
 
 # enumeration -> prefix of its C names

@@ -36,13 +36,20 @@ Run-time data ``k`` (:func:`parameters`)::
     obst    (3·NOBST)        centre x, centre y, radius per obstacle
     beam    (2·NBEAM)        cos α_m, sin α_m per beam (body frame)
 
-Held vector ``p`` (length ``M + 2N + E + 2N``)::
+Held vector ``p`` (length ``pm + 2N + E [+ 2N] + 2N``)::
 
-    p[0:M]           weights of the formations' flows: one-hot of the active formation
+    p[0:pm]          team scope (pm = M): weights of the formations' flows, one-hot of the
+                     active formation; robot scope (pm = N): robot i's mode j_i (a number)
     p[M:M+2N]        held sonar vector s_i = Σ_m r_m (cos(θ_i + α_m), sin(θ_i + α_m)), world frame
     p[M+2N:M+2N+E]   held range mask per edge, 1 = the pair senses each other (1 without [sensing])
-    p[M+2N+E:]       held inputs (u1, u2) per unicycle, or (vx, vy) per single integrator,
+    [2N]             robot scope with sensed local costs, or range events: the output
+                     points the sensed relation is taken at (held with the mask)
+    last 2N          held inputs (u1, u2) per unicycle, or (vx, vy) per single integrator,
                      used only under sampled control (``team.control = "sampled"``)
+
+Robot scope (``[switching] scope = "robot"``): robot i's formation term is
+``−Σ_k γ_ik m_ik ∂W_ik/∂x_i`` over the edges of its own mode j_i; its costs are
+``G_j(V_j^i)`` (``model.c``, ``local_potentials``).
 
 The formation flow of robot i is ``−Σ_k γ_ik m_ik ∂W_ik/∂x_i`` summed over the active
 formation's edges (m_ik the mask). Without declared ``pair_gains`` every γ_ik is the
@@ -114,7 +121,7 @@ import casadi as ca
 import numpy as np
 
 from hybridform.errors import SimulationError
-from hybridform.model.spec import Dynamics, InputLaw, Model
+from hybridform.model.spec import Dynamics, InputLaw, LocalCost, Model, Scope
 from hybridform.simulation._abi import TEAM_PARAMS, KSlot
 from hybridform.symbolic._formation import pair_kernels
 
@@ -126,25 +133,41 @@ _TP = {slot: q for q, slot in enumerate(TEAM_PARAMS)}  # team parameter → inde
 
 @dataclass(frozen=True)
 class Layout:
-    """Sizes and offsets of the flat state ``z`` and the held vector ``p``."""
+    """Sizes and offsets of the flat state ``z`` and the held vector ``p``.
+
+    ``robot``: robot scope (the mode block is one mode per robot, N values, and there are
+    N·M guards); ``heldx``: the sensor block ends with the sensed points (2N: robot scope
+    with sensed local costs, or range events)."""
 
     n: int
     d: int
     m: int
     e: int = 0
+    robot: bool = False
+    heldx: bool = False
 
     @property
     def nz(self) -> int:
         return self.n * self.d
 
     @property
+    def pm(self) -> int:
+        """Length of the mode block of ``p``."""
+        return self.n if self.robot else self.m
+
+    @property
+    def ng(self) -> int:
+        """Guard slots (costs per row): M, or N·M under robot scope."""
+        return self.n * self.m if self.robot else self.m
+
+    @property
     def n_sample(self) -> int:
-        """Length of the sensor block written at sampling instants (sonar + mask)."""
-        return 2 * self.n + self.e
+        """Length of the sensor block written at sampling instants (sonar + mask [+ points])."""
+        return 2 * self.n + self.e + (2 * self.n if self.heldx else 0)
 
     @property
     def np(self) -> int:
-        return self.m + self.n_sample + 2 * self.n
+        return self.pm + self.n_sample + 2 * self.n
 
 
 def control_mode(model: Model) -> str:
@@ -157,8 +180,12 @@ def control_mode(model: Model) -> str:
 
 
 def param_layout(model: Model) -> Layout:
+    sw, sn = model.switching, model.sensing
+    robot = sw.scope is Scope.ROBOT
+    rev = sn is not None and sn.continuous
     return Layout(model.team.robots, model.team.state_dim, len(model.formations),
-                  sum(len(f.pairs) for f in model.formations))
+                  sum(len(f.pairs) for f in model.formations), robot=robot,
+                  heldx=(robot and sw.local_cost is LocalCost.SENSED) or rev)
 
 
 @dataclass(frozen=True)
@@ -249,6 +276,10 @@ def parameters(model: Model) -> Parameters:
         head[KSlot.AV_GAIN], head[KSlot.AV_D] = av.gain, av.safety_distance
     head[KSlot.RANGE] = 0.0 if model.sensing is None else model.sensing.range
     head[KSlot.SKIN] = skin(model)
+    sw = model.switching
+    if sw.scope is Scope.ROBOT:
+        head[KSlot.SCOPE] = 1.0 if sw.local_cost is LocalCost.INCIDENT else 2.0
+    head[KSlot.RANGE_EVENTS] = float(model.sensing is not None and model.sensing.continuous)
     fstart = np.cumsum([0] + [len(f.pairs) for f in forms])
     ei, ek, dw, gik, gki = [], [], [], [], []
     for f in forms:

@@ -221,10 +221,15 @@ class Engine:
         """Set the context's mode and held block (sonar, range mask, held inputs: length
         ``np − M``) as they are, for :meth:`eval` (a run sets them itself)."""
         held = np.ascontiguousarray(np.asarray(held, dtype=float))
-        want = int(self.lib.hf_get(ctx, Counter.NP)) - int(self.lib.hf_get(ctx, Counter.NM))
+        want = int(self.lib.hf_get(ctx, Counter.NP)) - int(self.lib.hf_get(ctx, Counter.PM))
         if held.shape != (want,):
             raise SimulationError(f"held block of {held.size} values given, the context has {want}")
         self.lib.hf_set_held(ctx, int(mode), held.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+
+    def set_modes(self, ctx, modes) -> None:
+        """Robot scope: set every robot's mode (N formation indices) as they are, for :meth:`eval`."""
+        arr = np.ascontiguousarray(np.asarray(modes, dtype=np.int32))
+        self.lib.hf_set_modes(ctx, arr.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
 
     def free(self, ctx) -> None:
         self.lib.hf_free(ctx)
@@ -235,9 +240,9 @@ class Engine:
         :class:`~hybridform.simulation._abi.EvalTarget` by its lower-case name) on states ``Z`` (rows, nz)."""
         code = EvalTarget[which.upper()]
         get = lambda c: int(self.lib.hf_get(ctx, c))  # noqa: E731
-        width = {EvalTarget.COSTS: get(Counter.NM), EvalTarget.CLEAR: get(Counter.NC),
+        width = {EvalTarget.COSTS: get(Counter.NG), EvalTarget.CLEAR: get(Counter.NC),
                  EvalTarget.SAMPLE: get(Counter.NS), EvalTarget.RHS: get(Counter.NZ), EvalTarget.GOAL: 1,
-                 EvalTarget.CONTROL: 2 * get(Counter.NC), EvalTarget.GDOT: get(Counter.NM)}[code]
+                 EvalTarget.CONTROL: 2 * get(Counter.NC), EvalTarget.GDOT: get(Counter.NG)}[code]
         Z = np.ascontiguousarray(np.atleast_2d(np.asarray(Z, dtype=float)))
         out = np.empty((Z.shape[0], width))
         P = ctypes.POINTER(ctypes.c_double)
@@ -492,5 +497,9 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.hf_time_fn.argtypes = [ctypes.c_void_p, i, ctypes.c_long]
     lib.hf_set_held.restype = None
     lib.hf_set_held.argtypes = [ctypes.c_void_p, i, P(d)]
+    lib.hf_set_modes.restype = None
+    lib.hf_set_modes.argtypes = [ctypes.c_void_p, P(i)]
+    lib.hf_set_rowbuf.restype = None
+    lib.hf_set_rowbuf.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
     lib.hf_state.restype = None
     lib.hf_state.argtypes = [ctypes.c_void_p, P(d), P(d)]

@@ -67,14 +67,22 @@ import ctypes
 import math
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
 from hybridform.errors import SimulationError
-from hybridform.model.spec import Dynamics, Model, Sliding
+from hybridform.model.spec import Dynamics, Model, Scope, Sliding
 from hybridform.simulation import _dynamics, _engine
 from hybridform.simulation._abi import Counter, EventColumn, EventKind, FailKind, Method, Option, Status
-from hybridform.simulation._trajectory import Event, SlidingInterval, Termination, Trajectory
+from hybridform.simulation._trajectory import (
+    Disagreement,
+    Event,
+    RangeEvent,
+    SlidingInterval,
+    Termination,
+    Trajectory,
+)
 
 __all__ = ["simulate"]
 
@@ -94,6 +102,7 @@ _BUF_ROWS_MIN = 64  # above the loop's own need per pass (2·nsub + 8 rows)
 _ROW_BYTES = 1 << 30  # stored rows of one run are thinned beyond 1 GiB, whatever max_rows says
 _BUF_EVENTS = 512
 _NEAREST_ALL = 200  # teams up to this size search every robot for the nearest pair of an event
+_RANGE_EVENTS_MAX_ROBOTS = 64  # continuous sensing locates every pair: N(N-1)/2 event functions
 
 
 def simulate(
@@ -187,8 +196,12 @@ def simulate(
 
     sampled_sonar = model.avoidance is not None and model.avoidance.rate is not None
     sampled_control = eng.structure.sampled_control
-    hold = sampled_sonar or model.sensing is not None or sampled_control
-    sample_dt = 1.0 / model.avoidance.rate if sampled_sonar else 1.0 / 20.0
+    sn = model.sensing
+    continuous_range = sn is not None and sn.continuous
+    _check_scope(model, sampled_control, continuous_range)
+    hold = sampled_sonar or (sn is not None and not continuous_range) or sampled_control
+    sample_dt = 1.0 / model.avoidance.rate if sampled_sonar else (
+        1.0 / sn.rate if sn is not None and not continuous_range and sn.rate is not None else 1.0 / 20.0)
     out_dt = 1.0 / output_rate
     # continuous sonar needs no option: the generated flow evaluates the ring itself
     opts = {Option.RTOL: rtol, Option.ATOL: atol, Option.H0: min(1e-2, sample_dt),
@@ -206,13 +219,13 @@ def simulate(
     try:
         held0 = np.ascontiguousarray(np.concatenate([eng.eval(ctx, "sample", z0)[0], np.zeros(2 * lay.n)]))
         g0 = eng.eval(ctx, "costs", z0)[0]
-        mode0 = _initial_mode(g0, tie_rtol)
+        mode0 = 0 if lay.robot else _initial_mode(g0, tie_rtol)  # robot scope: the stepper picks each robot's
         P = ctypes.POINTER(ctypes.c_double)
         lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), mode0, held0.ctypes.data_as(P))
         _check_point(model, eng, ctx, z0, held0, g0, mode0)
         run0 = time.perf_counter()
         rows_cap = max(_BUF_ROWS_MIN, min(max_rows, _ROW_BYTES // (8 * max(lay.nz, 1))))
-        status_code, ts, zs, ms, evs = _run(lib, ctx, lay, tf, chunks, progress, rows_cap)
+        status_code, ts, zs, ms, evs, rc = _run(lib, ctx, lay, tf, chunks, progress, rows_cap)
         run_s = time.perf_counter() - run0
         stats = {k: int(lib.hf_get(ctx, c)) for k, c in _STATS.items()}
         fail_kind = FailKind(int(lib.hf_get(ctx, Counter.FAIL_KIND)))
@@ -220,7 +233,7 @@ def simulate(
         t_end = lib.hf_get(ctx, Counter.T)
         term = _TERM.get(status_code, Termination.INTEGRATION_FAILURE)
         traj = _assemble(model, eng, ctx, ts, zs, ms, evs, term, status_code, fail_kind, fail_t, fail_h, t_end,
-                         max_steps, max_events)
+                         max_steps, max_events, rc)
     finally:
         eng.free(ctx)
     stats.update(
@@ -236,7 +249,9 @@ def simulate(
     )
     return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
                       costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats,
-                      build=eng.provenance, gains=_dynamics.gains_run(model, par), slides=traj[7])
+                      build=eng.provenance, gains=_dynamics.gains_run(model, par), slides=traj[7],
+                      scope=model.switching.scope.value, robot_modes=traj[8], robot_costs=traj[9],
+                      range_events=traj[10], disagreements=traj[11])
 
 
 def _law(model: Model) -> str:
@@ -276,6 +291,19 @@ def _check_options(tf, rtol, atol, max_steps, max_events, nsub, output_rate, chu
         raise SimulationError("; ".join(bad))
 
 
+def _check_scope(model: Model, sampled_control: bool, continuous_range: bool) -> None:
+    """What robot scope and located range events cannot run with (one line each)."""
+    src = model.source or "<model>"
+    if continuous_range and sampled_control:
+        raise SimulationError(f'{src}: sensing.rate = "continuous" with sampled control (team.control, or the '
+                              'paper law\'s default): located range events need continuous control; set team.control '
+                              '= "continuous" (with the offset law) or give sensing.rate in Hz')
+    if continuous_range and model.team.robots > _RANGE_EVENTS_MAX_ROBOTS:
+        raise SimulationError(f'{src}: sensing.rate = "continuous" with {model.team.robots} robots: every pair is '
+                              f'an event function, supported up to {_RANGE_EVENTS_MAX_ROBOTS} robots; give '
+                              'sensing.rate in Hz')
+
+
 def _check_point(model, eng, ctx, z0, held0, g0, mode0) -> None:
     """Evaluate every derived function at the initial state before integrating (in C, with
     the initial mode and the first sensor sample)."""
@@ -302,11 +330,22 @@ def _thin(t: np.ndarray, z: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.n
 def _run(lib, ctx, lay, tf, chunks, progress, max_rows=1_000_000):
     P = ctypes.POINTER(ctypes.c_double)
     PI = ctypes.POINTER(ctypes.c_int)
-    rows = max(_BUF_ROWS_MIN, min(_BUF_ROWS, _BUF_BYTES // (8 * max(lay.nz, 1))))
+    # robot scope: a switch instant writes two rows and an event row per robot, a range
+    # event one row per pair (csrc/hybrid.c, extra_rows / extra_events)
+    nr = lay.n * (lay.n - 1) // 2 if lay.heldx else 0
+    extra = 2 * lay.n + 1 if lay.robot else 1
+    rows = max(_BUF_ROWS_MIN + 2 * extra, min(_BUF_ROWS, _BUF_BYTES // (8 * max(lay.nz, 1))))
+    n_ev = max(_BUF_EVENTS, 4 * ((lay.n if lay.robot else 0) + nr + 2))
     ot = np.empty(rows)
-    oz = np.empty((rows, lay.nz))
+    # robot scope: each row's costs G_j(V_j^i) (they depend on the held sensing of that
+    # time, so they are written by the stepper with the row) ride along with the state
+    ow = lay.nz + (lay.ng if lay.robot else 0)
+    zbuf = np.empty((rows, lay.nz))
+    oc = np.empty((rows, lay.ng)) if lay.robot else None
+    if oc is not None:
+        lib.hf_set_rowbuf(ctx, oc.ctypes.data)
     om = np.empty(rows, dtype=np.intc)
-    ev = np.empty((_BUF_EVENTS, len(EventColumn)))
+    ev = np.empty((n_ev, len(EventColumn)))
     on, evn = ctypes.c_int(0), ctypes.c_int(0)
     T, Z, Mo, E = [], [], [], []
     stored = 0
@@ -314,12 +353,12 @@ def _run(lib, ctx, lay, tf, chunks, progress, max_rows=1_000_000):
     for c in range(1, chunks + 1):
         t_stop = tf if c == chunks else tf * c / chunks
         while True:
-            status = lib.hf_run(ctx, t_stop, ot.ctypes.data_as(P), oz.ctypes.data_as(P), om.ctypes.data_as(PI),
-                                rows, ctypes.byref(on), ev.ctypes.data_as(P), _BUF_EVENTS, ctypes.byref(evn))
+            status = lib.hf_run(ctx, t_stop, ot.ctypes.data_as(P), zbuf.ctypes.data_as(P), om.ctypes.data_as(PI),
+                                rows, ctypes.byref(on), ev.ctypes.data_as(P), n_ev, ctypes.byref(evn))
             k, ke = on.value, evn.value
             if k:
                 T.append(ot[:k].copy())
-                Z.append(oz[:k].copy())
+                Z.append(zbuf[:k].copy() if oc is None else np.hstack([zbuf[:k], oc[:k]]))
                 Mo.append(om[:k].copy())
                 stored += k
                 while stored > max_rows:  # thin what is stored (rarely: it halves the rows)
@@ -335,9 +374,12 @@ def _run(lib, ctx, lay, tf, chunks, progress, max_rows=1_000_000):
             progress(lib.hf_get(ctx, Counter.T), tf)
         if status != Status.RUNNING:
             break
+    if oc is not None:
+        lib.hf_set_rowbuf(ctx, None)
     cat = lambda xs, shape: np.concatenate(xs) if xs else np.empty(shape)  # noqa: E731
-    return (int(status), cat(T, (0,)), cat(Z, (0, lay.nz)), cat(Mo, (0,)).astype(int),
-            cat(E, (0, len(EventColumn))))
+    zc = cat(Z, (0, ow))
+    return (int(status), cat(T, (0,)), np.ascontiguousarray(zc[:, :lay.nz]), cat(Mo, (0,)).astype(int),
+            cat(E, (0, len(EventColumn))), zc[:, lay.nz:] if oc is not None else None)
 
 
 def _stall_hint(model: Model) -> str:
@@ -392,7 +434,7 @@ def _nearest(model: Model, clear_q: np.ndarray, z: np.ndarray) -> tuple[str, flo
 
 
 def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_t, fail_h, t_end, max_steps,
-              max_events):
+              max_events, rc=None):
     lay = _dynamics.param_layout(model)
     n, d = lay.n, lay.d
     states = zs.reshape(len(t), n, d)
@@ -401,14 +443,27 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
         points = states[:, :, :2] + l * np.stack([np.cos(states[:, :, 2]), np.sin(states[:, :, 2])], axis=-1)
     else:
         points = states.copy()
-    costs = eng.eval(ctx, "costs", zs) if len(t) else np.empty((0, lay.m))
     names = model.formation_names
+    robot_scope = lay.robot
+    if robot_scope:
+        costs = _team_costs(model, eng, zs, lay)
+        rcosts = np.asarray(rc).reshape(len(t), n, lay.m)
+        rmodes, m0 = _robot_modes(ctx, eng, evs, modes, lay)
+    else:
+        costs = eng.eval(ctx, "costs", zs) if len(t) else np.empty((0, lay.m))
+        rcosts = rmodes = None
     events = []
+    range_events = []
     slides, open_slide = [], None
     detail = ""
+    n_switch = 0
     for row in evs:
         te, src = float(row[EventColumn.T]), int(row[EventColumn.SOURCE])
         kind = EventKind(int(row[EventColumn.KIND]))
+        if kind is EventKind.RANGE:
+            range_events.append(RangeEvent(t=te, i=int(row[EventColumn.PAIR_I]), k=int(row[EventColumn.PAIR_K]),
+                                           entered=bool(row[EventColumn.TARGET] == 1)))
+            continue
         if kind is not EventKind.SWITCH:
             tgt, alpha = int(row[EventColumn.TARGET]), float(row[EventColumn.ALPHA])
             if kind is EventKind.SLIDE_START:
@@ -424,8 +479,14 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
                     open_slide = None
             continue
         tgt, rate = int(row[EventColumn.TARGET]), float(row[EventColumn.GUARD_RATE])
-        # the state at the event: the first output row at that time
+        robot = int(row[EventColumn.ROBOT])
+        # the state at the event: the first output row at that time (robot scope: the row
+        # before this switch, whose mode column counts the switches before it)
         idx = int(np.searchsorted(t, te))
+        if robot_scope and src >= 0:
+            while idx < len(t) - 1 and t[idx] == te and modes[idx] != n_switch:
+                idx += 1
+            n_switch += 1
         idx = min(idx, len(t) - 1)
         z = zs[idx]
         if src < 0:  # collision or goal
@@ -436,14 +497,17 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
             continue
         label, gap = _nearest(model, eng.eval(ctx, "clear", z)[0], z) if (model.obstacles or n > 1) else ("", 0.0)
         cause = f"nearest: {label} (clearance {gap:.3g} m)" if label else ""
+        ev_costs = rcosts[idx, robot] if robot_scope else costs[idx]
         events.append(Event(
             t=te, source=names[src], target=names[tgt], source_index=src, target_index=tgt,
-            costs=tuple(float(v) for v in costs[idx]), guard_rate=rate,
-            positions=tuple((float(a), float(b)) for a, b in points[idx]), cause=cause))
+            costs=tuple(float(v) for v in ev_costs), guard_rate=rate,
+            positions=tuple((float(a), float(b)) for a, b in points[idx]), cause=cause,
+            robot=robot if robot_scope else None))
     if term is Termination.CHATTERING:
         sw = model.switching
         pair = sorted({events[-1].source, events[-1].target}, key=names.index) if events else list(names[:2])
-        detail = (f"{sw.chatter_count} switches within {sw.chatter_window:g} s, last at t = {t_end:.6g} s: "
+        who = (f"robot {model.team.robot_name(events[-1].robot)}: " if robot_scope and events else "")
+        detail = (f"{who}{sw.chatter_count} switches within {sw.chatter_window:g} s, last at t = {t_end:.6g} s: "
                   f"a sliding surface between {pair[0]} and {pair[-1]}; raise switching.hysteresis or "
                   'switching.min_dwell, or set switching.sliding = "filippov" to slide along it')
     elif term is Termination.INTEGRATION_FAILURE:
@@ -460,4 +524,93 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
     elif term is Termination.CONVERGED:
         detail = (f"at rest at t = {t_end:.6g} s: the flow is below 10 error tolerances per second and no "
                   "event can occur before t_final at the current rates (simulate(stop_at_rest=False) runs on)")
-    return t, states, points, modes, costs, tuple(events), detail, tuple(slides)
+    disagreements = ()
+    team_modes = modes
+    if robot_scope:
+        team_modes = _majority(rmodes, lay.m)
+        disagreements = _disagreements(m0, events, names, float(t[-1]) if len(t) else 0.0)
+    return (t, states, points, team_modes, costs, tuple(events), detail, tuple(slides), rmodes, rcosts,
+            tuple(range_events), disagreements)
+
+
+def _team_costs(model, eng, zs, lay) -> np.ndarray:
+    """The team's G_j(V_j) at the rows of a robot-scope run (a team-scope context of the
+    same library: the costs over every pair do not depend on modes or sensing)."""
+    if not len(zs):
+        return np.empty((0, lay.m))
+    team = replace(model, switching=replace(model.switching, scope=Scope.TEAM),
+                   sensing=None if model.sensing is None else replace(model.sensing, rate=None))
+    opts = {o: 0.0 for o in Option}
+    opts.update({Option.RTOL: 1e-12, Option.ATOL: 1e-12, Option.NSUB: 1, Option.CHATTER_COUNT: 2})
+    ctx = eng.new(opts, _dynamics.parameters(team).values)
+    try:
+        return eng.eval(ctx, "costs", zs)
+    finally:
+        eng.free(ctx)
+
+
+def _robot_modes(ctx, eng, evs, counts, lay) -> tuple[np.ndarray, np.ndarray]:
+    """Every robot's mode at every row of a robot-scope run, and the initial modes: the
+    stepper's rows carry the number of switches made before them (``out_row``), so a row's
+    modes are the initial ones with the first that-many switch events applied."""
+    sw = evs[(evs[:, EventColumn.KIND] == EventKind.SWITCH) & (evs[:, EventColumn.SOURCE] >= 0)] if len(evs) \
+        else np.empty((0, len(EventColumn)))
+    m_end = np.empty(lay.np)
+    z_end = np.empty(lay.nz)
+    eng.lib.hf_state(ctx, z_end.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
+                     m_end.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+    cur = np.rint(m_end[:lay.n]).astype(int)
+    for row in sw[::-1]:  # undo the switches from the final modes
+        cur[int(row[EventColumn.ROBOT])] = int(row[EventColumn.SOURCE])
+    m0 = cur.copy()
+    table = np.empty((len(sw) + 1, lay.n), dtype=int)
+    table[0] = m0
+    for q, row in enumerate(sw):
+        nxt = table[q].copy()
+        nxt[int(row[EventColumn.ROBOT])] = int(row[EventColumn.TARGET])
+        table[q + 1] = nxt
+    counts = np.clip(np.asarray(counts, dtype=int), 0, len(sw))
+    return table[counts], m0
+
+
+def _majority(rmodes: np.ndarray, m: int) -> np.ndarray:
+    """The formation most robots hold at each row (ties: the earlier declared)."""
+    if not len(rmodes):
+        return np.empty(0, dtype=int)
+    hist = np.stack([(rmodes == j).sum(axis=1) for j in range(m)], axis=1)
+    return np.argmax(hist, axis=1)
+
+
+def _disagreements(m0, events, names, t_end) -> tuple[Disagreement, ...]:
+    """Maximal intervals with the robots in different formations, from the exact switch
+    times: the product state changes only at events (simultaneous switches are applied
+    together before the state is judged)."""
+    cur = list(int(v) for v in m0)
+    out = []
+    start, robots, seq = None, set(), []
+
+    def judge(t):
+        nonlocal start, robots, seq
+        agree = len(set(cur)) <= 1
+        if not agree:
+            counts = np.bincount(cur, minlength=len(names))
+            maj = int(np.argmax(counts))
+            if start is None:
+                start, robots, seq = t, set(), []
+            robots |= {i for i, j in enumerate(cur) if j != maj}
+            seq.append(tuple(names[j] for j in cur))
+        elif start is not None:
+            out.append(Disagreement(start=start, end=t, robots=tuple(sorted(robots)), modes=tuple(seq)))
+            start = None
+
+    judge(0.0)
+    k = 0
+    while k < len(events):
+        t = events[k].t
+        while k < len(events) and events[k].t == t:
+            cur[events[k].robot] = events[k].target_index
+            k += 1
+        judge(t)
+    if start is not None:
+        out.append(Disagreement(start=start, end=t_end, robots=tuple(sorted(robots)), modes=tuple(seq), open=True))
+    return tuple(out)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Termination", "Event", "SlidingInterval", "Trajectory"]
+__all__ = ["Termination", "Event", "SlidingInterval", "RangeEvent", "Disagreement", "Trajectory"]
 
 
 class Termination(enum.Enum):
@@ -59,6 +59,9 @@ class Event:
         Output points ``x_i`` of every robot at the event.
     cause : str
         Best identifiable driver (e.g. the nearest obstacle or robot), or "".
+    robot : int or None
+        Robot scope: the robot that switched (0-based; JSON numbers it from 1), whose
+        costs ``G_j(V_j^i)`` are ``costs``. ``None`` for a team switch.
     """
 
     t: float
@@ -70,9 +73,10 @@ class Event:
     guard_rate: float = float("nan")
     positions: tuple[tuple[float, float], ...] = ()
     cause: str = ""
+    robot: int | None = None
 
     def to_dict(self) -> dict:
-        return {
+        out = {
             "t": float(self.t),
             "from": self.source,
             "to": self.target,
@@ -81,6 +85,65 @@ class Event:
             "positions": [[float(a), float(b)] for a, b in self.positions],
             "cause": self.cause,
         }
+        if self.robot is not None:
+            out["robot"] = int(self.robot) + 1
+        return out
+
+
+@dataclass(frozen=True)
+class RangeEvent:
+    """A pair entering or leaving sensing range (``[sensing] rate = "continuous"``), located
+    where ‖x_i − x_k‖ = range.
+
+    Attributes
+    ----------
+    t : float
+    i, k : int
+        The pair, 0-based, ``i < k`` (JSON numbers them from 1).
+    entered : bool
+        True when the pair came into range, False when it left.
+    """
+
+    t: float
+    i: int
+    k: int
+    entered: bool
+
+    def to_dict(self) -> dict:
+        return {"t": float(self.t), "pair": [self.i + 1, self.k + 1], "entered": bool(self.entered)}
+
+
+@dataclass(frozen=True)
+class Disagreement:
+    """An interval in which the robots (robot scope) are not all in one formation.
+
+    Attributes
+    ----------
+    start, end : float
+        [s]; ``end`` is the end of the run when it never closed (``open``).
+    robots : tuple of int
+        0-based robots that were, at some time inside the interval, outside the formation
+        most robots held then (ties: the earlier declared).
+    modes : tuple of tuple of str
+        The formation of every robot at the start and after every switch inside it.
+    open : bool
+        True when the run ended with the robots still disagreeing.
+    """
+
+    start: float
+    end: float
+    robots: tuple[int, ...]
+    modes: tuple[tuple[str, ...], ...]
+    open: bool = False
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+    def to_dict(self) -> dict:
+        return {"start": float(self.start), "end": float(self.end), "duration": float(self.duration),
+                "robots": [r + 1 for r in self.robots], "modes": [list(m) for m in self.modes],
+                "open": bool(self.open)}
 
 
 @dataclass(frozen=True)
@@ -162,6 +225,20 @@ class Trajectory:
         ``(formation name, gains that ran)`` per formation, from the run-time constants the
         simulator passed: ``"declared pair_gains γ_12 = 1, γ_21 = 0.1"`` or
         ``"uniform gain γ = 0.5"`` (``_dynamics.gains_run``); empty when not recorded.
+    scope : str
+        ``"team"`` or ``"robot"`` (``[switching] scope``).
+    robot_modes : ndarray (T, N) of int or None
+        Robot scope: every robot's formation at each sample (at an event time the rows
+        before and after each robot's switch). Under robot scope ``modes`` is the formation
+        most robots hold (ties: the earlier declared).
+    robot_costs : ndarray (T, N, M) or None
+        Robot scope: ``G_j(V_j^i)`` of robot i, what its automaton switches on. ``costs``
+        stays the team's ``G_j(V_j)``.
+    range_events : tuple of RangeEvent
+        Pairs entering or leaving range (continuous sensing only).
+    disagreements : tuple of Disagreement
+        Robot scope: intervals with the robots in different formations (exact: from the
+        switch events).
     """
 
     t: np.ndarray
@@ -177,6 +254,16 @@ class Trajectory:
     build: tuple[tuple[str, str], ...] = ()
     gains: tuple[tuple[str, str], ...] = ()
     slides: tuple[SlidingInterval, ...] = ()
+    scope: str = "team"
+    robot_modes: np.ndarray | None = None
+    robot_costs: np.ndarray | None = None
+    range_events: tuple[RangeEvent, ...] = ()
+    disagreements: tuple[Disagreement, ...] = ()
+
+    @property
+    def disagreement_time(self) -> float:
+        """Total time [s] the robots spent in different formations (robot scope; 0 else)."""
+        return float(sum(d.duration for d in self.disagreements))
 
     @property
     def mode_sequence(self) -> tuple[str, ...]:
@@ -203,6 +290,12 @@ class Trajectory:
             "gains": dict(self.gains),
             "sliding": [sl.to_dict() for sl in self.slides],
         }
+        if self.scope != "team":
+            out["scope"] = self.scope
+            out["disagreements"] = [d.to_dict() for d in self.disagreements]
+            out["disagreement_time"] = self.disagreement_time
+        if self.range_events:
+            out["range_events"] = [r.to_dict() for r in self.range_events]
         if samples:
             out["samples"] = {
                 "t": self.t.tolist(),
@@ -211,6 +304,10 @@ class Trajectory:
                 "points": self.points.tolist(),
                 "costs": self.costs.tolist(),
             }
+            if self.robot_modes is not None:
+                out["samples"]["robot_modes"] = self.robot_modes.astype(int).tolist()
+            if self.robot_costs is not None:
+                out["samples"]["robot_costs"] = self.robot_costs.tolist()
         return out
 
     def to_json(self, *, samples: bool = True, indent: int | None = None) -> str:

@@ -124,11 +124,26 @@
 
 static void slide_rates(hf_ctx *c, const double *z, double *hj, double *hk);
 
+/* the guard slot of the current mode of guard q's block: the team mode, or (robot scope)
+ * robot q / M's own mode */
+#define HF_CUR(c, q) ((c)->blocks ? ((q) / (c)->M) * (c)->M + (int)(c)->p[(q) / (c)->M] : (c)->mode)
+
 /* event vector at state z, in the current mode */
 static void f_events(hf_ctx *c, const double *z, double *e) {
     int j, M = c->M;
     c->nevf++;
     m_costs(c, z, c->G);
+    if (c->blocks) { /* robot scope: robot i's guards h_{j_i,k} = G_k(V_k^i) - G_{j_i}(V_{j_i}^i) + hysteresis */
+        for (j = 0; j < c->ng; j++) {
+            int cur = HF_CUR(c, j), off = j == cur || c->in_dwell;
+            e[j] = off ? 1.0 : c->G[j] - c->G[cur] + c->hyst;
+            c->tau[j] = off ? 0.0 : c->tie_rtol * fmax(fabs(c->G[j]), fabs(c->G[cur]));
+        }
+        m_clear(c, z, e + c->ng);
+        if (c->has_goal) m_goal(c, z, e + c->ng + c->nc);
+        if (c->nr) m_range(c, z, e + c->qrange);
+        return;
+    }
     for (j = 0; j < M; j++) {
         int off = j == c->mode || c->in_dwell;
         e[j] = off ? 1.0 : c->G[j] - c->G[c->mode] + c->hyst;
@@ -142,6 +157,7 @@ static void f_events(hf_ctx *c, const double *z, double *e) {
     }
     m_clear(c, z, e + M);
     if (c->has_goal) m_goal(c, z, e + M + c->nc);
+    if (c->nr) m_range(c, z, e + c->qrange);
 }
 
 /* cost rates dG/dt at state z along the flow of the held vector p, into c->gd: the one
@@ -190,6 +206,10 @@ static void f_rates(hf_ctx *c, const double *z, double *r) {
         return;
     }
     f_gdot(c, z);
+    if (c->blocks) {
+        for (k = 0; k < c->ng; k++) { int cur = HF_CUR(c, k); r[k] = (k == cur || c->in_dwell) ? 0.0 : c->gd[k] - c->gd[cur]; }
+        return;
+    }
     for (k = 0; k < c->M; k++) r[k] = (k == c->mode || c->in_dwell) ? 0.0 : c->gd[k] - c->gd[c->mode];
 }
 
@@ -198,14 +218,14 @@ static void f_rates(hf_ctx *c, const double *z, double *r) {
 static void fd_rates(hf_ctx *c, double th, const double *e, double h, double *r) {
     int q;
     double d = th >= HF_FD_DTHETA ? -HF_FD_DTHETA : HF_FD_DTHETA;
-    if (c->ne == c->M) return;
+    if (c->ne == c->ng) return;
     rk_dense(&c->rk, th + d, c->yloc); f_events(c, c->yloc, c->eloc);
-    for (q = c->M; q < c->ne; q++) r[q] = (c->eloc[q] - e[q]) / (d * h);
+    for (q = c->ng; q < c->ne; q++) r[q] = (c->eloc[q] - e[q]) / (d * h);
 }
 
 /* the rate of event q at dense theta th (state y there) */
 static double rate_at(hf_ctx *c, int q, double th, const double *y, double h) {
-    if (q < c->M) { f_rates(c, y, c->rloc); return c->rloc[q]; }
+    if (q < c->ng) { f_rates(c, y, c->rloc); return c->rloc[q]; }
     f_events(c, y, c->efd);
     fd_rates(c, th, c->efd, h, c->rloc);
     return c->rloc[q];
@@ -240,7 +260,7 @@ static double locate(hf_ctx *c, int q, double off, double a, double fa, double b
 
 /* the rate of event q at theta th on an exact step from the step start (overwrites y1) */
 static double rate_exact(hf_ctx *c, int q, double th, double h) {
-    if (q < c->M) { rk_step(&c->rk, th * h); f_rates(c, c->rk.y1, c->rloc); return c->rloc[q]; }
+    if (q < c->ng) { rk_step(&c->rk, th * h); f_rates(c, c->rk.y1, c->rloc); return c->rloc[q]; }
     {
         double d = th >= HF_FD_DTHETA ? -HF_FD_DTHETA : HF_FD_DTHETA, e0 = e_at(c, q, th, h, 1);
         return (e_at(c, q, th + d, h, 1) - e0) / (d * h);
@@ -276,7 +296,7 @@ static double tangent_bound(double ea, double ra, double eb, double rb, double L
 }
 
 /* tie band of event q at the last f_events: tie_rtol * max(|G_q|, |G_mode|) for a guard, 0 else */
-#define HF_TAU(c, q) ((q) < (c)->M ? (c)->tau[q] : 0.0)
+#define HF_TAU(c, q) ((q) < (c)->ng ? (c)->tau[q] : 0.0)
 
 /* The first crossing of event q below its band in [a, b] (theta; e(a) = ea >= -tau with
  * rate ra, e(b) = eb < -tau with rate rb): returns its theta and the offset off of the
@@ -328,17 +348,17 @@ static int find_event(hf_ctx *c, double h, double *th, double *off) {
         else rk_dense(&c->rk, th_b, c->rk.ytmp);
         memcpy(c->yb, c->rk.ytmp, sizeof(double) * c->nz); /* ytmp is a stage buffer of exact steps */
         f_events(c, c->yb, c->ecur);
-        memcpy(c->taub, c->tau, sizeof(double) * c->M);
+        memcpy(c->taub, c->tau, sizeof(double) * c->ng);
         f_rates(c, c->yb, c->rcur);
         fd_rates(c, th_b, c->ecur, h, c->rcur);
         for (q = 0; q < c->ne; q++) {
-            double tau = q < c->M ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], r = 2.0, o = 0.0;
-            if (ea < -tau || (q < c->M && !c->sliding && (q == c->mode || c->in_dwell))) continue; /* not armed */
+            double tau = q < c->ng ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], r = 2.0, o = 0.0;
+            if (ea < -tau || (q < c->ng && !c->sliding && (q == HF_CUR(c, q) || c->in_dwell))) continue; /* not armed */
             if (eb < -tau) {
                 r = first_crossing(c, q, tau, th_a, ea, c->rmid[q], th_b, eb, c->rcur[q], h, 0, &o);
             } else if (!HF_EXIT_SLOT(c, q) && c->rmid[q] < 0 && c->rcur[q] > 0
                        && (fabs(c->rmid[q]) + fabs(c->rcur[q])) * dt_sub
-                          > (q < c->M ? tau : HF_FD_NOISE * (fabs(ea) + fabs(eb)))
+                          > (q < c->ng ? tau : HF_FD_NOISE * (fabs(ea) + fabs(eb)))
                        && tangent_bound(ea, c->rmid[q], eb, c->rcur[q], dt_sub) < -tau) {
                 /* an interior minimum: is e below the band there? */
                 double tm = locate_min(c, q, th_a, c->rmid[q], th_b, c->rcur[q], h, 0);
@@ -388,7 +408,7 @@ static double refine(hf_ctx *c, int q, double th, double off, double h) {
     double lo = -1.0, hi = 2.0; /* exact-step bracket: e(lo) >= 0, e(hi) < 0; outside [0, 1]: not found yet */
     double tol = HF_REFINE_TOL * (fabs(c->t) + fabs(h)) / fabs(h); /* a few ulp of t, in theta units */
     double a0 = th - d < 0 ? 0 : th - d, b0 = th + d > 1 ? 1 : th + d;
-    if (q < c->M && !HF_EXIT_SLOT(c, q)) { /* a guard: the compiled rate at the dense root (no secant across a short dip) */
+    if (q < c->ng && !HF_EXIT_SLOT(c, q)) { /* a guard: the compiled rate at the dense root (no secant across a short dip) */
         rk_dense(&c->rk, th, c->yloc); slope = rate_at(c, q, th, c->yloc, h) * h;
     } else {
         rk_dense(&c->rk, a0, c->yloc); f_events(c, c->yloc, c->eloc); slope = c->eloc[q];
@@ -430,7 +450,7 @@ static double refine(hf_ctx *c, int q, double th, double off, double h) {
  * the earliest of two crossings closer than the dense output's error win. Returns the
  * landing theta (state in c->rk.y1) and the event in *qp. */
 static double land(hf_ctx *c, int *qp, double th, double off, double h) {
-    int q = *qp, it, q2, M = c->M;
+    int q = *qp, it, q2, M = c->ng;
     double thl, a = c->th_sub_a;
     if (c->found_exact) { rk_step(&c->rk, th * h); thl = th; } /* located on exact steps already */
     else thl = refine(c, q, th, off, h);
@@ -441,7 +461,7 @@ static double land(hf_ctx *c, int *qp, double th, double off, double h) {
         f_events(c, c->yland, c->eland);
         for (q2 = 0; q2 < c->ne && best < 0; q2++) {
             tau = HF_TAU(c, q2);
-            if (q2 == q || c->emid[q2] < -HF_TAU(c, q2) || (q2 < M && !c->sliding && (q2 == c->mode || c->in_dwell)))
+            if (q2 == q || c->emid[q2] < -HF_TAU(c, q2) || (q2 < M && !c->sliding && (q2 == HF_CUR(c, q2) || c->in_dwell)))
                 continue;
             if (c->eland[q2] < -tau) best = q2;
         }
@@ -471,10 +491,13 @@ static double land(hf_ctx *c, int *qp, double th, double off, double h) {
  * flows: the first in declaration order whose cost stays lowest among them under its own
  * flow (rates equal within tie_rtol count as equal), else the first in declaration order.
  * So simultaneous crossings make one switch, and not a zero-length mode. */
+static int choose_target_robot(hf_ctx *c, int fired);
+
 static int choose_target(hf_ctx *c, int fired) {
     int k, m, M = c->M, j = c->mode, best = -1, n = 0;
     double dt = HF_SIMULTANEOUS + HF_LOCATE_TOL * fabs(c->t), gmin = INFINITY;
     const double *e = c->eprev;
+    if (c->blocks) return choose_target_robot(c, fired);
     f_rates(c, c->z, c->rloc);
     for (k = 0; k < M; k++) {
         c->cand[k] = k != j && (k == fired || e[k] <= c->tau[k] || e[k] + fmin(0.0, c->rloc[k]) * dt <= c->tau[k]);
@@ -495,6 +518,48 @@ static int choose_target(hf_ctx *c, int fired) {
         f_gdot(c, c->z);
         for (m = 0; m < M && ok; m++)
             if (c->cand[m] && m != k && c->gd[k] > c->gd[m] + c->tie_rtol * fmax(fabs(c->gd[k]), fabs(c->gd[m])))
+                ok = 0;
+        memcpy(c->p, c->psave, sizeof(double) * c->np);
+        if (ok) return k;
+    }
+    return best;
+}
+
+/* choose_target within the block of guard slot `fired` (robot scope): the same rule over
+ * robot i = fired / M's guards, the flows of the candidates being robot i's mode changed
+ * alone. Returns the target formation (0..M-1). Uses c->rloc from f_rates at c->z when
+ * c->rate_ok says so (the caller refreshes it). */
+static int choose_target_robot(hf_ctx *c, int fired) {
+    int k, m, M = c->M, i = fired / M, base = i * M, j = (int)c->p[i], best = -1, n = 0;
+    double dt = HF_SIMULTANEOUS + HF_LOCATE_TOL * fabs(c->t), gmin = INFINITY;
+    const double *e = c->eprev;
+    f_rates(c, c->z, c->rloc);
+    for (k = 0; k < M; k++) {
+        int q = base + k;
+        c->cand[k] = k != j && (q == fired || e[q] <= c->tau[q] || e[q] + fmin(0.0, c->rloc[q]) * dt <= c->tau[q]);
+        if (c->cand[k] && c->G[q] < gmin) gmin = c->G[q];
+    }
+    for (k = 0; k < M; k++) {
+        int q = base + k;
+        if (c->cand[k] && c->G[q] > gmin + c->tie_rtol * fmax(fabs(c->G[q]), fabs(gmin))) c->cand[k] = 0;
+        if (c->cand[k]) { n++; if (best < 0) best = k; }
+    }
+    if (n <= 1) return best >= 0 ? best : fired - base;
+    memcpy(c->psave, c->p, sizeof(double) * c->np);
+    for (k = 0; k < M; k++) {
+        int ok = 1;
+        if (!c->cand[k]) continue;
+        c->p[i] = (double)k;
+        if (c->sampled_ctrl) { /* robot i's own inputs under its candidate mode */
+            f_control(c, c->z);
+            for (m = 0; m < c->nc; m++) if (m != i) {
+                c->p[c->pm + c->ns + 2 * m] = c->psave[c->pm + c->ns + 2 * m];
+                c->p[c->pm + c->ns + 2 * m + 1] = c->psave[c->pm + c->ns + 2 * m + 1];
+            }
+        }
+        f_gdot(c, c->z);
+        for (m = 0; m < M && ok; m++)
+            if (c->cand[m] && m != k && c->gd[base + k] > c->gd[base + m] + c->tie_rtol * fmax(fabs(c->gd[base + k]), fabs(c->gd[base + m])))
                 ok = 0;
         memcpy(c->p, c->psave, sizeof(double) * c->np);
         if (ok) return k;

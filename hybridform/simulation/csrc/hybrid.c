@@ -71,11 +71,11 @@ static void hf_rk_rhs(void *user, const double *z, double *zdot) {
     else f_rhs(c, z, zdot);
 }
 
-static void f_control(hf_ctx *c, const double *z) { m_control(c, z, c->p + c->M + c->ns); }
+static void f_control(hf_ctx *c, const double *z) { m_control(c, z, c->p + c->pm + c->ns); }
 
 static void f_sample(hf_ctx *c, const double *z) {
     /* the sensor block lives at p[M:M+ns]; then the held inputs, under sampled control */
-    m_sample(c, z, c->p + c->M);
+    m_sample(c, z, c->p + c->pm);
     if (c->sampled_ctrl) f_control(c, z);
     c->nsamples++;
 }
@@ -97,7 +97,8 @@ hf_ctx *hf_new(const double *o, const double *k, int nk) {
     if (m_open(c, c->prm, nk) != 0) { m_close(c); free(c->prm); free(c); return NULL; }
     c->sampled_ctrl = o[HF_OPT_SAMPLED_CONTROL] != 0.0;
     c->has_goal = o[HF_OPT_HAS_GOAL] != 0.0;
-    c->ne = c->M + c->nc + (c->has_goal ? 1 : 0);
+    c->ne = c->ng + c->nc + (c->has_goal ? 1 : 0) + c->nr;
+    c->qrange = c->ng + c->nc + (c->has_goal ? 1 : 0);
     c->rtol = o[HF_OPT_RTOL]; c->atol = o[HF_OPT_ATOL]; c->h = o[HF_OPT_H0]; c->hmax = o[HF_OPT_HMAX];
     c->tfinal = o[HF_OPT_T_FINAL]; c->sample_dt = o[HF_OPT_SAMPLE_DT]; c->out_dt = o[HF_OPT_OUT_DT];
     c->hyst = o[HF_OPT_HYSTERESIS]; c->dwell = o[HF_OPT_MIN_DWELL]; c->chat_win = o[HF_OPT_CHATTER_WINDOW];
@@ -106,6 +107,8 @@ hf_ctx *hf_new(const double *o, const double *k, int nk) {
     c->tie_rtol = o[HF_OPT_TIE_RTOL]; c->converge = o[HF_OPT_CONVERGE] != 0.0;
     c->slide_opt = o[HF_OPT_SLIDING] != 0.0;
     c->pend_ev = -1;
+    c->extra_rows = c->blocks ? 2 * c->nc + 1 : (c->nr ? 1 : 0);
+    c->extra_events = (c->blocks ? c->nc : 0) + c->nr;
     if (c->nsub < 1) c->nsub = 1;
     if (c->chat_count < HF_CHATTER_MIN_COUNT) c->chat_count = HF_CHATTER_MIN_COUNT;
     c->z = (double *)calloc(c->nz, sizeof(double));
@@ -118,12 +121,14 @@ hf_ctx *hf_new(const double *o, const double *k, int nk) {
     c->eprev = (double *)calloc(c->ne, sizeof(double));
     c->ecur = (double *)calloc(c->ne, sizeof(double));
     c->emid = (double *)calloc(c->ne, sizeof(double));
-    c->G = (double *)calloc(c->M, sizeof(double));
+    c->G = (double *)calloc(c->ng, sizeof(double));
     c->yloc = (double *)calloc(c->nz, sizeof(double));
     c->eloc = (double *)calloc(c->ne, sizeof(double));
-    c->hist = (double *)calloc(c->chat_count, sizeof(double));
+    c->hist = (double *)calloc((size_t)c->chat_count * (c->blocks ? c->nc : 1), sizeof(double));
+    c->nhistr = (long *)calloc((size_t)c->nc + 1, sizeof(long));
+    c->msave = (int *)calloc((size_t)c->nc + 1, sizeof(int));
     {   /* event-search work; never a 0-byte request */
-        size_t ne = (size_t)c->ne + 1, M = (size_t)c->M + 1, nz = (size_t)c->nz + 1, np = (size_t)c->np + 1;
+        size_t ne = (size_t)c->ne + 1, M = (size_t)c->ng + 1, nz = (size_t)c->nz + 1, np = (size_t)c->np + 1;
         c->tau = (double *)calloc(M, sizeof(double)); c->taub = (double *)calloc(M, sizeof(double));
         c->rprev = (double *)calloc(ne, sizeof(double)); c->rcur = (double *)calloc(ne, sizeof(double));
         c->rmid = (double *)calloc(ne, sizeof(double)); c->rloc = (double *)calloc(ne, sizeof(double));
@@ -138,7 +143,7 @@ hf_ctx *hf_new(const double *o, const double *k, int nk) {
     /* calloc of 0 bytes may return NULL: only a requested array missing is a failure */
     if (rk_setup(&c->rk) != 0 || (c->nz && (!c->z || !c->yloc))
         || (c->np && !c->p) || !c->prm || (c->ne && (!c->eprev || !c->ecur || !c->emid || !c->eloc))
-        || (c->M && !c->G) || !c->hist || !c->tau || !c->taub || !c->rprev || !c->rcur || !c->rmid
+        || (c->M && !c->G) || !c->hist || !c->nhistr || !c->msave || !c->tau || !c->taub || !c->rprev || !c->rcur || !c->rmid
         || !c->rloc || !c->gd || !c->yb || !c->efd || !c->eland || !c->yland || !c->psave || !c->cand
         || !c->pj || !c->pk || !c->fj || !c->fk || !c->gdk) {
         hf_free(c);
@@ -152,7 +157,7 @@ void hf_free(hf_ctx *c) {
     m_close(c);
     free(c->z); free(c->p); free(c->prm);
     rk_release(&c->rk);
-    free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->yloc); free(c->eloc);
+    free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->nhistr); free(c->msave); free(c->yloc); free(c->eloc);
     free(c->tau); free(c->taub); free(c->rprev); free(c->rcur); free(c->rmid); free(c->rloc); free(c->gd);
     free(c->yb); free(c->efd); free(c->eland); free(c->yland); free(c->psave); free(c->cand);
     free(c->pj); free(c->pk); free(c->fj); free(c->fk); free(c->gdk);
@@ -162,46 +167,90 @@ void hf_free(hf_ctx *c) {
 static void set_mode(hf_ctx *c, int j) {
     int k;
     c->mode = j;
+    if (c->blocks) { for (k = 0; k < c->nc; k++) c->p[k] = (double)j; return; } /* every robot in j */
     for (k = 0; k < c->M; k++) c->p[k] = (k == j) ? 1.0 : 0.0;
+}
+
+/* Robot scope: every robot's initial mode, the first formation (declaration order) within
+ * the tie band of its least local cost G_j(V_j^i) (as the team's initial mode). */
+static void initial_modes(hf_ctx *c) {
+    int i, j, M = c->M;
+    m_costs(c, c->z, c->G);
+    for (i = 0; i < c->nc; i++) {
+        const double *g = c->G + (size_t)i * M;
+        double gmin = INFINITY;
+        for (j = 0; j < M; j++) if (g[j] < gmin) gmin = g[j];
+        for (j = 0; j < M; j++) if (g[j] <= gmin + c->tie_rtol * fmax(fabs(g[j]), fabs(gmin))) break;
+        c->p[i] = (double)(j < M ? j : 0);
+    }
+    c->mode = (int)c->p[0];
 }
 
 /* p_held: initial held block (length np - M); resampled at once when hold is on */
 int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_held) {
     memcpy(c->z, z0, sizeof(double) * c->nz);
-    memcpy(c->p + c->M, p_held, sizeof(double) * (c->np - c->M));
+    memcpy(c->p + c->pm, p_held, sizeof(double) * (c->np - c->pm));
     c->t = t0; c->t0 = t0;
     set_mode(c, mode);
-    c->k_sample = 0; c->k_out = 0; c->t_last_out = -INFINITY;
+    c->k_out = 0; c->t_last_out = -INFINITY;
+    c->k_sample = 0;
     c->in_dwell = 0; c->dwell_end = t0; c->nhist = 0;
+    if (c->blocks) memset(c->nhistr, 0, sizeof(long) * c->nc);
     if (c->hold) f_sample(c, c->z);
+    else if (c->nr) m_sample(c, c->z, c->p + c->pm); /* range events: the relation at t0 */
+    if (c->blocks) { initial_modes(c); if (c->sampled_ctrl) f_control(c, c->z); }
     c->rk.fsal_ok = 0; c->rate_ok = 0;
     c->pend = 0; c->pend_ev = -1; c->pend_post = 0; c->sliding = 0;
     f_events(c, c->z, c->eprev);
     /* already at the goal (no crossing will ever happen): stop at once */
-    if (c->has_goal && c->eprev[c->M + c->nc] < 0) c->status = HF_STATUS_GOAL;
+    if (c->has_goal && c->eprev[c->ng + c->nc] < 0) c->status = HF_STATUS_GOAL;
     return 0;
 }
 
 /* set the mode and the held block (length np - M) without sampling (for hf_eval) */
 void hf_set_held(hf_ctx *c, int mode, const double *p_held) {
     set_mode(c, mode);
-    memcpy(c->p + c->M, p_held, sizeof(double) * (c->np - c->M));
+    memcpy(c->p + c->pm, p_held, sizeof(double) * (c->np - c->pm));
 }
 
+/* robot scope: set the robots' modes (N values) without sampling (for hf_eval) */
+void hf_set_modes(hf_ctx *c, const int *modes) {
+    int i;
+    if (!c->blocks) { set_mode(c, modes[0]); return; }
+    for (i = 0; i < c->nc; i++) c->p[i] = (double)modes[i];
+    c->mode = modes[0];
+}
+
+/* robot scope: where output rows also write their costs (ng per row, row-aligned with the
+ * row buffer of the next hf_run; NULL: not written) */
+void hf_set_rowbuf(hf_ctx *c, double *buf) { c->rowbuf = buf; }
+
+/* an event row with every column at its default (no robot, no pair, no rate, no alpha) */
+static double *ev_row(double *ev, int *evn) {
+    double *row = ev + HF_N_EVCOL * (*evn);
+    int k;
+    for (k = 0; k < HF_N_EVCOL; k++) row[k] = NAN;
+    row[HF_EVCOL_ROBOT] = row[HF_EVCOL_PAIR_I] = row[HF_EVCOL_PAIR_K] = -1;
+    (*evn)++;
+    return row;
+}
+
+/* One output row. Under robot scope the row's mode column is the number of switches made
+ * so far (the robots' modes follow from the event rows), and its costs go to rowbuf. */
 static void out_row(hf_ctx *c, double t, const double *z, int mode, double *ot, double *oz, int *om, int *on) {
     c->t_last_out = t;
     ot[*on] = t;
     memcpy(oz + (size_t)(*on) * c->nz, z, sizeof(double) * c->nz);
-    om[*on] = mode;
+    om[*on] = c->blocks ? (int)c->nevents : mode;
+    if (c->blocks && c->rowbuf) m_costs(c, z, c->rowbuf + (size_t)(*on) * c->ng);
     (*on)++;
 }
 
 /* an event row of a sliding interval: kind (HF_EVENT_SLIDE_*), the pair, the exit mode (or -1) */
 static void slide_row(hf_ctx *c, int kind, int target, double *ev, int *evn) {
-    double *row = ev + HF_N_EVCOL * (*evn);
+    double *row = ev_row(ev, evn);
     row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = c->sj; row[HF_EVCOL_TARGET] = target;
     row[HF_EVCOL_GUARD_RATE] = NAN; row[HF_EVCOL_KIND] = kind; row[HF_EVCOL_ALPHA] = c->alpha;
-    (*evn)++;
 }
 
 /* the held vector of flow sk from the current one (pj): one-hot sk, the same sensor block,
@@ -245,7 +294,7 @@ static void slide_end(hf_ctx *c, int target, double *ev, int *evn) {
 static int do_switch(hf_ctx *c, int target, double *ot, double *oz, int *om, int *on,
                      double *ev, int *evn) {
     long m, cnt = 0;
-    double *row = ev + HF_N_EVCOL * (*evn);
+    double *row = ev_row(ev, evn);
     out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
     {   /* guard rate d h_{mode,target}/dt along the source mode's flow */
         double gd[HF_GDOT_STACK], *gdp = gd;
@@ -256,7 +305,6 @@ static int do_switch(hf_ctx *c, int target, double *ot, double *oz, int *om, int
         row[HF_EVCOL_KIND] = HF_EVENT_SWITCH; row[HF_EVCOL_ALPHA] = NAN;
         if (gdp != gd) free(gdp);
     }
-    (*evn)++;
     set_mode(c, target);
     if (c->sampled_ctrl) f_control(c, c->z); /* the new mode's law acts from the jump on */
     out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
@@ -276,6 +324,99 @@ static int do_switch(hf_ctx *c, int target, double *ot, double *oz, int *om, int
     if (c->max_events > 0 && c->nevents >= c->max_events) {
         c->status = HF_STATUS_LIMIT; c->fail_kind = HF_FAIL_EVENT_LIMIT; c->fail_t = c->t; return 1;
     }
+    return 0;
+}
+
+/* Robot scope: robot i's switch to `target` at c->z (two rows, one event row with the robot;
+ * under sampled control only robot i's held inputs are recomputed). Returns 1 if the run
+ * ends (robot i chattering, or the event limit). */
+static int robot_switch(hf_ctx *c, int i, int target, double *ot, double *oz, int *om, int *on, double *ev, int *evn) {
+    int M = c->M, j = (int)c->p[i];
+    long m, cnt = 0, cc = c->chat_count;
+    double *row = ev_row(ev, evn), *hist = c->hist + (size_t)i * cc;
+    out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
+    f_gdot(c, c->z); /* guard rate d h_{j_i, target}/dt along the flow before the switch */
+    row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = j; row[HF_EVCOL_TARGET] = target;
+    row[HF_EVCOL_GUARD_RATE] = c->gd[i * M + target] - c->gd[i * M + j];
+    row[HF_EVCOL_KIND] = HF_EVENT_SWITCH; row[HF_EVCOL_ROBOT] = i;
+    c->p[i] = (double)target;
+    if (i == 0) c->mode = target;
+    if (c->sampled_ctrl) { /* robot i's controller acts on its new mode from the jump on */
+        double *u = c->p + c->pm + c->ns;
+        m_control(c, c->z, c->fj);
+        u[2 * i] = c->fj[2 * i]; u[2 * i + 1] = c->fj[2 * i + 1];
+    }
+    c->nevents++;
+    out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
+    hist[c->nhistr[i] % cc] = c->t;
+    c->nhistr[i]++;
+    for (m = 0; m < cc && m < c->nhistr[i]; m++)
+        if (hist[m] > c->t - c->chat_win) cnt++;
+    if (cnt >= cc) { c->status = HF_STATUS_CHATTER; return 1; }
+    if (c->max_events > 0 && c->nevents >= c->max_events) {
+        c->status = HF_STATUS_LIMIT; c->fail_kind = HF_FAIL_EVENT_LIMIT; c->fail_t = c->t; return 1;
+    }
+    return 0;
+}
+
+/* Robot scope: the switch instant at the landing state c->z (c->eprev = f_events there).
+ * Every robot with an armed guard beyond its tie band, or reaching it within HF_SIMULTANEOUS
+ * at its rate, switches at this instant (the robot whose guard `fired` among them), in robot
+ * order, each to its own choose_target; a robot whose guard only ties does not. Then the
+ * guards are re-armed as after a team switch. Returns 1 if the run ends. */
+static int robot_switches(hf_ctx *c, int fired, double *ot, double *oz, int *om, int *on, double *ev, int *evn) {
+    int i, k, M = c->M, N = c->nc;
+    double dt = HF_SIMULTANEOUS + HF_LOCATE_TOL * fabs(c->t);
+    f_rates(c, c->z, c->rloc);
+    for (i = 0; i < N; i++) { /* msave[i]: the guard slot robot i switches by, or -1 */
+        double worst = INFINITY;
+        c->msave[i] = -1;
+        for (k = 0; k < M; k++) {
+            int q = i * M + k;
+            double v;
+            if (k == (int)c->p[i]) continue;
+            v = c->eprev[q] + fmin(0.0, c->rloc[q]) * dt + c->tau[q];
+            if (q == fired || v < 0) { if (q == fired) v = -INFINITY; if (v < worst) { worst = v; c->msave[i] = q; } }
+        }
+    }
+    for (i = 0; i < N; i++) {
+        int target;
+        if (c->msave[i] < 0) continue;
+        target = choose_target_robot(c, c->msave[i]);
+        if (robot_switch(c, i, target, ot, oz, om, on, ev, evn)) return 1;
+    }
+    c->rk.fsal_ok = 0; c->rate_ok = 0;
+    f_events(c, c->z, c->eprev);
+    for (k = 0; k < c->ng; k++) if (c->eprev[k] < 0) c->eprev[k] = 0; /* as do_switch: armed at 0 */
+    return 0;
+}
+
+/* A pair entered or left range (continuous sensing) at the landing c->z, where c->eprev =
+ * f_events(c->z): every pair whose range function is negative there changed (one event row
+ * each, pair order; target 1 = entered, 0 = left), the held relation is taken again at z
+ * (mask, sensed points), and under robot scope every robot whose local costs now cross a
+ * guard switches at once. Returns 1 if the run ends. */
+static int range_event(hf_ctx *c, double *ot, double *oz, int *om, int *on, double *ev, int *evn) {
+    int r, a, b, k, fired = -1;
+    double worst = 0.0;
+    for (r = 0; r < c->nr; r++) {
+        double *row;
+        if (!(c->eprev[c->qrange + r] < 0)) continue;
+        range_pair(c, r, &a, &b);
+        row = ev_row(ev, evn);
+        row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = sensed(c, a, b); row[HF_EVCOL_TARGET] = !sensed(c, a, b);
+        row[HF_EVCOL_KIND] = HF_EVENT_RANGE; row[HF_EVCOL_PAIR_I] = a; row[HF_EVCOL_PAIR_K] = b;
+    }
+    m_sample(c, c->z, c->p + c->pm);
+    c->nsamples++;
+    c->rk.fsal_ok = 0; c->rate_ok = 0;
+    out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
+    f_events(c, c->z, c->eprev);
+    if (c->blocks && !c->in_dwell)
+        for (k = 0; k < c->ng; k++)
+            if (k != HF_CUR(c, k) && c->eprev[k] < -c->tau[k] && c->eprev[k] < worst) { worst = c->eprev[k]; fired = k; }
+    if (fired >= 0) return robot_switches(c, fired, ot, oz, om, on, ev, evn);
+    for (k = c->qrange; k < c->ne; k++) if (c->eprev[k] < 0) c->eprev[k] = 0;
     return 0;
 }
 
@@ -309,8 +450,8 @@ static int at_rest(hf_ctx *c) {
     for (i = 0; i < c->nz; i++)
         if (!(fabs(c->rk.k[0][i]) <= HF_REST_FACTOR * (c->atol + c->rtol * fabs(c->z[i])))) return 0;
     for (q = 0; q < c->ne; q++) {
-        double tau = q < c->M ? c->tau[q] : 0.0;
-        if (q < c->M && q == c->mode) continue;
+        double tau = q < c->ng ? c->tau[q] : 0.0;
+        if (q < c->ng && q == HF_CUR(c, q)) continue;
         if (c->eprev[q] < -tau) continue; /* not armed: it came from below and stays (at rest) */
         if (!(c->eprev[q] + tau > fabs(c->rprev[q]) * left)) return 0;
     }
@@ -336,7 +477,8 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
         double t_next = c->tfinal, h, err, fac, t_sample = INFINITY, t_old;
         int hit = 0;
         if (c->pend && !flush_rows(c, ot, oz, om, cap, on)) return HF_STATUS_BUFFER;
-        if (*on + HF_ROWS_RESERVE > cap || *evn + HF_EVENTS_PER_PASS > evcap) return HF_STATUS_BUFFER;
+        if (*on + HF_ROWS_RESERVE + c->extra_rows > cap || *evn + HF_EVENTS_PER_PASS + c->extra_events > evcap)
+            return HF_STATUS_BUFFER;
         if (c->pend_ev >= 0) { /* the event the last step landed on */
             int q = c->pend_ev;
             c->pend_ev = -1;
@@ -362,15 +504,24 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
                     continue;
                 }
             }
-            if (q >= c->M) {
-                double *row = ev + HF_N_EVCOL * (*evn);
+            if (q >= c->qrange && c->nr) { /* a pair entered or left range */
+                if (range_event(c, ot, oz, om, on, ev, evn)) return c->status;
+                if (c->t >= c->tfinal) { c->status = HF_STATUS_FINAL; return c->status; }
+                continue;
+            }
+            if (q >= c->ng) {
+                double *row = ev_row(ev, evn);
                 out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
-                c->status = (q >= c->M + c->nc) ? HF_STATUS_GOAL : HF_STATUS_COLLISION;
-                row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = -1; row[HF_EVCOL_TARGET] = q - c->M;
+                c->status = (q >= c->ng + c->nc) ? HF_STATUS_GOAL : HF_STATUS_COLLISION;
+                row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = -1; row[HF_EVCOL_TARGET] = q - c->ng;
                 row[HF_EVCOL_GUARD_RATE] = NAN;
                 row[HF_EVCOL_KIND] = HF_EVENT_SWITCH; row[HF_EVCOL_ALPHA] = NAN;
-                (*evn)++;
                 return c->status;
+            }
+            if (c->blocks) {
+                if (robot_switches(c, q, ot, oz, om, on, ev, evn)) return c->status;
+                if (c->t >= c->tfinal) { c->status = HF_STATUS_FINAL; return c->status; }
+                continue;
             }
             {
                 int target = choose_target(c, q);
@@ -478,7 +629,7 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
         c->t = hit ? t_next : c->t + h;
         memcpy(c->eprev, c->ecur, sizeof(double) * c->ne);
         memcpy(c->rprev, c->rcur, sizeof(double) * c->ne);
-        memcpy(c->tau, c->taub, sizeof(double) * c->M);
+        memcpy(c->tau, c->taub, sizeof(double) * c->ng);
         c->rate_ok = 1;
         if (!hit) c->h = h * fac;
         else if (h * fac > c->h) c->h = fmin(h * fac, c->h * HF_GROW_MAX);
@@ -512,6 +663,8 @@ double hf_get(hf_ctx *c, int what) {
     case HF_GET_NM: return (double)c->M;
     case HF_GET_NC: return (double)c->nc;
     case HF_GET_NS: return (double)c->ns;
+    case HF_GET_NG: return (double)c->ng;
+    case HF_GET_PM: return (double)c->pm;
     default: return NAN;
     }
 }
@@ -547,13 +700,13 @@ double hf_time_fn(hf_ctx *c, int which, long reps) {
 int hf_eval(hf_ctx *c, int which, const double *Z, int rows, double *out) {
     int r, width;
     switch (which) {
-    case HF_EVAL_COSTS: width = c->M; break;
+    case HF_EVAL_COSTS: width = c->ng; break;
     case HF_EVAL_CLEAR: width = c->nc; break;
     case HF_EVAL_SAMPLE: width = c->ns; break;
     case HF_EVAL_RHS: width = c->nz; break;
     case HF_EVAL_GOAL: width = 1; break;
     case HF_EVAL_CONTROL: width = 2 * (c->nc); break;
-    case HF_EVAL_GDOT: width = c->M; break;
+    case HF_EVAL_GDOT: width = c->ng; break;
     default: return -1;
     }
     for (r = 0; r < rows; r++) {

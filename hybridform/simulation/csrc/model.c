@@ -31,6 +31,10 @@
 
 typedef struct hf_model {
     int N, D, M, E, nobst, nbeam, sonar, sensing;
+    int scope;   /* 0 team mode; 1 a mode per robot, incident local costs; 2 sensed local costs */
+    int rev;     /* 1: range events (continuous sensing): every pair i < k is an event function */
+    int heldx;   /* 1: the held block ends with the sensed points (2N): robot scope sensed, or range events */
+    double *VR;  /* robot scope: V_j^i (N·M), dV_j^i/dt (N·M) */
     const double *tp, *cw, *dw, *gik, *gki, *obst, *beam;
     int *fs, *ei, *ek;
     double *X, *XD, *H, *BF, *zd, *V, *s;
@@ -63,7 +67,7 @@ static void kgrow(casadi_int *a, casadi_int *r, casadi_int *i, casadi_int *w,
 static void m_close(hf_ctx *c) {
     hf_model *m = (hf_model *)c->model;
     if (!m) return;
-    free(m->fs); free(m->ei); free(m->ek); free(m->X); free(m->XD); free(m->H); free(m->zlast); free(m->BF); free(m->zd); free(m->V);
+    free(m->fs); free(m->ei); free(m->ek); free(m->X); free(m->XD); free(m->H); free(m->zlast); free(m->BF); free(m->zd); free(m->V); free(m->VR);
     free(m->s); free(m->iw); free(m->w); free(m->ref); free(m->nstart); free(m->nidx);
     free(m->bstart); free(m->bitem); free(m->bcell); free(m->bcur); free(m->circ);
     free(m);
@@ -84,7 +88,10 @@ static int m_open(hf_ctx *c, const double *k, int nk) {
     m->N = N = (int)k[HF_K_N]; m->D = (int)k[HF_K_D]; m->M = M = (int)k[HF_K_M]; m->E = E = (int)k[HF_K_E];
     m->nobst = (int)k[HF_K_NOBST]; m->nbeam = (int)k[HF_K_NBEAM];
     m->sonar = (int)k[HF_K_SONAR]; m->sensing = k[HF_K_SENSING] != 0.0;
+    m->scope = (int)k[HF_K_SCOPE]; m->rev = k[HF_K_RANGE_EVENTS] != 0.0 && m->sensing;
+    m->heldx = m->scope == 2 || m->rev;
     need = HF_K_HEADER + (M + 1) + 2L * M + 2L * E + 2L * E + 2L * E + 3L * m->nobst + 2L * m->nbeam;
+    if (m->scope < 0 || m->scope > 2) return -1;
     if (N < 1 || M < 1 || E < 0 || m->D != (int)hf_kpoint_sparsity_in(0)[0] || need != nk) return -1;
     m->tp = k + HF_K_RADIUS;
     {
@@ -119,6 +126,7 @@ static int m_open(hf_ctx *c, const double *k, int nk) {
     m->BF = (double *)calloc(2 * N, sizeof(double));
     m->zd = (double *)calloc((size_t)N * m->D, sizeof(double));
     m->V = (double *)calloc(M, sizeof(double));
+    m->VR = (double *)calloc(2 * (size_t)N * M, sizeof(double));
     m->s = (double *)calloc(2 * N, sizeof(double));
     m->ref = (double *)calloc(2 * N, sizeof(double));
     m->nstart = (int *)calloc(N + 1, sizeof(int));
@@ -128,7 +136,7 @@ static int m_open(hf_ctx *c, const double *k, int nk) {
     m->bstart = (int *)calloc(m->nb + 1, sizeof(int));
     m->bcur = (int *)calloc(m->nb, sizeof(int));
     m->circ = (double *)calloc(3 * (size_t)(m->nobst + N), sizeof(double));
-    if (!m->iw || !m->w || !m->X || !m->XD || !m->H || !m->zlast || !m->BF || !m->zd || !m->V || !m->s || !m->ref || !m->nstart
+    if (!m->iw || !m->w || !m->X || !m->XD || !m->H || !m->zlast || !m->BF || !m->zd || !m->V || !m->VR || !m->s || !m->ref || !m->nstart
         || !m->bcell || !m->bitem || !m->bstart || !m->bcur || !m->circ)
         return -1;
     {
@@ -141,8 +149,12 @@ static int m_open(hf_ctx *c, const double *k, int nk) {
     c->nz = N * m->D;
     c->M = M;
     c->nc = N;
-    c->ns = 2 * N + E;
-    c->np = M + c->ns + 2 * N;
+    c->ns = 2 * N + E + (m->heldx ? 2 * N : 0);
+    c->blocks = m->scope != 0;
+    c->ng = c->blocks ? N * M : M;
+    c->pm = c->blocks ? N : M;
+    c->nr = m->rev ? N * (N - 1) / 2 : 0;
+    c->np = c->pm + c->ns + 2 * N;
     return 0;
 }
 
@@ -284,9 +296,25 @@ static void ring(hf_model *m, const double *z, int i, double *s) {
  * −Σ_j p_j Σ_{e in j} γ m_e ∂W_e/∂x, with p_j the held formation weights */
 static void behaviour(hf_ctx *c) {
     hf_model *m = (hf_model *)c->model;
-    const double *mask = c->p + m->M + 2 * m->N;
+    const double *mask = c->p + c->pm + 2 * m->N;
     int j, e;
     memset(m->BF, 0, sizeof(double) * 2 * m->N);
+    if (m->scope) { /* robot scope: each robot's term from its own mode's edges (c->p[i] = j_i) */
+        for (j = 0; j < m->M; j++) {
+            for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
+                int i = m->ei[e], k = m->ek[e], on_i = (int)c->p[i] == j, on_k = (int)c->p[k] == j;
+                double W, g[2], a, b;
+                if (mask[e] == 0.0 || !(on_i || on_k)) continue;
+                m->arg[0] = m->X + 2 * i; m->arg[1] = m->X + 2 * k; m->arg[2] = m->dw + 2 * e;
+                m->res[0] = &W; m->res[1] = g;
+                K_CALL(m, hf_kpair);
+                a = on_i ? m->gik[e] * mask[e] : 0.0; b = on_k ? m->gki[e] * mask[e] : 0.0;
+                m->BF[2 * i] -= a * g[0]; m->BF[2 * i + 1] -= a * g[1];
+                m->BF[2 * k] += b * g[0]; m->BF[2 * k + 1] += b * g[1];
+            }
+        }
+        return;
+    }
     for (j = 0; j < m->M; j++) {
         double wj = c->p[j];
         if (wj == 0.0) continue;
@@ -312,7 +340,7 @@ static void sonar_now(hf_ctx *c, const double *z) {
         nbr_ensure(c, z);
         for (i = 0; i < m->N; i++) ring(m, z, i, m->s + 2 * i);
     } else if (m->sonar == 1) {
-        memcpy(m->s, c->p + m->M, sizeof(double) * 2 * m->N);
+        memcpy(m->s, c->p + c->pm, sizeof(double) * 2 * m->N);
     } else {
         memset(m->s, 0, sizeof(double) * 2 * m->N);
     }
@@ -321,7 +349,7 @@ static void sonar_now(hf_ctx *c, const double *z) {
 /* the robots' flow (zdot, when not NULL) and inputs (u, 2 per robot, when not NULL) */
 static void robots(hf_ctx *c, const double *z, double *zdot, double *u) {
     hf_model *m = (hf_model *)c->model;
-    const double *uh = c->p + m->M + c->ns;
+    const double *uh = c->p + c->pm + c->ns;
     int i;
     m_points(m, z, NULL);
     behaviour(c);
@@ -359,6 +387,60 @@ static void m_sample(hf_ctx *c, const double *z, double *held) {
     } else {
         for (e = 0; e < m->E; e++) mask[e] = 1.0;
     }
+    if (m->heldx) { /* the points the sensed relation is taken at (robot scope, range events) */
+        m_points(m, z, NULL);
+        memcpy(mask + m->E, m->X, sizeof(double) * 2 * m->N);
+    }
+}
+
+/* robot a senses robot b by the held sensed points (itself always; every robot without [sensing]) */
+static int sensed(hf_ctx *c, int a, int b) {
+    hf_model *m = (hf_model *)c->model;
+    const double *xs = c->p + c->pm + 2 * m->N + m->E;
+    double v;
+    if (a == b || !m->sensing) return 1;
+    m->arg[0] = xs + 2 * a; m->arg[1] = xs + 2 * b; m->arg[2] = m->tp; m->res[0] = &v;
+    K_CALL(m, hf_kinrange);
+    return v != 0.0;
+}
+
+/* Robot scope: V_j^i into m->VR[i·M + j] and, when xd (m->XD holds the points' velocities),
+ * dV_j^i/dt into m->VR[N·M + i·M + j]. Incident: the terms of the pairs (i, k) of j with k in
+ * range (the held mask); sensed: the terms of the pairs of j whose robots i both senses
+ * (held sensed points). Terms are summed in edge order, as the team's V_j (so with every
+ * pair sensed, V_j^i is V_j bitwise). */
+static void local_potentials(hf_ctx *c, int xd) {
+    hf_model *m = (hf_model *)c->model;
+    const double *mask = c->p + c->pm + 2 * m->N;
+    int j, e, i, N = m->N, M = m->M;
+    double *V = m->VR, *dV = m->VR + (size_t)N * M;
+    memset(m->VR, 0, sizeof(double) * 2 * (size_t)N * M);
+    for (j = 0; j < M; j++) {
+        for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
+            int a = m->ei[e], b = m->ek[e];
+            double W, g[2], r = 0.0;
+            m->arg[0] = m->X + 2 * a; m->arg[1] = m->X + 2 * b; m->arg[2] = m->dw + 2 * e;
+            m->res[0] = &W; m->res[1] = g;
+            if (xd) {
+                K_CALL(m, hf_kpair);
+                r = g[0] * (m->XD[2 * a] - m->XD[2 * b]) + g[1] * (m->XD[2 * a + 1] - m->XD[2 * b + 1]);
+            } else {
+                m->res[1] = NULL;
+                K_CALL(m, hf_kpair_w);
+            }
+            if (m->scope == 1) {
+                if (mask[e] == 0.0) continue;
+                V[a * M + j] += W; V[b * M + j] += W;
+                if (xd) { dV[a * M + j] += r; dV[b * M + j] += r; }
+            } else {
+                for (i = 0; i < N; i++) {
+                    if (!(sensed(c, i, a) && sensed(c, i, b))) continue;
+                    V[i * M + j] += W;
+                    if (xd) dV[i * M + j] += r;
+                }
+            }
+        }
+    }
 }
 
 /* V_j of every formation into m->V (m->X must hold the points) */
@@ -380,6 +462,15 @@ static void m_costs(hf_ctx *c, const double *z, double *G) {
     hf_model *m = (hf_model *)c->model;
     int j;
     m_points(m, z, NULL);
+    if (m->scope) { /* G[i·M + j] = G_j(V_j^i) */
+        int q;
+        local_potentials(c, 0);
+        for (q = 0; q < m->N * m->M; q++) {
+            m->arg[0] = m->VR + q; m->arg[1] = m->cw + 2 * (q % m->M); m->res[0] = G + q; m->res[1] = NULL;
+            K_CALL(m, hf_kcost);
+        }
+        return;
+    }
     potentials(m);
     for (j = 0; j < m->M; j++) {
         m->arg[0] = m->V + j; m->arg[1] = m->cw + 2 * j; m->res[0] = G + j; m->res[1] = NULL;
@@ -393,6 +484,17 @@ static void m_gdot(hf_ctx *c, const double *z, double *gd) {
     int j, e;
     robots(c, z, m->zd, NULL);
     m_points(m, z, m->zd);
+    if (m->scope) { /* dG_j(V_j^i)/dt = G_j'(V_j^i) dV_j^i/dt */
+        int q, NM = m->N * m->M;
+        double G, dG;
+        local_potentials(c, 1);
+        for (q = 0; q < NM; q++) {
+            m->arg[0] = m->VR + q; m->arg[1] = m->cw + 2 * (q % m->M); m->res[0] = &G; m->res[1] = &dG;
+            K_CALL(m, hf_kcost);
+            gd[q] = dG * m->VR[NM + q];
+        }
+        return;
+    }
     for (j = 0; j < m->M; j++) {
         double V = 0.0, dV = 0.0, W, g[2], G, dG;
         for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
@@ -447,4 +549,27 @@ static void m_goal(hf_ctx *c, const double *z, double *g) {
         if (v > best || isnan(v)) best = v;
     }
     *g = best;
+}
+
+/* Range events (continuous sensing), one per pair a < b in pair order: the squared distance
+ * against δ², signed so that it turns negative when the pair's held relation changes
+ * (δ² − d² while held in range, d² − δ² while held out of range). */
+static void m_range(hf_ctx *c, const double *z, double *r) {
+    hf_model *m = (hf_model *)c->model;
+    int a, b, q = 0;
+    double dl = TPV(m, HF_K_RANGE), v;
+    m_points(m, z, NULL);
+    for (a = 0; a < m->N; a++)
+        for (b = a + 1; b < m->N; b++, q++) {
+            m->arg[0] = m->X + 2 * a; m->arg[1] = m->X + 2 * b; m->arg[2] = &dl; m->res[0] = &v;
+            K_CALL(m, hf_kclear);
+            r[q] = sensed(c, a, b) ? -v : v;
+        }
+}
+
+/* the pair (a < b) of range event q */
+static void range_pair(hf_ctx *c, int q, int *a, int *b) {
+    int N = ((hf_model *)c->model)->N, i = 0;
+    while (q >= N - 1 - i) { q -= N - 1 - i; i++; }
+    *a = i; *b = i + 1 + q;
 }

@@ -9,6 +9,13 @@
 
 typedef struct hf_ctx {
     int nz, np, M, nc, ne, nsub, hold, has_goal, ns, sampled_ctrl;
+    /* Robot scope (blocks = 1): a mode per robot in p[0:N] (as doubles), ng = N·M guard slots,
+     * robot i's are i·M .. i·M + M - 1; team scope: the one-hot mode p[0:M], ng = M. pm: the
+     * length of the mode block of p. nr: range events (continuous sensing), after the goal. */
+    int blocks, ng, pm, nr, qrange;
+    double *rowbuf; /* robot scope: the costs (ng) of every output row, when set (hf_set_rowbuf) */
+    int *msave; /* robot scope: the guard slot each robot switches by at a switch instant */
+    int extra_rows, extra_events; /* rows / event rows one pass may write beyond the team's */
     double rtol, atol, hmax, tfinal, sample_dt, out_dt, hyst, dwell, chat_win;
     double tie_rtol; /* costs within tie_rtol of their magnitude are a tie (events.c) */
     int converge; /* end a run at rest with HF_STATUS_CONVERGED */
@@ -21,7 +28,8 @@ typedef struct hf_ctx {
     long k_sample, k_out;
     double dwell_end;
     int in_dwell;
-    double *hist; long nhist; /* switch times, ring of size chat_count */
+    double *hist; long nhist; /* switch times, ring of size chat_count (per robot under robot scope) */
+    long *nhistr; /* robot scope: switches per robot */
     /* work */
     double *prm; int nprm; /* run-time constants k */
     hf_rk rk; /* the Runge-Kutta pair; its step start is z */
@@ -59,6 +67,8 @@ static void m_costs(hf_ctx *c, const double *z, double *G);
 static void m_gdot(hf_ctx *c, const double *z, double *gd);
 static void m_clear(hf_ctx *c, const double *z, double *q);
 static void m_goal(hf_ctx *c, const double *z, double *g);
+static void m_range(hf_ctx *c, const double *z, double *r);
+static void range_pair(hf_ctx *c, int q, int *a, int *b);
 
 /* hybrid.c: the model's functions, counted */
 static void f_rhs(hf_ctx *c, const double *z, double *out);

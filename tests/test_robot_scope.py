@@ -1,0 +1,255 @@
+"""Robot scope (``[switching] scope = "robot"``): one automaton per robot (Sec. 5–6).
+
+References, each stated next to its assertion:
+
+* **Team scope itself.** With every pair sensed and ``local_cost = "sensed"``, robot i's
+  local costs G_j(V_j^i) are the team's G_j(V_j) and all robots share the team mode, so the
+  run must be the team-scope run: every team switch is a switch of every robot, at the same
+  time (1e-9 s, the project's event target; measured: bitwise equal on the models below).
+* **An independent integrator.** ``_reference_robot_scope`` integrates the per-robot
+  automaton of a single-integrator chain with scipy's ``solve_ivp`` (DOP853, rtol = atol =
+  1e-12, one terminal event per robot, restarted after every switch), written here in
+  numpy from the model's formulas (W_ik = 2 τ (‖x_i − x_k‖² − Δ²)², robot i's flow from the
+  edges of its own mode that involve it, V_j^i the incident terms). It shares nothing with
+  the compiled engine.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import json
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import hybridform as hf
+from hybridform import ModelError
+from hybridform.model.spec import LocalCost, Scope
+
+# Event times of smooth problems are located to ≈1e-12 s (tests/test_events.py); 1e-9 s is
+# the project's target and leaves three orders of magnitude for the reference's own error.
+TOL_T = 1e-9
+
+_CHAIN = """
+name = "chain3-robot-scope"
+[team]
+robots = 3
+dynamics = "single_integrator"
+radius = 0.05
+initial = [[0.0, 0.0], [0.4, 0.1], [1.9, -0.2]]
+[formations.a]
+distances = [[1, 2, 1.0], [2, 3, 1.0]]
+gain = 0.1
+[formations.b]
+distances = [[1, 2, 1.0], [2, 3, 1.0]]
+gain = 0.2
+cost_scale = 0.5
+cost_offset = 0.4
+[switching]
+{switching}
+[simulation]
+t_final = 3.0
+{extra}
+"""
+
+
+def _chain(switching: str = 'scope = "robot"', extra: str = "") -> hf.Model:
+    return hf.loads(_CHAIN.format(switching=switching, extra=extra))
+
+
+def _robot(model: hf.Model, local: LocalCost = LocalCost.SENSED) -> hf.Model:
+    return dc.replace(model, switching=dc.replace(model.switching, scope=Scope.ROBOT, local_cost=local))
+
+
+def _team(model: hf.Model) -> hf.Model:
+    return dc.replace(model, switching=dc.replace(model.switching, scope=Scope.TEAM))
+
+
+def _assert_same_events(team: hf.Trajectory, robot: hf.Trajectory, n: int) -> None:
+    """Every team switch is a switch of every robot at that time (in robot order)."""
+    assert len(robot.events) == n * len(team.events)
+    for q, e in enumerate(team.events):
+        mine = robot.events[n * q:n * (q + 1)]
+        assert [r.robot for r in mine] == list(range(n))
+        for r in mine:
+            assert (r.source, r.target) == (e.source, e.target)
+            assert abs(r.t - e.t) <= TOL_T, (r.t, e.t)
+    assert robot.termination is team.termination
+    assert robot.disagreements == ()
+
+
+@pytest.mark.parametrize("path", ["models/fig5_line_triangle.toml", "models/fig1_triangle.toml"])
+def test_full_range_sensed_robot_scope_reproduces_team_scope(path):
+    model = hf.load(path)
+    team = hf.simulate(model)
+    robot = hf.simulate(_robot(model))
+    assert robot.scope == "robot" and team.scope == "team"
+    _assert_same_events(team, robot, model.team.robots)
+    # the rows are the team's rows, with (n − 1) extra row pairs at every switch instant
+    assert len(robot.t) == len(team.t) + 2 * (model.team.robots - 1) * len(team.events)
+    np.testing.assert_allclose(robot.points[-1], team.points[-1], rtol=0, atol=1e-9)
+    # with every pair sensed each robot's local costs are the team's (bitwise: same sums)
+    np.testing.assert_array_equal(robot.robot_costs[:, 0, :], robot.costs)
+
+
+def test_fig5_switch_times_are_the_papers_under_both_scopes():
+    """Team scope is untouched by robot scope: Fig. 5's switch times as recorded on main."""
+    model = hf.load("models/fig5_line_triangle.toml")
+    for tr in (hf.simulate(model), hf.simulate(_robot(model))):
+        times = sorted({e.t for e in tr.events})
+        # golden values from the team-scope engine before robot scope existed (reports/fig5)
+        assert times == pytest.approx([4.038266679047044, 9.942775110000307], abs=TOL_T)
+
+
+def test_a_range_that_covers_every_pair_reproduces_team_scope():
+    """[sensing] with a range beyond every distance of the run: the held mask is all ones and
+    the sensed relation is complete, so robot scope (sensed) is team scope again."""
+    model = _team(_chain(extra="[sensing]\nrange = 100.0\nband = 1.0"))
+    team = hf.simulate(model)
+    assert len(team.events) == 1  # the chain switches once, from b to a
+    _assert_same_events(team, hf.simulate(_robot(model)), 3)
+
+
+# --- an independent reference -----------------------------------------------------------
+
+def _reference_robot_scope(model: hf.Model, t_final: float):
+    """Per-robot switching of a single-integrator team with incident local costs, in numpy
+    and scipy (see the module docstring). Returns the switch list [(t, robot, from, to)]."""
+    forms = model.formations
+    n = model.team.robots
+    x0 = np.array(model.team.initial, dtype=float)[:, :2].ravel()
+
+    def pair_terms(x, f):
+        x = x.reshape(n, 2)
+        out = []
+        for (i, k), dist, w in zip(f.pairs, f.distances, f.weights, strict=True):
+            d = x[i] - x[k]
+            r = d @ d - dist * dist
+            out.append((i, k, 2 * w * r * r, 8 * w * r * d))  # W_ik and ∂W_ik/∂x_i
+        return out
+
+    def local_cost(x, i, j):
+        f = forms[j]
+        v = sum(W for a, b, W, _ in pair_terms(x, f) if i in (a, b))
+        return f.cost_scale * v + f.cost_offset
+
+    def flow(modes):
+        def rhs(_t, x):
+            xd = np.zeros((n, 2))
+            for i in range(n):
+                f = forms[modes[i]]
+                for a, b, _W, g in pair_terms(x, f):
+                    if a == i:
+                        xd[i] -= f.gain * g
+                    elif b == i:
+                        xd[i] += f.gain * g
+            return xd.ravel()
+        return rhs
+
+    def guards(modes):
+        evs = []
+        for i in range(n):
+            for j in range(len(forms)):
+                if j == modes[i]:
+                    continue
+
+                def h(_t, x, i=i, j=j):
+                    return local_cost(x, i, j) - local_cost(x, i, modes[i])
+                h.terminal, h.direction = True, -1
+                evs.append((i, j, h))
+        return evs
+
+    modes = [int(np.argmin([local_cost(x0, i, j) for j in range(len(forms))])) for i in range(n)]
+    t, x, out = 0.0, x0, []
+    while t < t_final:
+        evs = guards(modes)
+        sol = solve_ivp(flow(modes), (t, t_final), x, method="DOP853", rtol=1e-12, atol=1e-12,
+                        events=[h for _, _, h in evs])
+        hit = [(float(te[0]), q) for q, te in enumerate(sol.t_events) if len(te)]
+        if not hit:
+            break
+        te, q = min(hit)
+        i, j, _ = evs[q]
+        out.append((te, i, modes[i], j))
+        modes[i] = j
+        t, x = te, sol.y_events[q][0]
+    return out
+
+
+def test_disagreement_interval_against_scipy_reference():
+    model = _chain()
+    tr = hf.simulate(model)
+    ref = _reference_robot_scope(model, model.simulation.t_final)
+    got = [(e.t, e.robot, e.source_index, e.target_index) for e in tr.events]
+    assert [g[1:] for g in got] == [r[1:] for r in ref]  # same robots, same switches, same order
+    for g, r in zip(got, ref, strict=True):
+        assert abs(g[0] - r[0]) <= TOL_T, (g, r)
+    # robot 3 leaves b first and robot 2 last: one disagreement from the first to the last switch
+    assert len(tr.disagreements) == 1
+    d = tr.disagreements[0]
+    assert abs(d.start - ref[0][0]) <= TOL_T and abs(d.end - ref[-1][0]) <= TOL_T and not d.open
+    assert d.robots == (1, 2)  # robot 3 alone in a, then robot 2 alone in b (0-based)
+    assert tr.disagreement_time == pytest.approx(ref[-1][0] - ref[0][0], abs=2 * TOL_T)
+
+
+def test_disagreement_intervals_add_up_with_the_mode_arrays():
+    tr = hf.simulate(_chain())
+    t, rm = tr.t, tr.robot_modes
+    assert rm.shape == (len(t), 3) and tr.robot_costs.shape == (len(t), 3, 2)
+    event_times = {e.t for e in tr.events}
+    inside = np.zeros(len(t), dtype=bool)
+    for d in tr.disagreements:
+        inside |= (t > d.start) & (t < d.end)
+    rows = np.array([ti not in event_times for ti in t])
+    disagree = np.array([len(set(r)) > 1 for r in rm])
+    np.testing.assert_array_equal(disagree[rows], inside[rows])
+    # each robot's mode switches exactly at its events: its row before shows the source
+    for e in tr.events:
+        k = np.flatnonzero(t == e.t)
+        assert rm[k[0], e.robot] == e.source_index and rm[k[-1], e.robot] == e.target_index
+    # the robots' local costs at the rows: their own mode is the least (argmin rule, no hysteresis)
+    own = np.take_along_axis(tr.robot_costs, rm[:, :, None], axis=2)[:, :, 0]
+    assert np.all(own[rows] <= tr.robot_costs[rows].min(axis=2) * (1 + 1e-9) + 1e-12)
+
+
+def test_json_events_carry_the_robot_numbered_from_one():
+    tr = hf.simulate(_chain())
+    out = json.loads(tr.to_json(samples=True))
+    assert [e["robot"] for e in out["events"]] == [e.robot + 1 for e in tr.events]
+    assert out["scope"] == "robot" and len(out["disagreements"]) == 1
+    assert out["disagreements"][0]["robots"] == [2, 3]
+    assert np.array(out["samples"]["robot_modes"]).shape == (len(tr.t), 3)
+    team = json.loads(hf.simulate(_team(_chain())).to_json(samples=False))
+    assert all("robot" not in e for e in team["events"]) and "scope" not in team
+
+
+def test_incident_costs_on_fig5_make_robots_disagree():
+    """Fig. 5 under robot scope with the paper's incident V^i: the robots no longer switch
+    together (no reference: this records the behaviour the comparison study reports)."""
+    model = _robot(hf.load("models/fig5_line_triangle.toml"), LocalCost.INCIDENT)
+    tr = hf.simulate(model)
+    assert tr.termination is hf.Termination.GOAL_REACHED
+    assert len({e.robot for e in tr.events}) == 3 and tr.disagreements
+    assert all(0 < d.duration for d in tr.disagreements)
+
+
+# --- hostile inputs ------------------------------------------------------------------
+
+@pytest.mark.parametrize("switching, extra, field, fix", [
+    ('scope = "robots"', "", "switching.scope", "did you mean 'robot'"),
+    ('scope = "robot"\nlocal_cost = "incidental"', "", "switching.local_cost", "did you mean 'incident'"),
+    ('scope = "robot"\nsliding = "filippov"', "", "switching.sliding", "per-robot Filippov sliding is not supported"),
+    ('scope = "robot"\nmin_dwell = 0.1', "", "switching.min_dwell", "a per-robot dwell time is not supported"),
+    ("", '[sensing]\nrange = 2.0\nrate = "sometimes"', "sensing.rate", "rate"),
+    ("", "[sensing]\nrange = 2.0\nrate = -1.0", "sensing.rate", "positive"),
+    ("", '[sensing]\nrange = 2.0\nrate = "continuous"\n[avoidance]\nsensors = 4',
+     "sensing.rate", "not supported together with sonar"),
+    ("", "[sensing]\nrange = 2.0\nrate = 10.0\n[avoidance]\nsensors = 4\nrate = 20.0",
+     "sensing.rate", "one sampling clock"),
+])
+def test_hostile_inputs_name_the_field(switching, extra, field, fix):
+    with pytest.raises(ModelError) as err:
+        _chain(switching=switching, extra=extra)
+    text = str(err.value)
+    assert field in text and fix in text, text
