@@ -253,3 +253,107 @@ def test_hostile_inputs_name_the_field(switching, extra, field, fix):
         _chain(switching=switching, extra=extra)
     text = str(err.value)
     assert field in text and fix in text, text
+
+
+# --- range events (continuous sensing) ---------------------------------------------------
+
+def _leaving_pair(rate: str) -> hf.Model:
+    """Two single integrators at distance 1 pulled apart towards Δ = 2 by one pair, range 1.5."""
+    return hf.loads(f"""
+name = "leaving-pair"
+[team]
+robots = 2
+dynamics = "single_integrator"
+radius = 0.05
+initial = [[0.0, 0.0], [1.0, 0.0]]
+[formations.apart]
+distances = [[1, 2, 2.0]]
+gain = 0.1
+[sensing]
+range = 1.5
+rate = {rate}
+[simulation]
+t_final = 1.0
+""")
+
+
+def test_an_edge_leaves_range_at_its_closed_form_time():
+    # s = ‖x1 − x2‖² obeys ṡ = −32 γ s (s − Δ²) while the pair is sensed (tests/test_events.py),
+    # s(t) = a s0 / (s0 + (a − s0) e^{−k a t}) with a = Δ², k = 32 γ: it reaches δ² at
+    # t* = −ln((a s0/δ² − s0)/(a − s0)) / (k a). After that the pair is out of range and the
+    # formation term is masked: both robots stop at distance δ.
+    a, s0, k, d2 = 4.0, 1.0, 32 * 0.1, 1.5 ** 2
+    t_star = -np.log((a * s0 / d2 - s0) / (a - s0)) / (k * a)
+    tr = hf.simulate(_leaving_pair('"continuous"'), stop_at_rest=False)
+    assert len(tr.range_events) == 1
+    ev = tr.range_events[0]
+    assert (ev.i, ev.k, ev.entered) == (0, 1, False)
+    assert abs(ev.t - t_star) <= TOL_T, (ev.t, t_star)
+    sep = np.linalg.norm(tr.points[-1, 0] - tr.points[-1, 1])
+    # frozen beyond the surface: the landing is a few ulp past δ, and nothing moves after it
+    assert sep == pytest.approx(1.5, abs=1e-9) and sep >= 1.5
+    out = json.loads(tr.to_json(samples=False))
+    assert out["range_events"] == [{"t": ev.t, "pair": [1, 2], "entered": False}]
+    # sampled at 20 Hz the same exit is seen at the first sampling instant after t*
+    held = hf.simulate(_leaving_pair("20.0"), stop_at_rest=False)
+    assert held.range_events == ()
+    sep_h = np.linalg.norm(held.points[-1, 0] - held.points[-1, 1])
+    assert sep_h > 1.5 + 1e-3  # it kept moving until the sample
+
+
+def test_continuous_sensing_with_sampled_control_is_refused():
+    model = hf.loads(_CHAIN.format(switching='scope = "robot"', extra='[sensing]\nrange = 2.0\nrate = "continuous"')
+                     .replace('dynamics = "single_integrator"', 'dynamics = "single_integrator"\ncontrol = "sampled"'))
+    with pytest.raises(hf.SimulationError, match='sensing.rate = "continuous" with sampled control'):
+        hf.simulate(model)
+
+
+def test_sensing_graph_disconnection_is_reported():
+    # the leaving pair: the graph of two robots disconnects exactly at the range event
+    tr = hf.simulate(_leaving_pair('"continuous"'), stop_at_rest=False)
+    assert tr.disconnected == ((tr.range_events[0].t, tr.t[-1]),)
+    assert json.loads(tr.to_json(samples=False))["sensing_disconnected"] == [[tr.range_events[0].t, tr.t[-1]]]
+    # sampled: judged at the rows, the first row beyond δ (within one sampling period of t*)
+    held = hf.simulate(_leaving_pair("20.0"), stop_at_rest=False)
+    (start, end), = held.disconnected
+    assert 0 <= start - tr.range_events[0].t <= 1 / 20 + 1e-12 and end == held.t[-1]
+    # without [sensing] nothing is reported
+    assert hf.simulate(_chain()).disconnected == ()
+
+
+def test_leaving_range_switches_robots_at_the_range_event():
+    """Robot scope, incident costs: when the pair leaves range each robot's V^i drops to 0,
+    so G_a = 0 < G_b = 0.4 and both robots switch at the range event itself (in robot
+    order), at the closed-form time of the previous test."""
+    model = hf.loads("""
+name = "leaving-pair-robot-scope"
+[team]
+robots = 2
+dynamics = "single_integrator"
+radius = 0.05
+initial = [[0.0, 0.0], [1.0, 0.0]]
+[formations.a]
+distances = [[1, 2, 2.0]]
+gain = 0.1
+[formations.b]
+distances = [[1, 2, 2.0]]
+gain = 0.1
+cost_scale = 0.5
+cost_offset = 0.4
+[switching]
+scope = "robot"
+local_cost = "incident"
+[sensing]
+range = 1.5
+rate = "continuous"
+[simulation]
+t_final = 1.0
+""")
+    a, s0, k, d2 = 4.0, 1.0, 32 * 0.1, 1.5 ** 2
+    t_star = -np.log((a * s0 / d2 - s0) / (a - s0)) / (k * a)  # as in the previous test
+    tr = hf.simulate(model, stop_at_rest=False)
+    assert [int(m) for m in tr.robot_modes[0]] == [1, 1]  # both start in b (G_b = 9.4 < G_a = 18)
+    assert len(tr.range_events) == 1 and abs(tr.range_events[0].t - t_star) <= TOL_T
+    assert [(e.robot, e.source, e.target) for e in tr.events] == [(0, "b", "a"), (1, "b", "a")]
+    assert all(e.t == tr.range_events[0].t for e in tr.events)
+    assert tr.disagreements == ()  # they switch at one instant: never in different formations

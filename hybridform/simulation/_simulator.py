@@ -251,7 +251,8 @@ def simulate(
                       costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats,
                       build=eng.provenance, gains=_dynamics.gains_run(model, par), slides=traj[7],
                       scope=model.switching.scope.value, robot_modes=traj[8], robot_costs=traj[9],
-                      range_events=traj[10], disagreements=traj[11])
+                      range_events=traj[10], disagreements=traj[11],
+                      disconnected=_disconnected(model, traj[0], traj[2], traj[10]))
 
 
 def _law(model: Model) -> str:
@@ -531,6 +532,57 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
         disagreements = _disagreements(m0, events, names, float(t[-1]) if len(t) else 0.0)
     return (t, states, points, team_modes, costs, tuple(events), detail, tuple(slides), rmodes, rcosts,
             tuple(range_events), disagreements)
+
+
+_GRAPH_MAX_ROBOTS = 500  # connectivity of the sensing graph is judged per row in O(N²)
+
+
+def _connected(adj: np.ndarray) -> bool:
+    seen = np.zeros(len(adj), dtype=bool)
+    seen[0] = True
+    front = [0]
+    while front:
+        nxt = np.flatnonzero(adj[front].any(axis=0) & ~seen)
+        seen[nxt] = True
+        front = list(nxt)
+    return bool(seen.all())
+
+
+def _disconnected(model, t, points, range_events) -> tuple[tuple[float, float], ...]:
+    """Intervals with the sensing graph disconnected (see ``Trajectory.disconnected``)."""
+    sn, n = model.sensing, model.team.robots
+    if sn is None or n < 2 or n > _GRAPH_MAX_ROBOTS or not len(t):
+        return ()
+    d2 = sn.range * sn.range
+
+    def adj_at(p):
+        dv = p[:, None, :] - p[None, :, :]
+        return (dv ** 2).sum(axis=-1) <= d2
+
+    marks = []  # (time, connected)
+    if sn.continuous:
+        adj = adj_at(points[0])
+        marks.append((float(t[0]), _connected(adj)))
+        k = 0
+        while k < len(range_events):
+            te = range_events[k].t
+            while k < len(range_events) and range_events[k].t == te:
+                r = range_events[k]
+                adj[r.i, r.k] = adj[r.k, r.i] = r.entered
+                k += 1
+            marks.append((te, _connected(adj)))
+    else:
+        marks = [(float(ti), _connected(adj_at(p))) for ti, p in zip(t, points, strict=True)]
+    out, start = [], None
+    for ti, ok in marks:
+        if not ok and start is None:
+            start = ti
+        elif ok and start is not None:
+            out.append((start, ti))
+            start = None
+    if start is not None:
+        out.append((start, float(t[-1])))
+    return tuple(out)
 
 
 def _team_costs(model, eng, zs, lay) -> np.ndarray:

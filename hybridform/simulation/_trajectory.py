@@ -239,6 +239,11 @@ class Trajectory:
     disagreements : tuple of Disagreement
         Robot scope: intervals with the robots in different formations (exact: from the
         switch events).
+    disconnected : tuple of (float, float)
+        Under ``[sensing]``: intervals [s] in which the sensing graph (pairs within range)
+        is not connected. Exact under continuous sensing (from the range events); else
+        judged at the rows (every sampling instant), an interval running from the first
+        disconnected row to the first connected one.
     """
 
     t: np.ndarray
@@ -259,6 +264,7 @@ class Trajectory:
     robot_costs: np.ndarray | None = None
     range_events: tuple[RangeEvent, ...] = ()
     disagreements: tuple[Disagreement, ...] = ()
+    disconnected: tuple[tuple[float, float], ...] = ()
 
     @property
     def disagreement_time(self) -> float:
@@ -296,6 +302,8 @@ class Trajectory:
             out["disagreement_time"] = self.disagreement_time
         if self.range_events:
             out["range_events"] = [r.to_dict() for r in self.range_events]
+        if self.disconnected:
+            out["sensing_disconnected"] = [[float(a), float(b)] for a, b in self.disconnected]
         if samples:
             out["samples"] = {
                 "t": self.t.tolist(),
