@@ -93,12 +93,19 @@ def test_full_range_sensed_robot_scope_reproduces_team_scope(path):
     np.testing.assert_array_equal(robot.robot_costs[:, 0, :], robot.costs)
 
 
+_GOLDEN_ENV = {
+    "python": "3.11.7", "numpy": "2.4.6", "scipy": "1.17.1", "casadi": "3.8.2", "machine": "Linux-x86_64",
+    "compiler": "x86_64-linux-gnu-gcc-12 (Debian 12.2.0-14+deb12u1) 12.2.0",
+}
+
+
+@pytest.mark.golden(recorded=_GOLDEN_ENV)
 def test_fig5_switch_times_are_the_papers_under_both_scopes():
-    """Team scope is untouched by robot scope: Fig. 5's switch times as recorded on main."""
+    """A lock, not a check: team scope is untouched by robot scope, Fig. 5's switch times as
+    recorded by the team-scope engine before robot scope existed (reports/fig5)."""
     model = hf.load("models/fig5_line_triangle.toml")
     for tr in (hf.simulate(model), hf.simulate(_robot(model))):
         times = sorted({e.t for e in tr.events})
-        # golden values from the team-scope engine before robot scope existed (reports/fig5)
         assert times == pytest.approx([4.038266679047044, 9.942775110000307], abs=TOL_T)
 
 
@@ -357,3 +364,14 @@ t_final = 1.0
     assert [(e.robot, e.source, e.target) for e in tr.events] == [(0, "b", "a"), (1, "b", "a")]
     assert all(e.t == tr.range_events[0].t for e in tr.events)
     assert tr.disagreements == ()  # they switch at one instant: never in different formations
+
+
+def test_bundled_decentralised_models():
+    fig5 = hf.load("models/fig5_decentralised.toml")
+    assert fig5.switching.scope is Scope.ROBOT and fig5.switching.local_cost is LocalCost.INCIDENT
+    # the same scenario as Fig. 5: under team scope it is the Fig. 5 run
+    base = hf.load("models/fig5_line_triangle.toml")
+    a, b = hf.simulate(_team(fig5)), hf.simulate(base)
+    assert [(e.t, e.target) for e in a.events] == [(e.t, e.target) for e in b.events]
+    wedge = hf.load("models/wedge7_column.toml")
+    assert 7 <= wedge.team.robots <= 10 and wedge.switching.scope is Scope.ROBOT
