@@ -375,3 +375,20 @@ def test_bundled_decentralised_models():
     assert [(e.t, e.target) for e in a.events] == [(e.t, e.target) for e in b.events]
     wedge = hf.load("models/wedge7_column.toml")
     assert 7 <= wedge.team.robots <= 10 and wedge.switching.scope is Scope.ROBOT
+
+
+def test_report_of_a_robot_scope_run(tmp_path):
+    from hybridform.reporting import write_report
+
+    model = _chain()
+    tr = hf.simulate(model)
+    write_report(model, tr, tmp_path / "rep", figure_formats=("svg",))
+    ev = json.loads((tmp_path / "rep" / "events.json").read_text())
+    assert [e["robot"] for e in ev["events"]] == [e.robot + 1 for e in tr.events]
+    assert ev["disagreements"][0]["robots"] == [2, 3]
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "robot 3: b" in md  # the event table names the robot that switched
+    from hybridform.reporting import _plots
+
+    ax = _plots.mode_timeline(model, tr).axes[0]  # under robot scope: one lane per robot
+    assert [lab.get_text() for lab in ax.get_yticklabels()] == ["robot 1", "robot 2", "robot 3"]

@@ -64,7 +64,14 @@ def run(args) -> ExitCode:
           f"{st.get('rhs_evaluations')} rhs evaluations, {1e3 * st.get('integrate_seconds', 0):.1f} ms")
     print(f"  {len(traj.events)} switch{'es' if len(traj.events) != 1 else ''}")
     for e in traj.events:
-        print(f"    t = {e.t:.9f} s  {e.source} -> {e.target}" + (f"  [{e.cause}]" if e.cause else ""))
+        who = "" if e.robot is None else f"robot {model.team.robot_name(e.robot)}: "
+        print(f"    t = {e.t:.9f} s  {who}{e.source} -> {e.target}" + (f"  [{e.cause}]" if e.cause else ""))
+    if traj.scope != "team":
+        print(f"  robots disagree in {len(traj.disagreements)} interval{'s' if len(traj.disagreements) != 1 else ''}"
+              f", {traj.disagreement_time:.3f} s in all")
+    for r in traj.range_events:
+        print(f"    t = {r.t:.9f} s  robots {model.team.robot_name(r.i)}, {model.team.robot_name(r.k)} "
+              f"{'enter' if r.entered else 'leave'} sensing range")
     if args.json:
         _write_atomic(args.json, traj.to_json(samples=not args.no_samples))
         print(f"  wrote {args.json}")

@@ -152,7 +152,7 @@ def event_rows(model: Model, traj: Trajectory, stats: RunStats) -> list[dict]:
         pos = [f"{model.team.robot_name(i)}: ({p[0]:.3f}, {p[1]:.3f})" for i, p in enumerate(ev.positions)]
         costs = [fmt(c) for c in ev.costs] or ["n/a"] * len(model.formations)
         rows.append({"number": k + 1, "t": f"{ev.t:.6f}", "t_raw": repr(float(np.round(ev.t, ANIM_DECIMALS))),
-                     "source": ev.source,
+                     "source": ev.source if ev.robot is None else f"robot {model.team.robot_name(ev.robot)}: {ev.source}",
                      "target": ev.target, "costs": costs, "rate": fmt(ev.guard_rate), "positions": pos,
                      "cause": ev.cause or "—", "flags": ", ".join(stats.event_flags[k].words()) or "—"})
     return rows

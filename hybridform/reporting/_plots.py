@@ -32,6 +32,7 @@ __all__ = [
     "trajectory_plot",
     "cost_plot",
     "mode_timeline",
+    "robot_timeline",
     "render",
 ]
 
@@ -151,8 +152,25 @@ def trajectory_plot(model: Model, traj: Trajectory) -> Figure:
     return fig
 
 
+def _row_segments(t: np.ndarray, modes: np.ndarray) -> dict[int, list[tuple[float, float]]]:
+    """Stays in each mode from per-row modes (a change between two rows at one time is a jump)."""
+    out: dict[int, list[tuple[float, float]]] = {}
+    if not len(t):
+        return out
+    start, cur = float(t[0]), int(modes[0])
+    for k in range(1, len(t)):
+        if int(modes[k]) != cur:
+            out.setdefault(cur, []).append((start, max(float(t[k]) - start, 1e-9)))
+            start, cur = float(t[k]), int(modes[k])
+    out.setdefault(cur, []).append((start, max(float(t[-1]) - start, 1e-9)))
+    return out
+
+
 def _segments(traj: Trajectory) -> dict[int, list[tuple[float, float]]]:
-    """Stays in each mode as ``{mode index: [(start, duration), ...]}``."""
+    """Stays in each mode as ``{mode index: [(start, duration), ...]}`` (robot scope: of the
+    formation most robots hold, ``traj.modes``)."""
+    if traj.robot_modes is not None:
+        return _row_segments(np.asarray(traj.t, dtype=float), np.asarray(traj.modes))
     t = np.asarray(traj.t, dtype=float)
     starts = [float(t[0])] + [float(e.t) for e in traj.events]
     ends = [float(e.t) for e in traj.events] + [float(t[-1])]
@@ -211,8 +229,35 @@ def cost_plot(model: Model, traj: Trajectory) -> Figure:
     return fig
 
 
+def robot_timeline(model: Model, traj: Trajectory) -> Figure:
+    """Robot scope: every robot's formation over time, one lane per robot (coloured by
+    formation), intervals in which the robots disagree shaded."""
+    t = np.asarray(traj.t, dtype=float)
+    n = model.team.robots
+    rm = np.asarray(traj.robot_modes)
+    fig = Figure(figsize=(8.0, 0.4 * n + 1.2), layout="constrained")
+    ax = fig.subplots()
+    for d in traj.disagreements:
+        ax.axvspan(d.start, d.end, color="gold", alpha=0.35, lw=0)
+    for i in range(n):
+        for j, segs in _row_segments(t, rm[:, i]).items():
+            ax.broken_barh(segs, (i - 0.35, 0.7), color=mode_colour(j))
+    for j, f in enumerate(model.formations):
+        ax.plot([], [], lw=6, color=mode_colour(j), label=f.name)
+    ax.set_yticks(range(n), [f"robot {model.team.robot_name(i)}" for i in range(n)])
+    ax.set_ylim(n - 0.5, -0.5)
+    ax.set_xlim(float(t[0]), float(t[-1]) if t[-1] > t[0] else float(t[0]) + 1.0)
+    ax.set_xlabel("t [s]   (shaded: robots in different formations)")
+    ax.grid(True, axis="x", lw=0.3, alpha=0.6)
+    fig.legend(loc="outside right upper", fontsize=8, title="formation", title_fontsize=8)
+    return fig
+
+
 def mode_timeline(model: Model, traj: Trajectory) -> Figure:
-    """The active formation over time, one lane per formation, switches numbered."""
+    """The active formation over time, one lane per formation, switches numbered (robot
+    scope: :func:`robot_timeline`)."""
+    if traj.robot_modes is not None:
+        return robot_timeline(model, traj)
     t = np.asarray(traj.t, dtype=float)
     m = len(model.formations)
     fig = Figure(figsize=(8.0, 0.55 * m + 1.0), layout="constrained")

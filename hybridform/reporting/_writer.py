@@ -81,6 +81,15 @@ _FIGURES = (
     ("timeline", "Active formation over time; dotted lines: switches."),
 )
 
+# robot scope (one automaton per robot): what differs in the figures
+_ROBOT_CAPTIONS = {
+    "costs": "The team's formation errors V_j and costs G_j (log scale; each robot switches on its own local costs "
+             "G_j(V_j^i), given with its events); background: the formation most robots hold; dotted lines: the "
+             "robots' switches, numbered as in the event table.",
+    "timeline": "Each robot's formation over time (robot scope: one automaton per robot); shaded: intervals in "
+                "which the robots are in different formations.",
+}
+
 
 def _finite(obj):
     """JSON-safe copy: non-finite floats become None (events.json is strict JSON)."""
@@ -312,6 +321,8 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
         (tmp / "figures" / f"{stem}.svg").write_bytes(svg)
         if "png" in formats:
             (tmp / "figures" / f"{stem}.png").write_bytes(plots.render(fig, "png"))
+        if traj.robot_modes is not None and stem in _ROBOT_CAPTIONS:
+            caption = _ROBOT_CAPTIONS[stem]
         figures[stem] = FigureFile(stem, caption, svg)
 
     step("events.json")

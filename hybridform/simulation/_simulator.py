@@ -45,6 +45,18 @@ Contract
   second and no event reachable before t_final at the current rates; ``stop_at_rest``),
   integration failure (step-size underflow or a non-finite right-hand side, with time and
   step), step or event limit (``simulation.max_steps`` / ``max_events``).
+* **Robot scope** (``[switching] scope = "robot"``, Sec. 5–6): one automaton per robot.
+  Robot i's initial mode is the argmin of its local costs G_j(V_j^i) (ties as above); its
+  guards ``h_i,jk = G_k(V_k^i) − G_{j_i}(V_{j_i}^i) + hysteresis`` are located exactly as
+  team guards; robots whose guards cross within 1e-12 s switch at one instant, in robot
+  order (one event each, with ``Event.robot``); under sampled control only the switching
+  robot's held inputs are recomputed. Chattering counts one robot's switches. With every
+  pair sensed and ``local_cost = "sensed"`` the run is the team-scope run (every team
+  switch becomes N robot switches at the same time; ``tests/test_robot_scope.py``).
+  ``min_dwell`` and Filippov sliding are team-scope only.
+* **Range events** (``[sensing] rate = "continuous"``): a pair entering or leaving range is
+  located where ‖x_i − x_k‖ = range (the held relation changes exactly there,
+  ``Trajectory.range_events``); otherwise the relation is sampled and held.
 * **Sampling.** Sonar (and, under ``[sensing]``, the in-range mask; under sampled
   control, the inputs) is sampled at ``avoidance.rate`` Hz (20 Hz without sonar) and held
   between samples — see :mod:`hybridform.simulation._dynamics` for this

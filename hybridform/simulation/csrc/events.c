@@ -71,6 +71,18 @@
  * in declaration order whose cost stays least among them under its own flow, else the
  * first in declaration order). So three guards crossing at once make one switch, never
  * a zero-length mode (choose_target).
+ * Robot scope (blocks). With one automaton per robot the guards are N blocks of M:
+ *   e[i M + k]   h_{j_i,k} = G_k(V_k^i) - G_{j_i}(V_{j_i}^i) + hysteresis (e[i M + j_i] = 1),
+ * with robot i's own mode j_i = p[i] and its local costs (model.c, local_potentials), then
+ * the clearances, the goal and, under continuous sensing, one range function per pair
+ * (m_range: it turns negative when the pair's held in-range relation changes). Every rule
+ * above applies slot by slot. At a landing on a guard of robot i, every robot with an armed
+ * guard beyond its band or reaching it within HF_SIMULTANEOUS switches at that instant, in
+ * robot order, each to its own target (choose_target_robot: the same rule within its
+ * block, candidates' flows with that robot's mode changed alone); a robot whose guard only
+ * ties does not (hybrid.c, robot_switches). A range event re-takes the held relation at the
+ * landing, writes one row per pair that changed (pair order), and then switches every robot
+ * whose local costs now cross a guard, at the same instant (hybrid.c, range_event).
  * No re-trigger. Because the state lands where the fired guard h_jk < 0, the reverse
  * guard h_kj = -h_jk + 2 hysteresis of the new mode starts strictly positive, so it
  * cannot fire at once. If the landing had to fall back to the dense state, a reverse
