@@ -267,8 +267,8 @@ _WHY = {
              "mixed flows then cause further switches (a robot in the line pulls its neighbours towards line "
              "distances, which raises their triangle terms)."),
     "wedge7": ("Seven robots, range 2.5 m: under team scope the wedge's total cost must exceed the column's "
-               "(scaled by 0.15) before anything changes, which happens once, deep in the passage. Under robot "
-               "scope a robot switches as soon as its own incident terms say so. Switches at multiples of "
+               "(scaled by 0.15) before anything changes. Under robot scope a robot switches as soon as its own "
+               "incident terms say so; the outermost wings pass outside the rows of posts. Switches at multiples of "
                "0.05 s fall on sampling instants: a pair entering or leaving range there changes a robot's "
                "incident cost at once."),
 }

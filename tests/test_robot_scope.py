@@ -120,7 +120,7 @@ def test_a_range_that_covers_every_pair_reproduces_team_scope():
 
 # --- an independent reference -----------------------------------------------------------
 
-def _reference_robot_scope(model: hf.Model, t_final: float):
+def _reference_robot_scope(model: hf.Model, t_final: float, hysteresis: float = 0.0):
     """Per-robot switching of a single-integrator team with incident local costs, in numpy
     and scipy (see the module docstring). Returns the switch list [(t, robot, from, to)]."""
     forms = model.formations
@@ -162,7 +162,7 @@ def _reference_robot_scope(model: hf.Model, t_final: float):
                     continue
 
                 def h(_t, x, i=i, j=j):
-                    return local_cost(x, i, j) - local_cost(x, i, modes[i])
+                    return local_cost(x, i, j) - local_cost(x, i, modes[i]) + hysteresis
                 h.terminal, h.direction = True, -1
                 evs.append((i, j, h))
         return evs
@@ -198,6 +198,19 @@ def test_disagreement_interval_against_scipy_reference():
     assert abs(d.start - ref[0][0]) <= TOL_T and abs(d.end - ref[-1][0]) <= TOL_T and not d.open
     assert d.robots == (1, 2)  # robot 3 alone in a, then robot 2 alone in b (0-based)
     assert tr.disagreement_time == pytest.approx(ref[-1][0] - ref[0][0], abs=2 * TOL_T)
+
+
+def test_hysteresis_applies_per_robot_against_scipy_reference():
+    # each robot leaves b only when G_a(V_a^i) < G_b(V_b^i) − 0.2: later than without hysteresis
+    model = _chain(switching='scope = "robot"\nhysteresis = 0.2')
+    tr = hf.simulate(model)
+    ref = _reference_robot_scope(model, model.simulation.t_final, hysteresis=0.2)
+    assert [(e.robot, e.source_index, e.target_index) for e in tr.events] == [r[1:] for r in ref]
+    for e, r in zip(tr.events, ref, strict=True):
+        assert abs(e.t - r[0]) <= TOL_T, (e.t, r)
+    plain = _reference_robot_scope(model, model.simulation.t_final)
+    assert all(r[0] > p[0] for r, p in zip(sorted(ref, key=lambda v: v[1]), sorted(plain, key=lambda v: v[1]),
+                                           strict=True))
 
 
 def test_disagreement_intervals_add_up_with_the_mode_arrays():
@@ -392,3 +405,18 @@ def test_report_of_a_robot_scope_run(tmp_path):
 
     ax = _plots.mode_timeline(model, tr).axes[0]  # under robot scope: one lane per robot
     assert [lab.get_text() for lab in ax.get_yticklabels()] == ["robot 1", "robot 2", "robot 3"]
+
+
+def test_chattering_is_per_robot_and_names_the_robot():
+    """The sliding pair of tests/test_simulate.py (G_a = G_b at s* = 1.5, each flow pushing
+    onto it) under robot scope with incident costs: both robots see the same pair, so both
+    chatter; the burst counts one robot's switches (6 within 0.1 s), and the detail names it."""
+    from test_simulate import _sliding_model
+
+    model = _robot(_sliding_model(), LocalCost.INCIDENT)
+    tr = hf.simulate(model)
+    assert tr.termination is hf.Termination.CHATTERING
+    last = tr.events[-1]
+    mine = [e for e in tr.events if e.robot == last.robot and e.t > last.t - 0.1]
+    assert len(mine) >= 6  # chatter_count = 6 of this robot's own switches in the window
+    assert tr.detail.startswith(f"robot {last.robot + 1}: 6 switches within 0.1 s")

@@ -77,12 +77,17 @@ class ModelSummary:
         lines.append(f"  obstacles: {len(m.obstacles)}" + "".join(
             f"\n    {o + 1}: center {ob.center}, radius {ob.radius:g}" for o, ob in enumerate(m.obstacles)))
         if m.sensing:
-            lines.append(f"  sensing: range δ = {m.sensing.range:g} m, band {m.sensing.band:g} m")
+            rate = m.sensing.rate
+            how = ("; pairs entering or leaving range located as events" if rate == "continuous"
+                   else "" if rate is None else f"; sampled at {rate:g} Hz")
+            lines.append(f"  sensing: range δ = {m.sensing.range:g} m, band {m.sensing.band:g} m{how}")
         else:
             lines.append("  sensing: full information")
         sw = m.switching
         lines.append(f"  switching: hysteresis {sw.hysteresis:g}, min dwell {sw.min_dwell:g} s"
                      + (" (the paper's argmin rule)" if sw.hysteresis == 0 and sw.min_dwell == 0 else ""))
+        if sw.scope.value == "robot":
+            lines.append(f"  switching scope: robot (one automaton per robot, {sw.local_cost.value} local costs)")
         for w in self.warnings:
             lines.append(f"  warning: {w}")
         lines.append("  valid")
