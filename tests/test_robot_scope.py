@@ -79,9 +79,16 @@ def _assert_same_events(team: hf.Trajectory, robot: hf.Trajectory, n: int) -> No
     assert robot.disagreements == ()
 
 
-@pytest.mark.parametrize("path", ["models/fig5_line_triangle.toml", "models/fig1_triangle.toml"])
-def test_full_range_sensed_robot_scope_reproduces_team_scope(path):
+@pytest.mark.parametrize("path, target", [("models/fig5_line_triangle.toml", None),
+                                          ("models/fig5_line_triangle_each.toml", None),
+                                          ("models/fig5_line_triangle.toml", "slots"),
+                                          ("models/fig1_triangle.toml", None)])
+def test_full_range_sensed_robot_scope_reproduces_team_scope(path, target):
     model = hf.load(path)
+    if target is not None:  # slots: under robot scope each robot's slot in its own formation
+        from hybridform.model.spec import GoalTarget
+
+        model = dc.replace(model, goal=dc.replace(model.goal, target=GoalTarget(target)))
     team = hf.simulate(model)
     robot = hf.simulate(_robot(model))
     assert robot.scope == "robot" and team.scope == "team"
@@ -103,7 +110,7 @@ _GOLDEN_ENV = {
 def test_fig5_switch_times_are_the_papers_under_both_scopes():
     """A lock, not a check: team scope is untouched by robot scope, Fig. 5's switch times as
     recorded by the team-scope engine before robot scope existed (reports/fig5)."""
-    model = hf.load("models/fig5_line_triangle.toml")
+    model = hf.load("models/fig5_line_triangle_each.toml")  # the point goal these times were recorded with
     for tr in (hf.simulate(model), hf.simulate(_robot(model))):
         times = sorted({e.t for e in tr.events})
         assert times == pytest.approx([4.038266679047044, 9.942775110000307], abs=TOL_T)

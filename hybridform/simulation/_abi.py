@@ -28,12 +28,14 @@ import enum
 __all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget",
            "TimedFunction", "EventColumn", "EventKind", "ENUMS", "header"]
 
-ABI_VERSION = 5
+ABI_VERSION = 6
 """Version of the C interface (1 was the positional interface before it was generated; 2 had
 one unrolled function per team; 3 added the tie tolerance, the rest termination, the
 guard-rate counter and Filippov sliding; 4 loops over kernels with the team as run-time
-data k; 5 adds robot scope (a mode per robot, N·M guards), range events, the robot and pair
-columns of event rows and the per-row cost buffer hf_set_rowbuf)."""
+data k; 5 added the goal target (``KSlot.GOAL_TARGET``, the slot offsets in k, the
+approach-target kernel ``hf_kgoalb`` and its input to ``hf_krobot``); 6 adds robot scope (a
+mode per robot, N·M guards), range events, the robot and pair columns of event rows and the
+per-row cost buffer hf_set_rowbuf)."""
 
 
 class Option(enum.IntEnum):
@@ -92,9 +94,10 @@ class KSlot(enum.IntEnum):
     AV_D = 19  # safety distance D [m]
     RANGE = 20  # sensing range δ [m]
     SKIN = 21  # Verlet skin of the neighbour lists [m]; last team parameter
-    SCOPE = 22  # 0: one team mode; 1: one mode per robot, incident local costs; 2: ... sensed local costs
-    RANGE_EVENTS = 23  # 1: pairs entering or leaving range are located as events (continuous sensing)
-    HEADER = 24  # length of the header: the arrays start here
+    GOAL_TARGET = 22  # 0 no goal, 1 each robot, 2 the team's centroid, 3 slots (offsets in k)
+    SCOPE = 23  # 0: one team mode; 1: one mode per robot, incident local costs; 2: ... sensed local costs
+    RANGE_EVENTS = 24  # 1: pairs entering or leaving range are located as events (continuous sensing)
+    HEADER = 25  # length of the header: the arrays start here
 
 
 TEAM_PARAMS = tuple(s for s in KSlot if KSlot.RADIUS <= s <= KSlot.SKIN)
