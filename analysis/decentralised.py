@@ -292,10 +292,13 @@ def _closing(summary) -> str:
                      f"robot scope at {_fmt(r['time_to_goal'])}.")
     c = summary["cost"]
     parts.append(f"On Fig. 5 robot scope costs {c['robot (sensed)']['ratio_to_team']:.2f}× the team-scope wall time "
-                 f"per run with sensed local costs (the same trip and switches, "
+                 f"per run with sensed local costs ({c['robot (sensed)']['steps']} steps against "
+                 f"{c['team']['steps']}, {c['robot (sensed)']['switch_events']} robot switches against "
+                 f"{c['team']['switch_events']} team switches; "
                  f"{c['robot (sensed)']['median_seconds'] * 1e3:.1f} ms against {c['team']['median_seconds'] * 1e3:.1f} ms) "
-                 f"and {c['robot (incident)']['ratio_to_team']:.2f}× with the paper's incident costs (a different, "
-                 "longer trip with more switches).")
+                 f"and {c['robot (incident)']['ratio_to_team']:.2f}× with the paper's incident costs (a different "
+                 f"trip: {c['robot (incident)']['steps']} steps and {c['robot (incident)']['switch_events']} switch "
+                 f"events against {c['team']['steps']} and {c['team']['switch_events']}).")
     held = [k for k, v in summary["certified"].items() if not v["run"]["edge_left_range"]]
     parts.append("Certified gains under robot scope: no edge left range in " + ", ".join(held) + " ("
                  + str(len(held)) + f" of {len(summary['certified'])} models).")
