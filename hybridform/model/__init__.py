@@ -20,8 +20,10 @@ from hybridform.model.spec import (
     Goal,
     GoalTarget,
     InputLaw,
+    LocalCost,
     Model,
     Obstacle,
+    Scope,
     Sensing,
     Simulation,
     Sliding,
@@ -33,5 +35,5 @@ from hybridform.model.summary import FormationSummary, ModelSummary, model_warni
 __all__ = [
     "load", "loads", "validate", "SONAR_PRESETS", "geometry", "summarise", "model_warnings", "ModelSummary", "FormationSummary",
     "Model", "Team", "Formation", "Goal", "GoalTarget", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
-    "CertifyOptions", "Dynamics", "InputLaw", "Sliding",
+    "CertifyOptions", "Dynamics", "InputLaw", "Sliding", "Scope", "LocalCost",
 ]
