@@ -112,6 +112,22 @@ def test_trajectory_round_trips_through_json(fig5, tmp_path):
     assert report.is_file() and [e["t"] for e in events["events"]] == [e.t for e in traj.events]
 
 
+
+def test_a_robot_scope_run_round_trips_through_json():
+    """Robot scope adds per-robot modes and costs, the switching robot of every event,
+    disagreement intervals and (continuous sensing) range events: all of them read back.
+    Reference: the run itself (JSON floats round-trip exactly), and its own JSON text."""
+    model = hf.load(ROOT / "models" / "fig5_decentralised.toml")
+    traj = hf.simulate(model, t_final=8.0)
+    assert traj.scope == "robot" and traj.disagreements and any(e.robot is not None for e in traj.events)
+    back = hf.Trajectory.from_json(traj.to_json())
+    np.testing.assert_array_equal(back.robot_modes, traj.robot_modes)
+    np.testing.assert_array_equal(back.robot_costs, traj.robot_costs)
+    assert [e.robot for e in back.events] == [e.robot for e in traj.events]
+    assert back.disagreements == traj.disagreements and back.range_events == traj.range_events
+    assert back.disconnected == traj.disconnected
+    assert back.to_json() == traj.to_json()
+
 def test_to_records_is_a_tidy_table(fig5):
     traj = hf.simulate(fig5, t_final=1.0)
     rows = traj.to_records()

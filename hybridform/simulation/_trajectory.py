@@ -340,7 +340,18 @@ def _from_dict(cls, data: dict) -> Trajectory:
                      target_index=index.get(e["to"], -1), costs=tuple(float(c) for c in e.get("costs", ())),
                      guard_rate=float("nan") if e.get("guard_rate") is None else float(e["guard_rate"]),
                      positions=tuple((float(a), float(b)) for a, b in e.get("positions", ())),
-                     cause=e.get("cause", ""))
+                     cause=e.get("cause", ""), robot=None if e.get("robot") is None else int(e["robot"]) - 1)
+
+    def disagreement(d: dict) -> Disagreement:
+        return Disagreement(start=float(d["start"]), end=float(d["end"]), robots=tuple(int(r) - 1 for r in d["robots"]),
+                            modes=tuple(tuple(m) for m in d.get("modes", ())), open=bool(d.get("open", False)))
+
+    def range_event(r: dict) -> RangeEvent:
+        i, k = r["pair"]
+        return RangeEvent(t=float(r["t"]), i=int(i) - 1, k=int(k) - 1, entered=bool(r["entered"]))
+
+    def optional(key: str, dtype) -> np.ndarray | None:
+        return np.asarray(s[key], dtype=dtype) if key in s else None
 
     def slide(d: dict) -> SlidingInterval:
         return SlidingInterval(start=float(d["start"]), end=float(d["end"]), source=d["from"], target=d["to"],
@@ -360,7 +371,11 @@ def _from_dict(cls, data: dict) -> Trajectory:
                detail=data.get("detail", ""), stats=dict(data.get("stats", {})),
                build=tuple((str(k), str(v)) for k, v in data.get("build", {}).items()),
                gains=tuple((str(k), str(v)) for k, v in data.get("gains", {}).items()),
-               slides=tuple(slide(d) for d in data.get("sliding", ())))
+               slides=tuple(slide(d) for d in data.get("sliding", ())), scope=str(data.get("scope", "team")),
+               robot_modes=optional("robot_modes", int), robot_costs=optional("robot_costs", float),
+               range_events=tuple(range_event(r) for r in data.get("range_events", ())),
+               disagreements=tuple(disagreement(d) for d in data.get("disagreements", ())),
+               disconnected=tuple((float(a), float(b)) for a, b in data.get("sensing_disconnected", ())))
 
 
 def _from_json(cls, text: str | bytes) -> Trajectory:
