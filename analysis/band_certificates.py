@@ -11,7 +11,7 @@ in-process times of certifying and of the exact re-check alone, in ``OUT/README.
 
 Usage::
 
-    python analysis/band_certificates.py [--cases triangle:1.5,K4:1.19,...] [--out reports/certify/band_certificates]
+    .venv/bin/python analysis/band_certificates.py [--cases triangle:1.5,K4:1.19,...] [--out reports/certify/band_certificates]
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ hill climbing from the 20 worst draws, staying feasible), with
 
 Usage::
 
-    python analysis/band_cycles.py [--factors 1.2,1.5,2.0] [--samples 20000] [--seed 0]
+    .venv/bin/python analysis/band_cycles.py [--factors 1.2,1.5,2.0] [--samples 20000] [--seed 0]
         [--out reports/certify/band_cycles.txt]   # also writes the .json next to it
 """
 

@@ -10,7 +10,7 @@ new / old per model. Only the public API is used (``hybridform.load``,
 
 Usage::
 
-    python analysis/bench_against.py [--ref fecd471] [--rounds 5] [--repeats 9]
+    .venv/bin/python analysis/bench_against.py [--ref fecd471] [--rounds 5] [--repeats 9]
         [--model models/fig5_line_triangle.toml ...] [--out bench.json]
 """
 

@@ -57,7 +57,7 @@ Targets: band LP at N = 200 ≤ 1 s, LMIs at N = 100 ≤ 5 s; ``certify --level 
 the 60-robot strip ≤ 5 s (command, wall time); exact re-check (face + LDLᵀ) ≤ 2 s; triangle
 band search ≤ 5 s and its exact re-check ≤ 2 s.
 
-Run: ``PYTHONPATH=. python analysis/bench_certify.py --sizes 25 50 100 200 --repeat 3``.
+Run: ``.venv/bin/python analysis/bench_certify.py --sizes 25 50 100 200 --repeat 3``.
 """
 
 from __future__ import annotations

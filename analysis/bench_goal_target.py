@@ -13,7 +13,7 @@ O(N) it stays flat (about 1).
 
 Usage::
 
-    python analysis/bench_goal_target.py [--sizes 100 1000 10000] [--repeats 5] [--out FILE.json]
+    .venv/bin/python analysis/bench_goal_target.py [--sizes 100 1000 10000] [--repeats 5] [--out FILE.json]
 """
 
 from __future__ import annotations

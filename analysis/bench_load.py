@@ -7,7 +7,7 @@ validation rule) and ``hybridform.model.summarise`` (what ``hybridform check`` c
 realisability, sparse rigidity, warnings), ``--repeats`` times each, and prints the
 medians with the pair count and the rigidity verdict. Import time is not counted.
 
-Run: ``python analysis/bench_load.py [--sizes 10 100 1000 10000] [--repeats 3] [--out FILE]``.
+Run: ``.venv/bin/python analysis/bench_load.py [--sizes 10 100 1000 10000] [--repeats 3] [--out FILE]``.
 """
 
 from __future__ import annotations

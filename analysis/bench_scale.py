@@ -19,7 +19,7 @@ the scenario's stiffness as the team grows).
 
 Usage::
 
-    python analysis/bench_scale.py [--si 10,30,100,300,1000,10000] [--uni 3,10,30,100,200]
+    .venv/bin/python analysis/bench_scale.py [--si 10,30,100,300,1000,10000] [--uni 3,10,30,100,200]
         [--t-final 10] [--repeats 3] [--out reports/simulate/bench_scale.json]
 """
 

@@ -10,7 +10,7 @@ of one run goes (right-hand side, sonar samples, event functions, stepper/Python
 
 Usage::
 
-    python analysis/bench_simulate.py [--model models/fig5_line_triangle.toml] [--repeats 7]
+    .venv/bin/python analysis/bench_simulate.py [--model models/fig5_line_triangle.toml] [--repeats 7]
         [--euler-repeats 1] [--out bench.json]
 """
 

@@ -20,7 +20,7 @@ compare medians within one run.
 
 Usage::
 
-    python analysis/bench_sweep.py [--samples 40] [--baseline-samples 3] [--workers 2]
+    .venv/bin/python analysis/bench_sweep.py [--samples 40] [--baseline-samples 3] [--workers 2]
         [--model models/fig5_line_triangle.toml] [--out bench_sweep.json]
 """
 

@@ -9,7 +9,7 @@ after a warm-up), the same function batched over 1,000 states with ``Function.ma
 
 Run::
 
-    python analysis/bench_symbolic.py [--sizes 3 10 50] [--reps 2000] [--no-codegen]
+    .venv/bin/python analysis/bench_symbolic.py [--sizes 3 10 50] [--reps 2000] [--no-codegen]
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ Writes ``OUT/validation.json`` (per run: verdicts, max edge length, time of the 
 exit from range, W_tot monotonicity, provenance), ``OUT/validation.txt`` and
 ``OUT/validation.png`` (edge lengths and W_e against time).
 
-Run: ``MPLBACKEND=Agg PYTHONPATH=. python analysis/certify_validation.py --out reports/certify``.
+Run: ``MPLBACKEND=Agg .venv/bin/python analysis/certify_validation.py --out reports/certify``.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ screenshot is the top of the page down to the event table (``--full`` for all of
 
 Run::
 
-    python analysis/report_screenshot.py models/fig5_line_triangle.toml \\
+    .venv/bin/python analysis/report_screenshot.py models/fig5_line_triangle.toml \\
         --out reports/fig5 --png reports/fig5_report.png
 """
 

@@ -21,7 +21,7 @@ like any model file), used by ``analysis/bench_scale.py`` and, with ``--write``,
 
 Usage::
 
-    python analysis/scale_models.py --write      # rewrite the two bundled models
+    .venv/bin/python analysis/scale_models.py --write      # rewrite the two bundled models
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ not integration.
 
 Usage::
 
-    python analysis/sensitivity_simulate.py [--model models/fig5_line_triangle.toml] [--out sens.json]
+    .venv/bin/python analysis/sensitivity_simulate.py [--model models/fig5_line_triangle.toml] [--out sens.json]
 """
 
 from __future__ import annotations

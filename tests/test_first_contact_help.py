@@ -119,7 +119,10 @@ def test_a_second_ci_setup_installs_nothing(tmp_path):
     log = tmp_path / "calls.log"
     fake = clone / ".venv" / "bin" / "python"
     fake.parent.mkdir(parents=True)
-    fake.write_text(f'#!/bin/sh\necho "$@" >> {log}\ncd {clone} && exec {sys.executable} "$@"\n', encoding="utf-8")
+    # the fake never runs pip or venv: if the check failed, a real install would put this
+    # throw-away clone into the interpreter that runs the tests
+    fake.write_text(f'#!/bin/sh\necho "$@" >> {log}\ncase "$*" in *pip*|*venv*) exit 97;; esac\n'
+                    f'cd {clone} && exec {sys.executable} "$@"\n', encoding="utf-8")
     fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
     digest = subprocess.run(["sha256sum", "pyproject.toml"], cwd=clone, capture_output=True, text=True,
                             check=True).stdout.split()[0]
