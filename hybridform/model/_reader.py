@@ -53,7 +53,7 @@ SONAR_PRESETS: dict[str, tuple[float, ...]] = {
 }
 
 _TOP = ("name", "description", "team", "formations", "switching", "goal", "avoidance",
-        "obstacles", "sensing", "simulation", "certify")
+        "obstacles", "sensing", "simulation", "certify", "sweep")  # sweep: a robustness study, read by the sweep
 _TEAM = ("robots", "dynamics", "law", "offset", "speed", "heading_gain", "radius", "paper_epsilon", "control",
          "initial", "names")
 _FORMATION = ("distances", "shape", "edges", "spacing", "weights", "gain", "cost_scale",

@@ -72,7 +72,7 @@ from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Option
 
 __all__ = ["Engine", "EngineCache", "Toolchain", "toolchain", "compile_model", "cache_dir", "compiler_runs",
-           "clear_memo"]
+           "clear_memo", "adopt_library"]
 
 _CSRC = Path(__file__).with_name("csrc")
 _STEPPER_UNIT = "stepper.c"  # the translation unit; it includes the other .c files of csrc/
@@ -373,6 +373,37 @@ class EngineCache:
                     self._building.pop(mkey, None)
         return eng
 
+    def adopt(self, structure: dynamics.Structure, key: str, data: bytes, built_with: Toolchain, *,
+              cache: Path | None = None) -> Engine:
+        """:func:`adopt_library` on this cache."""
+        root = Path(cache) if cache is not None else cache_dir()
+        mkey = (structure, self.toolchain(), str(root))
+        with self._lock:
+            eng = self._memo.get(mkey)
+        if eng is not None and eng.key == key:
+            return eng
+        root.mkdir(parents=True, exist_ok=True)
+        lib_path = root / f"hf_{key}.so"
+        with _key_lock(root / f"hf_{key}.lock"):
+            if not (lib_path.exists() and lib_path.read_bytes() == data):
+                fd, tmp = tempfile.mkstemp(dir=root, prefix=f".hf_{key}-", suffix=".so")
+                try:
+                    with os.fdopen(fd, "wb") as fh:
+                        fh.write(data)
+                    os.replace(tmp, lib_path)  # atomic, as a compiled library
+                except BaseException:
+                    with contextlib.suppress(OSError):
+                        os.unlink(tmp)
+                    raise
+        eng = Engine(structure=structure, lib=_load(lib_path), path=lib_path, build_seconds=0.0,
+                     compile_seconds=0.0, cached=True, toolchain=built_with)
+        with self._lock:
+            self._memo[mkey] = eng
+            self._memo.move_to_end(mkey)
+            while len(self._memo) > self._size:
+                self._memo.popitem(last=False)
+        return eng
+
     def _build(self, structure: dynamics.Structure, tc: Toolchain, root: Path) -> Engine:
         # The key is fixed by the structure, the derivation's sources, the stepper's sources,
         # the toolchain and CasADi: a cached library is found without deriving anything.
@@ -419,6 +450,18 @@ def compile_model(model: Model, *, cache: Path | None = None) -> Engine:
         When no C compiler is found or compilation fails (with gcc's message).
     """
     return _DEFAULT.compile(model, cache=cache)
+
+
+def adopt_library(structure: dynamics.Structure, key: str, data: bytes, built_with: Toolchain, *,
+                  cache: Path | None = None) -> Engine:
+    """Load a library compiled by another process — a sweep's client shipping it to a worker
+    that has no compiler and no shared cache — and make it this process's engine for
+    ``structure``: the bytes are written atomically as ``hf_<key>.so`` into ``cache``
+    (default :func:`cache_dir`) and loaded (the interface version is checked as for a
+    compiled one); later :func:`compile_model` calls for that structure find it in the memo
+    whatever this machine's toolchain. ``built_with`` is the toolchain that built it (the
+    engine's provenance)."""
+    return _DEFAULT.adopt(structure, key, data, built_with, cache=cache)
 
 
 def compiler_runs() -> int:
