@@ -34,6 +34,7 @@ def parser() -> argparse.ArgumentParser:
     _simulate(sub)
     _certify(sub)
     _report(sub)
+    _sweep(sub)
     return p
 
 
@@ -46,6 +47,10 @@ def _simulate(sub) -> None:
     p.add_argument("--no-samples", action="store_true", help="JSON without the sampled states (events only)")
     p.add_argument("--report", default=None, metavar="DIR",
                    help="also write the run's report to DIR (as `hybridform report MODEL --out DIR`)")
+    p.add_argument("--study", default=None, metavar="FILE",
+                   help="with --run: the study (a [sweep] table; default: the model's own) whose run to replay")
+    p.add_argument("--run", type=int, default=None, metavar="ID",
+                   help="replay run ID of a sweep's study: simulate the model that run drew")
     p.set_defaults(verb_module="hybridform.cli._simulate_verb")
 
 
@@ -73,8 +78,10 @@ def _report(sub) -> None:
                        description="Simulate MODEL and write DIR/index.html (self-contained), DIR/report.md, "
                                    "DIR/events.json and DIR/figures/. DIR is replaced atomically, and only if it "
                                    "is empty or an earlier report.")
-    p.add_argument("model", help="model file (TOML)")
+    p.add_argument("model", nargs="?", default=None, help="model file (TOML); omit it with --sweep")
     p.add_argument("--out", required=True, metavar="DIR", help="report directory")
+    p.add_argument("--sweep", default=None, metavar="SWEEPDIR",
+                   help="write the page of a sweep's results (the directory `hybridform sweep --out` wrote) instead")
     p.add_argument("--t-final", type=float, default=None, metavar="T",
                    help="simulation horizon [s] (default: the model's simulation.t_final)")
     p.add_argument("--certificate", metavar="JSON", action="append", default=None,
@@ -86,3 +93,28 @@ def _report(sub) -> None:
     p.add_argument("--no-png", action="store_true", help="write figures as SVG only (faster)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(verb_module="hybridform.cli._report_verb")
+
+
+def _sweep(sub) -> None:
+    p = sub.add_parser("sweep", help="robustness study: many perturbed runs, a Parquet dataset (restartable)",
+                       description="Run a robustness study of MODEL — the [sweep] table of --study FILE or of the "
+                                   "model, or --runs N default perturbations — and write one Parquet row per run "
+                                   "into DIR, chunk by chunk; --resume finishes an interrupted sweep.")
+    p.add_argument("model", help="model file (TOML)")
+    p.add_argument("--study", default=None, metavar="FILE", help="study file holding a [sweep] table "
+                   "(default: the model's [sweep] table)")
+    p.add_argument("--runs", type=int, default=None, metavar="N",
+                   help="runs per grid cell (overrides the study's runs; without a study: N default perturbations)")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="study seed (overrides the study's; default 0)")
+    p.add_argument("--out", required=True, metavar="DIR", help="directory of the dataset")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, metavar="K",
+                       help="local worker processes (default: the machine's cores; 0 = in this process)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--pool", choices=("process", "dask"), default=None,
+                   help="local workers: a process pool or a Dask LocalCluster (default: process, measured faster here)")
+    p.add_argument("--chunk-size", type=int, default=None, metavar="C", help="runs per task (default: up to 50)")
+    p.add_argument("--resume", action="store_true", help="continue the sweep in DIR: run only the missing runs")
+    p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(verb_module="hybridform.cli._sweep_verb")

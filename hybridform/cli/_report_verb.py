@@ -62,6 +62,12 @@ def _certify(model, levels: list[str]) -> list:
 def run(args) -> ExitCode:
     """``hybridform report``: simulate (through :func:`hybridform.simulate`, looked up at call
     time so tests can stand a fake simulator in for it) and write the report."""
+    if getattr(args, "sweep", None) is not None:
+        from hybridform.cli._sweep_verb import report_sweep
+
+        return report_sweep(args)
+    if args.model is None:
+        raise HybridformError("report: give MODEL (or --sweep DIR for a sweep's page)")
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         print(f"error: --t-final: must be a finite number of seconds > 0, got {args.t_final:g}; e.g. --t-final 30",
               file=sys.stderr)
