@@ -290,7 +290,8 @@ def _sobol_point(d: int, seed: int, i: int) -> np.ndarray:
 
     eng = _sobol_engine(d, seed)
     eng.reset()
-    eng.fast_forward(i)
+    if i:  # scipy cannot fast-forward by 0
+        eng.fast_forward(i)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # balance warnings concern prefixes of 2^m points
         return eng.random(1)[0]
