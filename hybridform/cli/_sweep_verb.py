@@ -23,6 +23,8 @@ from hybridform.errors import SimulationError
 
 __all__ = ["run", "replay_model", "report_sweep", "ProgressBar"]
 
+CONNECT_TIMEOUT = 10.0  # [s] to reach a --scheduler before giving up with exit 2
+
 
 def _positive(name: str, v, *, zero=False):
     if v is not None and (v < 0 or (v == 0 and not zero)):
@@ -74,7 +76,7 @@ def _connect(address: str):
     if not address.startswith(("tcp://", "tls://", "inproc://", "ucx://", "ws://", "wss://")) and ":" not in address:
         raise SimulationError(f"--scheduler {address}: not an address; give tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786")
     try:
-        return Client(address, timeout=10)
+        return Client(address, timeout=CONNECT_TIMEOUT)
     except (OSError, TimeoutError) as exc:
         raise SimulationError(f"--scheduler {address}: cannot connect ({exc}); start the cluster (`dask scheduler`, "
                               "`dask worker ADDRESS`) or check the address") from None
@@ -86,7 +88,9 @@ def _dashboard(client) -> None:
         services = info.get("services", {})
     except Exception:  # noqa: BLE001 - informational only
         return
-    if "dashboard" in services:
+    import importlib.util
+
+    if "dashboard" in services and importlib.util.find_spec("bokeh") is not None:
         print(f"dask dashboard: {client.dashboard_link}", file=sys.stderr, flush=True)
     else:
         print(f"dask cluster: {client.scheduler.address} (no dashboard: install bokeh for one)", file=sys.stderr,

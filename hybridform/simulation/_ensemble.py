@@ -12,7 +12,7 @@ adds the pieces a sweep needs on top of :func:`hybridform.simulate`:
   (formation γ and directed pair gains, C_AT, C_OA, heading gain C) multiplied by its own
   ``U(1 − gain_spread, 1 + gain_spread)``. The structure is never changed.
 * :func:`run_sample` — the pure function ``(model, seed) → Summary`` a worker runs
-  (``concurrent.futures`` now; a ``dask.distributed`` worker can run the same function).
+  (a ``concurrent.futures`` pool or a ``dask.distributed`` worker).
   Its arguments and result are plain frozen data (picklable).
 * :func:`sweep` — maps :func:`run_sample` over seeds, in this process or on a given
   executor. It compiles (or loads) the library once in the calling process first, so
@@ -161,9 +161,10 @@ def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None 
 
     Parameters
     ----------
-    executor : concurrent.futures.Executor, optional
+    executor : concurrent.futures.Executor or dask.distributed.Client, optional
         Where to run the samples (e.g. a ``ProcessPoolExecutor``); ``None`` = this process,
-        one after another. The library is compiled (or loaded) here first either way.
+        one after another. The library is compiled (or loaded) here first either way; a
+        Dask client also gets its bytes for every worker (workers need no compiler).
     run : callable
         The per-sample function (default :func:`run_sample`; must be picklable for a
         process pool).
@@ -174,10 +175,15 @@ def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None 
         From compiling the library (before any sample runs).
     """
     seeds = list(seeds)
-    engine.compile_model(model)  # one compile, in the parent: workers load from the cache
+    eng = engine.compile_model(model)  # one compile, in the parent: workers load from the cache
     fn = partial(run, model, perturbation=perturbation, t_final=t_final)
     if executor is None:
         return [fn(s) for s in seeds]
+    if callable(getattr(executor, "gather", None)) and callable(getattr(executor, "register_plugin", None)):
+        from hybridform.simulation._campaign import LibraryShipment, ship_to_dask  # a dask.distributed.Client
+
+        ship_to_dask(executor, LibraryShipment.of(eng))
+        return list(executor.gather(executor.map(fn, seeds, pure=False)))
     return list(executor.map(fn, seeds))
 
 

@@ -1,0 +1,201 @@
+"""Sweeps on real Dask clusters (loopback only): a ``LocalCluster`` with two worker processes,
+a ``dask scheduler`` and a ``dask worker`` started here as subprocesses — the worker with no C
+compiler on its PATH and an empty cache, so it can only run the library the client ships —
+and a worker process killed mid-sweep. The reference is the same study run in this process:
+every column but ``wall_seconds`` must be identical.
+
+Every cluster is bounded: subprocesses are killed in ``finally`` blocks, clients connect with
+timeouts, and a SIGALRM guard fails a test that runs longer than ``_LIMIT`` seconds instead of
+letting it hang the suite.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+distributed = pytest.importorskip("distributed")
+
+import hybridform as hf  # noqa: E402
+from hybridform.cli import main  # noqa: E402
+from hybridform.simulation import _campaign as campaign  # noqa: E402
+from hybridform.simulation import _engine as engine  # noqa: E402
+from hybridform.simulation._study import load_study  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG5 = ROOT / "models" / "fig5_line_triangle.toml"
+VENV_BIN = Path(sys.executable).parent
+_LIMIT = 120  # [s] per test: a cluster that does not answer fails the test, never hangs the suite
+
+STUDY = """
+[sweep]
+seed = 11
+runs = 6
+jitter = { position = 0.05, heading = 0.05 }
+
+[[sweep.vary]]
+field = "formations.triangle.gain"
+values = [0.1, 0.2]
+
+[[sweep.vary]]
+field = "avoidance.gain"
+values = [0.5, 1.0]
+"""
+
+
+@pytest.fixture(autouse=True)
+def _bounded():
+    def fail(signum, frame):
+        raise TimeoutError(f"cluster test exceeded {_LIMIT} s")
+
+    old = signal.signal(signal.SIGALRM, fail)
+    signal.alarm(_LIMIT)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+@pytest.fixture(scope="module")
+def study_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("study") / "study.toml"
+    p.write_text(STUDY)
+    return p
+
+
+@pytest.fixture(scope="module")
+def reference(study_file, tmp_path_factory):
+    """The study run in this process (24 runs)."""
+    out = tmp_path_factory.mktemp("ref") / "out"
+    campaign.run_study(load_study(FIG5, study_file), out, workers=0, chunk_size=3)
+    return _rows(out)
+
+
+def _rows(out):
+    t = campaign.read_results(out).drop_columns(["wall_seconds"])
+    return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in t.to_pylist()]
+
+
+def _local_cluster():
+    return distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                    dashboard_address=None, silence_logs=50)
+
+
+def test_local_cluster_process_pool_and_in_process_give_identical_rows(study_file, reference, tmp_path):
+    study = load_study(FIG5, study_file)
+    assert len(reference) == 24 and len({r["first_switch_time"] for r in reference}) > 1
+    campaign.run_study(study, tmp_path / "dask", workers=2, pool="dask", chunk_size=3)
+    campaign.run_study(study, tmp_path / "pool", workers=2, pool="process", chunk_size=5)
+    assert _rows(tmp_path / "dask") == reference
+    assert _rows(tmp_path / "pool") == reference
+
+
+def test_killed_worker_chunks_are_rerun(study_file, reference, tmp_path):
+    """SIGKILL one of two worker processes after the first chunk: the nanny restarts it (the
+    library plugin loads the library into the new process), the scheduler reruns its chunks,
+    and the dataset is the reference, no row lost or doubled."""
+    study = load_study(FIG5, study_file)
+    with _local_cluster() as cluster, distributed.Client(cluster, timeout=30) as client:
+        pids = list(client.run(os.getpid).values())
+        assert len(pids) == 2
+        killed = []
+
+        def progress(p):
+            if p.session_runs and not killed:
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(pids[0])
+
+        campaign.run_study(study, tmp_path / "out", client=client, chunk_size=2, progress=progress)
+        assert killed
+        new = list(client.run(os.getpid).values())
+        assert pids[0] not in new
+        assert client.run(engine.compiler_runs) and all(v == 0 for v in client.run(engine.compiler_runs).values())
+    assert _rows(tmp_path / "out") == reference
+
+
+def test_python_api_sweep_accepts_a_dask_client():
+    m = hf.load(FIG5)
+    here = hf.sweep(m, range(6), t_final=6.0)
+    with _local_cluster() as cluster, distributed.Client(cluster, timeout=30) as client:
+        there = hf.sweep(m, range(6), t_final=6.0, executor=client)
+    assert [s.switch_times for s in there] == [s.switch_times for s in here]
+    assert [s.termination for s in there] == [s.termination for s in here]
+
+
+@contextlib.contextmanager
+def _subprocess_cluster(tmp_path):
+    """``dask scheduler`` + one ``dask worker`` on 127.0.0.1; the worker sees no C compiler
+    (PATH holds only the venv, $CC names nothing) and an empty hybridform cache."""
+    sched_file = tmp_path / "scheduler.json"
+    cache = tmp_path / "worker-cache"
+    cache.mkdir()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    procs = []
+    try:
+        procs.append(subprocess.Popen([str(VENV_BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+                                       "--no-dashboard", "--scheduler-file", str(sched_file)], env=env,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() and time.monotonic() < deadline:
+            assert procs[0].poll() is None, "dask scheduler exited"
+            time.sleep(0.1)
+        time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        wenv = dict(env, PATH=str(VENV_BIN), CC="no-such-compiler", HYBRIDFORM_CACHE=str(cache))
+        procs.append(subprocess.Popen([str(VENV_BIN / "dask"), "worker", address, "--host", "127.0.0.1",
+                                       "--nworkers", "1", "--nthreads", "1", "--no-dashboard", "--no-nanny"],
+                                      env=wenv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        with distributed.Client(address, timeout=30) as c:
+            c.wait_for_workers(1, timeout=60)
+        yield address, cache
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
+
+
+def test_scheduler_and_worker_subprocesses_without_a_compiler(study_file, reference, tmp_path, capsys):
+    with _subprocess_cluster(tmp_path) as (address, cache):
+        with distributed.Client(address, timeout=30) as c:
+            # the worker really has no compiler: its toolchain finds none
+            assert c.run(lambda: engine.toolchain().compiler) == {w: "" for w in c.scheduler_info()["workers"]}
+        out = tmp_path / "out"
+        assert main(["sweep", str(FIG5), "--study", str(study_file), "--out", str(out), "--scheduler", address,
+                     "--chunk-size", "4"]) == 0
+        err = capsys.readouterr().err
+        assert "24/24 runs" in err and address in err
+        man = json.loads((out / "manifest.json").read_text())
+        assert [p.name for p in cache.glob("*.so")] == [f"hf_{man['library_key']}.so"]  # shipped, not built
+    assert _rows(out) == reference
+
+
+def test_unreachable_scheduler_is_invalid_input(study_file, tmp_path, monkeypatch):
+    import socket
+
+    from hybridform.cli import _sweep_verb
+
+    monkeypatch.setattr(_sweep_verb, "CONNECT_TIMEOUT", 2.0)
+    with socket.socket() as s:  # a free loopback port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.monotonic()
+    assert main(["sweep", str(FIG5), "--study", str(study_file), "--out", str(tmp_path / "o"), "--scheduler",
+                 f"tcp://127.0.0.1:{port}", "--quiet"]) == 2
+    assert time.monotonic() - t0 < 30
