@@ -408,3 +408,32 @@ def test_report_page_of_a_sweep(tmp_path, capsys):
     assert main(["report", "--sweep", str(out), "--out", str(page)]) == 0
     assert main(["report", "--sweep", str(out), "--out", str(out)]) == 2
     assert main(["report", "--sweep", str(tmp_path / "nothing"), "--out", str(tmp_path / "p2")]) == 2
+
+
+def test_readme_study_example_is_a_valid_study(tmp_path):
+    """The [sweep] table the README shows is read as written: 6 × 4 cells × 20 runs."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text[text.index("## Robustness sweeps"):]
+    toml = re.search(r"```toml\n(.*?)```", section, re.S).group(1)
+    s = load_study(FIG5, _study_file(tmp_path, toml))
+    assert (s.cells, s.runs, s.total) == (24, 20, 480)
+    assert all(s.run(i).model is not None for i in range(3))
+
+
+def test_committed_fig5_study_is_current():
+    """reports/sweep/fig5_gains was written from the committed study and the bundled model as
+    they are now (digests), complete, one row per run; its page counts the same rows.
+    Regenerate with `python analysis/sweep_fig5.py` when the model or the study changes."""
+    out = ROOT / "reports" / "sweep" / "fig5_gains"
+    man = campaign.read_manifest(out)
+    study = load_study(FIG5, ROOT / "reports" / "sweep" / "fig5_gains.toml")
+    assert man["study_digest"] == study.digest(), "the study changed: regenerate reports/sweep"
+    import hashlib
+
+    assert man["model_sha256"] == hashlib.sha256(FIG5.read_bytes()).hexdigest(), "the model changed: regenerate"
+    assert man["complete"] and man["runs"] == study.total == 720
+    rows = campaign.read_results(out).to_pylist()
+    assert [r["run_id"] for r in rows] == list(range(720))
+    summ = json.loads((ROOT / "reports" / "sweep" / "fig5_gains_page" / "summary.json").read_text())
+    assert summ["runs"] == 720
+    assert summ["outcomes"]["goal reached"]["runs"] == sum(r["termination"] == "goal_reached" for r in rows)

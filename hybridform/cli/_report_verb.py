@@ -14,6 +14,7 @@ from pathlib import Path
 
 import hybridform
 from hybridform.cli._common import ExitCode, SimulationProgress, load_model, progress_printer
+from hybridform.cli._sweep_verb import report_sweep
 from hybridform.errors import HybridformError, ReportError
 from hybridform.reporting import check_target, write_report
 
@@ -63,8 +64,6 @@ def run(args) -> ExitCode:
     """``hybridform report``: simulate (through :func:`hybridform.simulate`, looked up at call
     time so tests can stand a fake simulator in for it) and write the report."""
     if getattr(args, "sweep", None) is not None:
-        from hybridform.cli._sweep_verb import report_sweep
-
         return report_sweep(args)
     if args.model is None:
         raise HybridformError("report: give MODEL (or --sweep DIR for a sweep's page)")

@@ -15,6 +15,7 @@ import tempfile
 from pathlib import Path
 
 from hybridform.cli._common import ExitCode, SimulationProgress, load_model, progress_printer
+from hybridform.cli._sweep_verb import replay_model
 from hybridform.errors import SimulationError
 from hybridform.reporting import check_target, write_report
 from hybridform.simulation import simulate
@@ -48,8 +49,6 @@ def run(args) -> ExitCode:
     """``hybridform simulate``: simulate, print the switches, optionally write JSON and a report."""
     model = load_model(args.model)
     if getattr(args, "run", None) is not None or getattr(args, "study", None) is not None:
-        from hybridform.cli._sweep_verb import replay_model
-
         model = replay_model(args)
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         raise SimulationError(f"--t-final {args.t_final!r}: must be a positive number of seconds, e.g. --t-final 30")

@@ -20,6 +20,8 @@ from collections import Counter
 
 from hybridform.cli._common import ExitCode
 from hybridform.errors import SimulationError
+from hybridform.reporting import write_sweep_report
+from hybridform.simulation import load_study, read_results, run_study
 
 __all__ = ["run", "replay_model", "report_sweep", "ProgressBar"]
 
@@ -99,9 +101,6 @@ def _dashboard(client) -> None:
 
 def run(args) -> ExitCode:
     """``hybridform sweep``: check the study, run what DIR lacks, print the summary."""
-    from hybridform.simulation._campaign import read_results, run_study
-    from hybridform.simulation._study import load_study
-
     _positive("--runs", args.runs)
     _positive("--workers", args.workers, zero=True)
     _positive("--chunk-size", args.chunk_size)
@@ -172,8 +171,6 @@ def summary_text(table, man: dict, wall: float, out) -> str:
 def replay_model(args):
     """``simulate MODEL [--study FILE] --run ID``: the model of run ID (exits 2 when the run
     could not be built, naming why)."""
-    from hybridform.simulation._study import load_study
-
     if args.run is None:
         raise SimulationError("--study: give --run ID too (the run of the study to replay)")
     study = load_study(args.model, args.study)
@@ -189,8 +186,6 @@ def replay_model(args):
 
 def report_sweep(args) -> ExitCode:
     """``report --sweep DIR --out RDIR``: the page of a sweep's results."""
-    from hybridform.reporting._sweep_page import write_sweep_report
-
     index = write_sweep_report(args.sweep, args.out)
     print(index)
     return ExitCode.OK

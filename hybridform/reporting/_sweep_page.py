@@ -36,6 +36,7 @@ from hybridform.errors import ReportError, SimulationError
 from hybridform.reporting import _plots as plots
 from hybridform.reporting._provenance import _git_commit
 from hybridform.reporting._writer import GENERATOR, _swap, _umask, check_target
+from hybridform.simulation._campaign import read_manifest, read_results
 
 __all__ = ["write_sweep_report", "wilson", "outcome_label", "Z95"]
 
@@ -262,8 +263,6 @@ def write_sweep_report(sweep_dir: str | os.PathLike, out_dir: str | os.PathLike)
     ReportError
         ``sweep_dir`` is not a sweep (or holds no rows yet), or ``out_dir`` may not be replaced.
     """
-    from hybridform.simulation._campaign import read_manifest, read_results
-
     try:
         man = read_manifest(sweep_dir)
         rows = _rows(read_results(sweep_dir))

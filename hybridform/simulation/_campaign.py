@@ -44,17 +44,17 @@ from hybridform import __version__
 from hybridform.errors import SimulationError
 from hybridform.simulation import _engine as engine
 from hybridform.simulation._runstats import run_stats
+from hybridform.simulation._shipping import LibraryShipment, install, ship_to_dask
 from hybridform.simulation._simulator import simulate
 from hybridform.simulation._study import Study, study_toml
 
-__all__ = ["run_study", "read_results", "read_manifest", "LibraryShipment", "run_rows", "FORMAT",
+__all__ = ["run_study", "read_results", "read_manifest", "run_rows", "FORMAT", "Progress",
            "default_chunk_size", "model_sha256"]
 
 FORMAT = "hybridform-sweep/1"
 MANIFEST = "manifest.json"
 STUDY_FILE = "study.toml"
 ERROR = "error"  # the termination of a run that raised
-_PLUGIN_NAME = "hybridform-library"
 
 
 def model_sha256(path) -> str:
@@ -113,49 +113,6 @@ def run_rows(study: Study, lo: int, hi: int, t_final: float | None = None, key: 
              sha: str = "") -> list[dict]:
     """The rows of runs ``lo .. hi - 1`` (one chunk; runs in this process)."""
     return [_row(study, i, t_final, key, sha) for i in range(lo, hi)]
-
-
-@dataclass(frozen=True)
-class LibraryShipment:
-    """A compiled library as bytes, with what a worker needs to load it as its engine."""
-
-    structure: object
-    key: str
-    data: bytes
-    toolchain: object
-
-    @classmethod
-    def of(cls, eng) -> LibraryShipment:
-        return cls(structure=eng.structure, key=eng.key, data=eng.path.read_bytes(), toolchain=eng.toolchain)
-
-    def install(self) -> None:
-        engine.adopt_library(self.structure, self.key, self.data, self.toolchain)
-
-
-def _init_pool_worker(shipment: LibraryShipment) -> None:
-    shipment.install()
-
-
-def _library_plugin(shipment: LibraryShipment):
-    from distributed import WorkerPlugin
-
-    class _LibraryPlugin(WorkerPlugin):
-        """Loads the client's library into every worker, including workers that join later."""
-
-        name = _PLUGIN_NAME
-
-        def __init__(self, shipment):
-            self.shipment = shipment
-
-        def setup(self, worker):
-            self.shipment.install()
-
-    return _LibraryPlugin(shipment)
-
-
-def ship_to_dask(client, shipment: LibraryShipment) -> None:
-    """Register the library with every current and future worker of ``client``."""
-    client.register_plugin(_library_plugin(shipment), name=_PLUGIN_NAME)
 
 
 # ---------------------------------------------------------------------------------------
@@ -390,7 +347,7 @@ def _run_pool(study, bounds, args, shipment, workers, finished) -> None:
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    ex = ProcessPoolExecutor(workers, initializer=_init_pool_worker, initargs=(shipment,))
+    ex = ProcessPoolExecutor(workers, initializer=install, initargs=(shipment,))
     try:
         futs = {ex.submit(run_rows, study, lo, hi, *args): c for c, (lo, hi) in bounds.items()}
         pending = set(futs)

@@ -35,6 +35,7 @@ from hybridform.model.spec import Dynamics, Model
 from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation import _engine as engine
 from hybridform.simulation import _runstats as runstats
+from hybridform.simulation._shipping import LibraryShipment, ship_to_dask
 from hybridform.simulation._simulator import simulate
 
 __all__ = ["Perturbation", "Summary", "perturb", "summarize", "run_sample", "sweep", "structures"]
@@ -180,8 +181,7 @@ def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None 
     if executor is None:
         return [fn(s) for s in seeds]
     if callable(getattr(executor, "gather", None)) and callable(getattr(executor, "register_plugin", None)):
-        from hybridform.simulation._campaign import LibraryShipment, ship_to_dask  # a dask.distributed.Client
-
+        # a dask.distributed.Client: ship the library, map, gather
         ship_to_dask(executor, LibraryShipment.of(eng))
         return list(executor.gather(executor.map(fn, seeds, pure=False)))
     return list(executor.map(fn, seeds))

@@ -63,6 +63,7 @@ from hybridform.errors import ModelError, Problem
 from hybridform.model import _reader as reader
 from hybridform.model.spec import Model
 from hybridform.simulation import _dynamics as dynamics
+from hybridform.simulation._ensemble import Perturbation, perturb
 
 __all__ = ["Study", "Varied", "RunSpec", "read_study", "default_study", "study_toml"]
 
@@ -240,8 +241,6 @@ class Study:
         return RunSpec(run_id, seed, cell, params, model)
 
     def _default_run(self, run_id: int, seed: int, cell: int) -> RunSpec:
-        from hybridform.simulation._ensemble import Perturbation, perturb
-
         m = perturb(self.base, seed, Perturbation())
         params = {f"formations.{f.name}.gain": f.gain for f in m.formations}
         if m.goal is not None:
