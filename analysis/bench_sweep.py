@@ -82,8 +82,15 @@ def _throughput(args) -> int:
     res: dict = {"model": os.path.relpath(args.model, ROOT), "runs": n, "seed": args.seed,
                  "load_average_before": os.getloadavg(), "cores": os.cpu_count(), "python": platform.python_version(),
                  "hybridform": hf.__version__}
-    lines = [f"model {model.name}: {n} runs of the default perturbation (seed {args.seed}); "
+    class _Lines(list):  # printed as measured, so a long run shows its figures as it goes
+        def append(self, line):
+            print(line, flush=True)
+            super().append(line)
+
+    lines = _Lines()
+    lines += [f"model {model.name}: {n} runs of the default perturbation (seed {args.seed}); "
              f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start"]
+    print(lines[0], flush=True)
 
     t0 = time.perf_counter()
     for i in range(n):
@@ -142,7 +149,6 @@ def _throughput(args) -> int:
     lines.append(f"fastest 2-worker path ({best[:-2]}) vs in-process serial: {ratio:.2f}x (goal >= 1.7x)")
     res["load_average_after"] = os.getloadavg()
     lines.append(f"load average at end {os.getloadavg()[0]:.2f}")
-    print("\n".join(lines))
     if args.out:
         Path(args.out).write_text(json.dumps(res, indent=1))
         Path(args.out).with_suffix(".txt").write_text("\n".join(lines) + "\n")

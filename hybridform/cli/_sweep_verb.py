@@ -111,11 +111,11 @@ def run(args) -> ExitCode:
                                                              if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
     client = _connect(args.scheduler) if args.scheduler else None
     bar = None if args.quiet else ProgressBar()
-    grid = " × ".join(f"{v.path} ({len(v.points)})" for v in study.grid)
+    grid = " × ".join(f"{len(v.points)} {v.path}" for v in study.grid)
     where = (f"on {args.scheduler}" if client is not None else
              "in this process" if workers == 0 else f"on {workers} local {args.pool or 'process'} worker(s)")
     if not args.quiet:
-        print(f"sweep {study.base.name}: {study.total} runs" + (f" = {study.cells} cells of {grid} × {study.runs}"
+        print(f"sweep {study.base.name}: {study.total} runs" + (f" = {study.cells} cells ({grid}) × {study.runs}"
                                                                  if study.grid else "") + f", {where}",
               file=sys.stderr, flush=True)
     t0 = time.perf_counter()
@@ -147,16 +147,17 @@ def summary_text(table, man: dict, wall: float, out) -> str:
     lines = [f"{man.get('model_name', '')}: {n} of {man['runs']} runs in {out} (library {man['library_key']}), "
              f"{wall:.1f} s this session"]
     terms = Counter(r["termination"] for r in rows)
-    lines.append(f"  {'outcome':<28} {'runs':>7} {'share':>7}")
-    for t, c in terms.most_common():
-        lines.append(f"  {t:<28} {c:>7} {100 * c / n:>6.1f}%")
-    ch = sum(bool(r["chattering"]) for r in rows)
-    lines.append(f"  {'chattering (flagged)':<28} {ch:>7} {100 * ch / n:>6.1f}%")
     seqs = Counter(" → ".join(r["mode_sequence"]) for r in rows if r["termination"] != "error")
+    w = min(60, max([28, *(len(s) for s in seqs)]))
+    lines.append(f"  {'outcome':<{w}} {'runs':>7} {'share':>7}")
+    for t, c in terms.most_common():
+        lines.append(f"  {t:<{w}} {c:>7} {100 * c / n:>6.1f}%")
+    ch = sum(bool(r["chattering"]) for r in rows)
+    lines.append(f"  {'chattering (flagged)':<{w}} {ch:>7} {100 * ch / n:>6.1f}%")
     if seqs:
-        lines.append(f"  {'mode sequence':<28} {'runs':>7} {'share':>7}")
+        lines.append(f"  {'mode sequence':<{w}} {'runs':>7} {'share':>7}")
         for s, c in seqs.most_common(5):
-            lines.append(f"  {s[:60]:<28} {c:>7} {100 * c / n:>6.1f}%")
+            lines.append(f"  {s[:w]:<{w}} {c:>7} {100 * c / n:>6.1f}%")
     fs = [r["first_switch_time"] for r in rows if r["first_switch_time"] == r["first_switch_time"]]
     cl = [r["min_clearance"] for r in rows if r["min_clearance"] == r["min_clearance"]]
     if fs:

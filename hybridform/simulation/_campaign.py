@@ -224,6 +224,9 @@ def _prepare(out: Path, study: Study, sha: str, model_path: str, chunk_size: int
                 raise SimulationError(f"--resume {out}: {what} differs from the sweep in this directory "
                                       f"({k} {old.get(k)!r}); resume with the same model and study, or choose "
                                       "another directory")
+        if chunk_size is not None and chunk_size != old["chunk_size"]:
+            raise SimulationError(f"--resume {out}: the sweep there runs chunks of {old['chunk_size']} runs, not "
+                                  f"{chunk_size}; drop --chunk-size (a resumed sweep keeps its chunks)")
         n_chunks = math.ceil(study.total / old["chunk_size"])
         return old, _done_chunks(out, n_chunks)
     if resume:
