@@ -8,10 +8,13 @@ Throughput (one run of this script measures every configuration, same study, sam
   no rows, no files;
 * **in-process**: :func:`run_study` with ``workers=0`` (the ``--workers 0`` path: study draws,
   run statistics, Parquet chunks, manifest);
-* **process pool** with 1 and 2 workers and **Dask LocalCluster** with 1 and 2 worker
-  processes, each timed end to end (start-up included, as a user sees it) and, for Dask,
-  also on an already-started cluster, with its start-up timed separately;
-* the per-run overhead of each path against the bare loop: (wall − bare wall) / runs;
+* **process pool** with 1 and 2 workers, timed end to end (pool start-up included, as
+  ``--workers K`` does it), and **Dask LocalCluster** with 1 and 2 worker processes, on a
+  cluster started once (its start-up timed separately);
+* each configuration ``--rounds`` times, in rotating order, medians reported; besides wall
+  time, the CPU time of every process involved (this one, pool children, Dask workers), so the
+  per-run overhead of each path against the bare loop — (CPU − bare CPU) / runs — does not
+  depend on what else the shared machine is doing;
 * optionally (``--big N``) N runs on the fastest 2-worker configuration (the issue's 10,000).
 
 The study is the default perturbation (``--runs N`` without a study: hf.Perturbation(), seeded
@@ -69,9 +72,11 @@ def _rows_equal(a, b) -> bool:
 
 def _throughput(args) -> int:
     import platform
+    import resource
+    import statistics
 
     import hybridform as hf
-    from hybridform.simulation._campaign import read_results, run_study
+    from hybridform.simulation import read_results, run_study
     from hybridform.simulation._study import load_study, run_seed
 
     model = hf.load(args.model)
@@ -79,76 +84,105 @@ def _throughput(args) -> int:
     study = load_study(args.model, None, runs=n, seed=args.seed)
     hf.run_sample(model, 0)  # library compiled / loaded, first-call costs paid
     import pyarrow.parquet  # noqa: F401  (a one-off import, ≈0.5 s, not a per-run cost)
-    res: dict = {"model": os.path.relpath(args.model, ROOT), "runs": n, "seed": args.seed,
+
+    res: dict = {"model": os.path.relpath(args.model, ROOT), "runs": n, "rounds": args.rounds, "seed": args.seed,
                  "load_average_before": os.getloadavg(), "cores": os.cpu_count(), "python": platform.python_version(),
                  "hybridform": hf.__version__}
-    class _Lines(list):  # printed as measured, so a long run shows its figures as it goes
-        def append(self, line):
-            print(line, flush=True)
-            super().append(line)
 
-    lines = _Lines()
-    lines += [f"model {model.name}: {n} runs of the default perturbation (seed {args.seed}); "
-             f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start"]
-    print(lines[0], flush=True)
+    def say(line):
+        print(line, flush=True)
+        lines.append(line)
 
-    t0 = time.perf_counter()
-    for i in range(n):
-        hf.run_sample(model, run_seed(args.seed, i))
-    bare = time.perf_counter() - t0
-    res["bare_loop_s"] = bare
-    lines.append(f"bare loop of run_sample:            {bare:7.2f} s  {n / bare:6.1f} runs/s  (baseline)")
+    lines: list[str] = []
+    say(f"model {model.name}: {n} runs of the default perturbation (seed {args.seed}) per measurement, "
+        f"{args.rounds} alternating rounds; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
+
+    def children_cpu():
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return r.ru_utime + r.ru_stime
 
     tables = {}
+    clusters = {}
 
-    def timed(label, key, **kw):
-        with tempfile.TemporaryDirectory(prefix="hf-bench-sweep-") as d:
-            t0 = time.perf_counter()
-            run_study(study, Path(d) / "out", model_path=args.model, **kw)
-            wall = time.perf_counter() - t0
-            tables[key] = read_results(Path(d) / "out")
-        res[f"{key}_s"] = wall
-        over = (wall - bare) / n
-        lines.append(f"{label:<36}{wall:7.2f} s  {n / wall:6.1f} runs/s  {n / wall / (n / bare):5.2f}x bare, "
-                     f"overhead {1e3 * over:+6.2f} ms/run")
-        return wall
+    def bare():
+        for i in range(n):
+            hf.run_sample(model, run_seed(args.seed, i))
 
-    timed("in-process (--workers 0):", "in_process", workers=0)
-    for k in (1, 2):
-        timed(f"process pool, {k} worker(s):", f"pool_{k}", workers=k, pool="process")
+    def study_on(key, **kw):
+        def go():
+            with tempfile.TemporaryDirectory(prefix="hf-bench-sweep-") as d:
+                run_study(study, Path(d) / "out", model_path=args.model, **kw)
+                tables[key] = read_results(Path(d) / "out")
+        return go
+
+    configs = {"bare": ("bare loop of run_sample", bare),
+               "in_process": ("in-process (--workers 0)", study_on("in_process", workers=0)),
+               "pool_1": ("process pool, 1 worker (e2e)", study_on("pool_1", workers=1, pool="process")),
+               "pool_2": ("process pool, 2 workers (e2e)", study_on("pool_2", workers=2, pool="process"))}
     if not args.skip_dask:
         from distributed import Client, LocalCluster
 
         for k in (1, 2):
-            timed(f"dask LocalCluster, {k} worker(s), e2e:", f"dask_{k}_e2e", workers=k, pool="dask")
             t0 = time.perf_counter()
-            with LocalCluster(n_workers=k, threads_per_worker=1, processes=True, host="127.0.0.1",
-                              dashboard_address=None, silence_logs=50) as cl, Client(cl) as client:
-                start = time.perf_counter() - t0
-                res[f"dask_{k}_startup_s"] = start
-                lines.append(f"  dask start-up ({k} worker(s)):      {start:7.2f} s")
-                timed(f"dask, {k} worker(s), started cluster:", f"dask_{k}", client=client)
-    ref = tables["in_process"]
-    same = {k: _rows_equal(ref, t) for k, t in tables.items()}
+            cl = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, host="127.0.0.1",
+                              dashboard_address=None, silence_logs=50)
+            client = Client(cl)
+            res[f"dask_{k}_startup_s"] = time.perf_counter() - t0
+            clusters[k] = (cl, client)
+            configs[f"dask_{k}"] = (f"dask LocalCluster, {k} worker(s)", study_on(f"dask_{k}", client=client))
+    walls = {k: [] for k in configs}
+    cpus = {k: [] for k in configs}
+    try:
+        order = list(configs)
+        for r in range(args.rounds):
+            for key in order[r % len(order):] + order[:r % len(order)]:  # rotate: no config always first
+                label, fn = configs[key]
+                dask_k = int(key[-1]) if key.startswith("dask") else 0
+                wcpu0 = sum(clusters[dask_k][1].run(time.process_time).values()) if dask_k else 0.0
+                c0, ch0, t0 = time.process_time(), children_cpu(), time.perf_counter()
+                fn()
+                wall = time.perf_counter() - t0
+                cpu = time.process_time() - c0 + children_cpu() - ch0
+                if dask_k:
+                    cpu += sum(clusters[dask_k][1].run(time.process_time).values()) - wcpu0
+                walls[key].append(wall)
+                cpus[key].append(cpu)
+    finally:
+        for cl, client in clusters.values():
+            client.close()
+            cl.close()
+    med_w = {k: statistics.median(v) for k, v in walls.items()}
+    med_c = {k: statistics.median(v) for k, v in cpus.items()}
+    res["wall_s"], res["cpu_s"], res["median_wall_s"], res["median_cpu_s"] = walls, cpus, med_w, med_c
+    for key, (label, _) in configs.items():
+        over = (med_c[key] - med_c["bare"]) / n
+        say(f"{label:<34} {n / med_w[key]:6.1f} runs/s (median wall {med_w[key]:6.2f} s, "
+            f"{', '.join(f'{w:.1f}' for w in walls[key])}); CPU {1e3 * med_c[key] / n:6.2f} ms/run, "
+            f"overhead vs bare {1e3 * over:+6.2f} ms CPU/run")
+    for k in (1, 2):
+        if f"dask_{k}_startup_s" in res:
+            say(f"dask LocalCluster start-up, {k} worker(s): {res[f'dask_{k}_startup_s']:.2f} s")
+    same = {k: _rows_equal(tables["in_process"], t) for k, t in tables.items()}
     res["rows_identical"] = same
-    lines.append(f"rows identical to in-process (all columns but wall time): {all(same.values())} {same}")
-    best = min((k for k in res if k.endswith("_s") and k[:-2] in ("pool_2", "dask_2_e2e")), key=res.get)
+    say(f"rows identical to in-process (all columns but wall time): {all(same.values())}")
+    two = [k for k in ("pool_2", "dask_2") if k in med_w]
+    best = min(two, key=med_w.get)
+    ratio = med_w["in_process"] / med_w[best]
+    res["fastest_two_worker"], res["two_workers_vs_in_process"] = best, ratio
+    say(f"fastest 2-worker path: {best}, {ratio:.2f}x in-process serial (goal >= 1.7x); "
+        f"{n / med_w[best]:.1f} runs/s (goal >= 85 runs/s)")
     if args.big:
-        cfg = best[:-2]
         big = load_study(args.model, None, runs=args.big, seed=args.seed)
         with tempfile.TemporaryDirectory(prefix="hf-bench-big-") as d:
             t0 = time.perf_counter()
-            kw = {"workers": 2, "pool": "process" if cfg.startswith("pool") else "dask"}
-            run_study(big, Path(d) / "out", model_path=args.model, **kw)
+            run_study(big, Path(d) / "out", model_path=args.model, workers=2,
+                      pool="process" if best.startswith("pool") else "dask")
             wall = time.perf_counter() - t0
-        res["big"] = {"runs": args.big, "config": cfg, "wall_s": wall}
-        lines.append(f"{args.big} runs on {cfg} (2 workers): {wall:.1f} s wall = {args.big / wall:.1f} runs/s "
-                     f"(goal: <= 120 s, >= 85 runs/s)")
-    ratio = res["in_process_s"] / res[best]
-    res["two_workers_vs_in_process"] = ratio
-    lines.append(f"fastest 2-worker path ({best[:-2]}) vs in-process serial: {ratio:.2f}x (goal >= 1.7x)")
+        res["big"] = {"runs": args.big, "config": best, "wall_s": wall}
+        say(f"{args.big} runs on {best} (e2e): {wall:.1f} s wall = {args.big / wall:.1f} runs/s "
+            f"(goal: <= 120 s, >= 85 runs/s)")
     res["load_average_after"] = os.getloadavg()
-    lines.append(f"load average at end {os.getloadavg()[0]:.2f}")
+    say(f"load average at end {os.getloadavg()[0]:.2f} (other jobs share these cores: compare CPU per run)")
     if args.out:
         Path(args.out).write_text(json.dumps(res, indent=1))
         Path(args.out).with_suffix(".txt").write_text("\n".join(lines) + "\n")
@@ -159,6 +193,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mode", choices=("throughput", "compile"), default="throughput")
     ap.add_argument("--runs", type=int, default=1000, help="throughput: runs per configuration")
+    ap.add_argument("--rounds", type=int, default=3, help="throughput: alternating rounds per configuration")
     ap.add_argument("--big", type=int, default=0, help="throughput: also N runs on the fastest 2-worker path")
     ap.add_argument("--skip-dask", action="store_true", help="throughput: process pools only")
     ap.add_argument("--model", default=str(ROOT / "models" / "fig5_line_triangle.toml"))
