@@ -125,7 +125,7 @@ def _throughput(args) -> int:
         for k in (1, 2):
             t0 = time.perf_counter()
             cl = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, host="127.0.0.1",
-                              dashboard_address=None, silence_logs=50)
+                              dashboard_address=":0", silence_logs=50)
             client = Client(cl)
             res[f"dask_{k}_startup_s"] = time.perf_counter() - t0
             clusters[k] = (cl, client)

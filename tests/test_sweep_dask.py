@@ -88,16 +88,18 @@ def _rows(out):
 
 def _local_cluster():
     return distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                    dashboard_address=None, silence_logs=50)
+                                    dashboard_address=":0", silence_logs=50)
 
 
-def test_local_cluster_process_pool_and_in_process_give_identical_rows(study_file, reference, tmp_path):
+def test_local_cluster_process_pools_and_in_process_give_identical_rows(study_file, reference, tmp_path):
     study = load_study(FIG5, study_file)
     assert len(reference) == 24 and len({r["first_switch_time"] for r in reference}) > 1
     campaign.run_study(study, tmp_path / "dask", workers=2, pool="dask", chunk_size=3)
     campaign.run_study(study, tmp_path / "pool", workers=2, pool="process", chunk_size=5)
+    campaign.run_study(study, tmp_path / "pool1", workers=1, pool="process", chunk_size=7)
     assert _rows(tmp_path / "dask") == reference
     assert _rows(tmp_path / "pool") == reference
+    assert _rows(tmp_path / "pool1") == reference
 
 
 def test_killed_worker_chunks_are_rerun(study_file, reference, tmp_path):

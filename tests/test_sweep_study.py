@@ -323,7 +323,7 @@ def test_resume_refuses_another_study_or_model(tmp_path):
 def test_resume_after_a_killed_sweep_gives_the_uninterrupted_rows(tmp_path):
     """SIGKILL the client mid-way (no chance to clean up), resume: exactly the rows of an
     uninterrupted sweep, none lost, none twice."""
-    study = _study_file(tmp_path, GRID.replace("runs = 2", "runs = 10"))  # 40 runs, chunks of 4
+    study = _study_file(tmp_path, GRID.replace("runs = 2", "runs = 25"))  # 100 runs, 25 chunks of 4
     whole, cut = tmp_path / "whole", tmp_path / "cut"
     base = ["sweep", str(FIG5), "--study", str(study), "--workers", "0", "--quiet", "--chunk-size", "4"]
     assert main(base + ["--out", str(whole)]) == 0
@@ -338,14 +338,14 @@ def test_resume_after_a_killed_sweep_gives_the_uninterrupted_rows(tmp_path):
     finally:
         proc.wait(timeout=30)
     written = len(list(cut.glob("part-*.parquet")))
-    assert 3 <= written < 10, f"{written} chunks before the kill: the test did not interrupt mid-way"
+    assert 3 <= written < 25, f"{written} chunks before the kill: the test did not interrupt mid-way"
     assert main(base + ["--out", str(cut), "--resume"]) == 0
     assert _rows(cut) == _rows(whole)
     assert not list(cut.glob(".*tmp"))
 
 
 def test_ctrl_c_exits_130_and_keeps_the_chunks(tmp_path):
-    study = _study_file(tmp_path, GRID.replace("runs = 2", "runs = 10"))
+    study = _study_file(tmp_path, GRID.replace("runs = 2", "runs = 100"))  # 400 runs: never done before the signal
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "hybridform", "sweep", str(FIG5), "--study", str(study), "--out",
@@ -363,7 +363,7 @@ def test_ctrl_c_exits_130_and_keeps_the_chunks(tmp_path):
     assert proc.returncode == 130, err[-2000:]
     assert "--resume" in err and "Traceback" not in err
     n = len(list(out.glob("part-*.parquet")))
-    assert n >= 2
+    assert 2 <= n < 100
     man = json.loads((out / "manifest.json").read_text())
     assert len(man["chunks"]) == n and not man["complete"]
 
