@@ -57,6 +57,7 @@ from hybridform.reporting._html import (
     cert_verdict,
     event_rows,
     fmt,
+    outcome,
     render_html,
     stat_rows,
 )
@@ -138,7 +139,7 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         ["speed v0", "unsaturated" if t.speed is None else f"{fmt(t.speed)} m/s"],
         ["goal", "none" if model.goal is None else
          f"({fmt(model.goal.position[0])}, {fmt(model.goal.position[1])}), C_AT = {fmt(model.goal.gain)}, "
-         f"stop radius {fmt(model.goal.stop_radius)} m"],
+         f"target \"{model.goal.target.value}\"; stops with {_md(model.goal.stop_rule())}"],
         ["obstacles", "; ".join(f"O{k + 1}: ({fmt(o.center[0])}, {fmt(o.center[1])}) r {fmt(o.radius)}"
                                 for k, o in enumerate(model.obstacles)) or "none"],
         ["sensing", "full information" if model.sensing is None else f"range δ = {fmt(model.sensing.range)} m"],
@@ -165,6 +166,7 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         lines += [f"No switches: the run stayed in {_md(stats.final_mode)}.", ""]
     lines += ["## Statistics", "", f"From the {stats.samples} stored samples (nothing re-simulated).", ""]
     lines += _md_table(["statistic", "value"], [[_md(a), _md(b)] for a, b in stat_rows(model, stats)])
+    lines += [f"**Outcome.** {_md(outcome(model, traj, stats))}", ""]
     lines += _md_table(["mode", "from [s]", "to [s]", "dwell [s]"],
                        [[_md(d.mode), fmt(d.start), fmt(d.end),
                          fmt(d.duration) + (" (run ended)" if d.censored else "")]
