@@ -98,7 +98,8 @@ def test_structure_change_is_refused_before_work(tmp_path):
     """Switching the goal smoothing on changes the compiled library (a structure field):
     a study must never need a second library."""
     model = tmp_path / "m.toml"
-    model.write_text(FIG5.read_text().replace("stop_radius = 1.5", "stop_radius = 1.5\nsmoothing = 0.05"))
+    model.write_text(FIG5.read_text().replace("[goal]\n", "[goal]\nsmoothing = 0.05\n", 1))
+    assert "smoothing = 0.05" in model.read_text()
     study = _study_file(tmp_path, '[sweep]\n[[sweep.vary]]\nfield = "goal.smoothing"\nvalues = [0.05, 0.0]\n')
     with pytest.raises(hf.ModelError, match=r"goal\.smoothing = 0\.0 changes the model's structure"):
         load_study(model, study)
