@@ -351,7 +351,10 @@ def test_ctrl_c_exits_130_and_keeps_the_chunks(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "hybridform", "sweep", str(FIG5), "--study", str(study), "--out",
                              str(out), "--workers", "0", "--chunk-size", "4"], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # a suite started in the background (`pytest &`) ignores SIGINT, and children
+                            # inherit that: give the child the default, as an interactive shell would
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 60
         while len(list(out.glob("part-*.parquet"))) < 2 and time.monotonic() < deadline and proc.poll() is None:
