@@ -15,6 +15,7 @@ from pathlib import Path
 import hybridform
 from hybridform.cli._common import ExitCode, SimulationProgress, compile_announced, load_model, progress_printer
 from hybridform.cli._output import check_cache
+from hybridform.cli._sweep_verb import report_sweep
 from hybridform.errors import HybridformError, ReportError
 from hybridform.reporting import check_target, write_report
 from hybridform.simulation import simulate as _REAL_SIMULATE
@@ -64,6 +65,10 @@ def _certify(model, levels: list[str]) -> list:
 def run(args) -> ExitCode:
     """``hybridform report``: simulate (through :func:`hybridform.simulate`, looked up at call
     time so tests can stand a fake simulator in for it) and write the report."""
+    if getattr(args, "sweep", None) is not None:
+        return report_sweep(args)
+    if args.model is None:
+        raise HybridformError("report: give MODEL (or --sweep DIR for a sweep's page)")
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         print(f"error: --t-final: must be a finite number of seconds > 0, got {args.t_final:g}; e.g. --t-final 30",
               file=sys.stderr)

@@ -12,7 +12,7 @@ adds the pieces a sweep needs on top of :func:`hybridform.simulate`:
   (formation γ and directed pair gains, C_AT, C_OA, heading gain C) multiplied by its own
   ``U(1 − gain_spread, 1 + gain_spread)``. The structure is never changed.
 * :func:`run_sample` — the pure function ``(model, seed) → Summary`` a worker runs
-  (``concurrent.futures`` now; a ``dask.distributed`` worker can run the same function).
+  (a ``concurrent.futures`` pool or a ``dask.distributed`` worker).
   Its arguments and result are plain frozen data (picklable).
 * :func:`sweep` — maps :func:`run_sample` over seeds, in this process or on a given
   executor. It compiles (or loads) the library once in the calling process first, so
@@ -35,6 +35,7 @@ from hybridform.model.spec import Dynamics, Model
 from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation import _engine as engine
 from hybridform.simulation import _runstats as runstats
+from hybridform.simulation._shipping import LibraryShipment, ship_to_dask
 from hybridform.simulation._simulator import simulate
 
 __all__ = ["Perturbation", "Summary", "perturb", "summarize", "run_sample", "sweep", "structures"]
@@ -162,9 +163,10 @@ def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None 
 
     Parameters
     ----------
-    executor : concurrent.futures.Executor, optional
+    executor : concurrent.futures.Executor or dask.distributed.Client, optional
         Where to run the samples (e.g. a ``ProcessPoolExecutor``); ``None`` = this process,
-        one after another. The library is compiled (or loaded) here first either way.
+        one after another. The library is compiled (or loaded) here first either way; a
+        Dask client also gets its bytes for every worker (workers need no compiler).
     run : callable
         The per-sample function (default :func:`run_sample`; must be picklable for a
         process pool).
@@ -179,9 +181,25 @@ def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None 
         From compiling the library (before any sample runs).
     """
     seeds = list(seeds)
-    engine.compile_model(model)  # one compile, in the parent: workers load from the cache
+    eng = engine.compile_model(model)  # one compile, in the parent: workers load from the cache
     fn = partial(run, model, perturbation=perturbation, t_final=t_final)
-    results = map(fn, seeds) if executor is None else executor.map(fn, seeds)
+    if executor is None:
+        results = map(fn, seeds)
+    elif callable(getattr(executor, "gather", None)) and callable(getattr(executor, "register_plugin", None)):
+        # a dask.distributed.Client: ship the library, map, gather (as they finish, for progress)
+        ship_to_dask(executor, LibraryShipment.of(eng))
+        from distributed import as_completed
+
+        futures = executor.map(fn, seeds, pure=False)
+        order = {f.key: i for i, f in enumerate(futures)}
+        done: dict[int, object] = {}
+        for fut in as_completed(futures):
+            done[order[fut.key]] = fut.result()
+            if progress is not None:
+                progress(len(done), len(seeds))
+        return [done[i] for i in range(len(seeds))]
+    else:
+        results = executor.map(fn, seeds)
     if progress is None:
         return list(results)
     out = []
