@@ -47,10 +47,14 @@ def test_a_resealed_edited_margin_is_not_embedded(cert_file, tmp_path, capsys):
     edited.write_text(json.dumps(data), encoding="utf-8")
     code = main(["report", CHAIN, "--out", str(tmp_path / "r"), "--certificate", str(edited), "--quiet"])
     err = capsys.readouterr().err
-    assert code == 2 and "margin: the file says 5.0, the re-check gives" in err
+    # the band margin carries an exact proof: a raised margin fails that proof, so the
+    # re-check's verdict (or, for a float-only proof, its margin) is what disagrees
+    assert code == 2 and "not embedded" in err
+    assert "margin: the file says 5.0, the re-check gives" in err or "verdict: the file says certified=True, the re-check gives False" in err
     code = main(["certify", CHAIN, "--verify", str(edited)])
     out = capsys.readouterr().out
-    assert code == 1 and out.startswith("NOT VERIFIED: ") and "margin" in out.splitlines()[0]
+    first = out.splitlines()[0]
+    assert code == 1 and out.startswith("NOT VERIFIED: ") and ("margin" in first or "verdict" in first or "proof" in first), out
 
 
 def _check(name, passed):
@@ -61,7 +65,7 @@ def _cert(certified, checks):
     return SimpleNamespace(certified=certified, margin=0.5 if certified else None, formation="f",
                            level=SimpleNamespace(value="band", claim="c"), reason="r",
                            solver=SimpleNamespace(name="none", status="ok", time_s=0.0), gains_source="declared",
-                           gains=(), checks=checks, counterexample=None)
+                           gains=(), checks=checks, counterexample=None, proof="")
 
 
 def test_diagnostics_are_info_and_fail_only_in_a_negative_verdict(capsys):
