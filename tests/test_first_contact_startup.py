@@ -17,7 +17,7 @@ from hybridform import __version__
 from hybridform.cli._program import main
 
 ROOT = Path(__file__).resolve().parents[1]
-HEAVY = ("casadi", "cvxpy", "clarabel", "matplotlib", "jinja2")
+HEAVY = ("casadi", "cvxpy", "clarabel", "matplotlib", "jinja2", "pyarrow", "dask", "distributed")
 
 _PROBE = """
 import sys

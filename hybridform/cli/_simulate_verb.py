@@ -27,7 +27,6 @@ from hybridform.cli._common import (
     progress_printer,
 )
 from hybridform.cli._output import STDOUT, check_cache, check_output_file, write_output_file
-from hybridform.cli._sweep_verb import replay_model
 from hybridform.errors import SimulationError
 from hybridform.model import model_warnings
 from hybridform.simulation import simulate
@@ -39,7 +38,8 @@ def run(args) -> ExitCode:
     """``hybridform simulate``: simulate, print the switches, optionally write JSON and a report."""
     model = load_model(args.model)
     if getattr(args, "run", None) is not None or getattr(args, "study", None) is not None:
-        model = replay_model(args)
+        # the sweep verb (and the reporting stage it imports) loads only for a replay
+        model = importlib.import_module("hybridform.cli._sweep_verb").replay_model(args)
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         raise SimulationError(f"--t-final {args.t_final!r}: must be a positive number of seconds, e.g. --t-final 30")
     if args.json:
