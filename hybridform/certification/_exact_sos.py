@@ -44,6 +44,7 @@ import scipy.sparse as sp
 
 from hybridform.certification._exact import _ldl_psd, q, to_float
 from hybridform.certification.solvers._conic import OPTIMAL, solve_conic
+from hybridform.certification.solvers._sos import _mono_basis
 
 __all__ = ["Block", "EdgeProblem", "edge_problem", "check", "find", "max_t", "malformed", "BITS"]
 
@@ -81,14 +82,7 @@ def _c(nv: int, c) -> dict:
 
 
 def _basis(nv: int, idx, deg: int) -> tuple[Mono, ...]:
-    out = []
-    for d in range(deg + 1):
-        for comb in itertools.combinations_with_replacement(idx, d):
-            e = [0] * nv
-            for j in comb:
-                e[j] += 1
-            out.append(tuple(e))
-    return tuple(out)
+    return tuple(_mono_basis(nv, idx, deg))
 
 
 @dataclass(frozen=True)
