@@ -127,9 +127,12 @@ def test_a_range_that_covers_every_pair_reproduces_team_scope():
 
 # --- an independent reference -----------------------------------------------------------
 
-def _reference_robot_scope(model: hf.Model, t_final: float, hysteresis: float = 0.0):
+def _reference_robot_scope(model: hf.Model, t_final: float, hysteresis: float = 0.0, dwell: float = 0.0):
     """Per-robot switching of a single-integrator team with incident local costs, in numpy
-    and scipy (see the module docstring). Returns the switch list [(t, robot, from, to)]."""
+    and scipy (see the module docstring). Returns the switch list [(t, robot, from, to)].
+    With ``dwell`` > 0 robot i's guards are left out for ``dwell`` seconds after its own
+    switch (the integration stops at that instant); if one of them is negative when they
+    come back, robot i switches there to its least local cost."""
     forms = model.formations
     n = model.team.robots
     x0 = np.array(model.team.initial, dtype=float)[:, :2].ravel()
@@ -161,9 +164,11 @@ def _reference_robot_scope(model: hf.Model, t_final: float, hysteresis: float = 
             return xd.ravel()
         return rhs
 
-    def guards(modes):
+    def guards(modes, t):
         evs = []
         for i in range(n):
+            if t < dwell_end[i]:  # robot i's own dwell time runs
+                continue
             for j in range(len(forms)):
                 if j == modes[i]:
                     continue
@@ -175,19 +180,32 @@ def _reference_robot_scope(model: hf.Model, t_final: float, hysteresis: float = 
         return evs
 
     modes = [int(np.argmin([local_cost(x0, i, j) for j in range(len(forms))])) for i in range(n)]
+    dwell_end = [-np.inf] * n
     t, x, out = 0.0, x0, []
     while t < t_final:
-        evs = guards(modes)
-        sol = solve_ivp(flow(modes), (t, t_final), x, method="DOP853", rtol=1e-12, atol=1e-12,
+        evs = guards(modes, t)
+        t_stop = min([t_final] + [d for d in dwell_end if d > t])
+        sol = solve_ivp(flow(modes), (t, t_stop), x, method="DOP853", rtol=1e-12, atol=1e-12,
                         events=[h for _, _, h in evs])
         hit = [(float(te[0]), q) for q, te in enumerate(sol.t_events) if len(te)]
-        if not hit:
-            break
-        te, q = min(hit)
-        i, j, _ = evs[q]
-        out.append((te, i, modes[i], j))
-        modes[i] = j
-        t, x = te, sol.y_events[q][0]
+        if hit:
+            te, q = min(hit)
+            i, j, _ = evs[q]
+            out.append((te, i, modes[i], j))
+            modes[i] = j
+            dwell_end[i] = te + dwell if dwell > 0 else -np.inf
+            t, x = te, sol.y_events[q][0]
+            continue
+        t, x = t_stop, sol.y[:, -1]
+        for i in range(n):  # dwell times that end now: a guard already negative switches at once
+            if dwell_end[i] == t:
+                dwell_end[i] = -np.inf
+                g = [local_cost(x, i, j) for j in range(len(forms))]
+                j = int(np.argmin(g))
+                if j != modes[i] and g[j] - g[modes[i]] + hysteresis < 0:
+                    out.append((t, i, modes[i], j))
+                    modes[i] = j
+                    dwell_end[i] = t + dwell
     return out
 
 
@@ -218,6 +236,54 @@ def test_hysteresis_applies_per_robot_against_scipy_reference():
     plain = _reference_robot_scope(model, model.simulation.t_final)
     assert all(r[0] > p[0] for r, p in zip(sorted(ref, key=lambda v: v[1]), sorted(plain, key=lambda v: v[1]),
                                            strict=True))
+
+
+def _chain3(dwell: float) -> hf.Model:
+    """The chain with a third formation c (same distances, cost 0.25 V + 0.8): with incident
+    costs robots 2 and 3 start in c, robot 1 in b, and each robot passes c → b → a as its
+    own V^i falls (G_c = G_b at V^i = 1.6, G_b = G_a at V^i = 0.8)."""
+    src = _CHAIN.replace("cost_offset = 0.4\n[switching]", "cost_offset = 0.4\n[formations.c]\n"
+                         'distances = [[1, 2, 1.0], [2, 3, 1.0]]\ngain = 0.15\ncost_scale = 0.25\n'
+                         "cost_offset = 0.8\n[switching]")
+    return hf.loads(src.format(switching=f'scope = "robot"\nlocal_cost = "incident"\nmin_dwell = {dwell!r}',
+                               extra=""))
+
+
+def test_min_dwell_applies_per_robot_against_scipy_reference():
+    """Robot i may not switch again until min_dwell after its own last switch. Without a dwell
+    robots 3 and 2 go c → b → a within 0.06 s; with 0.3 s each one's b → a waits for the end
+    of its own dwell, where its guard is already negative, so it switches at exactly
+    t_{c→b} + 0.3 (dwell end = a step stop); robot 1's only switch (b → a) is a genuine
+    crossing, moved only because the others' flows changed. Reference: the scipy integrator
+    above, with the dwell as its own stop time (shares nothing with the engine)."""
+    dwell = 0.3
+    tr = hf.simulate(_chain3(dwell))
+    ref = _reference_robot_scope(_chain3(dwell), 3.0, dwell=dwell)
+    got = [(e.t, e.robot, e.source_index, e.target_index) for e in tr.events]
+    assert [g[1:] for g in got] == [r[1:] for r in ref]  # same robots, same switches, same order
+    for g, r in zip(got, ref, strict=True):
+        assert abs(g[0] - r[0]) <= TOL_T, (g, r)
+    for i in (1, 2):  # the second switch of robots 2 and 3 is the end of their own dwell
+        first, second = [e for e in tr.events if e.robot == i]
+        assert second.t - first.t == pytest.approx(dwell, abs=1e-12)  # rounding of t + dwell
+    plain = _reference_robot_scope(_chain3(0.0), 3.0)
+    assert len(plain) == len(ref)
+    for i in (1, 2):  # without the dwell those second switches came well before it ended
+        first, second = [r[0] for r in plain if r[1] == i]
+        assert second - first < dwell / 2
+    # the dwell is robot i's own: robot 1 (no earlier switch) crosses while the others dwell
+    (r1,) = [e for e in tr.events if e.robot == 0]
+    assert r1.t < min(e.t for e in tr.events if e.robot in (1, 2) and e.source == "b")
+
+
+def test_min_dwell_under_robot_scope_with_full_range_reproduces_team_scope():
+    """Every pair sensed, sensed costs: the team's dwell and each robot's own dwell run from
+    the same switch instants, so the runs agree (team events, N robot events each)."""
+    from test_simulate import _sliding_model
+
+    team = hf.simulate(_sliding_model(dwell=0.05, t_final=0.8))
+    assert len(team.events) >= 5
+    _assert_same_events(team, hf.simulate(_robot(_sliding_model(dwell=0.05, t_final=0.8))), 2)
 
 
 def test_disagreement_intervals_add_up_with_the_mode_arrays():
@@ -267,7 +333,6 @@ def test_incident_costs_on_fig5_make_robots_disagree():
     ('scope = "robots"', "", "switching.scope", "did you mean 'robot'"),
     ('scope = "robot"\nlocal_cost = "incidental"', "", "switching.local_cost", "did you mean 'incident'"),
     ('scope = "robot"\nsliding = "filippov"', "", "switching.sliding", "per-robot Filippov sliding is not supported"),
-    ('scope = "robot"\nmin_dwell = 0.1', "", "switching.min_dwell", "a per-robot dwell time is not supported"),
     ("", '[sensing]\nrange = 2.0\nrate = "sometimes"', "sensing.rate", "rate"),
     ("", "[sensing]\nrange = 2.0\nrate = -1.0", "sensing.rate", "positive"),
     ("", '[sensing]\nrange = 2.0\nrate = "continuous"\n[avoidance]\nsensors = 4',

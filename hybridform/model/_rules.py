@@ -550,7 +550,7 @@ def _switching(c: _Checker, s: Switching) -> None:
 
 
 def _scope_rules(c: _Checker, sw, sensing, avoidance) -> None:
-    """What robot scope and continuous range sensing do not (yet) combine with."""
+    """What robot scope and continuous range sensing do not combine with."""
     if isinstance(sw, Switching):
         if not isinstance(sw.scope, Scope):
             c.add("switching.scope", f"expected a Scope, got {sw.scope!r}", 'use "team" or "robot"')
@@ -559,12 +559,9 @@ def _scope_rules(c: _Checker, sw, sensing, avoidance) -> None:
         if sw.scope is Scope.ROBOT:
             if sw.sliding is Sliding.FILIPPOV:
                 c.add("switching.sliding", '"filippov" with scope = "robot"',
-                      'per-robot Filippov sliding is not supported: keep sliding = "stop" (chattering stops the '
-                      'run), add hysteresis, or use scope = "team"')
-            if _is_num(sw.min_dwell) and sw.min_dwell != 0:
-                c.add("switching.min_dwell", f'{sw.min_dwell!r} with scope = "robot"',
-                      "a per-robot dwell time is not supported: set min_dwell = 0 and use hysteresis against "
-                      'chattering, or use scope = "team"')
+                      'per-robot Filippov sliding is not supported (robot scope has no sliding mode): keep '
+                      'sliding = "stop" (chattering stops the run), add hysteresis or min_dwell (both act per '
+                      'robot), or use scope = "team" for Filippov sliding')
     if isinstance(sensing, Sensing) and sensing.rate is not None:
         if sensing.rate == "continuous":
             if avoidance is not None:

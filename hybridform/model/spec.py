@@ -382,8 +382,9 @@ class Switching:
     ``"filippov"`` needs ``hysteresis = 0`` and ``min_dwell = 0``, whose surfaces are the
     cost ties themselves).
     ``scope``: :class:`Scope` (``"team"`` by default); ``local_cost``: :class:`LocalCost`,
-    used under robot scope. Under robot scope hysteresis and the chattering rule apply
-    per robot (a burst counts one robot's switches).
+    used under robot scope. Under robot scope hysteresis, ``min_dwell`` (robot i's own last
+    switch starts its dwell) and the chattering rule apply per robot (a burst counts one
+    robot's switches); Filippov sliding is team scope only.
     """
 
     hysteresis: float = 0.0

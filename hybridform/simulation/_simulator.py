@@ -29,8 +29,10 @@ Contract
   re-trigger right after a switch). With the default tolerances (DOP853, rtol = atol =
   1e-12) switch times agree with closed forms and with scipy at 1e-13 to ≈1e-12 s on
   smooth problems (``tests/test_simulate.py``, ``tests/test_simulate_reference.py``).
-* **min_dwell** [s]: guards are disarmed for that long after a switch; if a guard is
-  negative when they re-arm, the switch happens at that instant.
+* **min_dwell** [s]: guards are disarmed for that long after a switch (under robot scope,
+  robot i's guards for that long after robot i's own last switch); the end of the dwell is a
+  step stop, and if a guard is beyond its tie band when they re-arm, the switch happens at
+  that instant.
 * **Sliding surfaces.** When both flows push the state onto a guard, the argmin rule
   switches at ever shorter intervals. ``[switching] sliding = "stop"`` (default):
   ``chatter_count`` switches within ``chatter_window`` stop the run with
@@ -54,7 +56,8 @@ Contract
   robot's held inputs are recomputed. Chattering counts one robot's switches. With every
   pair sensed and ``local_cost = "sensed"`` the run is the team-scope run (every team
   switch becomes N robot switches at the same time; ``tests/test_robot_scope.py``).
-  ``min_dwell`` and Filippov sliding are team-scope only.
+  Hysteresis, ``min_dwell`` and chattering act per robot; Filippov sliding is team-scope
+  only (robot scope refuses it).
 * **Range events** (``[sensing] rate = "continuous"``): a pair entering or leaving range is
   located where ‖x_i − x_k‖ = range (the held relation changes exactly there,
   ``Trajectory.range_events``); otherwise the relation is sampled and held.

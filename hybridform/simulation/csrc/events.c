@@ -72,7 +72,8 @@
  * first in declaration order). So three guards crossing at once make one switch, never
  * a zero-length mode (choose_target).
  * Robot scope (blocks). With one automaton per robot the guards are N blocks of M:
- *   e[i M + k]   h_{j_i,k} = G_k(V_k^i) - G_{j_i}(V_{j_i}^i) + hysteresis (e[i M + j_i] = 1),
+ *   e[i M + k]   h_{j_i,k} = G_k(V_k^i) - G_{j_i}(V_{j_i}^i) + hysteresis (e[i M + j_i] = 1;
+ *                robot i's block is 1 while its own dwell time after its own last switch runs),
  * with robot i's own mode j_i = p[i] and its local costs (model.c, local_potentials), then
  * the clearances, the goal and, under continuous sensing, one range function per pair
  * (m_range: it turns negative when the pair's held in-range relation changes). Every rule
@@ -139,6 +140,8 @@ static void slide_rates(hf_ctx *c, const double *z, double *hj, double *hk);
 /* the guard slot of the current mode of guard q's block: the team mode, or (robot scope)
  * robot q / M's own mode */
 #define HF_CUR(c, q) ((c)->blocks ? ((q) / (c)->M) * (c)->M + (int)(c)->p[(q) / (c)->M] : (c)->mode)
+/* guard q's block is disarmed by a dwell time: the team's, or (robot scope) robot q / M's own */
+#define HF_DWELL(c, q) ((c)->blocks ? (c)->dwr[(q) / (c)->M] : (c)->in_dwell)
 
 /* event vector at state z, in the current mode */
 static void f_events(hf_ctx *c, const double *z, double *e) {
@@ -147,7 +150,7 @@ static void f_events(hf_ctx *c, const double *z, double *e) {
     m_costs(c, z, c->G);
     if (c->blocks) { /* robot scope: robot i's guards h_{j_i,k} = G_k(V_k^i) - G_{j_i}(V_{j_i}^i) + hysteresis */
         for (j = 0; j < c->ng; j++) {
-            int cur = HF_CUR(c, j), off = j == cur || c->in_dwell;
+            int cur = HF_CUR(c, j), off = j == cur || HF_DWELL(c, j);
             e[j] = off ? 1.0 : c->G[j] - c->G[cur] + c->hyst;
             c->tau[j] = off ? 0.0 : c->tie_rtol * fmax(fabs(c->G[j]), fabs(c->G[cur]));
         }
@@ -219,7 +222,7 @@ static void f_rates(hf_ctx *c, const double *z, double *r) {
     }
     f_gdot(c, z);
     if (c->blocks) {
-        for (k = 0; k < c->ng; k++) { int cur = HF_CUR(c, k); r[k] = (k == cur || c->in_dwell) ? 0.0 : c->gd[k] - c->gd[cur]; }
+        for (k = 0; k < c->ng; k++) { int cur = HF_CUR(c, k); r[k] = (k == cur || HF_DWELL(c, k)) ? 0.0 : c->gd[k] - c->gd[cur]; }
         return;
     }
     for (k = 0; k < c->M; k++) r[k] = (k == c->mode || c->in_dwell) ? 0.0 : c->gd[k] - c->gd[c->mode];
@@ -365,7 +368,7 @@ static int find_event(hf_ctx *c, double h, double *th, double *off) {
         fd_rates(c, th_b, c->ecur, h, c->rcur);
         for (q = 0; q < c->ne; q++) {
             double tau = q < c->ng ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], r = 2.0, o = 0.0;
-            if (ea < -tau || (q < c->ng && !c->sliding && (q == HF_CUR(c, q) || c->in_dwell))) continue; /* not armed */
+            if (ea < -tau || (q < c->ng && !c->sliding && (q == HF_CUR(c, q) || HF_DWELL(c, q)))) continue; /* not armed */
             if (eb < -tau) {
                 r = first_crossing(c, q, tau, th_a, ea, c->rmid[q], th_b, eb, c->rcur[q], h, 0, &o);
             } else if (!HF_EXIT_SLOT(c, q) && c->rmid[q] < 0 && c->rcur[q] > 0
@@ -473,7 +476,7 @@ static double land(hf_ctx *c, int *qp, double th, double off, double h) {
         f_events(c, c->yland, c->eland);
         for (q2 = 0; q2 < c->ne && best < 0; q2++) {
             tau = HF_TAU(c, q2);
-            if (q2 == q || c->emid[q2] < -HF_TAU(c, q2) || (q2 < M && !c->sliding && (q2 == HF_CUR(c, q2) || c->in_dwell)))
+            if (q2 == q || c->emid[q2] < -HF_TAU(c, q2) || (q2 < M && !c->sliding && (q2 == HF_CUR(c, q2) || HF_DWELL(c, q2))))
                 continue;
             if (c->eland[q2] < -tau) best = q2;
         }

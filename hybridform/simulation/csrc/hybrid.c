@@ -127,6 +127,8 @@ hf_ctx *hf_new(const double *o, const double *k, int nk) {
     c->hist = (double *)calloc((size_t)c->chat_count * (c->blocks ? c->nc : 1), sizeof(double));
     c->nhistr = (long *)calloc((size_t)c->nc + 1, sizeof(long));
     c->msave = (int *)calloc((size_t)c->nc + 1, sizeof(int));
+    c->dwr = (int *)calloc((size_t)c->nc + 1, sizeof(int));
+    c->dwell_endr = (double *)calloc((size_t)c->nc + 1, sizeof(double));
     {   /* event-search work; never a 0-byte request */
         size_t ne = (size_t)c->ne + 1, M = (size_t)c->ng + 1, nz = (size_t)c->nz + 1, np = (size_t)c->np + 1;
         c->tau = (double *)calloc(M, sizeof(double)); c->taub = (double *)calloc(M, sizeof(double));
@@ -143,7 +145,7 @@ hf_ctx *hf_new(const double *o, const double *k, int nk) {
     /* calloc of 0 bytes may return NULL: only a requested array missing is a failure */
     if (rk_setup(&c->rk) != 0 || (c->nz && (!c->z || !c->yloc))
         || (c->np && !c->p) || !c->prm || (c->ne && (!c->eprev || !c->ecur || !c->emid || !c->eloc))
-        || (c->M && !c->G) || !c->hist || !c->nhistr || !c->msave || !c->tau || !c->taub || !c->rprev || !c->rcur || !c->rmid
+        || (c->M && !c->G) || !c->hist || !c->nhistr || !c->msave || !c->dwr || !c->dwell_endr || !c->tau || !c->taub || !c->rprev || !c->rcur || !c->rmid
         || !c->rloc || !c->gd || !c->yb || !c->efd || !c->eland || !c->yland || !c->psave || !c->cand
         || !c->pj || !c->pk || !c->fj || !c->fk || !c->gdk) {
         hf_free(c);
@@ -157,7 +159,7 @@ void hf_free(hf_ctx *c) {
     m_close(c);
     free(c->z); free(c->p); free(c->prm);
     rk_release(&c->rk);
-    free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->nhistr); free(c->msave); free(c->yloc); free(c->eloc);
+    free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->nhistr); free(c->msave); free(c->dwr); free(c->dwell_endr); free(c->yloc); free(c->eloc);
     free(c->tau); free(c->taub); free(c->rprev); free(c->rcur); free(c->rmid); free(c->rloc); free(c->gd);
     free(c->yb); free(c->efd); free(c->eland); free(c->yland); free(c->psave); free(c->cand);
     free(c->pj); free(c->pk); free(c->fj); free(c->fk); free(c->gdk);
@@ -195,7 +197,7 @@ int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_he
     c->k_out = 0; c->t_last_out = -INFINITY;
     c->k_sample = 0;
     c->in_dwell = 0; c->dwell_end = t0; c->nhist = 0;
-    if (c->blocks) memset(c->nhistr, 0, sizeof(long) * c->nc);
+    if (c->blocks) { memset(c->nhistr, 0, sizeof(long) * c->nc); memset(c->dwr, 0, sizeof(int) * c->nc); }
     if (c->hold) f_sample(c, c->z);
     else if (c->nr) m_sample(c, c->z, c->p + c->pm); /* range events: the relation at t0 */
     if (c->blocks) { initial_modes(c); if (c->sampled_ctrl) f_control(c, c->z); }
@@ -350,6 +352,7 @@ static int robot_switch(hf_ctx *c, int i, int target, double *ot, double *oz, in
     out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
     hist[c->nhistr[i] % cc] = c->t;
     c->nhistr[i]++;
+    if (c->dwell > 0) { c->dwr[i] = 1; c->dwell_endr[i] = c->t + c->dwell; } /* robot i's own dwell */
     for (m = 0; m < cc && m < c->nhistr[i]; m++)
         if (hist[m] > c->t - c->chat_win) cnt++;
     if (cnt >= cc) { c->status = HF_STATUS_CHATTER; return 1; }
@@ -388,6 +391,37 @@ static int robot_switches(hf_ctx *c, int fired, double *ot, double *oz, int *om,
     c->rk.fsal_ok = 0; c->rate_ok = 0;
     f_events(c, c->z, c->eprev);
     for (k = 0; k < c->ng; k++) if (c->eprev[k] < 0) c->eprev[k] = 0; /* as do_switch: armed at 0 */
+    return 0;
+}
+
+/* Robot scope: the earliest end of a robot's running dwell time (INFINITY: none runs). */
+static double robot_dwell_next(const hf_ctx *c) {
+    int i;
+    double t = INFINITY;
+    if (!c->blocks) return t;
+    for (i = 0; i < c->nc; i++) if (c->dwr[i] && c->dwell_endr[i] < t) t = c->dwell_endr[i];
+    return t;
+}
+
+/* Robot scope, at c->t: the dwell times that ended by now end (as the team's in hf_run: the
+ * step was shortened to hit the end exactly). Their robots' guards are armed again at the
+ * state reached; if one of them is beyond its tie band, the switch happens at this instant
+ * (robot_switches, the most negative such guard as the one that fired, so every robot beyond
+ * its band switches, in robot order). Returns 1 if the run ends. */
+static int robot_dwell_expiry(hf_ctx *c, double *ot, double *oz, int *om, int *on, double *ev, int *evn) {
+    int i, k, M = c->M, released = 0, fired = -1;
+    double worst = 0.0;
+    if (!c->blocks) return 0;
+    for (i = 0; i < c->nc; i++)
+        if (c->dwr[i] && c->t >= c->dwell_endr[i]) { c->dwr[i] = 0; released = 1; }
+    if (!released) return 0;
+    c->rate_ok = 0;
+    f_events(c, c->z, c->eprev);
+    for (k = 0; k < c->ng; k++)
+        if (!c->dwr[k / M] && k != HF_CUR(c, k) && c->eprev[k] < -c->tau[k] && c->eprev[k] < worst) {
+            worst = c->eprev[k]; fired = k;
+        }
+    if (fired >= 0) return robot_switches(c, fired, ot, oz, om, on, ev, evn);
     return 0;
 }
 
@@ -446,7 +480,7 @@ static int flush_rows(hf_ctx *c, double *ot, double *oz, int *om, int cap, int *
 static int at_rest(hf_ctx *c) {
     int i, q;
     double left = c->tfinal - c->t;
-    if (!c->converge || c->in_dwell || !c->rk.fsal_ok || !c->rate_ok) return 0;
+    if (!c->converge || c->in_dwell || robot_dwell_next(c) < INFINITY || !c->rk.fsal_ok || !c->rate_ok) return 0;
     for (i = 0; i < c->nz; i++)
         if (!(fabs(c->rk.k[0][i]) <= HF_REST_FACTOR * (c->atol + c->rtol * fabs(c->z[i])))) return 0;
     for (q = 0; q < c->ne; q++) {
@@ -506,6 +540,7 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
             }
             if (q >= c->qrange && c->nr) { /* a pair entered or left range */
                 if (range_event(c, ot, oz, om, on, ev, evn)) return c->status;
+                if (robot_dwell_expiry(c, ot, oz, om, on, ev, evn)) return c->status; /* ends at this instant */
                 if (c->t >= c->tfinal) { c->status = HF_STATUS_FINAL; return c->status; }
                 continue;
             }
@@ -520,6 +555,7 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
             }
             if (c->blocks) {
                 if (robot_switches(c, q, ot, oz, om, on, ev, evn)) return c->status;
+                if (robot_dwell_expiry(c, ot, oz, om, on, ev, evn)) return c->status; /* ends at this instant */
                 if (c->t >= c->tfinal) { c->status = HF_STATUS_FINAL; return c->status; }
                 continue;
             }
@@ -557,6 +593,7 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
                 for (i = 0, target = -1; i < c->M; i++) if (c->eprev[i] < -c->tau[i]) target = i;
                 if (target >= 0 && do_switch(c, choose_target(c, target), ot, oz, om, on, ev, evn)) return c->status;
             }
+            if (c->blocks && robot_dwell_expiry(c, ot, oz, om, on, ev, evn)) return c->status;
             if (c->t >= c->tfinal) {
                 if (c->t_last_out < c->t) out_row(c, c->t, c->z, c->mode, ot, oz, om, on);
                 if (c->sliding) slide_end(c, -1, ev, evn);
@@ -579,6 +616,7 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
             if (t_sample < t_next) t_next = t_sample;
         }
         if (c->in_dwell && c->dwell_end < t_next) t_next = c->dwell_end;
+        if (c->blocks) { double te = robot_dwell_next(c); if (te < t_next) t_next = te; }
         h = c->h;
         if (h > c->hmax) h = c->hmax;
         if (c->t + h >= t_next || c->t + HF_STRETCH * h >= t_next) { h = t_next - c->t; hit = 1; }

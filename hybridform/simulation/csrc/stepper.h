@@ -28,6 +28,9 @@ typedef struct hf_ctx {
     long k_sample, k_out;
     double dwell_end;
     int in_dwell;
+    /* robot scope: robot i's guards are disarmed while dwr[i] (its own dwell after its own
+     * last switch, until dwell_endr[i]); in_dwell stays 0 */
+    int *dwr; double *dwell_endr;
     double *hist; long nhist; /* switch times, ring of size chat_count (per robot under robot scope) */
     long *nhistr; /* robot scope: switches per robot */
     /* work */
