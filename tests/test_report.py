@@ -337,6 +337,37 @@ def test_animation_decimation_keeps_every_switch(run):
     assert data["t"] == sorted(data["t"])
 
 
+def _pairs_within(points, delta):
+    """Reference for the sensing graph: every pair (i, k), i < k, with ‖x_i − x_k‖ ≤ δ, by
+    plain loops over the robots (math.hypot, not the report's vectorised squared distances)."""
+    n = len(points)
+    return [(i, k) for i in range(n) for k in range(i + 1, n)
+            if math.hypot(points[i][0] - points[k][0], points[i][1] - points[k][1]) <= delta]
+
+
+@pytest.mark.parametrize("max_frames", [2000, 50])
+def test_animation_carries_the_sensing_graph_of_every_frame(run, max_frames):
+    import dataclasses
+
+    from hybridform.model import Sensing
+
+    model, traj = run
+    delta = 1.2  # the synthetic triangle/line run spans pair distances across 1.2 m
+    sensed = dataclasses.replace(model, sensing=Sensing(range=delta))
+    data, _ = animation_data(sensed, traj, max_frames=max_frames)
+    assert len(data["sensed"]) == len(data["t"])
+    rows = [int(np.flatnonzero(np.abs(np.round(traj.t, 5) - t) < 1e-9)[-1]) for t in data["t"]]
+    seen = set()
+    for k, row in enumerate(rows):
+        flat = data["sensed"][k]
+        got = list(zip(flat[0::2], flat[1::2], strict=True))
+        # the rows of one time (a switch) share their positions: any of them is the frame's
+        assert got == _pairs_within(traj.points[row], delta), (k, data["t"][k])
+        seen.add(tuple(got))
+    assert len(seen) >= 3  # the graph changes along the run (the check is not of a constant)
+    assert animation_data(model, traj)[0]["sensed"] is None  # no [sensing]: no graph
+
+
 def test_team_names_reach_the_page(run, stub_figures, tmp_path):
     import dataclasses
 

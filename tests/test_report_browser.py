@@ -159,3 +159,51 @@ def test_failed_run_page_has_no_script_errors(browser_context, tmp_path):
     assert float(p.page.get_attribute("#anim-time", "data-t")) == pytest.approx(traj.t[-2], abs=1e-5)
     assert p.errors == []
     p.page.close()
+
+
+def _reference_graph(points, delta):
+    """The sensing graph at one sample by plain loops (math.hypot), and whether it is
+    connected (a flood fill from robot 0): independent of the report's code."""
+    import math
+
+    n = len(points)
+    pairs = [(i, k) for i in range(n) for k in range(i + 1, n)
+             if math.hypot(points[i][0] - points[k][0], points[i][1] - points[k][1]) <= delta]
+    seen, front = {0}, [0]
+    while front:
+        v = front.pop()
+        for a, b in pairs:
+            for u, w in ((a, b), (b, a)):
+                if u == v and w not in seen:
+                    seen.add(w)
+                    front.append(w)
+    return pairs, len(seen) == n
+
+
+def test_animation_shows_the_sensing_graph_of_each_frame(browser_context, tmp_path):
+    """Under [sensing] the page draws each frame's in-range pairs (on by default) and reads
+    out their count and whether the graph is connected; checked at every 25th frame and the
+    first disconnected one against the pairs computed here from the run's positions."""
+    import dataclasses
+
+    from hybridform.model import Sensing
+
+    model, traj = synthetic.run()
+    delta = 1.2  # the synthetic run's pair distances cross 1.2 m: the graph changes, and disconnects
+    model = dataclasses.replace(model, sensing=Sensing(range=delta))
+    p = _Page(browser_context, write_report(model, traj, tmp_path / "r", figure_formats=("svg",)))
+    assert p.page.is_checked("#anim-sensing")
+    assert int(p.page.get_attribute("#anim-slider", "max")) == len(traj.t) - 1  # one frame per sample
+    states = set()
+    ref = [_reference_graph(pts, delta) for pts in traj.points]
+    frames = sorted(set(range(0, len(traj.t), 25)) | {next(k for k, (_, c) in enumerate(ref) if not c)})
+    for k in frames:
+        p.page.eval_on_selector("#anim-slider", "(el, k) => { el.value = String(k); el.dispatchEvent(new Event('input')); }",
+                                k)
+        pairs, conn = ref[k]
+        assert int(p.page.get_attribute("#anim-graph", "data-links")) == len(pairs), k
+        assert p.page.get_attribute("#anim-graph", "data-connected") == ("true" if conn else "false"), k
+        states.add((len(pairs), conn))
+    assert len(states) >= 2 and any(not c for _, c in states)  # both kinds of frames were checked
+    assert p.errors == []
+    p.page.close()

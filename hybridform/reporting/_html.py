@@ -30,12 +30,18 @@ from hybridform.simulation._runstats import RunStats
 from hybridform.simulation._trajectory import Termination, Trajectory
 
 __all__ = ["GAINS_NOT_RECORDED", "FigureFile", "render_html", "animation_data", "event_rows", "stat_rows", "outcome", "cert_title", "cert_verdict",
-           "fmt", "LAW_TEXT", "MAX_FRAMES"]
+           "fmt", "LAW_TEXT", "MAX_FRAMES", "SENSED_MAX_ROBOTS"]
 
 #: Animation frames embedded in the page at most; longer runs are decimated uniformly in
 #: sample index, keeping both samples of every switch. 2,000 frames of a 10-robot team is
 #: ≈0.5 MB of JSON, a size a browser parses in milliseconds.
 MAX_FRAMES = 2000
+
+#: Teams up to this size carry their sensing graph (the pairs within range) per frame in the
+#: animation data: at most 496 pairs a frame, ≈2 MB of JSON over 2,000 frames when every pair
+#: is in range. Larger teams leave it out and the page draws the links from the rounded
+#: frame positions instead.
+SENSED_MAX_ROBOTS = 32
 
 #: Decimals of times [s] and coordinates [m] in the animation data (and of the event rows'
 #: ``data-t``, so that clicking a row lands exactly on the switch's frames).
@@ -121,11 +127,30 @@ def animation_data(model: Model, traj: Trajectory, *, max_frames: int = MAX_FRAM
                   for j, f in enumerate(model.formations)],
         "obstacles": [{"center": list(o.center), "radius": o.radius} for o in model.obstacles],
         "sensing_range": None if model.sensing is None else float(model.sensing.range),
+        "sensed": _sensed_pairs(model, np.asarray(traj.points, dtype=float)[keep]),
         "goal": None if model.goal is None else {"position": list(model.goal.position),
                                                  "stop_radius": model.goal.stop_radius,
                                                  "target": model.goal.target.value},
     }
     return data, decimated
+
+
+def _sensed_pairs(model: Model, points: np.ndarray) -> list[list[int]] | None:
+    """The sensing graph of every frame: the pairs (i, k), i < k, 0-based, whose output
+    points are within range (‖x_i − x_k‖ ≤ δ, the rule of ``Trajectory.disconnected``),
+    from the unrounded positions, flattened to [i1, k1, i2, k2, ...]; None without
+    ``[sensing]`` or above :data:`SENSED_MAX_ROBOTS` robots."""
+    n = model.team.robots
+    if model.sensing is None or n < 2 or n > SENSED_MAX_ROBOTS:
+        return None
+    d2 = float(model.sensing.range) ** 2
+    ii, kk = np.triu_indices(n, 1)
+    out = []
+    for p in points:
+        dv = p[ii] - p[kk]
+        on = (dv * dv).sum(axis=1) <= d2
+        out.append(np.stack([ii[on], kk[on]], axis=1).ravel().astype(int).tolist())
+    return out
 
 
 #: The gains column when the trajectory did not record them (built outside :func:`hybridform.simulate`).

@@ -1,4 +1,5 @@
-// hybridform report animation: robots, edges of the active formation, mode label.
+// hybridform report animation: robots, edges of the active formation, mode label, and under
+// [sensing] the sensing graph (pairs within range) of each frame.
 // Reads the JSON island #hf-data (written by hybridform.reporting._html.animation_data);
 // draws on #anim-canvas; controls: #anim-play, #anim-slider, #anim-speed.
 // Text reaches the page only through textContent / fillText, never innerHTML.
@@ -16,6 +17,7 @@
   var modeOut = document.getElementById("anim-mode");
   var costOut = document.getElementById("anim-costs");
   var sensingBox = document.getElementById("anim-sensing");
+  var graphOut = document.getElementById("anim-graph");
   var T = D.t.length, N = D.robots.length;
   if (T === 0) {
     document.getElementById("anim-time").textContent = "no finite samples to animate";
@@ -57,6 +59,30 @@
     ctx.setLineDash([]);
   }
 
+  // the sensing graph of frame k as a flat pair list [i1, k1, i2, k2, ...]: the pairs the
+  // data carries (computed from the unrounded positions), else from the frame's points
+  function sensedAt(k) {
+    if (D.sensed) { return D.sensed[k]; }
+    var out = [], pts = D.points[k], r2 = D.sensing_range * D.sensing_range;
+    for (var a = 0; a < N; a++) {
+      for (var c = a + 1; c < N; c++) {
+        var dx = pts[a][0] - pts[c][0], dy = pts[a][1] - pts[c][1];
+        if (dx * dx + dy * dy <= r2) { out.push(a, c); }
+      }
+    }
+    return out;
+  }
+  function connected(links) {
+    var seen = [true], front = [0], count = 1, adj = [];
+    for (var i = 0; i < N; i++) { adj.push([]); if (i) { seen.push(false); } }
+    for (var s = 0; s < links.length; s += 2) { adj[links[s]].push(links[s + 1]); adj[links[s + 1]].push(links[s]); }
+    while (front.length) {
+      var v = front.pop();
+      adj[v].forEach(function (w) { if (!seen[w]) { seen[w] = true; count++; front.push(w); } });
+    }
+    return count === N;
+  }
+
   function draw() {
     ctx.clearRect(0, 0, W, H);
     D.obstacles.forEach(function (o) { circle(o.center[0], o.center[1], o.radius, "#bbbbbb", "#555555"); });
@@ -76,18 +102,24 @@
       ctx.stroke(); ctx.globalAlpha = 1;
     }
     var m = D.mode[frame], mode = D.modes[m], pts = D.points[frame];
-    if (sensingBox && sensingBox.checked && D.sensing_range !== null) {
-      ctx.strokeStyle = "#888"; ctx.lineWidth = 0.8; ctx.setLineDash([3, 3]);
-      for (var a = 0; a < N; a++) {
-        for (var c = a + 1; c < N; c++) {
-          var dx = pts[a][0] - pts[c][0], dy = pts[a][1] - pts[c][1];
-          if (dx * dx + dy * dy <= D.sensing_range * D.sensing_range) {
-            ctx.beginPath(); ctx.moveTo(cx(pts[a][0]), cy(pts[a][1])); ctx.lineTo(cx(pts[c][0]), cy(pts[c][1]));
-            ctx.stroke();
-          }
+    if (D.sensing_range !== null) {
+      var links = sensedAt(frame);
+      if (sensingBox && sensingBox.checked) {
+        ctx.strokeStyle = "#888"; ctx.lineWidth = 0.8; ctx.setLineDash([3, 3]);
+        for (var s = 0; s < links.length; s += 2) {
+          var pa = pts[links[s]], pc = pts[links[s + 1]];
+          ctx.beginPath(); ctx.moveTo(cx(pa[0]), cy(pa[1])); ctx.lineTo(cx(pc[0]), cy(pc[1]));
+          ctx.stroke();
         }
+        ctx.setLineDash([]);
       }
-      ctx.setLineDash([]);
+      if (graphOut) {
+        var conn = connected(links);
+        graphOut.textContent = (links.length / 2) + " links, " + (conn ? "connected" : "disconnected");
+        graphOut.setAttribute("data-links", String(links.length / 2));
+        graphOut.setAttribute("data-connected", conn ? "true" : "false");
+        graphOut.className = conn ? "readout" : "readout warn";
+      }
     }
     ctx.strokeStyle = mode.colour; ctx.lineWidth = 2;
     mode.pairs.forEach(function (e) {
