@@ -479,6 +479,41 @@ def test_report_of_a_robot_scope_run(tmp_path):
     assert [lab.get_text() for lab in ax.get_yticklabels()] == ["robot 1", "robot 2", "robot 3"]
 
 
+def test_report_plots_each_robots_local_errors(tmp_path):
+    """The per-robot V_j^i figure of a robot-scope report shows what each robot switches on.
+    Reference: V_j^i recomputed here from the run's positions with the incident rule (the
+    pair terms W_ik = 2 w (‖x_i − x_k‖² − Δ²)² of the pairs of formation j that involve i,
+    every pair sensed: no [sensing]), not from the engine's costs."""
+    from hybridform.reporting import _plots, write_report
+
+    model = _chain3(0.3)
+    tr = hf.simulate(model)
+    fig = _plots.robot_cost_plot(model, tr)
+    panels = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in panels] == ["robot 1", "robot 2", "robot 3"]
+    x = tr.points
+    for i, ax in enumerate(panels):
+        lines = ax.get_lines()
+        for j, f in enumerate(model.formations):
+            ref = np.zeros(len(tr.t))
+            for (a, b), dist, w in zip(f.pairs, f.distances, f.weights, strict=True):
+                if i in (a, b):
+                    d = x[:, a] - x[:, b]
+                    ref += 2 * w * ((d * d).sum(axis=1) - dist * dist) ** 2
+            np.testing.assert_array_equal(lines[j].get_xdata(), tr.t)
+            # 1e-9 relative: the engine's costs and this sum round differently (a few ulp),
+            # and the plot reads V back through the affine cost map (one more rounding)
+            np.testing.assert_allclose(lines[j].get_ydata(), np.maximum(ref, _plots.LOG_FLOOR), rtol=1e-9, atol=1e-15)
+        # its own switches are marked, and only those
+        marks = sorted(float(ln.get_xdata()[0]) for ln in lines[len(model.formations):])
+        assert marks == sorted(e.t for e in tr.events if e.robot == i)
+    index = write_report(model, tr, tmp_path / "rep", figure_formats=("svg",))
+    assert 'id="robot-costs"' in index.read_text() and (tmp_path / "rep" / "figures" / "robot_costs.svg").exists()
+    team = _team(model)
+    index = write_report(team, hf.simulate(team), tmp_path / "team", figure_formats=("svg",))
+    assert 'id="robot-costs"' not in index.read_text()  # team scope: no per-robot figure
+
+
 def test_chattering_is_per_robot_and_names_the_robot():
     """The sliding pair of tests/test_simulate.py (G_a = G_b at s* = 1.5, each flow pushing
     onto it) under robot scope with incident costs: both robots see the same pair, so both

@@ -36,6 +36,8 @@ __all__ = [
     "guard_window",
     "mode_timeline",
     "robot_timeline",
+    "robot_cost_plot",
+    "ROBOT_COST_PANELS",
     "render",
 ]
 
@@ -315,6 +317,50 @@ def robot_timeline(model: Model, traj: Trajectory) -> Figure:
     ax.set_xlim(float(t[0]), float(t[-1]) if t[-1] > t[0] else float(t[0]) + 1.0)
     ax.set_xlabel("t [s]   (shaded: robots in different formations)")
     ax.grid(True, axis="x", lw=0.3, alpha=0.6)
+    fig.legend(loc="outside right upper", fontsize=8, title="formation", title_fontsize=8)
+    return fig
+
+
+#: Robot scope: robots with a panel of their own local errors V_j^i (the first ones, in
+#: robot order; the caption names how many were left out).
+ROBOT_COST_PANELS = 12
+
+
+def robot_cost_plot(model: Model, traj: Trajectory) -> Figure:
+    """Robot scope: what each robot switches on. One panel per robot (the first
+    :data:`ROBOT_COST_PANELS`): its local formation errors V_j^i(t) of every formation on a
+    log axis, read back from ``traj.robot_costs`` through the affine cost map
+    ``V_j^i = (G_j(V_j^i) − cost_offset_j) / cost_scale_j``; background: the robot's own
+    formation; dotted lines: its own switches."""
+    t = np.asarray(traj.t, dtype=float)
+    rc = np.asarray(traj.robot_costs, dtype=float)
+    rm = np.asarray(traj.robot_modes)
+    n = min(model.team.robots, ROBOT_COST_PANELS)
+    cols = 1 if n == 1 else 2
+    rows = -(-n // cols)
+    fig = Figure(figsize=(8.0, 1.9 * rows + 0.9), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, squeeze=False)).ravel()
+    for i in range(n):
+        ax = axes[i]
+        for j, f in enumerate(model.formations):
+            v = (rc[:, i, j] - f.cost_offset) / f.cost_scale
+            ax.plot(t, np.maximum(v, LOG_FLOOR), color=mode_colour(j), lw=1.2, label=f.name if i == 0 else None)
+        for j, segs in _row_segments(t, rm[:, i]).items():
+            ax.broken_barh(segs, (0, 1), transform=ax.get_xaxis_transform(), color=mode_colour(j), alpha=0.1, lw=0)
+        for ev in traj.events:
+            if ev.robot == i:
+                ax.axvline(ev.t, color="black", lw=0.6, ls=":")
+        ax.set_yscale("log")
+        ax.set_title(f"robot {model.team.robot_name(i)}", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, which="major", lw=0.3, alpha=0.6)
+        if i % cols == 0:
+            ax.set_ylabel("V_j^i", fontsize=8)
+    for ax in axes[n:]:
+        ax.axis("off")
+    for ax in axes[max(n - cols, 0):n]:  # the lowest panel of each column (sharex hid the rest's ticks)
+        ax.set_xlabel("t [s]", fontsize=8)
+        ax.xaxis.set_tick_params(labelbottom=True)
     fig.legend(loc="outside right upper", fontsize=8, title="formation", title_fontsize=8)
     return fig
 

@@ -85,6 +85,18 @@ _FIGURES = (
 )
 
 # robot scope (one automaton per robot): what differs in the figures
+def _figure_list(model: Model, traj: Trajectory) -> tuple[tuple[str, str], ...]:
+    """The report's figures: under robot scope also each robot's local errors V_j^i."""
+    if traj.robot_modes is None or traj.robot_costs is None:
+        return _FIGURES
+    n, shown = model.team.robots, min(model.team.robots, plots.ROBOT_COST_PANELS)
+    left = f" (the first {shown} of {n} robots)" if shown < n else ""
+    return _FIGURES + (("robot_costs", "What each robot switches on" + left + ": its local formation errors V_j^i "
+                        f"({model.switching.local_cost.value} pairs, log scale; values below {plots.LOG_FLOOR:g} drawn at "
+                        f"{plots.LOG_FLOOR:g}); background: the robot's own formation; dotted lines: its own "
+                        "switches."),)
+
+
 _ROBOT_CAPTIONS = {
     "costs": "The team's formation errors V_j and costs G_j (log scale; each robot switches on its own local costs "
              "G_j(V_j^i), given with its events); background: the formation most robots hold; dotted lines: the "
@@ -163,7 +175,7 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
          _md(ran.get(f.name, GAINS_NOT_RECORDED)),
          _md(fs.rigidity.explain()) + "".join(f"<br>warning: {_md(w)}" for w in fs.warnings)]
         for f, fs in zip(model.formations, summary.formations, strict=True)])
-    for stem, caption in _FIGURES[1:]:
+    for stem, caption in _figure_list(model, traj)[1:]:
         lines += [f"## {stem.capitalize()}", "", f"![{stem}](figures/{stem}.{ext})", "", caption, ""]
     lines += ["## Switching events", ""]
     rows = event_rows(model, traj, stats)
@@ -346,10 +358,11 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
         "trajectory": lambda: plots.trajectory_plot(model, traj),
         "costs": lambda: plots.cost_plot(model, traj),
         "timeline": lambda: plots.mode_timeline(model, traj),
+        "robot_costs": lambda: plots.robot_cost_plot(model, traj),
     }
     (tmp / "figures").mkdir()
     figures = {}
-    for stem, caption in _FIGURES:
+    for stem, caption in _figure_list(model, traj):
         step(f"figure: {stem}")
         fig = makers[stem]()
         svg = plots.render(fig, "svg")  # always: the page embeds it
