@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import json
+import math
 
 import numpy as np
 import pytest
@@ -527,3 +528,30 @@ def test_chattering_is_per_robot_and_names_the_robot():
     mine = [e for e in tr.events if e.robot == last.robot and e.t > last.t - 0.1]
     assert len(mine) >= 6  # chatter_count = 6 of this robot's own switches in the window
     assert tr.detail.startswith(f"robot {last.robot + 1}: 6 switches within 0.1 s")
+
+
+def test_sensing_graph_connectivity_of_every_row_against_union_find():
+    """The batched breadth-first search that judges connectivity per output row, against a
+    plain union-find over the pairs within range (an independent algorithm), on random
+    clouds from 2 to 40 robots, some rows connected and some not."""
+    from hybridform.simulation import _simulator
+
+    rng = np.random.default_rng(7)
+    for n, side in ((2, 2.0), (3, 2.5), (7, 3.5), (40, 6.5)):  # sides that give both outcomes
+        pts = rng.uniform(0.0, side, size=(150, n, 2))
+        want = []
+        for p in pts:
+            parent = list(range(n))
+
+            def root(a, parent=parent):
+                while parent[a] != a:
+                    a = parent[a]
+                return a
+
+            for i in range(n):
+                for k in range(i + 1, n):
+                    if math.dist(p[i], p[k]) <= 1.5:
+                        parent[root(i)] = root(k)
+            want.append(len({root(i) for i in range(n)}) == 1)
+        got = _simulator._connected_rows(pts, 1.5 ** 2)
+        assert got.tolist() == want and 0 < sum(want) < len(want), n

@@ -564,6 +564,27 @@ def _connected(adj: np.ndarray) -> bool:
     return bool(seen.all())
 
 
+def _connected_rows(points: np.ndarray, d2: float) -> np.ndarray:
+    """Whether the sensing graph (pairs within ``sqrt(d2)``) of every row of ``points``
+    (T, N, 2) is connected: one breadth-first search over all rows at once, in chunks of
+    rows that keep the (rows, N, N) adjacency near 16 M entries."""
+    n = points.shape[1]
+    out = np.empty(len(points), dtype=bool)
+    rows = max(1, (1 << 24) // (n * n))
+    for a in range(0, len(points), rows):
+        p = points[a:a + rows]
+        adj = ((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(axis=-1) <= d2
+        seen = np.zeros(p.shape[:2], dtype=bool)
+        seen[:, 0] = True
+        while True:
+            grown = seen | (seen[:, :, None] & adj).any(axis=1)
+            if np.array_equal(grown, seen):
+                break
+            seen = grown
+        out[a:a + rows] = seen.all(axis=1)
+    return out
+
+
 def _disconnected(model, t, points, range_events) -> tuple[tuple[float, float], ...]:
     """Intervals with the sensing graph disconnected (see ``Trajectory.disconnected``)."""
     sn, n = model.sensing, model.team.robots
@@ -588,7 +609,7 @@ def _disconnected(model, t, points, range_events) -> tuple[tuple[float, float], 
                 k += 1
             marks.append((te, _connected(adj)))
     else:
-        marks = [(float(ti), _connected(adj_at(p))) for ti, p in zip(t, points, strict=True)]
+        marks = list(zip((float(ti) for ti in t), _connected_rows(points, d2).tolist(), strict=True))
     out, start = [], None
     for ti, ok in marks:
         if not ok and start is None:
