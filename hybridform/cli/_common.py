@@ -14,7 +14,7 @@ import time
 
 from hybridform.model import Model, load
 
-__all__ = ["ExitCode", "TERMINATION_EXIT", "DEBUG_ENV", "load_model", "compile_announced", "progress_printer", "SimulationProgress", "StageProgress"]
+__all__ = ["ExitCode", "TERMINATION_EXIT", "DEBUG_ENV", "load_model", "compile_announced", "progress_printer", "StagePrinter", "SimulationProgress", "StageProgress"]
 
 DEBUG_ENV = "HYBRIDFORM_DEBUG"
 
@@ -97,6 +97,58 @@ def progress_printer(stream=None):
         print(f"[{100 * fraction:3.0f}%] {message}", file=stream, flush=True)
 
     return show
+
+
+REPORT_HEARTBEAT_S = 10.0
+"""A report stage still running after this long without a new line says so (then again)."""
+
+
+class StagePrinter:
+    """``progress(fraction, message)`` printing ``[ 40%] message`` lines on stderr, with a
+    heartbeat: a stage still running ``heartbeat`` seconds after the latest line prints
+    ``[ 40%] message still running, N s elapsed`` (and again every ``heartbeat`` seconds),
+    so a slow single stage is not silent. :meth:`done` stops the timer; call it when the
+    run ends (also on error)."""
+
+    def __init__(self, stream=None, heartbeat: float | None = None, clock=time.perf_counter):
+        self.stream = stream
+        # read when constructed (default :data:`REPORT_HEARTBEAT_S`), so a test can shorten it
+        self.heartbeat = float(REPORT_HEARTBEAT_S if heartbeat is None else heartbeat)
+        self.clock = clock
+        self.t0 = clock()
+        self.current = None  # the latest (fraction, message)
+        self.stop = threading.Event()
+        self.lock = threading.Lock()
+        self.thread = threading.Thread(target=self._beat, daemon=True)
+        self.thread.start()
+
+    def _print(self, line: str) -> None:
+        print(line, file=self.stream if self.stream is not None else sys.stderr, flush=True)
+
+    def __call__(self, fraction: float, message: str) -> None:
+        with self.lock:
+            if self.stop.is_set():
+                return
+            self.current = (fraction, message)
+            self.last = self.clock()
+            self._print(f"[{100 * fraction:3.0f}%] {message}")
+
+    def _beat(self) -> None:
+        while not self.stop.wait(self.heartbeat / 4):
+            with self.lock:
+                if self.stop.is_set() or self.current is None:
+                    continue
+                now = self.clock()
+                if now - self.last >= self.heartbeat:
+                    fraction, message = self.current
+                    self._print(f"[{100 * fraction:3.0f}%] {message} still running, {now - self.t0:.0f} s elapsed")
+                    self.last = now
+
+    def done(self) -> None:
+        """Stop the heartbeat (no line is printed after this)."""
+        with self.lock:
+            self.stop.set()
+        self.thread.join(timeout=1.0)
 
 
 class SimulationProgress:

@@ -1,8 +1,9 @@
 """``hybridform report MODEL --out DIR``: simulate a model and write its report.
 
 Parser in :mod:`hybridform.cli._arguments`; only the CLI prints.
-Progress goes to stderr, one line per stage; the last line on stdout is the path of
-``index.html``, so scripts can open it.
+Progress goes to stderr, one line per stage, and a "still running" line every
+:data:`~hybridform.cli._common.REPORT_HEARTBEAT_S` seconds of a slow stage; the last line
+on stdout is the path of ``index.html``, so scripts can open it.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import sys
 from pathlib import Path
 
 import hybridform
-from hybridform.cli._common import ExitCode, SimulationProgress, compile_announced, load_model, progress_printer
+from hybridform.cli._common import ExitCode, SimulationProgress, StagePrinter, compile_announced, load_model
 from hybridform.cli._output import check_cache
 from hybridform.cli._sweep_verb import report_sweep
 from hybridform.errors import HybridformError, ReportError
@@ -98,9 +99,13 @@ def run(args) -> ExitCode:
     if not quiet:
         print(f"{len(traj.events)} switches; {traj.termination.value} at t = {float(traj.t[-1]):.4g} s",
               file=sys.stderr, flush=True)
-    index = write_report(model, traj, args.out, certificate=certificate,
-                         progress=None if quiet else progress_printer(),
-                         figure_formats=("svg",) if args.no_png else ("svg", "png"))
+    printer = None if quiet else StagePrinter()
+    try:
+        index = write_report(model, traj, args.out, certificate=certificate, progress=printer,
+                             figure_formats=("svg",) if args.no_png else ("svg", "png"))
+    finally:
+        if printer is not None:
+            printer.done()
     print(index)
     return ExitCode.OK
 
