@@ -10,6 +10,11 @@ CasADi (what a simulation must import). ``hf.load`` is timed in one process per 
 (``import hybridform`` plus the first load, which imports what loading needs, then the
 median of ``--repeat`` more loads), since it is an API call, not a command.
 
+Every process may cache bytecode (``PYTHONDONTWRITEBYTECODE`` is dropped and
+``PYTHONPYCACHEPREFIX`` points into a temporary directory, so the trees are not written
+to): an installed package has its ``.pyc`` files, and a session that forbids writing them
+would time the compilation of every module on every start. ``--no-pyc`` times that case.
+
 ``--tree DIR`` times another checkout (e.g. the main branch) with ``PYTHONPATH=DIR``, for a
 before/after comparison on the same machine.
 
@@ -62,14 +67,26 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--tree", action="append", default=None,
                     help="checkout to time (default: this one); repeat to compare trees, run alternately")
+    ap.add_argument("--no-pyc", action="store_true",
+                    help="forbid bytecode caches (every process compiles every module it imports)")
     args = ap.parse_args()
     trees = [os.path.abspath(t) for t in (args.tree or [str(ROOT)])]
-    envs = [dict(os.environ, PYTHONPATH=t, MPLBACKEND="Agg") for t in trees]
+    tmp = tempfile.mkdtemp(prefix="bench-cli-")
+    envs = []
+    for t in trees:
+        env = dict(os.environ, PYTHONPATH=t, MPLBACKEND="Agg")
+        if args.no_pyc:
+            env["PYTHONDONTWRITEBYTECODE"] = "1"
+        else:
+            env.pop("PYTHONDONTWRITEBYTECODE", None)
+            env["PYTHONPYCACHEPREFIX"] = os.path.join(tmp, "pycache")
+        envs.append(env)
     py = sys.executable
-    out = os.path.join(tempfile.mkdtemp(prefix="bench-cli-"), "out.json")
+    out = os.path.join(tmp, "out.json")
     fig5 = "models/fig5_line_triangle.toml"
     print(f"python {sys.version.split()[0]}; {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; medians of "
-          f"{args.repeat} fresh processes per command and tree (after one warm-up), trees alternating:")
+          f"{args.repeat} fresh processes per command and tree (after one warm-up), trees alternating; "
+          f"bytecode caches {'forbidden' if args.no_pyc else 'allowed'}:")
     for k, t in enumerate(trees):
         print(f"  [{k}] {t}")
     rows = [

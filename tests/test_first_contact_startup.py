@@ -126,3 +126,32 @@ def test_version_is_answered_before_numpy_loads():
     proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.splitlines() == [f"hybridform {__version__}", "NUMPY False"], proc.stdout
+
+
+
+_WARM_PROBE = """
+import sys
+from hybridform.cli import main
+code = main({argv!r})
+print('LOADED', sorted(m for m in sys.modules if m.split('.')[0] == 'casadi' or m.startswith('hybridform.symbolic')
+                       or m == 'subprocess'))
+sys.exit(code)
+"""
+
+
+def test_a_warm_simulate_imports_no_casadi_and_runs_no_compiler(tmp_path):
+    # the first run compiles (CasADi, the symbolic layer, gcc through subprocess); the second
+    # finds the library from the structure alone, with the compiler's and CasADi's versions
+    # remembered in the cache directory: none of them is loaded
+    import os
+
+    argv = ["simulate", "models/fig5_line_triangle.toml", "--t-final", "0.5", "--json", str(tmp_path / "o.json")]
+    env = dict(os.environ, HYBRIDFORM_CACHE=str(tmp_path / "cache"))
+    lines = []
+    for _ in range(2):
+        proc = subprocess.run([sys.executable, "-c", _WARM_PROBE.format(argv=argv)], cwd=ROOT, capture_output=True,
+                              text=True, timeout=600, env=env)
+        assert proc.returncode == 0, proc.stderr
+        lines.append(proc.stdout.strip().splitlines()[-1])
+    assert "'casadi'" in lines[0] and "'subprocess'" in lines[0], lines[0]  # the cold run built the library
+    assert lines[1] == "LOADED []", lines[1]

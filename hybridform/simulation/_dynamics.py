@@ -128,15 +128,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import casadi as ca
 import numpy as np
 
 from hybridform.errors import SimulationError
 from hybridform.model.geometry import goal_slots
 from hybridform.model.spec import Dynamics, GoalTarget, InputLaw, LocalCost, Model, Scope
 from hybridform.simulation._abi import TEAM_PARAMS, KSlot
-from hybridform.symbolic._formation import pair_kernels
+
+if TYPE_CHECKING:
+    import casadi as ca
+# CasADi and the symbolic layer are imported by :func:`build` alone: a run whose library is
+# cached needs only the structure and the parameters, so it never imports them
 
 __all__ = ["Layout", "Structure", "Kernels", "Parameters", "build", "param_layout", "control_mode",
            "parameters", "structure", "gains_run", "skin"]
@@ -375,6 +379,8 @@ class Kernels:
 
 
 def _sat(vx, vy, vmax):
+    import casadi as ca
+
     n2 = vx * vx + vy * vy
     s = ca.if_else(n2 > vmax * vmax, vmax / ca.sqrt(n2), 1.0)
     return vx * s, vy * s
@@ -382,6 +388,10 @@ def _sat(vx, vy, vmax):
 
 def build(st: Structure, *, prefix: str = "hf_k") -> Kernels:
     """Derive the kernels of structure ``st`` (see :class:`Kernels`)."""
+    import casadi as ca
+
+    from hybridform.symbolic._formation import pair_kernels
+
     if st.dynamics is Dynamics.UNICYCLE and st.law is InputLaw.PAPER and not st.speed:
         raise SimulationError("team.speed is required by the paper law (u1 = min(v0, 1/r_B)); "
                               "give team.speed = v0 [m/s]")

@@ -21,7 +21,8 @@ per run by :meth:`Engine.new`. So a sweep over perturbed models compiles once.
 Libraries are cached on disk under ``$HYBRIDFORM_CACHE`` (default
 ``~/.cache/hybridform``) by the SHA-256 of the structure, the source of the modules the
 kernels are derived in, the stepper sources, the interface header and its version, the
-compiler (resolved path and first line of ``--version``), its flags and the CasADi
+compiler (resolved path and first line of ``--version``, remembered per compiler binary in
+the cache directory), its flags and the CasADi
 version — these fix the generated code, so a cached library is found without deriving
 anything; a second run of any model of that structure built with the same toolchain
 skips code generation and gcc. The toolchain
@@ -51,9 +52,10 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import hashlib
+import importlib.util
 import os
 import shutil
-import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -61,10 +63,8 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
-import hybridform.symbolic._formation as formation
 from hybridform.errors import SimulationError
 from hybridform.model.spec import Model
 from hybridform.simulation import _abi
@@ -72,7 +72,7 @@ from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Option
 
 __all__ = ["Engine", "EngineCache", "Toolchain", "toolchain", "compile_model", "library_path", "cache_dir", "compiler_runs",
-           "clear_memo", "adopt_library"]
+           "clear_memo", "adopt_library", "casadi_version"]
 
 _CSRC = Path(__file__).with_name("csrc")
 _STEPPER_UNIT = "stepper.c"  # the translation unit; it includes the other .c files of csrc/
@@ -124,9 +124,10 @@ def _find_compiler(env) -> str:
     return os.path.realpath(cc) if cc else ""
 
 
-def _version_line(cc: str) -> str:
-    if not cc:
-        return ""
+def _run_version(cc: str) -> str:
+    """First line of ``cc --version`` (``""`` when it cannot run)."""
+    import subprocess  # here, not at import: a warm run finds the answer in the cache below
+
     try:
         proc = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30)
     except (OSError, subprocess.SubprocessError):
@@ -135,11 +136,34 @@ def _version_line(cc: str) -> str:
     return lines[0].strip() if lines else ""
 
 
+def _version_line(cc: str, root: Path | None = None) -> str:
+    """First line of ``cc --version``, remembered on disk (``root``, default :func:`cache_dir`)
+    per compiler binary: the file ``cc-<hash>.txt`` is named by the hash of the binary's
+    resolved path, device, inode, size and modification time, so a reinstalled or
+    upgraded compiler (a new file) runs ``--version`` again, and an unchanged one costs a
+    ``stat`` instead of a process. An unwritable cache only means running it each time."""
+    if not cc:
+        return ""
+    try:
+        ident = _file_ident(cc)
+    except OSError:
+        return _run_version(cc)
+    memo = _memo_path(root, "cc", ident)
+    got = _recall(memo, ident)
+    if got:
+        return got
+    version = _run_version(cc)
+    if version:
+        _remember(memo, ident, version)
+    return version
+
+
 def toolchain(env=None) -> Toolchain:
     """The toolchain a library would be built with now, read from ``env`` (default
     ``os.environ``): ``$CC`` (default gcc, else cc), ``$HF_EXTRA_CFLAGS``,
-    ``$HF_OPT_STEPPER``. Runs ``compiler --version`` (:meth:`EngineCache.toolchain`
-    remembers the answer)."""
+    ``$HF_OPT_STEPPER``. The compiler's version line comes from ``compiler --version``, run
+    once per compiler binary and remembered in :func:`cache_dir` (:func:`_version_line`);
+    :meth:`EngineCache.toolchain` also remembers the whole answer in the process."""
     env = os.environ if env is None else env
     cc = _find_compiler(env)
     return _toolchain(env, cc, _version_line(cc))
@@ -193,7 +217,7 @@ class Engine:
         tc = self.toolchain
         return (("compiler", tc.compiler), ("compiler_version", tc.version),
                 ("cflags", " ".join((*tc.cflags, tc.opt_stepper))),
-                ("casadi_codegen", ca.__version__), ("library_key", self.key))
+                ("casadi_codegen", casadi_version()), ("library_key", self.key))
 
     def new(self, opts: dict[Option, float], params: np.ndarray) -> int:
         """A context with run options ``opts`` (a value for every :class:`~hybridform.simulation._abi.Option`)
@@ -270,6 +294,8 @@ def _key_lock(path: Path):
 def _generate(kernels: dynamics.Kernels, outdir: Path) -> str:
     """Write ``hf_gen.c`` and ``hf_gen.h`` (the kernels) into ``outdir`` (by path: the working
     directory is not touched) and return their text."""
+    import casadi as ca  # only a build generates code (a cached library needs no CasADi)
+
     cg = ca.CodeGenerator("hf_gen.c", {"with_header": True})
     for f in kernels.functions:
         cg.add(f)
@@ -279,10 +305,86 @@ def _generate(kernels: dynamics.Kernels, outdir: Path) -> str:
     return (outdir / "hf_gen.c").read_text() + (outdir / "hf_gen.h").read_text()
 
 
+# where the kernels are derived: _dynamics and the symbolic formation terms, found by path so
+# that keying a cached library imports neither CasADi nor the symbolic layer
+_DERIVATION_MODULES = (Path(dynamics.__file__), Path(dynamics.__file__).parents[1] / "symbolic" / "_formation.py")
+
+
 def _derivation_sources() -> str:
     """The text of the modules the kernels are derived in (with the structure, this fixes
     the generated code, so the library key needs no code generation)."""
-    return "\0".join(Path(m.__file__).read_text() for m in (dynamics, formation))
+    return "\0".join(p.read_text() for p in _DERIVATION_MODULES)
+
+
+def _remember(memo: Path, ident: str, value: str) -> None:
+    """Write ``ident`` and ``value`` to ``memo`` atomically (a concurrent reader sees the old
+    file or the new one); an unwritable cache directory only means no memo."""
+    with contextlib.suppress(OSError):
+        memo.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=memo.parent, prefix=f".{memo.stem}-", suffix=".txt")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(f"{ident}\n{value}\n")
+            os.replace(tmp, memo)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+
+
+def _recall(memo: Path, ident: str) -> str | None:
+    """The value :func:`_remember` wrote for ``ident`` in ``memo``, or None."""
+    try:
+        text = memo.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None
+    if not text.startswith(ident + "\n"):  # (a hash collision would name another file)
+        return None
+    return text[len(ident) + 1:].rstrip("\n")
+
+
+def _file_ident(path: str | Path) -> str:
+    st = os.stat(path)
+    return "\0".join((str(path), str(st.st_dev), str(st.st_ino), str(st.st_size), str(st.st_mtime_ns)))
+
+
+def _memo_path(root: Path | None, kind: str, ident: str) -> Path:
+    return (root if root is not None else cache_dir()) / f"{kind}-{hashlib.sha256(ident.encode()).hexdigest()[:24]}.txt"
+
+
+def casadi_version(root: Path | None = None) -> str:
+    """``casadi.__version__`` (it enters the library key and the provenance), without
+    importing CasADi when a cached library is all a run needs: once CasADi is imported it is
+    read from the module; otherwise from a memo in ``root`` (default :func:`cache_dir`)
+    named by the installed package's files (``casadi/__init__.py`` and the compiled
+    ``_casadi*`` core: path, inode, size, modification time), so an upgraded or reinstalled
+    CasADi is imported and asked again."""
+    mod = sys.modules.get("casadi")
+    if mod is not None and hasattr(mod, "__version__"):
+        return mod.__version__
+    spec = importlib.util.find_spec("casadi")
+    origin = spec.origin if spec is not None else None
+    if not origin:
+        import casadi  # (not installed: let the import raise its own error)
+
+        return casadi.__version__
+    pkg = Path(origin).parent
+    try:
+        core = sorted(e.path for e in os.scandir(pkg) if e.name.startswith("_casadi") and e.is_file())
+        ident = "\0".join(_file_ident(p) for p in (origin, *core))
+    except OSError:
+        ident = None
+    memo = _memo_path(root, "casadi", ident) if ident is not None else None
+    if memo is not None:
+        got = _recall(memo, ident)
+        if got:
+            return got
+    import casadi
+
+    version = casadi.__version__
+    if memo is not None:
+        _remember(memo, ident, version)
+    return version
 
 
 def _stepper_files() -> list[tuple[str, str]]:
@@ -493,6 +595,8 @@ def _build_library(tmpd: Path, lib_path: Path, tc: Toolchain) -> None:
          str(tmpd / "stepper.o")],
         [cc, "-shared", str(tmpd / "stepper.o"), "-o", str(tmp_lib), "-lm"],
     ]
+    import subprocess  # only a build runs the compiler (a warm run never imports it)
+
     for cmd in cmds:
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
@@ -553,7 +657,7 @@ def _library_path(structure: dynamics.Structure, tc: Toolchain, root: Path) -> P
     derivation's sources, the stepper's sources, the toolchain and CasADi: a cached library
     is found without deriving anything."""
     digest = hashlib.sha256("\0".join([repr(structure), _derivation_sources(), _stepper_sources(), tc.identity(),
-                                       ca.__version__]).encode()).hexdigest()[:24]
+                                       casadi_version(root)]).encode()).hexdigest()[:24]
     return root / f"hf_{digest}.so"
 
 
