@@ -21,11 +21,14 @@ per run by :meth:`Engine.new`. So a sweep over perturbed models compiles once.
 Libraries are cached on disk under ``$HYBRIDFORM_CACHE`` (default
 ``~/.cache/hybridform``) by the SHA-256 of the structure, the source of the modules the
 kernels are derived in, the stepper sources, the interface header and its version, the
-compiler (resolved path and first line of ``--version``, remembered per compiler binary in
-the cache directory), its flags and the CasADi
+compiler (resolved path and first line of ``--version``), its flags and the CasADi
 version — these fix the generated code, so a cached library is found without deriving
 anything; a second run of any model of that structure built with the same toolchain
-skips code generation and gcc. The toolchain
+skips code generation and gcc. The compiler's version line and CasADi's version are
+remembered in the cache directory per installed file (path, inode, size, modification
+time of the compiler binary, of ``casadi/__init__.py`` and CasADi's compiled core), so
+a warm run neither starts a compiler process nor imports CasADi or
+:mod:`hybridform.symbolic`; a reinstalled compiler or CasADi is asked again. The toolchain
 (:class:`Toolchain`: ``$CC``, ``$HF_EXTRA_CFLAGS``, ``$HF_OPT_STEPPER``)
 is read from the environment each time a library is looked up, not at import, so a
 library built with other flags is never reused; :attr:`Engine.provenance` records it
