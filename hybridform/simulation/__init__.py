@@ -15,13 +15,32 @@ in chunks — here, on a process pool or on a Dask cluster — into a Parquet da
 Contract: knows nothing of certificates or reports; imports the symbolic and model stages.
 """
 
-from hybridform.simulation._campaign import read_manifest, read_results, run_study
-from hybridform.simulation._ensemble import Perturbation, Summary, perturb, run_sample, summarize, sweep
-from hybridform.simulation._runstats import RunStats, run_stats
-from hybridform.simulation._simulator import simulate
-from hybridform.simulation._study import Study, load_study
-from hybridform.simulation._trajectory import Event, Termination, Trajectory
+import importlib
+
+# name → the module that defines it; imported on first access (PEP 562), so a single run
+# (``simulate``) does not import the sweep machinery (studies, chunked campaigns, shipping)
+_LAZY = {
+    "simulate": "_simulator",
+    "Trajectory": "_trajectory", "Event": "_trajectory", "Termination": "_trajectory",
+    "sweep": "_ensemble", "run_sample": "_ensemble", "perturb": "_ensemble", "summarize": "_ensemble",
+    "Perturbation": "_ensemble", "Summary": "_ensemble",
+    "RunStats": "_runstats", "run_stats": "_runstats",
+    "Study": "_study", "load_study": "_study",
+    "run_study": "_campaign", "read_results": "_campaign", "read_manifest": "_campaign",
+}
 
 __all__ = ["simulate", "Trajectory", "Event", "Termination", "sweep", "run_sample", "perturb", "summarize",
            "Perturbation", "Summary", "RunStats", "run_stats", "Study", "load_study", "run_study", "read_results",
            "read_manifest"]
+
+
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'hybridform.simulation' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"hybridform.simulation.{_LAZY[name]}"), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
