@@ -12,7 +12,6 @@ import shutil
 import subprocess
 import sys
 import types
-from pathlib import Path
 
 import pytest
 
@@ -118,12 +117,3 @@ def test_casadi_memo_is_named_by_the_installed_files(tmp_path, monkeypatch):
     monkeypatch.undo()
     sys.modules["casadi"] = casadi
 
-
-def test_the_key_reads_the_modules_the_kernels_are_derived_in():
-    # found by path (no import of the symbolic layer): the same files as the modules
-    import hybridform.symbolic._formation as formation
-
-    assert [os.path.realpath(p) for p in engine._DERIVATION_MODULES] == [
-        os.path.realpath(dynamics.__file__), os.path.realpath(formation.__file__)]
-    assert engine._derivation_sources() == "\0".join(
-        Path(m.__file__).read_text() for m in (dynamics, formation))

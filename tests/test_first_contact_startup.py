@@ -133,14 +133,14 @@ _WARM_PROBE = """
 import sys
 from hybridform.cli import main
 code = main({argv!r})
-print('LOADED', sorted(m for m in sys.modules if m.split('.')[0] == 'casadi' or m.startswith('hybridform.symbolic')
+print('LOADED', sorted(m for m in sys.modules if m.split('.')[0] == 'casadi'
                        or m in ('subprocess', 'hybridform.simulation._campaign', 'hybridform.simulation._study')))
 sys.exit(code)
 """
 
 
 def test_a_warm_simulate_imports_no_casadi_and_runs_no_compiler(tmp_path):
-    # the first run compiles (CasADi, the symbolic layer, gcc through subprocess); the second
+    # the first run compiles (CasADi, gcc through subprocess); the second
     # finds the library from the structure alone, with the compiler's and CasADi's versions
     # remembered in the cache directory: none of them is loaded, nor the sweep machinery
     import os

@@ -136,11 +136,12 @@ from hybridform.errors import SimulationError
 from hybridform.model.geometry import goal_slots
 from hybridform.model.spec import Dynamics, GoalTarget, InputLaw, LocalCost, Model, Scope
 from hybridform.simulation._abi import TEAM_PARAMS, KSlot
+from hybridform.symbolic._formation import pair_kernels
 
 if TYPE_CHECKING:
     import casadi as ca
-# CasADi and the symbolic layer are imported by :func:`build` alone: a run whose library is
-# cached needs only the structure and the parameters, so it never imports them
+# CasADi is imported by :func:`build` alone: a run whose library is cached needs only the
+# structure and the parameters, so it never imports it
 
 __all__ = ["Layout", "Structure", "Kernels", "Parameters", "build", "param_layout", "control_mode",
            "parameters", "structure", "gains_run", "skin"]
@@ -389,8 +390,6 @@ def _sat(vx, vy, vmax):
 def build(st: Structure, *, prefix: str = "hf_k") -> Kernels:
     """Derive the kernels of structure ``st`` (see :class:`Kernels`)."""
     import casadi as ca
-
-    from hybridform.symbolic._formation import pair_kernels
 
     if st.dynamics is Dynamics.UNICYCLE and st.law is InputLaw.PAPER and not st.speed:
         raise SimulationError("team.speed is required by the paper law (u1 = min(v0, 1/r_B)); "

@@ -27,8 +27,8 @@ anything; a second run of any model of that structure built with the same toolch
 skips code generation and gcc. The compiler's version line and CasADi's version are
 remembered in the cache directory per installed file (path, inode, size, modification
 time of the compiler binary, of ``casadi/__init__.py`` and CasADi's compiled core), so
-a warm run neither starts a compiler process nor imports CasADi or
-:mod:`hybridform.symbolic`; a reinstalled compiler or CasADi is asked again. The toolchain
+a warm run neither starts a compiler process nor imports CasADi (the symbolic layer
+imports it on first use); a reinstalled compiler or CasADi is asked again. The toolchain
 (:class:`Toolchain`: ``$CC``, ``$HF_EXTRA_CFLAGS``, ``$HF_OPT_STEPPER``)
 is read from the environment each time a library is looked up, not at import, so a
 library built with other flags is never reused; :attr:`Engine.provenance` records it
@@ -68,6 +68,7 @@ from pathlib import Path
 
 import numpy as np
 
+import hybridform.symbolic._formation as formation
 from hybridform.errors import SimulationError
 from hybridform.model.spec import Model
 from hybridform.simulation import _abi
@@ -308,15 +309,10 @@ def _generate(kernels: dynamics.Kernels, outdir: Path) -> str:
     return (outdir / "hf_gen.c").read_text() + (outdir / "hf_gen.h").read_text()
 
 
-# where the kernels are derived: _dynamics and the symbolic formation terms, found by path so
-# that keying a cached library imports neither CasADi nor the symbolic layer
-_DERIVATION_MODULES = (Path(dynamics.__file__), Path(dynamics.__file__).parents[1] / "symbolic" / "_formation.py")
-
-
 def _derivation_sources() -> str:
     """The text of the modules the kernels are derived in (with the structure, this fixes
     the generated code, so the library key needs no code generation)."""
-    return "\0".join(p.read_text() for p in _DERIVATION_MODULES)
+    return "\0".join(Path(m.__file__).read_text() for m in (dynamics, formation))
 
 
 def _remember(memo: Path, ident: str, value: str) -> None:

@@ -51,9 +51,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-import casadi as ca
-
 from hybridform.model.spec import Formation, Model
+from hybridform.symbolic._casadi import ca
 from hybridform.symbolic._names import function_name
 from hybridform.symbolic._ports import FormationPorts, Port
 

@@ -11,8 +11,9 @@ so the result inlines into a larger expression. Every other attribute (``name_in
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
+
+from hybridform.symbolic._casadi import ca
 
 __all__ = ["Port", "FormationPorts"]
 
