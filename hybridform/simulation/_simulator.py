@@ -553,17 +553,6 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
 _GRAPH_MAX_ROBOTS = 500  # connectivity of the sensing graph is judged per row in O(N²)
 
 
-def _connected(adj: np.ndarray) -> bool:
-    seen = np.zeros(len(adj), dtype=bool)
-    seen[0] = True
-    front = [0]
-    while front:
-        nxt = np.flatnonzero(adj[front].any(axis=0) & ~seen)
-        seen[nxt] = True
-        front = list(nxt)
-    return bool(seen.all())
-
-
 def _connected_rows(points: np.ndarray, d2: float) -> np.ndarray:
     """Whether the sensing graph (pairs within ``sqrt(d2)``) of every row of ``points``
     (T, N, 2) is connected: one breadth-first search over all rows at once, in chunks of
@@ -573,16 +562,20 @@ def _connected_rows(points: np.ndarray, d2: float) -> np.ndarray:
     rows = max(1, (1 << 24) // (n * n))
     for a in range(0, len(points), rows):
         p = points[a:a + rows]
-        adj = ((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(axis=-1) <= d2
-        seen = np.zeros(p.shape[:2], dtype=bool)
-        seen[:, 0] = True
-        while True:
-            grown = seen | (seen[:, :, None] & adj).any(axis=1)
-            if np.array_equal(grown, seen):
-                break
-            seen = grown
-        out[a:a + rows] = seen.all(axis=1)
+        out[a:a + rows] = _connected(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(axis=-1) <= d2)
     return out
+
+
+def _connected(adj: np.ndarray) -> np.ndarray:
+    """Whether each graph of the stack of adjacency matrices ``adj`` (R, N, N) is connected
+    (breadth-first from robot 0, all graphs at once)."""
+    seen = np.zeros(adj.shape[:2], dtype=bool)
+    seen[:, 0] = True
+    while True:
+        grown = seen | (seen[:, :, None] & adj).any(axis=1)
+        if np.array_equal(grown, seen):
+            return seen.all(axis=1)
+        seen = grown
 
 
 def _disconnected(model, t, points, range_events) -> tuple[tuple[float, float], ...]:
@@ -599,7 +592,7 @@ def _disconnected(model, t, points, range_events) -> tuple[tuple[float, float], 
     marks = []  # (time, connected)
     if sn.continuous:
         adj = adj_at(points[0])
-        marks.append((float(t[0]), _connected(adj)))
+        marks.append((float(t[0]), bool(_connected(adj[None])[0])))
         k = 0
         while k < len(range_events):
             te = range_events[k].t
@@ -607,7 +600,7 @@ def _disconnected(model, t, points, range_events) -> tuple[tuple[float, float], 
                 r = range_events[k]
                 adj[r.i, r.k] = adj[r.k, r.i] = r.entered
                 k += 1
-            marks.append((te, _connected(adj)))
+            marks.append((te, bool(_connected(adj[None])[0])))
     else:
         marks = list(zip((float(ti) for ti in t), _connected_rows(points, d2).tolist(), strict=True))
     out, start = [], None
