@@ -129,7 +129,9 @@ def test_python_api_sweep_accepts_a_dask_client():
     m = hf.load(FIG5)
     here = hf.sweep(m, range(6), t_final=6.0)
     with _local_cluster() as cluster, distributed.Client(cluster, timeout=30) as client:
-        there = hf.sweep(m, range(6), t_final=6.0, executor=client)
+        calls = []
+        there = hf.sweep(m, range(6), t_final=6.0, executor=client, progress=lambda d, n: calls.append((d, n)))
+    assert calls == [(k, 6) for k in range(1, 7)]  # one call per finished run, results in seed order
     assert [s.switch_times for s in there] == [s.switch_times for s in here]
     assert [s.termination for s in there] == [s.termination for s in here]
 
