@@ -208,9 +208,28 @@ def _certify(ctx, lev, model, at, sos, sos_search=None, exact=None):
                            exact=small if exact is None else exact)
     else:
         cert = levels.local(ctx)
+    cert = _above_floor(ctx, cert)
     conn = levels.connectivity(ctx, _initial(model))
     extra = (conn,) if cert.counterexample is None else (conn, _bodies(model, cert.counterexample))
     return replace(cert, checks=cert.checks + extra)
+
+
+def _above_floor(ctx, cert: Certificate) -> Certificate:
+    """The last word of every level, on every path (search, verify, a stored proof): a
+    certified verdict needs a margin above the floor. Each level decides this already; this
+    guard keeps a route that forgets it (or trusts a number read from a file) from ever
+    issuing a certificate whose margin says nothing (at or below the floor, a claim of the form
+    ``... <= -margin·(...)`` no longer says that anything decreases)."""
+    if not cert.certified:
+        return cert
+    gvec, _ = ctx.graph.gain_vector(cert.gains)
+    floor = ctx.floor(gvec)
+    if cert.margin is not None and math.isfinite(cert.margin) and cert.margin > floor:
+        return cert
+    chk = Check("margin_floor", False, cert.margin,
+                f"margin {cert.margin!r} is not above the floor {floor:.3g} (the smallest margin that proves the claim)")
+    return replace(cert, certified=False, checks=cert.checks + (chk,),
+                   reason=f"margin {cert.margin!r} is not above the floor {floor:.3g}: the claim is not proven")
 
 
 def _bodies(model: Model, positions) -> Check:

@@ -157,6 +157,10 @@ def read(data: Any) -> dict:
         raise _bad("margin", m, "a finite number or null")
     if data["certified"] and m is None:
         raise _bad("margin", m, "a finite number (a certified claim has a margin)")
+    if data["certified"] and _num(m) and m <= 0:
+        raise CertificationError(f"certificate: margin: a certified claim needs a margin above the floor (> 0), got "
+                                 f"{m!r}: at or below it the claim says nothing; fix: use the file exactly as "
+                                 "`hybridform certify --json` wrote it (re-run certify to get a new one)")
     if data["level"] not in _LEVELS:
         raise _bad("level", data["level"], "one of " + ", ".join(_LEVELS))
     seen = set()

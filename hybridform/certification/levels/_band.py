@@ -314,6 +314,11 @@ def _attach_exact(ctx, cert, exact):
     gvec, _ = ctx.graph.gain_vector(cert.gains)
     if isinstance(exact, Stored):
         m = exact.margin if exact.margin is not None else cert.margin
+        if m <= ctx.floor(gvec):  # the file's margin proves nothing at or below the floor
+            chk = Check("band_exact", False, None, f"the file's margin {m:.6g} is not above the floor "
+                        f"{ctx.floor(gvec):.3g}: an identity at that margin does not show that any edge shrinks")
+            return replace(cert, certified=False, checks=cert.checks + (chk,),
+                           reason=cert.reason + "; but the file's margin is not above the floor")
         chk, data = _exact_edges(ctx, gvec, m, exact)
         if chk is None:
             return cert
@@ -343,7 +348,9 @@ def _band_sos_only(ctx, gvec, checks, solver, src, exact, program_margin=None):
     g = ctx.graph
     if isinstance(exact, Stored):
         margin = exact.margin
-        if margin is None or exact.data is None:
+        # a file's margin is a claim like any other: at or below the floor it says nothing
+        # (a Putinar identity at t < 0 proves f̃ <= |t|, not that the edge shrinks)
+        if margin is None or exact.data is None or margin <= ctx.floor(gvec):
             return None
     elif program_margin is not None:
         margin = (1.0 - 1e-3) * program_margin
