@@ -104,13 +104,18 @@ def _scale_gains(f):
 
 def _switch_formation(d):
     d["formation"] = "other"
+    d["binding"]["formation"]["name"] = "other"  # consistently (else the file contradicts itself: exit 2)
 
 
 CONTENT = {
     "all checks marked FAIL": (lambda d: [c.update(passed=False) for c in d["checks"]], "checks:"),
     "claim text changed": (_set(["claim"], "W_tot decreases, trust me"), "claim"),
-    "band changed inside": (lambda d: d["binding"]["sensing"].update(band=0.5), "not this model's certificate"),
-    "model name changed": (lambda d: d["binding"].update(model="other"), "not this model's certificate"),
+    # consistent forgeries: the binding and the fields restating it edited together (an edit of
+    # one without the other is a self-contradictory file, refused as invalid input: test_restated_*)
+    "band changed inside": (lambda d: (d["binding"]["sensing"].update(band=0.5), d["sensing"].update(band=0.5)),
+                            "not this model's certificate"),
+    "model name changed": (lambda d: (d["binding"].update(model="other"), d.update(model="other")),
+                           "not this model's certificate"),
     "formation switched": (_switch_formation, "not this model's certificate"),
     "gains x1.5": (_scale_gains(1.5), "gains: the model declares"),
     "gains +0.1 %": (_scale_gains(1.001), "gains: the model declares"),
@@ -124,7 +129,7 @@ def test_edited_files_are_refused(chain, written, case):
     edit, needle = CONTENT[case]
     data = copy.deepcopy(written)
     edit(data)
-    if "binding" in case or "inside" in case or "model name" in case:
+    if "binding" in case or "inside" in case or "model name" in case or "formation" in case:
         data["model_digest"] = _schema.sha256(data["binding"])
     plain = verify_certificate(chain, copy.deepcopy(data))
     assert not plain.agrees and plain.differences[0].startswith("digest:")
@@ -136,6 +141,7 @@ def test_edited_files_are_refused(chain, written, case):
 def test_model_digest_must_match_the_binding(chain, written):
     data = copy.deepcopy(written)
     data["binding"]["sensing"]["range"] = 9.0
+    data["sensing"]["range"] = 9.0  # the restated range too (else: a self-contradictory file, exit 2)
     v = verify_certificate(chain, _reseal(data))
     assert any(d.startswith("model_digest:") for d in v.differences)
 
@@ -192,7 +198,7 @@ def test_cli_verdict_first_and_exit_codes(tmp_path, capsys, chain):
     data = json.loads(out.read_text())
     data["margin"] = data["margin"] * 1.5
     out.write_text(json.dumps(data))
-    assert main(["certify", "--verify", str(out), CHAIN]) == 1
+    assert main(["certify", "--verify", str(out), CHAIN]) == 8  # the file does not agree (not 1: a verdict)
     text = capsys.readouterr().out
     assert text.startswith("NOT VERIFIED:") and "digest" in text.splitlines()[0]
     data["certified"] = "yes"

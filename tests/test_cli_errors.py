@@ -40,7 +40,7 @@ def _assert_one_line_bug(err: str, kind: str, message: str) -> None:
 
 
 def test_exit_codes_are_one_enum():
-    assert [int(c) for c in ExitCode] == [0, 1, 2, 3, 4, 5, 6, 7, 130, 141]
+    assert [int(c) for c in ExitCode] == [0, 1, 2, 3, 4, 5, 6, 7, 8, 130, 141]
     assert ExitCode.NOT_CERTIFIED == 1 and ExitCode.INVALID_INPUT == 2 and ExitCode.INTERNAL_ERROR == 3
 
 

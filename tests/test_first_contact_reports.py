@@ -54,7 +54,9 @@ def test_a_resealed_edited_margin_is_not_embedded(cert_file, tmp_path, capsys):
     code = main(["certify", CHAIN, "--verify", str(edited)])
     out = capsys.readouterr().out
     first = out.splitlines()[0]
-    assert code == 1 and out.startswith("NOT VERIFIED: ") and ("margin" in first or "verdict" in first or "proof" in first), out
+    # 8: the file does not agree (an honest negative verdict would be 1)
+    assert code == 8 and out.startswith("NOT VERIFIED: ") and ("margin" in first or "verdict" in first or "proof" in first), out
+    assert "does not hold as written" in out and "certified at the band level with margin 0.96" in out, out
 
 
 def _check(name, passed):

@@ -19,6 +19,7 @@ from hybridform.certification._certifier import (
     Level,
     SolverInfo,
     Stage,
+    Verdict,
     Verification,
     certify,
     confirm_counterexample,
@@ -26,4 +27,4 @@ from hybridform.certification._certifier import (
 )
 
 __all__ = ["certify", "verify_certificate", "confirm_counterexample", "Certificate", "Level", "Check", "SolverInfo",
-           "Verification", "MARGIN_FLOOR", "Stage"]
+           "Verification", "Verdict", "MARGIN_FLOOR", "Stage"]

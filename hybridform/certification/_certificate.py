@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 from hybridform.certification import _schema
 
-__all__ = ["Level", "SolverInfo", "Check", "Certificate", "CONVENTIONS", "MARGIN_FLOOR", "write_json_atomic"]
+__all__ = ["Level", "Verdict", "SolverInfo", "Check", "Certificate", "CONVENTIONS", "MARGIN_FLOOR", "write_json_atomic"]
 
 #: Certified iff re-checked margin > MARGIN_FLOOR · max gain. Float evaluation of the margins
 #: has relative error ~1e-13; 1e-8 sits far above that and far below any useful margin.
@@ -51,11 +51,23 @@ class Level(enum.Enum):
     @property
     def claim(self) -> str:
         return {
-            "pointwise": "dW_e/dt <= -margin*|dW_e/dx_i|^2 for every sensed edge at the configuration",
+            "pointwise": "dW_e/dt <= -margin*|dW_e/dx_i|^2 for every sensed edge at the configuration, decided over the rationals at its floats (an edge exactly at rest, g_e = 0, has dW_e/dt = 0)",
             "global": "dW_tot/dt <= -margin*|grad W_tot|^2 for every state with the formation's edges in range",
             "band": "dW_e/dt <= -margin*a_e*|dW_e/dx_i| < 0 whenever edge e is within the band below delta and the others are in range",
             "local": "dW_tot/dt <= -margin*|grad W_tot|^2 near the target shape (second order); W_tot is a local Lyapunov function",
         }[self.value]
+
+
+class Verdict(enum.Enum):
+    """What a certificate (or the re-check of a file) comes to, for readers that must not parse
+    text: :attr:`Certificate.verdict`, :attr:`~hybridform.certification.Verification.verdict`."""
+
+    CERTIFIED = "certified"
+    """The claim is proven (a file: it is this model's and re-checks as certified)."""
+    NOT_CERTIFIED = "not certified"
+    """A negative verdict (a file: it is this model's, untampered, and its negative verdict re-checks)."""
+    DISAGREES = "does not agree"
+    """A file only: it is not the one the certifier wrote, not this model's, or a claim does not re-check."""
 
 
 @dataclass(frozen=True)
@@ -118,7 +130,12 @@ class Certificate:
             return "float closed-form bounds, re-checked by interval branch-and-bound with outward rounding"
         if self.level is Level.LOCAL:
             return "float: eigenvalues of the normalised second-order LMI"
-        return "float: direct evaluation, cross-checked with CasADi AD"
+        return ("exact: sensing, rest (g_e = 0), dW_e/dt and |g_e|^2 over the rationals at the stored floats; "
+                "float: direct evaluation, cross-checked with CasADi AD")
+
+    @property
+    def verdict(self) -> Verdict:
+        return Verdict.CERTIFIED if self.certified else Verdict.NOT_CERTIFIED
 
     def check(self, name: str) -> Check | None:
         return next((c for c in self.checks if c.name == name), None)
@@ -148,7 +165,9 @@ class Certificate:
                         "value": None if c.value is None or not math.isfinite(c.value) else float(c.value),
                         "detail": c.detail} for c in self.checks],
             "sensing": {"range": self.delta, "band": self.band},
-            "gain_bounds": None if self.gain_bounds is None else list(self.gain_bounds),
+            # the bounds the gains were searched in, as bound (null when the gains were not searched)
+            "gain_bounds": (self.binding.get("gain_bounds") if self.binding is not None
+                            else None if self.gain_bounds is None else list(self.gain_bounds)),
             "conventions": dict(self.conventions),
             "proof": self.proof,
             "exact_proof": self.exact_proof,

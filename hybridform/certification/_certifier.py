@@ -54,6 +54,7 @@ from hybridform.certification._certificate import (
     Check,
     Level,
     SolverInfo,
+    Verdict,
     write_json_atomic,
 )
 from hybridform.certification._context import Context
@@ -62,7 +63,7 @@ from hybridform.certification._progress import ProgressCallback, Stage
 from hybridform.errors import CertificationError
 from hybridform.model.spec import Dynamics, Model
 
-__all__ = ["Level", "SolverInfo", "Check", "Certificate", "certify", "verify_certificate", "confirm_counterexample",
+__all__ = ["Level", "Verdict", "SolverInfo", "Check", "Certificate", "certify", "verify_certificate", "confirm_counterexample",
            "Verification", "MARGIN_FLOOR", "CONVENTIONS", "write_json_atomic", "Stage", "ProgressCallback"]
 
 
@@ -96,8 +97,9 @@ def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_m
         source = "given"
     if gains is not None:
         gvec, missing = g.gain_vector(gains)
-        if np.any(gvec < 0) or not np.all(np.isfinite(gvec)):
-            raise CertificationError(f"{src}: gains must be finite and ≥ 0")
+        if np.any(gvec < 0) or not np.all(np.isfinite(gvec)) or np.any(gvec > _schema.GAIN_MAX):
+            raise CertificationError(f"{src}: gains must be finite, ≥ 0 and at most {_schema.GAIN_MAX:g}; fix: rescale "
+                                     "the gains (the margins scale with them)")
         if missing:
             notes.append(Check("undeclared_gains", None, float(len(missing)),
                                "taken as 0: " + ", ".join(f"gamma_{i + 1}{k + 1}" for i, k in missing[:20])
@@ -199,6 +201,10 @@ def _certify(ctx, lev, model, at, sos, sos_search=None, exact=None):
         if x.shape != (model.team.robots, 2) or not np.all(np.isfinite(x)):
             raise CertificationError(f"--at: expected {model.team.robots} finite (x, y) positions, got shape {x.shape}; "
                                      "fix: give x1 y1 x2 y2 ... (one pair per robot)")
+        if np.max(np.abs(x)) > _schema.POSITION_MAX:
+            raise CertificationError(f"--at: a coordinate of magnitude {float(np.max(np.abs(x))):.3g} m, above the "
+                                     f"{_schema.POSITION_MAX:g} m a configuration may have; fix: give positions in metres "
+                                     "near the formation")
         cert = levels.pointwise(ctx, x)
     elif lev is Level.GLOBAL:
         cert = levels.global_(ctx)
@@ -209,7 +215,10 @@ def _certify(ctx, lev, model, at, sos, sos_search=None, exact=None):
     else:
         cert = levels.local(ctx)
     cert = _above_floor(ctx, cert)
-    conn = levels.connectivity(ctx, _initial(model))
+    # the sublevel test is about a state: the pointwise level's configuration, else the initial state
+    with np.errstate(all="ignore"):
+        conn = (levels.connectivity(ctx, x, at_start=False) if lev is Level.POINTWISE
+                else levels.connectivity(ctx, _initial(model)))
     extra = (conn,) if cert.counterexample is None else (conn, _bodies(model, cert.counterexample))
     return replace(cert, checks=cert.checks + extra)
 
@@ -273,17 +282,28 @@ class Verification:
     model's certificate (binding, declared gains) and every claim re-checks (verdict, margin
     within ``rtol``, every check, the counterexample). ``recomputed`` is None when the
     certificate is not this model's (nothing to recompute against). ``differences`` names
-    every disagreement, the most basic first.
+    every disagreement, the most basic first. ``proven`` is what the model alone proves for
+    the file's gains at the file's level (the band level re-checked without the file's stored
+    proof when that proof does not hold): when the file does not agree, it says what does.
     """
 
     recomputed: Certificate | None
     agrees: bool
     differences: tuple[str, ...]
+    proven: Certificate | None = None
 
     @property
     def certified(self) -> bool:
         """The file's claim is this model's and re-checks as certified."""
         return self.agrees and self.recomputed is not None and self.recomputed.certified
+
+    @property
+    def verdict(self) -> Verdict:
+        """:attr:`Verdict.CERTIFIED`, :attr:`Verdict.NOT_CERTIFIED` (an honest negative
+        verdict that re-checks) or :attr:`Verdict.DISAGREES` (the file does not agree)."""
+        if not self.agrees:
+            return Verdict.DISAGREES
+        return Verdict.CERTIFIED if self.certified else Verdict.NOT_CERTIFIED
 
 
 # checks not compared by --verify: those only a gain search produces (a re-check verifies
@@ -294,20 +314,28 @@ _SEARCH_ONLY = frozenset({"lp_margin", "lmi_structure", "face_point_bounds", "so
                           "robot_gain_max", "connectivity_sublevel"})
 
 
+def _fix(what: str) -> str:
+    return f"{what}; fix: use the file exactly as `hybridform certify --json` wrote it (re-run certify to get a new one)"
+
+
 def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
                        progress: ProgressCallback | None = None) -> Verification:
     """Re-check a certificate file (as written by :meth:`Certificate.to_json`) without a solver.
 
-    The file is read strictly (:func:`hybridform.certification._schema.read`: a malformed file
-    raises :class:`CertificationError` naming the field). Then, in this order: its digests
-    (any edit after writing is evident), its binding against ``model`` (a different model,
-    formation, distance, range, ... is "not this model's certificate", naming the first field
-    that differs), the model's declared ``pair_gains`` against the certificate's gains, and
-    finally every claim decided again from the model at the stored gains and level (direct
-    evaluation, eigenvalues, exact factorisation, interval branch-and-bound; no LP/SDP):
-    verdict, margin (``rtol``: both come from the same formulas, so 1e-6 only absorbs
-    eigen-solver noise), each check's verdict and value, the counterexample. ``progress``
-    as for :func:`certify` (the re-check's stages).
+    The file is read strictly (:func:`hybridform.certification._schema.read`: a malformed file,
+    a field that restates the binding differently, an oversize or exotic value raise
+    :class:`CertificationError` naming the field). Then, in this order: its digests (any edit
+    after writing is evident), its binding against ``model`` (a different model, formation,
+    distance, range, ... is "not this model's certificate", naming the first field that
+    differs), its gains (every one on a constrained pair of the formation, else
+    :class:`CertificationError`), the model's declared ``pair_gains`` against the
+    certificate's gains, and finally every claim decided again from the model at the stored
+    gains and level (direct evaluation, eigenvalues, exact factorisation, interval
+    branch-and-bound; no LP/SDP): verdict, margin (``rtol``: both come from the same formulas,
+    so 1e-6 only absorbs eigen-solver noise), each check's verdict and value, the
+    counterexample, and the fields derived from the model (conventions, a ``local``
+    certificate's target configuration; a differing one raises :class:`CertificationError`).
+    ``progress`` as for :func:`certify` (the re-check's stages).
     """
     data = _schema.read(data)
     diffs: list[str] = []
@@ -316,6 +344,12 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
         diffs.append("digest: the file was changed after the certifier wrote it (its SHA-256 does not match)")
     if _schema.sha256(data["binding"]) != data["model_digest"]:
         diffs.append("model_digest: does not match the file's own binding")
+    if data["conventions"] != CONVENTIONS:
+        key = next(k for k in sorted(set(data["conventions"]) | set(CONVENTIONS))
+                   if data["conventions"].get(k) != CONVENTIONS.get(k))
+        raise CertificationError(_fix(f"certificate: conventions.{key}: not this version's convention "
+                                      f"({CONVENTIONS.get(key, 'no such convention')[:60]!r}); the numbers in the file "
+                                      "mean what the certifier's conventions say"))
     formation = data["formation"]
     if formation not in model.formation_names:
         diffs.append(f"not this model's certificate: formation {formation!r} is not in model {model.name!r} "
@@ -334,12 +368,23 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
     if data["claim"] != lev.claim:
         diffs.append(f"claim: the file's claim text is not the {lev.value} level's claim")
     n = model.team.robots
-    for g in data["gains"]:
+    graph = Graph.of(model.formation(formation), n)
+    idx = graph.index()
+    for m, g in enumerate(data["gains"], start=1):
         if g["robot"] > n or g["neighbor"] > n:
             diffs.append(f"gains: gamma_{g['robot']}{g['neighbor']} names a robot outside 1..{n}")
             return Verification(None, False, tuple(diffs))
+        if (g["robot"] - 1, g["neighbor"] - 1) not in idx:
+            dropped = (min(g["robot"], g["neighbor"]) - 1, max(g["robot"], g["neighbor"]) - 1) in graph.dropped
+            raise CertificationError(_fix(
+                f"certificate: gains[{m}]: gamma_{g['robot']}{g['neighbor']} is a gain on robots that are not a "
+                f"constrained pair of formation {formation!r}" + (" (their weight is 0)" if dropped else "")
+                + "; the certifier writes gains on the formation's pairs only, and a gain elsewhere is in no claim"))
     gains = [(g["robot"] - 1, g["neighbor"] - 1, float(g["gamma"])) for g in data["gains"]]
     declared = model.formation(formation).pair_gains
+    if data["gains_source"] == "declared" and not declared:
+        diffs.append(f"gains_source: the file says the gains are the model's declared pair_gains, but formation "
+                     f"{formation!r} declares none")
     if declared:
         want = {(i, k): float(v) for i, k, v in declared}
         have = {(i, k): v for i, k, v in gains if v != 0.0 or (i, k) in want}
@@ -350,8 +395,10 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
                          f"{key[1] + 1}: model {want.get(key)}, certificate {have.get(key)}); the certificate does "
                          "not describe the gains this model runs")
     at = None
-    if data["configuration"] is not None:
+    if data["configuration"] is not None and lev is Level.POINTWISE:
         at = np.array(data["configuration"]["positions"], dtype=float)
+        if at.shape != (n, 2):
+            raise CertificationError(_fix(f"certificate: configuration.positions: {at.shape[0]} positions for {n} robots"))
     stored = levels.Stored(data["margin"], data["exact_proof"]) if lev is Level.BAND else False
     if data["exact_proof"] is not None and lev is not Level.BAND:
         diffs.append("exact_proof: only band certificates carry one")
@@ -359,6 +406,10 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
         ctx, _ = _context(model, formation, lev, gains, 0)
         with _single_thread_blas():
             rec = _certify(ctx, lev, model, at, False, None, stored)
+            proven = rec
+            if lev is Level.BAND and data["certified"] and not rec.certified and data["exact_proof"] is not None:
+                proven = _certify(ctx, lev, model, at, False, None, False)  # what holds without the file's proof
+    _derived(data, rec, lev)
     if rec.certified != data["certified"]:
         diffs.append(f"verdict: the file says certified={data['certified']}, the re-check gives {rec.certified}")
     m = data["margin"]
@@ -386,7 +437,29 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
             diffs.append(f"checks: {name!r} is missing from the file")
     if data["counterexample"] is not None:
         x = np.array(data["counterexample"]["positions"], dtype=float)
+        if x.shape != (n, 2):
+            raise CertificationError(_fix(f"certificate: counterexample.positions: {x.shape[0]} positions for {n} robots"))
         ok, why = confirm_counterexample(model, rec, x)
         if not ok:
             diffs.append(f"counterexample not confirmed: {why}")
-    return Verification(rec, not diffs, tuple(diffs))
+    return Verification(rec, not diffs, tuple(diffs), proven)
+
+
+def _derived(data: dict, rec: Certificate, lev: Level) -> None:
+    """Fields the certifier derives from the model (not inputs) must be what the model gives:
+    the stored configuration of every level but pointwise (where it is the input)."""
+    if lev is Level.POINTWISE:
+        return
+    want = rec.to_json()["configuration"]
+    have = data["configuration"]
+    if (want is None) != (have is None):
+        raise CertificationError(_fix(f"certificate: configuration: the {lev.value} level "
+                                      + ("stores none" if want is None else "stores the model's target shape")
+                                      + f", the file {'has one' if have is not None else 'has none'}"))
+    if want is None:
+        return
+    a, b = np.array(have["positions"], float), np.array(want["positions"], float)
+    scale = max(1.0, float(np.max(np.abs(b))))
+    if a.shape != b.shape or float(np.max(np.abs(a - b))) > 1e-9 * scale:
+        raise CertificationError(_fix("certificate: configuration: not the target shape the model gives for formation "
+                                      f"{rec.formation!r} (the {lev.value} level's claim is about the model's target)"))

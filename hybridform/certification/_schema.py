@@ -18,8 +18,13 @@ A certificate file (schema :data:`SCHEMA_VERSION`) names what it certifies by co
 Canonical JSON: keys sorted, no whitespace, floats as Python's shortest round-trip repr,
 NaN and infinities refused. :func:`read` checks a parsed file field by field (required
 fields, types, finite margins, integer robot indices, no duplicate or self gains, no
-unknown fields) and raises :class:`~hybridform.errors.CertificationError` naming the
-first bad field.
+unknown fields, bounded sizes: at most :data:`MAX_DEPTH` levels of nesting, strings of at most
+:data:`MAX_STRING` characters, gains at most :data:`GAIN_MAX`, coordinates at most
+:data:`POSITION_MAX` in magnitude, Gram entries below ``2^(bits + 64)``) and raises
+:class:`~hybridform.errors.CertificationError` naming the first bad field. :func:`load` reads a
+file of at most :data:`MAX_FILE_BYTES` and refuses duplicate keys (``"certified": false,
+"certified": true`` would otherwise read as either, depending on the reader), NaN and
+infinities, before :func:`read` sees it.
 """
 
 from __future__ import annotations
@@ -32,11 +37,24 @@ from typing import Any
 from hybridform.errors import CertificationError
 from hybridform.model.spec import Dynamics, Model
 
-__all__ = ["SCHEMA_VERSION", "binding", "canonical", "sha256", "read", "first_difference"]
+__all__ = ["SCHEMA_VERSION", "binding", "canonical", "sha256", "read", "load", "parse", "first_difference",
+           "MAX_FILE_BYTES", "MAX_STRING", "MAX_DEPTH", "GAIN_MAX", "POSITION_MAX"]
 
 SCHEMA_VERSION = 3  # 3: exact_proof (band level's rational SOS proof)
 
 _LEVELS = ("pointwise", "global", "band", "local")
+
+#: The largest certificate file read (bytes). The largest proofs written (30 pairs) are a few MB.
+MAX_FILE_BYTES = 32 * 2 ** 20
+#: The longest string in a certificate (characters); the certifier's longest are a few hundred.
+MAX_STRING = 20_000
+#: The deepest nesting of objects and lists (the certifier writes 6).
+MAX_DEPTH = 16
+#: The largest gain a certificate may state (1/s·m⁻⁴); also the largest gain certified.
+GAIN_MAX = 1e9
+#: The largest coordinate magnitude of a configuration or counterexample (m).
+POSITION_MAX = 1e6
+_FIX = "fix: use the file exactly as `hybridform certify --json` wrote it (re-run certify to get a new one)"
 
 
 def canonical(obj: Any) -> str:
@@ -100,6 +118,138 @@ def _num(x) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
 
+# -- reading a file -------------------------------------------------------------------
+class _Duplicate(Exception):
+    pass
+
+
+def _no_duplicates(pairs):
+    out = {}
+    for k, v in pairs:
+        if k in out:
+            raise _Duplicate(k)
+        out[k] = v
+    return out
+
+
+def _no_constant(name):
+    raise ValueError(f"{name} is not a number a certificate can hold")
+
+
+def _float(text):
+    v = float(text)
+    if not math.isfinite(v):
+        raise ValueError(f"the number {text[:40]} overflows a float")
+    return v
+
+
+def _int(text):
+    if len(text) > 4300:
+        raise ValueError(f"an integer of {len(text)} digits")
+    return int(text)
+
+
+def parse(text: str, source: str = "certificate") -> Any:
+    """Parse JSON text strictly: duplicate keys, NaN, infinities, overflowing numbers and
+    nesting deeper than :data:`MAX_DEPTH` are refused (:class:`CertificationError` naming
+    ``source``). Returns any JSON value (a report may hold a list of certificates)."""
+    if len(text) > MAX_FILE_BYTES:
+        raise CertificationError(f"{source}: {len(text)} characters, more than the {MAX_FILE_BYTES} a certificate "
+                                 f"may have; {_FIX}")
+    try:
+        data = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=_no_constant,
+                          parse_float=_float, parse_int=_int)
+    except _Duplicate as exc:
+        raise CertificationError(f"{source}: {str(exc.args[0])[:60]}: the key appears twice in one object (readers "
+                                 f"disagree on which one counts); {_FIX}") from None
+    except RecursionError:
+        raise CertificationError(f"{source}: nested deeper than {MAX_DEPTH} levels; {_FIX}") from None
+    except json.JSONDecodeError as exc:
+        raise CertificationError(f"{source}: not valid JSON ({exc}); fix: pass a certificate written by "
+                                 "`hybridform certify --json`") from None
+    except ValueError as exc:
+        raise CertificationError(f"{source}: {exc}; {_FIX}") from None
+    _walk(data, source)
+    return data
+
+
+def load(path) -> Any:
+    """Read a certificate file (or a list of them): at most :data:`MAX_FILE_BYTES`, UTF-8,
+    parsed by :func:`parse`. Raises :class:`CertificationError` (``FileNotFoundError`` for a
+    missing file, so callers can word it)."""
+    import os
+
+    size = os.stat(path).st_size
+    if size > MAX_FILE_BYTES:
+        raise CertificationError(f"{path}: {size} bytes, more than the {MAX_FILE_BYTES} a certificate file may have; "
+                                 f"{_FIX}")
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read(MAX_FILE_BYTES + 1).decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CertificationError(f"{path}: not UTF-8 text ({exc}); fix: pass a certificate written by "
+                                 "`hybridform certify --json`") from None
+    return parse(text, str(path))
+
+
+def _walk(data, source: str = "certificate") -> None:
+    """Bounded nesting, bounded strings, finite numbers of bounded size, anywhere in ``data``
+    (iterative: a deep structure cannot exhaust the stack). Messages name the field's path."""
+    stack = [(data, "", 1)]
+    while stack:
+        obj, where, depth = stack.pop()
+        here = f"{source}: {where or '<file>'}"
+        if depth > MAX_DEPTH:
+            raise CertificationError(f"{here}: nested deeper than {MAX_DEPTH} levels; {_FIX}")
+        if isinstance(obj, dict):
+            for k, v in obj.items():
+                if not isinstance(k, str) or len(k) > 200:
+                    raise CertificationError(f"{here}: a key that is not a short string ({str(k)[:40]!r}...); {_FIX}")
+                stack.append((v, f"{where}.{k}" if where else k, depth + 1))
+        elif isinstance(obj, list):
+            for n, v in enumerate(obj):
+                stack.append((v, f"{where}[{n + 1}]", depth + 1))
+        elif isinstance(obj, str):
+            if len(obj) > MAX_STRING:
+                raise CertificationError(f"{here}: a string of {len(obj)} characters, more than the {MAX_STRING} "
+                                         f"a certificate field may have; {_FIX}")
+        elif isinstance(obj, bool) or obj is None:
+            pass
+        elif isinstance(obj, int):
+            if obj.bit_length() > 14_000:
+                raise CertificationError(f"{here}: an integer of {obj.bit_length()} bits; {_FIX}")
+        elif isinstance(obj, float):
+            if not math.isfinite(obj):
+                raise CertificationError(f"{here}: {obj!r} (the certifier never writes NaN or infinities); {_FIX}")
+        else:
+            raise CertificationError(f"{here}: a {type(obj).__name__}, not a JSON value; {_FIX}")
+
+
+def _finite(x, limit: float = math.inf) -> bool:
+    """A finite number (not bool) of magnitude at most ``limit``; huge integers are not finite floats."""
+    if not _num(x):
+        return False
+    try:
+        v = float(x)
+    except OverflowError:
+        return False
+    return math.isfinite(v) and abs(v) <= limit
+
+
+def _positions(data, key: str) -> None:
+    p = data[key]
+    if p is None:
+        return
+    if set(p) != {"positions"} or not isinstance(p["positions"], list) or not p["positions"]:
+        raise _bad(key, p, 'null or an object {"positions": [[x, y], ...]}')
+    for n, row in enumerate(p["positions"], start=1):
+        if not isinstance(row, list) or len(row) != 2:
+            raise _bad(f"{key}.positions[{n}]", row, "[x, y]")
+        for c, v in zip("xy", row):
+            if not _finite(v, POSITION_MAX):
+                raise _bad(f"{key}.positions[{n}].{c}", v, f"a finite coordinate of magnitude at most {POSITION_MAX:g} m")
+
+
 # -- the strict reader ----------------------------------------------------------------
 _FIELDS = {
     "hybridform_certificate": int, "model": str, "model_digest": str, "binding": dict, "formation": str,
@@ -134,6 +284,7 @@ def read(data: Any) -> dict:
     """Check a parsed certificate file strictly; return it (unchanged) or raise naming the field."""
     if not isinstance(data, dict):
         raise _bad("<file>", type(data).__name__, "a JSON object")
+    _walk(data)
     version = data.get("hybridform_certificate")
     if version != SCHEMA_VERSION:
         raise CertificationError(f"certificate: hybridform_certificate: expected schema {SCHEMA_VERSION}, got "
@@ -153,7 +304,7 @@ def read(data: Any) -> dict:
                     (list, type(None)): "a list or null"}.get(kind, str(kind))
             raise _bad(key, data[key], want)
     m = data["margin"]
-    if m is not None and not math.isfinite(m):
+    if m is not None and not _finite(m):
         raise _bad("margin", m, "a finite number or null")
     if data["certified"] and m is None:
         raise _bad("margin", m, "a finite number (a certified claim has a margin)")
@@ -171,8 +322,8 @@ def read(data: Any) -> dict:
         for key in ("robot", "neighbor"):
             if not _is(g[key], int) or g[key] < 1:
                 raise _bad(f"{where}.{key}", g[key], "a robot number (an integer from 1)")
-        if not _num(g["gamma"]) or not math.isfinite(g["gamma"]) or g["gamma"] < 0:
-            raise _bad(f"{where}.gamma", g["gamma"], "a finite gain >= 0")
+        if not _finite(g["gamma"], GAIN_MAX) or g["gamma"] < 0:
+            raise _bad(f"{where}.gamma", g["gamma"], f"a finite gain in [0, {GAIN_MAX:g}]")
         if g["robot"] == g["neighbor"]:
             raise _bad(f"{where}", f"robot {g['robot']} on itself", "a gain of a robot on another robot")
         pair = (g["robot"], g["neighbor"])
@@ -184,15 +335,51 @@ def read(data: Any) -> dict:
             raise _bad(f"checks[{n}]", c, 'an object {"name", "passed", "value", "detail"}')
         if not _is(c["passed"], (bool, type(None))):
             raise _bad(f"checks[{n}].passed", c["passed"], "true, false or null")
-        if c["value"] is not None and not (_num(c["value"]) and math.isfinite(c["value"])):
+        if c["value"] is not None and not _finite(c["value"]):
             raise _bad(f"checks[{n}].value", c["value"], "a finite number or null")
+    for key in ("configuration", "counterexample"):
+        _positions(data, key)
+    sen = data["sensing"]
+    if set(sen) != {"range", "band"} or not all(_finite(sen[k], POSITION_MAX) for k in ("range", "band")):
+        raise _bad("sensing", sen, 'an object {"range", "band"} of finite numbers')
+    gb = data["gain_bounds"]
+    if gb is not None and not (len(gb) == 2 and all(_finite(v, GAIN_MAX) for v in gb)):
+        raise _bad("gain_bounds", gb, "null or two finite numbers [low, high]")
+    if not all(isinstance(v, str) for v in data["conventions"].values()):
+        raise _bad("conventions", data["conventions"], "an object of strings")
+    sol = data["solver"]
+    if set(sol) != {"name", "status", "time_s", "options"} or not _finite(sol["time_s"]):
+        raise _bad("solver", sol, 'an object {"name", "status", "time_s", "options"}')
     _read_exact_proof(data["exact_proof"])
+    _restated(data)
     try:
         canonical(data)
     except ValueError:
         raise CertificationError("certificate: a number is NaN or infinite (the certifier never writes one); fix: "
                                  "use the file exactly as `hybridform certify --json` wrote it") from None
     return data
+
+
+def _restated(data: dict) -> None:
+    """Fields that restate the binding must say what it says (a reader of the file may read
+    either; a re-sealed edit of one of them would otherwise mislead while the binding verifies)."""
+    b = data["binding"]
+    if not isinstance(b, dict) or not isinstance(b.get("formation"), dict):
+        raise _bad("binding", b, "the object `hybridform certify --json` wrote (model, robots, formation, sensing, ...)")
+    pairs = [("model", data["model"], b.get("model")),
+             ("formation", data["formation"], b["formation"].get("name")),
+             ("gain_bounds", data["gain_bounds"], b.get("gain_bounds"))]
+    if b.get("sensing") is not None:
+        pairs.append(("sensing", data["sensing"], b["sensing"]))
+    for key, mine, bound in pairs:
+        if first_difference(mine, bound, key) is not None:
+            raise CertificationError(f"certificate: {key}: the file says {_short(mine)} but its binding says "
+                                     f"{_short(bound)} (the binding is what is checked against the model); {_FIX}")
+
+
+def _short(v) -> str:
+    r = repr(v)
+    return r if len(r) <= 80 else r[:77] + "..."
 
 
 def _read_exact_proof(ep) -> None:
@@ -218,6 +405,11 @@ def _read_exact_proof(ep) -> None:
             raise _bad(f"{where}.mutual", ent["mutual"], "true or false")
         if not isinstance(ent["blocks"], list):
             raise _bad(f"{where}.blocks", ent["blocks"], "a list of Gram matrices")
+        limit = 2 ** (ep["bits"] + 64)
         for b, blk in enumerate(ent["blocks"], start=1):
             if not isinstance(blk, list) or not all(_is(v, int) for v in blk):
                 raise _bad(f"{where}.blocks[{b}]", blk, "a list of integers (upper triangle, row by row)")
+            for j, v in enumerate(blk, start=1):
+                if abs(v) >= limit:
+                    raise _bad(f"{where}.blocks[{b}][{j}]", f"an integer of {abs(v).bit_length()} bits",
+                               f"a Gram entry below 2^(bits + 64) = 2^{ep['bits'] + 64} (entries of magnitude below 2^64)")

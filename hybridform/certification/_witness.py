@@ -350,8 +350,8 @@ def confirm(ctx, cert, x) -> tuple[bool, str]:
     if cert.level is Level.BAND:
         ok = any(_confirm_band(ctx, gvec, x, e) for e in range(g.E))
         return ok, "some edge in the band grows with every edge in range"
-    dwdt, dW, _ = _eval(ctx, x, gvec)
-    sensed = g.lengths(x) <= ctx.delta
-    n2 = np.sum(dW * dW, axis=1)
-    ok = bool(np.any(sensed & (n2 > 0) & (dwdt >= 0)))
-    return ok, "some sensed edge with non-zero gradient does not decrease"
+    from hybridform.certification.levels._pointwise import exact_edges  # (levels import this module)
+
+    sensed, rest, dwdt, _ = exact_edges(g, x, ctx.delta, gvec)
+    ok = any(s and not r and q >= 0 for s, r, q in zip(sensed, rest, dwdt))
+    return ok, "some sensed edge with non-zero gradient does not decrease (decided over the rationals)"

@@ -42,7 +42,7 @@ environment:
   HYBRIDFORM_DEBUG   set to 1 for the traceback of an internal error
 
 exit codes:
-""" + textwrap.fill(f"0 success, 1 not certified (certify), 4-7 a simulation that did not end as the model intends "
+""" + textwrap.fill(f"0 success, 1 not certified (certify), 8 a certificate file that does not agree (certify --verify), 4-7 a simulation that did not end as the model intends "
                    f"(simulate), {_COMMON_CODES}", 88, initial_indent="  ", subsequent_indent="  ")
 
 
@@ -111,7 +111,10 @@ def _certify(sub) -> None:
                                    "under limited sensing; or (--verify) re-check a saved certificate against "
                                    "MODEL without a solver, printing the verdict first."),
                        epilog=_epilog("0 certified (--verify: the certificate re-checks as certified), 1 not "
-                                      "certified (--verify: it does not re-check, or its verdict is negative)",
+                                      "certified (--verify: an untampered certificate of MODEL whose negative verdict "
+                                      "re-checks), 8 --verify only: the file does not agree (edited after it was "
+                                      "written, not MODEL's certificate, or a claim that does not re-check); a "
+                                      "malformed, oversize or inconsistent file is 2",
                                       "hybridform certify models/chain3_limited_range.toml --level band --json "
                                       "cert.json",
                                       "hybridform certify models/chain3_limited_range.toml --verify cert.json"))

@@ -4,8 +4,10 @@
 [--json OUT] [--at X1 Y1 X2 Y2 ...] [--no-sos] [--no-sos-search] [--seed S]`` and
 ``hybridform certify --verify CERT.json MODEL``.
 Exit 0 certified (or: the saved certificate re-checks as certified), 1 not certified
-(a verdict), 2 invalid input (raised as HybridformError; cli.main prints one line); see
-:class:`hybridform.cli.ExitCode`.
+(a verdict; ``--verify``: an untampered certificate whose negative verdict re-checks), 8
+``--verify`` only: the file does not agree (edited, not this model's, a claim that does not
+re-check), 2 invalid input (raised as HybridformError; cli.main prints one line: a malformed,
+oversize or self-contradictory file, duplicate keys); see :class:`hybridform.cli.ExitCode`.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import sys
 
 import numpy as np
 
-from hybridform.certification import certify, verify_certificate
+from hybridform.certification import Verdict, _schema, certify, verify_certificate
 from hybridform.cli._arguments import LEVELS
 from hybridform.cli._common import ExitCode, StageProgress, load_model
 from hybridform.cli._output import STDOUT, check_output_file, write_output_file
@@ -45,29 +47,19 @@ def _run(args, progress, stdout) -> ExitCode:
     model = load_model(args.model)
     if args.verify:
         try:
-            with open(args.verify, encoding="utf-8") as fh:
-                data = json.load(fh)
+            data = _schema.load(args.verify)
         except FileNotFoundError:
             raise CertificationError(f"{args.verify}: no such file; fix: pass a certificate written by --json") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise CertificationError(f"{args.verify}: not valid JSON ({exc}); fix: pass a certificate written by --json") from None
+        except IsADirectoryError:
+            raise CertificationError(f"{args.verify}: a directory; fix: pass a certificate written by --json") from None
+        except OSError as exc:
+            raise CertificationError(f"{args.verify}: cannot be read ({exc.strerror}); fix: pass a readable certificate "
+                                     "written by --json") from None
         if not isinstance(data, dict):
             raise CertificationError(f"{args.verify}: expected a JSON object; fix: pass a certificate written by --json")
         v = verify_certificate(model, data, progress=progress)
         progress.done()
-        if v.certified:
-            print(f"VERIFIED: {args.verify} is a certificate of model {model.name!r} and re-checks as certified")
-        elif v.agrees:
-            print(f"VERIFIED (not certified): {args.verify} is a certificate of model {model.name!r}; its negative "
-                  "verdict re-checks")
-        else:
-            print(f"NOT VERIFIED: {args.verify}: {v.differences[0]}")
-            for d in v.differences[1:]:
-                print(f"  also: {d}")
-        if v.recomputed is not None:
-            print("re-check:")
-            _print(v.recomputed)
-        return ExitCode.OK if v.certified else ExitCode.NOT_CERTIFIED
+        return _report_verification(args.verify, model, data, v)
     if args.level is None:
         raise CertificationError("certify: --level is required; fix: add --level with one of " + ", ".join(LEVELS))
     formation = args.formation
@@ -92,6 +84,36 @@ def _run(args, progress, stdout) -> ExitCode:
         if args.json != STDOUT:
             print(f"certificate written to {args.json}")
     return ExitCode.OK if cert.certified else ExitCode.NOT_CERTIFIED
+
+
+def _report_verification(path, model, data, v) -> ExitCode:
+    """The verdict first, then what the re-check proves; 0 / 1 / 8 by :attr:`Verification.verdict`."""
+    if v.verdict is Verdict.CERTIFIED:
+        print(f"VERIFIED: {path} is a certificate of model {model.name!r} and re-checks as certified")
+    elif v.verdict is Verdict.NOT_CERTIFIED:
+        print(f"VERIFIED (not certified): {path} is a certificate of model {model.name!r}; its negative "
+              "verdict re-checks")
+    else:
+        print(f"NOT VERIFIED: {path}: {v.differences[0]}")
+        for d in v.differences[1:]:
+            print(f"  also: {d}")
+        p = v.proven
+        if p is not None:
+            said = "certified" if data["certified"] else "not certified"
+            fm = "n/a" if data["margin"] is None else f"{data['margin']:.6g}"
+            pm = "n/a" if p.margin is None else f"{p.margin:.6g}"
+            holds = (f"these gains are certified at the {p.level.value} level with margin {pm}" if p.certified
+                     else f"these gains are not certified at the {p.level.value} level ({p.reason})")
+            print(f"the file's claim ({said}, margin {fm}) does not hold as written; what the model proves: {holds}")
+    if v.recomputed is not None:
+        print("re-check (what the model proves for the file's gains" +
+              (", with the file's stored proof" if data.get("exact_proof") is not None else "") + "):")
+        _print(v.recomputed)
+        if v.proven is not None and v.proven is not v.recomputed:
+            print("re-check without the file's stored proof:")
+            _print(v.proven)
+    return {Verdict.CERTIFIED: ExitCode.OK, Verdict.NOT_CERTIFIED: ExitCode.NOT_CERTIFIED,
+            Verdict.DISAGREES: ExitCode.CERTIFICATE_MISMATCH}[v.verdict]
 
 
 def _print(c) -> None:

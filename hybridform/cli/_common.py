@@ -38,6 +38,9 @@ class ExitCode(enum.IntEnum):
     """``simulate``: the integrator failed (step size underflow, non-finite state)."""
     STEP_LIMIT = 7
     """``simulate``: the step or event limit was reached before the run ended."""
+    CERTIFICATE_MISMATCH = 8
+    """``certify --verify``: the file does not agree (edited after it was written, not this
+    model's certificate, or a claim in it does not re-check); an honest negative verdict is 1."""
     INTERRUPTED = 130
     """Interrupted (Ctrl-C), as shells report SIGINT."""
     BROKEN_PIPE = 141

@@ -38,7 +38,9 @@ def _status_reason(status: str) -> str:
 
 
 # -- connectivity and counterexample confirmation -----------------------------------------
-def connectivity(ctx, x0):
+def connectivity(ctx, x0, *, at_start: bool = True):
+    """The sublevel test at ``x0``: the initial state (``at_start``) or, for the pointwise
+    level, its configuration (then it says what holds from there on)."""
     g = ctx.graph
     rho = g.lengths(x0)
     inr = bool(np.all(rho <= ctx.delta))
@@ -49,7 +51,9 @@ def connectivity(ctx, x0):
     ok_e = g.dist < ctx.delta
     thr = float(np.min(thr_e[ok_e])) if ok_e.all() else 0.0
     holds = inr and ok_e.all() and wt < thr
-    detail = (f"W_tot(0) = {wt:.6g} {'<' if wt < thr else '>='} min_e 2 tau_e (delta^2 - Delta_e^2)^2 = {thr:.6g}"
-              f"; all edges in range at t = 0: {inr}. One term per unordered pair (W_e = 2 tau (rho^2 - Delta^2)^2)."
-              " If it holds and W_tot is non-increasing (global level), no edge ever reaches delta.")
+    w, when = ("W_tot(0)", "at t = 0") if at_start else ("W_tot(x)", "at the configuration x")
+    detail = (f"{w} = {wt:.6g} {'<' if wt < thr else '>='} min_e 2 tau_e (delta^2 - Delta_e^2)^2 = {thr:.6g}"
+              f"; all edges in range {when}: {inr}. One term per unordered pair (W_e = 2 tau (rho^2 - Delta^2)^2)."
+              f" If it holds and W_tot is non-increasing (global level), no edge ever reaches delta"
+              + ("" if at_start else " from x on") + ".")
     return Check("connectivity_sublevel", holds, wt, detail)

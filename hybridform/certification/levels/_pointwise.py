@@ -1,8 +1,21 @@
-"""The ``pointwise`` level: at one configuration every sensed edge not at rest decreases (an LP
-over the gains; fixed gains evaluated directly and cross-checked with CasADi AD)."""
+"""The ``pointwise`` level: at one configuration every sensed edge decreases (an LP over the
+gains; fixed gains evaluated directly), decided over the rationals.
+
+The configuration, the distances, the weights, δ and the gains are floats, i.e. exact dyadic
+rationals. Which edges are sensed (``ρ_e² ≤ δ²``), which are at rest (``g_e = ∂W_e/∂x_i = 0``
+*exactly*: ``ρ_e² = Δ_e²`` or the two robots coincide), every ``dW_e/dt`` and every
+``‖g_e‖²`` are computed exactly (python-flint ``fmpq``), and the certified margin is the exact
+``min_e −(dW_e/dt)/‖g_e‖²`` over the sensed edges not at rest, rounded down to a float. An edge
+exactly at rest has ``dW_e/dt = 0`` and satisfies the claim with equality; an edge 1e-12 from
+rest is *not* at rest and must decrease like any other (no relative threshold decides it).
+The float evaluation (numpy, cross-checked with CasADi AD) is kept as a check of the formulas.
+"""
 
 from __future__ import annotations
 
+import math
+
+import flint
 import numpy as np
 import scipy.sparse as sp
 
@@ -18,27 +31,85 @@ from hybridform.certification.levels._common import (
 )
 from hybridform.certification.solvers import _conic
 
+__all__ = ["pointwise", "exact_edges"]
+
+
+def _q(v: float) -> flint.fmpq:
+    return flint.fmpq(*float(v).as_integer_ratio())
+
+
+def _floor_float(q: flint.fmpq) -> float:
+    """The largest float ≤ ``q`` (``float(q)`` rounds to nearest)."""
+    f = float(q)
+    if math.isfinite(f) and _q(f) > q:
+        f = math.nextafter(f, -math.inf)
+    return f
+
+
+def exact_edges(graph, x: np.ndarray, delta: float, gvec: np.ndarray):
+    """Exact sensing, rest, ``dW_e/dt`` and ``‖g_e‖²`` of every edge at ``x`` for gains ``gvec``.
+
+    Returns ``(sensed, at_rest, dwdt, n2)``: two boolean arrays and two lists of ``fmpq``.
+    Gains of unsensed edges count as 0 (the robots do not see each other). With
+    ``ẋ_r = −Σ_{e ∋ r} γ_{r,e} B_{r,e} g_e`` and ``dW_f/dt = ⟨g_f, ẋ_i − ẋ_k⟩`` for f = (i, k)
+    (the chain rule: ∂W_f/∂x_k = −g_f).
+    """
+    X = [[_q(a), _q(b)] for a, b in np.asarray(x, float).tolist()]
+    d2 = _q(delta) ** 2
+    E = graph.E
+    d, g = [], []
+    sensed = np.zeros(E, bool)
+    at_rest = np.zeros(E, bool)
+    for e, (i, k) in enumerate(graph.edges):
+        dv = [X[i][0] - X[k][0], X[i][1] - X[k][1]]
+        r2 = dv[0] * dv[0] + dv[1] * dv[1]
+        s = 8 * _q(graph.tau[e]) * (r2 - _q(graph.dist[e]) ** 2)
+        ge = [s * dv[0], s * dv[1]]
+        sensed[e] = r2 <= d2
+        at_rest[e] = ge[0] == 0 and ge[1] == 0
+        d.append(dv)
+        g.append(ge)
+    zero = flint.fmpq(0)
+    xdot = [[zero, zero] for _ in range(graph.n)]
+    for v, (r, e) in enumerate(zip(graph.var_robot().tolist(), graph.var_edge().tolist())):
+        if not sensed[e] or gvec[v] == 0.0:
+            continue
+        c = _q(gvec[v]) * (1 if graph.edges[e][0] == r else -1)
+        xdot[r][0] -= c * g[e][0]
+        xdot[r][1] -= c * g[e][1]
+    dwdt, n2 = [], []
+    for e, (i, k) in enumerate(graph.edges):
+        dwdt.append(g[e][0] * (xdot[i][0] - xdot[k][0]) + g[e][1] * (xdot[i][1] - xdot[k][1]))
+        n2.append(g[e][0] * g[e][0] + g[e][1] * g[e][1])
+    return sensed, at_rest, dwdt, n2
+
 
 # -- pointwise ----------------------------------------------------------------------------
 def pointwise(ctx, x):
     g = ctx.graph
-    rho = g.lengths(x)
-    sensed = rho <= ctx.delta
+    with np.errstate(all="ignore"):  # huge coordinates are refused by the caller; nothing here may warn
+        return _pointwise(ctx, g, np.asarray(x, float))
+
+
+def _pointwise(ctx, g, x):
+    sensed, at_rest, _, _ = exact_edges(g, x, ctx.delta, np.zeros(g.V))
+    active = sensed & ~at_rest
     G = g.grads(x)
     n2 = np.sum(G * G, axis=1)
-    active = sensed & (n2 > 1e-24 * max(float(n2.max()), 1e-300))
     free = sensed[g.var_edge()]
     conf = tuple(map(tuple, x.tolist()))
+    rest = [f"{i + 1}-{k + 1}" for (i, k), s, r in zip(g.edges, sensed, at_rest) if s and r]
     checks = [Check("sensed_edges", None, float(sensed.sum()),
-                    "out of range (no gain): " + (", ".join(f"{i + 1}-{k + 1}" for (i, k), s in zip(g.edges, sensed) if not s) or "none"))]
+                    "out of range (no gain): " + (", ".join(f"{i + 1}-{k + 1}" for (i, k), s in zip(g.edges, sensed) if not s) or "none")
+                    + "; exactly at rest (g_e = 0 over the rationals, dW_e/dt = 0): " + (", ".join(rest) or "none"))]
     if not active.any():
         return ctx.base(Level.POINTWISE, certified=False, margin=None, gains=g.gain_list(np.zeros(g.V)) if ctx.gains is None else g.gain_list(ctx.gains),
-                        reason="no sensed edge has a non-zero gradient here (all at rest or out of range): nothing can decrease",
+                        reason="no sensed edge has a non-zero gradient here (all exactly at rest or out of range): nothing can decrease",
                         solver=_no_solver("nothing to solve"), checks=checks, configuration=conf)
     A = g.dwdt_matrix(G).tocsr()
     lp_margin = None
     if ctx.gains is None:
-        rows = sp.diags(1.0 / n2[active]) @ A[np.flatnonzero(active)]
+        rows = sp.diags(1.0 / np.maximum(n2[active], 1e-300)) @ A[np.flatnonzero(active)]
         A_ub = sp.hstack([rows, np.ones((rows.shape[0], 1))])
         lo = np.where(free, ctx.lo, 0.0)
         hi = np.where(free, ctx.hi_vec, 0.0)
@@ -52,27 +123,37 @@ def pointwise(ctx, x):
         gvec = ctx.gains
         solver = _no_solver("direct evaluation of fixed gains")
     geff = gvec * free
+    # the verdict: exact dW_e/dt and ‖g_e‖² at the stored floats
+    _, _, dq, nq = exact_edges(g, x, ctx.delta, geff)
+    ratios = {e: -dq[e] / nq[e] for e in np.flatnonzero(active)}
+    mq = min(ratios.values())
+    margin = _floor_float(mq)
+    bad = [f"{g.edges[e][0] + 1}-{g.edges[e][1] + 1}" for e, r in ratios.items() if r <= 0]
+    worst = min(ratios, key=ratios.get)
+    checks.append(Check("pointwise_exact", bool(mq > 0), margin,
+                        f"min over sensed edges not at rest of -(dW_e/dt)/|g_e|^2, over the rationals at the stored floats "
+                        f"(edge {g.edges[worst][0] + 1}-{g.edges[worst][1] + 1}: exact dW_e/dt = {float(dq[worst]):.6g}, "
+                        f"|g_e|^2 = {float(nq[worst]):.6g}); the certified margin is this number rounded down"))
+    # the float cross-check of the formulas (numpy's A(x) gamma against CasADi AD)
     dwdt, dW, _ = _eval(ctx, x, gvec)
-    n2c = np.sum(dW * dW, axis=1)
-    per_edge = np.full(g.E, np.inf)
-    per_edge[active] = -dwdt[active] / n2c[active]
-    margin = float(per_edge.min())
     mine = A @ geff
     scale = np.abs(A) @ np.abs(geff) + 1e-300
     cons = float(np.max(np.abs(mine - dwdt) / scale))
     checks.append(Check("numpy_vs_casadi_dWdt", cons < 1e-9, cons,
                         "max |A(x) gamma - dWdt_AD| / sum|terms|: the LP's coefficients against CasADi AD (tol 1e-9)"))
     if lp_margin is not None:
-        checks.append(Check("lp_margin", None, lp_margin, "solver's margin; the certificate uses the re-checked one"))
+        checks.append(Check("lp_margin", None, lp_margin, "solver's margin; the certificate uses the exact one"))
     certified = _ok(solver.status) and margin > ctx.floor(gvec) and cons < 1e-9
-    bad = [f"{i + 1}-{k + 1}" for (i, k), m in zip(g.edges, per_edge) if m <= 0]
     if certified:
-        reason = f"every sensed edge decreases: dW_e/dt <= -{margin:.4g}*|g_e|^2 (re-checked with CasADi)"
+        reason = (f"every sensed edge decreases: dW_e/dt <= -{margin:.4g}*|g_e|^2, decided over the rationals"
+                  + (f" (exactly at rest, dW_e/dt = 0: {', '.join(rest)})" if rest else ""))
     elif not _ok(solver.status):
         reason = _status_reason(solver.status)
     elif bad:
         reason = ("no gains within the bounds" if ctx.gains is None else "these gains do not") + \
-            f" make every sensed edge decrease here; non-decreasing: {', '.join(bad)}"
+            f" make every sensed edge decrease here (exact dW_e/dt >= 0 with g_e != 0); non-decreasing: {', '.join(bad)}"
+    elif cons >= 1e-9:
+        reason = f"the float formulas disagree with CasADi AD ({cons:.3g} relative): nothing is certified"
     else:
         reason = f"margin {margin:.3g} is not above the floor {ctx.floor(gvec):.3g}"
     return ctx.base(Level.POINTWISE, certified=certified, margin=margin, gains=g.gain_list(geff), reason=reason,
