@@ -8,7 +8,6 @@ on stdout is the path of ``index.html``, so scripts can open it.
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -25,9 +24,10 @@ __all__ = ["run"]
 
 
 def _read_certificate(path: str) -> dict | list:
+    from hybridform.certification import _schema  # the certificate reader: duplicate keys, sizes, exotic numbers
+
     try:
-        with open(path, encoding="utf-8") as fh:
-            cert = json.load(fh)
+        cert = _schema.load(path)
     except FileNotFoundError:
         raise ReportError(f"{path}: no such certificate file; pass the JSON written by `hybridform certify "
                           f"--json`") from None
