@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 from hybridform.certification import _schema
 
-__all__ = ["Level", "Verdict", "SolverInfo", "Check", "Certificate", "CONVENTIONS", "MARGIN_FLOOR", "write_json_atomic"]
+__all__ = ["Level", "Verdict", "claim_words", "SolverInfo", "Check", "Certificate", "CONVENTIONS", "MARGIN_FLOOR", "write_json_atomic"]
 
 #: Certified iff re-checked margin > MARGIN_FLOOR · max gain. Float evaluation of the margins
 #: has relative error ~1e-13; 1e-8 sits far above that and far below any useful margin.
@@ -68,6 +68,24 @@ class Verdict(enum.Enum):
     """A negative verdict (a file: it is this model's, untampered, and its negative verdict re-checks)."""
     DISAGREES = "does not agree"
     """A file only: it is not the one the certifier wrote, not this model's, or a claim does not re-check."""
+
+
+_WORDS = {
+    "pointwise": "At this one configuration, every sensed edge's cost W_e decreases along the flow, at least in "
+                 "proportion to the squared length of its gradient.",
+    "global": "For every state with the formation's edges in range, the total cost W_tot decreases, at least in "
+              "proportion to the squared length of its gradient: W_tot is a Lyapunov function wherever the edges "
+              "are in range.",
+    "band": "Whenever an edge is in the band just below the sensing range (and the other edges are in range), it "
+            "shrinks: from a start with every edge in range, no edge ever leaves the range.",
+    "local": "Near the target shape the total cost W_tot decreases (to second order): W_tot is a local Lyapunov "
+             "function, so the target shape is locally stable.",
+}
+
+
+def claim_words(level: Level) -> str:
+    """The claim of ``level`` in words (its formula is :attr:`Level.claim`)."""
+    return _WORDS[level.value]
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ import numpy as np
 
 from hybridform.model.spec import Dynamics, GoalTarget, InputLaw, Model
 from hybridform.model.summary import ModelSummary
+from hybridform.reporting import _certificate_view
 from hybridform.reporting import _plots as plots
 from hybridform.reporting._provenance import Provenance
 from hybridform.simulation._runstats import RunStats
@@ -291,7 +292,7 @@ def _asset(name: str) -> str:
 
 def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: ModelSummary, prov: Provenance,
                 figures: dict[str, FigureFile], certificates: list[dict] | None = None,
-                model_text: str | None = None) -> str:
+                model_text: str | None = None, certificate_views: list | None = None) -> str:
     """The whole page as a string (see the module docstring for the guarantees)."""
     import markupsafe  # loaded when a page is rendered (comes with jinja2)
 
@@ -312,8 +313,12 @@ def render_html(model: Model, traj: Trajectory, *, stats: RunStats, summary: Mod
     css = markupsafe.Markup(css_src)
     return _template().render(
         model=model, traj=traj, stats=stats, prov=prov, figures=figures,
-        certificates=[{"title": cert_title(c, k), "verdict": cert_verdict(c), "data": c}
-                      for k, c in enumerate(certificates or [])], model_text=model_text,
+        certificates=[{"title": v.title, "html": _certificate_view.html(v, k + 1, fmt)}
+                      for k, v in enumerate(certificate_views if certificate_views is not None else
+                                            _certificate_view.views(model, certificates or [], recheck=False,
+                                                                    titles=[cert_title(c, k) for k, c in
+                                                                            enumerate(certificates or [])]))],
+        model_text=model_text,
         formations=_formation_rows(model, summary, traj), model_warnings=summary.warnings, initial=initial,
         law=law, events=event_rows(model, traj, stats), stat_rows=stat_rows(model, stats),
         outcome=outcome(model, traj, stats),

@@ -48,13 +48,13 @@ from hybridform import __version__
 from hybridform.errors import ReportError
 from hybridform.model.spec import Model
 from hybridform.model.summary import summarise
+from hybridform.reporting import _certificate_view
 from hybridform.reporting import _plots as plots
 from hybridform.reporting._html import (
     GAINS_NOT_RECORDED,
     LAW_TEXT,
     FigureFile,
     cert_title,
-    cert_verdict,
     event_rows,
     fmt,
     outcome,
@@ -195,13 +195,9 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
                          fmt(d.duration) + (" (run ended)" if d.censored else "")]
                         for d in stats.dwells])
     if certificates:
-
         lines += ["## Certificates" if len(certificates) > 1 else "## Certificate", ""]
-        for k, cert in enumerate(certificates):
-            verdict = {True: "**certified**", False: "**not certified**", None: "no verdict stated"}[cert_verdict(cert)]
-            text = json.dumps(_finite(cert), indent=2, ensure_ascii=False, default=str)
-            lines += [f"### {_md(cert_title(cert, k))}", "", f"Verdict: {verdict}.", "",
-                      "```json", text.replace("```", "` ` `"), "```", ""]
+        for view in certificates:  # CertificateView (reporting._certificate_view)
+            lines += [f"### {_md(view.title)}", ""] + _certificate_view.markdown(view, _md, _md_table, fmt)
     lines += ["## Provenance", ""]
     lines += _md_table(["item", "value"], [
         ["hybridform", prov.hybridform], ["git commit", f"`{prov.git_commit}`"],
@@ -383,13 +379,15 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
             json.dumps(_finite(certificates if isinstance(certificate, list | tuple) else certificates[0]), indent=1,
                        allow_nan=False, ensure_ascii=False, default=str) + "\n", encoding="utf-8")
 
+    views = None if certificates is None else _certificate_view.views(
+        model, certificates, titles=[cert_title(c, k) for k, c in enumerate(certificates)])  # re-checked here
     step("report.md")
-    md = _markdown(model, traj, stats, summary, prov, certificates, "png" if "png" in formats else "svg")
+    md = _markdown(model, traj, stats, summary, prov, views, "png" if "png" in formats else "svg")
     (tmp / "report.md").write_text(md + "\n", encoding="utf-8")
 
     step("index.html")
     page = render_html(model, traj, stats=stats, summary=summary, prov=prov, figures=figures,
-                       certificates=certificates, model_text=model_text)
+                       certificates=certificates, model_text=model_text, certificate_views=views)
     (tmp / "index.html").write_text(page, encoding="utf-8")
 
     step("manifest.json")
