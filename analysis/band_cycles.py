@@ -350,6 +350,61 @@ def summary(rows):
     return "\n".join(lines)
 
 
+README_BEGIN = "<!-- band_cycles.py: generated from band_cycles.json, do not edit by hand -->"
+README_END = "<!-- band_cycles.py: end of generated block -->"
+
+
+def readme_block(rows) -> str:
+    """The README's summary of a run (table per family and range, totals), generated from
+    the same rows as the table so the two cannot drift."""
+    facs = sorted(dict.fromkeys(r["factor"] for r in rows))
+    fams = list(dict.fromkeys(r["family"].split(" (")[0] for r in rows))
+    label = {"triangle": "equilateral triangle", "right triangle": "right triangle (1, √2, 1)",
+             "K4": "K4 (unit square + diagonals)"}
+    lines = ["| family | " + " | ".join(f"{f:g}Δ" for f in facs) + " |", "|---|" + "---|" * len(facs)]
+    for fam in fams:
+        rs = [r for r in rows if r["family"].split(" (")[0] == fam]
+        ns = sorted({r["robots"] for r in rs})
+        name = label.get(fam, f"{fam}s N = {ns[0]}–{ns[-1]}" if len(ns) > 1 else fam)
+        cells = []
+        for f in facs:
+            here = [r for r in rs if r["factor"] == f]
+            if not here:
+                cells.append("—")
+                continue
+            if len(here) == 1:
+                r = here[0]
+                m = r["sos_search"]["margin"]
+                cells.append(outcome(r) + (f" (margin {m:.1g})" if r["sos_search"]["certified"] and m < 1e-2 else ""))
+                continue
+            parts = []
+            for k in dict.fromkeys(outcome(r) for r in here):
+                ks = [r for r in here if outcome(r) == k]
+                who = "" if len(ks) == len(here) or k == "LP" else f" (N = {', '.join(str(r['robots']) for r in ks)})"
+                parts.append(f"{len(ks)} {k}{who}")
+            cells.append(", ".join(parts))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    kinds = ("LP", "SOS", "exact", "refuted", "conservative", "undecided")
+    cnt = {k: sum(outcome(r) == k for r in rows) for k in kinds}
+    cert = [r for r in rows if r["sos_search"]["certified"]]
+    nex = sum(r.get("exact", {}).get("proof") == "exact" for r in cert)
+    checks = [r["exact"]["check_s"] for r in cert if r.get("exact", {}).get("check_s") is not None]
+    lines += ["", f"Totals over the {len(rows)} searches: " + ", ".join(f"{cnt[k]} {k}" for k in kinds if cnt[k] or
+                                                                          k in ("LP", "exact", "refuted"))
+              + f". {nex} of the {len(cert)} certified cases carry an exact proof"
+              + (f"; its re-check takes at most {max(checks):.2g} s" if checks else "") + "."]
+    return README_BEGIN + "\n" + "\n".join(lines) + "\n" + README_END
+
+
+def write_readme(rows, path: Path) -> None:
+    """Replace the generated block of ``path`` (between the markers) with :func:`readme_block`."""
+    text = path.read_text(encoding="utf-8")
+    a, b = text.find(README_BEGIN), text.find(README_END)
+    if a < 0 or b < a:
+        raise SystemExit(f"{path}: no generated block (the markers {README_BEGIN!r} ... {README_END!r})")
+    path.write_text(text[:a] + readme_block(rows) + text[b + len(README_END):], encoding="utf-8")
+
+
 def table(rows):
     lines = []
     for fam in dict.fromkeys(r["family"] for r in rows):
@@ -400,7 +455,21 @@ def main(argv=None):
     p.add_argument("--samples", type=int, default=20000, help="samples per edge and sampling round")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=str(ROOT / "reports/certify/band_cycles.txt"))
+    p.add_argument("--readme", default=str(ROOT / "reports/certify/README.md"),
+                   help="README whose generated block gets the summary of this run ('' to skip)")
+    p.add_argument("--from-json", action="store_true",
+                   help="re-run nothing: regenerate OUT (.txt) and the README block from OUT's .json")
     args = p.parse_args(argv)
+    if args.from_json:
+        out = Path(args.out)
+        data = json.loads(out.with_suffix(".json").read_text())
+        rows = data["rows"]
+        head = out.read_text().split("\n== ")[0] if out.exists() else ""
+        out.write_text(head.rstrip("\n") + "\n" + table(rows) + "\n" + summary(rows) + "\n")
+        if args.readme:
+            write_readme(rows, Path(args.readme))
+        print(readme_block(rows))
+        return 0
     rng = np.random.default_rng(args.seed)
     factors = [float(v) for v in args.factors.split(",")]
     gs = graphs()
@@ -431,6 +500,8 @@ def main(argv=None):
     out.with_suffix(".json").write_text(json.dumps({"provenance": prov, "band_fraction": BAND, "gain_bounds": [LO, HI],
                                                     "seed": args.seed, "samples": args.samples, "rows": rows},
                                                    indent=1, default=float))
+    if args.readme:
+        write_readme(rows, Path(args.readme))
     print(text)
     return 0
 

@@ -435,6 +435,10 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
     for name in mine:
         if name not in stored_names and name not in _SEARCH_ONLY:
             diffs.append(f"checks: {name!r} is missing from the file")
+    if data["counterexample"] is None and rec.counterexample is not None and not data["certified"]:
+        # (the search is seeded: the re-check runs the certifier's default seed 0)
+        diffs.append("counterexample: the re-check finds one at these gains and the file has none (the certifier "
+                     "writes the counterexample of every negative verdict it finds one for)")
     if data["counterexample"] is not None:
         x = np.array(data["counterexample"]["positions"], dtype=float)
         if x.shape != (n, 2):
