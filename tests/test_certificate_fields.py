@@ -286,3 +286,34 @@ def test_pointwise_connectivity_describes_the_configuration(chain):
     want = sum(2.0 * (float(np.sum((x[i] - x[k]) ** 2)) - 1.0) ** 2 for i, k in ((0, 1), (1, 2)))
     assert conn.value == pytest.approx(want, rel=1e-12)  # float evaluation of the same polynomial
     assert "W_tot(x)" in conn.detail and "at the configuration" in conn.detail
+
+
+# -- no regression: an honest certificate of every level, and every shipped one, verifies -------
+SHIPPED = ROOT / "reports" / "certify" / "band_certificates"
+
+
+@pytest.mark.parametrize(("model_file", "formation", "level"), [
+    (CHAIN, "chain", "pointwise"), (CHAIN, "chain", "global"), (CHAIN, "chain", "band"),
+    (TRIANGLE, "triangle", "local"), (TRIANGLE, "triangle", "pointwise"), (TRIANGLE, "triangle", "global"),
+])
+def test_an_honest_certificate_of_every_level_verifies(tmp_path, capsys, model_file, formation, level):
+    out = tmp_path / "c.json"
+    assert main(["certify", model_file, "--formation", formation, "--level", level, "--json", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["certify", "--verify", str(out), model_file]) == 0
+    assert capsys.readouterr().out.startswith("VERIFIED:")
+
+
+@pytest.mark.parametrize("stem", sorted(p.stem for p in SHIPPED.glob("*.json")))
+def test_every_shipped_certificate_still_verifies(stem, capsys):
+    assert main(["certify", "--verify", str(SHIPPED / f"{stem}.json"), str(SHIPPED / f"{stem}.toml")]) == 0
+    assert capsys.readouterr().out.startswith("VERIFIED:")
+
+
+def test_verify_certificate_reads_a_path_with_the_strict_reader(chain_band, chain, tmp_path):
+    p = tmp_path / "c.json"
+    p.write_text(json.dumps(chain_band))
+    assert verify_certificate(chain, p).certified and verify_certificate(chain, str(p)).certified
+    p.write_text(json.dumps(chain_band).replace('"certified": true', '"certified": false, "certified": true', 1))
+    with pytest.raises(CertificationError, match="appears twice"):
+        verify_certificate(chain, p)

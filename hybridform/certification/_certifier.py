@@ -42,6 +42,7 @@ Invalid requests raise :class:`~hybridform.errors.CertificationError`.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -318,7 +319,7 @@ def _fix(what: str) -> str:
     return f"{what}; fix: use the file exactly as `hybridform certify --json` wrote it (re-run certify to get a new one)"
 
 
-def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
+def verify_certificate(model: Model, data: dict | str | os.PathLike, *, rtol: float = 1e-6,
                        progress: ProgressCallback | None = None) -> Verification:
     """Re-check a certificate file (as written by :meth:`Certificate.to_json`) without a solver.
 
@@ -335,8 +336,12 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
     so 1e-6 only absorbs eigen-solver noise), each check's verdict and value, the
     counterexample, and the fields derived from the model (conventions, a ``local``
     certificate's target configuration; a differing one raises :class:`CertificationError`).
-    ``progress`` as for :func:`certify` (the re-check's stages).
+    ``progress`` as for :func:`certify` (the re-check's stages). ``data`` may also be a path:
+    the file is then read by :func:`hybridform.certification._schema.load` (at most
+    32 MiB, duplicate keys, NaN and overflowing numbers refused), as ``--verify`` reads it.
     """
+    if isinstance(data, str | os.PathLike):
+        data = _schema.load(data)
     data = _schema.read(data)
     diffs: list[str] = []
     body = {k: v for k, v in data.items() if k != "digest"}
