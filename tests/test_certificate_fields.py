@@ -317,3 +317,16 @@ def test_verify_certificate_reads_a_path_with_the_strict_reader(chain_band, chai
     p.write_text(json.dumps(chain_band).replace('"certified": true', '"certified": false, "certified": true', 1))
     with pytest.raises(CertificationError, match="appears twice"):
         verify_certificate(chain, p)
+
+
+@pytest.mark.parametrize(("old", "new", "field"), [
+    ('"margin": ', '"margin": NaN, "x": ', "margin"),
+    ('"time_s": ', '"time_s": 1e999, "y": ', "solver.time_s"),
+    ('"passed": ', '"passed": false, "passed": ', "checks[1].passed"),
+])
+def test_text_level_oddities_name_their_field(chain_band, tmp_path, capsys, old, new, field):
+    text = json.dumps(chain_band)
+    assert old in text
+    p = tmp_path / "odd.json"
+    p.write_text(text.replace(old, new, 1))
+    _exit2(capsys, ["certify", "--verify", str(p), CHAIN], f": {field}:")

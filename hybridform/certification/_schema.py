@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from typing import Any
 
 from hybridform.errors import CertificationError
@@ -119,34 +120,40 @@ def _num(x) -> bool:
 
 
 # -- reading a file -------------------------------------------------------------------
-class _Duplicate(Exception):
-    pass
+class _Bad:
+    """A JSON number no certificate can hold (NaN, an infinity, an overflowing float, an
+    integer of more than 4300 digits), kept as text so the walk can name its field."""
+
+    def __init__(self, text: str):
+        self.text = text
+
+    def why(self) -> str:
+        t = self.text if len(self.text) <= 40 else f"{self.text[:20]}... ({len(self.text)} characters)"
+        return f"the number {t} is not a finite number a certificate can hold"
+
+
+class _Dup(dict):
+    """An object in which some key appeared twice (``dup``); the walk names where."""
+
+    dup: str = ""
 
 
 def _no_duplicates(pairs):
-    out = {}
+    out = _Dup()
     for k, v in pairs:
-        if k in out:
-            raise _Duplicate(k)
+        if k in out and not out.dup:
+            out.dup = k
         out[k] = v
-    return out
-
-
-def _no_constant(name):
-    raise ValueError(f"{name} is not a number a certificate can hold")
+    return out if out.dup else dict(out)
 
 
 def _float(text):
     v = float(text)
-    if not math.isfinite(v):
-        raise ValueError(f"the number {text[:40]} overflows a float")
-    return v
+    return v if math.isfinite(v) else _Bad(text)
 
 
 def _int(text):
-    if len(text) > 4300:
-        raise ValueError(f"an integer of {len(text)} digits")
-    return int(text)
+    return int(text) if len(text) <= 4300 else _Bad(text)
 
 
 def parse(text: str, source: str = "certificate") -> Any:
@@ -157,18 +164,13 @@ def parse(text: str, source: str = "certificate") -> Any:
         raise CertificationError(f"{source}: {len(text)} characters, more than the {MAX_FILE_BYTES} a certificate "
                                  f"may have; {_FIX}")
     try:
-        data = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=_no_constant,
+        data = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=_Bad,
                           parse_float=_float, parse_int=_int)
-    except _Duplicate as exc:
-        raise CertificationError(f"{source}: {str(exc.args[0])[:60]}: the key appears twice in one object (readers "
-                                 f"disagree on which one counts); {_FIX}") from None
     except RecursionError:
         raise CertificationError(f"{source}: nested deeper than {MAX_DEPTH} levels; {_FIX}") from None
     except json.JSONDecodeError as exc:
         raise CertificationError(f"{source}: not valid JSON ({exc}); fix: pass a certificate written by "
                                  "`hybridform certify --json`") from None
-    except ValueError as exc:
-        raise CertificationError(f"{source}: {exc}; {_FIX}") from None
     _walk(data, source)
     return data
 
@@ -177,8 +179,6 @@ def load(path) -> Any:
     """Read a certificate file (or a list of them): at most :data:`MAX_FILE_BYTES`, UTF-8,
     parsed by :func:`parse`. Raises :class:`CertificationError` (``FileNotFoundError`` for a
     missing file, so callers can word it)."""
-    import os
-
     size = os.stat(path).st_size
     if size > MAX_FILE_BYTES:
         raise CertificationError(f"{path}: {size} bytes, more than the {MAX_FILE_BYTES} a certificate file may have; "
@@ -201,7 +201,13 @@ def _walk(data, source: str = "certificate") -> None:
         here = f"{source}: {where or '<file>'}"
         if depth > MAX_DEPTH:
             raise CertificationError(f"{here}: nested deeper than {MAX_DEPTH} levels; {_FIX}")
+        if isinstance(obj, _Bad):
+            raise CertificationError(f"{here}: {obj.why()}; {_FIX}")
         if isinstance(obj, dict):
+            if isinstance(obj, _Dup):
+                key = f"{where}.{obj.dup[:60]}" if where else obj.dup[:60]
+                raise CertificationError(f"{source}: {key}: the key appears twice in one object (readers "
+                                         f"disagree on which one counts); {_FIX}")
             for k, v in obj.items():
                 if not isinstance(k, str) or len(k) > 200:
                     raise CertificationError(f"{here}: a key that is not a short string ({str(k)[:40]!r}...); {_FIX}")
