@@ -8,8 +8,10 @@ inequality; the certificate says whether given gains (``pair_gains`` in the form
 ``gains=``) satisfy it, or searches gains in ``[certify] gain_bounds`` maximising its margin.
 Margins are always in gain units (1/s·m⁻⁴ like γ):
 
-``pointwise``  at one configuration, every sensed edge not at rest has
-               ``dW_e/dt ≤ −margin·‖∂W_e/∂x_i‖²`` (LP over γ).
+``pointwise``  at one configuration, every sensed edge has
+               ``dW_e/dt ≤ −margin·‖∂W_e/∂x_i‖²`` (LP over γ); decided over the rationals at
+               the stored floats (sensing, rest ``g_e = 0`` exactly, dW_e/dt, ‖g_e‖²), the
+               margin is the exact minimum rounded down.
 ``global``     for all states with the formation's edges in range,
                ``dW_tot/dt ≤ −margin·‖∇W_tot‖²`` (LMI ``sym Q(γ) ⪰ μ BᵀB`` after facial
                reduction; on graphs with cycles only gains exactly in the face

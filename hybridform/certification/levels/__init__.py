@@ -1,8 +1,9 @@
 """The four certificate levels, one module each (see :mod:`hybridform.certification._certifier` for the claims).
 
 Each level: (1) fixed gains are evaluated directly, or gains are searched by an LP/LMI
-(:mod:`hybridform.certification.solvers._conic`); (2) an independent floating-point re-check recomputes the
-margin by another route (CasADi AD, dense eigenvalues, interval branch-and-bound);
+(:mod:`hybridform.certification.solvers._conic`); (2) an independent re-check recomputes the
+margin by another route (pointwise: exact rational arithmetic, cross-checked with CasADi AD;
+dense eigenvalues and exact LDLᵀ; interval branch-and-bound and exact SOS identities);
 (3) failing gains get a counterexample configuration, confirmed with the CasADi functions
 of :mod:`hybridform.symbolic` at the real range δ.
 """
