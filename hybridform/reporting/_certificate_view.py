@@ -171,7 +171,7 @@ def views(model, certificates: list[dict], *, titles: list[str], recheck: bool =
             verdict = _file_verdict(cert)
         try:
             lev = Level(cert.get("level"))
-        except ValueError:
+        except (ValueError, TypeError):  # not a level name (a foreign dict may hold anything)
             lev = None
         cx = cert.get("counterexample")
         pos = cx.get("positions") if isinstance(cx, dict) else None
