@@ -265,6 +265,11 @@ KINDS = [
     ("binding + model name (consistent)", _binding_and_top, None),
     ("binding + sensing.range (consistent)", _binding_range, None),
     ("claim text", _claim, None),
+    ("reason replaced", lambda d: d.update(reason="every edge shrinks for every gain in [0, 5]") or True, None),
+    ("reason: a sentence appended", lambda d: d.update(reason=d["reason"] + "; also certified for every gain in "
+                                                       "[0, 5]") or True, None),
+    ("solver name and status", lambda d: d.update(solver=dict(d["solver"], name="MOSEK", status="optimal")) or True,
+     None),
     ("checks flipped", _checks_fail, None),
     ("a check's value", _check_value, None),
     ("counterexample added or removed", _counterexample, None),

@@ -330,3 +330,22 @@ def test_text_level_oddities_name_their_field(chain_band, tmp_path, capsys, old,
     p = tmp_path / "odd.json"
     p.write_text(text.replace(old, new, 1))
     _exit2(capsys, ["certify", "--verify", str(p), CHAIN], f": {field}:")
+
+
+def test_a_certified_files_reason_must_open_with_the_rechecked_claim(chain_band, chain, tmp_path, capsys):
+    data = copy.deepcopy(chain_band)
+    data["reason"] = "every edge shrinks for every gain in [0, 5]"
+    assert main(["certify", "--verify", _write(tmp_path, _reseal(data)), CHAIN]) == 8
+    assert "reason: the file opens with" in capsys.readouterr().out
+
+
+def test_fixed_gains_files_narrative_is_reproduced(chain, tmp_path, capsys):
+    data = _file(certify(chain, formation="chain", level="global"))  # declared gains: no solver, no search
+    forged = copy.deepcopy(data)
+    forged["solver"].update(name="MOSEK", status="optimal")
+    assert main(["certify", "--verify", _write(tmp_path, _reseal(forged), "s.json"), CHAIN]) == 8
+    assert "solver: the file says 'MOSEK'" in capsys.readouterr().out
+    forged = copy.deepcopy(data)
+    forged["reason"] += "; also certified for every gain in [0, 5]"
+    assert main(["certify", "--verify", _write(tmp_path, _reseal(forged), "r.json"), CHAIN]) == 8
+    assert "reason: the file says" in capsys.readouterr().out

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -436,6 +437,19 @@ def verify_certificate(model: Model, data: dict | str | os.PathLike, *, rtol: fl
         elif c["value"] is not None and r.value is not None and \
                 abs(c["value"] - r.value) > rtol * max(abs(c["value"]), abs(r.value)) + 1e-9:
             diffs.append(f"checks: {c['name']} value {c['value']!r} in the file, {r.value!r} in the re-check")
+    if data["certified"] and rec.certified and _headline(data["reason"]) != _headline(rec.reason):
+        # a certified file's reason opens with the claim at its margin, as the re-check words it
+        # (what follows is the certifier's account of how it was found: not re-decided)
+        diffs.append(f"reason: the file opens with {_headline(data['reason'])[:80]!r}, the re-check with "
+                     f"{_headline(rec.reason)[:80]!r}")
+    if data["gains_source"] != "search":
+        # fixed gains: certifying and re-checking run the same evaluation (no solver, no search),
+        # so the solver record, and (but for the band level's margin steps) the reason, are reproduced
+        if (data["solver"]["name"], data["solver"]["status"]) != (rec.solver.name, rec.solver.status):
+            diffs.append(f"solver: the file says {data['solver']['name']!r} ({data['solver']['status']}), the "
+                         f"re-check of fixed gains uses {rec.solver.name!r} ({rec.solver.status})")
+        if lev is not Level.BAND and data["reason"] != rec.reason:
+            diffs.append(f"reason: the file says {data['reason'][:80]!r}, the re-check {rec.reason[:80]!r}")
     if data["proof"] != rec.proof:
         diffs.append(f"proof: the file says {data['proof']!r}, the re-check rests on {rec.proof!r}")
     stored_names = {c["name"] for c in data["checks"]}
@@ -454,6 +468,11 @@ def verify_certificate(model: Model, data: dict | str | os.PathLike, *, rtol: fl
         if not ok:
             diffs.append(f"counterexample not confirmed: {why}")
     return Verification(rec, not diffs, tuple(diffs), proven)
+
+
+def _headline(reason: str) -> str:
+    """The opening clause of a verdict's reason (up to the first " (", "; " or ", ")."""
+    return re.split(r" \(|; |, ", reason, maxsplit=1)[0]
 
 
 def _derived(data: dict, rec: Certificate, lev: Level) -> None:

@@ -43,6 +43,7 @@ class Recheck:
     verdict: object | None  # a Verdict, or None when the file could not be read
     differences: tuple[str, ...]
     error: str | None = None
+    reason: str | None = None  # the re-check's own reason (the file's is the certifier's account)
 
     @property
     def statement(self) -> str:
@@ -102,7 +103,8 @@ def _recheck(model, cert: dict) -> Recheck:
         v = verify_certificate(model, copy.deepcopy(cert))
     except HybridformError as exc:
         return Recheck(when, time.perf_counter() - t0, None, (), str(exc))
-    return Recheck(when, time.perf_counter() - t0, v.verdict, v.differences)
+    return Recheck(when, time.perf_counter() - t0, v.verdict, v.differences,
+                   reason=None if v.recomputed is None else v.recomputed.reason)
 
 
 def _proof_rows(cert: dict) -> tuple[tuple[str, str], ...]:
@@ -180,7 +182,9 @@ def views(model, certificates: list[dict], *, titles: list[str], recheck: bool =
             claim_words=None if lev is None else claim_words(lev),
             claim_formula=cert.get("claim") if isinstance(cert.get("claim"), str) else None if lev is None else lev.claim,
             margin=float(cert["margin"]) if _num(cert.get("margin")) else None,
-            reason=str(cert["reason"]) if cert.get("reason") is not None else None,
+            # what the re-check says, where there is one (the file's reason is not re-decided word for word)
+            reason=(rc.reason if rc is not None and rc.reason is not None
+                    else str(cert["reason"]) if cert.get("reason") is not None else None),
             gains=_gains(cert), checks=_checks(cert), proof=_proof_rows(cert) if ours else (),
             recheck=rc,
             counterexample=tuple(tuple(map(float, p)) for p in pos) if isinstance(pos, list) else None,
