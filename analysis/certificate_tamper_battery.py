@@ -308,7 +308,8 @@ def battery(tmp: Path, log=print) -> dict:
         p = tmp / "orig.json"
         p.write_text(json.dumps(data, indent=2))
         code, out, err, dt = _run(p, model)
-        baseline.append({"certificate": name, "exit": code, "verdict": out.splitlines()[0] if out else err.strip()})
+        first = (out.splitlines()[0] if out else err.strip()).replace(str(p), "FILE")
+        baseline.append({"certificate": name, "exit": code, "verdict": first})
         if not _accepted(code, out) or code != (0 if data["certified"] else 1):
             failures.append(f"untouched {name}: exit {code}: {(out or err).splitlines()[0]}")
     for kind, edit, text_edit in KINDS:

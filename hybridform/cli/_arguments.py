@@ -112,9 +112,9 @@ def _certify(sub) -> None:
                                    "MODEL without a solver, printing the verdict first."),
                        epilog=_epilog("0 certified (--verify: the certificate re-checks as certified), 1 not "
                                       "certified (--verify: an untampered certificate of MODEL whose negative verdict "
-                                      "re-checks), 8 --verify only: the file does not agree (edited after it was "
-                                      "written, not MODEL's certificate, or a claim that does not re-check); a "
-                                      "malformed, oversize or inconsistent file is 2",
+                                      "re-checks), 8 (--verify only) the file does not agree: edited after it was "
+                                      "written, not MODEL's certificate, or a claim that does not re-check (a "
+                                      "malformed, oversize or self-contradictory file is invalid input)",
                                       "hybridform certify models/chain3_limited_range.toml --level band --json "
                                       "cert.json",
                                       "hybridform certify models/chain3_limited_range.toml --verify cert.json"))
