@@ -12,6 +12,7 @@ rational decisions) and the solver family ``solvers/`` (Clarabel LP/LMI, interva
 branch-and-bound, SOS).
 """
 
+from hybridform.certification._certificate import claim_words
 from hybridform.certification._certifier import (
     MARGIN_FLOOR,
     Certificate,
@@ -27,4 +28,4 @@ from hybridform.certification._certifier import (
 )
 
 __all__ = ["certify", "verify_certificate", "confirm_counterexample", "Certificate", "Level", "Check", "SolverInfo",
-           "Verification", "Verdict", "MARGIN_FLOOR", "Stage"]
+           "Verification", "Verdict", "MARGIN_FLOOR", "Stage", "claim_words"]

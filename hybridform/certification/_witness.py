@@ -21,6 +21,7 @@ from scipy.optimize import root
 
 from hybridform.certification import _exact, _progress
 from hybridform.certification._certificate import Level
+from hybridform.certification._rational import exact_edges
 from hybridform.certification.solvers._interval import Neighbour
 
 __all__ = ["confirm"]  # the rest is the certifier's private toolbox
@@ -350,8 +351,6 @@ def confirm(ctx, cert, x) -> tuple[bool, str]:
     if cert.level is Level.BAND:
         ok = any(_confirm_band(ctx, gvec, x, e) for e in range(g.E))
         return ok, "some edge in the band grows with every edge in range"
-    from hybridform.certification.levels._pointwise import exact_edges  # (levels import this module)
-
     sensed, rest, dwdt, _ = exact_edges(g, x, ctx.delta, gvec)
     ok = any(s and not r and q >= 0 for s, r, q in zip(sensed, rest, dwdt))
     return ok, "some sensed edge with non-zero gradient does not decrease (decided over the rationals)"

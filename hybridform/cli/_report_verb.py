@@ -17,6 +17,7 @@ from hybridform.cli._common import ExitCode, SimulationProgress, StagePrinter, c
 from hybridform.cli._output import check_cache
 from hybridform.cli._sweep_verb import report_sweep
 from hybridform.errors import HybridformError, ReportError
+from hybridform.model import _jsonfile
 from hybridform.reporting import check_target, write_report
 from hybridform.simulation import simulate as _REAL_SIMULATE
 
@@ -24,10 +25,8 @@ __all__ = ["run"]
 
 
 def _read_certificate(path: str) -> dict | list:
-    from hybridform.certification import _schema  # the certificate reader: duplicate keys, sizes, exotic numbers
-
     try:
-        cert = _schema.load(path)
+        cert = _jsonfile.load(path)  # the certificate reader: duplicate keys, sizes, exotic numbers
     except FileNotFoundError:
         raise ReportError(f"{path}: no such certificate file; pass the JSON written by `hybridform certify "
                           f"--json`") from None

@@ -28,6 +28,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
+import hybridform  # the certification stage, looked up at call time (a report without certificates never loads it)
+from hybridform.errors import HybridformError
+
 __all__ = ["CertificateView", "Recheck", "views", "html", "markdown"]
 
 #: Longest check detail shown in a table cell (characters); the file keeps the whole text.
@@ -60,6 +63,7 @@ class Recheck:
 @dataclass(frozen=True)
 class CertificateView:
     title: str
+    formation: str | None
     verdict: object | None  # Verdict (re-checked or, not re-checked, the file's boolean); None: not stated
     level: str | None
     claim_words: str | None
@@ -76,8 +80,7 @@ class CertificateView:
     @property
     def badge(self) -> tuple[str, str]:
         """(css class, text) of the verdict badge."""
-        from hybridform.certification import Verdict
-
+        Verdict = hybridform.certification.Verdict
         return {Verdict.CERTIFIED: ("good", "certified"), Verdict.NOT_CERTIFIED: ("bad", "not certified"),
                 Verdict.DISAGREES: ("bad", "does not agree")}.get(self.verdict, ("", "no verdict stated"))
 
@@ -87,20 +90,16 @@ def _num(x) -> bool:
 
 
 def _file_verdict(cert: dict):
-    from hybridform.certification import Verdict
-
+    Verdict = hybridform.certification.Verdict
     v = cert.get("certified")
     return None if not isinstance(v, bool) else Verdict.CERTIFIED if v else Verdict.NOT_CERTIFIED
 
 
 def _recheck(model, cert: dict) -> Recheck:
-    from hybridform.certification import verify_certificate
-    from hybridform.errors import HybridformError
-
     when = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
     t0 = time.perf_counter()
     try:
-        v = verify_certificate(model, copy.deepcopy(cert))
+        v = hybridform.certification.verify_certificate(model, copy.deepcopy(cert))
     except HybridformError as exc:
         return Recheck(when, time.perf_counter() - t0, None, (), str(exc))
     return Recheck(when, time.perf_counter() - t0, v.verdict, v.differences,
@@ -158,17 +157,14 @@ def _checks(cert: dict) -> tuple[tuple[str, str, float | None, str], ...]:
 def views(model, certificates: list[dict], *, titles: list[str], recheck: bool = True) -> list[CertificateView]:
     """One view per certificate; hybridform certificate files are re-checked against
     ``model`` (``recheck``) and shown with that re-check's verdict."""
-    from hybridform.certification import Level
-    from hybridform.certification._certificate import claim_words
-
+    Level = hybridform.certification.Level
+    claim_words = hybridform.certification.claim_words
     out = []
     for cert, title in zip(certificates, titles, strict=True):
         ours = "hybridform_certificate" in cert
         rc = _recheck(model, cert) if ours and recheck else None
         if rc is not None:
-            from hybridform.certification import Verdict
-
-            verdict = Verdict.DISAGREES if rc.verdict is None else rc.verdict
+            verdict = hybridform.certification.Verdict.DISAGREES if rc.verdict is None else rc.verdict
         else:
             verdict = _file_verdict(cert)
         try:
@@ -178,7 +174,8 @@ def views(model, certificates: list[dict], *, titles: list[str], recheck: bool =
         cx = cert.get("counterexample")
         pos = cx.get("positions") if isinstance(cx, dict) else None
         out.append(CertificateView(
-            title=title, verdict=verdict, level=None if lev is None else lev.value,
+            title=title, formation=str(cert["formation"]) if isinstance(cert.get("formation"), str) else None,
+            verdict=verdict, level=None if lev is None else lev.value,
             claim_words=None if lev is None else claim_words(lev),
             claim_formula=cert.get("claim") if isinstance(cert.get("claim"), str) else None if lev is None else lev.claim,
             margin=float(cert["margin"]) if _num(cert.get("margin")) else None,
@@ -247,8 +244,12 @@ def markdown(view: CertificateView, md: Callable[[str], str], table: Callable[[l
         lines += [md(view.recheck.statement), ""]
     else:
         lines += ["Not re-checked: this is not a hybridform certificate file (it is shown as given).", ""]
-    rows = [[a, md(b)] for a, b in (("level", view.level), ("claim", view.claim_words), ("formula", view.claim_formula))
-            if b is not None]
+    rows = []
+    if view.formation is not None:  # verbatim in a code span where it can be (the title is escaped)
+        f = view.formation
+        rows.append(["formation", f"`{f}`" if not any(c in f for c in "`|<>&\r\n") and f.strip() == f and f else md(f)])
+    rows += [[a, md(b)] for a, b in (("level", view.level), ("claim", view.claim_words), ("formula", view.claim_formula))
+             if b is not None]
     rows.append(["margin", fmt(view.margin)])
     if view.reason is not None:
         rows.append(["reason", md(view.reason)])

@@ -13,13 +13,11 @@ The float evaluation (numpy, cross-checked with CasADi AD) is kept as a check of
 
 from __future__ import annotations
 
-import math
-
-import flint
 import numpy as np
 import scipy.sparse as sp
 
 from hybridform.certification._certificate import Check, Level
+from hybridform.certification._rational import exact_edges, floor_float
 from hybridform.certification._witness import (
     _eval,
 )
@@ -31,57 +29,7 @@ from hybridform.certification.levels._common import (
 )
 from hybridform.certification.solvers import _conic
 
-__all__ = ["pointwise", "exact_edges"]
-
-
-def _q(v: float) -> flint.fmpq:
-    return flint.fmpq(*float(v).as_integer_ratio())
-
-
-def _floor_float(q: flint.fmpq) -> float:
-    """The largest float ≤ ``q`` (``float(q)`` rounds to nearest)."""
-    f = float(q)
-    if math.isfinite(f) and _q(f) > q:
-        f = math.nextafter(f, -math.inf)
-    return f
-
-
-def exact_edges(graph, x: np.ndarray, delta: float, gvec: np.ndarray):
-    """Exact sensing, rest, ``dW_e/dt`` and ``‖g_e‖²`` of every edge at ``x`` for gains ``gvec``.
-
-    Returns ``(sensed, at_rest, dwdt, n2)``: two boolean arrays and two lists of ``fmpq``.
-    Gains of unsensed edges count as 0 (the robots do not see each other). With
-    ``ẋ_r = −Σ_{e ∋ r} γ_{r,e} B_{r,e} g_e`` and ``dW_f/dt = ⟨g_f, ẋ_i − ẋ_k⟩`` for f = (i, k)
-    (the chain rule: ∂W_f/∂x_k = −g_f).
-    """
-    X = [[_q(a), _q(b)] for a, b in np.asarray(x, float).tolist()]
-    d2 = _q(delta) ** 2
-    E = graph.E
-    d, g = [], []
-    sensed = np.zeros(E, bool)
-    at_rest = np.zeros(E, bool)
-    for e, (i, k) in enumerate(graph.edges):
-        dv = [X[i][0] - X[k][0], X[i][1] - X[k][1]]
-        r2 = dv[0] * dv[0] + dv[1] * dv[1]
-        s = 8 * _q(graph.tau[e]) * (r2 - _q(graph.dist[e]) ** 2)
-        ge = [s * dv[0], s * dv[1]]
-        sensed[e] = r2 <= d2
-        at_rest[e] = ge[0] == 0 and ge[1] == 0
-        d.append(dv)
-        g.append(ge)
-    zero = flint.fmpq(0)
-    xdot = [[zero, zero] for _ in range(graph.n)]
-    for v, (r, e) in enumerate(zip(graph.var_robot().tolist(), graph.var_edge().tolist())):
-        if not sensed[e] or gvec[v] == 0.0:
-            continue
-        c = _q(gvec[v]) * (1 if graph.edges[e][0] == r else -1)
-        xdot[r][0] -= c * g[e][0]
-        xdot[r][1] -= c * g[e][1]
-    dwdt, n2 = [], []
-    for e, (i, k) in enumerate(graph.edges):
-        dwdt.append(g[e][0] * (xdot[i][0] - xdot[k][0]) + g[e][1] * (xdot[i][1] - xdot[k][1]))
-        n2.append(g[e][0] * g[e][0] + g[e][1] * g[e][1])
-    return sensed, at_rest, dwdt, n2
+__all__ = ["pointwise", "exact_edges"]  # exact_edges: see hybridform.certification._rational
 
 
 # -- pointwise ----------------------------------------------------------------------------
@@ -127,7 +75,7 @@ def _pointwise(ctx, g, x):
     _, _, dq, nq = exact_edges(g, x, ctx.delta, geff)
     ratios = {e: -dq[e] / nq[e] for e in np.flatnonzero(active)}
     mq = min(ratios.values())
-    margin = _floor_float(mq)
+    margin = floor_float(mq)
     bad = [f"{g.edges[e][0] + 1}-{g.edges[e][1] + 1}" for e, r in ratios.items() if r <= 0]
     worst = min(ratios, key=ratios.get)
     checks.append(Check("pointwise_exact", bool(mq > 0), margin,
