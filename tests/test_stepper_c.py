@@ -427,3 +427,153 @@ def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
     assert status == expected[ref.termination.key]
     if ref.termination.key == "collision":
         assert abs(float(events[-1][1]) - ref.t[-1]) <= 1e-9
+
+
+# --- white-box: a sliding exit that lands on a sampling instant ----------------------------
+
+# The sliding model of tests/test_event_semantics.py (_slide) with a sensing range beyond
+# every distance, sampled at 20 Hz: the held block is the range mask (all ones at every
+# state), so a sample that is taken shows in the held vector.
+_SLIDE_SENSED = """
+name = "slide-sensed"
+[team]
+robots = 2
+dynamics = "single_integrator"
+radius = 0.05
+initial = [[-0.6123724356957945, 0.0], [0.6123724356957945, 0.0]]
+[formations.a]
+distances = [[1, 2, 2.0]]
+gain = 0.001
+cost_offset = -12.0
+[formations.b]
+distances = [[1, 2, 1.4142135623730951]]
+gain = 0.1
+[goal]
+position = [0.0, 10.0]
+stop_radius = 0.05
+smoothing = 0.05
+[sensing]
+range = 100.0
+[switching]
+sliding = "filippov"
+[simulation]
+t_final = 12.0
+"""
+
+# Includes the stepper's translation unit, so it reaches the loop's state: it puts the
+# context on a sliding surface with a stale held block (mask 0 instead of the sample's 1),
+# then makes the next hf_run pass handle a sliding exit that landed on a sampling instant.
+_LANDING_DRIVER = r"""
+#include <stdio.h>
+#include "stepper.c"
+
+int main(void) {
+    double o[HF_N_OPT];
+    static const double k[] = {PARAMS};
+    static const double z0[] = {Z0};
+    double held[64] = {0}, ot[64], oz[64 * 8], ev[8 * HF_N_EVCOL], s[64];
+    int om[64], on = 0, evn = 0, i, bad = 0;
+    hf_ctx *c;
+OPTIONS
+    c = hf_new(o, k, (int)(sizeof(k) / sizeof(k[0])));
+    if (!c || c->np - c->pm > 64 || c->ns < 1) return 2;
+    hf_init(c, 0.0, z0, 0, held);
+    for (i = 0; i < c->ns; i++) c->p[c->pm + i] = 0.0; /* stale: the sample is all ones */
+    c->sj = c->mode; c->sk = 1 - c->mode; /* on the surface between the two formations */
+    slide_hold(c);
+    c->sliding = 1;
+    f_events(c, c->z, c->eprev);
+    c->pend_ev = c->sk; c->pend_sample = 1; /* the exit into sk landed on a sampling instant */
+    hf_run(c, c->t, ot, oz, om, 64, &on, ev, 8, &evn);
+    m_sample(c, c->z, s);
+    for (i = 0; i < c->ns; i++) {
+        printf("held %d %.17g sample %.17g\n", i, c->p[c->pm + i], s[i]);
+        if (c->p[c->pm + i] != s[i]) bad = 1;
+    }
+    printf("samples %ld sliding %d mode %d\n", c->nsamples, c->sliding, c->mode);
+    hf_free(c);
+    return bad;
+}
+"""
+
+
+def _driver_opts(model, *, hold: bool, sliding: bool) -> dict:
+    sim, sw = model.simulation, model.switching
+    return {Option.RTOL: sim.rtol, Option.ATOL: sim.atol, Option.H0: 0.01, Option.HMAX: 0.05 if hold else 1e300,
+            Option.T_FINAL: sim.t_final, Option.SAMPLE_DT: 0.05, Option.OUT_DT: 0.05,
+            Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell,
+            Option.CHATTER_WINDOW: sw.chatter_window, Option.CHATTER_COUNT: sw.chatter_count,
+            Option.MAX_STEPS: sim.max_steps, Option.MAX_EVENTS: sim.max_events, Option.NSUB: 4,
+            Option.HOLD: float(hold), Option.HAS_GOAL: float(model.goal is not None), Option.SAMPLED_CONTROL: 0.0,
+            Option.METHOD: float(Method.DOP853), Option.TIE_RTOL: 1e-12, Option.CONVERGE: 1.0,
+            Option.SLIDING: float(sliding)}
+
+
+@needs_cc
+def test_sliding_exit_on_a_sampling_instant_keeps_the_sample(tmp_path):
+    """When an event that ends a sliding interval lands exactly on a sampling instant, the
+    sample taken there must reach the held vector after the exit. Both sliding flows keep
+    their own held vectors; the sample has to be copied into them (slide_hold), or the
+    next evaluation of the sliding rates puts the old held vector back and the sample is
+    lost until the next sampling instant. Reference: the sample at the landing state
+    (m_sample, the range mask: all ones). Tolerance 0: the held vector is a copy."""
+    model = hf.loads(_SLIDE_SENSED)
+    st = dynamics.structure(model)
+    engine._generate(dynamics.build(st), tmp_path)
+    engine._write_stepper(tmp_path)
+    z0 = np.array(model.team.initial, dtype=float)[:, :st.d].ravel()
+    opts = _driver_opts(model, hold=True, sliding=True)
+    src = (_LANDING_DRIVER.replace("PARAMS", _c_list(dynamics.parameters(model).values))
+           .replace("Z0", _c_list(z0))
+           .replace("OPTIONS", "\n".join(f"    o[{_abi.c_name(k)}] = {float(v)!r};" for k, v in opts.items())))
+    (tmp_path / "landing.c").write_text(src)
+    proc = subprocess.run([CC, "-O1", "-I", ".", "landing.c", "-o", "landing", "-lm"], cwd=tmp_path,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    proc = subprocess.run(["./landing"], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert "samples 2 sliding 0" in proc.stdout, proc.stdout  # hf_init's sample and the landing's
+    assert proc.returncode == 0, proc.stdout
+
+
+def _one_run(eng, ctx, model, opts):
+    """hf_init at the model's start, then the simulator's loop (_run): rows, events, counters."""
+    from hybridform.simulation import _simulator
+    from hybridform.simulation._abi import Counter
+
+    lay = dynamics.param_layout(model)
+    z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
+    held = np.ascontiguousarray(np.concatenate([eng.eval(ctx, "sample", z0)[0], np.zeros(2 * lay.n)]))
+    P = ctypes.POINTER(ctypes.c_double)
+    eng.lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), 0, held.ctypes.data_as(P))
+    status, t, z, m, ev, _ = _simulator._run(eng.lib, ctx, lay, opts[Option.T_FINAL], 3, None)
+    counters = {c.name: eng.lib.hf_get(ctx, c) for c in Counter}
+    return status, t, z, m, ev, counters
+
+
+@needs_cc
+@pytest.mark.parametrize("path", ["models/fig5_line_triangle.toml", "models/fig5_decentralised.toml"])
+def test_a_context_runs_again_as_a_fresh_one(path):
+    """hf_init starts a run as on a new context: the second run on one context (after a
+    first that ended with a termination) gives the rows, events, status and every counter
+    of a run on a fresh context, bitwise (same arithmetic from the same state; reference:
+    the fresh context's run). Premise: the first run ended (goal reached) and switched."""
+    model = hf.load(Path(__file__).parents[1] / path)
+    eng = engine.compile_model(model)
+    opts = _driver_opts(model, hold=True, sliding=False)
+    params = dynamics.parameters(model).values
+    fresh = eng.new(opts, params)
+    try:
+        ref = _one_run(eng, fresh, model, opts)
+    finally:
+        eng.free(fresh)
+    assert ref[0] == Status.GOAL and len(ref[4]) >= 2
+    ctx = eng.new(opts, params)
+    try:
+        runs = [_one_run(eng, ctx, model, opts) for _ in range(2)]
+    finally:
+        eng.free(ctx)
+    for got in runs:
+        assert got[0] == ref[0]
+        for a, b in zip(got[1:5], ref[1:5], strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert got[5] == ref[5]

@@ -99,7 +99,7 @@ hf_ctx *hf_new(const double *o, const double *k, int nk) {
     c->has_goal = o[HF_OPT_HAS_GOAL] != 0.0;
     c->ne = c->ng + c->nc + (c->has_goal ? 1 : 0) + c->nr;
     c->qrange = c->ng + c->nc + (c->has_goal ? 1 : 0);
-    c->rtol = o[HF_OPT_RTOL]; c->atol = o[HF_OPT_ATOL]; c->h = o[HF_OPT_H0]; c->hmax = o[HF_OPT_HMAX];
+    c->rtol = o[HF_OPT_RTOL]; c->atol = o[HF_OPT_ATOL]; c->h = c->h0 = o[HF_OPT_H0]; c->hmax = o[HF_OPT_HMAX];
     c->tfinal = o[HF_OPT_T_FINAL]; c->sample_dt = o[HF_OPT_SAMPLE_DT]; c->out_dt = o[HF_OPT_OUT_DT];
     c->hyst = o[HF_OPT_HYSTERESIS]; c->dwell = o[HF_OPT_MIN_DWELL]; c->chat_win = o[HF_OPT_CHATTER_WINDOW];
     c->chat_count = (long)o[HF_OPT_CHATTER_COUNT]; c->max_steps = (long)o[HF_OPT_MAX_STEPS];
@@ -188,8 +188,27 @@ static void initial_modes(hf_ctx *c) {
     c->mode = (int)c->p[0];
 }
 
-/* p_held: initial held block (length np - M); resampled at once when hold is on */
+/* Everything a run changes, back to a fresh context's: status, failure, counters, the
+ * step size, the dwell and chattering history, the pending work of the last step, the
+ * model's neighbour list. */
+static void reset_run(hf_ctx *c) {
+    c->status = HF_STATUS_RUNNING;
+    c->fail_kind = HF_FAIL_NONE; c->fail_t = 0.0; c->fail_h = 0.0; c->nbr_fail = 0;
+    c->nsteps = c->nrej = c->nfev = c->nevents = c->nsamples = c->nroot = c->nevf = c->ngdot = c->nrebuild = 0;
+    c->h = c->h0;
+    c->alpha = 0.0; c->sj = c->sk = 0;
+    c->pend_sample = 0; c->pend_t = c->pend_h = c->pend_end = 0.0; c->pend_incl = 0;
+    c->th_sub_a = 0.0; c->root_exact = c->found_exact = 0;
+    memset(c->nhistr, 0, sizeof(long) * ((size_t)c->nc + 1));
+    memset(c->dwr, 0, sizeof(int) * ((size_t)c->nc + 1));
+    memset(c->dwell_endr, 0, sizeof(double) * ((size_t)c->nc + 1));
+    m_reset(c);
+}
+
+/* p_held: initial held block (length np - M); resampled at once when hold is on. A context
+ * may run again: hf_init starts every run as on a fresh context (reset_run). */
 int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_held) {
+    reset_run(c);
     memcpy(c->z, z0, sizeof(double) * c->nz);
     memcpy(c->p + c->pm, p_held, sizeof(double) * (c->np - c->pm));
     c->t = t0; c->t0 = t0;
@@ -197,7 +216,6 @@ int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_he
     c->k_out = 0; c->t_last_out = -INFINITY;
     c->k_sample = 0;
     c->in_dwell = 0; c->dwell_end = t0; c->nhist = 0;
-    if (c->blocks) { memset(c->nhistr, 0, sizeof(long) * c->nc); memset(c->dwr, 0, sizeof(int) * c->nc); }
     if (c->hold) f_sample(c, c->z);
     else if (c->nr) m_sample(c, c->z, c->p + c->pm); /* range events: the relation at t0 */
     if (c->blocks) { initial_modes(c); if (c->sampled_ctrl) f_control(c, c->z); }
@@ -520,8 +538,8 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
                 c->pend_sample = 0;
                 c->k_sample++;
                 f_sample(c, c->z);
+                if (c->sliding) slide_hold(c); /* both flows' held vectors take the new sample */
             }
-            if (c->pend_sample && c->sliding) slide_hold(c);
             f_events(c, c->z, c->eprev); /* fills G and the tie bands */
             if (c->sliding) { /* leave the surface: into sj, sk, or through another event */
                 int exit_to = q == c->sj ? c->sj : (q == c->sk ? c->sk : -1);

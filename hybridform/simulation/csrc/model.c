@@ -80,6 +80,14 @@ static void m_close(hf_ctx *c) {
     c->model = NULL;
 }
 
+/* Forget what the last run left (the neighbour list and the cached state): a new run
+ * starts as on a fresh context. */
+static void m_reset(hf_ctx *c) {
+    hf_model *m = (hf_model *)c->model;
+    m->built = 0;
+    m->have_last = 0;
+}
+
 /* Read the run-time data k (length nk) into a new model of the context and set the
  * context's sizes. Returns 0, or -1 when k does not fit these kernels or memory ran out. */
 static int m_open(hf_ctx *c, const double *k, int nk) {

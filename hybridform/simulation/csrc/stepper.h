@@ -22,7 +22,7 @@ typedef struct hf_ctx {
     int slide_opt; /* 1: Filippov sliding on surfaces both flows push onto (events.c) */
     long chat_count, max_steps, max_events;
     /* hybrid state */
-    double t, h, t0;
+    double t, h, t0, h0; /* h0: the first step of every run */
     int mode;
     double *z, *p;
     long k_sample, k_out;
@@ -63,6 +63,7 @@ typedef struct hf_ctx {
 /* model.c: the model at a state z, with the context's held vector p */
 static int m_open(hf_ctx *c, const double *k, int nk);
 static void m_close(hf_ctx *c);
+static void m_reset(hf_ctx *c);
 static void m_rhs(hf_ctx *c, const double *z, double *zdot);
 static void m_sample(hf_ctx *c, const double *z, double *held);
 static void m_control(hf_ctx *c, const double *z, double *u);
