@@ -9,7 +9,7 @@ sanitized build of the whole loop.
   (the stepper's ``hf_rk_rhs`` hook), so the steps under test are the stepper's own.
 * A library built for another interface version is refused; the version is in the key.
 * A C driver built with ``-Wall -Wextra -Werror -fsanitize=address,undefined`` runs
-  ``rk.c`` + ``events.c`` + ``hybrid.c`` on small models and must exit cleanly.
+  the whole stepper (``stepper.c``) on small models and must exit cleanly.
 """
 
 from __future__ import annotations
@@ -376,7 +376,7 @@ def _c_list(values) -> str:
 @needs_cc
 @pytest.mark.parametrize(("text", "method"), [(_THREE, "dop853"), (_COLLIDE, "dopri5")])
 def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
-    """rk.c + model.c + events.c + hybrid.c under AddressSanitizer and UBSan, with the
+    """The stepper's one unit (rk.c, model.c, events.c, apply.c, hybrid.c, context.c) under AddressSanitizer and UBSan, with the
     stepper's warnings as errors (the CasADi-generated hf_gen.c it includes is exempt from
     the warnings stepper.c lists: generated code is not ours to fix). The run must exit 0 with no
     sanitizer report, and reproduce the library's switch times and termination to 1e-9 s

@@ -7,8 +7,9 @@ Contract
 the same size for every team), compiles it together with the hand-written stepper in
 ``csrc/`` as one translation unit (``stepper.c`` includes ``hf_gen.c``; ``rk.c``: DOP853 and
 Dormand–Prince 5(4); ``model.c``: the loops over robots, edges and neighbour lists with
-the team as run-time data; ``events.c``: event location and its contract; ``hybrid.c``:
-the hybrid loop) into a shared library and loads it with ``ctypes``. The C interface —
+the team as run-time data; ``events.c``: event location and its contract; ``apply.c``: what an event does;
+``hybrid.c``: the hybrid loop in named phases; ``context.c``: the context and the other
+exported functions) into a shared library and loads it with ``ctypes``. The C interface —
 option slots, status codes, readings — is defined once, in
 :mod:`hybridform.simulation._abi`, and written as ``hf_abi.h`` next to the generated
 code at build time; a loaded library must report that module's ``ABI_VERSION``

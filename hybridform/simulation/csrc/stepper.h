@@ -60,6 +60,15 @@ typedef struct hf_ctx {
     int fail_kind; /* an HF_FAIL_* */
 } hf_ctx;
 
+/* The output buffers of one hf_run call: rows (times ot, states oz, modes om; capacity
+ * cap, *on written) and event rows (ev, HF_N_EVCOL doubles each; capacity evcap, *evn written). */
+typedef struct hf_out {
+    double *ot, *oz;
+    int *om, cap, *on;
+    double *ev;
+    int evcap, *evn;
+} hf_out;
+
 /* model.c: the model at a state z, with the context's held vector p */
 static int m_open(hf_ctx *c, const double *k, int nk);
 static void m_close(hf_ctx *c);

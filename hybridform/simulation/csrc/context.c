@@ -1,0 +1,247 @@
+/* The context of the stepper and the functions the library exports besides hf_run
+ * (see _engine.py): hf_new / hf_free, hf_init (a run's start), the setters of the mode
+ * and held block, readings (hf_get, hf_state) and row-wise evaluation (hf_eval). */
+
+/* Chattering needs at least two switches in the window (also the ring's smallest size). */
+#define HF_CHATTER_MIN_COUNT 2
+
+int hf_abi_version(void) { return HF_ABI_VERSION; }
+
+void hf_free(hf_ctx *c);
+
+/* a context from the option vector o (HF_N_OPT slots, HF_OPT_*) and the run-time data k
+ * (length nk); NULL when out of memory or when k does not describe a team these kernels
+ * can run (the engine checks that before calling) */
+hf_ctx *hf_new(const double *o, const double *k, int nk) {
+    hf_ctx *c = (hf_ctx *)calloc(1, sizeof(hf_ctx));
+    if (!c) return NULL;
+    c->nprm = nk;
+    c->prm = (double *)calloc(nk + 1, sizeof(double));
+    if (!c->prm) { free(c); return NULL; }
+    if (nk) memcpy(c->prm, k, sizeof(double) * nk);
+    if (m_open(c, c->prm, nk) != 0) { m_close(c); free(c->prm); free(c); return NULL; }
+    c->sampled_ctrl = o[HF_OPT_SAMPLED_CONTROL] != 0.0;
+    c->has_goal = o[HF_OPT_HAS_GOAL] != 0.0;
+    c->ne = c->ng + c->nc + (c->has_goal ? 1 : 0) + c->nr;
+    c->qrange = c->ng + c->nc + (c->has_goal ? 1 : 0);
+    c->rtol = o[HF_OPT_RTOL]; c->atol = o[HF_OPT_ATOL]; c->h = c->h0 = o[HF_OPT_H0]; c->hmax = o[HF_OPT_HMAX];
+    c->tfinal = o[HF_OPT_T_FINAL]; c->sample_dt = o[HF_OPT_SAMPLE_DT]; c->out_dt = o[HF_OPT_OUT_DT];
+    c->hyst = o[HF_OPT_HYSTERESIS]; c->dwell = o[HF_OPT_MIN_DWELL]; c->chat_win = o[HF_OPT_CHATTER_WINDOW];
+    c->chat_count = (long)o[HF_OPT_CHATTER_COUNT]; c->max_steps = (long)o[HF_OPT_MAX_STEPS];
+    c->max_events = (long)o[HF_OPT_MAX_EVENTS]; c->nsub = (int)o[HF_OPT_NSUB]; c->hold = o[HF_OPT_HOLD] != 0.0;
+    c->tie_rtol = o[HF_OPT_TIE_RTOL]; c->converge = o[HF_OPT_CONVERGE] != 0.0;
+    c->slide_opt = o[HF_OPT_SLIDING] != 0.0;
+    c->pend_ev = -1;
+    c->extra_rows = c->blocks ? 2 * c->nc + 1 : (c->nr ? 1 : 0);
+    c->extra_events = (c->blocks ? c->nc : 0) + c->nr;
+    if (c->nsub < 1) c->nsub = 1;
+    if (c->chat_count < HF_CHATTER_MIN_COUNT) c->chat_count = HF_CHATTER_MIN_COUNT;
+    c->z = (double *)calloc(c->nz, sizeof(double));
+    c->p = (double *)calloc(c->np, sizeof(double));
+    c->rk.n = c->nz;
+    c->rk.method = o[HF_OPT_METHOD] == HF_METHOD_DOP853 ? HF_METHOD_DOP853 : HF_METHOD_DOPRI5;
+    c->rk.rtol = c->rtol; c->rk.atol = c->atol;
+    c->rk.y = c->z;
+    c->rk.user = c;
+    c->eprev = (double *)calloc(c->ne, sizeof(double));
+    c->ecur = (double *)calloc(c->ne, sizeof(double));
+    c->emid = (double *)calloc(c->ne, sizeof(double));
+    c->G = (double *)calloc(c->ng, sizeof(double));
+    c->yloc = (double *)calloc(c->nz, sizeof(double));
+    c->eloc = (double *)calloc(c->ne, sizeof(double));
+    c->hist = (double *)calloc((size_t)c->chat_count * (c->blocks ? c->nc : 1), sizeof(double));
+    c->nhistr = (long *)calloc((size_t)c->nc + 1, sizeof(long));
+    c->msave = (int *)calloc((size_t)c->nc + 1, sizeof(int));
+    c->dwr = (int *)calloc((size_t)c->nc + 1, sizeof(int));
+    c->dwell_endr = (double *)calloc((size_t)c->nc + 1, sizeof(double));
+    {   /* event-search work; never a 0-byte request */
+        size_t ne = (size_t)c->ne + 1, M = (size_t)c->ng + 1, nz = (size_t)c->nz + 1, np = (size_t)c->np + 1;
+        c->tau = (double *)calloc(M, sizeof(double)); c->taub = (double *)calloc(M, sizeof(double));
+        c->rprev = (double *)calloc(ne, sizeof(double)); c->rcur = (double *)calloc(ne, sizeof(double));
+        c->rmid = (double *)calloc(ne, sizeof(double)); c->rloc = (double *)calloc(ne, sizeof(double));
+        c->gd = (double *)calloc(M, sizeof(double)); c->yb = (double *)calloc(nz, sizeof(double));
+        c->efd = (double *)calloc(ne, sizeof(double)); c->eland = (double *)calloc(ne, sizeof(double));
+        c->yland = (double *)calloc(nz, sizeof(double)); c->psave = (double *)calloc(np, sizeof(double));
+        c->cand = (int *)calloc(M, sizeof(int));
+        c->pj = (double *)calloc(np, sizeof(double)); c->pk = (double *)calloc(np, sizeof(double));
+        c->fj = (double *)calloc(nz, sizeof(double)); c->fk = (double *)calloc(nz, sizeof(double));
+        c->gdk = (double *)calloc(M, sizeof(double));
+    }
+    /* calloc of 0 bytes may return NULL: only a requested array missing is a failure */
+    if (rk_setup(&c->rk) != 0 || (c->nz && (!c->z || !c->yloc))
+        || (c->np && !c->p) || !c->prm || (c->ne && (!c->eprev || !c->ecur || !c->emid || !c->eloc))
+        || (c->M && !c->G) || !c->hist || !c->nhistr || !c->msave || !c->dwr || !c->dwell_endr || !c->tau || !c->taub || !c->rprev || !c->rcur || !c->rmid
+        || !c->rloc || !c->gd || !c->yb || !c->efd || !c->eland || !c->yland || !c->psave || !c->cand
+        || !c->pj || !c->pk || !c->fj || !c->fk || !c->gdk) {
+        hf_free(c);
+        return NULL;
+    }
+    return c;
+}
+
+void hf_free(hf_ctx *c) {
+    if (!c) return;
+    m_close(c);
+    free(c->z); free(c->p); free(c->prm);
+    rk_release(&c->rk);
+    free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->nhistr); free(c->msave); free(c->dwr); free(c->dwell_endr); free(c->yloc); free(c->eloc);
+    free(c->tau); free(c->taub); free(c->rprev); free(c->rcur); free(c->rmid); free(c->rloc); free(c->gd);
+    free(c->yb); free(c->efd); free(c->eland); free(c->yland); free(c->psave); free(c->cand);
+    free(c->pj); free(c->pk); free(c->fj); free(c->fk); free(c->gdk);
+    free(c);
+}
+
+/* Robot scope: every robot's initial mode, the first formation (declaration order) within
+ * the tie band of its least local cost G_j(V_j^i) (as the team's initial mode). */
+static void initial_modes(hf_ctx *c) {
+    int i, j, M = c->M;
+    m_costs(c, c->z, c->G);
+    for (i = 0; i < c->nc; i++) {
+        const double *g = c->G + (size_t)i * M;
+        double gmin = INFINITY;
+        for (j = 0; j < M; j++) if (g[j] < gmin) gmin = g[j];
+        for (j = 0; j < M; j++) if (g[j] <= gmin + c->tie_rtol * fmax(fabs(g[j]), fabs(gmin))) break;
+        c->p[i] = (double)(j < M ? j : 0);
+    }
+    c->mode = (int)c->p[0];
+}
+
+/* Everything a run changes, back to a fresh context's: status, failure, counters, the
+ * step size, the dwell and chattering history, the pending work of the last step, the
+ * model's neighbour list. */
+static void reset_run(hf_ctx *c) {
+    c->status = HF_STATUS_RUNNING;
+    c->fail_kind = HF_FAIL_NONE; c->fail_t = 0.0; c->fail_h = 0.0; c->nbr_fail = 0;
+    c->nsteps = c->nrej = c->nfev = c->nevents = c->nsamples = c->nroot = c->nevf = c->ngdot = c->nrebuild = 0;
+    c->h = c->h0;
+    c->alpha = 0.0; c->sj = c->sk = 0;
+    c->pend_sample = 0; c->pend_t = c->pend_h = c->pend_end = 0.0; c->pend_incl = 0;
+    c->th_sub_a = 0.0; c->root_exact = c->found_exact = 0;
+    memset(c->nhistr, 0, sizeof(long) * ((size_t)c->nc + 1));
+    memset(c->dwr, 0, sizeof(int) * ((size_t)c->nc + 1));
+    memset(c->dwell_endr, 0, sizeof(double) * ((size_t)c->nc + 1));
+    m_reset(c);
+}
+
+/* p_held: initial held block (length np - M); resampled at once when hold is on. A context
+ * may run again: hf_init starts every run as on a fresh context (reset_run). */
+int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_held) {
+    reset_run(c);
+    memcpy(c->z, z0, sizeof(double) * c->nz);
+    memcpy(c->p + c->pm, p_held, sizeof(double) * (c->np - c->pm));
+    c->t = t0; c->t0 = t0;
+    set_mode(c, mode);
+    c->k_out = 0; c->t_last_out = -INFINITY;
+    c->k_sample = 0;
+    c->in_dwell = 0; c->dwell_end = t0; c->nhist = 0;
+    if (c->hold) f_sample(c, c->z);
+    else if (c->nr) m_sample(c, c->z, c->p + c->pm); /* range events: the relation at t0 */
+    if (c->blocks) { initial_modes(c); if (c->sampled_ctrl) f_control(c, c->z); }
+    c->rk.fsal_ok = 0; c->rate_ok = 0;
+    c->pend = 0; c->pend_ev = -1; c->pend_post = 0; c->sliding = 0;
+    f_events(c, c->z, c->eprev);
+    /* already at the goal (no crossing will ever happen): stop at once */
+    if (c->has_goal && c->eprev[c->ng + c->nc] < 0) c->status = HF_STATUS_GOAL;
+    return 0;
+}
+
+/* set the mode and the held block (length np - M) without sampling (for hf_eval) */
+void hf_set_held(hf_ctx *c, int mode, const double *p_held) {
+    set_mode(c, mode);
+    memcpy(c->p + c->pm, p_held, sizeof(double) * (c->np - c->pm));
+}
+
+/* robot scope: set the robots' modes (N values) without sampling (for hf_eval) */
+void hf_set_modes(hf_ctx *c, const int *modes) {
+    int i;
+    if (!c->blocks) { set_mode(c, modes[0]); return; }
+    for (i = 0; i < c->nc; i++) c->p[i] = (double)modes[i];
+    c->mode = modes[0];
+}
+
+/* robot scope: where output rows also write their costs (ng per row, row-aligned with the
+ * row buffer of the next hf_run; NULL: not written) */
+void hf_set_rowbuf(hf_ctx *c, double *buf) { c->rowbuf = buf; }
+
+/* a reading of the context: an HF_GET_* */
+double hf_get(hf_ctx *c, int what) {
+    switch (what) {
+    case HF_GET_T: return c->t;
+    case HF_GET_STEPS: return (double)c->nsteps;
+    case HF_GET_REJECTED_STEPS: return (double)c->nrej;
+    case HF_GET_RHS_EVALUATIONS: return (double)c->nfev;
+    case HF_GET_SWITCHES: return (double)c->nevents;
+    case HF_GET_SAMPLES: return (double)c->nsamples;
+    case HF_GET_ROOT_ITERATIONS: return (double)c->nroot;
+    case HF_GET_FAIL_KIND: return (double)c->fail_kind;
+    case HF_GET_FAIL_T: return c->fail_t;
+    case HF_GET_FAIL_H: return c->fail_h;
+    case HF_GET_MODE: return (double)c->mode;
+    case HF_GET_H: return c->h;
+    case HF_GET_EVENT_EVALUATIONS: return (double)c->nevf;
+    case HF_GET_RATE_EVALUATIONS: return (double)c->ngdot;
+    case HF_GET_NEIGHBOUR_REBUILDS: return (double)c->nrebuild;
+    case HF_GET_NZ: return (double)c->nz;
+    case HF_GET_NP: return (double)c->np;
+    case HF_GET_NM: return (double)c->M;
+    case HF_GET_NC: return (double)c->nc;
+    case HF_GET_NS: return (double)c->ns;
+    case HF_GET_NG: return (double)c->ng;
+    case HF_GET_PM: return (double)c->pm;
+    default: return NAN;
+    }
+}
+
+void hf_state(hf_ctx *c, double *z, double *p) {
+    memcpy(z, c->z, sizeof(double) * c->nz);
+    memcpy(p, c->p, sizeof(double) * c->np);
+}
+
+/* Mean wall time [s] of one call of a generated function at the current state, for the
+ * benchmark's "where the time goes": which is an HF_TIME_*. */
+double hf_time_fn(hf_ctx *c, int which, long reps) {
+    struct timespec a, b;
+    long r;
+    double *buf = (double *)calloc(c->np + c->nz + c->ne, sizeof(double));
+    double *saved = (double *)calloc(c->np, sizeof(double));
+    memcpy(saved, c->p, sizeof(double) * c->np);
+    clock_gettime(CLOCK_MONOTONIC, &a);
+    for (r = 0; r < reps; r++) {
+        if (which == HF_TIME_RHS) f_rhs(c, c->z, buf);
+        else if (which == HF_TIME_SAMPLE) f_sample(c, c->z);
+        else f_events(c, c->z, buf);
+    }
+    clock_gettime(CLOCK_MONOTONIC, &b);
+    memcpy(c->p, saved, sizeof(double) * c->np);
+    free(buf); free(saved);
+    return ((double)(b.tv_sec - a.tv_sec) + 1e-9 * (double)(b.tv_nsec - a.tv_nsec)) / (double)reps;
+}
+
+/* Evaluate a generated function on `rows` states Z (row-major, nz each) into out:
+ * which is an HF_EVAL_*: costs (M per row), clearances (nc), held sample (np - M),
+ * flow (nz, with the context's current p), goal (1). Returns the row width, or -1. */
+int hf_eval(hf_ctx *c, int which, const double *Z, int rows, double *out) {
+    int r, width;
+    switch (which) {
+    case HF_EVAL_COSTS: width = c->ng; break;
+    case HF_EVAL_CLEAR: width = c->nc; break;
+    case HF_EVAL_SAMPLE: width = c->ns; break;
+    case HF_EVAL_RHS: width = c->nz; break;
+    case HF_EVAL_GOAL: width = 1; break;
+    case HF_EVAL_CONTROL: width = 2 * (c->nc); break;
+    case HF_EVAL_GDOT: width = c->ng; break;
+    default: return -1;
+    }
+    for (r = 0; r < rows; r++) {
+        const double *z = Z + (size_t)r * c->nz;
+        double *o = out + (size_t)r * width;
+        if (which == HF_EVAL_COSTS) m_costs(c, z, o);
+        else if (which == HF_EVAL_CLEAR) m_clear(c, z, o);
+        else if (which == HF_EVAL_SAMPLE) { m_sample(c, z, o); }
+        else if (which == HF_EVAL_RHS) m_rhs(c, z, o);
+        else if (which == HF_EVAL_CONTROL) m_control(c, z, o);
+        else if (which == HF_EVAL_GDOT) m_gdot(c, z, o);
+        else m_goal(c, z, o);
+    }
+    return width;
+}
