@@ -4,7 +4,7 @@
 approach-target vector of the team's centroid). The compiled engine computes the centroid
 once per state (one O(N) pass) and evaluates the approach-target kernel once; ``"slots"``
 evaluates it once per robot at ``x_i − o_i``. This script measures, in C
-(``hf_time_fn``), the time of one right-hand-side evaluation and of one event-vector
+(analysis/bench_simulate.py's timing library), the time of one right-hand-side evaluation and of one event-vector
 evaluation for the rally strip of ``analysis/scale_models.py`` (single integrators, limited
 sensing, 2N − 3 edges) at several team sizes, for the three targets, and prints the ratio
 of each target's time to ``"each"`` measured in the same process — the baseline. If the
@@ -28,32 +28,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _per_call(model, which, reps: int) -> float:
-    """Seconds per call of ``which`` (a TimedFunction) at the model's initial state."""
-    import ctypes
+    """Seconds per call of ``which`` (``"rhs"`` or ``"events"``) at the model's initial state
+    (analysis/bench_simulate.py's timing library)."""
+    import bench_simulate
 
-    import numpy as np
-
-    from hybridform.simulation import _dynamics as dynamics
-    from hybridform.simulation import _engine as engine
-    from hybridform.simulation._abi import Method, Option
-
-    eng = engine.compile_model(model)
-    O = Option  # noqa: E741
-    opts = {O.RTOL: 1e-12, O.ATOL: 1e-12, O.H0: 0.01, O.HMAX: 0.05, O.T_FINAL: 1.0, O.SAMPLE_DT: 0.05,
-            O.OUT_DT: 0.05, O.HYSTERESIS: 0.0, O.MIN_DWELL: 0.0, O.CHATTER_WINDOW: 0.1, O.CHATTER_COUNT: 6,
-            O.MAX_STEPS: 10, O.MAX_EVENTS: 10, O.NSUB: 4, O.HOLD: 1.0, O.HAS_GOAL: 1.0,
-            O.SAMPLED_CONTROL: float(eng.structure.sampled_control), O.METHOD: float(Method.DOP853),
-            O.TIE_RTOL: 1e-12, O.CONVERGE: 1.0, O.SLIDING: 0.0}
-    ctx = eng.new(opts, dynamics.parameters(model).values)
-    lay = dynamics.param_layout(model)
-    try:
-        z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
-        held = np.zeros(lay.np - lay.m)
-        P = ctypes.POINTER(ctypes.c_double)
-        eng.lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), 0, held.ctypes.data_as(P))
-        return float(eng.lib.hf_time_fn(ctx, which, reps))
-    finally:
-        eng.free(ctx)
+    return bench_simulate.per_call(model, which, reps)
 
 
 def main(argv=None) -> int:
@@ -67,7 +46,6 @@ def main(argv=None) -> int:
     import scale_models
 
     import hybridform as hf
-    from hybridform.simulation._abi import TimedFunction
 
     rows = []
     print(f"{'N':>6} {'function':>8} {'each [us]':>10} {'centroid/each':>14} {'slots/each':>11}")
@@ -75,7 +53,7 @@ def main(argv=None) -> int:
         text = scale_models.strip_text(n)
         models = {t: hf.loads(text.replace("[goal]\n", f'[goal]\ntarget = "{t}"\n')) for t in ("each", "centroid", "slots")}
         reps = max(20, 200_000 // n)
-        for fname, which in (("rhs", TimedFunction.RHS), ("events", TimedFunction.EVENTS)):
+        for fname, which in (("rhs", "rhs"), ("events", "events")):
             # alternate the targets within each repeat, so drifting machine load hits all alike
             times = {t: [] for t in models}
             for _ in range(args.repeats):

@@ -42,37 +42,96 @@ def _event_error(times, ref):
     return max((abs(a - b) for a, b in zip(times, ref, strict=True)), default=0.0)
 
 
-def _breakdown(model, traj):
-    """Per-call cost of the model functions (loops over the kernels), measured in C, times
-    the call counts."""
+# The per-call timing is benchmark code, not part of the library: a timing function is
+# compiled here with the stepper's translation unit (the library's own code and flags),
+# into a library of its own.
+_TIMING_C = r"""
+#include <time.h>
+#include "stepper.c"
+
+/* mean wall time [s] of one call of a model function at the context's state: which 0 the
+ * flow, 1 a sample of the held block, 2 the event vector */
+double bench_time_fn(hf_ctx *c, int which, long reps) {
+    struct timespec a, b;
+    long r;
+    double *buf = (double *)calloc(c->np + c->nz + c->ne, sizeof(double));
+    double *saved = (double *)calloc(c->np, sizeof(double));
+    memcpy(saved, c->p, sizeof(double) * c->np);
+    clock_gettime(CLOCK_MONOTONIC, &a);
+    for (r = 0; r < reps; r++) {
+        if (which == 0) f_rhs(c, c->z, buf);
+        else if (which == 1) f_sample(c, c->z);
+        else f_events(c, c->z, buf);
+    }
+    clock_gettime(CLOCK_MONOTONIC, &b);
+    memcpy(c->p, saved, sizeof(double) * c->np);
+    free(buf); free(saved);
+    return ((double)(b.tv_sec - a.tv_sec) + 1e-9 * (double)(b.tv_nsec - a.tv_nsec)) / (double)reps;
+}
+"""
+_TIMED = {"rhs": 0, "sample": 1, "events": 2}
+_TIMING_LIBS: dict = {}
+
+
+def _timing_library(model):
+    """The stepper of ``model``'s structure with ``bench_time_fn``, compiled with the
+    library's toolchain into a temporary directory (once per structure)."""
+    import ctypes
+    import subprocess
+    import tempfile
+
+    from hybridform.simulation import _dynamics as dynamics
+    from hybridform.simulation import _engine as engine
+
+    st = dynamics.structure(model)
+    if st in _TIMING_LIBS:
+        return _TIMING_LIBS[st]
+    tc = engine.toolchain()
+    d = Path(tempfile.mkdtemp(prefix="hf-bench-"))
+    engine._generate(dynamics.build(st), d)
+    engine._write_stepper(d)
+    (d / "timing.c").write_text(_TIMING_C)
+    cmd = [tc.compiler, *tc.cflags, tc.opt_stepper, "-shared", "-I", str(d), str(d / "timing.c"), "-o",
+           str(d / "timing.so"), "-lm"]
+    subprocess.run(cmd, check=True, capture_output=True)
+    lib = ctypes.CDLL(str(d / "timing.so"))
+    engine._declare(lib)
+    lib.bench_time_fn.restype = ctypes.c_double
+    lib.bench_time_fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_long]
+    _TIMING_LIBS[st] = lib
+    return lib
+
+
+def per_call(model, which: str, reps: int) -> float:
+    """Seconds per call of the model function ``which`` (``"rhs"``, ``"sample"``,
+    ``"events"``), measured in C at the model's initial state with the held block zero."""
     import ctypes
 
     import numpy as np
 
     from hybridform.simulation import _dynamics as dynamics
     from hybridform.simulation import _engine as engine
-    from hybridform.simulation._abi import Method, Option, TimedFunction
 
-    eng = engine.compile_model(model)
-    sim = model.simulation
-    O = Option  # noqa: E741
-    opts = {O.RTOL: sim.rtol, O.ATOL: sim.atol, O.H0: 0.01, O.HMAX: 0.05, O.T_FINAL: 1.0, O.SAMPLE_DT: 0.05,
-            O.OUT_DT: 0.05, O.HYSTERESIS: 0.0, O.MIN_DWELL: 0.0, O.CHATTER_WINDOW: 0.1, O.CHATTER_COUNT: 6,
-            O.MAX_STEPS: 10, O.MAX_EVENTS: 10, O.NSUB: 4, O.HOLD: 1.0, O.HAS_GOAL: float(model.goal is not None),
-            O.SAMPLED_CONTROL: float(eng.structure.sampled_control), O.METHOD: float(Method.DOP853),
-            O.TIE_RTOL: 1e-12, O.CONVERGE: 1.0, O.SLIDING: 0.0}
-    ctx = eng.new(opts, dynamics.parameters(model).values)
+    lib = _timing_library(model)
+    opts = engine.run_options(model, t_final=1.0, hold=True, sample_dt=0.05, max_steps=10, max_events=10)
+    arr = engine.option_vector(opts)
+    par = np.ascontiguousarray(dynamics.parameters(model).values)
+    P = ctypes.POINTER(ctypes.c_double)
+    ctx = lib.hf_new(arr.ctypes.data_as(P), par.ctypes.data_as(P), par.size)
     lay = dynamics.param_layout(model)
     try:
         z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
         held = np.zeros(lay.np - lay.m)
-        P = ctypes.POINTER(ctypes.c_double)
-        eng.lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), 0, held.ctypes.data_as(P))
-        per = {name: eng.lib.hf_time_fn(ctx, w, reps) for name, w, reps in
-               (("rhs", TimedFunction.RHS, 20000), ("sample", TimedFunction.SAMPLE, 2000),
-                ("events", TimedFunction.EVENTS, 20000))}
+        lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), 0, held.ctypes.data_as(P))
+        return float(lib.bench_time_fn(ctx, _TIMED[which], reps))
     finally:
-        eng.free(ctx)
+        lib.hf_free(ctx)
+
+
+def _breakdown(model, traj):
+    """Per-call cost of the model functions (loops over the kernels), measured in C, times
+    the call counts."""
+    per = {name: per_call(model, name, reps) for name, reps in (("rhs", 20000), ("sample", 2000), ("events", 20000))}
     st = traj.stats
     parts = {
         "rhs": per["rhs"] * st["rhs_evaluations"],

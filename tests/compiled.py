@@ -16,7 +16,6 @@ import numpy as np
 from hybridform.model import Model
 from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation import _engine as engine
-from hybridform.simulation._abi import Option
 
 __all__ = ["Compiled"]
 
@@ -28,10 +27,7 @@ class Compiled:
         self.model = model
         self.layout = dynamics.param_layout(model)
         self.engine = engine.compile_model(model)
-        opts = {o: 0.0 for o in Option}
-        opts.update({Option.RTOL: 1e-12, Option.ATOL: 1e-12, Option.NSUB: 4, Option.CHATTER_COUNT: 6,
-                     Option.HAS_GOAL: float(model.goal is not None)})
-        self.ctx = self.engine.new(opts, dynamics.parameters(model).values)
+        self.ctx = self.engine.new(engine.run_options(model), dynamics.parameters(model).values)
 
     def __enter__(self):
         return self

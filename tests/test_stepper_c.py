@@ -308,18 +308,7 @@ def test_library_of_another_interface_version_is_refused(tmp_path, monkeypatch):
 _DRIVER = r"""
 #include <stdio.h>
 #include <stdlib.h>
-#include "hf_abi.h"
-
-typedef struct hf_ctx hf_ctx;
-hf_ctx *hf_new(const double *o, const double *k, int nk);
-void hf_free(hf_ctx *c);
-int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_held);
-int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, int *on, double *ev, int evcap,
-           int *evn);
-double hf_get(hf_ctx *c, int what);
-int hf_eval(hf_ctx *c, int which, const double *Z, int rows, double *out);
-void hf_state(hf_ctx *c, double *z, double *p);
-int hf_abi_version(void);
+#include "hf_abi.h" /* the exported functions' prototypes: the rows the engine declares to ctypes */
 
 /* small buffers on purpose: the loop must return HF_STATUS_BUFFER and resume */
 #define CAP 24
@@ -386,17 +375,10 @@ def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
     engine._generate(dynamics.build(st), tmp_path)
     engine._write_stepper(tmp_path)
     ref = hf.simulate(model, method=method)
-    sim, sw = model.simulation, model.switching
-    # what simulate() passes for a model with nothing held (no sonar, no sensing range; the
-    # step is not capped: HMAX is infinite there, 1e300 here because C has no literal inf)
-    opts = {Option.RTOL: sim.rtol, Option.ATOL: sim.atol, Option.H0: 0.01, Option.HMAX: 1e300,
-            Option.T_FINAL: sim.t_final, Option.SAMPLE_DT: 0.05, Option.OUT_DT: 0.05,
-            Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell, Option.CHATTER_WINDOW: model.switching.chatter_window,
-            Option.CHATTER_COUNT: model.switching.chatter_count, Option.MAX_STEPS: sim.max_steps,
-            Option.MAX_EVENTS: sim.max_events, Option.NSUB: 4, Option.HOLD: 0.0,
-            Option.HAS_GOAL: float(model.goal is not None), Option.SAMPLED_CONTROL: 0.0,
-            Option.METHOD: float(Method[method.upper()]), Option.TIE_RTOL: 1e-12, Option.CONVERGE: 1.0,
-            Option.SLIDING: 0.0}
+    # what simulate() passes (the step is not capped: HMAX is infinite there, 1e300 here
+    # because C has no literal inf)
+    opts = engine.run_options(model, method=Method[method.upper()])
+    opts[Option.HMAX] = 1e300
     z0 = np.array(model.team.initial, dtype=float)[:, :st.d].ravel()
     src = (_DRIVER.replace("PARAMS", _c_list(dynamics.parameters(model).values) or "0.0")
            .replace("Z0", _c_list(z0))
@@ -497,16 +479,11 @@ OPTIONS
 """
 
 
-def _driver_opts(model, *, hold: bool, sliding: bool) -> dict:
-    sim, sw = model.simulation, model.switching
-    return {Option.RTOL: sim.rtol, Option.ATOL: sim.atol, Option.H0: 0.01, Option.HMAX: 0.05 if hold else 1e300,
-            Option.T_FINAL: sim.t_final, Option.SAMPLE_DT: 0.05, Option.OUT_DT: 0.05,
-            Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell,
-            Option.CHATTER_WINDOW: sw.chatter_window, Option.CHATTER_COUNT: sw.chatter_count,
-            Option.MAX_STEPS: sim.max_steps, Option.MAX_EVENTS: sim.max_events, Option.NSUB: 4,
-            Option.HOLD: float(hold), Option.HAS_GOAL: float(model.goal is not None), Option.SAMPLED_CONTROL: 0.0,
-            Option.METHOD: float(Method.DOP853), Option.TIE_RTOL: 1e-12, Option.CONVERGE: 1.0,
-            Option.SLIDING: float(sliding)}
+def _driver_opts(model) -> dict:
+    """What simulate() passes for ``model`` (C has no literal inf: an uncapped step is 1e300)."""
+    opts = engine.run_options(model)
+    opts[Option.HMAX] = min(opts[Option.HMAX], 1e300)
+    return opts
 
 
 @needs_cc
@@ -522,7 +499,7 @@ def test_sliding_exit_on_a_sampling_instant_keeps_the_sample(tmp_path):
     engine._generate(dynamics.build(st), tmp_path)
     engine._write_stepper(tmp_path)
     z0 = np.array(model.team.initial, dtype=float)[:, :st.d].ravel()
-    opts = _driver_opts(model, hold=True, sliding=True)
+    opts = _driver_opts(model)
     src = (_LANDING_DRIVER.replace("PARAMS", _c_list(dynamics.parameters(model).values))
            .replace("Z0", _c_list(z0))
            .replace("OPTIONS", "\n".join(f"    o[{_abi.c_name(k)}] = {float(v)!r};" for k, v in opts.items())))
@@ -559,7 +536,7 @@ def test_a_context_runs_again_as_a_fresh_one(path):
     the fresh context's run). Premise: the first run ended (goal reached) and switched."""
     model = hf.load(Path(__file__).parents[1] / path)
     eng = engine.compile_model(model)
-    opts = _driver_opts(model, hold=True, sliding=False)
+    opts = _driver_opts(model)
     params = dynamics.parameters(model).values
     fresh = eng.new(opts, params)
     try:
@@ -577,3 +554,59 @@ def test_a_context_runs_again_as_a_fresh_one(path):
         for a, b in zip(got[1:5], ref[1:5], strict=True):
             np.testing.assert_array_equal(a, b)
         assert got[5] == ref[5]
+
+
+# --- one source for the interface, and a loop one can read ----------------------------------
+
+@needs_cc
+def test_a_prototype_that_differs_from_the_interface_table_does_not_compile(tmp_path, monkeypatch):
+    """hf_abi.h declares every exported function from _abi.FUNCTIONS (the rows the engine
+    declares to ctypes), so a C definition and the table cannot disagree: the stepper
+    compiles with the table as it is, and with one row changed (hf_get returning int, as a
+    stale ctypes declaration would have it) gcc refuses the definition."""
+    model = hf.loads(_THREE)
+    engine._generate(dynamics.build(dynamics.structure(model)), tmp_path)
+    engine._write_stepper(tmp_path)
+    cmd = [CC, "-fsyntax-only", "-I", ".", "stepper.c"]
+    ok = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    rows = tuple(("hf_get", "int", p) if n == "hf_get" else (n, r, p) for n, r, p in _abi.FUNCTIONS)
+    monkeypatch.setattr(_abi, "FUNCTIONS", rows)
+    (tmp_path / "hf_abi.h").write_text(_abi.header())
+    bad = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+    assert bad.returncode != 0 and "conflicting types for" in bad.stderr and "hf_get" in bad.stderr, bad.stderr
+
+
+def test_every_exported_function_is_declared_from_the_table():
+    """The library's exports are the table's rows and nothing else: every non-static
+    function defined in csrc/ has a row (and a row names a function csrc/ defines)."""
+    src = "\n".join(p.read_text() for p in sorted(CSRC.glob("*.c")))
+    defined = set(re.findall(r"^(?!static)[A-Za-z_][\w \*]*?\b(hf_\w+)\(", src, re.M))
+    assert defined == {name for name, _, _ in _abi.FUNCTIONS}
+
+
+def test_k_layout_is_the_one_table():
+    """The arrays of k lie where the interface's table puts them (k_layout, the C's
+    hf_k_layout), one after the other, and parameters() fills each with its length."""
+    model = hf.load(Path(__file__).parents[1] / "models" / "fig5_line_triangle.toml")
+    par = dynamics.parameters(model)
+    lay = _abi.k_layout(par.values[:_abi.KSlot.HEADER])
+    assert [name for name, _, _ in _abi.K_ARRAYS] == list(lay)
+    stops = [int(_abi.KSlot.HEADER)] + [s.stop for s in lay.values()]
+    assert [s.start for s in lay.values()] == stops[:-1] and stops[-1] == len(par)
+    E = sum(len(f.pairs) for f in model.formations)
+    assert lay["ei"].stop - lay["ei"].start == E and lay["obst"].stop - lay["obst"].start == 3 * len(model.obstacles)
+
+
+def test_no_function_of_the_stepper_is_above_complexity_20():
+    """The stepper stays readable: lizard's cyclomatic complexity of every C function in
+    csrc/ is at most 20 (hf_run was 92, m_open 58, hf_new 51 before the loop was cut into
+    named phases)."""
+    import lizard  # the test extra (pyproject.toml)
+
+    worst = []
+    for path in sorted(CSRC.glob("*.c")):
+        info = lizard.analyze_file(str(path))
+        worst += [(f.cyclomatic_complexity, f"{path.name}:{f.name}") for f in info.function_list]
+    assert len(worst) > 50  # premise: lizard parsed the functions
+    assert max(worst)[0] <= 20, sorted(worst)[-5:]

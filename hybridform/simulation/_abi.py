@@ -6,10 +6,16 @@ Every number that crosses the ``ctypes`` boundary by *position* or by *value* is
 here: the slots of the option vector handed to ``hf_new`` (:class:`Option`), the codes
 ``hf_run`` returns (:class:`Status`), what ``hf_get`` reads (:class:`Counter`), why a
 run failed (:class:`FailKind`), the Runge–Kutta pair (:class:`Method`), the functions
-``hf_eval`` and ``hf_time_fn`` evaluate (:class:`EvalTarget`, :class:`TimedFunction`)
-the columns of an event row (:class:`EventColumn`) and what a row records (:class:`EventKind`). The C side never spells these
-numbers: :func:`header` writes them as ``hf_abi.h``, which the engine puts next to the
-generated code at build time and the stepper includes. The C name of a member is
+``hf_eval`` evaluates (:class:`EvalTarget`), the columns of an event row
+(:class:`EventColumn`), what a row records (:class:`EventKind`), the codes of the run-time
+data ``k`` (:class:`SonarCode`, :class:`GoalTargetCode`, :class:`ScopeCode`), the layout of
+the arrays of ``k`` after its header (:data:`K_ARRAYS`) and the signatures of the exported
+functions (:data:`FUNCTIONS`). The C side never spells these numbers: :func:`header` writes
+them as ``hf_abi.h``, which the engine puts next to the generated code at build time and
+the stepper includes. The header declares every exported function from :data:`FUNCTIONS`,
+so a definition in ``csrc/`` that differs from its row does not compile; the engine
+declares the ``ctypes`` signatures from the same rows (:func:`ctypes_signature`), and
+:func:`k_layout` gives Python the offsets the C reads (``hf_k_layout``). The C name of a member is
 ``HF_<PREFIX>_<NAME>`` (``Option.RTOL`` is ``HF_OPT_RTOL``, ``Status.GOAL`` is
 ``HF_STATUS_GOAL``); an enumeration numbered 0..n-1 also gets its count ``HF_N_<PREFIX>``
 (``HF_N_OPT`` is the length of the option vector).
@@ -25,17 +31,19 @@ from __future__ import annotations
 
 import enum
 
-__all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "Option", "Status", "Counter", "FailKind", "Method", "EvalTarget",
-           "TimedFunction", "EventColumn", "EventKind", "ENUMS", "header"]
+__all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "K_ARRAYS", "k_layout", "Option", "Status", "Counter", "FailKind",
+           "Method", "EvalTarget", "EventColumn", "EventKind", "SonarCode", "GoalTargetCode", "ScopeCode", "FUNCTIONS",
+           "ctypes_signature", "ENUMS", "header"]
 
-ABI_VERSION = 6
+ABI_VERSION = 7
 """Version of the C interface (1 was the positional interface before it was generated; 2 had
 one unrolled function per team; 3 added the tie tolerance, the rest termination, the
 guard-rate counter and Filippov sliding; 4 loops over kernels with the team as run-time
 data k; 5 added the goal target (``KSlot.GOAL_TARGET``, the slot offsets in k, the
 approach-target kernel ``hf_kgoalb`` and its input to ``hf_krobot``); 6 adds robot scope (a
 mode per robot, N·M guards), range events, the robot and pair columns of event rows and the
-per-row cost buffer hf_set_rowbuf)."""
+per-row cost buffer hf_set_rowbuf; 7 generates the layout of k's arrays, the codes of k and the
+prototypes of the exported functions, and drops the benchmark-only hf_time_fn)."""
 
 
 class Option(enum.IntEnum):
@@ -102,6 +110,106 @@ class KSlot(enum.IntEnum):
 
 TEAM_PARAMS = tuple(s for s in KSlot if KSlot.RADIUS <= s <= KSlot.SKIN)
 """The kernels' team-parameter vector: ``k[RADIUS:SKIN + 1]``."""
+
+
+class SonarCode(enum.IntEnum):
+    """``k[KSlot.SONAR]``: how the sonar ring is evaluated."""
+
+    NONE = 0
+    SAMPLED = 1  # at the sampling instants, held between them
+    FLOW = 2  # inside the flow (continuous ray casting)
+
+
+class GoalTargetCode(enum.IntEnum):
+    """``k[KSlot.GOAL_TARGET]``: the reference point of the approach-target vector."""
+
+    NONE = 0  # no goal
+    EACH = 1  # each robot's own point
+    CENTROID = 2  # the team's centroid
+    SLOTS = 3  # each robot's point minus its slot offset in the formations (k's ``slot`` array)
+
+
+class ScopeCode(enum.IntEnum):
+    """``k[KSlot.SCOPE]``: who switches, and on what costs."""
+
+    TEAM = 0  # one team mode
+    ROBOT_INCIDENT = 1  # a mode per robot, incident local costs
+    ROBOT_SENSED = 2  # a mode per robot, sensed local costs
+
+
+K_ARRAYS: tuple[tuple[str, str, str], ...] = (
+    ("fstart", "M + 1", "edge offsets: formation j's edges are fstart[j] .. fstart[j + 1] - 1"),
+    ("cw", "2 * M", "cost scale and offset of each formation"),
+    ("ei", "E", "first robot of each edge (0-based)"),
+    ("ek", "E", "second robot of each edge"),
+    ("dw", "2 * E", "distance and weight of each edge"),
+    ("gik", "E", "gain of robot i towards k, per edge"),
+    ("gki", "E", "gain of robot k towards i, per edge"),
+    ("obst", "3 * NOBST", "centre x, y and radius of each obstacle"),
+    ("beam", "2 * NBEAM", "cos, sin of each beam angle of the sonar ring"),
+    ("slot", "SLOTS", "goal target SLOTS: robot i's slot offset in formation j at 2 (j N + i)"),
+)
+"""The arrays of ``k`` after its header, in order: ``(name, length, meaning)``. A length is an
+expression (C and Python alike) of the header's sizes ``N``, ``M``, ``E``, ``NOBST``,
+``NBEAM`` and ``SLOTS`` (``2 M N`` when the goal target is :attr:`GoalTargetCode.SLOTS`,
+else 0). :func:`header` writes ``hf_k_layout`` (the offsets, for model.c) from these rows;
+:func:`k_layout` computes the same offsets in Python."""
+
+
+def _k_sizes(head) -> dict[str, int]:
+    n, m = int(head[KSlot.N]), int(head[KSlot.M])
+    return {"N": n, "M": m, "E": int(head[KSlot.E]), "NOBST": int(head[KSlot.NOBST]), "NBEAM": int(head[KSlot.NBEAM]),
+            "SLOTS": 2 * m * n if int(head[KSlot.GOAL_TARGET]) == GoalTargetCode.SLOTS else 0}
+
+
+def k_layout(head) -> dict[str, slice]:
+    """Where each array of :data:`K_ARRAYS` lies in ``k``, from the header ``head`` (the first
+    ``KSlot.HEADER`` values of ``k``), as ``hf_k_layout`` computes it in C."""
+    sizes, pos, out = _k_sizes(head), int(KSlot.HEADER), {}
+    for name, length, _ in K_ARRAYS:
+        n = int(eval(length, {"__builtins__": {}}, sizes))  # noqa: S307 - the expressions above, nothing else
+        out[name] = slice(pos, pos + n)
+        pos += n
+    return out
+
+
+FUNCTIONS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("hf_abi_version", "int", ()),
+    ("hf_new", "hf_ctx *", ("const double *o", "const double *k", "int nk")),
+    ("hf_free", "void", ("hf_ctx *c",)),
+    ("hf_init", "int", ("hf_ctx *c", "double t0", "const double *z0", "int mode", "const double *p_held")),
+    ("hf_run", "int", ("hf_ctx *c", "double t_stop", "double *ot", "double *oz", "int *om", "int cap", "int *on",
+                       "double *ev", "int evcap", "int *evn")),
+    ("hf_get", "double", ("hf_ctx *c", "int what")),
+    ("hf_state", "void", ("hf_ctx *c", "double *z", "double *p")),
+    ("hf_eval", "int", ("hf_ctx *c", "int which", "const double *Z", "int rows", "double *out")),
+    ("hf_set_held", "void", ("hf_ctx *c", "int mode", "const double *p_held")),
+    ("hf_set_modes", "void", ("hf_ctx *c", "const int *modes")),
+    ("hf_set_rowbuf", "void", ("hf_ctx *c", "double *buf")),
+)
+"""The functions the library exports: ``(name, C return type, C parameters)``. :func:`header`
+declares them in ``hf_abi.h`` (a definition that differs does not compile), the engine
+declares their ``ctypes`` signatures from the same rows (:func:`ctypes_signature`)."""
+
+
+def _ctype(decl: str):
+    """The ctypes type of a C declaration ``"<type> <name>"`` (``const`` ignored)."""
+    import ctypes
+    import re
+
+    m = re.fullmatch(r"\s*(?:const\s+)?(.*?)\s*\b\w+\s*", decl)
+    key = m.group(1).replace(" ", "") if m else decl
+    table = {"int": ctypes.c_int, "double": ctypes.c_double, "long": ctypes.c_long, "void": None,
+             "hf_ctx*": ctypes.c_void_p, "double*": ctypes.POINTER(ctypes.c_double),
+             "int*": ctypes.POINTER(ctypes.c_int)}
+    if key not in table:
+        raise ValueError(f"no ctypes type for the C declaration {decl!r}")
+    return table[key]
+
+
+def ctypes_signature(ret: str, params: tuple[str, ...]):
+    """``(restype, argtypes)`` of one row of :data:`FUNCTIONS`."""
+    return _ctype(ret + " x"), [_ctype(p) for p in params]
 
 
 class Status(enum.IntEnum):
@@ -175,14 +283,6 @@ class EvalTarget(enum.IntEnum):
     GDOT = 6  # dG_j/dt along the flow (M per row)
 
 
-class TimedFunction(enum.IntEnum):
-    """The function ``hf_time_fn`` times."""
-
-    RHS = 0
-    SAMPLE = 1
-    EVENTS = 2
-
-
 class EventColumn(enum.IntEnum):
     """Columns of one row of the event buffer ``hf_run`` fills (``HF_N_EVCOL`` doubles)."""
 
@@ -210,7 +310,8 @@ class EventKind(enum.IntEnum):
 # enumeration -> prefix of its C names
 ENUMS: dict[type[enum.IntEnum], str] = {
     KSlot: "K", Option: "OPT", Status: "STATUS", Counter: "GET", FailKind: "FAIL", Method: "METHOD",
-    EvalTarget: "EVAL", TimedFunction: "TIME", EventColumn: "EVCOL", EventKind: "EVENT",
+    EvalTarget: "EVAL", EventColumn: "EVCOL", EventKind: "EVENT", SonarCode: "SONAR", GoalTargetCode: "TARGET",
+    ScopeCode: "SCOPE",
 }
 
 
@@ -223,7 +324,8 @@ def header() -> str:
     """The text of ``hf_abi.h``: :data:`ABI_VERSION` and every enumeration as ``#define`` s."""
     lines = ["/* hf_abi.h: generated by hybridform.simulation._abi.header(); do not edit.",
              " * The C interface of the stepper: option slots, status codes, hf_get readings,",
-             " * failure kinds, methods, hf_eval / hf_time_fn selectors and event-row columns. */",
+             " * failure kinds, methods, hf_eval selectors, event-row columns, the codes and the layout",
+             " * of the run-time data k, and the prototypes of the exported functions. */",
              "#ifndef HF_ABI_H", "#define HF_ABI_H", "", f"#define HF_ABI_VERSION {int(ABI_VERSION)}"]
     for cls, prefix in ENUMS.items():
         doc = (cls.__doc__ or "").strip().splitlines()[0].replace("``", "")
@@ -232,5 +334,30 @@ def header() -> str:
         if sorted(int(m) for m in cls) == list(range(len(cls))):  # a count only where the codes are 0..n-1
             lines.append(f"#define HF_N_{prefix} {len(cls)}")
     lines += ["", "/* the kernels' team-parameter vector: k[HF_K_RADIUS .. HF_K_SKIN] */",
-              f"#define HF_N_TP {len(TEAM_PARAMS)}", "", "#endif", ""]
+              f"#define HF_N_TP {len(TEAM_PARAMS)}"]
+    lines += _layout_lines() + _prototype_lines() + ["", "#endif", ""]
     return "\n".join(lines)
+
+
+def _layout_lines() -> list[str]:
+    names = [name for name, _, _ in K_ARRAYS]
+    lines = ["", "/* K_ARRAYS: the arrays of k after its header, in order (offsets into k; end: k's length) */",
+             f"typedef struct hf_klayout {{ long {', '.join(names)}, end; }} hf_klayout;", "",
+             "static inline void hf_k_layout(const double *k, hf_klayout *L) {",
+             "    long N = (long)k[HF_K_N], M = (long)k[HF_K_M], E = (long)k[HF_K_E];",
+             "    long NOBST = (long)k[HF_K_NOBST], NBEAM = (long)k[HF_K_NBEAM];",
+             "    long SLOTS = (long)k[HF_K_GOAL_TARGET] == HF_TARGET_SLOTS ? 2 * M * N : 0;",
+             "    long pos = HF_K_HEADER;"]
+    for name, length, meaning in K_ARRAYS:
+        lines.append(f"    L->{name} = pos; pos += {length}; /* {meaning} */")
+    lines += ["    L->end = pos;", "}"]
+    return lines
+
+
+def _prototype_lines() -> list[str]:
+    lines = ["", "/* FUNCTIONS: what the library exports (the engine declares the same rows to ctypes) */",
+             "typedef struct hf_ctx hf_ctx;"]
+    for name, ret, params in FUNCTIONS:
+        sep = "" if ret.endswith("*") else " "
+        lines.append(f"{ret}{sep}{name}({', '.join(params) or 'void'});")
+    return lines

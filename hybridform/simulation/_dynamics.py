@@ -22,7 +22,9 @@ robot has moved more than half the skin (so a pair left out of the list can neve
 in contact, or within the sonar's reach, before the next rebuild); the range mask is
 one value per edge.
 
-Run-time data ``k`` (:func:`parameters`)::
+Run-time data ``k`` (:func:`parameters`; the arrays after the header are the rows of
+:data:`hybridform.simulation._abi.K_ARRAYS`, in that order, which the C reads through the
+generated ``hf_k_layout``)::
 
     k[0:HEADER]      header (hybridform.simulation._abi.KSlot): sizes N, D, M, E, obstacles,
                      beams, sonar kind, sensing flag, then the team parameters
@@ -135,7 +137,7 @@ import numpy as np
 from hybridform.errors import SimulationError
 from hybridform.model.geometry import goal_slots
 from hybridform.model.spec import Dynamics, GoalTarget, InputLaw, LocalCost, Model, Scope
-from hybridform.simulation._abi import TEAM_PARAMS, KSlot
+from hybridform.simulation._abi import K_ARRAYS, TEAM_PARAMS, GoalTargetCode, KSlot, ScopeCode, SonarCode, k_layout
 from hybridform.symbolic._formation import pair_kernels
 
 if TYPE_CHECKING:
@@ -148,7 +150,8 @@ __all__ = ["Layout", "Structure", "Kernels", "Parameters", "build", "param_layou
 
 _TP = {slot: q for q, slot in enumerate(TEAM_PARAMS)}  # team parameter → index in the kernels' tp vector
 #: ``KSlot.GOAL_TARGET`` of each goal target (0: no goal)
-_TARGET_CODE = {GoalTarget.EACH: 1.0, GoalTarget.CENTROID: 2.0, GoalTarget.SLOTS: 3.0}
+_TARGET_CODE = {GoalTarget.EACH: GoalTargetCode.EACH, GoalTarget.CENTROID: GoalTargetCode.CENTROID,
+                GoalTarget.SLOTS: GoalTargetCode.SLOTS}
 
 
 @dataclass(frozen=True)
@@ -284,7 +287,7 @@ def parameters(model: Model) -> Parameters:
     head[KSlot.N], head[KSlot.D], head[KSlot.M], head[KSlot.E] = t.robots, t.state_dim, len(forms), E
     head[KSlot.NOBST] = len(model.obstacles)
     head[KSlot.NBEAM] = 0 if av is None else len(av.angles)
-    head[KSlot.SONAR] = 0 if av is None else (2 if av.rate is None else 1)
+    head[KSlot.SONAR] = SonarCode.NONE if av is None else (SonarCode.FLOW if av.rate is None else SonarCode.SAMPLED)
     head[KSlot.SENSING] = float(model.sensing is not None)
     head[KSlot.RADIUS], head[KSlot.OFFSET] = t.radius, t.offset
     head[KSlot.HEADING_GAIN], head[KSlot.PAPER_EPS] = t.heading_gain, t.paper_epsilon
@@ -302,7 +305,7 @@ def parameters(model: Model) -> Parameters:
     head[KSlot.SKIN] = skin(model)
     sw = model.switching
     if sw.scope is Scope.ROBOT:
-        head[KSlot.SCOPE] = 1.0 if sw.local_cost is LocalCost.INCIDENT else 2.0
+        head[KSlot.SCOPE] = ScopeCode.ROBOT_INCIDENT if sw.local_cost is LocalCost.INCIDENT else ScopeCode.ROBOT_SENSED
     head[KSlot.RANGE_EVENTS] = float(model.sensing is not None and model.sensing.continuous)
     fstart = np.cumsum([0] + [len(f.pairs) for f in forms])
     ei, ek, dw, gik, gki = [], [], [], [], []
@@ -313,17 +316,20 @@ def parameters(model: Model) -> Parameters:
         a, b = _gamma(f)
         gik += a
         gki += b
-    parts = [("header", head), ("fstart", fstart), ("cw", [v for f in forms for v in (f.cost_scale, f.cost_offset)]),
-             ("ei", ei), ("ek", ek), ("dw", dw), ("gik", gik), ("gki", gki),
-             ("obst", [v for o in model.obstacles for v in (*o.center, o.radius)]),
-             ("beam", [] if av is None else [v for a in av.angles for v in (math.cos(a), math.sin(a))]),
-             ("slot", slots)]
-    fields, pos, arrays = {}, 0, []
-    for name, arr in parts:
-        arr = np.asarray(arr, dtype=float).ravel()
-        fields[name] = slice(pos, pos + arr.size)
-        pos += arr.size
+    parts = {"fstart": fstart, "cw": [v for f in forms for v in (f.cost_scale, f.cost_offset)],
+             "ei": ei, "ek": ek, "dw": dw, "gik": gik, "gki": gki,
+             "obst": [v for o in model.obstacles for v in (*o.center, o.radius)],
+             "beam": [] if av is None else [v for a in av.angles for v in (math.cos(a), math.sin(a))],
+             "slot": slots}
+    fields = k_layout(head)  # where the C reads each array (hf_k_layout, the same table)
+    arrays = [head]
+    for name, _, _ in K_ARRAYS:
+        arr = np.asarray(parts[name], dtype=float).ravel()
+        if arr.size != fields[name].stop - fields[name].start:
+            raise SimulationError(f"run-time data: array {name} has {arr.size} values, the interface's layout "
+                                  f"(K_ARRAYS) gives it {fields[name].stop - fields[name].start}")
         arrays.append(arr)
+    fields["header"] = slice(0, int(KSlot.HEADER))
     for slot in KSlot:
         if slot is not KSlot.HEADER:
             fields[slot.name.lower()] = slice(int(slot), int(slot) + 1)

@@ -57,6 +57,7 @@ import contextlib
 import ctypes
 import hashlib
 import importlib.util
+import math
 import os
 import shutil
 import sys
@@ -74,10 +75,10 @@ from hybridform.errors import SimulationError
 from hybridform.model.spec import Model
 from hybridform.simulation import _abi
 from hybridform.simulation import _dynamics as dynamics
-from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Option
+from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Method, Option
 
 __all__ = ["Engine", "EngineCache", "Toolchain", "toolchain", "compile_model", "library_path", "cache_dir", "compiler_runs",
-           "clear_memo", "adopt_library", "casadi_version"]
+           "clear_memo", "adopt_library", "casadi_version", "run_options", "option_vector"]
 
 _CSRC = Path(__file__).with_name("csrc")
 _STEPPER_UNIT = "stepper.c"  # the translation unit; it includes the other .c files of csrc/
@@ -196,6 +197,63 @@ def cache_dir() -> Path:
     return Path(tempfile.gettempdir()) / f"hybridform-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
 
 
+def run_options(model: Model | None = None, *, t_final: float | None = None, rtol: float | None = None,
+                atol: float | None = None, max_steps: int | None = None, max_events: int | None = None,
+                method: Method = Method.DOP853, nsub: int = 4, output_rate: float = 20.0, tie_rtol: float = 1e-12,
+                converge: bool = True, hold: bool | None = None, sample_dt: float | None = None,
+                sampled_control: bool | None = None) -> dict[Option, float]:
+    """The option vector of :meth:`Engine.new`, one value per :class:`~hybridform.simulation._abi.Option`:
+    what :func:`hybridform.simulate` runs ``model`` with. A keyword given overrides what the
+    model says (``None``: the model's value). Without a model: a context for evaluating the
+    model functions (defaults of :class:`~hybridform.model.spec.Simulation` and
+    :class:`~hybridform.model.spec.Switching`, nothing held, no goal).
+
+    What the model fixes: the horizon, tolerances and limits (``[simulation]``), the
+    switching rule (hysteresis, dwell, chattering, Filippov sliding), whether a goal ends
+    the run, and what is held between sampling instants — sampled sonar, a sampled sensing
+    range, sampled control — with its period (the sonar's rate, else the sensing rate, else
+    20 Hz). The largest step is the sampling period when something is held (a step never
+    spans two samples), unbounded otherwise; the first step is at most 10 ms.
+    """
+    from hybridform.model.spec import Simulation, Sliding, Switching
+
+    sim = model.simulation if model is not None else Simulation()
+    sw = model.switching if model is not None else Switching()
+    av = model.avoidance if model is not None else None
+    sn = model.sensing if model is not None else None
+    if sampled_control is None:
+        sampled_control = model is not None and dynamics.control_mode(model) == "sampled"
+    sampled_sonar = av is not None and av.rate is not None
+    continuous_range = sn is not None and sn.continuous
+    if hold is None:
+        hold = sampled_sonar or (sn is not None and not continuous_range) or sampled_control
+    if sample_dt is None:
+        sample_dt = 1.0 / av.rate if sampled_sonar else (
+            1.0 / sn.rate if sn is not None and not continuous_range and sn.rate is not None else 1.0 / 20.0)
+    return {Option.RTOL: float(sim.rtol if rtol is None else rtol), Option.ATOL: float(sim.atol if atol is None else atol),
+            Option.H0: min(1e-2, sample_dt), Option.HMAX: sample_dt if hold else math.inf,
+            Option.T_FINAL: float(sim.t_final if t_final is None else t_final), Option.SAMPLE_DT: sample_dt,
+            Option.OUT_DT: 1.0 / output_rate, Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell,
+            Option.CHATTER_WINDOW: sw.chatter_window, Option.CHATTER_COUNT: sw.chatter_count,
+            Option.MAX_STEPS: int(sim.max_steps if max_steps is None else max_steps),
+            Option.MAX_EVENTS: int(sim.max_events if max_events is None else max_events), Option.NSUB: nsub,
+            Option.HOLD: float(hold), Option.HAS_GOAL: float(model is not None and model.goal is not None),
+            Option.SAMPLED_CONTROL: float(sampled_control), Option.METHOD: float(method),
+            Option.TIE_RTOL: tie_rtol, Option.CONVERGE: float(converge),
+            Option.SLIDING: float(sw.sliding is Sliding.FILIPPOV)}
+
+
+def option_vector(opts: dict[Option, float]) -> np.ndarray:
+    """``opts`` as the ``double[HF_N_OPT]`` :meth:`Engine.new` hands to ``hf_new`` (slot = the
+    member's value); every :class:`~hybridform.simulation._abi.Option` must have a value."""
+    missing = [o.name for o in Option if o not in opts]
+    unknown = [k for k in opts if not isinstance(k, Option)]
+    if missing or unknown:
+        raise SimulationError(f"engine options: missing {missing}, not an Option {unknown!r}; "
+                              "build them with hybridform.simulation._engine.run_options")
+    return np.array([float(opts[o]) for o in Option], dtype=float)
+
+
 @dataclass
 class Engine:
     """A loaded library for one model *structure* (any model with equal
@@ -233,12 +291,7 @@ class Engine:
             raise SimulationError(f"run-time data of {params.size} values for state dimension "
                                   f"{params[KSlot.D] if params.size > KSlot.D else '?'}: this library runs "
                                   f"{self.structure.dynamics.value} robots (dimension {self.structure.d})")
-        missing = [o.name for o in Option if o not in opts]
-        unknown = [k for k in opts if not isinstance(k, Option)]
-        if missing or unknown:
-            raise SimulationError(f"engine options: missing {missing}, not an Option {unknown!r}; "
-                                  "give one value per hybridform.simulation._abi.Option")
-        arr = np.array([float(opts[o]) for o in Option], dtype=float)  # slot = the member's value
+        arr = option_vector(opts)
         P = ctypes.POINTER(ctypes.c_double)
         ctx = self.lib.hf_new(arr.ctypes.data_as(P), params.ctypes.data_as(P), params.size)
         if not ctx:
@@ -626,30 +679,11 @@ def _load(lib_path: Path) -> ctypes.CDLL:
 
 
 def _declare(lib: ctypes.CDLL) -> None:
-    P = ctypes.POINTER
-    d, i = ctypes.c_double, ctypes.c_int
-    lib.hf_new.restype = ctypes.c_void_p
-    lib.hf_new.argtypes = [P(d), P(d), i]
-    lib.hf_free.restype = None
-    lib.hf_free.argtypes = [ctypes.c_void_p]
-    lib.hf_init.restype = i
-    lib.hf_init.argtypes = [ctypes.c_void_p, d, P(d), i, P(d)]
-    lib.hf_run.restype = i
-    lib.hf_run.argtypes = [ctypes.c_void_p, d, P(d), P(d), P(i), i, P(i), P(d), i, P(i)]
-    lib.hf_get.restype = d
-    lib.hf_get.argtypes = [ctypes.c_void_p, i]
-    lib.hf_eval.restype = i
-    lib.hf_eval.argtypes = [ctypes.c_void_p, i, P(d), i, P(d)]
-    lib.hf_time_fn.restype = d
-    lib.hf_time_fn.argtypes = [ctypes.c_void_p, i, ctypes.c_long]
-    lib.hf_set_held.restype = None
-    lib.hf_set_held.argtypes = [ctypes.c_void_p, i, P(d)]
-    lib.hf_set_modes.restype = None
-    lib.hf_set_modes.argtypes = [ctypes.c_void_p, P(i)]
-    lib.hf_set_rowbuf.restype = None
-    lib.hf_set_rowbuf.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-    lib.hf_state.restype = None
-    lib.hf_state.argtypes = [ctypes.c_void_p, P(d), P(d)]
+    """The ``ctypes`` signatures of the exported functions, from the rows of
+    :data:`hybridform.simulation._abi.FUNCTIONS` (the rows ``hf_abi.h`` declares to the C)."""
+    for name, ret, params in _abi.FUNCTIONS:
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = _abi.ctypes_signature(ret, params)
 
 
 def _library_path(structure: dynamics.Structure, tc: Toolchain, root: Path) -> Path:

@@ -88,9 +88,9 @@ from dataclasses import replace
 import numpy as np
 
 from hybridform.errors import SimulationError
-from hybridform.model.spec import Dynamics, Model, Scope, Sliding
+from hybridform.model.spec import Dynamics, Model, Scope
 from hybridform.simulation import _dynamics, _engine
-from hybridform.simulation._abi import Counter, EventColumn, EventKind, FailKind, Method, Option, Status
+from hybridform.simulation._abi import Counter, EventColumn, EventKind, FailKind, Method, Status
 from hybridform.simulation._trajectory import (
     Disagreement,
     Event,
@@ -207,28 +207,14 @@ def simulate(
     wall0 = time.perf_counter()
     eng = _engine.compile_model(model)
     lay = _dynamics.param_layout(model)
-    sw = model.switching
     z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
 
-    sampled_sonar = model.avoidance is not None and model.avoidance.rate is not None
     sampled_control = eng.structure.sampled_control
     sn = model.sensing
-    continuous_range = sn is not None and sn.continuous
-    _check_scope(model, sampled_control, continuous_range)
-    hold = sampled_sonar or (sn is not None and not continuous_range) or sampled_control
-    sample_dt = 1.0 / model.avoidance.rate if sampled_sonar else (
-        1.0 / sn.rate if sn is not None and not continuous_range and sn.rate is not None else 1.0 / 20.0)
-    out_dt = 1.0 / output_rate
-    # continuous sonar needs no option: the generated flow evaluates the ring itself
-    opts = {Option.RTOL: rtol, Option.ATOL: atol, Option.H0: min(1e-2, sample_dt),
-            Option.HMAX: sample_dt if hold else math.inf, Option.T_FINAL: tf, Option.SAMPLE_DT: sample_dt,
-            Option.OUT_DT: out_dt, Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell,
-            Option.CHATTER_WINDOW: sw.chatter_window, Option.CHATTER_COUNT: sw.chatter_count,
-            Option.MAX_STEPS: max_steps, Option.MAX_EVENTS: max_events, Option.NSUB: event_subdivisions,
-            Option.HOLD: float(hold), Option.HAS_GOAL: float(model.goal is not None),
-            Option.SAMPLED_CONTROL: float(sampled_control), Option.METHOD: float(_METHODS[method]),
-            Option.TIE_RTOL: tie_rtol, Option.CONVERGE: float(stop_at_rest),
-            Option.SLIDING: float(sw.sliding is Sliding.FILIPPOV)}
+    _check_scope(model, sampled_control, sn is not None and sn.continuous)
+    opts = _engine.run_options(model, t_final=tf, rtol=rtol, atol=atol, max_steps=max_steps, max_events=max_events,
+                               method=_METHODS[method], nsub=event_subdivisions, output_rate=output_rate,
+                               tie_rtol=tie_rtol, converge=stop_at_rest, sampled_control=sampled_control)
     lib = eng.lib
     par = _dynamics.parameters(model)
     ctx = eng.new(opts, par.values)
@@ -360,7 +346,7 @@ def _run(lib, ctx, lay, tf, chunks, progress, max_rows=1_000_000):
     zbuf = np.empty((rows, lay.nz))
     oc = np.empty((rows, lay.ng)) if lay.robot else None
     if oc is not None:
-        lib.hf_set_rowbuf(ctx, oc.ctypes.data)
+        lib.hf_set_rowbuf(ctx, oc.ctypes.data_as(P))
     om = np.empty(rows, dtype=np.intc)
     ev = np.empty((n_ev, len(EventColumn)))
     on, evn = ctypes.c_int(0), ctypes.c_int(0)
@@ -622,9 +608,7 @@ def _team_costs(model, eng, zs, lay) -> np.ndarray:
         return np.empty((0, lay.m))
     team = replace(model, switching=replace(model.switching, scope=Scope.TEAM),
                    sensing=None if model.sensing is None else replace(model.sensing, rate=None))
-    opts = {o: 0.0 for o in Option}
-    opts.update({Option.RTOL: 1e-12, Option.ATOL: 1e-12, Option.NSUB: 1, Option.CHATTER_COUNT: 2})
-    ctx = eng.new(opts, _dynamics.parameters(team).values)
+    ctx = eng.new(_engine.run_options(), _dynamics.parameters(team).values)
     try:
         return eng.eval(ctx, "costs", zs)
     finally:

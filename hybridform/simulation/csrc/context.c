@@ -9,17 +9,8 @@ int hf_abi_version(void) { return HF_ABI_VERSION; }
 
 void hf_free(hf_ctx *c);
 
-/* a context from the option vector o (HF_N_OPT slots, HF_OPT_*) and the run-time data k
- * (length nk); NULL when out of memory or when k does not describe a team these kernels
- * can run (the engine checks that before calling) */
-hf_ctx *hf_new(const double *o, const double *k, int nk) {
-    hf_ctx *c = (hf_ctx *)calloc(1, sizeof(hf_ctx));
-    if (!c) return NULL;
-    c->nprm = nk;
-    c->prm = (double *)calloc(nk + 1, sizeof(double));
-    if (!c->prm) { free(c); return NULL; }
-    if (nk) memcpy(c->prm, k, sizeof(double) * nk);
-    if (m_open(c, c->prm, nk) != 0) { m_close(c); free(c->prm); free(c); return NULL; }
+/* the run options o (HF_N_OPT slots, HF_OPT_*) and the sizes that follow from them */
+static void read_options(hf_ctx *c, const double *o) {
     c->sampled_ctrl = o[HF_OPT_SAMPLED_CONTROL] != 0.0;
     c->has_goal = o[HF_OPT_HAS_GOAL] != 0.0;
     c->ne = c->ng + c->nc + (c->has_goal ? 1 : 0) + c->nr;
@@ -36,43 +27,52 @@ hf_ctx *hf_new(const double *o, const double *k, int nk) {
     c->extra_events = (c->blocks ? c->nc : 0) + c->nr;
     if (c->nsub < 1) c->nsub = 1;
     if (c->chat_count < HF_CHATTER_MIN_COUNT) c->chat_count = HF_CHATTER_MIN_COUNT;
-    c->z = (double *)calloc(c->nz, sizeof(double));
-    c->p = (double *)calloc(c->np, sizeof(double));
     c->rk.n = c->nz;
     c->rk.method = o[HF_OPT_METHOD] == HF_METHOD_DOP853 ? HF_METHOD_DOP853 : HF_METHOD_DOPRI5;
     c->rk.rtol = c->rtol; c->rk.atol = c->atol;
-    c->rk.y = c->z;
     c->rk.user = c;
-    c->eprev = (double *)calloc(c->ne, sizeof(double));
-    c->ecur = (double *)calloc(c->ne, sizeof(double));
-    c->emid = (double *)calloc(c->ne, sizeof(double));
-    c->G = (double *)calloc(c->ng, sizeof(double));
-    c->yloc = (double *)calloc(c->nz, sizeof(double));
-    c->eloc = (double *)calloc(c->ne, sizeof(double));
-    c->hist = (double *)calloc((size_t)c->chat_count * (c->blocks ? c->nc : 1), sizeof(double));
-    c->nhistr = (long *)calloc((size_t)c->nc + 1, sizeof(long));
-    c->msave = (int *)calloc((size_t)c->nc + 1, sizeof(int));
-    c->dwr = (int *)calloc((size_t)c->nc + 1, sizeof(int));
-    c->dwell_endr = (double *)calloc((size_t)c->nc + 1, sizeof(double));
-    {   /* event-search work; never a 0-byte request */
-        size_t ne = (size_t)c->ne + 1, M = (size_t)c->ng + 1, nz = (size_t)c->nz + 1, np = (size_t)c->np + 1;
-        c->tau = (double *)calloc(M, sizeof(double)); c->taub = (double *)calloc(M, sizeof(double));
-        c->rprev = (double *)calloc(ne, sizeof(double)); c->rcur = (double *)calloc(ne, sizeof(double));
-        c->rmid = (double *)calloc(ne, sizeof(double)); c->rloc = (double *)calloc(ne, sizeof(double));
-        c->gd = (double *)calloc(M, sizeof(double)); c->yb = (double *)calloc(nz, sizeof(double));
-        c->efd = (double *)calloc(ne, sizeof(double)); c->eland = (double *)calloc(ne, sizeof(double));
-        c->yland = (double *)calloc(nz, sizeof(double)); c->psave = (double *)calloc(np, sizeof(double));
-        c->cand = (int *)calloc(M, sizeof(int));
-        c->pj = (double *)calloc(np, sizeof(double)); c->pk = (double *)calloc(np, sizeof(double));
-        c->fj = (double *)calloc(nz, sizeof(double)); c->fk = (double *)calloc(nz, sizeof(double));
-        c->gdk = (double *)calloc(M, sizeof(double));
-    }
-    /* calloc of 0 bytes may return NULL: only a requested array missing is a failure */
-    if (rk_setup(&c->rk) != 0 || (c->nz && (!c->z || !c->yloc))
-        || (c->np && !c->p) || !c->prm || (c->ne && (!c->eprev || !c->ecur || !c->emid || !c->eloc))
-        || (c->M && !c->G) || !c->hist || !c->nhistr || !c->msave || !c->dwr || !c->dwell_endr || !c->tau || !c->taub || !c->rprev || !c->rcur || !c->rmid
-        || !c->rloc || !c->gd || !c->yb || !c->efd || !c->eland || !c->yland || !c->psave || !c->cand
-        || !c->pj || !c->pk || !c->fj || !c->fk || !c->gdk) {
+}
+
+/* the context's arrays (state, held vector, event values and rates, switching history,
+ * event-search and sliding work); 0, or -1 when out of memory */
+static int alloc_work(hf_ctx *c) {
+    int fail = 0;
+    size_t ne = (size_t)c->ne, ng = (size_t)c->ng, nz = (size_t)c->nz, np = (size_t)c->np, nc = (size_t)c->nc + 1;
+    size_t d = sizeof(double);
+    c->z = (double *)hf_calloc(&fail, nz, d); c->p = (double *)hf_calloc(&fail, np, d);
+    c->eprev = (double *)hf_calloc(&fail, ne, d); c->ecur = (double *)hf_calloc(&fail, ne, d);
+    c->emid = (double *)hf_calloc(&fail, ne, d); c->G = (double *)hf_calloc(&fail, ng, d);
+    c->yloc = (double *)hf_calloc(&fail, nz, d); c->eloc = (double *)hf_calloc(&fail, ne, d);
+    c->hist = (double *)hf_calloc(&fail, (size_t)c->chat_count * (c->blocks ? (size_t)c->nc : 1), d);
+    c->nhistr = (long *)hf_calloc(&fail, nc, sizeof(long)); c->msave = (int *)hf_calloc(&fail, nc, sizeof(int));
+    c->dwr = (int *)hf_calloc(&fail, nc, sizeof(int)); c->dwell_endr = (double *)hf_calloc(&fail, nc, d);
+    c->tau = (double *)hf_calloc(&fail, ng + 1, d); c->taub = (double *)hf_calloc(&fail, ng + 1, d);
+    c->rprev = (double *)hf_calloc(&fail, ne + 1, d); c->rcur = (double *)hf_calloc(&fail, ne + 1, d);
+    c->rmid = (double *)hf_calloc(&fail, ne + 1, d); c->rloc = (double *)hf_calloc(&fail, ne + 1, d);
+    c->gd = (double *)hf_calloc(&fail, ng + 1, d); c->yb = (double *)hf_calloc(&fail, nz + 1, d);
+    c->efd = (double *)hf_calloc(&fail, ne + 1, d); c->eland = (double *)hf_calloc(&fail, ne + 1, d);
+    c->yland = (double *)hf_calloc(&fail, nz + 1, d); c->psave = (double *)hf_calloc(&fail, np + 1, d);
+    c->cand = (int *)hf_calloc(&fail, ng + 1, sizeof(int));
+    c->pj = (double *)hf_calloc(&fail, np + 1, d); c->pk = (double *)hf_calloc(&fail, np + 1, d);
+    c->fj = (double *)hf_calloc(&fail, nz + 1, d); c->fk = (double *)hf_calloc(&fail, nz + 1, d);
+    c->gdk = (double *)hf_calloc(&fail, ng + 1, d);
+    c->rk.y = c->z;
+    return fail ? -1 : 0;
+}
+
+/* a context from the option vector o (HF_N_OPT slots, HF_OPT_*) and the run-time data k
+ * (length nk); NULL when out of memory or when k does not describe a team these kernels
+ * can run (the engine checks that before calling) */
+hf_ctx *hf_new(const double *o, const double *k, int nk) {
+    hf_ctx *c = (hf_ctx *)calloc(1, sizeof(hf_ctx));
+    if (!c) return NULL;
+    c->nprm = nk;
+    c->prm = (double *)calloc(nk + 1, sizeof(double));
+    if (!c->prm) { free(c); return NULL; }
+    if (nk) memcpy(c->prm, k, sizeof(double) * nk);
+    if (m_open(c, c->prm, nk) != 0) { m_close(c); free(c->prm); free(c); return NULL; }
+    read_options(c, o);
+    if (alloc_work(c) != 0 || rk_setup(&c->rk) != 0) {
         hf_free(c);
         return NULL;
     }
@@ -116,7 +116,7 @@ static void reset_run(hf_ctx *c) {
     c->h = c->h0;
     c->alpha = 0.0; c->sj = c->sk = 0;
     c->pend_sample = 0; c->pend_t = c->pend_h = c->pend_end = 0.0; c->pend_incl = 0;
-    c->th_sub_a = 0.0; c->root_exact = c->found_exact = 0;
+    c->th_sub_a = 0.0; c->found_exact = 0;
     memset(c->nhistr, 0, sizeof(long) * ((size_t)c->nc + 1));
     memset(c->dwr, 0, sizeof(int) * ((size_t)c->nc + 1));
     memset(c->dwell_endr, 0, sizeof(double) * ((size_t)c->nc + 1));
@@ -163,8 +163,8 @@ void hf_set_modes(hf_ctx *c, const int *modes) {
  * row buffer of the next hf_run; NULL: not written) */
 void hf_set_rowbuf(hf_ctx *c, double *buf) { c->rowbuf = buf; }
 
-/* a reading of the context: an HF_GET_* */
-double hf_get(hf_ctx *c, int what) {
+/* the counters of the run (HF_GET_T .. HF_GET_NEIGHBOUR_REBUILDS) */
+static double get_counter(hf_ctx *c, int what) {
     switch (what) {
     case HF_GET_T: return c->t;
     case HF_GET_STEPS: return (double)c->nsteps;
@@ -181,6 +181,13 @@ double hf_get(hf_ctx *c, int what) {
     case HF_GET_EVENT_EVALUATIONS: return (double)c->nevf;
     case HF_GET_RATE_EVALUATIONS: return (double)c->ngdot;
     case HF_GET_NEIGHBOUR_REBUILDS: return (double)c->nrebuild;
+    default: return NAN;
+    }
+}
+
+/* a reading of the context: an HF_GET_* (the sizes, or a counter) */
+double hf_get(hf_ctx *c, int what) {
+    switch (what) {
     case HF_GET_NZ: return (double)c->nz;
     case HF_GET_NP: return (double)c->np;
     case HF_GET_NM: return (double)c->M;
@@ -188,33 +195,13 @@ double hf_get(hf_ctx *c, int what) {
     case HF_GET_NS: return (double)c->ns;
     case HF_GET_NG: return (double)c->ng;
     case HF_GET_PM: return (double)c->pm;
-    default: return NAN;
+    default: return get_counter(c, what);
     }
 }
 
 void hf_state(hf_ctx *c, double *z, double *p) {
     memcpy(z, c->z, sizeof(double) * c->nz);
     memcpy(p, c->p, sizeof(double) * c->np);
-}
-
-/* Mean wall time [s] of one call of a generated function at the current state, for the
- * benchmark's "where the time goes": which is an HF_TIME_*. */
-double hf_time_fn(hf_ctx *c, int which, long reps) {
-    struct timespec a, b;
-    long r;
-    double *buf = (double *)calloc(c->np + c->nz + c->ne, sizeof(double));
-    double *saved = (double *)calloc(c->np, sizeof(double));
-    memcpy(saved, c->p, sizeof(double) * c->np);
-    clock_gettime(CLOCK_MONOTONIC, &a);
-    for (r = 0; r < reps; r++) {
-        if (which == HF_TIME_RHS) f_rhs(c, c->z, buf);
-        else if (which == HF_TIME_SAMPLE) f_sample(c, c->z);
-        else f_events(c, c->z, buf);
-    }
-    clock_gettime(CLOCK_MONOTONIC, &b);
-    memcpy(c->p, saved, sizeof(double) * c->np);
-    free(buf); free(saved);
-    return ((double)(b.tv_sec - a.tv_sec) + 1e-9 * (double)(b.tv_nsec - a.tv_nsec)) / (double)reps;
 }
 
 /* Evaluate a generated function on `rows` states Z (row-major, nz each) into out:

@@ -344,6 +344,68 @@ static double first_crossing(hf_ctx *c, int q, double tau, double a, double ea, 
     return locate(c, q, tau, a, ea + tau, b, eb + tau, h, exact);
 }
 
+/* Is an interior minimum of armed event q possible in the sub-interval of length dt_sub
+ * (values ea, eb in or above the band tau, rates rmid < 0 < rcur): the rates resolved
+ * (above the band for guards, above HF_FD_NOISE of e for the others) and the end tangents
+ * meeting below the band (tangent_bound)? */
+static int dip_possible(hf_ctx *c, int q, double tau, double ea, double eb, double dt_sub) {
+    double ra = c->rmid[q], rb = c->rcur[q];
+    if (HF_EXIT_SLOT(c, q) || !(ra < 0 && rb > 0)) return 0;
+    if (!((fabs(ra) + fabs(rb)) * dt_sub > (q < c->ng ? tau : HF_FD_NOISE * (fabs(ea) + fabs(eb))))) return 0;
+    return tangent_bound(ea, ra, eb, rb, dt_sub) < -tau;
+}
+
+/* The dip of event q searched on exact steps (see find_event): the minimum in the
+ * sub-interval [th_a, th_b] if the exact rates bracket it there, else in the step; the
+ * first crossing below the band before it (*exact = 1), or 2 (none). */
+static double exact_dip(hf_ctx *c, int q, double tau, double th_a, double th_b, double ea, double h, double *o,
+                        int *exact) {
+    double xa = th_a, xb = th_b, sa = rate_exact(c, q, th_a, h), sb = rate_exact(c, q, th_b, h), xm, em, exa;
+    if (!(sa < 0 && sb > 0)) { xa = 0.0; xb = 1.0; sa = c->rprev[q]; sb = rate_exact(c, q, 1.0, h); }
+    if (!(sa < 0 && sb > 0)) return 2.0;
+    xm = locate_min(c, q, xa, sa, xb, sb, h, 1);
+    em = e_at(c, q, xm, h, 1);
+    if (!(em < -HF_TAU(c, q))) return 2.0;
+    exa = xa == th_a ? ea : c->eprev[q];
+    if (!(exa >= -tau)) return 2.0;
+    *exact = 1;
+    return first_crossing(c, q, tau, xa, exa, sa, xm, em, 0.0, h, 1, o);
+}
+
+/* Detect event q in the sub-interval [th_a, th_b] (values c->emid / c->ecur, rates
+ * c->rmid / c->rcur): its first crossing below its band, at a sign change or inside a dip;
+ * returns its theta (2: none), *o the offset of the located function, *exact when it was
+ * located on exact steps, *clobbered when exact steps overwrote the step's end. */
+static double check_event(hf_ctx *c, int q, double th_a, double th_b, double dt_sub, double h, double *o, int *exact,
+                          int *clobbered) {
+    double tau = q < c->ng ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], tm, em;
+    *o = 0.0; *exact = 0;
+    if (ea < -tau || (q < c->ng && !c->sliding && (q == HF_CUR(c, q) || HF_DWELL(c, q)))) return 2.0; /* not armed */
+    if (eb < -tau) return first_crossing(c, q, tau, th_a, ea, c->rmid[q], th_b, eb, c->rcur[q], h, 0, o);
+    if (!dip_possible(c, q, tau, ea, eb, dt_sub)) return 2.0;
+    /* an interior minimum: is e below the band there? */
+    tm = locate_min(c, q, th_a, c->rmid[q], th_b, c->rcur[q], h, 0);
+    em = e_at(c, q, tm, h, 0);
+    if (!(em < -HF_TAU(c, q) || em < HF_NEAR_FRAC * fmin(ea + tau, eb + tau))) return 2.0;
+    /* Below or near zero: the dense output places a short dip only to its own error in
+     * time (ms on a step of 1.6 s under DOP853's cubic, far more than a dip of 1 us), so the
+     * minimum and the crossing are searched on exact steps. */
+    *clobbered = 1;
+    return exact_dip(c, q, tau, th_a, th_b, ea, h, o, exact);
+}
+
+/* the event values and rates at sub-point th_b (the s-th of nsub) of the step of size h,
+ * into c->ecur, c->taub, c->rcur */
+static void sub_point(hf_ctx *c, int s, double th_b, double h) {
+    if (s == c->nsub) memcpy(c->rk.ytmp, c->rk.y1, sizeof(double) * c->nz);
+    else rk_dense(&c->rk, th_b, c->rk.ytmp);
+    memcpy(c->yb, c->rk.ytmp, sizeof(double) * c->nz); /* ytmp is a stage buffer of exact steps */
+    f_events(c, c->yb, c->ecur);
+    memcpy(c->taub, c->tau, sizeof(double) * c->ng);
+    f_rates(c, c->yb, c->rcur);
+    fd_rates(c, th_b, c->ecur, h, c->rcur);
+}
+
 /* The sign checks and extremum checks of the step just taken (size h, dense output
  * prepared): returns the index of the earliest event, writes its dense-output theta to
  * *th and the offset of its located function (0, or the tie band: see the contract) to
@@ -356,51 +418,15 @@ static int find_event(hf_ctx *c, double h, double *th, double *off) {
     if (!c->rate_ok) { f_rates(c, c->z, c->rprev); fd_rates(c, 0.0, c->eprev, h, c->rprev); c->rate_ok = 1; }
     memcpy(c->emid, c->eprev, sizeof(double) * c->ne);
     memcpy(c->rmid, c->rprev, sizeof(double) * c->ne);
-    c->found_exact = c->root_exact = 0;
+    c->found_exact = 0;
     for (s = 1; s <= c->nsub && found_q < 0; s++) {
         double th_b = (double)s / c->nsub;
-        if (s == c->nsub) memcpy(c->rk.ytmp, c->rk.y1, sizeof(double) * c->nz);
-        else rk_dense(&c->rk, th_b, c->rk.ytmp);
-        memcpy(c->yb, c->rk.ytmp, sizeof(double) * c->nz); /* ytmp is a stage buffer of exact steps */
-        f_events(c, c->yb, c->ecur);
-        memcpy(c->taub, c->tau, sizeof(double) * c->ng);
-        f_rates(c, c->yb, c->rcur);
-        fd_rates(c, th_b, c->ecur, h, c->rcur);
+        sub_point(c, s, th_b, h);
         for (q = 0; q < c->ne; q++) {
-            double tau = q < c->ng ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], r = 2.0, o = 0.0;
-            if (ea < -tau || (q < c->ng && !c->sliding && (q == HF_CUR(c, q) || HF_DWELL(c, q)))) continue; /* not armed */
-            if (eb < -tau) {
-                r = first_crossing(c, q, tau, th_a, ea, c->rmid[q], th_b, eb, c->rcur[q], h, 0, &o);
-            } else if (!HF_EXIT_SLOT(c, q) && c->rmid[q] < 0 && c->rcur[q] > 0
-                       && (fabs(c->rmid[q]) + fabs(c->rcur[q])) * dt_sub
-                          > (q < c->ng ? tau : HF_FD_NOISE * (fabs(ea) + fabs(eb)))
-                       && tangent_bound(ea, c->rmid[q], eb, c->rcur[q], dt_sub) < -tau) {
-                /* an interior minimum: is e below the band there? */
-                double tm = locate_min(c, q, th_a, c->rmid[q], th_b, c->rcur[q], h, 0);
-                double em = e_at(c, q, tm, h, 0);
-                if (em < -HF_TAU(c, q) || em < HF_NEAR_FRAC * fmin(ea + tau, eb + tau)) {
-                    /* Below or near zero: the dense output places a short dip only to its own
-                     * error in time (ms on a step of 1.6 s under DOP853's cubic, far more than a
-                     * dip of 1 us), so the minimum and the crossing are searched on exact steps,
-                     * in the sub-interval if the exact rates bracket it there, else in the step. */
-                    double xa = th_a, xb = th_b, sa = rate_exact(c, q, th_a, h), sb = rate_exact(c, q, th_b, h);
-                    clobbered = 1;
-                    if (!(sa < 0 && sb > 0)) { xa = 0.0; xb = 1.0; sa = c->rprev[q]; sb = rate_exact(c, q, 1.0, h); }
-                    if (sa < 0 && sb > 0) {
-                        double xm = locate_min(c, q, xa, sa, xb, sb, h, 1), exa;
-                        em = e_at(c, q, xm, h, 1);
-                        if (em < -HF_TAU(c, q)) {
-                            exa = xa == th_a ? ea : c->eprev[q];
-                            if (exa >= -tau) {
-                                r = first_crossing(c, q, tau, xa, exa, sa, xm, em, 0.0, h, 1, &o);
-                                if (r < found_th) c->root_exact = 1;
-                            }
-                        }
-                    }
-                }
-            }
-            if (r < found_th) { found_th = r; found_q = q; found_off = o; c->found_exact = c->root_exact; }
-            c->root_exact = 0;
+            double o;
+            int exact;
+            double r = check_event(c, q, th_a, th_b, dt_sub, h, &o, &exact, &clobbered);
+            if (r < found_th) { found_th = r; found_q = q; found_off = o; c->found_exact = exact; }
         }
         if (found_q < 0) {
             memcpy(c->emid, c->ecur, sizeof(double) * c->ne);
@@ -414,22 +440,44 @@ static int find_event(hf_ctx *c, double h, double *th, double *off) {
     return found_q;
 }
 
-/* Refine the dense-output root th of event q with exact steps of size th*h from the
- * step start (Newton with the dense output's slope). Leaves the landing state, with
- * e_q < 0, in c->rk.y1 and returns its theta. */
-static double refine(hf_ctx *c, int q, double th, double off, double h) {
-    int it;
-    double d = HF_REFINE_DTHETA, slope, e = 0, step;
-    double lo = -1.0, hi = 2.0; /* exact-step bracket: e(lo) >= 0, e(hi) < 0; outside [0, 1]: not found yet */
-    double tol = HF_REFINE_TOL * (fabs(c->t) + fabs(h)) / fabs(h); /* a few ulp of t, in theta units */
+/* Newton's slope for event q at the dense root th: a guard's compiled rate (no secant across
+ * a short dip), else a dense-output secant over HF_REFINE_DTHETA; -INFINITY when it is not
+ * a usable descent (then Newton keeps the dense root) */
+static double refine_slope(hf_ctx *c, int q, double th, double h) {
+    double d = HF_REFINE_DTHETA, slope;
     double a0 = th - d < 0 ? 0 : th - d, b0 = th + d > 1 ? 1 : th + d;
-    if (q < c->ng && !HF_EXIT_SLOT(c, q)) { /* a guard: the compiled rate at the dense root (no secant across a short dip) */
+    if (q < c->ng && !HF_EXIT_SLOT(c, q)) {
         rk_dense(&c->rk, th, c->yloc); slope = rate_at(c, q, th, c->yloc, h) * h;
     } else {
         rk_dense(&c->rk, a0, c->yloc); f_events(c, c->yloc, c->eloc); slope = c->eloc[q];
         rk_dense(&c->rk, b0, c->yloc); f_events(c, c->yloc, c->eloc); slope = (c->eloc[q] - slope) / (b0 - a0);
     }
-    if (!(slope < 0) || !isfinite(slope)) slope = -INFINITY; /* no Newton: keep the dense root */
+    if (!(slope < 0) || !isfinite(slope)) slope = -INFINITY;
+    return slope;
+}
+
+/* the next iterate of the polish from th, where e (>= 0: not beyond the root yet) was
+ * found: Newton's step, or a nudge past a root it undershoots (doubling with it), kept
+ * inside the exact-step bracket [lo, hi] once there is one and inside [0, 1] */
+static double refine_next(double th, double e, double slope, double tol, int it, double lo, double hi) {
+    double step = -e / slope;
+    if (e >= 0 && step < tol) /* nudge past */
+        step = tol * (double)(1L << (it < HF_REFINE_NUDGE_MAXDOUBLE ? it : HF_REFINE_NUDGE_MAXDOUBLE));
+    th += step;
+    if (hi <= 1.0 && lo >= 0.0 && (th <= lo || th >= hi)) th = 0.5 * (lo + hi);
+    if (th > 1.0) th = 1.0;
+    if (th < 0.0) th = 0.0;
+    return th;
+}
+
+/* Refine the dense-output root th of event q with exact steps of size th*h from the
+ * step start (Newton with the dense output's slope). Leaves the landing state, with
+ * e_q < 0, in c->rk.y1 and returns its theta. */
+static double refine(hf_ctx *c, int q, double th, double off, double h) {
+    int it;
+    double e = 0, slope = refine_slope(c, q, th, h);
+    double lo = -1.0, hi = 2.0; /* exact-step bracket: e(lo) >= 0, e(hi) < 0; outside [0, 1]: not found yet */
+    double tol = HF_REFINE_TOL * (fabs(c->t) + fabs(h)) / fabs(h); /* a few ulp of t, in theta units */
     for (it = 0; it < HF_REFINE_MAXIT; it++) {
         rk_step(&c->rk, th * h);
         f_events(c, c->rk.y1, c->eloc);
@@ -441,14 +489,8 @@ static double refine(hf_ctx *c, int q, double th, double off, double h) {
         /* lo only left of hi: beyond a short dip e is >= 0 again, and that is not the bracket */
         if (e < 0) { if (th < hi) hi = th; } else if (th > lo && th < hi) lo = th;
         if (hi <= 1.0 && lo >= 0.0 && hi - lo <= HF_REFINE_BRACKET * tol) break;
-        step = -e / slope;
-        if (e < 0 && fabs(step) <= tol) break;
-        if (e >= 0 && step < tol) /* nudge past */
-            step = tol * (double)(1L << (it < HF_REFINE_NUDGE_MAXDOUBLE ? it : HF_REFINE_NUDGE_MAXDOUBLE));
-        th += step;
-        if (hi <= 1.0 && lo >= 0.0 && (th <= lo || th >= hi)) th = 0.5 * (lo + hi);
-        if (th > 1.0) th = 1.0;
-        if (th < 0.0) th = 0.0;
+        if (e < 0 && fabs(-e / slope) <= tol) break;
+        th = refine_next(th, e, slope, tol, it, lo, hi);
     }
     if (hi > 1.0) { /* never landed beyond the surface with exact steps: use the dense state */
         rk_dense(&c->rk, th, c->rk.y1);
@@ -498,86 +540,102 @@ static double land(hf_ctx *c, int *qp, double th, double off, double h) {
     return thl;
 }
 
-/* The target of a switch from the current mode at the landing state c->z, with c->eprev
- * = f_events(c->z) (so c->G and c->tau are the landing's). Candidates: the guard that
- * fired, every armed guard within its tie band of zero, and every guard that reaches its
- * band within HF_SIMULTANEOUS at its rate along the current flow. The lowest cost among
- * them wins; candidates whose costs tie with it (tie band) are resolved by their own
- * flows: the first in declaration order whose cost stays lowest among them under its own
- * flow (rates equal within tie_rtol count as equal), else the first in declaration order.
- * So simultaneous crossings make one switch, and not a zero-length mode. */
-static int choose_target_robot(hf_ctx *c, int fired);
-
-static int choose_target(hf_ctx *c, int fired) {
-    int k, m, M = c->M, j = c->mode, best = -1, n = 0;
+/* The candidates of a switch by guard slot `fired` in the block starting at slot base
+ * (team scope: 0; robot i: i M), whose current mode is j, at the landing state c->z with
+ * c->eprev = f_events(c->z) and c->rloc = the rates there: the guard that fired, every
+ * armed guard within its tie band of zero, and every guard that reaches its band within
+ * HF_SIMULTANEOUS at its rate; then only those within the tie band of the least cost among
+ * them. c->cand[k] marks them (k = 0..M-1); returns how many, *best the first. */
+static int candidates(hf_ctx *c, int fired, int base, int j, int *best) {
+    int k, M = c->M, n = 0;
     double dt = HF_SIMULTANEOUS + HF_LOCATE_TOL * fabs(c->t), gmin = INFINITY;
     const double *e = c->eprev;
-    if (c->blocks) return choose_target_robot(c, fired);
-    f_rates(c, c->z, c->rloc);
     for (k = 0; k < M; k++) {
-        c->cand[k] = k != j && (k == fired || e[k] <= c->tau[k] || e[k] + fmin(0.0, c->rloc[k]) * dt <= c->tau[k]);
-        if (c->cand[k] && c->G[k] < gmin) gmin = c->G[k];
+        int q = base + k;
+        c->cand[k] = k != j && (q == fired || e[q] <= c->tau[q] || e[q] + fmin(0.0, c->rloc[q]) * dt <= c->tau[q]);
+        if (c->cand[k] && c->G[q] < gmin) gmin = c->G[q];
     }
+    *best = -1;
     for (k = 0; k < M; k++) {
-        if (c->cand[k] && c->G[k] > gmin + c->tie_rtol * fmax(fabs(c->G[k]), fabs(gmin))) c->cand[k] = 0;
-        if (c->cand[k]) { n++; if (best < 0) best = k; }
+        int q = base + k;
+        if (c->cand[k] && c->G[q] > gmin + c->tie_rtol * fmax(fabs(c->G[q]), fabs(gmin))) c->cand[k] = 0;
+        if (c->cand[k]) { n++; if (*best < 0) *best = k; }
     }
-    if (n <= 1) return best >= 0 ? best : fired;
-    /* several tied: the first that stays lowest under its own flow */
-    memcpy(c->psave, c->p, sizeof(double) * c->np);
-    for (k = 0; k < M; k++) {
-        int ok = 1;
-        if (!c->cand[k]) continue;
-        for (m = 0; m < M; m++) c->p[m] = (m == k) ? 1.0 : 0.0;
+    return n;
+}
+
+/* the held vector of candidate k's flow: team scope (robot < 0) the one-hot mode k and,
+ * under sampled control, its inputs; robot scope robot i's mode alone, and its own inputs */
+static void candidate_flow(hf_ctx *c, int robot, int k) {
+    int m;
+    if (robot < 0) {
+        for (m = 0; m < c->M; m++) c->p[m] = (m == k) ? 1.0 : 0.0;
         if (c->sampled_ctrl) f_control(c, c->z);
+        return;
+    }
+    c->p[robot] = (double)k;
+    if (!c->sampled_ctrl) return;
+    f_control(c, c->z); /* robot i's own inputs under its candidate mode; the others' held */
+    for (m = 0; m < c->nc; m++) if (m != robot) {
+        c->p[c->pm + c->ns + 2 * m] = c->psave[c->pm + c->ns + 2 * m];
+        c->p[c->pm + c->ns + 2 * m + 1] = c->psave[c->pm + c->ns + 2 * m + 1];
+    }
+}
+
+/* candidate k's cost stays least among the candidates under its own flow (c->gd: the cost
+ * rates along it; rates equal within tie_rtol count as equal) */
+static int stays_least(hf_ctx *c, int base, int k) {
+    int m;
+    for (m = 0; m < c->M; m++)
+        if (c->cand[m] && m != k
+            && c->gd[base + k] > c->gd[base + m] + c->tie_rtol * fmax(fabs(c->gd[base + k]), fabs(c->gd[base + m])))
+            return 0;
+    return 1;
+}
+
+/* several candidates tied: the first (declaration order) whose cost stays least under its
+ * own flow, else `best` */
+static int tie_by_flows(hf_ctx *c, int robot, int best) {
+    int k, base = robot < 0 ? 0 : robot * c->M;
+    memcpy(c->psave, c->p, sizeof(double) * c->np);
+    for (k = 0; k < c->M; k++) {
+        int ok;
+        if (!c->cand[k]) continue;
+        candidate_flow(c, robot, k);
         f_gdot(c, c->z);
-        for (m = 0; m < M && ok; m++)
-            if (c->cand[m] && m != k && c->gd[k] > c->gd[m] + c->tie_rtol * fmax(fabs(c->gd[k]), fabs(c->gd[m])))
-                ok = 0;
+        ok = stays_least(c, base, k);
         memcpy(c->p, c->psave, sizeof(double) * c->np);
         if (ok) return k;
     }
     return best;
 }
 
+/* The target of a switch from the current mode at the landing state c->z, with c->eprev
+ * = f_events(c->z) (so c->G and c->tau are the landing's). Candidates (candidates): the
+ * guard that fired, every armed guard within its tie band of zero, and every guard that
+ * reaches its band within HF_SIMULTANEOUS at its rate along the current flow. The lowest
+ * cost among them wins; candidates whose costs tie with it (tie band) are resolved by
+ * their own flows: the first in declaration order whose cost stays lowest among them under
+ * its own flow (rates equal within tie_rtol count as equal), else the first in declaration
+ * order. So simultaneous crossings make one switch, and not a zero-length mode. */
+static int choose_target_robot(hf_ctx *c, int fired);
+
+static int choose_target(hf_ctx *c, int fired) {
+    int best, n;
+    if (c->blocks) return choose_target_robot(c, fired);
+    f_rates(c, c->z, c->rloc);
+    n = candidates(c, fired, 0, c->mode, &best);
+    if (n <= 1) return best >= 0 ? best : fired;
+    return tie_by_flows(c, -1, best);
+}
+
 /* choose_target within the block of guard slot `fired` (robot scope): the same rule over
  * robot i = fired / M's guards, the flows of the candidates being robot i's mode changed
- * alone. Returns the target formation (0..M-1). Uses c->rloc from f_rates at c->z when
- * c->rate_ok says so (the caller refreshes it). */
+ * alone. Returns the target formation (0..M-1). */
 static int choose_target_robot(hf_ctx *c, int fired) {
-    int k, m, M = c->M, i = fired / M, base = i * M, j = (int)c->p[i], best = -1, n = 0;
-    double dt = HF_SIMULTANEOUS + HF_LOCATE_TOL * fabs(c->t), gmin = INFINITY;
-    const double *e = c->eprev;
+    int M = c->M, i = fired / M, base = i * M, best, n;
     f_rates(c, c->z, c->rloc);
-    for (k = 0; k < M; k++) {
-        int q = base + k;
-        c->cand[k] = k != j && (q == fired || e[q] <= c->tau[q] || e[q] + fmin(0.0, c->rloc[q]) * dt <= c->tau[q]);
-        if (c->cand[k] && c->G[q] < gmin) gmin = c->G[q];
-    }
-    for (k = 0; k < M; k++) {
-        int q = base + k;
-        if (c->cand[k] && c->G[q] > gmin + c->tie_rtol * fmax(fabs(c->G[q]), fabs(gmin))) c->cand[k] = 0;
-        if (c->cand[k]) { n++; if (best < 0) best = k; }
-    }
+    n = candidates(c, fired, base, (int)c->p[i], &best);
     if (n <= 1) return best >= 0 ? best : fired - base;
-    memcpy(c->psave, c->p, sizeof(double) * c->np);
-    for (k = 0; k < M; k++) {
-        int ok = 1;
-        if (!c->cand[k]) continue;
-        c->p[i] = (double)k;
-        if (c->sampled_ctrl) { /* robot i's own inputs under its candidate mode */
-            f_control(c, c->z);
-            for (m = 0; m < c->nc; m++) if (m != i) {
-                c->p[c->pm + c->ns + 2 * m] = c->psave[c->pm + c->ns + 2 * m];
-                c->p[c->pm + c->ns + 2 * m + 1] = c->psave[c->pm + c->ns + 2 * m + 1];
-            }
-        }
-        f_gdot(c, c->z);
-        for (m = 0; m < M && ok; m++)
-            if (c->cand[m] && m != k && c->gd[base + k] > c->gd[base + m] + c->tie_rtol * fmax(fabs(c->gd[base + k]), fabs(c->gd[base + m])))
-                ok = 0;
-        memcpy(c->p, c->psave, sizeof(double) * c->np);
-        if (ok) return k;
-    }
-    return best;
+    return tie_by_flows(c, i, best);
 }

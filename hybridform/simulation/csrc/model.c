@@ -35,8 +35,9 @@
 #define K_CALL(m, fn) fn((m)->arg, (m)->res, (m)->iw, (m)->w, 0)
 
 typedef struct hf_model {
-    int N, D, M, E, nobst, nbeam, sonar, sensing, target;
-    int scope;   /* 0 team mode; 1 a mode per robot, incident local costs; 2 sensed local costs */
+    int N, D, M, E, nobst, nbeam, sonar, sensing;
+    int target;  /* an HF_TARGET_*: the goal's reference points */
+    int scope;   /* an HF_SCOPE_*: one team mode, or a mode per robot with incident or sensed local costs */
     int rev;     /* 1: range events (continuous sensing): every pair i < k is an event function */
     int heldx;   /* 1: the held block ends with the sensed points (2N): robot scope sensed, or range events */
     double *VR;  /* robot scope: V_j^i (N·M), dV_j^i/dt (N·M) */
@@ -88,47 +89,48 @@ static void m_reset(hf_ctx *c) {
     m->have_last = 0;
 }
 
-/* Read the run-time data k (length nk) into a new model of the context and set the
- * context's sizes. Returns 0, or -1 when k does not fit these kernels or memory ran out. */
-static int m_open(hf_ctx *c, const double *k, int nk) {
-    hf_model *m;
-    casadi_int a = 0, r = 0, i = 0, w = 0;
-    long need;
-    int q, N, E, M;
-    if (nk < HF_K_HEADER) return -1;
-    m = (hf_model *)calloc(1, sizeof(hf_model));
-    if (!m) return -1;
-    c->model = m;
-    m->N = N = (int)k[HF_K_N]; m->D = (int)k[HF_K_D]; m->M = M = (int)k[HF_K_M]; m->E = E = (int)k[HF_K_E];
+/* m_open's parts: the header's sizes and codes, the arrays of k (hf_k_layout, generated
+ * from the interface's one table), the kernels' work, the model's own arrays, and the
+ * context's sizes. Each returns 0, or -1 when k does not fit these kernels or memory ran out. */
+
+static int m_read_header(hf_model *m, const double *k, int nk) {
+    hf_klayout L;
+    m->N = (int)k[HF_K_N]; m->D = (int)k[HF_K_D]; m->M = (int)k[HF_K_M]; m->E = (int)k[HF_K_E];
     m->nobst = (int)k[HF_K_NOBST]; m->nbeam = (int)k[HF_K_NBEAM];
     m->sonar = (int)k[HF_K_SONAR]; m->sensing = k[HF_K_SENSING] != 0.0;
     m->target = (int)k[HF_K_GOAL_TARGET];
     m->scope = (int)k[HF_K_SCOPE]; m->rev = k[HF_K_RANGE_EVENTS] != 0.0 && m->sensing;
-    m->heldx = m->scope == 2 || m->rev;
-    need = HF_K_HEADER + (M + 1) + 2L * M + 2L * E + 2L * E + 2L * E + 3L * m->nobst + 2L * m->nbeam
-         + (m->target == 3 ? 2L * M * N : 0);
-    if (m->scope < 0 || m->scope > 2) return -1;
-    if (N < 1 || M < 1 || E < 0 || m->target < 0 || m->target > 3 || m->D != (int)hf_kpoint_sparsity_in(0)[0]
-        || need != nk)
-        return -1;
+    m->heldx = m->scope == HF_SCOPE_ROBOT_SENSED || m->rev;
+    if (m->scope < 0 || m->scope >= HF_N_SCOPE || m->target < 0 || m->target >= HF_N_TARGET) return -1;
+    if (m->N < 1 || m->M < 1 || m->E < 0 || m->D != (int)hf_kpoint_sparsity_in(0)[0]) return -1;
+    hf_k_layout(k, &L);
+    return L.end == nk ? 0 : -1;
+}
+
+/* the arrays of k: pointers into it, and the edge lists as ints (checked) */
+static int m_map_arrays(hf_model *m, const double *k) {
+    hf_klayout L;
+    int q;
+    hf_k_layout(k, &L);
     m->tp = k + HF_K_RADIUS;
-    {
-        const double *f = k + HF_K_HEADER, *ei = f + M + 1 + 2 * M, *ek = ei + E;
-        m->cw = f + M + 1;
-        m->dw = ek + E; m->gik = m->dw + 2 * E; m->gki = m->gik + E;
-        m->obst = m->gki + E; m->beam = m->obst + 3 * m->nobst;
-        m->slot = m->target == 3 ? m->beam + 2 * m->nbeam : NULL;
-        m->fs = (int *)calloc(M + 1, sizeof(int));
-        m->ei = (int *)calloc(E + 1, sizeof(int));
-        m->ek = (int *)calloc(E + 1, sizeof(int));
-        if (!m->fs || !m->ei || !m->ek) return -1;
-        for (q = 0; q <= M; q++) m->fs[q] = (int)f[q];
-        for (q = 0; q < E; q++) {
-            m->ei[q] = (int)ei[q]; m->ek[q] = (int)ek[q];
-            if (m->ei[q] < 0 || m->ei[q] >= N || m->ek[q] < 0 || m->ek[q] >= N) return -1;
-        }
-        if (m->fs[0] != 0 || m->fs[M] != E) return -1;
+    m->cw = k + L.cw; m->dw = k + L.dw; m->gik = k + L.gik; m->gki = k + L.gki;
+    m->obst = k + L.obst; m->beam = k + L.beam;
+    m->slot = m->target == HF_TARGET_SLOTS ? k + L.slot : NULL;
+    m->fs = (int *)calloc(m->M + 1, sizeof(int));
+    m->ei = (int *)calloc(m->E + 1, sizeof(int));
+    m->ek = (int *)calloc(m->E + 1, sizeof(int));
+    if (!m->fs || !m->ei || !m->ek) return -1;
+    for (q = 0; q <= m->M; q++) m->fs[q] = (int)k[L.fstart + q];
+    for (q = 0; q < m->E; q++) {
+        m->ei[q] = (int)k[L.ei + q]; m->ek[q] = (int)k[L.ek + q];
+        if (m->ei[q] < 0 || m->ei[q] >= m->N || m->ek[q] < 0 || m->ek[q] >= m->N) return -1;
     }
+    return (m->fs[0] != 0 || m->fs[m->M] != m->E) ? -1 : 0;
+}
+
+/* the kernels' largest work sizes, and their work arrays */
+static int m_kernel_work(hf_model *m) {
+    casadi_int a = 0, r = 0, i = 0, w = 0;
     kgrow(&a, &r, &i, &w, hf_kpoint_work); kgrow(&a, &r, &i, &w, hf_krobot_work);
     kgrow(&a, &r, &i, &w, hf_kpair_work); kgrow(&a, &r, &i, &w, hf_kpair_w_work);
     kgrow(&a, &r, &i, &w, hf_kcost_work); kgrow(&a, &r, &i, &w, hf_kdir_work);
@@ -138,45 +140,66 @@ static int m_open(hf_ctx *c, const double *k, int nk) {
     if (a > 8 || r > 4) return -1;
     m->iw = (casadi_int *)calloc(i + 1, sizeof(casadi_int));
     m->w = (casadi_real *)calloc(w + 1, sizeof(casadi_real));
-    m->X = (double *)calloc(2 * N, sizeof(double));
-    m->XD = (double *)calloc(2 * N, sizeof(double));
-    m->H = (double *)calloc(2 * N, sizeof(double));
-    m->zlast = (double *)calloc((size_t)N * m->D, sizeof(double));
-    m->BF = (double *)calloc(2 * N, sizeof(double));
-    m->zd = (double *)calloc((size_t)N * m->D, sizeof(double));
-    m->V = (double *)calloc(M, sizeof(double));
-    m->VR = (double *)calloc(2 * (size_t)N * M, sizeof(double));
-    m->s = (double *)calloc(2 * N, sizeof(double));
-    m->ref = (double *)calloc(2 * N, sizeof(double));
-    m->nstart = (int *)calloc(N + 1, sizeof(int));
-    m->bcell = (int *)calloc(N, sizeof(int));
-    m->bitem = (int *)calloc(N, sizeof(int));
-    for (m->nb = 16; m->nb < 2 * N; m->nb *= 2) {}
-    m->bstart = (int *)calloc(m->nb + 1, sizeof(int));
-    m->bcur = (int *)calloc(m->nb, sizeof(int));
-    m->circ = (double *)calloc(3 * (size_t)(m->nobst + N), sizeof(double));
-    m->BG = (double *)calloc(2 * N, sizeof(double));
-    m->XR = (double *)calloc(2 * N, sizeof(double));
-    if (!m->BG || !m->XR) return -1;
-    if (!m->iw || !m->w || !m->X || !m->XD || !m->H || !m->zlast || !m->BF || !m->zd || !m->V || !m->VR || !m->s || !m->ref || !m->nstart
-        || !m->bcell || !m->bitem || !m->bstart || !m->bcur || !m->circ)
-        return -1;
-    {
-        double R = m->tp[HF_K_RADIUS - HF_K_RADIUS], D = m->tp[HF_K_AV_D - HF_K_RADIUS];
-        m->reach = 2 * R;
-        if (m->nbeam > 0 && m->sonar && D + R > m->reach) m->reach = D + R;
-        m->skin = m->tp[HF_K_SKIN - HF_K_RADIUS];
-        if (!(m->skin >= 0)) m->skin = 0;
-    }
+    return (m->iw && m->w) ? 0 : -1;
+}
+
+/* n zeroed elements of `size` bytes (never a 0-byte request); *fail set when out of memory */
+static void *hf_calloc(int *fail, size_t n, size_t size) {
+    void *p = calloc(n ? n : 1, size);
+    if (!p) *fail = 1;
+    return p;
+}
+
+/* the model's own arrays: points, headings, costs, neighbour list and grid, sonar work */
+static int m_alloc(hf_model *m) {
+    int fail = 0;
+    size_t N = (size_t)m->N, M = (size_t)m->M, nz = N * (size_t)m->D, d = sizeof(double);
+    m->X = (double *)hf_calloc(&fail, 2 * N, d); m->XD = (double *)hf_calloc(&fail, 2 * N, d);
+    m->H = (double *)hf_calloc(&fail, 2 * N, d); m->zlast = (double *)hf_calloc(&fail, nz, d);
+    m->BF = (double *)hf_calloc(&fail, 2 * N, d); m->zd = (double *)hf_calloc(&fail, nz, d);
+    m->V = (double *)hf_calloc(&fail, M, d); m->VR = (double *)hf_calloc(&fail, 2 * N * M, d);
+    m->s = (double *)hf_calloc(&fail, 2 * N, d); m->ref = (double *)hf_calloc(&fail, 2 * N, d);
+    m->nstart = (int *)hf_calloc(&fail, N + 1, sizeof(int));
+    m->bcell = (int *)hf_calloc(&fail, N, sizeof(int)); m->bitem = (int *)hf_calloc(&fail, N, sizeof(int));
+    for (m->nb = 16; m->nb < 2 * m->N; m->nb *= 2) {}
+    m->bstart = (int *)hf_calloc(&fail, (size_t)m->nb + 1, sizeof(int));
+    m->bcur = (int *)hf_calloc(&fail, (size_t)m->nb, sizeof(int));
+    m->circ = (double *)hf_calloc(&fail, 3 * ((size_t)m->nobst + N), d);
+    m->BG = (double *)hf_calloc(&fail, 2 * N, d); m->XR = (double *)hf_calloc(&fail, 2 * N, d);
+    return fail ? -1 : 0;
+}
+
+/* the neighbour lists' reach (two radii, or the sonar's D plus a radius) and skin; the
+ * context's sizes */
+static void m_sizes(hf_ctx *c, hf_model *m) {
+    int N = m->N;
+    double R = m->tp[HF_K_RADIUS - HF_K_RADIUS], D = m->tp[HF_K_AV_D - HF_K_RADIUS];
+    m->reach = 2 * R;
+    if (m->nbeam > 0 && m->sonar != HF_SONAR_NONE && D + R > m->reach) m->reach = D + R;
+    m->skin = m->tp[HF_K_SKIN - HF_K_RADIUS];
+    if (!(m->skin >= 0)) m->skin = 0;
     c->nz = N * m->D;
-    c->M = M;
+    c->M = m->M;
     c->nc = N;
-    c->ns = 2 * N + E + (m->heldx ? 2 * N : 0);
-    c->blocks = m->scope != 0;
-    c->ng = c->blocks ? N * M : M;
-    c->pm = c->blocks ? N : M;
+    c->ns = 2 * N + m->E + (m->heldx ? 2 * N : 0);
+    c->blocks = m->scope != HF_SCOPE_TEAM;
+    c->ng = c->blocks ? N * m->M : m->M;
+    c->pm = c->blocks ? N : m->M;
     c->nr = m->rev ? N * (N - 1) / 2 : 0;
     c->np = c->pm + c->ns + 2 * N;
+}
+
+/* Read the run-time data k (length nk) into a new model of the context and set the
+ * context's sizes. Returns 0, or -1 when k does not fit these kernels or memory ran out
+ * (the caller frees what was allocated: m_close). */
+static int m_open(hf_ctx *c, const double *k, int nk) {
+    hf_model *m;
+    if (nk < HF_K_HEADER) return -1;
+    m = (hf_model *)calloc(1, sizeof(hf_model));
+    if (!m) return -1;
+    c->model = m;
+    if (m_read_header(m, k, nk) || m_map_arrays(m, k) || m_kernel_work(m) || m_alloc(m)) return -1;
+    m_sizes(c, m);
     return 0;
 }
 
@@ -208,15 +231,21 @@ static unsigned cell_hash(long cx, long cy, int nb) {
 
 static long cell_of(double v, double h) { return (long)floor(v / h); }
 
-/* rebuild the list of pairs within reach + skin at the bodies of z; 0 or -1 (memory) */
-static int nbr_build(hf_model *m, const double *z) {
+/* the neighbour list's next entry k (grown by doubling); 0 or -1 (memory) */
+static int nbr_push(hf_model *m, long *cnt, int k) {
+    if (*cnt >= m->ncap) {
+        long nc = m->ncap ? 2 * m->ncap : 8L * m->N;
+        int *ni = (int *)realloc(m->nidx, sizeof(int) * nc);
+        if (!ni) return -1;
+        m->nidx = ni; m->ncap = nc;
+    }
+    m->nidx[(*cnt)++] = k;
+    return 0;
+}
+
+/* counting sort of the robots (at m->ref) by grid bucket of cell size h */
+static void nbr_buckets(hf_model *m, double h) {
     int i, b, N = m->N;
-    double h = m->reach + m->skin, h2 = h * h;
-    long cnt = 0;
-    for (i = 0; i < N; i++) { m->ref[2 * i] = z[(size_t)i * m->D]; m->ref[2 * i + 1] = z[(size_t)i * m->D + 1]; }
-    m->built = 1;
-    if (!(h > 0) || N < 2) { memset(m->nstart, 0, sizeof(int) * (N + 1)); return 0; }
-    /* counting sort of the robots by grid bucket */
     memset(m->bstart, 0, sizeof(int) * (m->nb + 1));
     for (i = 0; i < N; i++) {
         double x = m->ref[2 * i], y = m->ref[2 * i + 1];
@@ -227,33 +256,44 @@ static int nbr_build(hf_model *m, const double *z) {
     /* place items: a cursor per bucket, from its start */
     memcpy(m->bcur, m->bstart, sizeof(int) * m->nb);
     for (i = 0; i < N; i++) if (m->bcell[i] >= 0) m->bitem[m->bcur[m->bcell[i]]++] = i;
-    for (i = 0; i < N; i++) {
-        double x = m->ref[2 * i], y = m->ref[2 * i + 1];
-        long cx, cy;
-        unsigned bks[9];
-        m->nstart[i] = (int)cnt;
-        if (m->bcell[i] < 0) continue;
-        cx = cell_of(x, h); cy = cell_of(y, h);
-        for (b = 0; b < 9; b++) bks[b] = cell_hash(cx + b / 3 - 1, cy + b % 3 - 1, m->nb);
-        for (b = 0; b < 9; b++) {
-            unsigned bk = bks[b];
-            int q, dup = 0, p;
-            /* a bucket reached twice from this 3x3 block (hash collision) is scanned once */
-            for (p = 0; p < b; p++) if (bks[p] == bk) dup = 1;
-            if (dup) continue;
-            for (q = m->bstart[bk]; q < m->bstart[bk + 1]; q++) {
-                int k = m->bitem[q];
-                double ax = m->ref[2 * k] - x, ay = m->ref[2 * k + 1] - y;
-                if (k == i || ax * ax + ay * ay > h2) continue;
-                if (cnt >= m->ncap) {
-                    long nc = m->ncap ? 2 * m->ncap : 8L * N;
-                    int *ni = (int *)realloc(m->nidx, sizeof(int) * nc);
-                    if (!ni) return -1;
-                    m->nidx = ni; m->ncap = nc;
-                }
-                m->nidx[cnt++] = k;
-            }
+}
+
+/* robot i's neighbours within h (squared h2) from the 3x3 block of buckets around it;
+ * 0 or -1 (memory) */
+static int nbr_robot(hf_model *m, int i, double h, double h2, long *cnt) {
+    double x = m->ref[2 * i], y = m->ref[2 * i + 1];
+    long cx = cell_of(x, h), cy = cell_of(y, h);
+    unsigned bks[9];
+    int b, p, q;
+    for (b = 0; b < 9; b++) bks[b] = cell_hash(cx + b / 3 - 1, cy + b % 3 - 1, m->nb);
+    for (b = 0; b < 9; b++) {
+        unsigned bk = bks[b];
+        int dup = 0;
+        /* a bucket reached twice from this 3x3 block (hash collision) is scanned once */
+        for (p = 0; p < b; p++) if (bks[p] == bk) dup = 1;
+        if (dup) continue;
+        for (q = m->bstart[bk]; q < m->bstart[bk + 1]; q++) {
+            int k = m->bitem[q];
+            double ax = m->ref[2 * k] - x, ay = m->ref[2 * k + 1] - y;
+            if (k == i || ax * ax + ay * ay > h2) continue;
+            if (nbr_push(m, cnt, k) != 0) return -1;
         }
+    }
+    return 0;
+}
+
+/* rebuild the list of pairs within reach + skin at the bodies of z; 0 or -1 (memory) */
+static int nbr_build(hf_model *m, const double *z) {
+    int i, N = m->N;
+    double h = m->reach + m->skin, h2 = h * h;
+    long cnt = 0;
+    for (i = 0; i < N; i++) { m->ref[2 * i] = z[(size_t)i * m->D]; m->ref[2 * i + 1] = z[(size_t)i * m->D + 1]; }
+    m->built = 1;
+    if (!(h > 0) || N < 2) { memset(m->nstart, 0, sizeof(int) * (N + 1)); return 0; }
+    nbr_buckets(m, h);
+    for (i = 0; i < N; i++) {
+        m->nstart[i] = (int)cnt;
+        if (m->bcell[i] >= 0 && nbr_robot(m, i, h, h2, &cnt) != 0) return -1;
     }
     m->nstart[N] = (int)cnt;
     return 0;
@@ -321,7 +361,7 @@ static void behaviour(hf_ctx *c) {
     const double *mask = c->p + c->pm + 2 * m->N;
     int j, e;
     memset(m->BF, 0, sizeof(double) * 2 * m->N);
-    if (m->scope) { /* robot scope: each robot's term from its own mode's edges (c->p[i] = j_i) */
+    if (m->scope != HF_SCOPE_TEAM) { /* robot scope: each robot's term from its own mode's edges (c->p[i] = j_i) */
         for (j = 0; j < m->M; j++) {
             for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
                 int i = m->ei[e], k = m->ek[e], on_i = (int)c->p[i] == j, on_k = (int)c->p[k] == j;
@@ -358,10 +398,10 @@ static void behaviour(hf_ctx *c) {
 static void sonar_now(hf_ctx *c, const double *z) {
     hf_model *m = (hf_model *)c->model;
     int i;
-    if (m->sonar == 2) {
+    if (m->sonar == HF_SONAR_FLOW) {
         nbr_ensure(c, z);
         for (i = 0; i < m->N; i++) ring(m, z, i, m->s + 2 * i);
-    } else if (m->sonar == 1) {
+    } else if (m->sonar == HF_SONAR_SAMPLED) {
         memcpy(m->s, c->p + c->pm, sizeof(double) * 2 * m->N);
     } else {
         memset(m->s, 0, sizeof(double) * 2 * m->N);
@@ -373,21 +413,21 @@ static void sonar_now(hf_ctx *c, const double *z) {
 static int goal_refs(hf_ctx *c) {
     hf_model *m = (hf_model *)c->model;
     int i, j;
-    if (m->target == 2) {
+    if (m->target == HF_TARGET_CENTROID) {
         double sx = 0.0, sy = 0.0;
         for (i = 0; i < m->N; i++) { sx += m->X[2 * i]; sy += m->X[2 * i + 1]; }
         m->XR[0] = sx / m->N; m->XR[1] = sy / m->N;
         return 1;
     }
     memcpy(m->XR, m->X, sizeof(double) * 2 * m->N);
-    if (m->target == 3 && m->scope) { /* robot scope: robot i's slot in its own formation j_i = p[i] */
+    if (m->target == HF_TARGET_SLOTS && m->scope != HF_SCOPE_TEAM) { /* robot scope: robot i's slot in its own formation j_i = p[i] */
         for (i = 0; i < m->N; i++) {
             const double *o = m->slot + 2L * m->N * (int)c->p[i] + 2 * i;
             m->XR[2 * i] -= o[0]; m->XR[2 * i + 1] -= o[1];
         }
         return m->N;
     }
-    if (m->target == 3)
+    if (m->target == HF_TARGET_SLOTS)
         for (j = 0; j < m->M; j++) {
             const double *o = m->slot + 2L * m->N * j;
             double wj = c->p[j];
@@ -401,7 +441,7 @@ static int goal_refs(hf_ctx *c) {
 static void goal_behaviour(hf_ctx *c) {
     hf_model *m = (hf_model *)c->model;
     int i, nr;
-    if (m->target == 0) { memset(m->BG, 0, sizeof(double) * 2 * m->N); return; }
+    if (m->target == HF_TARGET_NONE) { memset(m->BG, 0, sizeof(double) * 2 * m->N); return; }
     nr = goal_refs(c);
     for (i = 0; i < nr; i++) {
         m->arg[0] = m->XR + 2 * i; m->arg[1] = m->tp; m->res[0] = m->BG + 2 * i;
@@ -436,7 +476,7 @@ static void m_sample(hf_ctx *c, const double *z, double *held) {
     hf_model *m = (hf_model *)c->model;
     int i, e;
     double *mask = held + 2 * m->N;
-    if (m->sonar == 1) {
+    if (m->sonar == HF_SONAR_SAMPLED) {
         nbr_ensure(c, z);
         for (i = 0; i < m->N; i++) ring(m, z, i, held + 2 * i);
     } else {
@@ -493,7 +533,7 @@ static void local_potentials(hf_ctx *c, int xd) {
                 m->res[1] = NULL;
                 K_CALL(m, hf_kpair_w);
             }
-            if (m->scope == 1) {
+            if (m->scope == HF_SCOPE_ROBOT_INCIDENT) {
                 if (mask[e] == 0.0) continue;
                 V[a * M + j] += W; V[b * M + j] += W;
                 if (xd) { dV[a * M + j] += r; dV[b * M + j] += r; }
@@ -527,7 +567,7 @@ static void m_costs(hf_ctx *c, const double *z, double *G) {
     hf_model *m = (hf_model *)c->model;
     int j;
     m_points(m, z, NULL);
-    if (m->scope) { /* G[i·M + j] = G_j(V_j^i) */
+    if (m->scope != HF_SCOPE_TEAM) { /* G[i·M + j] = G_j(V_j^i) */
         int q;
         local_potentials(c, 0);
         for (q = 0; q < m->N * m->M; q++) {
@@ -549,7 +589,7 @@ static void m_gdot(hf_ctx *c, const double *z, double *gd) {
     int j, e;
     robots(c, z, m->zd, NULL);
     m_points(m, z, m->zd);
-    if (m->scope) { /* dG_j(V_j^i)/dt = G_j'(V_j^i) dV_j^i/dt */
+    if (m->scope != HF_SCOPE_TEAM) { /* dG_j(V_j^i)/dt = G_j'(V_j^i) dV_j^i/dt */
         int q, NM = m->N * m->M;
         double G, dG;
         local_potentials(c, 1);

@@ -42,7 +42,7 @@ typedef struct hf_ctx {
     int *cand;
     int rate_ok;     /* rprev holds the rates at z in the current flow */
     double th_sub_a; /* start of the sub-interval find_event searched */
-    int root_exact, found_exact; /* the root was located on exact steps (no polish needed) */
+    int found_exact; /* the root was located on exact steps (no polish needed) */
     /* Filippov sliding between modes sj (= mode) and sk: held vectors of either flow,
      * their flows, the cost rates along f_sk, the last equivalent control alpha */
     int sliding, sj, sk;
