@@ -461,18 +461,18 @@ OPTIONS
     if (!c || c->np - c->pm > 64 || c->ns < 1) return 2;
     hf_init(c, 0.0, z0, 0, held);
     for (i = 0; i < c->ns; i++) c->p[c->pm + i] = 0.0; /* stale: the sample is all ones */
-    c->sj = c->mode; c->sk = 1 - c->mode; /* on the surface between the two formations */
+    c->sl.sj = c->mode; c->sl.sk = 1 - c->mode; /* on the surface between the two formations */
     slide_hold(c);
-    c->sliding = 1;
+    c->sl.on = 1;
     f_events(c, c->z, c->eprev);
-    c->pend_ev = c->sk; c->pend_sample = 1; /* the exit into sk landed on a sampling instant */
+    c->pend.ev = c->sl.sk; c->pend.sample = 1; /* the exit into sk landed on a sampling instant */
     hf_run(c, c->t, ot, oz, om, 64, &on, ev, 8, &evn);
     m_sample(c, c->z, s);
     for (i = 0; i < c->ns; i++) {
         printf("held %d %.17g sample %.17g\n", i, c->p[c->pm + i], s[i]);
         if (c->p[c->pm + i] != s[i]) bad = 1;
     }
-    printf("samples %ld sliding %d mode %d\n", c->nsamples, c->sliding, c->mode);
+    printf("samples %ld sliding %d mode %d\n", c->st.nsamples, c->sl.on, c->mode);
     hf_free(c);
     return bad;
 }

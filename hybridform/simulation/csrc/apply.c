@@ -1,7 +1,7 @@
 /* The apply and record phases of the hybrid loop (hybrid.c): what an event does to the
  * context once its landing state is known — a team switch, robot switches, a range event,
  * the start and the end of a Filippov sliding interval — and the rows it writes (output
- * rows, event rows: hf_out). Those that can end the run return 1 then (c->status set). */
+ * rows, event rows: hf_out). Those that can end the run return 1 then (c->st.status set). */
 
 /* Guard rates of up to this many modes fit on the stack; more go to the heap. */
 #define HF_GDOT_STACK 64
@@ -31,7 +31,7 @@ static void out_row(hf_ctx *c, double t, const double *z, int mode, hf_out *out)
     c->t_last_out = t;
     out->ot[n] = t;
     memcpy(out->oz + (size_t)n * c->nz, z, sizeof(double) * c->nz);
-    out->om[n] = c->blocks ? (int)c->nevents : mode;
+    out->om[n] = c->blocks ? (int)c->st.nevents : mode;
     if (c->blocks && c->rowbuf) m_costs(c, z, c->rowbuf + (size_t)n * c->ng);
     (*out->on)++;
 }
@@ -39,31 +39,31 @@ static void out_row(hf_ctx *c, double t, const double *z, int mode, hf_out *out)
 /* an event row of a sliding interval: kind (HF_EVENT_SLIDE_*), the pair, the exit mode (or -1) */
 static void slide_row(hf_ctx *c, int kind, int target, hf_out *out) {
     double *row = ev_row(out);
-    row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = c->sj; row[HF_EVCOL_TARGET] = target;
-    row[HF_EVCOL_GUARD_RATE] = NAN; row[HF_EVCOL_KIND] = kind; row[HF_EVCOL_ALPHA] = c->alpha;
+    row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = c->sl.sj; row[HF_EVCOL_TARGET] = target;
+    row[HF_EVCOL_GUARD_RATE] = NAN; row[HF_EVCOL_KIND] = kind; row[HF_EVCOL_ALPHA] = c->sl.alpha;
 }
 
 /* the held vector of flow sk from the current one (pj): one-hot sk, the same sensor block,
  * and under sampled control sk's own inputs at z */
 static void slide_hold(hf_ctx *c) {
     int m;
-    memcpy(c->pj, c->p, sizeof(double) * c->np);
-    for (m = 0; m < c->M; m++) c->p[m] = (m == c->sk) ? 1.0 : 0.0;
-    if (c->sampled_ctrl) f_control(c, c->z);
-    memcpy(c->pk, c->p, sizeof(double) * c->np);
-    memcpy(c->p, c->pj, sizeof(double) * c->np);
+    memcpy(c->sl.pj, c->p, sizeof(double) * c->np);
+    for (m = 0; m < c->M; m++) c->p[m] = (m == c->sl.sk) ? 1.0 : 0.0;
+    if (c->opt.sampled_ctrl) f_control(c, c->z);
+    memcpy(c->sl.pk, c->p, sizeof(double) * c->np);
+    memcpy(c->p, c->sl.pj, sizeof(double) * c->np);
 }
 
 /* At a switch from mode j to k at z: if f_j pushes onto the surface H = G_k - G_j = 0
  * from j's side (dH/dt < 0) and f_k from k's side (> 0), start sliding instead (returns 1). */
 static int slide_start(hf_ctx *c, int k, hf_out *out) {
     double hj, hk;
-    c->sj = c->mode; c->sk = k;
+    c->sl.sj = c->mode; c->sl.sk = k;
     slide_hold(c);
     slide_rates(c, c->z, &hj, &hk);
     if (!(hj < 0 && hk > 0)) return 0;
-    c->alpha = slide_alpha(hj, hk);
-    c->sliding = 1;
+    c->sl.alpha = slide_alpha(hj, hk);
+    c->sl.on = 1;
     c->rk.fsal_ok = 0; c->rate_ok = 0;
     slide_row(c, HF_EVENT_SLIDE_START, k, out);
     f_events(c, c->z, c->eprev);
@@ -74,9 +74,9 @@ static int slide_start(hf_ctx *c, int k, hf_out *out) {
 static void slide_end(hf_ctx *c, int target, hf_out *out) {
     double hj, hk;
     slide_rates(c, c->z, &hj, &hk);
-    c->alpha = (hj != hk) ? hj / (hj - hk) : 0.5;
+    c->sl.alpha = (hj != hk) ? hj / (hj - hk) : 0.5;
     slide_row(c, HF_EVENT_SLIDE_END, target, out);
-    c->sliding = 0;
+    c->sl.on = 0;
     c->rk.fsal_ok = 0; c->rate_ok = 0;
 }
 
@@ -95,23 +95,23 @@ static int do_switch(hf_ctx *c, int target, hf_out *out) {
         if (gdp != gd) free(gdp);
     }
     set_mode(c, target);
-    if (c->sampled_ctrl) f_control(c, c->z); /* the new mode's law acts from the jump on */
+    if (c->opt.sampled_ctrl) f_control(c, c->z); /* the new mode's law acts from the jump on */
     out_row(c, c->t, c->z, c->mode, out);
-    c->nevents++;
+    c->st.nevents++;
     c->rk.fsal_ok = 0; c->rate_ok = 0;
-    c->hist[c->nhist % c->chat_count] = c->t;
+    c->hist[c->nhist % c->opt.chat_count] = c->t;
     c->nhist++;
-    for (m = 0; m < c->chat_count && m < c->nhist; m++)
-        if (c->hist[m] > c->t - c->chat_win) cnt++;
-    if (c->dwell > 0) { c->in_dwell = 1; c->dwell_end = c->t + c->dwell; }
+    for (m = 0; m < c->opt.chat_count && m < c->nhist; m++)
+        if (c->hist[m] > c->t - c->opt.chat_win) cnt++;
+    if (c->opt.dwell > 0) { c->in_dwell = 1; c->dwell_end = c->t + c->opt.dwell; }
     f_events(c, c->z, c->eprev);
     /* If the landing could not be placed strictly beyond the surface (refine's fallback),
      * a reverse guard may start slightly negative; arm it at 0 so that a flow pushing
      * further into it (sliding) still fires, at once, instead of being ignored. */
     for (m = 0; m < c->M; m++) if (c->eprev[m] < 0) c->eprev[m] = 0;
-    if (cnt >= c->chat_count) { c->status = HF_STATUS_CHATTER; return 1; }
-    if (c->max_events > 0 && c->nevents >= c->max_events) {
-        c->status = HF_STATUS_LIMIT; c->fail_kind = HF_FAIL_EVENT_LIMIT; c->fail_t = c->t; return 1;
+    if (cnt >= c->opt.chat_count) { c->st.status = HF_STATUS_CHATTER; return 1; }
+    if (c->opt.max_events > 0 && c->st.nevents >= c->opt.max_events) {
+        c->st.status = HF_STATUS_LIMIT; c->st.fail_kind = HF_FAIL_EVENT_LIMIT; c->st.fail_t = c->t; return 1;
     }
     return 0;
 }
@@ -121,7 +121,7 @@ static int do_switch(hf_ctx *c, int target, hf_out *out) {
  * ends (robot i chattering, or the event limit). */
 static int robot_switch(hf_ctx *c, int i, int target, hf_out *out) {
     int M = c->M, j = (int)c->p[i];
-    long m, cnt = 0, cc = c->chat_count;
+    long m, cnt = 0, cc = c->opt.chat_count;
     double *row = ev_row(out), *hist = c->hist + (size_t)i * cc;
     out_row(c, c->t, c->z, c->mode, out);
     f_gdot(c, c->z); /* guard rate d h_{j_i, target}/dt along the flow before the switch */
@@ -130,21 +130,21 @@ static int robot_switch(hf_ctx *c, int i, int target, hf_out *out) {
     row[HF_EVCOL_KIND] = HF_EVENT_SWITCH; row[HF_EVCOL_ROBOT] = i;
     c->p[i] = (double)target;
     if (i == 0) c->mode = target;
-    if (c->sampled_ctrl) { /* robot i's controller acts on its new mode from the jump on */
+    if (c->opt.sampled_ctrl) { /* robot i's controller acts on its new mode from the jump on */
         double *u = c->p + c->pm + c->ns;
-        m_control(c, c->z, c->fj);
-        u[2 * i] = c->fj[2 * i]; u[2 * i + 1] = c->fj[2 * i + 1];
+        m_control(c, c->z, c->sl.fj);
+        u[2 * i] = c->sl.fj[2 * i]; u[2 * i + 1] = c->sl.fj[2 * i + 1];
     }
-    c->nevents++;
+    c->st.nevents++;
     out_row(c, c->t, c->z, c->mode, out);
     hist[c->nhistr[i] % cc] = c->t;
     c->nhistr[i]++;
-    if (c->dwell > 0) { c->dwr[i] = 1; c->dwell_endr[i] = c->t + c->dwell; } /* robot i's own dwell */
+    if (c->opt.dwell > 0) { c->dwr[i] = 1; c->dwell_endr[i] = c->t + c->opt.dwell; } /* robot i's own dwell */
     for (m = 0; m < cc && m < c->nhistr[i]; m++)
-        if (hist[m] > c->t - c->chat_win) cnt++;
-    if (cnt >= cc) { c->status = HF_STATUS_CHATTER; return 1; }
-    if (c->max_events > 0 && c->nevents >= c->max_events) {
-        c->status = HF_STATUS_LIMIT; c->fail_kind = HF_FAIL_EVENT_LIMIT; c->fail_t = c->t; return 1;
+        if (hist[m] > c->t - c->opt.chat_win) cnt++;
+    if (cnt >= cc) { c->st.status = HF_STATUS_CHATTER; return 1; }
+    if (c->opt.max_events > 0 && c->st.nevents >= c->opt.max_events) {
+        c->st.status = HF_STATUS_LIMIT; c->st.fail_kind = HF_FAIL_EVENT_LIMIT; c->st.fail_t = c->t; return 1;
     }
     return 0;
 }
@@ -229,7 +229,7 @@ static int range_event(hf_ctx *c, hf_out *out) {
         row[HF_EVCOL_KIND] = HF_EVENT_RANGE; row[HF_EVCOL_PAIR_I] = a; row[HF_EVCOL_PAIR_K] = b;
     }
     m_sample(c, c->z, c->p + c->pm);
-    c->nsamples++;
+    c->st.nsamples++;
     c->rk.fsal_ok = 0; c->rate_ok = 0;
     out_row(c, c->t, c->z, c->mode, out);
     f_events(c, c->z, c->eprev);

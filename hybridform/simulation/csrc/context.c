@@ -11,25 +11,25 @@ void hf_free(hf_ctx *c);
 
 /* the run options o (HF_N_OPT slots, HF_OPT_*) and the sizes that follow from them */
 static void read_options(hf_ctx *c, const double *o) {
-    c->sampled_ctrl = o[HF_OPT_SAMPLED_CONTROL] != 0.0;
-    c->has_goal = o[HF_OPT_HAS_GOAL] != 0.0;
-    c->ne = c->ng + c->nc + (c->has_goal ? 1 : 0) + c->nr;
-    c->qrange = c->ng + c->nc + (c->has_goal ? 1 : 0);
-    c->rtol = o[HF_OPT_RTOL]; c->atol = o[HF_OPT_ATOL]; c->h = c->h0 = o[HF_OPT_H0]; c->hmax = o[HF_OPT_HMAX];
-    c->tfinal = o[HF_OPT_T_FINAL]; c->sample_dt = o[HF_OPT_SAMPLE_DT]; c->out_dt = o[HF_OPT_OUT_DT];
-    c->hyst = o[HF_OPT_HYSTERESIS]; c->dwell = o[HF_OPT_MIN_DWELL]; c->chat_win = o[HF_OPT_CHATTER_WINDOW];
-    c->chat_count = (long)o[HF_OPT_CHATTER_COUNT]; c->max_steps = (long)o[HF_OPT_MAX_STEPS];
-    c->max_events = (long)o[HF_OPT_MAX_EVENTS]; c->nsub = (int)o[HF_OPT_NSUB]; c->hold = o[HF_OPT_HOLD] != 0.0;
-    c->tie_rtol = o[HF_OPT_TIE_RTOL]; c->converge = o[HF_OPT_CONVERGE] != 0.0;
-    c->slide_opt = o[HF_OPT_SLIDING] != 0.0;
-    c->pend_ev = -1;
+    c->opt.sampled_ctrl = o[HF_OPT_SAMPLED_CONTROL] != 0.0;
+    c->opt.has_goal = o[HF_OPT_HAS_GOAL] != 0.0;
+    c->ne = c->ng + c->nc + (c->opt.has_goal ? 1 : 0) + c->nr;
+    c->qrange = c->ng + c->nc + (c->opt.has_goal ? 1 : 0);
+    c->opt.rtol = o[HF_OPT_RTOL]; c->opt.atol = o[HF_OPT_ATOL]; c->h = c->opt.h0 = o[HF_OPT_H0]; c->opt.hmax = o[HF_OPT_HMAX];
+    c->opt.tfinal = o[HF_OPT_T_FINAL]; c->opt.sample_dt = o[HF_OPT_SAMPLE_DT]; c->opt.out_dt = o[HF_OPT_OUT_DT];
+    c->opt.hyst = o[HF_OPT_HYSTERESIS]; c->opt.dwell = o[HF_OPT_MIN_DWELL]; c->opt.chat_win = o[HF_OPT_CHATTER_WINDOW];
+    c->opt.chat_count = (long)o[HF_OPT_CHATTER_COUNT]; c->opt.max_steps = (long)o[HF_OPT_MAX_STEPS];
+    c->opt.max_events = (long)o[HF_OPT_MAX_EVENTS]; c->opt.nsub = (int)o[HF_OPT_NSUB]; c->opt.hold = o[HF_OPT_HOLD] != 0.0;
+    c->opt.tie_rtol = o[HF_OPT_TIE_RTOL]; c->opt.converge = o[HF_OPT_CONVERGE] != 0.0;
+    c->opt.slide_opt = o[HF_OPT_SLIDING] != 0.0;
+    c->pend.ev = -1;
     c->extra_rows = c->blocks ? 2 * c->nc + 1 : (c->nr ? 1 : 0);
     c->extra_events = (c->blocks ? c->nc : 0) + c->nr;
-    if (c->nsub < 1) c->nsub = 1;
-    if (c->chat_count < HF_CHATTER_MIN_COUNT) c->chat_count = HF_CHATTER_MIN_COUNT;
+    if (c->opt.nsub < 1) c->opt.nsub = 1;
+    if (c->opt.chat_count < HF_CHATTER_MIN_COUNT) c->opt.chat_count = HF_CHATTER_MIN_COUNT;
     c->rk.n = c->nz;
     c->rk.method = o[HF_OPT_METHOD] == HF_METHOD_DOP853 ? HF_METHOD_DOP853 : HF_METHOD_DOPRI5;
-    c->rk.rtol = c->rtol; c->rk.atol = c->atol;
+    c->rk.rtol = c->opt.rtol; c->rk.atol = c->opt.atol;
     c->rk.user = c;
 }
 
@@ -43,7 +43,7 @@ static int alloc_work(hf_ctx *c) {
     c->eprev = (double *)hf_calloc(&fail, ne, d); c->ecur = (double *)hf_calloc(&fail, ne, d);
     c->emid = (double *)hf_calloc(&fail, ne, d); c->G = (double *)hf_calloc(&fail, ng, d);
     c->yloc = (double *)hf_calloc(&fail, nz, d); c->eloc = (double *)hf_calloc(&fail, ne, d);
-    c->hist = (double *)hf_calloc(&fail, (size_t)c->chat_count * (c->blocks ? (size_t)c->nc : 1), d);
+    c->hist = (double *)hf_calloc(&fail, (size_t)c->opt.chat_count * (c->blocks ? (size_t)c->nc : 1), d);
     c->nhistr = (long *)hf_calloc(&fail, nc, sizeof(long)); c->msave = (int *)hf_calloc(&fail, nc, sizeof(int));
     c->dwr = (int *)hf_calloc(&fail, nc, sizeof(int)); c->dwell_endr = (double *)hf_calloc(&fail, nc, d);
     c->tau = (double *)hf_calloc(&fail, ng + 1, d); c->taub = (double *)hf_calloc(&fail, ng + 1, d);
@@ -53,9 +53,9 @@ static int alloc_work(hf_ctx *c) {
     c->efd = (double *)hf_calloc(&fail, ne + 1, d); c->eland = (double *)hf_calloc(&fail, ne + 1, d);
     c->yland = (double *)hf_calloc(&fail, nz + 1, d); c->psave = (double *)hf_calloc(&fail, np + 1, d);
     c->cand = (int *)hf_calloc(&fail, ng + 1, sizeof(int));
-    c->pj = (double *)hf_calloc(&fail, np + 1, d); c->pk = (double *)hf_calloc(&fail, np + 1, d);
-    c->fj = (double *)hf_calloc(&fail, nz + 1, d); c->fk = (double *)hf_calloc(&fail, nz + 1, d);
-    c->gdk = (double *)hf_calloc(&fail, ng + 1, d);
+    c->sl.pj = (double *)hf_calloc(&fail, np + 1, d); c->sl.pk = (double *)hf_calloc(&fail, np + 1, d);
+    c->sl.fj = (double *)hf_calloc(&fail, nz + 1, d); c->sl.fk = (double *)hf_calloc(&fail, nz + 1, d);
+    c->sl.gdk = (double *)hf_calloc(&fail, ng + 1, d);
     c->rk.y = c->z;
     return fail ? -1 : 0;
 }
@@ -87,7 +87,7 @@ void hf_free(hf_ctx *c) {
     free(c->eprev); free(c->ecur); free(c->emid); free(c->G); free(c->hist); free(c->nhistr); free(c->msave); free(c->dwr); free(c->dwell_endr); free(c->yloc); free(c->eloc);
     free(c->tau); free(c->taub); free(c->rprev); free(c->rcur); free(c->rmid); free(c->rloc); free(c->gd);
     free(c->yb); free(c->efd); free(c->eland); free(c->yland); free(c->psave); free(c->cand);
-    free(c->pj); free(c->pk); free(c->fj); free(c->fk); free(c->gdk);
+    free(c->sl.pj); free(c->sl.pk); free(c->sl.fj); free(c->sl.fk); free(c->sl.gdk);
     free(c);
 }
 
@@ -100,7 +100,7 @@ static void initial_modes(hf_ctx *c) {
         const double *g = c->G + (size_t)i * M;
         double gmin = INFINITY;
         for (j = 0; j < M; j++) if (g[j] < gmin) gmin = g[j];
-        for (j = 0; j < M; j++) if (g[j] <= gmin + c->tie_rtol * fmax(fabs(g[j]), fabs(gmin))) break;
+        for (j = 0; j < M; j++) if (g[j] <= gmin + c->opt.tie_rtol * fmax(fabs(g[j]), fabs(gmin))) break;
         c->p[i] = (double)(j < M ? j : 0);
     }
     c->mode = (int)c->p[0];
@@ -110,12 +110,14 @@ static void initial_modes(hf_ctx *c) {
  * step size, the dwell and chattering history, the pending work of the last step, the
  * model's neighbour list. */
 static void reset_run(hf_ctx *c) {
-    c->status = HF_STATUS_RUNNING;
-    c->fail_kind = HF_FAIL_NONE; c->fail_t = 0.0; c->fail_h = 0.0; c->nbr_fail = 0;
-    c->nsteps = c->nrej = c->nfev = c->nevents = c->nsamples = c->nroot = c->nevf = c->ngdot = c->nrebuild = 0;
-    c->h = c->h0;
-    c->alpha = 0.0; c->sj = c->sk = 0;
-    c->pend_sample = 0; c->pend_t = c->pend_h = c->pend_end = 0.0; c->pend_incl = 0;
+    static const hf_stats fresh_stats; /* zero: HF_STATUS_RUNNING, HF_FAIL_NONE, no counts */
+    static const hf_pending nothing_left;
+    c->st = fresh_stats;
+    c->pend = nothing_left;
+    c->pend.ev = -1;
+    c->nbr_fail = 0;
+    c->h = c->opt.h0;
+    c->sl.on = 0; c->sl.alpha = 0.0; c->sl.sj = c->sl.sk = 0;
     c->th_sub_a = 0.0; c->found_exact = 0;
     memset(c->nhistr, 0, sizeof(long) * ((size_t)c->nc + 1));
     memset(c->dwr, 0, sizeof(int) * ((size_t)c->nc + 1));
@@ -134,14 +136,13 @@ int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_he
     c->k_out = 0; c->t_last_out = -INFINITY;
     c->k_sample = 0;
     c->in_dwell = 0; c->dwell_end = t0; c->nhist = 0;
-    if (c->hold) f_sample(c, c->z);
+    if (c->opt.hold) f_sample(c, c->z);
     else if (c->nr) m_sample(c, c->z, c->p + c->pm); /* range events: the relation at t0 */
-    if (c->blocks) { initial_modes(c); if (c->sampled_ctrl) f_control(c, c->z); }
+    if (c->blocks) { initial_modes(c); if (c->opt.sampled_ctrl) f_control(c, c->z); }
     c->rk.fsal_ok = 0; c->rate_ok = 0;
-    c->pend = 0; c->pend_ev = -1; c->pend_post = 0; c->sliding = 0;
     f_events(c, c->z, c->eprev);
     /* already at the goal (no crossing will ever happen): stop at once */
-    if (c->has_goal && c->eprev[c->ng + c->nc] < 0) c->status = HF_STATUS_GOAL;
+    if (c->opt.has_goal && c->eprev[c->ng + c->nc] < 0) c->st.status = HF_STATUS_GOAL;
     return 0;
 }
 
@@ -167,20 +168,20 @@ void hf_set_rowbuf(hf_ctx *c, double *buf) { c->rowbuf = buf; }
 static double get_counter(hf_ctx *c, int what) {
     switch (what) {
     case HF_GET_T: return c->t;
-    case HF_GET_STEPS: return (double)c->nsteps;
-    case HF_GET_REJECTED_STEPS: return (double)c->nrej;
-    case HF_GET_RHS_EVALUATIONS: return (double)c->nfev;
-    case HF_GET_SWITCHES: return (double)c->nevents;
-    case HF_GET_SAMPLES: return (double)c->nsamples;
-    case HF_GET_ROOT_ITERATIONS: return (double)c->nroot;
-    case HF_GET_FAIL_KIND: return (double)c->fail_kind;
-    case HF_GET_FAIL_T: return c->fail_t;
-    case HF_GET_FAIL_H: return c->fail_h;
+    case HF_GET_STEPS: return (double)c->st.nsteps;
+    case HF_GET_REJECTED_STEPS: return (double)c->st.nrej;
+    case HF_GET_RHS_EVALUATIONS: return (double)c->st.nfev;
+    case HF_GET_SWITCHES: return (double)c->st.nevents;
+    case HF_GET_SAMPLES: return (double)c->st.nsamples;
+    case HF_GET_ROOT_ITERATIONS: return (double)c->st.nroot;
+    case HF_GET_FAIL_KIND: return (double)c->st.fail_kind;
+    case HF_GET_FAIL_T: return c->st.fail_t;
+    case HF_GET_FAIL_H: return c->st.fail_h;
     case HF_GET_MODE: return (double)c->mode;
     case HF_GET_H: return c->h;
-    case HF_GET_EVENT_EVALUATIONS: return (double)c->nevf;
-    case HF_GET_RATE_EVALUATIONS: return (double)c->ngdot;
-    case HF_GET_NEIGHBOUR_REBUILDS: return (double)c->nrebuild;
+    case HF_GET_EVENT_EVALUATIONS: return (double)c->st.nevf;
+    case HF_GET_RATE_EVALUATIONS: return (double)c->st.ngdot;
+    case HF_GET_NEIGHBOUR_REBUILDS: return (double)c->st.nrebuild;
     default: return NAN;
     }
 }

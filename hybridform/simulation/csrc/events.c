@@ -146,32 +146,32 @@ static void slide_rates(hf_ctx *c, const double *z, double *hj, double *hk);
 /* event vector at state z, in the current mode */
 static void f_events(hf_ctx *c, const double *z, double *e) {
     int j, M = c->M;
-    c->nevf++;
+    c->st.nevf++;
     m_costs(c, z, c->G);
     if (c->blocks) { /* robot scope: robot i's guards h_{j_i,k} = G_k(V_k^i) - G_{j_i}(V_{j_i}^i) + hysteresis */
         for (j = 0; j < c->ng; j++) {
             int cur = HF_CUR(c, j), off = j == cur || HF_DWELL(c, j);
-            e[j] = off ? 1.0 : c->G[j] - c->G[cur] + c->hyst;
-            c->tau[j] = off ? 0.0 : c->tie_rtol * fmax(fabs(c->G[j]), fabs(c->G[cur]));
+            e[j] = off ? 1.0 : c->G[j] - c->G[cur] + c->opt.hyst;
+            c->tau[j] = off ? 0.0 : c->opt.tie_rtol * fmax(fabs(c->G[j]), fabs(c->G[cur]));
         }
         m_clear(c, z, e + c->ng);
-        if (c->has_goal) m_goal(c, z, e + c->ng + c->nc);
+        if (c->opt.has_goal) m_goal(c, z, e + c->ng + c->nc);
         if (c->nr) m_range(c, z, e + c->qrange);
         return;
     }
     for (j = 0; j < M; j++) {
         int off = j == c->mode || c->in_dwell;
-        e[j] = off ? 1.0 : c->G[j] - c->G[c->mode] + c->hyst;
-        c->tau[j] = off ? 0.0 : c->tie_rtol * fmax(fabs(c->G[j]), fabs(c->G[c->mode]));
+        e[j] = off ? 1.0 : c->G[j] - c->G[c->mode] + c->opt.hyst;
+        c->tau[j] = off ? 0.0 : c->opt.tie_rtol * fmax(fabs(c->G[j]), fabs(c->G[c->mode]));
     }
-    if (c->sliding) { /* exits: alpha leaves [0, 1] when a flow stops pushing onto the surface */
+    if (c->sl.on) { /* exits: alpha leaves [0, 1] when a flow stops pushing onto the surface */
         double hj, hk;
         slide_rates(c, z, &hj, &hk);
-        e[c->sj] = -hj; e[c->sk] = hk;
-        c->tau[c->sj] = c->tau[c->sk] = 0.0;
+        e[c->sl.sj] = -hj; e[c->sl.sk] = hk;
+        c->tau[c->sl.sj] = c->tau[c->sl.sk] = 0.0;
     }
     m_clear(c, z, e + M);
-    if (c->has_goal) m_goal(c, z, e + M + c->nc);
+    if (c->opt.has_goal) m_goal(c, z, e + M + c->nc);
     if (c->nr) m_range(c, z, e + c->qrange);
 }
 
@@ -181,7 +181,7 @@ static void f_events(hf_ctx *c, const double *z, double *e) {
  * and while the guards are disarmed). */
 static void f_gdot(hf_ctx *c, const double *z) {
     m_gdot(c, z, c->gd);
-    c->ngdot++;
+    c->st.ngdot++;
 }
 
 /* Sliding (Filippov). On the surface H = G_sk - G_sj = 0 the flow is (1 - alpha) f_sj +
@@ -189,15 +189,15 @@ static void f_gdot(hf_ctx *c, const double *z) {
  * onto the surface from sj's side, H > 0) and along f_sk (> 0: from sk's side). The
  * held vector of each flow is pj, pk (one-hot sj / sk, the same sensor block, each its
  * own held inputs under sampled control). slide_rates leaves c->p = pj, the cost rates
- * along f_sj in c->gd and along f_sk in c->gdk. */
+ * along f_sj in c->gd and along f_sk in c->sl.gdk. */
 static void slide_rates(hf_ctx *c, const double *z, double *hj, double *hk) {
-    memcpy(c->p, c->pk, sizeof(double) * c->np);
+    memcpy(c->p, c->sl.pk, sizeof(double) * c->np);
     f_gdot(c, z);
-    memcpy(c->gdk, c->gd, sizeof(double) * c->M);
-    *hk = c->gd[c->sk] - c->gd[c->sj];
-    memcpy(c->p, c->pj, sizeof(double) * c->np);
+    memcpy(c->sl.gdk, c->gd, sizeof(double) * c->M);
+    *hk = c->gd[c->sl.sk] - c->gd[c->sl.sj];
+    memcpy(c->p, c->sl.pj, sizeof(double) * c->np);
     f_gdot(c, z);
-    *hj = c->gd[c->sk] - c->gd[c->sj];
+    *hj = c->gd[c->sl.sk] - c->gd[c->sl.sj];
 }
 
 /* the equivalent control, clamped to [0, 1] (outside it the exit events fire) */
@@ -207,17 +207,17 @@ static double slide_alpha(double hj, double hk) {
 }
 
 /* exit functions of the sliding pair have no compiled rate (they are rates themselves) */
-#define HF_EXIT_SLOT(c, q) ((c)->sliding && ((q) == (c)->sj || (q) == (c)->sk))
+#define HF_EXIT_SLOT(c, q) ((c)->sl.on && ((q) == (c)->sl.sj || (q) == (c)->sl.sk))
 
 static void f_rates(hf_ctx *c, const double *z, double *r) {
     int k;
-    if (c->sliding) { /* along the sliding flow: the convex combination of the rates */
+    if (c->sl.on) { /* along the sliding flow: the convex combination of the rates */
         double hj, hk, a;
         slide_rates(c, z, &hj, &hk);
         a = slide_alpha(hj, hk);
         for (k = 0; k < c->M; k++)
             r[k] = HF_EXIT_SLOT(c, k) ? 0.0
-                 : (1 - a) * (c->gd[k] - c->gd[c->sj]) + a * (c->gdk[k] - c->gdk[c->sj]);
+                 : (1 - a) * (c->gd[k] - c->gd[c->sl.sj]) + a * (c->sl.gdk[k] - c->sl.gdk[c->sl.sj]);
         return;
     }
     f_gdot(c, z);
@@ -268,7 +268,7 @@ static double locate(hf_ctx *c, int q, double off, double a, double fa, double b
         fm = e_at(c, q, m, h, exact) + off;
         if (fm < 0) { b = m; fb = fm; if (side == -1) fa *= HF_ILLINOIS_FACTOR; side = -1; }
         else { a = m; fa = fm; if (side == 1) fb *= HF_ILLINOIS_FACTOR; side = 1; }
-        c->nroot++;
+        c->st.nroot++;
     }
     return b;
 }
@@ -295,7 +295,7 @@ static double locate_min(hf_ctx *c, int q, double a, double ra, double b, double
         else { rk_dense(&c->rk, m, c->yloc); rm = rate_at(c, q, m, c->yloc, h); }
         if (rm > 0) { b = m; rb = rm; if (side == -1) ra *= HF_ILLINOIS_FACTOR; side = -1; }
         else { a = m; ra = rm; if (side == 1) rb *= HF_ILLINOIS_FACTOR; side = 1; }
-        c->nroot++;
+        c->st.nroot++;
     }
     return 0.5 * (a + b);
 }
@@ -334,7 +334,7 @@ static double first_crossing(hf_ctx *c, int q, double tau, double a, double ea, 
             else { rk_dense(&c->rk, m, c->yloc); rm = rate_at(c, q, m, c->yloc, h); }
             if (rm < 0) { b = m; rb = rm; if (side == -1) ra *= HF_ILLINOIS_FACTOR; side = -1; }
             else { a = m; ra = rm; if (side == 1) rb *= HF_ILLINOIS_FACTOR; side = 1; }
-            c->nroot++;
+            c->st.nroot++;
         }
         tm = 0.5 * (a + b);
         em = e_at(c, q, tm, h, exact);
@@ -380,7 +380,7 @@ static double check_event(hf_ctx *c, int q, double th_a, double th_b, double dt_
                           int *clobbered) {
     double tau = q < c->ng ? c->taub[q] : 0.0, ea = c->emid[q], eb = c->ecur[q], tm, em;
     *o = 0.0; *exact = 0;
-    if (ea < -tau || (q < c->ng && !c->sliding && (q == HF_CUR(c, q) || HF_DWELL(c, q)))) return 2.0; /* not armed */
+    if (ea < -tau || (q < c->ng && !c->sl.on && (q == HF_CUR(c, q) || HF_DWELL(c, q)))) return 2.0; /* not armed */
     if (eb < -tau) return first_crossing(c, q, tau, th_a, ea, c->rmid[q], th_b, eb, c->rcur[q], h, 0, o);
     if (!dip_possible(c, q, tau, ea, eb, dt_sub)) return 2.0;
     /* an interior minimum: is e below the band there? */
@@ -397,7 +397,7 @@ static double check_event(hf_ctx *c, int q, double th_a, double th_b, double dt_
 /* the event values and rates at sub-point th_b (the s-th of nsub) of the step of size h,
  * into c->ecur, c->taub, c->rcur */
 static void sub_point(hf_ctx *c, int s, double th_b, double h) {
-    if (s == c->nsub) memcpy(c->rk.ytmp, c->rk.y1, sizeof(double) * c->nz);
+    if (s == c->opt.nsub) memcpy(c->rk.ytmp, c->rk.y1, sizeof(double) * c->nz);
     else rk_dense(&c->rk, th_b, c->rk.ytmp);
     memcpy(c->yb, c->rk.ytmp, sizeof(double) * c->nz); /* ytmp is a stage buffer of exact steps */
     f_events(c, c->yb, c->ecur);
@@ -414,13 +414,13 @@ static void sub_point(hf_ctx *c, int s, double th_b, double h) {
 static int find_event(hf_ctx *c, double h, double *th, double *off) {
     int q, s, found_q = -1, clobbered = 0;
     double th_a = 0.0, found_th = 2.0, found_off = 0.0; /* 2: beyond any theta of the step */
-    double dt_sub = fabs(h) / c->nsub;
+    double dt_sub = fabs(h) / c->opt.nsub;
     if (!c->rate_ok) { f_rates(c, c->z, c->rprev); fd_rates(c, 0.0, c->eprev, h, c->rprev); c->rate_ok = 1; }
     memcpy(c->emid, c->eprev, sizeof(double) * c->ne);
     memcpy(c->rmid, c->rprev, sizeof(double) * c->ne);
     c->found_exact = 0;
-    for (s = 1; s <= c->nsub && found_q < 0; s++) {
-        double th_b = (double)s / c->nsub;
+    for (s = 1; s <= c->opt.nsub && found_q < 0; s++) {
+        double th_b = (double)s / c->opt.nsub;
         sub_point(c, s, th_b, h);
         for (q = 0; q < c->ne; q++) {
             double o;
@@ -482,7 +482,7 @@ static double refine(hf_ctx *c, int q, double th, double off, double h) {
         rk_step(&c->rk, th * h);
         f_events(c, c->rk.y1, c->eloc);
         e = c->eloc[q] + off;
-        c->nroot++;
+        c->st.nroot++;
 #ifdef HF_DEBUG
         fprintf(stderr, "refine it=%d th=%.17g e=%.3g slope=%.3g\n", it, th, e, slope);
 #endif
@@ -518,7 +518,7 @@ static double land(hf_ctx *c, int *qp, double th, double off, double h) {
         f_events(c, c->yland, c->eland);
         for (q2 = 0; q2 < c->ne && best < 0; q2++) {
             tau = HF_TAU(c, q2);
-            if (q2 == q || c->emid[q2] < -HF_TAU(c, q2) || (q2 < M && !c->sliding && (q2 == HF_CUR(c, q2) || HF_DWELL(c, q2))))
+            if (q2 == q || c->emid[q2] < -HF_TAU(c, q2) || (q2 < M && !c->sl.on && (q2 == HF_CUR(c, q2) || HF_DWELL(c, q2))))
                 continue;
             if (c->eland[q2] < -tau) best = q2;
         }
@@ -558,7 +558,7 @@ static int candidates(hf_ctx *c, int fired, int base, int j, int *best) {
     *best = -1;
     for (k = 0; k < M; k++) {
         int q = base + k;
-        if (c->cand[k] && c->G[q] > gmin + c->tie_rtol * fmax(fabs(c->G[q]), fabs(gmin))) c->cand[k] = 0;
+        if (c->cand[k] && c->G[q] > gmin + c->opt.tie_rtol * fmax(fabs(c->G[q]), fabs(gmin))) c->cand[k] = 0;
         if (c->cand[k]) { n++; if (*best < 0) *best = k; }
     }
     return n;
@@ -570,11 +570,11 @@ static void candidate_flow(hf_ctx *c, int robot, int k) {
     int m;
     if (robot < 0) {
         for (m = 0; m < c->M; m++) c->p[m] = (m == k) ? 1.0 : 0.0;
-        if (c->sampled_ctrl) f_control(c, c->z);
+        if (c->opt.sampled_ctrl) f_control(c, c->z);
         return;
     }
     c->p[robot] = (double)k;
-    if (!c->sampled_ctrl) return;
+    if (!c->opt.sampled_ctrl) return;
     f_control(c, c->z); /* robot i's own inputs under its candidate mode; the others' held */
     for (m = 0; m < c->nc; m++) if (m != robot) {
         c->p[c->pm + c->ns + 2 * m] = c->psave[c->pm + c->ns + 2 * m];
@@ -588,7 +588,7 @@ static int stays_least(hf_ctx *c, int base, int k) {
     int m;
     for (m = 0; m < c->M; m++)
         if (c->cand[m] && m != k
-            && c->gd[base + k] > c->gd[base + m] + c->tie_rtol * fmax(fabs(c->gd[base + k]), fabs(c->gd[base + m])))
+            && c->gd[base + k] > c->gd[base + m] + c->opt.tie_rtol * fmax(fabs(c->gd[base + k]), fabs(c->gd[base + m])))
             return 0;
     return 1;
 }

@@ -46,7 +46,7 @@
 
 static void f_rhs(hf_ctx *c, const double *z, double *out) {
     m_rhs(c, z, out);
-    c->nfev++;
+    c->st.nfev++;
 }
 
 /* Filippov's sliding flow (1 - alpha) f_sj + alpha f_sk (events.c, slide_rates): both flows
@@ -54,20 +54,20 @@ static void f_rhs(hf_ctx *c, const double *z, double *out) {
 static void slide_flow(hf_ctx *c, const double *z, double *zdot) {
     int i;
     double hj, hk, a;
-    memcpy(c->p, c->pk, sizeof(double) * c->np);
-    f_rhs(c, z, c->fk);
-    memcpy(c->p, c->pj, sizeof(double) * c->np);
-    f_rhs(c, z, c->fj);
+    memcpy(c->p, c->sl.pk, sizeof(double) * c->np);
+    f_rhs(c, z, c->sl.fk);
+    memcpy(c->p, c->sl.pj, sizeof(double) * c->np);
+    f_rhs(c, z, c->sl.fj);
     slide_rates(c, z, &hj, &hk);
     a = slide_alpha(hj, hk);
-    for (i = 0; i < c->nz; i++) zdot[i] = (1 - a) * c->fj[i] + a * c->fk[i];
+    for (i = 0; i < c->nz; i++) zdot[i] = (1 - a) * c->sl.fj[i] + a * c->sl.fk[i];
 }
 
 /* the Runge-Kutta pair's flow: the generated right-hand side in the current mode, or the
  * sliding flow on a surface */
 static void hf_rk_rhs(void *user, const double *z, double *zdot) {
     hf_ctx *c = (hf_ctx *)user;
-    if (c->sliding) slide_flow(c, z, zdot);
+    if (c->sl.on) slide_flow(c, z, zdot);
     else f_rhs(c, z, zdot);
 }
 
@@ -76,8 +76,8 @@ static void f_control(hf_ctx *c, const double *z) { m_control(c, z, c->p + c->pm
 static void f_sample(hf_ctx *c, const double *z) {
     /* the sensor block lives at p[M:M+ns]; then the held inputs, under sampled control */
     m_sample(c, z, c->p + c->pm);
-    if (c->sampled_ctrl) f_control(c, z);
-    c->nsamples++;
+    if (c->opt.sampled_ctrl) f_control(c, z);
+    c->st.nsamples++;
 }
 
 /* Write the output rows of the last accepted step (its dense output, on [pend_t, pend_t +
@@ -85,12 +85,12 @@ static void f_sample(hf_ctx *c, const double *z) {
  * the buffer filled first (the rest is written by the next call: the step's dense output
  * stays valid until the next step is prepared). */
 static int flush_rows(hf_ctx *c, hf_out *out) {
-    while (c->pend) {
-        double t_out = c->t0 + (double)c->k_out * c->out_dt;
-        if (t_out > c->tfinal || (c->pend_incl ? t_out > c->pend_end : t_out >= c->pend_end)) { c->pend = 0; break; }
+    while (c->pend.rows) {
+        double t_out = c->t0 + (double)c->k_out * c->opt.out_dt;
+        if (t_out > c->opt.tfinal || (c->pend.incl ? t_out > c->pend.end : t_out >= c->pend.end)) { c->pend.rows = 0; break; }
         if (*out->on + HF_ROWS_RESERVE > out->cap) return 0;
         if (t_out > c->t_last_out) {
-            rk_dense(&c->rk, (t_out - c->pend_t) / c->pend_h, c->yloc);
+            rk_dense(&c->rk, (t_out - c->pend.t) / c->pend.h, c->yloc);
             out_row(c, t_out, c->yloc, c->mode, out);
         }
         c->k_out++;
@@ -105,10 +105,10 @@ static int flush_rows(hf_ctx *c, hf_out *out) {
  * |de_q/dt| (t_final - t), rates of the step end). The flow is k[0] (FSAL). */
 static int at_rest(hf_ctx *c) {
     int i, q;
-    double left = c->tfinal - c->t;
-    if (!c->converge || c->in_dwell || robot_dwell_next(c) < INFINITY || !c->rk.fsal_ok || !c->rate_ok) return 0;
+    double left = c->opt.tfinal - c->t;
+    if (!c->opt.converge || c->in_dwell || robot_dwell_next(c) < INFINITY || !c->rk.fsal_ok || !c->rate_ok) return 0;
     for (i = 0; i < c->nz; i++)
-        if (!(fabs(c->rk.k[0][i]) <= HF_REST_FACTOR * (c->atol + c->rtol * fabs(c->z[i])))) return 0;
+        if (!(fabs(c->rk.k[0][i]) <= HF_REST_FACTOR * (c->opt.atol + c->opt.rtol * fabs(c->z[i])))) return 0;
     for (q = 0; q < c->ne; q++) {
         double tau = q < c->ng ? c->tau[q] : 0.0;
         if (q < c->ng && q == HF_CUR(c, q)) continue;
@@ -123,22 +123,22 @@ static int at_rest(hf_ctx *c) {
 
 /* the status of the end of the horizon, when the run reached it (else 0) */
 static int final_time(hf_ctx *c) {
-    if (c->t < c->tfinal) return 0;
-    c->status = HF_STATUS_FINAL;
-    return c->status;
+    if (c->t < c->opt.tfinal) return 0;
+    c->st.status = HF_STATUS_FINAL;
+    return c->st.status;
 }
 
 /* the run's end at t: the last row, and the end of a sliding interval it ends on */
 static int finish(hf_ctx *c, int status, hf_out *out) {
     if (c->t_last_out < c->t) out_row(c, c->t, c->z, c->mode, out);
-    if (c->sliding) slide_end(c, -1, out);
-    c->status = status;
+    if (c->sl.on) slide_end(c, -1, out);
+    c->st.status = status;
     return status;
 }
 
 /* record: the rows the last step left, and room for what one pass may write */
 static int record_pending(hf_ctx *c, hf_out *out) {
-    if (c->pend && !flush_rows(c, out)) return HF_STATUS_BUFFER;
+    if (c->pend.rows && !flush_rows(c, out)) return HF_STATUS_BUFFER;
     if (*out->on + HF_ROWS_RESERVE + c->extra_rows > out->cap
         || *out->evn + HF_EVENTS_PER_PASS + c->extra_events > out->evcap)
         return HF_STATUS_BUFFER;
@@ -148,17 +148,17 @@ static int record_pending(hf_ctx *c, hf_out *out) {
 /* apply, at a sampling instant the step ended on: the held block, and both sliding
  * flows' held vectors while sliding */
 static void take_sample(hf_ctx *c) {
-    c->pend_sample = 0;
+    c->pend.sample = 0;
     c->k_sample++;
     f_sample(c, c->z);
-    if (c->sliding) slide_hold(c);
+    if (c->sl.on) slide_hold(c);
 }
 
 /* apply, while sliding, an event q at the landing: the interval ends (into sj, sk, or
  * through another event). Returns -1 when q is another event (handled next), else 0 or
  * the status of the run's end. */
 static int leave_slide(hf_ctx *c, int q, hf_out *out) {
-    int i, exit_to = q == c->sj ? c->sj : (q == c->sk ? c->sk : -1);
+    int i, exit_to = q == c->sl.sj ? c->sl.sj : (q == c->sl.sk ? c->sl.sk : -1);
     slide_end(c, q >= c->M ? -1 : (exit_to >= 0 ? exit_to : q), out);
     f_events(c, c->z, c->eprev);
     if (exit_to == c->mode) {
@@ -166,7 +166,7 @@ static int leave_slide(hf_ctx *c, int q, hf_out *out) {
         return final_time(c);
     }
     if (exit_to < 0) return -1;
-    if (do_switch(c, exit_to, out)) return c->status;
+    if (do_switch(c, exit_to, out)) return c->st.status;
     return final_time(c);
 }
 
@@ -174,38 +174,38 @@ static int leave_slide(hf_ctx *c, int q, hf_out *out) {
 static int terminal_event(hf_ctx *c, int q, hf_out *out) {
     double *row = ev_row(out);
     out_row(c, c->t, c->z, c->mode, out);
-    c->status = (q >= c->ng + c->nc) ? HF_STATUS_GOAL : HF_STATUS_COLLISION;
+    c->st.status = (q >= c->ng + c->nc) ? HF_STATUS_GOAL : HF_STATUS_COLLISION;
     row[HF_EVCOL_T] = c->t; row[HF_EVCOL_SOURCE] = -1; row[HF_EVCOL_TARGET] = q - c->ng;
     row[HF_EVCOL_GUARD_RATE] = NAN;
     row[HF_EVCOL_KIND] = HF_EVENT_SWITCH; row[HF_EVCOL_ALPHA] = NAN;
-    return c->status;
+    return c->st.status;
 }
 
 /* apply a team guard q: the switch to its target, or the start of a sliding interval */
 static int team_switch(hf_ctx *c, int q, hf_out *out) {
     int target = choose_target(c, q);
-    if (c->slide_opt && !c->sliding && slide_start(c, target, out)) {
-        if (c->t >= c->tfinal) { slide_end(c, -1, out); c->status = HF_STATUS_FINAL; return c->status; }
+    if (c->opt.slide_opt && !c->sl.on && slide_start(c, target, out)) {
+        if (c->t >= c->opt.tfinal) { slide_end(c, -1, out); c->st.status = HF_STATUS_FINAL; return c->st.status; }
         return 0;
     }
-    if (do_switch(c, target, out)) return c->status;
+    if (do_switch(c, target, out)) return c->st.status;
     return final_time(c);
 }
 
-/* apply the event the last step landed on (c->pend_ev) at the landing state */
+/* apply the event the last step landed on (c->pend.ev) at the landing state */
 static int apply_event(hf_ctx *c, hf_out *out) {
-    int q = c->pend_ev, r;
-    c->pend_ev = -1;
-    if (c->pend_sample) take_sample(c); /* landed on a sampling instant: its rows are the switch's */
+    int q = c->pend.ev, r;
+    c->pend.ev = -1;
+    if (c->pend.sample) take_sample(c); /* landed on a sampling instant: its rows are the switch's */
     f_events(c, c->z, c->eprev); /* fills G and the tie bands */
-    if (c->sliding && (r = leave_slide(c, q, out)) >= 0) return r;
+    if (c->sl.on && (r = leave_slide(c, q, out)) >= 0) return r;
     if (q >= c->qrange && c->nr) { /* a pair entered or left range */
-        if (range_event(c, out) || robot_dwell_expiry(c, out)) return c->status; /* dwell ends at this instant */
+        if (range_event(c, out) || robot_dwell_expiry(c, out)) return c->st.status; /* dwell ends at this instant */
         return final_time(c);
     }
     if (q >= c->ng) return terminal_event(c, q, out);
     if (c->blocks) {
-        if (robot_switches(c, q, out) || robot_dwell_expiry(c, out)) return c->status;
+        if (robot_switches(c, q, out) || robot_dwell_expiry(c, out)) return c->st.status;
         return final_time(c);
     }
     return team_switch(c, q, out);
@@ -223,21 +223,21 @@ static int team_dwell_expiry(hf_ctx *c, hf_out *out) {
 /* apply what the full step just accepted reached: a sampling instant, alpha along a
  * sliding interval, the end of a dwell, t_final, rest */
 static int apply_step_end(hf_ctx *c, hf_out *out) {
-    c->pend_post = 0;
-    if (c->pend_sample) {
+    c->pend.post = 0;
+    if (c->pend.sample) {
         take_sample(c);
         c->rk.fsal_ok = 0; c->rate_ok = 0;
         out_row(c, c->t, c->z, c->mode, out);
     }
-    if (c->sliding) { /* alpha along the sliding interval, once per step */
+    if (c->sl.on) { /* alpha along the sliding interval, once per step */
         double hj, hk;
         slide_rates(c, c->z, &hj, &hk);
-        c->alpha = slide_alpha(hj, hk);
-        slide_row(c, HF_EVENT_SLIDE_ALPHA, c->sk, out);
+        c->sl.alpha = slide_alpha(hj, hk);
+        slide_row(c, HF_EVENT_SLIDE_ALPHA, c->sl.sk, out);
     }
-    if (c->in_dwell && c->t >= c->dwell_end && team_dwell_expiry(c, out)) return c->status;
-    if (c->blocks && robot_dwell_expiry(c, out)) return c->status;
-    if (c->t >= c->tfinal) return finish(c, HF_STATUS_FINAL, out);
+    if (c->in_dwell && c->t >= c->dwell_end && team_dwell_expiry(c, out)) return c->st.status;
+    if (c->blocks && robot_dwell_expiry(c, out)) return c->st.status;
+    if (c->t >= c->opt.tfinal) return finish(c, HF_STATUS_FINAL, out);
     if (at_rest(c)) return finish(c, HF_STATUS_CONVERGED, out);
     return 0;
 }
@@ -245,10 +245,10 @@ static int apply_step_end(hf_ctx *c, hf_out *out) {
 /* the next instant a step must end on: t_final, a sampling instant (*t_sample, else
  * INFINITY), the end of a dwell time */
 static double next_instant(hf_ctx *c, double *t_sample) {
-    double t_next = c->tfinal;
+    double t_next = c->opt.tfinal;
     *t_sample = INFINITY;
-    if (c->hold) {
-        *t_sample = c->t0 + (double)(c->k_sample + 1) * c->sample_dt;
+    if (c->opt.hold) {
+        *t_sample = c->t0 + (double)(c->k_sample + 1) * c->opt.sample_dt;
         if (*t_sample < t_next) t_next = *t_sample;
     }
     if (c->in_dwell && c->dwell_end < t_next) t_next = c->dwell_end;
@@ -266,27 +266,27 @@ static int advance(hf_ctx *c, double t_next, double *h, int *hit, double *fac) {
     double err;
     *h = c->h;
     *hit = 0;
-    if (*h > c->hmax) *h = c->hmax;
+    if (*h > c->opt.hmax) *h = c->opt.hmax;
     if (c->t + *h >= t_next || c->t + HF_STRETCH * *h >= t_next) { *h = t_next - c->t; *hit = 1; }
     err = rk_step(&c->rk, *h);
     if (c->nbr_fail) {
-        c->status = HF_STATUS_FAIL; c->fail_kind = HF_FAIL_OUT_OF_MEMORY; c->fail_t = c->t; return c->status;
+        c->st.status = HF_STATUS_FAIL; c->st.fail_kind = HF_FAIL_OUT_OF_MEMORY; c->st.fail_t = c->t; return c->st.status;
     }
 #ifdef HF_DEBUG
     fprintf(stderr, "step t=%.6g h=%.3g err=%.3g\n", c->t, *h, err);
 #endif
     if (!(err <= 1.0)) {
-        c->nrej++;
+        c->st.nrej++;
         *fac = isfinite(err) ? fmax(HF_SHRINK_MIN, HF_SAFETY * pow(err, c->rk.err_exp)) : HF_SHRINK_NONFINITE;
         c->h = *h * *fac;
         if (c->h < HF_H_UNDERFLOW * fmax(1.0, fabs(c->t))) {
-            c->status = HF_STATUS_FAIL; c->fail_kind = isfinite(err) ? HF_FAIL_STEP_UNDERFLOW : HF_FAIL_NON_FINITE;
-            c->fail_t = c->t; c->fail_h = c->h;
-            return c->status;
+            c->st.status = HF_STATUS_FAIL; c->st.fail_kind = isfinite(err) ? HF_FAIL_STEP_UNDERFLOW : HF_FAIL_NON_FINITE;
+            c->st.fail_t = c->t; c->st.fail_h = c->h;
+            return c->st.status;
         }
         return HF_STEP_REJECTED;
     }
-    c->nsteps++;
+    c->st.nsteps++;
     *fac = (err > 0) ? fmin(HF_GROW_MAX, fmax(HF_SHRINK_MIN, HF_SAFETY * pow(err, c->rk.err_exp))) : HF_GROW_MAX;
     rk_dense_prepare(&c->rk, *h);
     return HF_STEP_ACCEPTED;
@@ -305,10 +305,10 @@ static int detect_locate(hf_ctx *c, double h, int hit, double t_next, double t_s
     c->t = te;
     c->rk.fsal_ok = 0; c->rate_ok = 0;
     c->h = h;
-    c->pend_ev = q;
-    c->pend_sample = hit && c->hold && te == t_sample;
+    c->pend.ev = q;
+    c->pend.sample = hit && c->opt.hold && te == t_sample;
     /* rows strictly before the (polished) event time, in the old mode */
-    if (!c->hold) { c->pend = 1; c->pend_t = t_old; c->pend_h = h; c->pend_end = te; c->pend_incl = 0; }
+    if (!c->opt.hold) { c->pend.rows = 1; c->pend.t = t_old; c->pend.h = h; c->pend.end = te; c->pend.incl = 0; }
     return 1;
 }
 
@@ -324,16 +324,16 @@ static void accept_step(hf_ctx *c, double h, double fac, int hit, double t_next,
     c->rate_ok = 1;
     if (!hit) c->h = h * fac;
     else if (h * fac > c->h) c->h = fmin(h * fac, c->h * HF_GROW_MAX);
-    if (!c->hold) { c->pend = 1; c->pend_t = t_old; c->pend_h = h; c->pend_end = c->t; c->pend_incl = 1; }
-    c->pend_post = 1;
-    c->pend_sample = hit && c->hold && c->t == t_sample;
+    if (!c->opt.hold) { c->pend.rows = 1; c->pend.t = t_old; c->pend.h = h; c->pend.end = c->t; c->pend.incl = 1; }
+    c->pend.post = 1;
+    c->pend.sample = hit && c->opt.hold && c->t == t_sample;
 }
 
 /* the step limit (accepted and rejected steps) */
 static int step_limit(hf_ctx *c) {
-    if (c->nsteps + c->nrej < c->max_steps) return 0;
-    c->status = HF_STATUS_LIMIT; c->fail_kind = HF_FAIL_STEP_LIMIT; c->fail_t = c->t;
-    return c->status;
+    if (c->st.nsteps + c->st.nrej < c->opt.max_steps) return 0;
+    c->st.status = HF_STATUS_LIMIT; c->st.fail_kind = HF_FAIL_STEP_LIMIT; c->st.fail_t = c->t;
+    return c->st.status;
 }
 
 /* Run until t_stop (<= tfinal), a termination, or buffers nearly full.
@@ -346,21 +346,21 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
            double *ev, int evcap, int *evn) {
     hf_out out = {ot, oz, om, cap, on, ev, evcap, evn};
     *on = 0; *evn = 0;
-    if (c->t == c->t0 && c->nsteps == 0 && c->k_out == 0) {
+    if (c->t == c->t0 && c->st.nsteps == 0 && c->k_out == 0) {
         out_row(c, c->t, c->z, c->mode, &out);
         c->k_out = 1;
     }
-    if (c->status) return c->status;
-    if (t_stop > c->tfinal) t_stop = c->tfinal;
+    if (c->st.status) return c->st.status;
+    if (t_stop > c->opt.tfinal) t_stop = c->opt.tfinal;
     for (;;) {
         double t_next, t_sample, t_old, h, fac;
         int hit, r;
         if ((r = record_pending(c, &out))) return r;
-        if (c->pend_ev >= 0) {
+        if (c->pend.ev >= 0) {
             if ((r = apply_event(c, &out))) return r;
             continue;
         }
-        if (c->pend_post && (r = apply_step_end(c, &out))) return r;
+        if (c->pend.post && (r = apply_step_end(c, &out))) return r;
         if (!(c->t < t_stop)) break; /* t_stop is a check-in time only: it never truncates a step */
         if ((r = step_limit(c))) return r;
         t_next = next_instant(c, &t_sample);
@@ -370,6 +370,6 @@ int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, i
         t_old = c->t;
         if (!detect_locate(c, h, hit, t_next, t_sample, t_old)) accept_step(c, h, fac, hit, t_next, t_sample, t_old);
     }
-    return c->status;
+    return c->st.status;
 }
 

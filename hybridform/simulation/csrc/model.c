@@ -312,7 +312,7 @@ static void nbr_ensure(hf_ctx *c, const double *z) {
         if (i == m->N) return;
     }
     if (nbr_build(m, z) != 0) { m->built = 0; c->nbr_fail = 1; }
-    c->nrebuild++;
+    c->st.nrebuild++;
 }
 
 /* --- behaviours ------------------------------------------------------------------------ */

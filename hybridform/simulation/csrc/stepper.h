@@ -7,22 +7,54 @@
 #include "hf_gen.h"
 #include "rk.h"
 
-typedef struct hf_ctx {
-    int nz, np, M, nc, ne, nsub, hold, has_goal, ns, sampled_ctrl;
-    /* Robot scope (blocks = 1): a mode per robot in p[0:N] (as doubles), ng = N·M guard slots,
-     * robot i's are i·M .. i·M + M - 1; team scope: the one-hot mode p[0:M], ng = M. pm: the
-     * length of the mode block of p. nr: range events (continuous sensing), after the goal. */
-    int blocks, ng, pm, nr, qrange;
-    double *rowbuf; /* robot scope: the costs (ng) of every output row, when set (hf_set_rowbuf) */
-    int *msave; /* robot scope: the guard slot each robot switches by at a switch instant */
-    int extra_rows, extra_events; /* rows / event rows one pass may write beyond the team's */
-    double rtol, atol, hmax, tfinal, sample_dt, out_dt, hyst, dwell, chat_win;
-    double tie_rtol; /* costs within tie_rtol of their magnitude are a tie (events.c) */
-    int converge; /* end a run at rest with HF_STATUS_CONVERGED */
-    int slide_opt; /* 1: Filippov sliding on surfaces both flows push onto (events.c) */
+/* The run options (HF_OPT_*, read by hf_new; fixed for the context's life) */
+typedef struct hf_opts {
+    double rtol, atol, h0, hmax, tfinal, sample_dt, out_dt, hyst, dwell, chat_win;
+    double tie_rtol;  /* costs within tie_rtol of their magnitude are a tie (events.c) */
     long chat_count, max_steps, max_events;
+    int nsub, hold, has_goal, sampled_ctrl;
+    int converge;     /* end a run at rest with HF_STATUS_CONVERGED */
+    int slide_opt;    /* 1: Filippov sliding on surfaces both flows push onto (events.c) */
+} hf_opts;
+
+/* What a run reports: its counters (hf_get), its status and why it failed */
+typedef struct hf_stats {
+    long nsteps, nrej, nfev, nevents, nsamples, nroot, nevf, ngdot, nrebuild;
+    int status;
+    double fail_t, fail_h;
+    int fail_kind;    /* an HF_FAIL_* */
+} hf_stats;
+
+/* What the last accepted step left for the next pass of hf_run (hybrid.c): its output rows
+ * still to write (rows: on its dense output [t, t + h] up to end, inclusive when incl),
+ * the event it landed on (ev, or -1), a full step to act on (post), a sampling instant it
+ * ended on (sample) */
+typedef struct hf_pending {
+    int rows, incl, ev, post, sample;
+    double t, h, end;
+} hf_pending;
+
+/* Filippov sliding between modes sj (= mode) and sk (on): the held vectors of either flow,
+ * their flows, the cost rates along f_sk, the last equivalent control alpha (events.c) */
+typedef struct hf_slide {
+    int on, sj, sk;
+    double *pj, *pk, *fj, *fk, *gdk, alpha;
+} hf_slide;
+
+/* The integrator context, by role: sizes, options, the hybrid state, the Runge-Kutta pair
+ * (integrator state), the event state and search work, sliding, what the last step left,
+ * the model (model.c: the team as run-time data, sensing included) and the statistics. */
+typedef struct hf_ctx {
+    /* sizes. Robot scope (blocks = 1): a mode per robot in p[0:N] (as doubles), ng = N·M
+     * guard slots, robot i's are i·M .. i·M + M - 1; team scope: the one-hot mode p[0:M],
+     * ng = M. pm: the length of the mode block of p. nr: range events (continuous sensing),
+     * after the goal. */
+    int nz, np, M, nc, ne, ns;
+    int blocks, ng, pm, nr, qrange;
+    int extra_rows, extra_events; /* rows / event rows one pass may write beyond the team's */
+    hf_opts opt;
     /* hybrid state */
-    double t, h, t0, h0; /* h0: the first step of every run */
+    double t, h, t0;
     int mode;
     double *z, *p;
     long k_sample, k_out;
@@ -33,31 +65,23 @@ typedef struct hf_ctx {
     int *dwr; double *dwell_endr;
     double *hist; long nhist; /* switch times, ring of size chat_count (per robot under robot scope) */
     long *nhistr; /* robot scope: switches per robot */
-    /* work */
+    int *msave; /* robot scope: the guard slot each robot switches by at a switch instant */
     double *prm; int nprm; /* run-time constants k */
     hf_rk rk; /* the Runge-Kutta pair; its step start is z */
+    /* event state: values at the step start, sub-points, landing; tie bands, rates, work (events.c) */
     double *eprev, *ecur, *emid, *G, *yloc, *eloc;
-    /* event search (events.c): tie bands, rates at sub-points, work */
     double *tau, *taub, *rprev, *rcur, *rmid, *rloc, *gd, *yb, *efd, *eland, *yland, *psave;
     int *cand;
     int rate_ok;     /* rprev holds the rates at z in the current flow */
     double th_sub_a; /* start of the sub-interval find_event searched */
     int found_exact; /* the root was located on exact steps (no polish needed) */
-    /* Filippov sliding between modes sj (= mode) and sk: held vectors of either flow,
-     * their flows, the cost rates along f_sk, the last equivalent control alpha */
-    int sliding, sj, sk;
-    double *pj, *pk, *fj, *fk, *gdk, alpha;
-    /* output rows of the last accepted step still to write (hybrid.c, flush_rows) */
-    int pend, pend_incl, pend_ev, pend_post, pend_sample;
-    double pend_t, pend_h, pend_end;
+    hf_slide sl;
+    hf_pending pend;
     double t_last_out;
+    double *rowbuf; /* robot scope: the costs (ng) of every output row, when set (hf_set_rowbuf) */
     void *model; /* model.c: the team as run-time data */
     int nbr_fail; /* a neighbour list could not be allocated */
-    /* stats */
-    long nsteps, nrej, nfev, nevents, nsamples, nroot, nevf, ngdot, nrebuild;
-    int status;
-    double fail_t, fail_h;
-    int fail_kind; /* an HF_FAIL_* */
+    hf_stats st;
 } hf_ctx;
 
 /* The output buffers of one hf_run call: rows (times ot, states oz, modes om; capacity
