@@ -1,23 +1,27 @@
-"""Benchmark: the compiled event-exact simulator against a numpy fixed-step Euler loop.
+"""Benchmark: the compiled event-exact simulator against a numpy fixed-step Euler loop and
+an independent scipy implementation.
 
 Runs the bundled Fig. 5 model (or ``--model``) in-process: one warm-up (which generates
 and compiles the model, or loads it from the cache), then ``--repeats`` timed runs
 (median and min reported); beside it, in the same process, the plain-numpy Euler loop of
-:mod:`hybridform.reference` at ``dt = 0.01`` over the same horizon. Prints both times, the
-ratio, the event-time error of each against a tight-tolerance reference run
+analysis/euler_baseline.py at ``dt = 0.01`` and scipy's ``solve_ivp`` (DOP853, rtol 1e-9,
+events, restarted at sampling instants and switches; :func:`scipy_reference`) on the
+numpy model of tests/reference.py, over the same horizon. Prints the times, the ratios
+(with the load average), whether scipy found the same switches, the event-time error of each against a tight-tolerance reference run
 (rtol = atol = ``--ref-tol``), a work-precision table over tolerances, and where the time
 of one run goes (right-hand side, sonar samples, event functions, stepper/Python rest).
 
 Usage::
 
     .venv/bin/python analysis/bench_simulate.py [--model models/fig5_line_triangle.toml] [--repeats 7]
-        [--euler-repeats 1] [--out bench.json]
+        [--euler-repeats 1] [--scipy-repeats 3] [--out bench.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import sys
@@ -143,12 +147,77 @@ def _breakdown(model, traj):
     return per, parts, total
 
 
+def scipy_reference(model, *, rtol: float = 1e-9, t_final: float | None = None):
+    """An independent implementation of a team-scope run with scipy: ``solve_ivp`` (DOP853,
+    rtol = atol = ``rtol``) on the numpy flow of tests/reference.py, restarted at every
+    sampling instant of the held sonar / sensing block (resampled there with the numpy
+    sonar) and at every switch (terminal events on the guards G_k − G_j of the current
+    mode, direction −1, the target the argmin of the costs there), stopped by the goal
+    event (‖x_r − x_g‖² − R² at the goal's reference point: the team's centroid or each
+    robot). No hybridform code runs. Returns the switches ``(t, source, target)``, the end
+    time and the right-hand-side evaluations."""
+    import math
+
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    import reference  # tests/reference.py: the plain-numpy restatement of the model
+
+    from hybridform.model.spec import GoalTarget
+
+    tf = float(model.simulation.t_final if t_final is None else t_final)
+    rate = model.avoidance.rate if model.avoidance is not None and model.avoidance.rate else 20.0
+    dt = 1.0 / rate
+    z = np.array(model.team.initial, dtype=float).ravel()
+    mode = int(np.argmin(reference.costs(model, z)))
+    M = len(model.formations)
+    goal = model.goal
+
+    def goal_fn(_t, y):
+        _, pts, _ = reference.positions(model, y)
+        refs = pts.mean(axis=0)[None] if goal.target is GoalTarget.CENTROID else pts
+        return float(np.max(np.sum((refs - np.asarray(goal.position)) ** 2, axis=1))) - goal.stop_radius ** 2
+    goal_fn.terminal, goal_fn.direction = True, -1
+
+    def guard(k, j):
+        g = lambda _t, y: reference.costs(model, y)[k] - reference.costs(model, y)[j]  # noqa: E731
+        g.terminal, g.direction = True, -1
+        return g
+
+    t, k_s, out, nfev, done = 0.0, 0, [], 0, False
+    while t < tf and not done:
+        held = reference.sample(model, z)
+        t_next = min((k_s + 1) * dt, tf)
+        while t < t_next and not done:
+            evs = [guard(k, mode) for k in range(M) if k != mode] + ([goal_fn] if goal is not None else [])
+            sol = solve_ivp(lambda _t, y, j=mode, hb=held: reference.rhs(model, y, j, hb), (t, t_next), z,
+                            method="DOP853", rtol=rtol, atol=rtol, events=evs)
+            nfev += sol.nfev
+            z, t = sol.y[:, -1], float(sol.t[-1])
+            if sol.status != 1:
+                break
+            hits = [e[0] if len(e) else math.inf for e in sol.t_events]
+            q = hits.index(min(hits))
+            if goal is not None and q == len(evs) - 1:
+                done = True
+                break
+            target = int(np.argmin(reference.costs(model, z)))
+            if target == mode:
+                target = [k for k in range(M) if k != mode][q]
+            out.append((t, mode, target))
+            mode = target
+        k_s += 1
+    return out, t, nfev
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(ROOT / "models" / "fig5_line_triangle.toml"))
     ap.add_argument("--law", choices=["paper", "offset"], default=None, help="override team.law")
     ap.add_argument("--repeats", type=int, default=7, help="timed runs of the compiled engine (median reported)")
     ap.add_argument("--euler-repeats", type=int, default=1, help="timed runs of the Euler baseline")
+    ap.add_argument("--scipy-repeats", type=int, default=3, help="timed runs of the scipy reference (0: skip it)")
     ap.add_argument("--dt", type=float, default=0.01, help="Euler step [s]")
     ap.add_argument("--ref-tol", type=float, default=1e-13, help="tolerance of the reference run")
     ap.add_argument("--out", default=None, help="also write the figures as JSON")
@@ -177,6 +246,10 @@ def main(argv=None) -> int:
     ref_t = [e.t for e in ref.events]
     ets, (et, ez, em, esw) = _timed(lambda: euler_baseline.euler(model, dt=args.dt, t_final=horizon), args.euler_repeats)
     emed = statistics.median(ets)
+    sts, sref = _timed(lambda: scipy_reference(model, t_final=horizon), args.scipy_repeats) if args.scipy_repeats \
+        else ([], None)
+    smed = statistics.median(sts) if sts else float("nan")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
     print(f"hybridform {hf.__version__}, casadi {casadi.__version__}, numpy {np.__version__}, "
           f"python {platform.python_version()}, {platform.machine()}")
@@ -193,6 +266,13 @@ def main(argv=None) -> int:
     print(f"numpy Euler dt={args.dt:g}: median {emed * 1e3:8.1f} ms over {args.euler_repeats} run(s), "
           f"{len(et) - 1} steps to t = {et[-1]:.2f} s")
     print(f"ratio (Euler / engine): {emed / med:.1f}x")
+    if sref is not None:
+        same = [(a, b) for _, a, b in sref[0]] == [(e.source_index, e.target_index) for e in traj.events]
+        dts = ", ".join(f"{abs(e.t - r[0]):.1e}" for e, r in zip(traj.events, sref[0], strict=False))
+        print(f"scipy solve_ivp DOP853 rtol = atol = 1e-9, events (independent numpy model): median "
+              f"{smed * 1e3:8.1f} ms over {len(sts)} run(s), {sref[2]} rhs evaluations; "
+              f"{'the same switches' if same else 'DIFFERENT switches'} (|dt| {dts} s)")
+        print(f"ratio (scipy / engine): {smed / med:.0f}x   (load average {load:.2f})")
     print()
     print(f"reference: same engine (DOP853) at rtol = atol = {args.ref_tol:g}: switches at "
           + ", ".join(f"{t:.9f}" for t in ref_t))
@@ -232,7 +312,8 @@ def main(argv=None) -> int:
     if args.out:
         Path(args.out).write_text(json.dumps({
             "model": args.model, "engine_median_s": med, "engine_min_s": min(ts), "engine_runs": ts,
-            "euler_median_s": emed, "ratio": emed / med, "event_error_s": err, "euler_event_error_s": eerr,
+            "euler_median_s": emed, "ratio": emed / med, "scipy_median_s": smed, "scipy_ratio": smed / med,
+            "load_average": load, "event_error_s": err, "euler_event_error_s": eerr,
             "reference_events": ref_t, "work_precision": wp, "breakdown_s": parts, "per_call_s": per,
         }, indent=2))
     return 0
