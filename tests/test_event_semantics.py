@@ -280,7 +280,12 @@ def _slide(sliding="filippov", t_final=12.0):
     u̇ = 0: α = (u/q − u̇_a)/(u̇_b − u̇_a); so u stays √1.5/2, r(t) solves F(10) − F(r) = t with
     F(r) = q − ε' ln((ε' + q)/r), ε'² = u² + ε² (the goal approach of tests/test_simulate.py
     with ε'), and α rises to 1 at q = u/u̇_b: the exit into b, at t = F(10) − F(r_exit)."""
-    return hf.loads(f"""
+    return hf.loads(_slide_text(sliding, t_final))
+
+
+def _slide_text(sliding="filippov", t_final=12.0) -> str:
+    """The model file of :func:`_slide`."""
+    return f"""
 [team]
 robots = 2
 dynamics = "single_integrator"
@@ -301,7 +306,7 @@ smoothing = {_EPS!r}
 sliding = "{sliding}"
 [simulation]
 t_final = {t_final!r}
-""")
+"""
 
 
 def _slide_closed_form():
@@ -411,3 +416,29 @@ def test_paper_law_fig5_slides_to_the_goal_under_filippov():
         assert np.all((np.array(sl.alpha) >= -1e-9) & (np.array(sl.alpha) <= 1 + 1e-9))
         assert sl.exit in (sl.source, sl.target)
         assert abs(sl.alpha[-1] - (0.0 if sl.exit == sl.source else 1.0)) < 1e-9
+
+
+def test_simulate_prints_and_writes_every_sliding_interval(tmp_path, capsys):
+    """`hybridform simulate` names each sliding interval — the pair, start, end, exit and α
+    range — and `--json` carries them (with alpha_min / alpha_max). Reference: the run's own
+    Trajectory.slides (the closed form of _slide is checked above); premise: one interval."""
+    import json
+
+    from hybridform.cli import main
+
+    path = tmp_path / "slide.toml"
+    path.write_text(_slide_text())
+    tr = hf.simulate(hf.load(path))
+    assert len(tr.slides) == 1
+    sl = tr.slides[0]
+    out_json = tmp_path / "run.json"
+    assert main(["simulate", str(path), "--json", str(out_json), "--no-samples"]) == 0
+    text = capsys.readouterr().out
+    lo, hi = sl.alpha_range
+    assert f"sliding a | b: t = {sl.start:.9f} .. {sl.end:.9f} s" in text
+    assert f"exit b, alpha {lo:.3g} .. {hi:.3g}" in text
+    assert 0.0 <= lo < hi and abs(hi - 1.0) < 1e-9  # α rises to 1 at the exit into b
+    data = json.loads(out_json.read_text())
+    (js,) = data["sliding"]
+    assert (js["from"], js["to"], js["exit"]) == ("a", "b", "b")
+    assert js["start"] == sl.start and js["end"] == sl.end and (js["alpha_min"], js["alpha_max"]) == (lo, hi)

@@ -174,3 +174,36 @@ def test_cost_rates_equal_finite_differences_along_the_flow():
                 fd = (f.costs(z + eps * flow) - f.costs(z - eps * flow)) / (2 * eps)
                 got = f.gdot(z, j, held)
                 np.testing.assert_allclose(got, fd, rtol=0, atol=1e-6 * max(1.0, np.abs(fd).max()))
+
+
+def test_a_warm_run_looks_up_no_casadi_version(monkeypatch):
+    """The CasADi version enters the library key and the provenance; it is read when the
+    engine is loaded, not on every run (the lookup was a find_spec and a stat per run).
+    Reference: the version the engine was loaded with (casadi_version() before the patch)."""
+    m = hf.load("models/fig1_triangle.toml")
+    hf.simulate(m, t_final=0.1)  # loads (or builds) the engine
+    want = engine.casadi_version()
+
+    def refuse(*_a, **_k):
+        raise AssertionError("casadi_version looked up on a warm run")
+
+    monkeypatch.setattr(engine, "casadi_version", refuse)
+    tr = hf.simulate(m, t_final=0.1)
+    assert dict(tr.build)["casadi_codegen"] == want
+
+
+def test_stats_are_typed_and_still_read_as_a_mapping():
+    """Trajectory.stats is a SimulationStats: typed attributes equal to its mapping entries
+    (what to_dict writes), and a saved run read back keeps them (JSON round trip)."""
+    from hybridform.simulation._trajectory import SimulationStats, Trajectory
+
+    tr = hf.simulate(hf.load("models/fig1_triangle.toml"), t_final=1.0)
+    st = tr.stats
+    assert isinstance(st, SimulationStats)
+    assert st.steps == st["steps"] > 0 and st.rhs_evaluations == st["rhs_evaluations"] >= st.steps
+    assert st.method == "dop853" and st.rtol == 1e-12 and isinstance(st.library_cached, bool)
+    assert list(st)[:3] == ["steps", "rejected_steps", "rhs_evaluations"]
+    back = Trajectory.from_json(tr.to_json())
+    assert isinstance(back.stats, SimulationStats) and back.stats.steps == st.steps and back.stats.law == st.law
+    mixed = SimulationStats.from_mapping({"steps": 3, "law": "x", "unknown": 1})
+    assert (mixed.steps, mixed["law"], mixed["unknown"]) == (3, "x", 1) and len(mixed) == 3

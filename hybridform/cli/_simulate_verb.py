@@ -70,6 +70,8 @@ def _simulate(args, model, stdout) -> ExitCode:
     for e in traj.events:
         who = "" if e.robot is None else f"robot {model.team.robot_name(e.robot)}: "
         print(f"    t = {e.t:.9f} s  {who}{e.source} -> {e.target}" + (f"  [{e.cause}]" if e.cause else ""))
+    for sl in traj.slides:  # Filippov sliding intervals: pair, start, end, exit, alpha range
+        print(f"    {sl.summary()}")
     if traj.scope != "team":
         print(f"  robots disagree in {len(traj.disagreements)} interval{'s' if len(traj.disagreements) != 1 else ''}"
               f", {traj.disagreement_time:.3f} s in all")

@@ -267,6 +267,7 @@ class Engine:
     compile_seconds: float
     cached: bool
     toolchain: Toolchain
+    casadi: str = ""  # the CasADi version the library's key was computed with (read once, at load)
 
     @property
     def key(self) -> str:
@@ -276,11 +277,12 @@ class Engine:
     @property
     def provenance(self) -> tuple[tuple[str, str], ...]:
         """How the library was built, as ``(name, value)`` pairs: compiler path and version,
-        flags of the library (one translation unit), CasADi version, library key."""
+        flags of the library (one translation unit), CasADi version, library key. Nothing is
+        looked up per run: the CasADi version is the one read when the engine was loaded."""
         tc = self.toolchain
         return (("compiler", tc.compiler), ("compiler_version", tc.version),
                 ("cflags", " ".join((*tc.cflags, tc.opt_stepper))),
-                ("casadi_codegen", casadi_version()), ("library_key", self.key))
+                ("casadi_codegen", self.casadi or casadi_version()), ("library_key", self.key))
 
     def new(self, opts: dict[Option, float], params: np.ndarray) -> int:
         """A context with run options ``opts`` (a value for every :class:`~hybridform.simulation._abi.Option`)
@@ -556,7 +558,7 @@ class EngineCache:
                         os.unlink(tmp)
                     raise
         eng = Engine(structure=structure, lib=_load(lib_path), path=lib_path, build_seconds=0.0,
-                     compile_seconds=0.0, cached=True, toolchain=built_with)
+                     compile_seconds=0.0, cached=True, toolchain=built_with, casadi=casadi_version(root))
         with self._lock:
             self._memo[mkey] = eng
             self._memo.move_to_end(mkey)
@@ -565,7 +567,8 @@ class EngineCache:
         return eng
 
     def _build(self, structure: dynamics.Structure, tc: Toolchain, root: Path) -> Engine:
-        lib_path = _library_path(structure, tc, root)
+        version = casadi_version(root)
+        lib_path = _library_path(structure, tc, root, version)
         digest = lib_path.stem[len("hf_"):]
         build_s = 0.0
         t1 = time.perf_counter()
@@ -591,7 +594,7 @@ class EngineCache:
         compile_s = time.perf_counter() - t1 - build_s
         lib = _load(lib_path)
         return Engine(structure=structure, lib=lib, path=lib_path, build_seconds=build_s,
-                      compile_seconds=compile_s, cached=cached, toolchain=tc)
+                      compile_seconds=compile_s, cached=cached, toolchain=tc, casadi=version)
 
 
 _DEFAULT = EngineCache()
@@ -686,12 +689,13 @@ def _declare(lib: ctypes.CDLL) -> None:
         fn.restype, fn.argtypes = _abi.ctypes_signature(ret, params)
 
 
-def _library_path(structure: dynamics.Structure, tc: Toolchain, root: Path) -> Path:
+def _library_path(structure: dynamics.Structure, tc: Toolchain, root: Path, casadi: str | None = None) -> Path:
     """Where the library of ``structure`` is cached. The key is fixed by the structure, the
     derivation's sources, the stepper's sources, the toolchain and CasADi: a cached library
     is found without deriving anything."""
     digest = hashlib.sha256("\0".join([repr(structure), _derivation_sources(), _stepper_sources(), tc.identity(),
-                                       casadi_version(root)]).encode()).hexdigest()[:24]
+                                       casadi if casadi is not None else casadi_version(root)]).encode()
+                            ).hexdigest()[:24]
     return root / f"hf_{digest}.so"
 
 

@@ -84,6 +84,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -95,6 +96,7 @@ from hybridform.simulation._trajectory import (
     Disagreement,
     Event,
     RangeEvent,
+    SimulationStats,
     SlidingInterval,
     Termination,
     Trajectory,
@@ -234,12 +236,12 @@ def simulate(
         fail_t, fail_h = lib.hf_get(ctx, Counter.FAIL_T), lib.hf_get(ctx, Counter.FAIL_H)
         t_end = lib.hf_get(ctx, Counter.T)
         term = _TERM.get(status_code, Termination.INTEGRATION_FAILURE)
-        traj = _assemble(model, eng, ctx, ts, zs, ms, evs, term, status_code, fail_kind, fail_t, fail_h, t_end,
-                         max_steps, max_events, rc)
+        run = _assemble(model, eng, ctx, ts, zs, ms, evs, term, status_code, fail_kind, fail_t, fail_h, t_end,
+                        max_steps, max_events, rc)
     finally:
         eng.free(ctx)
-    stats.update(
-        wall_seconds=time.perf_counter() - wall0, integrate_seconds=run_s,
+    stats = SimulationStats(
+        **stats, wall_seconds=time.perf_counter() - wall0, integrate_seconds=run_s,
         engine_build_seconds=eng.build_seconds, compile_seconds=eng.compile_seconds,
         library_cached=eng.cached, law=_law(model), rtol=rtol, atol=atol,
         control="sampled (zero-order hold at the sampling instants and after switches)" if sampled_control
@@ -249,12 +251,12 @@ def simulate(
         paper_epsilon=model.team.paper_epsilon, method=method,
         integrator=f"{method} (compiled C), event location on the interpolant polished with exact steps",
     )
-    return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
-                      costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats,
-                      build=eng.provenance, gains=_dynamics.gains_run(model, par), slides=traj[7],
-                      scope=model.switching.scope.value, robot_modes=traj[8], robot_costs=traj[9],
-                      range_events=traj[10], disagreements=traj[11],
-                      disconnected=_disconnected(model, traj[0], traj[2], traj[10]))
+    return Trajectory(t=run.t, states=run.states, points=run.points, modes=run.modes, mode_names=model.formation_names,
+                      costs=run.costs, events=run.events, termination=term, detail=run.detail, stats=stats,
+                      build=eng.provenance, gains=_dynamics.gains_run(model, par), slides=run.slides,
+                      scope=model.switching.scope.value, robot_modes=run.robot_modes, robot_costs=run.robot_costs,
+                      range_events=run.range_events, disagreements=run.disagreements,
+                      disconnected=_disconnected(model, run.t, run.points, run.range_events))
 
 
 def _law(model: Model) -> str:
@@ -436,8 +438,26 @@ def _nearest(model: Model, clear_q: np.ndarray, z: np.ndarray) -> tuple[str, flo
     return min(gaps, key=lambda g: g[1]) if gaps else ("", math.inf)
 
 
+class _Assembled(NamedTuple):
+    """The rows and events of a run, read back from the stepper's buffers (:func:`_assemble`):
+    what :class:`Trajectory` holds besides the run's settings."""
+
+    t: np.ndarray
+    states: np.ndarray
+    points: np.ndarray
+    modes: np.ndarray
+    costs: np.ndarray
+    events: tuple[Event, ...]
+    detail: str
+    slides: tuple[SlidingInterval, ...]
+    robot_modes: np.ndarray | None
+    robot_costs: np.ndarray | None
+    range_events: tuple[RangeEvent, ...]
+    disagreements: tuple[Disagreement, ...]
+
+
 def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_t, fail_h, t_end, max_steps,
-              max_events, rc=None):
+              max_events, rc=None) -> _Assembled:
     lay = _dynamics.param_layout(model)
     n, d = lay.n, lay.d
     states = zs.reshape(len(t), n, d)
@@ -532,8 +552,9 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
     if robot_scope:
         team_modes = _majority(rmodes, lay.m)
         disagreements = _disagreements(m0, events, names, float(t[-1]) if len(t) else 0.0)
-    return (t, states, points, team_modes, costs, tuple(events), detail, tuple(slides), rmodes, rcosts,
-            tuple(range_events), disagreements)
+    return _Assembled(t=t, states=states, points=points, modes=team_modes, costs=costs, events=tuple(events),
+                      detail=detail, slides=tuple(slides), robot_modes=rmodes, robot_costs=rcosts,
+                      range_events=tuple(range_events), disagreements=disagreements)
 
 
 _GRAPH_MAX_ROBOTS = 500  # connectivity of the sensing graph is judged per row in O(N²)

@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import enum
 import json
-from dataclasses import dataclass, field
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-__all__ = ["Termination", "Event", "SlidingInterval", "RangeEvent", "Disagreement", "Trajectory"]
+__all__ = ["Termination", "Event", "SlidingInterval", "RangeEvent", "Disagreement", "SimulationStats", "Trajectory"]
 
 
 class Termination(enum.Enum):
@@ -181,15 +183,102 @@ class SlidingInterval:
     def duration(self) -> float:
         return self.end - self.start
 
+    @property
+    def alpha_range(self) -> tuple[float, float]:
+        """The least and the largest α recorded on the interval (NaN, NaN when none was)."""
+        finite = [float(a) for a in self.alpha if np.isfinite(a)]
+        return (min(finite), max(finite)) if finite else (math.nan, math.nan)
+
+    def summary(self) -> str:
+        """One line: the pair, start, end, duration, exit and α range (what ``hybridform
+        simulate`` prints per interval)."""
+        lo, hi = self.alpha_range
+        exit_to = self.exit or "none (the run ended on the surface)"
+        return (f"sliding {self.source} | {self.target}: t = {self.start:.9f} .. {self.end:.9f} s "
+                f"({self.duration:.3f} s), exit {exit_to}, alpha {lo:.3g} .. {hi:.3g}")
+
     def to_dict(self) -> dict:
+        lo, hi = self.alpha_range
         return {"start": float(self.start), "end": float(self.end), "from": self.source, "to": self.target,
-                "exit": self.exit, "t_alpha": [float(v) for v in self.t_alpha],
-                "alpha": [_num(v) for v in self.alpha]}
+                "exit": self.exit, "alpha_min": _num(lo), "alpha_max": _num(hi),
+                "t_alpha": [float(v) for v in self.t_alpha], "alpha": [_num(v) for v in self.alpha]}
 
 
 def _num(v: float):
     v = float(v)
     return v if np.isfinite(v) else None
+
+
+@dataclass(frozen=True)
+class SimulationStats(Mapping):
+    """What a run counted and how it ran (``Trajectory.stats``): typed attributes, also read
+    as a mapping (``stats["steps"]``, ``stats.items()``; only the entries that are set, in
+    this order), which is what ``to_dict`` writes.
+
+    Attributes
+    ----------
+    steps, rejected_steps, rhs_evaluations, switches, samples, root_iterations, event_evaluations, rate_evaluations, neighbour_rebuilds : int
+        The compiled loop's counters (``hf_get``).
+    wall_seconds, integrate_seconds, engine_build_seconds, compile_seconds : float
+        Wall time of the whole call, of the compiled loop, of code generation, of compiling
+        or loading the library.
+    library_cached : bool
+        The library came from the cache (or the in-process memo).
+    law, control, sonar, method, integrator : str
+        What ran: input law, control mode, sonar, Runge–Kutta pair, integrator summary.
+    rtol, atol, paper_epsilon : float
+    extra : tuple of (str, object)
+        Entries of a saved run this version does not name (kept, in order, after the others).
+    """
+
+    steps: int | None = None
+    rejected_steps: int | None = None
+    rhs_evaluations: int | None = None
+    switches: int | None = None
+    samples: int | None = None
+    root_iterations: int | None = None
+    event_evaluations: int | None = None
+    rate_evaluations: int | None = None
+    neighbour_rebuilds: int | None = None
+    wall_seconds: float | None = None
+    integrate_seconds: float | None = None
+    engine_build_seconds: float | None = None
+    compile_seconds: float | None = None
+    library_cached: bool | None = None
+    law: str | None = None
+    rtol: float | None = None
+    atol: float | None = None
+    control: str | None = None
+    sonar: str | None = None
+    paper_epsilon: float | None = None
+    method: str | None = None
+    integrator: str | None = None
+    extra: tuple[tuple[str, object], ...] = ()
+
+    @classmethod
+    def from_mapping(cls, data: Mapping) -> SimulationStats:
+        """The stats of ``data`` (a dict, e.g. read back from JSON): named entries become
+        attributes, the others ``extra``."""
+        if isinstance(data, SimulationStats):
+            return data
+        names = {f.name for f in fields(cls)} - {"extra"}
+        return cls(**{k: v for k, v in data.items() if k in names},
+                   extra=tuple((k, v) for k, v in data.items() if k not in names))
+
+    def _set(self) -> dict:
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
+        out = {k: v for k, v in out.items() if v is not None}
+        out.update(self.extra)
+        return out
+
+    def __getitem__(self, key: str):
+        return self._set()[key]
+
+    def __iter__(self):
+        return iter(self._set())
+
+    def __len__(self) -> int:
+        return len(self._set())
 
 
 @dataclass(frozen=True)
@@ -216,8 +305,9 @@ class Trajectory:
         Sliding intervals (Filippov sliding; empty unless ``[switching] sliding = "filippov"``).
     detail : str
         Extra words on the termination (failure detail, chattering window, ...).
-    stats : dict
-        Counters: steps, right-hand-side evaluations, wall time, law used, ...
+    stats : SimulationStats
+        Counters: steps, right-hand-side evaluations, wall time, law used, ... (a mapping
+        given here is converted: :meth:`SimulationStats.from_mapping`).
     build : tuple of (str, str)
         How the compiled library that ran this was built: compiler path and version, flags,
         CasADi version, library key (``Engine.provenance`` of :mod:`hybridform.simulation._engine`).
@@ -255,7 +345,7 @@ class Trajectory:
     events: tuple[Event, ...]
     termination: Termination
     detail: str = ""
-    stats: dict = field(default_factory=dict)
+    stats: SimulationStats = field(default_factory=SimulationStats)
     build: tuple[tuple[str, str], ...] = ()
     gains: tuple[tuple[str, str], ...] = ()
     slides: tuple[SlidingInterval, ...] = ()
@@ -265,6 +355,10 @@ class Trajectory:
     range_events: tuple[RangeEvent, ...] = ()
     disagreements: tuple[Disagreement, ...] = ()
     disconnected: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self):
+        if not isinstance(self.stats, SimulationStats):
+            object.__setattr__(self, "stats", SimulationStats.from_mapping(self.stats))
 
     @property
     def disagreement_time(self) -> float:
