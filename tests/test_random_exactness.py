@@ -4,10 +4,12 @@ On 150 random single-integrator problems (fixed seeds 0..149: 2–4 robots, 2–
 given as shapes, random gains, and offsets that bring the initial costs within 0.2 of each
 other so that the formations' different rates of decrease produce switches), the compiled
 simulator at its defaults (DOP853, rtol = atol = 1e-12) must produce the switch sequence
-of the independent reference — scipy's DOP853 at rtol = atol = 1e-13 in a restart loop on
-the numpy flow of tests/reference.py (``_scipy_switch_times`` of
-tests/test_simulate_reference.py) — with every switch time within 1e-9 s (the project's
-target; the reference's own error is ≈1e-12 s on these times).
+of the independent reference — scipy's DOP853 at rtol = atol = 2.3e-14 (its floor, 100
+machine epsilons) in a restart loop on the numpy flow of tests/reference.py
+(``_scipy_switch_times`` of tests/test_simulate_reference.py) — with every switch time
+within 1e-10 s (the accuracy the defaults are held to; measured on this family: 45
+switches, median 1.6e-15 s, max 3.1e-13 s — at the reference's own resolution: tightening
+it from 1e-13 to 2.3e-14 moves the worst switch times by up to 3.7e-13 s).
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from test_simulate_reference import _scipy_switch_times
 import hybridform as hf
 
 T_FINAL = 10.0
+REF_TOL = 2.3e-14  # scipy's DOP853 accepts rtol down to 100 eps
+BOUND = 1e-10  # [s] every switch time at the defaults
 
 
 def _problem(seed: int):
@@ -61,13 +65,13 @@ def test_random_problems_switch_where_the_independent_reference_does():
     n_switches, worst = 0, 0.0
     for seed in range(150):
         model = _problem(seed)
-        ref = _scipy_switch_times(model, T_FINAL)
+        ref = _scipy_switch_times(model, T_FINAL, tol=REF_TOL)
         tr = hf.simulate(model)
         got = [(e.t, e.source_index, e.target_index) for e in tr.events]
         assert [g[1:] for g in got] == [r[1:] for r in ref], seed
         for (tg, *_), (tr_, *_) in zip(got, ref, strict=True):
             worst = max(worst, abs(tg - tr_))
-            assert abs(tg - tr_) < 1e-9, (seed, tg, tr_)
+            assert abs(tg - tr_) <= BOUND, (seed, tg, tr_)
         n_switches += len(got)
     assert n_switches >= 30, n_switches
     print(f"{n_switches} switches, worst |Δt| = {worst:.2e} s")

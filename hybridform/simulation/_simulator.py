@@ -27,8 +27,12 @@ Contract
   ulp of t), checked to be the earliest on exact steps, and the state lands on the far
   side of the surface, so the new mode's reverse guard starts strictly positive (no
   re-trigger right after a switch). With the default tolerances (DOP853, rtol = atol =
-  1e-12) switch times agree with closed forms and with scipy at 1e-13 to ≈1e-12 s on
-  smooth problems (``tests/test_simulate.py``, ``tests/test_simulate_reference.py``).
+  1e-12) switch times agree with closed forms and with scipy to ≈1e-12 s on smooth
+  problems (``tests/test_simulate.py``, ``tests/test_simulate_reference.py``); on the 150
+  random problems of ``tests/test_random_exactness.py`` (45 switches) against scipy's DOP853
+  at its tightest tolerance (2.3e-14): median 1.6e-15 s, max 3.1e-13 s, and the test holds
+  every switch to 1e-10 s. A switch time's error is the state's error over the guard's
+  rate, so a guard crossed slowly is located less precisely in time.
 * **min_dwell** [s]: guards are disarmed for that long after a switch (under robot scope,
   robot i's guards for that long after robot i's own last switch); the end of the dwell is a
   step stop, and if a guard is beyond its tie band when they re-arm, the switch happens at
