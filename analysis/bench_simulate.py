@@ -211,6 +211,29 @@ def scipy_reference(model, *, rtol: float = 1e-9, t_final: float | None = None):
     return out, t, nfev
 
 
+def _batch_figures(model, k: int) -> dict:
+    """Wall time of k perturbed runs as one simulate_batch call and as a loop of simulate
+    (each once, in this process), and whether their switch times agree bitwise."""
+    import numpy as np
+
+    import hybridform as hf
+    from hybridform.simulation._batch import simulate_batch
+    from hybridform.simulation._ensemble import Perturbation, perturb
+
+    models = [perturb(model, seed, Perturbation(position_jitter=0.05, gain_spread=0.1)) for seed in range(k)]
+    simulate_batch(models[:1])  # warm
+    t0 = time.perf_counter()
+    got = simulate_batch(models)
+    batch_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    runs = [hf.simulate(m) for m in models]
+    loop_s = time.perf_counter() - t0
+    s = got.switch_times.shape[1]
+    equal = all(np.array_equal(got.switch_times[i, :min(len(r.events), s)], [e.t for e in r.events][:s])
+                for i, r in enumerate(runs))
+    return {"batch_s": batch_s, "loop_s": loop_s, "equal": equal}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(ROOT / "models" / "fig5_line_triangle.toml"))
@@ -218,6 +241,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=7, help="timed runs of the compiled engine (median reported)")
     ap.add_argument("--euler-repeats", type=int, default=1, help="timed runs of the Euler baseline")
     ap.add_argument("--scipy-repeats", type=int, default=3, help="timed runs of the scipy reference (0: skip it)")
+    ap.add_argument("--batch", type=int, default=100,
+                    help="perturbed runs timed as one simulate_batch call against a loop of simulate (0: skip)")
     ap.add_argument("--dt", type=float, default=0.01, help="Euler step [s]")
     ap.add_argument("--ref-tol", type=float, default=1e-13, help="tolerance of the reference run")
     ap.add_argument("--out", default=None, help="also write the figures as JSON")
@@ -273,6 +298,12 @@ def main(argv=None) -> int:
               f"{smed * 1e3:8.1f} ms over {len(sts)} run(s), {sref[2]} rhs evaluations; "
               f"{'the same switches' if same else 'DIFFERENT switches'} (|dt| {dts} s)")
         print(f"ratio (scipy / engine): {smed / med:.0f}x   (load average {load:.2f})")
+    batch = _batch_figures(model, args.batch) if args.batch else None
+    if batch is not None:
+        print(f"batch of {args.batch} perturbed runs (position jitter 0.05 m, gains +-10 %): simulate_batch "
+              f"{batch['batch_s'] / args.batch * 1e3:.2f} ms a run, a loop of simulate {batch['loop_s'] / args.batch * 1e3:.2f}"
+              f" ms a run: {batch['loop_s'] / batch['batch_s']:.2f}x; switch times equal bitwise: {batch['equal']}  "
+              f"(load average {os.getloadavg()[0]:.2f})")
     print()
     print(f"reference: same engine (DOP853) at rtol = atol = {args.ref_tol:g}: switches at "
           + ", ".join(f"{t:.9f}" for t in ref_t))
@@ -313,7 +344,7 @@ def main(argv=None) -> int:
         Path(args.out).write_text(json.dumps({
             "model": args.model, "engine_median_s": med, "engine_min_s": min(ts), "engine_runs": ts,
             "euler_median_s": emed, "ratio": emed / med, "scipy_median_s": smed, "scipy_ratio": smed / med,
-            "load_average": load, "event_error_s": err, "euler_event_error_s": eerr,
+            "load_average": load, "batch": batch, "event_error_s": err, "euler_event_error_s": eerr,
             "reference_events": ref_t, "work_precision": wp, "breakdown_s": parts, "per_call_s": per,
         }, indent=2))
     return 0

@@ -207,3 +207,43 @@ def test_stats_are_typed_and_still_read_as_a_mapping():
     assert isinstance(back.stats, SimulationStats) and back.stats.steps == st.steps and back.stats.law == st.law
     mixed = SimulationStats.from_mapping({"steps": 3, "law": "x", "unknown": 1})
     assert (mixed.steps, mixed["law"], mixed["unknown"]) == (3, "x", 1) and len(mixed) == 3
+
+
+@pytest.mark.parametrize("path, n", [("models/fig5_line_triangle.toml", 6), ("models/fig5_decentralised.toml", 3),
+                                     ("models/fig1_triangle.toml", 3)])
+def test_a_batch_is_the_runs_of_simulate(path, n):
+    """simulate_batch runs K perturbations of one model in one C call; each run is the run
+    hf.simulate makes of that model (same initial mode, held block, options and loop), so
+    its termination, end time, switch sequence and times and step counts equal
+    hf.simulate's bitwise (reference: hf.simulate of each model). Premise: the Fig. 5
+    runs switch (at least once per run on average)."""
+    from hybridform.simulation._batch import simulate_batch
+    from hybridform.simulation._ensemble import Perturbation, perturb
+
+    base = hf.load(path)
+    models = [perturb(base, seed, Perturbation(position_jitter=0.05, gain_spread=0.1)) for seed in range(n)]
+    got = simulate_batch(models)
+    assert len(got) == n
+    for i, m in enumerate(models):
+        tr = hf.simulate(m)
+        assert got.termination[i] is tr.termination
+        assert got.t_end[i] == tr.t[-1]
+        assert got.steps[i] == tr.stats.steps and got.rhs_evaluations[i] == tr.stats.rhs_evaluations
+        sw = [e for e in tr.events]
+        assert got.switches[i] == len(sw)
+        k = min(len(sw), got.switch_times.shape[1])
+        np.testing.assert_array_equal(got.switch_times[i, :k], [e.t for e in sw[:k]])
+        assert list(got.sources[i, :k]) == [e.source_index for e in sw[:k]]
+        assert list(got.targets[i, :k]) == [e.target_index for e in sw[:k]]
+        assert np.all(np.isnan(got.switch_times[i, k:])) and np.all(got.sources[i, k:] == -1)
+    if "fig5" in path:
+        assert got.switches.sum() >= n, got.switches  # the times are really compared
+
+
+def test_a_batch_refuses_models_of_another_size():
+    """Bad input: a model with another team size is named, with the fix."""
+    from hybridform.simulation._batch import simulate_batch
+
+    three = hf.load("models/fig1_triangle.toml")
+    with pytest.raises(hf.SimulationError, match=r"model 1 \(ring4\) differs from model 0 .*split the batch"):
+        simulate_batch([three, _ring(4, 1.0)])

@@ -32,7 +32,7 @@ from __future__ import annotations
 import enum
 
 __all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "K_ARRAYS", "k_layout", "Option", "Status", "Counter", "FailKind",
-           "Method", "EvalTarget", "EventColumn", "EventKind", "SonarCode", "GoalTargetCode", "ScopeCode", "FUNCTIONS",
+           "Method", "EvalTarget", "EventColumn", "EventKind", "BatchColumn", "SonarCode", "GoalTargetCode", "ScopeCode", "FUNCTIONS",
            "ctypes_signature", "ENUMS", "header"]
 
 ABI_VERSION = 7
@@ -186,6 +186,8 @@ FUNCTIONS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("hf_set_held", "void", ("hf_ctx *c", "int mode", "const double *p_held")),
     ("hf_set_modes", "void", ("hf_ctx *c", "const int *modes")),
     ("hf_set_rowbuf", "void", ("hf_ctx *c", "double *buf")),
+    ("hf_batch", "int", ("const double *o", "const double *K", "int nk", "int nruns", "const double *Z0", "int nz",
+                         "double *out", "int ns", "double *sw")),
 )
 """The functions the library exports: ``(name, C return type, C parameters)``. :func:`header`
 declares them in ``hf_abi.h`` (a definition that differs does not compile), the engine
@@ -297,6 +299,18 @@ class EventColumn(enum.IntEnum):
     PAIR_K = 8
 
 
+class BatchColumn(enum.IntEnum):
+    """Columns of one run's summary row written by ``hf_batch`` (``HF_N_BCOL`` doubles)."""
+
+    STATUS = 0  # the Status the run ended with
+    T_END = 1  # [s]
+    SWITCHES = 2  # switches made (the first ns are in the switch array)
+    STEPS = 3
+    REJECTED_STEPS = 4
+    RHS_EVALUATIONS = 5
+    FAIL_KIND = 6  # a FailKind
+
+
 class EventKind(enum.IntEnum):
     """What an event row records (``EventColumn.KIND``)."""
 
@@ -311,7 +325,7 @@ class EventKind(enum.IntEnum):
 ENUMS: dict[type[enum.IntEnum], str] = {
     KSlot: "K", Option: "OPT", Status: "STATUS", Counter: "GET", FailKind: "FAIL", Method: "METHOD",
     EvalTarget: "EVAL", EventColumn: "EVCOL", EventKind: "EVENT", SonarCode: "SONAR", GoalTargetCode: "TARGET",
-    ScopeCode: "SCOPE",
+    ScopeCode: "SCOPE", BatchColumn: "BCOL",
 }
 
 

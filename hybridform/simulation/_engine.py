@@ -301,6 +301,27 @@ class Engine:
                                   "data that do not describe a team: build it with dynamics.parameters)")
         return ctx
 
+    def run_batch(self, opts: dict[Option, float], params: np.ndarray, z0: np.ndarray,
+                  max_switches: int = 16) -> tuple[np.ndarray, np.ndarray]:
+        """Runs of this structure in one C call (``hf_batch``), rows discarded: ``params``
+        (K, nk) run-time data of K models with equal sizes, ``z0`` (K, nz) their initial
+        states, one option vector ``opts`` for all. Returns the summaries (K, ``len(BatchColumn)``)
+        and the first ``max_switches`` switches of each run (K, max_switches, 3: time, source,
+        target; NaN beyond its last)."""
+        params = np.ascontiguousarray(np.atleast_2d(np.asarray(params, dtype=float)))
+        z0 = np.ascontiguousarray(np.atleast_2d(np.asarray(z0, dtype=float)))
+        if params.shape[0] != z0.shape[0]:
+            raise SimulationError(f"batch: {params.shape[0]} parameter sets but {z0.shape[0]} initial states")
+        out = np.empty((params.shape[0], len(_abi.BatchColumn)))
+        sw = np.empty((params.shape[0], max(int(max_switches), 1), 3))
+        P = ctypes.POINTER(ctypes.c_double)
+        arr = option_vector(opts)
+        if params.shape[0]:
+            self.lib.hf_batch(arr.ctypes.data_as(P), params.ctypes.data_as(P), params.shape[1], params.shape[0],
+                              z0.ctypes.data_as(P), z0.shape[1], out.ctypes.data_as(P), sw.shape[1],
+                              sw.ctypes.data_as(P))
+        return out, sw
+
     def set_held(self, ctx, mode: int, held: np.ndarray) -> None:
         """Set the context's mode and held block (sonar, range mask, held inputs: length
         ``np − M``) as they are, for :meth:`eval` (a run sets them itself)."""

@@ -12,14 +12,15 @@
  * k (sizes, edge lists, gains, obstacles, ...) is given to hf_new, so one library serves
  * every team of the same structure (dynamics, input law, control mode, behaviours).
  *
- * It is written in six parts, included here so that they compile as one unit (the
+ * It is written in seven parts, included here so that they compile as one unit (the
  * compiler inlines across them exactly as it did when they were one file):
  *   rk.c      the Runge-Kutta pairs DOP853 and DOPRI5: tableaux, steps, dense output;
  *   model.c   the team as data: loops over the kernels, neighbour lists;
  *   events.c  event functions and their location (the event contract is at its top);
  *   apply.c   what an event does (switches, range events, sliding) and the rows it writes;
  *   hybrid.c  the hybrid loop hf_run, in named phases;
- *   context.c the context's life cycle and the other exported functions.
+ *   context.c the context's life cycle and the other exported functions;
+ *   batch.c   many runs of one structure in one call, summaries only (hf_batch).
  * hf_abi.h (option slots, status codes, readings, ...) is generated from Python's
  * definition of the interface when the library is built; hf_abi_version() returns the
  * version it was built with.
@@ -50,3 +51,4 @@
 #include "apply.c"
 #include "hybrid.c"
 #include "context.c"
+#include "batch.c"
