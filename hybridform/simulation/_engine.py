@@ -45,8 +45,10 @@ in an :class:`EngineCache`; :func:`compile_model`, :func:`compiler_runs` and
 toolchain, cache directory) combinations.
 
 The whole hybrid loop — steps, sampling instants, event search, switching, chatter and
-limit checks — runs in C; Python calls :meth:`Engine.run` once per chunk of simulated
-time (for progress reports) and copies the output buffers out.
+limit checks — runs in C; Python calls ``hf_run`` once per chunk of simulated time (for
+progress reports) and copies the output buffers out, or :meth:`Engine.run_batch` runs many
+parameter sets in one call with summaries only. :func:`run_options` builds the option
+vector of a run from a model (the one place it is built).
 
 Only the simulator uses this module.
 """
