@@ -24,7 +24,7 @@ import numpy as np
 
 from hybridform.errors import SimulationError
 from hybridform.model.spec import Model
-from hybridform.simulation import _dynamics, _engine
+from hybridform.simulation import _dynamics, _engine, _simulator
 from hybridform.simulation._abi import BatchColumn, FailKind, Method, Status
 from hybridform.simulation._trajectory import Termination
 
@@ -83,8 +83,6 @@ def simulate_batch(models: Sequence[Model], *, t_final: float | None = None, rto
         No models, models of different structures or sizes (naming the first that differs
         and the fix), invalid options.
     """
-    from hybridform.simulation import _simulator
-
     models = list(models)
     if not models:
         raise SimulationError("simulate_batch: no models given; pass at least one")

@@ -74,7 +74,7 @@ import numpy as np
 
 import hybridform.symbolic._formation as formation
 from hybridform.errors import SimulationError
-from hybridform.model.spec import Model
+from hybridform.model.spec import Model, Simulation, Sliding, Switching
 from hybridform.simulation import _abi
 from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Method, Option
@@ -217,8 +217,6 @@ def run_options(model: Model | None = None, *, t_final: float | None = None, rto
     20 Hz). The largest step is the sampling period when something is held (a step never
     spans two samples), unbounded otherwise; the first step is at most 10 ms.
     """
-    from hybridform.model.spec import Simulation, Sliding, Switching
-
     sim = model.simulation if model is not None else Simulation()
     sw = model.switching if model is not None else Switching()
     av = model.avoidance if model is not None else None
