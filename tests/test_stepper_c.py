@@ -308,6 +308,7 @@ def test_library_of_another_interface_version_is_refused(tmp_path, monkeypatch):
 _DRIVER = r"""
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include "hf_abi.h" /* the exported functions' prototypes: the rows the engine declares to ctypes */
 
 /* small buffers on purpose: the loop must return HF_STATUS_BUFFER and resume */
@@ -346,6 +347,18 @@ OPTIONS
                        (int)ev[j * HF_N_EVCOL + HF_EVCOL_TARGET]);
         } while (status == HF_STATUS_BUFFER);
     }
+    {   /* the same run twice through hf_batch, and a third parameter set that cannot start */
+        int nk = (int)(sizeof(k) / sizeof(k[0])), r, failed;
+        double *K3 = calloc((size_t)3 * nk, sizeof(double)), *Z3 = calloc((size_t)3 * nz, sizeof(double));
+        double bout[3 * HF_N_BCOL], bsw[3 * 2 * 3];
+        if (!K3 || !Z3) return 2;
+        for (r = 0; r < 3; r++) { memcpy(K3 + r * nk, k, sizeof k); memcpy(Z3 + r * nz, z0, sizeof(double) * nz); }
+        K3[2 * nk + HF_K_D] = 7.0; /* no such state dimension */
+        failed = hf_batch(o, K3, nk, 3, Z3, nz, bout, 2, bsw);
+        printf("batch %d %.0f %.0f %.0f %.0f %.0f\n", failed, bout[HF_BCOL_STATUS], bout[HF_BCOL_STEPS],
+               bout[HF_N_BCOL + HF_BCOL_STATUS], bout[HF_N_BCOL + HF_BCOL_STEPS], bout[2 * HF_N_BCOL + HF_BCOL_STATUS]);
+        free(K3); free(Z3);
+    }
     hf_state(c, zs, ps);
     printf("status %d rows %d steps %.0f t %.17g\n", status, rows, hf_get(c, HF_GET_STEPS), hf_get(c, HF_GET_T));
     hf_free(c);
@@ -365,9 +378,10 @@ def _c_list(values) -> str:
 @needs_cc
 @pytest.mark.parametrize(("text", "method"), [(_THREE, "dop853"), (_COLLIDE, "dopri5")])
 def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
-    """The stepper's one unit (rk.c, model.c, events.c, apply.c, hybrid.c, context.c) under AddressSanitizer and UBSan, with the
-    stepper's warnings as errors (the CasADi-generated hf_gen.c it includes is exempt from
-    the warnings stepper.c lists: generated code is not ours to fix). The run must exit 0 with no
+    """The stepper's one unit (rk.c, model.c, events.c, apply.c, hybrid.c, context.c,
+    batch.c) under AddressSanitizer and UBSan, with the stepper's warnings as errors (the
+    CasADi-generated hf_gen.c it includes is exempt from the warnings stepper.c lists:
+    generated code is not ours to fix). The run (and a batch of it) must exit 0 with no
     sanitizer report, and reproduce the library's switch times and termination to 1e-9 s
     (same arithmetic; the tolerance only allows for the different optimisation level)."""
     model = hf.loads(text)
@@ -400,6 +414,11 @@ def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
     lines = proc.stdout.splitlines()
     events = [line.split() for line in lines if line.startswith("event ")]
     status = int(lines[-1].split()[1])
+    # hf_batch on the same parameter set twice gives the run's status and steps; the third
+    # (a state dimension the kernels do not have) fails on its own row
+    failed, st0, steps0, st1, steps1, st2 = (int(v) for v in next(x for x in lines if x.startswith("batch ")).split()[1:])
+    assert (failed, st0, st1, st2) == (1, status, status, int(Status.FAIL))
+    assert steps0 == steps1 == int(lines[-1].split()[5])
     switches = [(float(t), int(a), int(b)) for _, t, a, b in events if int(a) >= 0]
     assert [(a, b) for _, a, b in switches] == [(e.source_index, e.target_index) for e in ref.events]
     for (t, _, _), e in zip(switches, ref.events):
