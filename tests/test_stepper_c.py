@@ -9,7 +9,7 @@ sanitized build of the whole loop.
   (the stepper's ``hf_rk_rhs`` hook), so the steps under test are the stepper's own.
 * A library built for another interface version is refused; the version is in the key.
 * A C driver built with ``-Wall -Wextra -Werror -fsanitize=address,undefined`` runs
-  ``rk.c`` + ``events.c`` + ``hybrid.c`` on small models and must exit cleanly.
+  the whole stepper (``stepper.c``) on small models and must exit cleanly.
 """
 
 from __future__ import annotations
@@ -308,18 +308,8 @@ def test_library_of_another_interface_version_is_refused(tmp_path, monkeypatch):
 _DRIVER = r"""
 #include <stdio.h>
 #include <stdlib.h>
-#include "hf_abi.h"
-
-typedef struct hf_ctx hf_ctx;
-hf_ctx *hf_new(const double *o, const double *k, int nk);
-void hf_free(hf_ctx *c);
-int hf_init(hf_ctx *c, double t0, const double *z0, int mode, const double *p_held);
-int hf_run(hf_ctx *c, double t_stop, double *ot, double *oz, int *om, int cap, int *on, double *ev, int evcap,
-           int *evn);
-double hf_get(hf_ctx *c, int what);
-int hf_eval(hf_ctx *c, int which, const double *Z, int rows, double *out);
-void hf_state(hf_ctx *c, double *z, double *p);
-int hf_abi_version(void);
+#include <string.h>
+#include "hf_abi.h" /* the exported functions' prototypes: the rows the engine declares to ctypes */
 
 /* small buffers on purpose: the loop must return HF_STATUS_BUFFER and resume */
 #define CAP 24
@@ -357,6 +347,18 @@ OPTIONS
                        (int)ev[j * HF_N_EVCOL + HF_EVCOL_TARGET]);
         } while (status == HF_STATUS_BUFFER);
     }
+    {   /* the same run twice through hf_batch, and a third parameter set that cannot start */
+        int nk = (int)(sizeof(k) / sizeof(k[0])), r, failed;
+        double *K3 = calloc((size_t)3 * nk, sizeof(double)), *Z3 = calloc((size_t)3 * nz, sizeof(double));
+        double bout[3 * HF_N_BCOL], bsw[3 * 2 * 3];
+        if (!K3 || !Z3) return 2;
+        for (r = 0; r < 3; r++) { memcpy(K3 + r * nk, k, sizeof k); memcpy(Z3 + r * nz, z0, sizeof(double) * nz); }
+        K3[2 * nk + HF_K_D] = 7.0; /* no such state dimension */
+        failed = hf_batch(o, K3, nk, 3, Z3, nz, bout, 2, bsw);
+        printf("batch %d %.0f %.0f %.0f %.0f %.0f\n", failed, bout[HF_BCOL_STATUS], bout[HF_BCOL_STEPS],
+               bout[HF_N_BCOL + HF_BCOL_STATUS], bout[HF_N_BCOL + HF_BCOL_STEPS], bout[2 * HF_N_BCOL + HF_BCOL_STATUS]);
+        free(K3); free(Z3);
+    }
     hf_state(c, zs, ps);
     printf("status %d rows %d steps %.0f t %.17g\n", status, rows, hf_get(c, HF_GET_STEPS), hf_get(c, HF_GET_T));
     hf_free(c);
@@ -376,9 +378,10 @@ def _c_list(values) -> str:
 @needs_cc
 @pytest.mark.parametrize(("text", "method"), [(_THREE, "dop853"), (_COLLIDE, "dopri5")])
 def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
-    """rk.c + model.c + events.c + hybrid.c under AddressSanitizer and UBSan, with the
-    stepper's warnings as errors (the CasADi-generated hf_gen.c it includes is exempt from
-    the warnings stepper.c lists: generated code is not ours to fix). The run must exit 0 with no
+    """The stepper's one unit (rk.c, model.c, events.c, apply.c, hybrid.c, context.c,
+    batch.c) under AddressSanitizer and UBSan, with the stepper's warnings as errors (the
+    CasADi-generated hf_gen.c it includes is exempt from the warnings stepper.c lists:
+    generated code is not ours to fix). The run (and a batch of it) must exit 0 with no
     sanitizer report, and reproduce the library's switch times and termination to 1e-9 s
     (same arithmetic; the tolerance only allows for the different optimisation level)."""
     model = hf.loads(text)
@@ -386,17 +389,10 @@ def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
     engine._generate(dynamics.build(st), tmp_path)
     engine._write_stepper(tmp_path)
     ref = hf.simulate(model, method=method)
-    sim, sw = model.simulation, model.switching
-    # what simulate() passes for a model with nothing held (no sonar, no sensing range; the
-    # step is not capped: HMAX is infinite there, 1e300 here because C has no literal inf)
-    opts = {Option.RTOL: sim.rtol, Option.ATOL: sim.atol, Option.H0: 0.01, Option.HMAX: 1e300,
-            Option.T_FINAL: sim.t_final, Option.SAMPLE_DT: 0.05, Option.OUT_DT: 0.05,
-            Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell, Option.CHATTER_WINDOW: model.switching.chatter_window,
-            Option.CHATTER_COUNT: model.switching.chatter_count, Option.MAX_STEPS: sim.max_steps,
-            Option.MAX_EVENTS: sim.max_events, Option.NSUB: 4, Option.HOLD: 0.0,
-            Option.HAS_GOAL: float(model.goal is not None), Option.SAMPLED_CONTROL: 0.0,
-            Option.METHOD: float(Method[method.upper()]), Option.TIE_RTOL: 1e-12, Option.CONVERGE: 1.0,
-            Option.SLIDING: 0.0}
+    # what simulate() passes (the step is not capped: HMAX is infinite there, 1e300 here
+    # because C has no literal inf)
+    opts = engine.run_options(model, method=Method[method.upper()])
+    opts[Option.HMAX] = 1e300
     z0 = np.array(model.team.initial, dtype=float)[:, :st.d].ravel()
     src = (_DRIVER.replace("PARAMS", _c_list(dynamics.parameters(model).values) or "0.0")
            .replace("Z0", _c_list(z0))
@@ -418,6 +414,11 @@ def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
     lines = proc.stdout.splitlines()
     events = [line.split() for line in lines if line.startswith("event ")]
     status = int(lines[-1].split()[1])
+    # hf_batch on the same parameter set twice gives the run's status and steps; the third
+    # (a state dimension the kernels do not have) fails on its own row
+    failed, st0, steps0, st1, steps1, st2 = (int(v) for v in next(x for x in lines if x.startswith("batch ")).split()[1:])
+    assert (failed, st0, st1, st2) == (1, status, status, int(Status.FAIL))
+    assert steps0 == steps1 == int(lines[-1].split()[5])
     switches = [(float(t), int(a), int(b)) for _, t, a, b in events if int(a) >= 0]
     assert [(a, b) for _, a, b in switches] == [(e.source_index, e.target_index) for e in ref.events]
     for (t, _, _), e in zip(switches, ref.events):
@@ -427,3 +428,204 @@ def test_sanitized_driver_runs_the_stepper(tmp_path, text, method):
     assert status == expected[ref.termination.key]
     if ref.termination.key == "collision":
         assert abs(float(events[-1][1]) - ref.t[-1]) <= 1e-9
+
+
+# --- white-box: a sliding exit that lands on a sampling instant ----------------------------
+
+# The sliding model of tests/test_event_semantics.py (_slide) with a sensing range beyond
+# every distance, sampled at 20 Hz: the held block is the range mask (all ones at every
+# state), so a sample that is taken shows in the held vector.
+_SLIDE_SENSED = """
+name = "slide-sensed"
+[team]
+robots = 2
+dynamics = "single_integrator"
+radius = 0.05
+initial = [[-0.6123724356957945, 0.0], [0.6123724356957945, 0.0]]
+[formations.a]
+distances = [[1, 2, 2.0]]
+gain = 0.001
+cost_offset = -12.0
+[formations.b]
+distances = [[1, 2, 1.4142135623730951]]
+gain = 0.1
+[goal]
+position = [0.0, 10.0]
+stop_radius = 0.05
+smoothing = 0.05
+[sensing]
+range = 100.0
+[switching]
+sliding = "filippov"
+[simulation]
+t_final = 12.0
+"""
+
+# Includes the stepper's translation unit, so it reaches the loop's state: it puts the
+# context on a sliding surface with a stale held block (mask 0 instead of the sample's 1),
+# then makes the next hf_run pass handle a sliding exit that landed on a sampling instant.
+_LANDING_DRIVER = r"""
+#include <stdio.h>
+#include "stepper.c"
+
+int main(void) {
+    double o[HF_N_OPT];
+    static const double k[] = {PARAMS};
+    static const double z0[] = {Z0};
+    double held[64] = {0}, ot[64], oz[64 * 8], ev[8 * HF_N_EVCOL], s[64];
+    int om[64], on = 0, evn = 0, i, bad = 0;
+    hf_ctx *c;
+OPTIONS
+    c = hf_new(o, k, (int)(sizeof(k) / sizeof(k[0])));
+    if (!c || c->np - c->pm > 64 || c->ns < 1) return 2;
+    hf_init(c, 0.0, z0, 0, held);
+    for (i = 0; i < c->ns; i++) c->p[c->pm + i] = 0.0; /* stale: the sample is all ones */
+    c->sl.sj = c->mode; c->sl.sk = 1 - c->mode; /* on the surface between the two formations */
+    slide_hold(c);
+    c->sl.on = 1;
+    f_events(c, c->z, c->eprev);
+    c->pend.ev = c->sl.sk; c->pend.sample = 1; /* the exit into sk landed on a sampling instant */
+    hf_run(c, c->t, ot, oz, om, 64, &on, ev, 8, &evn);
+    m_sample(c, c->z, s);
+    for (i = 0; i < c->ns; i++) {
+        printf("held %d %.17g sample %.17g\n", i, c->p[c->pm + i], s[i]);
+        if (c->p[c->pm + i] != s[i]) bad = 1;
+    }
+    printf("samples %ld sliding %d mode %d\n", c->st.nsamples, c->sl.on, c->mode);
+    hf_free(c);
+    return bad;
+}
+"""
+
+
+def _driver_opts(model) -> dict:
+    """What simulate() passes for ``model`` (C has no literal inf: an uncapped step is 1e300)."""
+    opts = engine.run_options(model)
+    opts[Option.HMAX] = min(opts[Option.HMAX], 1e300)
+    return opts
+
+
+@needs_cc
+def test_sliding_exit_on_a_sampling_instant_keeps_the_sample(tmp_path):
+    """When an event that ends a sliding interval lands exactly on a sampling instant, the
+    sample taken there must reach the held vector after the exit. Both sliding flows keep
+    their own held vectors; the sample has to be copied into them (slide_hold), or the
+    next evaluation of the sliding rates puts the old held vector back and the sample is
+    lost until the next sampling instant. Reference: the sample at the landing state
+    (m_sample, the range mask: all ones). Tolerance 0: the held vector is a copy."""
+    model = hf.loads(_SLIDE_SENSED)
+    st = dynamics.structure(model)
+    engine._generate(dynamics.build(st), tmp_path)
+    engine._write_stepper(tmp_path)
+    z0 = np.array(model.team.initial, dtype=float)[:, :st.d].ravel()
+    opts = _driver_opts(model)
+    src = (_LANDING_DRIVER.replace("PARAMS", _c_list(dynamics.parameters(model).values))
+           .replace("Z0", _c_list(z0))
+           .replace("OPTIONS", "\n".join(f"    o[{_abi.c_name(k)}] = {float(v)!r};" for k, v in opts.items())))
+    (tmp_path / "landing.c").write_text(src)
+    proc = subprocess.run([CC, "-O1", "-I", ".", "landing.c", "-o", "landing", "-lm"], cwd=tmp_path,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    proc = subprocess.run(["./landing"], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert "samples 2 sliding 0" in proc.stdout, proc.stdout  # hf_init's sample and the landing's
+    assert proc.returncode == 0, proc.stdout
+
+
+def _one_run(eng, ctx, model, opts):
+    """hf_init at the model's start, then the simulator's loop (_run): rows, events, counters."""
+    from hybridform.simulation import _simulator
+    from hybridform.simulation._abi import Counter
+
+    lay = dynamics.param_layout(model)
+    z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
+    held = np.ascontiguousarray(np.concatenate([eng.eval(ctx, "sample", z0)[0], np.zeros(2 * lay.n)]))
+    P = ctypes.POINTER(ctypes.c_double)
+    eng.lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), 0, held.ctypes.data_as(P))
+    status, t, z, m, ev, _ = _simulator._run(eng.lib, ctx, lay, opts[Option.T_FINAL], 3, None)
+    counters = {c.name: eng.lib.hf_get(ctx, c) for c in Counter}
+    return status, t, z, m, ev, counters
+
+
+@needs_cc
+@pytest.mark.parametrize("path", ["models/fig5_line_triangle.toml", "models/fig5_decentralised.toml"])
+def test_a_context_runs_again_as_a_fresh_one(path):
+    """hf_init starts a run as on a new context: the second run on one context (after a
+    first that ended with a termination) gives the rows, events, status and every counter
+    of a run on a fresh context, bitwise (same arithmetic from the same state; reference:
+    the fresh context's run). Premise: the first run ended (goal reached) and switched."""
+    model = hf.load(Path(__file__).parents[1] / path)
+    eng = engine.compile_model(model)
+    opts = _driver_opts(model)
+    params = dynamics.parameters(model).values
+    fresh = eng.new(opts, params)
+    try:
+        ref = _one_run(eng, fresh, model, opts)
+    finally:
+        eng.free(fresh)
+    assert ref[0] == Status.GOAL and len(ref[4]) >= 2
+    ctx = eng.new(opts, params)
+    try:
+        runs = [_one_run(eng, ctx, model, opts) for _ in range(2)]
+    finally:
+        eng.free(ctx)
+    for got in runs:
+        assert got[0] == ref[0]
+        for a, b in zip(got[1:5], ref[1:5], strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert got[5] == ref[5]
+
+
+# --- one source for the interface, and a loop one can read ----------------------------------
+
+@needs_cc
+def test_a_prototype_that_differs_from_the_interface_table_does_not_compile(tmp_path, monkeypatch):
+    """hf_abi.h declares every exported function from _abi.FUNCTIONS (the rows the engine
+    declares to ctypes), so a C definition and the table cannot disagree: the stepper
+    compiles with the table as it is, and with one row changed (hf_get returning int, as a
+    stale ctypes declaration would have it) gcc refuses the definition."""
+    model = hf.loads(_THREE)
+    engine._generate(dynamics.build(dynamics.structure(model)), tmp_path)
+    engine._write_stepper(tmp_path)
+    cmd = [CC, "-fsyntax-only", "-I", ".", "stepper.c"]
+    ok = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    rows = tuple(("hf_get", "int", p) if n == "hf_get" else (n, r, p) for n, r, p in _abi.FUNCTIONS)
+    monkeypatch.setattr(_abi, "FUNCTIONS", rows)
+    (tmp_path / "hf_abi.h").write_text(_abi.header())
+    bad = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+    assert bad.returncode != 0 and "conflicting types for" in bad.stderr and "hf_get" in bad.stderr, bad.stderr
+
+
+def test_every_exported_function_is_declared_from_the_table():
+    """The library's exports are the table's rows and nothing else: every non-static
+    function defined in csrc/ has a row (and a row names a function csrc/ defines)."""
+    src = "\n".join(p.read_text() for p in sorted(CSRC.glob("*.c")))
+    defined = set(re.findall(r"^(?!static)[A-Za-z_][\w \*]*?\b(hf_\w+)\(", src, re.M))
+    assert defined == {name for name, _, _ in _abi.FUNCTIONS}
+
+
+def test_k_layout_is_the_one_table():
+    """The arrays of k lie where the interface's table puts them (k_layout, the C's
+    hf_k_layout), one after the other, and parameters() fills each with its length."""
+    model = hf.load(Path(__file__).parents[1] / "models" / "fig5_line_triangle.toml")
+    par = dynamics.parameters(model)
+    lay = _abi.k_layout(par.values[:_abi.KSlot.HEADER])
+    assert [name for name, _, _ in _abi.K_ARRAYS] == list(lay)
+    stops = [int(_abi.KSlot.HEADER)] + [s.stop for s in lay.values()]
+    assert [s.start for s in lay.values()] == stops[:-1] and stops[-1] == len(par)
+    E = sum(len(f.pairs) for f in model.formations)
+    assert lay["ei"].stop - lay["ei"].start == E and lay["obst"].stop - lay["obst"].start == 3 * len(model.obstacles)
+
+
+def test_no_function_of_the_stepper_is_above_complexity_20():
+    """The stepper stays readable: lizard's cyclomatic complexity of every C function in
+    csrc/ is at most 20 (hf_run was 92, m_open 58, hf_new 51 before the loop was cut into
+    named phases)."""
+    import lizard  # the test extra (pyproject.toml)
+
+    worst = []
+    for path in sorted(CSRC.glob("*.c")):
+        info = lizard.analyze_file(str(path))
+        worst += [(f.cyclomatic_complexity, f"{path.name}:{f.name}") for f in info.function_list]
+    assert len(worst) > 50  # premise: lizard parsed the functions
+    assert max(worst)[0] <= 20, sorted(worst)[-5:]

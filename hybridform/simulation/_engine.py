@@ -7,8 +7,9 @@ Contract
 the same size for every team), compiles it together with the hand-written stepper in
 ``csrc/`` as one translation unit (``stepper.c`` includes ``hf_gen.c``; ``rk.c``: DOP853 and
 Dormand–Prince 5(4); ``model.c``: the loops over robots, edges and neighbour lists with
-the team as run-time data; ``events.c``: event location and its contract; ``hybrid.c``:
-the hybrid loop) into a shared library and loads it with ``ctypes``. The C interface —
+the team as run-time data; ``events.c``: event location and its contract; ``apply.c``: what an event does;
+``hybrid.c``: the hybrid loop in named phases; ``context.c``: the context and the other
+exported functions) into a shared library and loads it with ``ctypes``. The C interface —
 option slots, status codes, readings — is defined once, in
 :mod:`hybridform.simulation._abi`, and written as ``hf_abi.h`` next to the generated
 code at build time; a loaded library must report that module's ``ABI_VERSION``
@@ -44,8 +45,10 @@ in an :class:`EngineCache`; :func:`compile_model`, :func:`compiler_runs` and
 toolchain, cache directory) combinations.
 
 The whole hybrid loop — steps, sampling instants, event search, switching, chatter and
-limit checks — runs in C; Python calls :meth:`Engine.run` once per chunk of simulated
-time (for progress reports) and copies the output buffers out.
+limit checks — runs in C; Python calls ``hf_run`` once per chunk of simulated time (for
+progress reports) and copies the output buffers out, or :meth:`Engine.run_batch` runs many
+parameter sets in one call with summaries only. :func:`run_options` builds the option
+vector of a run from a model (the one place it is built).
 
 Only the simulator uses this module.
 """
@@ -56,6 +59,7 @@ import contextlib
 import ctypes
 import hashlib
 import importlib.util
+import math
 import os
 import shutil
 import sys
@@ -70,13 +74,13 @@ import numpy as np
 
 import hybridform.symbolic._formation as formation
 from hybridform.errors import SimulationError
-from hybridform.model.spec import Model
+from hybridform.model.spec import Model, Simulation, Sliding, Switching
 from hybridform.simulation import _abi
 from hybridform.simulation import _dynamics as dynamics
-from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Option
+from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Method, Option
 
 __all__ = ["Engine", "EngineCache", "Toolchain", "toolchain", "compile_model", "library_path", "cache_dir", "compiler_runs",
-           "clear_memo", "adopt_library", "casadi_version"]
+           "clear_memo", "adopt_library", "casadi_version", "run_options", "option_vector"]
 
 _CSRC = Path(__file__).with_name("csrc")
 _STEPPER_UNIT = "stepper.c"  # the translation unit; it includes the other .c files of csrc/
@@ -195,6 +199,61 @@ def cache_dir() -> Path:
     return Path(tempfile.gettempdir()) / f"hybridform-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
 
 
+def run_options(model: Model | None = None, *, t_final: float | None = None, rtol: float | None = None,
+                atol: float | None = None, max_steps: int | None = None, max_events: int | None = None,
+                method: Method = Method.DOP853, nsub: int = 4, output_rate: float = 20.0, tie_rtol: float = 1e-12,
+                converge: bool = True, hold: bool | None = None, sample_dt: float | None = None,
+                sampled_control: bool | None = None) -> dict[Option, float]:
+    """The option vector of :meth:`Engine.new`, one value per :class:`~hybridform.simulation._abi.Option`:
+    what :func:`hybridform.simulate` runs ``model`` with. A keyword given overrides what the
+    model says (``None``: the model's value). Without a model: a context for evaluating the
+    model functions (defaults of :class:`~hybridform.model.spec.Simulation` and
+    :class:`~hybridform.model.spec.Switching`, nothing held, no goal).
+
+    What the model fixes: the horizon, tolerances and limits (``[simulation]``), the
+    switching rule (hysteresis, dwell, chattering, Filippov sliding), whether a goal ends
+    the run, and what is held between sampling instants — sampled sonar, a sampled sensing
+    range, sampled control — with its period (the sonar's rate, else the sensing rate, else
+    20 Hz). The largest step is the sampling period when something is held (a step never
+    spans two samples), unbounded otherwise; the first step is at most 10 ms.
+    """
+    sim = model.simulation if model is not None else Simulation()
+    sw = model.switching if model is not None else Switching()
+    av = model.avoidance if model is not None else None
+    sn = model.sensing if model is not None else None
+    if sampled_control is None:
+        sampled_control = model is not None and dynamics.control_mode(model) == "sampled"
+    sampled_sonar = av is not None and av.rate is not None
+    continuous_range = sn is not None and sn.continuous
+    if hold is None:
+        hold = sampled_sonar or (sn is not None and not continuous_range) or sampled_control
+    if sample_dt is None:
+        sample_dt = 1.0 / av.rate if sampled_sonar else (
+            1.0 / sn.rate if sn is not None and not continuous_range and sn.rate is not None else 1.0 / 20.0)
+    return {Option.RTOL: float(sim.rtol if rtol is None else rtol), Option.ATOL: float(sim.atol if atol is None else atol),
+            Option.H0: min(1e-2, sample_dt), Option.HMAX: sample_dt if hold else math.inf,
+            Option.T_FINAL: float(sim.t_final if t_final is None else t_final), Option.SAMPLE_DT: sample_dt,
+            Option.OUT_DT: 1.0 / output_rate, Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell,
+            Option.CHATTER_WINDOW: sw.chatter_window, Option.CHATTER_COUNT: sw.chatter_count,
+            Option.MAX_STEPS: int(sim.max_steps if max_steps is None else max_steps),
+            Option.MAX_EVENTS: int(sim.max_events if max_events is None else max_events), Option.NSUB: nsub,
+            Option.HOLD: float(hold), Option.HAS_GOAL: float(model is not None and model.goal is not None),
+            Option.SAMPLED_CONTROL: float(sampled_control), Option.METHOD: float(method),
+            Option.TIE_RTOL: tie_rtol, Option.CONVERGE: float(converge),
+            Option.SLIDING: float(sw.sliding is Sliding.FILIPPOV)}
+
+
+def option_vector(opts: dict[Option, float]) -> np.ndarray:
+    """``opts`` as the ``double[HF_N_OPT]`` :meth:`Engine.new` hands to ``hf_new`` (slot = the
+    member's value); every :class:`~hybridform.simulation._abi.Option` must have a value."""
+    missing = [o.name for o in Option if o not in opts]
+    unknown = [k for k in opts if not isinstance(k, Option)]
+    if missing or unknown:
+        raise SimulationError(f"engine options: missing {missing}, not an Option {unknown!r}; "
+                              "build them with hybridform.simulation._engine.run_options")
+    return np.array([float(opts[o]) for o in Option], dtype=float)
+
+
 @dataclass
 class Engine:
     """A loaded library for one model *structure* (any model with equal
@@ -208,6 +267,7 @@ class Engine:
     compile_seconds: float
     cached: bool
     toolchain: Toolchain
+    casadi: str = ""  # the CasADi version the library's key was computed with (read once, at load)
 
     @property
     def key(self) -> str:
@@ -217,11 +277,12 @@ class Engine:
     @property
     def provenance(self) -> tuple[tuple[str, str], ...]:
         """How the library was built, as ``(name, value)`` pairs: compiler path and version,
-        flags of the library (one translation unit), CasADi version, library key."""
+        flags of the library (one translation unit), CasADi version, library key. Nothing is
+        looked up per run: the CasADi version is the one read when the engine was loaded."""
         tc = self.toolchain
         return (("compiler", tc.compiler), ("compiler_version", tc.version),
                 ("cflags", " ".join((*tc.cflags, tc.opt_stepper))),
-                ("casadi_codegen", casadi_version()), ("library_key", self.key))
+                ("casadi_codegen", self.casadi or casadi_version()), ("library_key", self.key))
 
     def new(self, opts: dict[Option, float], params: np.ndarray) -> int:
         """A context with run options ``opts`` (a value for every :class:`~hybridform.simulation._abi.Option`)
@@ -232,18 +293,34 @@ class Engine:
             raise SimulationError(f"run-time data of {params.size} values for state dimension "
                                   f"{params[KSlot.D] if params.size > KSlot.D else '?'}: this library runs "
                                   f"{self.structure.dynamics.value} robots (dimension {self.structure.d})")
-        missing = [o.name for o in Option if o not in opts]
-        unknown = [k for k in opts if not isinstance(k, Option)]
-        if missing or unknown:
-            raise SimulationError(f"engine options: missing {missing}, not an Option {unknown!r}; "
-                                  "give one value per hybridform.simulation._abi.Option")
-        arr = np.array([float(opts[o]) for o in Option], dtype=float)  # slot = the member's value
+        arr = option_vector(opts)
         P = ctypes.POINTER(ctypes.c_double)
         ctx = self.lib.hf_new(arr.ctypes.data_as(P), params.ctypes.data_as(P), params.size)
         if not ctx:
             raise SimulationError("could not allocate the integrator context (out of memory, or run-time "
                                   "data that do not describe a team: build it with dynamics.parameters)")
         return ctx
+
+    def run_batch(self, opts: dict[Option, float], params: np.ndarray, z0: np.ndarray,
+                  max_switches: int = 16) -> tuple[np.ndarray, np.ndarray]:
+        """Runs of this structure in one C call (``hf_batch``), rows discarded: ``params``
+        (K, nk) run-time data of K models with equal sizes, ``z0`` (K, nz) their initial
+        states, one option vector ``opts`` for all. Returns the summaries (K, ``len(BatchColumn)``)
+        and the first ``max_switches`` switches of each run (K, max_switches, 3: time, source,
+        target; NaN beyond its last)."""
+        params = np.ascontiguousarray(np.atleast_2d(np.asarray(params, dtype=float)))
+        z0 = np.ascontiguousarray(np.atleast_2d(np.asarray(z0, dtype=float)))
+        if params.shape[0] != z0.shape[0]:
+            raise SimulationError(f"batch: {params.shape[0]} parameter sets but {z0.shape[0]} initial states")
+        out = np.empty((params.shape[0], len(_abi.BatchColumn)))
+        sw = np.empty((params.shape[0], max(int(max_switches), 1), 3))
+        P = ctypes.POINTER(ctypes.c_double)
+        arr = option_vector(opts)
+        if params.shape[0]:
+            self.lib.hf_batch(arr.ctypes.data_as(P), params.ctypes.data_as(P), params.shape[1], params.shape[0],
+                              z0.ctypes.data_as(P), z0.shape[1], out.ctypes.data_as(P), sw.shape[1],
+                              sw.ctypes.data_as(P))
+        return out, sw
 
     def set_held(self, ctx, mode: int, held: np.ndarray) -> None:
         """Set the context's mode and held block (sonar, range mask, held inputs: length
@@ -502,7 +579,7 @@ class EngineCache:
                         os.unlink(tmp)
                     raise
         eng = Engine(structure=structure, lib=_load(lib_path), path=lib_path, build_seconds=0.0,
-                     compile_seconds=0.0, cached=True, toolchain=built_with)
+                     compile_seconds=0.0, cached=True, toolchain=built_with, casadi=casadi_version(root))
         with self._lock:
             self._memo[mkey] = eng
             self._memo.move_to_end(mkey)
@@ -511,7 +588,8 @@ class EngineCache:
         return eng
 
     def _build(self, structure: dynamics.Structure, tc: Toolchain, root: Path) -> Engine:
-        lib_path = _library_path(structure, tc, root)
+        version = casadi_version(root)
+        lib_path = _library_path(structure, tc, root, version)
         digest = lib_path.stem[len("hf_"):]
         build_s = 0.0
         t1 = time.perf_counter()
@@ -537,7 +615,7 @@ class EngineCache:
         compile_s = time.perf_counter() - t1 - build_s
         lib = _load(lib_path)
         return Engine(structure=structure, lib=lib, path=lib_path, build_seconds=build_s,
-                      compile_seconds=compile_s, cached=cached, toolchain=tc)
+                      compile_seconds=compile_s, cached=cached, toolchain=tc, casadi=version)
 
 
 _DEFAULT = EngineCache()
@@ -625,38 +703,20 @@ def _load(lib_path: Path) -> ctypes.CDLL:
 
 
 def _declare(lib: ctypes.CDLL) -> None:
-    P = ctypes.POINTER
-    d, i = ctypes.c_double, ctypes.c_int
-    lib.hf_new.restype = ctypes.c_void_p
-    lib.hf_new.argtypes = [P(d), P(d), i]
-    lib.hf_free.restype = None
-    lib.hf_free.argtypes = [ctypes.c_void_p]
-    lib.hf_init.restype = i
-    lib.hf_init.argtypes = [ctypes.c_void_p, d, P(d), i, P(d)]
-    lib.hf_run.restype = i
-    lib.hf_run.argtypes = [ctypes.c_void_p, d, P(d), P(d), P(i), i, P(i), P(d), i, P(i)]
-    lib.hf_get.restype = d
-    lib.hf_get.argtypes = [ctypes.c_void_p, i]
-    lib.hf_eval.restype = i
-    lib.hf_eval.argtypes = [ctypes.c_void_p, i, P(d), i, P(d)]
-    lib.hf_time_fn.restype = d
-    lib.hf_time_fn.argtypes = [ctypes.c_void_p, i, ctypes.c_long]
-    lib.hf_set_held.restype = None
-    lib.hf_set_held.argtypes = [ctypes.c_void_p, i, P(d)]
-    lib.hf_set_modes.restype = None
-    lib.hf_set_modes.argtypes = [ctypes.c_void_p, P(i)]
-    lib.hf_set_rowbuf.restype = None
-    lib.hf_set_rowbuf.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-    lib.hf_state.restype = None
-    lib.hf_state.argtypes = [ctypes.c_void_p, P(d), P(d)]
+    """The ``ctypes`` signatures of the exported functions, from the rows of
+    :data:`hybridform.simulation._abi.FUNCTIONS` (the rows ``hf_abi.h`` declares to the C)."""
+    for name, ret, params in _abi.FUNCTIONS:
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = _abi.ctypes_signature(ret, params)
 
 
-def _library_path(structure: dynamics.Structure, tc: Toolchain, root: Path) -> Path:
+def _library_path(structure: dynamics.Structure, tc: Toolchain, root: Path, casadi: str | None = None) -> Path:
     """Where the library of ``structure`` is cached. The key is fixed by the structure, the
     derivation's sources, the stepper's sources, the toolchain and CasADi: a cached library
     is found without deriving anything."""
     digest = hashlib.sha256("\0".join([repr(structure), _derivation_sources(), _stepper_sources(), tc.identity(),
-                                       casadi_version(root)]).encode()).hexdigest()[:24]
+                                       casadi if casadi is not None else casadi_version(root)]).encode()
+                            ).hexdigest()[:24]
     return root / f"hf_{digest}.so"
 
 

@@ -27,8 +27,12 @@ Contract
   ulp of t), checked to be the earliest on exact steps, and the state lands on the far
   side of the surface, so the new mode's reverse guard starts strictly positive (no
   re-trigger right after a switch). With the default tolerances (DOP853, rtol = atol =
-  1e-12) switch times agree with closed forms and with scipy at 1e-13 to ≈1e-12 s on
-  smooth problems (``tests/test_simulate.py``, ``tests/test_simulate_reference.py``).
+  1e-12) switch times agree with closed forms and with scipy to ≈1e-12 s on smooth
+  problems (``tests/test_simulate.py``, ``tests/test_simulate_reference.py``); on the 150
+  random problems of ``tests/test_random_exactness.py`` (45 switches) against scipy's DOP853
+  at its tightest tolerance (2.3e-14): median 1.6e-15 s, max 3.1e-13 s, and the test holds
+  every switch to 1e-10 s. A switch time's error is the state's error over the guard's
+  rate, so a guard crossed slowly is located less precisely in time.
 * **min_dwell** [s]: guards are disarmed for that long after a switch (under robot scope,
   robot i's guards for that long after robot i's own last switch); the end of the dwell is a
   step stop, and if a guard is beyond its tie band when they re-arm, the switch happens at
@@ -84,17 +88,19 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 
 from hybridform.errors import SimulationError
-from hybridform.model.spec import Dynamics, Model, Scope, Sliding
+from hybridform.model.spec import Dynamics, Model, Scope
 from hybridform.simulation import _dynamics, _engine
-from hybridform.simulation._abi import Counter, EventColumn, EventKind, FailKind, Method, Option, Status
+from hybridform.simulation._abi import Counter, EventColumn, EventKind, FailKind, Method, Status
 from hybridform.simulation._trajectory import (
     Disagreement,
     Event,
     RangeEvent,
+    SimulationStats,
     SlidingInterval,
     Termination,
     Trajectory,
@@ -207,28 +213,14 @@ def simulate(
     wall0 = time.perf_counter()
     eng = _engine.compile_model(model)
     lay = _dynamics.param_layout(model)
-    sw = model.switching
     z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
 
-    sampled_sonar = model.avoidance is not None and model.avoidance.rate is not None
     sampled_control = eng.structure.sampled_control
     sn = model.sensing
-    continuous_range = sn is not None and sn.continuous
-    _check_scope(model, sampled_control, continuous_range)
-    hold = sampled_sonar or (sn is not None and not continuous_range) or sampled_control
-    sample_dt = 1.0 / model.avoidance.rate if sampled_sonar else (
-        1.0 / sn.rate if sn is not None and not continuous_range and sn.rate is not None else 1.0 / 20.0)
-    out_dt = 1.0 / output_rate
-    # continuous sonar needs no option: the generated flow evaluates the ring itself
-    opts = {Option.RTOL: rtol, Option.ATOL: atol, Option.H0: min(1e-2, sample_dt),
-            Option.HMAX: sample_dt if hold else math.inf, Option.T_FINAL: tf, Option.SAMPLE_DT: sample_dt,
-            Option.OUT_DT: out_dt, Option.HYSTERESIS: sw.hysteresis, Option.MIN_DWELL: sw.min_dwell,
-            Option.CHATTER_WINDOW: sw.chatter_window, Option.CHATTER_COUNT: sw.chatter_count,
-            Option.MAX_STEPS: max_steps, Option.MAX_EVENTS: max_events, Option.NSUB: event_subdivisions,
-            Option.HOLD: float(hold), Option.HAS_GOAL: float(model.goal is not None),
-            Option.SAMPLED_CONTROL: float(sampled_control), Option.METHOD: float(_METHODS[method]),
-            Option.TIE_RTOL: tie_rtol, Option.CONVERGE: float(stop_at_rest),
-            Option.SLIDING: float(sw.sliding is Sliding.FILIPPOV)}
+    _check_scope(model, sampled_control, sn is not None and sn.continuous)
+    opts = _engine.run_options(model, t_final=tf, rtol=rtol, atol=atol, max_steps=max_steps, max_events=max_events,
+                               method=_METHODS[method], nsub=event_subdivisions, output_rate=output_rate,
+                               tie_rtol=tie_rtol, converge=stop_at_rest, sampled_control=sampled_control)
     lib = eng.lib
     par = _dynamics.parameters(model)
     ctx = eng.new(opts, par.values)
@@ -248,12 +240,12 @@ def simulate(
         fail_t, fail_h = lib.hf_get(ctx, Counter.FAIL_T), lib.hf_get(ctx, Counter.FAIL_H)
         t_end = lib.hf_get(ctx, Counter.T)
         term = _TERM.get(status_code, Termination.INTEGRATION_FAILURE)
-        traj = _assemble(model, eng, ctx, ts, zs, ms, evs, term, status_code, fail_kind, fail_t, fail_h, t_end,
-                         max_steps, max_events, rc)
+        run = _assemble(model, eng, ctx, ts, zs, ms, evs, term, status_code, fail_kind, fail_t, fail_h, t_end,
+                        max_steps, max_events, rc)
     finally:
         eng.free(ctx)
-    stats.update(
-        wall_seconds=time.perf_counter() - wall0, integrate_seconds=run_s,
+    stats = SimulationStats(
+        **stats, wall_seconds=time.perf_counter() - wall0, integrate_seconds=run_s,
         engine_build_seconds=eng.build_seconds, compile_seconds=eng.compile_seconds,
         library_cached=eng.cached, law=_law(model), rtol=rtol, atol=atol,
         control="sampled (zero-order hold at the sampling instants and after switches)" if sampled_control
@@ -263,12 +255,12 @@ def simulate(
         paper_epsilon=model.team.paper_epsilon, method=method,
         integrator=f"{method} (compiled C), event location on the interpolant polished with exact steps",
     )
-    return Trajectory(t=traj[0], states=traj[1], points=traj[2], modes=traj[3], mode_names=model.formation_names,
-                      costs=traj[4], events=traj[5], termination=term, detail=traj[6], stats=stats,
-                      build=eng.provenance, gains=_dynamics.gains_run(model, par), slides=traj[7],
-                      scope=model.switching.scope.value, robot_modes=traj[8], robot_costs=traj[9],
-                      range_events=traj[10], disagreements=traj[11],
-                      disconnected=_disconnected(model, traj[0], traj[2], traj[10]))
+    return Trajectory(t=run.t, states=run.states, points=run.points, modes=run.modes, mode_names=model.formation_names,
+                      costs=run.costs, events=run.events, termination=term, detail=run.detail, stats=stats,
+                      build=eng.provenance, gains=_dynamics.gains_run(model, par), slides=run.slides,
+                      scope=model.switching.scope.value, robot_modes=run.robot_modes, robot_costs=run.robot_costs,
+                      range_events=run.range_events, disagreements=run.disagreements,
+                      disconnected=_disconnected(model, run.t, run.points, run.range_events))
 
 
 def _law(model: Model) -> str:
@@ -360,7 +352,7 @@ def _run(lib, ctx, lay, tf, chunks, progress, max_rows=1_000_000):
     zbuf = np.empty((rows, lay.nz))
     oc = np.empty((rows, lay.ng)) if lay.robot else None
     if oc is not None:
-        lib.hf_set_rowbuf(ctx, oc.ctypes.data)
+        lib.hf_set_rowbuf(ctx, oc.ctypes.data_as(P))
     om = np.empty(rows, dtype=np.intc)
     ev = np.empty((n_ev, len(EventColumn)))
     on, evn = ctypes.c_int(0), ctypes.c_int(0)
@@ -450,8 +442,26 @@ def _nearest(model: Model, clear_q: np.ndarray, z: np.ndarray) -> tuple[str, flo
     return min(gaps, key=lambda g: g[1]) if gaps else ("", math.inf)
 
 
+class _Assembled(NamedTuple):
+    """The rows and events of a run, read back from the stepper's buffers (:func:`_assemble`):
+    what :class:`Trajectory` holds besides the run's settings."""
+
+    t: np.ndarray
+    states: np.ndarray
+    points: np.ndarray
+    modes: np.ndarray
+    costs: np.ndarray
+    events: tuple[Event, ...]
+    detail: str
+    slides: tuple[SlidingInterval, ...]
+    robot_modes: np.ndarray | None
+    robot_costs: np.ndarray | None
+    range_events: tuple[RangeEvent, ...]
+    disagreements: tuple[Disagreement, ...]
+
+
 def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_t, fail_h, t_end, max_steps,
-              max_events, rc=None):
+              max_events, rc=None) -> _Assembled:
     lay = _dynamics.param_layout(model)
     n, d = lay.n, lay.d
     states = zs.reshape(len(t), n, d)
@@ -546,8 +556,9 @@ def _assemble(model, eng, ctx, t, zs, modes, evs, term, status, fail_kind, fail_
     if robot_scope:
         team_modes = _majority(rmodes, lay.m)
         disagreements = _disagreements(m0, events, names, float(t[-1]) if len(t) else 0.0)
-    return (t, states, points, team_modes, costs, tuple(events), detail, tuple(slides), rmodes, rcosts,
-            tuple(range_events), disagreements)
+    return _Assembled(t=t, states=states, points=points, modes=team_modes, costs=costs, events=tuple(events),
+                      detail=detail, slides=tuple(slides), robot_modes=rmodes, robot_costs=rcosts,
+                      range_events=tuple(range_events), disagreements=disagreements)
 
 
 _GRAPH_MAX_ROBOTS = 500  # connectivity of the sensing graph is judged per row in O(N²)
@@ -622,9 +633,7 @@ def _team_costs(model, eng, zs, lay) -> np.ndarray:
         return np.empty((0, lay.m))
     team = replace(model, switching=replace(model.switching, scope=Scope.TEAM),
                    sensing=None if model.sensing is None else replace(model.sensing, rate=None))
-    opts = {o: 0.0 for o in Option}
-    opts.update({Option.RTOL: 1e-12, Option.ATOL: 1e-12, Option.NSUB: 1, Option.CHATTER_COUNT: 2})
-    ctx = eng.new(opts, _dynamics.parameters(team).values)
+    ctx = eng.new(_engine.run_options(), _dynamics.parameters(team).values)
     try:
         return eng.eval(ctx, "costs", zs)
     finally:
