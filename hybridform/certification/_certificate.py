@@ -98,6 +98,7 @@ class Certificate:
     conventions: tuple[tuple[str, str], ...] = field(default_factory=lambda: tuple(CONVENTIONS.items()))
     binding: dict | None = None  # the certificate-relevant part of the model (see _schema.binding)
     exact_proof: dict | None = None  # band: the stored exact proof (see levels._band, _exact_sos)
+    gain_set: dict | None = None  # the certified gain set in its file form (see _gain_set), None: none asked
 
     @property
     def proof(self) -> str:
@@ -152,6 +153,7 @@ class Certificate:
             "conventions": dict(self.conventions),
             "proof": self.proof,
             "exact_proof": self.exact_proof,
+            "gain_set": self.gain_set,
         }
         body["digest"] = _schema.sha256(body)
         return body

@@ -46,7 +46,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hybridform.certification import _progress, _schema, levels
+from hybridform.certification import _gain_set, _progress, _schema, levels
 from hybridform.certification._certificate import (
     CONVENTIONS,
     MARGIN_FLOOR,
@@ -120,7 +120,7 @@ def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_m
 
 def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=None, sos: bool | None = None,
             seed: int = 0, robot_gain_max=None, sos_search: bool | None = None, exact: bool | None = None,
-            progress: ProgressCallback | None = None) -> Certificate:
+            progress: ProgressCallback | None = None, gain_set: bool = False) -> Certificate:
     """Certify (or refute) a directed-gain set for one formation at one level.
 
     Parameters
@@ -163,6 +163,12 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
         edges of the branch-and-bound (reported after its first edge, its last and at most
         every 0.5 s) and are None otherwise. Called from the certifying thread; it must not
         raise. Default None: no reports. The result does not depend on it.
+    gain_set : bool
+        Also certify a *set* of gains around the certified ones (``Certificate.gain_set``,
+        :mod:`~hybridform.certification._gain_set`): band and global (trees) a box of one
+        relative radius r, every gain in ``[(1 − r)γ, (1 + r)γ]``, with r the largest radius
+        whose worst-case margin over the box is half the point margin; pointwise the exact
+        polyhedron of gains (within ``[0, 2γ]``) that keep half the margin. Default False.
 
     Returns
     -------
@@ -176,7 +182,7 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
     with _progress.reporting(progress):
         ctx, lev = _context(model, formation, level, gains, seed, robot_gain_max)
         with _single_thread_blas():
-            return _certify(ctx, lev, model, at, sos, sos_search, exact)
+            return _certify(ctx, lev, model, at, sos, sos_search, exact, gain_set)
 
 
 def _single_thread_blas():
@@ -192,7 +198,7 @@ def _single_thread_blas():
     return threadpool_limits(1, user_api="blas")
 
 
-def _certify(ctx, lev, model, at, sos, sos_search=None, exact=None):
+def _certify(ctx, lev, model, at, sos, sos_search=None, exact=None, gain_set=None):
     ctx.functions()  # every level's connectivity check needs them: build them first, as a stage of its own
     if lev is Level.POINTWISE:
         x = _initial(model) if at is None else np.asarray(at, dtype=float)
@@ -209,6 +215,7 @@ def _certify(ctx, lev, model, at, sos, sos_search=None, exact=None):
     else:
         cert = levels.local(ctx)
     cert = _above_floor(ctx, cert)
+    cert = _gain_set.attach(ctx, cert, gain_set)  # True: certify a set; a file's set (dict): re-decide it
     conn = levels.connectivity(ctx, _initial(model))
     extra = (conn,) if cert.counterexample is None else (conn, _bodies(model, cert.counterexample))
     return replace(cert, checks=cert.checks + extra)
@@ -291,7 +298,7 @@ class Verification:
 # initial state (not bound: moving the start does not change what the gains guarantee)
 _SEARCH_ONLY = frozenset({"lp_margin", "lmi_structure", "face_point_bounds", "sos_putinar", "sos_search",
                           "sos_search_mutual",
-                          "robot_gain_max", "connectivity_sublevel"})
+                          "robot_gain_max", "connectivity_sublevel", "gain_box"})  # gain_box: see gain_set
 
 
 def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
@@ -358,7 +365,8 @@ def verify_certificate(model: Model, data: dict, *, rtol: float = 1e-6,
     with _progress.reporting(progress):
         ctx, _ = _context(model, formation, lev, gains, 0)
         with _single_thread_blas():
-            rec = _certify(ctx, lev, model, at, False, None, stored)
+            rec = _certify(ctx, lev, model, at, False, None, stored, data.get("gain_set"))
+    diffs.extend(_gain_set.differences(data.get("gain_set"), rec, rtol))
     if rec.certified != data["certified"]:
         diffs.append(f"verdict: the file says certified={data['certified']}, the re-check gives {rec.certified}")
     m = data["margin"]

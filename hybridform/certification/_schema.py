@@ -106,8 +106,9 @@ _FIELDS = {
     "level": str, "claim": str, "certified": bool, "margin": (float, type(None)), "reason": str, "gains": list,
     "gains_source": str, "counterexample": (dict, type(None)), "configuration": (dict, type(None)),
     "solver": dict, "checks": list, "sensing": dict, "gain_bounds": (list, type(None)), "conventions": dict,
-    "proof": str, "exact_proof": (dict, type(None)), "digest": str,
+    "proof": str, "exact_proof": (dict, type(None)), "digest": str, "gain_set": (dict, type(None)),
 }
+_OPTIONAL = frozenset({"gain_set"})  # absent (files written before gain sets) = null
 
 
 def _bad(field: str, got, want: str) -> CertificationError:
@@ -145,6 +146,8 @@ def read(data: Any) -> dict:
                                      "as `hybridform certify --json` wrote it)")
     for key, kind in _FIELDS.items():
         if key not in data:
+            if key in _OPTIONAL:
+                continue
             raise CertificationError(f"certificate: {key}: missing; fix: use the file exactly as "
                                      "`hybridform certify --json` wrote it")
         if not _is(data[key], kind):
@@ -187,6 +190,7 @@ def read(data: Any) -> dict:
         if c["value"] is not None and not (_num(c["value"]) and math.isfinite(c["value"])):
             raise _bad(f"checks[{n}].value", c["value"], "a finite number or null")
     _read_exact_proof(data["exact_proof"])
+    _read_gain_set(data.get("gain_set"), data["certified"])
     try:
         canonical(data)
     except ValueError:
@@ -221,3 +225,49 @@ def _read_exact_proof(ep) -> None:
         for b, blk in enumerate(ent["blocks"], start=1):
             if not isinstance(blk, list) or not all(_is(v, int) for v in blk):
                 raise _bad(f"{where}.blocks[{b}]", blk, "a list of integers (upper triangle, row by row)")
+
+
+def _read_gain_set(gs, certified: bool) -> None:
+    """The shape of ``gain_set`` (null, a box or a polyhedron; robots from 1). A set is only
+    claimed with a certified point and a margin above the floor (> 0); its numbers are
+    re-decided by the re-check, not here."""
+    if gs is None:
+        return
+    kind = gs.get("kind") if isinstance(gs, dict) else None
+    keys = {"box": {"kind", "lower", "upper", "margin"}, "polyhedron": {"kind", "inequalities", "margin"}}
+    if kind not in keys or set(gs) != keys[kind]:
+        raise _bad("gain_set", gs, 'null, {"kind": "box", "lower", "upper", "margin"} or '
+                   '{"kind": "polyhedron", "inequalities", "margin"}')
+    if not certified:
+        raise _bad("gain_set", "a set", "null (a gain set is only certified with a certified point)")
+    m = gs["margin"]
+    if not (_num(m) and math.isfinite(m) and m > 0):
+        raise _bad("gain_set.margin", m, "a finite margin above the floor (> 0): at or below it the set's claim says "
+                   "nothing")
+
+    def triple(where, t, nonneg):
+        if not (isinstance(t, list) and len(t) == 3 and _is(t[0], int) and _is(t[1], int) and t[0] >= 1
+                and t[1] >= 1 and t[0] != t[1] and _num(t[2]) and math.isfinite(t[2]) and (t[2] >= 0 or not nonneg)):
+            raise _bad(where, t, "[robot, neighbour, number] with robots from 1" + (" and a gain >= 0" if nonneg else ""))
+
+    if kind == "box":
+        for side in ("lower", "upper"):
+            if not isinstance(gs[side], list):
+                raise _bad(f"gain_set.{side}", gs[side], "a list of [robot, neighbour, gain]")
+            for n, t in enumerate(gs[side], start=1):
+                triple(f"gain_set.{side}[{n}]", t, True)
+        lo = {(t[0], t[1]): t[2] for t in gs["lower"]}
+        for n, t in enumerate(gs["upper"], start=1):
+            if (t[0], t[1]) in lo and lo[(t[0], t[1])] > t[2]:
+                raise _bad(f"gain_set.upper[{n}]", t, "an upper bound >= the lower bound of the same gain")
+        return
+    if not isinstance(gs["inequalities"], list):
+        raise _bad("gain_set.inequalities", gs["inequalities"], "a list of {coefficients, bound}")
+    for n, q in enumerate(gs["inequalities"], start=1):
+        where = f"gain_set.inequalities[{n}]"
+        if not isinstance(q, dict) or set(q) != {"coefficients", "bound"} or not isinstance(q["coefficients"], list):
+            raise _bad(where, q, 'an object {"coefficients": [[robot, neighbour, c], ...], "bound": b}')
+        if not (_num(q["bound"]) and math.isfinite(q["bound"])):
+            raise _bad(f"{where}.bound", q["bound"], "a finite number")
+        for c, t in enumerate(q["coefficients"], start=1):
+            triple(f"{where}.coefficients[{c}]", t, False)

@@ -1,7 +1,7 @@
 """``hybridform certify``: the certify verb (parser in :mod:`hybridform.cli._arguments`).
 
 ``hybridform certify MODEL --formation NAME --level {pointwise,global,band,local}
-[--json OUT] [--at X1 Y1 X2 Y2 ...] [--no-sos] [--no-sos-search] [--seed S]`` and
+[--json OUT] [--at X1 Y1 X2 Y2 ...] [--no-sos] [--no-sos-search] [--gain-set] [--seed S]`` and
 ``hybridform certify --verify CERT.json MODEL``.
 Exit 0 certified (or: the saved certificate re-checks as certified), 1 not certified
 (a verdict), 2 invalid input (raised as HybridformError; cli.main prints one line); see
@@ -84,7 +84,8 @@ def _run(args, progress, stdout) -> ExitCode:
                                      f"({2 * n} numbers)")
         at = np.array(args.at, dtype=float).reshape(n, 2)
     cert = certify(model, formation=formation, level=args.level, at=at, sos=False if args.no_sos else None,
-                   seed=args.seed, sos_search=False if args.no_sos_search else None, progress=progress)
+                   seed=args.seed, sos_search=False if args.no_sos_search else None, progress=progress,
+                   gain_set=bool(getattr(args, "gain_set", False)))
     progress.done()
     _print(cert)
     if args.json:
@@ -111,6 +112,18 @@ def _print(c) -> None:
         mark = "ok" if ch.passed else "FAIL" if ch.passed is False and not c.certified else "info"
         val = "" if ch.value is None else f" = {ch.value:.6g}"
         print(f"  [{mark}] {ch.name}{val}: {ch.detail}")
+    _print_gain_set(c)
     if c.counterexample is not None:
         pos = "; ".join(f"{k + 1}: ({x:.4g}, {y:.4g})" for k, (x, y) in enumerate(c.counterexample))
         print(f"  counterexample positions: {pos}")
+
+
+def _print_gain_set(c) -> None:
+    gs = getattr(c, "gain_set", None)
+    if gs is None:
+        return
+    if gs["kind"] == "box":
+        shown = ", ".join(f"g{i}{k} in [{lo:.4g}, {hi:.4g}]" for (i, k, lo), (_, _, hi) in zip(gs["lower"][:6], gs["upper"]))
+        print(f"  gain set (box): {shown}{' ...' if len(gs['lower']) > 6 else ''}; margin over the set {gs['margin']:.6g}")
+    else:
+        print(f"  gain set (polyhedron): {len(gs['inequalities'])} inequalities; margin over the set {gs['margin']:.6g}")

@@ -72,7 +72,10 @@ def _const(c):
 class Neighbour:
     """A robot k next to edge (i, j): its pairs with i and/or j (None when not a pair).
 
-    ``gi`` = γ_ik, ``ti`` = τ_ik, ``di`` = Δ_ik (and the same with j).
+    ``gi`` = γ_ik, ``ti`` = τ_ik, ``di`` = Δ_ik (and the same with j). With ``gi_lo`` (or
+    ``gj_lo``) set, the gain is any value in the interval ``[gi_lo, gi]`` (a gain *set*):
+    the bounds then hold for every gain in it, and point values are the largest over it
+    (each gain enters one term of f, so the worst gain of each term is independent).
     """
 
     gi: float | None = None
@@ -81,6 +84,14 @@ class Neighbour:
     gj: float | None = None
     tj: float = 0.0
     dj: float = 0.0
+    gi_lo: float | None = None
+    gj_lo: float | None = None
+
+    def lo_i(self) -> float | None:
+        return self.gi if self.gi_lo is None else self.gi_lo
+
+    def lo_j(self) -> float | None:
+        return self.gj if self.gj_lo is None else self.gj_lo
 
 
 @dataclass(frozen=True)
@@ -100,20 +111,25 @@ class EdgeProof:
 def _phi_interval(nb: Neighbour, rho, x1, x2):
     """Interval enclosure of φ_k over boxes (ρ interval scalar pair, x arrays)."""
     tot = (np.zeros_like(x1[0]), np.zeros_like(x1[0]))
-    if nb.gi is not None and nb.gi != 0.0:
+    if nb.gi is not None and (nb.gi != 0.0 or nb.lo_i() != 0.0):
         r2 = _add(_sq(x1), _sq(x2))
         s = _mul(_const(8.0 * nb.ti), _sub(r2, _const(nb.di * nb.di)))
-        term = _mul(_const(-nb.gi), _mul(s, x1))
+        term = _mul(_gain(nb.lo_i(), nb.gi), _mul(s, x1))
         tot = _add(tot, term)
-    if nb.gj is not None and nb.gj != 0.0:
+    if nb.gj is not None and (nb.gj != 0.0 or nb.lo_j() != 0.0):
         rlo = np.full_like(x1[0], rho[0])
         rhi = np.full_like(x1[0], rho[1])
         dx = _sub((rlo, rhi), x1)  # ρ − x_k1
         r2 = _add(_sq(dx), _sq(x2))
         s = _mul(_const(8.0 * nb.tj), _sub(r2, _const(nb.dj * nb.dj)))
-        term = _mul(_const(-nb.gj), _mul(s, dx))
+        term = _mul(_gain(nb.lo_j(), nb.gj), _mul(s, dx))
         tot = _add(tot, term)
     return tot
+
+
+def _gain(lo, hi):
+    """The interval −[lo, hi] (negation is exact; widened anyway, as every operand)."""
+    return _out(np.float64(-hi), np.float64(-lo))
 
 
 def _feasible_interval(nb: Neighbour, rho, x1, x2, delta):
@@ -131,10 +147,12 @@ def _feasible_interval(nb: Neighbour, rho, x1, x2, delta):
 def _phi_point(nb: Neighbour, rho, x1, x2):
     v = np.zeros_like(x1)
     if nb.gi is not None:
-        v -= nb.gi * 8.0 * nb.ti * (x1 * x1 + x2 * x2 - nb.di ** 2) * x1
+        c = 8.0 * nb.ti * (x1 * x1 + x2 * x2 - nb.di ** 2) * x1
+        v -= c * np.where(c > 0, nb.lo_i(), nb.gi)  # the largest −γ c over the gain interval
     if nb.gj is not None:
         dx = rho - x1
-        v -= nb.gj * 8.0 * nb.tj * (dx * dx + x2 * x2 - nb.dj ** 2) * dx
+        c = 8.0 * nb.tj * (dx * dx + x2 * x2 - nb.dj ** 2) * dx
+        v -= c * np.where(c > 0, nb.lo_j(), nb.gj)
     return v
 
 
@@ -220,8 +238,13 @@ class _Inner:
 
 
 def prove_edge(S: float, tau: float, dist: float, neighbours, delta: float, band: float, *,
-               grid: int = 8, max_depth: int = 12, max_boxes: int = 40_000, max_nodes: int = 60) -> EdgeProof:
+               grid: int = 8, max_depth: int = 12, max_boxes: int = 40_000, max_nodes: int = 60,
+               offset: float = 0.0) -> EdgeProof:
     """Bound ``max f`` over the band for edge (i, j) (see the module docstring).
+
+    With ``offset`` c the function bounded is ``f + c`` (``proved``: f < −c on the band; a
+    margin m is proven with c = m·a_e). Interval gains (:class:`Neighbour` ``gi_lo``) and
+    ``S`` = the lowest γ_ij + γ_ji bound f over a gain box (s_e ρ > 0 on the band).
 
     ``S`` = γ_ij + γ_ji, ``tau``/``dist`` = τ_e/Δ_e, ``neighbours`` a list of
     :class:`Neighbour`. ρ intervals are split until each has ``upper < 0`` (proved), or a
@@ -231,12 +254,12 @@ def prove_edge(S: float, tau: float, dist: float, neighbours, delta: float, band
     edges that cannot be proved).
     """
     proof = _prove_edge(S, tau, dist, neighbours, delta, band, grid=grid, max_depth=max_depth, max_boxes=max_boxes,
-                        max_nodes=max_nodes)
+                        max_nodes=max_nodes, offset=offset)
     _progress.edge_done()
     return proof
 
 
-def _prove_edge(S, tau, dist, neighbours, delta, band, *, grid, max_depth, max_boxes, max_nodes) -> EdgeProof:
+def _prove_edge(S, tau, dist, neighbours, delta, band, *, grid, max_depth, max_boxes, max_nodes, offset=0.0) -> EdgeProof:
     rlo, rhi = delta - band, delta
     neighbours = list(neighbours)
     stack = [((rlo, rhi), [_Inner(nb, rhi, delta, grid) for nb in neighbours], 0)]
@@ -247,15 +270,18 @@ def _prove_edge(S, tau, dist, neighbours, delta, band, *, grid, max_depth, max_b
         (a, b), inners, depth = stack.pop()
         nodes += 1
         rho = _out(np.float64(a), np.float64(b))
-        first = _mul(_const(-S), _mul(_mul(_const(8.0 * tau), _sub(_sq(rho), _const(dist * dist))), rho))[1]
+        first = _mul(_const(-S), _mul(_mul(_const(8.0 * tau), _sub(_sq(rho), _const(dist * dist))), rho))
+        if offset != 0.0:
+            first = _add(first, _const(offset))
+        first = first[1]
         rmid = 0.5 * (a + b)
-        first_mid = -S * 8.0 * tau * (rmid * rmid - dist * dist) * rmid
-        span = abs(first_mid) + 1e-300
+        first_mid = -S * 8.0 * tau * (rmid * rmid - dist * dist) * rmid + offset
+        span = abs(first_mid - offset) + 1e-300  # the scale of the first term (without the offset)
         up, low, xs = float(first), first_mid, []
         for inn in inners:
             # inner tolerance halves with each ρ split, so thin margins are reached eventually
             u, lo_, x = inn.bound(rho, delta, 1e-3 * 0.5 ** depth * span / max(len(inners), 1), max_boxes)
-            up += u
+            up = float(_out(np.float64(up + u), np.float64(up + u))[1])  # sums of upper bounds rounded outwards too
             low += lo_
             xs.append(x)
             total_boxes += inn.x1[0].size

@@ -1,0 +1,394 @@
+"""Certified gain *sets*: every gain vector in a set satisfies the level's claim with a stated margin.
+
+Contract
+--------
+:func:`attach` adds a set to a certified point certificate (``certify(..., gain_set=True)``)
+or re-decides the set read from a file (``--verify``); :func:`differences` compares the two.
+File form (robots from 1, as ``pair_gains``), ``null`` when no set was asked:
+
+``{"kind": "box", "lower": [[i, k, γ], ...], "upper": [[i, k, γ], ...], "margin": m}``
+    band and global: every directed gain with ``lower ≤ γ_ik ≤ upper`` (one entry per
+    directed pair of the formation) satisfies the claim with margin ``m``.
+``{"kind": "polyhedron", "inequalities": [{"coefficients": [[i, k, c], ...], "bound": b}, ...], "margin": m}``
+    pointwise: the gains with ``Σ c·γ_ik ≤ b`` for every inequality are *exactly* the gains
+    (within ``0 ≤ γ ≤ 2·γ⁰``) that satisfy the claim at the configuration with margin ``m``.
+
+The box is **one relative radius** r around the certificate's gains, ``γ ∈ [(1 − r)γ⁰, (1 + r)γ⁰]``
+(gains at 0 stay 0): one number a user can read as "every gain may be off by ±r·100 %", which
+is what rounding, tuning and drift do; a per-gain box has no largest element (widening one gain
+narrows another), so "the largest box" is only defined for one shape. r is the largest radius
+whose worst-case margin over the box is :data:`KEEP` times the point margin, so that a set
+never carries a margin at or below the floor (the radius at which the margin reaches 0 is
+reported too, for information).
+
+How each level decides a set (claims are linear in γ at fixed positions, so worst cases are
+taken term by term; no enumeration of the 2^V corners):
+
+band
+    closed-form bounds: per edge ``margin_e(γ) = Σ_v R_ev γ_v`` (R = the LP's rows), whose
+    minimum over a box is ``Σ_v min(R_ev l_v, R_ev u_v)`` exactly; re-checked by interval
+    branch-and-bound with the gains as intervals (each gain enters one term of the edge's
+    dW_e/dt, so the worst gain of each term is independent). Where the closed-form bounds fail
+    (graphs with cycles) the interval bounds alone give the margin. A point proved only by the
+    exact Putinar identity (the interval bounds cannot) gets no set. The exact proof covers
+    the point gains, not the set: the set's proof is in floats with outward rounding.
+global
+    trees: ``sym Q(γ) ⪰ μ BᵀB`` with sym Q affine in γ; over the box
+    ``λ_min(BᵀB; sym Q(γ)) ≥ μ(γ_c) − Σ_v h_v ‖L⁻¹ S_v L⁻ᵀ‖₂`` (γ_c the centre, h the half-widths,
+    BᵀB = LLᵀ): Weyl's inequality term by term. Graphs with cycles: refused (the face
+    ``sym Q(γ) Z = 0`` makes every certifying set lower-dimensional; no box has interior there).
+pointwise
+    the polyhedron above, from the same coefficient matrix as the level's LP.
+local
+    refused (not implemented).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from hybridform.certification._certificate import MARGIN_FLOOR, Certificate, Check, Level
+from hybridform.certification._witness import _neighbours
+from hybridform.certification.solvers._interval import prove_edge
+
+__all__ = ["KEEP", "attach", "differences", "band_box_margin", "relative_box"]
+
+#: The certified box keeps this fraction of the point margin (its worst case over the box).
+KEEP = 0.5
+
+_BISECT = 12  # bisection steps of the radius where no closed form gives it (relative precision 2^-12)
+
+
+def relative_box(gvec: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """``[(1 − r)γ, (1 + r)γ]``, r ≤ 1 (gains stay ≥ 0)."""
+    return gvec * (1.0 - r), gvec * (1.0 + r)
+
+
+def _floor(upper: np.ndarray) -> float:
+    return MARGIN_FLOOR * max(float(np.max(np.abs(upper))) if upper.size else 0.0, 1e-300)
+
+
+# -- band ---------------------------------------------------------------------------------
+def _band_rows(ctx):
+    g = ctx.graph
+    a, Alpha, _ = g.band_coefficients(ctx.delta, ctx.band)
+    Ssum = sp.csr_matrix((np.ones(g.V), (g.var_edge(), np.arange(g.V))), shape=(g.E, g.V))
+    if np.any(a <= 0):
+        return a, None
+    R = -(sp.diags(1.0 / a) @ (Alpha - sp.diags(a) @ Ssum)).tocsr()  # margin_e(γ) = R γ (closed form)
+    return a, R
+
+
+def _closed_form(R, lower, upper) -> np.ndarray:
+    """Per-edge worst case over the box of the closed-form margin (exact for that linear bound)."""
+    Rp, Rn = R.maximum(0), R.minimum(0)
+    return Rp @ lower + Rn @ upper
+
+
+def _interval(ctx, a, lower, upper, claim=0.0) -> tuple[bool, float, int]:
+    """Interval branch-and-bound with interval gains, proving ``dW_e/dt ≤ −claim·a_e·‖g_e‖`` on
+    every edge: (every edge proved, margin ``min_e −upper_e/a_e`` of those bounds, edges proved)."""
+    g = ctx.graph
+    ups, proved = [], 0
+    for e in range(g.E):
+        _, nbs, _ = _neighbours(ctx, upper, e)
+        _, nlo, _ = _neighbours(ctx, lower, e)
+        nbs = [replace(nb, gi_lo=lo.gi, gj_lo=lo.gj) for nb, lo in zip(nbs, nlo)]
+        S_lo = float(lower[2 * e] + lower[2 * e + 1])  # s_e ρ > 0 on the band (a_e > 0): worst at the lowest S_e
+        p = prove_edge(S_lo, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, offset=claim * float(a[e]))
+        if not p.proved:
+            return False, -math.inf, proved
+        proved += 1
+        ups.append(claim - p.upper / a[e])
+    return True, float(min(ups)), proved
+
+
+def band_box_margin(ctx, lower, upper, claim=None) -> tuple[float | None, str]:
+    """The band claim's margin over the box ``[lower, upper]`` (None: not certified) and the route.
+
+    Closed form first: its worst case term by term, confirmed by interval branch-and-bound with
+    interval gains (every edge < 0). Where the closed form fails (cycles), the interval bounds
+    decide the margin ``claim`` itself (every edge ``f + claim·a_e < 0``): the certified margin is
+    then ``claim``. Above the floor or None."""
+    a, R = _band_rows(ctx)
+    if R is None:
+        return None, "a desired length is at or above the band's lower end"
+    fl = _floor(upper)
+    E = ctx.graph.E
+    cf = float(_closed_form(R, lower, upper).min())
+    if cf > fl:
+        ok, iv, n = _interval(ctx, a, lower, upper)
+        if ok:
+            return cf, (f"closed-form bounds, worst case term by term (margin {cf:.6g}), confirmed by interval "
+                        f"branch-and-bound with interval gains on {E}/{E} edges")
+        return None, (f"closed-form margin {cf:.6g}, but interval branch-and-bound with interval gains proves only "
+                      f"{n}/{E} edges")
+    if claim is None or not claim > fl:
+        return None, (f"the closed-form bounds fail ({cf:.4g}) and no margin above the floor {fl:.3g} was given to the "
+                      "interval bounds")
+    ok, _, n = _interval(ctx, a, lower, upper, claim)
+    if ok:
+        return float(claim), (f"interval branch-and-bound with interval gains proves dW_e/dt <= -{claim:.6g}*a_e*|g_e| "
+                              f"on {E}/{E} edges (the closed-form bounds fail on this graph: {cf:.4g})")
+    return None, (f"interval branch-and-bound with interval gains proves margin {claim:.6g} on only {n}/{E} edges "
+                  f"(the closed-form bounds fail: {cf:.4g})")
+
+
+def _band_search(ctx, gvec, m0):
+    """Largest relative radius r ≤ 1 whose box keeps KEEP·m0; (r, margin, route, r at margin 0 or None)."""
+    a, R = _band_rows(ctx)
+    target = KEEP * m0
+    r0 = None
+    if R is not None:
+        P, N = R.maximum(0) @ gvec, -(R.minimum(0) @ gvec)  # margin_e(r) = (P − N)_e − r (P + N)_e
+        cf0 = float((P - N).min())
+        if cf0 > _floor(gvec):
+            den = np.maximum(P + N, 1e-300)
+            r0 = float(min(1.0, ((P - N) / den).min()))
+            r = float(min(1.0, ((P - N - KEEP * cf0) / den).min()))
+            for _ in range(8):  # the interval confirmation may run out of budget at the widest box: shrink
+                m, how = band_box_margin(ctx, *relative_box(gvec, r))
+                if m is not None:
+                    return r, m, how, r0
+                r *= 0.5
+            return None, None, how, r0
+    # interval bounds only: the worst case over the box grows with r (boxes are nested), so bisect
+    m, how = band_box_margin(ctx, *relative_box(gvec, 1.0), claim=target)
+    if m is not None:
+        return 1.0, m, how, r0
+    lo_r, hi_r, best = 0.0, 1.0, None
+    for _ in range(_BISECT):
+        mid = 0.5 * (lo_r + hi_r)
+        m, h = band_box_margin(ctx, *relative_box(gvec, mid), claim=target)
+        if m is not None:
+            lo_r, best = mid, (m, h)
+        else:
+            hi_r, how = mid, h
+    if best is None:
+        return None, None, how, r0
+    return lo_r, best[0], best[1], r0
+
+
+# -- global (trees) -----------------------------------------------------------------------
+def _global_parts(ctx):
+    g = ctx.graph
+    B = g.incidence().toarray()
+    if np.linalg.matrix_rank(B) < g.E:
+        return None
+    L = np.linalg.cholesky(B.T @ B)
+    Li = sla.solve_triangular(L, np.eye(g.E), lower=True)
+    terms = g.sym_q_terms()
+    norms = np.array([float(np.linalg.norm(Li @ S.toarray() @ Li.T, 2)) for S in terms])
+    return Li, terms, norms
+
+
+def global_box_margin(ctx, lower, upper, parts=None) -> tuple[float | None, str]:
+    parts = _global_parts(ctx) if parts is None else parts
+    if parts is None:
+        return None, ("the graph has cycles: certifying gains lie in the face sym Q(gamma) Z = 0, a lower-dimensional "
+                      "set with no box inside it; gain sets at the global level are certified on trees only")
+    Li, terms, norms = parts
+    c, h = 0.5 * (lower + upper), 0.5 * (upper - lower)
+    M = ctx.graph.sym_q(c, terms)
+    mu_c = float(np.linalg.eigvalsh(Li @ M @ Li.T)[0])
+    m = mu_c - float(norms @ h)
+    m -= 1e-12 * (abs(mu_c) + float(norms @ np.abs(c)))  # eigenvalue rounding, outwards
+    if m <= _floor(upper):
+        return None, f"margin over the box {m:.4g} is not above the floor {_floor(upper):.3g}"
+    return m, (f"Weyl's inequality term by term: lambda_min at the box's centre {mu_c:.6g} minus "
+               f"sum_v halfwidth_v |L^-1 S_v L^-T| = {float(norms @ h):.6g}")
+
+
+def _global_search(ctx, gvec, m0):
+    parts = _global_parts(ctx)
+    if parts is None:
+        return None, None, global_box_margin(ctx, gvec, gvec, parts)[1], None
+    _, _, norms = parts
+    s = float(norms @ gvec)
+    r0 = min(1.0, m0 / s) if s > 0 else 1.0
+    r = min(1.0, (1.0 - KEEP) * m0 / s) if s > 0 else 1.0
+    m, how = global_box_margin(ctx, *relative_box(gvec, r), parts)
+    return (r, m, how, r0) if m is not None else (None, None, how, r0)
+
+
+# -- pointwise (polyhedron) ---------------------------------------------------------------
+def _pointwise_poly(ctx, x, gvec, margin):
+    """The H-representation {γ : Σ_v A_ev γ_v / n_e ≤ −margin (active e); 0 ≤ γ_v ≤ 2γ⁰_v}."""
+    g = ctx.graph
+    rho = g.lengths(x)
+    sensed = rho <= ctx.delta
+    G = g.grads(x)
+    n2 = np.sum(G * G, axis=1)
+    active = sensed & (n2 > 1e-24 * max(float(n2.max()), 1e-300))
+    A = g.dwdt_matrix(G).tocsr()
+    rows = []
+    for e in np.flatnonzero(active):
+        row = A[e]
+        rows.append(([(int(v), float(c) / n2[e]) for v, c in zip(row.indices, row.data) if c != 0.0], -float(margin)))
+    free = sensed[g.var_edge()]
+    up = np.where(free, 2.0 * gvec, 0.0)
+    for v in range(g.V):
+        rows.append(([(v, 1.0)], float(up[v])))
+        rows.append(([(v, -1.0)], 0.0))
+    return rows
+
+
+def _poly_json(ctx, rows, margin):
+    rob, nei = ctx.graph.var_robot(), ctx.graph.var_neighbor()
+    return {"kind": "polyhedron",
+            "inequalities": [{"coefficients": [[int(rob[v]) + 1, int(nei[v]) + 1, c] for v, c in coef], "bound": b}
+                             for coef, b in rows],
+            "margin": float(margin)}
+
+
+# -- file form ------------------------------------------------------------------------------
+def _box_json(ctx, lower, upper, margin) -> dict:
+    g = ctx.graph
+    lst = lambda v: [[i + 1, k + 1, float(x)] for i, k, x in g.gain_list(v)]  # noqa: E731
+    return {"kind": "box", "lower": lst(lower), "upper": lst(upper), "margin": float(margin)}
+
+
+def _box_from_json(ctx, data) -> tuple[np.ndarray, np.ndarray] | str:
+    g = ctx.graph
+    idx = g.index()
+    out = []
+    for side in ("lower", "upper"):
+        v = np.full(g.V, np.nan)
+        for i, k, x in data[side]:
+            key = (i - 1, k - 1)
+            if key not in idx:
+                return f"gain_set.{side}: gamma_{i}{k} is not a directed pair of the formation"
+            if not np.isnan(v[idx[key]]):
+                return f"gain_set.{side}: gamma_{i}{k} given twice"
+            v[idx[key]] = x
+        if np.isnan(v).any():
+            m = int(np.flatnonzero(np.isnan(v))[0])
+            return (f"gain_set.{side}: gamma_{g.var_robot()[m] + 1}{g.var_neighbor()[m] + 1} is missing (the set must "
+                    "bound every directed gain of the formation)")
+        out.append(v)
+    return out[0], out[1]
+
+
+def _radius(gvec, lower, upper) -> float:
+    nz = gvec > 0
+    if not nz.any():
+        return 0.0
+    return float(min(np.min((gvec[nz] - lower[nz]) / gvec[nz]), np.min((upper[nz] - gvec[nz]) / gvec[nz])))
+
+
+# -- attach / re-decide ---------------------------------------------------------------------
+def attach(ctx, cert: Certificate, request) -> Certificate:
+    """Add the certified set to ``cert`` (``request`` True) or re-decide a file's set (a dict).
+
+    Only a certified point gets a set; a set that cannot be certified leaves ``gain_set``
+    None and says why in the check ``gain_box`` (informational)."""
+    if not request:
+        return cert
+    stored = request if isinstance(request, dict) else None
+    if not cert.certified:
+        chk = Check("gain_box", None, None, "no gain set: the point gains are not certified")
+        return replace(cert, checks=cert.checks + (chk,))
+    gvec, _ = ctx.graph.gain_vector(cert.gains)
+    lev = cert.level
+    if lev is Level.POINTWISE:
+        return _attach_pointwise(ctx, cert, gvec, stored)
+    if lev is Level.LOCAL:
+        chk = Check("gain_box", None, None, "no gain set: gain sets are certified at the band, global and pointwise "
+                    "levels (the local level's second-order claim is not linear in the gains' box)")
+        return replace(cert, checks=cert.checks + (chk,))
+    if stored is not None:
+        if stored.get("kind") != "box":
+            chk = Check("gain_box", False, None, f"the {lev.value} level certifies boxes, the file has a "
+                        f"{stored.get('kind')!r}")
+            return replace(cert, checks=cert.checks + (chk,))
+        box = _box_from_json(ctx, stored)
+        if isinstance(box, str):
+            return replace(cert, checks=cert.checks + (Check("gain_box", False, None, box),))
+        lower, upper = box
+        if np.any(lower > gvec) or np.any(upper < gvec):
+            return replace(cert, checks=cert.checks + (Check(
+                "gain_box", False, None, "the file's box does not contain the certificate's gains"),))
+        m, how = (band_box_margin(ctx, lower, upper, claim=stored["margin"]) if lev is Level.BAND
+                  else global_box_margin(ctx, lower, upper))
+        r, r0 = _radius(gvec, lower, upper), None
+    else:
+        search = _band_search if lev is Level.BAND else _global_search
+        r, m, how, r0 = search(ctx, gvec, cert.margin)
+        if r is None:
+            chk = Check("gain_box", None, None, f"no gain set certified around these gains: {how}")
+            return replace(cert, checks=cert.checks + (chk,))
+        lower, upper = relative_box(gvec, r)
+    if m is None:
+        chk = Check("gain_box", False, None, f"the box is not certified: {how}")
+        return replace(cert, checks=cert.checks + (chk,))
+    extra = "" if r0 is None else f"; the closed-form margin reaches 0 at r = {r0:.4g}"
+    exact = ("; the exact proof covers the point gains only, the set's proof is in floats with outward rounding"
+             if cert.exact_proof is not None else "")
+    chk = Check("gain_box", True, m,
+                f"every gain vector in the box gamma_ik in [(1 - r) gamma_ik, (1 + r) gamma_ik], relative radius "
+                f"r = {r:.4g} (gains at 0 stay 0), satisfies the {lev.value} claim with margin {m:.6g} "
+                f"({m / cert.margin:.3g} x the point margin): {how}{extra}{exact}")
+    return replace(cert, checks=cert.checks + (chk,), gain_set=_box_json(ctx, lower, upper, m))
+
+
+def _attach_pointwise(ctx, cert, gvec, stored):
+    x = np.asarray(cert.configuration, dtype=float)
+    margin = KEEP * cert.margin if stored is None else stored.get("margin")
+    if stored is not None and stored.get("kind") != "polyhedron":
+        return replace(cert, checks=cert.checks + (Check(
+            "gain_box", False, None, f"the pointwise level certifies polyhedra, the file has a {stored.get('kind')!r}"),))
+    up = 2.0 * float(np.max(gvec)) if gvec.size else 0.0
+    if stored is not None and isinstance(margin, int | float) and margin > cert.margin:
+        return replace(cert, checks=cert.checks + (Check(
+            "gain_box", False, None, f"the set's margin {margin!r} is above the point margin {cert.margin!r}: the "
+            "certificate's own gains are not in that set"),))
+    if not isinstance(margin, int | float) or isinstance(margin, bool) or not margin > MARGIN_FLOOR * max(up, 1e-300):
+        return replace(cert, checks=cert.checks + (Check(
+            "gain_box", False, None, f"the set's margin {margin!r} is not above the floor"),))
+    rows = _pointwise_poly(ctx, x, gvec, margin)
+    data = _poly_json(ctx, rows, margin)
+    chk = Check("gain_box", True, float(margin),
+                f"the gains gamma with 0 <= gamma <= 2 gamma0 that satisfy every sensed edge's dW_e/dt <= "
+                f"-{margin:.6g}*|g_e|^2 at this configuration are exactly the polyhedron of {len(rows)} inequalities "
+                f"(gain_set.inequalities: one per sensed edge not at rest, coefficients A_e/|g_e|^2 of dW_e/dt = A_e "
+                f"gamma, and the bounds); margin {KEEP:g} x the point margin")
+    return replace(cert, checks=cert.checks + (chk,), gain_set=data)
+
+
+def differences(stored: dict | None, rec: Certificate, rtol: float) -> list[str]:
+    """What a file's ``gain_set`` claims that the re-decision does not give."""
+    if stored is None:
+        return []
+    chk = rec.check("gain_box")
+    if rec.gain_set is None:
+        why = chk.detail if chk is not None else "no set re-decided"
+        return [f"gain_set: the file's set is not certified by the re-check: {why}"]
+    m, mr = stored["margin"], rec.gain_set["margin"]
+    out = []
+    if stored["kind"] == "polyhedron":
+        if not _same_poly(stored["inequalities"], rec.gain_set["inequalities"], rtol):
+            out.append("gain_set: the file's polyhedron is not the set of gains that satisfy the claim at this "
+                       "configuration (its inequalities differ from the re-derived ones)")
+    elif abs(m - mr) > rtol * max(abs(m), 1e-300):
+        out.append(f"gain_set: the file says every gain in its box has margin {m!r}, the re-check of that box gives "
+                   f"{mr!r}" + (": the box is wider than its proof covers" if mr < m else ""))
+    return out
+
+
+def _same_poly(a, b, rtol) -> bool:
+    if len(a) != len(b):
+        return False
+    for ra, rb in zip(a, b):
+        if len(ra["coefficients"]) != len(rb["coefficients"]):
+            return False
+        for (i, k, c), (i2, k2, c2) in zip(ra["coefficients"], rb["coefficients"]):
+            if (i, k) != (i2, k2) or abs(c - c2) > rtol * max(abs(c), abs(c2), 1e-300):
+                return False
+        if abs(ra["bound"] - rb["bound"]) > rtol * max(abs(ra["bound"]), abs(rb["bound"]), 1e-300):
+            return False
+    return True
