@@ -135,8 +135,8 @@ def band_box_margin(ctx, lower, upper, claim=None) -> tuple[float | None, str]:
     if ok:
         return float(claim), (f"interval branch-and-bound with interval gains proves dW_e/dt <= -{claim:.6g}*a_e*|g_e| "
                               f"on {E}/{E} edges (the closed-form bounds fail on this graph: {cf:.4g})")
-    return None, (f"interval branch-and-bound with interval gains proves margin {claim:.6g} on only {n}/{E} edges "
-                  f"(the closed-form bounds fail: {cf:.4g})")
+    return None, (f"interval branch-and-bound with interval gains proves margin {claim:.6g} on only {n}/{E} edges, "
+                  f"and the closed-form margin over the box, {cf:.4g}, is not above the floor {fl:.3g}")
 
 
 def _band_search(ctx, gvec, m0):
@@ -367,7 +367,8 @@ def differences(stored: dict | None, rec: Certificate, rtol: float) -> list[str]
     chk = rec.check("gain_box")
     if rec.gain_set is None:
         why = chk.detail if chk is not None else "no set re-decided"
-        return [f"gain_set: the file's set is not certified by the re-check: {why}"]
+        return [f"gain_set: the re-check does not certify the file's {stored['kind']} at margin {stored['margin']!r} "
+                f"(a set wider than its proof covers, or a margin it does not have): {why}"]
     m, mr = stored["margin"], rec.gain_set["margin"]
     out = []
     if stored["kind"] == "polyhedron":
