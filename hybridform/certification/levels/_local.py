@@ -1,5 +1,16 @@
 """The ``local`` level: ``W_tot`` is a local Lyapunov function at the target shape (LMI in edge
-coordinates; python-control poles of the linearisation reported too)."""
+coordinates), and the linearisation on python-control.
+
+The linearisation of the formation's limited-range flow at its target, with the three rigid
+motions (translations, rotation about the centroid) quotiented out, is a ``control.StateSpace``
+(dimension 2N − 3, no inputs); the certificate reports its poles' largest real part, the
+slowest convergence rate ``−max Re(pole)`` and its time constant, and a quadratic Lyapunov
+function ``V(z) = zᵀPz`` with ``ĀᵀP + PĀ = −I`` from ``control.lyap``, whose decrease is then
+decided in exact rational arithmetic (python-flint): P rounded to integers × 2⁻⁴⁰ and the
+float Jacobian Ā taken at its exact binary value, ``P ≻ 0`` and ``−(ĀᵀP + PĀ) ≻ 0`` by exact
+LDLᵀ (check ``lyapunov_exact``). This proves exponential stability of the linearisation
+*as evaluated in floats* (the Jacobian's own rounding, ~1e-16 relative, is not covered).
+"""
 
 from __future__ import annotations
 
@@ -111,6 +122,13 @@ def local(ctx):
     checks.append(Check("linearisation_max_real_part", stable, maxre,
                         "python-control poles of the flow's Jacobian at the target with the 3 trivial motions "
                         "quotiented out; < 0 means locally exponentially stable (tol 1e-9 * |A|)"))
+    if stable:
+        rate = -maxre
+        checks.append(Check("convergence_rate", None, rate,
+                            f"slowest convergence rate -max Re(pole) of the linearisation (control.StateSpace, "
+                            f"{Abar.shape[0]} states) [1/s]: shape errors decay like exp(-{rate:.4g} t) near the "
+                            f"target; time constant {1.0 / rate:.4g} s"))
+    checks.append(_lyapunov_exact(control, Abar, stable))
     certified = bool(_ok(solver.status) and mu_re > ctx.floor(gvec))
     cx = None
     if certified:
@@ -135,3 +153,40 @@ def local(ctx):
             reason += ("; counterexample near the target: W_tot grows there" if cx else "; no counterexample confirmed")
     return ctx.base(Level.LOCAL, certified=certified, margin=mu_re, gains=g.gain_list(gvec), reason=reason, solver=solver,
                     checks=checks, counterexample=cx, configuration=tuple(map(tuple, xs.tolist())))
+
+
+#: Largest linearisation whose Lyapunov decrease is decided exactly (fmpq LDLᵀ is O(n³) with
+#: growing bit sizes).
+LYAP_EXACT_MAX = 80
+_LYAP_BITS = 40
+
+
+def _lyapunov_exact(control, Abar, stable) -> Check:
+    """P from ``control.lyap(Āᵀ, I)`` (ĀᵀP + PĀ + I = 0), decided exactly: P ≻ 0 and −(ĀᵀP + PĀ) ≻ 0."""
+    from hybridform.certification import _exact
+
+    n = Abar.shape[0]
+    if not stable:
+        return Check("lyapunov_exact", None, None, "the linearisation is not exponentially stable: no quadratic "
+                     "Lyapunov function exists")
+    if n > LYAP_EXACT_MAX:
+        return Check("lyapunov_exact", None, None, f"{n} states: above {LYAP_EXACT_MAX}, the exact decision is skipped")
+    P = np.asarray(control.lyap(Abar.T, np.eye(n)), float)
+    P = 0.5 * (P + P.T)
+    import flint
+
+    den = flint.fmpz(2) ** _LYAP_BITS
+    Pq = [[flint.fmpq(int(round(P[i, j] * 2.0 ** _LYAP_BITS)), den) for j in range(n)] for i in range(n)]
+    Aq = [[_exact.q(float(Abar[i, j])) for j in range(n)] for i in range(n)]
+    # C = −(ĀᵀP + PĀ), exactly
+    PA = [[sum((Pq[i][k] * Aq[k][j] for k in range(n)), flint.fmpq(0)) for j in range(n)] for i in range(n)]
+    C = [[-(PA[j][i] + PA[i][j]) for j in range(n)] for i in range(n)]
+    okP, whyP = _exact._ldl_psd([row[:] for row in Pq])
+    okC, whyC = _exact._ldl_psd(C)
+    passed = okP and okC and whyP == "positive definite" and whyC == "positive definite"
+    lam = np.linalg.eigvalsh(P)
+    return Check("lyapunov_exact", passed, None,
+                 f"V(z) = z^T P z with A^T P + P A = -I (control.lyap; eigenvalues of P in [{lam[0]:.4g}, {lam[-1]:.4g}]), "
+                 f"P rounded to integers x 2^-{_LYAP_BITS}: P {whyP}, -(A^T P + P A) {whyC}, decided over the rationals "
+                 "(LDL^T, python-flint) for the float Jacobian at its exact binary value; dV/dt <= -|z|^2 <= "
+                 f"-V/{lam[-1]:.4g} near the target")
