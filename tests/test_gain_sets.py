@@ -359,3 +359,31 @@ def test_global_gain_set_on_a_graph_with_cycles_says_why_not():
     cert = hf.certify(model, formation="triangle", level="global", gain_set=True)
     chk = cert.check("gain_box")
     assert cert.gain_set is None and chk is not None and "face" in chk.detail
+
+
+# -- the command line -------------------------------------------------------------------------
+def test_cli_gain_set_writes_the_set_and_verify_re_decides_it(tmp_path, capsys):
+    import json
+
+    from hybridform.cli import main
+
+    out = tmp_path / "c.json"
+    assert main(["certify", str(CHAIN), "--level", "band", "--gain-set", "--no-sos", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "gain set (box)" in text and "gain_box" in text
+    data = json.loads(out.read_text())
+    gs = data["gain_set"]
+    assert gs["kind"] == "box" and gs["margin"] > 0 and len(gs["lower"]) == len(data["gains"]) == 4
+    assert main(["certify", "--verify", str(out), str(CHAIN)]) == 0
+    # widened past its proof and re-sealed: refused, the reason named
+    for t in gs["lower"]:
+        t[2] *= 0.5
+    data["digest"] = _schema.sha256({k: v for k, v in data.items() if k != "digest"})
+    out.write_text(json.dumps(data))
+    capsys.readouterr()
+    assert main(["certify", "--verify", str(out), str(CHAIN)]) != 0
+    # (the halved lower bounds still certify a smaller margin, so the file's margin is what is refused)
+    assert "the box is wider than its proof covers" in capsys.readouterr().out
+    # without --gain-set the file carries gain_set null
+    assert main(["certify", str(CHAIN), "--level", "band", "--no-sos", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["gain_set"] is None
