@@ -72,7 +72,7 @@ def _families():
 
 def _row(family, ratio, model, formation):
     t0 = time.perf_counter()
-    point = hf.certify(model, formation=formation, level="band", exact=False, sos=False)
+    hf.certify(model, formation=formation, level="band", exact=False, sos=False)  # the point alone, for its time
     t_point = time.perf_counter() - t0
     t0 = time.perf_counter()
     cert = hf.certify(model, formation=formation, level="band", exact=False, sos=False, gain_set=True)
