@@ -19,6 +19,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from hybridform.certification import _exact
 from hybridform.certification._certificate import Check, Level
 from hybridform.certification._witness import (
     _confirm_total,
@@ -163,8 +164,6 @@ _LYAP_BITS = 40
 
 def _lyapunov_exact(control, Abar, stable) -> Check:
     """P from ``control.lyap(Āᵀ, I)`` (ĀᵀP + PĀ + I = 0), decided exactly: P ≻ 0 and −(ĀᵀP + PĀ) ≻ 0."""
-    from hybridform.certification import _exact
-
     n = Abar.shape[0]
     if not stable:
         return Check("lyapunov_exact", None, None, "the linearisation is not exponentially stable: no quadratic "
