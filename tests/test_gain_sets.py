@@ -354,11 +354,83 @@ def test_global_box_on_the_chain_every_corner():
         assert np.all(dwdt <= -m * n2 * (1 - 1e-9) + 1e-12)
 
 
-def test_global_gain_set_on_a_graph_with_cycles_says_why_not():
+def _on_face_samples(cert, rng, count):
+    """Gain vectors of the certified face box: free gains uniform in their box, the determined
+    ones from the face equations sym Q(gamma) Z = 0, solved here from the definition (numpy
+    least squares on the cycle condition, not the certifier's exact RREF)."""
+    gs = cert.gain_set
+    free = [(i - 1, k - 1) for i, k, _ in gs["lower"]]
+    det = [(i - 1, k - 1) for i, k in gs["determined"]]
+    lo = np.array([v for *_, v in gs["lower"]])
+    hi = np.array([v for *_, v in gs["upper"]])
+    return free, det, lo, hi, rng.uniform(lo, hi, (count, len(free)))
+
+
+def _sym_q(pairs, gam, n):
+    """sym Q(gamma) from dW_f/dt = -sum_e Q_fe <g_f, g_e>, Q = B^T C: Q_fe = sum_r B_rf gamma_r,e B_re."""
+    E = len(pairs)
+    B = np.zeros((n, E))
+    for e, (i, k) in enumerate(pairs):
+        B[i, e], B[k, e] = 1.0, -1.0
+    C = np.zeros((n, E))
+    for e, (i, k) in enumerate(pairs):
+        C[i, e] = gam[(i, k)] * B[i, e]
+        C[k, e] = gam[(k, i)] * B[k, e]
+    Q = B.T @ C
+    return 0.5 * (Q + Q.T), B
+
+
+def test_global_face_box_on_the_triangle_from_first_principles():
+    """Triangle (one cycle): the certified set lies in the face sym Q(gamma) Z = 0; every gain
+    vector of it (free gains anywhere in the box, the others from the face equations) has
+    sym Q(gamma) >= m B^T B, checked by dense generalized eigenvalues on range(B^T), and then
+    dW_tot/dt <= -m |grad W_tot|^2 at random in-range states (the flow from its definition)."""
     model = hf.load(TRIANGLE)
     cert = hf.certify(model, formation="triangle", level="global", gain_set=True)
-    chk = cert.check("gain_box")
-    assert cert.gain_set is None and chk is not None and "face" in chk.detail
+    assert cert.certified and cert.gain_set is not None and cert.gain_set["kind"] == "face_box"
+    m = cert.gain_set["margin"]
+    pairs, dist, tau = _setup(model, "triangle")
+    free, det, lo, hi, ys = _on_face_samples(cert, np.random.default_rng(8), 300)
+    corners = np.array(list(itertools.product(*zip(lo, hi))))
+    z = np.array([1.0, -1.0, 1.0])  # the triangle's cycle: edges (1,2), (1,3), (2,3): B z = 0
+    rng = np.random.default_rng(9)
+    x = rng.uniform(-1.0, 2.0, (5000, 3, 2))
+    x = x[np.all([np.linalg.norm(x[:, p] - x[:, q], axis=1) <= model.sensing.range for p, q in pairs], axis=0)]
+    for y in np.concatenate([corners, ys]):
+        gam = dict(zip(free, y))
+        # determined gains: sym Q(gamma) z = 0 is linear in them; solve from the definition
+        base = {**gam, **{d: 0.0 for d in det}}
+        M0, B = _sym_q(pairs, base, 3)
+        cols = []
+        for d in det:
+            Md, _ = _sym_q(pairs, {**{k: 0.0 for k in base}, d: 1.0}, 3)
+            cols.append(Md @ z)
+        sol = np.linalg.lstsq(np.array(cols).T, -(M0 @ z), rcond=None)[0]
+        gam.update(dict(zip(det, sol)))
+        M, B = _sym_q(pairs, gam, 3)
+        assert np.linalg.norm(M @ z) <= 1e-12  # on the face
+        U = np.linalg.svd(B.T)[0][:, :2]  # orthonormal range(B^T) (rank 2)
+        lam = np.linalg.eigvals(np.linalg.solve(U.T @ B.T @ B @ U, U.T @ M @ U)).real.min()
+        assert lam >= m * (1 - 1e-9)  # eigenvalue error ~1e-15 relative
+        xdot = np.zeros_like(x)
+        grad = np.zeros_like(x)
+        for p, q in pairs:
+            hp, hq = _h(x, p, q, dist, tau), _h(x, q, p, dist, tau)
+            xdot[:, p] -= gam[(p, q)] * hp
+            xdot[:, q] -= gam[(q, p)] * hq
+            grad[:, p] += hp
+            grad[:, q] += hq
+        dwdt = np.sum(grad * xdot, axis=(1, 2))
+        n2 = np.sum(grad * grad, axis=(1, 2))
+        assert np.all(dwdt <= -m * n2 * (1 - 1e-9) + 1e-12)  # as in the chain's global test
+    # and the file: verified; widened and re-sealed, refused
+    data = cert.to_json()
+    assert hf.verify_certificate(model, copy.deepcopy(data)).certified
+    for t in data["gain_set"]["upper"]:
+        t[2] *= 1.5
+    data["digest"] = _schema.sha256({k: v for k, v in data.items() if k != "digest"})
+    v = hf.verify_certificate(model, data)
+    assert not v.certified and any(d.startswith("gain_set") for d in v.differences)
 
 
 # -- the command line -------------------------------------------------------------------------

@@ -165,9 +165,10 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
         raise. Default None: no reports. The result does not depend on it.
     gain_set : bool
         Also certify a *set* of gains around the certified ones (``Certificate.gain_set``,
-        :mod:`~hybridform.certification._gain_set`): band and global (trees) a box of one
+        :mod:`~hybridform.certification._gain_set`): band and global a box of one
         relative radius r, every gain in ``[(1 − r)γ, (1 + r)γ]``, with r the largest radius
-        whose worst-case margin over the box is half the point margin; pointwise the exact
+        whose worst-case margin over the box is half the point margin (global on graphs with
+        cycles: inside the face ``sym Q(γ) Z = 0``, ``kind`` "face_box"); pointwise the exact
         polyhedron of gains (within ``[0, 2γ]``) that keep half the margin. Default False.
 
     Returns

@@ -9,6 +9,8 @@ File form (robots from 1, as ``pair_gains``), ``null`` when no set was asked:
 ``{"kind": "box", "lower": [[i, k, γ], ...], "upper": [[i, k, γ], ...], "margin": m}``
     band and global: every directed gain with ``lower ≤ γ_ik ≤ upper`` (one entry per
     directed pair of the formation) satisfies the claim with margin ``m``.
+``{"kind": "face_box", ...}``
+    global on graphs with cycles: see below.
 ``{"kind": "polyhedron", "inequalities": [{"coefficients": [[i, k, c], ...], "bound": b}, ...], "margin": m}``
     pointwise: the gains with ``Σ c·γ_ik ≤ b`` for every inequality are *exactly* the gains
     (within ``0 ≤ γ ≤ 2·γ⁰``) that satisfy the claim at the configuration with margin ``m``.
@@ -35,8 +37,13 @@ band
 global
     trees: ``sym Q(γ) ⪰ μ BᵀB`` with sym Q affine in γ; over the box
     ``λ_min(BᵀB; sym Q(γ)) ≥ μ(γ_c) − Σ_v h_v ‖L⁻¹ S_v L⁻ᵀ‖₂`` (γ_c the centre, h the half-widths,
-    BᵀB = LLᵀ): Weyl's inequality term by term. Graphs with cycles: refused (the face
-    ``sym Q(γ) Z = 0`` makes every certifying set lower-dimensional; no box has interior there).
+    BᵀB = LLᵀ): Weyl's inequality term by term. Graphs with cycles: the face
+    ``sym Q(γ) Z = 0`` makes every certifying set lower-dimensional (no box has interior
+    there), so the set is certified *inside the face*: ``{"kind": "face_box", "lower", "upper",
+    "determined", "margin"}`` bounds the face's free gains (its exact RREF parametrisation) by a
+    relative box, the ``determined`` gains follow from them by the face equations, and Weyl's
+    inequality is applied in the face's coordinates on range(Bᵀ). Gains off the face by any
+    amount are not in the set.
 pointwise
     the polyhedron above, from the same coefficient matrix as the level's LP.
 local
@@ -52,6 +59,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from hybridform.certification import _exact
 from hybridform.certification._certificate import MARGIN_FLOOR, Certificate, Check, Level
 from hybridform.certification._witness import _neighbours
 from hybridform.certification.solvers._interval import prove_edge
@@ -216,6 +224,93 @@ def _global_search(ctx, gvec, m0):
     return (r, m, how, r0) if m is not None else (None, None, how, r0)
 
 
+# -- global on graphs with cycles: a box of the free gains inside the face ---------------------
+def _face_parts(ctx):
+    """The face {γ : sym Q(γ) Z = 0} parametrised exactly by its free gains (RREF): pivots, free,
+    P (V × d, γ = P y), and F_j = Wnᵀ (Σ_v P_vj S_v) Wn on range(Bᵀ) normalised by BᵀB."""
+    g = ctx.graph
+    piv, free, R = _exact.face_basis(g)
+    P = np.zeros((g.V, len(free)))
+    for b, v in enumerate(free):
+        P[v, b] = 1.0
+    for a, v in enumerate(piv):
+        for b in range(len(free)):
+            P[v, b] = -_exact.to_float(R[a][b])
+    B = g.incidence().toarray()
+    lam, vec = np.linalg.eigh(B.T @ B)
+    keep = lam > 1e-9 * lam.max()
+    Wn = vec[:, keep] @ np.diag(lam[keep] ** -0.5)
+    terms = g.sym_q_terms()
+    F = []
+    for j in range(P.shape[1]):
+        Mj = sum((P[v, j] * terms[v] for v in range(g.V) if P[v, j] != 0.0), sp.csr_matrix((g.E, g.E)))
+        F.append(Wn.T @ (Mj @ Wn))
+    norms = np.array([float(np.linalg.norm(f, 2)) for f in F])
+    return piv, free, P, F, norms
+
+
+def face_box_margin(ctx, ylo, yhi, parts=None) -> tuple[float | None, str]:
+    """Margin of ``sym Q(γ) ⪰ m BᵀB`` over every γ on the face whose free gains lie in ``[ylo, yhi]``
+    (Weyl term by term in the face's coordinates)."""
+    piv, free, P, F, norms = _face_parts(ctx) if parts is None else parts
+    c, h = 0.5 * (ylo + yhi), 0.5 * (yhi - ylo)
+    M = sum(cj * Fj for cj, Fj in zip(c, F))
+    mu_c = float(np.linalg.eigvalsh(0.5 * (M + M.T))[0])
+    m = mu_c - float(norms @ h) - 1e-12 * (abs(mu_c) + float(norms @ np.abs(c)))  # eigenvalue rounding, outwards
+    fl = _floor(np.abs(P) @ np.maximum(np.abs(ylo), np.abs(yhi)))
+    if m <= fl:
+        return None, f"margin over the face box {m:.4g} is not above the floor {fl:.3g}"
+    return m, (f"inside the face sym Q(gamma) Z = 0 ({len(free)} free gains, {len(piv)} determined by them exactly): "
+               f"Weyl's inequality term by term, lambda_min at the box's centre {mu_c:.6g} minus "
+               f"sum_j halfwidth_j |F_j| = {float(norms @ h):.6g}")
+
+
+def _face_json(ctx, piv, free, ylo, yhi, margin) -> dict:
+    rob, nei = ctx.graph.var_robot(), ctx.graph.var_neighbor()
+    lst = lambda y: [[int(rob[v]) + 1, int(nei[v]) + 1, float(x)] for v, x in zip(free, y)]  # noqa: E731
+    return {"kind": "face_box", "lower": lst(ylo), "upper": lst(yhi),
+            "determined": [[int(rob[v]) + 1, int(nei[v]) + 1] for v in piv], "margin": float(margin)}
+
+
+def _attach_face(ctx, cert, gvec, stored):
+    if cert.check("in_face") is None or not cert.check("in_face").passed:
+        return replace(cert, checks=cert.checks + (Check("gain_box", None, None, "no gain set: the gains are not "
+                                                         "exactly on the face"),))
+    parts = _face_parts(ctx)
+    piv, free, P, F, norms = parts
+    y0 = gvec[free]
+    face_words = ("every gain vector on the face sym Q(gamma) Z = 0 (the set of certifying gains is lower-dimensional "
+                  "on a graph with cycles: gains off the face by any amount are not certified) whose free gains ")
+    if stored is not None:
+        if stored.get("kind") != "face_box":
+            return replace(cert, checks=cert.checks + (Check(
+                "gain_box", False, None, f"on a graph with cycles the global level certifies a face_box, the file has "
+                f"a {stored.get('kind')!r}"),))
+        rob, nei = ctx.graph.var_robot(), ctx.graph.var_neighbor()
+        names = [[int(rob[v]) + 1, int(nei[v]) + 1] for v in free]
+        if [t[:2] for t in stored["lower"]] != names or [t[:2] for t in stored["upper"]] != names or \
+                stored["determined"] != [[int(rob[v]) + 1, int(nei[v]) + 1] for v in piv]:
+            return replace(cert, checks=cert.checks + (Check(
+                "gain_box", False, None, "the file's face_box does not name this face's free and determined gains"),))
+        ylo = np.array([t[2] for t in stored["lower"]], float)
+        yhi = np.array([t[2] for t in stored["upper"]], float)
+        if np.any(ylo > y0) or np.any(yhi < y0):
+            return replace(cert, checks=cert.checks + (Check(
+                "gain_box", False, None, "the file's box does not contain the certificate's gains"),))
+        r = _radius(y0, ylo, yhi)
+    else:
+        s = float(norms @ y0)
+        r = min(1.0, (1.0 - KEEP) * cert.margin / s) if s > 0 else 1.0
+        ylo, yhi = relative_box(y0, r)
+    m, how = face_box_margin(ctx, ylo, yhi, parts)
+    if m is None:
+        return replace(cert, checks=cert.checks + (Check("gain_box", False if stored else None, None,
+                                                         f"the face box is not certified: {how}"),))
+    chk = Check("gain_box", True, m, face_words + f"lie in [(1 - r) gamma, (1 + r) gamma], r = {r:.4g}, satisfies the "
+                f"global claim with margin {m:.6g} ({m / cert.margin:.3g} x the point margin): {how}; float proof")
+    return replace(cert, checks=cert.checks + (chk,), gain_set=_face_json(ctx, piv, free, ylo, yhi, m))
+
+
 # -- pointwise (polyhedron) ---------------------------------------------------------------
 def _pointwise_poly(ctx, x, gvec, margin):
     """The H-representation {γ : Σ_v A_ev γ_v / n_e ≤ −margin (active e); 0 ≤ γ_v ≤ 2γ⁰_v}."""
@@ -297,6 +392,8 @@ def attach(ctx, cert: Certificate, request) -> Certificate:
     lev = cert.level
     if lev is Level.POINTWISE:
         return _attach_pointwise(ctx, cert, gvec, stored)
+    if lev is Level.GLOBAL and _global_parts(ctx) is None:
+        return _attach_face(ctx, cert, gvec, stored)
     if lev is Level.LOCAL:
         chk = Check("gain_box", None, None, "no gain set: gain sets are certified at the band, global and pointwise "
                     "levels (the local level's second-order claim is not linear in the gains' box)")

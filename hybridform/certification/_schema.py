@@ -234,10 +234,11 @@ def _read_gain_set(gs, certified: bool) -> None:
     if gs is None:
         return
     kind = gs.get("kind") if isinstance(gs, dict) else None
-    keys = {"box": {"kind", "lower", "upper", "margin"}, "polyhedron": {"kind", "inequalities", "margin"}}
+    keys = {"box": {"kind", "lower", "upper", "margin"}, "polyhedron": {"kind", "inequalities", "margin"},
+            "face_box": {"kind", "lower", "upper", "determined", "margin"}}
     if kind not in keys or set(gs) != keys[kind]:
-        raise _bad("gain_set", gs, 'null, {"kind": "box", "lower", "upper", "margin"} or '
-                   '{"kind": "polyhedron", "inequalities", "margin"}')
+        raise _bad("gain_set", gs, 'null, {"kind": "box", "lower", "upper", "margin"}, {"kind": "face_box", "lower", '
+                   '"upper", "determined", "margin"} or {"kind": "polyhedron", "inequalities", "margin"}')
     if not certified:
         raise _bad("gain_set", "a set", "null (a gain set is only certified with a certified point)")
     m = gs["margin"]
@@ -250,7 +251,11 @@ def _read_gain_set(gs, certified: bool) -> None:
                 and t[1] >= 1 and t[0] != t[1] and _num(t[2]) and math.isfinite(t[2]) and (t[2] >= 0 or not nonneg)):
             raise _bad(where, t, "[robot, neighbour, number] with robots from 1" + (" and a gain >= 0" if nonneg else ""))
 
-    if kind == "box":
+    if kind == "face_box":
+        if not isinstance(gs["determined"], list) or not all(
+                isinstance(t, list) and len(t) == 2 and all(_is(v, int) and v >= 1 for v in t) for t in gs["determined"]):
+            raise _bad("gain_set.determined", gs["determined"], "a list of [robot, neighbour] (robots from 1)")
+    if kind in ("box", "face_box"):
         for side in ("lower", "upper"):
             if not isinstance(gs[side], list):
                 raise _bad(f"gain_set.{side}", gs[side], "a list of [robot, neighbour, gain]")

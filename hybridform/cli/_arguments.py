@@ -127,8 +127,9 @@ def _certify(sub) -> None:
                    help="band level: where the closed-form bounds fail, do not search gains by the joint SOS program "
                         "(default: search when the formation has at most 30 pairs)")
     c.add_argument("--gain-set", action="store_true",
-                   help="also certify a set of gains around the certified ones: band and global (trees) a box of one "
-                        "relative radius r (every gain in [(1-r) g, (1+r) g]) keeping half the margin; pointwise the "
+                   help="also certify a set of gains around the certified ones: band and global a box of one "
+                        "relative radius r (every gain in [(1-r) g, (1+r) g]; global on cycles inside the face sym Q Z = 0) "
+                        "keeping half the margin; pointwise the "
                         "exact polyhedron of gains (within [0, 2 g]) keeping half the margin; written as gain_set")
     c.add_argument("--seed", type=int, default=0, help="seed of the counterexample searches (default 0)")
     c.add_argument("--verify", metavar="CERT", help="re-check a saved certificate against MODEL without a solver")

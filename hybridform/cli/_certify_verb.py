@@ -122,8 +122,11 @@ def _print_gain_set(c) -> None:
     gs = getattr(c, "gain_set", None)
     if gs is None:
         return
-    if gs["kind"] == "box":
+    if gs["kind"] in ("box", "face_box"):
         shown = ", ".join(f"g{i}{k} in [{lo:.4g}, {hi:.4g}]" for (i, k, lo), (_, _, hi) in zip(gs["lower"][:6], gs["upper"]))
-        print(f"  gain set (box): {shown}{' ...' if len(gs['lower']) > 6 else ''}; margin over the set {gs['margin']:.6g}")
+        face = "" if gs["kind"] == "box" else ("; on the face sym Q Z = 0 (gains " + ", ".join(
+            f"g{i}{k}" for i, k in gs["determined"][:6]) + f"{' ...' if len(gs['determined']) > 6 else ''} determined by it)")
+        print(f"  gain set ({gs['kind']}): {shown}{' ...' if len(gs['lower']) > 6 else ''}{face}; margin over the set "
+              f"{gs['margin']:.6g}")
     else:
         print(f"  gain set (polyhedron): {len(gs['inequalities'])} inequalities; margin over the set {gs['margin']:.6g}")
