@@ -459,3 +459,23 @@ def test_cli_gain_set_writes_the_set_and_verify_re_decides_it(tmp_path, capsys):
     # without --gain-set the file carries gain_set null
     assert main(["certify", str(CHAIN), "--level", "band", "--no-sos", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["gain_set"] is None
+
+
+def test_k4_band_box_on_the_interval_route_at_adversarial_positions():
+    """K4 at delta = 1.19 D: the closed-form bounds fail on this graph, the interval bounds with
+    interval gains decide the box alone; checked as the chain's box (per-configuration worst
+    corner of all 2^12, dense samples refined by SLSQP)."""
+    import json
+
+    base = ROOT / "reports" / "certify" / "band_certificates"
+    model = hf.load(base / "K4_1.19.toml")
+    stored = json.loads((base / "K4_1.19.json").read_text())
+    gains = [(g["robot"] - 1, g["neighbor"] - 1, g["gamma"]) for g in stored["gains"]]
+    cert = hf.certify(model, formation="f", level="band", gains=gains, gain_set=True, exact=False, sos=False)
+    chk = cert.check("gain_box")
+    assert cert.certified and cert.gain_set is not None and "interval branch-and-bound" in chk.detail
+    assert "closed-form bounds fail" in chk.detail  # the route this test is about
+    m = cert.gain_set["margin"]
+    worst, _ = _adversarial_max(model, "f", cert, np.random.default_rng(10), count=10_000, refine=2)
+    assert worst <= -m + 1e-9  # tolerance as in the chain test
+    assert hf.verify_certificate(model, cert.to_json()).certified
