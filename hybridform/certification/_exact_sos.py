@@ -343,3 +343,73 @@ def find(p: EdgeProblem, bits: int = BITS) -> tuple[list[list[int]] | None, floa
         iu = np.triu_indices(n)
         out.append([int(v) for v in np.rint(X[iu] * 2.0 ** bits)])
     return out, lv
+
+
+# -- the same program through cvxpy (the project's modelling layer) -------------------------
+def _cvxpy_program(p: EdgeProblem, free_t: bool):
+    """The program of :func:`_program`, written in cvxpy: one symmetric PSD variable ``Y_b`` per
+    block, one equality per monomial of the identity, and ``s`` = λ (``X_b = Y_b + λI``,
+    λ ≤ 1) or ``s`` = t. Returns ``(problem, Ys, s)``."""
+    import cvxpy as cp
+
+    feeds = _feeds(p)
+    monos: dict = {(0,) * p.nv: 0}
+    for f in feeds:
+        for poly in f.values():
+            for m in poly:
+                monos.setdefault(m, len(monos))
+    for m in p.target:
+        monos.setdefault(m, len(monos))
+    nm = len(monos)
+    Ys, maps, lam = [], [], np.zeros(nm)
+    for b, f in zip(p.blocks, feeds):
+        n = len(b.basis)
+        Ys.append(cp.Variable((n, n), PSD=True))
+        rows, cols, vals = [], [], []
+        for (a, c), poly in f.items():
+            for m, v in poly.items():
+                rows.append(monos[m])
+                cols.append(c * n + a)  # cp.vec's column-major order
+                vals.append(to_float(v))
+                if a == c and not free_t:
+                    lam[monos[m]] += to_float(v)
+        maps.append(sp.csr_matrix((vals, (rows, cols)), shape=(nm, n * n)))
+    target = np.zeros(nm)
+    for m, v in p.target.items():
+        target[monos[m]] = to_float(v)
+    s = cp.Variable()
+    lhs = sum(M @ cp.vec(Y, order="F") for M, Y in zip(maps, Ys))
+    e0 = np.zeros(nm)
+    e0[0] = 1.0
+    cons = [lhs + s * (e0 if free_t else lam) == target]
+    if not free_t:
+        cons.append(s <= 1.0)
+    return cp.Problem(cp.Maximize(s), cons), Ys, s
+
+
+def _cvxpy_solve(p: EdgeProblem, free_t: bool):
+    import cvxpy as cp
+
+    prob, Ys, s = _cvxpy_program(p, free_t)
+    prob.solve(solver=cp.CLARABEL)
+    if prob.status != cp.OPTIMAL or s.value is None:
+        return None, None
+    return float(s.value), [np.asarray(Y.value, float) for Y in Ys]
+
+
+def max_t_cvxpy(p: EdgeProblem) -> float | None:
+    """:func:`max_t` through cvxpy (same program, the modelling layer's compilation)."""
+    return _cvxpy_solve(p, True)[0]
+
+
+def find_cvxpy(p: EdgeProblem, bits: int = BITS) -> tuple[list[list[int]] | None, float | None]:
+    """:func:`find` through cvxpy: rounded Gram matrices ``X_b = Y_b + λI`` and λ."""
+    lv, Y = _cvxpy_solve(p, False)
+    if lv is None or lv <= 0:
+        return None, lv
+    out = []
+    for Yb in Y:
+        n = Yb.shape[0]
+        X = 0.5 * (Yb + Yb.T) + lv * np.eye(n)
+        out.append([int(v) for v in np.rint(X[np.triu_indices(n)] * 2.0 ** bits)])
+    return out, lv
