@@ -102,7 +102,32 @@ def cert_ctx(model, formation, cert):
     return _context(model, formation, "band", cert.gains, 0)[0]
 
 
-def _slice(model, formation, cert, pair, path, title):
+def _sweep(model, cert, pair, grid=9, t_final=5.0):
+    """Simulated outcomes on the slice's axes (chain): two gains on a grid over [0, 2 gamma], the
+    others at their values, from one stressed start (edge 1-2 inside the band, robot 3 at the
+    range's edge beyond robot 2, pulling it away from robot 1): kept = every edge stays within
+    delta for t_final. One start per gain pair: a simulation can refute, never prove."""
+    f = model.formations[0]
+    d, eps = model.sensing.range, model.sensing.band
+    x0 = ((0.0, 0.0), (d - 0.5 * eps, 0.0), (d - 0.5 * eps + 0.999 * d, 0.0))
+    base = {(i, k): v for i, k, v in cert.gains}
+    out = []
+    for a in np.linspace(0.0, 2.0, grid):
+        for b in np.linspace(0.0, 2.0, grid):
+            g = dict(base)
+            g[pair[0]], g[pair[1]] = a * base[pair[0]], b * base[pair[1]]
+            fm = replace(f, pair_gains=tuple((i, k, float(v)) for (i, k), v in g.items()))
+            m = replace(model, team=replace(model.team, initial=x0), formations=(fm,))
+            tr = hf.simulate(m, t_final=t_final)
+            x = np.asarray(tr.states)[:, :, :2]
+            ii = [i for i, _ in f.pairs]
+            kk = [k for _, k in f.pairs]
+            rho = np.linalg.norm(x[:, ii] - x[:, kk], axis=2)
+            out.append((g[pair[0]], g[pair[1]], bool(rho.max() <= d)))
+    return out
+
+
+def _slice(model, formation, cert, pair, path, title, sweep=None):
     import matplotlib.pyplot as plt
 
     ctx = cert_ctx(model, formation, cert)
@@ -127,6 +152,15 @@ def _slice(model, formation, cert, pair, path, title):
     ax.add_patch(plt.Rectangle((lo[pair[0]], lo[pair[1]]), hi[pair[0]] - lo[pair[0]], hi[pair[1]] - lo[pair[1]],
                                fill=False, ec="#1f4e9c", lw=2, label="certified box (slice)"))
     ax.plot(gvec[u], gvec[w], "o", color="#1f4e9c", label="certified gains")
+    if sweep:
+        kept = np.array([(a, b) for a, b, ok in sweep if ok])
+        lost = np.array([(a, b) for a, b, ok in sweep if not ok])
+        if kept.size:
+            ax.plot(kept[:, 0], kept[:, 1], "+", color="#2b6d22", ms=6, label="simulated: edges kept in range")
+        if lost.size:
+            ax.plot(lost[:, 0], lost[:, 1], "x", color="#b00020", ms=6, label="simulated: an edge left the range")
+    ax.set_xlim(-0.04 * X.max(), 1.04 * X.max())
+    ax.set_ylim(-0.04 * Y.max(), 1.04 * Y.max())
     ax.set_xlabel(f"gamma_{pair[0][0] + 1}{pair[0][1] + 1}")
     ax.set_ylabel(f"gamma_{pair[1][0] + 1}{pair[1][1] + 1}")
     ax.set_title(title, fontsize=9)
@@ -172,6 +206,26 @@ def main(argv=None) -> int:
                      f"{f(r['set_margin'], '9.4g')} {f(r['r_zero'], '8.4f')}  "
                      f"{(r['route'] if r['point_certified'] else 'point not certified')[:24]:24s} "
                      f"{r['t_certify_s']:7.2f} {r['t_certify_gain_set_s']:7.2f} {f(r['t_verify_s'], '7.2f')}")
+    lines += ["", "Global level (dW_tot/dt <= -m |grad W_tot|^2 for every state with the edges in range; independent of "
+              "delta): trees a box, graphs with cycles a box of the free gains inside the face sym Q(gamma) Z = 0",
+              f"{'family':26s} {'kind':>8s} {'free':>5s} {'point m':>9s} {'r':>8s} {'set m':>9s} {'certify+set':>11s} "
+              f"{'verify':>7s}"]
+    for family, ratio, model, formation in _families():
+        if ratio != 1.5:
+            continue
+        t0 = time.perf_counter()
+        c = hf.certify(model, formation=formation, level="global", gain_set=True)
+        tc = time.perf_counter() - t0
+        gs = c.gain_set
+        if gs is None:
+            lines.append(f"{family:26s} {'-':>8s}  ({(c.check('gain_box') or c).detail if c.check('gain_box') else c.reason})")
+            continue
+        t0 = time.perf_counter()
+        ok = hf.verify_certificate(model, c.to_json()).certified
+        tv = time.perf_counter() - t0
+        r = float(c.check("gain_box").detail.split("r = ")[1].split(" ")[0].rstrip(","))
+        lines.append(f"{family:26s} {gs['kind']:>8s} {len(gs['lower']):5d} {c.margin:9.4g} {r:8.4f} {gs['margin']:9.4g} "
+                     f"{tc:11.2f} {tv:7.2f}" + ("" if ok else "  (NOT VERIFIED)"))
     lines += ["", json.dumps(meta)]
     (out / "gain_sets.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -180,8 +234,13 @@ def main(argv=None) -> int:
             continue
         pair = {"chain": ((0, 1), (1, 0)), "triangle": ((0, 1), (1, 0)), "f": ((0, 1), (1, 0))}[formation]
         name = family.split()[0].lower().replace("laman", "strip6")
+        sweep = _sweep(model, cert, pair) if formation == "chain" else None
+        if sweep:
+            meta.setdefault("sweep", {})[name] = {"kept": sum(ok for *_, ok in sweep), "lost": sum(not ok for *_, ok in sweep),
+                                                  "points": [[a, b, ok] for a, b, ok in sweep]}
         _slice(model, formation, cert, pair, out / f"slice_{name}_1.5.png",
-               f"{family}, delta = 1.5 D: slice through the certified gains")
+               f"{family}, delta = 1.5 D: slice through the certified gains", sweep)
+    (out / "gain_sets.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
     return 0
 
 
