@@ -479,3 +479,23 @@ def test_k4_band_box_on_the_interval_route_at_adversarial_positions():
     worst, _ = _adversarial_max(model, "f", cert, np.random.default_rng(10), count=10_000, refine=2)
     assert worst <= -m + 1e-9  # tolerance as in the chain test
     assert hf.verify_certificate(model, cert.to_json()).certified
+
+
+def test_pointwise_polyhedron_verifies_and_an_edited_inequality_is_refused():
+    model = hf.load(CHAIN)
+    cert = hf.certify(model, formation="chain", level="pointwise", gain_set=True)
+    data = cert.to_json()
+    assert hf.verify_certificate(model, copy.deepcopy(data)).certified
+
+    def reseal(d):
+        d["digest"] = _schema.sha256({k: v for k, v in d.items() if k != "digest"})
+        return d
+
+    loose = copy.deepcopy(data)
+    loose["gain_set"]["inequalities"][0]["bound"] += 0.5  # a larger set than the claim's
+    v = hf.verify_certificate(model, reseal(loose))
+    assert not v.certified and any("polyhedron is not the set" in d for d in v.differences), v.differences
+    raised = copy.deepcopy(data)
+    raised["gain_set"]["margin"] = 2.0 * cert.margin  # the certificate's own gains are then outside it
+    v = hf.verify_certificate(model, reseal(raised))
+    assert not v.certified and any(d.startswith("gain_set") for d in v.differences)
