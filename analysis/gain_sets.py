@@ -72,10 +72,10 @@ def _families():
 
 def _row(family, ratio, model, formation):
     t0 = time.perf_counter()
-    hf.certify(model, formation=formation, level="band", exact=False, sos=False)  # the point alone, for its time
+    hf.certify(model, formation=formation, level="band", sos=False)  # the point alone, for its time
     t_point = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cert = hf.certify(model, formation=formation, level="band", exact=False, sos=False, gain_set=True)
+    cert = hf.certify(model, formation=formation, level="band", sos=False, gain_set=True)
     t_set = time.perf_counter() - t0
     row = {"family": family, "range_ratio": ratio, "robots": model.team.robots, "directed_gains": len(cert.gains),
            "point_certified": cert.certified, "point_margin": cert.margin, "t_certify_s": t_point,
@@ -90,7 +90,10 @@ def _row(family, ratio, model, formation):
     row["set_margin"] = cert.gain_set["margin"]
     det = chk.detail
     row["r_zero"] = float(det.split("reaches 0 at r = ")[1].split(";")[0]) if "reaches 0 at r = " in det else None
-    row["route"] = "closed form + interval" if "closed-form bounds, worst case" in det else "interval bounds"
+    row["route"] = ("closed form + interval" if "closed-form bounds, worst case" in det else "interval bounds") + (
+        " + exact" if cert.gain_set.get("exact_proof") is not None else "")
+    row["exact_identities"] = (sum(len(e["corners"]) for e in cert.gain_set["exact_proof"]["edges"])
+                               if cert.gain_set.get("exact_proof") is not None else 0)
     t0 = time.perf_counter()
     v = hf.verify_certificate(model, cert.to_json())
     row["t_verify_s"] = time.perf_counter() - t0
@@ -195,16 +198,18 @@ def main(argv=None) -> int:
             "keep": _gain_set.KEEP}
     (out / "gain_sets.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
     lines = [f"Certified gain sets, band level (box of one relative radius r around the certified gains, margin over "
-             f"the box = {_gain_set.KEEP:g} x the point margin); band = 0.1 delta; exact proofs off (the set's proof is "
-             "in floats); in-process times [s]; load (1 min) at the end: " + (f"{load:.2f}" if load is not None else "?"),
+             f"the box = {_gain_set.KEEP:g} x the point margin); band = 0.1 delta; exact proofs on (the toolkit's default "
+             "for <= 30 pairs: the point's and, per edge and corner of its neighbour gains, the box's); in-process "
+             "times [s] (certify: the point alone; +set: the point and its set); load (1 min) at the end: " + (f"{load:.2f}" if load is not None else "?"),
              "", f"{'family':26s} {'delta/D':>7s} {'gains':>5s} {'point m':>9s} {'r':>8s} {'set m':>9s} {'r at m=0':>8s}  "
-             f"{'route':24s} {'certify':>7s} {'+set':>7s} {'verify':>7s}"]
+             f"{'route':32s} {'ids':>4s} {'certify':>7s} {'+set':>7s} {'verify':>7s}"]
     for r in rows:
         f = lambda v, fmt: "-".rjust(int(fmt.split(".")[0])) if v is None else format(v, fmt)  # noqa: E731
         lines.append(f"{r['family']:26s} {r['range_ratio']:7.1f} {r['directed_gains']:5d} "
                      f"{f(r['point_margin'] if r['point_certified'] else None, '9.4g')} {f(r['radius'], '8.4f')} "
                      f"{f(r['set_margin'], '9.4g')} {f(r['r_zero'], '8.4f')}  "
-                     f"{(r['route'] if r['point_certified'] else 'point not certified')[:24]:24s} "
+                     f"{(r['route'] if r['point_certified'] else 'point not certified')[:32]:32s} "
+                     f"{r.get('exact_identities', 0):4d} "
                      f"{r['t_certify_s']:7.2f} {r['t_certify_gain_set_s']:7.2f} {f(r['t_verify_s'], '7.2f')}")
     lines += ["", "Global level (dW_tot/dt <= -m |grad W_tot|^2 for every state with the edges in range; independent of "
               "delta): trees a box, graphs with cycles a box of the free gains inside the face sym Q(gamma) Z = 0",

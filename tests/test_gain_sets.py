@@ -454,8 +454,8 @@ def test_cli_gain_set_writes_the_set_and_verify_re_decides_it(tmp_path, capsys):
     out.write_text(json.dumps(data))
     capsys.readouterr()
     assert main(["certify", "--verify", str(out), str(CHAIN)]) != 0
-    # (the halved lower bounds still certify a smaller margin, so the file's margin is what is refused)
-    assert "the box is wider than its proof covers" in capsys.readouterr().out
+    # (by its stored exact proof, whose identities are for the original corners, or by the float re-check)
+    assert "wider than its proof covers" in capsys.readouterr().out
     # without --gain-set the file carries gain_set null
     assert main(["certify", str(CHAIN), "--level", "band", "--no-sos", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["gain_set"] is None
@@ -499,3 +499,35 @@ def test_pointwise_polyhedron_verifies_and_an_edited_inequality_is_refused():
     raised["gain_set"]["margin"] = 2.0 * cert.margin  # the certificate's own gains are then outside it
     v = hf.verify_certificate(model, reseal(raised))
     assert not v.certified and any(d.startswith("gain_set") for d in v.differences)
+
+
+@pytest.mark.parametrize("path,formation", [(CHAIN, "chain"), (TRIANGLE, "triangle")])
+def test_band_box_exact_proof_holds_and_tampering_is_refused(path, formation):
+    """With the point's exact proof (default on small formations), the box is proven exactly:
+    per edge one Putinar identity at every corner of its neighbour gains. Checked from first
+    principles as the float boxes; a Gram entry edited or the box widened (proof kept), re-sealed,
+    is refused."""
+    model = hf.load(path)
+    cert = hf.certify(model, formation=formation, level="band", gain_set=True, sos=False)
+    gs = cert.gain_set
+    assert cert.exact_proof is not None and gs is not None and gs.get("exact_proof") is not None
+    assert "proven exactly" in cert.check("gain_box").detail
+    worst, _ = _adversarial_max(model, formation, cert, np.random.default_rng(11), count=20_000, refine=2)
+    assert worst <= -gs["margin"] + 1e-9  # as in the chain test
+    data = cert.to_json()
+    assert hf.verify_certificate(model, copy.deepcopy(data)).certified
+
+    def reseal(d):
+        d["digest"] = _schema.sha256({k: v for k, v in d.items() if k != "digest"})
+        return d
+
+    bad = copy.deepcopy(data)
+    blk = bad["gain_set"]["exact_proof"]["edges"][0]["corners"][0]["blocks"][0]
+    blk[0] = -abs(blk[0]) - 1  # the first diagonal entry of a Gram matrix negative: not PSD
+    v = hf.verify_certificate(model, reseal(bad))
+    assert not v.certified and any("stored exact proof fails" in d for d in v.differences), v.differences
+    wide = copy.deepcopy(data)
+    for t in wide["gain_set"]["upper"]:
+        t[2] *= 1.3
+    v = hf.verify_certificate(model, reseal(wide))
+    assert not v.certified and any(d.startswith("gain_set") for d in v.differences), v.differences

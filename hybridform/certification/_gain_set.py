@@ -32,8 +32,13 @@ band
     branch-and-bound with the gains as intervals (each gain enters one term of the edge's
     dW_e/dt, so the worst gain of each term is independent). Where the closed-form bounds fail
     (graphs with cycles) the interval bounds alone give the margin. A point proved only by the
-    exact Putinar identity (the interval bounds cannot) gets no set. The exact proof covers
-    the point gains, not the set: the set's proof is in floats with outward rounding.
+    exact Putinar identity (the interval bounds cannot) gets no set. Where the point has an
+    exact proof, the box gets one too (:func:`band_box_exact`, stored as
+    ``gain_set.exact_proof``): dW_e/dt is affine in each neighbour gain and each enters one
+    term, so the box claim holds iff the point claim holds at every corner of *that edge's*
+    neighbour gains (with γ_ij + γ_ji at their lower bounds): one rational Putinar identity per
+    edge and local corner (2^K for K neighbour gains, at most :data:`CORNER_MAX`), decided over
+    ℚ; the set's margin is then the first of m, m(1 − 1e-6), m(1 − 1e-3) proven exactly.
 global
     trees: ``sym Q(γ) ⪰ μ BᵀB`` with sym Q affine in γ; over the box
     ``λ_min(BᵀB; sym Q(γ)) ≥ μ(γ_c) − Σ_v h_v ‖L⁻¹ S_v L⁻ᵀ‖₂`` (γ_c the centre, h the half-widths,
@@ -52,6 +57,7 @@ local
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -59,10 +65,10 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from hybridform.certification import _exact
+from hybridform.certification import _exact, _exact_sos
 from hybridform.certification._certificate import MARGIN_FLOOR, Certificate, Check, Level
 from hybridform.certification._witness import _neighbours
-from hybridform.certification.solvers._interval import prove_edge
+from hybridform.certification.solvers._interval import Neighbour, prove_edge
 
 __all__ = ["KEEP", "attach", "differences", "band_box_margin", "relative_box"]
 
@@ -180,6 +186,103 @@ def _band_search(ctx, gvec, m0):
     if best is None:
         return None, None, how, r0
     return lo_r, best[0], best[1], r0
+
+
+# -- band: the exact proof of a box ------------------------------------------------------------
+#: Most corners of one edge's neighbour gains proven exactly (2^K for K neighbour gains that vary).
+CORNER_MAX = 64
+#: Margins tried for the exact proof of a box's float margin m: m·(1 − r) (as for the point proof).
+EXACT_STEPS = (0.0, 1e-6, 1e-3)
+
+
+def _corners(ctx, lower, upper, e):
+    """The corner gain sets of edge e's neighbours (each neighbour gain at its lower or upper
+    bound, in a fixed order) as :class:`Neighbour` lists, and the neighbours' robot numbers.
+
+    dW_e/dt is affine in each neighbour gain separately and each enters one term, so its
+    maximum over the box at any positions is at one of these corners (with γ_ij + γ_ji at
+    the lower bounds: its term is −(γ_ij + γ_ji)·s_e ρ with s_e ρ > 0 on the band); the box
+    claim holds iff the point claim holds at every corner."""
+    _, hi, ks = _neighbours(ctx, upper, e)
+    _, lo, _ = _neighbours(ctx, lower, e)
+    slots = []
+    for n, (a, b) in enumerate(zip(lo, hi)):
+        for side in ("i", "j"):
+            ga, gb = getattr(a, "g" + side), getattr(b, "g" + side)
+            if gb is not None:
+                slots.append((n, side, (ga,) if ga == gb else (ga, gb)))
+    combos = list(itertools.product(*[vals for *_, vals in slots]))
+    out = []
+    for combo in combos:
+        nbs = list(hi)
+        for (n, side, _), v in zip(slots, combo):
+            nbs[n] = replace(nbs[n], **{"g" + side: float(v)})
+        out.append([Neighbour(gi=nb.gi, ti=nb.ti, di=nb.di, gj=nb.gj, tj=nb.tj, dj=nb.dj) for nb in nbs])
+    return out, ks
+
+
+def _mutual(g, ks):
+    pairs = set(g.edges)
+    return tuple((c, d) for c in range(len(ks)) for d in range(c + 1, len(ks))
+                 if (min(ks[c], ks[d]), max(ks[c], ks[d])) in pairs)
+
+
+def band_box_exact(ctx, lower, upper, margin, stored=None):
+    """Exact proof that every gain vector in the box satisfies the band claim with ``margin``:
+    one rational Putinar identity per edge and corner (:func:`_corners`), found by Clarabel
+    (``stored`` None) or read from the file, decided over ℚ by
+    :func:`~hybridform.certification._exact_sos.check`. Returns ``(proved, data, how)``."""
+    g = ctx.graph
+    bits = stored["bits"] if stored else _exact_sos.BITS
+    if stored is not None and (not isinstance(stored.get("edges"), list) or len(stored["edges"]) != g.E):
+        return False, None, "the stored exact proof of the set does not have one entry per pair"
+    edges, count = [], 0
+    for e in range(g.E):
+        corners, ks = _corners(ctx, lower, upper, e)
+        if len(corners) > CORNER_MAX:
+            return None, None, f"edge {e + 1} has {len(corners)} corners of its neighbour gains (> {CORNER_MAX})"
+        mut = _mutual(g, ks)
+        i, j = g.edges[e]
+        pair = (float(lower[2 * e]), float(lower[2 * e + 1]))
+        ent = stored["edges"][e] if stored else None
+        if ent is not None and (ent.get("pair") != [i + 1, j + 1] or len(ent.get("corners", ())) != len(corners)):
+            return False, None, f"edge {i + 1}-{j + 1}: the stored proof names another pair or corner count"
+        proofs = []
+        for c, nbs in enumerate(corners):
+            def problem(use, nbs=nbs, pair=pair, e=e, mut=mut):
+                return _exact_sos.edge_problem(pair, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band,
+                                               margin, mut if use else ())
+            if ent is None:
+                for use in (False, True) if mut else (False,):
+                    ints, _ = _exact_sos.find(problem(use))
+                    if ints is not None:
+                        break
+                if ints is None:
+                    return None, None, f"edge {i + 1}-{j + 1}, corner {c + 1}: no strictly feasible Gram matrices"
+            else:
+                use, ints = bool(ent["corners"][c]["mutual"]), ent["corners"][c]["blocks"]
+            ok, how = _exact_sos.check(problem(use), ints, bits)
+            if not ok:
+                return (False if stored else None), None, f"edge {i + 1}-{j + 1}, corner {c + 1}: {how}"
+            proofs.append({"mutual": bool(use and mut), "blocks": ints})
+            count += 1
+        edges.append({"pair": [i + 1, j + 1], "corners": proofs})
+    return True, {"method": "putinar-sos-rational-corners", "bits": bits, "edges": edges}, (
+        f"{count} rational Putinar identities (every edge at every corner of its neighbour gains, gamma_ij + gamma_ji "
+        "at the lower bounds) decided over the rationals")
+
+
+def _band_exact_search(ctx, lower, upper, m):
+    """The first margin m·(1 − r), r in EXACT_STEPS, whose box proof holds: (margin, data, how) or None."""
+    how = ""
+    for r in EXACT_STEPS:
+        mm = m * (1.0 - r)
+        if mm <= _floor(upper):
+            break
+        ok, data, how = band_box_exact(ctx, lower, upper, mm)
+        if ok:
+            return mm, data, how + ("" if r == 0.0 else f" at margin {m:.6g} x (1 - {r:g})")
+    return None, None, how
 
 
 # -- global (trees) -----------------------------------------------------------------------
@@ -342,10 +445,13 @@ def _poly_json(ctx, rows, margin):
 
 
 # -- file form ------------------------------------------------------------------------------
-def _box_json(ctx, lower, upper, margin) -> dict:
+def _box_json(ctx, lower, upper, margin, exact_proof=None) -> dict:
     g = ctx.graph
     lst = lambda v: [[i + 1, k + 1, float(x)] for i, k, x in g.gain_list(v)]  # noqa: E731
-    return {"kind": "box", "lower": lst(lower), "upper": lst(upper), "margin": float(margin)}
+    out = {"kind": "box", "lower": lst(lower), "upper": lst(upper), "margin": float(margin)}
+    if exact_proof is not None:
+        out["exact_proof"] = exact_proof  # band: the set's exact proof (see band_box_exact)
+    return out
 
 
 def _box_from_json(ctx, data) -> tuple[np.ndarray, np.ndarray] | str:
@@ -410,9 +516,18 @@ def attach(ctx, cert: Certificate, request) -> Certificate:
         if np.any(lower > gvec) or np.any(upper < gvec):
             return replace(cert, checks=cert.checks + (Check(
                 "gain_box", False, None, "the file's box does not contain the certificate's gains"),))
+        r, r0 = _radius(gvec, lower, upper), None
+        if lev is Level.BAND and stored.get("exact_proof") is not None:
+            ok, data, how = band_box_exact(ctx, lower, upper, stored["margin"], stored["exact_proof"])
+            if not ok:
+                return replace(cert, checks=cert.checks + (Check(
+                    "gain_box", False, None, f"the set's stored exact proof fails: {how}"),))
+            chk = Check("gain_box", True, stored["margin"], f"every gain vector in the box (relative radius r = "
+                        f"{r:.4g}) satisfies the band claim with margin {stored['margin']:.6g}, proven exactly: {how}")
+            return replace(cert, checks=cert.checks + (chk,), gain_set=_box_json(ctx, lower, upper, stored["margin"],
+                                                                                 data))
         m, how = (band_box_margin(ctx, lower, upper, claim=stored["margin"]) if lev is Level.BAND
                   else global_box_margin(ctx, lower, upper))
-        r, r0 = _radius(gvec, lower, upper), None
     else:
         search = _band_search if lev is Level.BAND else _global_search
         r, m, how, r0 = search(ctx, gvec, cert.margin)
@@ -424,13 +539,18 @@ def attach(ctx, cert: Certificate, request) -> Certificate:
         chk = Check("gain_box", False, None, f"the box is not certified: {how}")
         return replace(cert, checks=cert.checks + (chk,))
     extra = "" if r0 is None else f"; the closed-form margin reaches 0 at r = {r0:.4g}"
-    exact = ("; the exact proof covers the point gains only, the set's proof is in floats with outward rounding"
-             if cert.exact_proof is not None else "")
+    exact, edata = "", None
+    if cert.exact_proof is not None and lev is Level.BAND and stored is None:
+        mx, edata, ehow = _band_exact_search(ctx, lower, upper, m)
+        if mx is not None:
+            m, exact = mx, f"; proven exactly: {ehow}"
+        else:
+            exact = f"; the exact proof covers the point gains only ({ehow}), the set's proof is in floats"
     chk = Check("gain_box", True, m,
                 f"every gain vector in the box gamma_ik in [(1 - r) gamma_ik, (1 + r) gamma_ik], relative radius "
                 f"r = {r:.4g} (gains at 0 stay 0), satisfies the {lev.value} claim with margin {m:.6g} "
                 f"({m / cert.margin:.3g} x the point margin): {how}{extra}{exact}")
-    return replace(cert, checks=cert.checks + (chk,), gain_set=_box_json(ctx, lower, upper, m))
+    return replace(cert, checks=cert.checks + (chk,), gain_set=_box_json(ctx, lower, upper, m, edata))
 
 
 def _attach_pointwise(ctx, cert, gvec, stored):

@@ -236,7 +236,7 @@ def _read_gain_set(gs, certified: bool) -> None:
     kind = gs.get("kind") if isinstance(gs, dict) else None
     keys = {"box": {"kind", "lower", "upper", "margin"}, "polyhedron": {"kind", "inequalities", "margin"},
             "face_box": {"kind", "lower", "upper", "determined", "margin"}}
-    if kind not in keys or set(gs) != keys[kind]:
+    if kind not in keys or set(gs) - ({"exact_proof"} if kind == "box" else set()) != keys[kind]:
         raise _bad("gain_set", gs, 'null, {"kind": "box", "lower", "upper", "margin"}, {"kind": "face_box", "lower", '
                    '"upper", "determined", "margin"} or {"kind": "polyhedron", "inequalities", "margin"}')
     if not certified:
@@ -255,6 +255,8 @@ def _read_gain_set(gs, certified: bool) -> None:
         if not isinstance(gs["determined"], list) or not all(
                 isinstance(t, list) and len(t) == 2 and all(_is(v, int) and v >= 1 for v in t) for t in gs["determined"]):
             raise _bad("gain_set.determined", gs["determined"], "a list of [robot, neighbour] (robots from 1)")
+    if gs.get("exact_proof") is not None:
+        _read_gain_set_proof(gs["exact_proof"])
     if kind in ("box", "face_box"):
         for side in ("lower", "upper"):
             if not isinstance(gs[side], list):
@@ -276,3 +278,27 @@ def _read_gain_set(gs, certified: bool) -> None:
             raise _bad(f"{where}.bound", q["bound"], "a finite number")
         for c, t in enumerate(q["coefficients"], start=1):
             triple(f"{where}.coefficients[{c}]", t, False)
+
+
+def _read_gain_set_proof(ep) -> None:
+    """The shape of a band box's exact proof (one entry per pair, Gram blocks per corner of its
+    neighbour gains); its numbers are decided by the re-check."""
+    if not isinstance(ep, dict) or set(ep) != {"method", "bits", "edges"}:
+        raise _bad("gain_set.exact_proof", ep, 'an object {"method", "bits", "edges"}')
+    if ep["method"] != "putinar-sos-rational-corners":
+        raise _bad("gain_set.exact_proof.method", ep["method"], '"putinar-sos-rational-corners"')
+    if not _is(ep["bits"], int) or not 0 <= ep["bits"] <= 200:
+        raise _bad("gain_set.exact_proof.bits", ep["bits"], "an integer in 0..200")
+    if not isinstance(ep["edges"], list):
+        raise _bad("gain_set.exact_proof.edges", ep["edges"], "a list (one entry per pair)")
+    for n, ent in enumerate(ep["edges"], start=1):
+        where = f"gain_set.exact_proof.edges[{n}]"
+        if not isinstance(ent, dict) or set(ent) != {"pair", "corners"} or not isinstance(ent["corners"], list):
+            raise _bad(where, ent, 'an object {"pair", "corners"}')
+        if not (isinstance(ent["pair"], list) and len(ent["pair"]) == 2 and all(_is(v, int) for v in ent["pair"])):
+            raise _bad(f"{where}.pair", ent["pair"], "two robot numbers")
+        for c, cor in enumerate(ent["corners"], start=1):
+            if not isinstance(cor, dict) or set(cor) != {"mutual", "blocks"} or not isinstance(cor["mutual"], bool) \
+                    or not isinstance(cor["blocks"], list) or not all(
+                        isinstance(b, list) and all(_is(v, int) for v in b) for b in cor["blocks"]):
+                raise _bad(f"{where}.corners[{c}]", cor, 'an object {"mutual": true|false, "blocks": [[integers]]}')
