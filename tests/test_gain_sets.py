@@ -531,3 +531,15 @@ def test_band_box_exact_proof_holds_and_tampering_is_refused(path, formation):
         t[2] *= 1.3
     v = hf.verify_certificate(model, reseal(wide))
     assert not v.certified and any(d.startswith("gain_set") for d in v.differences), v.differences
+
+
+def test_gain_set_argument_must_be_a_bool_and_local_says_why_not(capsys):
+    from hybridform.cli import main
+
+    model = hf.load(CHAIN)
+    with pytest.raises(CertificationError, match="gain_set: expected True or False"):
+        hf.certify(model, formation="chain", level="band", gain_set={"kind": "box"})
+    cert = hf.certify(model, formation="chain", level="local", gain_set=True)
+    assert cert.gain_set is None and cert.check("gain_box") is not None
+    main(["certify", str(TRIANGLE), "--level", "local", "--gain-set"])
+    assert "gain set: none certified" in capsys.readouterr().out

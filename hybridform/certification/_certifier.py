@@ -180,6 +180,9 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
     CertificationError
         No ``[sensing]``, unknown formation or level, malformed ``at`` or gains.
     """
+    if not isinstance(gain_set, bool):
+        raise CertificationError(f"gain_set: expected True or False, got {gain_set!r}; fix: pass gain_set=True to "
+                                 "certify a set of gains around the certified ones")
     with _progress.reporting(progress):
         ctx, lev = _context(model, formation, level, gains, seed, robot_gain_max)
         with _single_thread_blas():

@@ -121,6 +121,9 @@ def _print(c) -> None:
 def _print_gain_set(c) -> None:
     gs = getattr(c, "gain_set", None)
     if gs is None:
+        chk = c.check("gain_box")
+        if chk is not None:
+            print(f"  gain set: none certified ({chk.detail})")
         return
     if gs["kind"] in ("box", "face_box"):
         shown = ", ".join(f"g{i}{k} in [{lo:.4g}, {hi:.4g}]" for (i, k, lo), (_, _, hi) in zip(gs["lower"][:6], gs["upper"]))
