@@ -269,3 +269,33 @@ def test_interval_operations_enclose_the_exact_result(v):
         (iv._sq(A), [x * x for x in Fa] + ([Fraction(0)] if a0 <= 0 <= a1 else [])),
     ):
         assert Fraction(float(lo[0])) <= min(exact) and max(exact) <= Fraction(float(hi[0]))
+
+
+def test_interval_bound_with_interval_gains_encloses_every_corner_and_the_offset_shifts_it():
+    # Reference: for gains in intervals, the maximum over a grid of feasible points of the
+    # largest f over the four gain corners (f is affine in each gain; the corner values are
+    # evaluated at fixed gains with edge_value, which does not use the interval code path).
+    # The bound must lie above it; proving f + c < 0 must be proving f < -c.
+    lo_i, hi_i, lo_j, hi_j = 0.3, 0.5, 0.2, 0.4
+    nbs = [Neighbour(gi=hi_i, ti=1.0, di=1.0, gj=hi_j, tj=1.0, dj=1.0, gi_lo=lo_i, gj_lo=lo_j)]
+    S, delta, band = 1.5, 1.5, 0.1
+    p = prove_edge(S, 1.0, 1.0, nbs, delta, band)
+    corners = [[Neighbour(gi=a, ti=1.0, di=1.0, gj=b, tj=1.0, dj=1.0)] for a in (lo_i, hi_i) for b in (lo_j, hi_j)]
+    gmax = -np.inf
+    for rho in np.linspace(delta - band, delta, 11):
+        for x1 in np.linspace(-delta, 2 * delta, 61):
+            for x2 in np.linspace(-delta, delta, 31):
+                if x1 ** 2 + x2 ** 2 <= delta ** 2 and (x1 - rho) ** 2 + x2 ** 2 <= delta ** 2:
+                    x = np.array([[x1, x2]])
+                    gmax = max(gmax, max(edge_value(S, 1.0, 1.0, c, rho, x) for c in corners))
+    assert p.upper >= gmax
+    # the corner maximum is above each fixed-gain maximum: the set's bound is not the point's
+    assert p.upper > prove_edge(S, 1.0, 1.0, corners[0], delta, band).upper
+    # point values of the interval neighbour are the largest over its gains
+    x = np.array([[0.3, 1.2]])
+    assert edge_value(S, 1.0, 1.0, nbs, 1.45, x) == pytest.approx(
+        max(edge_value(S, 1.0, 1.0, c, 1.45, x) for c in corners), rel=1e-12)
+    # offset: f + c < 0 proven iff the bound of f is below -c (up to the bound's slack)
+    c = 0.5 * abs(p.upper)
+    assert prove_edge(S, 1.0, 1.0, nbs, delta, band, offset=c).proved == (p.upper + c < 0)
+    assert not prove_edge(S, 1.0, 1.0, nbs, delta, band, offset=2.0 * abs(gmax)).proved
