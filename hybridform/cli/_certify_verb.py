@@ -121,7 +121,7 @@ def _print(c) -> None:
 def _print_gain_set(c) -> None:
     gs = getattr(c, "gain_set", None)
     if gs is None:
-        chk = c.check("gain_box")
+        chk = next((ch for ch in getattr(c, "checks", ()) if ch.name == "gain_box"), None)
         if chk is not None:
             print(f"  gain set: none certified ({chk.detail})")
         return
