@@ -148,8 +148,9 @@ _FIELDS = {
     "level": str, "claim": str, "certified": bool, "margin": (float, type(None)), "reason": str, "gains": list,
     "gains_source": str, "counterexample": (dict, type(None)), "configuration": (dict, type(None)),
     "solver": dict, "checks": list, "sensing": dict, "gain_bounds": (list, type(None)), "conventions": dict,
-    "proof": str, "exact_proof": (dict, type(None)), "digest": str,
+    "proof": str, "exact_proof": (dict, type(None)), "digest": str, "gain_set": (dict, type(None)),
 }
+_OPTIONAL = frozenset({"gain_set"})  # absent (files written before gain sets) = null
 
 
 def _bad(field: str, got, want: str) -> CertificationError:
@@ -188,6 +189,8 @@ def read(data: Any) -> dict:
                                      "as `hybridform certify --json` wrote it)")
     for key, kind in _FIELDS.items():
         if key not in data:
+            if key in _OPTIONAL:
+                continue
             raise CertificationError(f"certificate: {key}: missing; fix: use the file exactly as "
                                      "`hybridform certify --json` wrote it")
         if not _is(data[key], kind):
@@ -244,6 +247,7 @@ def read(data: Any) -> dict:
         raise _bad("solver", sol, 'an object {"name", "status", "time_s", "options"}')
     _read_exact_proof(data["exact_proof"])
     _restated(data)
+    _read_gain_set(data.get("gain_set"), data["certified"])
     try:
         canonical(data)
     except ValueError:
@@ -305,3 +309,80 @@ def _read_exact_proof(ep) -> None:
                 if abs(v) >= limit:
                     raise _bad(f"{where}.blocks[{b}][{j}]", f"an integer of {abs(v).bit_length()} bits",
                                f"a Gram entry below 2^(bits + 64) = 2^{ep['bits'] + 64} (entries of magnitude below 2^64)")
+
+
+def _read_gain_set(gs, certified: bool) -> None:
+    """The shape of ``gain_set`` (null, a box or a polyhedron; robots from 1). A set is only
+    claimed with a certified point and a margin above the floor (> 0); its numbers are
+    re-decided by the re-check, not here."""
+    if gs is None:
+        return
+    kind = gs.get("kind") if isinstance(gs, dict) else None
+    keys = {"box": {"kind", "lower", "upper", "margin"}, "polyhedron": {"kind", "inequalities", "margin"},
+            "face_box": {"kind", "lower", "upper", "determined", "margin"}}
+    if kind not in keys or set(gs) - ({"exact_proof"} if kind == "box" else set()) != keys[kind]:
+        raise _bad("gain_set", gs, 'null, {"kind": "box", "lower", "upper", "margin"}, {"kind": "face_box", "lower", '
+                   '"upper", "determined", "margin"} or {"kind": "polyhedron", "inequalities", "margin"}')
+    if not certified:
+        raise _bad("gain_set", "a set", "null (a gain set is only certified with a certified point)")
+    m = gs["margin"]
+    if not (_finite(m) and m > 0):
+        raise _bad("gain_set.margin", m, "a finite margin above the floor (> 0): at or below it the set's claim says "
+                   "nothing")
+
+    def triple(where, t, nonneg):
+        if not (isinstance(t, list) and len(t) == 3 and _is(t[0], int) and _is(t[1], int) and t[0] >= 1
+                and t[1] >= 1 and t[0] != t[1] and _finite(t[2], GAIN_MAX) and (t[2] >= 0 or not nonneg)):
+            raise _bad(where, t, "[robot, neighbour, number] with robots from 1" + (" and a gain >= 0" if nonneg else ""))
+
+    if kind == "face_box":
+        if not isinstance(gs["determined"], list) or not all(
+                isinstance(t, list) and len(t) == 2 and all(_is(v, int) and v >= 1 for v in t) for t in gs["determined"]):
+            raise _bad("gain_set.determined", gs["determined"], "a list of [robot, neighbour] (robots from 1)")
+    if gs.get("exact_proof") is not None:
+        _read_gain_set_proof(gs["exact_proof"])
+    if kind in ("box", "face_box"):
+        for side in ("lower", "upper"):
+            if not isinstance(gs[side], list):
+                raise _bad(f"gain_set.{side}", gs[side], "a list of [robot, neighbour, gain]")
+            for n, t in enumerate(gs[side], start=1):
+                triple(f"gain_set.{side}[{n}]", t, True)
+        lo = {(t[0], t[1]): t[2] for t in gs["lower"]}
+        for n, t in enumerate(gs["upper"], start=1):
+            if (t[0], t[1]) in lo and lo[(t[0], t[1])] > t[2]:
+                raise _bad(f"gain_set.upper[{n}]", t, "an upper bound >= the lower bound of the same gain")
+        return
+    if not isinstance(gs["inequalities"], list):
+        raise _bad("gain_set.inequalities", gs["inequalities"], "a list of {coefficients, bound}")
+    for n, q in enumerate(gs["inequalities"], start=1):
+        where = f"gain_set.inequalities[{n}]"
+        if not isinstance(q, dict) or set(q) != {"coefficients", "bound"} or not isinstance(q["coefficients"], list):
+            raise _bad(where, q, 'an object {"coefficients": [[robot, neighbour, c], ...], "bound": b}')
+        if not _finite(q["bound"]):
+            raise _bad(f"{where}.bound", q["bound"], "a finite number")
+        for c, t in enumerate(q["coefficients"], start=1):
+            triple(f"{where}.coefficients[{c}]", t, False)
+
+
+def _read_gain_set_proof(ep) -> None:
+    """The shape of a band box's exact proof (one entry per pair, Gram blocks per corner of its
+    neighbour gains); its numbers are decided by the re-check."""
+    if not isinstance(ep, dict) or set(ep) != {"method", "bits", "edges"}:
+        raise _bad("gain_set.exact_proof", ep, 'an object {"method", "bits", "edges"}')
+    if ep["method"] != "putinar-sos-rational-corners":
+        raise _bad("gain_set.exact_proof.method", ep["method"], '"putinar-sos-rational-corners"')
+    if not _is(ep["bits"], int) or not 0 <= ep["bits"] <= 200:
+        raise _bad("gain_set.exact_proof.bits", ep["bits"], "an integer in 0..200")
+    if not isinstance(ep["edges"], list):
+        raise _bad("gain_set.exact_proof.edges", ep["edges"], "a list (one entry per pair)")
+    for n, ent in enumerate(ep["edges"], start=1):
+        where = f"gain_set.exact_proof.edges[{n}]"
+        if not isinstance(ent, dict) or set(ent) != {"pair", "corners"} or not isinstance(ent["corners"], list):
+            raise _bad(where, ent, 'an object {"pair", "corners"}')
+        if not (isinstance(ent["pair"], list) and len(ent["pair"]) == 2 and all(_is(v, int) for v in ent["pair"])):
+            raise _bad(f"{where}.pair", ent["pair"], "two robot numbers")
+        for c, cor in enumerate(ent["corners"], start=1):
+            if not isinstance(cor, dict) or set(cor) != {"mutual", "blocks"} or not isinstance(cor["mutual"], bool) \
+                    or not isinstance(cor["blocks"], list) or not all(
+                        isinstance(b, list) and all(_is(v, int) for v in b) for b in cor["blocks"]):
+                raise _bad(f"{where}.corners[{c}]", cor, 'an object {"mutual": true|false, "blocks": [[integers]]}')
