@@ -268,7 +268,7 @@ class Study:
             return np.random.default_rng(seed).random(d)
         if self.sampler == "sobol":
             return _sobol_point(d, self.seed, run_id)
-        return _lhs_design(d, self.seed, self.total)[run_id]
+        return _lhs_design(d, self.seed, self.total)[run_id].copy()
 
 
 def run_seed(study_seed: int, run_id: int) -> int:
@@ -277,30 +277,42 @@ def run_seed(study_seed: int, run_id: int) -> int:
     return int(((int(a) << 32) | int(b)) & ((1 << 63) - 1))
 
 
-@lru_cache(maxsize=8)
-def _sobol_engine(d: int, seed: int):
+SOBOL_BLOCK = 1024  # Sobol' points computed (and cached, read-only) together
+
+
+@lru_cache(maxsize=64)
+def _sobol_block(d: int, seed: int, block: int) -> np.ndarray:
+    """Points ``block·SOBOL_BLOCK ..`` of the scrambled Sobol' sequence of ``seed``: a fresh
+    engine per call (a ``qmc.Sobol`` engine is stateful and must never be shared between
+    threads), its result immutable — so the cache is safe to read from any thread."""
+    import warnings
+
     from scipy.stats import qmc
 
-    return qmc.Sobol(d, scramble=True, seed=seed)
+    eng = qmc.Sobol(d, scramble=True, seed=seed)
+    if block:  # scipy cannot fast-forward by 0
+        eng.fast_forward(block * SOBOL_BLOCK)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # balance warnings concern prefixes of 2^m points
+        pts = eng.random(SOBOL_BLOCK)
+    pts.setflags(write=False)
+    return pts
 
 
 def _sobol_point(d: int, seed: int, i: int) -> np.ndarray:
-    import warnings
-
-    eng = _sobol_engine(d, seed)
-    eng.reset()
-    if i:  # scipy cannot fast-forward by 0
-        eng.fast_forward(i)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # balance warnings concern prefixes of 2^m points
-        return eng.random(1)[0]
+    """Point ``i`` of the scrambled Sobol' sequence of ``seed`` (a pure function of its arguments)."""
+    return _sobol_block(d, seed, i // SOBOL_BLOCK)[i % SOBOL_BLOCK].copy()
 
 
 @lru_cache(maxsize=4)
 def _lhs_design(d: int, seed: int, n: int) -> np.ndarray:
+    """The study's Latin hypercube: a pure function of (d, seed, n), computed by a fresh engine,
+    returned read-only (shared by every thread that reads the cache)."""
     from scipy.stats import qmc
 
-    return qmc.LatinHypercube(d, seed=seed).random(n)
+    design = qmc.LatinHypercube(d, seed=seed).random(n)
+    design.setflags(write=False)
+    return design
 
 
 def _normal(u: np.ndarray) -> np.ndarray:
