@@ -49,9 +49,9 @@ def main(argv=None) -> int:
         if data.exists():
             shutil.rmtree(data)
         os.rename(new, data)
-        # the study.toml in the dataset names the dataset's final path in its replay comment
-        text = (data / "study.toml").read_text().replace(str(new), str(data))
-        (data / "study.toml").write_text(text)
+        # the _study.toml in the dataset names the dataset's final path in its replay comment
+        text = (data / "_study.toml").read_text().replace(str(new), str(data))
+        (data / "_study.toml").write_text(text)
         return int(cli(["report", "--sweep", str(data), "--out", str(page)]))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -185,7 +185,7 @@ def test_scheduler_and_worker_subprocesses_without_a_compiler(study_file, refere
                      "--chunk-size", "4"]) == 0
         err = capsys.readouterr().err
         assert "24/24 runs" in err and address in err
-        man = json.loads((out / "manifest.json").read_text())
+        man = json.loads((out / "_manifest.json").read_text())
         assert [p.name for p in cache.glob("*.so")] == [f"hf_{man['library_key']}.so"]  # shipped, not built
     assert _rows(out) == reference
 

@@ -215,7 +215,7 @@ def test_sweep_writes_one_row_per_run_with_the_documented_columns(tmp_path):
     assert need <= set(t.column_names)
     rows = t.to_pylist()
     assert [r["run_id"] for r in rows] == list(range(8))
-    man = json.loads((out / "manifest.json").read_text())
+    man = json.loads((out / "_manifest.json").read_text())
     import hashlib
 
     assert {r["model_sha256"] for r in rows} == {hashlib.sha256(FIG5.read_bytes()).hexdigest()}
@@ -237,7 +237,7 @@ def test_replay_command_simulates_that_run(tmp_path, capsys):
     row = campaign.read_results(out).to_pylist()[6]
     js = tmp_path / "run6.json"
     capsys.readouterr()
-    assert main(["simulate", str(FIG5), "--study", str(out / "study.toml"), "--run", "6", "--json", str(js),
+    assert main(["simulate", str(FIG5), "--study", str(out / "_study.toml"), "--run", "6", "--json", str(js),
                  "--no-samples"]) == 0
     assert "run 6 of the study" in capsys.readouterr().out
     data = json.loads(js.read_text())
@@ -368,7 +368,7 @@ def test_ctrl_c_exits_130_and_keeps_the_chunks(tmp_path):
     assert "--resume" in err and "Traceback" not in err
     n = len(list(out.glob("part-*.parquet")))
     assert 2 <= n < 100
-    man = json.loads((out / "manifest.json").read_text())
+    man = json.loads((out / "_manifest.json").read_text())
     assert len(man["chunks"]) == n and not man["complete"]
 
 
@@ -404,7 +404,7 @@ def test_report_page_of_a_sweep(tmp_path, capsys):
     worst = summ["worst_by_clearance"]
     assert [w["run_id"] for w in worst] == [r["run_id"] for r in sorted(rows, key=lambda r: (r["min_clearance"],
                                                                                               r["run_id"]))][:10]
-    assert all(re.fullmatch(rf"hybridform simulate {re.escape(str(FIG5))} --study {re.escape(str(out))}/study.toml "
+    assert all(re.fullmatch(rf"hybridform simulate {re.escape(str(FIG5))} --study {re.escape(str(out))}/_study.toml "
                             r"--run \d+", w["replay"]) for w in worst)
     html = (page / "index.html").read_text()
     assert "Content-Security-Policy" in html and "outcome_map" in html and "src=\"http" not in html

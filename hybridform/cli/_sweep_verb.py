@@ -22,6 +22,7 @@ from hybridform.cli._common import ExitCode
 from hybridform.errors import SimulationError
 from hybridform.reporting import write_sweep_report
 from hybridform.simulation import load_study, read_results, run_study
+from hybridform.simulation._campaign import WorkersLost, worker_cap
 
 __all__ = ["run", "replay_model", "report_sweep", "ProgressBar"]
 
@@ -109,6 +110,14 @@ def run(args) -> ExitCode:
     study = load_study(args.model, args.study, runs=args.runs, seed=args.seed)
     workers = args.workers if args.workers is not None else (len(os.sched_getaffinity(0))
                                                              if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    if workers > 0 and not args.scheduler:
+        workers, why = worker_cap(workers)
+        if why:
+            print(why, file=sys.stderr, flush=True)
+
+    def notice(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
     client = _connect(args.scheduler) if args.scheduler else None
     bar = None if args.quiet else ProgressBar()
     grid = " × ".join(f"{len(v.points)} {v.path}" for v in study.grid)
@@ -122,13 +131,18 @@ def run(args) -> ExitCode:
     try:
         man = run_study(study, args.out, model_path=args.model, workers=workers, pool=args.pool or "process",
                         client=client, resume=args.resume, chunk_size=args.chunk_size, progress=bar,
-                        on_cluster=None if args.quiet else _dashboard)
+                        on_cluster=None if args.quiet else _dashboard, notice=notice)
     except KeyboardInterrupt:
         if bar is not None:
             bar.close()
         print(f"sweep interrupted: the chunks written are kept; continue with --resume --out {args.out}",
               file=sys.stderr)
         raise
+    except WorkersLost as exc:  # not invalid input: the same command with --resume goes on
+        if bar is not None:
+            bar.close()
+        print(f"sweep stopped: {exc}", file=sys.stderr)
+        return ExitCode.INTERRUPTED
     finally:
         if client is not None:
             client.close()

@@ -1,7 +1,7 @@
 """The page of a sweep: outcome frequencies, distributions, the outcome map, the worst runs.
 
 Contract: :func:`write_sweep_report` reads a sweep directory (the Parquet rows and
-``manifest.json`` that :func:`hybridform.simulation._campaign.run_study` wrote) and writes,
+``_manifest.json`` that :func:`hybridform.simulation._campaign.run_study` wrote) and writes,
 atomically (built next to ``RDIR``, swapped in when complete, as :func:`write_report`)::
 
     RDIR/index.html     self-contained page (inline CSS, figures as data: URIs, no scripts)
@@ -36,7 +36,7 @@ from hybridform.errors import ReportError, SimulationError
 from hybridform.reporting import _plots as plots
 from hybridform.reporting._provenance import _git_commit
 from hybridform.reporting._writer import GENERATOR, _swap, _umask, check_target
-from hybridform.simulation._campaign import read_manifest, read_results
+from hybridform.simulation._campaign import OLD_STUDY_FILE, STUDY_FILE, read_manifest, read_results
 
 __all__ = ["write_sweep_report", "wilson", "outcome_label", "Z95"]
 
@@ -146,7 +146,8 @@ def _summary(rows, man, sweep_dir: str) -> dict:
     seq = {s: _freq(rows, lambda r, s=s: r["termination"] != "error" and " → ".join(r["mode_sequence"]) == s)
            for s, _ in seqs.most_common()}
     worst = sorted((r for r in rows if math.isfinite(r["min_clearance"])), key=lambda r: (r["min_clearance"], r["run_id"]))[:10]
-    study = os.path.join(sweep_dir, "study.toml")
+    study = os.path.join(sweep_dir, STUDY_FILE if os.path.exists(os.path.join(sweep_dir, STUDY_FILE))
+                         else OLD_STUDY_FILE)
     cmd = lambda r: f"hybridform simulate {man.get('model', 'MODEL')} --study {study} --run {r['run_id']}"
     varied = man.get("columns", [])
     worst_rows = [{"run_id": r["run_id"], "min_clearance": r["min_clearance"], "termination": r["termination"],

@@ -77,6 +77,12 @@ _JITTER_KEYS = ("position", "heading")
 # integers that count things: a new value is a new model structure, never a run-time number
 _COUNTS = ("robots", "sensors", "chatter_count", "max_steps", "max_events")
 _PAIR_TABLES = ("distances", "weights", "pair_gains", "edges")
+# Bounds, checked before anything is allocated: each grid value is checked by reading a model
+# (≈ 1 ms), a study's chunks are listed in memory, an LHS design holds runs × dimensions numbers.
+MAX_AXIS = 1_000           # values of one grid axis (each checked by reading a model: ≈ 2.5 s)
+MAX_CELLS = 1_000_000      # grid cells (the product of the axes)
+MAX_RUNS = 10_000_000      # runs of one study (cells × runs): ≈ 1 day at 100 runs/s
+MAX_LHS = 20_000_000       # runs × random dimensions of an LHS design (160 MB of float64)
 
 
 @dataclass(frozen=True)
@@ -502,6 +508,10 @@ def _read_vary(ck: _Checker, raw: dict, e, where: str) -> Varied | None:
         if not isinstance(val, list) or not val:
             ck.add(fld, f"{path}: {_show(val)} is not a non-empty list", "write values = [v1, v2, ...]")
             return None
+        if len(val) > MAX_AXIS:
+            ck.add(fld, f"{path}: {len(val)} values; at most {MAX_AXIS} per grid axis",
+                   "list fewer values, or vary it at random (uniform = [a, b]) with runs = N")
+            return None
         pts = [_shaped(x, width) for x in val]
         bad = [x for x, p in zip(val, pts) if p is None]
         if bad:
@@ -522,6 +532,10 @@ def _read_vary(ck: _Checker, raw: dict, e, where: str) -> Varied | None:
                    "write linspace = [0.05, 0.3, 6]")
             return None
         a, b, n = val
+        if n > MAX_AXIS:
+            ck.add(fld, f"{path}: {n} points; at most {MAX_AXIS} per grid axis",
+                   "use fewer points, or vary it at random (uniform = [a, b]) with runs = N")
+            return None
         if n < 2:
             ck.add(fld, f"{path}: {n} points", "give n ≥ 2 (or a single value with values = [v])")
             return None
@@ -647,6 +661,23 @@ def read_study(model: Model, raw: dict, table, *, source: str, runs: int | None 
     elif not (isinstance(n_runs, int) and not isinstance(n_runs, bool) and n_runs >= 1):
         ck.add("sweep.runs" if runs is None else "--runs", f"{_show(n_runs)} is not a positive integer",
                "give runs = 100")
+    cells = math.prod(len(v.points) for v in grid)
+    if cells > MAX_CELLS:
+        ck.add("sweep.vary", f"the grid has {cells} cells ({' × '.join(str(len(v.points)) for v in grid)}); at "
+               f"most {MAX_CELLS}", "use fewer values per axis, or vary some fields at random")
+    elif isinstance(n_runs, int) and not isinstance(n_runs, bool) and n_runs >= 1:
+        if cells * n_runs > MAX_RUNS:
+            fld = "sweep.runs" if runs is None else "--runs"
+            ck.add(fld, f"{n_runs} runs × {cells} cell{'s' if cells != 1 else ''} = {cells * n_runs} runs; at most "
+                   f"{MAX_RUNS} in one study", f"give runs ≤ {max(1, MAX_RUNS // cells)}, or split the study "
+                   "(runs of a longer study begin with those of a shorter one)")
+        elif sampler == "lhs":
+            dims = sum(max(1, v.width) for v in rand) + (sum(len(r) for r in raw["team"]["initial"])
+                                                         if any(jitter) else 0)
+            if cells * n_runs * dims > MAX_LHS:
+                ck.add("sweep.sampler", f"lhs over {cells * n_runs} runs × {dims} dimensions holds "
+                       f"{cells * n_runs * dims} numbers in memory; at most {MAX_LHS}",
+                       'use sampler = "sobol" (each point computed on its own) or fewer runs')
     if not grid and not rand and not any(jitter) and not default and not ck.problems:
         ck.add("sweep", "nothing varies", 'add [[sweep.vary]] entries or jitter, or perturbation = "default"')
     if ck.problems:
