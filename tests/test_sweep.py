@@ -134,23 +134,15 @@ def test_runtime_parameters_match_numpy_reference(sensing):
                 np.testing.assert_allclose(f.rhs(z, j, held), reference.rhs(m, z, j, held), rtol=1e-9, atol=1e-12)
 
 
-_STALE = pytest.mark.xfail(strict=True, reason=(
-    "recorded with the unrolled engine and the event location before issue 10: the kernel engine sums "
-    "the same terms in another order and the landing of the first switch moved by 5.7e-14 m (7th-order "
-    "DOP853 dense output, Newton slope from the compiled guard rate); the second switch moves 3e-8 s "
-    "per 1e-12 m (seed 1: 5e-6 s), so only a rounding-identical evaluation passes 1e-9. The baked-in "
-    "build these values came from no longer exists; correctness of the second switch is "
-    "test_perturbed_switch_times_match_solve_ivp's"))
-
-
 @pytest.mark.golden(recorded=_GOLDEN_ENV)
-@pytest.mark.parametrize("k", [0, pytest.param(1, marks=_STALE)])
+@pytest.mark.parametrize("k", [0])
 def test_fig5_switch_times_equal_the_baked_in_build(k):
     """Reference: switch times of the same model with every number compiled in as a
     constant (recorded above). Tolerance 1e-9 s: the first switch is well conditioned
-    (measured within 1e-12 s of the recorded value); the second moves 3e-8 s for a 1e-12 m
-    change of one initial coordinate (bench_simulate's sensitivity line), so only a
-    rounding-identical evaluation would pass 1e-9 (see _STALE)."""
+    (measured within 1e-12 s of the recorded value). The second switch is not compared: it
+    moves 3e-8 s for a 1e-12 m change of one initial coordinate (bench_simulate's sensitivity
+    line), so only a rounding-identical evaluation of a build that no longer exists would pass;
+    its correctness is test_perturbed_switch_times_match_solve_ivp's."""
     t = hf.simulate(_fig5_as_recorded())
     assert [(e.source, e.target) for e in t.events] == [("triangle", "line"), ("line", "triangle")]
     assert abs(t.events[k].t - _BAKED_SWITCHES[k]) <= 1e-9
@@ -162,12 +154,11 @@ _BAKED_PERTURBED = {0: (4.0935886020289285, 9.210921464128267), 1: (5.1329606898
 
 
 @pytest.mark.golden(recorded=_GOLDEN_ENV)
-@pytest.mark.parametrize("seed, k", [(0, 0), (1, 0), pytest.param(0, 1, marks=_STALE),
-                                     pytest.param(1, 1, marks=_STALE)])
+@pytest.mark.parametrize("seed, k", [(0, 0), (1, 0)])
 def test_perturbed_switch_times_equal_the_baked_in_build(seed, k):
     """Reference: the same perturbed models compiled with their numbers baked in (recorded
     above). Tolerance 1e-9 s, which the well-conditioned first switches meet; the second
-    ones are as ill-conditioned as Fig. 5's (see _STALE). Correctness is
+    ones are as ill-conditioned as Fig. 5's and not compared. Correctness is
     test_perturbed_switch_times_match_solve_ivp's."""
     t = hf.simulate(hf.perturb(_fig5_as_recorded(), seed))
     assert len(t.events) == len(_BAKED_PERTURBED[seed])

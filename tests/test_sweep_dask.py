@@ -203,3 +203,31 @@ def test_unreachable_scheduler_is_invalid_input(study_file, tmp_path, monkeypatc
     assert main(["sweep", str(FIG5), "--study", str(study_file), "--out", str(tmp_path / "o"), "--scheduler",
                  f"tcp://127.0.0.1:{port}", "--quiet"]) == 2
     assert time.monotonic() - t0 < 30
+
+
+@pytest.mark.parametrize("pool", ["dask", "process"])
+def test_ctrl_c_on_local_workers_is_one_line(tmp_path, pool):
+    """Ctrl-C as a terminal sends it, to the whole process group (client, nannies, workers):
+    exit 130 and, with --quiet, exactly one line on stderr — no traceback from a nanny or a
+    worker (they ignore SIGINT; the client shuts them down)."""
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "hybridform", "sweep", str(FIG5), "--runs", "2000", "--out",
+                             str(out), "--workers", "2", "--pool", pool, "--chunk-size", "4", "--quiet"],
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            # a suite started in the background ignores SIGINT; a terminal's child would not
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 90
+        while len(list(out.glob("part-*.parquet"))) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the sweep ended before the signal"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    assert proc.returncode == 130, err[-3000:]
+    assert err.strip().splitlines() == [f"sweep interrupted: the chunks written are kept; continue with --resume "
+                                        f"--out {out}"], err[-3000:]

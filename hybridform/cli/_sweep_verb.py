@@ -137,7 +137,7 @@ def run(args) -> ExitCode:
             bar.close()
         print(f"sweep interrupted: the chunks written are kept; continue with --resume --out {args.out}",
               file=sys.stderr)
-        raise
+        return ExitCode.INTERRUPTED  # said in full above: one line, not a second "interrupted"
     except WorkersLost as exc:  # not invalid input: the same command with --resume goes on
         if bar is not None:
             bar.close()

@@ -202,15 +202,16 @@ def _write_atomic(path: Path, write: Callable[[str], None]) -> None:
 
 
 @contextlib.contextmanager
-def _writing(out: Path, what: str = "cannot write there"):
+def _writing(out: Path, what: str = "cannot write there", kept: bool = False):
     """An OSError writing DIR (read-only, full, gone) is the user's environment, not a bug: one
     line naming DIR and the fix."""
     try:
         yield
     except OSError as exc:
         reason = exc.strerror or type(exc).__name__
-        raise SimulationError(f"--out {out}: {what} ({reason}); choose a writable directory with free space"
-                              " (the chunks already written are kept: --resume continues)") from None
+        raise SimulationError(f"--out {out}: {what} ({reason}); " + (
+            "free space (or fix the directory) and run again with --resume: the chunks written are kept"
+            if kept else "choose a writable directory")) from None
 
 
 def _write_chunk(out: Path, chunk: int, rows: list[dict], schema) -> None:
@@ -218,7 +219,7 @@ def _write_chunk(out: Path, chunk: int, rows: list[dict], schema) -> None:
     import pyarrow.parquet as pq
 
     table = pa.Table.from_pylist(rows, schema=schema)
-    with _writing(out):
+    with _writing(out, kept=True):
         _write_atomic(_part(out, chunk), lambda tmp: pq.write_table(table, tmp))
 
 
