@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import re
 import sys
 
 from hybridform.cli._arguments import parser
@@ -22,8 +23,14 @@ __all__ = ["ExitCode", "main"]
 
 
 def _check(args) -> ExitCode:
-    """``hybridform check``: validate and summarise (model stage only: no CasADi)."""
-    print(summarise(load_model(args.model)).text())
+    """``hybridform check``: validate and summarise (model stage only: no CasADi); a model file
+    with a ``[sweep]`` table gets it checked too (the study reader, imported only then)."""
+    model = load_model(args.model)
+    with open(args.model, "rb") as fh:  # a [sweep] table (or a sweep key) at the start of a line
+        has_sweep = re.search(rb"(?m)^[ \t]*(\[+[ \t]*sweep\b|sweep[ \t]*[.=])", fh.read()) is not None
+    if has_sweep:
+        importlib.import_module("hybridform.simulation._study_reader").check_sweep(args.model, model)
+    print(summarise(model).text())
     return ExitCode.OK
 
 

@@ -25,13 +25,13 @@ _LAZY = {
     "sweep": "_ensemble", "run_sample": "_ensemble", "perturb": "_ensemble", "summarize": "_ensemble",
     "Perturbation": "_ensemble", "Summary": "_ensemble",
     "RunStats": "_runstats", "run_stats": "_runstats",
-    "Study": "_study", "load_study": "_study",
+    "Study": "_study", "load_study": "_study", "study": "_study_reader", "summaries_table": "_ensemble",
     "run_study": "_campaign", "read_results": "_campaign", "read_manifest": "_campaign",
 }
 
 __all__ = ["simulate", "Trajectory", "Event", "Termination", "sweep", "run_sample", "perturb", "summarize",
-           "Perturbation", "Summary", "RunStats", "run_stats", "Study", "load_study", "run_study", "read_results",
-           "read_manifest"]
+           "Perturbation", "Summary", "RunStats", "run_stats", "Study", "load_study", "study", "summaries_table",
+           "run_study", "read_results", "read_manifest"]
 
 
 def __getattr__(name: str):

@@ -68,7 +68,7 @@ from pathlib import Path
 from hybridform import __version__
 from hybridform.errors import SimulationError
 from hybridform.simulation import _engine as engine
-from hybridform.simulation._runstats import run_stats
+from hybridform.simulation._ensemble import ERROR, OUTCOME_COLUMNS, failure, outcome
 from hybridform.simulation._shipping import LibraryShipment, install, ship_to_dask
 from hybridform.simulation._simulator import simulate
 from hybridform.simulation._study import MAX_RUNS, Study, study_toml
@@ -80,7 +80,6 @@ FORMAT = "hybridform-sweep/1"
 MANIFEST = "_manifest.json"
 STUDY_FILE = "_study.toml"
 OLD_MANIFEST, OLD_STUDY_FILE = "manifest.json", "study.toml"  # the layout before the `_` names
-ERROR = "error"  # the termination of a run that raised
 MAX_CHUNK = 10_000  # runs per chunk: one chunk's rows are held in memory (≈ 1 kB per row)
 WORKER_MEMORY = 128 * 2**20  # [bytes] budgeted per local worker (measured ≈ 36 MB private + shared pages, Fig. 5)
 POOL_STRIKES = 3  # a chunk lost with its worker this often stops the sweep (a crash, not bad luck)
@@ -112,35 +111,22 @@ def default_chunk_size(total: int, workers: int) -> int:
 
 
 def _row(study: Study, run_id: int, t_final: float | None, key: str, sha: str) -> dict:
+    """Run ``run_id``'s row: its identity and parameters, then the outcome columns of
+    :func:`~hybridform.simulation._ensemble.outcome` (:func:`~hybridform.simulation._ensemble.failure`
+    when its model cannot be built or its simulation raises: the rule of ``hf.sweep`` too)."""
     t0 = time.perf_counter()
-    row = {c: float("nan") for c in study.columns}
-    row.update(run_id=run_id, seed=0, cell=0, termination=ERROR, error="", n_switches=0, initial_mode="",
-               mode_sequence=[], switch_times=[], first_switch_time=float("nan"), time_to_goal=float("nan"),
-               t_end=float("nan"), min_clearance=float("nan"), min_separation=float("nan"), chattering=False,
-               library_key=key, hybridform_version=__version__, model_sha256=sha)
+    row = {"run_id": run_id, "seed": 0, "cell": 0, **{c: float("nan") for c in study.columns}}
+    row.update(failure(""), library_key=key, hybridform_version=__version__, model_sha256=sha)
     try:
         spec = study.run(run_id)
         row.update(seed=spec.seed, cell=spec.cell, **spec.params)
         if spec.model is None:
-            row["error"] = spec.error
+            row.update(failure(spec.error))
         else:
-            m = spec.model
-            traj = simulate(m, t_final=t_final)
-            st = run_stats(m, traj)
-            times = [float(e.t) for e in traj.events]
-            init = traj.mode_names[int(traj.modes[0])] if len(traj.modes) else ""
-            row.update(
-                termination=traj.termination.key, n_switches=len(times), initial_mode=init,
-                mode_sequence=[init, *(e.target for e in traj.events)], switch_times=times,
-                first_switch_time=times[0] if times else float("nan"),
-                time_to_goal=st.time_to_goal if st.time_to_goal is not None else float("nan"),
-                t_end=st.t_end,
-                min_clearance=st.clearance.value if st.clearance is not None else float("nan"),
-                min_separation=st.body_gap if st.body_gap is not None else float("nan"),
-                chattering=bool(st.chattering), library_key=dict(traj.build).get("library_key", key))
+            traj = simulate(spec.model, t_final=t_final)
+            row.update(outcome(spec.model, traj), library_key=dict(traj.build).get("library_key", key))
     except Exception as exc:  # a failing run is a row, never the end of the sweep
-        row["termination"] = ERROR
-        row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:2000]
+        row.update(failure(exc))
     row["wall_seconds"] = time.perf_counter() - t0
     return row
 
@@ -158,14 +144,13 @@ def run_rows(study: Study, lo: int, hi: int, t_final: float | None = None, key: 
 def _schema(study: Study):
     import pyarrow as pa
 
+    types = {"string": pa.string(), "int32": pa.int32(), "double": pa.float64(), "bool": pa.bool_(),
+             "list<string>": pa.list_(pa.string()), "list<double>": pa.list_(pa.float64())}
     fields = [("run_id", pa.int64()), ("seed", pa.int64()), ("cell", pa.int32())]
     fields += [(c, pa.float64()) for c in study.columns]
-    fields += [("termination", pa.string()), ("error", pa.string()), ("n_switches", pa.int32()),
-               ("initial_mode", pa.string()), ("mode_sequence", pa.list_(pa.string())),
-               ("switch_times", pa.list_(pa.float64())), ("first_switch_time", pa.float64()),
-               ("time_to_goal", pa.float64()), ("t_end", pa.float64()), ("min_clearance", pa.float64()),
-               ("min_separation", pa.float64()), ("chattering", pa.bool_()), ("wall_seconds", pa.float64()),
-               ("library_key", pa.string()), ("hybridform_version", pa.string()), ("model_sha256", pa.string())]
+    fields += [(n, types[t]) for n, t in OUTCOME_COLUMNS]
+    fields += [("wall_seconds", pa.float64()), ("library_key", pa.string()), ("hybridform_version", pa.string()),
+               ("model_sha256", pa.string())]
     return pa.schema(fields)
 
 
