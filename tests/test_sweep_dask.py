@@ -231,3 +231,38 @@ def test_ctrl_c_on_local_workers_is_one_line(tmp_path, pool):
     assert proc.returncode == 130, err[-3000:]
     assert err.strip().splitlines() == [f"sweep interrupted: the chunks written are kept; continue with --resume "
                                         f"--out {out}"], err[-3000:]
+
+
+def test_a_sigkilled_client_leaves_no_local_cluster_behind(tmp_path):
+    """--pool dask: SIGKILL the client; 5 s later none of its nanny or worker processes runs
+    (checked by PID: each process found under the client while it ran)."""
+    psutil = pytest.importorskip("psutil")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "hybridform", "sweep", str(FIG5), "--runs", "2000", "--out",
+                             str(out), "--workers", "2", "--pool", "dask", "--quiet"],
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    kids = []
+    try:
+        deadline = time.monotonic() + 90
+        while not list(out.glob("part-*.parquet")) and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the sweep ended before the kill"
+        kids = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
+        assert len(kids) >= 2
+        proc.kill()
+        proc.wait(timeout=30)
+        time.sleep(5.0)
+
+        def running(pid):
+            try:
+                return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+            except psutil.NoSuchProcess:
+                return False
+
+        alive = [k for k in kids if running(k)]
+    finally:
+        for k in kids:
+            with contextlib.suppress(psutil.Error):
+                psutil.Process(k).kill()
+    assert not alive, f"{alive} outlived their client"
