@@ -138,7 +138,7 @@ def main(argv=None) -> int:
 
     from hybridform.simulation import run_study
     from hybridform.simulation._campaign import worker_cap
-    from hybridform.simulation._study import load_study
+    from hybridform.simulation._study_reader import load_study
 
     study = load_study(MODEL, None, runs=args.runs, seed=args.seed)
     serial = load_study(MODEL, None, runs=min(args.serial_runs, args.runs), seed=args.seed)

@@ -77,7 +77,8 @@ def _throughput(args) -> int:
 
     import hybridform as hf
     from hybridform.simulation import read_results, run_study
-    from hybridform.simulation._study import load_study, run_seed
+    from hybridform.simulation._study import run_seed
+    from hybridform.simulation._study_reader import load_study
 
     model = hf.load(args.model)
     n = args.runs

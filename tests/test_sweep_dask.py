@@ -29,7 +29,7 @@ import hybridform as hf  # noqa: E402
 from hybridform.cli import main  # noqa: E402
 from hybridform.simulation import _campaign as campaign  # noqa: E402
 from hybridform.simulation import _engine as engine  # noqa: E402
-from hybridform.simulation._study import load_study  # noqa: E402
+from hybridform.simulation._study_reader import load_study  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG5 = ROOT / "models" / "fig5_line_triangle.toml"

@@ -17,7 +17,8 @@ from hybridform.cli import main
 from hybridform.simulation import _campaign as campaign
 from hybridform.simulation import _ensemble as ensemble
 from hybridform.simulation import study, summaries_table
-from hybridform.simulation._study import load_study, run_seed
+from hybridform.simulation._study import run_seed
+from hybridform.simulation._study_reader import load_study, study_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG5 = ROOT / "models" / "fig5_line_triangle.toml"
@@ -127,7 +128,7 @@ def test_a_gain_two_formations_share_is_one_parameter(tmp_path):
         assert tri == line == spec.params["formation_gain"]
         assert 0.8 * 0.15 <= tri <= 1.2 * 0.15
     again = tmp_path / "again.toml"
-    again.write_text(hf.simulation._study.study_toml(s))
+    again.write_text(study_toml(s))
     assert load_study(FIG5, again).digest() == s.digest()
     bad = [
         ('field = ["formations.triangle.gain", "goal.position"]\nvalues = [0.1]', r"different shapes"),

@@ -19,7 +19,8 @@ import pytest
 
 from hybridform.cli import main
 from hybridform.simulation import _campaign as campaign
-from hybridform.simulation._study import MAX_CELLS, MAX_RUNS, load_study
+from hybridform.simulation._study import MAX_CELLS, MAX_RUNS
+from hybridform.simulation._study_reader import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG5 = ROOT / "models" / "fig5_line_triangle.toml"

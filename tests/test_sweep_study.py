@@ -20,7 +20,8 @@ import pytest
 import hybridform as hf
 from hybridform.cli import main
 from hybridform.simulation import _campaign as campaign
-from hybridform.simulation._study import load_study, run_seed
+from hybridform.simulation._study import run_seed
+from hybridform.simulation._study_reader import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG5 = ROOT / "models" / "fig5_line_triangle.toml"

@@ -25,7 +25,7 @@ _LAZY = {
     "sweep": "_ensemble", "run_sample": "_ensemble", "perturb": "_ensemble", "summarize": "_ensemble",
     "Perturbation": "_ensemble", "Summary": "_ensemble",
     "RunStats": "_runstats", "run_stats": "_runstats",
-    "Study": "_study", "load_study": "_study", "study": "_study_reader", "summaries_table": "_ensemble",
+    "Study": "_study", "load_study": "_study_reader", "study": "_study_reader", "summaries_table": "_ensemble",
     "run_study": "_campaign", "read_results": "_campaign", "read_manifest": "_campaign",
 }
 

@@ -71,7 +71,8 @@ from hybridform.simulation import _engine as engine
 from hybridform.simulation._ensemble import ERROR, OUTCOME_COLUMNS, failure, outcome
 from hybridform.simulation._shipping import LibraryShipment, install, ship_to_dask
 from hybridform.simulation._simulator import simulate
-from hybridform.simulation._study import MAX_RUNS, Study, study_toml
+from hybridform.simulation._study import MAX_RUNS, Study
+from hybridform.simulation._study_reader import study_toml
 
 __all__ = ["run_study", "read_results", "read_manifest", "run_rows", "FORMAT", "Progress", "WorkersLost",
            "default_chunk_size", "model_sha256", "worker_cap", "MANIFEST", "STUDY_FILE"]
@@ -475,8 +476,11 @@ def run_study(study: Study, out: str | os.PathLike, *, model_path: str | None = 
         else:
             raise SimulationError(f"pool {pool!r}: use 'process' or 'dask'")
     finally:
-        if state["dirty"]:  # interrupted or failed: the manifest lists what is there
-            with contextlib.suppress(SimulationError):
+        if state["dirty"] or len(done) < n_chunks:
+            # interrupted or failed: the manifest lists what is there, also a chunk whose file
+            # landed just before the signal
+            with contextlib.suppress(SimulationError, OSError):
+                done.update(_done_chunks(out, n_chunks))
                 save_manifest()
     return man
 

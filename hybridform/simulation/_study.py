@@ -66,7 +66,7 @@ from hybridform.model.spec import Model
 from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation._ensemble import Perturbation, perturb
 
-__all__ = ["Study", "Varied", "RunSpec", "run_seed"]  # and, from _study_reader, the names in _READER
+__all__ = ["Study", "Varied", "RunSpec", "run_seed"]  # reading a study: _study_reader
 
 GRID_KINDS = ("values", "linspace")
 RANDOM_KINDS = ("uniform", "normal", "log_uniform")
@@ -371,13 +371,3 @@ def _set(raw: dict, steps: tuple, val) -> None:
         node = node[s]
     node[steps[-1]] = list(val) if isinstance(val, tuple) else val
 
-
-_READER = ("read_study", "default_study", "load_study", "study", "study_toml", "check_sweep")
-
-
-def __getattr__(name: str):  # the reading half lives in _study_reader (which imports this module)
-    if name in _READER:
-        from hybridform.simulation import _study_reader
-
-        return getattr(_study_reader, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
