@@ -266,3 +266,32 @@ def test_a_sigkilled_client_leaves_no_local_cluster_behind(tmp_path):
             with contextlib.suppress(psutil.Error):
                 psutil.Process(k).kill()
     assert not alive, f"{alive} outlived their client"
+
+
+def test_tasks_in_flight_are_bounded(study_file, reference, tmp_path, monkeypatch):
+    """24 chunks of 1 run on a 1-thread cluster: never more than the window (16) submitted and
+    unfinished at once; every row still equals the in-process sweep's."""
+    import distributed.client as dc
+
+    live, peak = set(), [0]
+    real_submit = dc.Client.submit
+
+    def counting_submit(self, *a, **kw):
+        f = real_submit(self, *a, **kw)
+        live.add(f.key)
+        peak[0] = max(peak[0], len(live))
+        return f
+
+    real_finished = campaign._write_chunk
+
+    def finished(out, chunk, rows, schema):
+        live.difference_update({k for k in live if k.startswith(f"hybridform-chunk-{chunk:06d}-")})
+        return real_finished(out, chunk, rows, schema)
+
+    monkeypatch.setattr(dc.Client, "submit", counting_submit)
+    monkeypatch.setattr(campaign, "_write_chunk", finished)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0",
+                                  silence_logs=50) as cluster, distributed.Client(cluster) as client:
+        campaign.run_study(load_study(FIG5, study_file), tmp_path / "out", client=client, chunk_size=1)
+    assert 1 < peak[0] <= 16
+    assert _rows(tmp_path / "out") == reference

@@ -35,7 +35,7 @@ a chunk whose worker dies :data:`POOL_STRIKES` times stops the sweep with
 
 Resources are bounded: local workers at most the usable cores and what the available memory
 holds (:func:`worker_cap`, at :data:`WORKER_MEMORY` each), at most ``2 × workers`` chunks in
-flight, chunks of at most :data:`MAX_CHUNK` runs (studies are bounded when read:
+flight on a pool and ``4 × threads`` (at least 16) on Dask, chunks of at most :data:`MAX_CHUNK` runs (studies are bounded when read:
 :mod:`~hybridform.simulation._study`). Pool workers die with their client (Linux: the kernel
 kills them when it goes, ``PR_SET_PDEATHSIG``; elsewhere a thread watches the parent) and
 leave Ctrl-C to it.
@@ -611,22 +611,39 @@ def _local_cluster(workers: int):
 
 
 def _run_dask(client, study, bounds, args, shipment, finished) -> None:
+    """Chunks as Dask tasks, at most 4 per worker thread in flight (at least 16): the
+    scheduler never holds a study's whole task list, and workers that join later get work."""
     from distributed import as_completed
 
     ship_to_dask(client, shipment)
     token = uuid.uuid4().hex[:12]  # keys unique per session: a resumed sweep never meets an old result
-    futs = {}
-    for c, (lo, hi) in bounds.items():
-        futs[client.submit(run_rows, study, lo, hi, *args, key=f"hybridform-chunk-{c:06d}-{token}",
-                           pure=False)] = c
+    todo = sorted(bounds, reverse=True)  # a stack: the lowest chunk first
+    threads = 0
+    with contextlib.suppress(Exception):  # the window only sizes the queue
+        threads = sum(int(w.get("nthreads", 1)) for w in client.scheduler_info().get("workers", {}).values())
+    window = max(16, 4 * (threads or 1))
+    futs: dict = {}
+
+    def submit():
+        c = todo.pop()
+        lo, hi = bounds[c]
+        f = client.submit(run_rows, study, lo, hi, *args, key=f"hybridform-chunk-{c:06d}-{token}", pure=False)
+        futs[f] = c
+        return f
+
+    queue = as_completed([submit() for _ in range(min(window, len(todo)))])
     try:
-        for f in as_completed(list(futs)):
+        for f in queue:
+            c = futs.pop(f)
             try:
                 rows = f.result()
             except Exception as exc:  # KilledWorker after repeated deaths, a lost cluster
-                raise SimulationError(f"the cluster failed on chunk {futs[f]} ({type(exc).__name__}: {exc}); the "
+                raise SimulationError(f"the cluster failed on chunk {c} ({type(exc).__name__}: {exc}); the "
                                       "chunks written so far are kept: run again with --resume") from None
-            finished(futs[f], rows)
+            f.release()
+            finished(c, rows)
+            if todo:
+                queue.add(submit())
     except BaseException:
         with contextlib.suppress(Exception):
             client.cancel(list(futs))
