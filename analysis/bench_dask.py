@@ -10,7 +10,9 @@ and runs the same Fig. 5 study (the default perturbation, ``--runs`` runs, chunk
 * **process pool** with N × T workers (capped by the usable cores, as ``--workers`` is);
 * **Dask**: :func:`run_study` with ``client=`` the cluster above (the ``--scheduler`` path).
 
-For each: throughput (runs / wall time from submission to the last row), CPU per run (every
+Each configuration runs ``--rounds`` times, the order rotating from round to round (the
+cluster is started once, its start timed), into a fresh directory each time; medians are
+reported, with the load average before and after (the first and last round). For each: throughput (runs / wall time from submission to the last row), CPU per run (every
 process involved: this one, pool children, scheduler, nannies and workers), time from
 submission to the first row, per-task overhead — the slot time not spent inside runs,
 ``(slots × wall − Σ run wall_seconds) / tasks``, where slots are the worker threads or
@@ -131,6 +133,7 @@ def main(argv=None) -> int:
     ap.add_argument("--nthreads", type=int, default=2, help="threads per dask worker")
     ap.add_argument("--chunk-size", type=int, default=None, help="runs per task (default: run_study's)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rounds", type=int, default=1, help="repetitions of each configuration (medians reported)")
     ap.add_argument("--out", default=None, help="write the figures as JSON here (and a .txt beside it)")
     args = ap.parse_args(argv)
 
@@ -143,32 +146,36 @@ def main(argv=None) -> int:
     study = load_study(MODEL, None, runs=args.runs, seed=args.seed)
     serial = load_study(MODEL, None, runs=min(args.serial_runs, args.runs), seed=args.seed)
     tmp = Path(tempfile.mkdtemp(prefix="bench-dask-"))
-    results, tables = [], {}
+    rounds: dict = {}
+    tables: dict = {}
     procs, log = [], None
     try:
         cs = {"chunk_size": args.chunk_size} if args.chunk_size else {}
-        # 1. in-process baseline (also warms the compiled library's cache)
-        r, tables["in-process"] = _measure("in-process (--workers 0)", lambda pr: run_study(
-            serial, tmp / "serial", workers=0, progress=pr, **cs), serial, tmp / "serial", 1)
-        results.append(r)
-        # 2. process pool
+        run_study(serial, tmp / "warm", workers=0, **cs)  # the compiled library in the cache, first-call costs paid
         k, _ = worker_cap(args.dask_workers * args.nthreads)
-        r, tables["pool"] = _measure(f"process pool, {k} workers", lambda pr: run_study(
-            study, tmp / "pool", workers=k, pool="process", progress=pr, **cs), study, tmp / "pool", k)
-        results.append(r)
-        # 3. a cluster of separate processes, started as a user would
         t_start = time.perf_counter()
         procs, sf, log = _start_cluster(tmp, args.dask_workers, args.nthreads)
         client = Client(scheduler_file=str(sf), timeout=60)
         client.wait_for_workers(args.dask_workers, timeout=120)
         start_s = time.perf_counter() - t_start
+        dask_label = f"dask: scheduler + {args.dask_workers} worker(s) × {args.nthreads} threads"
+        configs = [
+            ("in-process", "in-process (--workers 0)", serial, 1, (), lambda st, out, pr: run_study(
+                st, out, workers=0, progress=pr, **cs)),
+            ("pool", f"process pool, {k} workers", study, k, (), lambda st, out, pr: run_study(
+                st, out, workers=k, pool="process", progress=pr, **cs)),
+            ("dask", dask_label, study, args.dask_workers * args.nthreads, [p.pid for p in procs],
+             lambda st, out, pr: run_study(st, out, client=client, progress=pr, **cs)),
+        ]
         try:
-            label = f"dask: scheduler + {args.dask_workers} worker(s) × {args.nthreads} threads"
-            r, tables["dask"] = _measure(label, lambda pr: run_study(
-                study, tmp / "dask", client=client, progress=pr, **cs), study, tmp / "dask",
-                args.dask_workers * args.nthreads, cluster_pids=[p.pid for p in procs])
-            r["cluster_start_s"] = start_s
-            results.append(r)
+            for rnd in range(args.rounds):
+                for j in range(len(configs)):
+                    key, label, st, slots, pids, fn = configs[(j + rnd) % len(configs)]
+                    out = tmp / f"{key}-{rnd}"
+                    r, tables[key] = _measure(label, lambda pr, st=st, out=out, fn=fn: fn(st, out, pr), st, out,
+                                              slots, cluster_pids=pids)
+                    rounds.setdefault(key, []).append(r)
+                    shutil.rmtree(out, ignore_errors=True)
         finally:
             client.close()
     finally:
@@ -182,10 +189,22 @@ def main(argv=None) -> int:
         if log is not None:
             log.close()
         shutil.rmtree(tmp, ignore_errors=True)
+    import statistics
+
+    results = []
+    for key in ("in-process", "pool", "dask"):
+        rs = rounds[key]
+        med = {f: statistics.median(r[f] for r in rs) for f in ("wall_s", "runs_per_s", "cpu_ms_per_run",
+                                                               "first_row_s", "overhead_ms_per_task")}
+        results.append(dict(rs[0], **med, load_before=rs[0]["load_before"], load_after=rs[-1]["load_after"],
+                            rounds=[{f: r[f] for f in ("runs_per_s", "cpu_ms_per_run", "first_row_s",
+                                                       "load_before")} for r in rs]))
+    results[-1]["cluster_start_s"] = start_s
     n = tables["in-process"].num_rows
     identical = (_norm(tables["pool"]) == _norm(tables["dask"])
                  and _norm(tables["pool"], n) == _norm(tables["in-process"]))
-    lines = [f"Fig. 5 default perturbation, {args.runs} runs (in-process: the first {n}); python "
+    lines = [f"Fig. 5 default perturbation, {args.runs} runs (in-process: the first {n}), medians of {args.rounds} "
+             f"round(s) in rotating order; python "
              f"{platform.python_version()}, {os.cpu_count()} cores, load average at start "
              f"{results[0]['load_before']:.2f}",
              f"{'configuration':<44} {'runs':>5} {'runs/s':>7} {'CPU ms/run':>10} {'1st row s':>9} "
