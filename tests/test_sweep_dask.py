@@ -29,7 +29,7 @@ import hybridform as hf  # noqa: E402
 from hybridform.cli import main  # noqa: E402
 from hybridform.simulation import _campaign as campaign  # noqa: E402
 from hybridform.simulation import _engine as engine  # noqa: E402
-from hybridform.simulation._study import load_study  # noqa: E402
+from hybridform.simulation._study_reader import load_study  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG5 = ROOT / "models" / "fig5_line_triangle.toml"
@@ -185,7 +185,7 @@ def test_scheduler_and_worker_subprocesses_without_a_compiler(study_file, refere
                      "--chunk-size", "4"]) == 0
         err = capsys.readouterr().err
         assert "24/24 runs" in err and address in err
-        man = json.loads((out / "manifest.json").read_text())
+        man = json.loads((out / "_manifest.json").read_text())
         assert [p.name for p in cache.glob("*.so")] == [f"hf_{man['library_key']}.so"]  # shipped, not built
     assert _rows(out) == reference
 
@@ -203,3 +203,95 @@ def test_unreachable_scheduler_is_invalid_input(study_file, tmp_path, monkeypatc
     assert main(["sweep", str(FIG5), "--study", str(study_file), "--out", str(tmp_path / "o"), "--scheduler",
                  f"tcp://127.0.0.1:{port}", "--quiet"]) == 2
     assert time.monotonic() - t0 < 30
+
+
+@pytest.mark.parametrize("pool", ["dask", "process"])
+def test_ctrl_c_on_local_workers_is_one_line(tmp_path, pool):
+    """Ctrl-C as a terminal sends it, to the whole process group (client, nannies, workers):
+    exit 130 and, with --quiet, exactly one line on stderr — no traceback from a nanny or a
+    worker (they ignore SIGINT; the client shuts them down)."""
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "hybridform", "sweep", str(FIG5), "--runs", "2000", "--out",
+                             str(out), "--workers", "2", "--pool", pool, "--chunk-size", "4", "--quiet"],
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            # a suite started in the background ignores SIGINT; a terminal's child would not
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 90
+        while len(list(out.glob("part-*.parquet"))) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the sweep ended before the signal"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    assert proc.returncode == 130, err[-3000:]
+    assert err.strip().splitlines() == [f"sweep interrupted: the chunks written are kept; continue with --resume "
+                                        f"--out {out}"], err[-3000:]
+
+
+def test_a_sigkilled_client_leaves_no_local_cluster_behind(tmp_path):
+    """--pool dask: SIGKILL the client; 5 s later none of its nanny or worker processes runs
+    (checked by PID: each process found under the client while it ran)."""
+    psutil = pytest.importorskip("psutil")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "hybridform", "sweep", str(FIG5), "--runs", "2000", "--out",
+                             str(out), "--workers", "2", "--pool", "dask", "--quiet"],
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    kids = []
+    try:
+        deadline = time.monotonic() + 90
+        while not list(out.glob("part-*.parquet")) and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the sweep ended before the kill"
+        kids = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
+        assert len(kids) >= 2
+        proc.kill()
+        proc.wait(timeout=30)
+        time.sleep(5.0)
+
+        def running(pid):
+            try:
+                return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+            except psutil.NoSuchProcess:
+                return False
+
+        alive = [k for k in kids if running(k)]
+    finally:
+        for k in kids:
+            with contextlib.suppress(psutil.Error):
+                psutil.Process(k).kill()
+    assert not alive, f"{alive} outlived their client"
+
+
+def test_tasks_in_flight_are_bounded(study_file, reference, tmp_path, monkeypatch):
+    """24 chunks of 1 run on a 1-thread cluster: never more than the window (16) submitted and
+    unfinished at once; every row still equals the in-process sweep's."""
+    import distributed.client as dc
+
+    live, peak = set(), [0]
+    real_submit = dc.Client.submit
+
+    def counting_submit(self, *a, **kw):
+        f = real_submit(self, *a, **kw)
+        live.add(f.key)
+        peak[0] = max(peak[0], len(live))
+        return f
+
+    real_finished = campaign._write_chunk
+
+    def finished(out, chunk, rows, schema):
+        live.difference_update({k for k in live if k.startswith(f"hybridform-chunk-{chunk:06d}-")})
+        return real_finished(out, chunk, rows, schema)
+
+    monkeypatch.setattr(dc.Client, "submit", counting_submit)
+    monkeypatch.setattr(campaign, "_write_chunk", finished)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0",
+                                  silence_logs=50) as cluster, distributed.Client(cluster) as client:
+        campaign.run_study(load_study(FIG5, study_file), tmp_path / "out", client=client, chunk_size=1)
+    assert 1 < peak[0] <= 16
+    assert _rows(tmp_path / "out") == reference
