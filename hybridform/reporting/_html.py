@@ -193,13 +193,17 @@ def _glance(model: Model, stats: RunStats) -> list[tuple[str, str]]:
         out.append(("min obstacle clearance", f"{fmt(stats.clearance.value)} m"))
     if stats.body_gap is not None:
         out.append(("min body gap", f"{fmt(stats.body_gap)} m"))
-    out.append(("chattering", "yes" if stats.chattering else "no"))
+    out.append(("chattering" + (" (per robot)" if stats.scope == "robot" else ""),
+                "yes" if stats.chattering else "no"))
+    if stats.scope == "robot":
+        out.insert(0, ("scope", f"robot: one automaton per robot ({model.switching.local_cost.value} local costs)"))
     return out
 
 
 def _chatter_text(model: Model, stats: RunStats) -> str:
     if not stats.chattering:
-        return f"no (no switch within {fmt(model.switching.chatter_window)} s of the previous one)"
+        whose = "the same robot's previous switch" if stats.scope == "robot" else "the previous one"
+        return f"no (no switch within {fmt(model.switching.chatter_window)} s of {whose})"
     flagged = [f"#{k + 1}: {', '.join(w for w in f.words() if w != 'grazing')}"
                for k, f in enumerate(stats.event_flags) if f.rapid or f.reversal or f.burst]
     return "YES — " + ("; ".join(flagged) or "the run stopped for chattering")
@@ -218,12 +222,29 @@ def outcome(model: Model, traj: Trajectory, stats: RunStats) -> str:
 def stat_rows(model: Model, stats: RunStats) -> list[tuple[str, str]]:
     """(label, value) rows of the statistics table (also used by the Markdown report)."""
     name = model.team.robot_name
+    short = stats.shortest_dwell
+    if stats.scope == "robot":
+        per_robot = {}  # each completed stay of a robot ends in one of its own switches
+        for d in stats.robot_dwells:
+            per_robot[d.robot] = per_robot.get(d.robot, 0) + (not d.censored)
+        dwell_rows = [
+            ("switches", f"{stats.switches} in all, each by one robot: " + ", ".join(
+                f"robot {name(i)}: {per_robot.get(i, 0)}" for i in range(model.team.robots))),
+            ("shortest completed dwell (per robot: a robot's own stay between its own switches)",
+             "—" if short is None else f"{fmt(short.duration)} s — robot {name(short.robot)} in {short.mode} "
+             f"({fmt(short.start)} s → {fmt(short.end)} s)"),
+            ("chattering (per robot: a robot's own switches)", _chatter_text(model, stats)),
+            ("time per formation (team view: the formation most robots hold)",
+             ", ".join(f"{m}: {fmt(v)} s" for m, v in stats.dwell_totals().items()))]
+    else:
+        dwell_rows = [
+            ("switches", str(stats.switches)),
+            ("shortest completed dwell", "—" if short is None else f"{fmt(short.duration)} s"),
+            ("time per formation", ", ".join(f"{m}: {fmt(v)} s" for m, v in stats.dwell_totals().items())),
+            ("chattering", _chatter_text(model, stats))]
     rows = [("termination", stats.termination),
             ("simulated time", f"{fmt(stats.t_start)} s → {fmt(stats.t_end)} s"),
-            ("switches", str(stats.switches)),
-            ("shortest completed dwell", "—" if stats.min_dwell is None else f"{fmt(stats.min_dwell)} s"),
-            ("time per formation", ", ".join(f"{m}: {fmt(v)} s" for m, v in stats.dwell_totals().items())),
-            ("chattering", _chatter_text(model, stats)),
+            *dwell_rows,
             ("grazing switches",
              ", ".join(f"#{k + 1}" for k, f in enumerate(stats.event_flags) if f.grazing) or "none")]
     c = stats.clearance

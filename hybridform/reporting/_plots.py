@@ -233,12 +233,18 @@ def guard_window(traj: Trajectory, k: int) -> tuple[float, float]:
 
 
 def guard_series(traj: Trajectory, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(t, h)`` in :func:`guard_window` of switch ``k``: the guard it crossed,
-    ``h = G_to − G_from`` read from the stored costs (nothing re-evaluated)."""
+    """``(t, h)`` in :func:`guard_window` of switch ``k``: the guard it crossed, read from
+    the stored costs (nothing re-evaluated). A team switch crosses the team guard
+    ``h = G_to(V_to) − G_from(V_from)`` (``Trajectory.costs``); a robot's switch (robot
+    scope) crosses its own local guard ``h^i = G_to(V_to^i) − G_from(V_from^i)``
+    (``Trajectory.robot_costs[:, i]``), the one that is 0 at its switch."""
     ev = traj.events[k]
     src, dst = _event_mode_index(traj, ev, "source"), _event_mode_index(traj, ev, "target")
     t = np.asarray(traj.t, dtype=float)
-    g = np.asarray(traj.costs, dtype=float)
+    if ev.robot is not None and traj.robot_costs is not None:
+        g = np.asarray(traj.robot_costs, dtype=float)[:, ev.robot, :]
+    else:
+        g = np.asarray(traj.costs, dtype=float)
     lo, hi = guard_window(traj, k)
     on = (t >= lo) & (t <= hi)
     return t[on], g[on, dst] - g[on, src]
@@ -247,8 +253,9 @@ def guard_series(traj: Trajectory, k: int) -> tuple[np.ndarray, np.ndarray]:
 def cost_plot(model: Model, traj: Trajectory) -> Figure:
     """Why each switch happened: V_j(t) of every formation on a log axis (modes shaded,
     switches marked), and below, for the first :data:`GUARD_PANELS` switches, the guard
-    each one crossed, ``h = G_to − G_from``, on a linear axis around the switch (it falls
-    through 0, or through −hysteresis, at the dotted line).
+    each one crossed (:func:`guard_series`: under robot scope the switching robot's own
+    local guard), on a linear axis around the switch (it falls through 0, or through
+    −hysteresis, at the dotted line).
 
     V_j is read back from the stored costs through the (affine) cost map,
     ``V_j = (G_j − cost_offset_j) / cost_scale_j``; nothing is re-evaluated.
@@ -287,12 +294,13 @@ def cost_plot(model: Model, traj: Trajectory) -> Figure:
         if hyst > 0:
             ax.axhline(-hyst, color="black", lw=0.6, ls="--")
         ax.axvline(ev.t, color="black", lw=0.7, ls=":")
-        ax.set_title(f"{k + 1}: {ev.source} → {ev.target}", fontsize=8)
+        who = "" if ev.robot is None else f"robot {model.team.robot_name(ev.robot)}: "
+        ax.set_title(f"{k + 1}: {who}{ev.source} → {ev.target}", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
         ax.set_xlabel("t [s]", fontsize=7)
         if k == 0:
-            ax.set_ylabel("G_to − G_from", fontsize=8)
+            ax.set_ylabel("G_to − G_from" if ev.robot is None else "local G_to^i − G_from^i", fontsize=8)
         ax.grid(True, lw=0.3, alpha=0.6)
     return fig
 

@@ -98,9 +98,11 @@ def _figure_list(model: Model, traj: Trajectory) -> tuple[tuple[str, str], ...]:
 
 
 _ROBOT_CAPTIONS = {
-    "costs": "The team's formation errors V_j and costs G_j (log scale; each robot switches on its own local costs "
-             "G_j(V_j^i), given with its events); background: the formation most robots hold; dotted lines: the "
-             "robots' switches, numbered as in the event table.",
+    "costs": "Top: the team's formation errors V_j (log scale; a team view: each robot switches on its own local "
+             "costs G_j(V_j^i), given with its events); background: the formation most robots hold; dotted lines: the "
+             "robots' switches, numbered as in the event table. Bottom, for the first switches: the switching "
+             "robot's own local guard G_to(V_to^i) − G_from(V_from^i) around its switch; it falls through 0 "
+             "(−hysteresis when there is one, dashed) at the dotted line.",
     "timeline": "Each robot's formation over time (robot scope: one automaton per robot); shaded: intervals in "
                 "which the robots are in different formations.",
 }
@@ -166,6 +168,9 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         ["obstacles", "; ".join(f"O{k + 1}: ({fmt(o.center[0])}, {fmt(o.center[1])}) r {fmt(o.radius)}"
                                 for k, o in enumerate(model.obstacles)) or "none"],
         ["sensing", "full information" if model.sensing is None else f"range δ = {fmt(model.sensing.range)} m"],
+        ["switching scope", "team: one team-wide formation" if model.switching.scope.value == "team" else
+         f"**robot (decentralised)**: one automaton per robot, local_cost \"{model.switching.local_cost.value}\"; "
+         "hysteresis, min dwell and chattering act per robot"],
         ["switching", f"hysteresis {fmt(model.switching.hysteresis)}, min dwell {fmt(model.switching.min_dwell)} s"],
     ])
     lines += ["### Formations", "", f"![target shapes](figures/shapes.{ext})", ""]
@@ -190,6 +195,13 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
     lines += ["## Statistics", "", f"From the {stats.samples} stored samples (nothing re-simulated).", ""]
     lines += _md_table(["statistic", "value"], [[_md(a), _md(b)] for a, b in stat_rows(model, stats)])
     lines += [f"**Outcome.** {_md(outcome(model, traj, stats))}", ""]
+    if stats.scope == "robot":
+        lines += ["### Dwell times of each robot", "", "A robot's own stays between its own switches.", ""]
+        lines += _md_table(["robot", "mode", "from [s]", "to [s]", "dwell [s]"],
+                           [[_md(t.robot_name(d.robot)), _md(d.mode), fmt(d.start), fmt(d.end),
+                             fmt(d.duration) + (" (run ended)" if d.censored else "")]
+                            for d in stats.robot_dwells])
+        lines += ["### Team view", "", "The formation most robots hold (not what any robot switches on).", ""]
     lines += _md_table(["mode", "from [s]", "to [s]", "dwell [s]"],
                        [[_md(d.mode), fmt(d.start), fmt(d.end),
                          fmt(d.duration) + (" (run ended)" if d.censored else "")]

@@ -43,13 +43,18 @@ GRAZING_RTOL = 1e-6
 
 @dataclass(frozen=True)
 class Dwell:
-    """One stay in a mode: ``[start, end]`` [s]; ``censored`` when the run ended in it."""
+    """One stay in a mode: ``[start, end]`` [s]; ``censored`` when the run ended in it.
+
+    ``robot``: under robot scope, the robot (0-based) whose own stay this is; ``None`` for
+    a team-scope stay or for the team view of a robot-scope run (the formation most robots
+    hold, ``Trajectory.modes``)."""
 
     mode: str
     mode_index: int
     start: float
     end: float
     censored: bool
+    robot: int | None = None
 
     @property
     def duration(self) -> float:
@@ -63,6 +68,9 @@ class EventFlags:
     ``rapid``: it came less than ``switching.chatter_window`` after the previous switch.
     ``reversal``: it undid the previous switch (k → j right after j → k) within the window.
     ``burst``: it belongs to a run of ``chatter_count`` switches inside one window.
+    Under robot scope "the previous switch" is the same robot's previous switch and a
+    burst counts one robot's switches (the rule the simulator applies per robot): two
+    robots switching close together is coordination, not chattering.
     ``grazing``: ``|guard_rate|`` is negligible (see :data:`GRAZING_RTOL`) or unknown.
     """
 
@@ -97,7 +105,14 @@ class RunStats:
     switches : int
         Number of events.
     dwells : tuple of Dwell
-        Consecutive stays, in time order (the last one is censored).
+        Consecutive stays, in time order (the last one is censored). Under robot scope the
+        team view: stays of the formation most robots hold (``Trajectory.modes``), with
+        consecutive equal formations merged.
+    robot_dwells : tuple of Dwell
+        Robot scope: every robot's own stays (robot by robot, each in time order, its last
+        one censored); empty under team scope.
+    scope : str
+        ``"team"`` or ``"robot"``.
     event_flags : tuple of EventFlags
         One per event.
     chattering : bool
@@ -149,6 +164,8 @@ class RunStats:
     final_costs: tuple[float, ...]
     termination: str
     sliding: tuple[tuple[str, str, float, float, str], ...] = ()
+    robot_dwells: tuple[Dwell, ...] = ()
+    scope: str = "team"
 
     @property
     def sliding_time(self) -> float:
@@ -156,10 +173,17 @@ class RunStats:
         return float(sum(end - start for _, _, start, end, _ in self.sliding))
 
     @property
+    def shortest_dwell(self) -> Dwell | None:
+        """The shortest *completed* stay (censored last stays excluded): under robot scope a
+        robot's own stay (:attr:`robot_dwells`), else a team stay; None without switches."""
+        done = [d for d in (self.robot_dwells if self.scope == "robot" else self.dwells) if not d.censored]
+        return min(done, key=lambda d: d.duration) if done else None
+
+    @property
     def min_dwell(self) -> float | None:
-        """Shortest *completed* stay [s] (censored last stay excluded); None without switches."""
-        done = [d.duration for d in self.dwells if not d.censored]
-        return min(done) if done else None
+        """Duration of :attr:`shortest_dwell` [s]; None without switches."""
+        d = self.shortest_dwell
+        return None if d is None else d.duration
 
     def dwell_totals(self) -> dict[str, float]:
         """Total time spent in each mode [s] (modes never visited: 0)."""
@@ -172,13 +196,21 @@ class RunStats:
         def ext(e):
             return None if e is None else {"value": e.value, "t": e.t, "robot": e.robot + 1, "other": e.other + 1}
 
-        return {
+        def dwell(d):
+            out = {"mode": d.mode, "start": d.start, "end": d.end, "duration": d.duration, "censored": d.censored}
+            return out if d.robot is None else {"robot": d.robot + 1, **out}
+
+        extra = {}
+        if self.scope == "robot":
+            short = self.shortest_dwell
+            extra = {"scope": "robot", "robot_dwells": [dwell(d) for d in self.robot_dwells],
+                     "min_dwell_robot": None if short is None else short.robot + 1}
+        return {**extra,
             "t_start": self.t_start,
             "t_end": self.t_end,
             "samples": self.samples,
             "switches": self.switches,
-            "dwells": [{"mode": d.mode, "start": d.start, "end": d.end, "duration": d.duration,
-                        "censored": d.censored} for d in self.dwells],
+            "dwells": [dwell(d) for d in self.dwells],
             "min_dwell": self.min_dwell,
             "event_flags": [list(f.words()) for f in self.event_flags],
             "chattering": self.chattering,
@@ -197,7 +229,46 @@ class RunStats:
         }
 
 
+def _team_view(traj: Trajectory) -> tuple[Dwell, ...]:
+    """Robot scope: the stays of ``Trajectory.modes`` (the formation most robots hold),
+    from the samples; a change between rows k and k+1 is placed at ``t[k+1]`` (at a
+    switch both rows share the switch time)."""
+    names = traj.mode_names
+    t = np.asarray(traj.t, dtype=float)
+    m = np.asarray(traj.modes, dtype=int)
+    out, start = [], float(t[0])
+    for k in np.flatnonzero(m[1:] != m[:-1]):
+        out.append(Dwell(names[int(m[k])], int(m[k]), start, float(t[k + 1]), False))
+        start = float(t[k + 1])
+    out.append(Dwell(names[int(m[-1])], int(m[-1]), start, float(t[-1]), True))
+    return tuple(out)
+
+
+def _robot_dwells(traj: Trajectory) -> tuple[Dwell, ...]:
+    """Robot scope: each robot's own stays, from its first row and its own events."""
+    names = traj.mode_names
+    t0, t1 = float(traj.t[0]), float(traj.t[-1])
+    first = np.asarray(traj.robot_modes, dtype=int)[0]
+    out = []
+    for i in range(len(first)):
+        cur, start = int(first[i]), t0
+        for ev in traj.events:
+            if ev.robot != i:
+                continue
+            out.append(Dwell(names[cur], cur, start, float(ev.t), False, robot=i))
+            cur = ev.target_index if ev.target_index >= 0 else names.index(ev.target)
+            start = float(ev.t)
+        out.append(Dwell(names[cur], cur, start, t1, True, robot=i))
+    return tuple(out)
+
+
+def _robot_scope(traj: Trajectory) -> bool:
+    return traj.robot_modes is not None and all(e.robot is not None for e in traj.events)
+
+
 def _dwells(traj: Trajectory) -> tuple[Dwell, ...]:
+    if _robot_scope(traj):
+        return _team_view(traj)
     names = traj.mode_names
     t0, t1 = float(traj.t[0]), float(traj.t[-1])
     cur = int(traj.modes[0])
@@ -214,18 +285,29 @@ def _dwells(traj: Trajectory) -> tuple[Dwell, ...]:
 def _flags(model: Model, traj: Trajectory) -> tuple[EventFlags, ...]:
     win = model.switching.chatter_window
     count = model.switching.chatter_count
-    times = np.array([e.t for e in traj.events], dtype=float)
-    burst = np.zeros(len(times), dtype=bool)
-    if count >= 2 and len(times) >= count:
-        # switches k .. k+count-1 lie inside one window of length `win`
-        for k in range(len(times) - count + 1):
-            if times[k + count - 1] - times[k] <= win:
-                burst[k:k + count] = True
+    # the switches that count together: the team's, or under robot scope each robot's own
+    if _robot_scope(traj):
+        groups: dict = {}
+        for k, ev in enumerate(traj.events):
+            groups.setdefault(ev.robot, []).append(k)
+        chains = list(groups.values())
+    else:
+        chains = [list(range(len(traj.events)))]
+    burst = np.zeros(len(traj.events), dtype=bool)
+    previous = {}
+    for chain in chains:
+        times = np.array([traj.events[k].t for k in chain], dtype=float)
+        previous.update(zip(chain[1:], chain[:-1]))
+        if count >= 2 and len(times) >= count:
+            # switches q .. q+count-1 of the chain lie inside one window of length `win`
+            for q in range(len(times) - count + 1):
+                if times[q + count - 1] - times[q] <= win:
+                    burst[chain[q:q + count]] = True
     out = []
     for k, ev in enumerate(traj.events):
         rapid = reversal = False
-        if k > 0:
-            prev = traj.events[k - 1]
+        if k in previous:
+            prev = traj.events[previous[k]]
             rapid = ev.t - prev.t < win
             reversal = rapid and ev.source == prev.target and ev.target == prev.source
         scale = max([1.0] + [abs(c) for c in ev.costs if np.isfinite(c)])
@@ -340,4 +422,6 @@ def run_stats(model: Model, traj: Trajectory) -> RunStats:
         termination=term,
         sliding=tuple((sl.source, sl.target, float(sl.start), float(sl.end), sl.exit)
                       for sl in getattr(traj, "slides", ())),
+        robot_dwells=_robot_dwells(traj) if _robot_scope(traj) else (),
+        scope="robot" if _robot_scope(traj) else "team",
     )
