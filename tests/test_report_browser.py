@@ -207,3 +207,26 @@ def test_animation_shows_the_sensing_graph_of_each_frame(browser_context, tmp_pa
     assert len(states) >= 2 and any(not c for _, c in states)  # both kinds of frames were checked
     assert p.errors == []
     p.page.close()
+
+
+def test_decentralised_page_shows_per_robot_statistics(browser_context, tmp_path):
+    """The Fig. 5 decentralised report in Chromium: the scenario states robot scope and the
+    local cost, the statistics are per robot (its dwell table has one row per robot stay,
+    recounted here from the events), the team view is labelled, and nothing errs."""
+    import hybridform as hf
+
+    model = hf.load("models/fig5_decentralised.toml")
+    traj = hf.simulate(model)
+    p = _Page(browser_context, write_report(model, traj, tmp_path / "r", figure_formats=("svg",)))
+    scope = p.page.locator("#scope").inner_text()
+    assert scope.startswith("robot (decentralised)") and 'local_cost = "incident"' in scope
+    stays = sum(1 + sum(e.robot == i for e in traj.events) for i in range(model.team.robots))
+    assert p.page.locator("#robot-dwells tbody tr").count() == stays
+    assert p.page.locator("h3", has_text="Team view").count() == 1
+    stats = p.page.locator("#stats").inner_text()
+    assert "chattering (per robot: a robot's own switches)\tno" in stats
+    shot = os.environ.get("HYBRIDFORM_SCREENSHOT")
+    if shot:
+        p.page.screenshot(path=shot, full_page=True)
+    assert p.errors == []
+    p.page.close()

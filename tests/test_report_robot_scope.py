@@ -156,4 +156,7 @@ def test_page_states_the_scope_and_the_per_robot_view(run, tmp_path):
     assert "Team view" in page and "### Team view" in md
     short = stats.shortest_dwell
     assert f"robot {model.team.robot_name(short.robot)} in {short.mode}" in page
+    outcome = page.split('<p id="outcome">', 1)[1].split("</p>", 1)[0]
+    assert all(f"{e.t:.6f} s robot {model.team.robot_name(e.robot)} {e.source} → {e.target}" in outcome
+               for e in traj.events)
     assert "chattering (per robot" in page and "YES" not in page.split('id="stats"', 1)[1].split("</table>", 1)[0]

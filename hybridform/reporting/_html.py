@@ -212,7 +212,8 @@ def _chatter_text(model: Model, stats: RunStats) -> str:
 def outcome(model: Model, traj: Trajectory, stats: RunStats) -> str:
     """The closing note of a report: the switch times, the final formation and, with a goal,
     how far the team's centroid ended from it."""
-    sw = "; ".join(f"{e.t:.6f} s {e.source} → {e.target}" for e in traj.events) or "none"
+    sw = "; ".join(f"{e.t:.6f} s " + ("" if e.robot is None else f"robot {model.team.robot_name(e.robot)} ")
+                   + f"{e.source} → {e.target}" for e in traj.events) or "none"
     text = f"Switches: {sw}. The run ends at t = {fmt(stats.t_end)} s in {stats.final_mode}"
     if model.goal is not None:
         text += f", the team's centroid {fmt(stats.final_centroid_distance)} m from the goal"
