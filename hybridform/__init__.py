@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import importlib
 
+from hybridform._version import __version__
 from hybridform.errors import (
     CertificationError,
     HybridformError,
@@ -30,8 +31,6 @@ from hybridform.errors import (
     ReportError,
     SimulationError,
 )
-
-__version__ = "0.1.0"
 
 # name → the stage that defines it; imported on first access (PEP 562)
 _MODEL_NAMES = ("Avoidance", "CertifyOptions", "Dynamics", "Formation", "Goal", "GoalTarget", "InputLaw", "Model", "Obstacle",

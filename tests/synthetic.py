@@ -106,3 +106,17 @@ def run(m: Model | None = None, *, dt: float = 0.02, t_final: float = 10.0) -> t
                       costs=np.array(cs), events=tuple(events), termination=Termination.FINAL_TIME,
                       stats={"law": "synthetic", "steps": len(ts)})
     return m, traj
+
+
+def stand_in_simulator(monkeypatch, simulate=None) -> None:
+    """Make ``hybridform report`` run ``simulate(model, *, t_final=None, progress=None)``
+    (default: the synthetic run, 2 s unless ``--t-final``) instead of the compiled
+    simulator, and compile nothing: the report verb's own names are replaced."""
+    import hybridform.cli._report_verb as report_verb
+
+    if simulate is None:
+        def simulate(model, *, t_final=None, progress=None):
+            return run(model, t_final=t_final or 2.0)[1]
+
+    monkeypatch.setattr(report_verb, "simulate", simulate)
+    monkeypatch.setattr(report_verb, "compile_announced", lambda model, stream=None, *, announce=True: None)

@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 
 import pytest
+import synthetic
 
-import hybridform
 from hybridform.cli._program import ExitCode, main
 from hybridform.errors import CertificationError
 
@@ -60,7 +60,7 @@ def test_internal_error_exits_3_with_one_line(capsys, monkeypatch, verb, module,
 
 def test_internal_error_in_report_exits_3(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("HYBRIDFORM_DEBUG", raising=False)
-    monkeypatch.setattr(hybridform, "simulate", _boom(ZeroDivisionError("division by zero")))
+    synthetic.stand_in_simulator(monkeypatch, _boom(ZeroDivisionError("division by zero")))
     code = main(["report", CHAIN, "--out", str(tmp_path / "rep"), "--quiet"])
     _, err = capsys.readouterr()
     assert code == ExitCode.INTERNAL_ERROR

@@ -56,7 +56,7 @@ def no_work(monkeypatch):
 
     monkeypatch.setattr(_simulate_verb, "simulate", fail)
     monkeypatch.setattr(_certify_verb, "certify", fail)
-    monkeypatch.setattr(hybridform, "simulate", fail, raising=False)
+    synthetic.stand_in_simulator(monkeypatch, fail)
 
 
 def _refused(capsys, argv, *needles):
@@ -143,8 +143,7 @@ def test_report_out_in_an_unwritable_place_fails_before_simulating(capsys, no_wo
 
 
 def test_report_over_an_earlier_report_with_foreign_files_refuses_and_names_them(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(hybridform, "simulate", lambda model, **_k: synthetic.run(model, t_final=2.0)[1],
-                        raising=False)
+    synthetic.stand_in_simulator(monkeypatch)
     out = tmp_path / "rep"
     assert main(["report", str(FIG5), "--out", str(out), "--no-png", "--quiet"]) == 0
     (out / "my-notes.txt").write_text("mine", encoding="utf-8")

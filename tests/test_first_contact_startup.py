@@ -58,7 +58,8 @@ def test_simulate_imports_casadi_but_no_solver_and_no_plotting(tmp_path):
 
 
 def test_a_first_compile_is_announced_with_its_time(monkeypatch, tmp_path):
-    engine = __import__("hybridform.simulation._engine", fromlist=["x"])
+    from hybridform import simulation as engine  # the stage's public names, which the CLI uses
+
     calls = []
     monkeypatch.setattr(engine, "library_path", lambda model: tmp_path / "cache" / "hf_x.so")
     monkeypatch.setattr(engine, "compile_model", lambda model: calls.append(model.name) or time.sleep(0.05))
@@ -109,10 +110,8 @@ def test_a_long_certify_stage_has_a_heartbeat():
 def test_report_progress_names_its_stages(tmp_path, capsys, monkeypatch):
     import synthetic
 
-    import hybridform
 
-    monkeypatch.setattr(hybridform, "simulate", lambda model, **_k: synthetic.run(model, t_final=2.0)[1],
-                        raising=False)
+    synthetic.stand_in_simulator(monkeypatch)
     assert main(["report", str(ROOT / "models" / "fig5_line_triangle.toml"), "--out", str(tmp_path / "r"),
                  "--no-png"]) == 0
     err = capsys.readouterr().err

@@ -82,4 +82,56 @@ def test_stages_are_packages_and_no_flat_modules_remain():
     stages = {"model", "symbolic", "simulation", "certification", "reporting", "cli"}
     assert stages <= {p.name for p in PKG.iterdir() if (p / "__init__.py").exists()}
     flat = sorted(p.name for p in PKG.glob("*.py"))
-    assert flat == ["__init__.py", "__main__.py", "errors.py"]
+    assert flat == ["__init__.py", "__main__.py", "_files.py", "_version.py", "errors.py"]
+
+
+@pytest.mark.parametrize("leaf", ["_files.py", "_version.py", "errors.py"])
+def test_leaf_modules_import_nothing_of_the_package(leaf):
+    # every stage may import these (the version, the atomic writer, the errors), so they must
+    # import no stage back: that would be a cycle import-linter's layers do not cover
+    tree = ast.parse((PKG / leaf).read_text(encoding="utf-8"))
+    mods = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    mods += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    assert [m for m in mods if m.startswith("hybridform")] == []
+
+
+def test_no_module_imports_the_version_from_the_facade():
+    # `from hybridform import __version__` inside the package runs the facade from a stage
+    offenders = [str(p.relative_to(PKG)) for p in PKG.rglob("*.py") if p.name != "__init__.py" or p.parent != PKG
+                 if "from hybridform import __version__" in p.read_text(encoding="utf-8")]
+    assert offenders == []
+
+
+def _string_imports(path: Path) -> list[str]:
+    """The module names passed as string literals to ``importlib.import_module`` (and the
+    ``verb_module`` defaults the CLI imports by name)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "import_module" and node.args \
+                and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
+            out.append(node.args[0].value)
+        if isinstance(node, ast.keyword) and node.arg == "verb_module" and isinstance(node.value, ast.Constant) \
+                and isinstance(node.value.value, str):
+            out.append(node.value.value)
+    return out
+
+
+LAYER = {"model": 0, "symbolic": 1, "simulation": 2, "certification": 2, "reporting": 3, "cli": 4}
+
+
+@pytest.mark.parametrize("path", sorted(PKG.rglob("*.py")), ids=lambda p: str(p.relative_to(PKG)))
+def test_string_imports_keep_the_layers(path):
+    """A lazy ``import_module("hybridform.x")`` escapes import-linter: the same rules, here.
+    A module may import by name its own stage or an earlier one — another stage only through
+    that stage's package (its public names), never a private module of it."""
+    rel = path.relative_to(PKG).parts
+    own = rel[0] if len(rel) > 1 else None
+    for name in _string_imports(path):
+        parts = name.split(".")
+        if parts[0] != "hybridform" or len(parts) == 1:
+            continue
+        stage = parts[1]
+        assert own is None or LAYER.get(stage, -1) <= LAYER[own], f"{path}: {name} is a later stage"
+        if stage != own:
+            assert len(parts) == 2 or not parts[2].startswith("_"), f"{path}: {name} is private to {stage}"

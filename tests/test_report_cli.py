@@ -27,7 +27,7 @@ def fake_simulate(monkeypatch):
         calls.append(t_final)
         return synthetic.run(model, t_final=t_final or 4.0)[1]
 
-    monkeypatch.setattr(hybridform, "simulate", simulate, raising=False)
+    synthetic.stand_in_simulator(monkeypatch, simulate)
     return calls
 
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 import synthetic
 
-import hybridform
 import hybridform.cli._common as common
+import hybridform.cli._progress as progress_module
 import hybridform.cli._report_verb as report_verb
 from hybridform.cli._program import main
 
@@ -27,9 +27,9 @@ SLOW = 0.4  # s: how long the slow stage runs (8 heartbeats; at least 2 lines ev
 @pytest.fixture
 def slow_stage(monkeypatch):
     """The synthetic simulator, a 0.05 s heartbeat, and a writer whose first stage takes 0.4 s."""
-    monkeypatch.setattr(hybridform, "simulate", lambda model, *, t_final=None, progress=None:
-                        synthetic.run(model, t_final=t_final or 4.0)[1], raising=False)
-    monkeypatch.setattr(common, "REPORT_HEARTBEAT_S", BEAT)
+    synthetic.stand_in_simulator(monkeypatch, lambda model, *, t_final=None, progress=None:
+                                 synthetic.run(model, t_final=t_final or 4.0)[1])
+    monkeypatch.setattr(progress_module, "REPORT_HEARTBEAT_S", BEAT)
     real = report_verb.write_report
     slowed = []
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from hybridform._version import __version__
+
 __all__ = ["main", "ExitCode"]
 
 _INTERRUPTED = 130
@@ -20,7 +22,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit code (an :class:`ExitCode`)."""
     args = sys.argv[1:] if argv is None else list(argv)
     if args in (["--version"], ["-V"]):  # answered before numpy and the model stage load
-        print(f"hybridform {importlib.import_module('hybridform').__version__}")
+        print(f"hybridform {__version__}")
         return 0
     try:
         run = importlib.import_module("hybridform.cli._program").main

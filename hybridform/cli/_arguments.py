@@ -10,10 +10,11 @@ from __future__ import annotations
 import argparse
 import textwrap
 
-from hybridform import __version__
+from hybridform._version import __version__
 from hybridform.cli._common import ExitCode
+from hybridform.errors import HybridformError
 
-__all__ = ["parser", "LEVELS"]
+__all__ = ["parser", "LEVELS", "refuse_idle_options"]
 
 LEVELS = ("pointwise", "global", "band", "local")
 
@@ -23,6 +24,45 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(ExitCode.INVALID_INPUT, f"{self.prog}: error: {message} (see --help)\n")
+
+
+class _Once(argparse.Action):
+    """An option that may be given once: a second value would silently replace the first."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if getattr(namespace, self.dest, None) is not None:
+            parser.error(f"{option_string} given twice ({getattr(namespace, self.dest)!r} and {values!r}); give it "
+                         f"once")
+        setattr(namespace, self.dest, values)
+
+
+class IdleOptionError(HybridformError):
+    """An option given where it does nothing (exit 2 with the fix, before any work)."""
+
+
+def refuse_idle_options(args) -> None:
+    """Raise :class:`IdleOptionError` for an option that would be accepted and ignored."""
+    verb = getattr(args, "verb", None)
+    if verb == "simulate" and args.no_samples and args.json is None:
+        raise IdleOptionError("--no-samples: leaves the sampled states out of the JSON, and no --json was given; "
+                              "fix: add --json OUT, or drop --no-samples")
+    if verb != "certify":
+        return
+    if args.verify is not None:
+        given = [opt for opt, on in (("--level", args.level is not None), ("--formation", args.formation is not None),
+                                     ("--at", args.at is not None), ("--json", args.json is not None),
+                                     ("--no-sos", args.no_sos), ("--no-sos-search", args.no_sos_search)) if on]
+        if given:
+            raise IdleOptionError(f"--verify: re-checks the saved certificate's own formation and level, so "
+                                  f"{', '.join(given)} would do nothing; fix: drop {', '.join(given)}")
+        return
+    if args.at is not None and args.level not in (None, "pointwise"):
+        raise IdleOptionError(f"--at: positions of the pointwise level, not of --level {args.level}; fix: use "
+                              f"--level pointwise with --at, or drop --at")
+    for opt, on in (("--no-sos", args.no_sos), ("--no-sos-search", args.no_sos_search)):
+        if on and args.level not in (None, "band"):
+            raise IdleOptionError(f"{opt}: applies to --level band only, not to --level {args.level}; fix: drop "
+                                  f"{opt}")
 
 
 _FORMAT = argparse.RawDescriptionHelpFormatter
@@ -116,7 +156,7 @@ def _certify(sub) -> None:
                                       "cert.json",
                                       "hybridform certify models/chain3_limited_range.toml --verify cert.json"))
     c.add_argument("model", metavar="MODEL", help="model file (TOML)")
-    c.add_argument("--formation", metavar="NAME", help="formation name (default: the only one, if the model has one)")
+    c.add_argument("--formation", metavar="NAME", action=_Once, help="formation name (default: the only one, if the model has one)")
     c.add_argument("--level", choices=LEVELS,
                    help="which inequality to certify (required, unless --verify)")
     c.add_argument("--json", metavar="OUT", help="write the certificate as JSON (atomically; - for stdout)")

@@ -3,6 +3,8 @@
 ``hybridform certify MODEL --formation NAME --level {pointwise,global,band,local}
 [--json OUT] [--at X1 Y1 X2 Y2 ...] [--no-sos] [--no-sos-search] [--seed S]`` and
 ``hybridform certify --verify CERT.json MODEL``.
+``--json OUT`` is written before the verdict is printed: a reader that goes away early
+(``| head -5``) never costs the certificate.
 Exit 0 certified (or: the saved certificate re-checks as certified), 1 not certified
 (a verdict), 2 invalid input (raised as HybridformError; cli.main prints one line); see
 :class:`hybridform.cli.ExitCode`.
@@ -30,7 +32,7 @@ PROGRESS_AFTER_S = 2.0
 
 def run(args) -> ExitCode:
     """``hybridform certify``: certify (or refute) one formation's gains, or re-check a saved certificate."""
-    if args.json:
+    if args.json is not None:
         check_output_file(args.json)  # before certifying: a bad path fails at once
     stdout = sys.stdout
     progress = StageProgress(after=PROGRESS_AFTER_S)
@@ -86,11 +88,11 @@ def _run(args, progress, stdout) -> ExitCode:
     cert = certify(model, formation=formation, level=args.level, at=at, sos=False if args.no_sos else None,
                    seed=args.seed, sos_search=False if args.no_sos_search else None, progress=progress)
     progress.done()
-    _print(cert)
-    if args.json:
+    if args.json is not None:  # the file first: the summary below may meet a closed stdout
         write_output_file(args.json, json.dumps(cert.to_json(), indent=2, allow_nan=False) + "\n", stdout=stdout)
-        if args.json != STDOUT:
-            print(f"certificate written to {args.json}")
+    _print(cert)
+    if args.json is not None and args.json != STDOUT:
+        print(f"certificate written to {args.json}")
     return ExitCode.OK if cert.certified else ExitCode.NOT_CERTIFIED
 
 

@@ -7,14 +7,25 @@ themselves.
 from __future__ import annotations
 
 import enum
-import importlib
-import sys
+import os
+import stat
 import threading
 import time
 
+from hybridform import simulation
+from hybridform.cli._progress import (
+    REPORT_HEARTBEAT_S,
+    SimulationProgress,
+    StagePrinter,
+    StageProgress,
+    emit,
+    progress_printer,
+)
+from hybridform.errors import HybridformError, ModelError, Problem
 from hybridform.model import Model, load
 
-__all__ = ["ExitCode", "TERMINATION_EXIT", "DEBUG_ENV", "load_model", "compile_announced", "progress_printer", "StagePrinter", "SimulationProgress", "StageProgress"]
+__all__ = ["ExitCode", "TERMINATION_EXIT", "DEBUG_ENV", "load_model", "compile_announced", "emit", "progress_printer",
+           "StagePrinter", "SimulationProgress", "StageProgress", "REPORT_HEARTBEAT_S"]
 
 DEBUG_ENV = "HYBRIDFORM_DEBUG"
 
@@ -54,203 +65,83 @@ LOAD_HEARTBEAT_S = 3.0
 """Reading a model that takes longer than this says so on stderr (then every 3 s more)."""
 
 
+MAX_MODEL_BYTES = 256 * 2**20
+"""The largest model file read [bytes]: a 100,000-row TOML file is ≈ 10 MB."""
+
+
+def _model_file_problem(path: str) -> str | None:
+    """Why ``path`` is not read as a model file (a device, FIFO or directory is refused
+    before reading: ``/dev/zero`` would be read to exhaustion), or None."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None  # the loader names a missing file (and suggests similar names)
+    except OSError as exc:
+        return f"cannot inspect it ({exc.strerror or exc}); fix: check the path and its permissions"
+    if stat.S_ISDIR(st.st_mode):
+        return "is a directory; fix: give a model file (TOML) inside it, e.g. models/fig5_line_triangle.toml"
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device" if stat.S_ISCHR(st.st_mode) or \
+            stat.S_ISBLK(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode) else "not a regular file"
+        return f"is {kind}, not a regular file; fix: give a model file (TOML)"
+    if st.st_size > MAX_MODEL_BYTES:
+        return (f"is {st.st_size / 2**20:,.0f} MB, more than the {MAX_MODEL_BYTES // 2**20} MB a model file may "
+                f"have; fix: give a model file (TOML text)")
+    return None
+
+
 def load_model(path: str, heartbeat: float | None = None) -> Model:
     """Read and validate a model file (raises :class:`~hybridform.errors.ModelError`); a
     file that takes more than :data:`LOAD_HEARTBEAT_S` (a 100,000-row TOML file) prints
-    "reading ... (N s)" lines on stderr until it is read."""
+    "reading ... (N s)" lines on stderr until it is read. Anything but a regular file of at
+    most :data:`MAX_MODEL_BYTES` is refused before reading, and a file nested too deeply
+    for the TOML parser is a problem of the file, not a crash."""
+    problem = _model_file_problem(path)
+    if problem is not None:
+        raise ModelError([Problem(field="(file)", message=problem, file=path)])
     every = LOAD_HEARTBEAT_S if heartbeat is None else heartbeat
     t0 = time.perf_counter()
     stop = threading.Event()
 
     def beat() -> None:
         while not stop.wait(every):
-            print(f"reading and checking {path} ... ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+            emit(f"reading and checking {path} ... ({time.perf_counter() - t0:.0f} s)")
 
     thread = threading.Thread(target=beat, daemon=True)
     thread.start()
     try:
         return load(path)
+    except RecursionError:
+        raise ModelError([Problem(field="(file)", message="nested too deeply to read (thousands of levels of "
+                                  "arrays or tables)", fix="a model file has a few levels of tables; flatten it",
+                                  file=path)]) from None
     finally:
         stop.set()
 
 
-def compile_announced(model: Model, stream=None) -> None:
+class CacheError(HybridformError):
+    """The compiled-library cache cannot take a new library (disk full, permissions): a
+    problem of the environment, exit 2 with the directory and the cause."""
+
+
+def compile_announced(model: Model, stream=None, *, announce: bool = True) -> None:
     """Load the model's compiled simulator; when it has to be compiled first (the first run
-    of this structure), say so on stderr before, and how long it took after."""
-    stream = stream if stream is not None else sys.stderr
-    engine = importlib.import_module("hybridform.simulation._engine")
-    path = engine.library_path(model)
+    of this structure), say so on stderr before, and how long it took after (unless not
+    ``announce``). A file-system failure while compiling (``ENOSPC`` in
+    ``$HYBRIDFORM_CACHE``) raises :class:`CacheError` naming the cache directory."""
+    path = simulation.library_path(model)  # the simulation stage's engine loads here, not at start-up
     if path.exists():
         return
-    print(f"compiling the simulator for {model.name!r} (first run of this structure; cached in {path.parent}) ...",
-          file=stream, flush=True)
+    if announce:
+        emit(f"compiling the simulator for {model.name!r} (first run of this structure; cached in {path.parent}) "
+             "...", stream)
     t0 = time.perf_counter()
-    engine.compile_model(model)
-    print(f"compiled in {time.perf_counter() - t0:.1f} s", file=stream, flush=True)
+    try:
+        simulation.compile_model(model)
+    except OSError as exc:
+        raise CacheError(f"{path.parent}: compiling the simulator there failed ({exc.strerror or exc}); fix: free "
+                         f"space there, or point HYBRIDFORM_CACHE at another directory") from None
+    if announce:
+        emit(f"compiled in {time.perf_counter() - t0:.1f} s", stream)
 
 
-def progress_printer(stream=None):
-    """A ``progress(fraction, message)`` callback printing ``[ 40%] message`` lines."""
-    stream = stream if stream is not None else sys.stderr
-
-    def show(fraction: float, message: str) -> None:
-        print(f"[{100 * fraction:3.0f}%] {message}", file=stream, flush=True)
-
-    return show
-
-
-REPORT_HEARTBEAT_S = 10.0
-"""A report stage still running after this long without a new line says so (then again)."""
-
-
-class StagePrinter:
-    """``progress(fraction, message)`` printing ``[ 40%] message`` lines on stderr, with a
-    heartbeat: a stage still running ``heartbeat`` seconds after the latest line prints
-    ``[ 40%] message still running, N s elapsed`` (and again every ``heartbeat`` seconds),
-    so a slow single stage is not silent. :meth:`done` stops the timer; call it when the
-    run ends (also on error)."""
-
-    def __init__(self, stream=None, heartbeat: float | None = None, clock=time.perf_counter):
-        self.stream = stream
-        # read when constructed (default :data:`REPORT_HEARTBEAT_S`), so a test can shorten it
-        self.heartbeat = float(REPORT_HEARTBEAT_S if heartbeat is None else heartbeat)
-        self.clock = clock
-        self.t0 = clock()
-        self.current = None  # the latest (fraction, message)
-        self.stop = threading.Event()
-        self.lock = threading.Lock()
-        self.thread = threading.Thread(target=self._beat, daemon=True)
-        self.thread.start()
-
-    def _print(self, line: str) -> None:
-        print(line, file=self.stream if self.stream is not None else sys.stderr, flush=True)
-
-    def __call__(self, fraction: float, message: str) -> None:
-        with self.lock:
-            if self.stop.is_set():
-                return
-            self.current = (fraction, message)
-            self.last = self.clock()
-            self._print(f"[{100 * fraction:3.0f}%] {message}")
-
-    def _beat(self) -> None:
-        while not self.stop.wait(self.heartbeat / 4):
-            with self.lock:
-                if self.stop.is_set() or self.current is None:
-                    continue
-                now = self.clock()
-                if now - self.last >= self.heartbeat:
-                    fraction, message = self.current
-                    self._print(f"[{100 * fraction:3.0f}%] {message} still running, {now - self.t0:.0f} s elapsed")
-                    self.last = now
-
-    def done(self) -> None:
-        """Stop the heartbeat (no line is printed after this)."""
-        with self.lock:
-            self.stop.set()
-        self.thread.join(timeout=1.0)
-
-
-class SimulationProgress:
-    """``progress(t, t_final)`` for the simulator: once the integration has taken more than
-    ``after`` seconds (timed from the first call, so a first-run compilation does not count),
-    one line on stderr at most every ``every`` seconds of wall time; :meth:`done` ends it."""
-
-    def __init__(self, after: float = 1.0, every: float = 1.0, stream=None):
-        self.t0 = None
-        self.last = None
-        self.after = after
-        self.every = every
-        self.shown = False
-        self.stream = stream
-
-    def __call__(self, t: float, t_final: float) -> None:
-        now = time.perf_counter()
-        if self.t0 is None:
-            self.t0 = now
-        elapsed = now - self.t0
-        if elapsed < self.after or (self.last is not None and now - self.last < self.every):
-            return
-        self.last = now
-        self.shown = True
-        print(f"simulating: t = {t:7.2f} / {t_final:g} s ({100 * t / t_final:5.1f} %), {elapsed:.1f} s elapsed",
-              file=self.stream if self.stream is not None else sys.stderr, flush=True)
-
-    def done(self) -> None:
-        """Nothing to finish (every line is complete); kept so callers can always call it."""
-
-
-class StageProgress:
-    """``progress(stage, done, total)`` for the certifier: silent for quick runs.
-
-    Timed from construction. Once the run has taken more than ``after`` seconds, one line on
-    stderr per new stage with the elapsed time (within one stage, a new branch-and-bound
-    edge count at most every ``every`` seconds, and its last); a stage still
-    running at ``after`` seconds is shown then by a timer, so a long first stage is not
-    silent until it ends. :meth:`done` stops the timer; call it when the run ends.
-    """
-
-    def __init__(self, after: float = 2.0, every: float = 2.0, stream=None, clock=time.perf_counter,
-                 heartbeat: float = 10.0):
-        self.heartbeat = heartbeat
-        self.after = after
-        self.every = every
-        self.last = -float("inf")
-        self.stream = stream
-        self.clock = clock
-        self.t0 = clock()
-        self.current = None  # the latest (stage, done, total), shown or not
-        self.shown = None  # the latest line's (stage, done, total)
-        self.lock = threading.Lock()
-        self.timer = threading.Timer(after, self._tick)
-        self.timer.daemon = True
-        self.timer.start()
-
-    def __call__(self, stage, done=None, total=None) -> None:
-        with self.lock:
-            self.current = (stage, done, total)
-            now = self.clock()
-            same = self.shown is not None and self.shown[0] == stage
-            if now - self.t0 > self.after and not (same and done != total and now - self.last < self.every):
-                self._show()
-
-    def _tick(self) -> None:
-        with self.lock:
-            if self.current is not None and self.shown is None:
-                self._show()
-            self._schedule()
-
-    def _schedule(self) -> None:
-        if self.after != float("inf"):
-            self.timer = threading.Timer(self.heartbeat, self._beat)
-            self.timer.daemon = True
-            self.timer.start()
-
-    def _beat(self) -> None:
-        """Heartbeat: a stage running ``heartbeat`` seconds without a new line says so."""
-        with self.lock:
-            if self.after == float("inf") or self.current is None:
-                return
-            if self.clock() - self.last >= self.heartbeat:
-                stage = self.current[0]
-                print(f"certify: {stage} still running, {self.clock() - self.t0:.0f} s elapsed",
-                      file=self.stream if self.stream is not None else sys.stderr, flush=True)
-                self.last = self.clock()
-            self._schedule()
-
-    def _show(self) -> None:
-        if self.current == self.shown:
-            return
-        stage, done, total = self.current
-        count = "" if done is None else f" ({done}/{total if total is not None else '?'} edges)"
-        print(f"certify: {stage}{count}, {self.clock() - self.t0:.1f} s elapsed",
-              file=self.stream if self.stream is not None else sys.stderr, flush=True)
-        self.shown = self.current
-        self.last = self.clock()
-
-    def done(self) -> None:
-        """Stop the timer (no line is printed after this)."""
-        with self.lock:
-            self.current = self.shown  # nothing pending
-            self.after = float("inf")
-            self.timer.cancel()

@@ -8,22 +8,26 @@ probed by creating (and removing) a temporary file next to the target, which als
 directories the process may not write (``/proc``, read-only mounts) when ``os.access``
 would say yes (root).
 
-:func:`write_output_file` writes a temporary file in the target's directory and renames it
-over the target (readers see the old file or the new one), with the permissions a new file
-gets under the umask (normally 0644), not the 0600 of :func:`tempfile.mkstemp`.
+:func:`write_output_file` writes through :func:`hybridform._files.write_atomic` (a
+temporary file renamed over the target: readers see the old file or the new one, with the
+permissions a new file gets under the umask); a failure of the file system (disk full)
+is an :class:`OutputError` naming the path and the cause, the old file left as it was.
 :func:`check_cache` checks ``$HYBRIDFORM_CACHE`` the same way before a verb needs it.
 """
 
 from __future__ import annotations
 
 import os
+import shlex
+import shutil
 import stat
 import sys
 import tempfile
 
+from hybridform._files import write_atomic
 from hybridform.errors import HybridformError
 
-__all__ = ["check_output_file", "write_output_file", "check_cache", "STDOUT"]
+__all__ = ["check_output_file", "write_output_file", "check_cache", "check_compiler", "OutputError", "STDOUT"]
 
 STDOUT = "-"
 """The path meaning standard output."""
@@ -31,12 +35,6 @@ STDOUT = "-"
 
 class OutputError(HybridformError):
     """An output path that cannot receive the verb's result (exit 2, before any work)."""
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 def _probe(directory: str, what: str, fix: str) -> None:
@@ -61,6 +59,9 @@ def check_output_file(path: str, option: str = "--json") -> None:
     """Raise :class:`OutputError` unless ``path`` can receive an output file (see module doc)."""
     if path == STDOUT:
         return
+    if not path.strip():
+        raise OutputError(f"{option} {path!r}: an empty path; fix: give a file name, e.g. {option} run.json, or "
+                          f"{option} - for standard output")
     what = f"{option} {path}"
     example = os.path.join(path, "run.json")
     target = _resolve(path)
@@ -85,25 +86,19 @@ def check_output_file(path: str, option: str = "--json") -> None:
 
 
 def write_output_file(path: str, text: str, option: str = "--json", stdout=None) -> None:
-    """Write ``text`` to ``path`` atomically (``-``: ``stdout``, default :data:`sys.stdout`)."""
+    """Write ``text`` to ``path`` atomically (``-``: ``stdout``, default :data:`sys.stdout`;
+    a failing standard output raises ``OSError``, which the CLI reports as such)."""
     if path == STDOUT:
         stream = stdout if stdout is not None else sys.stdout
         stream.write(text if text.endswith("\n") else text + "\n")
         stream.flush()
         return
     check_output_file(path, option)
-    target = _resolve(path)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(target)), prefix=".hybridform-",
-                               suffix=".tmp")
     try:
-        os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        write_atomic(path, text)
+    except OSError as exc:
+        raise OutputError(f"{option} {path}: writing it failed ({exc.strerror or exc}); an existing file there is "
+                          f"unchanged; fix: free space or choose another path") from None
 
 
 def check_cache() -> None:
@@ -120,3 +115,18 @@ def check_cache() -> None:
     except OSError as exc:
         raise OutputError(f"{what}: cannot create it ({exc.strerror or exc}); fix: {fix}") from None
     _probe(env, what, fix)
+
+
+def check_compiler() -> None:
+    """Raise :class:`OutputError` when ``$CC`` is set but names no executable: the compiled
+    simulator would otherwise be built by another compiler than the one asked for."""
+    cc = os.environ.get("CC")
+    if cc is None or not cc.strip():
+        return
+    try:
+        exe = shlex.split(cc)[0]
+    except ValueError:
+        exe = cc
+    if shutil.which(exe) is None:
+        raise OutputError(f"CC={cc}: no such compiler (not found{' on PATH' if os.sep not in exe else ''}); fix: "
+                          f"point CC at a C compiler, e.g. CC=gcc, or unset it (default gcc, else cc)")

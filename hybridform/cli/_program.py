@@ -2,19 +2,25 @@
 them from :class:`ExitCode`.
 
 Exit codes: 0 success (``certify``: certified), 1 a negative verdict (``certify``: not
-certified), 2 invalid input — a short message naming the file, the field and the fix —,
-3 an internal error (a bug: one line naming the exception; set ``HYBRIDFORM_DEBUG=1`` to
-get the traceback instead), 130 interrupted. Never a traceback unless asked for.
+certified), 2 invalid input — a short message naming the file, the field and the fix — or
+a problem of the environment (a full disk, a failing standard output, a missing
+permission: an ``OSError`` outside hybridform's control, one line naming what failed and
+why), 3 an internal error (a bug: one line naming the exception; set ``HYBRIDFORM_DEBUG=1``
+to get the traceback instead), 130 interrupted, 141 the reader of standard output went
+away (``| head``), after every file asked for was written. Never a traceback unless asked
+for. Standard output is flushed before the exit code is chosen, so a failure to write it
+(``> /dev/full``) is reported like any other, not by the interpreter at exit.
 """
 
 from __future__ import annotations
 
+import errno
 import importlib
 import os
 import sys
 
-from hybridform.cli._arguments import parser
-from hybridform.cli._common import DEBUG_ENV, ExitCode, load_model
+from hybridform.cli._arguments import parser, refuse_idle_options
+from hybridform.cli._common import DEBUG_ENV, ExitCode, emit, load_model
 from hybridform.errors import HybridformError, ModelError
 from hybridform.model import summarise
 
@@ -38,11 +44,59 @@ def _print_error(exc: Exception) -> None:
     if isinstance(exc, ModelError):
         probs = exc.problems
         for p in probs[:20]:
-            print(f"error: {p}", file=sys.stderr)
+            emit(f"error: {p}")
         if len(probs) > 20:
-            print(f"error: ... and {len(probs) - 20} more problems", file=sys.stderr)
+            emit(f"error: ... and {len(probs) - 20} more problems")
     else:
-        print(f"error: {exc}", file=sys.stderr)
+        emit(f"error: {exc}")
+
+
+class _Watched:
+    """Standard output, remembering whether a write to it failed (so a full or closed stdout
+    is named as such, whichever line or flush met it)."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self.failed = False
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except OSError:
+            self.failed = True
+            raise
+
+    def flush(self):
+        try:
+            return self._stream.flush()
+        except OSError:
+            self.failed = True
+            raise
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _silence_stdout() -> None:
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _environment_error(exc: OSError, stdout_failed: bool) -> str:
+    """One line for an ``OSError`` that reached the top: what failed and why."""
+    why = exc.strerror or str(exc)
+    if stdout_failed:
+        where = "writing to standard output"
+    elif exc.filename is not None:
+        where = str(exc.filename)
+    else:
+        where = "an operating-system call"
+    return (f"error: {where}: {why} (errno {exc.errno}: a problem of the environment, not of the model or of "
+            f"hybridform; fix: free disk space, check permissions, or choose another output)")
 
 
 def _debug() -> bool:
@@ -55,31 +109,50 @@ def _print_bug(exc: BaseException) -> None:
     if len(message) > 500:
         message = message[:500] + " ..."
     kind = type(exc).__qualname__
-    print(f"error: internal error: {kind}{': ' + message if message else ''}; this is a bug in hybridform, "
-          f"please report it (rerun with {DEBUG_ENV}=1 for the traceback)", file=sys.stderr)
+    emit(f"error: internal error: {kind}{': ' + message if message else ''}; this is a bug in hybridform, "
+         f"please report it (rerun with {DEBUG_ENV}=1 for the traceback)")
 
 
 def main(argv: list[str] | None = None) -> ExitCode:
     """Run the CLI; returns the exit code (an :class:`ExitCode`)."""
+    real = sys.stdout
+    watched = sys.stdout = _Watched(real)
+    try:
+        return _main(argv, watched)
+    finally:
+        if sys.stdout is watched:
+            sys.stdout = real
+
+
+def _main(argv, watched: _Watched) -> ExitCode:
     try:
         args = parser().parse_args(argv)
-        return ExitCode(_run(args))
+        refuse_idle_options(args)
+        code = ExitCode(_run(args))
+        sys.stdout.flush()  # here, not at exit: a full or closed stdout is reported like any error
+        return code
     except HybridformError as exc:
         _print_error(exc)
         return ExitCode.INVALID_INPUT
     except BrokenPipeError:
-        # the reader (e.g. `| head`) is gone: stop quietly; point stdout at /dev/null so
-        # the interpreter's final flush does not raise again
-        try:
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-        except OSError:
-            pass
+        # the reader (e.g. `| head`) is gone: stop quietly (every file was written before
+        # the summary); point stdout at /dev/null so the interpreter's final flush does not
+        # raise again
+        _silence_stdout()
         return ExitCode.BROKEN_PIPE
+    except OSError as exc:
+        if watched.failed:
+            _silence_stdout()
+        if exc.errno == errno.EPIPE:
+            return ExitCode.BROKEN_PIPE
+        if _debug():
+            raise
+        emit(_environment_error(exc, watched.failed))
+        return ExitCode.INVALID_INPUT
     except KeyboardInterrupt:
         if _debug():
             raise
-        print("error: interrupted", file=sys.stderr)
+        emit("error: interrupted")
         return ExitCode.INTERRUPTED
     except Exception as exc:  # anything else is a bug: say so in one line, never as a verdict
         if _debug():

@@ -1,25 +1,27 @@
 """``hybridform report MODEL --out DIR``: simulate a model and write its report.
 
 Parser in :mod:`hybridform.cli._arguments`; only the CLI prints.
-Progress goes to stderr, one line per stage, and a "still running" line every
-:data:`~hybridform.cli._common.REPORT_HEARTBEAT_S` seconds of a slow stage; the last line
-on stdout is the path of ``index.html``, so scripts can open it.
+Progress goes to stderr (through :func:`hybridform.cli._progress.emit`: a closed stderr
+drops the lines, never the report), one line per stage, and a "still running" line every
+:data:`~hybridform.cli._progress.REPORT_HEARTBEAT_S` seconds of a slow stage; the last line
+on stdout, printed once the report is written, is the path of ``index.html``, so scripts
+can open it.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import hybridform
-from hybridform.cli._common import ExitCode, SimulationProgress, StagePrinter, compile_announced, load_model
-from hybridform.cli._output import check_cache
+from hybridform.cli._arguments import LEVELS
+from hybridform.cli._common import ExitCode, SimulationProgress, StagePrinter, compile_announced, emit, load_model
+from hybridform.cli._output import check_cache, check_compiler
 from hybridform.cli._sweep_verb import report_sweep
 from hybridform.errors import HybridformError, ReportError
 from hybridform.reporting import check_target, write_report
-from hybridform.simulation import simulate as _REAL_SIMULATE
+from hybridform.simulation import simulate
 
 __all__ = ["run"]
 
@@ -54,9 +56,22 @@ def _recheck(model, path: str, cert) -> None:
                               f"{model.name!r} by `hybridform certify --json` (or use --certify)")
 
 
+def _levels(option: str) -> list[str]:
+    """The levels of ``--certify LEVELS``, each checked before any work."""
+    levels = [x.strip() for x in option.split(",")]
+    if not any(levels):
+        raise HybridformError(f"--certify {option!r}: no level given; fix: --certify band (or a comma-separated "
+                              f"list of {', '.join(LEVELS)}; --certify alone means band)")
+    bad = [x for x in levels if x not in LEVELS]
+    if bad:
+        raise HybridformError(f"--certify {option!r}: unknown level {bad[0]!r}; fix: use {', '.join(LEVELS)} "
+                              f"(comma-separated)")
+    return list(dict.fromkeys(levels))
+
+
 def _certify(model, levels: list[str]) -> list:
-    """One certificate per formation and level, from :func:`hybridform.certify` (looked up on
-    the package at call time, so tests can stand a fake certifier in for it)."""
+    """One certificate per formation and level, from :func:`hybridform.certify` (through the
+    facade, which imports the certification stage only when a certificate is asked for)."""
     if model.sensing is None:
         raise HybridformError(f"--certify: model {model.name!r} has no [sensing] section, and certificates are "
                               f"about limited sensing (range δ); add [sensing] range = ... or drop --certify")
@@ -64,20 +79,23 @@ def _certify(model, levels: list[str]) -> list:
 
 
 def run(args) -> ExitCode:
-    """``hybridform report``: simulate (through :func:`hybridform.simulate`, looked up at call
-    time so tests can stand a fake simulator in for it) and write the report."""
+    """``hybridform report``: simulate and write the report (then print its path)."""
     if getattr(args, "sweep", None) is not None:
+        if args.model is not None:
+            raise HybridformError(f"report --sweep {args.sweep}: MODEL {args.model} is not used for a sweep's page "
+                                  f"(the sweep directory records its model); fix: drop MODEL, or drop --sweep to "
+                                  f"report one run of MODEL")
         return report_sweep(args)
     if args.model is None:
         raise HybridformError("report: give MODEL (or --sweep DIR for a sweep's page)")
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
-        print(f"error: --t-final: must be a finite number of seconds > 0, got {args.t_final:g}; e.g. --t-final 30",
-              file=sys.stderr)
-        return ExitCode.INVALID_INPUT
+        raise HybridformError(f"--t-final: must be a finite number of seconds > 0, got {args.t_final:g}; fix: e.g. "
+                              f"--t-final 30")
+    if args.certificate and args.certify is not None:
+        raise HybridformError("--certify and --certificate: give one of them (--certify computes certificates, "
+                              "--certificate embeds saved ones)")
+    levels = _levels(args.certify) if args.certify is not None else None
     model = load_model(args.model)
-    if args.certificate and args.certify:
-        print("error: --certify and --certificate: give one of them", file=sys.stderr)
-        return ExitCode.INVALID_INPUT
     certificate = None
     if args.certificate:
         read = [_read_certificate(path) for path in args.certificate]
@@ -86,19 +104,18 @@ def run(args) -> ExitCode:
         certificate = read[0] if len(read) == 1 else [c for r in read for c in (r if isinstance(r, list) else [r])]
     check_target(Path(args.out))  # before any work: a bad --out fails at once
     check_cache()
-    if args.certify:
-        if not args.quiet:
-            print(f"certifying {model.name} ...", file=sys.stderr, flush=True)
-        certificate = _certify(model, [x.strip() for x in args.certify.split(",") if x.strip()])
+    check_compiler()
     quiet = args.quiet
-    if not quiet and hybridform.simulate is _REAL_SIMULATE:  # (a fake simulator in tests needs no library)
-        compile_announced(model)
+    if levels is not None:
+        if not quiet:
+            emit(f"certifying {model.name} ...")
+        certificate = _certify(model, levels)
+    compile_announced(model, announce=not quiet)
     if not quiet:
-        print(f"simulating {model.name} ...", file=sys.stderr, flush=True)
-    traj = hybridform.simulate(model, t_final=args.t_final, progress=None if quiet else SimulationProgress())
+        emit(f"simulating {model.name} ...")
+    traj = simulate(model, t_final=args.t_final, progress=None if quiet else SimulationProgress())
     if not quiet:
-        print(f"{len(traj.events)} switches; {traj.termination.value} at t = {float(traj.t[-1]):.4g} s",
-              file=sys.stderr, flush=True)
+        emit(f"{len(traj.events)} switches; {traj.termination.value} at t = {float(traj.t[-1]):.4g} s")
     printer = None if quiet else StagePrinter()
     try:
         index = write_report(model, traj, args.out, certificate=certificate, progress=printer,

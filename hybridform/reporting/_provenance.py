@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
-from hybridform import __version__
+from hybridform._version import __version__
 from hybridform.model.geometry import goal_slots
 from hybridform.model.spec import GoalTarget, Model
 

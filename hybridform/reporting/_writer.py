@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridform import __version__
+from hybridform._version import __version__
 from hybridform.errors import ReportError
 from hybridform.model.spec import Model
 from hybridform.model.summary import summarise

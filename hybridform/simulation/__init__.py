@@ -27,11 +27,12 @@ _LAZY = {
     "RunStats": "_runstats", "run_stats": "_runstats",
     "Study": "_study", "load_study": "_study",
     "run_study": "_campaign", "read_results": "_campaign", "read_manifest": "_campaign",
+    "library_path": "_engine", "compile_model": "_engine",
 }
 
 __all__ = ["simulate", "Trajectory", "Event", "Termination", "sweep", "run_sample", "perturb", "summarize",
            "Perturbation", "Summary", "RunStats", "run_stats", "Study", "load_study", "run_study", "read_results",
-           "read_manifest"]
+           "read_manifest", "library_path", "compile_model"]
 
 
 def __getattr__(name: str):

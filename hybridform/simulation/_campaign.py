@@ -40,7 +40,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from hybridform import __version__
+from hybridform._version import __version__
 from hybridform.errors import SimulationError
 from hybridform.simulation import _engine as engine
 from hybridform.simulation._runstats import run_stats
