@@ -44,6 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridform._files import new_dir_mode
+from hybridform._files import umask as _umask  # noqa: F401  (read, never set; the sweep page uses it)
 from hybridform._version import __version__
 from hybridform.errors import ReportError
 from hybridform.model.spec import Model
@@ -281,12 +283,6 @@ def check_target(out: Path) -> None:
         raise ReportError(f"{out}: cannot write in {parent} ({exc.strerror or exc}); choose another --out") from None
 
 
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 _RENAME_EXCHANGE = 2  # linux/fs.h
 
 
@@ -473,7 +469,7 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
     except OSError as exc:
         raise ReportError(f"{out.parent}: cannot write there ({exc.strerror or exc}); choose another --out") from None
     try:
-        os.chmod(tmp, 0o777 & ~_umask())
+        os.chmod(tmp, new_dir_mode())  # a new directory's mode, not mkdtemp's 0700
         _build(tmp, model, trajectory, certificate, tuple(figure_formats), step)
         _swap(tmp, out)
     except OSError as exc:
