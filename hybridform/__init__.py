@@ -20,6 +20,7 @@ the errors; ``from hybridform import symbolic`` for the symbolic layer.
 
 from __future__ import annotations
 
+import functools
 import importlib
 
 from hybridform._version import __version__
@@ -67,9 +68,27 @@ __all__ = [
 ]
 
 
+# the entry points that run a model check it first, once per model object
+# (hybridform.model.ensure_valid): a model built in Python or changed with
+# dataclasses.replace gets the rules a model file gets, before any work
+_AT_THE_DOOR = ("simulate", "sweep", "certify")
+
+
+def _checked(real):
+    ensure_valid = importlib.import_module("hybridform.model").ensure_valid
+
+    @functools.wraps(real)
+    def door(model, *args, **kwargs):
+        return real(ensure_valid(model), *args, **kwargs)
+
+    return door
+
+
 def __getattr__(name: str):
     if name in _LAZY:
         value = getattr(importlib.import_module(_LAZY[name]), name)
+        if name in _AT_THE_DOOR:
+            value = _checked(value)
     elif name in _SUBPACKAGES:
         value = importlib.import_module(f"hybridform.{name}")
     else:

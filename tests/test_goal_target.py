@@ -276,11 +276,14 @@ target = "slots"
         assert hf.loads(src.replace('"slots"', f'"{t}"')).goal.target is GoalTarget(t)
 
 
-def test_python_built_goal_with_a_string_target_is_refused():
+def test_python_built_goal_coerces_a_spelling_and_refuses_a_wrong_one():
+    # the spec types coerce enum spellings (as Team(dynamics="unicycle") does); a spelling
+    # that is no GoalTarget is left for validate to refuse
     m = _team(TRI, "each", distances=TRI_D)
     from dataclasses import replace
 
-    bad = replace(m, goal=replace(m.goal, target="centroid"))
+    assert replace(m.goal, target="centroid").target is GoalTarget.CENTROID
+    bad = replace(m, goal=replace(m.goal, target="centre"))
     with pytest.raises(hf.ModelError, match=r"goal\.target: expected a GoalTarget"):
         hf.validate(bad)
 

@@ -48,7 +48,9 @@ def test_public_functions_do_not_shadow_modules():
     from hybridform import certification, simulation
 
     assert callable(hybridform.simulate) and callable(hybridform.certify) and callable(hybridform.sweep)
-    assert hybridform.certify is certification.certify and hybridform.simulate is simulation.simulate
+    # the facade's entry points validate the model first (once per object), then call the stage's
+    assert hybridform.certify.__wrapped__ is certification.certify
+    assert hybridform.simulate.__wrapped__ is simulation.simulate
     assert hybridform.Level is certification.Level
     assert certification.Level("band").claim
     for name in hybridform.__all__:

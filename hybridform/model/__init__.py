@@ -4,13 +4,15 @@
 dataclasses of :mod:`hybridform.model.spec`; :func:`validate` applies to any model (read
 from a file or built in Python) the same rules, listing every problem at once.
 :mod:`~hybridform.model.geometry` decides realisability and rigidity of formations;
-:func:`summarise` is what ``hybridform check`` prints.
+:func:`summarise` is what ``hybridform check`` prints; :func:`ensure_valid` is the
+check at the door of ``simulate``, ``sweep`` and ``certify`` (once per model object).
 
 Contract: this stage is plain data and numpy/scipy only — it never imports CasADi,
 cvxpy or Clarabel (an import-linter contract in ``pyproject.toml`` keeps it so).
 """
 
 from hybridform.model import geometry
+from hybridform.model._door import ensure_valid
 from hybridform.model._reader import SONAR_PRESETS, load, loads, validate
 from hybridform.model.spec import (
     Avoidance,
@@ -33,7 +35,7 @@ from hybridform.model.spec import (
 from hybridform.model.summary import FormationSummary, ModelSummary, model_warnings, summarise
 
 __all__ = [
-    "load", "loads", "validate", "SONAR_PRESETS", "geometry", "summarise", "model_warnings", "ModelSummary", "FormationSummary",
+    "load", "loads", "validate", "ensure_valid", "SONAR_PRESETS", "geometry", "summarise", "model_warnings", "ModelSummary", "FormationSummary",
     "Model", "Team", "Formation", "Goal", "GoalTarget", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
     "CertifyOptions", "Dynamics", "InputLaw", "Sliding", "Scope", "LocalCost",
 ]

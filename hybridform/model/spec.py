@@ -25,7 +25,9 @@ validation to report); use
 
 from __future__ import annotations
 
+import dataclasses
 import enum
+import importlib
 import math
 from dataclasses import dataclass, field, fields
 
@@ -90,6 +92,17 @@ def _coerce(obj, enums: dict | None = None) -> None:
             object.__setattr__(obj, f.name, new)
 
 
+class _ByDynamics:
+    """The default of ``Team.speed``: 1.0 for unicycles, None (unsaturated) for single
+    integrators, as in a model file; replaced by the value when a Team is built."""
+
+    def __repr__(self) -> str:
+        return "<by dynamics>"
+
+
+_BY_DYNAMICS = _ByDynamics()
+
+
 class Dynamics(enum.Enum):
     """Robot dynamics; the value is the spelling in model files."""
 
@@ -125,7 +138,8 @@ class Team:
     offset : float
         l > 0 [m], distance of the controlled output point ahead of the axle.
     speed : float or None
-        v0 [m/s]; for single integrators, ``None`` means unsaturated.
+        v0 [m/s]; ``None`` means unsaturated. Default as in a model file: 1.0 for unicycles,
+        ``None`` (no saturation) for single integrators.
     heading_gain : float
         C [1/s] of the paper law.
     radius : float
@@ -149,7 +163,7 @@ class Team:
     dynamics: Dynamics = Dynamics.UNICYCLE
     law: InputLaw = InputLaw.OFFSET
     offset: float = 0.1
-    speed: float | None = 1.0
+    speed: float | None = _BY_DYNAMICS  # type: ignore[assignment]  (resolved in __post_init__)
     heading_gain: float = 3.0
     radius: float = 0.1
     paper_epsilon: float = 0.0
@@ -158,6 +172,8 @@ class Team:
 
     def __post_init__(self):
         _coerce(self, {"dynamics": Dynamics, "law": InputLaw})
+        if self.speed is _BY_DYNAMICS:
+            object.__setattr__(self, "speed", None if self.dynamics is Dynamics.SINGLE_INTEGRATOR else 1.0)
 
     @property
     def state_dim(self) -> int:
@@ -271,7 +287,7 @@ class Goal:
         return f"every robot within {r} of the goal"
 
     def __post_init__(self):
-        _coerce(self)
+        _coerce(self, {"target": GoalTarget})
 
 
 @dataclass(frozen=True)
@@ -304,7 +320,8 @@ class Avoidance:
 
     gain: float = 1.5
     safety_distance: float = 0.8
-    angles: tuple[float, ...] = tuple(2.0 * math.pi * m / 16 for m in range(16))
+    # in degrees first, as a model file's `sensors = 16` is read: the same 16 floats, bit for bit
+    angles: tuple[float, ...] = tuple(math.radians(360.0 * m / 16) for m in range(16))
     rate: float | None = 20.0
 
     def __post_init__(self):
@@ -396,7 +413,7 @@ class Switching:
     local_cost: LocalCost = LocalCost.INCIDENT
 
     def __post_init__(self):
-        _coerce(self, {"sliding": Sliding})
+        _coerce(self, {"sliding": Sliding, "scope": Scope, "local_cost": LocalCost})
 
 
 @dataclass(frozen=True)
@@ -470,3 +487,46 @@ class Model:
     @property
     def formation_names(self) -> tuple[str, ...]:
         return tuple(f.name for f in self.formations)
+
+    def replace(self, **changes) -> Model:
+        """A copy with ``changes`` applied, validated: the parameter-study idiom that
+        ``dataclasses.replace`` offers without the check.
+
+        Top-level fields by name (``team=...``, ``goal=...``); a field of a section by
+        ``section__field`` (``team__speed=0.5``, ``switching__hysteresis=0.05``); a field
+        of one formation by ``formation__NAME__field`` (``formation__triangle__gain=0.2``;
+        a name that is not an identifier: build the Formation and pass ``formations=``).
+
+        Raises
+        ------
+        ModelError
+            The changed model breaks a rule (every problem, as :func:`hybridform.validate`).
+        KeyError
+            An unknown field or formation, naming the known ones.
+        """
+        top: dict = {}
+        nested: dict = {}
+        forms: dict = {}
+        names = {f.name for f in fields(self)}
+        for key, value in changes.items():
+            parts = key.split("__")
+            if parts[0] == "formation" and len(parts) == 3:
+                self.formation(parts[1])  # KeyError naming the formations
+                forms.setdefault(parts[1], {})[parts[2]] = value
+            elif len(parts) == 2 and parts[0] in names:
+                nested.setdefault(parts[0], {})[parts[1]] = value
+            elif len(parts) == 1 and key in names:
+                top[key] = value
+            else:
+                raise KeyError(f"Model.replace: unknown field {key!r}; fields: {', '.join(sorted(names))} (a "
+                               "section's field as section__field, a formation's as formation__NAME__field)")
+        for section, values in nested.items():
+            base = top.get(section, getattr(self, section))
+            if base is None:
+                raise KeyError(f"Model.replace: the model has no [{section}] section to change; pass {section}=...")
+            top[section] = dataclasses.replace(base, **values)
+        if forms:
+            top["formations"] = tuple(dataclasses.replace(f, **forms[f.name]) if f.name in forms else f
+                                      for f in top.get("formations", self.formations))
+        new = dataclasses.replace(self, **top)
+        return importlib.import_module("hybridform.model._door").ensure_valid(new)
