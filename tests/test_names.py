@@ -142,9 +142,8 @@ def test_certify_chooses_between_names_that_look_alike(tmp_path, capsys, fname):
     assert f"formation {fname!r}" in out
 
 
-# The CJK names have no glyph in matplotlib's default font: the figures show boxes and
-# matplotlib warns (pytest turns warnings into errors); the report itself is still written.
-@pytest.mark.filterwarnings("ignore:Glyph .* missing from font")
+# The CJK name has no glyph in matplotlib's default font: the figures label it F4 and the
+# captions say so, so matplotlib never warns "Glyph … missing" (pytest makes warnings errors).
 def test_report_with_certificates_keeps_the_users_names(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("HYBRIDFORM_CACHE", str(tmp_path / "cache"))
     forms = ["line-1", "line_1", "dreieck-ä", "线", "a__b"]
@@ -160,3 +159,72 @@ def test_report_with_certificates_keeps_the_users_names(tmp_path, capsys, monkey
     assert "dreieck-ä" in html and "线" in html
     certs = json.loads((out_dir / "certificate.json").read_text(encoding="utf-8"))
     assert sorted(c["formation"] for c in certs) == sorted(forms)
+
+
+def test_undrawable_names_are_labelled_in_figures_and_written_in_captions(tmp_path):
+    """A formation and a robot named in CJK and emoji: figures use F2 / #3 (no boxes, no
+    glyph warning — pytest turns warnings into errors), captions map them to the names."""
+    import dataclasses
+    import re
+
+    import synthetic
+
+    from hybridform.reporting import _plots as plots
+    from hybridform.reporting._writer import write_report
+
+    model, traj = synthetic.run(synthetic.model(line_name="ライン🚀"), t_final=4.0)
+    model = dataclasses.replace(model, team=dataclasses.replace(model.team, names=("a", "b", "ロボ")))
+    traj = dataclasses.replace(traj, mode_names=tuple(f.name for f in model.formations))
+    assert plots.figure_names(model) == [("F2", "ライン🚀"), ("#3", "ロボ")]
+    assert plots.formation_label(model, 0) == "triangle" and plots.robot_label(model, 0) == "a"
+    index = write_report(model, traj, tmp_path / "r", figure_formats=("svg", "png"))
+    page = index.read_text(encoding="utf-8")
+    captions = re.findall(r"<figcaption>(.*?)</figcaption>", page, re.S)
+    assert captions and all("shown as F2 = ライン🚀, #3 = ロボ." in c for c in captions)
+
+
+def test_a_dollar_in_a_name_is_drawn_not_typeset():
+    import synthetic
+
+    from hybridform.reporting import _plots as plots
+
+    model = synthetic.model(triangle_name="cost $x$")
+    assert plots.formation_label(model, 0) == r"cost \$x\$"  # matplotlib's escape: drawn as "cost $x$"
+
+
+@pytest.mark.parametrize(("name", "why"), [
+    ("", "an empty name"), ("   ", "an empty name"), ("a\nb", "control character '\\n'"),
+    ("red\x1b[31m", "control character '\\x1b'"), ("nul\x00", "control character '\\x00'"),
+    ("x" * 101, "101 characters long, more than 100"),
+])
+def test_names_that_break_output_are_refused(name, why):
+    import dataclasses
+
+    import synthetic
+
+    import hybridform as hf
+
+    base = synthetic.model()
+    for bad, field in ((dataclasses.replace(base, name=name), "name"),
+                       (dataclasses.replace(base, formations=(dataclasses.replace(base.formations[0], name=name),)
+                                            + base.formations[1:]), "formations."),
+                       (dataclasses.replace(base, team=dataclasses.replace(base.team, names=("a", name, "c"))),
+                        "team.names[2]")):
+        with pytest.raises(hf.ModelError) as err:
+            hf.validate(bad)
+        # "" itself was refused before, by the older non-empty rules of formations and robot names
+        assert any(p.field.startswith(field.split("[")[0]) and (why in p.message or (not name and "non-empty" in
+                                                                                      p.message))
+                   for p in err.value.problems), str(err.value)
+
+
+def test_cjk_and_emoji_names_are_accepted():
+    import dataclasses
+
+    import synthetic
+
+    import hybridform as hf
+
+    base = synthetic.model()
+    ok = dataclasses.replace(base, name="ロボット🤖", team=dataclasses.replace(base.team, names=("α", "线", "🚀")))
+    assert hf.validate(ok) is ok

@@ -376,7 +376,19 @@ def test_team_names_reach_the_page(run, stub_figures, tmp_path):
     assert isinstance(named.team, Team)
     write_report(named, traj, tmp_path / "r", figure_formats=SVG)
     text = (tmp_path / "r" / "index.html").read_text()
-    assert "robots alpha and beta" in text or "alpha" in text
+    names = ["alpha", "beta", "gamma"]
+    # the initial-state table: one row per robot, its name first, in robot order
+    initial = text.split("<h3>Initial states</h3>", 1)[1].split("</table>", 1)[0]
+    assert re.findall(r"<tr><td>([^<]*)</td>", initial) == names
+    # the animation's robots, from the JSON island, in robot order
+    island = json.loads(re.search(r'<script type="application/json" id="hf-data">(.*?)</script>', text,
+                                  re.S).group(1))
+    assert [r["name"] for r in island["robots"]] == names
+    # the statistics name robots by name: path lengths, and the closest pair of the separation row
+    stats = (tmp_path / "r" / "report.md").read_text()
+    path_row = next(line for line in stats.splitlines() if line.startswith("| path length per robot"))
+    assert [p.split(":")[0].strip() for p in path_row.split("|")[2].split(",")] == names
+    assert "robots 1 and" not in stats and "robot 1 to" not in stats
 
 
 def test_degenerate_runs(run, tmp_path):

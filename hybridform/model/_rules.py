@@ -29,6 +29,7 @@ import numpy as np
 
 from hybridform.errors import Problem
 from hybridform.model import geometry
+from hybridform.model._names import name_problem
 from hybridform.model.spec import (
     Avoidance,
     CertifyOptions,
@@ -169,6 +170,8 @@ def check_parts(*, name=None, team=None, formations=(), goal=None, avoidance=Non
     c = _Checker(source)
     if name is not None and not isinstance(name, str):
         c.add("name", f"expected a string, got {_show(name)}", "give the model a name")
+    elif name is not None and name_problem(name):
+        c.add("name", name_problem(name), "give the model a short printable name, e.g. name = \"fig5\"")
     n = robots
     team_ok = False
     if team is not None:
@@ -192,6 +195,8 @@ def check_parts(*, name=None, team=None, formations=(), goal=None, avoidance=Non
         if not isinstance(f.name, str) or not f.name:
             c.add(path, f"expected a non-empty string as the formation's name, got {_show(f.name)}",
                   "name the formation: [formations.triangle] in a file, Formation(\"triangle\", ...) in Python")
+        elif name_problem(f.name):
+            c.add(path, name_problem(f.name), "give the formation a short printable name, e.g. triangle")
         elif f.name in seen:
             c.add(path, "declared twice", "give each formation its own name")
         else:
@@ -257,6 +262,9 @@ def _team(c: _Checker, t: Team) -> bool:
         c.add("team.names", f"{len(t.names)} names for {n} robots", f"give exactly {n} names")
     elif len(set(t.names)) != len(t.names):
         c.add("team.names", f"names repeat: {_show(t.names)}", "give each robot its own name")
+    elif any(name_problem(s) for s in t.names):
+        k, why = next((k, name_problem(s)) for k, s in enumerate(t.names) if name_problem(s))
+        c.add(f"team.names[{k + 1}]", why, "give each robot a short printable name")
     if not _seq(t.initial):
         c.add("team.initial", f"expected a tuple of (x, y(, θ)) rows, got {_show(t.initial)}",
               "give one row per robot, e.g. tuple(map(tuple, array))")

@@ -14,6 +14,7 @@ everywhere in a report.
 
 from __future__ import annotations
 
+import functools
 import io
 
 import numpy as np
@@ -39,6 +40,10 @@ __all__ = [
     "robot_cost_plot",
     "ROBOT_COST_PANELS",
     "render",
+    "drawable",
+    "formation_label",
+    "robot_label",
+    "figure_names",
 ]
 
 #: Tableau-10 hues for formations (declaration order), cycled when there are more.
@@ -55,6 +60,48 @@ MAX_LABELLED_EVENTS = 30
 #: Lower clip of log-scale cost plots: a cost of exactly 0 has no logarithm; values below
 #: this are drawn at it (and the axis label says so).
 LOG_FLOOR = 1e-12
+
+
+@functools.cache
+def _glyphs() -> frozenset[int]:
+    """Code points the figure font (matplotlib's default sans, DejaVu Sans) can draw."""
+    from matplotlib import font_manager, ft2font  # loaded with the figures
+
+    path = font_manager.findfont(font_manager.FontProperties(family=["sans-serif"]), fallback_to_default=True)
+    return frozenset(ft2font.FT2Font(path).get_charmap())
+
+
+def drawable(text: str) -> bool:
+    """Whether the figure font has a glyph for every character of ``text`` (else
+    matplotlib draws boxes and warns "Glyph … missing from font")."""
+    have = _glyphs()
+    return all(ch.isspace() or ord(ch) in have for ch in text)
+
+
+def _safe(text: str) -> str:
+    """``text`` as matplotlib text, not mathtext (a ``$`` is drawn as a dollar sign)."""
+    return text.replace("$", r"\$")
+
+
+def formation_label(model: Model, j: int) -> str:
+    """Formation ``j``'s name as figures show it: as written, or ``F{j+1}`` when the figure
+    font cannot draw it (CJK, emoji); :func:`figure_names` lists such replacements."""
+    name = model.formations[j].name
+    return _safe(name) if drawable(name) else f"F{j + 1}"
+
+
+def robot_label(model: Model, i: int) -> str:
+    """Robot ``i``'s name as figures show it: as written, or ``#{i+1}`` when undrawable."""
+    name = model.team.robot_name(i)
+    return _safe(name) if drawable(name) else f"#{i + 1}"
+
+
+def figure_names(model: Model) -> list[tuple[str, str]]:
+    """``(label, name)`` of every name the figures show replaced (see :func:`formation_label`),
+    for the captions: the page and ``report.md`` print the names as written."""
+    out = [(f"F{j + 1}", f.name) for j, f in enumerate(model.formations) if not drawable(f.name)]
+    return out + [(f"#{i + 1}", model.team.robot_name(i)) for i in range(model.team.robots)
+                  if not drawable(model.team.robot_name(i))]
 
 
 def mode_colour(j: int) -> str:
@@ -96,8 +143,8 @@ def formation_shapes(model: Model, targets: list[np.ndarray]) -> Figure:
                     bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.8), zorder=2)
         for i, p in enumerate(pts):
             ax.add_patch(Circle(p, 0.06 * max(1.0, np.ptp(pts, axis=0).max()), color=robot_colour(i), zorder=3))
-            ax.annotate(model.team.robot_name(i), p, xytext=(4, 4), textcoords="offset points", fontsize=8)
-        ax.set_title(f.name, fontsize=10, color=col)
+            ax.annotate(robot_label(model, i), p, xytext=(4, 4), textcoords="offset points", fontsize=8)
+        ax.set_title(formation_label(model, j), fontsize=10, color=col)
         ax.set_aspect("equal", adjustable="datalim")
         ax.margins(0.25)
         ax.set_xticks([])
@@ -131,7 +178,7 @@ def trajectory_plot(model: Model, traj: Trajectory) -> Figure:
     # a plain path per robot plus event snapshots reads better at lab-meeting size.
     for i in range(pts.shape[1]):
         ax.plot(pts[:, i, 0], pts[:, i, 1], "-", color=robot_colour(i), lw=1.2, zorder=3,
-                label=f"robot {model.team.robot_name(i)}" if pts.shape[1] <= 10 else None)
+                label=f"robot {robot_label(model, i)}" if pts.shape[1] <= 10 else None)
         ax.plot(pts[0, i, 0], pts[0, i, 1], "o", color=robot_colour(i), ms=5, zorder=4)
         ax.plot(pts[-1, i, 0], pts[-1, i, 1], "s", color=robot_colour(i), ms=5, zorder=4)
     for k, ev in enumerate(traj.events):
@@ -268,7 +315,7 @@ def cost_plot(model: Model, traj: Trajectory) -> Figure:
     ax_v = fig.add_subplot(grid[0, :])
     for j, f in enumerate(model.formations):
         v = (g[:, j] - f.cost_offset) / f.cost_scale
-        ax_v.plot(t, np.maximum(v, LOG_FLOOR), color=mode_colour(j), lw=1.3, label=f.name)
+        ax_v.plot(t, np.maximum(v, LOG_FLOOR), color=mode_colour(j), lw=1.3, label=formation_label(model, j))
     ax_v.set_yscale("log")
     _shade_modes(ax_v, traj)
     _mark_events(ax_v, traj, numbers=True)
@@ -294,8 +341,9 @@ def cost_plot(model: Model, traj: Trajectory) -> Figure:
         if hyst > 0:
             ax.axhline(-hyst, color="black", lw=0.6, ls="--")
         ax.axvline(ev.t, color="black", lw=0.7, ls=":")
-        who = "" if ev.robot is None else f"robot {model.team.robot_name(ev.robot)}: "
-        ax.set_title(f"{k + 1}: {who}{ev.source} → {ev.target}", fontsize=8)
+        who = "" if ev.robot is None else f"robot {robot_label(model, ev.robot)}: "
+        src, dst = _event_mode_index(traj, ev, "source"), _event_mode_index(traj, ev, "target")
+        ax.set_title(f"{k + 1}: {who}{formation_label(model, src)} → {formation_label(model, dst)}", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
         ax.set_xlabel("t [s]", fontsize=7)
@@ -318,9 +366,9 @@ def robot_timeline(model: Model, traj: Trajectory) -> Figure:
     for i in range(n):
         for j, segs in _row_segments(t, rm[:, i]).items():
             ax.broken_barh(segs, (i - 0.35, 0.7), color=mode_colour(j))
-    for j, f in enumerate(model.formations):
-        ax.plot([], [], lw=6, color=mode_colour(j), label=f.name)
-    ax.set_yticks(range(n), [f"robot {model.team.robot_name(i)}" for i in range(n)])
+    for j in range(len(model.formations)):
+        ax.plot([], [], lw=6, color=mode_colour(j), label=formation_label(model, j))
+    ax.set_yticks(range(n), [f"robot {robot_label(model, i)}" for i in range(n)])
     ax.set_ylim(n - 0.5, -0.5)
     ax.set_xlim(float(t[0]), float(t[-1]) if t[-1] > t[0] else float(t[0]) + 1.0)
     ax.set_xlabel("t [s]   (shaded: robots in different formations)")
@@ -352,14 +400,15 @@ def robot_cost_plot(model: Model, traj: Trajectory) -> Figure:
         ax = axes[i]
         for j, f in enumerate(model.formations):
             v = (rc[:, i, j] - f.cost_offset) / f.cost_scale
-            ax.plot(t, np.maximum(v, LOG_FLOOR), color=mode_colour(j), lw=1.2, label=f.name if i == 0 else None)
+            ax.plot(t, np.maximum(v, LOG_FLOOR), color=mode_colour(j), lw=1.2,
+                    label=formation_label(model, j) if i == 0 else None)
         for j, segs in _row_segments(t, rm[:, i]).items():
             ax.broken_barh(segs, (0, 1), transform=ax.get_xaxis_transform(), color=mode_colour(j), alpha=0.1, lw=0)
         for ev in traj.events:
             if ev.robot == i:
                 ax.axvline(ev.t, color="black", lw=0.6, ls=":")
         ax.set_yscale("log")
-        ax.set_title(f"robot {model.team.robot_name(i)}", fontsize=8)
+        ax.set_title(f"robot {robot_label(model, i)}", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(True, which="major", lw=0.3, alpha=0.6)
         if i % cols == 0:
@@ -385,7 +434,7 @@ def mode_timeline(model: Model, traj: Trajectory) -> Figure:
     for j, segs in _segments(traj).items():
         ax.broken_barh(segs, (j - 0.35, 0.7), color=mode_colour(j))
     _mark_events(ax, traj, numbers=True)
-    ax.set_yticks(range(m), [f.name for f in model.formations])
+    ax.set_yticks(range(m), [formation_label(model, j) for j in range(m)])
     ax.set_ylim(m - 0.5, -0.5)
     ax.set_xlim(float(t[0]), float(t[-1]) if t[-1] > t[0] else float(t[0]) + 1.0)
     ax.set_xlabel("t [s]")

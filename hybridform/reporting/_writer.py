@@ -370,6 +370,7 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
     }
     (tmp / "figures").mkdir()
     figures = {}
+    replaced = plots.figure_names(model)  # CJK, emoji: written in the captions, not drawn as boxes
     for stem, caption in _figure_list(model, traj):
         step(f"figure: {stem}")
         fig = makers[stem]()
@@ -379,6 +380,9 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
             (tmp / "figures" / f"{stem}.png").write_bytes(plots.render(fig, "png"))
         if traj.robot_modes is not None and stem in _ROBOT_CAPTIONS:
             caption = _ROBOT_CAPTIONS[stem]
+        if replaced:
+            caption += " Names the figure font cannot draw are shown as " + ", ".join(
+                f"{label} = {name}" for label, name in replaced) + "."
         figures[stem] = FigureFile(stem, caption, svg)
 
     step("events.json")
