@@ -163,7 +163,8 @@ def test_escaping(hostile):
     assert p.rows == len(traj.events)
     md = (out / "report.md").read_text()
     md = re.sub(r"```json.*?```", "", md, flags=re.S)  # the certificate as a code block is inert
-    assert "<script>" not in md and "<b>r1</b>" not in md and "li\\|ne" in md
+    # inert by CommonMark backslash escapes (a raw "<" before a letter would start HTML)
+    assert not re.search(r"(?<!\\)<(script|b)>", md) and "\\<script>" in md and "li\\|ne" in md
     assert json.loads((out / "events.json").read_text())["formations"][0] == HOSTILE
     cert = json.loads((out / "certificate.json").read_text())
     assert cert["margins"] == [1e-3, None]  # strict JSON: NaN becomes null
@@ -368,6 +369,17 @@ def test_animation_carries_the_sensing_graph_of_every_frame(run, max_frames):
     assert animation_data(model, traj)[0]["sensed"] is None  # no [sensing]: no graph
 
 
+def test_markdown_tables_read_as_written(run, stub_figures, tmp_path):
+    """No HTML entities in report.md: a "<" that starts no tag stays "<" (the line
+    formation's rigidity note reads "rank 2 < 2N-3"), and a provenance note says how robots
+    and angles are written."""
+    model, traj = run
+    write_report(model, traj, tmp_path / "r", figure_formats=SVG)
+    md = (tmp_path / "r" / "report.md").read_text(encoding="utf-8")
+    assert not re.search(r"&(lt|gt|amp|quot);", md)
+    assert "Robots numbered from 1 and beam angles in degrees, as in a model file." in md
+
+
 def test_team_names_reach_the_page(run, stub_figures, tmp_path):
     import dataclasses
 
@@ -426,12 +438,16 @@ def test_degenerate_runs(run, tmp_path):
 @settings(max_examples=200, deadline=None)
 @given(st.text())
 def test_markdown_cells_are_inert(s):
-    """Any user string becomes one Markdown table cell: no raw '|', '<', newline or markup."""
+    """Any user string becomes one Markdown table cell: no raw '|', newline or markup, and
+    no '<' or '&' that could start HTML, an autolink or an entity in CommonMark (a '<'
+    before a letter, '/', '!' or '?'; an '&' before a letter or '#') unless escaped."""
     from hybridform.reporting._writer import _md
 
     out = _md(s)
-    assert "\n" not in out and "\r" not in out and "<" not in out and ">" not in out
-    assert not re.search(r"(?<!\\)[|*_`\[\]]", out.replace("\\\\", ""))
+    assert "\n" not in out and "\r" not in out
+    cleaned = out.replace("\\\\", "")
+    assert not re.search(r"(?<!\\)[|*_`\[\]]", cleaned)
+    assert not re.search(r"(?<!\\)<(?=[A-Za-z/!?])", cleaned) and not re.search(r"(?<!\\)&(?=[A-Za-z#])", cleaned)
 
 
 def test_several_certificates_and_certificate_objects(run, stub_figures, tmp_path):
@@ -517,3 +533,29 @@ def test_provenance(tmp_path):
     assert collect(other).model_digest != prov.model_digest
     built = dataclasses.replace(model, source=None)
     assert collect(built).model_sha256 == "none" and collect(built).model_digest == prov.model_digest
+
+
+def test_provenance_lists_beam_angles_in_degrees_as_a_file_does():
+    """Reference: a 16-beam ring is 0°, 22.5°, …, 337.5° (what `sensors = 16` means)."""
+    import dataclasses
+
+    from hybridform.model import Avoidance
+    from hybridform.reporting._provenance import parameters
+
+    model = dataclasses.replace(synthetic.model(), avoidance=Avoidance())
+    params = dict(parameters(model))
+    assert json.loads(params["avoidance.angles_deg"]) == [22.5 * k for k in range(16)]
+    assert "avoidance.angles" not in params
+
+
+def test_the_body_diameter_warning_does_not_promise_a_collision():
+    """A formation closer than the body diameter collides only if the team gets near it (a
+    run may reach its goal first): the warning says so, conditionally."""
+    import dataclasses
+
+    from hybridform.model import model_warnings
+
+    m = synthetic.model()
+    close = dataclasses.replace(m, team=dataclasses.replace(m.team, radius=0.3))  # 2r = 0.6 > the line's 0.5
+    (w,) = [w for w in model_warnings(close) if "body diameter" in w]
+    assert "a run that comes close to it ends in a collision" in w and "will end in a collision" not in w

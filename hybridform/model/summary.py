@@ -171,8 +171,9 @@ def model_warnings(model: Model) -> tuple[str, ...]:
         close = [f"{i + 1}-{k + 1}: {d:.4g} m" for (i, k), d in zip(f.pairs, f.distances) if r > 0 and d < 2 * r]
         if close:
             warnings.append(f"formation {f.name}: desired distance below the body diameter 2·team.radius = {2 * r:g} m "
-                            f"({_pairs_text(close)}): the bodies overlap in that formation, so the run will end in "
-                            f"a collision; fix: increase those distances or reduce team.radius (0 = point robots)")
+                            f"({_pairs_text(close)}): the bodies overlap in that formation, so a run that comes close "
+                            f"to it ends in a collision; fix: increase those distances or reduce team.radius (0 = "
+                            f"point robots)")
         if model.sensing is not None:
             far = [f"{i + 1}-{k + 1}: {d:.4g} m" for (i, k), d in zip(f.pairs, f.distances) if d > model.sensing.range]
             if far:

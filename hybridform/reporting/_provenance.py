@@ -18,6 +18,7 @@ import datetime as _dt
 import enum
 import hashlib
 import json
+import math
 import platform
 import re
 import subprocess
@@ -107,7 +108,9 @@ def parameters(model: Model) -> tuple[tuple[str, str], ...]:
     In the model file's syntax: formations as ``formations.<name>.<field>`` (a name that
     is not a bare TOML key is quoted), obstacles as ``obstacles[<k>]`` (1-based), and robots
     numbered from 1 as in files and messages (``pairs`` ``[[1, 2], ...]``, ``pair_gains``
-    ``[[1, 2, γ], ...]``), not the 0-based indices of :mod:`hybridform.model.spec`.
+    ``[[1, 2, γ], ...]``), not the 0-based indices of :mod:`hybridform.model.spec`; the
+    beam angles as ``avoidance.angles_deg`` in degrees (12 significant digits: the
+    radians' last bits are not what anyone wrote).
     """
     out: list[tuple[str, str]] = []
     one_based = {"pairs": lambda v: [[i + 1, k + 1] for i, k in v],
@@ -125,6 +128,8 @@ def parameters(model: Model) -> tuple[tuple[str, str], ...]:
                          item)
                 else:
                     walk(f"{prefix}[{k + 1}]", item)
+        elif prefix == "avoidance.angles":  # in degrees, as a model file gives them (`angles_deg`)
+            out.append(("avoidance.angles_deg", json.dumps([float(f"{math.degrees(a):.12g}") for a in obj])))
         else:
             value = _plain(obj)
             if name in one_based and prefix.startswith("formations."):

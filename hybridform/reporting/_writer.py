@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import errno
 import hashlib
-import html
 import json
 import math
 import os
@@ -138,11 +137,17 @@ def report_events(model: Model, traj: Trajectory, stats, prov) -> dict:
 
 # -- Markdown ------------------------------------------------------------------------
 _MD_SPECIAL = str.maketrans({c: "\\" + c for c in "\\`*_[]|#"})
+#: what could start raw HTML, an autolink or an entity in CommonMark: ``<`` before a letter,
+#: ``/``, ``!`` or ``?``; ``&`` before a letter or ``#``
+_MD_HTML = re.compile(r"[<&](?=[A-Za-z/!?#])")
 
 
 def _md(s) -> str:
-    """A user string safe inside Markdown text and tables (HTML escaped, markup inert)."""
-    return html.escape(re.sub(r"[\r\n]+", " ", str(s)), quote=False).translate(_MD_SPECIAL)
+    """A user string safe inside Markdown text and tables: markup and HTML inert by
+    backslash escapes (CommonMark: ``\\<`` is a literal ``<``), and only where needed, so
+    the raw file reads as the rendered one (``rank 2 < 3``, not ``rank 2 &lt; 3``)."""
+    text = re.sub(r"[\r\n]+", " ", str(s)).translate(_MD_SPECIAL)
+    return _MD_HTML.sub(lambda m: "\\" + m.group(0), text)
 
 
 def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
@@ -225,7 +230,7 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         ["parameter digest", f"`{prov.model_digest}`"], ["generated (UTC)", prov.generated_utc],
         *[[_md(name.replace("_", " ")), _md(val)] for name, val in prov.build],
         *[[f"gains ran: {_md(name)}", _md(val)] for name, val in prov.gains]])
-    lines += ["### Parameters", ""]
+    lines += ["### Parameters", "", "Robots numbered from 1 and beam angles in degrees, as in a model file.", ""]
     lines += _md_table(["parameter", "value"], [[_md(k), _md(v)] for k, v in prov.parameters])
     return "\n".join(lines)
 
