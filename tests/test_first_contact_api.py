@@ -174,3 +174,33 @@ def test_readme_states_zero_based_robots_in_python():
     text = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
     assert "Robots are numbered **from 0** in Python" in text
     assert 'sm["triangle"].V([[0, 0], [1, 0], [0, 1]])' in text
+
+
+def test_certify_defaults_to_the_only_formation_like_the_cli(tmp_path):
+    import hybridform as hf
+
+    chain = hf.load(ROOT / "models" / "chain3_limited_range.toml")
+    cert = hf.certify(chain, level="pointwise")
+    assert cert.formation == chain.formations[0].name == "chain"
+    two = hf.load(ROOT / "models" / "fig5_line_triangle.toml")
+    with pytest.raises(hf.CertificationError, match=r"2 formations; choose one with formation= \('triangle', 'line'\)"):
+        hf.certify(two, level="pointwise")
+
+
+def test_trajectory_from_json_takes_a_path_and_reprs_are_short(tmp_path):
+    import hybridform as hf
+
+    model = hf.load(ROOT / "models" / "fig5_line_triangle.toml")
+    traj = hf.simulate(model)
+    path = tmp_path / "run.json"
+    path.write_text(traj.to_json(), encoding="utf-8")
+    for source in (path, str(path), path.read_text(encoding="utf-8")):
+        back = hf.Trajectory.from_json(source)
+        assert [e.t for e in back.events] == [e.t for e in traj.events]
+    r = repr(traj)
+    assert r == (f"Trajectory(goal_reached, t 0 → {traj.t[-1]:g} s, {len(traj.t)} samples, 3 robots, "
+                 f"{len(traj.events)} switches)")
+    cert = hf.certify(hf.load(ROOT / "models" / "chain3_limited_range.toml"), level="pointwise")
+    assert len(repr(cert)) < 200 and repr(cert).startswith("Certificate('chain3-limited-range', formation='chain'")
+    with pytest.raises(ValueError, match="or the path of that file"):
+        hf.Trajectory.from_json(str(tmp_path / "missing.json"))

@@ -123,6 +123,12 @@ class Certificate:
     def check(self, name: str) -> Check | None:
         return next((c for c in self.checks if c.name == name), None)
 
+    def __repr__(self) -> str:  # the dataclass repr of every check and gain runs to kilobytes
+        margin = "n/a" if self.margin is None else f"{self.margin:.6g}"
+        return (f"Certificate({self.model!r}, formation={self.formation!r}, level={self.level.value!r}, "
+                f"{'certified' if self.certified else 'not certified'}, margin {margin}, {len(self.gains)} gains, "
+                f"{len(self.checks)} checks)")
+
     def to_json(self) -> dict:
         """The file form (schema :data:`~hybridform.certification._schema.SCHEMA_VERSION`):
         bound to the model by ``binding``/``model_digest``, sealed by ``digest``."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import enum
 import json
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -378,16 +379,29 @@ def _from_dict(cls, data: dict) -> Trajectory:
                disconnected=tuple((float(a), float(b)) for a, b in data.get("sensing_disconnected", ())))
 
 
-def _from_json(cls, text: str | bytes) -> Trajectory:
+def _from_json(cls, text: str | bytes | os.PathLike) -> Trajectory:
     """Read a run saved by :meth:`Trajectory.to_json` (``hybridform simulate --json``) back,
     e.g. to write its report again without simulating: ``write_report(model,
-    Trajectory.from_json(Path("run.json").read_text()), "out/run")``. Raises ``ValueError``
-    for anything else (or a run saved without samples)."""
+    Trajectory.from_json("run.json"), "out/run")``. ``text`` is the JSON text or the path
+    of a file holding it. Raises ``ValueError`` for anything else (or a run saved without
+    samples)."""
+    if isinstance(text, os.PathLike) or (isinstance(text, str) and not text.lstrip().startswith("{")
+                                         and os.path.isfile(text)):
+        with open(text, encoding="utf-8") as fh:
+            text = fh.read()
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"not JSON ({exc})") from None
+        raise ValueError(f"not JSON ({exc}); pass the text written by Trajectory.to_json (hybridform simulate "
+                         f"--json) or the path of that file") from None
     return _from_dict(cls, data)
+
+
+def _repr(self) -> str:  # the dataclass repr prints every sample (tens of kilobytes)
+    t0, t1 = (float(self.t[0]), float(self.t[-1])) if len(self.t) else (0.0, 0.0)
+    n = self.states.shape[1] if getattr(self.states, "ndim", 0) == 3 else "?"
+    return (f"Trajectory({self.termination.key}, t {t0:g} → {t1:g} s, {len(self.t)} samples, {n} robots, "
+            f"{len(self.events)} switches" + ("" if self.scope == "team" else f", scope {self.scope}") + ")")
 
 
 def _to_records(self) -> list[dict]:
@@ -423,5 +437,6 @@ def _to_dataframe(self):
 
 Trajectory.from_dict = classmethod(_from_dict)
 Trajectory.from_json = classmethod(_from_json)
+Trajectory.__repr__ = _repr
 Trajectory.to_records = _to_records
 Trajectory.to_dataframe = _to_dataframe
