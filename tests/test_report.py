@@ -559,3 +559,28 @@ def test_the_body_diameter_warning_does_not_promise_a_collision():
     close = dataclasses.replace(m, team=dataclasses.replace(m.team, radius=0.3))  # 2r = 0.6 > the line's 0.5
     (w,) = [w for w in model_warnings(close) if "body diameter" in w]
     assert "a run that comes close to it ends in a collision" in w and "will end in a collision" not in w
+
+
+def test_regenerated_figures_are_byte_identical_across_processes(tmp_path):
+    """Two fresh interpreters (different hash seeds) render the same figures byte for byte:
+    SVG ids (clip paths) come from matplotlib's svg.hashsalt, set by render(), not from
+    object ids or random state."""
+    import os
+    import subprocess
+    import sys
+
+    script = ("import sys, synthetic\n"
+              "from hybridform.reporting import _plots as P\n"
+              "from hybridform.model.summary import summarise\n"
+              "m, t = synthetic.run(t_final=3.0)\n"
+              "s = summarise(m)\n"
+              "figs = [P.formation_shapes(m, [f.target for f in s.formations]), P.trajectory_plot(m, t),\n"
+              "        P.cost_plot(m, t)]\n"
+              "sys.stdout.buffer.write(b'\\0'.join(P.render(f, 'svg') for f in figs))\n")
+    outs = []
+    for seed in ("1", "2"):
+        env = dict(os.environ, PYTHONHASHSEED=seed, MPLBACKEND="Agg",
+                   PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
+        outs.append(subprocess.run([sys.executable, "-c", script], capture_output=True, env=env, check=True,
+                                   timeout=300).stdout)
+    assert outs[0] == outs[1] and b"clip-path" in outs[0]

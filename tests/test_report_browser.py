@@ -14,6 +14,7 @@ Set ``HYBRIDFORM_SCREENSHOT=path.png`` to keep a full-page screenshot of the rep
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 from pathlib import Path
@@ -228,5 +229,27 @@ def test_decentralised_page_shows_per_robot_statistics(browser_context, tmp_path
     shot = os.environ.get("HYBRIDFORM_SCREENSHOT")
     if shot:
         p.page.screenshot(path=shot, full_page=True)
+    assert p.errors == []
+    p.page.close()
+
+
+def test_animation_has_axes_a_scale_bar_and_labelled_obstacles(browser_context, report):
+    """The canvas records what it drew: the obstacles' labels O1, O2 (as in the figures'
+    caption and the obstacle table), coordinate ticks, and a scale bar of 1, 2 or 5 × 10^k m
+    whose length in pixels is that many metres at the canvas's own pixels per metre."""
+    import re
+
+    model, _traj, index = report
+    p = _Page(browser_context, index)
+    data = p.page.eval_on_selector("#anim-canvas", "el => Object.assign({}, el.dataset)")
+    assert data["obstacles"] == " ".join(f"O{k + 1}" for k in range(len(model.obstacles)))
+    m = re.fullmatch(r"([0-9.]+) m", data["scaleBar"])
+    assert m, data
+    bar = float(m.group(1))
+    mantissa = bar / 10 ** math.floor(math.log10(bar))
+    assert any(abs(mantissa - c) < 1e-9 for c in (1, 2, 5))
+    assert float(data["scalePx"]) == pytest.approx(bar * float(data["pxPerM"]), rel=1e-12)
+    xs = [float(v) for v in data["xTicks"].split()]
+    assert len(xs) >= 3 and all(b > a for a, b in zip(xs, xs[1:], strict=False))
     assert p.errors == []
     p.page.close()

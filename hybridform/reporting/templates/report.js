@@ -51,6 +51,40 @@
   function cx(x) { return ox + scale * (x - xmin); }
   function cy(y) { return H - oy - scale * (y - ymin); }
 
+  // a "nice" length for ticks and the scale bar: 1, 2 or 5 × 10^k m, about `target` m
+  function nice(target) {
+    var p = Math.pow(10, Math.floor(Math.log10(target))), m = target / p;
+    return (m < 1.5 ? 1 : m < 3.5 ? 2 : m < 7.5 ? 5 : 10) * p;
+  }
+  function fmtM(v) { return String(Math.round(v * 1e6) / 1e6); }
+  // axes: light grid lines with their coordinates [m] along the bottom and left edges, and a
+  // scale bar (bottom right); what is drawn is recorded on the canvas (data-*) for tests
+  function axes() {
+    var step = nice((xmax - xmin) / 6), x0 = Math.ceil(xmin / step) * step, y0 = Math.ceil(ymin / step) * step;
+    var xs = [], ys = [];
+    ctx.save();
+    ctx.strokeStyle = "#e4e4e4"; ctx.lineWidth = 1; ctx.fillStyle = "#777"; ctx.font = "10px sans-serif";
+    for (var x = x0; x <= xmax + 1e-9; x += step) {
+      ctx.beginPath(); ctx.moveTo(cx(x), cy(ymin)); ctx.lineTo(cx(x), cy(ymax)); ctx.stroke();
+      ctx.textAlign = "center"; ctx.fillText(fmtM(x), cx(x), cy(ymin) - 3); xs.push(fmtM(x));
+    }
+    for (var y = y0; y <= ymax + 1e-9; y += step) {
+      ctx.beginPath(); ctx.moveTo(cx(xmin), cy(y)); ctx.lineTo(cx(xmax), cy(y)); ctx.stroke();
+      ctx.textAlign = "left"; ctx.fillText(fmtM(y), cx(xmin) + 3, cy(y) - 2); ys.push(fmtM(y));
+    }
+    var bar = nice((xmax - xmin) / 5), px = bar * scale, bx = cx(xmax) - px - 12, by = cy(ymin) - 22;
+    ctx.strokeStyle = "#111"; ctx.lineWidth = 2;
+    ctx.beginPath(); ctx.moveTo(bx, by); ctx.lineTo(bx + px, by);
+    ctx.moveTo(bx, by - 4); ctx.lineTo(bx, by + 4); ctx.moveTo(bx + px, by - 4); ctx.lineTo(bx + px, by + 4);
+    ctx.stroke();
+    ctx.fillStyle = "#111"; ctx.font = "11px sans-serif"; ctx.textAlign = "center";
+    ctx.fillText(fmtM(bar) + " m", bx + px / 2, by - 6);
+    ctx.restore();
+    canvas.dataset.scaleBar = fmtM(bar) + " m"; canvas.dataset.scalePx = String(px);
+    canvas.dataset.pxPerM = String(scale);
+    canvas.dataset.xTicks = xs.join(" "); canvas.dataset.yTicks = ys.join(" ");
+  }
+
   function circle(x, y, r, fill, stroke, dash) {
     ctx.beginPath(); ctx.arc(cx(x), cy(y), Math.max(scale * r, 1.5), 0, 2 * Math.PI);
     ctx.setLineDash(dash || []);
@@ -85,7 +119,15 @@
 
   function draw() {
     ctx.clearRect(0, 0, W, H);
-    D.obstacles.forEach(function (o) { circle(o.center[0], o.center[1], o.radius, "#bbbbbb", "#555555"); });
+    axes();
+    var labels = [];
+    D.obstacles.forEach(function (o, k) {
+      circle(o.center[0], o.center[1], o.radius, "#bbbbbb", "#555555");
+      ctx.fillStyle = "#333"; ctx.font = "11px sans-serif"; ctx.textAlign = "center";
+      ctx.fillText("O" + (k + 1), cx(o.center[0]), cy(o.center[1]) + 4);  // as in the figures and tables
+      labels.push("O" + (k + 1));
+    });
+    canvas.dataset.obstacles = labels.join(" ");
     if (D.goal) {
       var g = D.goal.position;
       circle(g[0], g[1], D.goal.stop_radius, null, "#2ca02c", [5, 4]);
