@@ -3,7 +3,8 @@
 Contract
 --------
 This is an *independent oracle*, not the simulator: the formation gradient is written
-from the closed form of DESIGN.md §1 (``∂W_ik/∂x_i = 8 τ (‖x_i − x_k‖² − Δ²)(x_i − x_k)``)
+from its closed form (``W_ik = 2 τ (‖x_i − x_k‖² − Δ²)²``, so by the chain rule
+``∂W_ik/∂x_i = 2 τ · 2 (‖x_i − x_k‖² − Δ²) · 2 (x_i − x_k) = 8 τ (‖x_i − x_k‖² − Δ²)(x_i − x_k)``)
 rather than derived by CasADi, and the sonar is ray-cast in numpy. Tests compare it with
 the generated right-hand side; ``analysis/bench_simulate.py`` times :func:`euler` as the
 baseline the compiled engine must beat. It follows the same modelling choices as

@@ -18,7 +18,9 @@ TRIANGLE = ROOT / "models" / "triangle_limited_range.toml"
 
 
 def chain_condition(g12, g21, g23, g32):
-    """DESIGN §2.2: dW12/dt + dW23/dt < 0 for all states with non-zero gradients iff this."""
+    """dW12/dt + dW23/dt = −[a;b]ᵀ(M ⊗ I₂)[a;b] with M = [[γ12+γ21, −(γ21+γ23)/2],
+    [−(γ21+γ23)/2, γ23+γ32]] (a = g_12, b = g_23) is negative for all states with non-zero
+    gradients iff M ≻ 0, i.e. (Sylvester) γ12+γ21 > 0 and det M > 0."""
     return g12 + g21 > 0 and 4 * (g12 + g21) * (g23 + g32) > (g21 + g23) ** 2
 
 
@@ -109,7 +111,8 @@ def test_search_on_the_triangle_every_level():
 
 
 def test_local_lmi_and_eigenvalues_differ():
-    # DESIGN §3: W_tot failing as a local Lyapunov function does not imply instability.
+    # W_tot failing as a local Lyapunov function (the LMI sym(Ĝᵀ(Q(γ)⊗I₂)Ĝ) ⪰ μI) does not
+    # imply instability (the eigenvalues of the linearisation): two different tests.
     # These directed gains (found by a seeded log-uniform search; 16 of 60 draws behaved
     # like this) fail the LMI but the linearisation is exponentially stable.
     m = hybridform.load(TRIANGLE)

@@ -33,9 +33,10 @@ def _random_gains(rng, g):
 
 def test_exact_dwdt_matches_casadi_and_printed_formula_does_not_on_a_triangle():
     # Reference: CasADi AD of W_e along the flow (symbolic.dWdt). The numpy assembly
-    # (DESIGN §2.1) must agree to round-off (1e-10 relative: a handful of products of
-    # O(10) numbers); the printed paper formula is off by the cross terms (DESIGN §2.1
-    # reports relative errors up to 2), so it must differ by far more than 1e-3.
+    # (dW_ij/dt = ⟨g_ij, ẋ_i − ẋ_j⟩ expanded over both ends' neighbours) must agree to
+    # round-off (1e-10 relative: a handful of products of O(10) numbers); the printed paper
+    # formula misses the cross terms of the third robot (relative errors up to 2 measured on
+    # triangles and K5), so it must differ by far more than 1e-3.
     rng = np.random.default_rng(1)
     f = Formation(name="f", pairs=tuple(TRIANGLE), distances=(1.0, 1.2, 0.9))
     g = Graph.of(f, 3)
@@ -135,7 +136,8 @@ def test_band_alpha_is_the_maximum_of_the_neighbour_term(lens):
 
 
 def test_band_lp_is_exact_on_the_chain_against_its_witness():
-    # Trees: the closed-form band bound is attained (DESIGN §3). At ρ = δ − ε with the
+    # Trees: the closed-form band bound (Cauchy–Schwarz on each cross term) is attained:
+    # with no cycle the neighbours can align their gradients with the edge's. At ρ = δ − ε with the
     # neighbour at its maximiser, f(ρ, x) equals −(S a − Σ α γ) to round-off (1e-9 relative).
     g_ = Formation(name="c", pairs=((0, 1), (1, 2)), distances=(1.0, 1.0))
     g = Graph.of(g_, 3)

@@ -132,3 +132,14 @@ def test_a_second_ci_setup_installs_nothing(tmp_path):
     assert proc.returncode == 0 and proc.stdout == "" and proc.stderr == "", proc.stderr
     calls = log.read_text(encoding="utf-8")
     assert "import os, hybridform" in calls and "pip" not in calls
+
+
+def test_tests_and_analysis_carry_their_derivations_not_pointers_to_internal_notes():
+    # a derivation a test relies on is written next to it (docstring or comment), not cited
+    # from a design note users do not have
+    pointer = re.compile(r"DESIGN(\.md)? ?§|DESIGN\.md|STYLE\.md|/work/shared")
+    hits = [f"{p.relative_to(ROOT)}:{n}"
+            for p in sorted((ROOT / "tests").glob("*.py")) + sorted((ROOT / "analysis").glob("*.py"))
+            for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), start=1)
+            if pointer.search(line) and "re.compile" not in line]
+    assert hits == []

@@ -6,7 +6,8 @@ certifier and ``symbolic.build`` use) must be the same functions. Checked here:
 
 * they agree for every output at random configurations, pair gains, ranges and formation
   numbers (triangle, K4, K5 with non-uniform weights and a non-trivial cost);
-* both agree with closed forms (DESIGN.md §1: ``W_e``, ``∂V/∂x_i``, ``∂W_ik/∂x_i``, the
+* both agree with closed forms (``W_e = 2 τ (‖x_i − x_k‖² − Δ²)²``, ``∂V/∂x_i``, ``∂W_ik/∂x_i =
+  8 τ (‖x_i − x_k‖² − Δ²)(x_i − x_k)``, the
   range-limited flow, ``V^i`` and the chain rule for ``dW_e/dt``) and with central finite
   differences for ``grad`` and ``dW``;
 * only one code path builds the pair terms, and the simulator, ``symbolic.build`` and the
@@ -159,7 +160,8 @@ def test_constant_version_has_no_theta_left_and_the_parametric_numbers_are_input
 # ---------------------------------------------------------------------------------------
 
 def _closed(f, x, gamma, delta):
-    """DESIGN.md §1 closed forms: W_e, ∂W_e/∂x_i, ∂V/∂x, V^i and the range-limited flow."""
+    """Closed forms: W_e = 2τ(ρ² − Δ²)², ∂W_e/∂x_i = 8τ(ρ² − Δ²)(x_i − x_k), ∂V/∂x (their sums),
+    V^i = Σ_{k in range} W_ik and the range-limited flow ẋ_i = −Σ_{k in range} γ_ik ∂W_ik/∂x_i."""
     n = x.shape[0]
     W, dW = [], []
     grad, flow, vloc = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n)

@@ -1,4 +1,4 @@
-"""``hybridform simulate``: JSON schema (DESIGN.md §5), exit codes, atomic output."""
+"""``hybridform simulate``: JSON schema (the fields README's "simulate --json" lists), exit codes, atomic output."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ t_final = 1.0
 
 
 def _check_schema(doc: dict, model: hf.Model):
-    """The fixed fields (DESIGN.md §5) plus the ones reports rely on."""
+    """The documented fields (termination, events with t/from/to, samples) plus the ones reports rely on."""
     assert isinstance(doc["termination"], str) and doc["termination"] in {t.key for t in hf.Termination}
     assert isinstance(doc["events"], list)
     for e in doc["events"]:

@@ -153,8 +153,9 @@ def _switch_times(model, **kw):
 
 
 def test_fig5_reaches_goal_with_both_laws_without_stalling():
-    """The Fig. 5 set-up must integrate without stalling (DESIGN.md §4: a textbook adaptive
-    integrator took 190 s for one simulated second). Both laws finish in a few hundred
+    """The Fig. 5 set-up must integrate without stalling (measured with scipy's solve_ivp,
+    RK45 at rtol 1e-6, on the paper law: ≈270,000 right-hand-side evaluations and 190 s for
+    the first simulated second, where the behaviours cancel and the law is singular). Both laws finish in a few hundred
     steps with a verdict of the automaton, not a step limit or a failure,
     and start with the triangle → line switch. The model is tuned for the offset law,
     which reaches the goal; the paper law reaches it too with the team goal (measured:
@@ -201,7 +202,8 @@ def test_sampled_sonar_converges_to_continuous_as_rate_grows():
 
 @pytest.mark.slow  # compiles the ray casting into the flow (~8 s of gcc)
 def test_continuous_sonar_is_bounded_by_the_step_limit():
-    """rate = "continuous" puts the ray casting inside the flow (the hazard of DESIGN.md §4);
+    """rate = "continuous" puts the ray casting inside the flow (beam-grazing surfaces, where a
+    reading jumps, can attract an adaptive stepper's state: it stalls);
     the run must stop with a stated reason rather than hang."""
     m = hf.load(FIG5)
     m = replace(m, avoidance=replace(m.avoidance, rate=None))

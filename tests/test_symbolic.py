@@ -1,4 +1,4 @@
-"""The symbolic layer against closed forms (DESIGN.md §1–§2) and finite differences.
+"""The symbolic layer against closed forms (derived in the docstrings below) and finite differences.
 
 Tolerances: CasADi evaluates the same polynomial expressions as the closed forms in a
 different operation order, so agreement is to a few ulps of the largest term; we use
@@ -41,7 +41,8 @@ def _k5():
 
 
 def _grad_closed(f: Formation, x):
-    """DESIGN.md §1: ∂V/∂x_i = 8 Σ_k τ_ik (‖x_i − x_k‖² − Δ²)(x_i − x_k)."""
+    """∂V/∂x_i = 8 Σ_k τ_ik (‖x_i − x_k‖² − Δ²)(x_i − x_k): V = Σ_pairs W_ik with
+    W_ik = 2 τ_ik (‖x_i − x_k‖² − Δ²)², whose gradient in x_i is 2 τ · 2(‖·‖² − Δ²) · 2(x_i − x_k)."""
     g = np.zeros_like(x)
     for (i, k), d, tau in zip(f.pairs, f.distances, f.weights):
         r = x[i] - x[k]
@@ -135,8 +136,10 @@ def _gamma(n, rng, pairs):
 
 
 def _dwdt_exact(f, x, gam):
-    """DESIGN.md §2.1 (exact, any graph), with g_ik = ∂W_ik/∂x_i:
-    dW_ij/dt = −(γ_ij+γ_ji)‖g_ij‖² − Σ_{k∈N(i)∖j} γ_ik⟨g_ij, g_ik⟩ + Σ_{k∈N(j)∖i} γ_jk⟨g_ij, g_jk⟩."""
+    """The exact temporal difference on any graph, with g_ik = ∂W_ik/∂x_i (so g_ki = −g_ik,
+    W_ik depending on x_i − x_k only) and the flow ẋ_i = −Σ_k γ_ik g_ik:
+    dW_ij/dt = ⟨g_ij, ẋ_i⟩ + ⟨g_ji, ẋ_j⟩ = ⟨g_ij, ẋ_i − ẋ_j⟩
+             = −(γ_ij+γ_ji)‖g_ij‖² − Σ_{k∈N(i)∖j} γ_ik⟨g_ij, g_ik⟩ + Σ_{k∈N(j)∖i} γ_jk⟨g_ij, g_jk⟩."""
     n = x.shape[0]
     out = []
     for i, j in f.pairs:
@@ -185,8 +188,9 @@ def test_temporal_difference_exact_formula_and_finite_differences(make):
 
 
 def test_printed_paper_formula_is_wrong_on_a_triangle():
-    """Documented deviation (DESIGN.md §2.1): on an edge that lies in a triangle the
-    printed form misses the cross terms; the exact (AD) temporal difference wins."""
+    """The paper's printed form, with (γ_ik − γ_jk)⟨·, g_ik + g_jk⟩, is exact only on edges
+    that lie in no triangle: on a triangle it misses the cross terms of the exact form
+    above (the third robot is a neighbour of both ends), so the AD temporal difference wins."""
     f = _triangle()
     fn = symbolic.build_formation(f, 3)
     rng = np.random.default_rng(4)
@@ -212,8 +216,12 @@ def test_printed_paper_formula_holds_on_a_chain_without_triangles():
 
 
 def test_three_robot_chain_sum_matches_closed_form():
-    """DESIGN.md §2.2: dW12/dt + dW23/dt = −[a;b]ᵀ(M ⊗ I₂)[a;b], a = g_12, b = g_23,
-    M = [[γ12+γ21, −(γ21+γ23)/2], [−(γ21+γ23)/2, γ23+γ32]] (robot 3 uses γ32)."""
+    """dW12/dt + dW23/dt = −[a;b]ᵀ(M ⊗ I₂)[a;b], a = g_12, b = g_23,
+    M = [[γ12+γ21, −(γ21+γ23)/2], [−(γ21+γ23)/2, γ23+γ32]] (robot 3 uses γ32, the printed
+    paper γ31). With ẋ1 = −γ12 a, ẋ2 = γ21 a − γ23 b, ẋ3 = γ32 b:
+    dW12/dt = ⟨a, ẋ1 − ẋ2⟩ = −(γ12+γ21)‖a‖² + γ23⟨a, b⟩ and
+    dW23/dt = ⟨b, ẋ2 − ẋ3⟩ = −(γ23+γ32)‖b‖² + γ21⟨a, b⟩; the cross terms sum to
+    (γ21+γ23)⟨a, b⟩, the off-diagonal −(γ21+γ23)/2 of M on both sides."""
     f = Formation("chain", ((0, 1), (1, 2)), (1.0, 1.2))
     fn = symbolic.build_formation(f, 3)
     rng = np.random.default_rng(6)
