@@ -114,6 +114,7 @@ def test_a_second_ci_setup_installs_nothing(tmp_path):
     (clone / ".ci").mkdir(parents=True)
     (clone / ".ci" / "setup").write_bytes((ROOT / ".ci" / "setup").read_bytes())
     (clone / "pyproject.toml").write_bytes((ROOT / "pyproject.toml").read_bytes())
+    (clone / ".ci" / "constraints.txt").write_bytes((ROOT / ".ci" / "constraints.txt").read_bytes())
     (clone / "hybridform").mkdir()
     (clone / "hybridform" / "__init__.py").write_text("", encoding="utf-8")
     log = tmp_path / "calls.log"
@@ -124,9 +125,10 @@ def test_a_second_ci_setup_installs_nothing(tmp_path):
     fake.write_text(f'#!/bin/sh\necho "$@" >> {log}\ncase "$*" in *pip*|*venv*) exit 97;; esac\n'
                     f'cd {clone} && exec {sys.executable} "$@"\n', encoding="utf-8")
     fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
-    digest = subprocess.run(["sha256sum", "pyproject.toml"], cwd=clone, capture_output=True, text=True,
-                            check=True).stdout.split()[0]
-    (clone / ".venv" / ".hybridform-setup").write_text(f"{digest} {clone}\n", encoding="utf-8")
+    digests = subprocess.run(["sha256sum", "pyproject.toml", ".ci/constraints.txt"], cwd=clone, capture_output=True,
+                             text=True, check=True).stdout.split()[::2]
+    (clone / ".venv" / ".hybridform-setup").write_text(f"{digests[0]} {digests[1]} pinned {clone}\n",
+                                                       encoding="utf-8")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     proc = subprocess.run(["bash", ".ci/setup"], cwd=clone, capture_output=True, text=True, timeout=60, env=env)
     assert proc.returncode == 0 and proc.stdout == "" and proc.stderr == "", proc.stderr
@@ -143,3 +145,18 @@ def test_tests_and_analysis_carry_their_derivations_not_pointers_to_internal_not
             for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), start=1)
             if pointer.search(line) and "re.compile" not in line]
     assert hits == []
+
+
+def test_ci_installs_the_pinned_versions():
+    """.ci/setup installs from .ci/constraints.txt (exact versions of every dependency,
+    hybridform itself excluded), and the set-up venv holds exactly those versions."""
+    from importlib import metadata
+
+    text = (ROOT / ".ci" / "setup").read_text(encoding="utf-8")
+    assert '"${pins[@]}" -e ".[test]"' in text and "pins=(-c .ci/constraints.txt)" in text
+    pins = dict(line.split("==") for line in (ROOT / ".ci" / "constraints.txt").read_text().splitlines()
+                if line and not line.startswith("#"))
+    assert "hybridform" not in pins and {"casadi", "numpy", "cvxpy", "matplotlib", "pytest"} <= set(pins)
+    if os.environ.get("HYBRIDFORM_UNPINNED") != "1":
+        for name in ("casadi", "numpy", "scipy", "cvxpy", "clarabel", "matplotlib"):
+            assert metadata.version(name) == pins[name], name
