@@ -64,8 +64,17 @@ def test_not_certified_exit_1_with_counterexample(tmp_path, capsys):
     assert capsys.readouterr().out.startswith("VERIFIED (not certified):")
 
 
-def test_local_on_a_chain_is_a_verdict_not_an_error():
-    assert main(["certify", CHAIN, "--level", "local"]) == 1
+def test_local_on_a_chain_is_a_verdict_not_an_error(tmp_path, capsys):
+    """A 3-robot chain has 2 edges, fewer than 2N − 3 = 3: its target is not infinitesimally
+    rigid (one flex, so V stays 0 along a bending), so no local certificate exists — a
+    negative verdict that names the rigidity rank, not an error."""
+    out = tmp_path / "local.json"
+    assert main(["certify", CHAIN, "--level", "local", "--json", str(out)]) == 1
+    cert = json.loads(out.read_text(encoding="utf-8"))
+    assert cert["certified"] is False and cert["margin"] is None
+    rigidity = next(c for c in cert["checks"] if c["name"] == "rigidity")
+    assert rigidity["passed"] is False and rigidity["value"] == 2  # the rank, 2 < 2N - 3 = 3
+    assert "rank 2 < 2N-3 = 3" in capsys.readouterr().out
 
 
 def test_no_sensing_is_invalid_input(tmp_path, capsys):
@@ -106,8 +115,36 @@ def test_verify_rejects_garbage(tmp_path, capsys):
     assert main(["certify", "--verify", str(tmp_path / "missing.json"), CHAIN]) == 2
 
 
-def test_pointwise_at(capsys):
-    assert main(["certify", TRIANGLE, "--level", "pointwise", "--at", "0", "0", "1.2", "0", "0.5", "1.0"]) == 0
+def test_pointwise_at(tmp_path, capsys):
+    """The pointwise claim at --at, re-derived here in numpy from the certificate's gains:
+    every sensed edge e = (i, k) has dW_e/dt = ⟨g_ik, ẋ_i − ẋ_k⟩ ≤ −margin ‖g_ik‖², with
+    g_ik = ∂W_ik/∂x_i = 8 τ (‖x_i − x_k‖² − Δ²)(x_i − x_k) and the range-limited flow
+    ẋ_i = −Σ_k γ_ik g_ik; the margin is the tightest edge's ratio (equality there)."""
+    import numpy as np
+
+    import hybridform as hf
+
+    out = tmp_path / "pw.json"
+    at = [0.0, 0.0, 1.2, 0.0, 0.5, 1.0]
+    assert main(["certify", TRIANGLE, "--level", "pointwise", "--at", *map(str, at), "--json", str(out)]) == 0
+    cert = json.loads(out.read_text(encoding="utf-8"))
+    model = hf.load(TRIANGLE)
+    f, delta = model.formations[0], model.sensing.range
+    x = np.array(at).reshape(3, 2)
+    gamma = np.zeros((3, 3))
+    for g in cert["gains"]:
+        gamma[g["robot"] - 1, g["neighbor"] - 1] = g["gamma"]
+    grad = {}
+    for (i, k), d, tau in zip(f.pairs, f.distances, f.weights, strict=True):
+        if np.linalg.norm(x[i] - x[k]) <= delta:
+            grad[(i, k)] = 8 * tau * (np.sum((x[i] - x[k]) ** 2) - d * d) * (x[i] - x[k])
+            grad[(k, i)] = -grad[(i, k)]
+    xdot = np.array([-sum(gamma[i, k] * grad[(i, k)] for k in range(3) if (i, k) in grad) for i in range(3)])
+    ratios = [-(grad[(i, k)] @ (xdot[i] - xdot[k])) / (grad[(i, k)] @ grad[(i, k)]) for i, k in f.pairs]
+    assert len(ratios) == 3  # every pair within δ = 1.6 m at these positions
+    # the certifier's margin is the tightest ratio (float evaluation of the same sums: 1e-9 relative)
+    assert cert["certified"] is True and cert["margin"] == pytest.approx(min(ratios), rel=1e-9)
+    assert f"margin {cert['margin']:.6g}" in capsys.readouterr().out
 
 
 def test_robot_gain_max_in_the_model_file(tmp_path, capsys):

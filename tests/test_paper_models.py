@@ -109,14 +109,29 @@ def test_fig5_with_every_robot_pulled_to_the_goal_point_switches_a_third_time():
 
 
 def test_robustness_rows_follow_the_sweep_summaries():
-    """The page's rows come from hybridform.sweep (one compiled library for every sample)."""
+    """A row of the page's robustness table is the run of that seed, checked against the
+    perturbed model simulated on its own (hf.perturb, then hf.simulate) and reduced here:
+    the formations visited (the trajectory's first mode, then each event's target), the
+    Fig. 5 pattern as the page defines it (triangle → line → triangle, no more, no less),
+    and the smallest body gap over the samples, recomputed with numpy from the body centres
+    (to each obstacle surface, and between bodies minus 2 radii)."""
     rep = _repro()
     m = _load("fig5_line_triangle.toml")
-    (s,) = hf.sweep(m, [3], rep._perturbation(0.2))
+    pert = rep._perturbation(0.2)
+    (s,) = hf.sweep(m, [3], pert)
     row = rep._row(s)
-    assert row["sequence"] == s.mode_sequence and row["sequence"][0] == s.initial_mode
-    assert row["pattern"] == (row["sequence"] == rep.FIG5_PATTERN)
-    assert row["clearance"] == s.min_clearance
+    pm = hf.perturb(m, 3, pert)
+    tr = hf.simulate(pm)
+    visited = (tr.mode_names[int(tr.modes[0])], *(e.target for e in tr.events))
+    assert row["sequence"] == visited
+    assert row["pattern"] == (visited == ("triangle", "line", "triangle"))
+    assert row["termination"] == tr.termination.key and row["t_end"] == float(tr.t[-1])
+    p = np.asarray(tr.states)[..., :2]  # body centres (T, N, 2)
+    r = pm.team.radius
+    gaps = [np.linalg.norm(p - np.asarray(o.center), axis=-1) - o.radius - r for o in pm.obstacles]
+    n = p.shape[1]
+    gaps += [np.linalg.norm(p[:, i] - p[:, k], axis=-1) - 2 * r for i in range(n) for k in range(i + 1, n)]
+    assert row["clearance"] == pytest.approx(min(float(np.min(g)) for g in gaps), rel=1e-12)
 
 
 # The environment reports/paper/README.md was last verified against (byte-identical regeneration);
