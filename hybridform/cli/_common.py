@@ -7,6 +7,7 @@ themselves.
 from __future__ import annotations
 
 import enum
+import math
 import os
 import stat
 import threading
@@ -24,7 +25,8 @@ from hybridform.cli._progress import (
 from hybridform.errors import HybridformError, ModelError, Problem
 from hybridform.model import Model, load
 
-__all__ = ["ExitCode", "TERMINATION_EXIT", "DEBUG_ENV", "load_model", "compile_announced", "emit", "progress_printer",
+__all__ = ["ExitCode", "TERMINATION_EXIT", "DEBUG_ENV", "load_model", "compile_announced", "check_t_final", "emit",
+           "progress_printer",
            "StagePrinter", "SimulationProgress", "StageProgress", "REPORT_HEARTBEAT_S"]
 
 DEBUG_ENV = "HYBRIDFORM_DEBUG"
@@ -117,6 +119,13 @@ def load_model(path: str, heartbeat: float | None = None) -> Model:
                                   file=path)]) from None
     finally:
         stop.set()
+
+
+def check_t_final(value: float | None) -> None:
+    """``--t-final`` of every verb that takes it: None (the model's) or finite and > 0."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise HybridformError(f"--t-final: must be a finite number of seconds > 0, got {value:g}; fix: e.g. "
+                              f"--t-final 30")
 
 
 class CacheError(HybridformError):

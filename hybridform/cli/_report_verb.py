@@ -11,12 +11,19 @@ can open it.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import hybridform
 from hybridform.cli._arguments import LEVELS
-from hybridform.cli._common import ExitCode, SimulationProgress, StagePrinter, compile_announced, emit, load_model
+from hybridform.cli._common import (
+    ExitCode,
+    SimulationProgress,
+    StagePrinter,
+    check_t_final,
+    compile_announced,
+    emit,
+    load_model,
+)
 from hybridform.cli._output import check_cache, check_compiler
 from hybridform.cli._sweep_verb import report_sweep
 from hybridform.errors import HybridformError, ReportError
@@ -88,9 +95,7 @@ def run(args) -> ExitCode:
         return report_sweep(args)
     if args.model is None:
         raise HybridformError("report: give MODEL (or --sweep DIR for a sweep's page)")
-    if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
-        raise HybridformError(f"--t-final: must be a finite number of seconds > 0, got {args.t_final:g}; fix: e.g. "
-                              f"--t-final 30")
+    check_t_final(args.t_final)
     if args.certificate and args.certify is not None:
         raise HybridformError("--certify and --certificate: give one of them (--certify computes certificates, "
                               "--certificate embeds saved ones)")

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import importlib
-import math
 import sys
 from pathlib import Path
 
@@ -24,13 +23,13 @@ from hybridform.cli._common import (
     TERMINATION_EXIT,
     ExitCode,
     SimulationProgress,
+    check_t_final,
     compile_announced,
     emit,
     load_model,
     progress_printer,
 )
 from hybridform.cli._output import STDOUT, check_cache, check_compiler, check_output_file, write_output_file
-from hybridform.errors import SimulationError
 from hybridform.model import model_warnings
 from hybridform.simulation import simulate
 
@@ -43,8 +42,7 @@ def run(args) -> ExitCode:
     if getattr(args, "run", None) is not None or getattr(args, "study", None) is not None:
         # the sweep verb (and the reporting stage it imports) loads only for a replay
         model = importlib.import_module("hybridform.cli._sweep_verb").replay_model(args)
-    if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
-        raise SimulationError(f"--t-final {args.t_final!r}: must be a positive number of seconds, e.g. --t-final 30")
+    check_t_final(args.t_final)
     if args.json is not None:
         check_output_file(args.json)  # before simulating: a bad path fails at once
     if args.report:  # matplotlib and the report templates load only when a report is asked for
