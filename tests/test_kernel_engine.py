@@ -29,7 +29,7 @@ def _ring(n: int, radius: float, *, dynamics_=Dynamics.SINGLE_INTEGRATOR, obstac
     rng = np.random.default_rng(seed)
     ang = 2 * np.pi * np.arange(n) / n
     pts = np.stack([radius * np.cos(ang), radius * np.sin(ang)], axis=1)
-    pairs = tuple(sorted((min(i, (i + 1) % n), max(i, (i + 1) % n)) for i in range(n)))
+    pairs = tuple(sorted({(min(i, (i + 1) % n), max(i, (i + 1) % n)) for i in range(n)}))  # n = 2: one pair
     dist = tuple(float(np.linalg.norm(pts[i] - pts[k])) for i, k in pairs)
     init = pts + rng.normal(scale=0.05, size=pts.shape)
     if dynamics_ is Dynamics.UNICYCLE:
@@ -143,7 +143,7 @@ def test_collision_in_a_twelve_robot_team_matches_scipy():
     terminal event per pair (66 events); tolerance 1e-9 s, the project's event target."""
     base = _ring(12, 1.5, t_final=20.0, seed=3)
     m = replace(base, goal=Goal(position=(0.0, 0.0), gain=0.6, stop_radius=0.01, smoothing=0.2),
-                team=replace(base.team, radius=0.35, speed=None))
+                team=replace(base.team, radius=0.34, speed=None))  # 0.35 made robots 4 and 5 start overlapping
     ref = _scipy_collision(m, 20.0)
     assert math.isfinite(ref)
     tr = hf.simulate(m)
