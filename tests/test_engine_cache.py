@@ -84,6 +84,7 @@ def _same(a: hf.Trajectory, b: hf.Trajectory) -> None:
     assert a.termination == b.termination
 
 
+@pytest.mark.slow  # compiles into a fresh cache
 def test_two_structures_compiled_from_two_threads_at_once(tmp_path, monkeypatch):
     models = _models(tmp_path)
     cwd = os.getcwd()
@@ -126,6 +127,7 @@ def test_two_structures_compiled_from_two_threads_at_once(tmp_path, monkeypatch)
     assert chdirs == [] and os.getcwd() == cwd
 
 
+@pytest.mark.slow  # compiles into a fresh cache
 def test_engine_cache_objects_are_independent(tmp_path):
     m = _models(tmp_path)[0]
     a, b = engine.EngineCache(), engine.EngineCache()
@@ -137,6 +139,7 @@ def test_engine_cache_objects_are_independent(tmp_path):
     assert a.compile(m, cache=tmp_path / "c") is not ea and a.compiler_runs == 1
 
 
+@pytest.mark.slow  # compiles into a fresh cache
 def test_compiler_flags_from_the_environment_reach_key_and_provenance(tmp_path, monkeypatch):
     m = _models(tmp_path)[0]
     monkeypatch.setenv("HYBRIDFORM_CACHE", str(tmp_path / "cache"))
@@ -169,6 +172,7 @@ def test_compiler_flags_from_the_environment_reach_key_and_provenance(tmp_path, 
     assert dict(again.build) == b and engine.compiler_runs() == runs + 1  # the first library, from disk
 
 
+@pytest.mark.slow  # compiles into a fresh cache
 def test_report_provenance_records_the_build(tmp_path, monkeypatch):
     pytest.importorskip("jinja2")
     m = _models(tmp_path)[0]

@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 import hybridform.cli._common as common
 from hybridform import __version__
 from hybridform.cli._program import main
@@ -138,6 +140,7 @@ sys.exit(code)
 """
 
 
+@pytest.mark.slow  # compiles into a fresh cache first
 def test_a_warm_simulate_imports_no_casadi_and_runs_no_compiler(tmp_path):
     # the first run compiles (CasADi, gcc through subprocess); the second
     # finds the library from the structure alone, with the compiler's and CasADi's versions

@@ -121,6 +121,7 @@ def test_check_and_certify_a_single_formation_with_any_name(tmp_path, capsys, fn
     assert code == 0 and f"formation {fname!r}" in out
 
 
+@pytest.mark.slow  # compiles into a fresh cache
 def test_simulate_keeps_the_users_names(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("HYBRIDFORM_CACHE", str(tmp_path / "cache"))
     path = _model(tmp_path, ["line-1", "line_1", "dreieck-ä", "线", "a__b"])
@@ -144,6 +145,7 @@ def test_certify_chooses_between_names_that_look_alike(tmp_path, capsys, fname):
 
 # The CJK name has no glyph in matplotlib's default font: the figures label it F4 and the
 # captions say so, so matplotlib never warns "Glyph … missing" (pytest makes warnings errors).
+@pytest.mark.slow  # compiles into a fresh cache
 def test_report_with_certificates_keeps_the_users_names(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("HYBRIDFORM_CACHE", str(tmp_path / "cache"))
     forms = ["line-1", "line_1", "dreieck-ä", "线", "a__b"]
