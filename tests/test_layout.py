@@ -137,3 +137,24 @@ def test_string_imports_keep_the_layers(path):
         assert own is None or LAYER.get(stage, -1) <= LAYER[own], f"{path}: {name} is a later stage"
         if stage != own:
             assert len(parts) == 2 or not parts[2].startswith("_"), f"{path}: {name} is private to {stage}"
+
+
+# imports of another stage's private module still to be moved to that stage's public names
+# (their modules are owned with those stages); nothing may be added to this list
+_PRIVATE_PENDING = {("reporting/_sweep_page.py", "hybridform.simulation._campaign"),
+                    ("simulation/_dynamics.py", "hybridform.symbolic._formation")}
+
+
+def test_stages_use_each_others_public_names():
+    """A stage imports another stage through its package (``hybridform.simulation``), never
+    a private module of it (``hybridform.simulation._runstats``): the package is the contract."""
+    found = set()
+    for path in PKG.rglob("*.py"):
+        rel = path.relative_to(PKG)
+        own = rel.parts[0] if len(rel.parts) > 1 else None
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("hybridform."):
+                parts = node.module.split(".")
+                if len(parts) > 2 and parts[1] != own and parts[2].startswith("_") and parts[1] != "_files":
+                    found.add((rel.as_posix(), node.module))
+    assert found <= _PRIVATE_PENDING, sorted(found - _PRIVATE_PENDING)

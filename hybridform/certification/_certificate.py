@@ -17,6 +17,7 @@ import os
 import tempfile
 from dataclasses import dataclass, field
 
+from hybridform._files import new_file_mode
 from hybridform.certification import _schema
 
 __all__ = ["Level", "SolverInfo", "Check", "Certificate", "CONVENTIONS", "MARGIN_FLOOR", "write_json_atomic"]
@@ -172,9 +173,7 @@ def write_json_atomic(path, data: dict) -> None:
     d = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=".cert-", suffix=".json", dir=d)
     try:
-        mask = os.umask(0o022)
-        os.umask(mask)
-        os.fchmod(fd, 0o666 & ~mask)  # a new file's permissions, not mkstemp's 0600
+        os.fchmod(fd, new_file_mode())  # a new file's permissions, not mkstemp's 0600 (umask read, never set)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             json.dump(data, fh, indent=2, allow_nan=False)
             fh.write("\n")

@@ -26,8 +26,7 @@ from hybridform.model.spec import Dynamics, GoalTarget, InputLaw, Model
 from hybridform.model.summary import ModelSummary
 from hybridform.reporting import _plots as plots
 from hybridform.reporting._provenance import Provenance
-from hybridform.simulation._runstats import RunStats
-from hybridform.simulation._trajectory import Termination, Trajectory
+from hybridform.simulation import RunStats, Termination, Trajectory
 
 __all__ = ["GAINS_NOT_RECORDED", "FigureFile", "render_html", "animation_data", "event_rows", "stat_rows", "outcome", "cert_title", "cert_verdict",
            "fmt", "LAW_TEXT", "MAX_FRAMES", "SENSED_MAX_ROBOTS"]

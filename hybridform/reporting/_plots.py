@@ -23,7 +23,7 @@ from matplotlib.patches import Circle
 
 from hybridform.model.geometry import goal_slots
 from hybridform.model.spec import GoalTarget, Model
-from hybridform.simulation._trajectory import Trajectory
+from hybridform.simulation import Trajectory
 
 __all__ = [
     "MODE_COLOURS",

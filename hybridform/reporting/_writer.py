@@ -63,8 +63,7 @@ from hybridform.reporting._html import (
     stat_rows,
 )
 from hybridform.reporting._provenance import collect
-from hybridform.simulation._runstats import run_stats
-from hybridform.simulation._trajectory import Trajectory
+from hybridform.simulation import Trajectory, run_stats
 
 __all__ = ["write_report", "report_events", "GENERATOR", "ProgressFn"]
 
