@@ -80,6 +80,10 @@ def test_no_module_sets_the_umask_to_read_it():
     the two calls; the package reads the umask through hybridform._files only."""
     from pathlib import Path
 
+    import ast
+
     pkg = Path(_files.__file__).parent
-    offenders = [str(p.relative_to(pkg)) for p in pkg.rglob("*.py") if "os.umask(" in p.read_text(encoding="utf-8")]
+    offenders = [str(p.relative_to(pkg)) for p in pkg.rglob("*.py")
+                 for n in ast.walk(ast.parse(p.read_text(encoding="utf-8")))
+                 if isinstance(n, ast.Call) and getattr(n.func, "attr", None) == "umask"]
     assert offenders == []
