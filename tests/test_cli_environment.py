@@ -177,3 +177,26 @@ def test_a_missing_compiler_named_by_cc_is_refused(capsys, monkeypatch):
     err = capsys.readouterr().err.strip()
     assert err == ("error: CC=/nonexistent/gcc: no such compiler (not found); fix: point CC at a C compiler, e.g. "
                    "CC=gcc, or unset it (default gcc, else cc)")
+
+
+def test_terminal_controls_are_written_escaped(tmp_path):
+    """A file name holding ESC[31m (quoted raw in every message about the file) and a value
+    holding ESC and a carriage return reach stderr escaped: they cannot colour or rewrite the
+    terminal. Reference: the bytes 0x1b and 0x0d never appear in the output."""
+    bad = tmp_path / "bad\x1b[31m.toml"
+    bad.write_text(Path(TRIANGLE).read_text(encoding="utf-8").replace(
+        'dynamics = "single_integrator"', 'dynamics = "\\u001b[31mred\\r"', 1), encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "hybridform", "check", str(bad)], capture_output=True, env=_env(),
+                          cwd=ROOT, timeout=60)
+    assert proc.returncode == ExitCode.INVALID_INPUT
+    assert b"\x1b" not in proc.stderr and b"\r" not in proc.stderr and b"team.dynamics" in proc.stderr
+
+
+def test_emit_escapes_controls_and_keeps_tabs():
+    import io
+
+    from hybridform.cli._progress import emit
+
+    out = io.StringIO()
+    emit("a\x1b[31mb\x00c\rd\te", out)
+    assert out.getvalue() == "a\\x1b[31mb\\x00c\\x0dd\te\n"

@@ -78,9 +78,8 @@ def test_concurrent_writers_leave_one_whole_file(tmp_path):
 def test_no_module_sets_the_umask_to_read_it():
     """os.umask(m) followed by os.umask(old) races with every thread creating files between
     the two calls; the package reads the umask through hybridform._files only."""
-    from pathlib import Path
-
     import ast
+    from pathlib import Path
 
     pkg = Path(_files.__file__).parent
     offenders = [str(p.relative_to(pkg)) for p in pkg.rglob("*.py")

@@ -21,6 +21,7 @@ import sys
 
 from hybridform.cli._arguments import parser, refuse_idle_options
 from hybridform.cli._common import DEBUG_ENV, ExitCode, emit, load_model
+from hybridform.cli._progress import TERMINAL_CONTROLS
 from hybridform.errors import HybridformError, ModelError
 from hybridform.model import summarise
 
@@ -58,8 +59,14 @@ class _Watched:
     def __init__(self, stream):
         self._stream = stream
         self.failed = False
+        try:  # on a terminal, control characters are written escaped (they would act)
+            self._escape = bool(stream.isatty())
+        except (AttributeError, ValueError, OSError):
+            self._escape = False
 
     def write(self, text):
+        if self._escape:
+            text = text.translate(TERMINAL_CONTROLS)
         try:
             return self._stream.write(text)
         except OSError:

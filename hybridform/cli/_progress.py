@@ -19,7 +19,7 @@ import sys
 import threading
 import time
 
-__all__ = ["emit", "progress_printer", "StagePrinter", "SimulationProgress", "StageProgress", "REPORT_HEARTBEAT_S"]
+__all__ = ["emit", "TERMINAL_CONTROLS", "progress_printer", "StagePrinter", "SimulationProgress", "StageProgress", "REPORT_HEARTBEAT_S"]
 
 _SILENCED: set[int] = set()  # id() of streams whose reader is gone
 
@@ -34,15 +34,21 @@ def _silence(stream) -> None:
         pass
 
 
+# control characters a terminal acts on (ESC starts colour and cursor sequences, CR
+# overwrites the line, NUL and BEL): written escaped (\x1b), never raw; \n and \t stay
+TERMINAL_CONTROLS = {c: f"\\x{c:02x}" for c in (*range(0x00, 0x09), 0x0b, 0x0c, *range(0x0d, 0x20), 0x7f)}
+
+
 def emit(line: str, stream=None) -> None:
     """Write ``line`` and a newline to ``stream`` (default: the current ``sys.stderr``) and
-    flush; a stream whose reader is gone (broken pipe, full disk, closed file) is silenced
-    instead of raising (see the module docstring)."""
+    flush, with terminal control characters escaped (a value quoted from a file cannot
+    colour or rewrite the terminal); a stream whose reader is gone (broken pipe, full
+    disk, closed file) is silenced instead of raising (see the module docstring)."""
     stream = stream if stream is not None else sys.stderr
     if id(stream) in _SILENCED:
         return
     try:
-        stream.write(line + "\n")
+        stream.write(line.translate(TERMINAL_CONTROLS) + "\n")
         stream.flush()
     except (OSError, ValueError):
         _silence(stream)
