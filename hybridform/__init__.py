@@ -84,6 +84,8 @@ def _checked(real):
             kwargs["formation"] = _only_formation(model)
         return real(model, *args, **kwargs)
 
+    # pickled by reference as hybridform.<name> (process pools, dask), which is this object
+    door.__module__, door.__qualname__ = __name__, real.__name__
     return door
 
 

@@ -147,3 +147,12 @@ def test_model_replace_validates_and_changes_nested_fields():
         model.replace(tema=None)
     with pytest.raises(KeyError, match="no formation 'wedge'"):
         model.replace(formation__wedge__gain=0.2)
+
+
+def test_the_checked_entry_points_pickle_by_reference():
+    """hf.simulate etc. go to process pools and dask workers: pickling them must work and
+    give back the same (validating) function."""
+    import pickle
+
+    for f in (hf.simulate, hf.sweep, hf.certify):
+        assert pickle.loads(pickle.dumps(f)) is f
