@@ -20,8 +20,10 @@ the errors; ``from hybridform import symbolic`` for the symbolic layer.
 
 from __future__ import annotations
 
+import functools
 import importlib
 
+from hybridform._version import __version__
 from hybridform.errors import (
     CertificationError,
     HybridformError,
@@ -30,8 +32,6 @@ from hybridform.errors import (
     ReportError,
     SimulationError,
 )
-
-__version__ = "0.1.0"
 
 # name → the stage that defines it; imported on first access (PEP 562)
 _MODEL_NAMES = ("Avoidance", "CertifyOptions", "Dynamics", "Formation", "Goal", "GoalTarget", "InputLaw", "Model", "Obstacle",
@@ -68,9 +68,40 @@ __all__ = [
 ]
 
 
+# the entry points that run a model check it first, once per model object
+# (hybridform.model.ensure_valid): a model built in Python or changed with
+# dataclasses.replace gets the rules a model file gets, before any work
+_AT_THE_DOOR = ("simulate", "sweep", "certify")
+
+
+def _checked(real):
+    ensure_valid = importlib.import_module("hybridform.model").ensure_valid
+
+    @functools.wraps(real)
+    def door(model, *args, **kwargs):
+        model = ensure_valid(model)
+        if real.__name__ == "certify" and kwargs.get("formation") is None:
+            kwargs["formation"] = _only_formation(model)
+        return real(model, *args, **kwargs)
+
+    # pickled by reference as hybridform.<name> (process pools, dask), which is this object
+    door.__module__, door.__qualname__ = __name__, real.__name__
+    return door
+
+
+def _only_formation(model) -> str:
+    """``certify``'s default formation, as the CLI's: the model's only one."""
+    if len(model.formations) == 1:
+        return model.formations[0].name
+    raise CertificationError(f"certify: the model has {len(model.formations)} formations; choose one with "
+                             f"formation= ({', '.join(repr(n) for n in model.formation_names)})")
+
+
 def __getattr__(name: str):
     if name in _LAZY:
         value = getattr(importlib.import_module(_LAZY[name]), name)
+        if name in _AT_THE_DOOR:
+            value = _checked(value)
     elif name in _SUBPACKAGES:
         value = importlib.import_module(f"hybridform.{name}")
     else:

@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 import hybridform.cli._common as common
 from hybridform import __version__
 from hybridform.cli._program import main
@@ -58,7 +60,8 @@ def test_simulate_imports_casadi_but_no_solver_and_no_plotting(tmp_path):
 
 
 def test_a_first_compile_is_announced_with_its_time(monkeypatch, tmp_path):
-    engine = __import__("hybridform.simulation._engine", fromlist=["x"])
+    from hybridform import simulation as engine  # the stage's public names, which the CLI uses
+
     calls = []
     monkeypatch.setattr(engine, "library_path", lambda model: tmp_path / "cache" / "hf_x.so")
     monkeypatch.setattr(engine, "compile_model", lambda model: calls.append(model.name) or time.sleep(0.05))
@@ -109,10 +112,8 @@ def test_a_long_certify_stage_has_a_heartbeat():
 def test_report_progress_names_its_stages(tmp_path, capsys, monkeypatch):
     import synthetic
 
-    import hybridform
 
-    monkeypatch.setattr(hybridform, "simulate", lambda model, **_k: synthetic.run(model, t_final=2.0)[1],
-                        raising=False)
+    synthetic.stand_in_simulator(monkeypatch)
     assert main(["report", str(ROOT / "models" / "fig5_line_triangle.toml"), "--out", str(tmp_path / "r"),
                  "--no-png"]) == 0
     err = capsys.readouterr().err
@@ -139,6 +140,7 @@ sys.exit(code)
 """
 
 
+@pytest.mark.slow  # compiles into a fresh cache first
 def test_a_warm_simulate_imports_no_casadi_and_runs_no_compiler(tmp_path):
     # the first run compiles (CasADi, gcc through subprocess); the second
     # finds the library from the structure alone, with the compiler's and CasADi's versions

@@ -14,6 +14,7 @@ Set ``HYBRIDFORM_SCREENSHOT=path.png`` to keep a full-page screenshot of the rep
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 from pathlib import Path
@@ -205,5 +206,50 @@ def test_animation_shows_the_sensing_graph_of_each_frame(browser_context, tmp_pa
         assert p.page.get_attribute("#anim-graph", "data-connected") == ("true" if conn else "false"), k
         states.add((len(pairs), conn))
     assert len(states) >= 2 and any(not c for _, c in states)  # both kinds of frames were checked
+    assert p.errors == []
+    p.page.close()
+
+
+def test_decentralised_page_shows_per_robot_statistics(browser_context, tmp_path):
+    """The Fig. 5 decentralised report in Chromium: the scenario states robot scope and the
+    local cost, the statistics are per robot (its dwell table has one row per robot stay,
+    recounted here from the events), the team view is labelled, and nothing errs."""
+    import hybridform as hf
+
+    model = hf.load("models/fig5_decentralised.toml")
+    traj = hf.simulate(model)
+    p = _Page(browser_context, write_report(model, traj, tmp_path / "r", figure_formats=("svg",)))
+    scope = p.page.locator("#scope").inner_text()
+    assert scope.startswith("robot (decentralised)") and 'local_cost = "incident"' in scope
+    stays = sum(1 + sum(e.robot == i for e in traj.events) for i in range(model.team.robots))
+    assert p.page.locator("#robot-dwells tbody tr").count() == stays
+    assert p.page.locator("h3", has_text="Team view").count() == 1
+    stats = p.page.locator("#stats").inner_text()
+    assert "chattering (per robot: a robot's own switches)\tno" in stats
+    shot = os.environ.get("HYBRIDFORM_SCREENSHOT")
+    if shot:
+        p.page.screenshot(path=shot, full_page=True)
+    assert p.errors == []
+    p.page.close()
+
+
+def test_animation_has_axes_a_scale_bar_and_labelled_obstacles(browser_context, report):
+    """The canvas records what it drew: the obstacles' labels O1, O2 (as in the figures'
+    caption and the obstacle table), coordinate ticks, and a scale bar of 1, 2 or 5 × 10^k m
+    whose length in pixels is that many metres at the canvas's own pixels per metre."""
+    import re
+
+    model, _traj, index = report
+    p = _Page(browser_context, index)
+    data = p.page.eval_on_selector("#anim-canvas", "el => Object.assign({}, el.dataset)")
+    assert data["obstacles"] == " ".join(f"O{k + 1}" for k in range(len(model.obstacles)))
+    m = re.fullmatch(r"([0-9.]+) m", data["scaleBar"])
+    assert m, data
+    bar = float(m.group(1))
+    mantissa = bar / 10 ** math.floor(math.log10(bar))
+    assert any(abs(mantissa - c) < 1e-9 for c in (1, 2, 5))
+    assert float(data["scalePx"]) == pytest.approx(bar * float(data["pxPerM"]), rel=1e-12)
+    xs = [float(v) for v in data["xTicks"].split()]
+    assert len(xs) >= 3 and all(b > a for a, b in zip(xs, xs[1:], strict=False))
     assert p.errors == []
     p.page.close()

@@ -17,6 +17,7 @@ import os
 import tempfile
 from dataclasses import dataclass, field
 
+from hybridform._files import new_file_mode
 from hybridform.certification import _schema
 
 __all__ = ["Level", "Verdict", "claim_words", "SolverInfo", "Check", "Certificate", "CONVENTIONS", "MARGIN_FLOOR", "write_json_atomic"]
@@ -159,6 +160,12 @@ class Certificate:
     def check(self, name: str) -> Check | None:
         return next((c for c in self.checks if c.name == name), None)
 
+    def __repr__(self) -> str:  # the dataclass repr of every check and gain runs to kilobytes
+        margin = "n/a" if self.margin is None else f"{self.margin:.6g}"
+        return (f"Certificate({self.model!r}, formation={self.formation!r}, level={self.level.value!r}, "
+                f"{'certified' if self.certified else 'not certified'}, margin {margin}, {len(self.gains)} gains, "
+                f"{len(self.checks)} checks)")
+
     def to_json(self) -> dict:
         """The file form (schema :data:`~hybridform.certification._schema.SCHEMA_VERSION`):
         bound to the model by ``binding``/``model_digest``, sealed by ``digest``."""
@@ -205,9 +212,7 @@ def write_json_atomic(path, data: dict) -> None:
     d = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=".cert-", suffix=".json", dir=d)
     try:
-        mask = os.umask(0o022)
-        os.umask(mask)
-        os.fchmod(fd, 0o666 & ~mask)  # a new file's permissions, not mkstemp's 0600
+        os.fchmod(fd, new_file_mode())  # a new file's permissions, not mkstemp's 0600 (umask read, never set)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             json.dump(data, fh, indent=2, allow_nan=False)
             fh.write("\n")

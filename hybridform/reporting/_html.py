@@ -27,8 +27,7 @@ from hybridform.model.summary import ModelSummary
 from hybridform.reporting import _certificate_view
 from hybridform.reporting import _plots as plots
 from hybridform.reporting._provenance import Provenance
-from hybridform.simulation._runstats import RunStats
-from hybridform.simulation._trajectory import Termination, Trajectory
+from hybridform.simulation import RunStats, Termination, Trajectory
 
 __all__ = ["GAINS_NOT_RECORDED", "FigureFile", "render_html", "animation_data", "event_rows", "stat_rows", "outcome", "cert_title", "cert_verdict",
            "fmt", "LAW_TEXT", "MAX_FRAMES", "SENSED_MAX_ROBOTS"]
@@ -194,13 +193,17 @@ def _glance(model: Model, stats: RunStats) -> list[tuple[str, str]]:
         out.append(("min obstacle clearance", f"{fmt(stats.clearance.value)} m"))
     if stats.body_gap is not None:
         out.append(("min body gap", f"{fmt(stats.body_gap)} m"))
-    out.append(("chattering", "yes" if stats.chattering else "no"))
+    out.append(("chattering" + (" (per robot)" if stats.scope == "robot" else ""),
+                "yes" if stats.chattering else "no"))
+    if stats.scope == "robot":
+        out.insert(0, ("scope", f"robot: one automaton per robot ({model.switching.local_cost.value} local costs)"))
     return out
 
 
 def _chatter_text(model: Model, stats: RunStats) -> str:
     if not stats.chattering:
-        return f"no (no switch within {fmt(model.switching.chatter_window)} s of the previous one)"
+        whose = "the same robot's previous switch" if stats.scope == "robot" else "the previous one"
+        return f"no (no switch within {fmt(model.switching.chatter_window)} s of {whose})"
     flagged = [f"#{k + 1}: {', '.join(w for w in f.words() if w != 'grazing')}"
                for k, f in enumerate(stats.event_flags) if f.rapid or f.reversal or f.burst]
     return "YES — " + ("; ".join(flagged) or "the run stopped for chattering")
@@ -209,7 +212,8 @@ def _chatter_text(model: Model, stats: RunStats) -> str:
 def outcome(model: Model, traj: Trajectory, stats: RunStats) -> str:
     """The closing note of a report: the switch times, the final formation and, with a goal,
     how far the team's centroid ended from it."""
-    sw = "; ".join(f"{e.t:.6f} s {e.source} → {e.target}" for e in traj.events) or "none"
+    sw = "; ".join(f"{e.t:.6f} s " + ("" if e.robot is None else f"robot {model.team.robot_name(e.robot)} ")
+                   + f"{e.source} → {e.target}" for e in traj.events) or "none"
     text = f"Switches: {sw}. The run ends at t = {fmt(stats.t_end)} s in {stats.final_mode}"
     if model.goal is not None:
         text += f", the team's centroid {fmt(stats.final_centroid_distance)} m from the goal"
@@ -219,12 +223,29 @@ def outcome(model: Model, traj: Trajectory, stats: RunStats) -> str:
 def stat_rows(model: Model, stats: RunStats) -> list[tuple[str, str]]:
     """(label, value) rows of the statistics table (also used by the Markdown report)."""
     name = model.team.robot_name
+    short = stats.shortest_dwell
+    if stats.scope == "robot":
+        per_robot = {}  # each completed stay of a robot ends in one of its own switches
+        for d in stats.robot_dwells:
+            per_robot[d.robot] = per_robot.get(d.robot, 0) + (not d.censored)
+        dwell_rows = [
+            ("switches", f"{stats.switches} in all, each by one robot: " + ", ".join(
+                f"robot {name(i)}: {per_robot.get(i, 0)}" for i in range(model.team.robots))),
+            ("shortest completed dwell (per robot: a robot's own stay between its own switches)",
+             "—" if short is None else f"{fmt(short.duration)} s — robot {name(short.robot)} in {short.mode} "
+             f"({fmt(short.start)} s → {fmt(short.end)} s)"),
+            ("chattering (per robot: a robot's own switches)", _chatter_text(model, stats)),
+            ("time per formation (team view: the formation most robots hold)",
+             ", ".join(f"{m}: {fmt(v)} s" for m, v in stats.dwell_totals().items()))]
+    else:
+        dwell_rows = [
+            ("switches", str(stats.switches)),
+            ("shortest completed dwell", "—" if short is None else f"{fmt(short.duration)} s"),
+            ("time per formation", ", ".join(f"{m}: {fmt(v)} s" for m, v in stats.dwell_totals().items())),
+            ("chattering", _chatter_text(model, stats))]
     rows = [("termination", stats.termination),
             ("simulated time", f"{fmt(stats.t_start)} s → {fmt(stats.t_end)} s"),
-            ("switches", str(stats.switches)),
-            ("shortest completed dwell", "—" if stats.min_dwell is None else f"{fmt(stats.min_dwell)} s"),
-            ("time per formation", ", ".join(f"{m}: {fmt(v)} s" for m, v in stats.dwell_totals().items())),
-            ("chattering", _chatter_text(model, stats)),
+            *dwell_rows,
             ("grazing switches",
              ", ".join(f"#{k + 1}" for k, f in enumerate(stats.event_flags) if f.grazing) or "none")]
     c = stats.clearance

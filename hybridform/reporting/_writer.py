@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import errno
 import hashlib
-import html
 import json
 import math
 import os
@@ -44,7 +43,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridform import __version__
+from hybridform._files import new_dir_mode
+from hybridform._files import umask as _umask  # noqa: F401  (read, never set; the sweep page uses it)
+from hybridform._version import __version__
 from hybridform.errors import ReportError
 from hybridform.model.spec import Model
 from hybridform.model.summary import summarise
@@ -62,8 +63,7 @@ from hybridform.reporting._html import (
     stat_rows,
 )
 from hybridform.reporting._provenance import collect
-from hybridform.simulation._runstats import run_stats
-from hybridform.simulation._trajectory import Trajectory
+from hybridform.simulation import Trajectory, run_stats
 
 __all__ = ["write_report", "report_events", "GENERATOR", "ProgressFn"]
 
@@ -98,9 +98,11 @@ def _figure_list(model: Model, traj: Trajectory) -> tuple[tuple[str, str], ...]:
 
 
 _ROBOT_CAPTIONS = {
-    "costs": "The team's formation errors V_j and costs G_j (log scale; each robot switches on its own local costs "
-             "G_j(V_j^i), given with its events); background: the formation most robots hold; dotted lines: the "
-             "robots' switches, numbered as in the event table.",
+    "costs": "Top: the team's formation errors V_j (log scale; a team view: each robot switches on its own local "
+             "costs G_j(V_j^i), given with its events); background: the formation most robots hold; dotted lines: the "
+             "robots' switches, numbered as in the event table. Bottom, for the first switches: the switching "
+             "robot's own local guard G_to(V_to^i) − G_from(V_from^i) around its switch; it falls through 0 "
+             "(−hysteresis when there is one, dashed) at the dotted line.",
     "timeline": "Each robot's formation over time (robot scope: one automaton per robot); shaded: intervals in "
                 "which the robots are in different formations.",
 }
@@ -134,11 +136,17 @@ def report_events(model: Model, traj: Trajectory, stats, prov) -> dict:
 
 # -- Markdown ------------------------------------------------------------------------
 _MD_SPECIAL = str.maketrans({c: "\\" + c for c in "\\`*_[]|#"})
+#: what could start raw HTML, an autolink or an entity in CommonMark: ``<`` before a letter,
+#: ``/``, ``!`` or ``?``; ``&`` before a letter or ``#``
+_MD_HTML = re.compile(r"[<&](?=[A-Za-z/!?#])")
 
 
 def _md(s) -> str:
-    """A user string safe inside Markdown text and tables (HTML escaped, markup inert)."""
-    return html.escape(re.sub(r"[\r\n]+", " ", str(s)), quote=False).translate(_MD_SPECIAL)
+    """A user string safe inside Markdown text and tables: markup and HTML inert by
+    backslash escapes (CommonMark: ``\\<`` is a literal ``<``), and only where needed, so
+    the raw file reads as the rendered one (``rank 2 < 3``, not ``rank 2 &lt; 3``)."""
+    text = re.sub(r"[\r\n]+", " ", str(s)).translate(_MD_SPECIAL)
+    return _MD_HTML.sub(lambda m: "\\" + m.group(0), text)
 
 
 def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
@@ -166,6 +174,9 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         ["obstacles", "; ".join(f"O{k + 1}: ({fmt(o.center[0])}, {fmt(o.center[1])}) r {fmt(o.radius)}"
                                 for k, o in enumerate(model.obstacles)) or "none"],
         ["sensing", "full information" if model.sensing is None else f"range δ = {fmt(model.sensing.range)} m"],
+        ["switching scope", "team: one team-wide formation" if model.switching.scope.value == "team" else
+         f"**robot (decentralised)**: one automaton per robot, local_cost \"{model.switching.local_cost.value}\"; "
+         "hysteresis, min dwell and chattering act per robot"],
         ["switching", f"hysteresis {fmt(model.switching.hysteresis)}, min dwell {fmt(model.switching.min_dwell)} s"],
     ])
     lines += ["### Formations", "", f"![target shapes](figures/shapes.{ext})", ""]
@@ -190,6 +201,13 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
     lines += ["## Statistics", "", f"From the {stats.samples} stored samples (nothing re-simulated).", ""]
     lines += _md_table(["statistic", "value"], [[_md(a), _md(b)] for a, b in stat_rows(model, stats)])
     lines += [f"**Outcome.** {_md(outcome(model, traj, stats))}", ""]
+    if stats.scope == "robot":
+        lines += ["### Dwell times of each robot", "", "A robot's own stays between its own switches.", ""]
+        lines += _md_table(["robot", "mode", "from [s]", "to [s]", "dwell [s]"],
+                           [[_md(t.robot_name(d.robot)), _md(d.mode), fmt(d.start), fmt(d.end),
+                             fmt(d.duration) + (" (run ended)" if d.censored else "")]
+                            for d in stats.robot_dwells])
+        lines += ["### Team view", "", "The formation most robots hold (not what any robot switches on).", ""]
     lines += _md_table(["mode", "from [s]", "to [s]", "dwell [s]"],
                        [[_md(d.mode), fmt(d.start), fmt(d.end),
                          fmt(d.duration) + (" (run ended)" if d.censored else "")]
@@ -207,7 +225,7 @@ def _markdown(model: Model, traj: Trajectory, stats, summary, prov, certificates
         ["parameter digest", f"`{prov.model_digest}`"], ["generated (UTC)", prov.generated_utc],
         *[[_md(name.replace("_", " ")), _md(val)] for name, val in prov.build],
         *[[f"gains ran: {_md(name)}", _md(val)] for name, val in prov.gains]])
-    lines += ["### Parameters", ""]
+    lines += ["### Parameters", "", "Robots numbered from 1 and beam angles in degrees, as in a model file.", ""]
     lines += _md_table(["parameter", "value"], [[_md(k), _md(v)] for k, v in prov.parameters])
     return "\n".join(lines)
 
@@ -263,12 +281,6 @@ def check_target(out: Path) -> None:
         os.unlink(probe)
     except OSError as exc:
         raise ReportError(f"{out}: cannot write in {parent} ({exc.strerror or exc}); choose another --out") from None
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 _RENAME_EXCHANGE = 2  # linux/fs.h
@@ -358,6 +370,7 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
     }
     (tmp / "figures").mkdir()
     figures = {}
+    replaced = plots.figure_names(model)  # CJK, emoji: written in the captions, not drawn as boxes
     for stem, caption in _figure_list(model, traj):
         step(f"figure: {stem}")
         fig = makers[stem]()
@@ -367,6 +380,9 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
             (tmp / "figures" / f"{stem}.png").write_bytes(plots.render(fig, "png"))
         if traj.robot_modes is not None and stem in _ROBOT_CAPTIONS:
             caption = _ROBOT_CAPTIONS[stem]
+        if replaced:
+            caption += " Names the figure font cannot draw are shown as " + ", ".join(
+                f"{label} = {name}" for label, name in replaced) + "."
         figures[stem] = FigureFile(stem, caption, svg)
 
     step("events.json")
@@ -459,7 +475,7 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
     except OSError as exc:
         raise ReportError(f"{out.parent}: cannot write there ({exc.strerror or exc}); choose another --out") from None
     try:
-        os.chmod(tmp, 0o777 & ~_umask())
+        os.chmod(tmp, new_dir_mode())  # a new directory's mode, not mkdtemp's 0700
         _build(tmp, model, trajectory, certificate, tuple(figure_formats), step)
         _swap(tmp, out)
     except OSError as exc:

@@ -27,11 +27,12 @@ _LAZY = {
     "RunStats": "_runstats", "run_stats": "_runstats",
     "Study": "_study", "load_study": "_study_reader", "study": "_study_reader", "summaries_table": "_ensemble",
     "run_study": "_campaign", "read_results": "_campaign", "read_manifest": "_campaign",
+    "library_path": "_engine", "compile_model": "_engine",
 }
 
 __all__ = ["simulate", "Trajectory", "Event", "Termination", "sweep", "run_sample", "perturb", "summarize",
            "Perturbation", "Summary", "RunStats", "run_stats", "Study", "load_study", "study", "summaries_table",
-           "run_study", "read_results", "read_manifest"]
+           "run_study", "read_results", "read_manifest", "library_path", "compile_model"]
 
 
 def __getattr__(name: str):

@@ -65,7 +65,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from hybridform import __version__
+from hybridform._version import __version__
 from hybridform.errors import SimulationError
 from hybridform.simulation import _engine as engine
 from hybridform.simulation._ensemble import ERROR, OUTCOME_COLUMNS, failure, outcome
