@@ -35,18 +35,14 @@ import math
 from typing import Any
 
 from hybridform.errors import CertificationError
-from hybridform.model._jsonfile import FIX as _FIX
-from hybridform.model._jsonfile import (  # the file reader and its limits (re-exported)
-    GAIN_MAX,
-    MAX_DEPTH,
-    MAX_FILE_BYTES,
-    MAX_STRING,
-    POSITION_MAX,
-    load,
-    parse,
-)
-from hybridform.model._jsonfile import walk as _walk
+from hybridform.model import _jsonfile  # the strict JSON-file reader (light: no certifier)
 from hybridform.model.spec import Dynamics, Model
+
+# the file reader and its limits (re-exported)
+GAIN_MAX, MAX_DEPTH, MAX_FILE_BYTES = _jsonfile.GAIN_MAX, _jsonfile.MAX_DEPTH, _jsonfile.MAX_FILE_BYTES
+MAX_STRING, POSITION_MAX = _jsonfile.MAX_STRING, _jsonfile.POSITION_MAX
+load, parse = _jsonfile.load, _jsonfile.parse
+_FIX, _walk = _jsonfile.FIX, _jsonfile.walk
 
 __all__ = ["SCHEMA_VERSION", "binding", "canonical", "sha256", "read", "load", "parse", "first_difference",
            "MAX_FILE_BYTES", "MAX_STRING", "MAX_DEPTH", "GAIN_MAX", "POSITION_MAX"]

@@ -36,7 +36,7 @@ def _check(args) -> ExitCode:
     with open(args.model, "rb") as fh:  # a [sweep] table (or a sweep key) at the start of a line
         has_sweep = re.search(rb"(?m)^[ \t]*(\[+[ \t]*sweep\b|sweep[ \t]*[.=])", fh.read()) is not None
     if has_sweep:
-        importlib.import_module("hybridform.simulation._study_reader").check_sweep(args.model, model)
+        importlib.import_module("hybridform.simulation").check_sweep(args.model, model)
     print(summarise(model).text())
     return ExitCode.OK
 

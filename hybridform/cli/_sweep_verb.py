@@ -21,8 +21,7 @@ from collections import Counter
 from hybridform.cli._common import ExitCode
 from hybridform.errors import SimulationError
 from hybridform.reporting import write_sweep_report
-from hybridform.simulation import load_study, read_results, run_study
-from hybridform.simulation._campaign import WorkersLost, worker_cap
+from hybridform.simulation import WorkersLost, load_study, read_results, run_study, worker_cap
 
 __all__ = ["run", "replay_model", "report_sweep", "ProgressBar"]
 

@@ -28,11 +28,13 @@ _LAZY = {
     "Study": "_study", "load_study": "_study_reader", "study": "_study_reader", "summaries_table": "_ensemble",
     "run_study": "_campaign", "read_results": "_campaign", "read_manifest": "_campaign",
     "library_path": "_engine", "compile_model": "_engine",
+    "check_sweep": "_study_reader", "WorkersLost": "_campaign", "worker_cap": "_campaign",
 }
 
 __all__ = ["simulate", "Trajectory", "Event", "Termination", "sweep", "run_sample", "perturb", "summarize",
            "Perturbation", "Summary", "RunStats", "run_stats", "Study", "load_study", "study", "summaries_table",
-           "run_study", "read_results", "read_manifest", "library_path", "compile_model"]
+           "run_study", "read_results", "read_manifest", "library_path", "compile_model",
+           "check_sweep", "WorkersLost", "worker_cap"]
 
 
 def __getattr__(name: str):

@@ -65,6 +65,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from hybridform import _files
 from hybridform._version import __version__
 from hybridform.errors import SimulationError
 from hybridform.simulation import _engine as engine
@@ -159,25 +160,12 @@ def _part(out: Path, chunk: int) -> Path:
     return out / f"part-{chunk:06d}.parquet"
 
 
-def _umask() -> int:
-    """This process's umask, read without changing it where possible (``os.umask`` sets it for
-    every thread for a moment)."""
-    with contextlib.suppress(OSError, ValueError):
-        with open("/proc/self/status", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 def _write_atomic(path: Path, write: Callable[[str], None]) -> None:
     """Write ``path`` through a hidden temporary file beside it (readers skip ``.`` names), with
     the mode a new file gets under the umask (``mkstemp`` alone would leave 0600)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".tmp")
     try:
-        os.fchmod(fd, 0o666 & ~_umask())
+        os.fchmod(fd, _files.new_file_mode())  # 0o666 under the umask, read without setting it
         os.close(fd)
         write(tmp)
         os.replace(tmp, path)
