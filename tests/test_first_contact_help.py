@@ -73,7 +73,15 @@ def _product_files():
         if path.is_file() and path.suffix in (".py", ".c", ".h", ".j2", ".js", ".css"):
             yield path
     yield from sorted((ROOT / "models").glob("*.toml"))
+    yield from _readmes()
+
+
+def _readmes():
+    """README.md and the hand-written notes its measurements and method detail moved to
+    (the generated reports/paper and reports/decentralised pages are their scripts' output)."""
     yield ROOT / "README.md"
+    for name in ("simulate/README.md", "certify/README.md", "certify/gain_sets/NOTES.md", "sweep/NOTES.md"):
+        yield ROOT / "reports" / name
 
 
 DANGLING = re.compile(r"DESIGN\.md|STYLE\.md|/work/shared|once issue|issue #\d|issue \d+\b", re.I)
@@ -88,8 +96,9 @@ def test_no_product_text_points_at_internal_files_or_issue_numbers():
     assert hits == []
 
 
-def test_readme_commands_use_the_venv_python():
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
+@pytest.mark.parametrize("path", list(_readmes()), ids=lambda p: str(p.relative_to(ROOT)))
+def test_readme_commands_use_the_venv_python(path):
+    text = path.read_text(encoding="utf-8")
     bare = [m.group(0) for m in re.finditer(r"(?<![/\w.])python3? (-m |analysis/)\S*", text)]
     assert bare == []
     for script in set(re.findall(r"\.venv/bin/python (analysis/\w+\.py)", text)):
