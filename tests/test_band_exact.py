@@ -15,7 +15,7 @@ import re
 
 import numpy as np
 import pytest
-from test_band_sos import K4, TRIANGLE, _dwdt, _model, _samples
+from cases import K4, TRIANGLE, _dwdt, _model, _samples  # recurring test models and oracles (tests/cases.py)
 
 from hybridform.certification import _exact_sos, _schema, certify, verify_certificate
 from hybridform.certification._gainsets import Graph

@@ -12,10 +12,10 @@ see the ``margin`` asserts).
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
+from cases import K4, S3, TRIANGLE, _dwdt, _model, _samples  # recurring test models and oracles (tests/cases.py)
 
 from hybridform.certification import certify, verify_certificate
 from hybridform.certification._gainsets import Graph
@@ -24,66 +24,9 @@ from hybridform.certification.solvers import _conic
 from hybridform.certification.solvers._interval import prove_edge
 from hybridform.certification.solvers._sos import band_sos
 from hybridform.certification.solvers._sos_search import SOSSearch, search_band_sos
-from hybridform.model import Dynamics, Formation, Model, Sensing, Team
 
-S3 = math.sqrt(3.0) / 2.0
-TRIANGLE = ([(0, 0), (1, 0), (0.5, S3)], [(0, 1), (0, 2), (1, 2)])
-K4 = ([(0, 0), (1, 0), (1, 1), (0, 1)], [(0, 1), (1, 2), (2, 3), (0, 3), (0, 2), (1, 3)])
 STRIP6 = ([(0.5 * i, 0.0 if i % 2 == 0 else S3) for i in range(6)],
           sorted([(i, i + 1) for i in range(5)] + [(i, i + 2) for i in range(4)]))
-
-
-def _model(pos, pairs, factor, band=0.1):
-    pos = np.asarray(pos, float)
-    dist = [float(np.linalg.norm(pos[i] - pos[k])) for i, k in pairs]
-    f = Formation(name="f", pairs=tuple(pairs), distances=tuple(dist), shape=None)
-    team = Team(robots=len(pos), initial=tuple(map(tuple, pos.tolist())), dynamics=Dynamics.SINGLE_INTEGRATOR,
-                speed=None)
-    delta = factor * max(dist)
-    return Model(name="t", team=team, formations=(f,), sensing=Sensing(range=delta, band=band * delta))
-
-
-def _dwdt(x, pairs, dist, G, delta, e):
-    """dW_e/dt (S,) and ‖g_e‖ at positions x (S, N, 2), gain matrix G[i, k] = γ_ik, τ = 1."""
-    xdot = np.zeros_like(x)
-    for (a, b), d0 in zip(pairs, dist):
-        d = x[:, a] - x[:, b]
-        rho2 = np.sum(d * d, axis=1)
-        g = (8.0 * (rho2 - d0 * d0) * (rho2 <= delta * delta))[:, None] * d  # ∂W_ab/∂x_a
-        xdot[:, a] -= G[a, b] * g
-        xdot[:, b] -= G[b, a] * (-g)
-    i, k = pairs[e]
-    d = x[:, i] - x[:, k]
-    ge = (8.0 * (np.sum(d * d, axis=1) - dist[e] ** 2))[:, None] * d
-    return np.sum(ge * (xdot[:, i] - xdot[:, k]), axis=1), np.linalg.norm(ge, axis=1)
-
-
-def _samples(pairs, n, delta, band, e, count, rng):
-    """Edge e in [δ − band, δ], neighbours in their disks (half near the rim), the rest at the
-    centroid of placed neighbours; draws with any pair out of range are dropped."""
-    nbr = [set() for _ in range(n)]
-    for a, b in pairs:
-        nbr[a].add(b)
-        nbr[b].add(a)
-    i, j = pairs[e]
-    x = np.zeros((count, n, 2))
-    x[:, j, 0] = rng.uniform(delta - band, delta, count)
-    placed = {i, j}
-    for k in sorted((nbr[i] | nbr[j]) - {i, j}):
-        c = i if k in nbr[i] else j
-        r = delta * np.where(rng.uniform(size=count) < 0.5, np.sqrt(rng.uniform(size=count)),
-                             rng.uniform(0.8, 1.0, count))
-        ph = rng.uniform(0, 2 * np.pi, count)
-        x[:, k] = x[:, c] + r[:, None] * np.c_[np.cos(ph), np.sin(ph)]
-        placed.add(k)
-    for k in [k for k in range(n) if k not in placed]:
-        ns = sorted(nbr[k] & placed) or sorted(placed)
-        x[:, k] = x[:, ns].mean(axis=1)
-        placed.add(k)
-    ok = np.ones(count, bool)
-    for a, b in pairs:
-        ok &= np.linalg.norm(x[:, a] - x[:, b], axis=1) <= delta
-    return x[ok]
 
 
 def _assert_sampled_negative(m, gains, count=6000, seed=0):

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 import pytest
-from test_report_browser import _chromium
+from cases import _chromium  # recurring test models and oracles (tests/cases.py)
 
 import hybridform
 from hybridform.certification import _schema, certify

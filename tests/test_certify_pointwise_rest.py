@@ -14,40 +14,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cases import CHAIN, _exact_dw12  # recurring test models and oracles (tests/cases.py)
 
 import hybridform
 from hybridform.certification import certify, verify_certificate
 
 ROOT = Path(__file__).resolve().parent.parent
-CHAIN = ROOT / "models" / "chain3_limited_range.toml"
 #: robot 2 pulls hard on 3 (edge 2-3 stretched to δ = 1.5), so it drags away from robot 1
 GAINS = [(0, 1, 1.0), (1, 0, 0.1), (1, 2, 1.0), (2, 1, 1.0)]
-
-
-def _exact_dw12(x, gains, delta=1.5):
-    """Exact (dW_12/dt, ‖g_12‖²) for the chain 1-2-3 (Δ = 1, τ = 1) at float positions x."""
-    X = [[Q(a), Q(b)] for a, b in x]
-    pairs = [(0, 1), (1, 2)]
-    gam = {(i, k): Q(v) for i, k, v in gains}
-
-    def grad(i, k):  # ∂W_ik/∂x_i
-        d = [X[i][0] - X[k][0], X[i][1] - X[k][1]]
-        s = 8 * (d[0] ** 2 + d[1] ** 2 - 1)
-        return [s * d[0], s * d[1]]
-
-    def sensed(i, k):
-        d = [X[i][0] - X[k][0], X[i][1] - X[k][1]]
-        return d[0] ** 2 + d[1] ** 2 <= Q(delta) ** 2
-
-    xdot = [[Q(0), Q(0)] for _ in X]
-    for i, k in pairs:
-        if not sensed(i, k):
-            continue
-        for a, b in ((i, k), (k, i)):
-            ga = grad(a, b)
-            xdot[a] = [xdot[a][0] - gam[(a, b)] * ga[0], xdot[a][1] - gam[(a, b)] * ga[1]]
-    g = grad(0, 1)
-    return g[0] * (xdot[0][0] - xdot[1][0]) + g[1] * (xdot[0][1] - xdot[1][1]), g[0] ** 2 + g[1] ** 2
 
 
 @pytest.fixture(scope="module")

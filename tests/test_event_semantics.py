@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cases import _pair, _s_at, _t_at  # recurring test models and oracles (tests/cases.py)
 from scipy.optimize import brentq
-from test_events import _pair, _s_at, _t_at
 
 import hybridform as hf
 from hybridform import Termination

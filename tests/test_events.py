@@ -21,8 +21,13 @@ import math
 
 import numpy as np
 import pytest
+from cases import (  # recurring test models and oracles (tests/cases.py)
+    _pair,
+    _s_at,
+    _sliding_model,
+    _t_at,
+)
 from scipy.optimize import brentq
-from test_simulate import _sliding_model  # one definition of the sliding model
 
 import hybridform as hf
 from hybridform import Termination
@@ -32,42 +37,6 @@ from hybridform.simulation import _simulator
 # the logistic cases, 2e-11 s on the goal-approach cases); 1e-9 s is the project's target
 # and leaves three orders of magnitude for platform differences.
 TOL_T = 1e-9
-
-
-def _pair(*, s0=0.25, da=1.0, db=2.0, ga=0.1, gb=0.1, oa=24.0, ob=0.0, sa=1.0, sb=1.0, t_final=0.6,
-          extra=""):
-    """Two single integrators at (0, 0) and (√s0, 0); formations a and b on the one pair."""
-    return hf.loads(f"""
-name = "pair"
-[team]
-robots = 2
-dynamics = "single_integrator"
-radius = 0.05
-initial = [[0.0, 0.0], [{math.sqrt(s0)!r}, 0.0]]
-[formations.a]
-distances = [[1, 2, {da!r}]]
-gain = {ga!r}
-cost_scale = {sa!r}
-cost_offset = {oa!r}
-[formations.b]
-distances = [[1, 2, {db!r}]]
-gain = {gb!r}
-cost_scale = {sb!r}
-cost_offset = {ob!r}
-[simulation]
-t_final = {t_final!r}
-{extra}
-""")
-
-
-def _s_at(t, s0, a, k):
-    """Logistic solution s(t) of ṡ = −k s (s − a)."""
-    return a * s0 / (s0 + (a - s0) * math.exp(-k * a * t))
-
-
-def _t_at(s0, s1, a, k):
-    """Time for ṡ = −k s (s − a) to go from s0 to s1 (the inverse of :func:`_s_at`)."""
-    return -math.log((a * s0 / s1 - s0) / (a - s0)) / (k * a)
 
 
 def _switch_at(t_star):

@@ -11,10 +11,10 @@ from fractions import Fraction as Q
 
 import numpy as np
 import pytest
+from cases import CHAIN, _exact_dw12  # recurring test models and oracles (tests/cases.py)
 
 import hybridform
 from hybridform.certification import certify
-from tests.test_certify_pointwise_rest import CHAIN, _exact_dw12
 
 #: robot 2 ignores robot 3 (gamma_23 = 0), so edge 1-2 shrinks at rate gamma_12 + gamma_21
 GAINS = [(0, 1, 1.0), (1, 0, 1.0), (1, 2, 0.0), (2, 1, 1.0)]

@@ -158,3 +158,14 @@ def test_stages_use_each_others_public_names():
                 if len(parts) > 2 and parts[1] != own and parts[2].startswith("_") and parts[1] != "_files":
                     found.add((rel.as_posix(), node.module))
     assert found <= _PRIVATE_PENDING, sorted(found - _PRIVATE_PENDING)
+
+
+def test_test_modules_share_cases_through_one_module():
+    """Recurring test models and oracles live in tests/cases.py (and the oracle modules
+    reference/compiled/synthetic); a test module never imports another test module."""
+    import re as _re
+
+    here = Path(__file__).resolve().parent
+    offenders = [f"{p.name}: {m.group(0)}" for p in sorted(here.glob("test_*.py"))
+                 for m in _re.finditer(r"(?m)^\s*(from|import)\s+(tests\.)?test_\w+", p.read_text(encoding="utf-8"))]
+    assert offenders == []

@@ -18,7 +18,7 @@ import itertools
 
 import numpy as np
 import pytest
-from test_simulate_reference import _scipy_switch_times
+from cases import _scipy_switch_times  # recurring test models and oracles (tests/cases.py)
 
 import hybridform as hf
 

@@ -16,11 +16,11 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 from pathlib import Path
 
 import pytest
 import synthetic
+from cases import _chromium  # recurring test models and oracles (tests/cases.py)
 
 from hybridform.reporting._writer import write_report
 
@@ -28,19 +28,6 @@ pytestmark = pytest.mark.browser
 
 FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
          "--disable-component-update", "--disable-sync"]
-
-
-def _chromium() -> str | None:
-    env = os.environ.get("HYBRIDFORM_CHROMIUM")
-    if env:  # asked for explicitly: a wrong path is a configuration error, not a reason to skip
-        if not os.access(env, os.X_OK):
-            pytest.fail(f"HYBRIDFORM_CHROMIUM={env!r} is not an executable file")
-        return env
-    for name in ("chromium", "chromium-browser"):
-        found = shutil.which(name)
-        if found:
-            return found
-    return "/usr/bin/chromium" if os.access("/usr/bin/chromium", os.X_OK) else None
 
 
 @pytest.fixture(scope="module")

@@ -280,7 +280,7 @@ def test_min_dwell_applies_per_robot_against_scipy_reference():
 def test_min_dwell_under_robot_scope_with_full_range_reproduces_team_scope():
     """Every pair sensed, sensed costs: the team's dwell and each robot's own dwell run from
     the same switch instants, so the runs agree (team events, N robot events each)."""
-    from test_simulate import _sliding_model
+    from cases import _sliding_model
 
     team = hf.simulate(_sliding_model(dwell=0.05, t_final=0.8))
     assert len(team.events) >= 5
@@ -519,7 +519,7 @@ def test_chattering_is_per_robot_and_names_the_robot():
     """The sliding pair of tests/test_simulate.py (G_a = G_b at s* = 1.5, each flow pushing
     onto it) under robot scope with incident costs: both robots see the same pair, so both
     chatter; the burst counts one robot's switches (6 within 0.1 s), and the detail names it."""
-    from test_simulate import _sliding_model
+    from cases import _sliding_model
 
     model = _robot(_sliding_model(), LocalCost.INCIDENT)
     tr = hf.simulate(model)

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from cases import _sliding_model  # recurring test models and oracles (tests/cases.py)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -122,40 +123,6 @@ def test_initial_mode_is_argmin_and_ties_go_to_declaration_order():
     assert len(tr.events) == 1 and tr.events[0].t < 1e-9
     tr = hf.simulate(_two_robot_model(oa=30.0), t_final=0.5)  # G_a > G_b at start
     assert tr.modes[0] == 1 and tr.events == ()
-
-
-def _sliding_model(hyst=0.0, t_final=1.0, count=6, window=0.1, dwell=0.0):
-    """Two single integrators at (±1, 0) pulled by a goal at the origin (drift ṡ ≈ −4ρ),
-    formation a: Δ_a = 2, gain 0.001 (too weak to resist the drift), cost offset −12;
-    formation b: Δ_b = √2, gain 1 (beats the drift). With s = ρ²:
-    G_a = 2(s − 4)² − 12, G_b = 2(s − 2)²; they are equal at s* = 1.5, a is active for
-    s > s* and drifts down onto s*, b is active for s < s* and pushes s up onto s*:
-    a sliding surface, so the argmin rule chatters."""
-    return hf.loads(f"""
-name = "sliding"
-[team]
-robots = 2
-dynamics = "single_integrator"
-radius = 0.05
-initial = [[-1.0, 0.0], [1.0, 0.0]]
-[formations.a]
-distances = [[1, 2, 2.0]]
-gain = 0.001
-cost_offset = -12.0
-[formations.b]
-distances = [[1, 2, 1.4142135623730951]]
-gain = 1.0
-[goal]
-position = [0.0, 0.0]
-stop_radius = 0.05
-[switching]
-hysteresis = {hyst!r}
-min_dwell = {dwell!r}
-chatter_window = {window!r}
-chatter_count = {count}
-[simulation]
-t_final = {t_final!r}
-""")
 
 
 def test_sliding_surface_is_reported_as_chattering():

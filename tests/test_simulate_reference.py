@@ -8,15 +8,14 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import reference  # the numpy oracle, tests/reference.py
+from cases import _scipy_switch_times, _three  # recurring test models and oracles (tests/cases.py)
 from compiled import Compiled
-from scipy.integrate import solve_ivp
 
 import hybridform as hf
 from hybridform.model import InputLaw
@@ -64,65 +63,6 @@ def test_generated_flow_matches_numpy_reference(law, control, directed):
                 np.testing.assert_allclose(f.rhs(z, j, full), reference.rhs(m, z, j, full), rtol=1e-9, atol=1e-12)
             np.testing.assert_allclose(f.costs(z), reference.costs(m, z), rtol=1e-12)
     assert checked_sonar >= 5  # the sample really exercised the sonar
-
-
-def _three(init="[[-0.978, 0.803], [1.313, 0.115], [-1.473, -1.307]]"):
-    return hf.loads(f"""
-name = "three-robots-three-formations"
-[team]
-robots = 3
-dynamics = "single_integrator"
-radius = 0.05
-initial = {init}
-[formations.triangle]
-shape = [[0.0, 0.0], [1.0, 0.0], [0.5, 0.8660254037844386]]
-gain = 0.05
-[formations.line]
-shape = "line"
-spacing = 0.6
-gain = 0.05
-cost_offset = -0.506
-[formations.wide]
-shape = [[0.0, 0.0], [2.0, 0.0], [1.0, 0.5]]
-gain = 0.02
-cost_offset = 2.084
-[goal]
-position = [3.0, 3.0]
-gain = 0.5
-stop_radius = 0.3
-[simulation]
-t_final = 10.0
-""")
-
-
-def _scipy_switch_times(model, t_final, tol=1e-13):
-    """Restart loop: integrate one mode with terminal events on its guards (direction −1),
-    switch to the argmin at the event, repeat. Uses the numpy reference flow."""
-    z = np.array(model.team.initial, dtype=float).ravel()
-    mode = int(np.argmin(reference.costs(model, z)))
-    held = reference.sample(model, z)  # no sonar, no range: constant
-    t, out = 0.0, []
-    M = len(model.formations)
-    while t < t_final and len(out) < 50:
-        def guard(k):
-            g = lambda _t, y: reference.costs(model, y)[k] - reference.costs(model, y)[mode]  # noqa: B023,E731
-            g.terminal, g.direction = True, -1
-            return g
-        evs = [guard(k) for k in range(M) if k != mode]
-        sol = solve_ivp(lambda _t, y: reference.rhs(model, y, mode, held), (t, t_final), z, method="DOP853",  # noqa: B023
-                        rtol=tol, atol=tol, events=evs)
-        if sol.status != 1:
-            break
-        te = min(e[0] for e in sol.t_events if len(e))
-        k = [e[0] if len(e) else math.inf for e in sol.t_events].index(te)
-        z = sol.y[:, -1]
-        g = reference.costs(model, z)
-        target = int(np.argmin(g))
-        if target == mode:
-            target = [j for j in range(M) if j != mode][k]
-        out.append((te, mode, target))
-        t, mode = te, target
-    return out
 
 
 @pytest.mark.slow

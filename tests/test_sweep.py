@@ -175,7 +175,7 @@ def test_perturbed_switch_times_match_solve_ivp(seed):
     on the three-robot, three-formation model of that module perturbed by hf.perturb(seed)
     (seeds that switch; measured agreement ≤ 7e-12 s). Tolerance 1e-9 s, the project's
     target. All seeds share the unperturbed model's library (same structure)."""
-    from test_simulate_reference import _scipy_switch_times, _three
+    from cases import _scipy_switch_times, _three
 
     base = _three()
     m = hf.perturb(base, seed)
