@@ -48,22 +48,45 @@ def test_hf_sweep_and_run_study_give_the_same_rows(tmp_path):
         assert r.min_clearance == min(r.row["min_clearance"], r.row["min_separation"])
 
 
-def test_one_failure_rule(tmp_path, monkeypatch):
+def _flaky_batch(monkeypatch, failing, how: str) -> None:
+    """Make the batch path meet the failing runs: ``"defers"`` — the batch cannot summarise
+    them (what it returns for a run whose compiled loop failed: None, so the run takes the
+    per-run path, where simulate raises); ``"raises"`` — the whole batch call raises (every
+    run of the chunk then takes the per-run path); ``"off"`` — the per-run path only."""
+    import hybridform.simulation._batch as batch
+
+    real = batch.batch_outcomes
+
+    def flaky(models, **kw):
+        if how == "raises" and any(failing(m) for m in models):
+            raise RuntimeError("the batch failed on purpose")
+        return [None if failing(m) else r for m, r in zip(models, real(models, **kw), strict=True)]
+
+    monkeypatch.setattr(batch, "batch_outcomes", flaky)
+
+
+@pytest.mark.parametrize("how", ["defers", "raises", "off"])
+def test_one_failure_rule(tmp_path, monkeypatch, how):
     """A run whose simulation raises is termination "error" with "Type: message" in both
-    engines (never the end of the sweep); a perturbed model that breaks a model rule is an
+    engines (never the end of the sweep), on the batch path (a run it defers, or a batch call
+    that raises) as on the per-run path; a perturbed model that breaks a model rule is an
     error naming the rule in hf.sweep as in a study."""
     real = ensemble.simulate
 
+    def failing(model):
+        return model.avoidance.gain > 0.75
+
     def flaky(model, **kw):
-        if model.avoidance.gain > 0.75:
+        if failing(model):
             raise hf.SimulationError("integration failed on purpose")
         return real(model, **kw)
 
     monkeypatch.setattr(ensemble, "simulate", flaky)
     monkeypatch.setattr(campaign, "simulate", flaky)
+    _flaky_batch(monkeypatch, failing, how)
     seeds = [run_seed(7, i) for i in range(4)]
-    res = hf.sweep(hf.load(FIG5), seeds)
-    campaign.run_study(load_study(FIG5, None, runs=4, seed=7), tmp_path / "out", workers=0)
+    res = hf.sweep(hf.load(FIG5), seeds, batch=how != "off")
+    campaign.run_study(load_study(FIG5, None, runs=4, seed=7), tmp_path / "out", workers=0, batch=how != "off")
     rows = campaign.read_results(tmp_path / "out").to_pylist()
     for s, r in zip(res, rows):
         assert (s.termination, s.error) == (r["termination"], r["error"])

@@ -288,9 +288,15 @@ mode = "shift"
 
 
 def test_a_run_that_raises_is_an_error_row(tmp_path, monkeypatch):
+    """A run whose simulation raises is its own error row, the others run: the batch defers
+    the run (as it does a run whose compiled loop failed) to the per-run path, which raises."""
+    import hybridform.simulation._batch as batch
     import hybridform.simulation._campaign as c
 
     real = c.simulate
+    real_batch = batch.batch_outcomes
+    monkeypatch.setattr(batch, "batch_outcomes", lambda models, **kw: [
+        None if abs(m.avoidance.gain - 1.0) < 1e-12 else r for m, r in zip(models, real_batch(models, **kw))])
 
     def flaky(model, **kw):
         if abs(model.avoidance.gain - 1.0) < 1e-12:

@@ -35,7 +35,7 @@ __all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "K_ARRAYS", "k_layout", "Optio
            "Method", "EvalTarget", "EventColumn", "EventKind", "BatchColumn", "SonarCode", "GoalTargetCode", "ScopeCode", "FUNCTIONS",
            "ctypes_signature", "ENUMS", "header"]
 
-ABI_VERSION = 7
+ABI_VERSION = 8
 """Version of the C interface (1 was the positional interface before it was generated; 2 had
 one unrolled function per team; 3 added the tie tolerance, the rest termination, the
 guard-rate counter and Filippov sliding; 4 loops over kernels with the team as run-time
@@ -188,6 +188,8 @@ FUNCTIONS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("hf_set_rowbuf", "void", ("hf_ctx *c", "double *buf")),
     ("hf_batch", "int", ("const double *o", "const double *K", "int nk", "int nruns", "const double *Z0", "int nz",
                          "double *out", "int ns", "double *sw")),
+    ("hf_batch_geo", "int", ("const double *o", "const double *K", "int nk", "int nruns", "const double *Z0",
+                             "int nz", "const double *G", "int ng", "double *out", "int ns", "double *sw")),
 )
 """The functions the library exports: ``(name, C return type, C parameters)``. :func:`header`
 declares them in ``hf_abi.h`` (a definition that differs does not compile), the engine
@@ -309,6 +311,13 @@ class BatchColumn(enum.IntEnum):
     REJECTED_STEPS = 4
     RHS_EVALUATIONS = 5
     FAIL_KIND = 6  # a FailKind
+    # hf_batch_geo only (NaN from hf_batch): reductions over the run's output rows
+    ROWS = 7  # output rows the run wrote
+    T_LAST = 8  # [s] the last row's time
+    MODE0 = 9  # the first row's mode (robot scope: the formation most robots start in)
+    MIN_CLEARANCE = 10  # [m] smallest body-to-obstacle gap over the rows (NaN: none)
+    MIN_DISTANCE = 11  # [m] smallest centre-to-centre robot distance over the rows (NaN: none)
+    TIME_TO_GOAL = 12  # [s] first row time at which the goal's stop rule holds (NaN: never)
 
 
 class EventKind(enum.IntEnum):

@@ -17,6 +17,7 @@ not made: a run that fails shows it in its own termination.
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -28,7 +29,7 @@ from hybridform.simulation import _dynamics, _engine, _simulator
 from hybridform.simulation._abi import BatchColumn, FailKind, Method, Status
 from hybridform.simulation._trajectory import Termination
 
-__all__ = ["BatchSummary", "simulate_batch"]
+__all__ = ["BatchSummary", "simulate_batch", "batch_outcomes", "geometry", "per_run_needed", "OUTCOME_SWITCHES"]
 
 _TERM = {Status.FINAL: Termination.FINAL_TIME, Status.GOAL: Termination.GOAL_REACHED,
          Status.CHATTER: Termination.CHATTERING, Status.COLLISION: Termination.COLLISION,
@@ -119,3 +120,140 @@ def simulate_batch(models: Sequence[Model], *, t_final: float | None = None, rto
                         switch_times=sw[:, :, 0].copy(), sources=src, targets=tgt,
                         steps=ints(BatchColumn.STEPS), rejected_steps=ints(BatchColumn.REJECTED_STEPS),
                         rhs_evaluations=ints(BatchColumn.RHS_EVALUATIONS))
+
+
+# ---------------------------------------------------------------------------------------
+# a sweep's outcome columns from the batch (no rows stored)
+
+_GOAL_CODE = {"each": 0, "centroid": 1, "slots": 2}
+#: Switches kept per run in the batch; a run that made more is run again on the per-run path.
+OUTCOME_SWITCHES = 64
+
+
+def geometry(model: Model) -> np.ndarray:
+    """The geometry vector ``hf_batch_geo`` reduces a run's rows with (``csrc/batch.c``:
+    team sizes, output-point offset, body radius, obstacles, goal and its stop rule, slot
+    offsets for ``target = "slots"``), from the model's own numbers."""
+    from hybridform.model.geometry import goal_slots
+    from hybridform.model.spec import Dynamics, Scope
+
+    t = model.team
+    g = model.goal
+    target = _GOAL_CODE[g.target.value] if g is not None else 0
+    head = [t.robots, t.state_dim, float(t.dynamics is Dynamics.UNICYCLE),
+            float(t.offset) if t.dynamics is Dynamics.UNICYCLE else 0.0, t.radius, len(model.obstacles),
+            float(g is not None), target, *(g.position if g is not None else (0.0, 0.0)),
+            g.stop_radius if g is not None else 0.0, len(model.formations),
+            float(model.switching.scope is Scope.ROBOT)]
+    obs = [v for o in model.obstacles for v in (*o.center, o.radius)]
+    slots = np.stack(goal_slots(model)).ravel().tolist() if target == 2 else []
+    return np.array(head + obs + slots, dtype=float)
+
+
+def _flags_chatter(model: Model, times, src, tgt) -> bool:
+    """Whether any switch is rapid, a reversal or in a burst (runstats._flags, on the arrays)."""
+    win, count = model.switching.chatter_window, model.switching.chatter_count
+    n = len(times)
+    if count >= 2 and n >= count:
+        for k in range(n - count + 1):
+            if times[k + count - 1] - times[k] <= win:
+                return True
+    return any(times[k] - times[k - 1] < win for k in range(1, n))
+
+
+def per_run_needed(model: Model) -> str:
+    """Why the outcome columns of ``model``'s runs cannot come from the batch ("" if they can):
+    robot scope with ``goal.target = "slots"`` (the stop rule needs the team's majority mode
+    at every row, which the batch does not track)."""
+    from hybridform.model.spec import GoalTarget, Scope
+
+    if model.goal is not None and model.goal.target is GoalTarget.SLOTS and model.switching.scope is Scope.ROBOT:
+        return "robot scope with goal.target = 'slots'"
+    return ""
+
+
+def batch_outcomes(models: Sequence[Model], *, t_final: float | None = None) -> list[dict | None]:
+    """The outcome columns (:data:`hybridform.simulation._ensemble.OUTCOME_COLUMNS`, plus
+    ``library_key``) of the run :func:`hybridform.simulate` makes of each model, from one
+    ``hf_batch_geo`` call per group of models that share structure, size and
+    ``[simulation]`` settings: the reductions over the output rows are made in C with
+    numpy's arithmetic, so the values are those :func:`~hybridform.simulation._ensemble.outcome`
+    computes from the stored rows. ``None`` where a run must take the per-run path instead
+    (its loop failed — :func:`hybridform.simulate` may refuse its initial state with a
+    message —, it switched more than :data:`OUTCOME_SWITCHES` times, wrote more rows than
+    :func:`hybridform.simulate` keeps, or :func:`per_run_needed`)."""
+    models = list(models)
+    out: list[dict | None] = [None] * len(models)
+    groups: dict = {}
+    for i, m in enumerate(models):
+        if per_run_needed(m):
+            continue
+        st = _dynamics.structure(m)
+        opts = _engine.option_vector(_options(m, st, t_final))
+        k = _dynamics.parameters(m).values
+        geo = geometry(m)
+        key = (st, k.size, opts.tobytes(), geo.size)
+        groups.setdefault(key, ([], opts, []))[0].append(i)
+        groups[key][2].append((k, geo))
+    for idx, opts, data in groups.values():
+        rows = _group_outcomes([models[i] for i in idx], opts, data)
+        for i, row in zip(idx, rows, strict=True):
+            out[i] = row
+    return out
+
+
+def _options(model: Model, st, t_final: float | None) -> dict:
+    """The options :func:`hybridform.simulate` (its defaults) runs ``model`` with."""
+    sim = model.simulation
+    tf = float(sim.t_final if t_final is None else t_final)
+    _simulator._check_options(tf, float(sim.rtol), float(sim.atol), sim.max_steps, sim.max_events, 4, 20.0, 1,
+                              1e-12)
+    sn = model.sensing
+    _simulator._check_scope(model, st.sampled_control, sn is not None and sn.continuous)
+    return _engine.run_options(model, t_final=tf, rtol=float(sim.rtol), atol=float(sim.atol),
+                               max_steps=int(sim.max_steps), max_events=int(sim.max_events), method=Method.DOP853,
+                               nsub=4, output_rate=20.0, tie_rtol=1e-12, converge=True,
+                               sampled_control=st.sampled_control)
+
+
+def _group_outcomes(models: list[Model], arr: np.ndarray, data: list) -> list[dict | None]:
+    first = models[0]
+    eng = _engine.compile_model(first)
+    lay = _dynamics.param_layout(first)
+    K = np.ascontiguousarray([k for k, _ in data], dtype=float)
+    Z0 = np.ascontiguousarray([np.array(m.team.initial, dtype=float)[:, :lay.d].ravel() for m in models])
+    G = np.ascontiguousarray([g for _, g in data], dtype=float)
+    ns = OUTCOME_SWITCHES
+    res = np.empty((len(models), len(BatchColumn)))
+    sw = np.empty((len(models), ns, 3))
+    P = ctypes.POINTER(ctypes.c_double)
+    arr = np.ascontiguousarray(arr, dtype=float)
+    eng.lib.hf_batch_geo(arr.ctypes.data_as(P), K.ctypes.data_as(P), K.shape[1], K.shape[0], Z0.ctypes.data_as(P),
+                         Z0.shape[1], G.ctypes.data_as(P), G.shape[1], res.ctypes.data_as(P), ns, sw.ctypes.data_as(P))
+    names = first.formation_names
+    nan = float("nan")
+    rows: list[dict | None] = []
+    for m, r, s in zip(models, res, sw, strict=True):
+        status, n_sw, n_rows = int(r[BatchColumn.STATUS]), int(r[BatchColumn.SWITCHES]), r[BatchColumn.ROWS]
+        if status == Status.FAIL or n_sw > ns or not n_rows >= 1 or n_rows > _simulator_max_rows(lay):
+            rows.append(None)
+            continue
+        term = _TERM.get(status, Termination.INTEGRATION_FAILURE)
+        times = s[:n_sw, 0].tolist()
+        src, tgt = s[:n_sw, 1].astype(int), s[:n_sw, 2].astype(int)
+        init = names[int(r[BatchColumn.MODE0])]
+        dist = r[BatchColumn.MIN_DISTANCE]
+        rows.append(dict(termination=term.key, error="", n_switches=n_sw, initial_mode=init,
+                         mode_sequence=[init, *(names[j] for j in tgt)], switch_times=times,
+                         first_switch_time=times[0] if times else nan,
+                         time_to_goal=float(r[BatchColumn.TIME_TO_GOAL]) if m.goal is not None else nan,
+                         t_end=float(r[BatchColumn.T_LAST]), min_clearance=float(r[BatchColumn.MIN_CLEARANCE]),
+                         min_separation=float(dist - 2.0 * m.team.radius) if np.isfinite(dist) else nan,
+                         chattering=bool(term is Termination.CHATTERING or _flags_chatter(m, times, src, tgt)),
+                         library_key=eng.key, sources=tuple(names[j] for j in src), build=eng.provenance))
+    return rows
+
+
+def _simulator_max_rows(lay) -> int:
+    """Rows :func:`hybridform.simulate` keeps before it thins them (its default ``max_rows``)."""
+    return max(_simulator._BUF_ROWS_MIN, min(1_000_000, _simulator._ROW_BYTES // (8 * max(lay.nz, 1))))

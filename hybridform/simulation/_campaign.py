@@ -133,9 +133,49 @@ def _row(study: Study, run_id: int, t_final: float | None, key: str, sha: str) -
 
 
 def run_rows(study: Study, lo: int, hi: int, t_final: float | None = None, key: str = "",
-             sha: str = "") -> list[dict]:
-    """The rows of runs ``lo .. hi - 1`` (one chunk; runs in this process)."""
-    return [_row(study, i, t_final, key, sha) for i in range(lo, hi)]
+             sha: str = "", batch: bool = True) -> list[dict]:
+    """The rows of runs ``lo .. hi - 1`` (one chunk; runs in this process): on the engine's
+    batch entry point (:func:`~hybridform.simulation._batch.batch_outcomes`: the chunk's runs
+    in one compiled call, no rows stored, the outcome columns reduced in C — the values the
+    per-run path computes), or one :func:`hybridform.simulate` per run (``batch=False``).
+    A run the batch cannot summarise (its loop failed, too many switches or rows), or every
+    run of a chunk whose batch call raised, takes the per-run path: a failure stays its own
+    row. ``wall_seconds`` of a batch row is the chunk's time over its runs."""
+    if not batch:
+        return [_row(study, i, t_final, key, sha) for i in range(lo, hi)]
+    from hybridform.simulation._batch import batch_outcomes
+
+    t0 = time.perf_counter()
+    rows: list[dict] = []
+    todo: list[tuple[int, object]] = []
+    for i in range(lo, hi):
+        row = {"run_id": i, "seed": 0, "cell": 0, **{c: float("nan") for c in study.columns}}
+        row.update(failure(""), library_key=key, hybridform_version=__version__, model_sha256=sha)
+        try:
+            spec = study.run(i)
+            row.update(seed=spec.seed, cell=spec.cell, **spec.params)
+            if spec.model is None:
+                row.update(failure(spec.error))
+            else:
+                todo.append((len(rows), spec.model))
+        except Exception as exc:  # a failing run is a row, never the end of the sweep
+            row.update(failure(exc))
+        row["wall_seconds"] = time.perf_counter() - t0
+        rows.append(row)
+    outs: list = [None] * len(todo)
+    with contextlib.suppress(Exception):  # what fails here fails (with its message) per run below
+        outs = batch_outcomes([m for _, m in todo], t_final=t_final)
+    wall = (time.perf_counter() - t0) / max(1, len(rows))
+    for (j, _), o in zip(todo, outs, strict=True):
+        if o is None:
+            rows[j] = _row(study, lo + j, t_final, key, sha)
+            continue
+        o = dict(o)
+        lib = o.pop("library_key")
+        o.pop("sources")
+        o.pop("build")
+        rows[j].update(o, library_key=lib, wall_seconds=wall)
+    return rows
 
 
 # ---------------------------------------------------------------------------------------
@@ -374,7 +414,7 @@ def run_study(study: Study, out: str | os.PathLike, *, model_path: str | None = 
               pool: str = "process", client=None, resume: bool = False, chunk_size: int | None = None,
               t_final: float | None = None, progress: Callable[[Progress], None] | None = None,
               on_cluster: Callable[[object], None] | None = None,
-              notice: Callable[[str], None] | None = None) -> dict:
+              notice: Callable[[str], None] | None = None, batch: bool = True) -> dict:
     """Run the runs of ``study`` that ``out`` does not hold (module docstring).
 
     Parameters
@@ -390,6 +430,9 @@ def run_study(study: Study, out: str | os.PathLike, *, model_path: str | None = 
     notice : callable, optional
         Called with one line for what the user should know but that is no error: workers
         capped, a dead pool worker's chunks rerun, an old directory layout moved.
+    batch : bool
+        True (default): each chunk on the engine's batch entry point (:func:`run_rows`);
+        False: one :func:`hybridform.simulate` per run (the same rows, slower).
 
     Returns
     -------
@@ -453,7 +496,7 @@ def run_study(study: Study, out: str | os.PathLike, *, model_path: str | None = 
 
     bounds = {c: (c * cs, min(study.total, (c + 1) * cs)) for c in todo}
     report()
-    args = (t_final, eng.key, sha)
+    args = (t_final, eng.key, sha, batch)
     if not todo:
         return man
     try:

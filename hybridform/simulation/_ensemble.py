@@ -14,8 +14,13 @@ adds the pieces a sweep needs on top of :func:`hybridform.simulate`:
 * :func:`run_sample` — the pure function ``(model, seed) → Summary`` a worker runs
   (a ``concurrent.futures`` pool or a ``dask.distributed`` worker).
   Its arguments and result are plain frozen data (picklable).
-* :func:`sweep` — maps :func:`run_sample` over seeds, in this process or on a given
-  executor. It compiles (or loads) the library once in the calling process first, so
+* :func:`run_chunk` — the same for a list of seeds at once, on the engine's batch entry
+  point (:func:`hybridform.simulation._batch.batch_outcomes`: the runs in one compiled call,
+  no rows stored, the outcome columns reduced in C), with the summaries :func:`run_sample`
+  gives, equal in every field but ``wall_seconds`` (the chunk's time shared out) and
+  ``compile_seconds``; a run the batch cannot summarise takes :func:`run_sample`.
+* :func:`sweep` — maps :func:`run_chunk` over chunks of seeds (or :func:`run_sample`
+  over seeds, ``batch=False``), in this process or on a given executor, one chunk per task. It compiles (or loads) the library once in the calling process first, so
   workers find it in the on-disk cache and each only loads it (a worker whose cache
   directory differs compiles at most once: the cache write is atomic and locked per key).
 
@@ -32,6 +37,8 @@ sweep — exactly as it is a row with termination ``error`` in a study.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -39,7 +46,7 @@ from functools import partial
 
 import numpy as np
 
-from hybridform.errors import ModelError
+from hybridform.errors import ModelError, SimulationError
 from hybridform.model import validate
 from hybridform.model.spec import Dynamics, Model
 from hybridform.simulation import _dynamics as dynamics
@@ -48,10 +55,11 @@ from hybridform.simulation import _runstats as runstats
 from hybridform.simulation._shipping import LibraryShipment, ship_to_dask
 from hybridform.simulation._simulator import simulate
 
-__all__ = ["Perturbation", "Summary", "perturb", "summarize", "run_sample", "sweep", "structures", "outcome",
-           "failure", "summaries_table", "OUTCOME_COLUMNS", "ERROR"]
+__all__ = ["Perturbation", "Summary", "perturb", "summarize", "run_sample", "run_chunk", "sweep", "structures",
+           "outcome", "failure", "summaries_table", "OUTCOME_COLUMNS", "ERROR", "CHUNK"]
 
 ERROR = "error"  # the termination of a run that could not be built or raised
+CHUNK = 50  # samples per batch call (and per executor task) unless sweep(chunk_size=...) says
 #: The outcome columns of a run, in the dataset's order (name, Arrow type name).
 OUTCOME_COLUMNS = (("termination", "string"), ("error", "string"), ("n_switches", "int32"),
                    ("initial_mode", "string"), ("mode_sequence", "list<string>"),
@@ -223,6 +231,57 @@ def run_sample(model: Model, seed: int | None, perturbation: Perturbation | None
     return replace(s, compile_seconds=comp)
 
 
+def _from_row(model: Model, seed, row: dict, wall: float) -> Summary:
+    """The Summary of a run whose outcome columns came from the batch (as :func:`summarize`)."""
+    row = dict(row)
+    key, sources, build = row.pop("library_key"), row.pop("sources"), row.pop("build")
+    gaps = [v for v in (row["min_clearance"], row["min_separation"]) if v == v]  # NaN: none of that kind
+    return Summary(seed=seed, initial_mode=row["initial_mode"], termination=row["termination"], t_end=row["t_end"],
+                   switch_times=tuple(row["switch_times"]),
+                   switches=tuple(zip(sources, row["mode_sequence"][1:], strict=True)),
+                   min_clearance=min(gaps, default=float("inf")), wall_seconds=wall, compile_seconds=0.0,
+                   structure_key=key, build=build, row=row)
+
+
+def run_chunk(model: Model, seeds: Sequence[int | None], perturbation: Perturbation | None = Perturbation(), *,
+              t_final: float | None = None) -> list[Summary]:
+    """:func:`run_sample` for each of ``seeds``, on the batch entry point (module docstring):
+    the same summaries (``wall_seconds``: the batch's time over its runs). A perturbed model
+    that breaks a model rule is its own error summary; a run the batch cannot summarise (its
+    loop failed, too many switches or rows) runs alone through :func:`run_sample`, so a
+    failure stays its own summary and never ends the chunk."""
+    from hybridform.simulation._batch import batch_outcomes
+
+    t0 = time.perf_counter()
+    out: list[Summary | None] = [None] * len(seeds)
+    todo: list[tuple[int, Model]] = []
+    for j, seed in enumerate(seeds):
+        m = model if (perturbation is None or seed is None) else perturb(model, seed, perturbation)
+        if m is not model:
+            try:
+                validate(m)
+            except ModelError as exc:
+                out[j] = _failed(seed, "; ".join(str(p) for p in exc.problems), t0, "")
+                continue
+        todo.append((j, m))
+    rows: list = [None] * len(todo)
+    if todo:
+        compiled_before = engine.compiler_runs()
+        with contextlib.suppress(Exception):  # what fails here fails (with its message) per run below
+            rows = batch_outcomes([m for _, m in todo], t_final=t_final)
+        comp = time.perf_counter() - t0 if engine.compiler_runs() > compiled_before else 0.0
+        wall = (time.perf_counter() - t0) / len(todo)
+        for q, ((j, m), row) in enumerate(zip(todo, rows, strict=True)):
+            if row is None:
+                out[j] = run_sample(m, seeds[j], None, t_final=t_final)
+                out[j] = replace(out[j], seed=seeds[j])
+            else:
+                out[j] = _from_row(m, seeds[j], row, wall)
+                if q == 0 and comp:
+                    out[j] = replace(out[j], compile_seconds=comp)
+    return out  # type: ignore[return-value]
+
+
 def summaries_table(summaries: Sequence[Summary]):
     """A sweep's summaries as a ``pyarrow.Table``: ``seed``, the outcome columns (the
     dataset's names and types), ``wall_seconds``, ``library_key``."""
@@ -240,22 +299,31 @@ def summaries_table(summaries: Sequence[Summary]):
 def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None = Perturbation(), *,
           t_final: float | None = None, executor=None,
           run: Callable[..., Summary] = run_sample,
-          progress: Callable[[int, int], None] | None = None) -> list[Summary]:
-    """Run :func:`run_sample` for every seed; in order of ``seeds``.
+          progress: Callable[[int, int], None] | None = None, batch: bool = True,
+          chunk_size: int | None = None) -> list[Summary]:
+    """Run every seed; in order of ``seeds``.
 
     Parameters
     ----------
     executor : concurrent.futures.Executor or dask.distributed.Client, optional
         Where to run the samples (e.g. a ``ProcessPoolExecutor``); ``None`` = this process,
-        one after another. The library is compiled (or loaded) here first either way; a
-        Dask client also gets its bytes for every worker (workers need no compiler).
+        one chunk after another. The library is compiled (or loaded) here first either way;
+        a Dask client also gets its bytes for every worker (workers need no compiler).
     run : callable
         The per-sample function (default :func:`run_sample`; must be picklable for a
-        process pool).
+        process pool). Another function runs one sample per call (``batch`` does not apply).
     progress : callable, optional
-        ``progress(done, total)`` after each sample (in order of ``seeds``), as
-        :func:`hybridform.simulate` reports ``progress(t, t_final)``; it may raise (e.g.
-        ``KeyboardInterrupt``) to stop the sweep.
+        ``progress(done, total)`` after each sample (in order of ``seeds``; on the batch path
+        for each sample of a chunk once the chunk is done), as :func:`hybridform.simulate`
+        reports ``progress(t, t_final)``; it may raise (e.g. ``KeyboardInterrupt``) to stop
+        the sweep.
+    batch : bool
+        True (default): chunks of seeds through :func:`run_chunk` (the engine's batch entry
+        point, one chunk per executor task); False: :func:`run_sample` per seed, one per
+        task (the per-run path: the same summaries, slower).
+    chunk_size : int, optional
+        Seeds per chunk (default :data:`CHUNK`, fewer so that every executor worker gets at
+        least 4 chunks).
 
     Raises
     ------
@@ -264,31 +332,58 @@ def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None 
     """
     seeds = list(seeds)
     eng = engine.compile_model(model)  # one compile, in the parent: workers load from the cache
-    fn = partial(run, model, perturbation=perturbation, t_final=t_final)
+    is_dask = executor is not None and callable(getattr(executor, "gather", None)) and callable(
+        getattr(executor, "register_plugin", None))
+    if batch and run is run_sample:
+        if chunk_size is not None and chunk_size < 1:
+            raise SimulationError(f"chunk_size = {chunk_size!r}: must be ≥ 1 (seeds per chunk)")
+        cs = chunk_size or _chunk_size(len(seeds), executor, is_dask)
+        fn = partial(run_chunk, model, perturbation=perturbation, t_final=t_final)
+        items = [seeds[a:a + cs] for a in range(0, len(seeds), cs)]
+    else:
+        fn = partial(run, model, perturbation=perturbation, t_final=t_final)
+        items = seeds
+    chunked = items is not seeds
+    out: list = []
+
+    def arrived(r) -> None:
+        for s in (r if chunked else [r]):
+            out.append(s)
+            if progress is not None:
+                progress(len(out), len(seeds))
+
     if executor is None:
-        results = map(fn, seeds)
-    elif callable(getattr(executor, "gather", None)) and callable(getattr(executor, "register_plugin", None)):
+        for item in items:
+            arrived(fn(item))
+        return out
+    if is_dask:
         # a dask.distributed.Client: ship the library, map, gather (as they finish, for progress)
         ship_to_dask(executor, LibraryShipment.of(eng))
         from distributed import as_completed
 
-        futures = executor.map(fn, seeds, pure=False)
+        futures = executor.map(fn, items, pure=False)
         order = {f.key: i for i, f in enumerate(futures)}
         done: dict[int, object] = {}
         for fut in as_completed(futures):
             done[order[fut.key]] = fut.result()
             if progress is not None:
-                progress(len(done), len(seeds))
-        return [done[i] for i in range(len(seeds))]
-    else:
-        results = executor.map(fn, seeds)
-    if progress is None:
-        return list(results)
-    out = []
-    for r in results:
-        out.append(r)
-        progress(len(out), len(seeds))
+                progress(sum(len(v) if chunked else 1 for v in done.values()), len(seeds))
+        return [s for i in range(len(items)) for s in (done[i] if chunked else [done[i]])]
+    for r in executor.map(fn, items):
+        arrived(r)
     return out
+
+
+def _chunk_size(total: int, executor, is_dask: bool) -> int:
+    """Seeds per chunk: :data:`CHUNK`, fewer so that every worker of ``executor`` gets ≥ 4."""
+    if executor is None:
+        return max(1, min(CHUNK, total))
+    workers = getattr(executor, "_max_workers", None)
+    if is_dask:
+        with contextlib.suppress(Exception):
+            workers = sum(int(w.get("nthreads", 1)) for w in executor.scheduler_info().get("workers", {}).values())
+    workers = max(1, int(workers or os.cpu_count() or 1))
+    return max(1, min(CHUNK, -(-total // (4 * workers))))
 
 
 def structures(models: Sequence[Model]) -> int:
