@@ -20,6 +20,19 @@ Throughput (one run of this script measures every configuration, same study, sam
 The study is the default perturbation (``--runs N`` without a study: hf.Perturbation(), seeded
 per run). Rows are checked identical (all columns but wall time) across configurations.
 
+Batch path against the per-run path (``--mode batch``), the engine's two sweep targets:
+
+* (a) a sweep run in-process against a bare ``hf.simulate`` of the same (perturbed) model,
+  models built beforehand: ``hf.sweep`` and ``run_study`` (``--workers 0``: draws, Parquet
+  chunks, manifest) — goal ≤ 1.15×;
+* (b) two local workers against one (``run_study`` on a process pool, pool start-up
+  included; ``hf.sweep`` on a ``ProcessPoolExecutor`` started beforehand) — goal ≥ 1.8× on an
+  idle machine;
+* each **before** (the per-run path: one ``hf.simulate`` and numpy reductions per run,
+  ``batch=False``; one run per executor task) and **after** (the batch entry point, chunks);
+  ``--rounds`` rotating rounds, medians, the load average printed beside every figure (2
+  cores shared with other jobs make (b) a lower bound). Rows are checked identical.
+
 Compile comparison (``--mode compile``):
 
 Each sample is the bundled Fig. 5 model (or ``--model``) perturbed by
@@ -43,6 +56,7 @@ compare medians within one run.
 Usage::
 
     .venv/bin/python analysis/bench_sweep.py [--runs 1000] [--big 10000] [--out reports/sweep/bench_throughput.json]
+    .venv/bin/python analysis/bench_sweep.py --mode batch [--runs 200] [--rounds 3] [--out reports/sweep/bench_batch.json]
     .venv/bin/python analysis/bench_sweep.py --mode compile [--samples 40] [--baseline-samples 3] [--workers 2]
         [--model models/fig5_line_triangle.toml] [--out bench_sweep.json]
 """
@@ -190,9 +204,119 @@ def _throughput(args) -> int:
     return 0
 
 
+def _batch_vs_per_run(args) -> int:
+    """``--mode batch``: the figures (a) and (b) of the module docstring, before and after."""
+    import math
+    from concurrent.futures import ProcessPoolExecutor
+
+    import hybridform as hf
+    from hybridform.simulation import read_results, run_study
+    from hybridform.simulation._study_reader import load_study
+
+    model = hf.load(args.model)
+    n = args.runs
+    study = load_study(args.model, None, runs=n, seed=args.seed)
+    models = [study.run(i).model for i in range(n)]
+    seeds = [study.run(i).seed for i in range(n)]
+    pert = hf.Perturbation()
+    hf.simulate(models[0])
+    hf.sweep(model, seeds[:2])
+    import pyarrow.parquet  # noqa: F401  (a one-off import, not a per-run cost)
+
+    lines: list[str] = []
+
+    def say(line):
+        print(line, flush=True)
+        lines.append(line)
+
+    load = lambda: os.getloadavg()[0]  # noqa: E731
+    say(f"model {model.name}: {n} runs (default perturbation, seed {args.seed}) per measurement, {args.rounds} "
+        f"rotating rounds, medians; {os.cpu_count()} cores; load average {load():.2f} at start")
+    tables, sweeps = {}, {}
+    pools = {}
+
+    def bare():
+        for m in models:
+            hf.simulate(m)
+
+    def sweep_on(key, batch, workers=0):
+        def go():
+            ex = pools.get(workers) if workers else None
+            sweeps[key] = hf.sweep(model, seeds, pert, executor=ex, batch=batch)
+        return go
+
+    def study_on(key, batch, workers=0):
+        def go():
+            with tempfile.TemporaryDirectory(prefix="hf-bench-batch-") as d:
+                run_study(study, Path(d) / "out", model_path=args.model, workers=workers, batch=batch)
+                tables[key] = read_results(Path(d) / "out")
+        return go
+
+    configs = {"bare": bare}
+    for when, b in (("before", False), ("after", True)):
+        configs[f"sweep_{when}"] = sweep_on(f"sweep_{when}", b)
+        configs[f"study_{when}"] = study_on(f"study_{when}", b)
+        for w in (1, 2):
+            configs[f"sweep_pool{w}_{when}"] = sweep_on(f"sweep_pool{w}_{when}", b, w)
+            configs[f"study_pool{w}_{when}"] = study_on(f"study_pool{w}_{when}", b, w)
+    walls = {k: [] for k in configs}
+    loads = {k: [] for k in configs}
+    try:
+        for w in (1, 2):
+            pools[w] = ProcessPoolExecutor(w)
+            list(pools[w].map(int, range(w)))  # started before timing
+            hf.sweep(model, seeds[:2 * w], pert, executor=pools[w])  # library loaded in every worker
+        order = list(configs)
+        for r in range(args.rounds):
+            for key in order[r % len(order):] + order[:r % len(order)]:
+                t0 = time.perf_counter()
+                configs[key]()
+                walls[key].append(time.perf_counter() - t0)
+                loads[key].append(load())
+    finally:
+        for ex in pools.values():
+            ex.shutdown()
+    med = {k: statistics.median(v) for k, v in walls.items()}
+    lmed = {k: statistics.median(v) for k, v in loads.items()}
+    per = {k: 1e3 * v / n for k, v in med.items()}
+    say(f"bare hf.simulate of the same models: {per['bare']:.2f} ms/run (load {lmed['bare']:.2f})")
+    res = {"model": os.path.relpath(args.model, ROOT), "runs": n, "rounds": args.rounds, "seed": args.seed,
+           "wall_s": walls, "load_average": loads, "median_ms_per_run": per, "ratios": {}}
+    for when in ("before", "after"):
+        for what, label in (("sweep", "hf.sweep"), ("study", "run_study (--workers 0)")):
+            k = f"{what}_{when}"
+            ratio = med[k] / med["bare"]
+            res["ratios"][f"(a) {k} / bare"] = ratio
+            say(f"(a) {when:<6} {label:<24} in-process {per[k]:6.2f} ms/run = {ratio:5.2f}x bare "
+                f"(goal <= 1.15x; load {lmed[k]:.2f})")
+    for when in ("before", "after"):
+        for what, label in (("sweep", "hf.sweep on ProcessPoolExecutor"), ("study", "run_study --workers K (e2e)")):
+            k1, k2 = f"{what}_pool1_{when}", f"{what}_pool2_{when}"
+            ratio = med[k1] / med[k2]
+            res["ratios"][f"(b) {what}_{when} 2 vs 1"] = ratio
+            say(f"(b) {when:<6} {label:<32} 1 worker {per[k1]:6.2f} ms/run (load {lmed[k1]:.2f}), 2 workers "
+                f"{per[k2]:6.2f} ms/run (load {lmed[k2]:.2f}): {ratio:4.2f}x (goal >= 1.8x idle)")
+
+    def norm_rows(rows):
+        return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()
+                 if k != "wall_seconds"} for r in rows]
+
+    ref = norm_rows(tables["study_before"].to_pylist())
+    same_study = all(norm_rows(t.to_pylist()) == ref for t in tables.values())
+    ref_s = norm_rows([s.row for s in sweeps["sweep_before"]])
+    same_sweep = all(norm_rows([s.row for s in v]) == ref_s for v in sweeps.values())
+    res["rows_identical"] = {"study": same_study, "sweep": same_sweep}
+    say(f"rows identical before/after, in-process/pool: run_study {same_study}, hf.sweep {same_sweep}")
+    say(f"load average at end {load():.2f} (2 cores shared with other jobs: the 2-worker ratio is a lower bound)")
+    if args.out:
+        Path(args.out).write_text(json.dumps(res, indent=1))
+        Path(args.out).with_suffix(".txt").write_text("\n".join(lines) + "\n")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--mode", choices=("throughput", "compile"), default="throughput")
+    ap.add_argument("--mode", choices=("throughput", "compile", "batch"), default="throughput")
     ap.add_argument("--runs", type=int, default=1000, help="throughput: runs per configuration")
     ap.add_argument("--rounds", type=int, default=3, help="throughput: alternating rounds per configuration")
     ap.add_argument("--big", type=int, default=0, help="throughput: also N runs on the fastest 2-worker path")
@@ -207,6 +331,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.mode == "throughput":
         return _throughput(args)
+    if args.mode == "batch":
+        return _batch_vs_per_run(args)
 
     import hybridform as hf
     from hybridform.simulation import _engine as engine

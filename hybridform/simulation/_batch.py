@@ -13,6 +13,15 @@ comes back per run is a summary (:class:`BatchSummary`): termination, end time, 
 number of switches and the first ``max_switches`` of them, step and evaluation counts.
 The checks :func:`hybridform.simulate` makes of the initial state (finite functions) are
 not made: a run that fails shows it in its own termination.
+
+:func:`batch_outcomes` is what sweeps use (``hf.sweep``, ``run_study``): the same call with a
+geometry vector per run (:func:`geometry`), so that ``hf_batch_geo`` also reduces each run's
+output rows as the loop writes them — smallest body-to-obstacle gap, smallest centre distance,
+first row inside the goal's stop rule, last row time, initial mode — with the arithmetic of
+the numpy reductions of :mod:`hybridform.simulation._runstats` over the rows
+:func:`hybridform.simulate` stores (same rows: the loop is called in the same chunks of the
+horizon), so the outcome columns are the per-run path's bit for bit; the chattering flags
+come from the switch arrays. A run it cannot summarise is ``None`` (the caller runs it alone).
 """
 
 from __future__ import annotations

@@ -23,6 +23,10 @@ Parquet dataset that every reader opens with no options: ``pandas.read_parquet(D
 (``manifest.json``, ``study.toml``) is still read, and ``--resume`` moves its two files to
 the new names first (saying so).
 
+A chunk runs on the engine's batch entry point (:func:`run_rows`: its runs in one compiled
+call, the outcome columns reduced in C over the rows :func:`hybridform.simulate` would store,
+the same values as the per-run path, ``batch=False``).
+
 A row never depends on who ran it: run ``i``'s model comes from (study seed, i) alone and
 the simulation is deterministic, so every column but ``wall_seconds`` is identical for any
 number of workers. Whatever stops a sweep — Ctrl-C, a killed client — loses at most the
