@@ -148,3 +148,18 @@ def test_executor_gets_chunks_not_runs():
     assert Counting.tasks == 3
     here = hf.sweep(m, range(10), t_final=6.0)
     _assert_rows_equal([s.row for s in there], [s.row for s in here])
+
+
+def test_the_committed_dataset_replays_on_the_batch():
+    """The committed gain study's dataset (written by the per-run path before the batch existed)
+    is what the batch computes now for a chunk of its runs: every column but wall_seconds, the
+    library key and the version (the library was rebuilt for the batch's new columns)."""
+    from hybridform.simulation._study_reader import load_study as load
+
+    out = ROOT / "reports" / "sweep" / "fig5_gains"
+    rows = campaign.read_results(out).to_pylist()
+    s = load(FIG5, GAINS)
+    got = campaign.run_rows(s, 300, 310, None, "", rows[0]["model_sha256"], True)
+    for g in got:
+        w = {k: (float("nan") if v is None else v) for k, v in rows[g["run_id"]].items()}
+        _assert_rows_equal([g], [w], skip=("wall_seconds", "library_key", "hybridform_version"))

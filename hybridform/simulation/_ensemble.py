@@ -364,10 +364,13 @@ def sweep(model: Model, seeds: Iterable[int], perturbation: Perturbation | None 
         futures = executor.map(fn, items, pure=False)
         order = {f.key: i for i, f in enumerate(futures)}
         done: dict[int, object] = {}
+        count = 0
         for fut in as_completed(futures):
-            done[order[fut.key]] = fut.result()
-            if progress is not None:
-                progress(sum(len(v) if chunked else 1 for v in done.values()), len(seeds))
+            r = done[order[fut.key]] = fut.result()
+            for _ in (r if chunked else [r]):  # one call per finished sample
+                count += 1
+                if progress is not None:
+                    progress(count, len(seeds))
         return [s for i in range(len(items)) for s in (done[i] if chunked else [done[i]])]
     for r in executor.map(fn, items):
         arrived(r)
