@@ -206,7 +206,9 @@ def _throughput(args) -> int:
 
 def _batch_vs_per_run(args) -> int:
     """``--mode batch``: the figures (a) and (b) of the module docstring, before and after."""
+    import contextlib
     import math
+    import resource
     from concurrent.futures import ProcessPoolExecutor
 
     import hybridform as hf
@@ -261,6 +263,20 @@ def _batch_vs_per_run(args) -> int:
             configs[f"study_pool{w}_{when}"] = study_on(f"study_pool{w}_{when}", b, w)
     walls = {k: [] for k in configs}
     loads = {k: [] for k in configs}
+    cpus = {k: [] for k in configs}
+
+    def cpu_now() -> float:
+        """CPU [s] of this process, its reaped children (run_study's pools) and the live
+        workers of the pre-started pools (from /proc: they are reaped only at the end)."""
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        total = time.process_time() + r.ru_utime + r.ru_stime
+        for ex in pools.values():
+            for pid in list(getattr(ex, "_processes", {}) or {}):
+                with contextlib.suppress(OSError, ValueError, IndexError):
+                    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+                    total += (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+        return total
+
     try:
         for w in (1, 2):
             pools[w] = ProcessPoolExecutor(w)
@@ -269,9 +285,10 @@ def _batch_vs_per_run(args) -> int:
         order = list(configs)
         for r in range(args.rounds):
             for key in order[r % len(order):] + order[:r % len(order)]:
-                t0 = time.perf_counter()
+                c0, t0 = cpu_now(), time.perf_counter()
                 configs[key]()
                 walls[key].append(time.perf_counter() - t0)
+                cpus[key].append(cpu_now() - c0)
                 loads[key].append(load())
     finally:
         for ex in pools.values():
@@ -279,23 +296,27 @@ def _batch_vs_per_run(args) -> int:
     med = {k: statistics.median(v) for k, v in walls.items()}
     lmed = {k: statistics.median(v) for k, v in loads.items()}
     per = {k: 1e3 * v / n for k, v in med.items()}
-    say(f"bare hf.simulate of the same models: {per['bare']:.2f} ms/run (load {lmed['bare']:.2f})")
+    cpu = {k: 1e3 * statistics.median(v) / n for k, v in cpus.items()}
+    say(f"bare hf.simulate of the same models: {per['bare']:.2f} ms/run wall, {cpu['bare']:.2f} ms/run CPU "
+        f"(load {lmed['bare']:.2f})")
     res = {"model": os.path.relpath(args.model, ROOT), "runs": n, "rounds": args.rounds, "seed": args.seed,
-           "wall_s": walls, "load_average": loads, "median_ms_per_run": per, "ratios": {}}
+           "wall_s": walls, "cpu_s": cpus, "load_average": loads, "median_ms_per_run": per,
+           "median_cpu_ms_per_run": cpu, "ratios": {}}
     for when in ("before", "after"):
         for what, label in (("sweep", "hf.sweep"), ("study", "run_study (--workers 0)")):
             k = f"{what}_{when}"
             ratio = med[k] / med["bare"]
             res["ratios"][f"(a) {k} / bare"] = ratio
             say(f"(a) {when:<6} {label:<24} in-process {per[k]:6.2f} ms/run = {ratio:5.2f}x bare "
-                f"(goal <= 1.15x; load {lmed[k]:.2f})")
+                f"(goal <= 1.15x; load {lmed[k]:.2f}); CPU {cpu[k]:.2f} ms/run = {cpu[k] / cpu['bare']:.2f}x bare")
     for when in ("before", "after"):
         for what, label in (("sweep", "hf.sweep on ProcessPoolExecutor"), ("study", "run_study --workers K (e2e)")):
             k1, k2 = f"{what}_pool1_{when}", f"{what}_pool2_{when}"
             ratio = med[k1] / med[k2]
             res["ratios"][f"(b) {what}_{when} 2 vs 1"] = ratio
             say(f"(b) {when:<6} {label:<32} 1 worker {per[k1]:6.2f} ms/run (load {lmed[k1]:.2f}), 2 workers "
-                f"{per[k2]:6.2f} ms/run (load {lmed[k2]:.2f}): {ratio:4.2f}x (goal >= 1.8x idle)")
+                f"{per[k2]:6.2f} ms/run (load {lmed[k2]:.2f}): {ratio:4.2f}x (goal >= 1.8x idle); CPU/run "
+                f"{cpu[k1]:.2f} / {cpu[k2]:.2f} ms: 2 idle cores would give <= {2 * cpu[k1] / cpu[k2]:.2f}x")
 
     def norm_rows(rows):
         return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()
