@@ -33,7 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybridform.errors import SimulationError
-from hybridform.model.spec import Model
+from hybridform.model.geometry import goal_slots
+from hybridform.model.spec import Dynamics, GoalTarget, Model, Scope
 from hybridform.simulation import _dynamics, _engine, _simulator
 from hybridform.simulation._abi import BatchColumn, FailKind, Method, Status
 from hybridform.simulation._trajectory import Termination
@@ -143,9 +144,6 @@ def geometry(model: Model) -> np.ndarray:
     """The geometry vector ``hf_batch_geo`` reduces a run's rows with (``csrc/batch.c``:
     team sizes, output-point offset, body radius, obstacles, goal and its stop rule, slot
     offsets for ``target = "slots"``), from the model's own numbers."""
-    from hybridform.model.geometry import goal_slots
-    from hybridform.model.spec import Dynamics, Scope
-
     t = model.team
     g = model.goal
     target = _GOAL_CODE[g.target.value] if g is not None else 0
@@ -174,8 +172,6 @@ def per_run_needed(model: Model) -> str:
     """Why the outcome columns of ``model``'s runs cannot come from the batch ("" if they can):
     robot scope with ``goal.target = "slots"`` (the stop rule needs the team's majority mode
     at every row, which the batch does not track)."""
-    from hybridform.model.spec import GoalTarget, Scope
-
     if model.goal is not None and model.goal.target is GoalTarget.SLOTS and model.switching.scope is Scope.ROBOT:
         return "robot scope with goal.target = 'slots'"
     return ""

@@ -71,6 +71,7 @@ from pathlib import Path
 
 from hybridform import __version__
 from hybridform.errors import SimulationError
+from hybridform.simulation import _batch
 from hybridform.simulation import _engine as engine
 from hybridform.simulation._ensemble import ERROR, OUTCOME_COLUMNS, failure, outcome
 from hybridform.simulation._shipping import LibraryShipment, install, ship_to_dask
@@ -147,8 +148,6 @@ def run_rows(study: Study, lo: int, hi: int, t_final: float | None = None, key: 
     row. ``wall_seconds`` of a batch row is the chunk's time over its runs."""
     if not batch:
         return [_row(study, i, t_final, key, sha) for i in range(lo, hi)]
-    from hybridform.simulation._batch import batch_outcomes
-
     t0 = time.perf_counter()
     rows: list[dict] = []
     todo: list[tuple[int, object]] = []
@@ -168,7 +167,7 @@ def run_rows(study: Study, lo: int, hi: int, t_final: float | None = None, key: 
         rows.append(row)
     outs: list = [None] * len(todo)
     with contextlib.suppress(Exception):  # what fails here fails (with its message) per run below
-        outs = batch_outcomes([m for _, m in todo], t_final=t_final)
+        outs = _batch.batch_outcomes([m for _, m in todo], t_final=t_final)
     wall = (time.perf_counter() - t0) / max(1, len(rows))
     for (j, _), o in zip(todo, outs, strict=True):
         if o is None:

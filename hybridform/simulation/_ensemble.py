@@ -49,6 +49,7 @@ import numpy as np
 from hybridform.errors import ModelError, SimulationError
 from hybridform.model import validate
 from hybridform.model.spec import Dynamics, Model
+from hybridform.simulation import _batch
 from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation import _engine as engine
 from hybridform.simulation import _runstats as runstats
@@ -250,8 +251,6 @@ def run_chunk(model: Model, seeds: Sequence[int | None], perturbation: Perturbat
     that breaks a model rule is its own error summary; a run the batch cannot summarise (its
     loop failed, too many switches or rows) runs alone through :func:`run_sample`, so a
     failure stays its own summary and never ends the chunk."""
-    from hybridform.simulation._batch import batch_outcomes
-
     t0 = time.perf_counter()
     out: list[Summary | None] = [None] * len(seeds)
     todo: list[tuple[int, Model]] = []
@@ -268,7 +267,7 @@ def run_chunk(model: Model, seeds: Sequence[int | None], perturbation: Perturbat
     if todo:
         compiled_before = engine.compiler_runs()
         with contextlib.suppress(Exception):  # what fails here fails (with its message) per run below
-            rows = batch_outcomes([m for _, m in todo], t_final=t_final)
+            rows = _batch.batch_outcomes([m for _, m in todo], t_final=t_final)
         comp = time.perf_counter() - t0 if engine.compiler_runs() > compiled_before else 0.0
         wall = (time.perf_counter() - t0) / len(todo)
         for q, ((j, m), row) in enumerate(zip(todo, rows, strict=True)):
