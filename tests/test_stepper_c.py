@@ -350,7 +350,7 @@ OPTIONS
     {   /* the same run twice through hf_batch, and a third parameter set that cannot start */
         int nk = (int)(sizeof(k) / sizeof(k[0])), r, failed;
         double *K3 = calloc((size_t)3 * nk, sizeof(double)), *Z3 = calloc((size_t)3 * nz, sizeof(double));
-        double bout[3 * HF_N_BCOL], bsw[3 * 2 * 3];
+        double bout[3 * HF_N_BCOL], bsw[3 * 2 * HF_N_SWCOL];
         if (!K3 || !Z3) return 2;
         for (r = 0; r < 3; r++) { memcpy(K3 + r * nk, k, sizeof k); memcpy(Z3 + r * nz, z0, sizeof(double) * nz); }
         K3[2 * nk + HF_K_D] = 7.0; /* no such state dimension */

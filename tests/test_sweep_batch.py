@@ -61,6 +61,7 @@ def _wide_window(m):
     ("fig5_line_triangle.toml", _wide_window, True),  # the chattering column from the switch arrays
     ("fig1_triangle.toml", None, None),           # single integrators, no goal, no obstacles
     ("wedge7_column.toml", None, None),           # 7 unicycles under robot scope
+    ("fig5_decentralised.toml", _wide_window, True),  # robot scope: chattering judged per robot (its own switches)
 ])
 def test_batch_outcomes_equal_the_per_run_columns(name, edit, switches):
     """For perturbed models of each kind, every outcome column from the batch equals the per-run
@@ -70,8 +71,8 @@ def test_batch_outcomes_equal_the_per_run_columns(name, edit, switches):
     base = edit(base) if edit else base
     models = [hf.perturb(base, s, hf.Perturbation()) for s in range(5)]
     got = _batch.batch_outcomes(models)
-    assert all(r is not None for r in got)
     want = [ensemble.outcome(m, hf.simulate(m)) for m in models]
+    assert all(r is not None for r in got)
     keys = [n for n, _ in ensemble.OUTCOME_COLUMNS]
     _assert_rows_equal([{k: r[k] for k in keys} for r in got], want)
     if switches is not None:  # the runs of these models switch (or not): the switch columns are exercised

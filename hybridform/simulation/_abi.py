@@ -35,7 +35,7 @@ __all__ = ["ABI_VERSION", "KSlot", "TEAM_PARAMS", "K_ARRAYS", "k_layout", "Optio
            "Method", "EvalTarget", "EventColumn", "EventKind", "BatchColumn", "SonarCode", "GoalTargetCode", "ScopeCode", "FUNCTIONS",
            "ctypes_signature", "ENUMS", "header"]
 
-ABI_VERSION = 8
+ABI_VERSION = 9
 """Version of the C interface (1 was the positional interface before it was generated; 2 had
 one unrolled function per team; 3 added the tie tolerance, the rest termination, the
 guard-rate counter and Filippov sliding; 4 loops over kernels with the team as run-time
@@ -320,6 +320,16 @@ class BatchColumn(enum.IntEnum):
     TIME_TO_GOAL = 12  # [s] first row time at which the goal's stop rule holds (NaN: never)
 
 
+class SwitchColumn(enum.IntEnum):
+    """Columns of one switch in a batch run's switch array (``HF_N_SWCOL`` doubles; NaN past
+    the run's last switch)."""
+
+    T = 0
+    SOURCE = 1
+    TARGET = 2
+    ROBOT = 3  # robot scope: the robot that switched (0-based); -1 under team scope
+
+
 class EventKind(enum.IntEnum):
     """What an event row records (``EventColumn.KIND``)."""
 
@@ -334,7 +344,7 @@ class EventKind(enum.IntEnum):
 ENUMS: dict[type[enum.IntEnum], str] = {
     KSlot: "K", Option: "OPT", Status: "STATUS", Counter: "GET", FailKind: "FAIL", Method: "METHOD",
     EvalTarget: "EVAL", EventColumn: "EVCOL", EventKind: "EVENT", SonarCode: "SONAR", GoalTargetCode: "TARGET",
-    ScopeCode: "SCOPE", BatchColumn: "BCOL",
+    ScopeCode: "SCOPE", BatchColumn: "BCOL", SwitchColumn: "SWCOL",
 }
 
 

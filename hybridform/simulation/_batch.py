@@ -36,7 +36,7 @@ from hybridform.errors import SimulationError
 from hybridform.model.geometry import goal_slots
 from hybridform.model.spec import Dynamics, GoalTarget, Model, Scope
 from hybridform.simulation import _dynamics, _engine, _simulator
-from hybridform.simulation._abi import BatchColumn, FailKind, Method, Status
+from hybridform.simulation._abi import BatchColumn, FailKind, Method, Status, SwitchColumn
 from hybridform.simulation._trajectory import Termination
 
 __all__ = ["BatchSummary", "simulate_batch", "batch_outcomes", "geometry", "per_run_needed", "OUTCOME_SWITCHES"]
@@ -122,12 +122,12 @@ def simulate_batch(models: Sequence[Model], *, t_final: float | None = None, rto
     out, sw = eng.run_batch(opts, np.array(pars), z0, max_switches)
     col = lambda c: out[:, c]  # noqa: E731
     ints = lambda c: np.nan_to_num(out[:, c], nan=0.0).astype(int)  # noqa: E731 - a run that never started: 0
-    src, tgt = (np.nan_to_num(sw[:, :, c], nan=-1.0).astype(int) for c in (1, 2))
+    src, tgt = (np.nan_to_num(sw[:, :, c], nan=-1.0).astype(int) for c in (SwitchColumn.SOURCE, SwitchColumn.TARGET))
     return BatchSummary(termination=tuple(_TERM.get(int(s), Termination.INTEGRATION_FAILURE)
                                           for s in col(BatchColumn.STATUS)),
                         fail_kind=tuple(FailKind(int(f)) for f in np.nan_to_num(col(BatchColumn.FAIL_KIND))),
                         t_end=col(BatchColumn.T_END).copy(), switches=ints(BatchColumn.SWITCHES),
-                        switch_times=sw[:, :, 0].copy(), sources=src, targets=tgt,
+                        switch_times=sw[:, :, SwitchColumn.T].copy(), sources=src, targets=tgt,
                         steps=ints(BatchColumn.STEPS), rejected_steps=ints(BatchColumn.REJECTED_STEPS),
                         rhs_evaluations=ints(BatchColumn.RHS_EVALUATIONS))
 
@@ -157,15 +157,25 @@ def geometry(model: Model) -> np.ndarray:
     return np.array(head + obs + slots, dtype=float)
 
 
-def _flags_chatter(model: Model, times, src, tgt) -> bool:
-    """Whether any switch is rapid, a reversal or in a burst (runstats._flags, on the arrays)."""
+def _flags_chatter(model: Model, times, robots=None) -> bool:
+    """Whether any switch is rapid, a reversal or in a burst (runstats._flags, on the arrays):
+    against the team's previous switches, or, given each switch's robot (robot scope), against
+    the same robot's previous switches only."""
     win, count = model.switching.chatter_window, model.switching.chatter_count
-    n = len(times)
-    if count >= 2 and n >= count:
-        for k in range(n - count + 1):
-            if times[k + count - 1] - times[k] <= win:
-                return True
-    return any(times[k] - times[k - 1] < win for k in range(1, n))
+    if robots is None:
+        chains = [list(times)]
+    else:
+        by: dict[int, list[float]] = {}
+        for t, r in zip(times, robots, strict=True):
+            by.setdefault(int(r), []).append(t)
+        chains = list(by.values())
+    for ts in chains:
+        n = len(ts)
+        if count >= 2 and n >= count and any(ts[k + count - 1] - ts[k] <= win for k in range(n - count + 1)):
+            return True
+        if any(ts[k] - ts[k - 1] < win for k in range(1, n)):
+            return True
+    return False
 
 
 def per_run_needed(model: Model) -> str:
@@ -230,7 +240,7 @@ def _group_outcomes(models: list[Model], arr: np.ndarray, data: list) -> list[di
     G = np.ascontiguousarray([g for _, g in data], dtype=float)
     ns = OUTCOME_SWITCHES
     res = np.empty((len(models), len(BatchColumn)))
-    sw = np.empty((len(models), ns, 3))
+    sw = np.empty((len(models), ns, len(SwitchColumn)))
     P = ctypes.POINTER(ctypes.c_double)
     arr = np.ascontiguousarray(arr, dtype=float)
     eng.lib.hf_batch_geo(arr.ctypes.data_as(P), K.ctypes.data_as(P), K.shape[1], K.shape[0], Z0.ctypes.data_as(P),
@@ -246,6 +256,8 @@ def _group_outcomes(models: list[Model], arr: np.ndarray, data: list) -> list[di
         term = _TERM.get(status, Termination.INTEGRATION_FAILURE)
         times = s[:n_sw, 0].tolist()
         src, tgt = s[:n_sw, 1].astype(int), s[:n_sw, 2].astype(int)
+        robots = s[:n_sw, SwitchColumn.ROBOT].astype(int) if m.switching.scope is Scope.ROBOT else None
+        flagged = _flags_chatter(m, times, robots)  # robot scope: each robot against its own switches
         init = names[int(r[BatchColumn.MODE0])]
         dist = r[BatchColumn.MIN_DISTANCE]
         rows.append(dict(termination=term.key, error="", n_switches=n_sw, initial_mode=init,
@@ -254,7 +266,7 @@ def _group_outcomes(models: list[Model], arr: np.ndarray, data: list) -> list[di
                          time_to_goal=float(r[BatchColumn.TIME_TO_GOAL]) if m.goal is not None else nan,
                          t_end=float(r[BatchColumn.T_LAST]), min_clearance=float(r[BatchColumn.MIN_CLEARANCE]),
                          min_separation=float(dist - 2.0 * m.team.radius) if np.isfinite(dist) else nan,
-                         chattering=bool(term is Termination.CHATTERING or _flags_chatter(m, times, src, tgt)),
+                         chattering=bool(term is Termination.CHATTERING or flagged),
                          library_key=eng.key, sources=tuple(names[j] for j in src), build=eng.provenance))
     return rows
 

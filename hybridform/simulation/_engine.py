@@ -77,7 +77,7 @@ from hybridform.errors import SimulationError
 from hybridform.model.spec import Model, Simulation, Sliding, Switching
 from hybridform.simulation import _abi
 from hybridform.simulation import _dynamics as dynamics
-from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Method, Option
+from hybridform.simulation._abi import Counter, EvalTarget, KSlot, Method, Option, SwitchColumn
 
 __all__ = ["Engine", "EngineCache", "Toolchain", "toolchain", "compile_model", "library_path", "cache_dir", "compiler_runs",
            "clear_memo", "adopt_library", "casadi_version", "run_options", "option_vector"]
@@ -306,14 +306,14 @@ class Engine:
         """Runs of this structure in one C call (``hf_batch``), rows discarded: ``params``
         (K, nk) run-time data of K models with equal sizes, ``z0`` (K, nz) their initial
         states, one option vector ``opts`` for all. Returns the summaries (K, ``len(BatchColumn)``)
-        and the first ``max_switches`` switches of each run (K, max_switches, 3: time, source,
-        target; NaN beyond its last)."""
+        and the first ``max_switches`` switches of each run (K, max_switches, len(SwitchColumn): time, source,
+        target, robot; NaN beyond its last)."""
         params = np.ascontiguousarray(np.atleast_2d(np.asarray(params, dtype=float)))
         z0 = np.ascontiguousarray(np.atleast_2d(np.asarray(z0, dtype=float)))
         if params.shape[0] != z0.shape[0]:
             raise SimulationError(f"batch: {params.shape[0]} parameter sets but {z0.shape[0]} initial states")
         out = np.empty((params.shape[0], len(_abi.BatchColumn)))
-        sw = np.empty((params.shape[0], max(int(max_switches), 1), 3))
+        sw = np.empty((params.shape[0], max(int(max_switches), 1), len(SwitchColumn)))
         P = ctypes.POINTER(ctypes.c_double)
         arr = option_vector(opts)
         if params.shape[0]:

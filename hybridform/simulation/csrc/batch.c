@@ -43,15 +43,16 @@ static int team_initial_mode(hf_ctx *c, const double *z) {
     return 0;
 }
 
-/* the switch event rows of one hf_run call into sw (3 per switch, up to ns switches) */
+/* the switch event rows of one hf_run call into sw (HF_N_SWCOL per switch, up to ns switches) */
 static void batch_switches(const double *ev, int evn, double *sw, int ns, long *nsw) {
     int j;
     for (j = 0; j < evn; j++) {
         const double *row = ev + (size_t)j * HF_N_EVCOL;
         if (row[HF_EVCOL_KIND] != HF_EVENT_SWITCH || row[HF_EVCOL_SOURCE] < 0) continue;
         if (*nsw < ns) {
-            sw[3 * *nsw] = row[HF_EVCOL_T]; sw[3 * *nsw + 1] = row[HF_EVCOL_SOURCE];
-            sw[3 * *nsw + 2] = row[HF_EVCOL_TARGET];
+            double *s = sw + (size_t)HF_N_SWCOL * *nsw;
+            s[HF_SWCOL_T] = row[HF_EVCOL_T]; s[HF_SWCOL_SOURCE] = row[HF_EVCOL_SOURCE];
+            s[HF_SWCOL_TARGET] = row[HF_EVCOL_TARGET]; s[HF_SWCOL_ROBOT] = row[HF_EVCOL_ROBOT];
         }
         (*nsw)++;
     }
@@ -185,17 +186,17 @@ static int batch_one(hf_ctx *c, const double *z0, const double *g, double *row, 
 
 /* nruns runs: options o (as hf_new), parameter sets K (nruns x nk, row-major), initial
  * states Z0 (nruns x nz), geometry vectors G (nruns x ng, or NULL: no reductions); out:
- * nruns x HF_N_BCOL summary rows; sw: nruns x ns x 3 switches (t, source, target), NaN
+ * nruns x HF_N_BCOL summary rows; sw: nruns x ns x HF_N_SWCOL switches (t, source, target, robot), NaN
  * where a run switched fewer times. Returns the number of runs that could not start
  * (their rows say HF_STATUS_FAIL). */
 int hf_batch_geo(const double *o, const double *K, int nk, int nruns, const double *Z0, int nz, const double *G,
                  int ng, double *out, int ns, double *sw) {
     int r, i, failed = 0;
     for (r = 0; r < nruns; r++) {
-        double *row = out + (size_t)r * HF_N_BCOL, *s = sw + (size_t)r * ns * 3;
+        double *row = out + (size_t)r * HF_N_BCOL, *s = sw + (size_t)r * ns * HF_N_SWCOL;
         const double *g = G ? G + (size_t)r * ng : NULL;
         hf_ctx *c = hf_new(o, K + (size_t)r * nk, nk);
-        for (i = 0; i < 3 * ns; i++) s[i] = NAN;
+        for (i = 0; i < HF_N_SWCOL * ns; i++) s[i] = NAN;
         for (i = 0; i < HF_N_BCOL; i++) row[i] = NAN;
         if (!c || c->nz != nz || batch_one(c, Z0 + (size_t)r * nz, g, row, s, ns) != 0) {
             row[HF_BCOL_STATUS] = HF_STATUS_FAIL;
