@@ -53,11 +53,13 @@ def test_named_shape_spacing():
     np.testing.assert_allclose(sides, 1.0)
 
 
-def test_partial_graph_realised_by_search():
-    # A square given by its four sides only: realisable (and flexible).
+def test_partial_graph_realised_by_placement():
+    # A square given by its four sides only: realisable (and flexible). Points that
+    # reproduce every distance prove realisability, so the verdict is exact.
     pairs = [(0, 1), (1, 2), (2, 3), (0, 3)]
     r = geometry.realise(4, pairs, [1.0] * 4)
-    assert r.realisable and not r.exact
+    assert r.realisable and r.exact
+    np.testing.assert_allclose(geometry.distances_of(r.points, pairs), 1.0, rtol=1e-12)
     d = geometry.distances_of(r.points, pairs)
     np.testing.assert_allclose(d, 1.0, rtol=1e-6)
 

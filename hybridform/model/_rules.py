@@ -196,7 +196,7 @@ def check_parts(*, name=None, team=None, formations=(), goal=None, avoidance=Non
             c.add(path, "declared twice", "give each formation its own name")
         else:
             seen.add(f.name)
-        _formation(c, f, path, n)
+        _formation(c, f, path, n, team.initial if team_ok else None)
     if switching is not None:
         _typed(c, switching, Switching, "switching") and _switching(c, switching)
     if goal is not None:
@@ -321,7 +321,7 @@ def _close_pairs(pos: np.ndarray, r: float) -> list[tuple[int, int]]:
 
 
 # -- formations --------------------------------------------------------------------
-def _formation(c: _Checker, f: Formation, path: str, n: int | None) -> None:
+def _formation(c: _Checker, f: Formation, path: str, n: int | None, initial=None) -> None:
     c.number(f.gain, f"{path}.gain", positive=True)
     c.number(f.cost_scale, f"{path}.cost_scale", positive=True)
     c.number(f.cost_offset, f"{path}.cost_offset")
@@ -390,7 +390,7 @@ def _formation(c: _Checker, f: Formation, path: str, n: int | None) -> None:
     _pair_gains(c, f, path, n, {tuple(f.pairs[m]) for m in good})
     sound = lengths_ok and values_ok and len(good) == len(f.pairs) and n is not None
     if sound and f.shape is None and len(f.pairs) >= 3:
-        _realisable(c, f, path, n)
+        _realisable(c, f, path, n, initial)
 
 
 def _pairs_sound(pairs, n: int | None) -> bool:
@@ -512,11 +512,13 @@ def _pair_gains(c: _Checker, f: Formation, path: str, n: int | None, pairs) -> N
             seen.add((i, k))
 
 
-def _realisable(c: _Checker, f: Formation, path: str, n: int) -> None:
-    """Every distance set realisable in the plane (naming the robots)."""
+def _realisable(c: _Checker, f: Formation, path: str, n: int, initial=None) -> None:
+    """Every distance set realisable in the plane (naming the robots); ``initial`` (the
+    team's start rows) guides the placement, as in the summary (so the result is cached)."""
     pairs = [(int(i), int(k)) for i, k in f.pairs]
     dists = [float(d) for d in f.distances]
-    real = geometry.realise(n, pairs, dists)
+    init = None if initial is None else [row[:2] for row in initial]
+    real = geometry.realise(n, pairs, dists, initial=init)
 
     def d(a, b):
         return f"{dists[pairs.index((a, b))]:g}"

@@ -33,6 +33,7 @@ __all__ = [
     "triangle_defect",
     "realise",
     "Realisation",
+    "realisation_uncertainty",
     "rigidity_matrix",
     "rigidity_matrix_sparse",
     "DENSE_RIGIDITY_MAX",
@@ -374,24 +375,42 @@ def _frozen(p: np.ndarray) -> np.ndarray:
     return p
 
 
-def realise(n: int, pairs, distances, *, seed: int = 0, starts: int = 8) -> Realisation:
+def realise(n: int, pairs, distances, *, seed: int = 0, starts: int = 8, initial=None) -> Realisation:
     """Find planar positions with the given pairwise distances, or show there are none.
 
-    Decided without a search where a direct argument exists: every fully specified
-    triangle is checked against the triangle inequality (a violation proves there is
-    none); complete graphs use the Gram-matrix test (exact up to :data:`REALISE_RTOL`);
-    forests (no cycle, e.g. a chain or a star) are always realisable, edge by edge. Only
-    other graphs get a least-squares search (``scipy.optimize.least_squares`` on the
-    squared-distance residuals, ``starts`` random starts): a failed search is strong
-    evidence, not a proof, so ``exact`` is False then. Results are cached on the
-    arguments (``hybridform check`` asks twice: the rules, then the summary).
+    In order, each step only when the previous one did not settle it:
+
+    1. every fully specified triangle is checked against the triangle inequality (a
+       violation proves there is no realisation);
+    2. trilateration (:func:`hybridform.model._placement.place`): robots placed one by one
+       from two placed neighbours, the mirror image chosen by a third neighbour, by the
+       orientation in ``initial`` (``team.initial``'s x, y) or by unfolding. Exact and
+       linear for every graph built that way (triangulated patches, strips, ladders,
+       grids with diagonals, trees, complete graphs). Points that reproduce every
+       distance are a proof of realisability; a distance missed while every choice was
+       forced by the distances is a proof of the opposite;
+    3. complete graphs not settled so: the Gram-matrix (classical MDS) test;
+    4. otherwise a least-squares search (:func:`hybridform.model._placement.search`,
+       analytic sparse Jacobian) from the placement, from ``initial`` and, for up to
+       200 robots, from ``starts`` random configurations: a failed search is strong
+       evidence, not a proof (``exact`` False).
+
+    Results are cached on the arguments (``hybridform check`` asks twice: the rules,
+    then the summary).
     """
     key = (int(n), tuple((int(i), int(k)) for i, k in pairs), tuple(float(d) for d in distances))
-    return _realise_cached(*key, seed=int(seed), starts=int(starts))
+    init = None
+    if initial is not None:
+        init = tuple((float(r[0]), float(r[1])) for r in initial)
+        if len(init) != n or not all(math.isfinite(x) and math.isfinite(y) for x, y in init):
+            init = None
+    return _realise_cached(*key, seed=int(seed), starts=int(starts), initial=init)
 
 
 @functools.lru_cache(maxsize=16)
-def _realise_cached(n: int, pairs, distances, *, seed: int, starts: int) -> Realisation:
+def _realise_cached(n: int, pairs, distances, *, seed: int, starts: int, initial) -> Realisation:
+    from hybridform.model import _placement
+
     dist = dict(zip(pairs, distances))
     dmax2 = max((d * d for d in dist.values()), default=1.0)
     bad = [(a, b, c) for a, b, c in _triangles(n, pairs)
@@ -402,44 +421,51 @@ def _realise_cached(n: int, pairs, distances, *, seed: int, starts: int) -> Real
     d2 = np.array([dist[p] ** 2 for p in pairs])
 
     def residual_of(p):
-        if not pairs:
-            return 0.0
-        return float(np.max(np.abs(np.sum((p[ii] - p[kk]) ** 2, axis=1) - d2)) / dmax2)
+        return _placement.relative_residual(p, ii, kk, d2, dmax2)
 
     if bad:
         pts = np.zeros((n, 2))
         return Realisation(_frozen(pts), residual_of(pts), False, tuple(bad), True, "triangle inequality")
+    pl = _placement.place(n, pairs, distances, initial=initial)
+    res = residual_of(pl.points)
+    if res <= REALISE_RTOL:
+        how = ("trilateration: each robot placed from two placed neighbours" if pl.steps == max(n - 2, 0) else
+               "placed robot by robot (trilateration where two neighbours were placed, "
+               "free directions elsewhere)")
+        if not pairs or _forest(n, pairs):
+            how = "a forest: always realisable, placed edge by edge"
+        return Realisation(_frozen(pl.points), res, True, (), True, how)
+    if pl.forced:
+        return Realisation(_frozen(pl.points), res, False, (), True,
+                           f"trilateration: the distances force every position, and robot {pl.missed + 1}'s "
+                           "distances then cannot all hold")
     if complete and n >= 3:
         pts, _ = _gram_realisation(n, dist)
-        res = residual_of(pts)
-        return Realisation(_frozen(pts), res, res <= REALISE_RTOL, (), True, "Gram-matrix test")
-    if not pairs or _forest(n, pairs):
-        pts = _place_forest(n, dist)
-        return Realisation(_frozen(pts), residual_of(pts), True, (), True,
-                           "a forest: always realisable, placed edge by edge")
-
-    # heavy optional dependency: scipy.optimize takes ≈0.3 s to import and only partial
-    # distance sets with cycles need it (complete formations and trees never load it)
-    from scipy.optimize import least_squares
-
-    def fun(z):
-        p = z.reshape(n, 2)
-        return (np.sum((p[ii] - p[kk]) ** 2, axis=1) - d2) / dmax2
-
-    rng = np.random.default_rng(seed)
-    best, best_res = None, math.inf
-    scale = math.sqrt(dmax2)
-    for _ in range(starts):
-        z0 = rng.normal(scale=scale, size=2 * n)
-        sol = least_squares(fun, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
-        p = sol.x.reshape(n, 2)
-        res = residual_of(p)
-        if res < best_res:
-            best, best_res = p, res
-        if best_res <= REALISE_RTOL * 1e-3:
-            break
+        gres = residual_of(pts)
+        return Realisation(_frozen(pts), gres, gres <= REALISE_RTOL, (), True, "Gram-matrix test")
+    tried = [pl.points]
+    if initial is not None:
+        tried.append(np.asarray(initial, dtype=float))
+    if n <= 200:
+        rng = np.random.default_rng(seed)
+        tried += [rng.normal(scale=math.sqrt(dmax2), size=(n, 2)) for _ in range(starts)]
+    best, best_res = _placement.search(n, ii, kk, d2, dmax2, tried)
+    if res < best_res:
+        best, best_res = pl.points, res
     ok = best_res <= REALISE_RTOL
-    return Realisation(_frozen(best), float(best_res), ok, (), False, "least-squares search")
+    return Realisation(_frozen(best), float(best_res), ok, (), ok,
+                       "least-squares search from the trilateration" + (" and team.initial" if initial else "")
+                       + (": only a search could place these distances" if ok else ""))
+
+
+def realisation_uncertainty(real: Realisation, distances) -> float:
+    """A bound δ [m] on how far a realisation's points may sit from an exact one (for
+    :func:`rigidity`'s ``uncertainty``): ``max Δ · √(ρ + 8 ε)``, ρ the relative
+    squared-distance residual and ε the float epsilon. A squared-distance error ρ·Δ²
+    leaves a point free by about √ρ·Δ across its edges, and squares carry rounding of a
+    few ε even when ρ is 0: distances (1, 2, 1) pin the middle robot only to ≈ 3e-8."""
+    dmax = max((float(d) for d in distances), default=0.0)
+    return dmax * math.sqrt(max(float(real.residual), 0.0) + 8.0 * float(np.finfo(float).eps))
 
 
 def rigidity_matrix(points: np.ndarray, pairs) -> np.ndarray:
@@ -472,14 +498,16 @@ def rigidity_matrix_sparse(points: np.ndarray, pairs):
     return sparse.csr_matrix((vals, (rows, cols)), shape=(len(e), 2 * n))
 
 
-def is_collinear(points: np.ndarray, rtol: float = 1e-9) -> bool:
-    """Whether all points lie on one line (relative to the configuration's size)."""
+def is_collinear(points: np.ndarray, rtol: float = 1e-9, uncertainty: float = 0.0) -> bool:
+    """Whether all points lie on one line: the second principal extent of the centred
+    points is at most ``rtol`` times the first, or at most ``2 √N · uncertainty`` (each point
+    known to within ``uncertainty`` [m] only: see :func:`rigidity`)."""
     p = np.asarray(points, dtype=float)
     if p.shape[0] < 3:
         return True
     c = p - p.mean(axis=0)
     s = np.linalg.svd(c, compute_uv=False)
-    return bool(s[1] <= rtol * max(s[0], 1e-300))
+    return bool(s[1] <= max(rtol * max(s[0], 1e-300), 2.0 * math.sqrt(p.shape[0]) * uncertainty))
 
 
 
@@ -537,33 +565,54 @@ class Rigidity:
         return f"not infinitesimally rigid ({rank} < 2N-3 = {self.required}): {why}"
 
 
-def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9) -> Rigidity:
-    """Infinitesimal rigidity of ``(points, pairs)`` by the rank of the rigidity matrix.
+def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9, uncertainty: float = 0.0) -> Rigidity:
+    """Infinitesimal rigidity of ``(points, pairs)``: the rank of the rigidity matrix at the points.
 
-    The rank is numerical, *at the target points*, not generic: a Laman count or pebble
-    game would call a triangulated line rigid, yet no collinear framework is
-    infinitesimally rigid, and it is the rank at the target that decides whether the
-    formation flow converges exponentially there. Three routes, all giving the rank:
+    The rank is *at the target points*, not generic: a triangulated line is generically
+    rigid, yet no collinear framework is infinitesimally rigid, and it is the rank at the
+    target that decides whether the formation flow converges exponentially there.
 
-    * up to :data:`DENSE_RIGIDITY_MAX` robots, the singular values of the dense
-      ``(E, 2N)`` matrix above ``rtol`` times the largest. The matrix is built from
-      coordinates of order the formation size, so 1e-9 sits far above round-off
-      (~1e-15) and far below any geometric near-degeneracy a user would call rigid;
-    * collinear targets: rank N − (number of connected components), exactly (every row
-      is a multiple of the line's direction, so R has the rank of the graph's incidence
-      matrix);
-    * otherwise sparse: the zero eigenvalues of the smaller of ``RᵀR`` ``(2N, 2N)`` and
-      ``RRᵀ`` ``(E, E)`` (so what is counted is flexes plus 3 for braced graphs, redundant
-      edges for sparse ones — few either way), found by shift-invert Lanczos
-      (``scipy.sparse.linalg.eigsh`` on a sparse LU) in blocks of 8, 16, … up to
-      :data:`SPARSE_NULLITY_MAX` eigenvalues below :data:`SPARSE_CANDIDATE_RTOL`, whose
-      singular values are then measured directly (``‖R v‖``) against the same ``rtol``.
+    Parameters
+    ----------
+    points : array ``(N, 2)``
+    pairs : sequence of ``(i, k)``
+    rtol : float
+        Singular values below ``rtol`` times the largest count as zero (and points whose
+        second principal extent is below ``rtol`` times the first are collinear): the
+        tolerance of points *given* as data. 1e-9 sits far above round-off (~1e-15) and
+        far below any geometric near-degeneracy a user would call rigid.
+    uncertainty : float
+        A bound δ [m] on how far each point may be from a true realisation — for points
+        *realised* from distances with relative squared-distance error ρ, about
+        ``max Δ · √(ρ + 8 ε)`` (the transverse freedom a squared-distance error leaves,
+        ε the float epsilon). By Weyl's inequality the singular values of the rigidity
+        matrix move by at most ``‖ΔR‖₂ ≤ 4 δ √(max degree)`` under such a perturbation, so
+        any singular value below that is indistinguishable from 0 and is counted as 0.
+
+    The routes, cheapest first, all giving the rank:
+
+    * fewer than 2N − 3 pairs: never rigid. Collinear targets: rank N − (components).
+      Forests: rank E (each edge's row is independent of the rest once its leaf is
+      peeled). Otherwise up to :data:`DENSE_RIGIDITY_MAX` robots the singular values,
+      above it the pebble game's generic rank, an upper bound (``rank_exact`` False);
+    * a Henneberg certificate (:func:`hybridform.model._rigidity.henneberg_certificate`):
+      every robot attached to two placed neighbours not in line with it — rank 2N − 3,
+      a proof, O(E). Triangulations, strips and trilaterated distance lists have one;
+    * up to :data:`DENSE_RIGIDITY_MAX` robots, the singular values of the dense matrix;
+    * not generically rigid by the pebble game (:func:`hybridform.model._rigidity.pebble_game`):
+      not rigid, rank at most the generic rank;
+    * otherwise sparse: the zero eigenvalues of the smaller of ``RᵀR`` and ``RRᵀ``, found by
+      shift-invert Lanczos in blocks up to :data:`SPARSE_NULLITY_MAX`, their singular
+      values re-measured as ``‖R v‖`` against the threshold.
     """
+    from hybridform.model import _rigidity
+
     p = np.asarray(points, dtype=float).reshape(-1, 2)
     n = p.shape[0]
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     required = max(2 * n - 3, 0) if n >= 2 else 0
-    col = n >= 3 and is_collinear(p)
+    delta = max(float(uncertainty), 0.0)
+    col = n >= 3 and is_collinear(p, rtol, delta)
 
     def result(rank, method, exact=True):
         return Rigidity(rank, required, rank == required and exact, col, len(pairs) - rank, required - rank,
@@ -571,25 +620,55 @@ def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9) -> Rigidity:
 
     if len(pairs) == 0:
         return result(0, "no pairs")
-    if n <= DENSE_RIGIDITY_MAX:
-        s = np.linalg.svd(rigidity_matrix(p, pairs), compute_uv=False)
-        return result(int(np.sum(s > rtol * max(s[0], 1e-300))), "singular values of the rigidity matrix")
-    from scipy import sparse
-    from scipy.sparse.csgraph import connected_components
+    deg = np.bincount(pairs.ravel(), minlength=n)
+    floor = 4.0 * delta * math.sqrt(float(deg.max()))  # Weyl bound on the singular values' error
+
+    def dense():
+        sv = np.linalg.svd(rigidity_matrix(p, pairs), compute_uv=False)
+        thr = max(rtol * max(sv[0], 1e-300), floor)
+        how = "singular values of the rigidity matrix"
+        if floor > rtol * sv[0]:
+            how += f" (zero below the realisation's error bound {floor:.1e})"
+        return result(int(np.sum(sv > thr)), how)
 
     if col:
+        if n <= DENSE_RIGIDITY_MAX:
+            return dense()
+        from scipy import sparse
+        from scipy.sparse.csgraph import connected_components
+
         adj = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
         comps, _ = connected_components(adj, directed=False)
         return result(n - comps, "collinear target: rank N - components of the graph")
+    if len(pairs) < required:
+        if n <= DENSE_RIGIDITY_MAX:
+            return dense()
+        if _forest(n, pairs.tolist()) and bool(np.all(np.any(p[pairs[:, 0]] != p[pairs[:, 1]], axis=1))):
+            return result(len(pairs), f"a forest: {len(pairs)} pairs < 2N-3, every row independent")
+        peb = _rigidity.pebble_game(n, pairs)
+        return result(peb.rank, f"{len(pairs)} pairs < 2N-3; generic rank by the pebble game", exact=False)
+    lengths = np.sqrt(np.sum((p[pairs[:, 0]] - p[pairs[:, 1]]) ** 2, axis=1))
+    shortest = float(lengths.min()) if len(lengths) else 0.0
+    if shortest > 0:
+        sin_tol = max(rtol, 4.0 * delta / shortest)
+        certified, _ = _rigidity.henneberg_certificate(p, pairs, sin_tol=sin_tol)
+        if certified:
+            return result(required, "Henneberg certificate: every robot attached to two placed neighbours "
+                                    "not in line with it")
+    if n <= DENSE_RIGIDITY_MAX:
+        return dense()
+    peb = _rigidity.pebble_game(n, pairs, stop_at=required)
+    if peb.rank < required:
+        return result(peb.rank, "not generically rigid (pebble game): rank at most the generic rank", exact=False)
     r = rigidity_matrix_sparse(p, pairs)
     gram_of_rows = len(pairs) <= 2 * n
     a = (r @ r.T) if gram_of_rows else (r.T @ r)
-    zeros, exact, how = _count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol)
+    zeros, exact, how = _count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol, floor)
     # a is (E, E) or (2N, 2N); either way its zero eigenvalues are dim − rank(R)
     return result(a.shape[0] - zeros, f"sparse: {how} of R's Gram matrix, σ = |R v| re-measured", exact)
 
 
-def _count_zero_singular_values(r, a, rtol: float) -> tuple[int, bool, str]:
+def _count_zero_singular_values(r, a, rtol: float, floor: float = 0.0) -> tuple[int, bool, str]:
     """How many singular values of ``r`` are ``≤ rtol · σ_max``, with ``a = rᵀr`` sparse,
     whether that count is exact (False: at least that many, :data:`SPARSE_NULLITY_MAX`),
     and how the candidates were found."""
@@ -622,7 +701,7 @@ def _count_zero_singular_values(r, a, rtol: float) -> tuple[int, bool, str]:
         return 0, True, how
     basis, _ = np.linalg.qr(v[:, cand])
     sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
-    zeros = int(np.sum(sig <= rtol * math.sqrt(lam)))
+    zeros = int(np.sum(sig <= max(rtol * math.sqrt(lam), floor)))
     exact = dense or int(np.sum(cand)) < min(SPARSE_NULLITY_MAX, dim - 1)
     return zeros, bool(exact or zeros < int(np.sum(cand))), how
 

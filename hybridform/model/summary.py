@@ -110,16 +110,57 @@ _TARGET_TEXT = {
 }
 
 
-def _summarise_formation(f: Formation, n: int) -> FormationSummary:
+#: An edge longer than this many times the formation's typical spacing (the median
+#: nearest-neighbour distance of the target) is named in a warning.
+LONG_EDGE_FACTOR = 3.0
+
+#: Seconds of rigidity work after which ``check`` says on stderr what it is doing.
+HEARTBEAT_S = 2.0
+
+
+def _long_edges(f: Formation, pts: np.ndarray) -> str | None:
+    """A warning about pairs much longer than the typical spacing, or None."""
+    n = pts.shape[0]
+    if n < 3 or not f.pairs:
+        return None
+    if n <= 64:
+        d = np.sqrt(np.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=2))
+        np.fill_diagonal(d, np.inf)
+        nn = d.min(axis=1)
+    else:
+        from scipy.spatial import cKDTree
+
+        nn = cKDTree(pts).query(pts, k=2)[0][:, 1]
+    spacing = float(np.median(nn))
+    dist = np.asarray(f.distances, dtype=float)
+    if spacing <= 0 or not np.all(np.isfinite(dist)):
+        return None
+    long = np.flatnonzero(dist > LONG_EDGE_FACTOR * spacing)
+    if not len(long):
+        return None
+    worst = long[np.argsort(-dist[long], kind="stable")]
+    named = _pairs_text([f"{f.pairs[m][0] + 1}-{f.pairs[m][1] + 1}: {dist[m]:.4g} m" for m in worst])
+    typical = float(np.median(dist))
+    ratio = (float(dist.max()) / typical) ** 2
+    fix = ('use edges = "rigid" (the shortest pairs that make the shape rigid) or "knn:K"' if f.shape is not None
+           else "constrain near neighbours instead (or give a shape with edges = \"rigid\")")
+    return (f"{len(long):,} pair(s) longer than {LONG_EDGE_FACTOR:g}x the typical spacing {spacing:.4g} m ({named}): "
+            f"a pair's rate grows as its gain times Δ², so the longest is {ratio:.3g}x stiffer than a typical pair "
+            f"(Δ = {typical:.4g} m) and forces that much smaller steps; {fix}")
+
+
+def _summarise_formation(f: Formation, n: int, initial=None) -> FormationSummary:
     warnings = []
     complete = len(f.pairs) == n * (n - 1) // 2
+    uncertainty = 0.0
     if f.shape is not None:
         # a formation given by a shape is realised by the shape itself: no search
         pts = np.asarray(f.shape, dtype=float)
         method, residual, ok = "given as a shape", 0.0, True
     else:
-        real = geometry.realise(n, f.pairs, f.distances)
+        real = geometry.realise(n, f.pairs, f.distances, initial=initial)
         pts, residual, ok, method = real.points, real.residual, real.realisable, real.method
+        uncertainty = geometry.realisation_uncertainty(real, f.distances)
     involved = np.zeros(n, dtype=bool)
     involved[np.asarray(f.pairs, dtype=np.int64).ravel()] = True
     if not involved.all():
@@ -127,7 +168,21 @@ def _summarise_formation(f: Formation, n: int) -> FormationSummary:
         more = f" and {len(free) - PAIRS_SHOWN} more" if len(free) > PAIRS_SHOWN else ""
         warnings.append(f"robot(s) {free[:PAIRS_SHOWN]}{more} take part in no pair: the formation does not "
                         "constrain them")
-    rig = geometry.rigidity(pts, f.pairs)
+    import sys
+    import threading
+
+    beat = threading.Timer(HEARTBEAT_S, lambda: print(
+        f"hybridform check: formation {f.name}: deciding the rigidity of {n:,} robots and {len(f.pairs):,} pairs "
+        f"(still working after {HEARTBEAT_S:g} s)", file=sys.stderr, flush=True))
+    beat.daemon = True
+    beat.start()
+    try:
+        rig = geometry.rigidity(pts, f.pairs, uncertainty=uncertainty)
+    finally:
+        beat.cancel()
+    long = _long_edges(f, np.asarray(pts, dtype=float))
+    if long:
+        warnings.append(long)
     if rig.collinear:
         warnings.append("collinear target: never infinitesimally rigid, expect slow (sub-exponential) convergence")
         if not complete and not geometry.line_is_locked(pts, f.pairs):
@@ -142,7 +197,8 @@ def _summarise_formation(f: Formation, n: int) -> FormationSummary:
 def summarise(model: Model) -> ModelSummary:
     """Summarise a (validated) model for ``hybridform check``."""
     n = model.team.robots
-    fss = tuple(_summarise_formation(f, n) for f in model.formations)
+    init = [row[:2] for row in model.team.initial]
+    fss = tuple(_summarise_formation(f, n, init) for f in model.formations)
     names = model.formation_names
     guards = tuple(f"{a} -> {b}: h = G_{b}(V_{b}) - G_{a}(V_{a})"
                    for a in names for b in names if a != b)
