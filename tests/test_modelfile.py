@@ -120,7 +120,9 @@ initial = [[0, 0], [2, 0], [0, 2], [2, 2]]
 distances = [[1, 2, 1.0], [1, 3, 1.0], [1, 4, 1.0], [2, 3, 1.0], [2, 4, 1.0], [3, 4, 1.0]]
 """
     (p,) = _problems(text)
-    assert "cannot be realised in the plane" in p.message and "Gram-matrix" in p.message
+    # every position is forced by the distances (complete graph), so the failed
+    # trilateration is a proof, said as such
+    assert "cannot be realised in the plane" in p.message and "force every position" in p.message
 
 
 def test_overlaps_with_obstacles_and_robots():

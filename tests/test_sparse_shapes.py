@@ -120,22 +120,37 @@ def test_rigidity_verdicts_on_known_graphs():
 
 
 @pytest.mark.parametrize("kind, rule, how", [
-    ("grid", "delaunay", "Lanczos"), ("grid", "knn:3", "Lanczos"), ("triangle", "knn:2", "Lanczos"),
-    ("grid", "knn:1", "Lanczos"),
-    # Qhull fans the cocircular points of a circle from few vertices: a dense Gram matrix
-    ("circle", "delaunay", "dense eigenvalues"),
+    ("grid", "delaunay", "Henneberg"), ("grid", "knn:3", "pebble"), ("triangle", "knn:2", "pebble"),
+    ("grid", "knn:1", "forest"), ("circle", "rigid", "Henneberg"), ("wedge", "rigid", "in line"),
 ])
-def test_sparse_rank_equals_dense_rank(kind, rule, how):
-    """N = 600 > DENSE_RIGIDITY_MAX takes the sparse route; the reference is the dense SVD
-    rank at the same rtol = 1e-9. Exact integer equality."""
+def test_fast_rank_routes_agree_with_the_dense_rank(kind, rule, how):
+    """N = 600 > DENSE_RIGIDITY_MAX takes the fast routes (Henneberg certificate, forest,
+    pebble game, robots with all pairs in line); the reference is the dense SVD rank at
+    the same rtol = 1e-9. An exact route gives that rank; a bound (rank_exact False)
+    is at least it and then says "not rigid"."""
     n = 600
     assert geometry.DENSE_RIGIDITY_MAX < n
     p = geometry.named_shape(kind, n)
     e = geometry.shape_edges(p, rule)
     r = geometry.rigidity(p, e)
-    assert r.rank_exact and r.method.startswith("sparse") and how in r.method
-    assert r.rank == _dense_rank(p, e)
-    assert r.rigid == (r.rank == 2 * n - 3) and r.rigid == (rule == "delaunay")
+    ref = _dense_rank(p, e)
+    assert how in r.method
+    if r.rank_exact:
+        assert r.rank == ref
+    else:
+        assert r.rank >= ref and not r.rigid and ref < 2 * n - 3
+    assert r.rigid == (ref == 2 * n - 3)
+
+
+def test_sparse_rank_equals_dense_rank():
+    """A generically rigid graph with no Henneberg certificate (the "rigid" rule on a
+    random cloud) takes the sparse Lanczos route; reference: the dense SVD rank."""
+    n = 400
+    p = np.random.default_rng(3).uniform(0.0, 20.0, size=(n, 2))
+    e = geometry.shape_edges(p, "rigid")
+    r = geometry.rigidity(p, e)
+    assert r.method.startswith("sparse") and r.rank_exact
+    assert r.rank == _dense_rank(p, e) and r.rigid
 
 
 def test_sparse_route_sees_the_flexes_of_a_grid_without_diagonals():

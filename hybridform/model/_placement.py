@@ -59,7 +59,7 @@ def relative_residual(points: np.ndarray, ii: np.ndarray, kk: np.ndarray, d2: np
     return float(np.max(np.abs(np.sum((p[ii] - p[kk]) ** 2, axis=1) - d2)) / dmax2)
 
 
-def place(n: int, pairs, distances, *, initial=None, keep: int = 6) -> Placement:
+def place(n: int, pairs, distances, *, initial=None, keep: int = 6, flips=None) -> Placement:
     """Place robots by trilateration (see the module docstring).
 
     Parameters
@@ -73,6 +73,9 @@ def place(n: int, pairs, distances, *, initial=None, keep: int = 6) -> Placement
         component sits (without them: components side by side along x).
     keep : int
         How many placed neighbours of a robot are used to place it (the first ones).
+    flips : numpy.random.Generator, optional
+        Make every free mirror choice at random instead (for retries when the
+        deterministic choices miss a distance).
     """
     adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
     for (i, k), d in zip(pairs, distances):
@@ -88,7 +91,8 @@ def place(n: int, pairs, distances, *, initial=None, keep: int = 6) -> Placement
     forced = True
     missed = -1
     steps = 0
-    two: list[int] = []  # robots with >= 2 placed neighbours, to place next
+    three: list[int] = []  # robots with >= 3 placed neighbours: placed first (forced)
+    two: list[int] = []  # robots with 2 placed neighbours
     one: list[int] = []  # robots with 1 placed neighbour
     offset = 0.0
     mirror_free = True
@@ -99,7 +103,8 @@ def place(n: int, pairs, distances, *, initial=None, keep: int = 6) -> Placement
         for w, d in adj[v]:
             if not placed[w] and len(have[w]) < keep:
                 have[w].append((v, d))
-                (two if len(have[w]) >= 2 else one).append(w)
+                m = len(have[w])
+                (three if m >= 3 else two if m == 2 else one).append(w)
 
     def side_of(a: int, b: int, v: int) -> float:
         """+1/−1: which side of a → b robot v should go, from initial or by unfolding."""
@@ -121,9 +126,9 @@ def place(n: int, pairs, distances, *, initial=None, keep: int = 6) -> Placement
     order = sorted(range(n), key=lambda v: -len(adj[v]))
     root_at = 0
     while True:
-        while two or one:
-            if two:
-                v = two.pop()
+        while three or two or one:
+            if three or two:
+                v = three.pop() if three else two.pop()
                 if placed[v]:
                     continue
                 hv = have[v]
@@ -165,7 +170,7 @@ def place(n: int, pairs, distances, *, initial=None, keep: int = 6) -> Placement
                     pick = 0 if errs[0] < errs[1] else 1
                 else:
                     # only a and b fix v (or the others lie on line ab): a free mirror image
-                    s = side_of(a, b, v)
+                    s = side_of(a, b, v) if flips is None else (1.0 if flips.random() < 0.5 else -1.0)
                     pick = 0 if s > 0 else 1
                     if mirror_free:
                         mirror_free = False  # the component's one mirror image (a congruence)
@@ -202,7 +207,10 @@ def place(n: int, pairs, distances, *, initial=None, keep: int = 6) -> Placement
             x0, y0 = offset, 0.0
         put(root, x0, y0)
         if adj[root]:
-            w, d = adj[root][0]
+            # the neighbour sharing most neighbours with the root: its triangles then
+            # force the most positions before any free choice
+            mine = {x for x, _ in adj[root]}
+            w, d = max(adj[root], key=lambda wd: sum(1 for x, _ in adj[wd[0]] if x in mine))
             if not placed[w] and len(have[w]) < 2:
                 if init is not None and (init[w] != init[root]).any():
                     dx, dy = init[w] - init[root]

@@ -487,13 +487,16 @@ def _read_formation(r: _Reader, fname: str, t: dict, path: str, n: int | None) -
                 geometry.parse_edge_rule(e)
             except ValueError as exc:
                 r.add(f"{path}.edges", str(exc),
-                      'write edges = "all", "delaunay" or "knn:K" with an integer K ≥ 1 '
-                      "(or a list of [i, k] pairs)")
+                      'write edges = "all", "delaunay", "rigid", "rigid:K" (K from 1 to 4) or "knn:K" with an '
+                      "integer K ≥ 1 (or a list of [i, k] pairs)")
                 return None
             rule = e
             if geometry.parse_edge_rule(e)[0] == "all" and not _size_ok(r, f"{path}.edges", len(pts), e, "edges" in t):
                 return None
             # The rule's K ≤ N − 1 is the rules' to say; all pairs stand in meanwhile.
+            kind, kk = geometry.parse_edge_rule(e)
+            if kind == "knn" and kk > len(pts) - 1:
+                e = "all"
             pairs = [(int(i), int(k)) for i, k in geometry.shape_edges(pts, e).tolist()]
         else:
             rows = r.rows(t, "edges", path)
@@ -547,7 +550,8 @@ def _size_ok(r: _Reader, field: str, n: int, rule: str, written: bool) -> bool:
     r.add(field, f"{given} constrains every pair of the {n:,} robots: {pairs:,} pairs, more than the "
                  f"{geometry.MAX_PAIRS:,} that check and simulate handle in seconds (about {size} of memory, and "
                  f"minutes or hours of work)",
-          'use edges = "delaunay" (about 3N pairs, rigid) or edges = "knn:K" (K nearest neighbours)')
+          'use edges = "rigid" (2N - 3 short pairs, rigid), edges = "delaunay" (about 3N pairs, rigid on filled '
+          'patches) or edges = "knn:K" (K nearest neighbours)')
     return False
 
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PebbleResult", "pebble_game", "henneberg_certificate", "rigid_edges", "MAX_RIGID_FOLD"]
+__all__ = ["PebbleResult", "pebble_game", "henneberg_certificate", "lined_robots", "rigid_edges", "MAX_RIGID_FOLD"]
 
 #: Most edge-disjoint minimally rigid rounds ``edges = "rigid:K"`` may ask for: each round
 #: is 2N − 3 edges, and K rounds need every robot to have at least 2K near neighbours.
@@ -247,6 +247,59 @@ def henneberg_certificate(points: np.ndarray, pairs, *, sin_tol: float) -> tuple
     return reached == n, reached
 
 
+def lined_robots(points: np.ndarray, pairs, *, sin_tol: float) -> int:
+    """How many robots have all their pairs along one line through them (|sin| of every
+    angle between their edge directions at most ``sin_tol``; no pair, or one, included).
+
+    Each such robot can move across that line alone, keeping every distance to first
+    order: a flex supported on that robot only. Flexes on different robots are linearly
+    independent, and independent of the 3 trivial motions while two other robots (at
+    different points) stay fixed, so the rank of the rigidity matrix is at most
+    2N − 3 − (this count) when at most N − 2 robots are counted. O(E).
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    n = p.shape[0]
+    e = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if len(e) == 0:
+        return n
+    d = p[e[:, 1]] - p[e[:, 0]]
+    length = np.hypot(d[:, 0], d[:, 1])
+    u = d / np.where(length > 0, length, 1.0)[:, None]
+    ends = np.concatenate([e[:, 0], e[:, 1]])
+    dirs = np.concatenate([u, u])  # a line's direction: the sign does not matter
+    ref = np.zeros((n, 2))
+    order = np.argsort(ends, kind="stable")
+    first = order[np.concatenate(([True], ends[order][1:] != ends[order][:-1]))]
+    ref[ends[first]] = dirs[first]
+    cross = np.abs(dirs[:, 0] * ref[ends, 1] - dirs[:, 1] * ref[ends, 0])
+    worst = np.zeros(n)
+    np.maximum.at(worst, ends, cross)
+    return int(np.sum(worst <= sin_tol))
+
+
+def _walk_order(n: int, edges: np.ndarray) -> np.ndarray:
+    """Each robot's place in a depth-first walk over ``edges`` (components one after the
+    other, each from its lowest robot)."""
+    adj: list[list[int]] = [[] for _ in range(n)]
+    for i, k in edges.tolist():
+        adj[i].append(k)
+        adj[k].append(i)
+    rank = np.full(n, -1, dtype=np.int64)
+    count = 0
+    for root in range(n):
+        if rank[root] >= 0:
+            continue
+        stack = [root]
+        while stack:
+            v = stack.pop()
+            if rank[v] >= 0:
+                continue
+            rank[v] = count
+            count += 1
+            stack.extend(w for w in reversed(adj[v]) if rank[w] < 0)
+    return rank
+
+
 def rigid_edges(points: np.ndarray, fold: int = 1) -> np.ndarray:
     """The ``edges = "rigid"`` (``fold = 1``) or ``"rigid:K"`` (``fold = K``) rule.
 
@@ -279,12 +332,17 @@ def rigid_edges(points: np.ndarray, fold: int = 1) -> np.ndarray:
         cand = np.stack([key // n, key % n], axis=1)
         length = np.sqrt(np.sum((p[cand[:, 0]] - p[cand[:, 1]]) ** 2, axis=1))
         # Lengths equal to 9 significant digits are ties (a lattice's equal edges differ by
-        # rounding only), broken by the robot indices: named shapes number robots along
-        # the formation, so the pebble game then grows one front and its searches stay
-        # short.
+        # rounding only), broken by a depth-first walk over the candidates from robot 0:
+        # an edge is offered when the walk has reached both its robots. The walk follows
+        # one part of the formation to its end before the next (one arm of a wedge, then
+        # the other), so the pebble game grows one front and its searches stay short;
+        # offering ties in index order alternates between a wedge's two arms and makes
+        # every search cross the formation.
         scale = float(np.max(length)) if len(length) else 1.0
         length = np.round(length / scale, 9)
-        cand = cand[np.lexsort((cand[:, 1], cand[:, 0], length))]
+        rank = _walk_order(n, cand)
+        late = np.maximum(rank[cand[:, 0]], rank[cand[:, 1]])
+        cand = cand[np.lexsort((cand[:, 1], cand[:, 0], late, length))]
         chosen = []
         rest = cand
         ok = True

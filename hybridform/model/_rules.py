@@ -425,9 +425,11 @@ def _values_sound(f: Formation) -> bool:
 
 
 def _edge_rule(c: _Checker, f: Formation, path: str, n: int | None, compare: bool) -> None:
-    """``Formation.edges``: a known rule, with a shape, K ≤ N − 1, and (``compare``) the
+    """``Formation.edges``: a known rule, with a shape, K ≤ N − 1 (``knn``) or K rounds that
+    fit (``rigid:K``), Delaunay only where it stays local and rigid, and (``compare``) the
     pairs exactly that rule's edges of the shape."""
-    fix = 'use edges = "all", "delaunay" or "knn:K" with an integer K ≥ 1 (or list the pairs)'
+    fix = ('use edges = "all", "delaunay", "rigid", "rigid:K" (K from 1 to 4) or "knn:K" with an integer '
+           "K ≥ 1 (or list the pairs)")
     try:
         kind, kk = geometry.parse_edge_rule(f.edges)
     except ValueError as exc:
@@ -441,12 +443,31 @@ def _edge_rule(c: _Checker, f: Formation, path: str, n: int | None, compare: boo
         c.add(f"{path}.edges", f"{f.edges!r}: each robot has only {n - 1} other robots",
               f"use K ≤ {n - 1}, or edges = \"all\"")
         return
-    if compare:
-        want = geometry.shape_edges(np.asarray(f.shape, dtype=float), f.edges)
-        have = np.array(f.pairs, dtype=np.int64).reshape(-1, 2)
-        if want.shape != have.shape or not np.array_equal(want, have):
-            c.add(f"{path}.edges", f"the {len(have)} pairs are not the {len(want)} {f.edges!r} edges of the shape",
-                  f"build them with hybridform.model.geometry.shape_edges(shape, {f.edges!r}), or set edges=None")
+    if kind == "rigid" and n is not None and n >= 3 and kk * (2 * n - 3) > n * (n - 1) // 2:
+        most = max(1, (n * (n - 1) // 2) // (2 * n - 3))
+        c.add(f"{path}.edges", f"{f.edges!r}: {kk} edge-disjoint rigid sets of {2 * n - 3} pairs need more than "
+              f"the {n * (n - 1) // 2} pairs {n} robots have", f'use "rigid:{most}" at most, or edges = "all"')
+        return
+    if not compare:
+        return
+    shape = np.asarray(f.shape, dtype=float)
+    if kind == "delaunay":
+        dropped, longest = geometry.delaunay_dropped(shape)
+        if dropped:
+            from hybridform.model._rigidity import henneberg_certificate
+
+            if not henneberg_certificate(shape, f.pairs, sin_tol=1e-9)[0]:
+                c.add(f"{path}.edges", f'"delaunay" on this shape joins far robots: {dropped:,} triangulation edge(s) '
+                      f"longer than {geometry.DELAUNAY_LOCAL:g}x the local spacing (up to {longest:.4g} m), and "
+                      "without them the triangulation is not rigid (points that do not fill a patch: a circle, "
+                      "a wedge, a hollow outline)",
+                      'use edges = "rigid" (the shortest pairs that make the shape rigid) or "knn:K"')
+                return
+    want = geometry.shape_edges(shape, f.edges)
+    have = np.array(f.pairs, dtype=np.int64).reshape(-1, 2)
+    if want.shape != have.shape or not np.array_equal(want, have):
+        c.add(f"{path}.edges", f"the {len(have)} pairs are not the {len(want)} {f.edges!r} edges of the shape",
+              f"build them with hybridform.model.geometry.shape_edges(shape, {f.edges!r}), or set edges=None")
 
 
 def _shape(c: _Checker, f: Formation, path: str, n: int | None) -> bool:

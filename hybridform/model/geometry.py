@@ -62,6 +62,10 @@ NAMED_SHAPES = ("line", "column", "triangle", "wedge", "diamond", "circle", "gri
 #: metre-sized formations) and far above the least-squares solver's accuracy (~1e-12).
 REALISE_RTOL = 1e-6
 
+#: How often :func:`realise` retries a trilateration that missed a distance with its free
+#: mirror images chosen at random, before it searches.
+PLACEMENT_RETRIES = 32
+
 
 def named_shape(kind: str, n: int, spacing: float = 1.0) -> np.ndarray:
     """Positions ``(n, 2)`` of a named formation with neighbour spacing ``spacing`` [m].
@@ -119,12 +123,19 @@ def pairwise_pairs(n: int) -> list[tuple[int, int]]:
 
 
 #: Spellings of a formation's ``edges`` rule (besides an explicit list of pairs).
-EDGE_RULES = ("all", "delaunay", "knn:K")
+EDGE_RULES = ("all", "delaunay", "rigid", "rigid:K", "knn:K")
+
+#: ``edges = "delaunay"`` keeps a triangulation edge only when it is at most this many
+#: times the larger nearest-neighbour distance of its two robots: points that do not fill
+#: a patch (a circle, a wedge, a grid's partial last row) otherwise get chords across
+#: the formation (318 m on a 1,000-robot circle of spacing 1), stiff by Δ² and beyond any
+#: sensing range.
+DELAUNAY_LOCAL = 3.0
 
 
 def parse_edge_rule(rule: str) -> tuple[str, int | None]:
     """``"all"`` → ``("all", None)``, ``"delaunay"`` → ``("delaunay", None)``,
-    ``"knn:K"`` → ``("knn", K)``.
+    ``"rigid"`` → ``("rigid", 1)``, ``"rigid:K"`` → ``("rigid", K)``, ``"knn:K"`` → ``("knn", K)``.
 
     Raises
     ------
@@ -136,6 +147,16 @@ def parse_edge_rule(rule: str) -> tuple[str, int | None]:
         raise ValueError(f"expected one of {', '.join(map(repr, EDGE_RULES))}, got {rule!r}")
     if rule in ("all", "delaunay"):
         return rule, None
+    if rule == "rigid":
+        return "rigid", 1
+    if rule.startswith("rigid:"):
+        from hybridform.model._rigidity import MAX_RIGID_FOLD
+
+        k = rule[6:]
+        if not (k.isascii() and k.isdigit()) or not 1 <= int(k) <= MAX_RIGID_FOLD:
+            raise ValueError(f"{rule!r}: K (edge-disjoint rigid rounds) must be an integer from 1 to "
+                             f"{MAX_RIGID_FOLD}, got {k!r}")
+        return "rigid", int(k)
     if rule.startswith("knn:"):
         k = rule[4:]
         # int() would accept "+3" or "٣"; only plain decimal digits are a K a user meant.
@@ -167,6 +188,20 @@ def _sorted_pairs(i: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 
 def shape_edges(points: np.ndarray, rule: str) -> np.ndarray:
+    """See :func:`_shape_edges`; cached on the points and the rule (the reader builds the
+    edges, the rules compare them with the rule's: the sparse rules are built once)."""
+    if not isinstance(rule, str):
+        return _shape_edges(points, rule)  # raises, naming the value
+    p = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
+    return _shape_edges_cached(p.tobytes(), p.shape[0], rule).copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _shape_edges_cached(data: bytes, n: int, rule: str) -> np.ndarray:
+    return _shape_edges(np.frombuffer(data, dtype=float).reshape(n, 2), rule)
+
+
+def _shape_edges(points: np.ndarray, rule: str) -> np.ndarray:
     """The constrained pairs of a formation given by target ``points`` ``(N, 2)``.
 
     Parameters
@@ -187,7 +222,12 @@ def shape_edges(points: np.ndarray, rule: str) -> np.ndarray:
         (a plain chain could). No line is *infinitesimally* rigid in the plane.
         ``"knn:K"``: each robot to its K nearest other target points (ties in distance
         broken by the lower robot index), the union of those edges (between NK/2 and NK
-        edges; K ≥ N − 1 gives all pairs).
+        edges; K ≥ N − 1 gives all pairs). ``"rigid"``: the shortest pairs that make the
+        formation generically rigid, 2N − 3 of them (each kept when the pebble game finds
+        it independent of the shorter ones, :func:`hybridform.model._rigidity.rigid_edges`);
+        ``"rigid:K"``: K edge-disjoint such sets (still rigid after losing any K − 1
+        pairs). ``"delaunay"`` drops triangulation edges longer than
+        :data:`DELAUNAY_LOCAL` times the larger nearest-neighbour distance of their robots.
 
     Returns
     -------
@@ -219,8 +259,43 @@ def shape_edges(points: np.ndarray, rule: str) -> np.ndarray:
             # flat get the line rule too.
             o = _line_order(p)
             return _sorted_pairs(np.concatenate([o[:-1], o[:-2]]), np.concatenate([o[1:], o[2:]]))
-        return _sorted_pairs(tri[:, [0, 1, 2]].ravel(), tri[:, [1, 2, 0]].ravel())
+        e = _sorted_pairs(tri[:, [0, 1, 2]].ravel(), tri[:, [1, 2, 0]].ravel())
+        return e[_local(p, e)]
+    if kind == "rigid":
+        from hybridform.model._rigidity import rigid_edges
+
+        return rigid_edges(p, kk)
     return _knn_edges(p, kk)
+
+
+def _local(p: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Mask of the edges at most :data:`DELAUNAY_LOCAL` times the larger nearest-neighbour
+    distance of their two robots."""
+    from scipy.spatial import cKDTree
+
+    nn = cKDTree(p).query(p, k=2)[0][:, 1]
+    length = np.sqrt(np.sum((p[e[:, 0]] - p[e[:, 1]]) ** 2, axis=1))
+    return length <= DELAUNAY_LOCAL * np.maximum(nn[e[:, 0]], nn[e[:, 1]]) * (1.0 + 1e-9)
+
+
+def delaunay_dropped(points: np.ndarray) -> tuple[int, float]:
+    """How many Delaunay edges of ``points`` ``edges = "delaunay"`` drops as not local, and
+    the longest of them [m] (0, 0.0 for collinear points or none dropped)."""
+    from scipy.spatial import Delaunay, QhullError
+
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if p.shape[0] <= 2 or is_collinear(p):
+        return 0, 0.0
+    try:
+        tri = Delaunay(p).simplices
+    except QhullError:
+        return 0, 0.0
+    e = _sorted_pairs(tri[:, [0, 1, 2]].ravel(), tri[:, [1, 2, 0]].ravel())
+    far = ~_local(p, e)
+    if not far.any():
+        return 0, 0.0
+    length = np.sqrt(np.sum((p[e[far, 0]] - p[e[far, 1]]) ** 2, axis=1))
+    return int(far.sum()), float(length.max())
 
 
 def _knn_edges(p: np.ndarray, kk: int) -> np.ndarray:
@@ -443,11 +518,22 @@ def _realise_cached(n: int, pairs, distances, *, seed: int, starts: int, initial
         pts, _ = _gram_realisation(n, dist)
         gres = residual_of(pts)
         return Realisation(_frozen(pts), gres, gres <= REALISE_RTOL, (), True, "Gram-matrix test")
-    tried = [pl.points]
+    # Free mirror choices may be what missed: retry them at random (each placement is
+    # O(E)); a hit is a realisation, the best misses are starts for the search.
+    rng = np.random.default_rng(seed)
+    retries = []
+    for _ in range(PLACEMENT_RETRIES):
+        alt = _placement.place(n, pairs, distances, initial=initial, flips=rng)
+        ares = residual_of(alt.points)
+        if ares <= REALISE_RTOL:
+            return Realisation(_frozen(alt.points), ares, True, (), True,
+                               "trilateration, with mirror images chosen by retrying")
+        retries.append((ares, alt.points))
+    retries.sort(key=lambda t: t[0])
+    tried = [pl.points] + [pts for _, pts in retries[:3]]
     if initial is not None:
         tried.append(np.asarray(initial, dtype=float))
     if n <= 200:
-        rng = np.random.default_rng(seed)
         tried += [rng.normal(scale=math.sqrt(dmax2), size=(n, 2)) for _ in range(starts)]
     best, best_res = _placement.search(n, ii, kk, d2, dmax2, tried)
     if res < best_res:
@@ -657,21 +743,30 @@ def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9, uncertainty: floa
                                     "not in line with it")
     if n <= DENSE_RIGIDITY_MAX:
         return dense()
+    lined = _rigidity.lined_robots(p, pairs, sin_tol=max(rtol, 4.0 * delta / max(shortest, 1e-300)))
+    if 0 < lined <= n - 2:
+        return result(required - lined, f"{lined:,} robot(s) have all their pairs in line: each can move across "
+                                         "that line alone (a flex per robot)", exact=False)
     peb = _rigidity.pebble_game(n, pairs, stop_at=required)
     if peb.rank < required:
         return result(peb.rank, "not generically rigid (pebble game): rank at most the generic rank", exact=False)
     r = rigidity_matrix_sparse(p, pairs)
     gram_of_rows = len(pairs) <= 2 * n
     a = (r @ r.T) if gram_of_rows else (r.T @ r)
-    zeros, exact, how = _count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol, floor)
+    # the zero eigenvalues a rigid framework has: E − (2N − 3) of RRᵀ, 3 of RᵀR
+    rigid_zeros = len(pairs) - required if gram_of_rows else 3
+    zeros, exact, how = _count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol, floor,
+                                                    enough=rigid_zeros)
     # a is (E, E) or (2N, 2N); either way its zero eigenvalues are dim − rank(R)
     return result(a.shape[0] - zeros, f"sparse: {how} of R's Gram matrix, σ = |R v| re-measured", exact)
 
 
-def _count_zero_singular_values(r, a, rtol: float, floor: float = 0.0) -> tuple[int, bool, str]:
-    """How many singular values of ``r`` are ``≤ rtol · σ_max``, with ``a = rᵀr`` sparse,
-    whether that count is exact (False: at least that many, :data:`SPARSE_NULLITY_MAX`),
-    and how the candidates were found."""
+def _count_zero_singular_values(r, a, rtol: float, floor: float = 0.0,
+                                 enough: int | None = None) -> tuple[int, bool, str]:
+    """How many singular values of ``r`` are ``≤ max(rtol · σ_max, floor)``, with ``a = rᵀr``
+    sparse, whether that count is exact (False: at least that many — past
+    :data:`SPARSE_NULLITY_MAX`, or past ``enough`` when the caller only needs to know that
+    there are more than ``enough``), and how the candidates were found."""
     from scipy.sparse.linalg import eigsh
 
     dim = a.shape[0]
@@ -692,8 +787,19 @@ def _count_zero_singular_values(r, a, rtol: float, floor: float = 0.0) -> tuple[
         while True:
             k = min(k, dim - 1)
             w, v = eigsh(a, k=k, sigma=-1e-6 * lam, which="LM", v0=rng.standard_normal(dim))
-            if np.sum(w <= SPARSE_CANDIDATE_RTOL * lam) < k or k >= min(SPARSE_NULLITY_MAX, dim - 1):
+            found = int(np.sum(w <= SPARSE_CANDIDATE_RTOL * lam))
+            if found < k or k >= min(SPARSE_NULLITY_MAX, dim - 1):
                 break
+            if enough is not None and found > enough:
+                # more zero candidates than the rigid case has: their σ decide below, and
+                # the count stays a lower bound (a degenerate target can have ~N flexes,
+                # and counting them all costs minutes)
+                sub = w <= SPARSE_CANDIDATE_RTOL * lam
+                basis, _ = np.linalg.qr(v[:, sub])
+                sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
+                zeros = int(np.sum(sig <= max(rtol * math.sqrt(lam), floor)))
+                if zeros > enough:
+                    return zeros, False, "shift-invert Lanczos (stopped once the flexes were certain)"
             k *= 2
     cand = w <= SPARSE_CANDIDATE_RTOL * lam
     how = "dense eigenvalues" if dense else "shift-invert Lanczos"
