@@ -140,13 +140,12 @@ def _long_edges(f: Formation, pts: np.ndarray) -> str | None:
         return None
     worst = long[np.argsort(-dist[long], kind="stable")]
     named = _pairs_text([f"{f.pairs[m][0] + 1}-{f.pairs[m][1] + 1}: {dist[m]:.4g} m" for m in worst])
-    typical = float(np.median(dist))
-    ratio = (float(dist.max()) / typical) ** 2
+    ratio = (float(dist.max()) / spacing) ** 2
     fix = ('use edges = "rigid" (the shortest pairs that make the shape rigid) or "knn:K"' if f.shape is not None
            else "constrain near neighbours instead (or give a shape with edges = \"rigid\")")
     return (f"{len(long):,} pair(s) longer than {LONG_EDGE_FACTOR:g}x the typical spacing {spacing:.4g} m ({named}): "
-            f"a pair's rate grows as its gain times Δ², so the longest is {ratio:.3g}x stiffer than a typical pair "
-            f"(Δ = {typical:.4g} m) and forces that much smaller steps; {fix}")
+            f"a pair's rate grows as its gain times Δ², so the longest is {ratio:.3g}x stiffer than a pair at the "
+            f"spacing and forces that much smaller steps; {fix}")
 
 
 def _summarise_formation(f: Formation, n: int, initial=None) -> FormationSummary:
