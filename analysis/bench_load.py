@@ -38,7 +38,14 @@ sys.path.insert(0, HERE)
 from strip_model import strip_text  # noqa: E402
 
 MEASURE = r"""
-import json, statistics, sys, time
+import json, os, statistics, sys, time
+base = os.environ.get("HF_BENCH_SOURCE")
+if base:
+    # this venv installs the checkout in editable mode (a meta-path finder that wins over
+    # sys.path): drop it, so `import hybridform` finds the exported baseline
+    sys.meta_path = [f for f in sys.meta_path if "editable" not in type(f).__module__.lower()
+                     and "editable" not in getattr(f, "__name__", "").lower()]
+    sys.path.insert(0, base)
 import hybridform as hf
 from hybridform.errors import ModelError
 from hybridform.model import summarise
@@ -97,7 +104,9 @@ def cases():
 
 
 def run(pythonpath: str, path: str, repeats: int, timeout: float) -> dict:
-    env = dict(os.environ, PYTHONPATH=pythonpath, MPLBACKEND="Agg")
+    env = dict(os.environ, MPLBACKEND="Agg")
+    if pythonpath != ROOT:
+        env["HF_BENCH_SOURCE"] = pythonpath
     t0 = time.perf_counter()
     try:
         p = subprocess.run([sys.executable, "-c", MEASURE, path, str(repeats)], env=env, capture_output=True,
