@@ -132,6 +132,8 @@ def cell(r: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", default="411fbc2", help="commit to compare with (git archive of it)")
+    ap.add_argument("--this", default=None,
+                    help="measure this commit (exported like the baseline) instead of the working tree")
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds per run before it is called a timeout")
     ap.add_argument("--repeats", type=int, default=3, help="load + check repeats per run; medians are printed")
     ap.add_argument("--only", nargs="*", help="run only cases whose name contains one of these")
@@ -139,15 +141,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        base = os.path.join(tmp, "baseline")
-        os.makedirs(base)
-        arch = subprocess.run(["git", "-C", ROOT, "archive", args.baseline, "hybridform"], capture_output=True,
-                              check=True).stdout
-        subprocess.run(["tar", "-x", "-C", base], input=arch, check=True)
-        head = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True,
+        base = _export(args.baseline, os.path.join(tmp, "baseline"))
+        this = ROOT if args.this is None else _export(args.this, os.path.join(tmp, "this"))
+        head = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", args.this or "HEAD"], capture_output=True,
                               text=True).stdout.strip()
         print(f"load + check [s] (medians of {args.repeats}; baseline {args.baseline}: one run, timeout "
-              f"{args.timeout:g} s); this checkout {head}{' + uncommitted changes' if _dirty() else ''}; "
+              f"{args.timeout:g} s); this checkout {head}{' + uncommitted changes' if args.this is None and _dirty() else ''}; "
               f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
         print(f"{'case':28} {'pairs':>6} {'this checkout':>18} {'baseline':>22} {'ratio':>7}  verdict (this checkout)")
         for name, text in cases():
@@ -156,7 +155,7 @@ def main(argv=None) -> int:
             path = os.path.join(tmp, "m.toml")
             with open(path, "w", encoding="utf-8") as fh:
                 fh.write(text)
-            new = run(ROOT, path, args.repeats, args.timeout * max(args.repeats, 1))
+            new = run(this, path, args.repeats, args.timeout * max(args.repeats, 1))
             old = run(base, path, 1, args.timeout)
             ratio = ""
             if "load_s" in new and "check_s" in new:
@@ -176,6 +175,14 @@ def main(argv=None) -> int:
             json.dump(rows, fh, indent=1)
         os.replace(tmp_out, args.out)
     return 0
+
+
+def _export(commit: str, where: str) -> str:
+    """The package at ``commit`` (git archive) under ``where``; returns ``where``."""
+    os.makedirs(where)
+    arch = subprocess.run(["git", "-C", ROOT, "archive", commit, "hybridform"], capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", where], input=arch, check=True)
+    return where
 
 
 def _dirty() -> bool:
