@@ -51,7 +51,11 @@ from hybridform.errors import ModelError
 from hybridform.model import summarise
 path, repeats = sys.argv[1], int(sys.argv[2])
 loads, checks, out = [], [], {"file": hf.__file__}
+from hybridform.model import geometry
+caches = [getattr(geometry, k) for k in dir(geometry) if hasattr(getattr(geometry, k), "cache_clear")]
 for _ in range(repeats):
+    for c in caches:  # every repeat from cold caches: a new process would have them empty
+        c.cache_clear()
     t0 = time.perf_counter()
     try:
         model = hf.load(path)
