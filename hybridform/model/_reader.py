@@ -13,7 +13,6 @@ indices, as in the file), the offending value, what was expected and how to fix 
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 import tomllib
@@ -24,6 +23,8 @@ import numpy as np
 from hybridform.errors import ModelError, Problem
 from hybridform.model import _rules as rules
 from hybridform.model import geometry
+from hybridform.model._validate import LIMITS, did_you_mean, hint, toml_message
+from hybridform.model._validate import show as _show
 from hybridform.model.spec import (
     Avoidance,
     CertifyOptions,
@@ -90,11 +91,11 @@ class _Reader:
         table is still checked (instead of "robots: missing" and nothing else)."""
         for key in list(table):
             if key not in allowed:
-                close = difflib.get_close_matches(str(key), allowed, n=1)
-                hint = f"did you mean {close[0]!r}?" if close else f"allowed keys: {', '.join(allowed)}"
-                self.add(f"{path}{'.' if path else ''}{key}", "unknown key", hint)
-                if close and close[0] not in table:
-                    table[close[0]] = table[key]  # read on as the key meant (the problem above stands)
+                close = did_you_mean(str(key), allowed)
+                self.add(f"{path}{'.' if path else ''}{key}", "unknown key",
+                         hint(str(key), allowed, other=f"allowed keys: {', '.join(allowed)}"))
+                if close and close not in table:
+                    table[close] = table[key]  # read on as the key meant (the problem above stands)
 
     def table(self, parent: dict, key: str, path: str, required=False) -> dict | None:
         v = parent.get(key, _MISSING)
@@ -151,9 +152,7 @@ class _Reader:
             self.add(full, f"expected a string, got {_show(v)}", f"write `{key} = \"...\"`")
             return None
         if choices is not None and v not in choices:
-            close = difflib.get_close_matches(v, choices, n=1)
-            hint = f"did you mean {close[0]!r}?" if close else f"use one of {', '.join(map(repr, choices))}"
-            self.add(full, f"unknown value {v!r}", hint)
+            self.add(full, f"unknown value {_show(v)}", hint(v, choices))
             return None
         return v
 
@@ -196,11 +195,6 @@ class _Reader:
             self.add(full, f"robot {i} is out of range", f"robots are numbered 1..{n} (team.robots = {n})")
             return None
         return i - 1
-
-
-def _show(v) -> str:
-    s = repr(v)
-    return s if len(s) <= 60 else s[:57] + "..."
 
 
 # ---------------------------------------------------------------------------------
@@ -252,6 +246,7 @@ def loads(text: str, *, source: str | None = None) -> Model:
             except ValueError:
                 line = None
             msg = msg.split(" (at line ")[0]
+        msg = toml_message(msg)
         raise ModelError([Problem("<toml>", f"TOML syntax error: {msg}", "fix the syntax at that line", source, line)]) from None
     return from_dict(raw, source=source)
 
@@ -308,7 +303,8 @@ def _robot_count(raw: dict) -> int | None:
     """N when it is readable even though the team table has other problems."""
     t = raw.get("team")
     n = t.get("robots") if isinstance(t, dict) else None
-    return n if isinstance(n, int) and not isinstance(n, bool) and n > 0 else None
+    ok = isinstance(n, int) and not isinstance(n, bool) and 0 < n <= LIMITS["robots"].value
+    return n if ok else None  # None: nothing is built from an unreadable or unbounded count
 
 
 def _read_team(r: _Reader, raw: dict) -> Team | None:
@@ -345,7 +341,8 @@ def _read_team(r: _Reader, raw: dict) -> Team | None:
         r.add("team.initial", f"expected a list of [x, y(, θ)] rows, got {_show(init)}", "write `initial = [[0.0, 0.0, 0.0], ...]`")
     else:
         # θ may be omitted in a file (it defaults to 0), so the row length is the reader's.
-        lengths = (2, 3) if dyn == "unicycle" else (2,)
+        # (an unknown dynamics is reported once: rows are then read with either length)
+        lengths = (2, 3) if dyn in ("unicycle", None) else (2,)
         for m, row in enumerate(init):
             vec = r.vector(row, f"team.initial[{m + 1}]", lengths)
             if vec is not None:
@@ -364,6 +361,10 @@ def _read_formations(r: _Reader, raw: dict) -> tuple[list[Formation], bool]:
         return [], False
     if not fs:
         r.add("formations", "no formation declared", "add at least one [formations.NAME] table")
+        return [], False
+    if LIMITS["formations"].exceeded(len(fs)):
+        r.add("formations", LIMITS["formations"].message(len(fs), "the number of formations"),
+              "keep the formations the team switches between; study variants one model at a time (hybridform sweep)")
         return [], False
     n = _robot_count(raw)
     out, complete = [], True
@@ -454,9 +455,8 @@ def _read_formation(r: _Reader, fname: str, t: dict, path: str, n: int | None) -
         spacing = r.number(t, "spacing", path, 1.0, positive=True)
         if isinstance(s, str):
             if s not in geometry.NAMED_SHAPES:
-                close = difflib.get_close_matches(s, geometry.NAMED_SHAPES, n=1)
-                hint = f"did you mean {close[0]!r}?" if close else "use one of " + ", ".join(geometry.NAMED_SHAPES)
-                r.add(f"{path}.shape", f"unknown named shape {s!r}", hint)
+                r.add(f"{path}.shape", f"unknown named shape {_show(s)}",
+                      hint(s, geometry.NAMED_SHAPES, other="use one of " + ", ".join(geometry.NAMED_SHAPES)))
                 return None
             if n is None or spacing is None:
                 return None
@@ -621,12 +621,13 @@ def _read_avoidance(r: _Reader, raw: dict) -> Avoidance | None:
             if s in SONAR_PRESETS:
                 angles = SONAR_PRESETS[s]
             else:
-                close = difflib.get_close_matches(s, list(SONAR_PRESETS), n=1)
-                hint = f"did you mean {close[0]!r}?" if close else "use a number of beams or one of " + ", ".join(SONAR_PRESETS)
-                r.add("avoidance.sensors", f"unknown sonar preset {s!r}", hint)
+                r.add("avoidance.sensors", f"unknown sonar preset {_show(s)}",
+                      hint(s, list(SONAR_PRESETS), other="use a number of beams or one of " + ", ".join(SONAR_PRESETS)))
         elif isinstance(s, bool) or not isinstance(s, int) or s < 1:
             r.add("avoidance.sensors", f"expected a positive number of beams or a preset name, got {_show(s)}",
                   "write e.g. sensors = 16 or sensors = \"pioneer8\"")
+        elif LIMITS["sensors"].exceeded(s):
+            r.add("avoidance.sensors", LIMITS["sensors"].message(s, "sensors ="), "write e.g. sensors = 16")
         else:
             angles = tuple(360.0 * m / s for m in range(s))
     if None in (gain, dist, angles) or ("rate" in t and rate is None and t["rate"] != "continuous"):
@@ -639,6 +640,10 @@ def _read_obstacles(r: _Reader, raw: dict) -> tuple[list[Obstacle], bool]:
     v = raw.get("obstacles", [])
     if not isinstance(v, list) or not all(isinstance(o, dict) for o in v):
         r.add("obstacles", f"expected [[obstacles]] tables, got {_show(v)}", "write each as [[obstacles]] center = [x, y] radius = r")
+        return [], False
+    if LIMITS["obstacles"].exceeded(len(v)):
+        r.add("obstacles", LIMITS["obstacles"].message(len(v), "the number of [[obstacles]]"),
+              "merge near obstacles into larger circles, or model a wall as a few of them")
         return [], False
     out = []
     for m, o in enumerate(v):

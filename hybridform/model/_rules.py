@@ -21,14 +21,16 @@ the spec (weights on pairs without a distance).
 
 from __future__ import annotations
 
-import difflib
 import math
-import numbers
 
 import numpy as np
 
 from hybridform.errors import Problem
 from hybridform.model import geometry
+from hybridform.model._validate import LIMITS, hint
+from hybridform.model._validate import is_int as _is_int
+from hybridform.model._validate import is_num as _is_num
+from hybridform.model._validate import show as _show
 from hybridform.model.spec import (
     Avoidance,
     CertifyOptions,
@@ -54,19 +56,6 @@ __all__ = ["check", "check_parts", "CONTROL_MODES"]
 CONTROL_MODES = ("continuous", "sampled")
 
 
-def _show(v) -> str:
-    s = repr(list(v) if isinstance(v, tuple) else v)
-    return s if len(s) <= 60 else s[:57] + "..."
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
-
-
-def _is_num(v) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool)
-
-
 def _seq(v) -> bool:
     return isinstance(v, tuple | list)
 
@@ -80,8 +69,9 @@ class _Checker:
         self.problems.append(Problem(field, message, fix, self.source))
 
     def number(self, v, field: str, *, positive=False, nonneg=False, integer=False,
-               optional=False) -> bool:
-        """A finite number (integer if asked) with the given sign; True when it is one."""
+               optional=False, limit: str | None = None) -> bool:
+        """A finite number (integer if asked) with the given sign, within ``LIMITS[limit]``
+        when a limit is named; True when it is one."""
         if v is None and optional:
             return True
         if integer:
@@ -103,9 +93,12 @@ class _Checker:
         if nonneg and v < 0:
             self.add(field, f"must be ≥ 0, got {v!r}", "give a non-negative value")
             return False
+        if limit is not None and LIMITS[limit].exceeded(v):
+            self.add(field, LIMITS[limit].message(v, "the value"), f"give a {limit} within ±{LIMITS[limit].value:g}")
+            return False
         return True
 
-    def vector(self, v, field: str, length: int | None = None, *, what="number") -> bool:
+    def vector(self, v, field: str, length: int | None = None, *, what="number", limit: str | None = None) -> bool:
         """A sequence of finite numbers (of a given length); True when it is one."""
         if not _seq(v):
             self.add(field, f"expected a sequence of {what}s, got {_show(v)}", "give e.g. (0.0, 1.0)")
@@ -115,16 +108,14 @@ class _Checker:
             return False
         ok = True
         for m, x in enumerate(v):
-            ok = self.number(x, f"{field}[{m + 1}]") and ok
+            ok = self.number(x, f"{field}[{m + 1}]", limit=limit) and ok
         return ok
 
     def choice(self, v, field: str, choices) -> bool:
         if v in choices:
             return True
         if isinstance(v, str):
-            close = difflib.get_close_matches(v, choices, n=1)
-            hint = f"did you mean {close[0]!r}?" if close else f"use one of {', '.join(map(repr, choices))}"
-            self.add(field, f"unknown value {v!r}", hint)
+            self.add(field, f"unknown value {_show(v)}", hint(v, choices))
         else:
             self.add(field, f"expected one of {', '.join(map(repr, choices))}, got {_show(v)}",
                      f"use one of {', '.join(map(repr, choices))}")
@@ -182,6 +173,10 @@ def check_parts(*, name=None, team=None, formations=(), goal=None, avoidance=Non
         formations = ()
     if not formations and not partial:
         c.add("formations", "no formation declared", "add at least one [formations.NAME] table")
+    if LIMITS["formations"].exceeded(len(formations)):
+        c.add("formations", LIMITS["formations"].message(len(formations), "the number of formations"),
+              "keep the formations the team switches between")
+        formations = ()
     seen = set()
     for f in formations:
         if not isinstance(f, Formation):
@@ -207,10 +202,14 @@ def check_parts(*, name=None, team=None, formations=(), goal=None, avoidance=Non
     if not obstacles_ok:
         c.add("obstacles", f"expected a tuple of Obstacle, got {_show(obstacles)}", "give obstacles=(Obstacle(...), ...)")
         obstacles = ()
+    elif LIMITS["obstacles"].exceeded(len(obstacles)):
+        c.add("obstacles", LIMITS["obstacles"].message(len(obstacles), "the number of obstacles"),
+              "merge near obstacles into larger circles")
+        obstacles, obstacles_ok = (), False
     for m, ob in enumerate(obstacles):
         path = f"obstacles[{m + 1}]"
         if _typed(c, ob, Obstacle, path):
-            ok = c.vector(ob.center, f"{path}.center", 2)
+            ok = c.vector(ob.center, f"{path}.center", 2, limit="coordinate")
             obstacles_ok = c.number(ob.radius, f"{path}.radius", positive=True) and ok and obstacles_ok
         else:
             obstacles_ok = False
@@ -237,6 +236,10 @@ def _typed(c: _Checker, v, cls, field: str) -> bool:
 def _team(c: _Checker, t: Team) -> bool:
     """Team values; True when the initial state is sound enough for the overlap checks."""
     ok = c.number(t.robots, "team.robots", integer=True, positive=True)
+    if ok and LIMITS["robots"].exceeded(t.robots):
+        c.add("team.robots", LIMITS["robots"].message(int(t.robots), "robots ="),
+              "model a representative sub-team, or split the team into several models")
+        ok = False
     n = int(t.robots) if ok else None
     dyn_ok = _enum(c, t.dynamics, Dynamics, "team.dynamics")
     _enum(c, t.law, InputLaw, "team.law")
@@ -246,7 +249,7 @@ def _team(c: _Checker, t: Team) -> bool:
             c.add("team.speed", "None, but unicycles need a speed limit v0", "give speed > 0 [m/s]")
     else:
         c.number(t.speed, "team.speed", positive=True)
-    c.number(t.heading_gain, "team.heading_gain", positive=True)
+    c.number(t.heading_gain, "team.heading_gain", positive=True, limit="gain")
     radius_ok = c.number(t.radius, "team.radius", nonneg=True)  # 0: point robots (no body, no robot-robot collisions)
     c.number(t.paper_epsilon, "team.paper_epsilon", nonneg=True)
     if t.control is not None:
@@ -268,7 +271,7 @@ def _team(c: _Checker, t: Team) -> bool:
     if dyn_ok:
         d = 3 if t.dynamics is Dynamics.UNICYCLE else 2
         for m, row in enumerate(t.initial):
-            init_ok = c.vector(row, f"team.initial[{m + 1}]", d) and init_ok
+            init_ok = c.vector(row, f"team.initial[{m + 1}]", d, limit="coordinate") and init_ok
     return ok and dyn_ok and init_ok and radius_ok
 
 
@@ -322,7 +325,7 @@ def _close_pairs(pos: np.ndarray, r: float) -> list[tuple[int, int]]:
 
 # -- formations --------------------------------------------------------------------
 def _formation(c: _Checker, f: Formation, path: str, n: int | None, initial=None) -> None:
-    c.number(f.gain, f"{path}.gain", positive=True)
+    c.number(f.gain, f"{path}.gain", positive=True, limit="gain")
     c.number(f.cost_scale, f"{path}.cost_scale", positive=True)
     c.number(f.cost_offset, f"{path}.cost_offset")
     # Rows of pairs are `distances` in a file, or `edges` when the formation is given by a shape.
@@ -377,7 +380,7 @@ def _formation(c: _Checker, f: Formation, path: str, n: int | None, initial=None
         i, k = f.pairs[m]
         d, w = f.distances[m], f.weights[m]
         if f.shape is None:
-            if not c.number(d, f"{path}.distances[{m + 1}][3]"):
+            if not c.number(d, f"{path}.distances[{m + 1}][3]", limit="coordinate"):
                 values_ok = False
             elif d <= 0:
                 c.add(f"{path}.distances", f"pair ({i + 1}, {k + 1}) has distance {float(d)!r}",
@@ -421,7 +424,8 @@ def _values_sound(f: Formation) -> bool:
     if not (np.all(np.isfinite(w)) and np.all(w >= 0)):
         return False
     d = np.asarray(f.distances, dtype=float)
-    return f.shape is not None or bool(np.all(np.isfinite(d)) and np.all(d > 0))
+    return f.shape is not None or bool(np.all(np.isfinite(d)) and np.all(d > 0)
+                                       and np.all(d <= LIMITS["coordinate"].value))
 
 
 def _edge_rule(c: _Checker, f: Formation, path: str, n: int | None, compare: bool) -> None:
@@ -480,7 +484,7 @@ def _shape(c: _Checker, f: Formation, path: str, n: int | None) -> bool:
         return False
     ok = True
     for m, pt in enumerate(s):
-        ok = c.vector(pt, f"{path}.shape[{m + 1}]", 2) and ok
+        ok = c.vector(pt, f"{path}.shape[{m + 1}]", 2, limit="coordinate") and ok
     if not ok:
         return False
     # Any two robots on one point, constrained or not: their bodies would overlap in
@@ -516,7 +520,7 @@ def _pair_gains(c: _Checker, f: Formation, path: str, n: int | None, pairs) -> N
             continue
         i_ok = c.robot(row[0], loc + "[1]", n)
         k_ok = c.robot(row[1], loc + "[2]", n)
-        g_ok = c.number(row[2], loc + "[3]")
+        g_ok = c.number(row[2], loc + "[3]", limit="gain")
         if not (i_ok and k_ok and g_ok):
             continue
         i, k, g = int(row[0]), int(row[1]), float(row[2])
@@ -601,8 +605,8 @@ def _scope_rules(c: _Checker, sw, sensing, avoidance) -> None:
 
 
 def _goal(c: _Checker, g: Goal, formations, n: int | None) -> None:
-    c.vector(g.position, "goal.position", 2)
-    c.number(g.gain, "goal.gain", positive=True)
+    c.vector(g.position, "goal.position", 2, limit="coordinate")
+    c.number(g.gain, "goal.gain", positive=True, limit="gain")
     c.number(g.stop_radius, "goal.stop_radius", positive=True)
     c.number(g.smoothing, "goal.smoothing", nonneg=True)
     if not isinstance(g.target, GoalTarget):
@@ -627,11 +631,14 @@ def _goal(c: _Checker, g: Goal, formations, n: int | None) -> None:
 
 
 def _avoidance(c: _Checker, a: Avoidance) -> None:
-    c.number(a.gain, "avoidance.gain", positive=True)
+    c.number(a.gain, "avoidance.gain", positive=True, limit="gain")
     c.number(a.safety_distance, "avoidance.safety_distance", positive=True)
     c.number(a.rate, "avoidance.rate", positive=True, optional=True)
     if _seq(a.angles) and not a.angles:
         c.add("avoidance.angles", "empty", "give at least one beam angle")
+    elif _seq(a.angles) and LIMITS["sensors"].exceeded(len(a.angles)):
+        c.add("avoidance.angles", LIMITS["sensors"].message(len(a.angles), "the number of beams"),
+              "give at most 360 beam angles")
     else:
         c.vector(a.angles, "avoidance.angles")
 

@@ -22,6 +22,10 @@ __all__ = ["FormationSummary", "ModelSummary", "summarise", "model_warnings", "P
 #: the rest are counted. A thousand-robot team has thousands of pairs: nobody reads them.
 PAIRS_SHOWN = 40
 
+#: How many guards and obstacles :meth:`ModelSummary.text` lists; the rest are counted
+#: (300 formations have 89,700 guards, and 100,000 obstacles would print megabytes).
+LISTED = 20
+
 
 @dataclass(frozen=True)
 class FormationSummary:
@@ -65,9 +69,11 @@ class ModelSummary:
             lines.append(f"      {fs.rigidity.explain()}")
             for w in fs.warnings:
                 lines.append(f"      warning: {w}")
-        lines.append(f"  guards (h_jk = G_k - G_j, leave j for k when it falls below 0): {len(self.guards)}")
-        for g in self.guards:
+        lines.append(f"  guards (h_jk = G_k - G_j, leave j for k when it falls below 0): {len(self.guards):,}")
+        for g in self.guards[:LISTED]:
             lines.append(f"    {g}")
+        if len(self.guards) > LISTED:
+            lines.append(f"    … {len(self.guards) - LISTED:,} more (every ordered pair of formations)")
         if m.goal:
             g = m.goal
             lines.append(f"  goal: {g.position}, C_AT = {g.gain:g}, target \"{g.target.value}\": "
@@ -83,8 +89,9 @@ class ModelSummary:
             a = m.avoidance
             rate = "continuous ray casting" if a.rate is None else f"sampled at {a.rate:g} Hz"
             lines.append(f"  avoidance: {len(a.angles)} beams, C_OA = {a.gain:g}, D = {a.safety_distance:g} m, {rate}")
-        lines.append(f"  obstacles: {len(m.obstacles)}" + "".join(
-            f"\n    {o + 1}: center {ob.center}, radius {ob.radius:g}" for o, ob in enumerate(m.obstacles)))
+        lines.append(f"  obstacles: {len(m.obstacles):,}" + "".join(
+            f"\n    {o + 1}: center {ob.center}, radius {ob.radius:g}" for o, ob in enumerate(m.obstacles[:LISTED]))
+            + (f"\n    … {len(m.obstacles) - LISTED:,} more" if len(m.obstacles) > LISTED else ""))
         if m.sensing:
             rate = m.sensing.rate
             how = ("; pairs entering or leaving range located as events" if rate == "continuous"
