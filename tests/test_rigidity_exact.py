@@ -375,3 +375,17 @@ def test_heartbeat_when_rigidity_is_slow(monkeypatch, capsys):
     monkeypatch.setattr(geometry, "rigidity", slow)
     hf.model.summarise(hf.loads(_shape_model(9, "grid", "rigid"), source="g.toml"))
     assert "still working after 0.05 s" in capsys.readouterr().err
+
+
+def test_the_1000_robot_distance_list_model():
+    """models/strip1000_distances.toml: realised by trilateration (no search), every given
+    distance reproduced to 1e-9 of the largest, rigid by a Henneberg certificate."""
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "models" / "strip1000_distances.toml"
+    m = hf.load(path)
+    s = hf.model.summarise(m)
+    for f, fs in zip(m.formations, s.formations, strict=True):
+        assert fs.realisable and fs.realisation_method.startswith("trilateration") and fs.rigidity.rigid
+        got = geometry.distances_of(fs.target, f.pairs)
+        np.testing.assert_allclose(got, f.distances, rtol=0, atol=1e-9 * max(f.distances))
