@@ -60,7 +60,8 @@ for _ in range(repeats):
     try:
         model = hf.load(path)
     except ModelError as exc:
-        out.update(refused=str(exc).splitlines()[0][:160], load_s=time.perf_counter() - t0)
+        first = exc.problems[0]
+    out.update(refused=f"{first.field}: {first.message}"[:160], load_s=time.perf_counter() - t0)
         break
     t1 = time.perf_counter()
     s = summarise(model)

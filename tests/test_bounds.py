@@ -98,3 +98,10 @@ def test_unknown_dynamics_is_one_problem():
 def test_limits_say_why():
     for name, lim in LIMITS.items():
         assert lim.value > 0 and len(lim.why) > 40, name
+
+
+def test_semantic_problems_carry_the_line_of_their_field():
+    text = TEAM + FORM + "gain = -1.0\n"
+    (p,) = problems(text)
+    assert p.field == "formations.tri.gain" and p.line == text.splitlines().index("gain = -1.0") + 1
+    assert "m.toml:" in str(p)

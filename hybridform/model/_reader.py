@@ -23,7 +23,7 @@ import numpy as np
 from hybridform.errors import ModelError, Problem
 from hybridform.model import _rules as rules
 from hybridform.model import geometry
-from hybridform.model._validate import LIMITS, did_you_mean, hint, toml_message
+from hybridform.model._validate import LIMITS, did_you_mean, field_lines, hint, toml_message
 from hybridform.model._validate import show as _show
 from hybridform.model.spec import (
     Avoidance,
@@ -248,7 +248,15 @@ def loads(text: str, *, source: str | None = None) -> Model:
             msg = msg.split(" (at line ")[0]
         msg = toml_message(msg)
         raise ModelError([Problem("<toml>", f"TOML syntax error: {msg}", "fix the syntax at that line", source, line)]) from None
-    return from_dict(raw, source=source)
+    try:
+        return from_dict(raw, source=source)
+    except ModelError as exc:
+        # the semantic problems get the line of their field where the text shows it
+        lines = field_lines(text, [p.field for p in exc.problems if p.line is None])
+        if not lines:
+            raise
+        raise ModelError([p if p.line is not None or p.field not in lines else
+                          Problem(p.field, p.message, p.fix, p.file, lines[p.field]) for p in exc.problems]) from None
 
 
 def from_dict(raw: dict, *, source: str | None = None) -> Model:

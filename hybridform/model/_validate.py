@@ -15,7 +15,7 @@ import math
 import numbers
 import re
 
-__all__ = ["show", "did_you_mean", "hint", "is_int", "is_num", "Limit", "LIMITS", "toml_message"]
+__all__ = ["show", "did_you_mean", "hint", "is_int", "is_num", "Limit", "LIMITS", "toml_message", "field_lines"]
 
 
 def show(v, width: int = 60) -> str:
@@ -116,3 +116,56 @@ def toml_message(msg: str) -> str:
         return "[" + ".".join(keys) + "]"
 
     return _TOML_KEYS.sub(table, msg)
+
+
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]]+?)\s*\]\]?\s*(?:#.*)?$")
+_KEY = re.compile(r"^\s*([A-Za-z0-9_\-]+)\s*=")
+_PART = re.compile(r"^([^\[]+)((?:\[\d+\])*)$")
+
+
+def field_lines(text: str, fields) -> dict[str, int]:
+    """The line (1-based) of each field path (``formations.tri.gain``,
+    ``team.initial[2][1]``, ``obstacles[3].radius``) in TOML ``text``: the line of its key
+    in its table, else of the table's header; fields not found are left out.
+
+    A plain scan of ``[table]`` / ``[[array]]`` headers and ``key =`` lines, which is how
+    model files are written; keys inside inline tables or dotted keys are not located.
+    """
+    tables: dict[str, int] = {}
+    keys: dict[tuple[str, str], int] = {}
+    counts: dict[str, int] = {}
+    current = ""
+    for no, line in enumerate(text.splitlines(), start=1):
+        h = _HEADER.match(line)
+        if h:
+            name = ".".join(p.strip().strip('"').strip("'") for p in h.group(2).split("."))
+            if h.group(1) == "[[":
+                counts[name] = counts.get(name, 0) + 1
+                name = f"{name}[{counts[name]}]"
+            current = name
+            tables.setdefault(name, no)
+            continue
+        k = _KEY.match(line)
+        if k:
+            keys.setdefault((current, k.group(1)), no)
+    out = {}
+    for field in fields:
+        parts = []
+        for seg in field.split("."):
+            m = _PART.match(seg)
+            if not m:
+                break
+            parts.append((m.group(1), m.group(2)))
+        # the longest prefix that is a table, then the next segment as its key
+        for cut in range(len(parts), -1, -1):
+            table = ".".join(a + (b.split("]")[0] + "]" if a == "obstacles" and b else "")
+                             for a, b in parts[:cut])
+            if cut and table not in tables:
+                continue
+            if cut < len(parts) and (table, parts[cut][0]) in keys:
+                out[field] = keys[(table, parts[cut][0])]
+            elif cut and table in tables:
+                out[field] = tables[table]
+            if field in out or cut == 0:
+                break
+    return out

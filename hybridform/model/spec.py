@@ -192,8 +192,8 @@ class Formation:
         Directed gains ``(i, k, γ_ik)``, 0-based: robot i's gain on neighbour k
         (Sec. 5). Empty = not declared. Verified by ``certify``, never replaced.
     edges : str or None
-        How ``pairs`` were chosen from ``shape``: ``"all"`` (every pair), ``"delaunay"``
-        or ``"knn:K"`` (see :func:`hybridform.model.geometry.shape_edges`); ``pairs`` must
+        How ``pairs`` were chosen from ``shape``: ``"all"`` (every pair), ``"delaunay"``,
+        ``"rigid"``, ``"rigid:K"`` or ``"knn:K"`` (see :func:`hybridform.model.geometry.shape_edges`); ``pairs`` must
         then be exactly that edge set, in its order (the rules check it). ``None``: the
         pairs were given one by one (``distances``, or a list of ``edges`` in a file).
     """
