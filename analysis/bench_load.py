@@ -119,7 +119,7 @@ def run(pythonpath: str, path: str, repeats: int, timeout: float) -> dict:
     except subprocess.TimeoutExpired:
         return {"timeout": timeout}
     if p.returncode != 0:
-        return {"error": (p.stderr.strip().splitlines() or ["exit %d" % p.returncode])[-1][:160],
+        return {"error": (p.stderr.strip().splitlines() or [f"exit {p.returncode}"])[-1][:160],
                 "wall_s": time.perf_counter() - t0}
     return json.loads(p.stdout.strip().splitlines()[-1])
 

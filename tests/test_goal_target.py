@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 
 import numpy as np
 import pytest
@@ -248,7 +249,7 @@ position = [3.0, 0.0]
     with pytest.raises(hf.ModelError) as ei:
         hf.loads(src, source="bad.toml")
     msg = str(ei.value)
-    assert len(msg.splitlines()) == 1 and f"bad.toml: {field}:" in msg and words in msg
+    assert len(msg.splitlines()) == 1 and re.search(rf"bad\.toml(:\d+)?: {re.escape(field)}:", msg) and words in msg
 
 
 def test_slots_with_a_formation_without_a_shape_is_an_error():
@@ -269,7 +270,7 @@ target = "slots"
         hf.loads(src, source="bad.toml")
     msg = str(ei.value)
     assert len(msg.splitlines()) == 1
-    assert msg.startswith("bad.toml: goal.target:") and "formations.chain" in msg and "shape" in msg
+    assert re.match(r"bad\.toml(:\d+)?: goal\.target:", msg) and "formations.chain" in msg and "shape" in msg
     assert 'target = "centroid"' in msg
     # the same chain is fine with the other targets
     for t in ("each", "centroid"):

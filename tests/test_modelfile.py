@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 import subprocess
 import sys
 
@@ -91,7 +92,8 @@ def test_each_error_names_file_field_value_and_fix(edit, field, pattern):
     assert hits, f"no problem for {field}; got {[str(p) for p in probs]}"
     text = str(hits[0])
     assert pattern in text
-    assert text.startswith("m.toml: ") and "; fix: " in text
+    # the file, then the line of the field when the file shows it
+    assert re.match(r"m\.toml(:\d+)?: ", text) and "; fix: " in text
 
 
 def test_missing_tables_and_empty_formations():

@@ -228,7 +228,7 @@ def test_weights_and_listed_edges_still_work_with_shapes():
 ])
 def test_bad_edge_values_are_one_line_errors(value, pattern, tmp_path, capsys):
     text = _model(5, f'shape = "grid"\nedges = {value}')
-    with pytest.raises(hf.ModelError, match=r"^bad\.toml: " + pattern) as info:
+    with pytest.raises(hf.ModelError, match=r"^bad\.toml:\d+: " + pattern) as info:
         hf.loads(text, source="bad.toml")
     assert len(info.value.problems) == 1
     path = tmp_path / "bad.toml"

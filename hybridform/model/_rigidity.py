@@ -28,7 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PebbleResult", "pebble_game", "henneberg_certificate", "lined_robots", "rigid_edges", "MAX_RIGID_FOLD"]
+__all__ = ["PebbleResult", "pebble_game", "henneberg_certificate", "lined_robots", "rigid_edges", "MAX_RIGID_FOLD",
+           "count_zero_singular_values"]
 
 #: Most edge-disjoint minimally rigid rounds ``edges = "rigid:K"`` may ask for: each round
 #: is 2N − 3 edges, and K rounds need every robot to have at least 2K near neighbours.
@@ -359,3 +360,56 @@ def rigid_edges(points: np.ndarray, fold: int = 1) -> np.ndarray:
     out = np.concatenate(chosen) if chosen else np.zeros((0, 2), dtype=np.int64)
     out = out[np.lexsort((out[:, 1], out[:, 0]))]
     return out.astype(np.int64)
+
+
+def count_zero_singular_values(r, a, rtol: float, floor: float = 0.0,
+                                 enough: int | None = None) -> tuple[int, bool, str]:
+    """How many singular values of ``r`` are ``≤ max(rtol · σ_max, floor)``, with ``a = rᵀr``
+    sparse, whether that count is exact (False: at least that many — past
+    :data:`hybridform.model.geometry.SPARSE_NULLITY_MAX`, or past ``enough`` when the caller only needs to know that
+    there are more than ``enough``), and how the candidates were found."""
+    from scipy.sparse.linalg import eigsh
+
+    from hybridform.model import geometry
+
+    dim = a.shape[0]
+    rng = np.random.default_rng(0)  # fixed start vectors: the same verdict every run
+    if a.nnz == 0:
+        return dim, True, "no entries"
+    dense = dim <= 400 or a.nnz > 0.05 * dim * dim
+    if dense:
+        # small or nearly dense (e.g. all pairs of 1,000 robots): dense eigenvalues, then
+        # σ re-measured on the eigenvectors as below
+        w, v = np.linalg.eigh(a.toarray())
+        lam = float(w[-1])
+    else:
+        lam = float(eigsh(a, k=1, which="LA", return_eigenvectors=False, v0=rng.standard_normal(dim))[0])
+        # Shift a little below 0 so A + sI is non-singular; the eigenvalues nearest −s are
+        # the smallest. s = 1e-6 λ keeps the factorisation's condition number ≈ 1e6.
+        k = 8
+        while True:
+            k = min(k, dim - 1)
+            w, v = eigsh(a, k=k, sigma=-1e-6 * lam, which="LM", v0=rng.standard_normal(dim))
+            found = int(np.sum(w <= geometry.SPARSE_CANDIDATE_RTOL * lam))
+            if found < k or k >= min(geometry.SPARSE_NULLITY_MAX, dim - 1):
+                break
+            if enough is not None and found > enough:
+                # more zero candidates than the rigid case has: their σ decide below, and
+                # the count stays a lower bound (a degenerate target can have ~N flexes,
+                # and counting them all costs minutes)
+                sub = w <= geometry.SPARSE_CANDIDATE_RTOL * lam
+                basis, _ = np.linalg.qr(v[:, sub])
+                sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
+                zeros = int(np.sum(sig <= max(rtol * math.sqrt(lam), floor)))
+                if zeros > enough:
+                    return zeros, False, "shift-invert Lanczos (stopped once the flexes were certain)"
+            k *= 2
+    cand = w <= geometry.SPARSE_CANDIDATE_RTOL * lam
+    how = "dense eigenvalues" if dense else "shift-invert Lanczos"
+    if not np.any(cand):
+        return 0, True, how
+    basis, _ = np.linalg.qr(v[:, cand])
+    sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
+    zeros = int(np.sum(sig <= max(rtol * math.sqrt(lam), floor)))
+    exact = dense or int(np.sum(cand)) < min(geometry.SPARSE_NULLITY_MAX, dim - 1)
+    return zeros, bool(exact or zeros < int(np.sum(cand))), how

@@ -412,38 +412,6 @@ def _forest(n: int, pairs) -> bool:
     return True
 
 
-def _place_forest(n: int, dist: dict) -> np.ndarray:
-    """A realisation of a forest's distances: each robot placed from its parent in a
-    breadth-first order, along directions stepping by the golden angle (so no three
-    robots line up by accident and the drawing reads as a tree)."""
-    adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
-    for (i, k), d in dist.items():
-        adj[i].append((k, d))
-        adj[k].append((i, d))
-    pts = np.zeros((n, 2))
-    placed = np.zeros(n, dtype=bool)
-    golden = math.pi * (3.0 - math.sqrt(5.0))
-    offset = 0.0
-    for root in range(n):
-        if placed[root]:
-            continue
-        # separate components along x: they are unconstrained relative to each other
-        pts[root] = (offset, 0.0)
-        placed[root] = True
-        queue, head = [root], 0
-        while head < len(queue):
-            v = queue[head]
-            head += 1
-            for w, d in adj[v]:
-                if not placed[w]:
-                    ang = golden * w
-                    pts[w] = pts[v] + d * np.array([math.cos(ang), math.sin(ang)])
-                    placed[w] = True
-                    queue.append(w)
-        offset = float(pts[placed, 0].max()) + 1.0
-    return pts
-
-
 def _frozen(p: np.ndarray) -> np.ndarray:
     p = np.array(p, dtype=float)
     p.flags.writeable = False
@@ -755,61 +723,10 @@ def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9, uncertainty: floa
     a = (r @ r.T) if gram_of_rows else (r.T @ r)
     # the zero eigenvalues a rigid framework has: E − (2N − 3) of RRᵀ, 3 of RᵀR
     rigid_zeros = len(pairs) - required if gram_of_rows else 3
-    zeros, exact, how = _count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol, floor,
+    zeros, exact, how = _rigidity.count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol, floor,
                                                     enough=rigid_zeros)
     # a is (E, E) or (2N, 2N); either way its zero eigenvalues are dim − rank(R)
     return result(a.shape[0] - zeros, f"sparse: {how} of R's Gram matrix, σ = |R v| re-measured", exact)
-
-
-def _count_zero_singular_values(r, a, rtol: float, floor: float = 0.0,
-                                 enough: int | None = None) -> tuple[int, bool, str]:
-    """How many singular values of ``r`` are ``≤ max(rtol · σ_max, floor)``, with ``a = rᵀr``
-    sparse, whether that count is exact (False: at least that many — past
-    :data:`SPARSE_NULLITY_MAX`, or past ``enough`` when the caller only needs to know that
-    there are more than ``enough``), and how the candidates were found."""
-    from scipy.sparse.linalg import eigsh
-
-    dim = a.shape[0]
-    rng = np.random.default_rng(0)  # fixed start vectors: the same verdict every run
-    if a.nnz == 0:
-        return dim, True, "no entries"
-    dense = dim <= 400 or a.nnz > 0.05 * dim * dim
-    if dense:
-        # small or nearly dense (e.g. all pairs of 1,000 robots): dense eigenvalues, then
-        # σ re-measured on the eigenvectors as below
-        w, v = np.linalg.eigh(a.toarray())
-        lam = float(w[-1])
-    else:
-        lam = float(eigsh(a, k=1, which="LA", return_eigenvectors=False, v0=rng.standard_normal(dim))[0])
-        # Shift a little below 0 so A + sI is non-singular; the eigenvalues nearest −s are
-        # the smallest. s = 1e-6 λ keeps the factorisation's condition number ≈ 1e6.
-        k = 8
-        while True:
-            k = min(k, dim - 1)
-            w, v = eigsh(a, k=k, sigma=-1e-6 * lam, which="LM", v0=rng.standard_normal(dim))
-            found = int(np.sum(w <= SPARSE_CANDIDATE_RTOL * lam))
-            if found < k or k >= min(SPARSE_NULLITY_MAX, dim - 1):
-                break
-            if enough is not None and found > enough:
-                # more zero candidates than the rigid case has: their σ decide below, and
-                # the count stays a lower bound (a degenerate target can have ~N flexes,
-                # and counting them all costs minutes)
-                sub = w <= SPARSE_CANDIDATE_RTOL * lam
-                basis, _ = np.linalg.qr(v[:, sub])
-                sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
-                zeros = int(np.sum(sig <= max(rtol * math.sqrt(lam), floor)))
-                if zeros > enough:
-                    return zeros, False, "shift-invert Lanczos (stopped once the flexes were certain)"
-            k *= 2
-    cand = w <= SPARSE_CANDIDATE_RTOL * lam
-    how = "dense eigenvalues" if dense else "shift-invert Lanczos"
-    if not np.any(cand):
-        return 0, True, how
-    basis, _ = np.linalg.qr(v[:, cand])
-    sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
-    zeros = int(np.sum(sig <= max(rtol * math.sqrt(lam), floor)))
-    exact = dense or int(np.sum(cand)) < min(SPARSE_NULLITY_MAX, dim - 1)
-    return zeros, bool(exact or zeros < int(np.sum(cand))), how
 
 
 def line_is_locked(points: np.ndarray, pairs) -> bool:
