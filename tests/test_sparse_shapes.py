@@ -236,7 +236,7 @@ def test_bad_edge_values_are_one_line_errors(value, pattern, tmp_path, capsys):
     assert main(["check", str(path)]) == 2
     cap = capsys.readouterr()
     (line,) = cap.err.strip().splitlines()
-    assert line.startswith(f"error: {path}: formations.f.edges: ") and "Traceback" not in cap.err
+    assert line.startswith(f"error: {path}:9: formations.f.edges: ") and "Traceback" not in cap.err  # line 9: edges =
 
 
 def test_edges_without_a_shape_is_an_error():

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import pytest
 
@@ -146,7 +147,8 @@ def test_python_and_file_routes_give_the_same_problems(tmp_path, edit, built, fi
     assert [(p.field, p.message, p.fix) for p in file_probs] == [(p.field, p.message, p.fix) for p in py_probs]
     assert all(p.file == str(path) for p in file_probs) and all(p.file is None for p in py_probs)
     assert str(from_python.value).startswith(f"<model>: {field}: ") or f"\n<model>: {field}: " in str(from_python.value)
-    assert f"{path}: {field}: " in str(from_file.value)
+    # the file route adds the line of the field where the file shows it
+    assert re.search(rf"{re.escape(str(path))}(:\d+)?: {re.escape(field)}: ", str(from_file.value))
 
 
 def test_a_python_model_names_its_source_when_it_has_one():
