@@ -98,8 +98,8 @@ LIMITS = {
                        "avoidance alone takes minutes per second simulated"),
     "formations": Limit(100, "the automaton has one mode per formation and a guard for every ordered pair "
                         "(100 formations: 9,900 guards); more is no longer a formation-switching model"),
-    "coordinate": Limit(1e6, "positions are metres; 1,000 km is beyond any formation, and squared distances of "
-                        "larger values lose the centimetre digits the formation cost needs"),
+    "coordinate": Limit(1e150, "positions and distances are metres, and the squared distances every formation "
+                        "cost is built from overflow double precision (1.8e308) beyond about 1.3e154 m"),
     "gain": Limit(1e6, "a gain sets how fast the flow moves: 1e6 on metre-scale distances makes the dynamics "
                   "that much stiffer and forces the integrator to steps of microseconds"),
 }
