@@ -35,6 +35,17 @@ __all__ = ["PebbleResult", "pebble_game", "henneberg_certificate", "lined_robots
 #: is 2N − 3 edges, and K rounds need every robot to have at least 2K near neighbours.
 MAX_RIGID_FOLD = 4
 
+#: The sparse route's candidates for zero singular values: eigenvalues of ``RᵀR`` (or
+#: ``RRᵀ``) below ``SPARSE_CANDIDATE_RTOL · λ_max``, i.e. σ below ≈ 1e-5 σ_max. Lanczos on
+#: the squared matrix resolves eigenvalues to ≈ 1e-15 λ_max only, far too coarse for the
+#: 1e-9 threshold on σ itself, so each candidate's σ is then measured as ‖R v‖ on its
+#: eigenvector (accurate to ≈ 1e-15 σ_max) and the same ``rtol`` as the dense route decides.
+SPARSE_CANDIDATE_RTOL = 1e-10
+
+#: The sparse route counts zero eigenvalues in blocks; past this many it stops and
+#: reports an upper bound on the rank (the verdict "not rigid" is still a proof then).
+SPARSE_NULLITY_MAX = 256
+
 
 @dataclass(frozen=True)
 class PebbleResult:
@@ -366,11 +377,9 @@ def count_zero_singular_values(r, a, rtol: float, floor: float = 0.0,
                                  enough: int | None = None) -> tuple[int, bool, str]:
     """How many singular values of ``r`` are ``≤ max(rtol · σ_max, floor)``, with ``a = rᵀr``
     sparse, whether that count is exact (False: at least that many — past
-    :data:`hybridform.model.geometry.SPARSE_NULLITY_MAX`, or past ``enough`` when the caller only needs to know that
+    :data:`SPARSE_NULLITY_MAX`, or past ``enough`` when the caller only needs to know that
     there are more than ``enough``), and how the candidates were found."""
     from scipy.sparse.linalg import eigsh
-
-    from hybridform.model import geometry
 
     dim = a.shape[0]
     rng = np.random.default_rng(0)  # fixed start vectors: the same verdict every run
@@ -390,26 +399,26 @@ def count_zero_singular_values(r, a, rtol: float, floor: float = 0.0,
         while True:
             k = min(k, dim - 1)
             w, v = eigsh(a, k=k, sigma=-1e-6 * lam, which="LM", v0=rng.standard_normal(dim))
-            found = int(np.sum(w <= geometry.SPARSE_CANDIDATE_RTOL * lam))
-            if found < k or k >= min(geometry.SPARSE_NULLITY_MAX, dim - 1):
+            found = int(np.sum(w <= SPARSE_CANDIDATE_RTOL * lam))
+            if found < k or k >= min(SPARSE_NULLITY_MAX, dim - 1):
                 break
             if enough is not None and found > enough:
                 # more zero candidates than the rigid case has: their σ decide below, and
                 # the count stays a lower bound (a degenerate target can have ~N flexes,
                 # and counting them all costs minutes)
-                sub = w <= geometry.SPARSE_CANDIDATE_RTOL * lam
+                sub = w <= SPARSE_CANDIDATE_RTOL * lam
                 basis, _ = np.linalg.qr(v[:, sub])
                 sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
                 zeros = int(np.sum(sig <= max(rtol * math.sqrt(lam), floor)))
                 if zeros > enough:
                     return zeros, False, "shift-invert Lanczos (stopped once the flexes were certain)"
             k *= 2
-    cand = w <= geometry.SPARSE_CANDIDATE_RTOL * lam
+    cand = w <= SPARSE_CANDIDATE_RTOL * lam
     how = "dense eigenvalues" if dense else "shift-invert Lanczos"
     if not np.any(cand):
         return 0, True, how
     basis, _ = np.linalg.qr(v[:, cand])
     sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
     zeros = int(np.sum(sig <= max(rtol * math.sqrt(lam), floor)))
-    exact = dense or int(np.sum(cand)) < min(geometry.SPARSE_NULLITY_MAX, dim - 1)
+    exact = dense or int(np.sum(cand)) < min(SPARSE_NULLITY_MAX, dim - 1)
     return zeros, bool(exact or zeros < int(np.sum(cand))), how

@@ -27,6 +27,7 @@ import numpy as np
 
 from hybridform.errors import Problem
 from hybridform.model import geometry
+from hybridform.model._rigidity import henneberg_certificate
 from hybridform.model._validate import LIMITS, hint
 from hybridform.model._validate import is_int as _is_int
 from hybridform.model._validate import is_num as _is_num
@@ -458,8 +459,6 @@ def _edge_rule(c: _Checker, f: Formation, path: str, n: int | None, compare: boo
     if kind == "delaunay":
         dropped, longest = geometry.delaunay_dropped(shape)
         if dropped:
-            from hybridform.model._rigidity import henneberg_certificate
-
             if not henneberg_certificate(shape, f.pairs, sin_tol=1e-9)[0]:
                 c.add(f"{path}.edges", f'"delaunay" on this shape joins far robots: {dropped:,} triangulation edge(s) '
                       f"longer than {geometry.DELAUNAY_LOCAL:g}x the local spacing (up to {longest:.4g} m), and "

@@ -22,6 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybridform.model import _placement, _rigidity
+from hybridform.model._rigidity import MAX_RIGID_FOLD, SPARSE_CANDIDATE_RTOL, SPARSE_NULLITY_MAX, rigid_edges
+
 __all__ = [
     "NAMED_SHAPES",
     "named_shape",
@@ -37,6 +40,8 @@ __all__ = [
     "rigidity_matrix",
     "rigidity_matrix_sparse",
     "DENSE_RIGIDITY_MAX",
+    "SPARSE_CANDIDATE_RTOL",
+    "SPARSE_NULLITY_MAX",
     "Rigidity",
     "rigidity",
     "is_collinear",
@@ -150,8 +155,6 @@ def parse_edge_rule(rule: str) -> tuple[str, int | None]:
     if rule == "rigid":
         return "rigid", 1
     if rule.startswith("rigid:"):
-        from hybridform.model._rigidity import MAX_RIGID_FOLD
-
         k = rule[6:]
         if not (k.isascii() and k.isdigit()) or not 1 <= int(k) <= MAX_RIGID_FOLD:
             raise ValueError(f"{rule!r}: K (edge-disjoint rigid rounds) must be an integer from 1 to "
@@ -262,8 +265,6 @@ def _shape_edges(points: np.ndarray, rule: str) -> np.ndarray:
         e = _sorted_pairs(tri[:, [0, 1, 2]].ravel(), tri[:, [1, 2, 0]].ravel())
         return e[_local(p, e)]
     if kind == "rigid":
-        from hybridform.model._rigidity import rigid_edges
-
         return rigid_edges(p, kk)
     return _knn_edges(p, kk)
 
@@ -452,8 +453,6 @@ def realise(n: int, pairs, distances, *, seed: int = 0, starts: int = 8, initial
 
 @functools.lru_cache(maxsize=16)
 def _realise_cached(n: int, pairs, distances, *, seed: int, starts: int, initial) -> Realisation:
-    from hybridform.model import _placement
-
     dist = dict(zip(pairs, distances))
     dmax2 = max((d * d for d in dist.values()), default=1.0)
     bad = [(a, b, c) for a, b, c in _triangles(n, pairs)
@@ -571,18 +570,6 @@ def is_collinear(points: np.ndarray, rtol: float = 1e-9, uncertainty: float = 0.
 #: tens of thousands of robots.
 DENSE_RIGIDITY_MAX = 150
 
-#: The sparse route's candidates for zero singular values: eigenvalues of ``RᵀR`` (or
-#: ``RRᵀ``) below ``SPARSE_CANDIDATE_RTOL · λ_max``, i.e. σ below ≈ 1e-5 σ_max. Lanczos on
-#: the squared matrix resolves eigenvalues to ≈ 1e-15 λ_max only, far too coarse for the
-#: 1e-9 threshold on σ itself, so each candidate's σ is then measured as ‖R v‖ on its
-#: eigenvector (accurate to ≈ 1e-15 σ_max) and the same ``rtol`` as the dense route decides.
-SPARSE_CANDIDATE_RTOL = 1e-10
-
-#: The sparse route counts zero eigenvalues in blocks; past this many it stops and
-#: reports an upper bound on the rank (the verdict "not rigid" is still a proof then).
-SPARSE_NULLITY_MAX = 256
-
-
 @dataclass(frozen=True)
 class Rigidity:
     """Infinitesimal rigidity of a framework.
@@ -659,8 +646,6 @@ def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9, uncertainty: floa
       shift-invert Lanczos in blocks up to :data:`SPARSE_NULLITY_MAX`, their singular
       values re-measured as ``‖R v‖`` against the threshold.
     """
-    from hybridform.model import _rigidity
-
     p = np.asarray(points, dtype=float).reshape(-1, 2)
     n = p.shape[0]
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
