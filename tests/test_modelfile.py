@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 import subprocess
 import sys
 
@@ -91,7 +92,8 @@ def test_each_error_names_file_field_value_and_fix(edit, field, pattern):
     assert hits, f"no problem for {field}; got {[str(p) for p in probs]}"
     text = str(hits[0])
     assert pattern in text
-    assert text.startswith("m.toml: ") and "; fix: " in text
+    # the file, then the line of the field when the file shows it
+    assert re.match(r"m\.toml(:\d+)?: ", text) and "; fix: " in text
 
 
 def test_missing_tables_and_empty_formations():
@@ -120,7 +122,9 @@ initial = [[0, 0], [2, 0], [0, 2], [2, 2]]
 distances = [[1, 2, 1.0], [1, 3, 1.0], [1, 4, 1.0], [2, 3, 1.0], [2, 4, 1.0], [3, 4, 1.0]]
 """
     (p,) = _problems(text)
-    assert "cannot be realised in the plane" in p.message and "Gram-matrix" in p.message
+    # every position is forced by the distances (complete graph), so the failed
+    # trilateration is a proof, said as such
+    assert "cannot be realised in the plane" in p.message and "force every position" in p.message
 
 
 def test_overlaps_with_obstacles_and_robots():

@@ -22,6 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybridform.model import _placement, _rigidity
+from hybridform.model._rigidity import MAX_RIGID_FOLD, SPARSE_CANDIDATE_RTOL, SPARSE_NULLITY_MAX, rigid_edges
+
 __all__ = [
     "NAMED_SHAPES",
     "named_shape",
@@ -33,9 +36,12 @@ __all__ = [
     "triangle_defect",
     "realise",
     "Realisation",
+    "realisation_uncertainty",
     "rigidity_matrix",
     "rigidity_matrix_sparse",
     "DENSE_RIGIDITY_MAX",
+    "SPARSE_CANDIDATE_RTOL",
+    "SPARSE_NULLITY_MAX",
     "Rigidity",
     "rigidity",
     "is_collinear",
@@ -60,6 +66,10 @@ NAMED_SHAPES = ("line", "column", "triangle", "wedge", "diamond", "circle", "gri
 #: 1e-6 is far below any physically meaningful tolerance of a robot formation (μm on
 #: metre-sized formations) and far above the least-squares solver's accuracy (~1e-12).
 REALISE_RTOL = 1e-6
+
+#: How often :func:`realise` retries a trilateration that missed a distance with its free
+#: mirror images chosen at random, before it searches.
+PLACEMENT_RETRIES = 32
 
 
 def named_shape(kind: str, n: int, spacing: float = 1.0) -> np.ndarray:
@@ -118,12 +128,19 @@ def pairwise_pairs(n: int) -> list[tuple[int, int]]:
 
 
 #: Spellings of a formation's ``edges`` rule (besides an explicit list of pairs).
-EDGE_RULES = ("all", "delaunay", "knn:K")
+EDGE_RULES = ("all", "delaunay", "rigid", "rigid:K", "knn:K")
+
+#: ``edges = "delaunay"`` keeps a triangulation edge only when it is at most this many
+#: times the larger nearest-neighbour distance of its two robots: points that do not fill
+#: a patch (a circle, a wedge, a grid's partial last row) otherwise get chords across
+#: the formation (318 m on a 1,000-robot circle of spacing 1), stiff by Δ² and beyond any
+#: sensing range.
+DELAUNAY_LOCAL = 3.0
 
 
 def parse_edge_rule(rule: str) -> tuple[str, int | None]:
     """``"all"`` → ``("all", None)``, ``"delaunay"`` → ``("delaunay", None)``,
-    ``"knn:K"`` → ``("knn", K)``.
+    ``"rigid"`` → ``("rigid", 1)``, ``"rigid:K"`` → ``("rigid", K)``, ``"knn:K"`` → ``("knn", K)``.
 
     Raises
     ------
@@ -135,6 +152,14 @@ def parse_edge_rule(rule: str) -> tuple[str, int | None]:
         raise ValueError(f"expected one of {', '.join(map(repr, EDGE_RULES))}, got {rule!r}")
     if rule in ("all", "delaunay"):
         return rule, None
+    if rule == "rigid":
+        return "rigid", 1
+    if rule.startswith("rigid:"):
+        k = rule[6:]
+        if not (k.isascii() and k.isdigit()) or not 1 <= int(k) <= MAX_RIGID_FOLD:
+            raise ValueError(f"{rule!r}: K (edge-disjoint rigid rounds) must be an integer from 1 to "
+                             f"{MAX_RIGID_FOLD}, got {k!r}")
+        return "rigid", int(k)
     if rule.startswith("knn:"):
         k = rule[4:]
         # int() would accept "+3" or "٣"; only plain decimal digits are a K a user meant.
@@ -166,6 +191,20 @@ def _sorted_pairs(i: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 
 def shape_edges(points: np.ndarray, rule: str) -> np.ndarray:
+    """See :func:`_shape_edges`; cached on the points and the rule (the reader builds the
+    edges, the rules compare them with the rule's: the sparse rules are built once)."""
+    if not isinstance(rule, str):
+        return _shape_edges(points, rule)  # raises, naming the value
+    p = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
+    return _shape_edges_cached(p.tobytes(), p.shape[0], rule).copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _shape_edges_cached(data: bytes, n: int, rule: str) -> np.ndarray:
+    return _shape_edges(np.frombuffer(data, dtype=float).reshape(n, 2), rule)
+
+
+def _shape_edges(points: np.ndarray, rule: str) -> np.ndarray:
     """The constrained pairs of a formation given by target ``points`` ``(N, 2)``.
 
     Parameters
@@ -186,7 +225,12 @@ def shape_edges(points: np.ndarray, rule: str) -> np.ndarray:
         (a plain chain could). No line is *infinitesimally* rigid in the plane.
         ``"knn:K"``: each robot to its K nearest other target points (ties in distance
         broken by the lower robot index), the union of those edges (between NK/2 and NK
-        edges; K ≥ N − 1 gives all pairs).
+        edges; K ≥ N − 1 gives all pairs). ``"rigid"``: the shortest pairs that make the
+        formation generically rigid, 2N − 3 of them (each kept when the pebble game finds
+        it independent of the shorter ones, :func:`hybridform.model._rigidity.rigid_edges`);
+        ``"rigid:K"``: K edge-disjoint such sets (still rigid after losing any K − 1
+        pairs). ``"delaunay"`` drops triangulation edges longer than
+        :data:`DELAUNAY_LOCAL` times the larger nearest-neighbour distance of their robots.
 
     Returns
     -------
@@ -218,8 +262,41 @@ def shape_edges(points: np.ndarray, rule: str) -> np.ndarray:
             # flat get the line rule too.
             o = _line_order(p)
             return _sorted_pairs(np.concatenate([o[:-1], o[:-2]]), np.concatenate([o[1:], o[2:]]))
-        return _sorted_pairs(tri[:, [0, 1, 2]].ravel(), tri[:, [1, 2, 0]].ravel())
+        e = _sorted_pairs(tri[:, [0, 1, 2]].ravel(), tri[:, [1, 2, 0]].ravel())
+        return e[_local(p, e)]
+    if kind == "rigid":
+        return rigid_edges(p, kk)
     return _knn_edges(p, kk)
+
+
+def _local(p: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Mask of the edges at most :data:`DELAUNAY_LOCAL` times the larger nearest-neighbour
+    distance of their two robots."""
+    from scipy.spatial import cKDTree
+
+    nn = cKDTree(p).query(p, k=2)[0][:, 1]
+    length = np.sqrt(np.sum((p[e[:, 0]] - p[e[:, 1]]) ** 2, axis=1))
+    return length <= DELAUNAY_LOCAL * np.maximum(nn[e[:, 0]], nn[e[:, 1]]) * (1.0 + 1e-9)
+
+
+def delaunay_dropped(points: np.ndarray) -> tuple[int, float]:
+    """How many Delaunay edges of ``points`` ``edges = "delaunay"`` drops as not local, and
+    the longest of them [m] (0, 0.0 for collinear points or none dropped)."""
+    from scipy.spatial import Delaunay, QhullError
+
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if p.shape[0] <= 2 or is_collinear(p):
+        return 0, 0.0
+    try:
+        tri = Delaunay(p).simplices
+    except QhullError:
+        return 0, 0.0
+    e = _sorted_pairs(tri[:, [0, 1, 2]].ravel(), tri[:, [1, 2, 0]].ravel())
+    far = ~_local(p, e)
+    if not far.any():
+        return 0, 0.0
+    length = np.sqrt(np.sum((p[e[far, 0]] - p[e[far, 1]]) ** 2, axis=1))
+    return int(far.sum()), float(length.max())
 
 
 def _knn_edges(p: np.ndarray, kk: int) -> np.ndarray:
@@ -336,62 +413,46 @@ def _forest(n: int, pairs) -> bool:
     return True
 
 
-def _place_forest(n: int, dist: dict) -> np.ndarray:
-    """A realisation of a forest's distances: each robot placed from its parent in a
-    breadth-first order, along directions stepping by the golden angle (so no three
-    robots line up by accident and the drawing reads as a tree)."""
-    adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
-    for (i, k), d in dist.items():
-        adj[i].append((k, d))
-        adj[k].append((i, d))
-    pts = np.zeros((n, 2))
-    placed = np.zeros(n, dtype=bool)
-    golden = math.pi * (3.0 - math.sqrt(5.0))
-    offset = 0.0
-    for root in range(n):
-        if placed[root]:
-            continue
-        # separate components along x: they are unconstrained relative to each other
-        pts[root] = (offset, 0.0)
-        placed[root] = True
-        queue, head = [root], 0
-        while head < len(queue):
-            v = queue[head]
-            head += 1
-            for w, d in adj[v]:
-                if not placed[w]:
-                    ang = golden * w
-                    pts[w] = pts[v] + d * np.array([math.cos(ang), math.sin(ang)])
-                    placed[w] = True
-                    queue.append(w)
-        offset = float(pts[placed, 0].max()) + 1.0
-    return pts
-
-
 def _frozen(p: np.ndarray) -> np.ndarray:
     p = np.array(p, dtype=float)
     p.flags.writeable = False
     return p
 
 
-def realise(n: int, pairs, distances, *, seed: int = 0, starts: int = 8) -> Realisation:
+def realise(n: int, pairs, distances, *, seed: int = 0, starts: int = 8, initial=None) -> Realisation:
     """Find planar positions with the given pairwise distances, or show there are none.
 
-    Decided without a search where a direct argument exists: every fully specified
-    triangle is checked against the triangle inequality (a violation proves there is
-    none); complete graphs use the Gram-matrix test (exact up to :data:`REALISE_RTOL`);
-    forests (no cycle, e.g. a chain or a star) are always realisable, edge by edge. Only
-    other graphs get a least-squares search (``scipy.optimize.least_squares`` on the
-    squared-distance residuals, ``starts`` random starts): a failed search is strong
-    evidence, not a proof, so ``exact`` is False then. Results are cached on the
-    arguments (``hybridform check`` asks twice: the rules, then the summary).
+    In order, each step only when the previous one did not settle it:
+
+    1. every fully specified triangle is checked against the triangle inequality (a
+       violation proves there is no realisation);
+    2. trilateration (:func:`hybridform.model._placement.place`): robots placed one by one
+       from two placed neighbours, the mirror image chosen by a third neighbour, by the
+       orientation in ``initial`` (``team.initial``'s x, y) or by unfolding. Exact and
+       linear for every graph built that way (triangulated patches, strips, ladders,
+       grids with diagonals, trees, complete graphs). Points that reproduce every
+       distance are a proof of realisability; a distance missed while every choice was
+       forced by the distances is a proof of the opposite;
+    3. complete graphs not settled so: the Gram-matrix (classical MDS) test;
+    4. otherwise a least-squares search (:func:`hybridform.model._placement.search`,
+       analytic sparse Jacobian) from the placement, from ``initial`` and, for up to
+       200 robots, from ``starts`` random configurations: a failed search is strong
+       evidence, not a proof (``exact`` False).
+
+    Results are cached on the arguments (``hybridform check`` asks twice: the rules,
+    then the summary).
     """
     key = (int(n), tuple((int(i), int(k)) for i, k in pairs), tuple(float(d) for d in distances))
-    return _realise_cached(*key, seed=int(seed), starts=int(starts))
+    init = None
+    if initial is not None:
+        init = tuple((float(r[0]), float(r[1])) for r in initial)
+        if len(init) != n or not all(math.isfinite(x) and math.isfinite(y) for x, y in init):
+            init = None
+    return _realise_cached(*key, seed=int(seed), starts=int(starts), initial=init)
 
 
 @functools.lru_cache(maxsize=16)
-def _realise_cached(n: int, pairs, distances, *, seed: int, starts: int) -> Realisation:
+def _realise_cached(n: int, pairs, distances, *, seed: int, starts: int, initial) -> Realisation:
     dist = dict(zip(pairs, distances))
     dmax2 = max((d * d for d in dist.values()), default=1.0)
     bad = [(a, b, c) for a, b, c in _triangles(n, pairs)
@@ -402,44 +463,62 @@ def _realise_cached(n: int, pairs, distances, *, seed: int, starts: int) -> Real
     d2 = np.array([dist[p] ** 2 for p in pairs])
 
     def residual_of(p):
-        if not pairs:
-            return 0.0
-        return float(np.max(np.abs(np.sum((p[ii] - p[kk]) ** 2, axis=1) - d2)) / dmax2)
+        return _placement.relative_residual(p, ii, kk, d2, dmax2)
 
     if bad:
         pts = np.zeros((n, 2))
         return Realisation(_frozen(pts), residual_of(pts), False, tuple(bad), True, "triangle inequality")
+    pl = _placement.place(n, pairs, distances, initial=initial)
+    res = residual_of(pl.points)
+    if res <= REALISE_RTOL:
+        how = ("trilateration: each robot placed from two placed neighbours" if pl.steps == max(n - 2, 0) else
+               "placed robot by robot (trilateration where two neighbours were placed, "
+               "free directions elsewhere)")
+        if not pairs or _forest(n, pairs):
+            how = "a forest: always realisable, placed edge by edge"
+        return Realisation(_frozen(pl.points), res, True, (), True, how)
+    if pl.forced:
+        return Realisation(_frozen(pl.points), res, False, (), True,
+                           f"trilateration: the distances force every position, and robot {pl.missed + 1}'s "
+                           "distances then cannot all hold")
     if complete and n >= 3:
         pts, _ = _gram_realisation(n, dist)
-        res = residual_of(pts)
-        return Realisation(_frozen(pts), res, res <= REALISE_RTOL, (), True, "Gram-matrix test")
-    if not pairs or _forest(n, pairs):
-        pts = _place_forest(n, dist)
-        return Realisation(_frozen(pts), residual_of(pts), True, (), True,
-                           "a forest: always realisable, placed edge by edge")
-
-    # heavy optional dependency: scipy.optimize takes ≈0.3 s to import and only partial
-    # distance sets with cycles need it (complete formations and trees never load it)
-    from scipy.optimize import least_squares
-
-    def fun(z):
-        p = z.reshape(n, 2)
-        return (np.sum((p[ii] - p[kk]) ** 2, axis=1) - d2) / dmax2
-
+        gres = residual_of(pts)
+        return Realisation(_frozen(pts), gres, gres <= REALISE_RTOL, (), True, "Gram-matrix test")
+    # Free mirror choices may be what missed: retry them at random (each placement is
+    # O(E)); a hit is a realisation, the best misses are starts for the search.
     rng = np.random.default_rng(seed)
-    best, best_res = None, math.inf
-    scale = math.sqrt(dmax2)
-    for _ in range(starts):
-        z0 = rng.normal(scale=scale, size=2 * n)
-        sol = least_squares(fun, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
-        p = sol.x.reshape(n, 2)
-        res = residual_of(p)
-        if res < best_res:
-            best, best_res = p, res
-        if best_res <= REALISE_RTOL * 1e-3:
-            break
+    retries = []
+    for _ in range(PLACEMENT_RETRIES):
+        alt = _placement.place(n, pairs, distances, initial=initial, flips=rng)
+        ares = residual_of(alt.points)
+        if ares <= REALISE_RTOL:
+            return Realisation(_frozen(alt.points), ares, True, (), True,
+                               "trilateration, with mirror images chosen by retrying")
+        retries.append((ares, alt.points))
+    retries.sort(key=lambda t: t[0])
+    tried = [pl.points] + [pts for _, pts in retries[:3]]
+    if initial is not None:
+        tried.append(np.asarray(initial, dtype=float))
+    if n <= 200:
+        tried += [rng.normal(scale=math.sqrt(dmax2), size=(n, 2)) for _ in range(starts)]
+    best, best_res = _placement.search(n, ii, kk, d2, dmax2, tried)
+    if res < best_res:
+        best, best_res = pl.points, res
     ok = best_res <= REALISE_RTOL
-    return Realisation(_frozen(best), float(best_res), ok, (), False, "least-squares search")
+    return Realisation(_frozen(best), float(best_res), ok, (), ok,
+                       "least-squares search from the trilateration" + (" and team.initial" if initial else "")
+                       + (": only a search could place these distances" if ok else ""))
+
+
+def realisation_uncertainty(real: Realisation, distances) -> float:
+    """A bound δ [m] on how far a realisation's points may sit from an exact one (for
+    :func:`rigidity`'s ``uncertainty``): ``max Δ · √(ρ + 8 ε)``, ρ the relative
+    squared-distance residual and ε the float epsilon. A squared-distance error ρ·Δ²
+    leaves a point free by about √ρ·Δ across its edges, and squares carry rounding of a
+    few ε even when ρ is 0: distances (1, 2, 1) pin the middle robot only to ≈ 3e-8."""
+    dmax = max((float(d) for d in distances), default=0.0)
+    return dmax * math.sqrt(max(float(real.residual), 0.0) + 8.0 * float(np.finfo(float).eps))
 
 
 def rigidity_matrix(points: np.ndarray, pairs) -> np.ndarray:
@@ -472,14 +551,16 @@ def rigidity_matrix_sparse(points: np.ndarray, pairs):
     return sparse.csr_matrix((vals, (rows, cols)), shape=(len(e), 2 * n))
 
 
-def is_collinear(points: np.ndarray, rtol: float = 1e-9) -> bool:
-    """Whether all points lie on one line (relative to the configuration's size)."""
+def is_collinear(points: np.ndarray, rtol: float = 1e-9, uncertainty: float = 0.0) -> bool:
+    """Whether all points lie on one line: the second principal extent of the centred
+    points is at most ``rtol`` times the first, or at most ``2 √N · uncertainty`` (each point
+    known to within ``uncertainty`` [m] only: see :func:`rigidity`)."""
     p = np.asarray(points, dtype=float)
     if p.shape[0] < 3:
         return True
     c = p - p.mean(axis=0)
     s = np.linalg.svd(c, compute_uv=False)
-    return bool(s[1] <= rtol * max(s[0], 1e-300))
+    return bool(s[1] <= max(rtol * max(s[0], 1e-300), 2.0 * math.sqrt(p.shape[0]) * uncertainty))
 
 
 
@@ -488,18 +569,6 @@ def is_collinear(points: np.ndarray, rtol: float = 1e-9) -> bool:
 #: matrix (exact rank at ``rtol``, ≤ 50 ms); above it, sparse methods that scale to
 #: tens of thousands of robots.
 DENSE_RIGIDITY_MAX = 150
-
-#: The sparse route's candidates for zero singular values: eigenvalues of ``RᵀR`` (or
-#: ``RRᵀ``) below ``SPARSE_CANDIDATE_RTOL · λ_max``, i.e. σ below ≈ 1e-5 σ_max. Lanczos on
-#: the squared matrix resolves eigenvalues to ≈ 1e-15 λ_max only, far too coarse for the
-#: 1e-9 threshold on σ itself, so each candidate's σ is then measured as ‖R v‖ on its
-#: eigenvector (accurate to ≈ 1e-15 σ_max) and the same ``rtol`` as the dense route decides.
-SPARSE_CANDIDATE_RTOL = 1e-10
-
-#: The sparse route counts zero eigenvalues in blocks; past this many it stops and
-#: reports an upper bound on the rank (the verdict "not rigid" is still a proof then).
-SPARSE_NULLITY_MAX = 256
-
 
 @dataclass(frozen=True)
 class Rigidity:
@@ -537,33 +606,52 @@ class Rigidity:
         return f"not infinitesimally rigid ({rank} < 2N-3 = {self.required}): {why}"
 
 
-def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9) -> Rigidity:
-    """Infinitesimal rigidity of ``(points, pairs)`` by the rank of the rigidity matrix.
+def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9, uncertainty: float = 0.0) -> Rigidity:
+    """Infinitesimal rigidity of ``(points, pairs)``: the rank of the rigidity matrix at the points.
 
-    The rank is numerical, *at the target points*, not generic: a Laman count or pebble
-    game would call a triangulated line rigid, yet no collinear framework is
-    infinitesimally rigid, and it is the rank at the target that decides whether the
-    formation flow converges exponentially there. Three routes, all giving the rank:
+    The rank is *at the target points*, not generic: a triangulated line is generically
+    rigid, yet no collinear framework is infinitesimally rigid, and it is the rank at the
+    target that decides whether the formation flow converges exponentially there.
 
-    * up to :data:`DENSE_RIGIDITY_MAX` robots, the singular values of the dense
-      ``(E, 2N)`` matrix above ``rtol`` times the largest. The matrix is built from
-      coordinates of order the formation size, so 1e-9 sits far above round-off
-      (~1e-15) and far below any geometric near-degeneracy a user would call rigid;
-    * collinear targets: rank N − (number of connected components), exactly (every row
-      is a multiple of the line's direction, so R has the rank of the graph's incidence
-      matrix);
-    * otherwise sparse: the zero eigenvalues of the smaller of ``RᵀR`` ``(2N, 2N)`` and
-      ``RRᵀ`` ``(E, E)`` (so what is counted is flexes plus 3 for braced graphs, redundant
-      edges for sparse ones — few either way), found by shift-invert Lanczos
-      (``scipy.sparse.linalg.eigsh`` on a sparse LU) in blocks of 8, 16, … up to
-      :data:`SPARSE_NULLITY_MAX` eigenvalues below :data:`SPARSE_CANDIDATE_RTOL`, whose
-      singular values are then measured directly (``‖R v‖``) against the same ``rtol``.
+    Parameters
+    ----------
+    points : array ``(N, 2)``
+    pairs : sequence of ``(i, k)``
+    rtol : float
+        Singular values below ``rtol`` times the largest count as zero (and points whose
+        second principal extent is below ``rtol`` times the first are collinear): the
+        tolerance of points *given* as data. 1e-9 sits far above round-off (~1e-15) and
+        far below any geometric near-degeneracy a user would call rigid.
+    uncertainty : float
+        A bound δ [m] on how far each point may be from a true realisation — for points
+        *realised* from distances with relative squared-distance error ρ, about
+        ``max Δ · √(ρ + 8 ε)`` (the transverse freedom a squared-distance error leaves,
+        ε the float epsilon). By Weyl's inequality the singular values of the rigidity
+        matrix move by at most ``‖ΔR‖₂ ≤ 4 δ √(max degree)`` under such a perturbation, so
+        any singular value below that is indistinguishable from 0 and is counted as 0.
+
+    The routes, cheapest first, all giving the rank:
+
+    * fewer than 2N − 3 pairs: never rigid. Collinear targets: rank N − (components).
+      Forests: rank E (each edge's row is independent of the rest once its leaf is
+      peeled). Otherwise up to :data:`DENSE_RIGIDITY_MAX` robots the singular values,
+      above it the pebble game's generic rank, an upper bound (``rank_exact`` False);
+    * a Henneberg certificate (:func:`hybridform.model._rigidity.henneberg_certificate`):
+      every robot attached to two placed neighbours not in line with it — rank 2N − 3,
+      a proof, O(E). Triangulations, strips and trilaterated distance lists have one;
+    * up to :data:`DENSE_RIGIDITY_MAX` robots, the singular values of the dense matrix;
+    * not generically rigid by the pebble game (:func:`hybridform.model._rigidity.pebble_game`):
+      not rigid, rank at most the generic rank;
+    * otherwise sparse: the zero eigenvalues of the smaller of ``RᵀR`` and ``RRᵀ``, found by
+      shift-invert Lanczos in blocks up to :data:`SPARSE_NULLITY_MAX`, their singular
+      values re-measured as ``‖R v‖`` against the threshold.
     """
     p = np.asarray(points, dtype=float).reshape(-1, 2)
     n = p.shape[0]
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     required = max(2 * n - 3, 0) if n >= 2 else 0
-    col = n >= 3 and is_collinear(p)
+    delta = max(float(uncertainty), 0.0)
+    col = n >= 3 and is_collinear(p, rtol, delta)
 
     def result(rank, method, exact=True):
         return Rigidity(rank, required, rank == required and exact, col, len(pairs) - rank, required - rank,
@@ -571,60 +659,59 @@ def rigidity(points: np.ndarray, pairs, *, rtol: float = 1e-9) -> Rigidity:
 
     if len(pairs) == 0:
         return result(0, "no pairs")
-    if n <= DENSE_RIGIDITY_MAX:
-        s = np.linalg.svd(rigidity_matrix(p, pairs), compute_uv=False)
-        return result(int(np.sum(s > rtol * max(s[0], 1e-300))), "singular values of the rigidity matrix")
-    from scipy import sparse
-    from scipy.sparse.csgraph import connected_components
+    deg = np.bincount(pairs.ravel(), minlength=n)
+    floor = 4.0 * delta * math.sqrt(float(deg.max()))  # Weyl bound on the singular values' error
+
+    def dense():
+        sv = np.linalg.svd(rigidity_matrix(p, pairs), compute_uv=False)
+        thr = max(rtol * max(sv[0], 1e-300), floor)
+        how = "singular values of the rigidity matrix"
+        if floor > rtol * sv[0]:
+            how += f" (zero below the realisation's error bound {floor:.1e})"
+        return result(int(np.sum(sv > thr)), how)
 
     if col:
+        if n <= DENSE_RIGIDITY_MAX:
+            return dense()
+        from scipy import sparse
+        from scipy.sparse.csgraph import connected_components
+
         adj = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
         comps, _ = connected_components(adj, directed=False)
         return result(n - comps, "collinear target: rank N - components of the graph")
+    if len(pairs) < required:
+        if n <= DENSE_RIGIDITY_MAX:
+            return dense()
+        if _forest(n, pairs.tolist()) and bool(np.all(np.any(p[pairs[:, 0]] != p[pairs[:, 1]], axis=1))):
+            return result(len(pairs), f"a forest: {len(pairs)} pairs < 2N-3, every row independent")
+        peb = _rigidity.pebble_game(n, pairs)
+        return result(peb.rank, f"{len(pairs)} pairs < 2N-3; generic rank by the pebble game", exact=False)
+    lengths = np.sqrt(np.sum((p[pairs[:, 0]] - p[pairs[:, 1]]) ** 2, axis=1))
+    shortest = float(lengths.min()) if len(lengths) else 0.0
+    if shortest > 0:
+        sin_tol = max(rtol, 4.0 * delta / shortest)
+        certified, _ = _rigidity.henneberg_certificate(p, pairs, sin_tol=sin_tol)
+        if certified:
+            return result(required, "Henneberg certificate: every robot attached to two placed neighbours "
+                                    "not in line with it")
+    if n <= DENSE_RIGIDITY_MAX:
+        return dense()
+    lined = _rigidity.lined_robots(p, pairs, sin_tol=max(rtol, 4.0 * delta / max(shortest, 1e-300)))
+    if 0 < lined <= n - 2:
+        return result(required - lined, f"{lined:,} robot(s) have all their pairs in line: each can move across "
+                                         "that line alone (a flex per robot)", exact=False)
+    peb = _rigidity.pebble_game(n, pairs, stop_at=required)
+    if peb.rank < required:
+        return result(peb.rank, "not generically rigid (pebble game): rank at most the generic rank", exact=False)
     r = rigidity_matrix_sparse(p, pairs)
     gram_of_rows = len(pairs) <= 2 * n
     a = (r @ r.T) if gram_of_rows else (r.T @ r)
-    zeros, exact, how = _count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol)
+    # the zero eigenvalues a rigid framework has: E − (2N − 3) of RRᵀ, 3 of RᵀR
+    rigid_zeros = len(pairs) - required if gram_of_rows else 3
+    zeros, exact, how = _rigidity.count_zero_singular_values(r.T if gram_of_rows else r, a.tocsc(), rtol, floor,
+                                                    enough=rigid_zeros)
     # a is (E, E) or (2N, 2N); either way its zero eigenvalues are dim − rank(R)
     return result(a.shape[0] - zeros, f"sparse: {how} of R's Gram matrix, σ = |R v| re-measured", exact)
-
-
-def _count_zero_singular_values(r, a, rtol: float) -> tuple[int, bool, str]:
-    """How many singular values of ``r`` are ``≤ rtol · σ_max``, with ``a = rᵀr`` sparse,
-    whether that count is exact (False: at least that many, :data:`SPARSE_NULLITY_MAX`),
-    and how the candidates were found."""
-    from scipy.sparse.linalg import eigsh
-
-    dim = a.shape[0]
-    rng = np.random.default_rng(0)  # fixed start vectors: the same verdict every run
-    if a.nnz == 0:
-        return dim, True, "no entries"
-    dense = dim <= 400 or a.nnz > 0.05 * dim * dim
-    if dense:
-        # small or nearly dense (e.g. all pairs of 1,000 robots): dense eigenvalues, then
-        # σ re-measured on the eigenvectors as below
-        w, v = np.linalg.eigh(a.toarray())
-        lam = float(w[-1])
-    else:
-        lam = float(eigsh(a, k=1, which="LA", return_eigenvectors=False, v0=rng.standard_normal(dim))[0])
-        # Shift a little below 0 so A + sI is non-singular; the eigenvalues nearest −s are
-        # the smallest. s = 1e-6 λ keeps the factorisation's condition number ≈ 1e6.
-        k = 8
-        while True:
-            k = min(k, dim - 1)
-            w, v = eigsh(a, k=k, sigma=-1e-6 * lam, which="LM", v0=rng.standard_normal(dim))
-            if np.sum(w <= SPARSE_CANDIDATE_RTOL * lam) < k or k >= min(SPARSE_NULLITY_MAX, dim - 1):
-                break
-            k *= 2
-    cand = w <= SPARSE_CANDIDATE_RTOL * lam
-    how = "dense eigenvalues" if dense else "shift-invert Lanczos"
-    if not np.any(cand):
-        return 0, True, how
-    basis, _ = np.linalg.qr(v[:, cand])
-    sig = np.linalg.svd(np.asarray(r @ basis), compute_uv=False)
-    zeros = int(np.sum(sig <= rtol * math.sqrt(lam)))
-    exact = dense or int(np.sum(cand)) < min(SPARSE_NULLITY_MAX, dim - 1)
-    return zeros, bool(exact or zeros < int(np.sum(cand))), how
 
 
 def line_is_locked(points: np.ndarray, pairs) -> bool:
