@@ -9,7 +9,6 @@ from __future__ import annotations
 import enum
 import math
 import os
-import stat
 import threading
 import time
 
@@ -23,7 +22,7 @@ from hybridform.cli._progress import (
     progress_printer,
 )
 from hybridform.errors import HybridformError, ModelError, Problem
-from hybridform.model import Model, load
+from hybridform.model import Model, file_problem, load
 
 __all__ = ["ExitCode", "TERMINATION_EXIT", "DEBUG_ENV", "load_model", "compile_announced", "check_t_final", "emit",
            "progress_printer",
@@ -70,29 +69,17 @@ LOAD_HEARTBEAT_S = 3.0
 """Reading a model that takes longer than this says so on stderr (then every 3 s more)."""
 
 
-MAX_MODEL_BYTES = 256 * 2**20
-"""The largest model file read [bytes]: a 100,000-row TOML file is ≈ 10 MB."""
-
-
 def _model_file_problem(path: str) -> str | None:
-    """Why ``path`` is not read as a model file (a device, FIFO or directory is refused
-    before reading: ``/dev/zero`` would be read to exhaustion), or None."""
+    """Why ``path`` is not read as a model file (the model stage's own rule, decided from
+    the file's status before reading), or None."""
     try:
         st = os.stat(path)
     except FileNotFoundError:
         return None  # the loader names a missing file (and suggests similar names)
     except OSError as exc:
         return f"cannot inspect it ({exc.strerror or exc}); fix: check the path and its permissions"
-    if stat.S_ISDIR(st.st_mode):
-        return "is a directory; fix: give a model file (TOML) inside it, e.g. models/fig5_line_triangle.toml"
-    if not stat.S_ISREG(st.st_mode):
-        kind = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device" if stat.S_ISCHR(st.st_mode) or \
-            stat.S_ISBLK(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode) else "not a regular file"
-        return f"is {kind}, not a regular file; fix: give a model file (TOML)"
-    if st.st_size > MAX_MODEL_BYTES:
-        return (f"is {st.st_size / 2**20:,.0f} MB, more than the {MAX_MODEL_BYTES // 2**20} MB a model file may "
-                f"have; fix: give a model file (TOML text)")
-    return None
+    bad = file_problem(st)
+    return None if bad is None else f"{bad[0]}; fix: {bad[1]}"
 
 
 def load_model(path: str, heartbeat: float | None = None) -> Model:

@@ -13,7 +13,7 @@ cvxpy or Clarabel (an import-linter contract in ``pyproject.toml`` keeps it so).
 
 from hybridform.model import geometry
 from hybridform.model._door import ensure_valid
-from hybridform.model._reader import SONAR_PRESETS, load, loads, validate
+from hybridform.model._reader import MAX_MODEL_BYTES, SONAR_PRESETS, file_problem, load, loads, validate
 from hybridform.model.spec import (
     Avoidance,
     CertifyOptions,
@@ -35,7 +35,7 @@ from hybridform.model.spec import (
 from hybridform.model.summary import FormationSummary, ModelSummary, model_warnings, summarise
 
 __all__ = [
-    "load", "loads", "validate", "ensure_valid", "SONAR_PRESETS", "geometry", "summarise", "model_warnings", "ModelSummary", "FormationSummary",
+    "load", "loads", "validate", "file_problem", "MAX_MODEL_BYTES", "ensure_valid", "SONAR_PRESETS", "geometry", "summarise", "model_warnings", "ModelSummary", "FormationSummary",
     "Model", "Team", "Formation", "Goal", "GoalTarget", "Avoidance", "Obstacle", "Sensing", "Switching", "Simulation",
     "CertifyOptions", "Dynamics", "InputLaw", "Sliding", "Scope", "LocalCost",
 ]

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 import tomllib
 from typing import Any
 
@@ -198,6 +199,26 @@ class _Reader:
 
 
 # ---------------------------------------------------------------------------------
+MAX_MODEL_BYTES = 256 * 2**20
+"""The largest model file read [bytes]: a 100,000-row TOML file is ≈ 10 MB."""
+
+
+def file_problem(st: os.stat_result) -> tuple[str, str] | None:
+    """``(what, fix)`` when a file with status ``st`` is not read as a model file — a
+    directory, a device, FIFO or socket (``/dev/zero`` would be read to exhaustion), or more
+    than :data:`MAX_MODEL_BYTES` — else None. Decided before anything is read."""
+    if stat.S_ISDIR(st.st_mode):
+        return "is a directory", "give a model file (TOML) inside it, e.g. models/fig5_line_triangle.toml"
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device" if stat.S_ISCHR(st.st_mode) or \
+            stat.S_ISBLK(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode) else "not a regular file"
+        return f"is {kind}, not a regular file", "give a model file (TOML)"
+    if st.st_size > MAX_MODEL_BYTES:
+        return (f"is {st.st_size / 2**20:,.0f} MB, more than the {MAX_MODEL_BYTES // 2**20} MB a model file may have",
+                "give a model file (TOML text)")
+    return None
+
+
 def load(path: str | os.PathLike) -> Model:
     """Read and validate a model file.
 
@@ -210,7 +231,13 @@ def load(path: str | os.PathLike) -> Model:
     p = os.fspath(path)
     try:
         with open(p, "rb") as fh:
-            data = fh.read()
+            bad = file_problem(os.fstat(fh.fileno()))  # before reading: a device is never read
+            if bad is not None:
+                raise ModelError([Problem("<file>", bad[0], bad[1], p)])
+            data = fh.read(MAX_MODEL_BYTES + 1)  # bounded even if the file grows while it is read
+        if len(data) > MAX_MODEL_BYTES:
+            raise ModelError([Problem("<file>", f"is more than the {MAX_MODEL_BYTES // 2**20} MB a model file may have",
+                                      "give a model file (TOML text)", p)])
     except FileNotFoundError:
         raise ModelError([Problem("<file>", "no such file", "check the path (model files live in models/)", p)]) from None
     except IsADirectoryError:
