@@ -79,22 +79,11 @@ def _checked(real):
 
     @functools.wraps(real)
     def door(model, *args, **kwargs):
-        model = ensure_valid(model)
-        if real.__name__ == "certify" and kwargs.get("formation") is None:
-            kwargs["formation"] = _only_formation(model)
-        return real(model, *args, **kwargs)
+        return real(ensure_valid(model), *args, **kwargs)
 
     # pickled by reference as hybridform.<name> (process pools, dask), which is this object
     door.__module__, door.__qualname__ = __name__, real.__name__
     return door
-
-
-def _only_formation(model) -> str:
-    """``certify``'s default formation, as the CLI's: the model's only one."""
-    if len(model.formations) == 1:
-        return model.formations[0].name
-    raise CertificationError(f"certify: the model has {len(model.formations)} formations; choose one with "
-                             f"formation= ({', '.join(repr(n) for n in model.formation_names)})")
 
 
 def __getattr__(name: str):

@@ -185,6 +185,13 @@ def test_certify_defaults_to_the_only_formation_like_the_cli(tmp_path):
     two = hf.load(ROOT / "models" / "fig5_line_triangle.toml")
     with pytest.raises(hf.CertificationError, match=r"2 formations; choose one with formation= \('triangle', 'line'\)"):
         hf.certify(two, level="pointwise")
+    # the signature says so too (help(), IDEs), for the facade and the stage alike
+    import inspect
+
+    from hybridform.certification import certify as stage_certify
+    for f in (hf.certify, stage_certify):
+        assert inspect.signature(f).parameters["formation"].default is None
+    assert stage_certify(chain, level="pointwise").formation == "chain"
 
 
 def test_trajectory_from_json_takes_a_path_and_reprs_are_short(tmp_path):

@@ -124,7 +124,7 @@ def _context(model: Model, formation: str, level, gains, seed: int, robot_gain_m
     return ctx, lev
 
 
-def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=None, sos: bool | None = None,
+def certify(model: Model, *, formation: str | None = None, level: Level | str, gains=None, at=None, sos: bool | None = None,
             seed: int = 0, robot_gain_max=None, sos_search: bool | None = None, exact: bool | None = None,
             progress: ProgressCallback | None = None, gain_set: bool = False) -> Certificate:
     """Certify (or refute) a directed-gain set for one formation at one level.
@@ -133,8 +133,8 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
     ----------
     model : Model
         Must have ``[sensing]`` (δ and the band width).
-    formation : str
-        Formation name.
+    formation : str, optional
+        Formation name. Default: the model's only formation (a model with several must name one).
     level : Level or {"pointwise", "global", "band", "local"}
     gains : sequence of (i, k, γ_ik), 0-based, optional
         Gains to verify. Default: the formation's ``pair_gains`` if declared (verified,
@@ -190,9 +190,18 @@ def certify(model: Model, *, formation: str, level: Level | str, gains=None, at=
         raise CertificationError(f"gain_set: expected True or False, got {gain_set!r}; fix: pass gain_set=True to "
                                  "certify a set of gains around the certified ones")
     with _progress.reporting(progress):
-        ctx, lev = _context(model, formation, level, gains, seed, robot_gain_max)
+        ctx, lev = _context(model, _only_formation(model) if formation is None else formation, level, gains, seed,
+                            robot_gain_max)
         with _single_thread_blas():
             return _certify(ctx, lev, model, at, sos, sos_search, exact, gain_set)
+
+
+def _only_formation(model: Model) -> str:
+    """``certify``'s default formation, as the CLI's: the model's only one."""
+    if len(model.formations) == 1:
+        return model.formations[0].name
+    raise CertificationError(f"certify: the model has {len(model.formations)} formations; choose one with "
+                             f"formation= ({', '.join(repr(n) for n in model.formation_names)})")
 
 
 def _single_thread_blas():
