@@ -33,7 +33,7 @@ from fractions import Fraction
 import flint
 import numpy as np
 
-__all__ = ["q", "to_float", "face_residual", "global_margin_holds", "face_basis", "face_point", "total_rate",
+__all__ = ["q", "to_float", "face_residual", "global_margin_holds", "face_basis", "face_matrix", "face_point", "total_rate",
            "LDL_MAX"]
 
 #: Largest forest block factored exactly (an O(n³) loop over fmpq; ≈ 2 s at n = 200 here).
@@ -180,6 +180,18 @@ def face_basis(g) -> tuple[list[int], list[int], list[list[flint.fmpq]]]:
     Rf = [[R[a, c] for c in free] for a in range(rank)]
     return pivots, free, Rf
 
+
+
+def face_matrix(V: int, piv, free, R) -> np.ndarray:
+    """The face of :func:`face_basis` as a float matrix P (V × len(free)), γ = P y for the
+    free gains y (each exact entry rounded once)."""
+    P = np.zeros((V, len(free)))
+    for b, v in enumerate(free):
+        P[v, b] = 1.0
+    for a, v in enumerate(piv):
+        for b in range(len(free)):
+            P[v, b] = -to_float(R[a][b])
+    return P
 
 def face_point(pivots, free, R, y, nvars: int, *, bits: int = 40) -> np.ndarray:
     """Gains exactly on the face: the free gains ``y`` rounded to multiples of 2^-bits, the

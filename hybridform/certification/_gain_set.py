@@ -334,12 +334,7 @@ def _face_parts(ctx):
     P (V × d, γ = P y), and F_j = Wnᵀ (Σ_v P_vj S_v) Wn on range(Bᵀ) normalised by BᵀB."""
     g = ctx.graph
     piv, free, R = _exact.face_basis(g)
-    P = np.zeros((g.V, len(free)))
-    for b, v in enumerate(free):
-        P[v, b] = 1.0
-    for a, v in enumerate(piv):
-        for b in range(len(free)):
-            P[v, b] = -_exact.to_float(R[a][b])
+    P = _exact.face_matrix(g.V, piv, free, R)
     B = g.incidence().toarray()
     lam, vec = np.linalg.eigh(B.T @ B)
     keep = lam > 1e-9 * lam.max()

@@ -143,12 +143,7 @@ def _face_search(ctx, terms, Wn, checks):
     """
     g = ctx.graph
     piv, free, R = _exact.face_basis(g)
-    P = np.zeros((g.V, len(free)))
-    for b, v in enumerate(free):
-        P[v, b] = 1.0
-    for a, v in enumerate(piv):
-        for b in range(len(free)):
-            P[v, b] = -_exact.to_float(R[a][b])
+    P = _exact.face_matrix(g.V, piv, free, R)
     F = []
     for j in range(P.shape[1]):
         Mj = sum(P[v, j] * terms[v] for v in range(g.V) if P[v, j] != 0.0)
