@@ -61,7 +61,7 @@ for _ in range(repeats):
         model = hf.load(path)
     except ModelError as exc:
         first = exc.problems[0]
-    out.update(refused=f"{first.field}: {first.message}"[:160], load_s=time.perf_counter() - t0)
+        out.update(refused=f"{first.field}: {first.message}"[:160], load_s=time.perf_counter() - t0)
         break
     t1 = time.perf_counter()
     s = summarise(model)
@@ -160,8 +160,8 @@ def main(argv=None) -> int:
             path = os.path.join(tmp, "m.toml")
             with open(path, "w", encoding="utf-8") as fh:
                 fh.write(text)
-            new = run(this, path, args.repeats, args.timeout * max(args.repeats, 1))
-            old = run(base, path, 1, args.timeout)
+            new = _relative(run(this, path, args.repeats, args.timeout * max(args.repeats, 1)), tmp)
+            old = _relative(run(base, path, 1, args.timeout), tmp)
             ratio = ""
             if "load_s" in new and "check_s" in new:
                 tn = new["load_s"] + new["check_s"]
@@ -180,6 +180,12 @@ def main(argv=None) -> int:
             json.dump(rows, fh, indent=1)
         os.replace(tmp_out, args.out)
     return 0
+
+
+def _relative(result: dict, tmp: str) -> dict:
+    """The run's record with this machine's temporary directory written as ``<tmp>`` (the
+    committed report holds no machine paths)."""
+    return json.loads(json.dumps(result).replace(json.dumps(tmp)[1:-1], "<tmp>"))
 
 
 def _export(commit: str, where: str) -> str:
