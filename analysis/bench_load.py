@@ -183,9 +183,10 @@ def main(argv=None) -> int:
 
 
 def _relative(result: dict, tmp: str) -> dict:
-    """The run's record with this machine's temporary directory written as ``<tmp>`` (the
-    committed report holds no machine paths)."""
-    return json.loads(json.dumps(result).replace(json.dumps(tmp)[1:-1], "<tmp>"))
+    """The run's record with this machine's temporary directory written as ``<tmp>`` and the
+    checkout as ``.`` (the committed report holds no machine paths)."""
+    text = json.dumps(result).replace(json.dumps(tmp)[1:-1], "<tmp>")
+    return json.loads(text.replace(json.dumps(str(ROOT))[1:-1], "."))
 
 
 def _export(commit: str, where: str) -> str:
