@@ -220,6 +220,22 @@ def _samples(pairs, n, delta, band, e, count, rng):
     return x[ok]
 
 
+# -- a chain whose declared gains the certifier refuses (robot 2 weighs its neighbours unevenly) --
+BAD_CHAIN = """
+name = "chain-bad"
+[team]
+robots = 3
+dynamics = "single_integrator"
+initial = [[0.0, 0.0], [1.2, 0.1], [2.1, 0.6]]
+[formations.chain]
+distances = [[1, 2, 1.0], [2, 3, 1.0]]
+pair_gains = [[1, 2, 0.05], [2, 1, 1.0], [2, 3, 0.05], [3, 2, 0.05]]
+[sensing]
+range = 1.5
+band = 0.1
+"""
+
+
 # -- the chain's dW_12/dt in exact rationals ---------------------------------------------------
 CHAIN = ROOT / "models" / "chain3_limited_range.toml"
 

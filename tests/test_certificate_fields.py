@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cases import BAD_CHAIN  # recurring test models and oracles (tests/cases.py)
 
 import hybridform
 from hybridform.certification import Verdict, _schema, certify, verify_certificate
@@ -26,19 +27,6 @@ ROOT = Path(__file__).resolve().parent.parent
 CHAIN = str(ROOT / "models" / "chain3_limited_range.toml")
 TRIANGLE = str(ROOT / "models" / "triangle_limited_range.toml")
 
-BAD_CHAIN = """
-name = "chain-bad"
-[team]
-robots = 3
-dynamics = "single_integrator"
-initial = [[0.0, 0.0], [1.2, 0.1], [2.1, 0.6]]
-[formations.chain]
-distances = [[1, 2, 1.0], [2, 3, 1.0]]
-pair_gains = [[1, 2, 0.05], [2, 1, 1.0], [2, 3, 0.05], [3, 2, 0.05]]
-[sensing]
-range = 1.5
-band = 0.1
-"""
 
 #: a triangle whose pair 1-3 has weight 0 (no W term, no gain variable)
 WEIGHT0 = """

@@ -6,6 +6,7 @@ import json
 import pathlib
 
 import pytest
+from cases import BAD_CHAIN  # recurring test models and oracles (tests/cases.py)
 
 from hybridform.cli._program import main
 
@@ -14,19 +15,6 @@ CHAIN = str(ROOT / "models" / "chain3_limited_range.toml")
 TRIANGLE = str(ROOT / "models" / "triangle_limited_range.toml")
 FIG5 = str(ROOT / "models" / "fig5_line_triangle.toml")
 
-BAD_GAINS = """
-name = "chain-bad"
-[team]
-robots = 3
-dynamics = "single_integrator"
-initial = [[0.0, 0.0], [1.2, 0.1], [2.1, 0.6]]
-[formations.chain]
-distances = [[1, 2, 1.0], [2, 3, 1.0]]
-pair_gains = [[1, 2, 0.05], [2, 1, 1.0], [2, 3, 0.05], [3, 2, 0.05]]
-[sensing]
-range = 1.5
-band = 0.1
-"""
 
 NO_SENSING = """
 name = "no-sensing"
@@ -52,7 +40,7 @@ def test_certified_exit_0_and_json(tmp_path, capsys, level):
 
 def test_not_certified_exit_1_with_counterexample(tmp_path, capsys):
     model = tmp_path / "bad.toml"
-    model.write_text(BAD_GAINS)
+    model.write_text(BAD_CHAIN)
     out = tmp_path / "c.json"
     assert main(["certify", str(model), "--level", "global", "--json", str(out)]) == 1
     data = json.loads(out.read_text())
