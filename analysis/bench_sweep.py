@@ -84,6 +84,166 @@ def _rows_equal(a, b) -> bool:
     return norm(a) == norm(b)
 
 
+def _cost(args) -> int:
+    """``--mode cost`` (the default): what a sweep run costs against a bare run, and 1 vs 2
+    workers — every figure of the module docstring's first list, in one run."""
+    import contextlib
+    import io
+    import math
+    import resource
+    from concurrent.futures import ProcessPoolExecutor
+
+    import hybridform as hf
+    from hybridform.cli import main as cli_main
+    from hybridform.simulation import read_results
+    from hybridform.simulation._study_reader import load_study
+
+    if args.quick:
+        runs, study_runs, rounds = 60, 2, 3
+    else:
+        runs, study_runs, rounds = args.runs, args.study_runs, args.rounds
+    model = hf.load(args.model)
+    default = load_study(args.model, None, runs=runs, seed=args.seed)
+    dmodels = [default.run(i).model for i in range(runs)]
+    seeds = [default.run(i).seed for i in range(runs)]
+    study = load_study(args.model, args.study, runs=study_runs)
+    specs = [study.run(i) for i in range(study.total)]
+    smodels = [s.model for s in specs if s.model is not None]
+    pert = hf.Perturbation()
+    hf.simulate(dmodels[0])  # library compiled or loaded, first-call costs paid
+    hf.sweep(model, seeds[:2], pert)
+    import pyarrow.parquet  # noqa: F401  (a one-off import, not a per-run cost)
+
+    lines: list[str] = []
+
+    def say(line):
+        print(line, flush=True)
+        lines.append(line)
+
+    load = lambda: os.getloadavg()[0]  # noqa: E731
+    rel = lambda p: os.path.relpath(p, ROOT) if os.path.isabs(p) else p  # noqa: E731
+    say(f"model {model.name} ({rel(args.model)}): hf.sweep on {runs} runs of the default perturbation "
+        f"(seed {args.seed}); hybridform sweep on the study {rel(args.study)} ({study.total} runs, "
+        f"{len(smodels)} buildable); {rounds} rotating rounds, medians; {os.cpu_count()} cores; load average "
+        f"{load():.2f} at start{' (--quick)' if args.quick else ''}")
+    pools: dict[int, ProcessPoolExecutor] = {}
+    got: dict[str, list] = {}
+
+    def cpu_now() -> float:
+        """CPU [s] of this process, its reaped children (the CLI's pools) and the live workers
+        of the pre-started pools (from /proc: they are reaped only at the end)."""
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        total = time.process_time() + r.ru_utime + r.ru_stime
+        for ex in pools.values():
+            for pid in list(getattr(ex, "_processes", {}) or {}):
+                with contextlib.suppress(OSError, ValueError, IndexError):
+                    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+                    total += (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+        return total
+
+    def bare(ms):
+        def go():
+            for m in ms:
+                hf.simulate(m)
+        return go
+
+    def sweep_on(key, workers=0):
+        def go():
+            got[key] = [s.row for s in hf.sweep(model, seeds, pert, executor=pools.get(workers))]
+        return go
+
+    def cli_on(key, workers):
+        def go():
+            with tempfile.TemporaryDirectory(prefix="hf-bench-cost-") as d, \
+                    contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()) as err:
+                code = cli_main(["sweep", args.model, "--study", args.study, "--runs", str(study_runs),
+                                 "--workers", str(workers), "--out", str(Path(d) / "out"), "--quiet"])
+                if code != 0:
+                    raise SystemExit(f"hybridform sweep exited {int(code)}: {err.getvalue().strip()}")
+                got[key] = read_results(Path(d) / "out").drop_columns(["wall_seconds"]).to_pylist()
+        return go
+
+    configs = {
+        "bare_default": ("bare hf.simulate, default-perturbation models", runs, bare(dmodels)),
+        "sweep": ("hf.sweep in-process", runs, sweep_on("sweep")),
+        "bare_study": ("bare hf.simulate, the study's models", len(smodels), bare(smodels)),
+        "cli": ("hybridform sweep --workers 0", study.total, cli_on("cli", 0)),
+        "sweep_pool1": ("hf.sweep, ProcessPoolExecutor(1)", runs, sweep_on("sweep_pool1", 1)),
+        "sweep_pool2": ("hf.sweep, ProcessPoolExecutor(2)", runs, sweep_on("sweep_pool2", 2)),
+        "cli_pool1": ("hybridform sweep --workers 1 (e2e)", study.total, cli_on("cli_pool1", 1)),
+        "cli_pool2": ("hybridform sweep --workers 2 (e2e)", study.total, cli_on("cli_pool2", 2)),
+    }
+    walls = {k: [] for k in configs}
+    cpus = {k: [] for k in configs}
+    loads = {k: [] for k in configs}
+    try:
+        for w in (1, 2):
+            pools[w] = ProcessPoolExecutor(w)
+            list(pools[w].map(int, range(w)))  # started before timing
+            hf.sweep(model, seeds[:4 * w], pert, executor=pools[w])  # library loaded in every worker
+        order = list(configs)
+        for r in range(rounds):
+            for key in order[r % len(order):] + order[:r % len(order)]:  # rotate: no config always first
+                l0, c0, t0 = load(), cpu_now(), time.perf_counter()
+                configs[key][2]()
+                walls[key].append(time.perf_counter() - t0)
+                cpus[key].append(cpu_now() - c0)
+                loads[key].append((l0, load()))
+    finally:
+        for ex in pools.values():
+            ex.shutdown()
+    n = {k: c[1] for k, c in configs.items()}
+    per = {k: 1e3 * statistics.median(v) / n[k] for k, v in walls.items()}
+    cpu = {k: 1e3 * statistics.median(v) / n[k] for k, v in cpus.items()}
+    lo = {k: (min(a for a, _ in v), max(b for _, b in v)) for k, v in loads.items()}
+
+    def fig(k):
+        return (f"{per[k]:6.2f} ms/run wall, {cpu[k]:5.2f} ms/run CPU (load {lo[k][0]:.2f} -> {lo[k][1]:.2f}; "
+                f"walls {', '.join(f'{w:.2f}' for w in walls[k])} s)")
+
+    ratios = {}
+    say("-- a sweep run against a bare run of the same model (goal <= 1.15x) --")
+    for k, base in (("sweep", "bare_default"), ("cli", "bare_study")):
+        say(f"{configs[base][0]:<48} {fig(base)}")
+        ratios[f"{k} / {base}"] = {"wall": per[k] / per[base], "cpu": cpu[k] / cpu[base]}
+        say(f"{configs[k][0]:<48} {fig(k)}")
+        say(f"{'':<4}ratio {per[k] / per[base]:.2f}x wall, {cpu[k] / cpu[base]:.2f}x CPU")
+    say("-- two workers against one, process pool (goal >= 1.8x on an idle machine) --")
+    for a, b in (("sweep_pool1", "sweep_pool2"), ("cli_pool1", "cli_pool2")):
+        say(f"{configs[a][0]:<48} {fig(a)}")
+        say(f"{configs[b][0]:<48} {fig(b)}")
+        ratios[f"{b} vs {a}"] = {"speedup": per[a] / per[b], "cpu": cpu[b] / cpu[a]}
+        say(f"{'':<4}speedup {per[a] / per[b]:.2f}x; CPU per run 2 / 1 worker(s) {cpu[b] / cpu[a]:.2f}x "
+            f"(equal work: on 2 idle cores the speedup is bounded by {2 * cpu[a] / cpu[b]:.2f}x)")
+
+    def norm(rows):
+        return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
+
+    same_sweep = all(norm(got[k]) == norm(got["sweep"]) for k in ("sweep_pool1", "sweep_pool2"))
+    same_cli = all(norm(got[k]) == norm(got["cli"]) for k in ("cli_pool1", "cli_pool2"))
+    say(f"rows identical in-process / 1 / 2 workers (all columns but wall time): hf.sweep {same_sweep}, "
+        f"hybridform sweep {same_cli}")
+    say(f"load average at end {load():.2f} ({os.cpu_count()} cores shared with other jobs: the wall-clock "
+        f"figures are what the machine gave; CPU per run is the load-independent one)")
+    if args.out:
+        import platform
+
+        res = {"model": rel(args.model), "study": rel(args.study), "quick": args.quick, "runs": runs,
+               "study_runs": study.total, "rounds": rounds, "seed": args.seed, "cores": os.cpu_count(),
+               "python": platform.python_version(), "hybridform": hf.__version__, "wall_s": walls, "cpu_s": cpus,
+               "load_average_before_after": loads, "median_ms_per_run": per, "median_cpu_ms_per_run": cpu,
+               "ratios": ratios, "rows_identical": {"sweep": same_sweep, "cli": same_cli}}
+        _write_atomic(Path(args.out), json.dumps(res, indent=1))
+        _write_atomic(Path(args.out).with_suffix(".txt"), "\n".join(lines) + "\n")
+    return 0
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def _throughput(args) -> int:
     import platform
     import resource
@@ -337,9 +497,15 @@ def _batch_vs_per_run(args) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--mode", choices=("throughput", "compile", "batch"), default="throughput")
-    ap.add_argument("--runs", type=int, default=1000, help="throughput: runs per configuration")
-    ap.add_argument("--rounds", type=int, default=3, help="throughput: alternating rounds per configuration")
+    ap.add_argument("--mode", choices=("cost", "throughput", "compile", "batch"), default="cost")
+    ap.add_argument("--quick", action="store_true",
+                    help="cost: 60 runs, 2 per study cell, 3 rounds (under 2 minutes)")
+    ap.add_argument("--runs", type=int, default=None,
+                    help="runs per configuration (cost: 400, throughput: 1000, batch: 200)")
+    ap.add_argument("--study-runs", type=int, default=10, help="cost: runs per cell of --study")
+    ap.add_argument("--study", default=str(ROOT / "reports" / "sweep" / "fig5_gains.toml"),
+                    help="cost: the study file hybridform sweep runs")
+    ap.add_argument("--rounds", type=int, default=None, help="rotating rounds per configuration (default 3, cost 5)")
     ap.add_argument("--big", type=int, default=0, help="throughput: also N runs on the fastest 2-worker path")
     ap.add_argument("--skip-dask", action="store_true", help="throughput: process pools only")
     ap.add_argument("--model", default=str(ROOT / "models" / "fig5_line_triangle.toml"))
@@ -350,6 +516,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seed of the first sample (sample i uses seed + i)")
     ap.add_argument("--out", default=None, help="write the figures as JSON")
     args = ap.parse_args(argv)
+    if args.runs is None:
+        args.runs = {"cost": 400, "throughput": 1000, "batch": 200}.get(args.mode, 0)
+    if args.rounds is None:
+        args.rounds = 5 if args.mode == "cost" else 3
+    if args.mode == "cost":
+        return _cost(args)
     if args.mode == "throughput":
         return _throughput(args)
     if args.mode == "batch":
