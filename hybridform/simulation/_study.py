@@ -40,7 +40,9 @@ study's runs: its run ``i`` depends on (seed, i, number of runs).
 
 Without a ``[sweep]`` table the study is the default :class:`~hybridform.simulation.Perturbation`
 (``perturbation = "default"``): initial positions ± N(0, 0.05² m²), every behaviour gain
-× U(0.8, 1.2), seeded per run as above.
+× U(0.8, 1.2), seeded per run as above; each perturbed model is checked by the model rules
+(:func:`hybridform.validate`), so a draw that breaks one (robots jittered into each other or
+into an obstacle) is an ``error`` row naming the rule, the summary ``hf.sweep`` gives that seed.
 
 A run's model is the model file's table with the drawn values written in, read again by
 the same reader and rules as the file (so a perturbed model that breaks a rule is an
@@ -62,6 +64,7 @@ import numpy as np
 
 from hybridform.errors import ModelError
 from hybridform.model import _reader as reader
+from hybridform.model import validate
 from hybridform.model.spec import Model
 from hybridform.simulation import _dynamics as dynamics
 from hybridform.simulation._ensemble import Perturbation, perturb
@@ -250,6 +253,16 @@ class Study:
 
     def _default_run(self, run_id: int, seed: int, cell: int) -> RunSpec:
         m = perturb(self.base, seed, Perturbation())
+        params = self._default_params(m)
+        try:  # the model rules, as for a value drawn into the file's table: a broken rule is an error row
+            validate(m)
+        except ModelError as exc:  # the message hf.sweep gives the same seed
+            return RunSpec(run_id, seed, cell, params, None, "; ".join(str(p) for p in exc.problems))
+        return RunSpec(run_id, seed, cell, params, m)
+
+    @staticmethod
+    def _default_params(m: Model) -> dict:
+        """The columns of a default-perturbation run: the gains and initial state of ``m``."""
         params = {f"formations.{f.name}.gain": f.gain for f in m.formations}
         if m.goal is not None:
             params["goal.gain"] = m.goal.gain
@@ -260,7 +273,7 @@ class Study:
         for i, r in enumerate(m.team.initial):
             for c, x in enumerate(r):
                 params[f"team.initial[{i + 1}][{c + 1}]"] = float(x)
-        return RunSpec(run_id, seed, cell, params, m)
+        return params
 
     def _dims(self) -> int:
         d = sum(v.dims for v in self.random)
