@@ -78,3 +78,28 @@ def test_cli_sweep_rows_equal_on_any_worker_count(tmp_path, workers):
     for g, w in zip(got, want, strict=True):
         for k in w:
             assert g[k] == w[k] or (isinstance(w[k], float) and math.isnan(w[k]) and math.isnan(g[k])), k
+
+
+def _plain(table) -> list[dict]:
+    """Rows with NaN as None (Arrow's ``equals`` takes NaN != NaN; here NaN means "none")."""
+    return [{k: None if isinstance(v, float) and math.isnan(v) else v for k, v in r.items()}
+            for r in table.to_pylist()]
+
+
+def test_read_results_equals_the_files_and_reads_chosen_columns():
+    """The committed Fig. 5 dataset (720 rows in 15 files): ``read_results`` against an
+    independent read of each file with ``pyarrow.parquet.read_table``, concatenated and sorted
+    by ``run_id`` (exact: the same bytes decoded); ``columns`` gives those columns of it."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = ROOT / "reports" / "sweep" / "fig5_gains"
+    ref = pa.concat_tables([pq.read_table(f) for f in sorted(out.glob("part-*.parquet"))])
+    ref = ref.sort_by("run_id")
+    got = read_results(out)
+    assert got.schema == ref.schema and _plain(got) == _plain(ref) and got.num_rows == 720
+    cols = ["termination", "first_switch_time", "mode_sequence"]  # run_id not asked for: not returned
+    sub = read_results(out, columns=cols)
+    assert sub.column_names == cols and _plain(sub) == _plain(ref.select(cols))
+    with pytest.raises(hf.errors.SimulationError, match="no column 'nope'"):
+        read_results(out, columns=["nope"])

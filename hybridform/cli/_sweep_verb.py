@@ -147,15 +147,18 @@ def run(args) -> ExitCode:
             client.close()
     if bar is not None:
         bar.close()
-    table = read_results(args.out)
+    table = read_results(args.out, columns=SUMMARY_COLUMNS)
     print(summary_text(table, man, time.perf_counter() - t0, args.out))
     return ExitCode.OK
 
 
+#: The columns :func:`summary_text` reads (the rest of a sweep's rows are not read back).
+SUMMARY_COLUMNS = ("termination", "chattering", "mode_sequence", "first_switch_time", "min_clearance", "wall_seconds")
+
+
 def summary_text(table, man: dict, wall: float, out) -> str:
     """The table printed at the end of a sweep (from the rows in DIR)."""
-    rows = table.select([c for c in ("termination", "chattering", "mode_sequence", "first_switch_time",
-                                     "min_clearance", "wall_seconds") if c in table.column_names]).to_pylist()
+    rows = table.select([c for c in SUMMARY_COLUMNS if c in table.column_names]).to_pylist()
     n = len(rows)
     lines = [f"{man.get('model_name', '')}: {n} of {man['runs']} runs in {out} (library {man['library_key']}), "
              f"{wall:.1f} s this session"]
