@@ -152,12 +152,14 @@ def _cost(args) -> int:
             got[key] = [s.row for s in hf.sweep(model, seeds, pert, executor=pools.get(workers))]
         return go
 
-    def cli_on(key, workers):
+    def cli_on(key, workers, tiny=False):
+        what = ["--runs", "2"] if tiny else ["--study", args.study, "--runs", str(study_runs)]
+
         def go():
             with tempfile.TemporaryDirectory(prefix="hf-bench-cost-") as d, \
                     contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()) as err:
-                code = cli_main(["sweep", args.model, "--study", args.study, "--runs", str(study_runs),
-                                 "--workers", str(workers), "--out", str(Path(d) / "out"), "--quiet"])
+                code = cli_main(["sweep", args.model, *what, "--workers", str(workers), "--out",
+                                 str(Path(d) / "out"), "--quiet"])
                 if code != 0:
                     raise SystemExit(f"hybridform sweep exited {int(code)}: {err.getvalue().strip()}")
                 got[key] = read_results(Path(d) / "out").drop_columns(["wall_seconds"]).to_pylist()
@@ -172,6 +174,8 @@ def _cost(args) -> int:
         "sweep_pool2": ("hf.sweep, ProcessPoolExecutor(2)", runs, sweep_on("sweep_pool2", 2)),
         "cli_pool1": ("hybridform sweep --workers 1 (e2e)", study.total, cli_on("cli_pool1", 1)),
         "cli_pool2": ("hybridform sweep --workers 2 (e2e)", study.total, cli_on("cli_pool2", 2)),
+        "fixed_1": ("hybridform sweep --runs 2 --workers 1 (e2e)", 1, cli_on("fixed_1", 1, tiny=True)),
+        "fixed_2": ("hybridform sweep --runs 2 --workers 2 (e2e)", 1, cli_on("fixed_2", 2, tiny=True)),
     }
     walls = {k: [] for k in configs}
     cpus = {k: [] for k in configs}
@@ -198,8 +202,8 @@ def _cost(args) -> int:
     lo = {k: (min(a for a, _ in v), max(b for _, b in v)) for k, v in loads.items()}
 
     def fig(k):
-        return (f"{per[k]:6.2f} ms/run wall, {cpu[k]:5.2f} ms/run CPU (load {lo[k][0]:.2f} -> {lo[k][1]:.2f}; "
-                f"walls {', '.join(f'{w:.2f}' for w in walls[k])} s)")
+        return (f"{per[k]:6.2f} ms/run wall, {cpu[k]:5.2f} ms/run CPU = {cpu[k] / per[k]:.2f} cores (load "
+                f"{lo[k][0]:.2f} -> {lo[k][1]:.2f}; walls {', '.join(f'{w:.2f}' for w in walls[k])} s)")
 
     ratios = {}
     say("-- a sweep run against a bare run of the same model (goal <= 1.15x) --")
@@ -215,6 +219,18 @@ def _cost(args) -> int:
         ratios[f"{b} vs {a}"] = {"speedup": per[a] / per[b], "cpu": cpu[b] / cpu[a]}
         say(f"{'':<4}speedup {per[a] / per[b]:.2f}x; CPU per run 2 / 1 worker(s) {cpu[b] / cpu[a]:.2f}x "
             f"(equal work: on 2 idle cores the speedup is bounded by {2 * cpu[a] / cpu[b]:.2f}x)")
+    fixed = {k: 1e-3 * per[f"fixed_{k}"] for k in (1, 2)}  # [s] a 2-run sweep: pool start, files, summary
+    for k in (1, 2):
+        say(f"{configs[f'fixed_{k}'][0]:<48} {1e3 * fixed[k]:6.1f} ms wall, {cpu[f'fixed_{k}']:5.1f} ms CPU "
+            f"(load {lo[f'fixed_{k}'][0]:.2f} -> {lo[f'fixed_{k}'][1]:.2f}): the fixed cost of a sweep")
+    w1, w2 = (statistics.median(walls[f"cli_pool{k}"]) - fixed[k] for k in (1, 2))
+    ratios["cli_pool2 vs cli_pool1, beyond the fixed cost"] = {"speedup": w1 / w2}
+    say(f"{'':<4}hybridform sweep, 2 vs 1 workers beyond that fixed cost: {w1 / w2:.2f}x")
+
+    breakdown = _breakdown(model, default, study, runs)
+    say("-- where a sweep run's time goes in this process (CPU per run, measured stage by stage) --")
+    for k, v in breakdown.items():
+        say(f"{k:<78} {v:6.3f} ms")
 
     def norm(rows):
         return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
@@ -232,10 +248,57 @@ def _cost(args) -> int:
                "study_runs": study.total, "rounds": rounds, "seed": args.seed, "cores": os.cpu_count(),
                "python": platform.python_version(), "hybridform": hf.__version__, "wall_s": walls, "cpu_s": cpus,
                "load_average_before_after": loads, "median_ms_per_run": per, "median_cpu_ms_per_run": cpu,
-               "ratios": ratios, "rows_identical": {"sweep": same_sweep, "cli": same_cli}}
+               "ratios": ratios, "breakdown_cpu_ms_per_run": breakdown, "rows_identical": {"sweep": same_sweep, "cli": same_cli}}
         _write_atomic(Path(args.out), json.dumps(res, indent=1))
         _write_atomic(Path(args.out).with_suffix(".txt"), "\n".join(lines) + "\n")
     return 0
+
+
+def _breakdown(model, default, study, runs: int) -> dict:
+    """CPU [ms] per run of each stage of an in-process sweep run, each timed alone over the
+    runs of ``default`` (hf.sweep's stages) and of ``study`` (hybridform sweep's), repeated 3
+    times, the fastest kept (the stage's own cost, least disturbed by other jobs)."""
+    import hybridform as hf
+    from hybridform.model import validate
+    from hybridform.simulation import _batch
+    from hybridform.simulation._campaign import _schema, _write_chunk, run_rows
+
+    seeds = [default.run(i).seed for i in range(runs)]
+    pert = hf.Perturbation()
+    dmodels = [hf.perturb(model, s, pert) for s in seeds]
+    specs = [study.run(i) for i in range(study.total)]
+    smodels = [s.model for s in specs if s.model is not None]
+    rows = run_rows(study, 0, study.total)
+    schema = _schema(study)
+
+    def cpu(fn, n) -> float:
+        best = float("inf")
+        for _ in range(3):
+            c0 = time.process_time()
+            fn()
+            best = min(best, time.process_time() - c0)
+        return 1e3 * best / n
+
+    def write():
+        with tempfile.TemporaryDirectory(prefix="hf-bench-parquet-") as d:
+            _write_chunk(Path(d), 0, rows, schema)
+
+    out = {
+        "hf.sweep: perturb (hf.perturb)": cpu(lambda: [hf.perturb(model, s, pert) for s in seeds], runs),
+        "hf.sweep: the model rules on the perturbed model (hf.validate)": cpu(lambda: [validate(m) for m in dmodels],
+                                                                             runs),
+        "hf.sweep: batch_outcomes (one C call per chunk of 50, Python around it)": cpu(
+            lambda: [_batch.batch_outcomes(dmodels[a:a + 50]) for a in range(0, runs, 50)], runs),
+        "hybridform sweep: the run's model from the study (study.run: draw, read, rules)": cpu(
+            lambda: [study.run(i) for i in range(study.total)], study.total),
+        "hybridform sweep: batch_outcomes (per chunk of 50)": cpu(
+            lambda: [_batch.batch_outcomes(smodels[a:a + 50]) for a in range(0, len(smodels), 50)], len(smodels)),
+        "hybridform sweep: run_rows, everything of a chunk (the two above + rows)": cpu(
+            lambda: [run_rows(study, a, min(study.total, a + 50)) for a in range(0, study.total, 50)], study.total),
+        "hybridform sweep: Parquet writing of the rows (one file)": cpu(write, study.total),
+        "bare hf.simulate of the study's models": cpu(lambda: [hf.simulate(m) for m in smodels], len(smodels)),
+    }
+    return out
 
 
 def _write_atomic(path: Path, text: str) -> None:
