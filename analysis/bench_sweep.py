@@ -1,6 +1,28 @@
-"""Benchmark: robustness sweeps over perturbed Fig. 5 models — throughput of `hybridform sweep`
-(``--mode throughput``, the default) and the per-sample cost before/after the compiled library
-became structure-only (``--mode compile``).
+"""Benchmark: robustness sweeps over perturbed Fig. 5 models — what a sweep run costs against a
+bare run (``--mode cost``, the default), throughput of `hybridform sweep` (``--mode
+throughput``) and the per-sample cost before/after the compiled library became
+structure-only (``--mode compile``).
+
+Cost of a sweep run (``--mode cost``; ``--quick``: 60 + 72 runs, 3 rounds, under 2 minutes on
+an idle 2-core machine), every figure printed by one run of the script:
+
+* **in-process, against a bare run of the same models** (goal ≤ 1.15×): ``hf.simulate`` on
+  the default perturbation's models (built beforehand) against ``hf.sweep(model, seeds)``
+  on the same seeds; ``hf.simulate`` on the models of a study file (``--study``, by default
+  the committed Fig. 5 gain study) against the CLI ``hybridform sweep MODEL --study FILE
+  --workers 0 --out DIR``, called in this process (``hybridform.cli.main``: study check,
+  draws, batch chunks, Parquet, manifest, summary);
+* **1 against 2 workers** (goal ≥ 1.8× on an idle machine): ``hf.sweep`` on a
+  ``ProcessPoolExecutor`` of 1 and 2 workers started beforehand, and ``hybridform sweep
+  --workers 1 / 2`` end to end (its pool start included), plus the fixed cost of a 2-run
+  sweep on each, and the speedup beyond it;
+* per figure: median wall and CPU time per run (CPU of every process involved: this one, the
+  CLI's reaped pool children, the live workers of the pre-started pools), the cores it got
+  (CPU / wall) and the load average before and after; ``--rounds`` rotating rounds; the CPU
+  per run shows whether 2 workers do the same work as 1 when a shared machine hides the
+  speedup;
+* where an in-process sweep run's time goes: the CPU per run of each stage timed alone;
+* rows checked identical in-process / 1 / 2 workers (every column but wall time).
 
 Throughput (one run of this script measures every configuration, same study, same machine):
 
@@ -55,10 +77,12 @@ compare medians within one run.
 
 Usage::
 
-    .venv/bin/python analysis/bench_sweep.py [--runs 1000] [--big 10000] [--out reports/sweep/bench_throughput.json]
+    .venv/bin/python analysis/bench_sweep.py [--quick] [--runs 400] [--study-runs 10] [--rounds 5]
+        [--study reports/sweep/fig5_gains.toml] [--out reports/sweep/bench_sweep.json]
+    .venv/bin/python analysis/bench_sweep.py --mode throughput [--runs 1000] [--big 10000] [--out reports/sweep/bench_throughput.json]
     .venv/bin/python analysis/bench_sweep.py --mode batch [--runs 200] [--rounds 3] [--out reports/sweep/bench_batch.json]
     .venv/bin/python analysis/bench_sweep.py --mode compile [--samples 40] [--baseline-samples 3] [--workers 2]
-        [--model models/fig5_line_triangle.toml] [--out bench_sweep.json]
+        [--model models/fig5_line_triangle.toml] [--out reports/sweep/bench_compile.json]
 """
 
 from __future__ import annotations
