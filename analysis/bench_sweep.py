@@ -284,8 +284,8 @@ def _breakdown(model, default, study, runs: int) -> dict:
     times, the fastest kept (the stage's own cost, least disturbed by other jobs)."""
     import hybridform as hf
     from hybridform.model import validate
-    from hybridform.simulation import _batch
-    from hybridform.simulation._campaign import _schema, _write_chunk, run_rows
+    from hybridform.simulation import _batch, read_results
+    from hybridform.simulation._campaign import FORMAT, MANIFEST, _schema, _write_chunk, _write_json, run_rows
 
     seeds = [default.run(i).seed for i in range(runs)]
     pert = hf.Perturbation()
@@ -303,10 +303,16 @@ def _breakdown(model, default, study, runs: int) -> dict:
             best = min(best, time.process_time() - c0)
         return 1e3 * best / n
 
-    def write():
+    def write():  # one file per chunk of 50 rows, as the sweep writes them
         with tempfile.TemporaryDirectory(prefix="hf-bench-parquet-") as d:
-            _write_chunk(Path(d), 0, rows, schema)
+            for c, a in enumerate(range(0, len(rows), 50)):
+                _write_chunk(Path(d), c, rows[a:a + 50], schema)
 
+    keep = tempfile.TemporaryDirectory(prefix="hf-bench-read-")
+    written = Path(keep.name)
+    for c, a in enumerate(range(0, len(rows), 50)):
+        _write_chunk(written, c, rows[a:a + 50], schema)
+    _write_json(written / MANIFEST, {"format": FORMAT})
     out = {
         "hf.sweep: perturb (hf.perturb)": cpu(lambda: [hf.perturb(model, s, pert) for s in seeds], runs),
         "hf.sweep: the model rules on the perturbed model (hf.validate)": cpu(lambda: [validate(m) for m in dmodels],
@@ -319,9 +325,11 @@ def _breakdown(model, default, study, runs: int) -> dict:
             lambda: [_batch.batch_outcomes(smodels[a:a + 50]) for a in range(0, len(smodels), 50)], len(smodels)),
         "hybridform sweep: run_rows, everything of a chunk (the two above + rows)": cpu(
             lambda: [run_rows(study, a, min(study.total, a + 50)) for a in range(0, study.total, 50)], study.total),
-        "hybridform sweep: Parquet writing of the rows (one file)": cpu(write, study.total),
+        "hybridform sweep: Parquet writing of the rows (a file per 50 rows)": cpu(write, study.total),
+        "hybridform sweep: reading them back (read_results)": cpu(lambda: read_results(written), study.total),
         "bare hf.simulate of the study's models": cpu(lambda: [hf.simulate(m) for m in smodels], len(smodels)),
     }
+    keep.cleanup()
     return out
 
 
