@@ -216,9 +216,10 @@ static void m_points(hf_model *m, const double *z, const double *zd) {
     memcpy(m->zlast, z, sizeof(double) * nz);
     m->have_last = 1;
     for (i = 0; i < m->N; i++) {
-        m->arg[0] = z + (size_t)i * m->D; m->arg[1] = zd ? zd + (size_t)i * m->D : NULL; m->arg[2] = m->tp;
-        m->res[0] = m->X + 2 * i; m->res[1] = zd ? m->XD + 2 * i : NULL; m->res[2] = m->H + 2 * i;
-        K_CALL(m, hf_kpoint);
+        const casadi_real *A[3]; casadi_real *R[3];
+        A[0] = z + (size_t)i * m->D; A[1] = zd ? zd + (size_t)i * m->D : NULL; A[2] = m->tp;
+        R[0] = m->X + 2 * i; R[1] = zd ? m->XD + 2 * i : NULL; R[2] = m->H + 2 * i;
+        hf_kpoint(A, R, m->iw, m->w, 0);
     }
 }
 
@@ -354,9 +355,79 @@ static void ring(hf_model *m, const double *z, int i, double *s) {
     K_CALL(m, hf_kdir);
 }
 
+/* --- the edge pass ---------------------------------------------------------------------
+ * Every loop over a formation's edges (flow, costs, cost rates) is one pass over the edge
+ * arrays, structure of arrays (ei, ek, dw, gik, gki, mask), with the generated pair kernel
+ * inlined into it: edge_pair copies the edge's arguments into local arrays and calls
+ * hf_kpair / hf_kpair_w with local argument tables, so once gcc inlines the kernel (HF_FUSED
+ * forces it: the kernels are in this translation unit) the arguments are registers, the
+ * kernel's tests for absent arguments fold away, an unwanted W is never computed, and the
+ * pass is straight-line code per edge with no call. The formulas are CasADi's, unchanged:
+ * the same operations in the same order as a call of the kernel, so the results are the
+ * kernel path's bit for bit.
+ * Compiled with -DHF_PER_EDGE_CALLS, edge_pair calls the kernel once per edge through the
+ * context's argument tables instead (the path before the fused pass; a test compares both). */
+#ifdef HF_PER_EDGE_CALLS
+#define HF_FUSED __attribute__((noinline))
+static __attribute__((noinline)) void edge_pair(hf_model *m, const double *xi, const double *xk, const double *dw,
+                                                double *W, double *g) {
+    m->arg[0] = xi; m->arg[1] = xk; m->arg[2] = dw; m->res[0] = W; m->res[1] = g;
+    if (g) K_CALL(m, hf_kpair); else K_CALL(m, hf_kpair_w);
+}
+#else
+#define HF_FUSED __attribute__((flatten))
+/* W_e (when W) and ∂W_e/∂x_i (when g) of the edge (xi, xk) with data dw = (Δ_e, τ_e) */
+static inline void edge_pair(hf_model *m, const double *xi, const double *xk, const double *dw,
+                             double *W, double *g) {
+    casadi_real a[2] = {xi[0], xi[1]}, b[2] = {xk[0], xk[1]}, d[2] = {dw[0], dw[1]}, w1[1], g2[2];
+    const casadi_real *A[3] = {a, b, d};
+    casadi_real *R[2] = {W ? w1 : NULL, g2};
+    if (g) hf_kpair(A, R, m->iw, m->w, 0); else hf_kpair_w(A, R, m->iw, m->w, 0);
+    if (W) *W = w1[0];
+    if (g) { g[0] = g2[0]; g[1] = g2[1]; }
+}
+#endif
+
+/* The formation flow of edges e0 .. e1-1 with weight wj, added into m->BF in edge order:
+ * BF_i −= wj γ_ik m_e ∂W_e/∂x_i, BF_k += wj γ_ki m_e ∂W_e/∂x_i (edges out of range skipped). */
+static HF_FUSED void edges_flow(hf_model *m, int e0, int e1, double wj, const double *mask) {
+    const int *restrict ei = m->ei, *restrict ek = m->ek;
+    const double *restrict X = m->X, *restrict dw = m->dw, *restrict gik = m->gik, *restrict gki = m->gki;
+    double *restrict BF = m->BF;
+    int e;
+    for (e = e0; e < e1; e++) {
+        int i = ei[e], k = ek[e];
+        double g[2], a, b;
+        if (mask[e] == 0.0) continue;
+        edge_pair(m, X + 2 * i, X + 2 * k, dw + 2 * e, NULL, g);
+        a = wj * gik[e] * mask[e]; b = wj * gki[e] * mask[e];
+        BF[2 * i] -= a * g[0]; BF[2 * i + 1] -= a * g[1];
+        BF[2 * k] += b * g[0]; BF[2 * k + 1] += b * g[1];
+    }
+}
+
+/* V = Σ W_e over edges e0 .. e1-1 (in edge order); and, when XD holds the points'
+ * velocities, dV/dt = Σ ∂W_e/∂x_i · (ẋ_i − ẋ_k) into *dV */
+static HF_FUSED double edges_potential(hf_model *m, int e0, int e1, const double *XD, double *dV) {
+    const int *restrict ei = m->ei, *restrict ek = m->ek;
+    const double *restrict X = m->X, *restrict dw = m->dw;
+    double V = 0.0, R = 0.0;
+    int e;
+    for (e = e0; e < e1; e++) {
+        int i = ei[e], k = ek[e];
+        double W, g[2];
+        if (!XD) { edge_pair(m, X + 2 * i, X + 2 * k, dw + 2 * e, &W, NULL); V += W; continue; }
+        edge_pair(m, X + 2 * i, X + 2 * k, dw + 2 * e, &W, g);
+        V += W;
+        R += g[0] * (XD[2 * i] - XD[2 * k]) + g[1] * (XD[2 * i + 1] - XD[2 * k + 1]);
+    }
+    if (dV) *dV = R;
+    return V;
+}
+
 /* formation behaviour of every robot into m->BF (m->X must hold the points of z):
  * −Σ_j p_j Σ_{e in j} γ m_e ∂W_e/∂x, with p_j the held formation weights */
-static void behaviour(hf_ctx *c) {
+static HF_FUSED void behaviour(hf_ctx *c) {
     hf_model *m = (hf_model *)c->model;
     const double *mask = c->p + c->pm + 2 * m->N;
     int j, e;
@@ -365,11 +436,9 @@ static void behaviour(hf_ctx *c) {
         for (j = 0; j < m->M; j++) {
             for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
                 int i = m->ei[e], k = m->ek[e], on_i = (int)c->p[i] == j, on_k = (int)c->p[k] == j;
-                double W, g[2], a, b;
+                double g[2], a, b;
                 if (mask[e] == 0.0 || !(on_i || on_k)) continue;
-                m->arg[0] = m->X + 2 * i; m->arg[1] = m->X + 2 * k; m->arg[2] = m->dw + 2 * e;
-                m->res[0] = &W; m->res[1] = g;
-                K_CALL(m, hf_kpair);
+                edge_pair(m, m->X + 2 * i, m->X + 2 * k, m->dw + 2 * e, NULL, g);
                 a = on_i ? m->gik[e] * mask[e] : 0.0; b = on_k ? m->gki[e] * mask[e] : 0.0;
                 m->BF[2 * i] -= a * g[0]; m->BF[2 * i + 1] -= a * g[1];
                 m->BF[2 * k] += b * g[0]; m->BF[2 * k + 1] += b * g[1];
@@ -380,17 +449,7 @@ static void behaviour(hf_ctx *c) {
     for (j = 0; j < m->M; j++) {
         double wj = c->p[j];
         if (wj == 0.0) continue;
-        for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
-            int i = m->ei[e], k = m->ek[e];
-            double W, g[2], a, b;
-            if (mask[e] == 0.0) continue;
-            m->arg[0] = m->X + 2 * i; m->arg[1] = m->X + 2 * k; m->arg[2] = m->dw + 2 * e;
-            m->res[0] = &W; m->res[1] = g;
-            K_CALL(m, hf_kpair);
-            a = wj * m->gik[e] * mask[e]; b = wj * m->gki[e] * mask[e];
-            m->BF[2 * i] -= a * g[0]; m->BF[2 * i + 1] -= a * g[1];
-            m->BF[2 * k] += b * g[0]; m->BF[2 * k + 1] += b * g[1];
-        }
+        edges_flow(m, m->fs[j], m->fs[j + 1], wj, mask);
     }
 }
 
@@ -460,10 +519,11 @@ static void robots(hf_ctx *c, const double *z, double *zdot, double *u) {
     goal_behaviour(c);
     sonar_now(c, z);
     for (i = 0; i < m->N; i++) {
-        m->arg[0] = z + (size_t)i * m->D; m->arg[1] = m->H + 2 * i; m->arg[2] = m->BF + 2 * i;
-        m->arg[3] = m->s + 2 * i; m->arg[4] = uh + 2 * i; m->arg[5] = m->tp; m->arg[6] = m->BG + 2 * i;
-        m->res[0] = zdot ? zdot + (size_t)i * m->D : NULL; m->res[1] = u ? u + 2 * i : NULL;
-        K_CALL(m, hf_krobot);
+        const casadi_real *A[7]; casadi_real *R[2];
+        A[0] = z + (size_t)i * m->D; A[1] = m->H + 2 * i; A[2] = m->BF + 2 * i;
+        A[3] = m->s + 2 * i; A[4] = uh + 2 * i; A[5] = m->tp; A[6] = m->BG + 2 * i;
+        R[0] = zdot ? zdot + (size_t)i * m->D : NULL; R[1] = u ? u + 2 * i : NULL;
+        hf_krobot(A, R, m->iw, m->w, 0);
     }
 }
 
@@ -524,14 +584,11 @@ static void local_potentials(hf_ctx *c, int xd) {
         for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
             int a = m->ei[e], b = m->ek[e];
             double W, g[2], r = 0.0;
-            m->arg[0] = m->X + 2 * a; m->arg[1] = m->X + 2 * b; m->arg[2] = m->dw + 2 * e;
-            m->res[0] = &W; m->res[1] = g;
             if (xd) {
-                K_CALL(m, hf_kpair);
+                edge_pair(m, m->X + 2 * a, m->X + 2 * b, m->dw + 2 * e, &W, g);
                 r = g[0] * (m->XD[2 * a] - m->XD[2 * b]) + g[1] * (m->XD[2 * a + 1] - m->XD[2 * b + 1]);
             } else {
-                m->res[1] = NULL;
-                K_CALL(m, hf_kpair_w);
+                edge_pair(m, m->X + 2 * a, m->X + 2 * b, m->dw + 2 * e, &W, NULL);
             }
             if (m->scope == HF_SCOPE_ROBOT_INCIDENT) {
                 if (mask[e] == 0.0) continue;
@@ -550,17 +607,8 @@ static void local_potentials(hf_ctx *c, int xd) {
 
 /* V_j of every formation into m->V (m->X must hold the points) */
 static void potentials(hf_model *m) {
-    int j, e;
-    for (j = 0; j < m->M; j++) {
-        double V = 0.0, W;
-        for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
-            m->arg[0] = m->X + 2 * m->ei[e]; m->arg[1] = m->X + 2 * m->ek[e]; m->arg[2] = m->dw + 2 * e;
-            m->res[0] = &W;
-            K_CALL(m, hf_kpair_w);
-            V += W;
-        }
-        m->V[j] = V;
-    }
+    int j;
+    for (j = 0; j < m->M; j++) m->V[j] = edges_potential(m, m->fs[j], m->fs[j + 1], NULL, NULL);
 }
 
 static void m_costs(hf_ctx *c, const double *z, double *G) {
@@ -586,7 +634,7 @@ static void m_costs(hf_ctx *c, const double *z, double *G) {
 /* dG_j/dt along the current flow: G_j'(V_j) Σ_e ∂W_e/∂x_i · (ẋ_i − ẋ_k) */
 static void m_gdot(hf_ctx *c, const double *z, double *gd) {
     hf_model *m = (hf_model *)c->model;
-    int j, e;
+    int j;
     robots(c, z, m->zd, NULL);
     m_points(m, z, m->zd);
     if (m->scope != HF_SCOPE_TEAM) { /* dG_j(V_j^i)/dt = G_j'(V_j^i) dV_j^i/dt */
@@ -601,15 +649,7 @@ static void m_gdot(hf_ctx *c, const double *z, double *gd) {
         return;
     }
     for (j = 0; j < m->M; j++) {
-        double V = 0.0, dV = 0.0, W, g[2], G, dG;
-        for (e = m->fs[j]; e < m->fs[j + 1]; e++) {
-            int i = m->ei[e], k = m->ek[e];
-            m->arg[0] = m->X + 2 * i; m->arg[1] = m->X + 2 * k; m->arg[2] = m->dw + 2 * e;
-            m->res[0] = &W; m->res[1] = g;
-            K_CALL(m, hf_kpair);
-            V += W;
-            dV += g[0] * (m->XD[2 * i] - m->XD[2 * k]) + g[1] * (m->XD[2 * i + 1] - m->XD[2 * k + 1]);
-        }
+        double dV, G, dG, V = edges_potential(m, m->fs[j], m->fs[j + 1], m->XD, &dV);
         m->arg[0] = &V; m->arg[1] = m->cw + 2 * j; m->res[0] = &G; m->res[1] = &dG;
         K_CALL(m, hf_kcost);
         gd[j] = dG * dV;
