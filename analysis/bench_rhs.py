@@ -14,6 +14,9 @@ evaluation can reuse the last one's work), median over ``--repeats`` loops:
 * ours: the model library's flow (``f_rhs`` of the stepper, what every RK stage calls),
   looped by a timing harness compiled here around the library's sources (the production
   library carries no benchmark code);
+* the same library built with ``-DHF_PER_EDGE_CALLS`` (one call of the generated pair
+  kernel per edge through the context's argument tables: the path before the fused edge
+  pass), for the gain of the fused pass in the same run;
 * JAX: the vector field written with gather/scatter over the edge arrays
   (``x[ei] − x[ek]``, ``.at[ei].add``), ``jit`` of a ``lax.fori_loop`` of the same Euler
   steps — the fused XLA loop diffrax runs its stages in. Compile time excluded.
@@ -93,9 +96,9 @@ def strip_model(n: int, jitter: float, seed: int):
     return replace(model, team=replace(model.team, initial=tuple(tuple(map(float, r)) for r in x)))
 
 
-def timing_library(model):
+def timing_library(model, extra: tuple[str, ...] = ()):
     """The stepper of ``model``'s structure with the timing harness, compiled with the
-    library's toolchain into a temporary directory."""
+    library's toolchain (and the flags ``extra``) into a temporary directory."""
     import ctypes
     import subprocess
     import tempfile
@@ -108,7 +111,7 @@ def timing_library(model):
     engine._generate(dynamics.build(dynamics.structure(model)), d)
     engine._write_stepper(d)
     (d / "timing.c").write_text(_TIMING_C)
-    cmd = [tc.compiler, *tc.cflags, tc.opt_stepper, "-shared", "-I", str(d), str(d / "timing.c"), "-o",
+    cmd = [tc.compiler, *tc.cflags, *extra, tc.opt_stepper, "-shared", "-I", str(d), str(d / "timing.c"), "-o",
            str(d / "timing.so"), "-lm"]
     subprocess.run(cmd, check=True, capture_output=True)
     lib = ctypes.CDLL(str(d / "timing.so"))
@@ -123,7 +126,7 @@ def timing_library(model):
 class Ours:
     """A context of the timing library at the model's start, mode 0, held block sampled."""
 
-    def __init__(self, model):
+    def __init__(self, model, extra: tuple[str, ...] = ()):
         import ctypes
 
         import numpy as np
@@ -131,7 +134,7 @@ class Ours:
         from hybridform.simulation import _dynamics as dynamics
         from hybridform.simulation import _engine as engine
 
-        self.lib = lib = timing_library(model)
+        self.lib = lib = timing_library(model, extra)
         self.P = P = ctypes.POINTER(ctypes.c_double)
         arr = engine.option_vector(engine.run_options(model, t_final=1.0, hold=True, sample_dt=0.05))
         self._par = par = np.ascontiguousarray(dynamics.parameters(model).values)
@@ -278,19 +281,23 @@ def main(argv=None) -> int:
     model = strip_model(args.robots, args.jitter, seed=1)
     E = len(model.formations[0].pairs)
     ours = Ours(model)
+    per_edge = Ours(model, ("-DHF_PER_EDGE_CALLS",))
     try:
         fj, f_raw = jax_field(model)
         z0 = ours.z0
         a, b = ours.rhs(z0), np.asarray(fj(jnp.asarray(z0)))
         rel = float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+        same = bool(np.array_equal(a, per_edge.rhs(z0)))
         jt = jax_loop(f_raw, jnp.asarray(z0), args.evals)
-        ts_o, ts_j = [], []
-        for _ in range(args.repeats):  # interleaved, so a change of load hits both sides
+        ts_o, ts_j, ts_p = [], [], []
+        for _ in range(args.repeats):  # interleaved, so a change of load hits every side
             ts_o.append(ours.loop(args.evals))
             ts_j.append(jt())
+            ts_p.append(per_edge.loop(args.evals))
     finally:
         ours.close()
-    mo, mj = statistics.median(ts_o), statistics.median(ts_j)
+        per_edge.close()
+    mo, mj, mp = statistics.median(ts_o), statistics.median(ts_j), statistics.median(ts_p)
     load = os.getloadavg()
     lines = [f"hybridform {hf.__version__}, casadi {casadi.__version__}, jax {jax.__version__}, numpy {np.__version__}, "
              f"python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} cpus",
@@ -300,10 +307,15 @@ def main(argv=None) -> int:
              f"per RHS evaluation ({args.evals} Euler-advanced evaluations per loop, median of {args.repeats} loops):",
              f"  hybridform library : median {mo * 1e6:7.2f} us (min {min(ts_o) * 1e6:.2f})",
              f"  JAX jit fori_loop  : median {mj * 1e6:7.2f} us (min {min(ts_j) * 1e6:.2f})",
-             f"  ratio (ours / JAX) : {mo / mj:.2f}   (load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})"]
+             f"  hybridform, one kernel call per edge (-DHF_PER_EDGE_CALLS, the path before the fused pass; "
+             f"zdot {'bit-identical' if same else 'DIFFERENT'}): median {mp * 1e6:7.2f} us (min {min(ts_p) * 1e6:.2f})",
+             f"  ratio (ours / JAX) : {mo / mj:.2f}; per-edge calls / fused: {mp / mo:.2f}   "
+             f"(load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})"]
     out = {"robots": args.robots, "edges_active": E, "zdot_rel_diff": rel, "evals": args.evals,
            "ours_us": [t * 1e6 for t in ts_o], "jax_us": [t * 1e6 for t in ts_j], "ours_median_us": mo * 1e6,
-           "jax_median_us": mj * 1e6, "ratio": mo / mj, "loadavg": list(load)}
+           "jax_median_us": mj * 1e6, "ratio": mo / mj,
+           "per_edge_calls_us": [t * 1e6 for t in ts_p], "per_edge_calls_median_us": mp * 1e6,
+           "per_edge_calls_bit_identical": same, "loadavg": list(load)}
     print("\n".join(lines), flush=True)
     if not args.no_run:
         o, d = whole_runs(model, f_raw, args.t_final, args.rtol)
