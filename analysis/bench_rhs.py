@@ -3,9 +3,11 @@ library against a JAX implementation of the same vector field (jit, float64, CPU
 
 The team is a triangulated strip of N robots (``analysis/strip_model.py``: two rows, every
 triangle equilateral, 2N − 3 edges per formation, two formations) started on its first
-formation's shape perturbed by ±``--jitter`` m, single integrators, no obstacles, no
-sensing limit, the first formation active. The flow of robot i is
-``ẋ_i = −Σ_k γ_ik ∂W_ik/∂x_i`` with ``W_e = 2 τ_e (‖x_i − x_k‖² − Δ_e²)²``.
+formation's shape perturbed by ±``--jitter`` m, no obstacles, no sensing limit, the first
+formation active: single integrators, and unicycles under the offset law (l = 0.1 m,
+saturated at v0 = 1 m/s) with random headings. The formation behaviour of robot i is
+``B_i = −Σ_k γ_ik ∂W_ik/∂x_i`` with ``W_e = 2 τ_e (‖x_i − x_k‖² − Δ_e²)²`` at the output
+points (ẋ_i = B_i for single integrators).
 
 Both sides are timed the same way: ``--evals`` evaluations in a loop inside the compiled
 code, each at a new state (an Euler step ``z ← z + h f(z)`` with h = 1e-6 s, so no
@@ -33,8 +35,8 @@ environment that runs this script.
 
 Usage::
 
-    .venv/bin/python analysis/bench_rhs.py [--robots 1000] [--evals 2000] [--repeats 7]
-        [--no-run] [--t-final 10] [--out reports/simulate/bench_rhs.json]
+    .venv/bin/python analysis/bench_rhs.py [--robots 1000] [--dynamics single_integrator,unicycle]
+        [--evals 2000] [--repeats 7] [--no-run] [--t-final 10] [--out reports/simulate/bench_rhs.json]
 """
 
 from __future__ import annotations
@@ -79,9 +81,11 @@ double bench_rhs_loop(hf_ctx *c, double *z, long n, double h) {
 _H = 1e-6
 
 
-def strip_model(n: int, jitter: float, seed: int):
+def strip_model(n: int, jitter: float, seed: int, *, unicycle: bool = False):
     """The N-robot strip of analysis/strip_model.py, started on its first formation
-    (side 1 m) with every coordinate perturbed uniformly by ±jitter."""
+    (side 1 m) with every coordinate perturbed uniformly by ±jitter; with ``unicycle``,
+    unicycles (offset law, l = 0.1 m, speed limit 1 m/s) with random headings whose output
+    points start there."""
     import math
 
     import numpy as np
@@ -93,7 +97,15 @@ def strip_model(n: int, jitter: float, seed: int):
     rng = np.random.default_rng(seed)
     x = np.array([[0.5 * m, (math.sqrt(3) / 2) * (m % 2)] for m in range(n)])
     x += rng.uniform(-jitter, jitter, size=x.shape)
-    return replace(model, team=replace(model.team, initial=tuple(tuple(map(float, r)) for r in x)))
+    if not unicycle:
+        return replace(model, team=replace(model.team, initial=tuple(tuple(map(float, r)) for r in x)))
+    from hybridform.model import Dynamics, InputLaw
+
+    th = rng.uniform(-math.pi, math.pi, size=n)
+    body = x - 0.1 * np.stack([np.cos(th), np.sin(th)], axis=1)
+    init = tuple((float(a), float(b), float(t)) for (a, b), t in zip(body, th, strict=True))
+    team = replace(model.team, dynamics=Dynamics.UNICYCLE, law=InputLaw.OFFSET, offset=0.1, speed=1.0, initial=init)
+    return replace(model, team=team)
 
 
 def timing_library(model, extra: tuple[str, ...] = ()):
@@ -162,8 +174,9 @@ class Ours:
 
 def jax_field(model):
     """The flow of the strip's first formation as a jitted JAX function of the flat state
-    (single integrators, every pair sensed), written from the formula in this module's
-    docstring over the edge arrays."""
+    (every pair sensed), written from the formula in this module's docstring over the edge
+    arrays; for unicycles the offset law ``u1 = h·v``, ``u2 = h⊥·v / l`` with v the
+    behaviour at the output points ``p + l h`` saturated at the speed v0."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -180,13 +193,26 @@ def jax_field(model):
     gik, gki = jnp.asarray(par["gik"][a:b]), jnp.asarray(par["gki"][a:b])
     n = model.team.robots
 
-    def f(z):
-        x = z.reshape(n, 2)
+    uni = model.team.state_dim == 3
+    l, v0 = model.team.offset, model.team.speed  # noqa: E741
+
+    def flow(x):  # the formation behaviour at the output points x (n, 2)
         d = x[ei] - x[ek]
         r = jnp.sum(d * d, axis=1) - delta2
         g = (8.0 * tau * r)[:, None] * d  # ∂W_e/∂x_i
-        out = jnp.zeros((n, 2)).at[ei].add(-gik[:, None] * g).at[ek].add(gki[:, None] * g)
-        return out.reshape(-1)
+        return jnp.zeros((n, 2)).at[ei].add(-gik[:, None] * g).at[ek].add(gki[:, None] * g)
+
+    def f(z):
+        if not uni:
+            return flow(z.reshape(n, 2)).reshape(-1)
+        s = z.reshape(n, 3)
+        c, si = jnp.cos(s[:, 2]), jnp.sin(s[:, 2])
+        B = flow(s[:, :2] + l * jnp.stack([c, si], axis=1))
+        n2 = jnp.sum(B * B, axis=1)
+        v = B * jnp.where(n2 > v0 * v0, v0 / jnp.sqrt(n2), 1.0)[:, None]  # saturated at v0
+        u1 = c * v[:, 0] + si * v[:, 1]  # offset law: the output point moves with v
+        u2 = (-si * v[:, 0] + c * v[:, 1]) / l
+        return jnp.stack([u1 * c, u1 * si, u2], axis=1).reshape(-1)
 
     return jax.jit(f), f
 
@@ -227,7 +253,8 @@ def whole_runs(model, f, t_final: float, rtol: float):
     st = tr.stats
     ours = {"termination": tr.termination.value, "switches": len(tr.events), "steps": int(st["steps"]),
             "rejected_steps": int(st["rejected_steps"]), "rhs_evaluations": int(st["rhs_evaluations"]),
-            "event_evaluations": int(st["event_evaluations"]), "wall_s": ours_wall,
+            "event_evaluations": int(st["event_evaluations"]), "rate_evaluations": int(st["rate_evaluations"]),
+            "wall_s": ours_wall,
             "us_per_rhs": 1e6 * ours_wall / st["rhs_evaluations"]}
     z0 = jnp.asarray(np.array(model.team.initial, dtype=float).ravel())
     term = diffrax.ODETerm(lambda t, y, args: f(y))
@@ -246,39 +273,21 @@ def whole_runs(model, f, t_final: float, rtol: float):
     y.block_until_ready()
     dwall = time.perf_counter() - t0
     nacc, nrej = int(stats["num_accepted_steps"]), int(stats["num_rejected_steps"])
-    nrhs = 12 * (nacc + nrej) + 1  # Dopri8: 13 stages, first same as last (diffrax counts no evaluations)
+    tab = diffrax.Dopri8.tableau
+    per_step = len(tab.a_lower) + 1 - (1 if tab.fsal else 0)  # stages, the first reused (first same as last)
+    nrhs = per_step * (nacc + nrej) + 1
     zf = np.asarray(tr.states[-1], dtype=float).ravel()
-    dx = {"steps": nacc, "rejected_steps": nrej, "rhs_evaluations_est": nrhs, "wall_s": dwall,
+    dx = {"steps": nacc, "rejected_steps": nrej, "rhs_evaluations": nrhs, "stages_per_step": per_step, "wall_s": dwall,
           "us_per_rhs": 1e6 * dwall / nrhs,
           "final_state_max_diff": float(np.max(np.abs(np.asarray(y) - zf))) if tr.termination.name == "FINAL_TIME" and not tr.events else None}
     return ours, dx
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--robots", type=int, default=1000)
-    ap.add_argument("--jitter", type=float, default=0.05, help="start perturbation [m]")
-    ap.add_argument("--evals", type=int, default=2000, help="evaluations per timed loop")
-    ap.add_argument("--repeats", type=int, default=7, help="timed loops per side (median reported)")
-    ap.add_argument("--no-run", action="store_true", help="skip the whole runs")
-    ap.add_argument("--t-final", type=float, default=10.0)
-    ap.add_argument("--rtol", type=float, default=1e-9, help="rtol = atol of the whole runs")
-    ap.add_argument("--out", default=None, help="also write the figures as JSON")
-    args = ap.parse_args(argv)
-    try:
-        import jax
-    except ImportError:
-        print("bench_rhs: JAX is not installed; pip install jax diffrax", file=sys.stderr)
-        return 2
-    jax.config.update("jax_enable_x64", True)
-    jax.config.update("jax_platforms", "cpu")
-    import casadi
+def measure(model, label: str, args) -> tuple[list[str], dict]:
+    """Per-evaluation timings (and, unless --no-run, the whole runs) of one team."""
     import jax.numpy as jnp
     import numpy as np
 
-    import hybridform as hf
-
-    model = strip_model(args.robots, args.jitter, seed=1)
     E = len(model.formations[0].pairs)
     ours = Ours(model)
     per_edge = Ours(model, ("-DHF_PER_EDGE_CALLS",))
@@ -299,9 +308,7 @@ def main(argv=None) -> int:
         per_edge.close()
     mo, mj, mp = statistics.median(ts_o), statistics.median(ts_j), statistics.median(ts_p)
     load = os.getloadavg()
-    lines = [f"hybridform {hf.__version__}, casadi {casadi.__version__}, jax {jax.__version__}, numpy {np.__version__}, "
-             f"python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} cpus",
-             f"team: {args.robots}-robot triangulated strip, single integrators, {E} edges in the active formation "
+    lines = [f"team: {args.robots}-robot triangulated strip, {label}, {E} edges in the active formation "
              f"(start: its shape ± {args.jitter:g} m)",
              f"zdot at the start, ours against JAX: max |difference| / max |zdot| = {rel:.1e}",
              f"per RHS evaluation ({args.evals} Euler-advanced evaluations per loop, median of {args.repeats} loops):",
@@ -311,7 +318,7 @@ def main(argv=None) -> int:
              f"zdot {'bit-identical' if same else 'DIFFERENT'}): median {mp * 1e6:7.2f} us (min {min(ts_p) * 1e6:.2f})",
              f"  ratio (ours / JAX) : {mo / mj:.2f}; per-edge calls / fused: {mp / mo:.2f}   "
              f"(load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})"]
-    out = {"robots": args.robots, "edges_active": E, "zdot_rel_diff": rel, "evals": args.evals,
+    out = {"dynamics": label, "robots": args.robots, "edges_active": E, "zdot_rel_diff": rel, "evals": args.evals,
            "ours_us": [t * 1e6 for t in ts_o], "jax_us": [t * 1e6 for t in ts_j], "ours_median_us": mo * 1e6,
            "jax_median_us": mj * 1e6, "ratio": mo / mj,
            "per_edge_calls_us": [t * 1e6 for t in ts_p], "per_edge_calls_median_us": mp * 1e6,
@@ -322,17 +329,64 @@ def main(argv=None) -> int:
         load = os.getloadavg()
         more = [f"whole run, t = 0 .. {args.t_final:g} s, rtol = atol = {args.rtol:g} (warm: library cached, jit compiled):",
                 f"  hybridform.simulate (DOP853, events): {o['termination']}, {o['switches']} switches, {o['steps']} steps "
-                f"({o['rejected_steps']} rejected), {o['rhs_evaluations']} RHS and {o['event_evaluations']} event "
-                f"evaluations, wall {o['wall_s'] * 1e3:.1f} ms = {o['us_per_rhs']:.1f} us per RHS evaluation",
+                f"({o['rejected_steps']} rejected), {o['rhs_evaluations']} RHS, {o['event_evaluations']} event and "
+                f"{o['rate_evaluations']} rate evaluations, wall {o['wall_s'] * 1e3:.1f} ms = "
+                f"{o['us_per_rhs']:.1f} us per RHS evaluation",
                 f"  diffrax Dopri8 (no events)          : {d['steps']} steps ({d['rejected_steps']} rejected), "
-                f"~{d['rhs_evaluations_est']} RHS evaluations (12 per step), wall {d['wall_s'] * 1e3:.1f} ms = "
+                f"{d['rhs_evaluations']} RHS evaluations ({d['stages_per_step']} per step), wall {d['wall_s'] * 1e3:.1f} ms = "
                 f"{d['us_per_rhs']:.1f} us per RHS evaluation",
-                f"  final states, max |difference|: {d['final_state_max_diff']}",
+                "  final states, max |difference|: " + ("n/a (the run switched or stopped early)"
+                                                        if d["final_state_max_diff"] is None else
+                                                        f"{d['final_state_max_diff']:.1e}"),
                 f"  ratio of wall per RHS evaluation (ours / diffrax): {o['us_per_rhs'] / d['us_per_rhs']:.2f}   "
                 f"(load average {load[0]:.2f})"]
-        print("\n".join(more))
+        print("\n".join(more), flush=True)
         lines += more
         out["run"] = {"t_final": args.t_final, "rtol": args.rtol, "hybridform": o, "diffrax": d, "loadavg": list(load)}
+    return lines, out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robots", type=int, default=1000)
+    ap.add_argument("--dynamics", default="single_integrator,unicycle",
+                    help="comma-separated: single_integrator, unicycle (offset law, l = 0.1 m, v0 = 1 m/s)")
+    ap.add_argument("--jitter", type=float, default=0.05, help="start perturbation [m]")
+    ap.add_argument("--evals", type=int, default=2000, help="evaluations per timed loop")
+    ap.add_argument("--repeats", type=int, default=7, help="timed loops per side (median reported)")
+    ap.add_argument("--no-run", action="store_true", help="skip the whole runs")
+    ap.add_argument("--t-final", type=float, default=10.0)
+    ap.add_argument("--rtol", type=float, default=1e-9, help="rtol = atol of the whole runs")
+    ap.add_argument("--out", default=None, help="also write the figures as JSON (and the text beside it, .txt)")
+    args = ap.parse_args(argv)
+    kinds = [k.strip() for k in args.dynamics.split(",") if k.strip()]
+    bad = [k for k in kinds if k not in ("single_integrator", "unicycle")]
+    if bad or not kinds:
+        print(f"bench_rhs: --dynamics {args.dynamics!r}: unknown kind {bad[0] if bad else '(none)'}; "
+              "fix: give single_integrator, unicycle or both", file=sys.stderr)
+        return 2
+    try:
+        import jax
+    except ImportError:
+        print("bench_rhs: JAX is not installed; fix: pip install jax diffrax", file=sys.stderr)
+        return 2
+    jax.config.update("jax_enable_x64", True)
+    jax.config.update("jax_platforms", "cpu")
+    import casadi
+    import numpy as np
+
+    import hybridform as hf
+
+    head = (f"hybridform {hf.__version__}, casadi {casadi.__version__}, jax {jax.__version__}, numpy {np.__version__}, "
+            f"python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} cpus")
+    print(head, flush=True)
+    lines, out = [head], {"teams": []}
+    for kind in kinds:
+        model = strip_model(args.robots, args.jitter, seed=1, unicycle=kind == "unicycle")
+        label = "unicycles (offset law, l = 0.1 m, speed limit 1 m/s)" if kind == "unicycle" else "single integrators"
+        more, fig = measure(model, label, args)
+        lines += [""] + more
+        out["teams"].append(fig)
     if args.out:
         outp = Path(args.out)
         tmp = outp.with_suffix(".json.tmp")
