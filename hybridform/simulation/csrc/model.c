@@ -453,18 +453,18 @@ static HF_FUSED void behaviour(hf_ctx *c) {
     }
 }
 
-/* sonar vectors of every robot into m->s: held, or cast now (sonar in the flow) */
-static void sonar_now(hf_ctx *c, const double *z) {
+/* sonar vectors of every robot (2N): cast now into m->s (sonar in the flow), the held ones
+ * in p (sampled), or m->s as allocated, zero (no sonar: nothing writes it) */
+static const double *sonar_now(hf_ctx *c, const double *z) {
     hf_model *m = (hf_model *)c->model;
     int i;
     if (m->sonar == HF_SONAR_FLOW) {
         nbr_ensure(c, z);
         for (i = 0; i < m->N; i++) ring(m, z, i, m->s + 2 * i);
     } else if (m->sonar == HF_SONAR_SAMPLED) {
-        memcpy(m->s, c->p + c->pm, sizeof(double) * 2 * m->N);
-    } else {
-        memset(m->s, 0, sizeof(double) * 2 * m->N);
+        return c->p + c->pm;
     }
+    return m->s;
 }
 
 /* Reference points of the goal target into m->XR (m->X must hold the points); returns how
@@ -500,7 +500,7 @@ static int goal_refs(hf_ctx *c) {
 static void goal_behaviour(hf_ctx *c) {
     hf_model *m = (hf_model *)c->model;
     int i, nr;
-    if (m->target == HF_TARGET_NONE) { memset(m->BG, 0, sizeof(double) * 2 * m->N); return; }
+    if (m->target == HF_TARGET_NONE) return; /* m->BG as allocated, zero: nothing writes it */
     nr = goal_refs(c);
     for (i = 0; i < nr; i++) {
         m->arg[0] = m->XR + 2 * i; m->arg[1] = m->tp; m->res[0] = m->BG + 2 * i;
@@ -512,16 +512,16 @@ static void goal_behaviour(hf_ctx *c) {
 /* the robots' flow (zdot, when not NULL) and inputs (u, 2 per robot, when not NULL) */
 static void robots(hf_ctx *c, const double *z, double *zdot, double *u) {
     hf_model *m = (hf_model *)c->model;
-    const double *uh = c->p + c->pm + c->ns;
+    const double *uh = c->p + c->pm + c->ns, *sv;
     int i;
     m_points(m, z, NULL);
     behaviour(c);
     goal_behaviour(c);
-    sonar_now(c, z);
+    sv = sonar_now(c, z);
     for (i = 0; i < m->N; i++) {
         const casadi_real *A[7]; casadi_real *R[2];
         A[0] = z + (size_t)i * m->D; A[1] = m->H + 2 * i; A[2] = m->BF + 2 * i;
-        A[3] = m->s + 2 * i; A[4] = uh + 2 * i; A[5] = m->tp; A[6] = m->BG + 2 * i;
+        A[3] = sv + 2 * i; A[4] = uh + 2 * i; A[5] = m->tp; A[6] = m->BG + 2 * i;
         R[0] = zdot ? zdot + (size_t)i * m->D : NULL; R[1] = u ? u + 2 * i : NULL;
         hf_krobot(A, R, m->iw, m->w, 0);
     }
