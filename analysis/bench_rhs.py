@@ -254,7 +254,7 @@ def whole_runs(model, f, t_final: float, rtol: float):
     ours = {"termination": tr.termination.value, "switches": len(tr.events), "steps": int(st["steps"]),
             "rejected_steps": int(st["rejected_steps"]), "rhs_evaluations": int(st["rhs_evaluations"]),
             "event_evaluations": int(st["event_evaluations"]), "rate_evaluations": int(st["rate_evaluations"]),
-            "wall_s": ours_wall,
+            "wall_s": ours_wall, "integrate_s": float(st["integrate_seconds"]),
             "us_per_rhs": 1e6 * ours_wall / st["rhs_evaluations"]}
     z0 = jnp.asarray(np.array(model.team.initial, dtype=float).ravel())
     term = diffrax.ODETerm(lambda t, y, args: f(y))
@@ -330,7 +330,7 @@ def measure(model, label: str, args) -> tuple[list[str], dict]:
         more = [f"whole run, t = 0 .. {args.t_final:g} s, rtol = atol = {args.rtol:g} (warm: library cached, jit compiled):",
                 f"  hybridform.simulate (DOP853, events): {o['termination']}, {o['switches']} switches, {o['steps']} steps "
                 f"({o['rejected_steps']} rejected), {o['rhs_evaluations']} RHS, {o['event_evaluations']} event and "
-                f"{o['rate_evaluations']} rate evaluations, wall {o['wall_s'] * 1e3:.1f} ms = "
+                f"{o['rate_evaluations']} rate evaluations, wall {o['wall_s'] * 1e3:.1f} ms (in C {o['integrate_s'] * 1e3:.1f} ms) = "
                 f"{o['us_per_rhs']:.1f} us per RHS evaluation",
                 f"  diffrax Dopri8 (no events)          : {d['steps']} steps ({d['rejected_steps']} rejected), "
                 f"{d['rhs_evaluations']} RHS evaluations ({d['stages_per_step']} per step), wall {d['wall_s'] * 1e3:.1f} ms = "

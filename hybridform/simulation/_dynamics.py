@@ -271,6 +271,8 @@ def skin(model: Model) -> float:
 
 def _gamma(f) -> tuple[list[float], list[float]]:
     """γ_ik and γ_ki per pair of formation f: declared ``pair_gains``, else its ``gain``."""
+    if not f.pair_gains:  # every direction runs the formation's gain (no lookup per pair)
+        return [f.gain] * len(f.pairs), [f.gain] * len(f.pairs)
     declared = {(i, k): v for i, k, v in f.pair_gains}
     gik = [declared.get((i, k), f.gain) for i, k in f.pairs]
     gki = [declared.get((k, i), f.gain) for i, k in f.pairs]
@@ -348,13 +350,13 @@ def gains_run(model: Model, par: Parameters | None = None) -> tuple[tuple[str, s
     out = []
     for j, f in enumerate(model.formations):
         a, b = fstart[j], fstart[j + 1]
+        if not f.pair_gains:  # the distinct gains that ran, in both directions
+            vals = [float(v) for v in np.unique(np.concatenate([gik[a:b], gki[a:b]]))] or [float(f.gain)]
+            out.append((f.name, "uniform gain γ = " + ", ".join(f"{v:g}" for v in vals)))
+            continue
         ran = {}
         for q, (i, k) in enumerate(f.pairs):
             ran[(i, k)], ran[(k, i)] = float(gik[a + q]), float(gki[a + q])
-        if not f.pair_gains:
-            vals = sorted(set(ran.values())) or [float(f.gain)]
-            out.append((f.name, "uniform gain γ = " + ", ".join(f"{v:g}" for v in vals)))
-            continue
         assert b - a == len(f.pairs)
         declared = [(i, k) for i, k, _ in f.pair_gains]
         text = "declared pair_gains " + ", ".join(f"γ_{i + 1}{k + 1} = {ran[(i, k)]:g}" for i, k in declared)
