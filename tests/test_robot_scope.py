@@ -110,11 +110,17 @@ _GOLDEN_ENV = {
 @pytest.mark.golden(recorded=_GOLDEN_ENV)
 def test_fig5_switch_times_are_the_papers_under_both_scopes():
     """A lock, not a check: team scope is untouched by robot scope, Fig. 5's switch times as
-    recorded by the team-scope engine before robot scope existed (reports/fig5)."""
+    recorded by the team-scope engine (reports/fig5). Re-recorded when the stepper began to
+    cross sampling intervals in equal steps and stopped growing the step right after a
+    rejection: the second switch moved from 9.942775110000307 to 9.942775137226418 s, towards
+    the tight references (DOP853 at rtol = atol = 1e-14 under either step policy, and DOPRI5
+    there, give 9.94277513904-9.94277513987 s: the old value was 3.0e-8 s off, the new one is
+    2.6e-9 s off; this switch is ill-conditioned, moving by ~7e-10 s per 1e-12 m of initial
+    position); the first moved by 2.4e-12 s."""
     model = hf.load("models/fig5_line_triangle_each.toml")  # the point goal these times were recorded with
     for tr in (hf.simulate(model), hf.simulate(_robot(model))):
         times = sorted({e.t for e in tr.events})
-        assert times == pytest.approx([4.038266679047044, 9.942775110000307], abs=TOL_T)
+        assert times == pytest.approx([4.038266679044678, 9.942775137226418], abs=TOL_T)
 
 
 def test_a_range_that_covers_every_pair_reproduces_team_scope():

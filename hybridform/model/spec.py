@@ -365,12 +365,13 @@ class Sliding(enum.Enum):
     FILIPPOV = "filippov"
 
 
-class Scope(enum.Enum):
+class Scope(enum.StrEnum):
     """Who switches (``[switching] scope``). ``TEAM``: one team-wide mode, the argmin of
     the full costs G_j(V_j) (Sec. 4). ``ROBOT``: one automaton per robot (Sec. 5–6): robot
     i holds its own mode j_i, the argmin of G_j(V_j^i) over what it can compute, and uses
     the distances of its own mode in its formation behaviour; the team is the
-    synchronous product of the robots' automata."""
+    synchronous product of the robots' automata. A string enum: a member equals its
+    value (``Scope.TEAM == "team"``) and prints as it."""
 
     TEAM = "team"
     ROBOT = "robot"

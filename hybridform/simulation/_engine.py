@@ -183,16 +183,27 @@ def _toolchain(env, cc: str, version: str) -> Toolchain:
                      opt_stepper=env.get("HF_OPT_STEPPER", _DEFAULT_OPT_STEPPER))
 
 
+_CACHE_DIRS: dict[tuple[str | None, str | None], Path] = {}  # (HOME, the temp dir) -> the home cache
+
+
 def cache_dir() -> Path:
     """Where compiled libraries are kept (``$HYBRIDFORM_CACHE`` or ``~/.cache/hybridform``;
-    a per-user directory under the system temp dir when the home is not writable)."""
+    a per-user directory under the system temp dir when the home is not writable).
+
+    The home directory's answer is remembered per value of ``$HOME`` (and ``$TMPDIR``):
+    finding it creates and probes a directory, which cost ≈ 0.7 ms on every run."""
     env = os.environ.get("HYBRIDFORM_CACHE")
     if env:
         return Path(env)
+    key = (os.environ.get("HOME"), os.environ.get("TMPDIR"))
+    got = _CACHE_DIRS.get(key)
+    if got is not None:
+        return got
     home = Path.home() / ".cache" / "hybridform"
     try:
         home.mkdir(parents=True, exist_ok=True)
         if os.access(home, os.W_OK):
+            _CACHE_DIRS[key] = home
             return home
     except OSError:
         pass
@@ -252,6 +263,12 @@ def option_vector(opts: dict[Option, float]) -> np.ndarray:
         raise SimulationError(f"engine options: missing {missing}, not an Option {unknown!r}; "
                               "build them with hybridform.simulation._engine.run_options")
     return np.array([float(opts[o]) for o in Option], dtype=float)
+
+
+# the row width of each hf_eval target: (the context's size it is a multiple of, the factor)
+_EVAL_WIDTH = {EvalTarget.COSTS: (Counter.NG, 1), EvalTarget.CLEAR: (Counter.NC, 1),
+               EvalTarget.SAMPLE: (Counter.NS, 1), EvalTarget.RHS: (Counter.NZ, 1), EvalTarget.GOAL: (None, 1),
+               EvalTarget.CONTROL: (Counter.NC, 2), EvalTarget.GDOT: (Counter.NG, 1)}
 
 
 @dataclass
@@ -344,10 +361,8 @@ class Engine:
         squared gap per robot —, ``sample``, ``rhs`` with the context's held vector, ``goal``: an
         :class:`~hybridform.simulation._abi.EvalTarget` by its lower-case name) on states ``Z`` (rows, nz)."""
         code = EvalTarget[which.upper()]
-        get = lambda c: int(self.lib.hf_get(ctx, c))  # noqa: E731
-        width = {EvalTarget.COSTS: get(Counter.NG), EvalTarget.CLEAR: get(Counter.NC),
-                 EvalTarget.SAMPLE: get(Counter.NS), EvalTarget.RHS: get(Counter.NZ), EvalTarget.GOAL: 1,
-                 EvalTarget.CONTROL: 2 * get(Counter.NC), EvalTarget.GDOT: get(Counter.NG)}[code]
+        count, times = _EVAL_WIDTH[code]  # one size asked of the context, not all of them
+        width = times if count is None else times * int(self.lib.hf_get(ctx, count))
         Z = np.ascontiguousarray(np.atleast_2d(np.asarray(Z, dtype=float)))
         out = np.empty((Z.shape[0], width))
         P = ctypes.POINTER(ctypes.c_double)

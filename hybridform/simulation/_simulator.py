@@ -125,6 +125,9 @@ _ROW_BYTES = 1 << 30  # stored rows of one run are thinned beyond 1 GiB, whateve
 _BUF_EVENTS = 512
 _NEAREST_ALL = 200  # teams up to this size search every robot for the nearest pair of an event
 _RANGE_EVENTS_MAX_ROBOTS = 64  # continuous sensing locates every pair: N(N-1)/2 event functions
+# The run-time data of the model simulated last (models are frozen: the same object always
+# packs to the same data; packing it cost ≈ 0.5 ms of every repeated run): (model, data, gains)
+_LAST_DATA: list = [None]
 
 
 def simulate(
@@ -222,7 +225,7 @@ def simulate(
                                method=_METHODS[method], nsub=event_subdivisions, output_rate=output_rate,
                                tie_rtol=tie_rtol, converge=stop_at_rest, sampled_control=sampled_control)
     lib = eng.lib
-    par = _dynamics.parameters(model)
+    par, gains = _run_data(model)
     ctx = eng.new(opts, par.values)
     try:
         held0 = np.ascontiguousarray(np.concatenate([eng.eval(ctx, "sample", z0)[0], np.zeros(2 * lay.n)]))
@@ -257,10 +260,23 @@ def simulate(
     )
     return Trajectory(t=run.t, states=run.states, points=run.points, modes=run.modes, mode_names=model.formation_names,
                       costs=run.costs, events=run.events, termination=term, detail=run.detail, stats=stats,
-                      build=eng.provenance, gains=_dynamics.gains_run(model, par), slides=run.slides,
-                      scope=model.switching.scope.value, robot_modes=run.robot_modes, robot_costs=run.robot_costs,
+                      build=eng.provenance, gains=gains, slides=run.slides,
+                      scope=model.switching.scope, robot_modes=run.robot_modes, robot_costs=run.robot_costs,
                       range_events=run.range_events, disagreements=run.disagreements,
                       disconnected=_disconnected(model, run.t, run.points, run.range_events))
+
+
+def _run_data(model: Model) -> tuple[_dynamics.Parameters, tuple[tuple[str, str], ...]]:
+    """``_dynamics.parameters(model)`` and the gains it runs, packed once per model object
+    (the last one is remembered; its array is made read-only, the context copies it)."""
+    last = _LAST_DATA[0]  # one read: another thread may replace the entry meanwhile
+    if last is not None and last[0] is model:
+        return last[1], last[2]
+    par = _dynamics.parameters(model)
+    par.values.flags.writeable = False
+    gains = _dynamics.gains_run(model, par)
+    _LAST_DATA[0] = (model, par, gains)
+    return par, gains
 
 
 def _law(model: Model) -> str:
@@ -572,21 +588,25 @@ def _connected_rows(points: np.ndarray, d2: float) -> np.ndarray:
     out = np.empty(len(points), dtype=bool)
     rows = max(1, (1 << 24) // (n * n))
     for a in range(0, len(points), rows):
-        p = points[a:a + rows]
-        out[a:a + rows] = _connected(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(axis=-1) <= d2)
+        x, y = points[a:a + rows, :, 0], points[a:a + rows, :, 1]
+        dx, dy = x[:, :, None] - x[:, None, :], y[:, :, None] - y[:, None, :]
+        out[a:a + rows] = _connected(dx * dx + dy * dy <= d2)
     return out
 
 
 def _connected(adj: np.ndarray) -> np.ndarray:
     """Whether each graph of the stack of adjacency matrices ``adj`` (R, N, N) is connected
-    (breadth-first from robot 0, all graphs at once)."""
-    seen = np.zeros(adj.shape[:2], dtype=bool)
-    seen[:, 0] = True
-    while True:
-        grown = seen | (seen[:, :, None] & adj).any(axis=1)
+    (breadth-first from robot 0, all graphs at once: one batched product with the 0/1
+    adjacency per level, 4x faster than boolean reductions on small teams)."""
+    a = adj.astype(np.float64)
+    seen = np.zeros(adj.shape[:2])
+    seen[:, 0] = 1.0
+    for _ in range(max(adj.shape[1] - 1, 0)):  # every node is within N - 1 levels of robot 0
+        grown = np.minimum(seen + (seen[:, None, :] @ a)[:, 0, :], 1.0)
         if np.array_equal(grown, seen):
-            return seen.all(axis=1)
+            break
         seen = grown
+    return seen.all(axis=1)
 
 
 def _disconnected(model, t, points, range_events) -> tuple[tuple[float, float], ...]:
@@ -612,8 +632,10 @@ def _disconnected(model, t, points, range_events) -> tuple[tuple[float, float], 
                 adj[r.i, r.k] = adj[r.k, r.i] = r.entered
                 k += 1
             marks.append((te, bool(_connected(adj[None])[0])))
-    else:
-        marks = list(zip((float(ti) for ti in t), _connected_rows(points, d2).tolist(), strict=True))
+    else:  # judged at the rows: only the rows where the answer changes matter
+        ok = _connected_rows(points, d2)
+        at = np.flatnonzero(np.concatenate(([True], ok[1:] != ok[:-1])))
+        marks = list(zip(t[at].tolist(), ok[at].tolist(), strict=True))
     out, start = [], None
     for ti, ok in marks:
         if not ok and start is None:

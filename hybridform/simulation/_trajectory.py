@@ -21,6 +21,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from hybridform.model.spec import Scope
+
 __all__ = ["Termination", "Event", "SlidingInterval", "RangeEvent", "Disagreement", "SimulationStats", "Trajectory"]
 
 
@@ -316,8 +318,10 @@ class Trajectory:
         ``(formation name, gains that ran)`` per formation, from the run-time constants the
         simulator passed: ``"declared pair_gains γ_12 = 1, γ_21 = 0.1"`` or
         ``"uniform gain γ = 0.5"`` (``_dynamics.gains_run``); empty when not recorded.
-    scope : str
-        ``"team"`` or ``"robot"`` (``[switching] scope``).
+    scope : Scope
+        :attr:`Scope.TEAM` or :attr:`Scope.ROBOT` (``[switching] scope``); a string enum,
+        so ``traj.scope == "team"`` holds for a team-scope run (a string given here is
+        converted; an unknown one raises ``ValueError``).
     robot_modes : ndarray (T, N) of int or None
         Robot scope: every robot's formation at each sample (at an event time the rows
         before and after each robot's switch). Under robot scope ``modes`` is the formation
@@ -350,7 +354,7 @@ class Trajectory:
     build: tuple[tuple[str, str], ...] = ()
     gains: tuple[tuple[str, str], ...] = ()
     slides: tuple[SlidingInterval, ...] = ()
-    scope: str = "team"
+    scope: Scope = Scope.TEAM
     robot_modes: np.ndarray | None = None
     robot_costs: np.ndarray | None = None
     range_events: tuple[RangeEvent, ...] = ()
@@ -360,6 +364,12 @@ class Trajectory:
     def __post_init__(self):
         if not isinstance(self.stats, SimulationStats):
             object.__setattr__(self, "stats", SimulationStats.from_mapping(self.stats))
+        if not isinstance(self.scope, Scope):
+            try:
+                object.__setattr__(self, "scope", Scope(self.scope))
+            except ValueError:
+                raise ValueError(f"scope = {self.scope!r}: expected one of "
+                                 f"{', '.join(repr(x.value) for x in Scope)}") from None
 
     @property
     def disagreement_time(self) -> float:
@@ -392,7 +402,7 @@ class Trajectory:
             "sliding": [sl.to_dict() for sl in self.slides],
         }
         if self.scope != "team":
-            out["scope"] = self.scope
+            out["scope"] = self.scope.value
             out["disagreements"] = [d.to_dict() for d in self.disagreements]
             out["disagreement_time"] = self.disagreement_time
         if self.range_events:
@@ -466,7 +476,7 @@ def _from_dict(cls, data: dict) -> Trajectory:
                detail=data.get("detail", ""), stats=dict(data.get("stats", {})),
                build=tuple((str(k), str(v)) for k, v in data.get("build", {}).items()),
                gains=tuple((str(k), str(v)) for k, v in data.get("gains", {}).items()),
-               slides=tuple(slide(d) for d in data.get("sliding", ())), scope=str(data.get("scope", "team")),
+               slides=tuple(slide(d) for d in data.get("sliding", ())), scope=Scope(str(data.get("scope", "team"))),
                robot_modes=optional("robot_modes", int), robot_costs=optional("robot_costs", float),
                range_events=tuple(range_event(r) for r in data.get("range_events", ())),
                disagreements=tuple(disagreement(d) for d in data.get("disagreements", ())),

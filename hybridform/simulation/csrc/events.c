@@ -143,6 +143,14 @@ static void slide_rates(hf_ctx *c, const double *z, double *hj, double *hk);
 /* guard q's block is disarmed by a dwell time: the team's, or (robot scope) robot q / M's own */
 #define HF_DWELL(c, q) ((c)->blocks ? (c)->dwr[(q) / (c)->M] : (c)->in_dwell)
 
+/* the event functions after the guards at state z, into e[ng:ne]: the clearances, the
+ * goal, the range functions (no costs: what the difference-quotient rates need) */
+static void f_events_tail(hf_ctx *c, const double *z, double *e) {
+    m_clear(c, z, e + c->ng);
+    if (c->opt.has_goal) m_goal(c, z, e + c->ng + c->nc);
+    if (c->nr) m_range(c, z, e + c->qrange);
+}
+
 /* event vector at state z, in the current mode */
 static void f_events(hf_ctx *c, const double *z, double *e) {
     int j, M = c->M;
@@ -154,9 +162,7 @@ static void f_events(hf_ctx *c, const double *z, double *e) {
             e[j] = off ? 1.0 : c->G[j] - c->G[cur] + c->opt.hyst;
             c->tau[j] = off ? 0.0 : c->opt.tie_rtol * fmax(fabs(c->G[j]), fabs(c->G[cur]));
         }
-        m_clear(c, z, e + c->ng);
-        if (c->opt.has_goal) m_goal(c, z, e + c->ng + c->nc);
-        if (c->nr) m_range(c, z, e + c->qrange);
+        f_events_tail(c, z, e);
         return;
     }
     for (j = 0; j < M; j++) {
@@ -170,9 +176,7 @@ static void f_events(hf_ctx *c, const double *z, double *e) {
         e[c->sl.sj] = -hj; e[c->sl.sk] = hk;
         c->tau[c->sl.sj] = c->tau[c->sl.sk] = 0.0;
     }
-    m_clear(c, z, e + M);
-    if (c->opt.has_goal) m_goal(c, z, e + M + c->nc);
-    if (c->nr) m_range(c, z, e + c->qrange);
+    f_events_tail(c, z, e);
 }
 
 /* cost rates dG/dt at state z along the flow of the held vector p, into c->gd: the one
@@ -229,12 +233,15 @@ static void f_rates(hf_ctx *c, const double *z, double *r) {
 }
 
 /* rates of the non-guard event functions (clearances, goal) at dense theta th, where
- * their values are e: a one-sided difference on the dense output (no compiled rate) */
+ * their values are e: a one-sided difference on the dense output (no compiled rate). Only
+ * those functions are evaluated at the second point (f_events_tail): the costs there,
+ * half of a full event vector, were computed and never read. */
 static void fd_rates(hf_ctx *c, double th, const double *e, double h, double *r) {
     int q;
     double d = th >= HF_FD_DTHETA ? -HF_FD_DTHETA : HF_FD_DTHETA;
     if (c->ne == c->ng) return;
-    rk_dense(&c->rk, th + d, c->yloc); f_events(c, c->yloc, c->eloc);
+    c->st.nevf++;
+    rk_dense(&c->rk, th + d, c->yloc); f_events_tail(c, c->yloc, c->eloc);
     for (q = c->ng; q < c->ne; q++) r[q] = (c->eloc[q] - e[q]) / (d * h);
 }
 

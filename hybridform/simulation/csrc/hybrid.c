@@ -31,6 +31,13 @@
 /* A step that would end within 1% before a sampling instant (or dwell end, t_final) is
  * stretched to hit it, instead of leaving a sliver step that costs a full step. */
 #define HF_STRETCH 1.01
+/* An instant up to this many controller steps ahead is reached in equal steps (the
+ * distance over the number of steps it needs), not in full steps and a sliver: at 20 Hz
+ * sampling Fig. 5's intervals were one step at the controller's size (error norm ~0.3)
+ * and a short remainder; the step after the sample, at the controller's size again, was
+ * rejected whenever the new held block made the flow rougher (a quarter of all rejected
+ * steps). Two half-interval steps have an error norm ~0.01, well inside the tolerance. */
+#define HF_SPLIT_MAX 4
 /* Rows kept free while writing dense-output rows (any number per step: the step is not
  * capped at the output interval), for the rows one pass writes besides them: two at a
  * switch, one at a sample, one at the end, with margin. */
@@ -268,6 +275,7 @@ static int advance(hf_ctx *c, double t_next, double *h, int *hit, double *fac) {
     *hit = 0;
     if (*h > c->opt.hmax) *h = c->opt.hmax;
     if (c->t + *h >= t_next || c->t + HF_STRETCH * *h >= t_next) { *h = t_next - c->t; *hit = 1; }
+    else if (t_next - c->t < HF_SPLIT_MAX * *h) *h = (t_next - c->t) / ceil((t_next - c->t) / *h);
     err = rk_step(&c->rk, *h);
     if (c->nbr_fail) {
         c->st.status = HF_STATUS_FAIL; c->st.fail_kind = HF_FAIL_OUT_OF_MEMORY; c->st.fail_t = c->t; return c->st.status;
@@ -279,6 +287,7 @@ static int advance(hf_ctx *c, double t_next, double *h, int *hit, double *fac) {
         c->st.nrej++;
         *fac = isfinite(err) ? fmax(HF_SHRINK_MIN, HF_SAFETY * pow(err, c->rk.err_exp)) : HF_SHRINK_NONFINITE;
         c->h = *h * *fac;
+        c->pend.rejected = 1;
         if (c->h < HF_H_UNDERFLOW * fmax(1.0, fabs(c->t))) {
             c->st.status = HF_STATUS_FAIL; c->st.fail_kind = isfinite(err) ? HF_FAIL_STEP_UNDERFLOW : HF_FAIL_NON_FINITE;
             c->st.fail_t = c->t; c->st.fail_h = c->h;
@@ -288,6 +297,8 @@ static int advance(hf_ctx *c, double t_next, double *h, int *hit, double *fac) {
     }
     c->st.nsteps++;
     *fac = (err > 0) ? fmin(HF_GROW_MAX, fmax(HF_SHRINK_MIN, HF_SAFETY * pow(err, c->rk.err_exp))) : HF_GROW_MAX;
+    if (c->pend.rejected && *fac > 1.0) *fac = 1.0; /* just rejected: no growth on this estimate */
+    c->pend.rejected = 0;
     rk_dense_prepare(&c->rk, *h);
     return HF_STEP_ACCEPTED;
 }

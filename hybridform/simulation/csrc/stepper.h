@@ -28,10 +28,12 @@ typedef struct hf_stats {
 /* What the last accepted step left for the next pass of hf_run (hybrid.c): its output rows
  * still to write (rows: on its dense output [t, t + h] up to end, inclusive when incl),
  * the event it landed on (ev, or -1), a full step to act on (post), a sampling instant it
- * ended on (sample) */
+ * ended on (sample); rejected: the last step tried was rejected (the step accepted next
+ * does not let the controller grow h, as in Hairer's codes and scipy) */
 typedef struct hf_pending {
     int rows, incl, ev, post, sample;
     double t, h, end;
+    int rejected;
 } hf_pending;
 
 /* Filippov sliding between modes sj (= mode) and sk (on): the held vectors of either flow,
