@@ -231,3 +231,23 @@ def test_sensing_graph_connectivity_matches_a_plain_search():
                             seen.add(int(k))
                             todo.append(int(k))
                 assert bool(ok) == (len(seen) == n)
+
+
+def test_nearest_pair_at_an_event_is_the_per_robot_search():
+    """_nearest (all candidates at once) against _contact robot by robot (the plain loops over
+    obstacles and robots it replaced), on random states of Fig. 5 (3 robots, 5 obstacles) and
+    of a team without obstacles: the same label and the same gap, bitwise."""
+    import math
+
+    from hybridform.simulation._simulator import _contact, _nearest
+
+    rng = np.random.default_rng(7)
+    for path in (FIG5, "models/fig1_triangle.toml"):
+        model = hf.load(path)
+        n, d = model.team.robots, model.team.state_dim
+        for _ in range(200):
+            z = rng.uniform(-1.0, 8.0, size=n * d)
+            q = rng.random(n)
+            ref = min((_contact(model, z, int(i)) for i in np.argsort(q)), key=lambda g: g[1])
+            got = _nearest(model, q, z)
+            assert got[0] == ref[0] and (got[1] == ref[1] or (math.isinf(got[1]) and math.isinf(ref[1])))

@@ -375,11 +375,13 @@ def _run(lib, ctx, lay, tf, chunks, progress, max_rows=1_000_000):
     T, Z, Mo, E = [], [], [], []
     stored = 0
     status = Status.RUNNING
+    # the buffers never move: their pointers once, not on each of the chunks' calls
+    args = (ot.ctypes.data_as(P), zbuf.ctypes.data_as(P), om.ctypes.data_as(PI), rows, ctypes.byref(on),
+            ev.ctypes.data_as(P), n_ev, ctypes.byref(evn))
     for c in range(1, chunks + 1):
         t_stop = tf if c == chunks else tf * c / chunks
         while True:
-            status = lib.hf_run(ctx, t_stop, ot.ctypes.data_as(P), zbuf.ctypes.data_as(P), om.ctypes.data_as(PI),
-                                rows, ctypes.byref(on), ev.ctypes.data_as(P), n_ev, ctypes.byref(evn))
+            status = lib.hf_run(ctx, t_stop, *args)
             k, ke = on.value, evn.value
             if k:
                 T.append(ot[:k].copy())
@@ -454,8 +456,38 @@ def _nearest(model: Model, clear_q: np.ndarray, z: np.ndarray) -> tuple[str, flo
     equal radii exactly; with obstacles of different radii the 16 smallest are searched)."""
     order = np.argsort(clear_q)
     cand = order if len(order) <= _NEAREST_ALL else order[:16]
-    gaps = [_contact(model, z, int(i)) for i in cand]
-    return min(gaps, key=lambda g: g[1]) if gaps else ("", math.inf)
+    if not len(cand):
+        return ("", math.inf)
+    # what _contact finds for each candidate, for all of them at once (the same gaps, the
+    # same first minimum): obstacles in declaration order, then the nearest other robot
+    t = model.team
+    body = _bodies(model, z)
+    bc = body[cand]
+    best_o = np.full(len(cand), math.inf)
+    which = np.full(len(cand), -1)
+    if model.obstacles:
+        oc = np.array([o.center for o in model.obstacles], dtype=float)
+        orad = np.array([o.radius for o in model.obstacles], dtype=float)
+        og = np.hypot(bc[:, None, 0] - oc[None, :, 0], bc[:, None, 1] - oc[None, :, 1]) - orad - t.radius
+        which = np.argmin(og, axis=1)
+        best_o = og[np.arange(len(cand)), which]
+    rk = np.full(len(cand), -1)
+    best_r = np.full(len(cand), math.inf)
+    if t.robots > 1:
+        dist = np.hypot(*(body[None, :, :] - bc[:, None, :]).transpose(2, 0, 1))
+        dist[np.arange(len(cand)), cand] = math.inf
+        rk = np.argmin(dist, axis=1)
+        best_r = dist[np.arange(len(cand)), rk] - 2 * t.radius
+    robot = best_r < best_o
+    gap = np.where(robot, best_r, best_o)
+    j = int(np.argmin(gap))
+    if not math.isfinite(gap[j]) and not robot[j] and which[j] < 0:
+        return ("", math.inf)
+    i = int(cand[j])
+    if robot[j]:
+        a, b = sorted((i, int(rk[j])))
+        return (f"robot {t.robot_name(a)} / robot {t.robot_name(b)}", float(gap[j]))
+    return (f"robot {t.robot_name(i)} / obstacle {int(which[j]) + 1}", float(gap[j]))
 
 
 class _Assembled(NamedTuple):
