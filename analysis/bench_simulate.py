@@ -106,9 +106,11 @@ def _timing_library(model):
     return lib
 
 
-def per_call(model, which: str, reps: int) -> float:
+def per_call(model, which: str, reps: int, z=None, mode: int = 0) -> float:
     """Seconds per call of the model function ``which`` (``"rhs"``, ``"sample"``,
-    ``"events"``), measured in C at the model's initial state with the held block zero."""
+    ``"events"``), measured in C at state ``z`` (default the model's initial state) in
+    ``mode``, with the held block sampled there (at a start far from every obstacle the
+    sonar terms vanish and a flow costs a fraction of one mid-run)."""
     import ctypes
 
     import numpy as np
@@ -124,18 +126,25 @@ def per_call(model, which: str, reps: int) -> float:
     ctx = lib.hf_new(arr.ctypes.data_as(P), par.ctypes.data_as(P), par.size)
     lay = dynamics.param_layout(model)
     try:
-        z0 = np.ascontiguousarray(np.array(model.team.initial, dtype=float)[:, :lay.d].ravel())
+        z0 = np.array(model.team.initial, dtype=float)[:, :lay.d].ravel() if z is None else np.asarray(z, float)
+        z0 = np.ascontiguousarray(z0.ravel())
         held = np.zeros(lay.np - lay.m)
-        lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), 0, held.ctypes.data_as(P))
+        lib.hf_init(ctx, 0.0, z0.ctypes.data_as(P), int(mode), held.ctypes.data_as(P))
         return float(lib.bench_time_fn(ctx, _TIMED[which], reps))
     finally:
         lib.hf_free(ctx)
 
 
 def _breakdown(model, traj):
-    """Per-call cost of the model functions (loops over the kernels), measured in C, times
-    the call counts."""
-    per = {name: per_call(model, name, reps) for name, reps in (("rhs", 20000), ("sample", 2000), ("events", 20000))}
+    """Per-call cost of the model functions (loops over the kernels), measured in C at a
+    state of the run, times the call counts."""
+    import numpy as np
+
+    # at the row a third into the run (Fig. 5: near the obstacles, sonar readings non-zero)
+    k = len(traj.t) // 3
+    z, mode = np.asarray(traj.states[k]).ravel(), int(traj.modes[k])
+    per = {name: per_call(model, name, reps, z, mode)
+           for name, reps in (("rhs", 20000), ("sample", 2000), ("events", 20000))}
     st = traj.stats
     parts = {
         "rhs": per["rhs"] * st["rhs_evaluations"],
