@@ -13,6 +13,7 @@ branch-and-bound, SOS).
 """
 
 from hybridform.certification._certificate import claim_words
+from hybridform.certification._gain_set import GainClaim, gain_claim
 from hybridform.certification._certifier import (
     MARGIN_FLOOR,
     Certificate,
@@ -26,6 +27,8 @@ from hybridform.certification._certifier import (
     confirm_counterexample,
     verify_certificate,
 )
+from hybridform.certification.levels._local import Linearisation, linearisation
 
 __all__ = ["certify", "verify_certificate", "confirm_counterexample", "Certificate", "Level", "Check", "SolverInfo",
-           "Verification", "Verdict", "MARGIN_FLOOR", "Stage", "claim_words"]
+           "Verification", "Verdict", "MARGIN_FLOOR", "Stage", "claim_words", "gain_claim", "GainClaim",
+           "linearisation", "Linearisation"]

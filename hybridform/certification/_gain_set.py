@@ -71,7 +71,7 @@ from hybridform.certification._rational import exact_edges
 from hybridform.certification._witness import _neighbours
 from hybridform.certification.solvers._interval import Neighbour, prove_edge
 
-__all__ = ["KEEP", "attach", "differences", "band_box_margin", "relative_box"]
+__all__ = ["KEEP", "attach", "differences", "band_box_margin", "relative_box", "GainClaim", "gain_claim"]
 
 #: The certified box keeps this fraction of the point margin (its worst case over the box).
 KEEP = 0.5
@@ -613,3 +613,103 @@ def _same_poly(a, b, rtol) -> bool:
         if abs(ra["bound"] - rb["bound"]) > rtol * max(abs(ra["bound"]), abs(rb["bound"]), 1e-300):
             return False
     return True
+
+
+# -- the claim as a function of the gains (what a report's slices shade) -------------------------
+class GainClaim:
+    """A certificate's claim evaluated at other gains: the level's own margin of the claim at each
+    row of a gain matrix, by the formulas that decide the set (closed-form band bounds, Weyl's
+    λ_min of sym Q(γ), the pointwise inequalities), so a picture of the set shows what the
+    certifier decides and nothing re-derived.
+
+    Attributes
+    ----------
+    level : Level
+    kind : str
+        ``"box"``, ``"face_box"`` or ``"polyhedron"`` (the set's kind in the file).
+    variables : tuple of (int, int)
+        The directed gains γ_ik (0-based robots) of the coordinates ``y`` the claim is a
+        function of: every directed gain of the formation, or on the face (``face_box``) the
+        face's free gains.
+    center : ndarray
+        The certificate's gains in those coordinates.
+    lift : ndarray
+        (V, d) map from the coordinates to every directed gain (identity off the face; on the
+        face its exact RREF parametrisation: the determined gains follow the free ones).
+    shading : str
+        What :meth:`margins` evaluates, in words.
+    """
+
+    def __init__(self, ctx, level, kind, gvec, x=None):
+        self.level, self.kind = level, kind
+        g = ctx.graph
+        rob, nei = g.var_robot(), g.var_neighbor()
+        self._ctx = ctx
+        if kind == "face_box":
+            piv, free, P, F, _ = _face_parts(ctx)
+            self._F = np.stack([0.5 * (f + f.T) for f in F]) if F else np.zeros((0, 0, 0))
+            self.variables = tuple((int(rob[v]), int(nei[v])) for v in free)
+            self.center, self.lift = gvec[free].copy(), P
+            self.shading = ("the global level's margin inside the face sym Q(gamma) Z = 0: lambda_min of sym Q(gamma) "
+                            "on range(B^T), normalised by B^T B (the determined gains follow the free ones)")
+            return
+        self.variables = tuple((int(r), int(k)) for r, k in zip(rob, nei))
+        self.center, self.lift = gvec.copy(), np.eye(g.V)
+        if level is Level.BAND:
+            _, self._R = _band_rows(ctx)
+            self.shading = ("the band level's closed-form margin min_e sum_v R_ev gamma_v (exact on trees; on graphs "
+                            "with cycles a sufficient bound that the interval bounds may improve)")
+        elif level is Level.GLOBAL:
+            Li, terms, _ = _global_parts(ctx)
+            self._T = np.stack([Li @ S.toarray() @ Li.T for S in terms])
+            self.shading = "the global level's margin lambda_min(B^T B; sym Q(gamma)) (exact: an eigenvalue)"
+        else:
+            sensed, at_rest, _, _ = exact_edges(g, x, ctx.delta, np.zeros(g.V))
+            G = g.grads(x)
+            n2 = np.sum(G * G, axis=1)
+            active = sensed & ~at_rest
+            A = g.dwdt_matrix(G).tocsr()
+            self._A = sp.diags(1.0 / n2[active]) @ A[np.flatnonzero(active)]
+            self.shading = ("the pointwise level's margin min_e -dW_e/dt / |g_e|^2 over the sensed edges at the "
+                            "certificate's configuration (exact: dW_e/dt is linear in the gains there)")
+
+    def margins(self, y: np.ndarray) -> np.ndarray:
+        """The claim's margin at each row of ``y`` ((K, d) in :attr:`variables`' coordinates)."""
+        y = np.atleast_2d(np.asarray(y, dtype=float))
+        if self.kind == "face_box":
+            M = np.einsum("kj,jab->kab", y, self._F)
+            return np.linalg.eigvalsh(M)[:, 0] if M.shape[1] else np.full(len(y), np.inf)
+        if self.level is Level.BAND:
+            if self._R is None:
+                return np.full(len(y), -np.inf)
+            return np.asarray((self._R @ y.T).min(axis=0)).ravel()
+        if self.level is Level.GLOBAL:
+            M = np.einsum("kv,vab->kab", y, self._T)
+            return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
+        if self._A.shape[0] == 0:
+            return np.full(len(y), np.inf)
+        return np.asarray((-(self._A @ y.T)).min(axis=0)).ravel()
+
+
+def gain_claim(model, certificate) -> GainClaim:
+    """The claim of a certificate with a ``gain_set`` as a function of the gains (:class:`GainClaim`).
+
+    ``certificate`` is a :class:`Certificate` or its file form (a dict, as ``to_json`` writes it).
+    Raises :class:`~hybridform.errors.CertificationError` when it has no set or names a formation
+    the model does not have."""
+    from hybridform.certification._certifier import _context
+    from hybridform.errors import CertificationError
+
+    data = certificate.to_json() if hasattr(certificate, "to_json") else certificate
+    gs = data.get("gain_set") if isinstance(data, dict) else None
+    if not isinstance(gs, dict) or gs.get("kind") not in ("box", "face_box", "polyhedron"):
+        raise CertificationError("certificate: gain_set: the certificate has no gain set; fix: certify with "
+                                 "gain_set=True (`hybridform certify --gain-set`)")
+    gains = [(int(g["robot"]) - 1, int(g["neighbor"]) - 1, float(g["gamma"])) for g in data["gains"]]
+    ctx, lev = _context(model, data["formation"], data["level"], gains, 0)
+    gvec, _ = ctx.graph.gain_vector(gains)
+    x = None
+    if lev is Level.POINTWISE:
+        conf = data["configuration"]
+        x = np.asarray(conf["positions"] if isinstance(conf, dict) else conf, dtype=float)
+    return GainClaim(ctx, lev, gs["kind"], gvec, x)

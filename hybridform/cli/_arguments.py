@@ -196,7 +196,8 @@ def _report(sub) -> None:
     p.add_argument("model", nargs="?", default=None, help="model file (TOML); omit it with --sweep")
     p.add_argument("--out", required=True, metavar="DIR", help="report directory")
     p.add_argument("--sweep", default=None, metavar="SWEEPDIR",
-                   help="write the page of a sweep's results (the directory `hybridform sweep --out` wrote) instead")
+                   help="write the page of a sweep's results (the directory `hybridform sweep --out` wrote) instead; "
+                        "with MODEL and --certificate: draw the sweep's outcomes on the certificate's gain-set slices")
     p.add_argument("--t-final", type=float, default=None, metavar="T",
                    help="simulation horizon [s] (default: the model's simulation.t_final)")
     p.add_argument("--certificate", metavar="JSON", action="append", default=None,

@@ -1,5 +1,8 @@
 """``hybridform report MODEL --out DIR``: simulate a model and write its report.
 
+With ``--certificate CERT --sweep SWEEPDIR`` the sweep's outcomes are drawn on the certificate's
+gain-set slices (the sweep must be of MODEL); ``--sweep`` alone writes the sweep's own page.
+
 Parser in :mod:`hybridform.cli._arguments`; only the CLI prints.
 Progress goes to stderr (through :func:`hybridform.cli._progress.emit`: a closed stderr
 drops the lines, never the report), one line per stage, and a "still running" line every
@@ -86,14 +89,18 @@ def _certify(model, levels: list[str]) -> list:
 
 def run(args) -> ExitCode:
     """``hybridform report``: simulate and write the report (then print its path)."""
-    if getattr(args, "sweep", None) is not None:
+    overlay = getattr(args, "sweep", None) is not None and bool(args.certificate)
+    if getattr(args, "sweep", None) is not None and not overlay:
         if args.model is not None:
             raise HybridformError(f"report --sweep {args.sweep}: MODEL {args.model} is not used for a sweep's page "
-                                  f"(the sweep directory records its model); fix: drop MODEL, or drop --sweep to "
-                                  f"report one run of MODEL")
+                                  f"(the sweep directory records its model); fix: drop MODEL, add --certificate CERT "
+                                  f"to draw the sweep on the certificate's gain set in MODEL's report, or drop --sweep "
+                                  f"to report one run of MODEL")
         return report_sweep(args)
     if args.model is None:
-        raise HybridformError("report: give MODEL (or --sweep DIR for a sweep's page)")
+        raise HybridformError("report: give MODEL (or --sweep DIR for a sweep's page)" if not overlay else
+                              f"report --sweep {args.sweep} --certificate: give MODEL, the model the certificate and "
+                              "the sweep are about")
     check_t_final(args.t_final)
     if args.certificate and args.certify is not None:
         raise HybridformError("--certify and --certificate: give one of them (--certify computes certificates, "
@@ -106,6 +113,12 @@ def run(args) -> ExitCode:
         for path, r in zip(args.certificate, read):
             _recheck(model, path, r)
         certificate = read[0] if len(read) == 1 else [c for r in read for c in (r if isinstance(r, list) else [r])]
+    sweep = None
+    if overlay:
+        from hybridform.reporting._certificate_figures import read_sweep
+
+        read_sweep(args.sweep, model)  # before any work: a bad sweep fails at once (write_report reads it again)
+        sweep = args.sweep
     check_target(Path(args.out))  # before any work: a bad --out fails at once
     check_cache()
     check_compiler()
@@ -123,7 +136,7 @@ def run(args) -> ExitCode:
     printer = None if quiet else StagePrinter()
     try:
         index = write_report(model, traj, args.out, certificate=certificate, progress=printer,
-                             figure_formats=("svg",) if args.no_png else ("svg", "png"))
+                             figure_formats=("svg",) if args.no_png else ("svg", "png"), sweep=sweep)
     finally:
         if printer is not None:
             printer.done()

@@ -76,6 +76,8 @@ class CertificateView:
     recheck: Recheck | None
     counterexample: tuple[tuple[float, float], ...] | None
     raw_json: str
+    figures: tuple = ()  # CertFigure: slices of the gain set, the pole map (re-checked certificates only)
+    figure_notes: tuple[str, ...] = ()  # why a figure is not drawn (no sweep column is a gain, ...)
 
     @property
     def badge(self) -> tuple[str, str]:
@@ -154,9 +156,15 @@ def _checks(cert: dict) -> tuple[tuple[str, str, float | None, str], ...]:
     return tuple(out)
 
 
-def views(model, certificates: list[dict], *, titles: list[str], recheck: bool = True) -> list[CertificateView]:
+def views(model, certificates: list[dict], *, titles: list[str], recheck: bool = True, sweep=None,
+          formats: tuple[str, ...] = ("svg",)) -> list[CertificateView]:
     """One view per certificate; hybridform certificate files are re-checked against
-    ``model`` (``recheck``) and shown with that re-check's verdict."""
+    ``model`` (``recheck``) and shown with that re-check's verdict. A re-checked certificate
+    that agrees gets its pictures (:func:`hybridform.reporting._certificate_figures.figures`:
+    slices of its gain set, with ``sweep`` — a :class:`~hybridform.reporting._certificate_figures.Sweep`
+    — on the slices whose axes it varied; a local certificate's pole map), rendered in ``formats``."""
+    from hybridform.reporting import _certificate_figures
+
     Level = hybridform.certification.Level
     claim_words = hybridform.certification.claim_words
     out = []
@@ -171,6 +179,9 @@ def views(model, certificates: list[dict], *, titles: list[str], recheck: bool =
             lev = Level(cert.get("level"))
         except (ValueError, TypeError):  # not a level name (a foreign dict may hold anything)
             lev = None
+        figs, notes = (), ()
+        if rc is not None and rc.error is None and not rc.differences:
+            figs, notes = _certificate_figures.figures(model, cert, len(out) + 1, title, sweep=sweep, formats=formats)
         cx = cert.get("counterexample")
         pos = cx.get("positions") if isinstance(cx, dict) else None
         out.append(CertificateView(
@@ -185,7 +196,8 @@ def views(model, certificates: list[dict], *, titles: list[str], recheck: bool =
             gains=_gains(cert), checks=_checks(cert), proof=_proof_rows(cert) if ours else (),
             recheck=rc,
             counterexample=tuple(tuple(map(float, p)) for p in pos) if isinstance(pos, list) else None,
-            raw_json=json.dumps(cert, indent=1, ensure_ascii=False, default=str)))
+            raw_json=json.dumps(cert, indent=1, ensure_ascii=False, default=str), figures=tuple(figs),
+            figure_notes=tuple(notes)))
     return out
 
 
@@ -219,6 +231,7 @@ def html(view: CertificateView, k: int, fmt: Callable[[object], str]):
     h.append(Markup('<table class="kv cert-summary">'))
     h += [Markup("<tr><th>{}</th><td>{}</td></tr>").format(a, b) for a, b in rows]
     h.append(Markup("</table>"))
+    h += _figures_html(view)
     if view.gains:
         h.append(Markup('<table class="cert-gains"><caption>gains γ (robot i\'s gain on neighbour k; robots numbered '
                         'from 1)</caption><thead><tr><th>robot</th><th>neighbor</th><th>gamma</th></tr></thead><tbody>'))
@@ -233,6 +246,23 @@ def html(view: CertificateView, k: int, fmt: Callable[[object], str]):
     h.append(Markup("<details><summary>the whole certificate (JSON, {:,} characters; also in certificate.json)"
                     "</summary><pre>{}</pre></details>").format(len(view.raw_json), view.raw_json))
     return Markup("\n").join(h)
+
+
+def _figures_html(view: CertificateView) -> list:
+    """The pictures: the first shown, the rest folded in one ``<details>`` (the page stays short)."""
+    from markupsafe import Markup
+
+    out = [Markup('<p class="cert-figure-note muted">{}</p>').format(n) for n in view.figure_notes]
+    figs = [Markup('<figure class="cert-figure" id="{}"><img alt="{}" src="{}"><figcaption>{}</figcaption>'
+                   '</figure>').format(f.stem, f.alt, f.uri, f.caption) for f in view.figures]
+    if figs:
+        out.append(figs[0])
+    if len(figs) > 1:
+        out.append(Markup("<details><summary>{} more figure{} of this certificate</summary>").format(
+            len(figs) - 1, "s" if len(figs) > 2 else ""))
+        out += figs[1:]
+        out.append(Markup("</details>"))
+    return out
 
 
 def markdown(view: CertificateView, md: Callable[[str], str], table: Callable[[list, list], list[str]],
@@ -255,6 +285,10 @@ def markdown(view: CertificateView, md: Callable[[str], str], table: Callable[[l
         rows.append(["reason", md(view.reason)])
     rows += [[a, md(b)] for a, b in view.proof]
     lines += table(["item", "value"], rows)
+    for n in view.figure_notes:
+        lines += [md(n), ""]
+    for f in view.figures:
+        lines += [f"![{md(f.alt)}](figures/{f.stem}.{'png' if f.png is not None else 'svg'})", "", md(f.caption), ""]
     if view.gains:
         lines += table(["robot", "neighbour", "γ"], [[str(i), str(j), fmt(g)] for i, j, g in view.gains])
     if view.checks:

@@ -348,7 +348,7 @@ def _certificates(certificate) -> list[dict] | None:
 
 
 def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tuple[str, ...],
-           step: Callable[[str], None]) -> None:
+           step: Callable[[str], None], sweep=None) -> None:
 
     step("statistics from the samples")
     stats = run_stats(model, traj)
@@ -395,8 +395,15 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
             json.dumps(_finite(certificates if isinstance(certificate, list | tuple) else certificates[0]), indent=1,
                        allow_nan=False, ensure_ascii=False, default=str) + "\n", encoding="utf-8")
 
+    if certificates is not None:
+        step("certificates: re-check and figures")
     views = None if certificates is None else _certificate_view.views(
-        model, certificates, titles=[cert_title(c, k) for k, c in enumerate(certificates)])  # re-checked here
+        model, certificates, titles=[cert_title(c, k) for k, c in enumerate(certificates)], sweep=sweep,
+        formats=formats)  # re-checked here
+    for f in (f for v in views or () for f in v.figures):
+        (tmp / "figures" / f"{f.stem}.svg").write_bytes(f.svg)
+        if f.png is not None:
+            (tmp / "figures" / f"{f.stem}.png").write_bytes(f.png)
     step("report.md")
     md = _markdown(model, traj, stats, summary, prov, views, "png" if "png" in formats else "svg")
     (tmp / "report.md").write_text(md + "\n", encoding="utf-8")
@@ -415,7 +422,7 @@ def _build(tmp: Path, model: Model, traj: Trajectory, certificate, formats: tupl
 
 def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLike, *,
                  certificate=None, progress: ProgressFn | None = None,
-                 figure_formats: tuple[str, ...] = ("svg", "png")) -> Path:
+                 figure_formats: tuple[str, ...] = ("svg", "png"), sweep: str | os.PathLike | None = None) -> Path:
     """Write the report of one run to ``out_dir``, atomically; returns the path of ``index.html``.
 
     Parameters
@@ -431,7 +438,14 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
         One certificate or several (e.g. one per formation and level); adds a section and
         ``certificate.json`` (the same shape as given). A boolean ``certified`` (or a
         ``verdict`` string) is shown as a badge, ``formation``/``level`` as the title;
-        everything else is rendered as nested tables.
+        everything else is rendered as nested tables. A hybridform certificate that agrees with
+        its re-check gets pictures: 2-D slices of its ``gain_set`` (two gains varying, shaded by
+        the certifier's own margin of the claim, the set's slice drawn on top) and, at the
+        ``local`` level, the pole map of its linearisation (``figures/cert<k>_*.svg``).
+    sweep : path, optional
+        A sweep directory (``hybridform sweep --out``) of the same model: where it varied two
+        directed gains of a certificate's gain set (``formations.<f>.pair_gains[k][3]``), its
+        outcomes are drawn on that slice; otherwise the report says what it varied instead.
     figure_formats : tuple of str
         Files written to ``figures/``: ``"svg"`` always (the page embeds it), ``"png"``
         too by default (for slides and Markdown viewers without SVG; it doubles the
@@ -446,6 +460,7 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
     ReportError
         ``out_dir`` exists but is a file, a symbolic link, or a non-empty directory that is
         not a report; or it cannot be written (disk full, permissions).
+        Also: ``sweep`` is not a sweep directory or ran another model.
     ValueError
         The trajectory is empty or its arrays disagree in length.
     TypeError
@@ -455,6 +470,13 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
     if bad or "svg" not in figure_formats:
         raise ValueError(f"figure_formats must contain 'svg' and may add 'png', got {tuple(figure_formats)!r}")
     _certificates(certificate)  # a malformed certificate fails before anything is written
+    if sweep is not None:
+        from hybridform.reporting._certificate_figures import read_sweep
+
+        if certificate is None:
+            raise ReportError(f"sweep {sweep}: a sweep is drawn on a certificate's gain-set slices; give a certificate "
+                              "too (or write the sweep's own page with write_sweep_report)")
+        sweep = read_sweep(sweep, model)
     out = Path(os.path.abspath(os.fspath(out_dir)))
     check_target(out)
     try:
@@ -462,7 +484,7 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
     except OSError as exc:
         raise ReportError(f"{out}: cannot create the parent directory ({exc.strerror or exc}); choose another "
                           f"--out") from None
-    stages = 1 + len(_FIGURES) + 4
+    stages = 1 + len(_FIGURES) + 4 + (certificate is not None)
     done = [0]
 
     def step(message: str) -> None:
@@ -476,7 +498,7 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
         raise ReportError(f"{out.parent}: cannot write there ({exc.strerror or exc}); choose another --out") from None
     try:
         os.chmod(tmp, new_dir_mode())  # a new directory's mode, not mkdtemp's 0700
-        _build(tmp, model, trajectory, certificate, tuple(figure_formats), step)
+        _build(tmp, model, trajectory, certificate, tuple(figure_formats), step, sweep)
         _swap(tmp, out)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -14,6 +14,8 @@ LDLᵀ (check ``lyapunov_exact``). This proves exponential stability of the line
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
 import scipy.linalg as sla
@@ -35,6 +37,90 @@ from hybridform.certification.levels._common import (
 )
 from hybridform.certification.solvers import _conic
 from hybridform.model import geometry
+
+
+# -- the linearisation on python-control -------------------------------------------------------
+def _quotient(xs: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (2N, 2N − 3) of the motions orthogonal to the rigid ones at ``xs``
+    (translations, rotation about the centroid), in the column-major vec(X) of the Jacobians."""
+    n = xs.shape[0]
+    c = xs - xs.mean(axis=0)
+    T = np.column_stack([np.r_[np.ones(n), np.zeros(n)], np.r_[np.zeros(n), np.ones(n)], np.r_[-c[:, 1], c[:, 0]]])
+    T, _ = np.linalg.qr(T)
+    return sla.null_space(T.T)
+
+
+def _state_space(ctx, gvec, xs, Pc):
+    """The flow's Jacobian A at ``xs`` (CasADi), Ā = Pcᵀ A Pc, ``control.ss(Ā, 0, 0, 0)`` and its poles."""
+    import control  # here, not at the top: importing it (scipy.signal, matplotlib) takes seconds
+
+    g = ctx.graph
+    X = ca.SX.sym("x", g.n, 2)
+    G = ca.DM(g.gain_matrix(gvec))
+    A = np.array(ca.Function("A", [X], [ca.jacobian(ca.vec(ctx.functions().flow(X, G, ctx.delta)), ca.vec(X))])(xs))
+    Abar = Pc.T @ A @ Pc
+    sysm = control.ss(Abar, np.zeros((Abar.shape[0], 1)), np.zeros((1, Abar.shape[0])), 0)
+    return A, Abar, sysm, np.asarray(sysm.poles())
+
+
+def _target(ctx) -> np.ndarray:
+    f = ctx.model.formation(ctx.name)
+    g = ctx.graph
+    return np.asarray(f.shape, float) if f.shape is not None else geometry.realise(g.n, f.pairs, f.distances).points
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """The linearisation of a formation's limited-range flow at its target, rigid motions quotiented out.
+
+    Attributes
+    ----------
+    state_space : control.StateSpace
+        ``ż = Ā z`` (2N − 3 states, no inputs), as the local level builds it.
+    poles : ndarray
+        Its poles (``state_space.poles()``), complex.
+    target : ndarray
+        (N, 2) the target configuration the flow is linearised at.
+    """
+
+    state_space: object
+    poles: np.ndarray
+    target: np.ndarray
+
+    @property
+    def A(self) -> np.ndarray:
+        return np.asarray(self.state_space.A)
+
+    @property
+    def max_real_part(self) -> float:
+        return float(np.max(self.poles.real)) if self.poles.size else -np.inf
+
+    @property
+    def rate(self) -> float | None:
+        """The slowest convergence rate −max Re(pole) [1/s] (None: not exponentially stable)."""
+        return -self.max_real_part if self.max_real_part < 0 else None
+
+    @property
+    def time_constant(self) -> float | None:
+        return None if self.rate is None else 1.0 / self.rate
+
+
+def linearisation(model, certificate) -> Linearisation:
+    """The linearisation a ``local`` certificate (a :class:`Certificate` or its file form) is about:
+    the flow at the formation's target with the certificate's gains, as the local level builds it."""
+    from hybridform.certification._certifier import _context
+    from hybridform.errors import CertificationError
+
+    data = certificate.to_json() if hasattr(certificate, "to_json") else certificate
+    if not isinstance(data, dict) or data.get("level") != Level.LOCAL.value:
+        raise CertificationError("certificate: level: the linearisation is the local level's; fix: pass a certificate "
+                                 "from `hybridform certify --level local`")
+    gains = [(int(g["robot"]) - 1, int(g["neighbor"]) - 1, float(g["gamma"])) for g in data["gains"]]
+    ctx, _ = _context(model, data["formation"], Level.LOCAL, gains, 0)
+    gvec, _ = ctx.graph.gain_vector(gains)
+    xs = _target(ctx)
+    _, _, sysm, poles = _state_space(ctx, gvec, xs, _quotient(xs))
+    return Linearisation(sysm, poles, xs)
 
 
 # -- local --------------------------------------------------------------------------------
@@ -67,10 +153,7 @@ def local(ctx):
     # quotient by the exact trivial motions (translations, rotation about the centroid), not
     # by a numerical null space: near-flexes of long or random frameworks give N0
     # eigenvalues 1e-9 below the largest, and dropping them would hide where the LMI fails
-    c = xs - xs.mean(axis=0)
-    T = np.column_stack([np.r_[np.ones(g.n), np.zeros(g.n)], np.r_[np.zeros(g.n), np.ones(g.n)], np.r_[-c[:, 1], c[:, 0]]])
-    T, _ = np.linalg.qr(T)
-    Pc = sla.null_space(T.T)
+    Pc = _quotient(xs)
     lam, vec = np.linalg.eigh(Pc.T @ (0.5 * (N0 + N0.T)) @ Pc)
     if lam[0] <= 0:
         return ctx.base(Level.LOCAL, certified=False, margin=None, gains=gl, solver=_no_solver("not attempted"), checks=checks,
@@ -110,13 +193,9 @@ def local(ctx):
     wv, vv = np.linalg.eigh(0.5 * (Mn + Mn.T))
     mu_re = float(wv[0])
     # linearisation of the limited-range flow at the target (CasADi Jacobian), trivial motions quotiented out
-    G = ca.DM(g.gain_matrix(gvec))
-    A = np.array(ca.Function("A", [X], [ca.jacobian(ca.vec(fns.flow(X, G, ctx.delta)), ca.vec(X))])(xs))
-    Abar = Pc.T @ A @ Pc
-    import control  # here, not at the top: importing it (scipy.signal, matplotlib) takes seconds
+    A, Abar, sysm, poles = _state_space(ctx, gvec, xs, Pc)
+    import control  # already imported by _state_space
 
-    sysm = control.ss(Abar, np.zeros((Abar.shape[0], 1)), np.zeros((1, Abar.shape[0])), 0)
-    poles = np.asarray(sysm.poles())
     maxre = float(np.max(poles.real)) if poles.size else -np.inf
     scale = float(np.max(np.abs(A))) if A.size else 1.0
     stable = maxre < -1e-9 * scale
