@@ -272,16 +272,17 @@ def slice_figure(sl: Slice, *, title: str, sweep: SweepPoints | None = None) -> 
             (h,) = ax.plot(P[:, 0], P[:, 1], mk, color=c, ms=5, mec="white", mew=0.5, ls="none")
             handles.append(h)
             labels.append(f"simulated: {k}")
-        ax.text(0.0, -0.16, f"{sweep.runs} simulated runs ({len(sweep.points)} gain pairs, most frequent outcome "
-                "each): a simulation from given starts can refute a claim, never prove it; the shading is proven.",
-                transform=ax.transAxes, fontsize=7, va="top", wrap=True)
+    note = None if sweep is None else (f"shading: proven; markers: {sweep.runs} simulated runs\n"
+                                       f"({len(sweep.points)} gain pairs, most frequent outcome):\n"
+                                       "a simulation from given starts can\nrefute a claim, never prove it")
     ax.set_xlim(sl.xs[0] - 0.03 * (sl.xs[-1] - sl.xs[0]), sl.xs[-1] * 1.03)
     ax.set_ylim(sl.ys[0] - 0.03 * (sl.ys[-1] - sl.ys[0]), sl.ys[-1] * 1.03)
     ax.set_xlabel(sl.names[0])
     ax.set_ylabel(sl.names[1])
     ax.set_title(title, fontsize=9)
     ax.grid(True, lw=0.3, alpha=0.5)
-    fig.legend(handles, labels, loc="outside right upper", fontsize=7)
+    fig.legend(handles, labels, loc="outside right upper", fontsize=7, title=note, title_fontsize=7,
+               alignment="left")
     return fig
 
 
