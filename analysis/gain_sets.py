@@ -7,9 +7,11 @@ longest desired distance with band = 0.1·δ. Per case: the point margin, the bo
 radius r and its margin (half the point margin by construction), the radius at which the
 closed-form margin reaches 0 (where it applies), the route, the time of ``certify`` without
 and with ``gain_set=True`` (in-process, exact proofs off: the set's proof is in floats) and the
-time of ``verify_certificate`` re-deciding the set. Also 2-D slices (PNG): two gains varying,
-the others at their values; the certified box's slice against the region where the point claim
-holds (closed-form margin > 0, exact for the chain).
+time of ``verify_certificate`` re-deciding the set. Then, per family at δ = 1.5Δ, the product's own
+pictures: a model file with the certified gains declared (``<family>/<family>.toml``), its band
+certificate with a gain set, a sweep (``hybridform sweep``) over the two gains of the first slice and
+the report of a run with both (``write_report(..., certificate=..., sweep=...)``: slices shaded by
+the certifier's margin, the set's slice on top, the sweep's outcomes on the first slice).
 
     MPLBACKEND=Agg .venv/bin/python analysis/gain_sets.py [--out reports/certify/gain_sets]
 """
@@ -20,6 +22,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -105,76 +108,94 @@ def cert_ctx(model, formation, cert):
     return _context(model, formation, "band", cert.gains, 0)[0]
 
 
-def _sweep(model, cert, pair, grid=9, t_final=5.0):
-    """Simulated outcomes on the slice's axes (chain): two gains on a grid over [0, 2 gamma], the
-    others at their values, from one stressed start (edge 1-2 inside the band, robot 3 at the
-    range's edge beyond robot 2, pulling it away from robot 1): kept = every edge stays within
-    delta for t_final. One start per gain pair: a simulation can refute, never prove."""
-    f = model.formations[0]
-    d, eps = model.sensing.range, model.sensing.band
-    x0 = ((0.0, 0.0), (d - 0.5 * eps, 0.0), (d - 0.5 * eps + 0.999 * d, 0.0))
-    base = {(i, k): v for i, k, v in cert.gains}
-    out = []
-    for a in np.linspace(0.0, 2.0, grid):
-        for b in np.linspace(0.0, 2.0, grid):
-            g = dict(base)
-            g[pair[0]], g[pair[1]] = a * base[pair[0]], b * base[pair[1]]
-            fm = replace(f, pair_gains=tuple((i, k, float(v)) for (i, k), v in g.items()))
-            m = replace(model, team=replace(model.team, initial=x0), formations=(fm,))
-            tr = hf.simulate(m, t_final=t_final)
-            x = np.asarray(tr.states)[:, :, :2]
-            ii = [i for i, _ in f.pairs]
-            kk = [k for _, k in f.pairs]
-            rho = np.linalg.norm(x[:, ii] - x[:, kk], axis=2)
-            out.append((g[pair[0]], g[pair[1]], bool(rho.max() <= d)))
-    return out
+def _model_toml(name, model, formation, gains, t_final=10.0) -> str:
+    """A model file for one family at its range, the certified gains declared as pair_gains (a
+    sweep varies a file's fields, and a report re-checks a certificate against the file)."""
+    f = model.formation(formation)
+    t = model.team
+    init = ", ".join(f"[{float(x)!r}, {float(y)!r}]" for x, y in (row[:2] for row in t.initial))
+    dist = ", ".join(f"[{i + 1}, {k + 1}, {float(d)!r}]" for (i, k), d in zip(f.pairs, f.distances))
+    pg = ", ".join(f"[{i + 1}, {k + 1}, {float(g)!r}]" for i, k, g in gains)
+    lo, hi = model.certify.gain_bounds
+    return f"""# {name}: written by analysis/gain_sets.py (the family at delta = {model.sensing.range:g}, band 0.1 delta;
+# pair_gains: the band level's certified gains)
+name = "{name}"
+[team]
+robots = {t.robots}
+dynamics = "single_integrator"
+radius = {t.radius!r}
+initial = [{init}]
+[formations.{formation}]
+distances = [{dist}]
+pair_gains = [{pg}]
+[sensing]
+range = {model.sensing.range!r}
+band = {model.sensing.band!r}
+[certify]
+gain_bounds = [{lo!r}, {hi!r}]
+[simulation]
+t_final = {t_final!r}
+"""
 
 
-def _slice(model, formation, cert, pair, path, title, sweep=None):
-    import matplotlib.pyplot as plt
+def _study_toml(model_file, formation, pair_idx, ranges, runs=4, n=7) -> str:
+    """A 7 x 7 grid over the first slice's axes of its two gains, 4 jittered starts per cell."""
+    m = hf.load(model_file)
+    f = m.formation(formation)
+    where = {(i, k): n_ for n_, (i, k, _) in enumerate(f.pair_gains, start=1)}
+    parts = ["[sweep]", "seed = 7", f"runs = {runs}", "jitter = { position = 0.02 }"]
+    for (i, k), (a, b) in zip(pair_idx, ranges):
+        parts += ["", "[[sweep.vary]]", f'field = "formations.{formation}.pair_gains[{where[(i, k)]}][3]"',
+                  f"linspace = [{float(a)!r}, {float(b)!r}, {n}]"]
+    return "\n".join(parts) + "\n"
 
-    ctx = cert_ctx(model, formation, cert)
-    g = ctx.graph
-    gvec, _ = g.gain_vector(cert.gains)
-    idx = g.index()
-    u, w = idx[pair[0]], idx[pair[1]]
-    _, R = _gain_set._band_rows(ctx)
-    s = np.linspace(0.0, 2.0, 161)
-    X, Y = np.meshgrid(s * gvec[u], s * gvec[w])
-    M = np.empty_like(X)
-    for a in range(X.shape[0]):
-        for b in range(X.shape[1]):
-            gg = gvec.copy()
-            gg[u], gg[w] = X[a, b], Y[a, b]
-            M[a, b] = float((R @ gg).min())
-    lo = {(i - 1, k - 1): v for i, k, v in cert.gain_set["lower"]}
-    hi = {(i - 1, k - 1): v for i, k, v in cert.gain_set["upper"]}
-    fig, ax = plt.subplots(figsize=(5, 4.2))
-    cs = ax.contourf(X, Y, M, levels=[-1e9, 0, cert.gain_set["margin"], 1e9], colors=["#f3d0d0", "#d8ead3", "#a9d39e"])
-    ax.contour(X, Y, M, levels=[0], colors="k", linewidths=0.8)
-    ax.add_patch(plt.Rectangle((lo[pair[0]], lo[pair[1]]), hi[pair[0]] - lo[pair[0]], hi[pair[1]] - lo[pair[1]],
-                               fill=False, ec="#1f4e9c", lw=2, label="certified box (slice)"))
-    ax.plot(gvec[u], gvec[w], "o", color="#1f4e9c", label="certified gains")
-    if sweep:
-        kept = np.array([(a, b) for a, b, ok in sweep if ok])
-        lost = np.array([(a, b) for a, b, ok in sweep if not ok])
-        if kept.size:
-            ax.plot(kept[:, 0], kept[:, 1], "+", color="#2b6d22", ms=6, label="simulated: edges kept in range")
-        if lost.size:
-            ax.plot(lost[:, 0], lost[:, 1], "x", color="#b00020", ms=6, label="simulated: an edge left the range")
-    ax.set_xlim(-0.04 * X.max(), 1.04 * X.max())
-    ax.set_ylim(-0.04 * Y.max(), 1.04 * Y.max())
-    ax.set_xlabel(f"gamma_{pair[0][0] + 1}{pair[0][1] + 1}")
-    ax.set_ylabel(f"gamma_{pair[1][0] + 1}{pair[1][1] + 1}")
-    ax.set_title(title, fontsize=9)
-    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in ("#f3d0d0", "#d8ead3", "#a9d39e")]
-    ax.legend(handles + ax.get_legend_handles_labels()[0],
-              ["closed-form margin <= 0", f"0 < margin < {cert.gain_set['margin']:.3g}",
-               f"margin >= {cert.gain_set['margin']:.3g}"] + ax.get_legend_handles_labels()[1], fontsize=7, loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    del cs
+
+def _rel(p: Path) -> str:
+    """A path relative to the checkout when inside it (what committed files record), else as given."""
+    p = Path(os.path.abspath(p))
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(p)
+
+
+def _report_family(out: Path, key: str, family: str, model, formation, cert, meta) -> None:
+    """The family's model file, its band certificate with a gain set, a sweep over the first
+    slice's two gains and the product's report of a run with both (``write_report``: the slices,
+    the sweep on the first one)."""
+    from hybridform.cli._program import main as cli
+    from hybridform.reporting import _gain_figures as gf
+    from hybridform.reporting import write_report
+
+    d = out / key
+    d.mkdir(parents=True, exist_ok=True)
+    mfile = d / f"{key}.toml"
+    mfile.write_text(_model_toml(f"gain-sets-{key}", model, formation, cert.gains))
+    m = hf.load(mfile)
+    t0 = time.perf_counter()
+    c = hf.certify(m, formation=formation, level="band", gain_set=True)
+    t_cert = time.perf_counter() - t0
+    data = c.to_json()
+    (d / f"{key}_band.json").write_text(json.dumps(data, indent=1) + "\n")
+    first = gf.slices(m, data, grid=5)[0]
+    claim = hf.certification.gain_claim(m, data)
+    pair = (claim.variables[first.u], claim.variables[first.w])
+    sfile = d / f"{key}_sweep.toml"
+    sfile.write_text(_study_toml(mfile, formation, pair, ((first.xs[0], first.xs[-1]), (first.ys[0], first.ys[-1]))))
+    sdir = d / "sweep"
+    if sdir.exists():
+        shutil.rmtree(sdir)
+    t0 = time.perf_counter()
+    os.chdir(ROOT)  # the sweep records the model's path as given: relative to the checkout
+    cli(["sweep", _rel(mfile), "--study", _rel(sfile), "--out", _rel(sdir), "--workers", "1"])
+    t_sweep = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    traj = hf.simulate(m)
+    write_report(m, traj, d / "report", certificate=data, sweep=sdir)
+    t_rep = time.perf_counter() - t0
+    meta.setdefault("reports", {})[key] = {
+        "family": family, "model": _rel(mfile), "certificate": _rel(d / f"{key}_band.json"),
+        "sweep": _rel(sdir), "report": _rel(d / "report" / "index.html"),
+        "slice_pair": [f"gamma_{pair[0][0] + 1}{pair[0][1] + 1}", f"gamma_{pair[1][0] + 1}{pair[1][1] + 1}"],
+        "t_certify_gain_set_s": t_cert, "t_sweep_s": t_sweep, "t_report_s": t_rep}
+    print(f"{key}: certificate {t_cert:.2f} s, sweep {t_sweep:.2f} s, report {t_rep:.2f} s", flush=True)
 
 
 def main(argv=None) -> int:
@@ -184,6 +205,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows, certs = [], {}
+    for old in out.glob("slice_*_1.5.png"):  # the earlier separate plotting path's pictures
+        old.unlink()
     for family, ratio, model, formation in _families():
         row, cert = _row(family, ratio, model, formation)
         rows.append(row)
@@ -237,14 +260,8 @@ def main(argv=None) -> int:
     for (family, ratio), (model, formation, cert) in certs.items():
         if ratio != 1.5 or cert.gain_set is None:
             continue
-        pair = {"chain": ((0, 1), (1, 0)), "triangle": ((0, 1), (1, 0)), "f": ((0, 1), (1, 0))}[formation]
-        name = family.split()[0].lower().replace("laman", "strip6")
-        sweep = _sweep(model, cert, pair) if formation == "chain" else None
-        if sweep:
-            meta.setdefault("sweep", {})[name] = {"kept": sum(ok for *_, ok in sweep), "lost": sum(not ok for *_, ok in sweep),
-                                                  "points": [[a, b, ok] for a, b, ok in sweep]}
-        _slice(model, formation, cert, pair, out / f"slice_{name}_1.5.png",
-               f"{family}, delta = 1.5 D: slice through the certified gains", sweep)
+        key = {"chain": "chain", "triangle": "triangle", "f": "strip6"}[formation]
+        _report_family(out, key, family, model, formation, cert, meta)
     (out / "gain_sets.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
     return 0
 

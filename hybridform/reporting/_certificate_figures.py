@@ -13,6 +13,7 @@ refusing one of another model.
 from __future__ import annotations
 
 import base64
+import math
 import os
 from dataclasses import dataclass
 
@@ -89,7 +90,8 @@ def _slice_caption(sl: gf.Slice, n: int, count: int, cert: dict, sweep_text: str
              "polyhedron": "the blue polygon is the certified polyhedron's slice (cut from the file's inequalities); "
                            "outside [0, 2 γ] a gain is not in the set"}[sl.kind]
     return (f"Slice {n} of {count} of the certified gain set ({_KIND_WORDS[sl.kind]}, {cert.get('level')} level, "
-            f"margin {sl.set_margin:.4g} over the set): {sl.names[0]} and {sl.names[1]} vary over [0, 2 γ], every other "
+            f"margin {sl.set_margin:.4g} over the set): {sl.names[0]} and {sl.names[1]} vary (axes: "
+            f"[{sl.xs[0]:.4g}, {sl.xs[-1]:.4g}] × [{sl.ys[0]:.4g}, {sl.ys[-1]:.4g}]), every other "
             f"gain stays at its certified value (the dot). These two are the gains ranked {sl.rank[0]} and "
             f"{sl.rank[1]} of {len(_vars(cert))} ({sl.ranked_by})" + (" — the pair the sweep varied" if sweep_text
                                                                      else "") + ". "
@@ -132,8 +134,15 @@ def figures(model, cert: dict, k: int, title: str, *, sweep: Sweep | None = None
             first, cols, note = _pick_sweep(model, cert, sweep)
             if note:
                 notes.append(note)
+        extent = None
+        if cols:
+            xy = [(r[cols[0]], r[cols[1]]) for r in sweep.rows]
+            xy = [(x, y) for x, y in xy if isinstance(x, float) and isinstance(y, float)
+                  and math.isfinite(x) and math.isfinite(y)]
+            if xy:
+                extent = ((min(x for x, _ in xy), max(x for x, _ in xy)), (min(y for _, y in xy), max(y for _, y in xy)))
         try:
-            sls = gf.slices(model, cert, first=first)
+            sls = gf.slices(model, cert, first=first, extent=extent)
         except HybridformError as exc:
             sls = []
             notes.append(f"The gain set's slices are not drawn: {exc}")

@@ -40,7 +40,7 @@ from matplotlib.figure import Figure
 import hybridform  # the certification stage, looked up at call time
 
 __all__ = ["MAX_SLICES", "GRID", "Slice", "SweepPoints", "slices", "rank_gains", "slice_figure", "sweep_points",
-           "pole_figure", "box_slice", "polygon_slice"]
+           "pole_figure", "box_slice", "polygon_slice", "span", "sweep_gains"]
 
 #: Most slices drawn per certificate (disjoint gain pairs, most constraining first).
 MAX_SLICES = 3
@@ -105,10 +105,25 @@ def rank_gains(claim) -> tuple[list[int], str]:
     return [nz[r] for r in order], "ranked by the margin's change when one gain moves by ±5 %, largest first"
 
 
-def _grid(claim, u, w, n):
+def span(gain_set: dict, center: np.ndarray, u: int, w: int, variables) -> float:
+    """The slice's relative half-width s (axes ``[(1 − s)γ, (1 + s)γ]``): 1 (``[0, 2γ]``), or for a
+    box narrower than 10 % of the gains 8 × its relative half-width (at least 5 %), so a small set
+    stays visible."""
+    if gain_set["kind"] == "polyhedron":
+        return 1.0
+    x0, x1, y0, y1 = box_slice(gain_set, (variables[u], variables[w]))
+    r = max((x1 - x0) / (2 * center[u]), (y1 - y0) / (2 * center[w]))
+    return 1.0 if r >= 0.1 else float(min(1.0, max(8.0 * r, 0.05)))
+
+
+def _grid(claim, u, w, n, s=1.0, extent=None):
     c = claim.center
-    xs = np.linspace(0.0, 2.0 * c[u], n)
-    ys = np.linspace(0.0, 2.0 * c[w], n)
+    (x0, x1), (y0, y1) = ((1 - s) * c[u], (1 + s) * c[u]), ((1 - s) * c[w], (1 + s) * c[w])
+    if extent is not None:  # a sweep's points stay inside the shaded grid
+        (a0, a1), (b0, b1) = extent
+        x0, x1, y0, y1 = min(x0, a0), max(x1, a1), min(y0, b0), max(y1, b1)
+    xs = np.linspace(x0, x1, n)
+    ys = np.linspace(y0, y1, n)
     X, Y = np.meshgrid(xs, ys)
     G = np.repeat(c[None, :], X.size, axis=0)
     G[:, u], G[:, w] = X.ravel(), Y.ravel()
@@ -160,10 +175,12 @@ def polygon_slice(gain_set: dict, variables, center, u: int, w: int) -> np.ndarr
     return np.asarray(poly, dtype=float)
 
 
-def slices(model, cert: dict, *, first=None, max_slices: int = MAX_SLICES, grid: int = GRID) -> list[Slice]:
+def slices(model, cert: dict, *, first=None, extent=None, max_slices: int = MAX_SLICES,
+           grid: int = GRID) -> list[Slice]:
     """The slices of ``cert``'s gain set (module docstring); ``first`` puts one coordinate pair
     (indices into the claim's variables, e.g. the two gains a sweep varied) first, the ranked
-    disjoint pairs of the other gains follow."""
+    disjoint pairs of the other gains follow; ``extent`` ((x0, x1), (y0, y1)) widens the first
+    slice's axes to cover it (a sweep's points). Axes: :func:`span`."""
     claim = hybridform.certification.gain_claim(model, cert)
     gs = cert["gain_set"]
     order, how = rank_gains(claim)
@@ -174,8 +191,8 @@ def slices(model, cert: dict, *, first=None, max_slices: int = MAX_SLICES, grid:
     pairs = pairs[:max_slices]
     n = grid if len(claim.center) <= 400 else max(21, grid // 3)
     out = []
-    for u, w in pairs:
-        xs, ys, M = _grid(claim, u, w, n)
+    for k, (u, w) in enumerate(pairs):
+        xs, ys, M = _grid(claim, u, w, n, span(gs, claim.center, u, w, claim.variables), extent if k == 0 else None)
         nu, nw = claim.variables[u], claim.variables[w]
         box = poly = None
         if gs["kind"] == "polyhedron":
@@ -275,8 +292,9 @@ def slice_figure(sl: Slice, *, title: str, sweep: SweepPoints | None = None) -> 
     note = None if sweep is None else (f"shading: proven; markers: {sweep.runs} simulated runs\n"
                                        f"({len(sweep.points)} gain pairs, most frequent outcome):\n"
                                        "a simulation from given starts can\nrefute a claim, never prove it")
-    ax.set_xlim(sl.xs[0] - 0.03 * (sl.xs[-1] - sl.xs[0]), sl.xs[-1] * 1.03)
-    ax.set_ylim(sl.ys[0] - 0.03 * (sl.ys[-1] - sl.ys[0]), sl.ys[-1] * 1.03)
+    dx, dy = 0.03 * (sl.xs[-1] - sl.xs[0]), 0.03 * (sl.ys[-1] - sl.ys[0])
+    ax.set_xlim(sl.xs[0] - dx, sl.xs[-1] + dx)
+    ax.set_ylim(sl.ys[0] - dy, sl.ys[-1] + dy)
     ax.set_xlabel(sl.names[0])
     ax.set_ylabel(sl.names[1])
     ax.set_title(title, fontsize=9)
