@@ -164,7 +164,8 @@ def _report_family(out: Path, key: str, family: str, model, formation, cert, met
     from hybridform.reporting import _gain_figures as gf
     from hybridform.reporting import write_report
 
-    d = out / key
+    os.chdir(ROOT)  # files record paths as given: relative to the checkout, not this machine's
+    d = Path(_rel(out / key))
     d.mkdir(parents=True, exist_ok=True)
     mfile = d / f"{key}.toml"
     mfile.write_text(_model_toml(f"gain-sets-{key}", model, formation, cert.gains))
@@ -183,7 +184,6 @@ def _report_family(out: Path, key: str, family: str, model, formation, cert, met
     if sdir.exists():
         shutil.rmtree(sdir)
     t0 = time.perf_counter()
-    os.chdir(ROOT)  # the sweep records the model's path as given: relative to the checkout
     cli(["sweep", _rel(mfile), "--study", _rel(sfile), "--out", _rel(sdir), "--workers", "1"])
     t_sweep = time.perf_counter() - t0
     t0 = time.perf_counter()

@@ -110,6 +110,18 @@ def test_polyhedron_slice_is_where_every_inequality_holds(chain):
                 assert inside.contains_point((x, y)) == ok
 
 
+def test_pole_map_is_written_by_the_report_deterministically(tmp_path):
+    tri = hybridform.load(TRIANGLE)
+    c = json.loads(json.dumps(certify(tri, formation="triangle", level="local").to_json()))
+    traj = hybridform.simulate(tri, t_final=0.3)
+    runs = [write_report(tri, traj, tmp_path / f"r{n}", certificate=c, figure_formats=("svg", "png")).parent
+            for n in (1, 2)]
+    for ext in ("svg", "png"):
+        a, b = [(r / "figures" / f"cert1_poles.{ext}").read_bytes() for r in runs]
+        assert a == b and len(a) > 1000  # byte for byte: no date, fixed ids
+    assert "(figures/cert1_poles.png)" in (runs[0] / "report.md").read_text(encoding="utf-8")
+
+
 def test_pole_map_poles_are_numpy_eigenvalues_of_the_state_space():
     tri = hybridform.load(TRIANGLE)
     c = certify(tri, formation="triangle", level="local")
