@@ -171,10 +171,12 @@ def _report_family(out: Path, key: str, family: str, model, formation, cert, met
     mfile.write_text(_model_toml(f"gain-sets-{key}", model, formation, cert.gains))
     m = hf.load(mfile)
     t0 = time.perf_counter()
-    c = hf.certify(m, formation=formation, level="band", gain_set=True)
+    # the strip's exact set proof (240 rational identities, 1.4 MB of JSON) is measured in the table;
+    # its report carries the float set proof, so the committed page stays small
+    exact = key != "strip6"
+    c = hf.certify(m, formation=formation, level="band", gain_set=True, exact=exact)
     t_cert = time.perf_counter() - t0
     data = c.to_json()
-    (d / f"{key}_band.json").write_text(json.dumps(data, indent=1) + "\n")
     first = gf.slices(m, data, grid=5)[0]
     claim = hf.certification.gain_claim(m, data)
     pair = (claim.variables[first.u], claim.variables[first.w])
@@ -191,7 +193,7 @@ def _report_family(out: Path, key: str, family: str, model, formation, cert, met
     write_report(m, traj, d / "report", certificate=data, sweep=sdir)
     t_rep = time.perf_counter() - t0
     meta.setdefault("reports", {})[key] = {
-        "family": family, "model": _rel(mfile), "certificate": _rel(d / f"{key}_band.json"),
+        "family": family, "model": _rel(mfile), "certificate": _rel(d / "report" / "certificate.json"), "exact_set_proof": exact,
         "sweep": _rel(sdir), "report": _rel(d / "report" / "index.html"),
         "slice_pair": [f"gamma_{pair[0][0] + 1}{pair[0][1] + 1}", f"gamma_{pair[1][0] + 1}{pair[1][1] + 1}"],
         "t_certify_gain_set_s": t_cert, "t_sweep_s": t_sweep, "t_report_s": t_rep}

@@ -13,7 +13,6 @@ branch-and-bound, SOS).
 """
 
 from hybridform.certification._certificate import claim_words
-from hybridform.certification._gain_set import GainClaim, gain_claim
 from hybridform.certification._certifier import (
     MARGIN_FLOOR,
     Certificate,
@@ -27,6 +26,7 @@ from hybridform.certification._certifier import (
     confirm_counterexample,
     verify_certificate,
 )
+from hybridform.certification._gain_set import GainClaim, gain_claim
 from hybridform.certification.levels._local import Linearisation, linearisation
 
 __all__ = ["certify", "verify_certificate", "confirm_counterexample", "Certificate", "Level", "Check", "SolverInfo",
