@@ -661,7 +661,9 @@ class GainClaim:
                             "with cycles a sufficient bound that the interval bounds may improve)")
         elif level is Level.GLOBAL:
             Li, terms, _ = _global_parts(ctx)
-            self._T = np.stack([Li @ S.toarray() @ Li.T for S in terms])
+            self._Li, self._terms = Li, terms
+            # the E x E terms stacked when they fit in ~80 MB, else summed per gain vector
+            self._T = np.stack([Li @ S.toarray() @ Li.T for S in terms]) if g.V * g.E * g.E <= 10_000_000 else None
             self.shading = "the global level's margin lambda_min(B^T B; sym Q(gamma)) (exact: an eigenvalue)"
         else:
             sensed, at_rest, _, _ = exact_edges(g, x, ctx.delta, np.zeros(g.V))
@@ -674,8 +676,12 @@ class GainClaim:
                             "certificate's configuration (exact: dW_e/dt is linear in the gains there)")
 
     def margins(self, y: np.ndarray) -> np.ndarray:
-        """The claim's margin at each row of ``y`` ((K, d) in :attr:`variables`' coordinates)."""
+        """The claim's margin at each row of ``y`` ((K, d) in :attr:`variables`' coordinates),
+        in chunks of rows (memory stays O(chunk × size) for large formations)."""
         y = np.atleast_2d(np.asarray(y, dtype=float))
+        return np.concatenate([self._margins(y[k:k + 256]) for k in range(0, len(y), 256)]) if len(y) else np.zeros(0)
+
+    def _margins(self, y: np.ndarray) -> np.ndarray:
         if self.kind == "face_box":
             M = np.einsum("kj,jab->kab", y, self._F)
             return np.linalg.eigvalsh(M)[:, 0] if M.shape[1] else np.full(len(y), np.inf)
@@ -684,6 +690,10 @@ class GainClaim:
                 return np.full(len(y), -np.inf)
             return np.asarray((self._R @ y.T).min(axis=0)).ravel()
         if self.level is Level.GLOBAL:
+            if self._T is None:
+                g = self._ctx.graph
+                return np.array([float(np.linalg.eigvalsh(self._Li @ g.sym_q(row, self._terms) @ self._Li.T)[0])
+                                 for row in y])
             M = np.einsum("kv,vab->kab", y, self._T)
             return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
         if self._A.shape[0] == 0:

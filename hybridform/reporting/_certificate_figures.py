@@ -111,7 +111,11 @@ def _pick_sweep(model, cert, sweep: Sweep):
     grid = [c for c in sweep.manifest.get("grid", []) if c in matched]
     cols = grid + [c for c in matched if c not in grid]
     if len(cols) >= 2:
-        return (matched[cols[0]], matched[cols[1]]), (cols[0], cols[1]), None
+        also = [c for c in cols[2:]] + other
+        note = None if not also else (f"The sweep {sweep.path} also varies {', '.join(also)}: its outcomes on the "
+                                      f"slice of {cols[0]} and {cols[1]} mix those values (and the other gains are "
+                                      "not at their certified values in every run).")
+        return (matched[cols[0]], matched[cols[1]]), (cols[0], cols[1]), note
     what = ", ".join(other) if other else "no parameter but the starts"
     if len(cols) == 1:
         return None, None, (f"The sweep {sweep.path} varies one directed gain of this certificate ({cols[0]}) and "

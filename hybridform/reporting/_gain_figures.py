@@ -38,6 +38,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import hybridform  # the certification stage, looked up at call time
+from hybridform.errors import ReportError
 
 __all__ = ["MAX_SLICES", "GRID", "Slice", "SweepPoints", "slices", "rank_gains", "slice_figure", "sweep_points",
            "pole_figure", "box_slice", "polygon_slice", "span", "sweep_gains"]
@@ -48,6 +49,8 @@ MAX_SLICES = 3
 GRID = 81
 #: Most coordinates ranked by finite differences (above: the first gains, and the caption says so).
 RANK_MAX = 2000
+#: Largest formation (pairs) whose global-level set is sliced (each grid point is an eigenvalue problem).
+EIG_PAIRS = 200
 _STEP = 0.05  # relative step of the ranking
 _SWEEP_FIELD = re.compile(r"formations\.(?:\"([^\"]+)\"|([^.\[\]\"]+))\.pair_gains\[(\d+)\]\[3\]")
 
@@ -181,15 +184,20 @@ def slices(model, cert: dict, *, first=None, extent=None, max_slices: int = MAX_
     (indices into the claim's variables, e.g. the two gains a sweep varied) first, the ranked
     disjoint pairs of the other gains follow; ``extent`` ((x0, x1), (y0, y1)) widens the first
     slice's axes to cover it (a sweep's points). Axes: :func:`span`."""
-    claim = hybridform.certification.gain_claim(model, cert)
     gs = cert["gain_set"]
+    eig = gs["kind"] == "face_box" or cert.get("level") == "global"
+    size = len(cert.get("gains") or [])  # directed gains: 2 per pair
+    if eig and size > 2 * EIG_PAIRS:
+        raise ReportError(f"the formation has {size // 2} pairs: a slice of the global level's set is a grid of "
+                          f"eigenvalue problems of that size, drawn up to {EIG_PAIRS} pairs")
+    claim = hybridform.certification.gain_claim(model, cert)
     order, how = rank_gains(claim)
     place = {v: r + 1 for r, v in enumerate(order)}
     pairs = [tuple(first)] if first is not None else []
     rest = [v for v in order if first is None or v not in first]
     pairs += [(rest[2 * k], rest[2 * k + 1]) for k in range(len(rest) // 2)]
     pairs = pairs[:max_slices]
-    n = grid if len(claim.center) <= 400 else max(21, grid // 3)
+    n = grid if (size <= 60 if eig else size <= 4000) else max(21, grid // 3)
     out = []
     for k, (u, w) in enumerate(pairs):
         xs, ys, M = _grid(claim, u, w, n, span(gs, claim.center, u, w, claim.variables), extent if k == 0 else None)
