@@ -13,7 +13,10 @@ certificates (JSON-like dicts, or objects with ``to_json()``), and writes a dire
 
 Reports read results and never recompute them: statistics are reductions over the
 stored samples (:mod:`hybridform.simulation._runstats`), figures draw the stored arrays
-(:mod:`hybridform.reporting._plots`). Nothing here prints; progress goes to an optional callback.
+(:mod:`hybridform.reporting._plots`). A certificate's pictures (gain-set slices, a pole map) are
+evaluated by the certification stage's own public functions (``gain_claim``, ``linearisation``:
+closed forms and eigenvalues, no solver), never re-derived here; a sweep's outcomes are read from
+its rows. Nothing here prints; progress goes to an optional callback.
 
 Atomicity: everything is built in a fresh temporary directory next to ``DIR`` and
 swapped in only when complete: on Linux by one atomic ``renameat2(RENAME_EXCHANGE)``,
