@@ -212,3 +212,17 @@ def test_bad_inputs_are_one_line_errors(chain_band, tmp_path, capsys):
                                    str(tmp_path / "nowhere"), "--out", str(tmp_path / "r2"), "--quiet"])
     assert "nowhere" in err[0] and "no such directory" in err[0]
     assert not (tmp_path / "r2").exists()
+
+
+def test_cli_report_with_certificate_and_sweep(chain_band, tmp_path, capsys):
+    sw = _sweep(CHAIN, tmp_path / "sw", GAIN_STUDY)
+    cert = tmp_path / "chain_band.json"
+    cert.write_text(json.dumps(chain_band), encoding="utf-8")
+    out = tmp_path / "rep"
+    capsys.readouterr()
+    rc = main(["report", str(CHAIN), "--certificate", str(cert), "--sweep", str(sw), "--out", str(out), "--no-png",
+               "--quiet", "--t-final", "0.5"])
+    assert rc == ExitCode.OK and capsys.readouterr().out.strip() == str(out / "index.html")
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert "Markers: the sweep" in md and "formations.chain.pair\\_gains\\[1\\]\\[3\\]" in md
+    assert "(figures/cert1_slice1.svg)" in md and (out / "figures" / "cert1_slice1.svg").stat().st_size > 10_000
