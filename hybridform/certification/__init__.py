@@ -26,8 +26,9 @@ from hybridform.certification._certifier import (
     confirm_counterexample,
     verify_certificate,
 )
-from hybridform.certification._gain_set import GainClaim, gain_claim
-from hybridform.certification.levels._local import Linearisation, linearisation
+from hybridform.certification._gain_set import GainClaim
+from hybridform.certification._inspect import gain_claim, linearisation
+from hybridform.certification.levels._local import Linearisation
 
 __all__ = ["certify", "verify_certificate", "confirm_counterexample", "Certificate", "Level", "Check", "SolverInfo",
            "Verification", "Verdict", "MARGIN_FLOOR", "Stage", "claim_words", "gain_claim", "GainClaim",

@@ -71,7 +71,7 @@ from hybridform.certification._rational import exact_edges
 from hybridform.certification._witness import _neighbours
 from hybridform.certification.solvers._interval import Neighbour, prove_edge
 
-__all__ = ["KEEP", "attach", "differences", "band_box_margin", "relative_box", "GainClaim", "gain_claim"]
+__all__ = ["KEEP", "attach", "differences", "band_box_margin", "relative_box", "GainClaim"]
 
 #: The certified box keeps this fraction of the point margin (its worst case over the box).
 KEEP = 0.5
@@ -699,27 +699,3 @@ class GainClaim:
         if self._A.shape[0] == 0:
             return np.full(len(y), np.inf)
         return np.asarray((-(self._A @ y.T)).min(axis=0)).ravel()
-
-
-def gain_claim(model, certificate) -> GainClaim:
-    """The claim of a certificate with a ``gain_set`` as a function of the gains (:class:`GainClaim`).
-
-    ``certificate`` is a :class:`Certificate` or its file form (a dict, as ``to_json`` writes it).
-    Raises :class:`~hybridform.errors.CertificationError` when it has no set or names a formation
-    the model does not have."""
-    from hybridform.certification._certifier import _context
-    from hybridform.errors import CertificationError
-
-    data = certificate.to_json() if hasattr(certificate, "to_json") else certificate
-    gs = data.get("gain_set") if isinstance(data, dict) else None
-    if not isinstance(gs, dict) or gs.get("kind") not in ("box", "face_box", "polyhedron"):
-        raise CertificationError("certificate: gain_set: the certificate has no gain set; fix: certify with "
-                                 "gain_set=True (`hybridform certify --gain-set`)")
-    gains = [(int(g["robot"]) - 1, int(g["neighbor"]) - 1, float(g["gamma"])) for g in data["gains"]]
-    ctx, lev = _context(model, data["formation"], data["level"], gains, 0)
-    gvec, _ = ctx.graph.gain_vector(gains)
-    x = None
-    if lev is Level.POINTWISE:
-        conf = data["configuration"]
-        x = np.asarray(conf["positions"] if isinstance(conf, dict) else conf, dtype=float)
-    return GainClaim(ctx, lev, gs["kind"], gvec, x)

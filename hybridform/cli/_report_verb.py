@@ -30,7 +30,7 @@ from hybridform.cli._output import check_cache, check_compiler
 from hybridform.cli._sweep_verb import report_sweep
 from hybridform.errors import HybridformError, ReportError
 from hybridform.model import _jsonfile
-from hybridform.reporting import check_target, write_report
+from hybridform.reporting import check_target, read_sweep, write_report
 from hybridform.simulation import simulate
 
 __all__ = ["run"]
@@ -115,8 +115,6 @@ def run(args) -> ExitCode:
         certificate = read[0] if len(read) == 1 else [c for r in read for c in (r if isinstance(r, list) else [r])]
     sweep = None
     if overlay:
-        from hybridform.reporting._certificate_figures import read_sweep
-
         read_sweep(args.sweep, model)  # before any work: a bad sweep fails at once (write_report reads it again)
         sweep = args.sweep
     check_target(Path(args.out))  # before any work: a bad --out fails at once

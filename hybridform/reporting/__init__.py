@@ -9,8 +9,9 @@ Contract: imports the simulation and certification stages' result types, never t
 solvers; prints nothing (the CLI does).
 """
 
+from hybridform.reporting._certificate_figures import read_sweep
 from hybridform.reporting._provenance import Provenance, collect
 from hybridform.reporting._sweep_page import write_sweep_report
 from hybridform.reporting._writer import GENERATOR, check_target, report_events, write_report
 
-__all__ = ["write_report", "write_sweep_report", "check_target", "report_events", "GENERATOR", "Provenance", "collect"]
+__all__ = ["write_report", "write_sweep_report", "check_target", "read_sweep", "report_events", "GENERATOR", "Provenance", "collect"]

@@ -13,6 +13,7 @@ refusing one of another model.
 from __future__ import annotations
 
 import base64
+import hashlib
 import math
 import os
 from dataclasses import dataclass
@@ -21,6 +22,8 @@ import hybridform
 from hybridform.errors import HybridformError, ReportError, SimulationError
 from hybridform.reporting import _gain_figures as gf
 from hybridform.reporting import _plots as plots
+from hybridform.reporting._outcomes import outcome_label
+from hybridform.simulation import read_manifest, read_results
 
 __all__ = ["CertFigure", "Sweep", "read_sweep", "figures"]
 
@@ -50,8 +53,6 @@ class Sweep:
 def read_sweep(path: str | os.PathLike, model) -> Sweep:
     """Read the sweep in ``path`` for drawing on ``model``'s certificates; ReportError (one line)
     when it is not a sweep, holds no rows, or was run on another model."""
-    from hybridform.simulation._campaign import read_manifest, read_results
-
     if not os.path.isdir(path):
         raise ReportError(f"--sweep {path}: no such directory; pass the directory `hybridform sweep MODEL --out DIR` "
                           "wrote")
@@ -63,10 +64,9 @@ def read_sweep(path: str | os.PathLike, model) -> Sweep:
     name, sha = man.get("model_name"), man.get("model_sha256")
     own = None
     if model.source:
-        from hybridform.simulation._campaign import model_sha256
-
         try:
-            own = model_sha256(model.source)
+            with open(model.source, "rb") as fh:
+                own = hashlib.sha256(fh.read()).hexdigest()  # as the sweep's manifest records its model file
         except OSError:
             own = None
     if name != model.name or (sha and own and sha != own):
@@ -93,16 +93,13 @@ def _slice_caption(sl: gf.Slice, n: int, count: int, cert: dict, sweep_text: str
             f"margin {sl.set_margin:.4g} over the set): {sl.names[0]} and {sl.names[1]} vary (axes: "
             f"[{sl.xs[0]:.4g}, {sl.xs[-1]:.4g}] × [{sl.ys[0]:.4g}, {sl.ys[-1]:.4g}]), every other "
             f"gain stays at its certified value (the dot). These two are the gains ranked {sl.rank[0]} and "
-            f"{sl.rank[1]} of {len(_vars(cert))} ({sl.ranked_by})" + (" — the pair the sweep varied" if sweep_text
+            f"{sl.rank[1]} of {sl.ranked}" + (" free gains of the face" if sl.kind == "face_box" else " non-zero gains")
+            + f" ({sl.ranked_by})" + (" — the pair the sweep varied" if sweep_text
                                                                      else "") + ". "
             f"Shading: {sl.shading}, evaluated by the certifier at every grid point; {where}. "
             + ("The polyhedron is exact: inside [0, 2 γ] its slice is the darkest region." if sl.kind == "polyhedron"
                else "The set's slice is smaller than the darkest region because the set lets every other gain move "
                     "at the same time.") + sweep_text)
-
-
-def _vars(cert):
-    return cert.get("gains") or []
 
 
 def _pick_sweep(model, cert, sweep: Sweep):
@@ -128,8 +125,6 @@ def _pick_sweep(model, cert, sweep: Sweep):
 def figures(model, cert: dict, k: int, title: str, *, sweep: Sweep | None = None,
             formats: tuple[str, ...] = ("svg",)) -> tuple[list[CertFigure], list[str]]:
     """The pictures of certificate number ``k`` (module docstring) and notes on what is not drawn."""
-    from hybridform.reporting._sweep_page import outcome_label
-
     out, notes = [], []
     gs = cert.get("gain_set")
     if isinstance(gs, dict) and cert.get("certified"):

@@ -30,6 +30,7 @@ from datetime import UTC, datetime
 
 import hybridform  # the certification stage, looked up at call time (a report without certificates never loads it)
 from hybridform.errors import HybridformError
+from hybridform.reporting import _certificate_figures
 
 __all__ = ["CertificateView", "Recheck", "views", "html", "markdown"]
 
@@ -163,8 +164,6 @@ def views(model, certificates: list[dict], *, titles: list[str], recheck: bool =
     that agrees gets its pictures (:func:`hybridform.reporting._certificate_figures.figures`:
     slices of its gain set, with ``sweep`` — a :class:`~hybridform.reporting._certificate_figures.Sweep`
     — on the slices whose axes it varied; a local certificate's pole map), rendered in ``formats``."""
-    from hybridform.reporting import _certificate_figures
-
     Level = hybridform.certification.Level
     claim_words = hybridform.certification.claim_words
     out = []

@@ -72,6 +72,7 @@ class Slice:
     box: tuple[float, float, float, float] | None  # (x_lo, x_hi, y_lo, y_hi)
     polygon: np.ndarray | None  # (P, 2) vertices, or None (box kinds); empty: the plane misses the set
     rank: tuple[int, int]  # the two gains' places in the ranking (1-based)
+    ranked: int  # how many coordinates were ranked (non-zero gains; on a face, its free gains)
     shading: str
     ranked_by: str
 
@@ -210,7 +211,7 @@ def slices(model, cert: dict, *, first=None, extent=None, max_slices: int = MAX_
         out.append(Slice(u=u, w=w, names=(_name(nu), _name(nw)), xs=xs, ys=ys, margin=M,
                          center=(float(claim.center[u]), float(claim.center[w])), set_margin=float(gs["margin"]),
                          kind=gs["kind"], box=box, polygon=poly, rank=(place.get(u, 0), place.get(w, 0)),
-                         shading=claim.shading, ranked_by=how))
+                         ranked=len(order), shading=claim.shading, ranked_by=how))
     return out
 
 

@@ -34,6 +34,7 @@ import numpy as np
 
 from hybridform.errors import ReportError, SimulationError
 from hybridform.reporting import _plots as plots
+from hybridform.reporting._outcomes import outcome_label
 from hybridform.reporting._provenance import _git_commit
 from hybridform.reporting._writer import GENERATOR, _swap, _umask, check_target
 from hybridform.simulation._campaign import OLD_STUDY_FILE, STUDY_FILE, read_manifest, read_results
@@ -52,13 +53,6 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     centre = (p + z * z / (2 * n)) / den
     half = z / den * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
     return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def outcome_label(row: dict) -> str:
-    """What a run ended as: its mode sequence if it reached the goal, else its termination."""
-    if row["termination"] == "goal_reached":
-        return " → ".join(row["mode_sequence"])
-    return row["termination"]
 
 
 def _svg(fig) -> bytes:

@@ -54,6 +54,7 @@ from hybridform.model.spec import Model
 from hybridform.model.summary import summarise
 from hybridform.reporting import _certificate_view
 from hybridform.reporting import _plots as plots
+from hybridform.reporting._certificate_figures import read_sweep
 from hybridform.reporting._html import (
     GAINS_NOT_RECORDED,
     LAW_TEXT,
@@ -474,8 +475,6 @@ def write_report(model: Model, trajectory: Trajectory, out_dir: str | os.PathLik
         raise ValueError(f"figure_formats must contain 'svg' and may add 'png', got {tuple(figure_formats)!r}")
     _certificates(certificate)  # a malformed certificate fails before anything is written
     if sweep is not None:
-        from hybridform.reporting._certificate_figures import read_sweep
-
         if certificate is None:
             raise ReportError(f"sweep {sweep}: a sweep is drawn on a certificate's gain-set slices; give a certificate "
                               "too (or write the sweep's own page with write_sweep_report)")

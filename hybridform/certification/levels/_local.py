@@ -105,24 +105,6 @@ class Linearisation:
         return None if self.rate is None else 1.0 / self.rate
 
 
-def linearisation(model, certificate) -> Linearisation:
-    """The linearisation a ``local`` certificate (a :class:`Certificate` or its file form) is about:
-    the flow at the formation's target with the certificate's gains, as the local level builds it."""
-    from hybridform.certification._certifier import _context
-    from hybridform.errors import CertificationError
-
-    data = certificate.to_json() if hasattr(certificate, "to_json") else certificate
-    if not isinstance(data, dict) or data.get("level") != Level.LOCAL.value:
-        raise CertificationError("certificate: level: the linearisation is the local level's; fix: pass a certificate "
-                                 "from `hybridform certify --level local`")
-    gains = [(int(g["robot"]) - 1, int(g["neighbor"]) - 1, float(g["gamma"])) for g in data["gains"]]
-    ctx, _ = _context(model, data["formation"], Level.LOCAL, gains, 0)
-    gvec, _ = ctx.graph.gain_vector(gains)
-    xs = _target(ctx)
-    _, _, sysm, poles = _state_space(ctx, gvec, xs, _quotient(xs))
-    return Linearisation(sysm, poles, xs)
-
-
 # -- local --------------------------------------------------------------------------------
 def local(ctx):
     g = ctx.graph
