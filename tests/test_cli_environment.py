@@ -17,6 +17,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -54,11 +55,21 @@ def _closed_reader(args: list[str], *, stderr_too: bool = False) -> tuple[int, s
     return proc.wait(timeout=600), err
 
 
+# Progress lines go to stderr once a stage has run for a while (2 s for certify), which a
+# loaded machine reaches; they are not errors. Anything else on stderr is.
+_PROGRESS = re.compile(r"^((certify|simulating): .*, [0-9.]+ s elapsed|compiling the simulator for .* \.\.\.|"
+                       r"compiled in [0-9.]+ s.*)$")
+
+
+def _quiet(err: str) -> bool:
+    return all(_PROGRESS.match(line) for line in err.splitlines())
+
+
 def test_simulate_json_survives_a_closed_stdout(tmp_path):
     out = tmp_path / "run.json"
     code, err = _closed_reader(["simulate", FIG5, "--json", str(out)])
     assert code == ExitCode.BROKEN_PIPE, err
-    assert err == ""  # quietly: no error line, no traceback
+    assert _quiet(err), err  # quietly: no error line, no traceback (progress lines allowed)
     data = json.loads(out.read_text(encoding="utf-8"))
     assert data["termination"] and data["events"]  # the whole trajectory, events included
 
@@ -67,7 +78,7 @@ def test_certify_json_survives_a_closed_stdout(tmp_path):
     out = tmp_path / "cert.json"
     code, err = _closed_reader(["certify", CHAIN, "--level", "band", "--json", str(out)])
     assert code == ExitCode.BROKEN_PIPE, err
-    assert err == ""
+    assert _quiet(err), err
     cert = json.loads(out.read_text(encoding="utf-8"))
     assert cert["formation"] == "chain" and cert["level"] == "band" and cert["certified"] is True
 
