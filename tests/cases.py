@@ -278,3 +278,22 @@ def _chromium() -> str | None:
         if found:
             return found
     return "/usr/bin/chromium" if os.access("/usr/bin/chromium", os.X_OK) else None
+
+
+def strip(n: int):
+    """Triangulated strip of n robots: p_i = (i/2, (i mod 2)·√3/2), pairs (i, i+1), (i, i+2) (all Δ = 1)."""
+    pos = [(0.5 * i, (i % 2) * S3) for i in range(n)]
+    return pos, [(i, i + 1) for i in range(n - 1)] + [(i, i + 2) for i in range(n - 2)]
+
+
+def laman(n: int, seed: int = 0):
+    """Random minimally rigid graph (Henneberg type-I on a random pair, jittered apex positions)."""
+    rng = np.random.default_rng(seed)
+    p, pairs = [np.zeros(2), np.array([1.0, 0.0])], [(0, 1)]
+    for v in range(2, n):
+        a, b = pairs[int(rng.integers(len(pairs)))]
+        d = p[b] - p[a]
+        p.append(0.5 * (p[a] + p[b]) + rng.choice([-1.0, 1.0]) * S3 * np.array([-d[1], d[0]])
+                 + 0.1 * np.linalg.norm(d) * rng.normal(size=2))
+        pairs += [(min(a, v), max(a, v)), (min(b, v), max(b, v))]
+    return [tuple(x) for x in np.array(p).tolist()], pairs
