@@ -142,6 +142,12 @@ class Certificate:
             return "float: generalized eigenvalues"
         if self.level is Level.BAND:
             ex = self.check("band_exact")
+            if ex is not None and ex.passed and self.exact_proof is not None and \
+                    self.exact_proof.get("method") == "putinar-sos-rational-types":
+                return ("exact: one Putinar SOS identity per neighbourhood type with rational Gram matrices "
+                        "(exact_proof.types), every pair's type recomputed from the model and the gains "
+                        "(exact_proof.edge_types), decided over the rationals (residual projected into the h = 1 "
+                        "blocks, LDL^T of every block); float: none (the closed-form bounds fail here)")
             if ex is not None and ex.passed and self.exact_proof is not None:
                 return ("exact: one Putinar SOS identity per edge with rational Gram matrices (exact_proof), decided over "
                         "the rationals (residual projected into the h = 1 blocks, LDL^T of every block); float: "

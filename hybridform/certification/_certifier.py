@@ -233,8 +233,9 @@ def _certify(ctx, lev, model, at, sos, sos_search=None, exact=None, gain_set=Non
         cert = levels.global_(ctx)
     elif lev is Level.BAND:
         small = ctx.graph.E <= 30
+        # above 30 pairs: the per-type route (one exact proof per neighbourhood type) where the formation has few types
         cert = levels.band(ctx, sos=small if sos is None else sos, sos_search=small if sos_search is None else sos_search,
-                           exact=small if exact is None else exact)
+                           exact=small if exact is None else exact, types=not small and (exact is None or exact is True))
     else:
         cert = levels.local(ctx)
     cert = _above_floor(ctx, cert)
@@ -334,7 +335,7 @@ class Verification:
 # fixed gains, without a solver), and the connectivity check, which is about the model's
 # initial state (not bound: moving the start does not change what the gains guarantee)
 _SEARCH_ONLY = frozenset({"lp_margin", "lmi_structure", "face_point_bounds", "sos_putinar", "sos_search",
-                          "sos_search_mutual",
+                          "sos_search_mutual", "band_types_search",
                           "robot_gain_max", "connectivity_sublevel", "gain_box"})  # gain_box: see gain_set
 
 

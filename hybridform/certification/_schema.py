@@ -279,6 +279,8 @@ def _read_exact_proof(ep) -> None:
     numbers are decided by the re-check, not here."""
     if ep is None:
         return
+    if isinstance(ep, dict) and ep.get("method") == "putinar-sos-rational-types":
+        return _read_typed_proof(ep)
     if set(ep) != {"method", "bits", "edges"}:
         raise _bad("exact_proof", ep, 'null or an object {"method", "bits", "edges"}')
     if ep["method"] != "putinar-sos-rational":
@@ -305,6 +307,35 @@ def _read_exact_proof(ep) -> None:
                 if abs(v) >= limit:
                     raise _bad(f"{where}.blocks[{b}][{j}]", f"an integer of {abs(v).bit_length()} bits",
                                f"a Gram entry below 2^(bits + 64) = 2^{ep['bits'] + 64} (entries of magnitude below 2^64)")
+
+
+def _read_typed_proof(ep) -> None:
+    """The shape of a per-type band proof (one identity per neighbourhood type, a type per pair)."""
+    if set(ep) != {"method", "bits", "types", "edge_types"}:
+        raise _bad("exact_proof", ep, 'an object {"method", "bits", "types", "edge_types"}')
+    if not _is(ep["bits"], int) or not 0 <= ep["bits"] <= 200:
+        raise _bad("exact_proof.bits", ep["bits"], "an integer in 0..200")
+    if not isinstance(ep["types"], list) or not ep["types"]:
+        raise _bad("exact_proof.types", ep["types"], "a non-empty list (one entry per neighbourhood type)")
+    if not isinstance(ep["edge_types"], list) or not all(_is(t, int) and 0 <= t < len(ep["types"])
+                                                         for t in ep["edge_types"]):
+        raise _bad("exact_proof.edge_types", ep["edge_types"], f"a list of type numbers in 0..{len(ep['types']) - 1}")
+    limit = 2 ** (ep["bits"] + 64)
+    for n, ent in enumerate(ep["types"], start=1):
+        where = f"exact_proof.types[{n}]"
+        if not isinstance(ent, dict) or set(ent) != {"first", "count", "mutual", "blocks"}:
+            raise _bad(where, ent, 'an object {"first", "count", "mutual", "blocks"}')
+        if not (isinstance(ent["first"], list) and len(ent["first"]) == 2 and all(_is(v, int) for v in ent["first"])):
+            raise _bad(f"{where}.first", ent["first"], "two robot numbers")
+        if not _is(ent["count"], int) or ent["count"] < 1:
+            raise _bad(f"{where}.count", ent["count"], "a number of pairs (an integer from 1)")
+        if not isinstance(ent["mutual"], bool):
+            raise _bad(f"{where}.mutual", ent["mutual"], "true or false")
+        if not isinstance(ent["blocks"], list):
+            raise _bad(f"{where}.blocks", ent["blocks"], "a list of Gram matrices")
+        for b, blk in enumerate(ent["blocks"], start=1):
+            if not isinstance(blk, list) or not all(_is(v, int) and abs(v) < limit for v in blk):
+                raise _bad(f"{where}.blocks[{b}]", blk, f"a list of integers of magnitude below 2^{ep['bits'] + 64}")
 
 
 def _read_gain_set(gs, certified: bool) -> None:

@@ -20,6 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from hybridform.certification import _exact_sos, _progress
+from hybridform.certification.levels import _band_types
 from hybridform.certification._certificate import Check, Level, SolverInfo
 from hybridform.certification._witness import (
     _band_counterexample,
@@ -50,14 +51,19 @@ class Stored:
 
 
 # -- band ---------------------------------------------------------------------------------
-def band(ctx, *, sos: bool, sos_search: bool = False, exact=False):
-    cert = _band(ctx, sos=sos, sos_search=sos_search, exact=exact)
+def band(ctx, *, sos: bool, sos_search: bool = False, exact=False, types: bool = False):
+    """``types``: where the closed-form bounds fail, try the per-type route
+    (:mod:`~hybridform.certification.levels._band_types`) when the formation has at most
+    ``MAX_TYPES`` neighbourhood types. A stored per-type proof is decided as stored (no search)."""
+    if isinstance(exact, Stored) and _band_types.is_typed(exact.data):
+        return _band_types.stored(ctx, exact, _no_solver("the stored per-type exact proof"))
+    cert = _band(ctx, sos=sos, sos_search=sos_search, exact=exact, types=types)
     if cert.certified and cert.exact_proof is None and exact is not False:
         cert = _attach_exact(ctx, cert, exact)
     return cert
 
 
-def _band(ctx, *, sos, sos_search, exact):
+def _band(ctx, *, sos, sos_search, exact, types=False):
     _progress.expect_edges(ctx.graph.E)
     g = ctx.graph
     a, Alpha, lens = g.band_coefficients(ctx.delta, ctx.band)
@@ -87,6 +93,17 @@ def _band(ctx, *, sos, sos_search, exact):
     if lp_margin is not None:
         checks.append(Check("lp_margin", None, lp_margin, "solver's margin; re-evaluated in floats below"))
     lp_ok = _ok(solver.status) and margin > ctx.floor(gvec)
+    if types and not lp_ok and _ok(solver.status):
+        T = _band_types.typing(g)
+        if T.count <= _band_types.MAX_TYPES:
+            done = (_band_types.search(ctx, T, checks) if ctx.gains is None else
+                    _band_types.fixed(ctx, T, gvec, checks, _no_solver("per-type exact proof of fixed gains")))
+            if done is not None:
+                return done
+        else:
+            checks.append(Check("band_types_search", None, float(T.count),
+                                f"{T.count} neighbourhood types, above the {_band_types.MAX_TYPES} the per-type route "
+                                "tries (its cost is per type): not tried"))
     if sos_search and not lp_ok and _ok(solver.status):
         done = _band_exact(ctx, a, gvec, solver, sos, checks, exact)
         if done is not None:
@@ -95,10 +112,14 @@ def _band(ctx, *, sos, sos_search, exact):
     # When the closed-form bounds already fail, the verdict is "not certified" whatever
     # the re-check says; then only the worst edge is bounded (for its witness).
     todo = range(g.E) if lp_ok or not _ok(solver.status) else [int(np.argmin(per_edge))]
-    proofs = {}
+    proofs, seen = {}, {}
     for e in todo:
         S, nbs, _ = _neighbours(ctx, gvec, e)
-        proofs[e] = prove_edge(S, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band)
+        # equal inputs give equal bounds (the branch-and-bound is deterministic): bound each once
+        key = (S, float(g.tau[e]), float(g.dist[e]), tuple(nbs))
+        if key not in seen:
+            seen[key] = prove_edge(S, key[1], key[2], nbs, ctx.delta, ctx.band)
+        proofs[e] = seen[key]
     nproved = sum(p.proved for p in proofs.values())
     worst = max(p.upper for p in proofs.values())
     checks.append(Check("interval_bnb", nproved == g.E, worst,

@@ -115,20 +115,37 @@ def _edge_identity(graph, e, delta, band, mutual=False):
 
 
 def search_band_sos(graph, delta: float, band: float, a: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
-                    mutual: bool = False) -> SOSSearch:
+                    mutual: bool = False, edges=None, share=None) -> SOSSearch:
     """Maximise the common band margin m over gains ``lo ≤ γ ≤ hi`` (V,) by one joint SDP.
 
     ``a`` (E,) are the band's smallest ‖g_e‖ (all > 0); ``mutual``: also use the range
     constraint between neighbours that are a pair (larger, harder program). See the module docstring.
+
+    Per type (:mod:`~hybridform.certification._types`): ``share`` (V,) maps each directed gain
+    to its colour (γ_v = θ_share[v], one variable per colour, bounded by the tightest bounds of
+    its gains) and ``edges`` lists one edge per type: the identities of those edges alone are
+    constrained, one block per type (every other edge's identity is one of them).
     """
     import cvxpy as cp  # heavy (≈1 s to import): loaded only when the SOS search runs
 
-    gam = cp.Variable(graph.V)
+    if share is None:
+        gam = cp.Variable(graph.V)
+        cons = [gam >= lo, gam <= hi]
+    else:
+        share = np.asarray(share, int)
+        nc = int(share.max()) + 1
+        th_lo = np.full(nc, -np.inf)
+        th_hi = np.full(nc, np.inf)
+        np.maximum.at(th_lo, share, lo)
+        np.minimum.at(th_hi, share, hi)
+        theta = cp.Variable(nc)
+        P = sp.csr_matrix((np.ones(graph.V), (np.arange(graph.V), share)), shape=(graph.V, nc))
+        gam = P @ theta
+        cons = [theta >= th_lo, theta <= th_hi]
     m = cp.Variable()
-    cons = [gam >= lo, gam <= hi]
     size = 0
     d3 = delta ** 3
-    for e in range(graph.E):
+    for e in (range(graph.E) if edges is None else edges):
         blocks, nv, polys = _edge_identity(graph, e, delta, band, mutual)
         monos: dict = {(0,) * nv: 0}
 
@@ -176,4 +193,7 @@ def search_band_sos(graph, delta: float, band: float, a: np.ndarray, lo: np.ndar
     status = {"optimal": OPTIMAL, "optimal_inaccurate": INACCURATE}.get(prob.status, prob.status)
     if gam.value is None or m.value is None:
         return SOSSearch(status, None, None, dt, size)
-    return SOSSearch(status, np.clip(np.asarray(gam.value, float), lo, hi), float(m.value), dt, size)
+    gv = np.asarray(gam.value, float)
+    if share is not None:  # clip per colour, so that gains of one colour stay exactly equal
+        gv = np.clip(np.asarray(theta.value, float), th_lo, th_hi)[share]
+    return SOSSearch(status, np.clip(gv, lo, hi), float(m.value), dt, size)
