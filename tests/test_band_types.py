@@ -232,3 +232,23 @@ def test_per_type_proof_equals_the_per_edge_proof_on_a_12_robot_strip():
         kinds = lambda pr: sorted((b.kind[:5], len(b.basis)) for b in pr.blocks)  # noqa: E731
         assert kinds(q) == kinds(p)
         assert q.t == p.t
+
+
+def test_verify_decides_an_exact_only_file_by_its_stored_proof_first(monkeypatch):
+    """A file whose certificate rests on the exact proof alone (its interval_bnb check is None)
+    is re-checked by deciding that proof, without re-running the branch-and-bound first."""
+    import hybridform
+    from hybridform.certification.levels import _band
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1] / "reports/certify/band_certificates"
+    m = hybridform.load(root / "ladder6_1.2.toml")
+    data = json.loads((root / "ladder6_1.2.json").read_text())
+    assert next(c["passed"] for c in data["checks"] if c["name"] == "interval_bnb") is None
+    calls = []
+    real = _band.prove_edge
+    monkeypatch.setattr(_band, "prove_edge", lambda *a, **k: calls.append(1) or real(*a, **k))
+    v = verify_certificate(m, data)
+    assert v.agrees, v.differences
+    # before, the fixed gains' edges were bounded (to the first one the bounds cannot prove)
+    # before the stored proof was decided
+    assert len(calls) == 0

@@ -428,7 +428,8 @@ def verify_certificate(model: Model, data: dict | str | os.PathLike, *, rtol: fl
         at = np.array(data["configuration"]["positions"], dtype=float)
         if at.shape != (n, 2):
             raise CertificationError(_fix(f"certificate: configuration.positions: {at.shape[0]} positions for {n} robots"))
-    stored = levels.Stored(data["margin"], data["exact_proof"]) if lev is Level.BAND else False
+    bnb = next((c["passed"] for c in data["checks"] if c["name"] == "interval_bnb"), False)
+    stored = levels.Stored(data["margin"], data["exact_proof"], bnb) if lev is Level.BAND else False
     if data["exact_proof"] is not None and lev is not Level.BAND:
         diffs.append("exact_proof: only band certificates carry one")
     with _progress.reporting(progress):

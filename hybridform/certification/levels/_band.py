@@ -48,6 +48,10 @@ class Stored:
 
     margin: float | None
     data: dict | None
+    #: The file's ``interval_bnb`` verdict (None: its certificate rests on the exact proof alone,
+    #: so the re-check decides the stored proof first instead of re-running the branch-and-bound;
+    #: a route order, not a claim: a stored proof that fails falls back to every other route).
+    interval: bool | None = False
 
 
 # -- band ---------------------------------------------------------------------------------
@@ -171,6 +175,12 @@ def _band_exact(ctx, a, gvec_lp, lp_solver, sos, checks, exact=False):
     (the caller then reports the closed-form failure); a search appends what it tried to ``checks``.
     """
     g = ctx.graph
+    if isinstance(exact, Stored) and exact.data is not None and exact.interval is None and ctx.gains is not None:
+        # cheapest sound proof first: the file's own (the interval bounds did not prove it at certification)
+        cert = _band_sos_only(ctx, ctx.gains, checks, _no_solver("interval branch-and-bound of fixed gains"),
+                              "the given gains", exact)
+        if cert is not None:
+            return cert
     cands = []
     if ctx.gains is None:
         res = search_band_sos(g, ctx.delta, ctx.band, a, np.full(g.V, ctx.lo), ctx.hi_vec)
