@@ -57,12 +57,24 @@ Targets: band LP at N = 200 ≤ 1 s, LMIs at N = 100 ≤ 5 s; ``certify --level 
 the 60-robot strip ≤ 5 s (command, wall time); exact re-check (face + LDLᵀ) ≤ 2 s; triangle
 band search ≤ 5 s and its exact re-check ≤ 2 s.
 
-Run: ``.venv/bin/python analysis/bench_certify.py --sizes 25 50 100 200 --repeat 3``.
+Band certificates by neighbourhood type (``--type-cases KIND:N ...``, one run each, in one
+process): ``certify(level="band")`` on the triangulated strip, on disjoint 7-robot strips
+(``copies``, band 0.1 δ: a formation the per-type route certifies), on a random Laman graph and
+on a Delaunay triangulation of a jittered grid; for each: pairs, neighbourhood types, certify
+time, and for certified files the in-process ``verify_certificate`` and the command-line
+``certify --verify`` wall times and the file size; for uncertified strips the per-type SOS
+program's optimum and each type's own optimum at its gains (``--no-evidence`` skips them);
+``--free-strips N ...`` adds the free-gain joint SOS program's optimum on short strips.
+
+Run: ``.venv/bin/python analysis/bench_certify.py --sizes 25 50 100 200 --repeat 3``; the
+per-type table alone: ``--sizes --exact-sizes --cli-sizes --band-cases --type-cases strip:100
+strip:1000 copies:100 copies:1000 laman:1000 delaunay:1000 --free-strips 10 14 18``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -535,6 +547,10 @@ def _type_rows(cases, outdir, evidence):
 
     makers = {"strip": strip_model, "copies": copies_model, "laman": laman_model, "delaunay": delaunay_model}
     rows = []
+    print("\nBand level by neighbourhood type: delta = 1.5 x the longest desired distance, band 0.05 delta (copies: "
+          "0.1 delta), gain bounds [0.05, 1]; certify = certify(level='band') in-process, verify = verify_certificate "
+          "in-process, cli = `python -m hybridform certify --verify` wall time; load average at start "
+          + "/".join(f"{x:.1f}" for x in os.getloadavg()))
     print(f"\n{'band/types':10} {'N':>5} {'E':>5} {'types':>6} {'certify':>8} {'verify':>8} {'cli':>7} {'kB':>6}  notes")
     tmp = tempfile.mkdtemp()
     for case in cases:
@@ -549,7 +565,7 @@ def _type_rows(cases, outdir, evidence):
         t_cert = time.perf_counter() - t0
         chk = {c.name: c for c in cert.checks}
         sos = [chk[k].value for k in ("sos_search", "sos_search_mutual") if k in chk]
-        t_ver = t_cli = kb = None
+        t_ver = t_cli = kb = cli_exit = None
         if cert.certified:
             path = os.path.join(outdir or tmp, f"{kind}{n}_band.json")
             cert.write_json(path)
@@ -565,11 +581,14 @@ def _type_rows(cases, outdir, evidence):
             r = subprocess.run([sys.executable, "-m", "hybridform", "certify", "--verify", path, mpath],
                                capture_output=True, text=True, check=False)
             t_cli = time.perf_counter() - t0
+            cli_exit = r.returncode
             if not v.agrees or r.returncode != 0:
-                print(f"  verify disagrees: {v.differences} / exit {r.returncode}")
+                print(f"  verify: agrees={v.agrees} {v.differences}; command exit {r.returncode}: "
+                      f"{(r.stderr.strip().splitlines() or [''])[-1][:200]}")
         ev = _type_evidence(model) if evidence and kind == "strip" and not cert.certified and T.count <= 64 else None
         note = (f"{'certified' if cert.certified else 'not certified'}"
-                + (f" margin {cert.margin:.4g}" if cert.certified else "") + f"; proof: {cert.proof.split(';')[0][:60]}"
+                + (f" margin {cert.margin:.4g}" if cert.certified else
+                   f" (closed-form LP margin {chk['lp_margin'].value:.4g})" if "lp_margin" in chk else "") + f"; proof: {cert.proof.split(';')[0][:60]}"
                 + f"; typing {t_types:.2f} s"
                 + ("" if not sos else "; per-type SOS optimum " + "/".join(f"{v:.4g}" for v in sos if v is not None)
                    + " (plain/mutual)")
@@ -583,7 +602,7 @@ def _type_rows(cases, outdir, evidence):
         sys.stdout.flush()
         rows.append(dict(graph=kind, N=model.team.robots, E=ctx.graph.E, types=T.count, typing_s=t_types,
                          certify_s=t_cert, verify_s=t_ver, verify_cli_s=t_cli, file_kB=kb, certified=cert.certified,
-                         margin=cert.margin, proof=cert.proof, sos_optimum=sos,
+                         margin=cert.margin, proof=cert.proof, sos_optimum=sos, verify_cli_exit=cli_exit,
                          evidence=None if ev is None else dict(status=ev[0], margin=ev[1], per_type=ev[2])))
     by = {(r["graph"], r["N"]): r for r in rows}
     for kind in ("strip", "copies"):
@@ -595,6 +614,50 @@ def _type_rows(cases, outdir, evidence):
             big[0]["ratio_to_small"] = ratio
     del by
     return rows
+
+
+def _free_strips(sizes):
+    """The joint SOS program with free (per-edge) gains and the mutual range on short strips at
+    the same delta and band: its optimum as the strip grows (the gains taper towards the middle)."""
+    import numpy as np
+
+    from hybridform.certification.solvers._sos_search import search_band_sos
+
+    out = []
+    print("\nfree gains (joint SOS program, one block per edge, mutual range), strips at delta = 1.5, band 0.05 delta:")
+    for n in sizes:
+        ctx = _bench_ctx(strip_model(n))
+        g = ctx.graph
+        a, _, _ = g.band_coefficients(ctx.delta, ctx.band)
+        r = search_band_sos(g, ctx.delta, ctx.band, a, np.full(g.V, ctx.lo), ctx.hi_vec, mutual=True)
+        print(f"  strip{n}: E {g.E}, status {r.status}, program margin {r.margin:.4g} ({r.time_s:.1f} s)")
+        sys.stdout.flush()
+        out.append(dict(N=n, E=g.E, status=r.status, margin=r.margin, time_s=r.time_s))
+    return out
+
+
+def _strip_scan(points, n=1000):
+    """The per-type SOS program (mutual range) of the n-robot strip over range factors and band
+    widths ``points`` = [(delta/Delta, band/delta), ...]: where could the per-type route certify?"""
+    import numpy as np
+
+    from hybridform.certification.levels import _band_types
+    from hybridform.certification.solvers._sos_search import search_band_sos
+
+    out = []
+    print(f"\nper-type SOS optimum of the {n}-robot strip (mutual range) over range and band:")
+    for fac, bf in points:
+        ctx = _bench_ctx(_with_band(strip_model(n, delta_factor=fac), bf))
+        g = ctx.graph
+        T = _band_types.typing(g)
+        a, _, _ = g.band_coefficients(ctx.delta, ctx.band)
+        r = search_band_sos(g, ctx.delta, ctx.band, a, np.full(g.V, ctx.lo), ctx.hi_vec, mutual=True,
+                            edges=list(T.reps), share=list(T.colours))
+        print(f"  delta = {fac:g} Delta, band {bf:g} delta: {T.count} types, status {r.status}, margin "
+              f"{r.margin:.4g} ({r.time_s:.1f} s)")
+        sys.stdout.flush()
+        out.append(dict(delta_factor=fac, band_frac=bf, types=T.count, status=r.status, margin=r.margin))
+    return out
 
 
 def main(argv=None) -> int:
@@ -616,6 +679,10 @@ def main(argv=None) -> int:
                          "7-robot strips, band 0.1 delta), laman, delaunay (none: skip)")
     ap.add_argument("--type-out", help="directory for the certified per-type files (model .toml + .json)")
     ap.add_argument("--no-evidence", action="store_true", help="skip the per-type optimum of uncertified strips")
+    ap.add_argument("--strip-scan", nargs="*", default=[],
+                    help="FACTOR:BAND points (delta/Delta, band/delta) of the 1000-robot strip's per-type program")
+    ap.add_argument("--free-strips", nargs="*", type=int, default=[],
+                    help="strip sizes of the free-gain joint SOS program (how its optimum falls with N)")
     ap.add_argument("--out", help="also write the tables as JSON here")
     args = ap.parse_args(argv)
 
@@ -705,6 +772,8 @@ def main(argv=None) -> int:
             sys.stdout.flush()
             cli_rows.append(dict(graph="strip", N=n, wall_s=t_cli, exit_code=rc, import_s=t_imp))
     type_rows = _type_rows(args.type_cases, args.type_out, not args.no_evidence) if args.type_cases else []
+    free_rows = _free_strips(args.free_strips) if args.free_strips else []
+    scan_rows = _strip_scan([tuple(map(float, p.split(":"))) for p in args.strip_scan]) if args.strip_scan else []
     band_rows = []
     if args.band_cases:
         band_rows = _band_exact_rows([(c.rsplit(":", 1)[0], float(c.rsplit(":", 1)[1])) for c in args.band_cases],
@@ -714,7 +783,8 @@ def main(argv=None) -> int:
 
         with open(args.out, "w", encoding="utf-8") as fh:
             json.dump({"provenance": _provenance(args), "rows": rows, "global_split": exact_rows, "cli": cli_rows,
-                       "band_exact": band_rows, "band_types": type_rows}, fh, indent=2)
+                       "band_exact": band_rows, "band_types": type_rows,
+                       "free_strips": free_rows, "strip_scan": scan_rows}, fh, indent=2)
     return 0
 
 

@@ -60,7 +60,7 @@ def band(ctx, *, sos: bool, sos_search: bool = False, exact=False, types: bool =
     (:mod:`~hybridform.certification.levels._band_types`) when the formation has at most
     ``MAX_TYPES`` neighbourhood types. A stored per-type proof is decided as stored (no search)."""
     if isinstance(exact, Stored) and _band_types.is_typed(exact.data):
-        return _band_types.stored(ctx, exact, _no_solver("the stored per-type exact proof"))
+        return _band_types.stored(ctx, exact, _no_solver("per-type exact proof of fixed gains"))
     cert = _band(ctx, sos=sos, sos_search=sos_search, exact=exact, types=types)
     if cert.certified and cert.exact_proof is None and exact is not False:
         cert = _attach_exact(ctx, cert, exact)
