@@ -252,3 +252,11 @@ def test_verify_decides_an_exact_only_file_by_its_stored_proof_first(monkeypatch
     # before, the fixed gains' edges were bounded (to the first one the bounds cannot prove)
     # before the stored proof was decided
     assert len(calls) == 0
+
+
+def test_the_report_describes_a_per_type_proof(copies):
+    from hybridform.reporting._certificate_view import _proof_rows
+
+    _, _, _, data = copies
+    size = dict(_proof_rows(data))["size"]
+    assert f"{len(data['exact_proof']['types'])} identities, one per neighbourhood type, for 33 edges" in size

@@ -121,6 +121,12 @@ def _proof_rows(cert: dict) -> tuple[tuple[str, str], ...]:
         size = len(json.dumps(ep, separators=(",", ":")))
         rows.append(("size", f"{len(ep['edges'])} edge identities ({ep.get('method')}), {len(blocks)} Gram blocks, "
                              f"{entries} integer entries at scale 2^-{ep.get('bits')}; {size:,} characters of JSON"))
+    elif isinstance(ep, dict) and isinstance(ep.get("types"), list) and isinstance(ep.get("edge_types"), list):
+        blocks = [b for t in ep["types"] if isinstance(t, dict) for b in (t.get("blocks") or [])]
+        size = len(json.dumps(ep, separators=(",", ":")))
+        rows.append(("size", f"{len(ep['types'])} identities, one per neighbourhood type, for {len(ep['edge_types'])} "
+                             f"edges ({ep.get('method')}), {len(blocks)} Gram blocks at scale 2^-{ep.get('bits')}; "
+                             f"{size:,} characters of JSON"))
     else:
         rows.append(("size", "no stored proof: every number is derived from the model again on each re-check"))
     sol = cert.get("solver")
