@@ -660,6 +660,44 @@ def _strip_scan(points, n=1000):
     return out
 
 
+def _verify_order(names, repeat):
+    """Re-check of shipped band certificates (reports/certify/band_certificates) with the stored
+    exact proof decided first (the file's interval_bnb is null: its certificate rests on that
+    proof) against the former order (every fixed-gain route, interval branch-and-bound first),
+    in one run: median seconds of the band level's re-check, and whether both certify."""
+    import json
+    import pathlib
+
+    import hybridform
+    from hybridform.certification import Level
+    from hybridform.certification._certifier import _certify, _context
+    from hybridform.certification.levels import Stored
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "reports/certify/band_certificates"
+    out = []
+    print("\nre-check of a stored band proof: stored proof first vs the former order (median of "
+          f"{repeat}, seconds)")
+    for name in names:
+        model = hybridform.load(root / f"{name}.toml")
+        data = json.loads((root / f"{name}.json").read_text())
+        gains = [(g["robot"] - 1, g["neighbor"] - 1, float(g["gamma"])) for g in data["gains"]]
+        bnb = next((c["passed"] for c in data["checks"] if c["name"] == "interval_bnb"), False)
+        ctx, _ = _context(model, "f", Level.BAND, gains, 0)
+        ctx.functions()
+        res = {}
+        for label, hint in (("former", False), ("stored first", bnb)):
+            t, cert = _median(lambda hint=hint: _certify(ctx, Level.BAND, model, None, False, None,
+                                                         Stored(data["margin"], data["exact_proof"], hint)), repeat)
+            res[label] = (t, cert.certified, cert.margin)
+        print(f"  {name:20} interval_bnb {bnb!s:5}  former {res['former'][0]:7.2f} ({res['former'][1]})  stored first "
+              f"{res['stored first'][0]:7.2f} ({res['stored first'][1]})  ratio "
+              f"{res['former'][0] / res['stored first'][0]:.2f}")
+        sys.stdout.flush()
+        out.append(dict(case=name, interval_bnb=bnb, former_s=res["former"][0], stored_first_s=res["stored first"][0],
+                        certified=[res["former"][1], res["stored first"][1]]))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", nargs="*", type=int, default=[25, 50, 100, 200])
@@ -681,6 +719,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-evidence", action="store_true", help="skip the per-type optimum of uncertified strips")
     ap.add_argument("--strip-scan", nargs="*", default=[],
                     help="FACTOR:BAND points (delta/Delta, band/delta) of the 1000-robot strip's per-type program")
+    ap.add_argument("--verify-order", nargs="*", default=[],
+                    help="shipped band certificates (reports/certify/band_certificates/NAME) re-checked both ways")
     ap.add_argument("--free-strips", nargs="*", type=int, default=[],
                     help="strip sizes of the free-gain joint SOS program (how its optimum falls with N)")
     ap.add_argument("--out", help="also write the tables as JSON here")
@@ -773,6 +813,7 @@ def main(argv=None) -> int:
             cli_rows.append(dict(graph="strip", N=n, wall_s=t_cli, exit_code=rc, import_s=t_imp))
     type_rows = _type_rows(args.type_cases, args.type_out, not args.no_evidence) if args.type_cases else []
     free_rows = _free_strips(args.free_strips) if args.free_strips else []
+    order_rows = _verify_order(args.verify_order, args.repeat) if args.verify_order else []
     scan_rows = _strip_scan([tuple(map(float, p.split(":"))) for p in args.strip_scan]) if args.strip_scan else []
     band_rows = []
     if args.band_cases:
@@ -784,7 +825,7 @@ def main(argv=None) -> int:
         with open(args.out, "w", encoding="utf-8") as fh:
             json.dump({"provenance": _provenance(args), "rows": rows, "global_split": exact_rows, "cli": cli_rows,
                        "band_exact": band_rows, "band_types": type_rows,
-                       "free_strips": free_rows, "strip_scan": scan_rows}, fh, indent=2)
+                       "free_strips": free_rows, "strip_scan": scan_rows, "verify_order": order_rows}, fh, indent=2)
     return 0
 
 
