@@ -260,3 +260,25 @@ def test_the_report_describes_a_per_type_proof(copies):
     _, _, _, data = copies
     size = dict(_proof_rows(data))["size"]
     assert f"{len(data['exact_proof']['types'])} identities, one per neighbourhood type, for 33 edges" in size
+
+
+def test_declared_gains_by_the_rule_are_proved_per_type_and_verified(copies, tmp_path):
+    """Fixed (declared) gains that follow the per-type rule: the per-type route proves them at
+    the largest margin its SOS programs reach, and --verify reproduces the certificate."""
+    import hybridform
+    from hybridform.certification import certify
+
+    _, mpath, _, data = copies
+    # the searched certificate's gains, declared in the model (robots from 1)
+    pg = "[" + ", ".join(f"[{g['robot']}, {g['neighbor']}, {g['gamma']!r}]" for g in data["gains"]) + "]"
+    text = mpath.read_text().replace("[formations.f]\n", f"[formations.f]\npair_gains = {pg}\n")
+    p = tmp_path / "declared.toml"
+    p.write_text(text)
+    m = hybridform.load(p)
+    c = certify(m, formation="f", level="band")
+    assert c.certified and c.exact_proof["method"] == "putinar-sos-rational-types"
+    # the margin is the SOS optimum at these gains (shrunk by 1e-3): at least the searched one's, which was
+    # the joint program's optimum shrunk the same way (both are solver values, so to 1e-4 relative)
+    assert c.margin >= data["margin"] * (1 - 1e-4)
+    v = verify_certificate(m, json.loads(json.dumps(c.to_json())))
+    assert v.agrees, v.differences

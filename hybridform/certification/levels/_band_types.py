@@ -196,11 +196,13 @@ def _prove(ctx, T, gvec, margin, checks, solver, src):
     if margin is None:  # fixed gains: the smallest per-type SOS optimum, shrunk
         best = []
         for key in keys:
-            t = None
-            for use in (False, True) if key[4] else (False,):
-                t = _exact_sos.max_t(_types.problem_of(key, ctx.delta, ctx.band, None, mutual=use)) if t is None else t
-            if t is None:
+            # the plain identity's optimum, and with mutual pairs the (larger) one with their range
+            ts = [_exact_sos.max_t(_types.problem_of(key, ctx.delta, ctx.band, None, mutual=use))
+                  for use in ((False, True) if key[4] else (False,))]
+            ts = [t for t in ts if t is not None]
+            if not ts:
                 return None
+            t = max(ts)
             unit = _types.problem_of(key, ctx.delta, ctx.band, 1.0, mutual=False).t
             best.append(t / _exact_sos.to_float(unit))
         margin = SHRINK * min(best)
