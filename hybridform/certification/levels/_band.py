@@ -20,13 +20,13 @@ import numpy as np
 import scipy.sparse as sp
 
 from hybridform.certification import _exact_sos, _progress
-from hybridform.certification.levels import _band_types
 from hybridform.certification._certificate import Check, Level, SolverInfo
 from hybridform.certification._witness import (
     _band_counterexample,
     _components,
     _neighbours,
 )
+from hybridform.certification.levels import _band_types
 from hybridform.certification.levels._common import (
     _no_solver,
     _ok,
