@@ -38,6 +38,7 @@ from __future__ import annotations
 import itertools
 import math
 
+from hybridform.certification import _exact_sos
 from hybridform.certification.solvers._interval import Neighbour
 
 __all__ = ["edge_key", "edge_keys", "arc_colours", "edge_types", "problem_of", "MAX_ORDERINGS", "NONE"]
@@ -148,8 +149,6 @@ def edge_types(graph, colours) -> tuple[list[int], list[tuple]]:
 def problem_of(key, delta: float, band: float, margin, *, mutual: bool):
     """The exact identity (:func:`~hybridform.certification._exact_sos.edge_problem`) of every
     edge with float-gain key ``key``; ``mutual``: with the neighbours' mutual-range blocks."""
-    from hybridform.certification import _exact_sos
-
     (g1, g2), tau, dist, descs, mut = key
     nbs = []
     for gi, ti, di, gj, tj, dj in descs:

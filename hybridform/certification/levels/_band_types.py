@@ -38,6 +38,7 @@ import numpy as np
 from hybridform.certification import _exact_sos, _progress, _types
 from hybridform.certification._certificate import Check, Level, SolverInfo
 from hybridform.certification.solvers._conic import INACCURATE, OPTIMAL
+from hybridform.certification.solvers._sos_search import search_band_sos
 
 __all__ = ["METHOD", "MAX_TYPES", "Typing", "typing", "is_typed", "malformed", "search", "fixed", "stored"]
 
@@ -220,8 +221,6 @@ def search(ctx, T: Typing, checks: list):
     tried is appended to ``checks``)."""
     g = ctx.graph
     a, _, _ = g.band_coefficients(ctx.delta, ctx.band)
-    from hybridform.certification.solvers._sos_search import search_band_sos
-
     for mutual, name in ((False, "sos_search"), (True, "sos_search_mutual")):
         res = search_band_sos(g, ctx.delta, ctx.band, a, np.full(g.V, ctx.lo), ctx.hi_vec, mutual=mutual,
                               edges=list(T.reps), share=list(T.colours))
