@@ -57,7 +57,18 @@ Targets: band LP at N = 200 ≤ 1 s, LMIs at N = 100 ≤ 5 s; ``certify --level 
 the 60-robot strip ≤ 5 s (command, wall time); exact re-check (face + LDLᵀ) ≤ 2 s; triangle
 band search ≤ 5 s and its exact re-check ≤ 2 s.
 
-Run: ``.venv/bin/python analysis/bench_certify.py --sizes 25 50 100 200 --repeat 3``.
+Band certificates by neighbourhood type (``--type-cases KIND:N ...``, one run each, in one
+process): ``certify(level="band")`` on the triangulated strip, on disjoint 7-robot strips
+(``copies``, band 0.1 δ: a formation the per-type route certifies), on a random Laman graph and
+on a Delaunay triangulation of a jittered grid; for each: pairs, neighbourhood types, certify
+time, and for certified files the in-process ``verify_certificate`` and the command-line
+``certify --verify`` wall times and the file size; for uncertified strips the per-type SOS
+program's optimum and each type's own optimum at its gains (``--no-evidence`` skips them);
+``--free-strips N ...`` adds the free-gain joint SOS program's optimum on short strips.
+
+Run: ``.venv/bin/python analysis/bench_certify.py --sizes 25 50 100 200 --repeat 3``; the
+per-type table alone: ``--sizes --exact-sizes --cli-sizes --band-cases --type-cases strip:100
+strip:1000 copies:100 copies:1000 laman:1000 delaunay:1000 --free-strips 10 14 18``.
 """
 
 from __future__ import annotations
@@ -450,7 +461,7 @@ def _lp_gains(model, g):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sizes", nargs="+", type=int, default=[25, 50, 100, 200])
+    ap.add_argument("--sizes", nargs="*", type=int, default=[25, 50, 100, 200])
     ap.add_argument("--graphs", nargs="+", choices=["strip", "laman", "tree", "path"],
                     default=["strip", "laman", "tree", "path"])
     ap.add_argument("--repeat", type=int, default=3)
@@ -462,6 +473,17 @@ def main(argv=None) -> int:
                     help="strip sizes of the command-line wall time; none to skip")
     ap.add_argument("--band-cases", nargs="*", default=["triangle:1.5", "right triangle:1.2", "K4:1.5", "K4:1.19"],
                     help="band SOS/exact table: NAME:FACTOR of analysis/band_cycles.py's graphs (none: skip)")
+    ap.add_argument("--type-cases", nargs="*", default=[],
+                    help="band certificates by neighbourhood type, KIND:N with KIND strip, copies (disjoint "
+                         "7-robot strips, band 0.1 delta), laman, delaunay (none: skip)")
+    ap.add_argument("--type-out", help="directory for the certified per-type files (model .toml + .json)")
+    ap.add_argument("--no-evidence", action="store_true", help="skip the per-type optimum of uncertified strips")
+    ap.add_argument("--strip-scan", nargs="*", default=[],
+                    help="FACTOR:BAND points (delta/Delta, band/delta) of the 1000-robot strip's per-type program")
+    ap.add_argument("--verify-order", nargs="*", default=[],
+                    help="shipped band certificates (reports/certify/band_certificates/NAME) re-checked both ways")
+    ap.add_argument("--free-strips", nargs="*", type=int, default=[],
+                    help="strip sizes of the free-gain joint SOS program (how its optimum falls with N)")
     ap.add_argument("--out", help="also write the tables as JSON here")
     args = ap.parse_args(argv)
 
@@ -550,6 +572,12 @@ def main(argv=None) -> int:
             print(f"{'strip':8} {n:4d} {t_cli:8.3f} {t_imp:8.3f}  exit {rc}")
             sys.stdout.flush()
             cli_rows.append(dict(graph="strip", N=n, wall_s=t_cli, exit_code=rc, import_s=t_imp))
+    import bench_certify_types as bt  # the per-type tables (analysis/bench_certify_types.py)
+
+    type_rows = bt.type_rows(args.type_cases, args.type_out, not args.no_evidence) if args.type_cases else []
+    free_rows = bt.free_strips(args.free_strips) if args.free_strips else []
+    order_rows = bt.verify_order(args.verify_order, args.repeat) if args.verify_order else []
+    scan_rows = bt.strip_scan([tuple(map(float, p.split(":"))) for p in args.strip_scan]) if args.strip_scan else []
     band_rows = []
     if args.band_cases:
         band_rows = _band_exact_rows([(c.rsplit(":", 1)[0], float(c.rsplit(":", 1)[1])) for c in args.band_cases],
@@ -559,7 +587,8 @@ def main(argv=None) -> int:
 
         with open(args.out, "w", encoding="utf-8") as fh:
             json.dump({"provenance": _provenance(args), "rows": rows, "global_split": exact_rows, "cli": cli_rows,
-                       "band_exact": band_rows}, fh, indent=2)
+                       "band_exact": band_rows, "band_types": type_rows,
+                       "free_strips": free_rows, "strip_scan": scan_rows, "verify_order": order_rows}, fh, indent=2)
     return 0
 
 
