@@ -20,7 +20,7 @@ Usage::
 
     .venv/bin/python analysis/bench_against.py [--ref fecd471] [--rounds 5] [--repeats 9]
         [--model models/fig5_line_triangle.toml ...] [--scipy MODEL ...] [--scipy-repeats 1]
-        [--out bench.json]
+        [--ref-rtol 1e-12] [--out bench.json]
 """
 
 from __future__ import annotations
@@ -48,18 +48,21 @@ import hybridform as hf
 if os.path.dirname(os.path.dirname(os.path.abspath(hf.__file__))) != os.path.abspath(os.environ["PYTHONPATH"]):
     sys.exit("imported " + hf.__file__ + ", not the code under test in " + os.environ["PYTHONPATH"])
 out = {}
-for path in sys.argv[2:]:
+equal = [] if sys.argv[2] == "-" else sys.argv[2].split(",")
+for path in sys.argv[3:]:
     m = hf.load(path)
-    tr = hf.simulate(m)
-    ts, loops = [], []
-    for _ in range(int(sys.argv[1])):
-        t0 = time.perf_counter(); tr = hf.simulate(m); ts.append(time.perf_counter() - t0)
-        loops.append(tr.stats["integrate_seconds"])
-    st = tr.stats
-    out[path] = {"times": ts, "events": [e.t for e in tr.events], "termination": tr.termination.value,
-                 "sequence": [(e.source_index, e.target_index) for e in tr.events],
-                 "loops": loops, "steps": st["steps"],
-                 "rejected": st["rejected_steps"], "rhs": st["rhs_evaluations"]}
+    # the model's own tolerances, then (for the models compared with scipy) scipy's rtol = atol
+    for key, opts in [(path, {})] + [(path + "@equal", {"rtol": 1e-9, "atol": 1e-9})] * (path in equal):
+        tr = hf.simulate(m, **opts)
+        ts, loops = [], []
+        for _ in range(int(sys.argv[1])):
+            t0 = time.perf_counter(); tr = hf.simulate(m, **opts); ts.append(time.perf_counter() - t0)
+            loops.append(tr.stats["integrate_seconds"])
+        st = tr.stats
+        out[key] = {"times": ts, "events": [e.t for e in tr.events], "termination": tr.termination.value,
+                    "sequence": [(e.source_index, e.target_index) for e in tr.events],
+                    "loops": loops, "steps": st["steps"], "rtol": st["rtol"],
+                    "rejected": st["rejected_steps"], "rhs": st["rhs_evaluations"]}
 print("RESULT " + json.dumps(out))
 """
 
@@ -71,25 +74,39 @@ sys.path = [os.environ["PYTHONPATH"], os.path.join(os.environ["PYTHONPATH"], "an
 import hybridform as hf
 from bench_simulate import scipy_reference
 out = {}
-for path in sys.argv[2:]:
+for path in sys.argv[3:]:
     m = hf.load(path)
     horizon = float(hf.simulate(m).t[-1])  # the engine's end (goal reached): the same simulated time
     ts = []
     for _ in range(int(sys.argv[1])):
         t0 = time.perf_counter(); sw, t_end, nfev = scipy_reference(m, t_final=horizon); ts.append(time.perf_counter() - t0)
     out[path] = {"times": ts, "events": [s[0] for s in sw], "sequence": [(s[1], s[2]) for s in sw], "nfev": nfev}
+    if sys.argv[2] != "-":  # the tight reference of the switch times (same implementation, tighter tolerance)
+        sw, _, _ = scipy_reference(m, t_final=horizon, rtol=float(sys.argv[2]))
+        out[path]["reference"] = [s[0] for s in sw]
 print("RESULT " + json.dumps(out))
 """
 
 
-def _run(code_root: Path, cache: Path, repeats: int, models, child: str = _CHILD) -> dict:
+def _run(code_root: Path, cache: Path, repeats: int, models, child: str = _CHILD, extra: str = "-") -> dict:
     env = dict(os.environ, PYTHONPATH=str(code_root), HYBRIDFORM_CACHE=str(cache))
-    proc = subprocess.run([sys.executable, "-c", child, str(repeats), *models], cwd=ROOT, env=env,
+    proc = subprocess.run([sys.executable, "-c", child, str(repeats), extra, *models], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=1800)
     if proc.returncode != 0:
         raise SystemExit(f"benchmark child failed for {code_root}:\n{proc.stderr[-2000:]}")
     line = next(x for x in proc.stdout.splitlines() if x.startswith("RESULT "))
     return json.loads(line[len("RESULT "):])
+
+
+def _err_list(times, ref):
+    if len(times) != len(ref):
+        return None
+    return [abs(a - b) for a, b in zip(times, ref, strict=True)]
+
+
+def _errs(times, ref) -> str:
+    e = _err_list(times, ref)
+    return "a different number of switches" if e is None else "|dt| " + ", ".join(f"{x:.1e}" for x in e) + " s"
 
 
 def main(argv=None) -> int:
@@ -101,6 +118,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scipy", action="append", default=None,
                     help="model also timed with the independent scipy implementation (repeatable; default Fig. 5)")
     ap.add_argument("--scipy-repeats", type=int, default=1, help="scipy runs per round (0: no scipy baseline)")
+    ap.add_argument("--ref-rtol", type=float, default=1e-12,
+                    help="tolerance of the tight scipy reference run the switch-time errors are measured against")
     ap.add_argument("--out", default=None, help="also write the figures as JSON")
     args = ap.parse_args(argv)
     models = args.model or list(MODELS)
@@ -125,18 +144,19 @@ def main(argv=None) -> int:
             for r in range(args.rounds):
                 for side, code in (("old", old), ("new", ROOT)):
                     print(f"round {r + 1}/{args.rounds}: {side} ...", file=sys.stderr, flush=True)
-                    out = _run(code, tmp / f"cache-{side}", args.repeats, models)
-                    for m in models:
-                        res[side][m] += out[m]["times"]
-                        loops[side][m] += out[m]["loops"]
+                    out = _run(code, tmp / f"cache-{side}", args.repeats, models, extra=",".join(scipy_models) or "-")
+                    for m in out:
+                        res[side].setdefault(m, []).extend(out[m]["times"])
+                        loops[side].setdefault(m, []).extend(out[m]["loops"])
                     last[side] = out
                     loads.append(os.getloadavg()[0])
                 if scipy_models:
                     print(f"round {r + 1}/{args.rounds}: scipy ...", file=sys.stderr, flush=True)
-                    out = _run(ROOT, tmp / "cache-new", args.scipy_repeats, scipy_models, _SCIPY_CHILD)
+                    out = _run(ROOT, tmp / "cache-new", args.scipy_repeats, scipy_models, _SCIPY_CHILD,
+                               extra=repr(args.ref_rtol) if r == 0 else "-")
                     for m in scipy_models:
                         res["scipy"][m] += out[m]["times"]
-                    last["scipy"] = out
+                    last["scipy"] = {m: dict(last.get("scipy", {}).get(m, {}), **out[m]) for m in out}
                     loads.append(os.getloadavg()[0])
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(old)], cwd=ROOT, check=False)
@@ -163,15 +183,25 @@ def main(argv=None) -> int:
                "scipy_events": sq["events"]}
         print(f"\n{m} against scipy solve_ivp (DOP853, rtol = atol = 1e-9, events; independent numpy model): "
               f"median {ms:.3f} s over {len(res['scipy'][m])} run(s), {sq['nfev']} rhs evaluations")
-        for side in ("old", "new"):
-            me, lr = statistics.median(res[side][m]), last[side][m]
+        ref = sq.get("reference")
+        if ref is not None:
+            row["reference_rtol"], row["reference_events"] = args.ref_rtol, ref
+            print(f"  switch-time errors below are against the same scipy implementation at rtol = atol = "
+                  f"{args.ref_rtol:g}: scipy at 1e-9 {_errs(sq['events'], ref)}")
+        for side, key, what in (("old", m, "model's tolerances"), ("new", m, "model's tolerances"),
+                                ("old", m + "@equal", "rtol = atol = 1e-9, as scipy"),
+                                ("new", m + "@equal", "rtol = atol = 1e-9, as scipy")):
+            me, lr = statistics.median(res[side][key]), last[side][key]
             same = [tuple(x) for x in sq["sequence"]] == [tuple(x) for x in lr["sequence"]]
             dts = ", ".join(f"{abs(a - b):.1e}" for a, b in zip(lr["events"], sq["events"], strict=False))
-            loop = statistics.median(loops[side][m])
-            row[side] = {"engine_median_s": me, "ratio": ms / me, "same_switches": same,
-                         "loop_median_s": loop, "steps": lr["steps"], "rejected": lr["rejected"], "rhs": lr["rhs"]}
-            print(f"  {side}: engine median {me * 1e3:7.2f} ms -> scipy / engine {ms / me:6.0f}x; "
-                  f"{'the same switches' if same else 'DIFFERENT switches'} (|dt| vs scipy {dts} s); "
+            loop = statistics.median(loops[side][key])
+            name = side if key == m else side + "_equal_tolerance"
+            row[name] = {"engine_median_s": me, "ratio": ms / me, "same_switches": same, "rtol": lr["rtol"],
+                         "loop_median_s": loop, "steps": lr["steps"], "rejected": lr["rejected"], "rhs": lr["rhs"],
+                         "switch_error_s": None if ref is None else _err_list(lr["events"], ref)}
+            print(f"  {side} ({what}, rtol {lr['rtol']:g}): engine median {me * 1e3:7.2f} ms -> scipy / engine "
+                  f"{ms / me:6.0f}x; {'the same switches' if same else 'DIFFERENT switches'} (|dt| vs scipy {dts} s"
+                  f"{'' if ref is None else '; vs the reference ' + _errs(lr['events'], ref)}); "
                   f"{lr['steps']} steps, {lr['rejected']} rejected, {lr['rhs']} rhs evaluations; of a run (medians) "
                   f"the compiled loop {loop * 1e3:.2f} ms, Python around it {(me - loop) * 1e3:.2f} ms")
         against.append(row)
