@@ -10,7 +10,7 @@ import pytest
 
 import hybridform
 from hybridform.certification._certifier import Level, certify, confirm_counterexample, verify_certificate
-from hybridform.certification.solvers import _conic
+from hybridform.certification.solvers import _conic, _programs
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CHAIN = ROOT / "models" / "chain3_limited_range.toml"
@@ -129,13 +129,13 @@ def test_local_lmi_and_eigenvalues_differ():
 
 def test_mocked_optimal_inaccurate_is_never_certified(monkeypatch):
     m = hybridform.load(TRIANGLE)
-    real = _conic.solve_conic
+    real = _programs.solve  # the one place a solver is called (every LP, LMI and SOS program)
 
     def inaccurate(*a, **k):
         r = real(*a, **k)
-        return _conic.ConicResult(r.x, _conic.INACCURATE, r.time_s, r.solver)
+        return _conic.ConicResult(_conic.INACCURATE, r.time_s, r.solver, r.options)
 
-    monkeypatch.setattr(_conic, "solve_conic", inaccurate)
+    monkeypatch.setattr(_programs, "solve", inaccurate)
     for lev in ("pointwise", "band"):
         c = certify(m, formation="triangle", level=lev)
         assert c.solver.status == "optimal_inaccurate"

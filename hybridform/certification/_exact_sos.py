@@ -25,8 +25,8 @@ Parrilo (each entry of such a block feeds exactly one monomial, so the projectio
 holds with zero residual, and factors every Gram matrix by LDLᵀ over the rationals (PSD iff
 every pivot ≥ 0 and a zero pivot has a zero row). No float enters the decision.
 
-:func:`find` produces the rounded matrices with Clarabel (called directly: cvxpy's compilation
-cost more than the solve on these small programs): at fixed ``t_e`` it
+:func:`find` produces the rounded matrices with Clarabel through cvxpy (the certifier's one
+program builder, :mod:`hybridform.certification.solvers._programs`): at fixed ``t_e`` it
 maximises the smallest eigenvalue λ (``X_b = Y_b + λI``, ``Y_b ⪰ 0``), so that rounding
 and projection (perturbations ~1e-11) cannot leave the PSD cone when λ is not tiny;
 :func:`max_t` gives the largest ``t_e`` the bases reach. Neither is trusted: only
@@ -40,10 +40,10 @@ from dataclasses import dataclass
 
 import flint
 import numpy as np
-import scipy.sparse as sp
 
 from hybridform.certification._exact import _ldl_psd, q, to_float
-from hybridform.certification.solvers._conic import OPTIMAL, solve_conic
+from hybridform.certification.solvers import _programs
+from hybridform.certification.solvers._programs import OPTIMAL
 from hybridform.certification.solvers._sos import _mono_basis
 
 __all__ = ["Block", "EdgeProblem", "edge_problem", "check", "find", "max_t", "malformed", "BITS"]
@@ -248,73 +248,41 @@ def check(p: EdgeProblem, blocks_ints, bits: int = BITS) -> tuple[bool, str]:
 
 # -- the float side: candidates only ------------------------------------------------------
 def _program(p: EdgeProblem, free_t: bool):
-    """Conic data for Clarabel (:func:`~hybridform.certification.solvers._conic.solve_conic`):
-    x = [svec Y_1, ..., svec Y_B, s] with s = λ (``X_b = Y_b + λI``, max λ ≤ 1) or s = t
-    (``X_b = Y_b``, max t); one equality row per monomial of the identity."""
-    feeds = _feeds(p)
+    """The search program of ``p`` as an :class:`~hybridform.certification.solvers._programs.Identity`
+    (solved through cvxpy + Clarabel by :func:`_solve`): Gram blocks ``Y_b ⪰ 0`` and one scalar
+    s = λ (``X_b = Y_b + λI``, max λ ≤ 1) or s = t (``X_b = Y_b``, max t); one equality row per
+    monomial of the identity. Returns ``(identity, offs)``: ``offs`` = (offset, n) of each
+    block's svec in the vector ``x = [svec Y_1, ..., svec Y_B, s]`` that :func:`_solve` returns."""
     monos: dict = {(0,) * p.nv: 0}
-
-    def row(m):
-        if m not in monos:
-            monos[m] = len(monos)
-        return monos[m]
-
-    r2 = 2.0 ** -0.5
-    rows, cols, vals, offs = [], [], [], []
-    off = 0
-    lam_col: dict[int, float] = {}
-    for b, f in zip(p.blocks, feeds):
-        n = len(b.basis)
-        offs.append((off, n))
-        for (a, c), poly in f.items():
-            lo, hi = min(a, c), max(a, c)
-            col = off + hi * (hi + 1) // 2 + lo  # Clarabel's svec: upper triangle column by column
-            w = 1.0 if a == c else r2  # Y_ac = svec_ac/√2 off the diagonal, fed once per ordered pair
-            for m, v in poly.items():
-                rows.append(row(m))
-                cols.append(col)
-                vals.append(w * to_float(v))
-                if a == c and not free_t:
-                    lam_col[row(m)] = lam_col.get(row(m), 0.0) + to_float(v)
-        off += n * (n + 1) // 2
+    rows, cols, vals, diag, sizes, ns = _programs.gram_triplets([(b.basis, b.mult) for b in p.blocks], monos, to_float)
     for m in p.target:
-        row(m)
-    ns = off
-    if free_t:
-        rows.append(0)
-        cols.append(ns)
-        vals.append(1.0)
-    else:
-        for rr, v in lam_col.items():
-            rows.append(rr)
-            cols.append(ns)
-            vals.append(v)
+        monos.setdefault(m, len(monos))
     nm = len(monos)
-    A_eq = sp.csc_matrix((vals, (rows, cols)), shape=(nm, ns + 1))
+    if free_t:
+        srow, sval = np.zeros(1, np.int64), np.ones(1)
+    else:  # λ's column: Σ_b (identity's coefficients of the diagonal entries of X_b)
+        lam = np.bincount(rows[diag], vals[diag], minlength=nm)
+        srow = np.flatnonzero(lam)
+        sval = lam[srow]
     target = np.zeros(nm)
     for m, v in p.target.items():
         target[monos[m]] = to_float(v)
-    # PSD cones: s = x_svec (A = −I, b = 0); λ ≤ 1 as a nonnegative slack
-    A_psd = -sp.eye(ns, ns + 1, format="csc")
-    parts, b, cones = [A_eq], [target], [("zero", nm)]
-    if not free_t:
-        parts.append(sp.csc_matrix(([1.0], ([0], [ns])), shape=(1, ns + 1)))
-        b.append(np.ones(1))
-        cones.append(("nonneg", 1))
-    parts.append(A_psd)
-    b.append(np.zeros(ns))
-    cones += [("psd", n) for _, n in offs]
-    q = np.zeros(ns + 1)
-    q[ns] = -1.0
-    return q, sp.vstack(parts, format="csc"), np.concatenate(b), cones, offs
+    idn = _programs.Identity(sizes, 1, np.concatenate([rows, srow]), np.concatenate([cols, np.full(len(srow), ns)]),
+                             np.concatenate([vals, sval]), target, 0, np.full(1, -np.inf),
+                             np.full(1, np.inf if free_t else 1.0))
+    offs, off = [], 0
+    for n in sizes:
+        offs.append((off, n))
+        off += n * (n + 1) // 2
+    return idn, offs
 
 
 def _solve(p: EdgeProblem, free_t: bool):
-    cost, A, b, cones, offs = _program(p, free_t)
-    res = solve_conic(cost, A, b, cones)
-    if res.status != OPTIMAL or res.x is None:
+    idn, offs = _program(p, free_t)
+    sol = _programs.solve_identity(idn)
+    if sol.result.status != OPTIMAL or sol.grams is None:
         return None, offs
-    return res.x, offs
+    return np.concatenate([*(_programs.svec(Y) for Y in sol.grams), sol.u]), offs
 
 
 def max_t(p: EdgeProblem) -> float | None:
@@ -342,74 +310,4 @@ def find(p: EdgeProblem, bits: int = BITS) -> tuple[list[list[int]] | None, floa
         X = Y + lv * np.eye(n)
         iu = np.triu_indices(n)
         out.append([int(v) for v in np.rint(X[iu] * 2.0 ** bits)])
-    return out, lv
-
-
-# -- the same program through cvxpy (the project's modelling layer) -------------------------
-def _cvxpy_program(p: EdgeProblem, free_t: bool):
-    """The program of :func:`_program`, written in cvxpy: one symmetric PSD variable ``Y_b`` per
-    block, one equality per monomial of the identity, and ``s`` = λ (``X_b = Y_b + λI``,
-    λ ≤ 1) or ``s`` = t. Returns ``(problem, Ys, s)``."""
-    import cvxpy as cp
-
-    feeds = _feeds(p)
-    monos: dict = {(0,) * p.nv: 0}
-    for f in feeds:
-        for poly in f.values():
-            for m in poly:
-                monos.setdefault(m, len(monos))
-    for m in p.target:
-        monos.setdefault(m, len(monos))
-    nm = len(monos)
-    Ys, maps, lam = [], [], np.zeros(nm)
-    for b, f in zip(p.blocks, feeds):
-        n = len(b.basis)
-        Ys.append(cp.Variable((n, n), PSD=True))
-        rows, cols, vals = [], [], []
-        for (a, c), poly in f.items():
-            for m, v in poly.items():
-                rows.append(monos[m])
-                cols.append(c * n + a)  # cp.vec's column-major order
-                vals.append(to_float(v))
-                if a == c and not free_t:
-                    lam[monos[m]] += to_float(v)
-        maps.append(sp.csr_matrix((vals, (rows, cols)), shape=(nm, n * n)))
-    target = np.zeros(nm)
-    for m, v in p.target.items():
-        target[monos[m]] = to_float(v)
-    s = cp.Variable()
-    lhs = sum(M @ cp.vec(Y, order="F") for M, Y in zip(maps, Ys))
-    e0 = np.zeros(nm)
-    e0[0] = 1.0
-    cons = [lhs + s * (e0 if free_t else lam) == target]
-    if not free_t:
-        cons.append(s <= 1.0)
-    return cp.Problem(cp.Maximize(s), cons), Ys, s
-
-
-def _cvxpy_solve(p: EdgeProblem, free_t: bool):
-    import cvxpy as cp
-
-    prob, Ys, s = _cvxpy_program(p, free_t)
-    prob.solve(solver=cp.CLARABEL)
-    if prob.status != cp.OPTIMAL or s.value is None:
-        return None, None
-    return float(s.value), [np.asarray(Y.value, float) for Y in Ys]
-
-
-def max_t_cvxpy(p: EdgeProblem) -> float | None:
-    """:func:`max_t` through cvxpy (same program, the modelling layer's compilation)."""
-    return _cvxpy_solve(p, True)[0]
-
-
-def find_cvxpy(p: EdgeProblem, bits: int = BITS) -> tuple[list[list[int]] | None, float | None]:
-    """:func:`find` through cvxpy: rounded Gram matrices ``X_b = Y_b + λI`` and λ."""
-    lv, Y = _cvxpy_solve(p, False)
-    if lv is None or lv <= 0:
-        return None, lv
-    out = []
-    for Yb in Y:
-        n = Yb.shape[0]
-        X = 0.5 * (Yb + Yb.T) + lv * np.eye(n)
-        out.append([int(v) for v in np.rint(X[np.triu_indices(n)] * 2.0 ** bits)])
     return out, lv

@@ -1,3 +1,5 @@
-"""The certifier's numerical engines: ``_conic`` (the only place Clarabel is called: LPs and
-sparse LMIs, statuses mapped to our own), ``_interval`` (interval branch-and-bound with
-outward rounding) and ``_sos`` (Putinar certificates in cvxpy + Clarabel)."""
+"""The certifier's numerical engines: ``_programs`` (every LP and SDP, formulated once in
+cvxpy and solved by Clarabel: the gain LPs, the LMIs and the SOS identities; statuses mapped
+to our own; ``_conic`` re-exports its vocabulary), ``_interval`` (interval branch-and-bound
+with outward rounding), ``_sos`` (the float-checked Putinar bound of one edge) and
+``_sos_search`` (the joint SOS gain search)."""

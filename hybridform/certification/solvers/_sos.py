@@ -1,4 +1,5 @@
-"""Sum-of-squares (Putinar) bound for the boundary-band condition, in cvxpy + Clarabel.
+"""Sum-of-squares (Putinar) bound for the boundary-band condition (the program: cvxpy + Clarabel,
+:func:`~hybridform.certification.solvers._programs.solve_identity`).
 
 Contract
 --------
@@ -24,14 +25,13 @@ status is ``optimal`` and ``t_safe > 0``.
 from __future__ import annotations
 
 import itertools
-import time
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
-from hybridform.certification.solvers._conic import INACCURATE, OPTIMAL
+from hybridform.certification.solvers import _programs
+from hybridform.certification.solvers._programs import OPTIMAL
 
 __all__ = ["SOSResult", "band_sos"]
 
@@ -87,8 +87,6 @@ def _mono_basis(nv, idx, deg):
 
 def band_sos(S, tau, dist, neighbours, delta, band) -> SOSResult:
     """Putinar bound of the band problem for one edge (see the module docstring)."""
-    import cvxpy as cp  # heavy (≈1 s to import): loaded only when an SOS program is built
-
     K = len(neighbours)
     nv = 1 + 2 * K
     r = _var(nv, 0)
@@ -118,63 +116,28 @@ def band_sos(S, tau, dist, neighbours, delta, band) -> SOSResult:
             blocks.append((_mono_basis(nv, idx, 1), _padd(one, _padd(_pmul(y1, y1), _pmul(y2, y2)), -1.0), 1.0))
         if nb.gj is not None:
             blocks.append((_mono_basis(nv, idx, 1), _padd(one, _padd(_pmul(dx, dx), _pmul(y2, y2)), -1.0), 1.0))
-    monos: dict = {}
-
-    def row(m):
-        if m not in monos:
-            monos[m] = len(monos)
-        return monos[m]
-
-    row((0,) * nv)
-    mats = []
-    for basis, g, _ in blocks:
-        nb_ = len(basis)
-        rr, cc, vv = [], [], []
-        for a, c in itertools.product(range(nb_), range(nb_)):
-            base = tuple(x + y for x, y in zip(basis[a], basis[c]))
-            for ge, gv in g.items():
-                rr.append(row(tuple(x + y for x, y in zip(base, ge))))
-                cc.append(c * nb_ + a)  # column-major vec(X)
-                vv.append(gv)
-        mats.append((rr, cc, vv, nb_))
+    monos: dict = {(0,) * nv: 0}
+    rows, cols, vals, _, sizes, ns = _programs.gram_triplets([(basis, g) for basis, g, _ in blocks], monos)
     for m in negf:
-        row(m)
+        monos.setdefault(m, len(monos))
     nm = len(monos)
     target = np.zeros(nm)
     for m, v in negf.items():
         target[monos[m]] += v
-    Xs = [cp.Variable((nb_, nb_), PSD=True) for *_, nb_ in mats]
-    t = cp.Variable()
-    lhs = 0
-    Ms = []
-    for (rr, cc, vv, nb_), X in zip(mats, Xs):
-        M = sp.csr_matrix((vv, (rr, cc)), shape=(nm, nb_ * nb_))
-        Ms.append(M)
-        lhs = lhs + M @ cp.vec(X, order="F")
-    e0 = np.zeros(nm)
-    e0[0] = 1.0
-    prob = cp.Problem(cp.Maximize(t), [lhs + t * e0 == target])
-    t0 = time.perf_counter()
-    try:
-        with warnings.catch_warnings():  # "may be inaccurate": the status is read instead
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=cp.CLARABEL)
-    except cp.error.SolverError:
-        return SOSResult("solver_error", None, None, False, time.perf_counter() - t0, sum(x.shape[0] for x in Xs))
-    dt = time.perf_counter() - t0
-    status = {"optimal": OPTIMAL, "optimal_inaccurate": INACCURATE}.get(prob.status, prob.status)
-    size = sum(x.shape[0] for x in Xs)
-    if t.value is None or any(X.value is None for X in Xs):
+    # Σ_b M_b vec(X_b) + t e_0 = −f̃: the t column is the constant monomial's row
+    idn = _programs.Identity(sizes, 1, np.append(rows, 0), np.append(cols, ns), np.append(vals, 1.0), target, 0,
+                             np.full(1, -np.inf), np.full(1, np.inf))
+    sol = _programs.solve_identity(idn)
+    status, dt, size = sol.result.status, sol.result.time_s, sum(sizes)
+    if sol.grams is None:
         return SOSResult(status, None, None, False, dt, size)
-    tv = float(t.value)
+    tv = float(sol.u[0])
     # float re-check: residual of the identity and Gram eigenvalue deficits, bounded on the domain
-    resid = target - tv * e0
+    M = sp.csr_matrix((vals, (rows, cols)), shape=(nm, ns))
+    resid = target - tv * (np.arange(nm) == 0) - M @ np.concatenate([X.ravel(order="F") for X in sol.grams])
     penalty = 0.0
-    for M, X, (basis, _, gbound) in zip(Ms, Xs, blocks):
-        Xv = np.asarray(X.value, dtype=float)
-        Xv = 0.5 * (Xv + Xv.T)
-        resid = resid - M @ Xv.ravel(order="F")
-        lam = float(np.linalg.eigvalsh(Xv)[0])
+    for X, (basis, _, gbound) in zip(sol.grams, blocks):
+        lam = float(np.linalg.eigvalsh(X)[0])
         if lam < 0:
             bb = sum(_mono_bound(b) ** 2 for b in basis)
             penalty += -lam * bb * gbound

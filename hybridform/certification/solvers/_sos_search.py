@@ -32,14 +32,11 @@ Nothing here is a certificate. The returned gains must be re-checked at fixed va
 from __future__ import annotations
 
 import itertools
-import time
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
-from hybridform.certification.solvers._conic import INACCURATE, OPTIMAL
+from hybridform.certification.solvers import _programs
 from hybridform.certification.solvers._sos import _const, _mono_basis, _padd, _pmul, _var
 
 __all__ = ["SOSSearch", "search_band_sos"]
@@ -121,59 +118,30 @@ def search_band_sos(graph, delta: float, band: float, a: np.ndarray, lo: np.ndar
     ``a`` (E,) are the band's smallest ‖g_e‖ (all > 0); ``mutual``: also use the range
     constraint between neighbours that are a pair (larger, harder program). See the module docstring.
     """
-    import cvxpy as cp  # heavy (≈1 s to import): loaded only when the SOS search runs
-
-    gam = cp.Variable(graph.V)
-    m = cp.Variable()
-    cons = [gam >= lo, gam <= hi]
-    size = 0
-    d3 = delta ** 3
+    V, d3 = graph.V, delta ** 3
+    grams, ucols, sizes = [], [], []  # triplets over [vec X...] and over u = (γ, m), row-offset per edge
+    nrow = ncol = 0
     for e in range(graph.E):
         blocks, nv, polys = _edge_identity(graph, e, delta, band, mutual)
         monos: dict = {(0,) * nv: 0}
-
-        def row(mo, monos=monos):
-            if mo not in monos:
-                monos[mo] = len(monos)
-            return monos[mo]
-
-        mats = []
-        for basis, g, _ in blocks:
-            nb = len(basis)
-            rr, cc, vv = [], [], []
-            for p, q in itertools.product(range(nb), range(nb)):
-                base = tuple(x + y for x, y in zip(basis[p], basis[q]))
-                for ge, gv in g.items():
-                    rr.append(row(tuple(x + y for x, y in zip(base, ge))))
-                    cc.append(q * nb + p)  # column-major vec(X)
-                    vv.append(gv)
-            mats.append((rr, cc, vv, nb))
-        tr, tc, tv = [], [], []
-        for v, p in polys.items():
-            for mo, val in p.items():
-                tr.append(row(mo))
-                tc.append(v)
-                tv.append(val)  # polys hold −f̃ per unit gain (the identity's left side)
-        nm = len(monos)
-        T = sp.csr_matrix((tv, (tr, tc)), shape=(nm, graph.V))
-        lhs = 0
-        for rr, cc, vv, nb in mats:
-            X = cp.Variable((nb, nb), PSD=True)
-            size += nb
-            lhs = lhs + sp.csr_matrix((vv, (rr, cc)), shape=(nm, nb * nb)) @ cp.vec(X, order="F")
-        e0 = np.zeros(nm)
-        e0[0] = float(a[e]) / d3
-        cons.append(lhs + m * e0 == T @ gam)
-    prob = cp.Problem(cp.Maximize(m), cons)
-    t0 = time.perf_counter()
-    try:
-        with warnings.catch_warnings():  # "may be inaccurate": the status is read instead
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=cp.CLARABEL)
-    except cp.error.SolverError:
-        return SOSSearch("solver_error", None, None, time.perf_counter() - t0, size)
-    dt = time.perf_counter() - t0
-    status = {"optimal": OPTIMAL, "optimal_inaccurate": INACCURATE}.get(prob.status, prob.status)
-    if gam.value is None or m.value is None:
-        return SOSSearch(status, None, None, dt, size)
-    return SOSSearch(status, np.clip(np.asarray(gam.value, float), lo, hi), float(m.value), dt, size)
+        rows, cols, vals, _, sz, ns = _programs.gram_triplets([(basis, g) for basis, g, _ in blocks], monos)
+        # −T γ + m a_e/δ³ e_0 (polys hold −f̃ per unit gain, the identity's left side)
+        tr = [monos.setdefault(mo, len(monos)) for p in polys.values() for mo in p]
+        tc = [v for v, p in polys.items() for _ in p]
+        tv = [-val for p in polys.values() for val in p.values()]
+        grams.append((rows + nrow, cols + ncol, vals))
+        ucols.append((np.array([*tr, 0]) + nrow, np.array([*tc, V]), np.array([*tv, float(a[e]) / d3])))
+        sizes += sz
+        nrow += len(monos)
+        ncol += ns
+    cat = lambda k, parts: np.concatenate([pt[k] for pt in parts])  # noqa: E731
+    idn = _programs.Identity(tuple(sizes), V + 1, np.concatenate([cat(0, grams), cat(0, ucols)]),
+                             np.concatenate([cat(1, grams), cat(1, ucols) + ncol]),
+                             np.concatenate([cat(2, grams), cat(2, ucols)]), np.zeros(nrow), V,
+                             np.append(np.asarray(lo, float), -np.inf), np.append(np.asarray(hi, float), np.inf),
+                             reuse=False)
+    sol = _programs.solve_identity(idn)
+    size = sum(sizes)
+    if sol.u is None:
+        return SOSSearch(sol.result.status, None, None, sol.result.time_s, size)
+    return SOSSearch(sol.result.status, np.clip(sol.u[:V], lo, hi), float(sol.u[V]), sol.result.time_s, size)
