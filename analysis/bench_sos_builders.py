@@ -169,6 +169,85 @@ def _sos_rows(reps):
     return lines
 
 
+def _strip_edges(n):
+    """The exact route's ``max t`` problem of every edge of an n-robot triangulated strip
+    (gains 1, δ = 1.5Δ, band 0.05δ): few edge shapes, many edges."""
+    import bench_certify
+
+    from hybridform.certification._gainsets import Graph
+    from hybridform.certification._witness import _neighbours
+
+    m = bench_certify.strip_model(n)
+    g = Graph.of(m.formations[0], n)
+    ctx = type("C", (), {"graph": g})()
+    eid = {pr: k for k, pr in enumerate(g.edges)}
+    out = []
+    for e in range(g.E):
+        S, nbs, ks = _neighbours(ctx, np.ones(g.V), e)
+        mut = tuple((c, d) for c in range(len(ks)) for d in range(c + 1, len(ks))
+                    if (min(ks[c], ks[d]), max(ks[c], ks[d])) in eid)
+        out.append(_exact_sos.edge_problem(S, float(g.tau[e]), float(g.dist[e]), nbs, m.sensing.range,
+                                           m.sensing.band, None, mut))
+    return out
+
+
+def _strip_rows(sizes, reps):
+    lines = [f"{'exact-route max t, every edge of a strip':42s} {'edges':>6s} {'max rel dt*':>11s} {'dir/single':>11s} {'direct':>8s} "
+             f"{'single':>8s} {'compile':>8s} {'clarabel':>8s} {'ratio':>6s}"]
+    for n in sizes:
+        ps = _strip_edges(n)
+        td, vd = _median(lambda ps=ps: [direct_max_t(p) for p in ps], max(1, reps // 2))
+        cl = []
+
+        def single(ps=ps):
+            _programs._CACHE.clear()  # every run pays the compilation of each structure again
+            out = []
+            for p in ps:
+                v, _, c = _single_max_t(p)
+                out.append(v)
+                cl.append(c)
+            return out
+
+        tc, vc = _median(single, max(1, reps // 2))
+        tcl = sum(cl) / max(1, reps // 2)
+        nstruct = len({idn.key(idn.matrix()) for idn in (_exact_sos._program(p, True)[0] for p in ps)})
+        both = [(a, b) for a, b in zip(vd, vc) if a is not None and b is not None]
+        dev = max((abs(a - b) / max(abs(a), 1.0) for a, b in both), default=float("nan"))
+        solved = f"{sum(a is not None for a in vd)}/{sum(b is not None for b in vc)} solved"
+        lines.append(f"{f'{n}-robot strip ({nstruct} structures)':42s} {len(ps):6d} {dev:11.2g} {solved:>11s} {td:8.3f} "
+                     f"{tc:8.3f} {tc - tcl:8.3f} {tcl:8.3f} {tc / td:6.2f}")
+    return lines
+
+
+def _lmi_rows(sizes, reps):
+    """The local level's LMI (edge coordinates) on random Laman frameworks, per-robot upper bounds."""
+    import bench_certify
+
+    from hybridform.certification._gainsets import Graph
+
+    lines = [f"{'LMI (local level, Laman)':42s} {'size':>6s} {'direct mu*':>11s} {'cvxpy mu*':>11s} {'direct':>8s} "
+             f"{'single':>8s} {'compile':>8s} {'clarabel':>8s} {'ratio':>6s}"]
+    for n in sizes:
+        m = bench_certify.laman_model(n, seed=0)
+        g = Graph.of(m.formations[0], n)
+        B = g.incidence()
+        xs = np.asarray(m.formations[0].shape)
+        D = xs[[i for i, _ in g.edges]] - xs[[k for _, k in g.edges]]
+        K = D @ D.T
+        F = [sp.csr_matrix(S.multiply(K)) for S in g.sym_q_terms()]
+        F0 = sp.csr_matrix((B.T @ B).multiply(K))
+        hv = np.random.default_rng(3).uniform(0.3, 1.0, n)[g.var_robot()]
+        lo, cap = np.full(g.V, 0.05), 10.0 * hv.max() * g.E
+        td, md = _median(lambda: direct_max_lmi(F, F0, lo, hv, cap), reps)
+        res = []
+        tc, out = _median(lambda: res.append(_programs.max_lmi(F, F0, sp.eye(g.V), lo, hv, mu_cap=cap)) or res[-1], reps)
+        r, _, mu, _ = out
+        tcl = statistics.median(x[0].solve_s or 0.0 for x in res)
+        lines.append(f"{f'{n} robots':42s} {g.E:6d} {md:11.8g} {mu:11.8g} {td:8.3f} {tc:8.3f} {tc - tcl:8.3f} "
+                     f"{tcl:8.3f} {tc / td:6.2f}")
+    return lines
+
+
 def _backend_rows(reps):
     """First solve (build + compile) and re-solve of each SOS case under each cvxpy backend."""
     lines = [f"{'cvxpy canon_backend':20s} " + " ".join(f"{n.split(' (')[0] + ' 1st':>12s} {'re-solve':>9s}" for n in CASES)]
@@ -194,13 +273,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "reports" / "certify" / "bench_sos_builders.txt"))
     ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--strips", type=int, nargs="*", default=[12, 30], help="strip sizes for the all-edges rows")
+    ap.add_argument("--laman", type=int, nargs="*", default=[25, 50, 100], help="Laman sizes for the LMI rows")
     ap.add_argument("--backends", action="store_true", help="time the SOS rows under each cvxpy canonicalisation backend")
     args = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
     if args.backends:
         print("\n".join(_backend_rows(args.reps)) + f"\nload (1 min) {os.getloadavg()[0]:.2f}; medians [s]")
         return 0
-    lines = _sos_rows(args.reps)
+    lines = ["# direct = the conic data built by hand and handed to Clarabel (the builder the single one replaced;",
+             "# kept in this script only); single = the certifier's builder (cvxpy, then Clarabel); 1st = first solve",
+             "# of a structure (cvxpy builds and compiles it), re-solve = the same structure with new coefficients;",
+             "# compile = single minus Clarabel's own time; ratio = single (re-solve for one edge) / direct.", ""]
+    lines += _sos_rows(args.reps) + [""] + _strip_rows(args.strips, args.reps) + [""] + _lmi_rows(args.laman, args.reps)
     lines.append(f"load (1 min) {load0:.2f} at start, {os.getloadavg()[0]:.2f} at end; medians of {args.reps} [s]; "
                  f"same Clarabel and options; cvxpy backend {_programs.CANON_BACKEND}")
     text = "\n".join(lines) + "\n"
