@@ -74,3 +74,18 @@ def test_resolving_a_structure_reuses_the_compiled_problem():
     assert len(_programs._CACHE) == 1 and next(iter(_programs._CACHE.values())) is comp
     direct2 = _baseline().direct_max_t(p2)
     assert abs(t2 - direct2) <= 1e-6 * max(abs(direct2), 1.0) and abs(t1 - t2) > 1e-3, (t1, t2, direct2)
+
+
+def test_concurrent_solves_of_one_structure_keep_their_values():
+    # certify may be called from several threads: solves sharing one compiled problem must each
+    # get their own optimum (reference: the same problems solved one after the other)
+    from concurrent.futures import ThreadPoolExecutor
+
+    c = CASES["triangle"]
+    ps = [_exact_sos.edge_problem(c["S"], c["tau"], c["dist"], c["neighbours"], c["delta"], band, None)
+          for band in (0.1, 0.12, 0.14, 0.1, 0.12, 0.14)]
+    seq = [_exact_sos.max_t(p) for p in ps]
+    with ThreadPoolExecutor(3) as ex:
+        par = list(ex.map(_exact_sos.max_t, ps))
+    assert len({round(v, 6) for v in seq}) == 3  # three different optima, so a mix-up would show
+    assert all(abs(a - b) <= 1e-9 * max(abs(a), 1.0) for a, b in zip(seq, par)), (seq, par)

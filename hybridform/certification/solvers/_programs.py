@@ -29,10 +29,11 @@ Python loop over matrix entries in the formulation. Nothing here knows about rob
 
 from __future__ import annotations
 
+import threading
 import time
 import warnings
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -225,10 +226,41 @@ class _Compiled:
     target: object
     lo: object
     hi: object
+    lock: object = field(default_factory=threading.Lock)  # values set + solve + read: one caller at a time
 
 
 _CACHE: OrderedDict = OrderedDict()
 _CACHE_SIZE = 256
+_CACHE_LOCK = threading.Lock()
+
+
+def _lookup(idn: Identity) -> tuple[_Compiled, sp.csr_matrix]:
+    A = idn.matrix()
+    if not idn.reuse:
+        return _build(idn, A, constant=True), A
+    key = idn.key(A)
+    with _CACHE_LOCK:
+        comp = _CACHE.get(key)
+        if comp is not None:
+            _CACHE.move_to_end(key)
+            return comp, A
+    comp = _build(idn, A)
+    with _CACHE_LOCK:
+        comp = _CACHE.setdefault(key, comp)
+        if len(_CACHE) > _CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    return comp, A
+
+
+def _set_values(comp: _Compiled, idn: Identity, A: sp.csr_matrix) -> None:
+    if comp.vals is None:  # constant data (reuse False)
+        return
+    comp.vals.value_sparse = A.tocoo()
+    comp.target.value = np.asarray(idn.target, float)
+    if comp.lo is not None:
+        comp.lo.value = idn.lo[np.isfinite(idn.lo)]
+    if comp.hi is not None:
+        comp.hi.value = idn.hi[np.isfinite(idn.hi)]
 
 
 def identity_program(idn: Identity) -> _Compiled:
@@ -236,25 +268,9 @@ def identity_program(idn: Identity) -> _Compiled:
     ``idn``'s values set. ``[M | N]`` is one sparse :class:`cvxpy.Parameter` with the
     identity's sparsity pattern, so compiling it costs about as much as compiling the
     constant matrix (measured in analysis/bench_sos_builders.py) and a re-solve only
-    substitutes the values."""
-    A = idn.matrix()
-    if not idn.reuse:
-        return _build(idn, A, constant=True)
-    key = idn.key(A)
-    comp = _CACHE.get(key)
-    if comp is None:
-        comp = _build(idn, A)
-        _CACHE[key] = comp
-        if len(_CACHE) > _CACHE_SIZE:
-            _CACHE.popitem(last=False)
-    else:
-        _CACHE.move_to_end(key)
-    comp.vals.value_sparse = A.tocoo()
-    comp.target.value = np.asarray(idn.target, float)
-    if comp.lo is not None:
-        comp.lo.value = idn.lo[np.isfinite(idn.lo)]
-    if comp.hi is not None:
-        comp.hi.value = idn.hi[np.isfinite(idn.hi)]
+    substitutes the values. (Not for concurrent use: :func:`solve_identity` is.)"""
+    comp, A = _lookup(idn)
+    _set_values(comp, idn, A)
     return comp
 
 
@@ -288,14 +304,17 @@ def _build(idn: Identity, A: sp.csr_matrix, constant: bool = False) -> _Compiled
 
 
 def solve_identity(idn: Identity) -> IdentitySolution:
-    """Solve ``idn`` (:func:`identity_program`, then :func:`solve`)."""
-    comp = identity_program(idn)
-    res = solve(comp.prob)
-    if comp.u.value is None or any(X.value is None for X in comp.Xs) \
-            or res.status in ("infeasible", "unbounded", "solver_error"):
-        return IdentitySolution(res, None, None)
-    grams = tuple(0.5 * (np.asarray(X.value, float) + np.asarray(X.value, float).T) for X in comp.Xs)
-    return IdentitySolution(res, grams, np.asarray(comp.u.value, float))
+    """Solve ``idn`` (its cached problem with ``idn``'s values, then :func:`solve`); safe to
+    call from several threads (one solve per compiled problem at a time)."""
+    comp, A = _lookup(idn)
+    with comp.lock:
+        _set_values(comp, idn, A)
+        res = solve(comp.prob)
+        if comp.u.value is None or any(X.value is None for X in comp.Xs) \
+                or res.status in ("infeasible", "unbounded", "solver_error"):
+            return IdentitySolution(res, None, None)
+        grams = tuple(0.5 * (np.asarray(X.value, float) + np.asarray(X.value, float).T) for X in comp.Xs)
+        return IdentitySolution(res, grams, np.asarray(comp.u.value, float))
 
 
 def gram_triplets(blocks, monos: dict, conv=float):
