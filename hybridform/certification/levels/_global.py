@@ -24,7 +24,7 @@ from hybridform.certification.levels._common import (
     _solver,
     _status_reason,
 )
-from hybridform.certification.solvers import _conic
+from hybridform.certification.solvers import _programs
 
 
 # -- global -------------------------------------------------------------------------------
@@ -43,7 +43,7 @@ def global_(ctx):
         if ctx.gains is None and ctx.uniform:
             gvec, solver = np.full(g.V, ctx.hi), _no_solver(_UNIFORM)
         elif ctx.gains is None:
-            res, y, _, st = _conic.max_lmi(terms, sp.csr_matrix(BtB), sp.eye(g.V), np.full(g.V, ctx.lo), ctx.hi_vec,
+            res, y, _, st = _programs.max_lmi(terms, sp.csr_matrix(BtB), sp.eye(g.V), np.full(g.V, ctx.lo), ctx.hi_vec,
                                            mu_cap=10.0 * ctx.hi * max(g.E, 1))
             solver = _solver(res)
             checks.append(_lmi_check(st))
@@ -150,7 +150,7 @@ def _face_search(ctx, terms, Wn, checks):
         F.append(sp.csr_matrix(Wn.T @ (Mj @ Wn)))
     lo = np.full(g.V, ctx.lo) * (1 + 1e-6)
     hi = ctx.hi_vec * (1 - 1e-6)
-    res, y, _, _ = _conic.max_lmi(F, sp.eye(Wn.shape[1]), sp.csr_matrix(P), lo, hi,
+    res, y, _, _ = _programs.max_lmi(F, sp.eye(Wn.shape[1]), sp.csr_matrix(P), lo, hi,
                                   mu_cap=10.0 * ctx.hi * g.E, chordal=False)
     solver = _solver(res)
     if y is None:

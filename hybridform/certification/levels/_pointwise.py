@@ -27,7 +27,7 @@ from hybridform.certification.levels._common import (
     _solver,
     _status_reason,
 )
-from hybridform.certification.solvers import _conic
+from hybridform.certification.solvers import _programs
 
 __all__ = ["pointwise", "exact_edges"]  # exact_edges: see hybridform.certification._rational
 
@@ -61,7 +61,7 @@ def _pointwise(ctx, g, x):
         A_ub = sp.hstack([rows, np.ones((rows.shape[0], 1))])
         lo = np.where(free, ctx.lo, 0.0)
         hi = np.where(free, ctx.hi_vec, 0.0)
-        res, y, lp_margin = _conic.max_lp(A_ub, np.zeros(rows.shape[0]), lo, hi)
+        res, y, lp_margin = _programs.max_lp(A_ub, np.zeros(rows.shape[0]), lo, hi)
         solver = _solver(res)
         if y is None:
             return ctx.base(Level.POINTWISE, certified=False, margin=None, gains=(), reason=_status_reason(res.status),
