@@ -326,16 +326,16 @@ def gram_triplets(blocks, monos: dict, conv=float):
     the triplets that come from diagonal entries, the block sizes and the length of
     ``[vec X_1; …]``.
     """
-    rows, cols, vals, diag, sizes = [], [], [], [], []
+    monos_in, cols, vals, diag, sizes = [], [], [], [], []
     off = 0
-    for basis, mult in blocks:
+    for basis, mult in blocks:  # one pass per block and multiplier term, the entries as arrays
         n = len(basis)
         B = np.asarray(basis, dtype=np.int64)  # (n, nv)
         pair = (B[:, None, :] + B[None, :, :]).reshape(n * n, -1)  # entry (a, c) at a·n + c
         a_idx, c_idx = np.divmod(np.arange(n * n), n)
         col = off + c_idx * n + a_idx  # vec(X) column-major: (a, c) at c·n + a
         for ge, gv in mult.items():
-            rows.extend(monos.setdefault(m, len(monos)) for m in map(tuple, (pair + np.asarray(ge, np.int64)).tolist()))
+            monos_in.append(pair + np.asarray(ge, np.int64))
             cols.append(col)
             vals.append(np.full(n * n, conv(gv)))
             diag.append(a_idx == c_idx)
@@ -345,7 +345,19 @@ def gram_triplets(blocks, monos: dict, conv=float):
     def cat(xs, dt):
         return np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)
 
-    return (np.asarray(rows, np.int64), cat(cols, np.int64), cat(vals, float), cat(diag, bool), tuple(sizes), off)
+    if not monos_in:
+        return np.zeros(0, np.int64), cat(cols, np.int64), cat(vals, float), cat(diag, bool), tuple(sizes), off
+    # rows: the known monomials keep theirs, new ones are numbered in order of first appearance
+    known = np.array(list(monos), dtype=np.int64).reshape(len(monos), -1)
+    allm = np.vstack([known, *monos_in])
+    uniq, first, inv = np.unique(allm, axis=0, return_index=True, return_inverse=True)
+    rank = np.empty(len(uniq), np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(uniq))
+    new = np.flatnonzero(rank >= len(monos))
+    for u in new[np.argsort(rank[new])]:  # one step per new monomial (not per entry), in row order
+        monos[tuple(int(e) for e in uniq[u])] = int(rank[u])
+    rows = rank[inv.ravel()[len(known):]]
+    return rows, cat(cols, np.int64), cat(vals, float), cat(diag, bool), tuple(sizes), off
 
 
 def svec(X: np.ndarray) -> np.ndarray:
