@@ -153,6 +153,10 @@ def _single_max_t(p):
 def _sos_rows(reps):
     lines = [f"{'SOS edge problem (max t)':42s} {'blocks':>6s} {'direct t*':>11s} {'cvxpy t*':>11s} {'direct':>8s} "
              f"{'1st':>8s} {'re-solve':>8s} {'clarabel':>8s} {'ratio':>6s}"]
+    # warm-up: cvxpy's and Clarabel's first use in the process (imports, dispatch tables) is not a builder's cost
+    warm = _exact_sos.edge_problem(1.0, 1.0, 1.0, [], 1.5, 0.1, None)
+    direct_max_t(warm)
+    _single_max_t(warm)
     for name, (S, nbs, delta, mut) in CASES.items():
         p = _exact_sos.edge_problem(S, 1.0, 1.0, nbs, delta, 0.1, None, mut)
         td, vd = _median(lambda p=p: direct_max_t(p), reps)
