@@ -203,7 +203,7 @@ def _strip_rows(sizes, reps):
         td, vd = _median(lambda ps=ps: [direct_max_t(p) for p in ps], max(1, reps // 2))
         cl = []
 
-        def single(ps=ps):
+        def single(ps=ps, cl=cl):
             _programs._CACHE.clear()  # every run pays the compilation of each structure again
             out = []
             for p in ps:
@@ -242,9 +242,14 @@ def _lmi_rows(sizes, reps):
         F0 = sp.csr_matrix((B.T @ B).multiply(K))
         hv = np.random.default_rng(3).uniform(0.3, 1.0, n)[g.var_robot()]
         lo, cap = np.full(g.V, 0.05), 10.0 * hv.max() * g.E
-        td, md = _median(lambda: direct_max_lmi(F, F0, lo, hv, cap), reps)
-        res = []
-        tc, out = _median(lambda: res.append(_programs.max_lmi(F, F0, sp.eye(g.V), lo, hv, mu_cap=cap)) or res[-1], reps)
+        td, md = _median(lambda F=F, F0=F0, lo=lo, hv=hv, cap=cap: direct_max_lmi(F, F0, lo, hv, cap), reps)
+        res: list = []
+
+        def single(F=F, F0=F0, lo=lo, hv=hv, cap=cap, V=g.V, res=res):
+            res.append(_programs.max_lmi(F, F0, sp.eye(V), lo, hv, mu_cap=cap))
+            return res[-1]
+
+        tc, out = _median(single, reps)
         r, _, mu, _ = out
         tcl = statistics.median(x[0].solve_s or 0.0 for x in res)
         lines.append(f"{f'{n} robots':42s} {g.E:6d} {md:11.8g} {mu:11.8g} {td:8.3f} {tc:8.3f} {tc - tcl:8.3f} "
