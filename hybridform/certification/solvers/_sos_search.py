@@ -32,14 +32,11 @@ Nothing here is a certificate. The returned gains must be re-checked at fixed va
 from __future__ import annotations
 
 import itertools
-import time
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
-from hybridform.certification.solvers._conic import INACCURATE, OPTIMAL
+from hybridform.certification.solvers import _programs
 from hybridform.certification.solvers._sos import _const, _mono_basis, _padd, _pmul, _var
 
 __all__ = ["SOSSearch", "search_band_sos"]
@@ -126,74 +123,41 @@ def search_band_sos(graph, delta: float, band: float, a: np.ndarray, lo: np.ndar
     its gains) and ``edges`` lists one edge per type: the identities of those edges alone are
     constrained, one block per type (every other edge's identity is one of them).
     """
-    import cvxpy as cp  # heavy (≈1 s to import): loaded only when the SOS search runs
-
-    if share is None:
-        gam = cp.Variable(graph.V)
-        cons = [gam >= lo, gam <= hi]
-    else:
-        share = np.asarray(share, int)
-        nc = int(share.max()) + 1
-        th_lo = np.full(nc, -np.inf)
-        th_hi = np.full(nc, np.inf)
-        np.maximum.at(th_lo, share, lo)
-        np.minimum.at(th_hi, share, hi)
-        theta = cp.Variable(nc)
-        P = sp.csr_matrix((np.ones(graph.V), (np.arange(graph.V), share)), shape=(graph.V, nc))
-        gam = P @ theta
-        cons = [theta >= th_lo, theta <= th_hi]
-    m = cp.Variable()
-    size = 0
-    d3 = delta ** 3
+    V, d3 = graph.V, delta ** 3
+    lo_v = np.broadcast_to(np.asarray(lo, float), (V,))
+    hi_v = np.broadcast_to(np.asarray(hi, float), (V,))
+    if share is None:  # one variable per directed gain
+        col_of, nu, u_lo, u_hi = np.arange(V), V, lo_v, hi_v
+    else:  # one variable per colour, bounded by the tightest bounds of its gains
+        col_of = np.asarray(share, int)
+        nu = int(col_of.max()) + 1
+        u_lo, u_hi = np.full(nu, -np.inf), np.full(nu, np.inf)
+        np.maximum.at(u_lo, col_of, lo_v)
+        np.minimum.at(u_hi, col_of, hi_v)
+    grams, ucols, sizes = [], [], []  # triplets over [vec X...] and over u = (γ or θ, m), row-offset per edge
+    nrow = ncol = 0
     for e in (range(graph.E) if edges is None else edges):
         blocks, nv, polys = _edge_identity(graph, e, delta, band, mutual)
         monos: dict = {(0,) * nv: 0}
-
-        def row(mo, monos=monos):
-            if mo not in monos:
-                monos[mo] = len(monos)
-            return monos[mo]
-
-        mats = []
-        for basis, g, _ in blocks:
-            nb = len(basis)
-            rr, cc, vv = [], [], []
-            for p, q in itertools.product(range(nb), range(nb)):
-                base = tuple(x + y for x, y in zip(basis[p], basis[q]))
-                for ge, gv in g.items():
-                    rr.append(row(tuple(x + y for x, y in zip(base, ge))))
-                    cc.append(q * nb + p)  # column-major vec(X)
-                    vv.append(gv)
-            mats.append((rr, cc, vv, nb))
-        tr, tc, tv = [], [], []
-        for v, p in polys.items():
-            for mo, val in p.items():
-                tr.append(row(mo))
-                tc.append(v)
-                tv.append(val)  # polys hold −f̃ per unit gain (the identity's left side)
-        nm = len(monos)
-        T = sp.csr_matrix((tv, (tr, tc)), shape=(nm, graph.V))
-        lhs = 0
-        for rr, cc, vv, nb in mats:
-            X = cp.Variable((nb, nb), PSD=True)
-            size += nb
-            lhs = lhs + sp.csr_matrix((vv, (rr, cc)), shape=(nm, nb * nb)) @ cp.vec(X, order="F")
-        e0 = np.zeros(nm)
-        e0[0] = float(a[e]) / d3
-        cons.append(lhs + m * e0 == T @ gam)
-    prob = cp.Problem(cp.Maximize(m), cons)
-    t0 = time.perf_counter()
-    try:
-        with warnings.catch_warnings():  # "may be inaccurate": the status is read instead
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=cp.CLARABEL)
-    except cp.error.SolverError:
-        return SOSSearch("solver_error", None, None, time.perf_counter() - t0, size)
-    dt = time.perf_counter() - t0
-    status = {"optimal": OPTIMAL, "optimal_inaccurate": INACCURATE}.get(prob.status, prob.status)
-    if gam.value is None or m.value is None:
-        return SOSSearch(status, None, None, dt, size)
-    gv = np.asarray(gam.value, float)
-    if share is not None:  # clip per colour, so that gains of one colour stay exactly equal
-        gv = np.clip(np.asarray(theta.value, float), th_lo, th_hi)[share]
-    return SOSSearch(status, np.clip(gv, lo, hi), float(m.value), dt, size)
+        rows, cols, vals, _, sz, ns = _programs.gram_triplets([(basis, g) for basis, g, _ in blocks], monos)
+        # −T γ + m a_e/δ³ e_0 (polys hold −f̃ per unit gain, the identity's left side); gains of one
+        # colour share a column, whose entries add
+        tr = [monos.setdefault(mo, len(monos)) for p in polys.values() for mo in p]
+        tc = [int(col_of[v]) for v, p in polys.items() for _ in p]
+        tv = [-val for p in polys.values() for val in p.values()]
+        grams.append((rows + nrow, cols + ncol, vals))
+        ucols.append((np.array([*tr, 0]) + nrow, np.array([*tc, nu]), np.array([*tv, float(a[e]) / d3])))
+        sizes += sz
+        nrow += len(monos)
+        ncol += ns
+    cat = lambda k, parts: np.concatenate([pt[k] for pt in parts])  # noqa: E731
+    idn = _programs.Identity(tuple(sizes), nu + 1, np.concatenate([cat(0, grams), cat(0, ucols)]),
+                             np.concatenate([cat(1, grams), cat(1, ucols) + ncol]),
+                             np.concatenate([cat(2, grams), cat(2, ucols)]), np.zeros(nrow), nu,
+                             np.append(u_lo, -np.inf), np.append(u_hi, np.inf), reuse=False)
+    sol = _programs.solve_identity(idn)
+    size = sum(sizes)
+    if sol.u is None:
+        return SOSSearch(sol.result.status, None, None, sol.result.time_s, size)
+    gv = np.clip(sol.u[:nu], u_lo, u_hi)[col_of]  # per colour first, so gains of one colour stay equal
+    return SOSSearch(sol.result.status, np.clip(gv, lo, hi), float(sol.u[nu]), sol.result.time_s, size)
