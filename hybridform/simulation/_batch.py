@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -81,32 +81,97 @@ class BatchSummary:
         return len(self.termination)
 
 
-def simulate_batch(models: Sequence[Model], *, t_final: float | None = None, rtol: float | None = None,
-                   atol: float | None = None, method: str = "dop853", event_subdivisions: int = 4,
-                   tie_rtol: float = 1e-12, stop_at_rest: bool = True, max_switches: int = 16) -> BatchSummary:
+def _numbers(model: Model) -> tuple:
+    """Everything of ``model`` but its initial state (the run-time data ``k`` and the
+    structure depend on nothing else): equal for perturbations of the starts only."""
+    team = tuple(getattr(model.team, f.name) for f in fields(model.team) if f.name != "initial")
+    return team, tuple(getattr(model, f.name) for f in fields(model) if f.name != "team")
+
+
+def _run_data(models: list[Model]) -> np.ndarray:
+    """The run-time data of every model (K, nk), checked to share the first's structure and
+    size; a model whose numbers equal the previous one's (starts perturbed only) reuses
+    its data and checks."""
+    first = models[0]
+    st = _dynamics.structure(first)
+    pars: list[np.ndarray] = []
+    last = None
+    for i, m in enumerate(models):
+        if pars and m is models[i - 1]:
+            pars.append(pars[-1])
+            continue
+        key = _numbers(m)
+        if pars and key == last:
+            pars.append(pars[-1])
+            continue
+        p = _dynamics.parameters(m).values
+        if _dynamics.structure(m) != st or p.size != (pars[0].size if pars else p.size):
+            raise SimulationError(f"simulate_batch: model {i} ({m.name}) differs from model 0 ({first.name}) in "
+                                  "structure or size; batch only perturbations of one model (same dynamics, law, "
+                                  "robots, formations, edges, obstacles and sonar), or split the batch")
+        sn = m.sensing
+        _simulator._check_scope(m, st.sampled_control, sn is not None and sn.continuous)
+        pars.append(p)
+        last = key
+    return np.array(pars)
+
+
+def _starts(models: list[Model], initial_states, d: int) -> tuple[list[Model], np.ndarray]:
+    """The runs' models and initial states (K, N·d): each model's own start, or one model
+    (or one per start) from each of ``initial_states`` (K, N, state_dim)."""
+    if initial_states is None:
+        return models, np.array([np.array(m.team.initial, dtype=float)[:, :d].ravel() for m in models])
+    first = models[0]
+    n, dim = first.team.robots, first.team.state_dim
+    z = np.asarray(initial_states, dtype=float)
+    if z.ndim != 3 or z.shape[1:] != (n, dim):
+        raise SimulationError(f"simulate_batch: initial_states has shape {z.shape}; give (runs, {n}, {dim}) for "
+                              f"{n} robots of state dimension {dim}")
+    if len(models) not in (1, z.shape[0]):
+        raise SimulationError(f"simulate_batch: {len(models)} models for {z.shape[0]} initial states; give one "
+                              "model (run from every start) or one model per start")
+    bad = np.argwhere(~np.isfinite(z))
+    if bad.size:
+        r, i, c = bad[0]
+        raise SimulationError(f"simulate_batch: initial_states[{r}][{i}][{c}] = {z[r, i, c]} is not finite; give "
+                              "finite initial states")
+    runs = models * z.shape[0] if len(models) == 1 else models
+    return runs, np.ascontiguousarray(z[:, :, :d].reshape(z.shape[0], -1))
+
+
+def simulate_batch(models: Sequence[Model], *, initial_states=None, t_final: float | None = None,
+                   rtol: float | None = None, atol: float | None = None, method: str = "dop853",
+                   event_subdivisions: int = 4, tie_rtol: float = 1e-12, stop_at_rest: bool = True,
+                   max_switches: int = 16) -> BatchSummary:
     """Simulate ``models`` (one structure, one size) in one compiled call; see the module
     docstring. The options are those of :func:`hybridform.simulate` (the first model's
     ``[simulation]`` limits and, when not given, horizon and tolerances, apply to all).
+
+    Parameters
+    ----------
+    models : sequence of Model
+        One run per model (from its own initial state).
+    initial_states : array_like (K, N, state_dim), optional
+        Starts of K runs instead of the models' own: ``models`` is then one model (K runs of
+        it, one per start: an ensemble over initial states without building K models) or
+        K models (run i from start i).
 
     Raises
     ------
     SimulationError
         No models, models of different structures or sizes (naming the first that differs
-        and the fix), invalid options.
+        and the fix), initial states of the wrong shape or not finite, invalid options.
     """
     models = list(models)
     if not models:
         raise SimulationError("simulate_batch: no models given; pass at least one")
     first = models[0]
     st = _dynamics.structure(first)
-    pars = [_dynamics.parameters(m).values for m in models]
-    for i, (m, p) in enumerate(zip(models, pars, strict=True)):
-        if _dynamics.structure(m) != st or p.size != pars[0].size:
-            raise SimulationError(f"simulate_batch: model {i} ({m.name}) differs from model 0 ({first.name}) in "
-                                  "structure or size; batch only perturbations of one model (same dynamics, law, "
-                                  "robots, formations, edges, obstacles and sonar), or split the batch")
-        sn = m.sensing
-        _simulator._check_scope(m, st.sampled_control, sn is not None and sn.continuous)
+    lay = _dynamics.param_layout(first)
+    pars = _run_data(models)
+    models, z0 = _starts(models, initial_states, lay.d)
+    if len(pars) != len(models):  # one model for every start
+        pars = np.repeat(pars, len(models), axis=0)
     sim = first.simulation
     tf = float(sim.t_final if t_final is None else t_final)
     _simulator._check_options(tf, float(sim.rtol if rtol is None else rtol), float(sim.atol if atol is None else atol),
@@ -117,9 +182,7 @@ def simulate_batch(models: Sequence[Model], *, t_final: float | None = None, rto
     opts = _engine.run_options(first, t_final=tf, rtol=rtol, atol=atol, method=Method[method.upper()],
                                nsub=event_subdivisions, tie_rtol=tie_rtol, converge=stop_at_rest,
                                sampled_control=st.sampled_control)
-    lay = _dynamics.param_layout(first)
-    z0 = np.array([np.array(m.team.initial, dtype=float)[:, :lay.d].ravel() for m in models])
-    out, sw = eng.run_batch(opts, np.array(pars), z0, max_switches)
+    out, sw = eng.run_batch(opts, pars, z0, max_switches)
     col = lambda c: out[:, c]  # noqa: E731
     ints = lambda c: np.nan_to_num(out[:, c], nan=0.0).astype(int)  # noqa: E731 - a run that never started: 0
     src, tgt = (np.nan_to_num(sw[:, :, c], nan=-1.0).astype(int) for c in (SwitchColumn.SOURCE, SwitchColumn.TARGET))

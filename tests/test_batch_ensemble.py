@@ -1,0 +1,89 @@
+"""Ensembles on the batch entry point: one model from many starts (``initial_states``),
+models that share their numbers, and the compiled batch's fast paths, each against the
+general path it shortcuts.
+
+Reference everywhere: :func:`hybridform.simulate` of the same model and start (the batch
+runs the same loop with the same arithmetic, so terminations, end times, switch times and
+step counts are equal bitwise), or a batch of one run (a fresh context per run).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import hybridform as hf
+from hybridform.simulation._batch import simulate_batch
+
+SWITCH = "models/line_to_triangle.toml"
+
+
+def _starts(model: hf.Model, runs: int, seed: int) -> np.ndarray:
+    x0 = np.asarray(model.team.initial, dtype=float)
+    return x0[None] + 0.1 * np.random.default_rng(seed).standard_normal((runs, *x0.shape))
+
+
+def _with_start(model: hf.Model, y) -> hf.Model:
+    return replace(model, team=replace(model.team, initial=tuple(map(tuple, y))))
+
+
+def _assert_run_is_simulate(got, i: int, model: hf.Model) -> None:
+    tr = hf.simulate(model)
+    assert got.termination[i] is tr.termination
+    assert got.t_end[i] == tr.t[-1]
+    assert got.steps[i] == tr.stats.steps and got.rhs_evaluations[i] == tr.stats.rhs_evaluations
+    assert got.switches[i] == len(tr.events)
+    np.testing.assert_array_equal(got.switch_times[i, :len(tr.events)], [e.t for e in tr.events])
+    assert list(got.targets[i, :len(tr.events)]) == [e.target_index for e in tr.events]
+
+
+def test_one_model_from_many_starts_is_the_runs_of_simulate():
+    """simulate_batch([model], initial_states=Y) is, run by run, hf.simulate of the model
+    started at Y[i] (bitwise), and the batch of the K built models. Premise: every run of
+    the one-switch model switches once (line -> triangle), so switch times are compared."""
+    base = hf.load(SWITCH)
+    Y = _starts(base, 5, seed=3)
+    got = simulate_batch([base], initial_states=Y)
+    built = [_with_start(base, y) for y in Y]
+    listed = simulate_batch(built)
+    assert list(got.switches) == [1] * 5
+    np.testing.assert_array_equal(got.switch_times, listed.switch_times)
+    np.testing.assert_array_equal(got.steps, listed.steps)
+    for i, m in enumerate(built):
+        _assert_run_is_simulate(got, i, m)
+
+
+def test_models_that_share_numbers_reuse_them_and_others_do_not():
+    """A list whose models differ only in their starts reuses the first's run-time data;
+    a model with other numbers in the middle of it (a formation gain doubled) gets its own:
+    every run equals hf.simulate of its own model (with the previous model's data reused
+    for the changed one its steps and switch time would differ)."""
+    base = hf.load(SWITCH)
+    Y = _starts(base, 4, seed=5)
+    models = [_with_start(base, y) for y in Y]
+    f = models[2].formations
+    models[2] = replace(models[2], formations=(replace(f[0], gain=2 * f[0].gain), *f[1:]))
+    got = simulate_batch(models)
+    for i, m in enumerate(models):
+        _assert_run_is_simulate(got, i, m)
+    alone = simulate_batch([_with_start(base, Y[2])])
+    assert got.switch_times[2, 0] != alone.switch_times[0, 0]  # the changed gain mattered
+
+
+@pytest.mark.parametrize("shape, match", [((4, 3, 3), r"shape \(4, 3, 3\); give \(runs, 3, 2\)"),
+                                          ((4, 6), r"shape \(4, 6\); give \(runs, 3, 2\)")])
+def test_initial_states_of_the_wrong_shape_are_refused(shape, match):
+    with pytest.raises(hf.SimulationError, match=match):
+        simulate_batch([hf.load(SWITCH)], initial_states=np.zeros(shape))
+
+
+def test_non_finite_initial_states_and_a_count_mismatch_are_refused():
+    base = hf.load(SWITCH)
+    Y = _starts(base, 3, seed=1)
+    Y[1, 2, 0] = np.nan
+    with pytest.raises(hf.SimulationError, match=r"initial_states\[1\]\[2\]\[0\] = nan is not finite"):
+        simulate_batch([base], initial_states=Y)
+    with pytest.raises(hf.SimulationError, match="2 models for 3 initial states"):
+        simulate_batch([base, base], initial_states=_starts(base, 3, seed=1))
