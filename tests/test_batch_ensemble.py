@@ -87,3 +87,60 @@ def test_non_finite_initial_states_and_a_count_mismatch_are_refused():
         simulate_batch([base], initial_states=Y)
     with pytest.raises(hf.SimulationError, match="2 models for 3 initial states"):
         simulate_batch([base, base], initial_states=_starts(base, 3, seed=1))
+
+
+# --- the compiled fast paths against the general path --------------------------------------
+
+ONE_FORMATION = ["models/fig1_triangle.toml", "models/fig1_triangle_unicycle.toml", "models/fig3_wall.toml",
+                 "models/chain3_limited_range.toml"]
+
+
+def _runs(paths, seed: int):
+    """For each model: a batch from 4 jittered starts and hf.simulate of the first of them
+    (rows, events, counters), on the library the environment selects now."""
+    out = []
+    for path in paths:
+        m = hf.load(path)
+        x0 = np.asarray(m.team.initial, dtype=float)
+        Y = np.repeat(x0[None], 4, axis=0)
+        Y[:, :, :2] += 0.05 * np.random.default_rng(seed).standard_normal((4, m.team.robots, 2))
+        b = simulate_batch([m], initial_states=Y)
+        tr = hf.simulate(_with_start(m, Y[0]))
+        out.append((b, tr))
+    return out
+
+
+def _assert_same_runs(fast, general) -> None:
+    for (bf, tf), (bg, tg) in zip(fast, general, strict=True):
+        for name in ("t_end", "switches", "switch_times", "sources", "targets", "steps", "rejected_steps",
+                     "rhs_evaluations"):
+            np.testing.assert_array_equal(getattr(bf, name), getattr(bg, name), err_msg=name)
+        assert bf.termination == bg.termination and bf.fail_kind == bg.fail_kind
+        np.testing.assert_array_equal(tf.t, tg.t)
+        np.testing.assert_array_equal(tf.states, tg.states)
+        assert tf.events == tg.events and tf.termination is tg.termination
+        for name in ("steps", "rejected_steps", "rhs_evaluations", "switches", "samples", "root_iterations",
+                     "event_evaluations", "neighbour_rebuilds"):
+            assert getattr(tf.stats, name) == getattr(tg.stats, name), name
+
+
+@pytest.mark.slow  # compiles the general-path libraries (-DHF_NO_FAST_PATHS)
+def test_fast_paths_give_the_general_paths_results_bit_for_bit(monkeypatch):
+    """The library's fast paths — one formation in team scope: no costs and no cost rates
+    in the event search; one context for consecutive batch runs with equal run-time data —
+    against the same library compiled with -DHF_NO_FAST_PATHS (a context per run, every
+    cost and rate evaluated): every batch summary, row, event and counter is equal
+    bitwise, on one-formation models (single integrators, unicycles, a wall with sonar
+    and a goal, limited sensing) and on the two-formation switch model (context reuse
+    alone). Premise: the fast path was taken (fewer cost-rate evaluations with one formation)."""
+    paths = [*ONE_FORMATION, SWITCH]
+    fast = _runs(paths, seed=11)
+    monkeypatch.setenv("HF_EXTRA_CFLAGS", "-DHF_NO_FAST_PATHS")
+    general = _runs(paths, seed=11)
+    _assert_same_runs(fast, general)
+    for path, (_, tf), (_, tg) in zip(paths, fast, general, strict=True):
+        if path in ONE_FORMATION:
+            assert tf.stats.rate_evaluations < tg.stats.rate_evaluations, path
+        else:
+            assert tf.stats.rate_evaluations == tg.stats.rate_evaluations, path
+    assert any(b.switches.sum() for b, _ in fast)  # switch times are really compared (the switch model)

@@ -154,57 +154,90 @@ static double batch_majority(hf_ctx *c) {
     return best;
 }
 
-/* one run of the batch on context c from z0 (reductions by geometry g, or none); 0, or -1
- * out of memory */
-static int batch_one(hf_ctx *c, const double *z0, const double *g, double *row, double *sw, int ns) {
-    int cap = HF_BATCH_ROWS + 2 * c->extra_rows, evcap = 16 + 4 * (c->extra_events + 2), on, evn, status = 0, q;
+/* the scratch buffers of one context's runs: the held block, output rows and event rows */
+typedef struct batch_buf {
+    int cap, evcap;
+    double *held, *ot, *oz, *ev;
+    int *om;
+} batch_buf;
+
+static void batch_buf_free(batch_buf *b) {
+    free(b->held); free(b->ot); free(b->oz); free(b->ev); free(b->om);
+    memset(b, 0, sizeof(*b));
+}
+
+/* the buffers for runs on context c; 0, or -1 out of memory */
+static int batch_buf_alloc(batch_buf *b, hf_ctx *c) {
+    b->cap = HF_BATCH_ROWS + 2 * c->extra_rows;
+    b->evcap = 16 + 4 * (c->extra_events + 2);
+    b->held = (double *)calloc((size_t)(c->np - c->pm) + 1, sizeof(double));
+    b->ot = (double *)calloc((size_t)b->cap, sizeof(double));
+    b->oz = (double *)calloc((size_t)b->cap * c->nz + 1, sizeof(double));
+    b->ev = (double *)calloc((size_t)b->evcap * HF_N_EVCOL, sizeof(double));
+    b->om = (int *)calloc((size_t)b->cap, sizeof(int));
+    return (b->held && b->ot && b->oz && b->ev && b->om) ? 0 : -1;
+}
+
+/* one run of the batch on context c from z0 (reductions by geometry g, or none), with the
+ * context's buffers b */
+static void batch_one(hf_ctx *c, batch_buf *b, const double *z0, const double *g, double *row, double *sw, int ns) {
+    int on, evn, status = 0, q;
     long nsw = 0;
     double mode0 = NAN;
     batch_acc acc = {g, INFINITY, INFINITY, NAN, NAN, NAN, 0};
-    double *held = (double *)calloc((size_t)(c->np - c->pm) + 1, sizeof(double));
-    double *ot = (double *)calloc((size_t)cap, sizeof(double)), *oz = (double *)calloc((size_t)cap * c->nz + 1, sizeof(double));
-    double *ev = (double *)calloc((size_t)evcap * HF_N_EVCOL, sizeof(double));
-    int *om = (int *)calloc((size_t)cap, sizeof(int));
-    if (!held || !ot || !oz || !ev || !om) { free(held); free(ot); free(oz); free(ev); free(om); return -1; }
-    m_sample(c, z0, held); /* the held sensor block at z0; held inputs 0 (hf_init takes them) */
-    hf_init(c, 0.0, z0, c->blocks ? 0 : team_initial_mode(c, z0), held);
+    memset(b->held, 0, sizeof(double) * ((size_t)(c->np - c->pm) + 1)); /* held inputs 0 (hf_init takes them) */
+    m_sample(c, z0, b->held); /* the held sensor block at z0 */
+    hf_init(c, 0.0, z0, c->blocks ? 0 : team_initial_mode(c, z0), b->held);
     if (c->blocks) mode0 = batch_majority(c);
     for (q = 1; q <= HF_BATCH_CHUNKS; q++) {
         double t_stop = q == HF_BATCH_CHUNKS ? c->opt.tfinal : c->opt.tfinal * q / HF_BATCH_CHUNKS;
         do {
-            status = hf_run(c, t_stop, ot, oz, om, cap, &on, ev, evcap, &evn);
-            batch_switches(ev, evn, sw, ns, &nsw);
-            if (g) batch_reduce(&acc, ot, oz, om, on, c->nz);
+            status = hf_run(c, t_stop, b->ot, b->oz, b->om, b->cap, &on, b->ev, b->evcap, &evn);
+            batch_switches(b->ev, evn, sw, ns, &nsw);
+            if (g) batch_reduce(&acc, b->ot, b->oz, b->om, on, c->nz);
         } while (status == HF_STATUS_BUFFER);
         if (status != HF_STATUS_RUNNING) break;
     }
     if (c->blocks && acc.rows) acc.mode0 = mode0;
     batch_row(c, status, nsw, &acc, row);
-    free(held); free(ot); free(oz); free(ev); free(om);
-    return 0;
 }
 
 /* nruns runs: options o (as hf_new), parameter sets K (nruns x nk, row-major), initial
  * states Z0 (nruns x nz), geometry vectors G (nruns x ng, or NULL: no reductions); out:
  * nruns x HF_N_BCOL summary rows; sw: nruns x ns x HF_N_SWCOL switches (t, source, target, robot), NaN
  * where a run switched fewer times. Returns the number of runs that could not start
- * (their rows say HF_STATUS_FAIL). */
+ * (their rows say HF_STATUS_FAIL). Consecutive runs with the same k (byte for byte: an
+ * ensemble over starts) run on one context and its buffers (hf_init starts every run as
+ * on a fresh context); the general path (HF_NO_FAST_PATHS) makes a context per run. */
 int hf_batch_geo(const double *o, const double *K, int nk, int nruns, const double *Z0, int nz, const double *G,
                  int ng, double *out, int ns, double *sw) {
-    int r, i, failed = 0;
+    int r, i, failed = 0, ready = 0;
+    hf_ctx *c = NULL;
+    const double *kc = NULL;
+    batch_buf buf;
+    memset(&buf, 0, sizeof(buf));
     for (r = 0; r < nruns; r++) {
         double *row = out + (size_t)r * HF_N_BCOL, *s = sw + (size_t)r * ns * HF_N_SWCOL;
-        const double *g = G ? G + (size_t)r * ng : NULL;
-        hf_ctx *c = hf_new(o, K + (size_t)r * nk, nk);
+        const double *g = G ? G + (size_t)r * ng : NULL, *k = K + (size_t)r * nk;
+        if (!(HF_FAST_PATHS && c && kc && memcmp(k, kc, sizeof(double) * (size_t)nk) == 0)) {
+            hf_free(c);
+            batch_buf_free(&buf);
+            c = hf_new(o, k, nk);
+            kc = k;
+            ready = c && batch_buf_alloc(&buf, c) == 0;
+        }
         for (i = 0; i < HF_N_SWCOL * ns; i++) s[i] = NAN;
         for (i = 0; i < HF_N_BCOL; i++) row[i] = NAN;
-        if (!c || c->nz != nz || batch_one(c, Z0 + (size_t)r * nz, g, row, s, ns) != 0) {
+        if (!ready || c->nz != nz) {
             row[HF_BCOL_STATUS] = HF_STATUS_FAIL;
             row[HF_BCOL_FAIL_KIND] = c ? HF_FAIL_OUT_OF_MEMORY : HF_FAIL_NONE;
             failed++;
+            continue;
         }
-        hf_free(c);
+        batch_one(c, &buf, Z0 + (size_t)r * nz, g, row, s, ns);
     }
+    hf_free(c);
+    batch_buf_free(&buf);
     return failed;
 }
 

@@ -5,6 +5,17 @@
 /* Chattering needs at least two switches in the window (also the ring's smallest size). */
 #define HF_CHATTER_MIN_COUNT 2
 
+/* Fast paths (a single formation in team scope: no costs or cost rates in the event
+ * search, context.c and events.c; one context for consecutive runs of a batch with the
+ * same run-time data, batch.c) give the general path's results bit for bit; compiled
+ * with -DHF_NO_FAST_PATHS (HF_EXTRA_CFLAGS) the library takes the general path, which
+ * tests/test_batch_ensemble.py compares them with. */
+#ifdef HF_NO_FAST_PATHS
+#define HF_FAST_PATHS 0
+#else
+#define HF_FAST_PATHS 1
+#endif
+
 int hf_abi_version(void) { return HF_ABI_VERSION; }
 
 void hf_free(hf_ctx *c);
@@ -31,6 +42,10 @@ static void read_options(hf_ctx *c, const double *o) {
     c->rk.method = o[HF_OPT_METHOD] == HF_METHOD_DOP853 ? HF_METHOD_DOP853 : HF_METHOD_DOPRI5;
     c->rk.rtol = c->opt.rtol; c->rk.atol = c->opt.atol;
     c->rk.user = c;
+    /* one formation in team scope: no guard can fire. Not with sonar in the flow: the
+     * cost rates evaluate the flow, which then keeps the neighbour lists (their rebuilds
+     * would move) */
+    c->one_mode = HF_FAST_PATHS && !c->blocks && c->M == 1 && ((hf_model *)c->model)->sonar != HF_SONAR_FLOW;
 }
 
 /* the context's arrays (state, held vector, event values and rates, switching history,

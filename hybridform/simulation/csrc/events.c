@@ -147,7 +147,7 @@ static void slide_rates(hf_ctx *c, const double *z, double *hj, double *hk);
 static void f_events(hf_ctx *c, const double *z, double *e) {
     int j, M = c->M;
     c->st.nevf++;
-    m_costs(c, z, c->G);
+    if (!c->one_mode) m_costs(c, z, c->G); /* one formation: every guard is 1 (its own mode) */
     if (c->blocks) { /* robot scope: robot i's guards h_{j_i,k} = G_k(V_k^i) - G_{j_i}(V_{j_i}^i) + hysteresis */
         for (j = 0; j < c->ng; j++) {
             int cur = HF_CUR(c, j), off = j == cur || HF_DWELL(c, j);
@@ -220,6 +220,7 @@ static void f_rates(hf_ctx *c, const double *z, double *r) {
                  : (1 - a) * (c->gd[k] - c->gd[c->sl.sj]) + a * (c->sl.gdk[k] - c->sl.gdk[c->sl.sj]);
         return;
     }
+    if (c->one_mode) { r[0] = 0.0; return; } /* the own mode's slot: no rate needed */
     f_gdot(c, z);
     if (c->blocks) {
         for (k = 0; k < c->ng; k++) { int cur = HF_CUR(c, k); r[k] = (k == cur || HF_DWELL(c, k)) ? 0.0 : c->gd[k] - c->gd[cur]; }

@@ -81,6 +81,9 @@ typedef struct hf_ctx {
     double *rowbuf; /* robot scope: the costs (ng) of every output row, when set (hf_set_rowbuf) */
     void *model; /* model.c: the team as run-time data */
     int nbr_fail; /* a neighbour list could not be allocated */
+    /* fast path (context.c): team scope with one formation, so no guard is ever armed; the
+     * event search then needs neither the costs nor their rates (events.c) */
+    int one_mode;
     hf_stats st;
 } hf_ctx;
 
