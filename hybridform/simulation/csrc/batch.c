@@ -241,8 +241,13 @@ int hf_batch_geo(const double *o, const double *K, int nk, int nruns, const doub
     return failed;
 }
 
-/* hf_batch_geo without reductions (summaries of the loop only) */
+/* hf_batch_geo without reductions (summaries of the loop only), so without the rows of the output grid */
 int hf_batch(const double *o, const double *K, int nk, int nruns, const double *Z0, int nz, double *out, int ns,
              double *sw) {
-    return hf_batch_geo(o, K, nk, nruns, Z0, nz, NULL, 0, out, ns, sw);
+    double oo[HF_N_OPT];
+    memcpy(oo, o, sizeof(oo));
+    /* no reductions read the rows: none on the output grid (out_dt only places those rows;
+     * the rows a switch, a sample or the end writes, and the integration, are unchanged) */
+    if (HF_FAST_PATHS) oo[HF_OPT_OUT_DT] = INFINITY;
+    return hf_batch_geo(oo, K, nk, nruns, Z0, nz, NULL, 0, out, ns, sw);
 }
