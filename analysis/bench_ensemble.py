@@ -7,7 +7,9 @@ Two ensembles of ``--runs`` runs each (10,000 by default), the same starts on bo
 
 * **fig1**: ``models/fig1_triangle.toml`` (3 single integrators, one formation, 10 s);
 * **switch**: ``models/line_to_triangle.toml`` (3 single integrators, a line and a
-  triangle; every start makes exactly one switch, line -> triangle, at 0.1-1.4 s).
+  triangle; every start makes exactly one switch, line -> triangle, at 0.1-1.4 s). A draw
+  that starts in the triangle (already the cheaper formation) is drawn again, so that
+  diffrax's first flow is the line's (the count is printed).
 
 Our side: :func:`hybridform.simulation._batch.simulate_batch` — one compiled call for all
 runs, a summary per run (no rows stored); timed as a user calls it, from the model and an
@@ -16,6 +18,7 @@ array of starts (``initial_states``), Python included, and also from a list of p
 location on every step (guards, and body clearances: a collision would stop a run).
 
 The other side: ``jax.jit(jax.vmap(run))`` with ``diffrax.diffeqsolve`` (float64, CPU,
+all runs in one call, and also ``--diffrax-chunk`` runs per call,
 ``Dopri8`` — the same order as DOP853 —, ``PIDController(rtol, atol)``, the same
 right-hand side written in ``jax.numpy`` from the model's numbers and checked against the
 compiled one at random states). Compilation is excluded: the first call compiles, the
@@ -75,10 +78,20 @@ def _load() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
-def starts(model: hf.Model, runs: int, jitter: float, seed: int) -> np.ndarray:
-    """(runs, N, 2) initial positions: the model's plus N(0, jitter²) per coordinate."""
+def starts(model: hf.Model, runs: int, jitter: float, seed: int, keep=None) -> tuple[np.ndarray, int]:
+    """(runs, N, 2) initial positions: the model's plus N(0, jitter²) per coordinate, drawn
+    in order from one seeded generator; with ``keep``, a draw it rejects is drawn again.
+    Returns the starts and how many draws were rejected."""
     x0 = np.asarray(model.team.initial, dtype=float)
-    return x0[None] + jitter * np.random.default_rng(seed).standard_normal((runs, *x0.shape))
+    rng = np.random.default_rng(seed)
+    out, rejected = [], 0
+    while len(out) < runs:
+        y = x0 + jitter * rng.standard_normal(x0.shape)
+        if keep is None or keep(y):
+            out.append(y)
+        else:
+            rejected += 1
+    return np.array(out), rejected
 
 
 class Team:
@@ -187,6 +200,12 @@ class DiffraxSide:
         self.jax.block_until_ready(out)
         return tuple(np.asarray(v) for v in out)
 
+    def chunked(self, y0: np.ndarray, size: int):
+        """The same runs, ``size`` per call (a vmapped loop steps every run of a call until
+        the slowest is done, so smaller calls can be cheaper per run)."""
+        parts = [self(y0[i:i + size]) for i in range(0, len(y0), size)]
+        return tuple(np.concatenate([p[j] for p in parts]) for j in range(len(parts[0])))
+
 
 # --- the independent reference --------------------------------------------------------------
 
@@ -251,7 +270,11 @@ def ensemble(key: str, args) -> dict:
     switch = key == "switch"
     team = Team(model)
     tf = float(model.simulation.t_final)
-    Y0 = starts(model, args.runs, args.jitter, args.seed)
+    keep = None
+    if switch:  # starts in the line (the cheaper formation at t = 0), so that diffrax's first flow is right
+        line, tri = team.names.index("line"), team.names.index("triangle")
+        keep = lambda y: team.cost(line, y) < team.cost(tri, y)  # noqa: E731
+    Y0, rejected = starts(model, args.runs, args.jitter, args.seed, keep)
     sub = min(args.subsample, args.runs)
     t_ref0 = time.perf_counter()
     refs = [reference(team, Y0[i], tf, switch) for i in range(sub)]
@@ -260,16 +283,19 @@ def ensemble(key: str, args) -> dict:
     ref_z = np.array([r[1] for r in refs])
     models = [replace(model, team=replace(model.team, initial=tuple(map(tuple, y)))) for y in Y0]
     res: dict = dict(model=ENSEMBLES[key], runs=args.runs, subsample=sub, reference_seconds=ref_seconds,
-                     reference_switches=int(np.isfinite(ref_t).sum()), tolerances={})
+                     reference_switches=int(np.isfinite(ref_t).sum()), starts_redrawn=rejected,
+                     tolerances={})
     for rtol in args.rtol:
         side = DiffraxSide(team, tf, rtol, switch)
         if not res.get("rhs_check"):
             res["rhs_check"] = _rhs_check(model, team, side, np.random.default_rng(1))
         _, compile_s, _ = _timed(partial(side, Y0))
+        chunk = f"diffrax ({args.diffrax_chunk} a call)"
+        side.chunked(Y0, args.diffrax_chunk)  # compiles the chunk's shapes
         runs = {"ours (initial_states)": partial(_batch.simulate_batch, [model], initial_states=Y0, rtol=rtol,
                                                  atol=rtol),
                 "ours (models)": partial(_batch.simulate_batch, models, rtol=rtol, atol=rtol),
-                "diffrax": partial(side, Y0)}
+                "diffrax": partial(side, Y0), chunk: partial(side.chunked, Y0, args.diffrax_chunk)}
         walls: dict = {k: [] for k in runs}
         cpus: dict = {k: [] for k in runs}
         loads: list = []
@@ -299,6 +325,8 @@ def ensemble(key: str, args) -> dict:
             runs_per_second={k: args.runs / v for k, v in med.items()},
             ratio_ours_over_diffrax=med["diffrax"] / med["ours (initial_states)"],
             ratio_ours_models_over_diffrax=med["diffrax"] / med["ours (models)"],
+            ratio_ours_over_diffrax_chunked=med[chunk] / med["ours (initial_states)"],
+            cpu_ratio_ours_over_diffrax=statistics.median(cpus["diffrax"]) / statistics.median(cpus["ours (initial_states)"]),
             batch_paths_identical=same,
             ours=dict(failed=int(sum(t not in ("final_time", "converged") for t in term)),
                       terminations=sorted(set(term)), median_steps=float(np.median(s.steps)),
@@ -338,7 +366,8 @@ def report(results: dict, args) -> str:
              f"accuracy against scipy DOP853 at rtol = atol = {REF_TOL:g} on the first {args.subsample} starts; "
              f"machine: {os.cpu_count()} cores, shared", ""]
     for key, r in results.items():
-        lines.append(f"== {key}: {r['model']}  (reference switches on the subsample: {r['reference_switches']}; "
+        lines.append(f"== {key}: {r['model']}  (starts redrawn: {r['starts_redrawn']}, reference switches on the "
+                     f"subsample: {r['reference_switches']}; "
                      f"jax.numpy and numpy RHS vs compiled: max rel. diff {r['rhs_check']:.1e})")
         for tol, row in r["tolerances"].items():
             w, c, rps = row["wall_ms_per_run"], row["cpu_ms_per_run"], row["runs_per_second"]
@@ -348,8 +377,10 @@ def report(results: dict, args) -> str:
                 lines.append(f"    {name:22s} {w[name]:8.4f} ms/run wall  {c[name]:8.4f} ms/run CPU  "
                              f"{rps[name]:9.0f} runs/s")
             lines.append(f"    ratio (ours / diffrax runs per second): {row['ratio_ours_over_diffrax']:.2f} "
-                         f"(from a list of models: {row['ratio_ours_models_over_diffrax']:.2f}); the two batch "
-                         f"paths identical: {row['batch_paths_identical']}")
+                         f"(against diffrax in chunks: {row['ratio_ours_over_diffrax_chunked']:.2f}) "
+                         f"(from a list of models: {row['ratio_ours_models_over_diffrax']:.2f}); by CPU time "
+                         f"{row['cpu_ratio_ours_over_diffrax']:.2f}; the two batch paths identical: "
+                         f"{row['batch_paths_identical']}")
             for side in ("ours", "diffrax"):
                 a = row[side]
                 acc = f"final-state max error {a['final_state_max_error']:.1e}"
@@ -373,6 +404,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rtol", type=float, nargs="+", default=[1e-9, 1e-12])
     ap.add_argument("--jitter", type=float, default=0.1)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--diffrax-chunk", type=int, default=1000, help="runs per call of diffrax's chunked row")
     ap.add_argument("--ensembles", nargs="+", choices=sorted(ENSEMBLES), default=list(ENSEMBLES))
     ap.add_argument("--out", default=str(ROOT / "reports" / "simulate" / "bench_ensemble"),
                     help="path stem: writes STEM.txt and STEM.json")
