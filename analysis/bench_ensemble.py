@@ -396,6 +396,11 @@ def report(results: dict, args) -> str:
     return "\n".join(lines)
 
 
+def _relative(path: str) -> str:
+    p = Path(path).resolve()
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else "<elsewhere>"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=10_000)
@@ -415,7 +420,8 @@ def main(argv=None) -> int:
     print(text)
     if args.out:
         write_atomic(args.out + ".txt", text + "\n")
-        write_atomic(args.out + ".json", json.dumps(dict(args=vars(args), results=results), indent=1) + "\n")
+        record = dict(vars(args), out=_relative(args.out))  # the checkout as '.', not this machine's path
+        write_atomic(args.out + ".json", json.dumps(dict(args=record, results=results), indent=1) + "\n")
     return 0
 
 
