@@ -129,11 +129,13 @@ def test_fast_paths_give_the_general_paths_results_bit_for_bit(monkeypatch):
     """The library's fast paths — one formation in team scope: no costs and no cost rates
     in the event search; one context for consecutive batch runs with equal run-time data —
     against the same library compiled with -DHF_NO_FAST_PATHS (a context per run, every
-    cost and rate evaluated): every batch summary, row, event and counter is equal
+    cost and rate evaluated, the guards evaluated with every finite-difference rate of the
+    clearances and the goal): every batch summary, row, event and counter is equal
     bitwise, on one-formation models (single integrators, unicycles, a wall with sonar
-    and a goal, limited sensing) and on the two-formation switch model (context reuse
-    alone). Premise: the fast path was taken (fewer cost-rate evaluations with one formation)."""
-    paths = [*ONE_FORMATION, SWITCH]
+    and a goal, limited sensing), on the two-formation switch model and on Fig. 5 (sonar,
+    obstacles, goal, switches). Premise: the fast path was taken (fewer cost-rate
+    evaluations with one formation)."""
+    paths = [*ONE_FORMATION, SWITCH, "models/fig5_line_triangle.toml"]
     fast = _runs(paths, seed=11)
     monkeypatch.setenv("HF_EXTRA_CFLAGS", "-DHF_NO_FAST_PATHS")
     general = _runs(paths, seed=11)

@@ -5,17 +5,6 @@
 /* Chattering needs at least two switches in the window (also the ring's smallest size). */
 #define HF_CHATTER_MIN_COUNT 2
 
-/* Fast paths (a single formation in team scope: no costs or cost rates in the event
- * search, context.c and events.c; one context for consecutive runs of a batch with the
- * same run-time data, batch.c) give the general path's results bit for bit; compiled
- * with -DHF_NO_FAST_PATHS (HF_EXTRA_CFLAGS) the library takes the general path, which
- * tests/test_batch_ensemble.py compares them with. */
-#ifdef HF_NO_FAST_PATHS
-#define HF_FAST_PATHS 0
-#else
-#define HF_FAST_PATHS 1
-#endif
-
 int hf_abi_version(void) { return HF_ABI_VERSION; }
 
 void hf_free(hf_ctx *c);

@@ -229,13 +229,24 @@ static void f_rates(hf_ctx *c, const double *z, double *r) {
     for (k = 0; k < c->M; k++) r[k] = (k == c->mode || c->in_dwell) ? 0.0 : c->gd[k] - c->gd[c->mode];
 }
 
+/* the non-guard event functions alone (clearances, goal, range) at z into e[ng..ne): what
+ * fd_rates reads of f_events. Team scope, not sliding: the guards' values, costs and tie
+ * bands it leaves out are recomputed before they are read again (counted as f_events). */
+static void f_events_rest(hf_ctx *c, const double *z, double *e) {
+    if (!HF_FAST_PATHS || c->blocks || c->sl.on) { f_events(c, z, e); return; }
+    c->st.nevf++;
+    m_clear(c, z, e + c->M);
+    if (c->opt.has_goal) m_goal(c, z, e + c->M + c->nc);
+    if (c->nr) m_range(c, z, e + c->qrange);
+}
+
 /* rates of the non-guard event functions (clearances, goal) at dense theta th, where
  * their values are e: a one-sided difference on the dense output (no compiled rate) */
 static void fd_rates(hf_ctx *c, double th, const double *e, double h, double *r) {
     int q;
     double d = th >= HF_FD_DTHETA ? -HF_FD_DTHETA : HF_FD_DTHETA;
     if (c->ne == c->ng) return;
-    rk_dense(&c->rk, th + d, c->yloc); f_events(c, c->yloc, c->eloc);
+    rk_dense(&c->rk, th + d, c->yloc); f_events_rest(c, c->yloc, c->eloc);
     for (q = c->ng; q < c->ne; q++) r[q] = (c->eloc[q] - e[q]) / (d * h);
 }
 

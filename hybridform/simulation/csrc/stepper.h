@@ -7,6 +7,18 @@
 #include "hf_gen.h"
 #include "rk.h"
 
+/* Fast paths (a single formation in team scope: no costs or cost rates in the event
+ * search, context.c and events.c; the finite-difference rates of clearances and the goal
+ * without the guards, events.c; one context for consecutive runs of a batch with the same
+ * run-time data and no output grid without reductions, batch.c) give the general path's
+ * results bit for bit; compiled with -DHF_NO_FAST_PATHS (HF_EXTRA_CFLAGS) the library
+ * takes the general path, which tests/test_batch_ensemble.py compares them with. */
+#ifdef HF_NO_FAST_PATHS
+#define HF_FAST_PATHS 0
+#else
+#define HF_FAST_PATHS 1
+#endif
+
 /* The run options (HF_OPT_*, read by hf_new; fixed for the context's life) */
 typedef struct hf_opts {
     double rtol, atol, h0, hmax, tfinal, sample_dt, out_dt, hyst, dwell, chat_win;
