@@ -11,6 +11,10 @@ mode, held block, options, the loop itself: same arithmetic, so the same switch 
 bit for bit), but no output row is stored and Python is not entered between runs. What
 comes back per run is a summary (:class:`BatchSummary`): termination, end time, the
 number of switches and the first ``max_switches`` of them, step and evaluation counts.
+An ensemble over starts alone needs no K models: ``simulate_batch([model],
+initial_states=Y)`` runs the model from each of the K starts ``Y`` (K, N, state_dim); in a
+list, models that differ from the previous one only in their starts reuse its run-time
+data, and in C consecutive runs with the same run-time data share one context.
 The checks :func:`hybridform.simulate` makes of the initial state (finite functions) are
 not made: a run that fails shows it in its own termination.
 
