@@ -31,6 +31,10 @@ static void read_options(hf_ctx *c, const double *o) {
     c->rk.method = o[HF_OPT_METHOD] == HF_METHOD_DOP853 ? HF_METHOD_DOP853 : HF_METHOD_DOPRI5;
     c->rk.rtol = c->opt.rtol; c->rk.atol = c->opt.atol;
     c->rk.user = c;
+    /* one formation in team scope: no guard can fire. Not with sonar in the flow: the
+     * cost rates evaluate the flow, which then keeps the neighbour lists (their rebuilds
+     * would move) */
+    c->one_mode = HF_FAST_PATHS && !c->blocks && c->M == 1 && ((hf_model *)c->model)->sonar != HF_SONAR_FLOW;
 }
 
 /* the context's arrays (state, held vector, event values and rates, switching history,
