@@ -10,7 +10,7 @@ claims already admits no gains); each cut of a refuted window is also extended t
 1,000-robot configuration with every pair in range (decided exactly). Writes
 reports/certify/band_refutation.txt and .json (atomically).
 
-    .venv/bin/python analysis/band_refute.py [--sizes 10 14 18 24 30 40 60] [--n 1000]
+    .venv/bin/python analysis/band_refute.py [--sizes 10 14 18 ... 24 30 40 60] [--n 1000]
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def _write(path: Path, text: str) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sizes", nargs="*", type=int, default=[10, 14, 18, 24, 30, 40, 60])
+    ap.add_argument("--sizes", nargs="*", type=int, default=[10, 14, 18, 19, 20, 21, 22, 23, 24, 30, 40, 60])
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--band", type=float, default=0.05, help="band as a fraction of delta")
     ap.add_argument("--max-rounds", type=int, default=80)
@@ -72,7 +72,7 @@ def main(argv=None) -> int:
         ext = None
         if ok:
             ext = sum(extend_strip(g, c, delta) is not None for c in r.cuts)
-            first = first or w
+            first = w if first is None else min(first, w)
         row = {"window": w, "robots": [c0 + 1, c0 + w], "edges": len(E), "rounds": r.rounds, "cuts": len(r.cuts),
                "lp_margin": r.lp_margin, "refuted": ok, "check": how, "reason": r.reason, "time_s": dt,
                "extended_cuts": ext, "history": r.history,

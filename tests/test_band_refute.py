@@ -134,3 +134,14 @@ def test_strip_cut_extends_to_the_whole_strip():
     full = extend_strip(g, Cut(e, nb, tuple(map(tuple, x.tolist()))), 1.5)
     assert full is not None
     assert np.all(g.lengths(full) <= 1.5)  # every pair in range (extend_strip also decides it exactly)
+
+
+def test_model_input_uses_its_range_band_and_gain_bounds():
+    from cases import _model
+
+    m = _model([(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)], [(0, 1), (1, 2)], 1.5, band=0.3125)  # band 15/32 (refuted above)
+    assert m.certify.gain_bounds == (LO, HI) and m.sensing.band == 15 / 32
+    r = refute_band(m)
+    assert r.refuted and r.delta == DELTA and r.band == 15 / 32, r.reason
+    m2 = _model([(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)], [(0, 1), (1, 2)], 1.5, band=7 / 24)  # band 7/16: gains exist
+    assert not refute_band(m2).refuted

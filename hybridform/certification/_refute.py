@@ -218,18 +218,22 @@ def extend_strip(g: Graph, cut: Cut, delta: float) -> np.ndarray | None:
     for r, p in zip(cut.robots, cut.positions):
         x[r] = p
     nb = _tables(g)[1]
-    changed = True
-    while changed:
-        changed = False
-        for r in range(g.n):
-            if np.isnan(x[r, 0]):
+    todo = [r for r in cut.robots]
+    while todo:  # breadth first from the placed robots
+        nxt = []
+        for a in todo:
+            for r in sorted(nb[a]):
+                if not np.isnan(x[r, 0]):
+                    continue
                 placed = sorted(k for k in nb[r] if not np.isnan(x[k, 0]))
                 if len(placed) >= 2:
                     x[r] = 0.5 * (x[placed[0]] + x[placed[1]])
-                    changed = True
-                elif len(placed) == 1 and len(nb[r]) == 1:
+                elif len(nb[r]) == 1:
                     x[r] = x[placed[0]]
-                    changed = True
+                else:
+                    continue
+                nxt.append(r)
+        todo = nxt
     if np.isnan(x).any():
         return None
     X = [(q(a), q(b)) for a, b in x.tolist()]
