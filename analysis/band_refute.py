@@ -51,11 +51,18 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--band", type=float, default=0.05, help="band as a fraction of delta")
     ap.add_argument("--max-rounds", type=int, default=80)
+    ap.add_argument("--scan", nargs="*", default=["1.5:0.01", "2:0.05", "3:0.005"], metavar="FACTOR:BAND",
+                    help="further (range factor, band fraction) cases, at windows --scan-sizes")
+    ap.add_argument("--scan-sizes", nargs="*", type=int, default=[30, 60])
     args = ap.parse_args(argv)
     g = strip_graph(args.n)
     delta = 1.5 * float(np.max(g.dist))
     band = args.band * delta
     lo, hi = 0.05, 1.0
+    scan = []
+    for item in args.scan:
+        fac, _, bf = item.partition(":")
+        scan.append((float(fac), float(bf)))
     lines = [f"Band refutation on middle windows of the {args.n}-robot triangulated strip: delta = 1.5 D = {delta:g}, "
              f"band = {args.band:g} delta, gains in [{lo:g}, {hi:g}] (load: {os.getloadavg()[0]:.1f})",
              f"{'W':>4} {'edges':>6} {'rounds':>6} {'cuts':>6} {'LP optimum':>12} {'verdict':>10} {'time s':>8}"]
@@ -91,10 +98,33 @@ def main(argv=None) -> int:
     else:
         lines.append("no window was refuted: the cut LP's optimum stayed > 0 (the claim may hold for some gains)")
     print(lines[-1], flush=True)
+    scanned = []
+    if scan:
+        lines += ["", "Other ranges and bands (same strip, same gain bounds):",
+                  f"{'range':>6} {'band':>6} {'W':>4} {'edges':>6} {'rounds':>6} {'cuts':>6} {'LP optimum':>12} "
+                  f"{'verdict':>10} {'time s':>8}"]
+        print("\n".join(lines[-3:]), flush=True)
+    for fac, bf in scan:
+        dl = fac * float(np.max(g.dist))
+        for w in args.scan_sizes:
+            c0 = args.n // 2 - w // 2
+            E = [e for e, (a, b) in enumerate(g.edges) if c0 <= a and b < c0 + w]
+            t0 = time.perf_counter()
+            r = refute_band(g, delta=dl, band=bf * dl, lo=lo, hi=hi, edges=E, max_rounds=args.max_rounds)
+            ok, how = r.check()
+            dt = time.perf_counter() - t0
+            scanned.append({"range_factor": fac, "band_fraction": bf, "window": w, "edges": len(E), "rounds": r.rounds,
+                            "cuts": len(r.cuts), "lp_margin": r.lp_margin, "refuted": ok, "check": how,
+                            "reason": r.reason, "time_s": dt, "certificate": r.to_json() if ok else None})
+            lines.append(f"{fac:>5g}D {bf * 100:>5g}% {w:>4} {len(E):>6} {r.rounds:>6} {len(r.cuts):>6} "
+                         f"{r.lp_margin if r.lp_margin is not None else float('nan'):>12.5g} "
+                         f"{'refuted' if ok else 'not':>10} {dt:>8.1f}")
+            print(lines[-1], flush=True)
     OUT.mkdir(parents=True, exist_ok=True)
     _write(OUT / "band_refutation.txt", "\n".join(lines) + "\n")
     _write(OUT / "band_refutation.json", json.dumps({"n": args.n, "delta": delta, "band": band, "lo": lo, "hi": hi,
-                                                     "smallest_refuted_window": first, "cases": rows}, indent=1) + "\n")
+                                                     "smallest_refuted_window": first, "cases": rows,
+                                                     "scan": scanned}, indent=1) + "\n")
     return 0
 
 

@@ -145,3 +145,37 @@ def test_model_input_uses_its_range_band_and_gain_bounds():
     assert r.refuted and r.delta == DELTA and r.band == 15 / 32, r.reason
     m2 = _model([(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)], [(0, 1), (1, 2)], 1.5, band=7 / 24)  # band 7/16: gains exist
     assert not refute_band(m2).refuted
+
+
+def _some_cut_grows(g, r, gam, full):
+    """Independent reference: exact_edges at each cut's full configuration; True if some cut's edge has dW_e/dt >= 0."""
+    for c, x in zip(r.cuts, full):
+        _, _, dwdt, _ = exact_edges(g, x, r.delta, gam)
+        if dwdt[c.edge] >= 0:
+            return True
+    return False
+
+
+def test_strip_window_refutation_holds_at_sampled_gains():
+    # a middle window of 24 robots of a 40-robot strip at 1.5 D, band 5 % (analysis/band_refute.py: windows of
+    # 21 robots and more are refuted): for gains at the box's corners and at random, some cut's edge does not
+    # shrink, evaluated from first principles on the full strip configuration (extend_strip)
+    pos, pairs = strip(40)
+    g = Graph(n=40, edges=tuple(pairs), dist=np.ones(len(pairs)), tau=np.ones(len(pairs)), dropped=())
+    E = [e for e, (a, b) in enumerate(g.edges) if 8 <= a and b < 32]
+    r = refute_band(g, delta=1.5, band=0.075, lo=LO, hi=HI, edges=E)
+    assert r.refuted, r.reason
+    full = [extend_strip(g, c, r.delta) for c in r.cuts]
+    assert all(x is not None for x in full)
+    rng = np.random.default_rng(0)
+    samples = [np.full(g.V, LO), np.full(g.V, HI)] + [rng.uniform(LO, HI, size=g.V) for _ in range(8)]
+    samples += [np.where(rng.random(g.V) < 0.5, LO, HI) for _ in range(8)]
+    for gam in samples:
+        assert _some_cut_grows(g, r, gam, full)
+
+
+def test_chain_refutation_holds_at_sampled_gains(refuted):
+    rng = np.random.default_rng(1)
+    full = [np.asarray(c.positions) for c in refuted.cuts]  # the chain's neighbourhood is the whole chain
+    for gam in [np.full(4, LO), np.full(4, HI)] + [rng.uniform(LO, HI, size=4) for _ in range(50)]:
+        assert _some_cut_grows(CHAIN, refuted, gam, full)
