@@ -270,6 +270,8 @@ class _EdgeSearch:
                                                         float(g.dist[f]), f == e) for f in pairs),
                tuple((loc[g.edges[f][0]], loc[g.edges[f][1]], B, s) for _, f, B, s in arcs), delta, band)
         if key not in self._cache:
+            if len(self._cache) > 64:
+                self._cache.clear()
             n = len(self.robots)
             X = ca.SX.sym("x", n, 2)
             P = ca.SX.sym("p", len(arcs))
@@ -441,7 +443,8 @@ def refute_band(source, *, formation: str | None = None, edges=None, delta: floa
     Parameters
     ----------
     source : Model or Graph
-        A model (its formation ``formation``, range, band and ``[certify] gain_bounds``) or a
+        A model (its formation ``formation``, range, band and ``[certify] gain_bounds``; a
+        refutation over those bounds covers any tighter per-robot bounds too) or a
         :class:`~hybridform.certification._gainsets.Graph` with ``delta``, ``band``, ``lo``, ``hi``.
     edges : sequence of int, optional
         Numbers of the graph's edges to cut (default all): a refutation on a subset refutes
