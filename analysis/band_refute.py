@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-rounds", type=int, default=80)
     ap.add_argument("--scan", nargs="*", default=["1.5:0.01", "2:0.05", "3:0.005"], metavar="FACTOR:BAND",
                     help="further (range factor, band fraction) cases, at windows --scan-sizes")
-    ap.add_argument("--scan-sizes", nargs="*", type=int, default=[30, 60, 120])
+    ap.add_argument("--scan-sizes", nargs="*", type=int, default=[30, 60, 120, 200])
     args = ap.parse_args(argv)
     g = strip_graph(args.n)
     delta = 1.5 * float(np.max(g.dist))
