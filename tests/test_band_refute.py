@@ -179,3 +179,20 @@ def test_chain_refutation_holds_at_sampled_gains(refuted):
     full = [np.asarray(c.positions) for c in refuted.cuts]  # the chain's neighbourhood is the whole chain
     for gam in [np.full(4, LO), np.full(4, HI)] + [rng.uniform(LO, HI, size=4) for _ in range(50)]:
         assert _some_cut_grows(CHAIN, refuted, gam, full)
+
+
+def test_json_round_trip_rechecks_and_tampering_fails(refuted):
+    import json
+
+    from hybridform.certification._refute import from_json
+
+    data = json.loads(json.dumps(refuted.to_json()))
+    back = from_json(CHAIN, data, lo=LO, hi=HI)
+    assert back.check()[0]
+    k = next(k for k, m in enumerate(data["multipliers"]) if not m.startswith("0/"))
+    data["multipliers"][k] = "-" + data["multipliers"][k]
+    assert not from_json(CHAIN, data, lo=LO, hi=HI).check()[0]
+    data = json.loads(json.dumps(refuted.to_json()))
+    data["band"] = 0.4  # a narrower band than the cuts were found in: their edge leaves the band
+    ok, how = from_json(CHAIN, data, lo=LO, hi=HI).check()
+    assert not ok and "band" in how, how

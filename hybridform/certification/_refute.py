@@ -61,7 +61,7 @@ from hybridform.certification._gainsets import Graph
 from hybridform.certification._rational import q
 from hybridform.errors import CertificationError
 
-__all__ = ["Cut", "Refutation", "refute_band", "extend_strip"]
+__all__ = ["Cut", "Refutation", "refute_band", "extend_strip", "from_json"]
 
 #: The optimiser's domain is shrunk by this relative amount so that its points lie inside
 #: the exact domain (Ipopt meets constraints to ~1e-8); a point outside is dropped, not used.
@@ -139,6 +139,24 @@ class Refutation:
                 "time_s": self.time_s, "cuts": [{"edge": list(self.graph.edges[c.edge]), "robots": list(c.robots),
                                                  "positions": [list(p) for p in c.positions]} for c in self.cuts],
                 "multipliers": list(self.multipliers)}
+
+
+def from_json(graph: Graph, data: dict, *, lo, hi) -> Refutation:
+    """A refutation read back from :meth:`Refutation.to_json` for ``graph`` (re-check it with
+    :meth:`Refutation.check`; nothing of the file is trusted but its numbers)."""
+    eid = {tuple(p): f for f, p in enumerate(graph.edges)}
+    try:
+        cuts = tuple(Cut(eid[tuple(c["edge"])], tuple(int(r) for r in c["robots"]),
+                         tuple((float(a), float(b)) for a, b in c["positions"])) for c in data["cuts"])
+        edges = tuple(eid[tuple(p)] for p in data["edges"])
+        mult = tuple(str(m) for m in data["multipliers"])
+        delta, band = float(data["delta"]), float(data["band"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CertificationError(f"refutation: malformed field ({exc}); fix: write it with Refutation.to_json") from None
+    lo = np.broadcast_to(np.asarray(lo, float), (graph.V,))
+    hi = np.broadcast_to(np.asarray(hi, float), (graph.V,))
+    return Refutation(graph, delta, band, tuple(lo), tuple(hi), edges, cuts, mult, data.get("lp_margin"),
+                      int(data.get("rounds", 0)), str(data.get("reason", "")), 0.0)
 
 
 # -- exact pieces -----------------------------------------------------------------------------
