@@ -8,7 +8,8 @@ LP's optimum (normalised by ‖g_e‖²), the exact verdict and the time. A wind
 refutes the whole strip for every gain vector in the bounds (a subset of the edges'
 claims already admits no gains); each cut of a refuted window is also extended to a full
 1,000-robot configuration with every pair in range (decided exactly). Writes
-reports/certify/band_refutation.txt and .json (atomically).
+reports/certify/band_refutation.txt and .json (atomically; the JSON holds every cut and
+multiplier of the smallest refuted window, and the summary of every case).
 
     .venv/bin/python analysis/band_refute.py [--sizes 10 14 18 ... 24 30 40 60] [--n 1000]
 """
@@ -93,6 +94,9 @@ def main(argv=None) -> int:
         lines.append(f"     {r.reason}" + (f"; {ext}/{len(r.cuts)} cuts extended to full {args.n}-robot configurations "
                                               "with every pair in range (exact)" if ok else ""))
         print(lines[-1], flush=True)
+    for row in rows:  # the file keeps the certificate of the smallest refuted window (the others: re-run the script)
+        if row["window"] != first:
+            row["certificate"] = None
     if first is not None:
         lines.append(f"the {args.n}-robot strip at 1.5 D, band {args.band * 100:g} %, cannot be band-certified with gains "
                      f"in [{lo:g}, {hi:g}]: exact refutation on the middle {first}-robot window")
@@ -116,7 +120,7 @@ def main(argv=None) -> int:
             dt = time.perf_counter() - t0
             scanned.append({"range_factor": fac, "band_fraction": bf, "window": w, "edges": len(E), "rounds": r.rounds,
                             "cuts": len(r.cuts), "lp_margin": r.lp_margin, "refuted": ok, "check": how,
-                            "reason": r.reason, "time_s": dt, "certificate": r.to_json() if ok else None})
+                            "reason": r.reason, "time_s": dt})
             lines.append(f"{fac:>5g}D {bf * 100:>5g}% {w:>4} {len(E):>6} {r.rounds:>6} {len(r.cuts):>6} "
                          f"{r.lp_margin if r.lp_margin is not None else float('nan'):>12.5g} "
                          f"{'refuted' if ok else 'not':>10} {dt:>8.1f}")
