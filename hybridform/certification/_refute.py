@@ -59,6 +59,7 @@ import scipy.sparse as sp
 
 from hybridform.certification._gainsets import Graph
 from hybridform.certification._rational import q
+from hybridform.certification.solvers._programs import max_lp
 from hybridform.errors import CertificationError
 
 __all__ = ["Cut", "Refutation", "refute_band", "extend_strip", "from_json"]
@@ -349,8 +350,6 @@ def _float_row(g: Graph, cut: Cut) -> tuple[dict[int, float], float]:
 
 
 def _lp(rows, norms, cols, lo, hi):
-    from hybridform.certification.solvers._programs import max_lp
-
     p = len(cols)
     pos = {v: n for n, v in enumerate(cols)}
     R, C, D = [], [], []
@@ -369,8 +368,6 @@ def _lp(rows, norms, cols, lo, hi):
 
 def _farkas(rows, norms, cols, lo, hi) -> list[str] | None:
     """Multipliers of the normalised cuts from the dual LP, as exact rationals of the raw cuts."""
-    from hybridform.certification.solvers._programs import max_lp
-
     K, p = len(rows), len(cols)
     pos = {v: n for n, v in enumerate(cols)}
     scale = max(float(np.max(hi[cols])), 1.0)
