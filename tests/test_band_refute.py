@@ -20,9 +20,10 @@ import numpy as np
 import pytest
 from cases import strip  # recurring test models (tests/cases.py)
 
+from hybridform.certification import refute_band  # the public name the README shows
 from hybridform.certification._gainsets import Graph
 from hybridform.certification._rational import exact_edges, q
-from hybridform.certification._refute import Cut, coefficients, extend_strip, in_domain, refute_band
+from hybridform.certification._refute import Cut, coefficients, extend_strip, in_domain
 
 CHAIN = Graph(n=3, edges=((0, 1), (1, 2)), dist=np.ones(2), tau=np.ones(2), dropped=())
 LO, HI, DELTA = 0.05, 1.0, 1.5

@@ -8,7 +8,7 @@ with an independent re-check and, for failing gains, a confirmed counterexample;
 
 Inside: ``_certifier`` (requests and verdicts), ``levels/`` (the four levels, one module each),
 ``_gainsets`` (directed-gain algebra), ``_witness`` (counterexamples), ``_exact`` (exact
-rational decisions) and the solver family ``solvers/`` (Clarabel LP/LMI, interval
+rational decisions), ``_refute`` (exact refutations of the band claim for every gain) and the solver family ``solvers/`` (Clarabel LP/LMI, interval
 branch-and-bound, SOS).
 """
 
@@ -28,8 +28,9 @@ from hybridform.certification._certifier import (
 )
 from hybridform.certification._gain_set import GainClaim
 from hybridform.certification._inspect import gain_claim, linearisation
+from hybridform.certification._refute import Refutation, refute_band
 from hybridform.certification.levels._local import Linearisation
 
 __all__ = ["certify", "verify_certificate", "confirm_counterexample", "Certificate", "Level", "Check", "SolverInfo",
            "Verification", "Verdict", "MARGIN_FLOOR", "Stage", "claim_words", "gain_claim", "GainClaim",
-           "linearisation", "Linearisation"]
+           "linearisation", "Linearisation", "refute_band", "Refutation"]
