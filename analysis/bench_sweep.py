@@ -88,14 +88,30 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import resource
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cpu_now(pools: dict) -> float:
+    """CPU [s] of this process, its reaped children (the pools of the command line and of
+    run_study) and the live workers of the pre-started ``pools`` (from /proc: they are
+    reaped only at the end)."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = time.process_time() + r.ru_utime + r.ru_stime
+    for ex in pools.values():
+        for pid in list(getattr(ex, "_processes", {}) or {}):
+            with contextlib.suppress(OSError, ValueError, IndexError):
+                f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+                total += (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    return total
 
 
 def _rows_equal(a, b) -> bool:
@@ -111,10 +127,8 @@ def _rows_equal(a, b) -> bool:
 def _cost(args) -> int:
     """``--mode cost`` (the default): what a sweep run costs against a bare run, and 1 vs 2
     workers — every figure of the module docstring's first list, in one run."""
-    import contextlib
     import io
     import math
-    import resource
     from concurrent.futures import ProcessPoolExecutor
 
     import hybridform as hf
@@ -154,16 +168,7 @@ def _cost(args) -> int:
     got: dict[str, list] = {}
 
     def cpu_now() -> float:
-        """CPU [s] of this process, its reaped children (the CLI's pools) and the live workers
-        of the pre-started pools (from /proc: they are reaped only at the end)."""
-        r = resource.getrusage(resource.RUSAGE_CHILDREN)
-        total = time.process_time() + r.ru_utime + r.ru_stime
-        for ex in pools.values():
-            for pid in list(getattr(ex, "_processes", {}) or {}):
-                with contextlib.suppress(OSError, ValueError, IndexError):
-                    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-                    total += (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
-        return total
+        return _cpu_now(pools)
 
     def bare(ms):
         def go():
@@ -341,7 +346,6 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def _throughput(args) -> int:
     import platform
-    import resource
     import statistics
 
     import hybridform as hf
@@ -461,9 +465,7 @@ def _throughput(args) -> int:
 
 def _batch_vs_per_run(args) -> int:
     """``--mode batch``: the figures (a) and (b) of the module docstring, before and after."""
-    import contextlib
     import math
-    import resource
     from concurrent.futures import ProcessPoolExecutor
 
     import hybridform as hf
@@ -521,16 +523,7 @@ def _batch_vs_per_run(args) -> int:
     cpus = {k: [] for k in configs}
 
     def cpu_now() -> float:
-        """CPU [s] of this process, its reaped children (run_study's pools) and the live
-        workers of the pre-started pools (from /proc: they are reaped only at the end)."""
-        r = resource.getrusage(resource.RUSAGE_CHILDREN)
-        total = time.process_time() + r.ru_utime + r.ru_stime
-        for ex in pools.values():
-            for pid in list(getattr(ex, "_processes", {}) or {}):
-                with contextlib.suppress(OSError, ValueError, IndexError):
-                    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-                    total += (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
-        return total
+        return _cpu_now(pools)
 
     try:
         for w in (1, 2):
