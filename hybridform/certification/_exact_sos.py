@@ -291,6 +291,23 @@ def max_t(p: EdgeProblem) -> float | None:
     return None if x is None else float(x[-1])
 
 
+def find_cheapest(problem, mutual: bool):
+    """:func:`find` for ``problem(False)`` (without the mutual-range blocks: ≈ 10× faster to
+    solve, and enough wherever the interval bounds, which drop them too, already prove the
+    edge), then, when ``mutual`` and that found nothing, for ``problem(True)``. Returns
+    ``(ints, λ, used_mutual, p)``: the rounded Gram matrices (None when neither program gave
+    strictly feasible ones), the last solver's smallest eigenvalue, whether the mutual-range
+    blocks were used, and the problem the matrices belong to."""
+    ints = lam = p = None
+    use = False
+    for use in (False, True) if mutual else (False,):
+        p = problem(use)
+        ints, lam = find(p)
+        if ints is not None:
+            break
+    return ints, lam, use, p
+
+
 def find(p: EdgeProblem, bits: int = BITS) -> tuple[list[list[int]] | None, float | None]:
     """Rounded Gram matrices for ``p`` (upper triangles as integers ×2^-bits) and the
     solver's smallest eigenvalue λ; ``(None, λ)`` when λ ≤ 0 or the status is not optimal."""

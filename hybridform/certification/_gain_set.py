@@ -254,15 +254,13 @@ def band_box_exact(ctx, lower, upper, margin, stored=None):
                 return _exact_sos.edge_problem(pair, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band,
                                                margin, mut if use else ())
             if ent is None:
-                for use in (False, True) if mut else (False,):
-                    ints, _ = _exact_sos.find(problem(use))
-                    if ints is not None:
-                        break
+                ints, _, use, p = _exact_sos.find_cheapest(problem, bool(mut))
                 if ints is None:
                     return None, None, f"edge {i + 1}-{j + 1}, corner {c + 1}: no strictly feasible Gram matrices"
             else:
                 use, ints = bool(ent["corners"][c]["mutual"]), ent["corners"][c]["blocks"]
-            ok, how = _exact_sos.check(problem(use), ints, bits)
+                p = problem(use)
+            ok, how = _exact_sos.check(p, ints, bits)
             if not ok:
                 return (False if stored else None), None, f"edge {i + 1}-{j + 1}, corner {c + 1}: {how}"
             proofs.append({"mutual": bool(use and mut), "blocks": ints})

@@ -303,13 +303,7 @@ def _exact_edges(ctx, gvec, margin, exact) -> tuple[Check, dict | None]:
             return _exact_sos.edge_problem(pair, float(g.tau[e]), float(g.dist[e]), nbs, ctx.delta, ctx.band, margin,
                                            mut if use else ())
         if stored is None:
-            # without the mutual-range blocks first: 10x faster to solve, and enough wherever
-            # the interval bounds (which drop them too) already prove the edge
-            for use in (False, True) if mut else (False,):
-                p = problem(use)
-                ints, lam = _exact_sos.find(p)
-                if ints is not None:
-                    break
+            ints, lam, use, p = _exact_sos.find_cheapest(problem, bool(mut))
             if ints is None:
                 return Check("band_exact", None, None,
                              f"no exact proof at margin {margin:.6g}: edge {i + 1}-{j + 1}'s SOS program found no "

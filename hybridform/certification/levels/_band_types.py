@@ -154,12 +154,8 @@ def _decide(ctx, gvec, margin, keys, per, stored=None):
         i, j = g.edges[mine[0]]
         has_mut = bool(key[4])
         if stored is None:
-            ints = lam = None
-            for use in (False, True) if has_mut else (False,):
-                p = _types.problem_of(key, ctx.delta, ctx.band, margin, mutual=use)
-                ints, lam = _exact_sos.find(p)
-                if ints is not None:
-                    break
+            ints, lam, use, p = _exact_sos.find_cheapest(
+                lambda use, key=key: _types.problem_of(key, ctx.delta, ctx.band, margin, mutual=use), has_mut)
             if ints is None:
                 return Check("band_exact", None, None,
                              f"no exact proof at margin {margin:.6g}: type of pair {i + 1}-{j + 1} ({len(mine)} pairs): "
